@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# One-time (idempotent) set-up: virtual environment with ROS 2 Jazzy wheels and the
+# project's dependencies, the wheel CMake-path fix, and the colcon build.
+# A second run skips the pip install when requirements.txt is unchanged.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.venv"
+STAMP="$VENV/.requirements.sha256"
+cd "$ROOT"
+
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "[setup] creating virtual environment in $VENV"
+  python3 -m venv "$VENV"
+fi
+# shellcheck disable=SC1091
+. "$VENV/bin/activate"
+
+want="$(sha256sum requirements.txt | cut -d' ' -f1)"
+if [ "$(cat "$STAMP" 2>/dev/null || true)" != "$want" ]; then
+  echo "[setup] installing Python dependencies (ROS 2 Jazzy wheels and the rest)"
+  python -m pip install --quiet --upgrade "pip<25"
+  python -m pip install --quiet -r requirements.txt
+  # The ros-jazzy wheels' exported CMake files name the wheel build machine's Python
+  # include and numpy paths; message generation fails until they point at this venv.
+  # It must run after every fresh install (ROS_PIP.md, "Known wheel defect").
+  python scripts/fix_wheel_cmake.py "$VENV"
+  echo "$want" > "$STAMP"
+else
+  echo "[setup] dependencies up to date"
+  python scripts/fix_wheel_cmake.py "$VENV" --quiet
+fi
+
+# The stand-in for `ros2 run` goes into the venv's bin (it execs the real ros2cli
+# where one is installed).
+install -m 0755 scripts/ros2 "$VENV/bin/ros2"
+
+echo "[setup] building the colcon workspace"
+export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+cd "$ROOT/ros2_ws"
+colcon --log-base log build --symlink-install \
+  --event-handlers console_direct- console_cohesion- status- summary+ \
+  --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" \
+  > "$ROOT/ros2_ws/log/colcon_build.out" 2>&1 || {
+    cat "$ROOT/ros2_ws/log/colcon_build.out"; echo "[setup] colcon build failed" >&2; exit 1; }
+tail -n 3 "$ROOT/ros2_ws/log/colcon_build.out"
+echo "[setup] done: activate with  source activate.sh"
