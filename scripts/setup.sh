@@ -37,6 +37,10 @@ install -m 0755 scripts/ros2 "$VENV/bin/ros2"
 echo "[setup] building the colcon workspace"
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 cd "$ROOT/ros2_ws"
+mkdir -p log
+# One build at a time in this workspace (two shells running set-up would clobber build/).
+exec 9>"$ROOT/ros2_ws/log/.build.lock"
+flock 9
 colcon --log-base log build --symlink-install \
   --event-handlers console_direct- console_cohesion- status- summary+ \
   --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" \
