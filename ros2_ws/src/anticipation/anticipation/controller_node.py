@@ -1,0 +1,81 @@
+"""`ros2 run anticipation controller`: a reactive controller on the robot's topics.
+
+Subscribes `<robot>/proximity`, publishes `<robot>/wheel_cmd` once per reading. The
+controller family is a parameter (`kind`); this version has the Braitenberg avoider.
+It never sees whether the robot is simulated or real.
+"""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from khepera_msgs.msg import Proximity, WheelSpeeds
+from khepera_sim import ros_msgs as rm
+from khepera_sim.node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from .braitenberg import BraitenbergParams, braitenberg_command
+
+KINDS = ("braitenberg",)
+
+CONTROLLER_PARAMS = [
+    ParamSpec("robot_name", "khepera", "namespace of the robot's topics",
+              lambda v: None if v and v.replace("_", "").isalnum() else f"must be a plain name, got {v!r}",
+              read_only=True),
+    ParamSpec("kind", "braitenberg", f"controller family: {', '.join(KINDS)}",
+              lambda v: None if v in KINDS else f"must be one of {KINDS}, got {v!r}", read_only=True),
+    ParamSpec("base_speed", 10.0, "forward speed with nothing in sight, speed units", finite_range(-20, 20)),
+    ParamSpec("turn_gain", 12.0, "turn per unit of weighted proximity, speed units", finite_range(-100, 100)),
+    ParamSpec("front_turn", 8.0, "extra turn when the front is blocked, speed units", finite_range(-40, 40)),
+    ParamSpec("ir_floor", 100.0, "IR reading with nothing in range", finite_range(10, 200)),
+    ParamSpec("speed_limit", 20.0, "command clamp, speed units", finite_range(0, 127, lo_open=True)),
+]
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("controller")
+        self.p = declare_all(self, CONTROLLER_PARAMS, self._on_params)
+        self._params = self._braitenberg(self.p)
+        name = self.p["robot_name"]
+        self.pub = self.create_publisher(WheelSpeeds, f"{name}/wheel_cmd", rm.COMMAND_QOS)
+        self.create_subscription(Proximity, f"{name}/proximity", self._on_proximity, rm.SENSOR_QOS)
+        self.get_logger().info(f"{self.p['kind']} controller on {name}/proximity -> {name}/wheel_cmd")
+
+    @staticmethod
+    def _braitenberg(p):
+        return BraitenbergParams(p["base_speed"], p["turn_gain"], p["front_turn"], p["ir_floor"], p["speed_limit"])
+
+    def _on_params(self, changes):
+        self.p = dict(self.p, **changes)
+        self._params = self._braitenberg(self.p)
+        return None
+
+    def _on_proximity(self, msg: Proximity):
+        left, right = braitenberg_command(msg.raw, self._params)
+        out = WheelSpeeds(left=float(left), right=float(right))
+        out.header = msg.header
+        self.pub.publish(out)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        print(f"controller: {exc}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>anticipation</name>
+  <version>0.1.0</version>
+  <description>Controllers and the anticipation/correction pipeline of thesis chapter 3.</description>
+  <maintainer email="dev@khepera-stack.invalid">Khepera stack developers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>khepera_msgs</exec_depend>
+  <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,296 @@
+"""`ros2 run khepera_sim sim`: the simulated Khepera II(s) as a ROS 2 node.
+
+The node only converts: messages in -> Simulator.set_command, Simulator.step() on a
+timer, state -> messages out. Topics, parameters and services: see the README.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist
+from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
+
+from . import ros_msgs as rm
+from .camera import render_camera
+from .disturbances import Disturbance
+from .model import DEG, CameraModel, NoiseModel
+from .node_params import EXIT_BAD_PARAMETER, ParameterError, declare_all
+from .odometry import OdometryState, odometry_step
+from .render import TopView
+from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS
+from .simulator import Simulator
+from .world import load_world
+
+AFAP_SLICE_S = 0.01          # as-fast-as-possible: step for this long, then serve callbacks
+MAX_CATCH_UP_STEPS = 50      # real-time mode never runs more steps than this in one go
+
+
+class RobotIO:
+    """Publishers, subscriptions and per-robot state of one simulated robot."""
+
+    def __init__(self, node: Node, index: int, name: str, on_wheels, on_twist):
+        self.index, self.name = index, name
+        self.frame = f"{name}/base_link"
+        self.pub_prox = node.create_publisher(Proximity, f"{name}/proximity", rm.SENSOR_QOS)
+        self.pub_image = node.create_publisher(Image, f"{name}/camera/image_raw", rm.SENSOR_QOS)
+        self.pub_odom = node.create_publisher(Odometry, f"{name}/odom", rm.STATE_QOS)
+        self.pub_truth = node.create_publisher(Odometry, f"{name}/ground_truth", rm.STATE_QOS)
+        self.pub_wheels = node.create_publisher(WheelSpeeds, f"{name}/wheel_speeds", rm.STATE_QOS)
+        self.pub_heading = node.create_publisher(HeadingChange, f"{name}/heading_change", rm.STATE_QOS)
+        self.pub_contact = node.create_publisher(Bool, f"{name}/contact", rm.STATE_QOS)
+        node.create_subscription(WheelSpeeds, f"{name}/wheel_cmd", lambda m: on_wheels(index, m), rm.COMMAND_QOS)
+        node.create_subscription(Twist, f"{name}/cmd_vel", lambda m: on_twist(index, m), rm.COMMAND_QOS)
+        self.reset()
+
+    def reset(self):
+        self.odom = OdometryState()
+        self.last_command_time = 0.0
+        self.last_heading = None
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__("khepera_sim")
+        self.p = declare_all(self, SIM_PARAMS, self._on_params)
+        self.world = load_world(self.p["world"])
+        names = list(self.p["robot_names"])
+        poses = self._start_poses(names)
+        self.sim = Simulator(self.world, poses=poses, seed=self.p["seed"], noise=self._noise(self.p),
+                             disturbance=self._disturbance(self.p), speed_limit_units=self.p["speed_limit"],
+                             control_period_s=self.p["control_period_s"], substeps=self.p["physics_substeps"])
+        self.camera = CameraModel(self.p["camera_width"], self.p["camera_height"], self.p["camera_hfov_deg"] * DEG)
+        self.top_view = TopView(self.world, self.p["top_view_px_per_m"])
+        self.robots = [RobotIO(self, i, n, self._on_wheels, self._on_twist) for i, n in enumerate(names)]
+        self.pub_clock = self.create_publisher(Clock, "/clock", rm.CLOCK_QOS)
+        self.pub_top = self.create_publisher(Image, "sim/top_view", rm.SENSOR_QOS)
+        self.create_service(Trigger, "sim/reset", self._srv_reset)
+        self.create_service(SetBool, "sim/pause", self._srv_pause)
+        self.create_service(Trigger, "sim/step", self._srv_step)
+        self.create_service(Trigger, "sim/save_top_view", self._srv_save)
+        self.paused = bool(self.p["start_paused"])
+        self._rebase_clock()
+        self._timer = self.create_timer(self._timer_period(), self._on_timer)
+        self._top_timer = None
+        self._set_top_view_rate(self.p["top_view_rate_hz"])
+        self._publish()
+        self.get_logger().info(
+            f"simulating {len(names)} robot(s) {names} in world '{self.world.name}' ({self.world.source}), "
+            f"step {self.sim.control_period_s} s, real-time factor {self.p['real_time_factor'] or 'max'}")
+
+    # --- parameters -------------------------------------------------------------
+    def _start_poses(self, names):
+        flat = list(self.p["start_poses"])
+        if not flat:
+            return [self.world.start] * len(names)
+        if len(flat) != 3 * len(names):
+            raise ParameterError(f"parameter 'start_poses' has {len(flat)} numbers for {len(names)} robots "
+                                 f"(needs {3 * len(names)})")
+        return np.array(flat).reshape(-1, 3)
+
+    @staticmethod
+    def _noise(p):
+        return NoiseModel(ir_sd=p["ir_noise_sd"], wheel_sd_units=p["wheel_noise_sd"], ir_floor=p["ir_floor"])
+
+    @staticmethod
+    def _disturbance(p):
+        return Disturbance(**{field: float(p[name]) for name, field in DISTURBANCE_PARAMS.items()})
+
+    def _on_params(self, changes: dict):
+        """Apply validated runtime changes; returns an error text to refuse them."""
+        merged = dict(self.p, **changes)
+        try:
+            noise, disturbance = self._noise(merged), self._disturbance(merged)
+        except ValueError as exc:
+            return str(exc)
+        self.p = merged
+        if not hasattr(self, "sim"):
+            return None
+        self.sim.noise = noise
+        for i in range(self.sim.n_robots):
+            self.sim.set_disturbance(i, disturbance)
+        self.sim.set_speed_limit(merged["speed_limit"])
+        if "real_time_factor" in changes:
+            self._rebase_clock()
+            self._timer.timer_period_ns = int(self._timer_period() * 1e9)
+        if "top_view_rate_hz" in changes:
+            self._set_top_view_rate(merged["top_view_rate_hz"])
+        return None
+
+    # --- commands ---------------------------------------------------------------
+    def _accept(self, index, left, right, source):
+        try:
+            kept = self.sim.set_command(index, left, right)
+        except ValueError as exc:
+            self.get_logger().error(f"{self.robots[index].name}/{source}: rejected ({exc}); keeping the last command")
+            return
+        if kept != (left, right):
+            self.get_logger().warning(
+                f"{self.robots[index].name}/{source}: ({left:g}, {right:g}) clamped to +-{self.sim.speed_limit_units:g} "
+                f"units -> {kept}", throttle_duration_sec=2.0)
+        self.robots[index].last_command_time = self.sim.time_s
+
+    def _on_wheels(self, index, msg: WheelSpeeds):
+        self._accept(index, msg.left, msg.right, "wheel_cmd")
+
+    def _on_twist(self, index, msg: Twist):
+        v, w = msg.linear.x, msg.angular.z
+        if not (math.isfinite(v) and math.isfinite(w)):
+            self.get_logger().error(f"{self.robots[index].name}/cmd_vel: rejected non-finite twist "
+                                    f"(linear.x={v}, angular.z={w}); keeping the last command")
+            return
+        left, right = self.sim.model.twist_to_units(v, w)
+        self._accept(index, left, right, "cmd_vel")
+
+    def _watchdog(self):
+        timeout = self.p["command_timeout_s"]
+        if timeout <= 0:
+            return
+        for r in self.robots:
+            stale = self.sim.time_s - r.last_command_time >= timeout
+            if stale and np.any(self.sim.robots[r.index].command_units != 0):
+                self.sim.set_command(r.index, 0.0, 0.0)
+                self.get_logger().warning(f"{r.name}: no command for {timeout:g} s (sim time): wheels stopped")
+
+    # --- stepping ---------------------------------------------------------------
+    def _timer_period(self):
+        rtf = self.p["real_time_factor"]
+        return 0.001 if rtf == 0 else min(0.01, self.sim.control_period_s / rtf)
+
+    def _rebase_clock(self):
+        self._wall0, self._steps0 = time.monotonic(), self.sim.step_count
+
+    def _on_timer(self):
+        if self.paused:
+            return
+        rtf = self.p["real_time_factor"]
+        if rtf == 0:
+            end = time.monotonic() + AFAP_SLICE_S
+            while time.monotonic() < end and self.context.ok():
+                self._step_once()
+            return
+        due = self._steps0 + int((time.monotonic() - self._wall0) * rtf / self.sim.control_period_s)
+        n = due - self.sim.step_count
+        if n > MAX_CATCH_UP_STEPS:          # fell behind (slow machine): don't burst, re-anchor
+            self.get_logger().warning(f"{n} steps behind real time x{rtf:g}: dropping the backlog",
+                                      throttle_duration_sec=10.0)
+            self._rebase_clock()
+            n = 1
+        for _ in range(max(n, 0)):
+            self._step_once()
+
+    def _step_once(self):
+        if not self.context.ok():       # shutting down (SIGINT/SIGTERM) mid-callback
+            return
+        self._watchdog()
+        self.sim.step()
+        try:
+            self._publish()
+        except Exception:                 # a publisher torn down by a shutdown signal
+            if self.context.ok():
+                raise
+
+    def _publish(self):
+        t = self.sim.time_s
+        self.pub_clock.publish(Clock(clock=rm.stamp(t)))
+        for r in self.robots:
+            s = self.sim.robots[r.index]
+            r.pub_prox.publish(rm.proximity_msg(t, r.frame, s.proximity, self.sim.proximity_range_m(r.index)))
+            r.pub_wheels.publish(rm.wheel_speeds_msg(t, r.frame, *np.rint(s.command_units)))
+            if self.sim.step_count > 0:
+                r.odom = odometry_step(r.odom, s.encoders, self.sim.control_period_s, self.sim.model)
+            else:
+                r.odom = odometry_step(OdometryState(), s.encoders, 1.0, self.sim.model)
+            r.pub_odom.publish(rm.odometry_msg(t, "odom", r.frame, r.odom.pose, *r.odom.twist))
+            v, w = self.sim.model.units_to_twist(*s.executed_units)
+            r.pub_truth.publish(rm.odometry_msg(t, "world", r.frame, s.pose, v, w))
+            if r.last_heading is not None:
+                r.pub_heading.publish(rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading,
+                                                            self.sim.control_period_s))
+            r.last_heading = s.pose[2]
+            r.pub_contact.publish(Bool(data=bool(s.contact)))
+            if self.p["camera_enabled"] and r.pub_image.get_subscription_count() > 0:
+                img = render_camera(s.pose, self.world.segments, self.sim.scene_circles(), self.camera, self.sim.model)
+                r.pub_image.publish(rm.image_msg(t, f"{r.name}/camera", img))
+
+    # --- top view ---------------------------------------------------------------
+    def _set_top_view_rate(self, hz):
+        if self._top_timer is not None:
+            self.destroy_timer(self._top_timer)
+            self._top_timer = None
+        if hz > 0:
+            self._top_timer = self.create_timer(1.0 / hz, self._publish_top_view)
+
+    def _top_view_image(self):
+        return self.top_view.draw([r.pose for r in self.sim.robots], self.sim.trajectories,
+                                  self.sim.scene_circles(), self.sim.model.body_radius_m)
+
+    def _publish_top_view(self):
+        if self.pub_top.get_subscription_count() > 0:
+            self.pub_top.publish(rm.image_msg(self.sim.time_s, "world", self._top_view_image()))
+
+    # --- services ---------------------------------------------------------------
+    def _srv_reset(self, _req, resp):
+        self.sim.reset(seed=self.p["seed"])
+        for r in self.robots:
+            r.reset()
+        self._rebase_clock()
+        self._publish()
+        resp.success, resp.message = True, f"reset to the start poses, seed {self.p['seed']}"
+        return resp
+
+    def _srv_pause(self, req, resp):
+        self.paused = bool(req.data)
+        if not self.paused:
+            self._rebase_clock()
+        resp.success, resp.message = True, "paused" if self.paused else "running"
+        return resp
+
+    def _srv_step(self, _req, resp):
+        if not self.paused:
+            resp.success, resp.message = False, "single steps only while paused (call sim/pause true first)"
+            return resp
+        self._step_once()
+        resp.success, resp.message = True, f"t = {self.sim.time_s:.3f} s"
+        return resp
+
+    def _srv_save(self, _req, resp):
+        try:
+            path = self.top_view.save_png(self.p["top_view_path"], self._top_view_image())
+        except OSError as exc:
+            resp.success, resp.message = False, str(exc)
+            return resp
+        resp.success, resp.message = True, str(path.resolve())
+        return resp
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except (ParameterError, ValueError) as exc:
+        print(f"khepera_sim: {exc}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

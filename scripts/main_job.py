@@ -1,0 +1,126 @@
+"""The main job: simulator + Braitenberg controller + recorder as separate processes.
+
+Runs about `--sim-seconds` of simulated time, records the robot's topics to an MCAP bag,
+reads the bag back with an independent reader and draws the recorded trajectory to PNG.
+Usage (after `source activate.sh`): python scripts/main_job.py [--out out/demo]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import SetBool
+
+from khepera_sim.render import TopView
+from khepera_sim.world import load_world
+from lbd_recorder.bag_reader import poses_from_odometry, read_topic, topic_counts
+
+ROBOT = "khepera"
+
+
+def ros2_run(pkg, exe, params: dict, log_path: pathlib.Path):
+    args = ["ros2", "run", pkg, exe, "--ros-args"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={v}"]
+    log = open(log_path, "w")
+    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, start_new_session=True), log
+
+
+def wait_sim_time(node: Node, target_s: float, timeout_s: float) -> float:
+    latest = [0.0]
+    node.create_subscription(Clock, "/clock", lambda m: latest.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
+                             10)
+    deadline = time.monotonic() + timeout_s
+    while latest[0] < target_s and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    return latest[0]
+
+
+def start_when_recorded(node: Node, topics, timeout_s=60.0):
+    """Un-pause the sim once every recorded topic has its subscribers (nothing is lost)."""
+    client = node.create_client(SetBool, "/sim/pause")
+    deadline = time.monotonic() + timeout_s
+    needed = {t: 2 if t.endswith("/proximity") else 1 for t in topics}   # proximity: controller too
+    while time.monotonic() < deadline:
+        if all(node.count_subscribers(t) >= n for t, n in needed.items()) and client.service_is_ready():
+            future = client.call_async(SetBool.Request(data=False))
+            rclpy.spin_until_future_complete(node, future, timeout_sec=10)
+            return future.result() is not None and future.result().success
+        rclpy.spin_once(node, timeout_sec=0.1)
+    return False
+
+
+def stop(procs):
+    for p, _ in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    codes = []
+    for p, log in procs:
+        try:
+            codes.append(p.wait(20))
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            codes.append(p.wait(5))
+        log.close()
+    return codes
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/demo", help="output folder (bag, PNG, logs)")
+    ap.add_argument("--world", default="thesis_maze")
+    ap.add_argument("--sim-seconds", type=float, default=20.0)
+    ap.add_argument("--real-time-factor", type=float, default=2.0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    topics = [f"/{ROBOT}/{t}" for t in ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth",
+                                        "contact", "heading_change")] + ["/clock"]
+    recorder = ros2_run("lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
+                                                     "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"},
+                        out / "record.log")
+    controller = ros2_run("anticipation", "controller", {}, out / "controller.log")
+    sim = ros2_run("khepera_sim", "sim", {"world": args.world, "real_time_factor": args.real_time_factor,
+                                          "seed": args.seed, "camera_enabled": "false",
+                                          "start_paused": "true"}, out / "sim.log")
+    procs = [sim, controller, recorder]
+    rclpy.init()
+    node = Node("main_job_clock_watch")
+    try:
+        if not start_when_recorded(node, [t for t in topics if t != "/clock"]):
+            print("the recorder or controller never subscribed; see the logs in", out)
+        reached = wait_sim_time(node, args.sim_seconds, timeout_s=60 + 3 * args.sim_seconds / max(args.real_time_factor, 0.1))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        codes = stop(procs)
+    print(f"sim time reached {reached:.1f} s; exit codes sim/controller/recorder {codes}")
+    if reached < args.sim_seconds or any(c not in (0, -2) for c in codes):
+        for name in ("sim", "controller", "record"):
+            print(f"--- {name}.log ---\n{(out / f'{name}.log').read_text()[-2000:]}")
+        return 1
+    counts = topic_counts(bag)
+    truth = poses_from_odometry(read_topic(bag, f"/{ROBOT}/ground_truth"))
+    contacts = sum(m.data for _, m in read_topic(bag, f"/{ROBOT}/contact"))
+    world = load_world(args.world)
+    view = TopView(world)
+    png = view.save_png(out / "trajectory.png", view.draw([truth[-1, 1:]], [truth[:, 1:]]))
+    path_m = float(((truth[1:, 1:3] - truth[:-1, 1:3]) ** 2).sum(axis=1).__pow__(0.5).sum())
+    print(f"bag {bag}: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
+    print(f"trajectory: {len(truth)} poses over {truth[-1, 0] - truth[0, 0]:.1f} s, {path_m:.2f} m driven, "
+          f"{contacts} steps in contact -> {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
