@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PointStamped, Twist
 from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
@@ -74,6 +74,7 @@ class SimNode(Node):
         self.robots = [RobotIO(self, i, n, self._on_wheels, self._on_twist) for i, n in enumerate(names)]
         self.pub_clock = self.create_publisher(Clock, "/clock", rm.CLOCK_QOS)
         self.pub_top = self.create_publisher(Image, "sim/top_view", rm.SENSOR_QOS)
+        self.pub_ball = self.create_publisher(PointStamped, "sim/ball", rm.STATE_QOS) if self.world.ball else None
         self.create_service(Trigger, "sim/reset", self._srv_reset)
         self.create_service(SetBool, "sim/pause", self._srv_pause)
         self.create_service(Trigger, "sim/step", self._srv_step)
@@ -203,6 +204,11 @@ class SimNode(Node):
     def _publish(self):
         t = self.sim.time_s
         self.pub_clock.publish(Clock(clock=rm.stamp(t)))
+        if self.pub_ball is not None:
+            ball = PointStamped()
+            ball.header.stamp, ball.header.frame_id = rm.stamp(t), "world"
+            ball.point.x, ball.point.y = (float(v) for v in self.sim.ball_position)
+            self.pub_ball.publish(ball)
         for r in self.robots:
             s = self.sim.robots[r.index]
             r.pub_prox.publish(rm.proximity_msg(t, r.frame, s.proximity, self.sim.proximity_range_m(r.index)))
