@@ -1,0 +1,1 @@
+"""Khepera II over serial: protocol (pure), transport (pyserial), driver core, nodes."""

@@ -1,0 +1,278 @@
+"""`ros2 run khepera_driver driver`: a Khepera II on a serial port, as a drop-in for the sim node.
+
+Same topics, types, units and shared parameters as `khepera_sim sim` (see README):
+publishes R/proximity, R/odom (from the encoders), R/wheel_speeds (what the robot
+acknowledged) and /diagnostics; subscribes R/wheel_cmd and R/cmd_vel. The serial work
+runs in one poll thread (DriverCore.cycle() each control period); ROS callbacks only
+store the latest command. On shutdown (SIGINT, SIGTERM) the robot is told D,0,0.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Twist
+from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import UInt16MultiArray
+
+from khepera_sim.ir_sensor import distance_from_reading
+from khepera_sim.model import DEFAULT_MODEL
+
+from .driver_core import DriverConfig, DriverCore, LinkState
+from .params import (ConfigError, ParamSpec, boolean, choice, declare_all, integer, number, on_set_callback,
+                     one_robot_name, text)
+from .transport import BAUDS, SerialTransport
+
+SENSOR_QOS = qos_profile_sensor_data
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = STATE_QOS
+
+CORE_PARAMS = {   # node parameter -> DriverConfig field
+    "control_period_s": "control_period_s", "speed_limit": "speed_limit", "command_timeout_s": "command_timeout_s",
+    "retries": "retries", "reply_timeout_s": "reply_timeout_s", "poll_encoders": "poll_encoders",
+    "poll_ambient": "poll_ambient", "link_lost_after": "link_lost_after",
+    "reconnect_backoff_min_s": "backoff_min_s", "reconnect_backoff_max_s": "backoff_max_s",
+    "pulse_m": "pulse_m", "wheel_base_m": "wheel_base_m",
+}
+
+PARAMS = (
+    # shared with the sim node: same names, meanings, defaults
+    ParamSpec("robot_names", ["khepera"], "robot name (topic prefix); the driver serves exactly one",
+              one_robot_name, read_only=True),
+    ParamSpec("control_period_s", 0.1, "poll period: one D (if changed), N, H (, O) round per period, s",
+              number(0.0, 10.0, lo_open=True)),
+    ParamSpec("speed_limit", 20.0, "wheel commands are clamped to +-this, speed units (robot max 127)",
+              number(0.0, 127.0, lo_open=True)),
+    ParamSpec("command_timeout_s", 1.0, "watchdog: motors stop when no command came for this long, s; 0 disables",
+              number(0.0, 3600.0)),
+    ParamSpec("ir_floor", 100.0, "IR reading with nothing in range, for the calibrated range_m", number(10.0, 200.0)),
+    # serial line (fixed while running)
+    ParamSpec("port", "/dev/ttyUSB0", "serial device of the robot", text(allow_empty=False), read_only=True),
+    ParamSpec("baud", 9600, "baud rate: the robot's start mode (9600 ... 115200)", choice(*BAUDS), read_only=True),
+    ParamSpec("data_bits", 8, "data bits", choice(5, 6, 7, 8), read_only=True),
+    ParamSpec("parity", "N", "parity N/E/O/M/S", choice("N", "E", "O", "M", "S"), read_only=True),
+    ParamSpec("stop_bits", 2, "stop bits (K-Team: 2)", choice(1, 2), read_only=True),
+    # protocol robustness
+    ParamSpec("reply_timeout_s", 0.2, "time to wait for each reply, s", number(0.0, 10.0, lo_open=True)),
+    ParamSpec("retries", 3, "resends of a command whose reply is missing or invalid", integer(0, 20)),
+    ParamSpec("link_lost_after", 3, "failed poll cycles in a row before the port is closed and reopened",
+              integer(1, 1000)),
+    ParamSpec("reconnect_backoff_min_s", 0.2, "first reconnection delay, s (doubles per failure)",
+              number(0.0, 60.0, lo_open=True)),
+    ParamSpec("reconnect_backoff_max_s", 5.0, "longest reconnection delay, s", number(0.0, 600.0, lo_open=True)),
+    # what to poll and publish
+    ParamSpec("poll_encoders", True, "read the encoders (H) each period and publish odometry", boolean),
+    ParamSpec("poll_ambient", False, "read ambient light (O) each period, published on R/ambient_light", boolean),
+    ParamSpec("publish_heading_change", False,
+              "publish R/heading_change from the encoders (blind to slip; the camera tracker is the thesis' "
+              "sensor)", boolean),
+    ParamSpec("pulse_m", DEFAULT_MODEL.pulse_m, "encoder pulse, m (sources: 0.08-0.083 mm)",
+              number(0.0, 0.01, lo_open=True)),
+    ParamSpec("wheel_base_m", DEFAULT_MODEL.wheel_base_m, "distance between the wheels, m (odometry, cmd_vel)",
+              number(0.0, 1.0, lo_open=True)),
+    ParamSpec("diagnostics_period_s", 1.0, "period of /diagnostics (also sent at once on a state change), s",
+              number(0.0, 60.0, lo_open=True)),
+)
+
+
+def yaw_quaternion(yaw: float):
+    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+
+
+class KheperaDriverNode(Node):
+    def __init__(self):
+        super().__init__("khepera_driver")
+        self.values = declare_all(self, PARAMS)
+        v = self.values
+        self.robot = v["robot_names"][0]
+        self.config = self._config_from(v)
+        self.model = dataclasses.replace(DEFAULT_MODEL, wheel_base_m=v["wheel_base_m"], pulse_m=v["pulse_m"])
+        transport = SerialTransport(v["port"], v["baud"], v["data_bits"], v["parity"], v["stop_bits"])
+        self.core = DriverCore(self.config, transport)
+
+        r = self.robot
+        self.pub_prox = self.create_publisher(Proximity, f"{r}/proximity", SENSOR_QOS)
+        self.pub_odom = self.create_publisher(Odometry, f"{r}/odom", STATE_QOS)
+        self.pub_speeds = self.create_publisher(WheelSpeeds, f"{r}/wheel_speeds", STATE_QOS)
+        self.pub_heading = self.create_publisher(HeadingChange, f"{r}/heading_change", STATE_QOS)
+        self.pub_ambient = self.create_publisher(UInt16MultiArray, f"{r}/ambient_light", SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_subscription(WheelSpeeds, f"{r}/wheel_cmd", self._on_wheel_cmd, COMMAND_QOS)
+        self.create_subscription(Twist, f"{r}/cmd_vel", self._on_cmd_vel, COMMAND_QOS)
+        self.add_on_set_parameters_callback(on_set_callback(PARAMS, self._apply))
+        self._diag_timer = self.create_timer(v["diagnostics_period_s"], self._publish_diagnostics)
+
+        self._last_state = None
+        self._last_yaw = None
+        self._rejected_logged = 0.0
+        self._stop = threading.Event()
+        self._overruns = 0
+        self._thread = threading.Thread(target=self._poll_loop, name="khepera-poll", daemon=True)
+        self.get_logger().info(f"Khepera II driver for '{r}' on {transport.describe()}, polling every "
+                               f"{self.config.control_period_s:g} s, speed limit +-{self.config.speed_limit:g}, "
+                               f"watchdog {self.config.command_timeout_s:g} s")
+        self._thread.start()
+
+    # --- parameters ---------------------------------------------------------------------
+    @staticmethod
+    def _config_from(values) -> DriverConfig:
+        try:
+            return DriverConfig(**{field: values[name] for name, field in CORE_PARAMS.items()})
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+
+    def _apply(self, changes: dict):
+        merged = dict(self.values, **changes)
+        config = DriverConfig(**{field: merged[name] for name, field in CORE_PARAMS.items()})  # ValueError refuses
+        self.values = merged
+        self.config = config
+        self.model = dataclasses.replace(DEFAULT_MODEL, wheel_base_m=merged["wheel_base_m"],
+                                         pulse_m=merged["pulse_m"])
+        self.core.set_config(config)
+        if "diagnostics_period_s" in changes:
+            self._diag_timer.cancel()
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(merged["diagnostics_period_s"], self._publish_diagnostics)
+
+    # --- commands -----------------------------------------------------------------------
+    def _command(self, left, right, source):
+        try:
+            self.core.set_command(left, right)
+        except ValueError as e:
+            now = time.monotonic()
+            if now - self._rejected_logged > 1.0:       # one line a second, not one per message
+                self._rejected_logged = now
+                self.get_logger().warning(f"{source} ignored: {e} (the robot keeps its last valid command)")
+
+    def _on_wheel_cmd(self, msg: WheelSpeeds):
+        self._command(msg.left, msg.right, "wheel_cmd")
+
+    def _on_cmd_vel(self, msg: Twist):
+        v, w = msg.linear.x, msg.angular.z
+        if not (math.isfinite(v) and math.isfinite(w)):
+            self._command(math.nan, math.nan, f"cmd_vel (linear.x={v}, angular.z={w})")
+            return
+        self._command(*self.model.twist_to_units(v, w), "cmd_vel")
+
+    # --- poll thread ----------------------------------------------------------------------
+    def _poll_loop(self):
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                result = self.core.cycle()
+            except Exception as e:      # noqa: BLE001  a bug must not leave the robot driving unwatched
+                self.get_logger().error(f"poll cycle failed: {type(e).__name__}: {e}; stopping the motors")
+                self.core.emergency_stop()
+                result = None
+            if result is not None:
+                if not self.context.ok():
+                    return                  # shutting down: close() sends the stop
+                self._publish(result)
+            period = self.config.control_period_s
+            next_t += period
+            now = time.monotonic()
+            if next_t < now:
+                self._overruns += 1
+                next_t = now
+            self._stop.wait(next_t - now)
+
+    def _log(self, level, text):
+        log = self.get_logger()
+        {"debug": log.debug, "info": log.info, "warn": log.warning, "error": log.error}[level](text)
+
+    def _publish(self, result):
+        for level, text in result.events:
+            self._log(level, text)
+        stamp = self.get_clock().now().to_msg()
+        r = self.robot
+        if result.proximity is not None:
+            msg = Proximity()
+            msg.header.stamp, msg.header.frame_id = stamp, f"{r}/base_link"
+            msg.raw = [int(x) for x in result.proximity]
+            msg.range_m = [float(x) for x in distance_from_reading(result.proximity, self.values["ir_floor"],
+                                                                     self.model)]
+            self.pub_prox.publish(msg)
+        if result.ambient is not None:
+            self.pub_ambient.publish(UInt16MultiArray(data=[int(x) for x in result.ambient]))
+        if result.odometry is not None and result.encoders is not None:
+            self._publish_odometry(result.odometry, stamp)
+        if result.executed is not None and result.state is not LinkState.DISCONNECTED:
+            msg = WheelSpeeds(left=float(result.executed[0]), right=float(result.executed[1]))
+            msg.header.stamp, msg.header.frame_id = stamp, f"{r}/base_link"
+            self.pub_speeds.publish(msg)
+        if result.state != self._last_state:
+            self._last_state = result.state
+            self._publish_diagnostics()
+
+    def _publish_odometry(self, odom, stamp):
+        x, y, yaw = odom.pose
+        msg = Odometry()
+        msg.header.stamp, msg.header.frame_id = stamp, "odom"
+        msg.child_frame_id = f"{self.robot}/base_link"
+        msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
+        q = msg.pose.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_quaternion(yaw)
+        msg.twist.twist.linear.x, msg.twist.twist.angular.z = odom.twist
+        self.pub_odom.publish(msg)
+        if self.values["publish_heading_change"]:
+            if self._last_yaw is not None:
+                hc = HeadingChange(delta_rad=float(yaw - self._last_yaw[0]),
+                                   period_s=float(odom.time_s - self._last_yaw[1]))
+                hc.header.stamp, hc.header.frame_id = stamp, f"{self.robot}/base_link"
+                self.pub_heading.publish(hc)
+            self._last_yaw = (yaw, odom.time_s)
+
+    def _publish_diagnostics(self):
+        level, message, values = self.core.diagnostics()
+        values["poll_overruns"] = self._overruns
+        status = DiagnosticStatus(level=bytes([level]), name=f"khepera_driver: {self.robot}", message=message,
+                                  hardware_id=self.values["port"],
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+    # --- shutdown ---------------------------------------------------------------------------
+    def close(self) -> bool:
+        """Stop polling, tell the robot D,0,0, close the port. True if the robot acknowledged."""
+        self._stop.set()
+        self._thread.join(5.0)
+        return self.core.shutdown()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = KheperaDriverNode()
+    except ConfigError as e:
+        print(f"[khepera_driver] error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    acknowledged = False
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        acknowledged = node.close()
+        print(f"[khepera_driver] shutdown: D,0,0 {'acknowledged by the robot' if acknowledged else 'not acknowledged'}",
+              file=sys.stderr, flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

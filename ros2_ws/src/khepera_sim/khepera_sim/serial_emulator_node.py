@@ -1,0 +1,196 @@
+"""`ros2 run khepera_sim serial_emulator`: a virtual Khepera II behind a pseudo-terminal.
+
+Any serial program (the khepera_driver node, minicom, a thesis-era Java client) opens the
+device link it announces and talks the Khepera II protocol to a robot simulated by the
+reference Simulator, stepped in real time. See doc/serial_emulator.md.
+
+Announces its device link in the log, on `~/device` (std_msgs/String, transient local)
+and, if `path_file` is set, in that file. Every exchange goes to `~/exchange`
+(std_msgs/String, one JSON object) and, if `event_log` is set, to that file as JSON lines.
+`~/set_connected` (std_srvs/SetBool) pulls the cable (false) and plugs it back (true).
+Fault rates are parameters and can be changed while it runs.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
+
+from khepera_driver.params import (ConfigError, ParamSpec, boolean, choice, declare_all, integer, number,
+                                   on_set_callback, text)
+from khepera_driver.transport import BAUDS
+
+from .emulator import EmulatedKhepera, FaultConfig, SerialEmulator
+from .model import DEFAULT_NOISE, NoiseModel
+from .simulator import Simulator
+from .world import load_world
+
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+
+def _pose(v):
+    if not isinstance(v, (list, tuple)) or len(v) not in (0, 3) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise ValueError(f"must be [] (the world's start) or [x_m, y_m, theta_rad], got {v!r}")
+    return [float(x) for x in v]
+
+
+RATE = number(0.0, 1.0)
+FAULT_PARAMS = ("drop_rate", "corrupt_rate", "garbage_rate", "wrong_echo_rate", "error_rate", "delay_rate", "delay_s")
+
+PARAMS = (
+    ParamSpec("world", "arena", "bundled world name or path to a world YAML", text(allow_empty=False),
+              read_only=True),
+    ParamSpec("seed", 0, "simulator seed (noise)", integer(0, 2 ** 31 - 1), read_only=True),
+    ParamSpec("start_pose", [], "[] for the world's start, or [x m, y m, theta rad]",
+              _pose, read_only=True),
+    ParamSpec("noise", True, "sensor and wheel noise of the simulator (false: exact, for tests)", boolean,
+              read_only=True),
+    ParamSpec("ir_floor", 100.0, "IR reading with nothing in range", number(10.0, 200.0), read_only=True),
+    ParamSpec("control_period_s", 0.1, "the robot's simulated time step, stepped in real time, s",
+              number(0.0, 10.0, lo_open=True), read_only=True),
+    ParamSpec("link_path", "", "device link to create ('' = <tmp>/khepera_emulator_<pid>/ttyKH0)", text(),
+              read_only=True),
+    ParamSpec("path_file", "", "file to write the device link path into once it exists ('' = none)", text(),
+              read_only=True),
+    ParamSpec("event_log", "", "append every exchange and event here as JSON lines ('' = none)", text(),
+              read_only=True),
+    ParamSpec("baud", 9600, "the robot's baud rate (pacing and line-settings check)", choice(*BAUDS),
+              read_only=True),
+    ParamSpec("data_bits", 8, "data bits", choice(5, 6, 7, 8), read_only=True),
+    ParamSpec("parity", "N", "parity N/E/O", choice("N", "E", "O"), read_only=True),
+    ParamSpec("stop_bits", 2, "stop bits", choice(1, 2), read_only=True),
+    ParamSpec("pace", True, "hold to the byte rate of `baud` (false: as fast as the pty goes)", boolean,
+              read_only=True),
+    ParamSpec("check_line_settings", True, "answer garbage when the client's baud/bits/parity/stop bits differ",
+              boolean, read_only=True),
+    ParamSpec("reply_latency_s", 0.0, "robot processing time before each reply, s", number(0.0, 1.0)),
+    ParamSpec("bios_version", "5.02", "B reply, first field", text(allow_empty=False), read_only=True),
+    ParamSpec("protocol_version", "5.01", "B reply, second field", text(allow_empty=False), read_only=True),
+    ParamSpec("drop_rate", 0.0, "probability that a reply is not sent", RATE),
+    ParamSpec("corrupt_rate", 0.0, "probability that a reply is replaced by random bytes", RATE),
+    ParamSpec("garbage_rate", 0.0, "probability of a line of random bytes before a reply", RATE),
+    ParamSpec("wrong_echo_rate", 0.0, "probability that a reply starts with the wrong letter", RATE),
+    ParamSpec("error_rate", 0.0, "probability that an error line replaces a reply", RATE),
+    ParamSpec("delay_rate", 0.0, "probability that a reply comes delay_s late", RATE),
+    ParamSpec("delay_s", 0.5, "extra delay of a late reply, s", number(0.0, 60.0)),
+    ParamSpec("fault_seed", 0, "seed of the fault draws", integer(0, 2 ** 31 - 1), read_only=True),
+    ParamSpec("disconnect_every_s", 0.0, "pull the cable every this many seconds (0 = never)", number(0.0, 3600.0),
+              read_only=True),
+    ParamSpec("disconnect_for_s", 1.0, "how long the cable stays out, s", number(0.0, 3600.0, lo_open=True),
+              read_only=True),
+)
+
+
+class SerialEmulatorNode(Node):
+    def __init__(self):
+        super().__init__("serial_emulator")
+        v = self.values = declare_all(self, PARAMS)
+        try:
+            world = load_world(v["world"])
+            noise = NoiseModel(DEFAULT_NOISE.ir_sd if v["noise"] else 0.0,
+                               DEFAULT_NOISE.wheel_sd_units if v["noise"] else 0.0, v["ir_floor"])
+            sim = Simulator(world, poses=[v["start_pose"]] if v["start_pose"] else None, seed=v["seed"],
+                            noise=noise, speed_limit_units=127, control_period_s=v["control_period_s"])
+            faults = FaultConfig(**{k: v[k] for k in FAULT_PARAMS})
+        except ValueError as e:                 # WorldError is a ValueError
+            raise ConfigError(str(e)) from None
+        link = v["link_path"] or os.path.join(tempfile.gettempdir(), f"khepera_emulator_{os.getpid()}", "ttyKH0")
+        self.pub_device = self.create_publisher(String, "~/device", LATCHED_QOS)
+        self.pub_exchange = self.create_publisher(String, "~/exchange", EVENT_QOS)
+        robot = EmulatedKhepera(sim, seed=v["seed"], bios_version=v["bios_version"],
+                                protocol_version=v["protocol_version"])
+        self.emulator = SerialEmulator(robot, link, v["baud"], v["data_bits"], v["parity"], v["stop_bits"],
+                                       pace=v["pace"], check_line_settings=v["check_line_settings"], faults=faults,
+                                       fault_seed=v["fault_seed"], reply_latency_s=v["reply_latency_s"],
+                                       event_log=v["event_log"] or None, on_exchange=self._on_exchange,
+                                       on_event=self._on_event)
+        if v["disconnect_every_s"] > 0:
+            self.emulator.schedule = (v["disconnect_every_s"], v["disconnect_for_s"])
+        self.create_service(SetBool, "~/set_connected", self._on_set_connected)
+        self.add_on_set_parameters_callback(on_set_callback(PARAMS, self._apply))
+        self.emulator.start()
+        self._announce()
+
+    def _announce(self):
+        link, dev = self.emulator.link_path, self.emulator.device
+        b, d, p, s = self.emulator.expected
+        self.get_logger().info(f"virtual Khepera II on {link} (-> {dev}), {b} {d}{p}{s}"
+                               f"{'' if self.values['pace'] else ', unpaced'}; world '{self.values['world']}'")
+        self.pub_device.publish(String(data=link))
+        if self.values["path_file"]:
+            tmp = self.values["path_file"] + ".tmp"
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(link + "\n")
+            os.replace(tmp, self.values["path_file"])
+
+    def _apply(self, changes):
+        merged = dict(self.values, **changes)
+        faults = FaultConfig(**{k: merged[k] for k in FAULT_PARAMS})      # ValueError refuses
+        self.values = merged
+        self.emulator.set_faults(faults)
+        self.emulator.reply_latency_s = merged["reply_latency_s"]
+        if any(k in changes for k in FAULT_PARAMS):
+            active = {k: merged[k] for k in FAULT_PARAMS if k != "delay_s" and merged[k] > 0}
+            self.get_logger().info(f"faults now: {active or 'none'}")
+
+    def _on_exchange(self, entry):
+        if self.context.ok():
+            self.pub_exchange.publish(String(data=json.dumps(entry)))
+
+    def _on_event(self, entry):
+        what = entry.get("event")
+        if what == "line settings mismatch":
+            self.get_logger().warning(f"client set the line to {entry['client']}, the robot speaks {entry['robot']}: "
+                                      f"it will only hear garbage")
+        elif what == "disconnected":
+            self.get_logger().warning(f"cable pulled: {entry['link']} removed")
+        elif what == "connected" and getattr(self, "emulator", None) is not None and self.emulator.counters[
+                "disconnects"]:
+            self.get_logger().info(f"cable plugged back: {entry['link']} -> {entry['device']}")
+
+    def _on_set_connected(self, request, response):
+        if request.data:
+            response.message = f"connected: {self.emulator.link_path} -> {self.emulator.connect()}"
+        else:
+            self.emulator.disconnect()
+            response.message = f"disconnected: {self.emulator.link_path} removed"
+        response.success = True
+        return response
+
+    def close(self):
+        self.emulator.stop()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = SerialEmulatorNode()
+    except ConfigError as e:
+        print(f"[serial_emulator] error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
