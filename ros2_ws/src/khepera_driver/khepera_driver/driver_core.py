@@ -19,6 +19,7 @@ set_command() may be called from any thread. shutdown() sends D,0,0 and closes t
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -26,9 +27,14 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from khepera_sim.model import DEFAULT_MODEL
+from khepera_sim.odometry import OdometryState, counter_delta, odometry_step
 
-from . import odometry
 from .protocol import SPEED_MAX, Client, LinkError, LinkStats, RequestFailed
+
+# 127 units = 127 pulses / 10 ms = 12 700 pulses/s is the robot's top speed: counts that
+# moved more than twice that (plus a margin) since the last reading are a reset, not motion.
+MAX_PULSES_PER_S = 2.0 * DEFAULT_MODEL.protocol_speed_limit / DEFAULT_MODEL.pulse_period_s
+JUMP_MARGIN_PULSES = 200
 
 
 class LinkState(str, Enum):
@@ -105,7 +111,8 @@ class CycleResult:
     proximity: tuple | None = None         # 8 raw values
     ambient: tuple | None = None
     encoders: tuple | None = None          # pulses
-    odometry: odometry.OdometryState | None = None
+    odometry: OdometryState | None = None  # khepera_sim.odometry state after this cycle's H
+    odometry_time_s: float | None = None   # clock time of that H reading
     executed: tuple | None = None          # speeds the robot acknowledged (None: unknown)
     events: list = field(default_factory=list)   # (level, text): level debug/info/warn/error
 
@@ -126,7 +133,9 @@ class DriverCore:
         self._command_time = None
         self.sent = None                  # speeds the robot last acknowledged; None = unknown
         self.watchdog_stopped = False
-        self.odom = odometry.OdometryState()
+        self.model = dataclasses.replace(DEFAULT_MODEL, pulse_m=config.pulse_m, wheel_base_m=config.wheel_base_m)
+        self.odom = OdometryState()
+        self.odom_time = None
         self.versions = None
         self.consecutive_failures = 0
         self.connect_failures = 0
@@ -150,6 +159,7 @@ class DriverCore:
     def set_config(self, config: DriverConfig):
         """Apply changed settings (validated by DriverConfig) from the next cycle on."""
         self.config = config
+        self.model = dataclasses.replace(DEFAULT_MODEL, pulse_m=config.pulse_m, wheel_base_m=config.wheel_base_m)
         self.client.retries, self.client.reply_timeout_s = config.retries, config.reply_timeout_s
         self.client.reads_per_attempt = config.reads_per_attempt
 
@@ -181,7 +191,6 @@ class DriverCore:
                 self._connect(now, result)
             result.state = self.state
             result.executed = self.sent
-            result.odometry = self.odom if self.state is LinkState.OK else None
             return result
         target = self.target(now, result.events)
         c = self.client
@@ -211,13 +220,23 @@ class DriverCore:
         return result
 
     def _integrate(self, counts, t, result):
-        up = odometry.update(self.odom, counts, t, self.config.pulse_m, self.config.wheel_base_m)
-        if up.jumped:
-            self.counters["encoder_jumps"] += 1
-            self._event(result, "warn", f"encoder counts jumped by {up.delta_pulses} pulses (robot reset?); "
-                                   f"odometry re-baselined")
-        self.odom = up.state
-        result.odometry = self.odom
+        """Odometry from a new H reading at clock time t (khepera_sim.odometry, the sim's own)."""
+        st = self.odom
+        if st.encoders is None:
+            self.odom = odometry_step(st, counts, 1.0, self.model)           # baseline only
+        else:
+            dt = t - self.odom_time
+            dl, dr = counter_delta(counts[0], st.encoders[0]), counter_delta(counts[1], st.encoders[1])
+            limit = MAX_PULSES_PER_S * max(dt, 0.0) + JUMP_MARGIN_PULSES
+            if abs(dl) > limit or abs(dr) > limit:
+                self.counters["encoder_jumps"] += 1
+                self._event(result, "warn", f"encoder counts jumped by ({dl}, {dr}) pulses in {dt:.2f} s "
+                                            f"(robot reset?); odometry re-baselined, pose kept")
+                self.odom = OdometryState(st.pose, (int(counts[0]), int(counts[1])), (0.0, 0.0))
+            elif dt > 0:
+                self.odom = odometry_step(st, counts, dt, self.model)
+        self.odom_time = t
+        result.odometry, result.odometry_time_s = self.odom, t
 
     def _event(self, result, level, text):
         result.events.append((level, text))
@@ -230,7 +249,7 @@ class DriverCore:
             self.versions = c.request("B")
             c.request("D", 0, 0)
             self.sent = (0, 0)
-            self.odom = odometry.rebaseline(self.odom)
+            self.odom = OdometryState(self.odom.pose, None, (0.0, 0.0))    # counts may have restarted
             if self.config.poll_encoders:
                 self._integrate(c.request("H"), self.clock(), result)
         except (LinkError, RequestFailed) as e:

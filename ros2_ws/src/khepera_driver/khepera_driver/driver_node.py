@@ -21,23 +21,18 @@ from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import UInt16MultiArray
 
+from khepera_sim import ros_msgs as rm
 from khepera_sim.ir_sensor import distance_from_reading
 from khepera_sim.model import DEFAULT_MODEL
+from khepera_sim.node_params import (EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range,
+                                     int_range)
 
 from .driver_core import DriverConfig, DriverCore, LinkState
-from .params import (ConfigError, ParamSpec, boolean, choice, declare_all, integer, number, on_set_callback,
-                     one_robot_name, text)
 from .transport import BAUDS, SerialTransport
 
-SENSOR_QOS = qos_profile_sensor_data
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = STATE_QOS
+DIAGNOSTICS_QOS = rm.STATE_QOS
 
 CORE_PARAMS = {   # node parameter -> DriverConfig field
     "control_period_s": "control_period_s", "speed_limit": "speed_limit", "command_timeout_s": "command_timeout_s",
@@ -47,55 +42,70 @@ CORE_PARAMS = {   # node parameter -> DriverConfig field
     "pulse_m": "pulse_m", "wheel_base_m": "wheel_base_m",
 }
 
-PARAMS = (
-    # shared with the sim node: same names, meanings, defaults
-    ParamSpec("robot_names", ["khepera"], "robot name (topic prefix); the driver serves exactly one",
-              one_robot_name, read_only=True),
+
+def one_of(*options):
+    def check(v):
+        return None if v in options else f"must be one of {', '.join(repr(o) for o in options)}, got {v!r}"
+    return check
+
+
+def _one_robot(v):
+    if len(v) != 1:
+        return f"must name exactly one robot (the driver serves one serial robot), e.g. ['khepera'], got {list(v)!r}"
+    n = v[0]
+    if not n or not n.replace("_", "").isalnum() or n[0].isdigit():
+        return f"must be a name of letters, digits and _ (not starting with a digit), got {n!r}"
+    return None
+
+
+def _non_empty(v):
+    return None if v else "must not be empty (e.g. /dev/ttyUSB0)"
+
+
+PARAMS = [
+    # shared with the sim node: same names, meanings, defaults, checks
+    ParamSpec("robot_names", ["khepera"], "robot name (topic prefix R/...); the driver serves exactly one",
+              _one_robot, read_only=True),
     ParamSpec("control_period_s", 0.1, "poll period: one D (if changed), N, H (, O) round per period, s",
-              number(0.0, 10.0, lo_open=True)),
+              finite_range(0.001, 1.0), read_only=True),
     ParamSpec("speed_limit", 20.0, "wheel commands are clamped to +-this, speed units (robot max 127)",
-              number(0.0, 127.0, lo_open=True)),
-    ParamSpec("command_timeout_s", 1.0, "watchdog: motors stop when no command came for this long, s; 0 disables",
-              number(0.0, 3600.0)),
-    ParamSpec("ir_floor", 100.0, "IR reading with nothing in range, for the calibrated range_m", number(10.0, 200.0)),
+              finite_range(0.0, 127.0, lo_open=True)),
+    ParamSpec("command_timeout_s", 1.0, "watchdog: stop the motors when no command came for this long, s; 0 = never",
+              finite_range(0.0, 3600.0)),
+    ParamSpec("ir_floor", 100.0, "IR reading with no obstacle in range, for the calibrated range_m",
+              finite_range(10.0, 200.0)),
     # serial line (fixed while running)
-    ParamSpec("port", "/dev/ttyUSB0", "serial device of the robot", text(allow_empty=False), read_only=True),
-    ParamSpec("baud", 9600, "baud rate: the robot's start mode (9600 ... 115200)", choice(*BAUDS), read_only=True),
-    ParamSpec("data_bits", 8, "data bits", choice(5, 6, 7, 8), read_only=True),
-    ParamSpec("parity", "N", "parity N/E/O/M/S", choice("N", "E", "O", "M", "S"), read_only=True),
-    ParamSpec("stop_bits", 2, "stop bits (K-Team: 2)", choice(1, 2), read_only=True),
+    ParamSpec("port", "/dev/ttyUSB0", "serial device of the robot", _non_empty, read_only=True),
+    ParamSpec("baud", 9600, "baud rate: the robot's start mode (9600 ... 115200)", one_of(*BAUDS), read_only=True),
+    ParamSpec("data_bits", 8, "data bits", one_of(5, 6, 7, 8), read_only=True),
+    ParamSpec("parity", "N", "parity N/E/O/M/S", one_of("N", "E", "O", "M", "S"), read_only=True),
+    ParamSpec("stop_bits", 2, "stop bits (K-Team: 2; many drivers use 1)", one_of(1, 2), read_only=True),
     # protocol robustness
-    ParamSpec("reply_timeout_s", 0.2, "time to wait for each reply, s", number(0.0, 10.0, lo_open=True)),
-    ParamSpec("retries", 3, "resends of a command whose reply is missing or invalid", integer(0, 20)),
+    ParamSpec("reply_timeout_s", 0.2, "time to wait for each reply, s", finite_range(0.0, 10.0, lo_open=True)),
+    ParamSpec("retries", 3, "resends of a command whose reply is missing or invalid", int_range(0, 20)),
     ParamSpec("link_lost_after", 3, "failed poll cycles in a row before the port is closed and reopened",
-              integer(1, 1000)),
-    ParamSpec("reconnect_backoff_min_s", 0.2, "first reconnection delay, s (doubles per failure)",
-              number(0.0, 60.0, lo_open=True)),
-    ParamSpec("reconnect_backoff_max_s", 5.0, "longest reconnection delay, s", number(0.0, 600.0, lo_open=True)),
+              int_range(1, 1000)),
+    ParamSpec("reconnect_backoff_min_s", 0.2, "first reconnection delay, s (doubles per failed attempt)",
+              finite_range(0.0, 60.0, lo_open=True)),
+    ParamSpec("reconnect_backoff_max_s", 5.0, "longest reconnection delay, s", finite_range(0.0, 600.0, lo_open=True)),
     # what to poll and publish
-    ParamSpec("poll_encoders", True, "read the encoders (H) each period and publish odometry", boolean),
-    ParamSpec("poll_ambient", False, "read ambient light (O) each period, published on R/ambient_light", boolean),
+    ParamSpec("poll_encoders", True, "read the encoders (H) each period and publish R/odom"),
+    ParamSpec("poll_ambient", False, "read ambient light (O) each period, published on R/ambient_light"),
     ParamSpec("publish_heading_change", False,
-              "publish R/heading_change from the encoders (blind to slip; the camera tracker is the thesis' "
-              "sensor)", boolean),
+              "publish R/heading_change from the encoders (blind to slip; the camera tracker is the thesis' sensor)"),
     ParamSpec("pulse_m", DEFAULT_MODEL.pulse_m, "encoder pulse, m (sources: 0.08-0.083 mm)",
-              number(0.0, 0.01, lo_open=True)),
+              finite_range(0.0, 0.01, lo_open=True)),
     ParamSpec("wheel_base_m", DEFAULT_MODEL.wheel_base_m, "distance between the wheels, m (odometry, cmd_vel)",
-              number(0.0, 1.0, lo_open=True)),
+              finite_range(0.0, 1.0, lo_open=True)),
     ParamSpec("diagnostics_period_s", 1.0, "period of /diagnostics (also sent at once on a state change), s",
-              number(0.0, 60.0, lo_open=True)),
-)
-
-
-def yaw_quaternion(yaw: float):
-    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+              finite_range(0.0, 60.0, lo_open=True)),
+]
 
 
 class KheperaDriverNode(Node):
     def __init__(self):
         super().__init__("khepera_driver")
-        self.values = declare_all(self, PARAMS)
-        v = self.values
+        self.values = v = declare_all(self, PARAMS, self._apply)
         self.robot = v["robot_names"][0]
         self.config = self._config_from(v)
         self.model = dataclasses.replace(DEFAULT_MODEL, wheel_base_m=v["wheel_base_m"], pulse_m=v["pulse_m"])
@@ -103,15 +113,16 @@ class KheperaDriverNode(Node):
         self.core = DriverCore(self.config, transport)
 
         r = self.robot
-        self.pub_prox = self.create_publisher(Proximity, f"{r}/proximity", SENSOR_QOS)
-        self.pub_odom = self.create_publisher(Odometry, f"{r}/odom", STATE_QOS)
-        self.pub_speeds = self.create_publisher(WheelSpeeds, f"{r}/wheel_speeds", STATE_QOS)
-        self.pub_heading = self.create_publisher(HeadingChange, f"{r}/heading_change", STATE_QOS)
-        self.pub_ambient = self.create_publisher(UInt16MultiArray, f"{r}/ambient_light", SENSOR_QOS)
+        self.frame = f"{r}/base_link"
+        self.pub_prox = self.create_publisher(Proximity, f"{r}/proximity", rm.SENSOR_QOS)
+        self.pub_odom = self.create_publisher(Odometry, f"{r}/odom", rm.STATE_QOS)
+        self.pub_speeds = self.create_publisher(WheelSpeeds, f"{r}/wheel_speeds", rm.STATE_QOS)
+        self.pub_heading = self.create_publisher(HeadingChange, f"{r}/heading_change", rm.STATE_QOS) \
+            if v["publish_heading_change"] else None
+        self.pub_ambient = self.create_publisher(UInt16MultiArray, f"{r}/ambient_light", rm.SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(WheelSpeeds, f"{r}/wheel_cmd", self._on_wheel_cmd, COMMAND_QOS)
-        self.create_subscription(Twist, f"{r}/cmd_vel", self._on_cmd_vel, COMMAND_QOS)
-        self.add_on_set_parameters_callback(on_set_callback(PARAMS, self._apply))
+        self.create_subscription(WheelSpeeds, f"{r}/wheel_cmd", self._on_wheel_cmd, rm.COMMAND_QOS)
+        self.create_subscription(Twist, f"{r}/cmd_vel", self._on_cmd_vel, rm.COMMAND_QOS)
         self._diag_timer = self.create_timer(v["diagnostics_period_s"], self._publish_diagnostics)
 
         self._last_state = None
@@ -131,11 +142,15 @@ class KheperaDriverNode(Node):
         try:
             return DriverConfig(**{field: values[name] for name, field in CORE_PARAMS.items()})
         except ValueError as e:
-            raise ConfigError(str(e)) from None
+            raise ParameterError(str(e)) from None
 
-    def _apply(self, changes: dict):
+    def _apply(self, changes: dict) -> str | None:
+        """On-set callback (after each value's own check): cross-checks, then apply. Error text refuses."""
         merged = dict(self.values, **changes)
-        config = DriverConfig(**{field: merged[name] for name, field in CORE_PARAMS.items()})  # ValueError refuses
+        try:
+            config = DriverConfig(**{field: merged[name] for name, field in CORE_PARAMS.items()})
+        except ValueError as e:
+            return str(e)
         self.values = merged
         self.config = config
         self.model = dataclasses.replace(DEFAULT_MODEL, wheel_base_m=merged["wheel_base_m"],
@@ -145,6 +160,7 @@ class KheperaDriverNode(Node):
             self._diag_timer.cancel()
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(merged["diagnostics_period_s"], self._publish_diagnostics)
+        return None
 
     # --- commands -----------------------------------------------------------------------
     def _command(self, left, right, source):
@@ -195,44 +211,28 @@ class KheperaDriverNode(Node):
     def _publish(self, result):
         for level, text in result.events:
             self._log(level, text)
-        stamp = self.get_clock().now().to_msg()
-        r = self.robot
+        t = self.get_clock().now().nanoseconds * 1e-9
         if result.proximity is not None:
-            msg = Proximity()
-            msg.header.stamp, msg.header.frame_id = stamp, f"{r}/base_link"
-            msg.raw = [int(x) for x in result.proximity]
-            msg.range_m = [float(x) for x in distance_from_reading(result.proximity, self.values["ir_floor"],
-                                                                     self.model)]
-            self.pub_prox.publish(msg)
+            ranges = distance_from_reading(result.proximity, self.values["ir_floor"], self.model)
+            self.pub_prox.publish(rm.proximity_msg(t, self.frame, result.proximity, ranges))
         if result.ambient is not None:
             self.pub_ambient.publish(UInt16MultiArray(data=[int(x) for x in result.ambient]))
         if result.odometry is not None and result.encoders is not None:
-            self._publish_odometry(result.odometry, stamp)
+            odom = result.odometry
+            self.pub_odom.publish(rm.odometry_msg(t, "odom", self.frame, odom.pose, *odom.twist))
+            if self.pub_heading is not None:
+                yaw = odom.pose[2]
+                if self._last_yaw is not None:
+                    self.pub_heading.publish(rm.heading_change_msg(t, self.frame, yaw - self._last_yaw[0],
+                                                                   result.odometry_time_s - self._last_yaw[1]))
+                self._last_yaw = (yaw, result.odometry_time_s)
         if result.executed is not None and result.state is not LinkState.DISCONNECTED:
-            msg = WheelSpeeds(left=float(result.executed[0]), right=float(result.executed[1]))
-            msg.header.stamp, msg.header.frame_id = stamp, f"{r}/base_link"
-            self.pub_speeds.publish(msg)
+            self.pub_speeds.publish(rm.wheel_speeds_msg(t, self.frame, *result.executed))
+        if result.state is LinkState.DISCONNECTED:
+            self._last_yaw = None
         if result.state != self._last_state:
             self._last_state = result.state
             self._publish_diagnostics()
-
-    def _publish_odometry(self, odom, stamp):
-        x, y, yaw = odom.pose
-        msg = Odometry()
-        msg.header.stamp, msg.header.frame_id = stamp, "odom"
-        msg.child_frame_id = f"{self.robot}/base_link"
-        msg.pose.pose.position.x, msg.pose.pose.position.y = float(x), float(y)
-        q = msg.pose.pose.orientation
-        q.x, q.y, q.z, q.w = yaw_quaternion(yaw)
-        msg.twist.twist.linear.x, msg.twist.twist.angular.z = odom.twist
-        self.pub_odom.publish(msg)
-        if self.values["publish_heading_change"]:
-            if self._last_yaw is not None:
-                hc = HeadingChange(delta_rad=float(yaw - self._last_yaw[0]),
-                                   period_s=float(odom.time_s - self._last_yaw[1]))
-                hc.header.stamp, hc.header.frame_id = stamp, f"{self.robot}/base_link"
-                self.pub_heading.publish(hc)
-            self._last_yaw = (yaw, odom.time_s)
 
     def _publish_diagnostics(self):
         level, message, values = self.core.diagnostics()
@@ -256,10 +256,10 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = KheperaDriverNode()
-    except ConfigError as e:
+    except ParameterError as e:
         print(f"[khepera_driver] error: {e}", file=sys.stderr)
         rclpy.try_shutdown()
-        return 2
+        return EXIT_BAD_PARAMETER
     acknowledged = False
     try:
         rclpy.spin(node)

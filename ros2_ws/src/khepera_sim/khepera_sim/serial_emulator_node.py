@@ -13,6 +13,7 @@ Fault rates are parameters and can be changed while it runs.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import tempfile
@@ -24,12 +25,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from khepera_driver.params import (ConfigError, ParamSpec, boolean, choice, declare_all, integer, number,
-                                   on_set_callback, text)
+from rclpy.parameter import Parameter
+
 from khepera_driver.transport import BAUDS
 
 from .emulator import EmulatedKhepera, FaultConfig, SerialEmulator
 from .model import DEFAULT_NOISE, NoiseModel
+from .node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range, int_range
 from .simulator import Simulator
 from .world import load_world
 
@@ -40,63 +42,78 @@ EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=R
 
 
 def _pose(v):
-    if not isinstance(v, (list, tuple)) or len(v) not in (0, 3) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise ValueError(f"must be [] (the world's start) or [x_m, y_m, theta_rad], got {v!r}")
-    return [float(x) for x in v]
+    if len(v) not in (0, 3) or not all(math.isfinite(x) for x in v):
+        return f"must be [] (the world's start) or [x_m, y_m, theta_rad], got {list(v)!r}"
+    return None
 
 
-RATE = number(0.0, 1.0)
+def one_of(*options):
+    def check(v):
+        return None if v in options else f"must be one of {', '.join(repr(o) for o in options)}, got {v!r}"
+    return check
+
+
+def _any(v):
+    return None
+
+
+def _non_empty(v):
+    return None if v else "must not be empty"
+
+
+RATE = finite_range(0.0, 1.0)
 FAULT_PARAMS = ("drop_rate", "corrupt_rate", "garbage_rate", "wrong_echo_rate", "error_rate", "delay_rate", "delay_s")
 
-PARAMS = (
-    ParamSpec("world", "arena", "bundled world name or path to a world YAML", text(allow_empty=False),
+PARAMS = ("drop_rate", "corrupt_rate", "garbage_rate", "wrong_echo_rate", "error_rate", "delay_rate", "delay_s")
+
+PARAMS = [
+    ParamSpec("world", "arena", "bundled world name or path to a world YAML", _non_empty,
               read_only=True),
-    ParamSpec("seed", 0, "simulator seed (noise)", integer(0, 2 ** 31 - 1), read_only=True),
+    ParamSpec("seed", 0, "simulator seed (noise)", int_range(0, 2 ** 31 - 1), read_only=True),
     ParamSpec("start_pose", [], "[] for the world's start, or [x m, y m, theta rad]",
-              _pose, read_only=True),
-    ParamSpec("noise", True, "sensor and wheel noise of the simulator (false: exact, for tests)", boolean,
+              _pose, read_only=True, empty_type=Parameter.Type.DOUBLE_ARRAY),
+    ParamSpec("noise", True, "sensor and wheel noise of the simulator (false: exact, for tests)",
               read_only=True),
-    ParamSpec("ir_floor", 100.0, "IR reading with nothing in range", number(10.0, 200.0), read_only=True),
+    ParamSpec("ir_floor", 100.0, "IR reading with nothing in range", finite_range(10.0, 200.0), read_only=True),
     ParamSpec("control_period_s", 0.1, "the robot's simulated time step, stepped in real time, s",
-              number(0.0, 10.0, lo_open=True), read_only=True),
-    ParamSpec("link_path", "", "device link to create ('' = <tmp>/khepera_emulator_<pid>/ttyKH0)", text(),
+              finite_range(0.0, 10.0, lo_open=True), read_only=True),
+    ParamSpec("link_path", "", "device link to create ('' = <tmp>/khepera_emulator_<pid>/ttyKH0)", _any,
               read_only=True),
-    ParamSpec("path_file", "", "file to write the device link path into once it exists ('' = none)", text(),
+    ParamSpec("path_file", "", "file to write the device link path into once it exists ('' = none)", _any,
               read_only=True),
-    ParamSpec("event_log", "", "append every exchange and event here as JSON lines ('' = none)", text(),
+    ParamSpec("event_log", "", "append every exchange and event here as JSON lines ('' = none)", _any,
               read_only=True),
-    ParamSpec("baud", 9600, "the robot's baud rate (pacing and line-settings check)", choice(*BAUDS),
+    ParamSpec("baud", 9600, "the robot's baud rate (pacing and line-settings check)", one_of(*BAUDS),
               read_only=True),
-    ParamSpec("data_bits", 8, "data bits", choice(5, 6, 7, 8), read_only=True),
-    ParamSpec("parity", "N", "parity N/E/O", choice("N", "E", "O"), read_only=True),
-    ParamSpec("stop_bits", 2, "stop bits", choice(1, 2), read_only=True),
-    ParamSpec("pace", True, "hold to the byte rate of `baud` (false: as fast as the pty goes)", boolean,
+    ParamSpec("data_bits", 8, "data bits", one_of(5, 6, 7, 8), read_only=True),
+    ParamSpec("parity", "N", "parity N/E/O", one_of("N", "E", "O"), read_only=True),
+    ParamSpec("stop_bits", 2, "stop bits", one_of(1, 2), read_only=True),
+    ParamSpec("pace", True, "hold to the byte rate of `baud` (false: as fast as the pty goes)",
               read_only=True),
     ParamSpec("check_line_settings", True, "answer garbage when the client's baud/bits/parity/stop bits differ",
-              boolean, read_only=True),
-    ParamSpec("reply_latency_s", 0.0, "robot processing time before each reply, s", number(0.0, 1.0)),
-    ParamSpec("bios_version", "5.02", "B reply, first field", text(allow_empty=False), read_only=True),
-    ParamSpec("protocol_version", "5.01", "B reply, second field", text(allow_empty=False), read_only=True),
+              read_only=True),
+    ParamSpec("reply_latency_s", 0.0, "robot processing time before each reply, s", finite_range(0.0, 1.0)),
+    ParamSpec("bios_version", "5.02", "B reply, first field", _non_empty, read_only=True),
+    ParamSpec("protocol_version", "5.01", "B reply, second field", _non_empty, read_only=True),
     ParamSpec("drop_rate", 0.0, "probability that a reply is not sent", RATE),
     ParamSpec("corrupt_rate", 0.0, "probability that a reply is replaced by random bytes", RATE),
     ParamSpec("garbage_rate", 0.0, "probability of a line of random bytes before a reply", RATE),
     ParamSpec("wrong_echo_rate", 0.0, "probability that a reply starts with the wrong letter", RATE),
     ParamSpec("error_rate", 0.0, "probability that an error line replaces a reply", RATE),
     ParamSpec("delay_rate", 0.0, "probability that a reply comes delay_s late", RATE),
-    ParamSpec("delay_s", 0.5, "extra delay of a late reply, s", number(0.0, 60.0)),
-    ParamSpec("fault_seed", 0, "seed of the fault draws", integer(0, 2 ** 31 - 1), read_only=True),
-    ParamSpec("disconnect_every_s", 0.0, "pull the cable every this many seconds (0 = never)", number(0.0, 3600.0),
+    ParamSpec("delay_s", 0.5, "extra delay of a late reply, s", finite_range(0.0, 60.0)),
+    ParamSpec("fault_seed", 0, "seed of the fault draws", int_range(0, 2 ** 31 - 1), read_only=True),
+    ParamSpec("disconnect_every_s", 0.0, "pull the cable every this many seconds (0 = never)", finite_range(0.0, 3600.0),
               read_only=True),
-    ParamSpec("disconnect_for_s", 1.0, "how long the cable stays out, s", number(0.0, 3600.0, lo_open=True),
+    ParamSpec("disconnect_for_s", 1.0, "how long the cable stays out, s", finite_range(0.0, 3600.0, lo_open=True),
               read_only=True),
-)
+]
 
 
 class SerialEmulatorNode(Node):
     def __init__(self):
         super().__init__("serial_emulator")
-        v = self.values = declare_all(self, PARAMS)
+        v = self.values = declare_all(self, PARAMS, self._apply)
         try:
             world = load_world(v["world"])
             noise = NoiseModel(DEFAULT_NOISE.ir_sd if v["noise"] else 0.0,
@@ -105,7 +122,7 @@ class SerialEmulatorNode(Node):
                             noise=noise, speed_limit_units=127, control_period_s=v["control_period_s"])
             faults = FaultConfig(**{k: v[k] for k in FAULT_PARAMS})
         except ValueError as e:                 # WorldError is a ValueError
-            raise ConfigError(str(e)) from None
+            raise ParameterError(str(e)) from None
         link = v["link_path"] or os.path.join(tempfile.gettempdir(), f"khepera_emulator_{os.getpid()}", "ttyKH0")
         self.pub_device = self.create_publisher(String, "~/device", LATCHED_QOS)
         self.pub_exchange = self.create_publisher(String, "~/exchange", EVENT_QOS)
@@ -119,7 +136,6 @@ class SerialEmulatorNode(Node):
         if v["disconnect_every_s"] > 0:
             self.emulator.schedule = (v["disconnect_every_s"], v["disconnect_for_s"])
         self.create_service(SetBool, "~/set_connected", self._on_set_connected)
-        self.add_on_set_parameters_callback(on_set_callback(PARAMS, self._apply))
         self.emulator.start()
         self._announce()
 
@@ -135,15 +151,22 @@ class SerialEmulatorNode(Node):
                 f.write(link + "\n")
             os.replace(tmp, self.values["path_file"])
 
-    def _apply(self, changes):
+    def _apply(self, changes) -> str | None:
+        """On-set callback after each value's own check; an error text refuses the change."""
         merged = dict(self.values, **changes)
-        faults = FaultConfig(**{k: merged[k] for k in FAULT_PARAMS})      # ValueError refuses
+        try:
+            faults = FaultConfig(**{k: merged[k] for k in FAULT_PARAMS})
+        except ValueError as e:
+            return str(e)
+        if not hasattr(self, "emulator"):
+            return None
         self.values = merged
         self.emulator.set_faults(faults)
         self.emulator.reply_latency_s = merged["reply_latency_s"]
         if any(k in changes for k in FAULT_PARAMS):
             active = {k: merged[k] for k in FAULT_PARAMS if k != "delay_s" and merged[k] > 0}
             self.get_logger().info(f"faults now: {active or 'none'}")
+        return None
 
     def _on_exchange(self, entry):
         if self.context.ok():
@@ -177,10 +200,10 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = SerialEmulatorNode()
-    except ConfigError as e:
+    except ParameterError as e:
         print(f"[serial_emulator] error: {e}", file=sys.stderr)
         rclpy.try_shutdown()
-        return 2
+        return EXIT_BAD_PARAMETER
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
