@@ -201,7 +201,7 @@ class DriverCore:
             result.proximity = c.request("N")
             if self.config.poll_encoders:
                 result.encoders = c.request("H")
-                self._integrate(result.encoders, self.clock(), result)
+                self._integrate(result.encoders, now, result)
             if self.config.poll_ambient:
                 result.ambient = c.request("O")
         except RequestFailed as e:
@@ -251,7 +251,7 @@ class DriverCore:
             self.sent = (0, 0)
             self.odom = OdometryState(self.odom.pose, None, (0.0, 0.0))    # counts may have restarted
             if self.config.poll_encoders:
-                self._integrate(c.request("H"), self.clock(), result)
+                self._integrate(c.request("H"), now, result)
         except (LinkError, RequestFailed) as e:
             self.transport.close()
             self.sent = None

@@ -132,14 +132,11 @@ class SerialTransport:
         self._require_open()
         deadline = time.monotonic() + timeout_s
         while True:
-            i = self._buf.find(b"\n")
-            if i >= 0:
-                line = bytes(self._buf[:i + 1])
-                del self._buf[:i + 1]
-                return line
-            if len(self._buf) >= MAX_LINE_BYTES:
-                line = bytes(self._buf)
-                self._buf.clear()
+            i = self._buf.find(b"\n", 0, MAX_LINE_BYTES)
+            if i >= 0 or len(self._buf) >= MAX_LINE_BYTES:
+                end = i + 1 if i >= 0 else MAX_LINE_BYTES
+                line = bytes(self._buf[:end])
+                del self._buf[:end]
                 return line
             remaining = deadline - time.monotonic()
             if remaining <= 0:

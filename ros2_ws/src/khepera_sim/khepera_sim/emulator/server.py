@@ -243,20 +243,20 @@ class SerialEmulator:
         if fault:
             self.counters["faults"] += 1
         ready = arrived_at + self.reply_latency_s + delay
-        sent = []
+        # Logged before the first byte goes out: whoever reads the reply finds it logged.
+        self.counters["replies"] += bool(pieces)
+        entry.update(tx="".join(p.decode("latin-1") for p in pieces).rstrip("\r\n") if pieces else None,
+                     fault=fault)
+        self._record(entry)
         for piece in pieces:
             done = self.wire.sent(len(piece), ready)
             sleep_until(done, self.clock)
             try:
                 os.write(fd, piece)
-            except OSError:
-                fault = (fault + ", " if fault else "") + "write failed (disconnected)"
+            except OSError as e:
+                self._event("write failed", rx=entry["rx"], error=str(e))
                 break
-            sent.append(piece.decode("latin-1"))
             ready = done
-        self.counters["replies"] += bool(sent)
-        entry.update(tx="".join(sent).rstrip("\r\n") if sent else None, fault=fault, t=self.clock())
-        self._record(entry)
 
 
 def sleep_until_or_stop(t: float, running: threading.Event, clock=time.monotonic):
