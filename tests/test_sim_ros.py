@@ -16,6 +16,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
+from khepera_sim.render import MARGIN_PX
 from ros_harness import COMMAND_QOS, SENSOR_QOS, NodeProcess, Probe
 
 UNIT = 0.008          # m/s per speed unit (KHEPERA.md)
@@ -230,6 +231,11 @@ def test_services_pause_step_reset_and_save(square, tmp_path):
     assert s.set_params(top_view_path=str(png))[0].successful
     r = s.probe.call(Trigger, "/sim/save_top_view")
     assert r.success and png.stat().st_size > 1000
+    assert s.set_params(top_view_rate_hz=5.0)[0].successful
+    top = s.probe.subscribe(Image, "/sim/top_view", SENSOR_QOS)
+    view = s.probe.wait_for(top)
+    assert (view.encoding, view.width, view.height) == ("rgb8", 2 * MARGIN_PX + 330, 2 * MARGIN_PX + 330)   # 1.1 m at 300 px/m
+    assert s.set_params(top_view_rate_hz=0.0)[0].successful
     assert s.probe.call(SetBool, "/sim/pause", SetBool.Request(data=False)).success
     refused = s.probe.call(Trigger, "/sim/step")
     assert not refused.success and "paused" in refused.message
@@ -279,6 +285,30 @@ def test_ball_moves_when_pushed_and_camera_publishes():
         frame = probe.wait_for(image)
         assert (frame.width, frame.height, frame.encoding) == (320, 240, "rgb8")
         assert len(frame.data) == 320 * 240 * 3
+    finally:
+        probe.close()
+        assert sim.stop() == 0, sim.log
+
+
+def test_two_robots_each_get_their_namespace(tmp_path):
+    world = tmp_path / "square.yaml"
+    world.write_text(SQUARE)
+    sim = NodeProcess("khepera_sim", "sim", params={
+        "world": str(world), "robot_names": ["alpha", "beta"], "start_poses": [0.3, 0.5, 0.0, 0.7, 0.5, 3.14159],
+        "start_paused": True, "camera_enabled": False, "top_view_rate_hz": 0.0},
+        ros_args=["-r", "__ns:=/pair"]).start()
+    probe = Probe()
+    try:
+        a = SimSession(probe, prefix="/pair", robot="alpha")
+        b = SimSession(probe, prefix="/pair", robot="beta")
+        a.cmd.publish(WheelSpeeds(left=10.0, right=10.0))
+        b.cmd.publish(WheelSpeeds(left=-10.0, right=10.0))
+        for _ in range(20):
+            a.step()
+        ta, _ = a.at(a.time)
+        tb, _ = b.at(a.time)
+        assert ta.pose.pose.position.x > 0.3 + 0.05 and abs(ta.pose.pose.position.y - 0.5) < 0.01
+        assert math.hypot(tb.pose.pose.position.x - 0.7, tb.pose.pose.position.y - 0.5) < 0.002   # turning in place
     finally:
         probe.close()
         assert sim.stop() == 0, sim.log
