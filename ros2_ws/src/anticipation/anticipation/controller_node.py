@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from khepera_sim import ros_msgs as rm
-from khepera_sim.node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range
-from rclpy.executors import ExternalShutdownException
+from khepera_sim.node_main import run_node
+from khepera_sim.node_params import ParamSpec, declare_all, finite_range
 from rclpy.node import Node
 
 from .braitenberg import BraitenbergParams, braitenberg_command
@@ -60,21 +59,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        print(f"controller: {exc}", file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ControllerNode, "controller", args)
 
 
 if __name__ == "__main__":

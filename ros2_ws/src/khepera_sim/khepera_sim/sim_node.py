@@ -10,11 +10,9 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PointStamped, Twist
 from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
@@ -25,7 +23,8 @@ from . import ros_msgs as rm
 from .camera import render_camera
 from .disturbances import Disturbance
 from .model import DEG, CameraModel, NoiseModel
-from .node_params import EXIT_BAD_PARAMETER, ParameterError, declare_all
+from .node_main import run_node
+from .node_params import ParameterError, declare_all
 from .odometry import OdometryState, odometry_step
 from .render import TopView
 from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS
@@ -281,21 +280,8 @@ class SimNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (ParameterError, ValueError) as exc:
-        print(f"khepera_sim: {exc}", file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # A world or pose that can't be used raises ValueError from the core: a config error too.
+    return run_node(SimNode, "khepera_sim", args, config_errors=(ParameterError, ValueError))
 
 
 if __name__ == "__main__":

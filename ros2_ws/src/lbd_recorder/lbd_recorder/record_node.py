@@ -9,9 +9,8 @@ from __future__ import annotations
 import importlib
 import sys
 
-import rclpy
-from khepera_sim.node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all
-from rclpy.executors import ExternalShutdownException
+from khepera_sim.node_main import run_node
+from khepera_sim.node_params import ParameterError, ParamSpec, declare_all
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -78,22 +77,7 @@ class RecordNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = RecordNode()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        print(f"record: {exc}", file=sys.stderr)
-        return EXIT_BAD_PARAMETER
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(RecordNode, "record", args, on_exit=RecordNode.close)
 
 
 if __name__ == "__main__":
