@@ -13,8 +13,8 @@ def open_reader(path) -> AnyReader:
     path = pathlib.Path(path)
     if not path.exists():
         raise BagError(f"bag {path}: no such file or folder")
-    reader = AnyReader([path], default_typestore=project_typestore(khepera_msg_dirs()))
     try:
+        reader = AnyReader([path], default_typestore=project_typestore(khepera_msg_dirs()))
         reader.open()
     except Exception as exc:            # rosbags raises several types for damaged bags
         raise BagError(f"bag {path} can't be read: {exc}") from None
