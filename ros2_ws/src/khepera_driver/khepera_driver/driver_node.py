@@ -127,7 +127,7 @@ class KheperaDriverNode(Node):
 
         self._last_state = None
         self._last_yaw = None
-        self._rejected_logged = 0.0
+        self._rejected_logged = {}
         self._stop = threading.Event()
         self._overruns = 0
         self._thread = threading.Thread(target=self._poll_loop, name="khepera-poll", daemon=True)
@@ -168,8 +168,9 @@ class KheperaDriverNode(Node):
             self.core.set_command(left, right)
         except ValueError as e:
             now = time.monotonic()
-            if now - self._rejected_logged > 1.0:       # one line a second, not one per message
-                self._rejected_logged = now
+            key = source.split(" ")[0]
+            if now - self._rejected_logged.get(key, -math.inf) > 1.0:   # a line a second per topic
+                self._rejected_logged[key] = now
                 self.get_logger().warning(f"{source} ignored: {e} (the robot keeps its last valid command)")
 
     def _on_wheel_cmd(self, msg: WheelSpeeds):
@@ -195,7 +196,12 @@ class KheperaDriverNode(Node):
             if result is not None:
                 if not self.context.ok():
                     return                  # shutting down: close() sends the stop
-                self._publish(result)
+                try:
+                    self._publish(result)
+                except Exception as e:  # noqa: BLE001  the poll thread is the watchdog: it must live on
+                    if not self.context.ok():
+                        return
+                    self.get_logger().error(f"publishing failed: {type(e).__name__}: {e}")
             period = self.config.control_period_s
             next_t += period
             now = time.monotonic()
@@ -205,8 +211,16 @@ class KheperaDriverNode(Node):
             self._stop.wait(next_t - now)
 
     def _log(self, level, text):
+        # One call site per severity: rclpy refuses a second severity from the same line.
         log = self.get_logger()
-        {"debug": log.debug, "info": log.info, "warn": log.warning, "error": log.error}[level](text)
+        if level == "debug":
+            log.debug(text)
+        elif level == "info":
+            log.info(text)
+        elif level == "warn":
+            log.warning(text)
+        else:
+            log.error(text)
 
     def _publish(self, result):
         for level, text in result.events:

@@ -229,13 +229,16 @@ class SerialEmulator:
         if not line.strip(b" "):
             return
         sleep_until(arrived_at, self.clock)
-        entry = dict(rx=line.decode("latin-1"), step=self.robot.sim.step_count)
+        entry = dict(rx=line.decode("latin-1"))
         self.counters["commands"] += 1
         if not self._settings_match():
             self.counters["mismatched"] += 1
+            entry["step"] = self.robot.sim.step_count
             pieces, delay, fault = [garbage_bytes(self.injector.rng, max(2, len(line) // 2))], 0.0, "line settings"
         else:
-            reply = self.robot.handle(line)
+            with self.robot.lock:                 # the step the reply was computed at
+                entry["step"] = self.robot.sim.step_count
+                reply = self.robot.handle(line)
             if reply is None:
                 return
             delay, pieces, fault = self.injector.plan(reply)
