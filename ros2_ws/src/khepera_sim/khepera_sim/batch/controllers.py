@@ -42,7 +42,7 @@ def _commands(y, out_scale):
 
 def _no_esn(n_genomes):
     """Dummy ESN arrays for a family without a reservoir (the kernel never reads them)."""
-    return dict(res_of=np.zeros(n_genomes, dtype=np.int64), win=np.zeros((1, 1, N_INPUTS)),
+    return dict(res_of=np.zeros(n_genomes, dtype=np.int64), win=np.zeros((1, N_INPUTS, 1)),
                 ptr=np.zeros((1, 1), dtype=np.int64), idx=np.zeros(0, dtype=np.int64), val=np.zeros(0),
                 ro=np.zeros((1, 2, 1)), readout_inputs=False, n_res=0)
 
@@ -206,8 +206,8 @@ class ESN:
 
 
 def _csr(reservoirs):
-    """W_in stacked (R, N, 8) and every W in CSR form with absolute offsets."""
-    win = np.ascontiguousarray(np.stack([r.w_in for r in reservoirs]))
+    """W_in transposed and stacked (R, 8, N), and every W in CSR form with absolute offsets."""
+    win = np.ascontiguousarray(np.stack([r.w_in.T for r in reservoirs]))
     n = reservoirs[0].n
     ptr = np.zeros((len(reservoirs), n + 1), dtype=np.int64)
     idx, val, base = [], [], 0

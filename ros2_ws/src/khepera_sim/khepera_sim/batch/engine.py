@@ -56,7 +56,8 @@ def start_poses(ws: WorldSet, world_of: np.ndarray, poses, n_robots: int) -> np.
 
 def check_start_clear(ws: WorldSet, world_of, poses, radius):
     clear = np.zeros(len(poses))
-    E.clearance_all(world_of, np.ascontiguousarray(poses[:, :2]), ws.kernel_args(), radius, clear)
+    xy = np.array(poses[:, :2], dtype=float)             # a C-contiguous writeable copy: one kernel type
+    E.clearance_all(np.array(world_of, dtype=np.int64), xy, ws.kernel_args(), radius, clear)
     bad = np.flatnonzero(clear < 0)
     if len(bad):
         b = bad[0]
@@ -131,7 +132,7 @@ class BatchEngine:
         self._prox = np.zeros((B, 8))
         self.ir_distance_m = np.zeros((B, 8))
         self.step_count = 0
-        zi = self._noise.next("ir")[:, None, :]
+        zi = np.ascontiguousarray(self._noise.next("ir")[:, None, :])
         E.reset_all(self.world_of, self._start, zi, self.worlds.kernel_args(), self.mc, self.irg, self.pose,
                     self.clearance_m, self.encoder_pulses, self.executed_units, self._prox, self.ir_distance_m)
 

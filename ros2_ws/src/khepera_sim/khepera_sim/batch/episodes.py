@@ -56,7 +56,7 @@ def step_all(world_of, cmd, time_s, zw, zk, zi, active, geo, mc, irg, dp,
         K.sense(b, w, pose, geo, mc, irg, zi[b], prox, dist)
 
 
-@njit(cache=True)
+@njit(**K.HOT)
 def coverage_cell(x, y, bounds_w, ni, nj):
     """Index i * nj + j of the coverage cell of (x, y) over the world bounds
     (xmin, ymin, xmax, ymax) divided in ni x nj (thesis §3.3.4); -1 outside."""
@@ -67,7 +67,7 @@ def coverage_cell(x, y, bounds_w, ni, nj):
     return int(fx) * nj + int(fy)
 
 
-@njit(cache=True)
+@njit(**K.HOT)
 def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts):
     """Trajectory statistics of robot b after step t (1-based; t = 0 at reset: only the
     explored cell): explored cells, min distance (m) to each target of world w (steps
@@ -101,7 +101,7 @@ def accumulate_all(t, world_of, active_before, pose, contact, bounds, ni, nj, ex
                 steps_run[b] = t
 
 
-@njit(cache=True)
+@njit(**K.HOT)
 def ffnn_forward(w, hidden, u, hbuf):
     """Thesis §3.3.3 feed-forward net: 8 linear inputs + bias -> `hidden` tanh -> 2 tanh
     outputs (fully connected layer to layer). Weights w: hidden rows of (inputs, bias),
@@ -113,37 +113,49 @@ def ffnn_forward(w, hidden, u, hbuf):
         for k in range(n_in):
             y0 += w[k] * u[k]
             y1 += w[n_in + 1 + k] * u[k]
-        return math.tanh(y0), math.tanh(y1)
+        return tanh(y0), tanh(y1)
     for j in range(hidden):
         s = w[j * (n_in + 1) + n_in]
         for k in range(n_in):
             s += w[j * (n_in + 1) + k] * u[k]
-        hbuf[j] = math.tanh(s)
+        hbuf[j] = tanh(s)
     off = hidden * (n_in + 1)
     y0 = w[off + hidden]
     y1 = w[off + 2 * hidden + 1]
     for j in range(hidden):
         y0 += w[off + j] * hbuf[j]
         y1 += w[off + hidden + 1 + j] * hbuf[j]
-    return math.tanh(y0), math.tanh(y1)
+    return tanh(y0), tanh(y1)
 
 
-@njit(cache=True)
-def esn_forward(r, ro, win, ptr, idx, val, readout_inputs, u, x, pre):
+@njit(**K.HOT)
+def tanh(x):
+    """tanh as 1 - 2 / (exp(2x) + 1): within 4e-16 of np.tanh everywhere (absolute; tested),
+    ~4x faster than libm's tanh, which dominated the ESN step (doc/batch_engine.md)."""
+    return 1.0 - 2.0 / (math.exp(2.0 * x) + 1.0)
+
+
+@njit(**K.HOT)
+def esn_forward(r, ro, win_t, ptr, idx, val, readout_inputs, u, x, pre):
     """One ESN step: x <- tanh(W_in u + W x) (thesis §2.3.4), then the two tanh outputs of
-    the readout ro (2, N [+ K] + 1): weights on x, on u if readout_inputs, then bias."""
+    the readout ro (2, N [+ K] + 1): weights on x, on u if readout_inputs, then bias.
+    win_t (R, K, N) is W_in transposed (so that W_in u vectorises), W in CSR."""
     n, n_in = x.shape[0], u.shape[0]
     for i in range(n):
-        s = 0.0
-        for k in range(n_in):
-            s += win[r, i, k] * u[k]
+        pre[i] = 0.0
+    for k in range(n_in):
+        uk = u[k]
+        for i in range(n):
+            pre[i] += win_t[r, k, i] * uk
+    for i in range(n):
+        s = pre[i]
         for p in range(ptr[r, i], ptr[r, i + 1]):
             s += val[p] * x[idx[p]]
         pre[i] = s
     y0 = 0.0
     y1 = 0.0
     for i in range(n):
-        xi = math.tanh(pre[i])
+        xi = tanh(pre[i])
         x[i] = xi
         y0 += ro[0, i] * xi
         y1 += ro[1, i] * xi
@@ -153,10 +165,10 @@ def esn_forward(r, ro, win, ptr, idx, val, readout_inputs, u, x, pre):
             y0 += ro[0, n + k] * u[k]
             y1 += ro[1, n + k] * u[k]
         m = n + n_in
-    return math.tanh(y0 + ro[0, m]), math.tanh(y1 + ro[1, m])
+    return tanh(y0 + ro[0, m]), tanh(y1 + ro[1, m])
 
 
-@njit(cache=True)
+@njit(**K.HOT)
 def _row(z, t):
     """Row t of a noise block, or row 0 of a 1-row dummy block (noise that is off)."""
     return t if z.shape[1] > 1 else 0

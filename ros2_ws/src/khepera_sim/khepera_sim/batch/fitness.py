@@ -113,5 +113,5 @@ def requirements(fitness, n_worlds: int):
         if t.ndim != 3 or t.shape[0] != n_worlds or t.shape[2] != 2:
             raise ValueError(f"targets must have shape (P, 2) or ({n_worlds}, P, 2) for {n_worlds} worlds, "
                              f"got {t.shape}")
-        targets = np.ascontiguousarray(t)
+        targets = np.array(t, dtype=float)           # a writeable copy: one kernel type
     return tuple(int(c) for c in cells), targets, bool(getattr(fitness, "record_trajectory", False))

@@ -8,7 +8,7 @@ command and noise give the same numbers; tests/test_batch_agreement.py holds the
 
 Array layouts (built by engine.py):
   geo  = WorldSet.kernel_args(): (edge_a, edge_e, circles, radii, circ_range, grid_origin,
-         grid_shape, cell_base, cell_ptr, cell_quads, cell_m)
+         grid_shape, cell_base, cell_ptr, cell_quads, cell_m, quad_box)
   mc   = model constants, float64, indices below (MC_*)
   irg  = (sensor_cs (8, 2), ray_cs (8, n_rays, 2), curve_x (n,), curve_y (n,)): cos/sin of
          the sensor angles and of sensor angle + ray offset, and the IR curve (m, value)
@@ -31,12 +31,19 @@ DP_OFF_L, DP_OFF_R, DP_WEAR_L, DP_WEAR_R, DP_TAU, DP_T_THR = 0, 1, 2, 3, 4, 5
 DP_KICK_THR, DP_KICK_HEADING_SD, DP_KICK_SLIDE_SD, DP_HAS_KICKS = 6, 7, 8, 9
 DP_SIZE = 10
 
+# The helpers below allocate nothing, so they are compiled without numba's reference
+# counting (the private but stable flag _nrt=False, numba <= 0.68 tested): with it, every
+# array argument costs an atomic incref/decref pair per call that LLVM can't always
+# remove, ~20 ns on each of the millions of calls (doc/batch_engine.md, measurements).
+HOT = dict(cache=True, _nrt=False)
+
 # Ray prefilter slack: a segment is skipped without division only when it is missed by
 # more than this relative margin; the rest are tested with the reference's divisions.
 _SLACK = 1e-9
+_FAN_MARGIN = 1e-6          # m, around a sensor's fan of rays (see sense())
 
 
-@njit(cache=True)
+@njit(**HOT)
 def arc_factor(h):
     """sin(h)/h, 1 - h^2/6 below 1e-6 rad (kinematics.arc_factor)."""
     if abs(h) < 1e-6:
@@ -44,7 +51,7 @@ def arc_factor(h):
     return math.sin(h) / h
 
 
-@njit(cache=True)
+@njit(**HOT)
 def cell_range(x, y, w, geo):
     """(lo, hi) into cell_quads of the grid cell holding (x, y) in world w; (0, 0) outside."""
     origin, shape, base, ptr, cell_m = geo[5], geo[6], geo[7], geo[8], geo[10]
@@ -60,7 +67,7 @@ def cell_range(x, y, w, geo):
     return ptr[c], ptr[c + 1]
 
 
-@njit(cache=True)
+@njit(**HOT)
 def clearance(x, y, w, geo, radius):
     """Free distance (m) between the robot disc at (x, y) and the static obstacles of
     world w: negative on overlap, -(distance + radius) with the centre inside a box
@@ -99,45 +106,48 @@ def clearance(x, y, w, geo, radius):
     return clear
 
 
-@njit(cache=True)
-def ray_distance(ox, oy, dx, dy, lo, hi, w, geo, t_max):
-    """Distance along the unit ray (ox, oy) + t (dx, dy) to the nearest box edge of cell
-    range [lo, hi) or landmark of world w; inf if none within t_max (geometry.ray_segments
-    and ray_circles, same arithmetic)."""
-    edge_a, edge_e, circles, radii, circ_range, cell_quads = geo[0], geo[1], geo[2], geo[3], geo[4], geo[9]
-    best = np.inf
-    for k in range(lo, hi):
-        q = cell_quads[k]
-        for j in range(4):
-            ex, ey = edge_e[q, j, 0], edge_e[q, j, 1]
-            denom = dx * ey - dy * ex
-            if denom == 0:
+@njit(**HOT)
+def ray_quad(ox, oy, dx, dy, q, geo, t_max, best):
+    """min(best, distance along the unit ray (ox, oy) + t (dx, dy) to an edge of box q)
+    (geometry.ray_segments, same arithmetic); hits beyond t_max may be left out."""
+    edge_a, edge_e = geo[0], geo[1]
+    t_lim = min(best, t_max) * (1.0 + _SLACK)
+    for j in range(4):
+        ex, ey = edge_e[q, j, 0], edge_e[q, j, 1]
+        denom = dx * ey - dy * ex
+        if denom == 0:
+            continue
+        aox, aoy = edge_a[q, j, 0] - ox, edge_a[q, j, 1] - oy
+        tn = aox * ey - aoy * ex
+        un = aox * dy - aoy * dx
+        # Skip without dividing what the divisions below would reject anyway.
+        if denom > 0:
+            if tn < 0 or un < 0 or un > denom * (1.0 + _SLACK) or tn > t_lim * denom:
                 continue
-            aox, aoy = edge_a[q, j, 0] - ox, edge_a[q, j, 1] - oy
-            tn = aox * ey - aoy * ex
-            un = aox * dy - aoy * dx
-            t_lim = min(best, t_max) * (1.0 + _SLACK)
-            if denom > 0:
-                if tn < 0 or un < 0 or un > denom * (1.0 + _SLACK) or tn > t_lim * denom:
-                    continue
-            elif tn > 0 or un > 0 or un < denom * (1.0 + _SLACK) or tn < t_lim * denom:
-                continue
-            t = tn / denom
-            u = un / denom
-            if t >= 0 and u >= 0 and u <= 1 and t < best:
-                best = t
-    for c in range(circ_range[w, 0], circ_range[w, 1]):
-        fx, fy = ox - circles[c, 0], oy - circles[c, 1]
-        b = fx * dx + fy * dy
-        cc = (fx * fx + fy * fy) - radii[c] ** 2
-        disc = b * b - cc
-        t = 0.0 if cc <= 0 else -b - math.sqrt(max(disc, 0.0))
-        if disc >= 0 and t >= 0 and t < best:
+        elif tn > 0 or un > 0 or un < denom * (1.0 + _SLACK) or tn < t_lim * denom:
+            continue
+        t = tn / denom
+        u = un / denom
+        if t >= 0 and u >= 0 and u <= 1 and t < best:
             best = t
+            t_lim = min(best, t_max) * (1.0 + _SLACK)
     return best
 
 
-@njit(cache=True)
+@njit(**HOT)
+def ray_circle(ox, oy, dx, dy, cx, cy, radius, best):
+    """min(best, distance along the ray to the circle) (geometry.ray_circles: 0 from inside)."""
+    fx, fy = ox - cx, oy - cy
+    b = fx * dx + fy * dy
+    cc = (fx * fx + fy * fy) - radius ** 2
+    disc = b * b - cc
+    t = 0.0 if cc <= 0 else -b - math.sqrt(max(disc, 0.0))
+    if disc >= 0 and t >= 0 and t < best:
+        return t
+    return best
+
+
+@njit(**HOT)
 def reading(d, irg, mc, z):
     """Raw IR value (float, integer-valued) for distance d (m) and standard normal z
     (ir_sensor.reading_from_distance with reflectivity 1; np.interp's arithmetic)."""
@@ -164,30 +174,49 @@ def reading(d, irg, mc, z):
     return min(max(np.rint(value), 0.0), mc[MC_IR_MAX])
 
 
-@njit(cache=True)
+@njit(**HOT)
 def sense(b, w, pose, geo, mc, irg, z, prox, dist):
     """IR readings prox[b] (8,) and distances dist[b] (m, inf beyond the IR range) of
-    robot b at pose[b]; z (8,) standard normals (used only if the noise sd > 0)."""
+    robot b at pose[b]; z (8,) standard normals (used only if the noise sd > 0).
+
+    A sensor's rays start on the body edge and matter up to the IR range: the boxes of
+    the robot's grid cell are tested only where their bounding box meets the bounding
+    box of the sensor's fan of rays."""
     x, y, th = pose[b, 0], pose[b, 1], pose[b, 2]
     r, t_max = mc[MC_RADIUS], mc[MC_IR_RANGE]
     c, s = math.cos(th), math.sin(th)
     sensor_cs, ray_cs = irg[0], irg[1]
+    box, circles, radii, circ_range, cell_quads = geo[11], geo[2], geo[3], geo[4], geo[9]
+    n_rays = ray_cs.shape[1]
     lo, hi = cell_range(x, y, w, geo)
     for i in range(sensor_cs.shape[0]):
         sc, ss = sensor_cs[i, 0], sensor_cs[i, 1]
         ox = x + r * (c * sc - s * ss)
         oy = y + r * (s * sc + c * ss)
+        fx0, fy0, fx1, fy1 = ox, oy, ox, oy           # bounding box of the fan of rays
+        for j in range(n_rays):
+            ex = ox + t_max * (c * ray_cs[i, j, 0] - s * ray_cs[i, j, 1])
+            ey = oy + t_max * (s * ray_cs[i, j, 0] + c * ray_cs[i, j, 1])
+            fx0, fx1, fy0, fy1 = min(fx0, ex), max(fx1, ex), min(fy0, ey), max(fy1, ey)
+        fx0, fy0, fx1, fy1 = fx0 - _FAN_MARGIN, fy0 - _FAN_MARGIN, fx1 + _FAN_MARGIN, fy1 + _FAN_MARGIN
         d = np.inf
-        for j in range(ray_cs.shape[1]):
+        for j in range(n_rays):
             rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
-            t = ray_distance(ox, oy, c * rc - s * rs, s * rc + c * rs, lo, hi, w, geo, t_max)
+            dx, dy = c * rc - s * rs, s * rc + c * rs
+            t = np.inf
+            for k in range(lo, hi):
+                q = cell_quads[k]
+                if box[q, 0] <= fx1 and box[q, 2] >= fx0 and box[q, 1] <= fy1 and box[q, 3] >= fy0:
+                    t = ray_quad(ox, oy, dx, dy, q, geo, t_max, t)
+            for k in range(circ_range[w, 0], circ_range[w, 1]):
+                t = ray_circle(ox, oy, dx, dy, circles[k, 0], circles[k, 1], radii[k], t)
             if t < d:
                 d = t
         dist[b, i] = d if d <= t_max else np.inf
         prox[b, i] = reading(d, irg, mc, z[i])
 
 
-@njit(cache=True)
+@njit(**HOT)
 def wheel_offsets(dp, b, time_s):
     """(left, right) speed offsets (units) of robot b at time_s: calibration + wear
     (disturbances.wheel_offsets_units)."""
@@ -200,7 +229,7 @@ def wheel_offsets(dp, b, time_s):
     return off_l + wl * f, off_r + wr * f
 
 
-@njit(cache=True)
+@njit(**HOT)
 def path_blocked(x0, y0, th0, v, omega, w, geo, mc, clear0, clear1, limit):
     """True when one of the pymunk simulator's substep poses (the arc at k dt / substeps,
     k = 1 .. substeps - 1) overlaps an obstacle by more than -limit. Skipped, as it can't
@@ -221,7 +250,7 @@ def path_blocked(x0, y0, th0, v, omega, w, geo, mc, clear0, clear1, limit):
     return False
 
 
-@njit(cache=True)
+@njit(**HOT)
 def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, dp, pose, clear, enc, exe):
     """One control period of robot b, steps 1-4 of the simulator's order (module
     docstring of simulator.py), the batch way: the robot moves only if it can.
@@ -266,7 +295,7 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, dp, pose, clear, enc, exe)
     return contact
 
 
-@njit(cache=True)
+@njit(**HOT)
 def kick(b, w, zk, geo, mc, dp, pose, clear):
     """An isolated kick (disturbances.kick_from_draws): heading jump, and the sideways
     slide only where it leaves the robot free (it never pushes it into a wall)."""

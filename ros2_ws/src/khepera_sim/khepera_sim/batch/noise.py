@@ -125,4 +125,4 @@ class BufferedNoise:
         if buf is None or pos >= buf.shape[1]:
             buf, pos = getattr(self.source, f"take_{kind}")(self.chunk), 0
         self._buf[kind] = (buf, pos + 1)
-        return buf[:, pos]
+        return np.ascontiguousarray(buf[:, pos])

@@ -36,7 +36,7 @@ def _per_episode(value, n_genomes, n_epochs, tail, name, dtype=float):
     if a.shape != (n_genomes, n_epochs) + tail:
         raise ValueError(f"{name} must have shape {(n_epochs,) + tail} or {(n_genomes, n_epochs) + tail} "
                          f"for {n_genomes} genomes x {n_epochs} epochs, got {np.shape(value)}")
-    return np.ascontiguousarray(a.reshape((n_genomes * n_epochs,) + tail))
+    return np.array(a.reshape((n_genomes * n_epochs,) + tail), dtype=dtype)   # writeable copy: one kernel type
 
 
 def _setup(worlds, genomes_n, epochs, world_index, starts, seed, seeds, model, cell_m):

@@ -74,7 +74,7 @@ class WorldSet:
     """Static geometry of W worlds as flat arrays for the kernels (all lengths in m).
 
     quads (Q, 4, 2) of all worlds, with edge starts `edge_a` and vectors `edge_e` (the
-    segments of world.segments, end - start); circles (C, 2) and radii (C,); per world:
+    segments of world.segments, end - start) and bounding boxes quad_box (Q, 4); circles (C, 2) and radii (C,); per world:
     circle range `circ_range` (W, 2), bounds (W, 4) = xmin, ymin, xmax, ymax, start (W, 3)
     and its grid (origin (W, 2), shape (W, 2) = nx, ny, first cell `cell_base` (W,));
     the cells of all grids in CSR form: cell_ptr, cell_quads (global box indices).
@@ -119,6 +119,7 @@ class WorldSet:
         # Same edges, in the same order and arithmetic, as geometry.polygons_to_segments.
         self.edge_a = np.ascontiguousarray(self.quads)
         self.edge_e = np.ascontiguousarray(np.roll(self.quads, -1, axis=1) - self.quads)
+        self.quad_box = np.ascontiguousarray(np.concatenate([self.quads.min(axis=1), self.quads.max(axis=1)], axis=1))
         self.circles = np.ascontiguousarray(np.concatenate(circles)).reshape(-1, 2)
         self.radii = np.ascontiguousarray(np.concatenate(radii), dtype=float)
         self.circ_range = np.array(circ_range, dtype=np.int64).reshape(-1, 2)
@@ -134,7 +135,7 @@ class WorldSet:
         """The geometry tuple every kernel takes (order fixed in kernels.py)."""
         return (self.edge_a, self.edge_e, self.circles, self.radii, self.circ_range,
                 self.grid_origin, self.grid_shape, self.cell_base, self.cell_ptr,
-                self.cell_quads, self.cell_m)
+                self.cell_quads, self.cell_m, self.quad_box)
 
     def check_index(self, world_index, n_robots: int) -> np.ndarray:
         """(B,) int64 world index per robot: None -> all 0; a scalar broadcasts."""
