@@ -168,3 +168,17 @@ def test_source_kinds():
 def test_grey_and_bgra_frames_become_rgb():
     assert to_rgb(np.zeros((4, 6), np.uint8)).shape == (4, 6, 3)
     assert to_rgb(np.zeros((4, 6, 4), np.uint8), 12, 8).shape == (8, 12, 3)
+
+
+def test_a_live_source_that_stops_giving_frames_is_reopened(tmp_path):
+    # A stream that stops delivering reads like a file at its end; as a 'stream' the
+    # source counts failed reads, then closes and reopens after the backoff.
+    path = tmp_path / "stream.avi"
+    write_video(path, rotating_frames(0.0, 1.0, 2))
+    src = FrameSource(str(path), backoff_min_s=0.5, max_failures=3)
+    src.kind = "stream"
+    assert src.read(now=0.0) is not None and src.read(now=0.1) is not None
+    assert [src.read(now=0.2 + 0.1 * k) for k in range(3)] == [None] * 3
+    assert not src.is_open and src.counters["drops"] == 1 and "stopped giving frames" in src.last_error
+    assert src.read(now=0.8) is None                       # backing off (until 0.4 + 0.5 s)
+    assert src.read(now=0.9) is not None and src.counters["opens"] == 2

@@ -239,3 +239,32 @@ def test_clamp_and_round():
     assert clamp_command(30, -30.5, 20.0) == (20.0, -20.0)
     assert executed_units((4.5, -4.5), 20.0) == (4, -4)     # round half to even, as np.rint
     assert executed_units((19.7, 0), 19.5) == (19, 0)      # never beyond the limit
+
+
+def test_ambient_light_is_polled_when_asked(emulator):
+    core = make_core(emulator, poll_ambient=True, **FAST)
+    core.cycle(now=0.0)
+    r = core.cycle(now=0.1)
+    assert r.ok and len(r.ambient) == 8 and all(400 < v < 600 for v in r.ambient)
+    core.shutdown()
+
+
+def test_unchanged_speeds_are_refreshed_and_resent_after_a_robot_reset(core, emulator, tmp_path):
+    core.cycle(now=0.0)
+    core.set_command(5, 5, now=0.0)
+    core.cycle(now=0.1)
+    n = received(tmp_path).count("D,5,5")
+    core.set_command(5, 5, now=0.5)
+    core.cycle(now=0.5)
+    assert received(tmp_path).count("D,5,5") == n                 # unchanged: not resent ...
+    core.set_command(5, 5, now=1.1)
+    core.cycle(now=1.1)
+    assert received(tmp_path).count("D,5,5") == n + 1             # ... until command_refresh_s (1 s)
+    # The robot rebooted: counters back to 0 and its motors stopped.
+    emulator.robot.handle(b"G,0,0\n")
+    emulator.robot.handle(b"D,0,0\n")
+    emulator.robot.handle(b"G,900000,900000\n")
+    core.set_command(5, 5, now=1.2)
+    core.cycle(now=1.2)                                          # sees the jump
+    core.cycle(now=1.3)                                          # and sends the speeds again
+    assert emulator.robot.command() == (5, 5)

@@ -118,7 +118,8 @@ def diag_values(msg):
 def emulator_process(tmp_path, name="emu", **params):
     link = tmp_path / name / "ttyKH0"
     log = tmp_path / f"{name}.jsonl"
-    p = dict(link_path=str(link), event_log=str(log), noise=False, start_pose=START_POSE, baud=115200)
+    p = dict(link_path=str(link), event_log=str(log), noise=False, start_pose=START_POSE, baud=115200,
+             path_file=str(tmp_path / f"{name}.path"))
     p.update(params)
     return NodeProcess("khepera_sim", "serial_emulator", params=p), link, EventLog(log)
 
@@ -286,6 +287,15 @@ def test_invalid_runtime_parameters_are_refused_with_a_reason(rig):
     rig["cmd"].set(None)
     assert set_remote_params(probe, "khepera_driver", speed_limit=20.0)[0].successful
     assert rig["drv"].proc.poll() is None
+
+
+def test_emulator_announces_its_device_on_a_topic_and_in_a_file(rig):
+    from std_msgs.msg import String
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = rig["probe"].subscribe(String, "/serial_emulator/device", latched)
+    assert rig["probe"].wait_for(sub).data == str(rig["link"])      # late joiner still gets it
+    assert (rig["tmp"] / "emu.path").read_text().strip() == str(rig["link"])
 
 
 def test_diagnostics_report_the_link(rig):

@@ -60,6 +60,8 @@ class DriverConfig:
     poll_encoders: bool = True
     poll_ambient: bool = False
     link_lost_after: int = 3              # failed cycles in a row before the port is reopened
+    command_refresh_s: float = 1.0        # resend an unchanged D this often (a robot that reset
+                                          # itself forgets its speeds); 0 = only on change
     backoff_min_s: float = 0.2
     backoff_max_s: float = 5.0
     pulse_m: float = DEFAULT_MODEL.pulse_m
@@ -78,6 +80,10 @@ class DriverConfig:
         positive("backoff_max_s", 600.0)
         positive("pulse_m", 0.01)
         positive("wheel_base_m", 1.0)
+        if not (isinstance(self.command_refresh_s, (int, float)) and math.isfinite(self.command_refresh_s)
+                and self.command_refresh_s >= 0):
+            raise ValueError(f"command_refresh_s must be >= 0 s (0: send D only on change), got "
+                             f"{self.command_refresh_s!r}")
         if not (isinstance(self.command_timeout_s, (int, float)) and math.isfinite(self.command_timeout_s)
                 and self.command_timeout_s >= 0):
             raise ValueError(f"command_timeout_s must be >= 0 s (0 disables the watchdog), got "
@@ -132,6 +138,7 @@ class DriverCore:
         self._command = (0.0, 0.0)
         self._command_time = None
         self.sent = None                  # speeds the robot last acknowledged; None = unknown
+        self.sent_time = -math.inf
         self.watchdog_stopped = False
         self.model = dataclasses.replace(DEFAULT_MODEL, pulse_m=config.pulse_m, wheel_base_m=config.wheel_base_m)
         self.odom = OdometryState()
@@ -195,9 +202,10 @@ class DriverCore:
         target = self.target(now, result.events)
         c = self.client
         try:
-            if target != self.sent:
+            refresh = self.config.command_refresh_s
+            if target != self.sent or (refresh > 0 and now - self.sent_time >= refresh):
                 c.request("D", *target)
-                self.sent = target
+                self.sent, self.sent_time = target, now
             result.proximity = c.request("N")
             if self.config.poll_encoders:
                 result.encoders = c.request("H")
@@ -233,6 +241,7 @@ class DriverCore:
                 self._event(result, "warn", f"encoder counts jumped by ({dl}, {dr}) pulses in {dt:.2f} s "
                                             f"(robot reset?); odometry re-baselined, pose kept")
                 self.odom = OdometryState(st.pose, (int(counts[0]), int(counts[1])), (0.0, 0.0))
+                self.sent = None                  # a reset robot forgot its speeds: send them again
             elif dt > 0:
                 self.odom = odometry_step(st, counts, dt, self.model)
         self.odom_time = t
@@ -248,7 +257,7 @@ class DriverCore:
             self.transport.open()
             self.versions = c.request("B")
             c.request("D", 0, 0)
-            self.sent = (0, 0)
+            self.sent, self.sent_time = (0, 0), now
             self.odom = OdometryState(self.odom.pose, None, (0.0, 0.0))    # counts may have restarted
             if self.config.poll_encoders:
                 self._integrate(c.request("H"), now, result)

@@ -39,7 +39,7 @@ CORE_PARAMS = {   # node parameter -> DriverConfig field
     "retries": "retries", "reply_timeout_s": "reply_timeout_s", "poll_encoders": "poll_encoders",
     "poll_ambient": "poll_ambient", "link_lost_after": "link_lost_after",
     "reconnect_backoff_min_s": "backoff_min_s", "reconnect_backoff_max_s": "backoff_max_s",
-    "pulse_m": "pulse_m", "wheel_base_m": "wheel_base_m",
+    "pulse_m": "pulse_m", "wheel_base_m": "wheel_base_m", "command_refresh_s": "command_refresh_s",
 }
 
 
@@ -83,6 +83,8 @@ PARAMS = [
     # protocol robustness
     ParamSpec("reply_timeout_s", 0.2, "time to wait for each reply, s", finite_range(0.0, 10.0, lo_open=True)),
     ParamSpec("retries", 3, "resends of a command whose reply is missing or invalid", int_range(0, 20)),
+    ParamSpec("command_refresh_s", 1.0, "resend unchanged speeds this often, s (a reset robot forgets them); "
+              "0 = only on change", finite_range(0.0, 3600.0)),
     ParamSpec("link_lost_after", 3, "failed poll cycles in a row before the port is closed and reopened",
               int_range(1, 1000)),
     ParamSpec("reconnect_backoff_min_s", 0.2, "first reconnection delay, s (doubles per failed attempt)",
