@@ -116,3 +116,28 @@ def test_fast_tanh_is_within_4e_16_of_numpy():
                         [0.0, 700.0, -700.0, 1e308, -1e308]])
     got = np.array([E.tanh(v) for v in x])
     np.testing.assert_allclose(got, np.tanh(x), rtol=0, atol=4e-16)
+
+
+def test_boxes_with_clockwise_corners_are_seen_the_same():
+    """The IR kernel skips the edges a ray can only leave a box by; a box given with
+    clockwise corners must be handled as well as a counter-clockwise one."""
+    from khepera_sim.world import World
+    ccw = cluttered_world()
+    cw = World(name="cw", quads=ccw.quads[:, ::-1].copy(), landmarks=ccw.landmarks, start=ccw.start)
+    poses = free_poses(ccw, 800, np.random.default_rng(6))
+    quiet = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
+    a = BatchEngine(ccw, poses=poses, noise=quiet)
+    b = BatchEngine(cw, poses=poses, noise=quiet)
+    c, r = ccw.circle_obstacles
+    ref = reading_from_distance(np.array([ir_distances(p, cw.segments, c, r) for p in poses]), 100.0, 0.0)
+    np.testing.assert_array_equal(b.proximity, ref)
+    np.testing.assert_array_equal(a.proximity, b.proximity)
+    assert (ref > 100).mean() > 0.1
+
+
+def test_a_start_inside_a_big_box_is_refused_whatever_its_corner_order():
+    from khepera_sim.world import World
+    big = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    for quad in (big, big[::-1]):
+        with pytest.raises(ValueError, match="overlaps an obstacle"):
+            BatchEngine(World(name="big", quads=quad[None].copy()), poses=[[0.5, 0.5, 0.0]])

@@ -35,7 +35,7 @@ DP_SIZE = 10
 # counting (the private but stable flag _nrt=False, numba <= 0.68 tested): with it, every
 # array argument costs an atomic incref/decref pair per call that LLVM can't always
 # remove, ~20 ns on each of the millions of calls (doc/batch_engine.md, measurements).
-HOT = dict(cache=True, _nrt=False)
+HOT = dict(cache=True, _nrt=False, error_model="numpy")
 
 # Ray prefilter slack: a segment is skipped without division only when it is missed by
 # more than this relative margin; the rest are tested with the reference's divisions.
@@ -71,7 +71,8 @@ def cell_range(x, y, w, geo):
 def clearance(x, y, w, geo, radius):
     """Free distance (m) between the robot disc at (x, y) and the static obstacles of
     world w: negative on overlap, -(distance + radius) with the centre inside a box
-    (geometry.circle_clearance); inf with nothing within the grid's reach."""
+    (geometry.circle_clearance, which expects counter-clockwise corners; here either
+    orientation); inf with nothing within the grid's reach."""
     edge_a, edge_e, circles, radii, circ_range, cell_quads = geo[0], geo[1], geo[2], geo[3], geo[4], geo[9]
     lo, hi = cell_range(x, y, w, geo)
     best = np.inf
@@ -90,7 +91,7 @@ def clearance(x, y, w, geo, radius):
             d = math.sqrt(dx * dx + dy * dy)
             if d < best:
                 best = d
-            if ex * apy - ey * apx < 0:
+            if (ex * apy - ey * apx) * geo[11][q, 4] < 0:     # times the corner orientation
                 all_in = False
         inside = inside or all_in
     clear = np.inf
@@ -108,14 +109,19 @@ def clearance(x, y, w, geo, radius):
 
 @njit(**HOT)
 def ray_quad(ox, oy, dx, dy, q, geo, t_max, best):
-    """min(best, distance along the unit ray (ox, oy) + t (dx, dy) to an edge of box q)
-    (geometry.ray_segments, same arithmetic); hits beyond t_max may be left out."""
-    edge_a, edge_e = geo[0], geo[1]
+    """min(best, distance along the unit ray (ox, oy) + t (dx, dy) to box q), with the
+    arithmetic of geometry.ray_segments; hits beyond t_max may be left out.
+
+    From outside a convex box the nearest hit is where the ray enters, on an edge that
+    faces it (outward normal . d < 0, i.e. denom * orientation < 0): the other edges are
+    skipped. A sensor never starts inside a box (the robot never overlaps one)."""
+    edge_a, edge_e, box = geo[0], geo[1], geo[11]
+    orient = box[q, 4]                        # +1 counter-clockwise corners, -1 clockwise
     t_lim = min(best, t_max) * (1.0 + _SLACK)
     for j in range(4):
         ex, ey = edge_e[q, j, 0], edge_e[q, j, 1]
         denom = dx * ey - dy * ex
-        if denom == 0:
+        if denom * orient >= 0:
             continue
         aox, aoy = edge_a[q, j, 0] - ox, edge_a[q, j, 1] - oy
         tn = aox * ey - aoy * ex

@@ -74,7 +74,7 @@ class WorldSet:
     """Static geometry of W worlds as flat arrays for the kernels (all lengths in m).
 
     quads (Q, 4, 2) of all worlds, with edge starts `edge_a` and vectors `edge_e` (the
-    segments of world.segments, end - start) and bounding boxes quad_box (Q, 4); circles (C, 2) and radii (C,); per world:
+    segments of world.segments, end - start), quad_box (Q, 5): bounding box and orientation; circles (C, 2) and radii (C,); per world:
     circle range `circ_range` (W, 2), bounds (W, 4) = xmin, ymin, xmax, ymax, start (W, 3)
     and its grid (origin (W, 2), shape (W, 2) = nx, ny, first cell `cell_base` (W,));
     the cells of all grids in CSR form: cell_ptr, cell_quads (global box indices).
@@ -119,7 +119,11 @@ class WorldSet:
         # Same edges, in the same order and arithmetic, as geometry.polygons_to_segments.
         self.edge_a = np.ascontiguousarray(self.quads)
         self.edge_e = np.ascontiguousarray(np.roll(self.quads, -1, axis=1) - self.quads)
-        self.quad_box = np.ascontiguousarray(np.concatenate([self.quads.min(axis=1), self.quads.max(axis=1)], axis=1))
+        # Bounding box (xmin, ymin, xmax, ymax) and corner orientation (+1 counter-clockwise).
+        area2 = (self.quads[:, :, 0] * np.roll(self.quads[:, :, 1], -1, axis=1)
+                 - np.roll(self.quads[:, :, 0], -1, axis=1) * self.quads[:, :, 1]).sum(axis=1)
+        self.quad_box = np.ascontiguousarray(np.concatenate(
+            [self.quads.min(axis=1), self.quads.max(axis=1), np.where(area2 >= 0, 1.0, -1.0)[:, None]], axis=1))
         self.circles = np.ascontiguousarray(np.concatenate(circles)).reshape(-1, 2)
         self.radii = np.ascontiguousarray(np.concatenate(radii), dtype=float)
         self.circ_range = np.array(circ_range, dtype=np.int64).reshape(-1, 2)
