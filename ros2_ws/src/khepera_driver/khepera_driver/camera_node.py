@@ -13,16 +13,14 @@ import math
 import sys
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from khepera_msgs.msg import HeadingChange
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from khepera_sim import ros_msgs as rm
-from khepera_sim.node_params import (EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range,
-                                     int_range)
+from khepera_sim.node_main import run_node
+from khepera_sim.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
 from .camera_source import FrameSource, classify, to_rgb
 from .landmark_tracker import LandmarkTracker, TrackerConfig
@@ -181,22 +179,7 @@ class CameraNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = CameraNode()
-    except ParameterError as e:
-        print(f"[khepera_camera] error: {e}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return EXIT_BAD_PARAMETER
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(CameraNode, "[khepera_camera] error", args, on_exit=lambda node: node.close())
 
 
 if __name__ == "__main__":

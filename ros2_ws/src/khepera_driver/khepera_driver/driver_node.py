@@ -14,20 +14,18 @@ import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
 from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import UInt16MultiArray
 
 from khepera_sim import ros_msgs as rm
 from khepera_sim.ir_sensor import distance_from_reading
 from khepera_sim.model import DEFAULT_MODEL
-from khepera_sim.node_params import (EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range,
-                                     int_range)
+from khepera_sim.node_main import run_node
+from khepera_sim.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
 from .driver_core import DriverConfig, DriverCore, LinkState
 from .transport import BAUDS, SerialTransport
@@ -268,26 +266,14 @@ class KheperaDriverNode(Node):
         return self.core.shutdown()
 
 
+def _close(node: KheperaDriverNode):
+    acknowledged = node.close()
+    print(f"[khepera_driver] shutdown: D,0,0 {'acknowledged by the robot' if acknowledged else 'not acknowledged'}",
+          file=sys.stderr, flush=True)
+
+
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = KheperaDriverNode()
-    except ParameterError as e:
-        print(f"[khepera_driver] error: {e}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return EXIT_BAD_PARAMETER
-    acknowledged = False
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        acknowledged = node.close()
-        print(f"[khepera_driver] shutdown: D,0,0 {'acknowledged by the robot' if acknowledged else 'not acknowledged'}",
-              file=sys.stderr, flush=True)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(KheperaDriverNode, "[khepera_driver] error", args, on_exit=_close)
 
 
 if __name__ == "__main__":

@@ -18,20 +18,18 @@ import os
 import sys
 import tempfile
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
-
-from rclpy.parameter import Parameter
 
 from khepera_driver.transport import BAUDS
 
 from .emulator import EmulatedKhepera, FaultConfig, SerialEmulator
 from .model import DEFAULT_NOISE, NoiseModel
-from .node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range, int_range
+from .node_main import run_node
+from .node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 from .simulator import Simulator
 from .world import load_world
 
@@ -197,22 +195,7 @@ class SerialEmulatorNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = SerialEmulatorNode()
-    except ParameterError as e:
-        print(f"[serial_emulator] error: {e}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return EXIT_BAD_PARAMETER
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SerialEmulatorNode, "[serial_emulator] error", args, on_exit=lambda node: node.close())
 
 
 if __name__ == "__main__":
