@@ -29,7 +29,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 for pkg in ("khepera_sim", "khepera_driver"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
 
-from khepera_driver.protocol import Client  # noqa: E402
+from khepera_protocol.protocol import Client  # noqa: E402
 from khepera_driver.transport import SerialTransport, bits_per_byte  # noqa: E402
 
 

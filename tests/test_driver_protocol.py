@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from khepera_driver.protocol import (COMMANDS, Client, EchoMismatch, ErrorReply, GarbageReply, LinkError,
+from khepera_protocol.protocol import (COMMANDS, Client, EchoMismatch, ErrorReply, GarbageReply, LinkError,
                                      RequestFailed, encode_command, encode_error, encode_reply, parse_command,
                                      parse_reply)
 from khepera_driver.transport import SerialTransport, bits_per_byte

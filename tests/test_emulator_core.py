@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from khepera_driver.protocol import LinkError, parse_reply
+from khepera_protocol.protocol import LinkError, parse_reply
 from khepera_driver.transport import SerialTransport
 from khepera_sim.emulator import EmulatedKhepera, FaultConfig, FaultInjector, SerialEmulator
 from khepera_sim.emulator.wire import WireClock

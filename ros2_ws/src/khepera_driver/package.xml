@@ -9,6 +9,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>khepera_msgs</exec_depend>
   <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>khepera_protocol</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

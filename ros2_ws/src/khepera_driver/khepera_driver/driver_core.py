@@ -29,7 +29,7 @@ from enum import Enum
 from khepera_sim.model import DEFAULT_MODEL
 from khepera_sim.odometry import OdometryState, counter_delta, odometry_step
 
-from .protocol import SPEED_MAX, Client, LinkError, LinkStats, RequestFailed
+from khepera_protocol.protocol import SPEED_MAX, Client, LinkError, LinkStats, RequestFailed
 
 # 127 units = 127 pulses / 10 ms = 12 700 pulses/s is the robot's top speed: counts that
 # moved more than twice that (plus a margin) since the last reading are a reset, not motion.

@@ -17,12 +17,10 @@ import time
 
 import serial
 
-from .protocol import MAX_LINE_BYTES, LinkError
+from khepera_protocol.protocol import BAUDS, KHEPERA_BAUDS, MAX_LINE_BYTES, LinkError
 
 PARITIES = {"N": serial.PARITY_NONE, "E": serial.PARITY_EVEN, "O": serial.PARITY_ODD,
             "M": serial.PARITY_MARK, "S": serial.PARITY_SPACE}
-BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)
-KHEPERA_BAUDS = (9600, 19200, 38400, 57600, 115200)   # the robot's start modes
 
 
 def check_line_settings(baud, data_bits, parity, stop_bits):

@@ -24,7 +24,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
-from khepera_driver.transport import BAUDS
+from khepera_protocol.protocol import BAUDS
 
 from .emulator import EmulatedKhepera, FaultConfig, SerialEmulator
 from .model import DEFAULT_NOISE, NoiseModel

@@ -4,7 +4,7 @@
 the robot's BIOS would; `step()` advances the simulated robot one control period. Both
 take the same lock, so a serial thread and a stepping thread can share one robot.
 
-What each command does here (the protocol itself is khepera_driver.protocol):
+What each command does here (the protocol itself is khepera_protocol.protocol):
   D speeds, C position target (driven at the J maximum speed, proportional near the
   target), P PWM (speed = pwm * 127 / 255), G/H counters (32-bit, wrapping), E speed
   measured by the encoders over the last step, K status, N proximity (the simulator's
@@ -19,7 +19,7 @@ import threading
 
 import numpy as np
 
-from khepera_driver.protocol import (INT32_MIN, PROXIMITY_MAX, SPEED_MAX, GarbageReply,
+from khepera_protocol.protocol import (INT32_MIN, PROXIMITY_MAX, SPEED_MAX, GarbageReply,
                                      encode_error, encode_reply, parse_command)
 
 AMBIENT_DARK = 500          # manual 3.1.7: reading with no light source
