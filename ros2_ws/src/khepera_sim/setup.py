@@ -1,3 +1,5 @@
+import glob
+
 from setuptools import find_packages, setup
 
 package_name = "khepera_sim"
@@ -10,6 +12,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml", "README.md"]),
+        (f"share/{package_name}/doc", sorted(glob.glob("doc/*.md"))),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
