@@ -8,7 +8,6 @@ import pytest
 from ros_harness import SENSOR_QOS, NodeProcess, Probe
 from test_camera_tracker import TOL_VIDEO_RAD, rotating_frames, write_video
 
-rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from khepera_msgs.msg import HeadingChange  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402

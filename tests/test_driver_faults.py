@@ -9,7 +9,6 @@ import pytest
 from ros_harness import SENSOR_QOS, Probe
 from test_driver_ros import Commander, diag_values, driver_process, emulator_process, set_remote_params
 
-rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from khepera_msgs.msg import Proximity  # noqa: E402
 from std_srvs.srv import SetBool  # noqa: E402

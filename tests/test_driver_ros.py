@@ -15,7 +15,6 @@ import pytest
 
 from ros_harness import COMMAND_QOS, SENSOR_QOS, NodeProcess, Probe
 
-rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Twist  # noqa: E402
 from khepera_msgs.msg import Proximity, WheelSpeeds  # noqa: E402

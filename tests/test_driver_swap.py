@@ -6,12 +6,10 @@ in, khepera/wheel_cmd out). The robot side gets the parameters the sim node and 
 share, with the same values; nothing else differs between the two runs but the node."""
 import math
 
-import pytest
 
 from ros_harness import SENSOR_QOS, NodeProcess, Probe
 from test_driver_ros import START_POSE, driver_process, emulator_process
 
-rclpy = pytest.importorskip("rclpy")
 from khepera_msgs.msg import Proximity, WheelSpeeds  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 
@@ -48,16 +46,7 @@ def run_pipeline():
     return last
 
 
-@pytest.fixture
-def sim_available():
-    import shutil
-    import subprocess
-    out = subprocess.run(["ros2", "pkg", "executables", "khepera_sim"], capture_output=True, text=True)
-    if "khepera_sim sim" not in out.stdout or shutil.which("ros2") is None:
-        pytest.skip("the sim node is not built")
-
-
-def test_same_controller_drives_the_sim_then_the_serial_robot(tmp_path, sim_available):
+def test_same_controller_drives_the_sim_then_the_serial_robot(tmp_path):
     sim = NodeProcess("khepera_sim", "sim", params=dict(SHARED, world="arena", start_poses=START_POSE,
                                                         camera_enabled=False, top_view_rate_hz=0.0))
     with sim:
