@@ -111,11 +111,12 @@ def test_noise_free_readings_and_a_landmark_in_front():
     assert eng.proximity[0, 2] > 200 and eng.proximity[0, 3] > 200
 
 
-def test_fast_tanh_is_within_4e_16_of_numpy():
+def test_fast_tanh_is_within_3e_16_of_numpy():
     x = np.concatenate([np.linspace(-30, 30, 20001), np.geomspace(1e-300, 1, 2000), -np.geomspace(1e-300, 1, 2000),
                         [0.0, 700.0, -700.0, 1e308, -1e308]])
     got = np.array([E.tanh(v) for v in x])
-    np.testing.assert_allclose(got, np.tanh(x), rtol=0, atol=4e-16)
+    np.testing.assert_allclose(got, np.tanh(x), rtol=0, atol=3e-16)
+    assert E.tanh(-0.0) == 0.0 and E.tanh(1e-300) >= 0 and E.tanh(-1e-300) <= 0
 
 
 def test_boxes_with_clockwise_corners_are_seen_the_same():

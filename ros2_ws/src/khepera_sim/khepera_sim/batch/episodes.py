@@ -52,7 +52,7 @@ def step_all(world_of, cmd, time_s, zw, zk, zi, active, geo, mc, irg, dp,
             contact[b] = False
             continue
         w = world_of[b]
-        contact[b] = K.step(b, w, cmd[b, 0], cmd[b, 1], time_s, zw[b], zk[b], geo, mc, dp, pose, clear, enc, exe)
+        contact[b] = K.step(b, w, cmd[b, 0], cmd[b, 1], time_s, zw[b], zk[b], geo, mc, dp[b], pose, clear, enc, exe)
         K.sense(b, w, pose, geo, mc, irg, zi[b], prox, dist)
 
 
@@ -128,44 +128,29 @@ def ffnn_forward(w, hidden, u, hbuf):
     return tanh(y0), tanh(y1)
 
 
+# exp(r) on |r| <= ln(2)/2 by its Taylor series to r^13 (remainder < 5e-18), after
+# Cody-Waite reduction y = k ln 2 + r; 2^k from a table. Pure arithmetic, so the lane
+# loops vectorise it (libm's tanh cost 18 ns a call, exp 5 ns, this 3 ns).
+_LN2_HI, _LN2_LO, _INV_LN2 = 6.93147180369123816490e-01, 1.90821492927058770002e-10, 1.4426950408889634
+_POW2 = np.array([2.0 ** k for k in range(64)])
+_TANH_ONE = 20.0            # tanh(x) rounds to 1.0 beyond this
+
+
 @njit(**K.HOT)
 def tanh(x):
-    """tanh as 1 - 2 / (exp(2x) + 1): within 4e-16 of np.tanh everywhere (absolute; tested),
-    ~4x faster than libm's tanh, which dominated the ESN step (doc/batch_engine.md)."""
-    return 1.0 - 2.0 / (math.exp(2.0 * x) + 1.0)
-
-
-@njit(**K.HOT)
-def esn_forward(r, ro, win_t, ptr, idx, val, readout_inputs, u, x, pre):
-    """One ESN step: x <- tanh(W_in u + W x) (thesis §2.3.4), then the two tanh outputs of
-    the readout ro (2, N [+ K] + 1): weights on x, on u if readout_inputs, then bias.
-    win_t (R, K, N) is W_in transposed (so that W_in u vectorises), W in CSR."""
-    n, n_in = x.shape[0], u.shape[0]
-    for i in range(n):
-        pre[i] = 0.0
-    for k in range(n_in):
-        uk = u[k]
-        for i in range(n):
-            pre[i] += win_t[r, k, i] * uk
-    for i in range(n):
-        s = pre[i]
-        for p in range(ptr[r, i], ptr[r, i + 1]):
-            s += val[p] * x[idx[p]]
-        pre[i] = s
-    y0 = 0.0
-    y1 = 0.0
-    for i in range(n):
-        xi = tanh(pre[i])
-        x[i] = xi
-        y0 += ro[0, i] * xi
-        y1 += ro[1, i] * xi
-    m = n
-    if readout_inputs:
-        for k in range(n_in):
-            y0 += ro[0, n + k] * u[k]
-            y1 += ro[1, n + k] * u[k]
-        m = n + n_in
-    return tanh(y0 + ro[0, m]), tanh(y1 + ro[1, m])
+    """tanh(x) as sign(x) (1 - 2 / (exp(2|x|) + 1)): within 3e-16 of np.tanh everywhere
+    (absolute; tested). NaN gives +-1 (the kernels never see one: genomes are checked)."""
+    a = abs(x)
+    if not a <= _TANH_ONE:
+        a = _TANH_ONE
+    y = 2.0 * a
+    k = math.floor(y * _INV_LN2 + 0.5)
+    r = (y - k * _LN2_HI) - k * _LN2_LO
+    p = 1.0 + r * (1.0 + r * (1 / 2 + r * (1 / 6 + r * (1 / 24 + r * (1 / 120 + r * (1 / 720 + r * (
+        1 / 5040 + r * (1 / 40320 + r * (1 / 362880 + r * (1 / 3628800 + r * (1 / 39916800 + r * (
+            1 / 479001600 + r / 6227020800))))))))))))
+    e = p * _POW2[int(k)]
+    return math.copysign(1.0 - 2.0 / (e + 1.0), x)
 
 
 @njit(**K.HOT)
@@ -174,12 +159,82 @@ def _row(z, t):
     return t if z.shape[1] > 1 else 0
 
 
+LANES = 8      # robots stepped in lock-step by one thread: their ESN updates vectorise
+
+
+@njit(**K.HOT)
+def esn_lanes(r, l0, l1, win_t, ptr, idx, val, U, X, P):
+    """Reservoir update x <- tanh(W_in u + W x) (thesis §2.3.4) of lanes l0..l1-1, all on
+    reservoir r; U (K, LANES) inputs, X (N, LANES) states, P scratch. Per lane the sums
+    run in the order of a one-robot loop; across lanes they vectorise."""
+    n, n_in = X.shape[0], U.shape[0]
+    for i in range(n):
+        for l in range(l0, l1):
+            P[i, l] = 0.0
+    for k in range(n_in):
+        for i in range(n):
+            wk = win_t[r, k, i]
+            for l in range(l0, l1):
+                P[i, l] += wk * U[k, l]
+    for i in range(n):
+        for p in range(ptr[r, i], ptr[r, i + 1]):
+            wp, j = val[p], idx[p]
+            for l in range(l0, l1):
+                P[i, l] += wp * X[j, l]
+    for i in range(n):
+        for l in range(l0, l1):
+            X[i, l] = tanh(P[i, l])
+
+
+@njit(**K.HOT)
+def esn_readout(ro, readout_inputs, U, X, l):
+    """The two tanh outputs of lane l: readout ro (2, N [+ K] + 1) on [x, (u), 1]."""
+    n, n_in = X.shape[0], U.shape[0]
+    y0 = 0.0
+    y1 = 0.0
+    for i in range(n):
+        y0 += ro[0, i] * X[i, l]
+        y1 += ro[1, i] * X[i, l]
+    m = n
+    if readout_inputs:
+        for k in range(n_in):
+            y0 += ro[0, n + k] * U[k, l]
+            y1 += ro[1, n + k] * U[k, l]
+        m = n + n_in
+    return tanh(y0 + ro[0, m]), tanh(y1 + ro[1, m])
+
+
+@njit(**K.HOT)
+def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, win, ptr, idx, val, ro, readout_inputs,
+                       U, u, hbuf, X, P, Y):
+    """Y[:, l] = the two outputs of lane l's controller on its inputs U[:, l]."""
+    if fam == FAM_FFNN:
+        for l in range(nl):
+            if alive[l]:
+                for k in range(U.shape[0]):
+                    u[k] = U[k, l]
+                Y[0, l], Y[1, l] = ffnn_forward(ffw[gen_of[b0 + l]], hidden, u, hbuf)
+        return
+    r0 = res_of[gen_of[b0]]
+    shared = True
+    for l in range(nl):
+        shared = shared and res_of[gen_of[b0 + l]] == r0
+    if shared:
+        esn_lanes(r0, 0, nl, win, ptr, idx, val, U, X, P)
+    else:
+        for l in range(nl):
+            esn_lanes(res_of[gen_of[b0 + l]], l, l + 1, win, ptr, idx, val, U, X, P)
+    for l in range(nl):
+        Y[0, l], Y[1, l] = esn_readout(ro[gen_of[b0 + l]], readout_inputs, U, X, l)
+
+
 @njit(cache=True, parallel=True)
 def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, dp,
                  fam, gen_of, ffw, hidden, res_of, win, ptr, idx, val, ro, readout_inputs, n_res,
                  in_scale, out_scale, bounds, ni, nj, targets,
                  pose, explored, min_d, first_contact, n_contacts, steps_run, traj, record):
-    """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b].
+    """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b]; a thread
+    steps LANES robots together (one group), each robot exactly as alone.
 
     Outputs (filled in place): pose (B, 3) final, explored (B, ni * nj), min_d (B, P),
     first_contact (B,) (step, -1 none), n_contacts, steps_run (steps executed; fewer than
@@ -187,43 +242,59 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
     (B, T + 1, 3) poses when record.
     """
     n_in = irg[0].shape[0]
-    for b in prange(pose.shape[0]):
-        w, g = world_of[b], gen_of[b]
-        prox = np.zeros((1, n_in))
-        dist = np.zeros((1, n_in))
-        one_pose = np.zeros((1, 3))
-        clear = np.zeros(1)
-        enc = np.zeros((1, 2))
-        exe = np.zeros((1, 2))
+    n_groups = (pose.shape[0] + LANES - 1) // LANES
+    for grp in prange(n_groups):
+        b0 = grp * LANES
+        nl = min(LANES, pose.shape[0] - b0)
+        lp = np.zeros((LANES, 3))
+        clear = np.zeros(LANES)
+        enc = np.zeros((LANES, 2))
+        exe = np.zeros((LANES, 2))
+        prox = np.zeros((LANES, n_in))
+        dist = np.zeros((LANES, n_in))
+        alive = np.zeros(LANES, dtype=np.bool_)
+        done = np.zeros(LANES, dtype=np.int64)
+        U = np.zeros((n_in, LANES))
+        Y = np.zeros((2, LANES))
+        X = np.zeros((n_res, LANES))
+        P = np.zeros((n_res, LANES))
         u = np.zeros(n_in)
         hbuf = np.zeros(max(hidden, 1))
-        x = np.zeros(n_res)
-        pre = np.zeros(n_res)
-        one_pose[0, :] = start[b, :]
-        clear[0] = K.clearance(one_pose[0, 0], one_pose[0, 1], w, geo, mc[K.MC_RADIUS])
-        K.sense(0, w, one_pose, geo, mc, irg, zi[b, 0], prox, dist)
-        accumulate(b, w, 0, one_pose[0, 0], one_pose[0, 1], False, bounds, ni, nj,
-                   explored, targets, min_d, first_contact, n_contacts)
-        if record:
-            traj[b, 0, :] = one_pose[0, :]
-        done = 0
-        for t in range(n_steps):
-            for k in range(n_in):
-                u[k] = prox[0, k] * in_scale
-            if fam == FAM_FFNN:
-                y0, y1 = ffnn_forward(ffw[g], hidden, u, hbuf)
-            else:
-                y0, y1 = esn_forward(res_of[g], ro[g], win, ptr, idx, val, readout_inputs, u, x, pre)
-            cmd_l, cmd_r = np.rint(out_scale * y0), np.rint(out_scale * y1)
-            contact = K.step(0, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)],
-                             geo, mc, dp[b:b + 1], one_pose, clear, enc, exe)
-            K.sense(0, w, one_pose, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
-            accumulate(b, w, t + 1, one_pose[0, 0], one_pose[0, 1], contact, bounds, ni, nj,
-                       explored, targets, min_d, first_contact, n_contacts)
+        for l in range(nl):
+            b = b0 + l
+            w = world_of[b]
+            lp[l, :] = start[b, :]
+            clear[l] = K.clearance(lp[l, 0], lp[l, 1], w, geo, mc[K.MC_RADIUS])
+            K.sense(l, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
+            accumulate(b, w, 0, lp[l, 0], lp[l, 1], False, bounds, ni, nj, explored, targets, min_d,
+                       first_contact, n_contacts)
             if record:
-                traj[b, t + 1, :] = one_pose[0, :]
-            done = t + 1
-            if contact and terminate:
+                traj[b, 0, :] = lp[l, :]
+            alive[l] = True
+        for t in range(n_steps):
+            if not alive[:nl].any():
                 break
-        steps_run[b] = done
-        pose[b, :] = one_pose[0, :]
+            for l in range(nl):
+                for k in range(n_in):
+                    U[k, l] = prox[l, k] * in_scale
+            controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, win, ptr, idx, val, ro,
+                               readout_inputs, U, u, hbuf, X, P, Y)
+            for l in range(nl):
+                if not alive[l]:
+                    continue
+                b = b0 + l
+                w = world_of[b]
+                cmd_l, cmd_r = np.rint(out_scale * Y[0, l]), np.rint(out_scale * Y[1, l])
+                contact = K.step(l, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)],
+                                 geo, mc, dp[b], lp, clear, enc, exe)
+                K.sense(l, w, lp, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
+                accumulate(b, w, t + 1, lp[l, 0], lp[l, 1], contact, bounds, ni, nj, explored, targets, min_d,
+                           first_contact, n_contacts)
+                if record:
+                    traj[b, t + 1, :] = lp[l, :]
+                done[l] = t + 1
+                if contact and terminate:
+                    alive[l] = False
+        for l in range(nl):
+            steps_run[b0 + l] = done[l]
+            pose[b0 + l, :] = lp[l, :]

@@ -223,15 +223,15 @@ def sense(b, w, pose, geo, mc, irg, z, prox, dist):
 
 
 @njit(**HOT)
-def wheel_offsets(dp, b, time_s):
-    """(left, right) speed offsets (units) of robot b at time_s: calibration + wear
-    (disturbances.wheel_offsets_units)."""
-    off_l, off_r = dp[b, DP_OFF_L], dp[b, DP_OFF_R]
-    wl, wr = dp[b, DP_WEAR_L], dp[b, DP_WEAR_R]
+def wheel_offsets(d, time_s):
+    """(left, right) speed offsets (units) at time_s of a robot with disturbance row d
+    (DP_SIZE,): calibration + wear (disturbances.wheel_offsets_units)."""
+    off_l, off_r = d[DP_OFF_L], d[DP_OFF_R]
+    wl, wr = d[DP_WEAR_L], d[DP_WEAR_R]
     if wl == 0.0 and wr == 0.0:
         return off_l, off_r
-    tau = dp[b, DP_TAU]
-    f = min(1.0, math.log1p(max(time_s, 0.0) / tau) / math.log1p(dp[b, DP_T_THR] / tau))
+    tau = d[DP_TAU]
+    f = min(1.0, math.log1p(max(time_s, 0.0) / tau) / math.log1p(d[DP_T_THR] / tau))
     return off_l + wl * f, off_r + wr * f
 
 
@@ -257,11 +257,12 @@ def path_blocked(x0, y0, th0, v, omega, w, geo, mc, clear0, clear1, limit):
 
 
 @njit(**HOT)
-def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, dp, pose, clear, enc, exe):
+def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, d, pose, clear, enc, exe):
     """One control period of robot b, steps 1-4 of the simulator's order (module
     docstring of simulator.py), the batch way: the robot moves only if it can.
 
-    cmd_l, cmd_r: wheel command, speed units; zw (2,), zk (3,): standard normals.
+    cmd_l, cmd_r: wheel command, speed units; zw (2,), zk (3,): standard normals; d: the
+    robot's disturbance row (DP_SIZE,).
     Updates pose[b] (x m, y m, theta rad unwrapped), clear[b] (clearance of the new pose,
     m), enc[b] (encoder pulses), exe[b] (rim speed, units). Returns the contact flag: the
     commanded arc would overlap an obstacle (at its end, simulator.contact_flag, or at a
@@ -274,7 +275,7 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, dp, pose, clear, enc, exe)
     sd = mc[MC_WHEEL_SD]
     nl = sd * zw[0] if sd > 0 else 0.0
     nr = sd * zw[1] if sd > 0 else 0.0
-    off_l, off_r = wheel_offsets(dp, b, time_s)
+    off_l, off_r = wheel_offsets(d, time_s)
     rim_l, rim_r = (ql + nl) + off_l, (qr + nr) + off_r
     exe[b, 0], exe[b, 1] = rim_l, rim_r
     enc[b, 0] = enc[b, 0] + (ql + nl) * mc[MC_PULSE_FACTOR]   # encoders: no disturbance
@@ -296,21 +297,21 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, dp, pose, clear, enc, exe)
     else:
         pose[b, 0], pose[b, 1], pose[b, 2] = x1, y1, th0 + dth
         clear[b] = clear1
-    if dp[b, DP_HAS_KICKS] > 0:
-        kick(b, w, zk, geo, mc, dp, pose, clear)
+    if d[DP_HAS_KICKS] > 0:
+        kick(b, w, zk, geo, mc, d, pose, clear)
     return contact
 
 
 @njit(**HOT)
-def kick(b, w, zk, geo, mc, dp, pose, clear):
+def kick(b, w, zk, geo, mc, d, pose, clear):
     """An isolated kick (disturbances.kick_from_draws): heading jump, and the sideways
     slide only where it leaves the robot free (it never pushes it into a wall)."""
-    if not abs(zk[0]) > dp[b, DP_KICK_THR]:
+    if not abs(zk[0]) > d[DP_KICK_THR]:
         return
     th = pose[b, 2]
-    slide = dp[b, DP_KICK_SLIDE_SD] * zk[2]
+    slide = d[DP_KICK_SLIDE_SD] * zk[2]
     dx, dy = -slide * math.sin(th), slide * math.cos(th)
-    pose[b, 2] = th + dp[b, DP_KICK_HEADING_SD] * zk[1]
+    pose[b, 2] = th + d[DP_KICK_HEADING_SD] * zk[1]
     if dx != 0 or dy != 0:
         x, y = pose[b, 0] + dx, pose[b, 1] + dy
         c = clearance(x, y, w, geo, mc[MC_RADIUS])
