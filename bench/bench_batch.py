@@ -3,7 +3,8 @@
 pymunk simulator measured in the same run (project issue 3).
 
   physics  kinematics + 8 IR + collisions in the thesis maze, B robots driven by
-           pre-drawn wandering commands through BatchEngine.step (goal >= 1e6 /s at B = 1000);
+           pre-drawn wandering commands, through BatchEngine.run (all steps in one call) and
+           BatchEngine.step (one call per step) (goal >= 1e6 /s at B = 1000);
   esn      the same with one ESN-100 (density 0.1, spectral radius 0.9) per robot, the
            fused episode loop run_episodes (goal >= 3e5 /s);
   tolman   a Tolman-sized budget: 200 000 epochs x 200 steps = 40 M robot-steps with
@@ -79,15 +80,23 @@ def bench_physics(args, maze, rng):
     cmds = wander_commands(rng, T, B)
     eng = BatchEngine(maze, n_robots=B, seed=0)
     eng.step(cmds[0])                                    # compile / load the cache
+    eng.run(cmds[:2])
 
-    def run():
+    def stepwise():
         eng.reset(seed=int(rng.integers(1 << 30)))
         for c in cmds:
             eng.step(c)
-    med, times = median_time(run, args.repeats)
+
+    def one_call():
+        eng.reset(seed=int(rng.integers(1 << 30)))
+        eng.run(cmds)
     naive = statistics.median(naive_rate(maze, cmds, args.naive_robots, args.naive_steps) for _ in range(3))
-    rate = report("physics", B * T, med, times, naive, ">= 1.0 M/s")
-    print(f"         contacts per robot-step {eng.contact.mean():.2f} at the end; robots never stop (no termination)")
+    med, times = median_time(one_call, args.repeats)
+    rate = report("physics", B * T, med, times, naive, ">= 1.0 M/s  [BatchEngine.run: T steps in one call]")
+    med, times = median_time(stepwise, args.repeats)
+    report("physics", B * T, med, times, naive, ">= 1.0 M/s  [BatchEngine.step from a Python loop]")
+    print(f"         {eng.contact.mean():.0%} of the robots in contact at the last step; robots never stop "
+          f"(no termination); each run includes reset (B generators)")
     return rate
 
 
@@ -178,40 +187,83 @@ def bench_alternatives(args, maze, rng):
           f"{B / med / 1e6:.3f} M robot-sensings/s")
     med, _ = median_time(lambda: [ir_distances(p, maze.segments, np.zeros((0, 2)), np.zeros(0)) for p in poses[:200]], 3)
     print(f"alt  numpy per robot (the pymunk simulator's sensing): {200 / med / 1e6:.4f} M robot-sensings/s")
-    cmds = wander_commands(rng, 200, B)
-    for cell in (0.025, 0.05, 0.1, 10.0):
-        eng = BatchEngine(WorldSet(maze, cell_m=cell), n_robots=B, seed=0)
-        eng.step(cmds[0])
-
-        def run():
-            eng.reset()
-            for c in cmds:
-                eng.step(c)
-        med, _ = median_time(run, args.repeats)
-        label = "no grid (every box tested)" if cell > 1 else f"grid cell {cell} m"
-        print(f"alt  numba BatchEngine.step, {label}: {B * len(cmds) / med / 1e6:.3f} M robot-steps/s")
+    # 2. numba, the fused loop (physics + a free FFNN-0), by grid cell size; runs interleaved.
+    ff = FFNN(0)
+    g = rng.uniform(-1, 1, (B, ff.n_weights))
+    comb = open_comb(0.4, 0.4)[0]
+    for world in (maze, comb):
+        sets = {cell: WorldSet(world, cell_m=cell) for cell in (0.025, 0.05, 0.1, 0.2, 100.0)}
+        times = {cell: [] for cell in sets}
+        for ws in sets.values():
+            run_episodes(ws, ff, g[:8], steps=5, terminate_on_contact=False)
+        for _ in range(args.repeats):
+            for cell, ws in sets.items():
+                t0 = time.perf_counter()
+                run_episodes(ws, ff, g, steps=200, terminate_on_contact=False, noise_source="fast")
+                times[cell].append(time.perf_counter() - t0)
+        print(f"alt  numba fused FFNN-0 loop in {world.name} ({len(world.quads)} boxes), by grid cell: " + ", ".join(
+            f"{'no grid' if cell > 1 else f'{cell} m'} {B * 200 / statistics.median(t) / 1e6:.2f}"
+            for cell, t in times.items()) + " M robot-steps/s")
     esn = esn_family()
     genomes = rng.uniform(-1, 1, (B, esn.n_weights))
     for source in ("exact", "fast"):
         med, _ = median_time(lambda: run_episodes(maze, esn, genomes, steps=200, terminate_on_contact=False,
                                                   noise_source=source), args.repeats)
         print(f"alt  fused ESN-100 loop, T = 200, {source} noise: {B * 200 / med / 1e6:.3f} M robot-steps/s")
-    pol = esn.policy(genomes)
+    res = esn.reservoirs[0]
+    ro = genomes.reshape(B, 2, -1)
     eng = BatchEngine(maze, n_robots=B, seed=0)
 
-    def stepwise():
+    def stepwise():                       # one shared reservoir: BLAS GEMM + numpy's SIMD tanh
         eng.reset()
-        pol.reset()
+        x = np.zeros((B, res.n))
         for _ in range(200):
-            eng.step(pol.step(eng.proximity))
+            u = eng.proximity * (1 / 1023)
+            x = np.tanh(u @ res.w_in.T + x @ res.w.T)
+            y = np.tanh(np.einsum("bm,bom->bo", np.concatenate([x, np.ones((B, 1))], axis=1), ro))
+            eng.step(np.rint(20 * y))
     med, _ = median_time(stepwise, args.repeats)
-    print(f"alt  numba physics step + numpy ESN-100 per step from Python: {B * 200 / med / 1e6:.3f} M robot-steps/s")
+    print(f"alt  numba BatchEngine.step + numpy ESN-100 (GEMM) per step from Python: "
+          f"{B * 200 / med / 1e6:.3f} M robot-steps/s")
+    bench_tanh()
     ff = FFNN(0)
     g = rng.uniform(-1, 1, (B, ff.n_weights))
     med, _ = median_time(lambda: run_episodes(maze, ff, g, steps=1000, terminate_on_contact=False,
                                               fitness=Coverage()), args.repeats)
     print(f"alt  fused FFNN-0 loop (physics + a controller that costs nothing), T = 1000: "
           f"{B * 1000 / med / 1e6:.3f} M robot-steps/s")
+
+
+def bench_tanh():
+    """ns per tanh in a numba loop over (N, 8 lanes): libm, the exp form, the kernels'."""
+    import math
+    from numba import njit
+    from khepera_sim.batch.episodes import tanh as kernel_tanh
+
+    @njit(error_model="numpy")
+    def libm(x, o):
+        for i in range(x.shape[0]):
+            for l in range(x.shape[1]):
+                o[i, l] = math.tanh(x[i, l])
+
+    @njit(error_model="numpy")
+    def exp_form(x, o):
+        for i in range(x.shape[0]):
+            for l in range(x.shape[1]):
+                o[i, l] = 1.0 - 2.0 / (math.exp(2.0 * x[i, l]) + 1.0)
+
+    @njit(error_model="numpy")
+    def kernel(x, o):
+        for i in range(x.shape[0]):
+            for l in range(x.shape[1]):
+                o[i, l] = kernel_tanh(x[i, l])
+    x = np.random.default_rng(0).normal(0, 2, (100, 8))
+    o = np.zeros_like(x)
+    for name, fn in (("libm tanh", libm), ("1 - 2/(exp(2x)+1)", exp_form), ("kernels' tanh", kernel)):
+        fn(x, o)
+        med, _ = median_time(lambda: [fn(x, o) for _ in range(1000)], 5)
+        print(f"alt  {name}: {med / 1000 / x.size * 1e9:.2f} ns per call, max |error| vs np.tanh "
+              f"{np.abs(o - np.tanh(x)).max():.1e}")
 
 
 def main():

@@ -146,3 +146,27 @@ def test_commands_are_clamped_and_rounded_like_the_robot(maze):
     eng = BatchEngine(maze, n_robots=2, noise=quiet, speed_limit_units=10)
     eng.step([[2.4, 2.6], [-30.0, 99.0]])
     np.testing.assert_array_equal(eng.executed_units, [[2.0, 3.0], [-10.0, 10.0]])
+
+
+@pytest.mark.parametrize("terminate", [False, True])
+def test_run_equals_steps_one_by_one(maze, terminate):
+    """BatchEngine.run(commands) gives the numbers of len(commands) calls of step(),
+    including across the noise buffer's refills and mixed with step() calls."""
+    rng = np.random.default_rng(4)
+    cmds = rng.integers(-5, 21, (150, 6, 2)).astype(float)
+    a = BatchEngine(maze, n_robots=6, seed=9, terminate_on_contact=terminate,
+                    disturbance=Disturbance(kick_rate_hz=0.5))
+    b = BatchEngine(maze, n_robots=6, seed=9, terminate_on_contact=terminate,
+                    disturbance=Disturbance(kick_rate_hz=0.5))
+    for c in cmds:
+        a.step(c)
+    b.step(cmds[0])
+    traj = b.run(cmds[1:100], record=True)
+    b.run(cmds[100:])
+    for name in ("pose", "encoder_pulses", "first_contact_step", "active", "ir_distance_m"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.proximity, b.proximity)
+    assert a.step_count == b.step_count == 150 and traj.shape == (6, 99, 3)
+    assert (a.first_contact_step > 0).any()
+    with pytest.raises(ValueError, match=r"shape \(T, 6, 2\) for 6 robots, got \(5, 2\)"):
+        b.run(np.zeros((5, 2)))

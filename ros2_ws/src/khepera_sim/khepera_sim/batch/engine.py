@@ -170,3 +170,24 @@ class BatchEngine:
         self.first_contact_step[new] = self.step_count
         if self.terminate_on_contact:
             self.active &= ~self.contact
+
+    def run(self, commands, record: bool = False):
+        """Advance len(commands) control periods in one call, commands (T, B, 2) in speed
+        units: the same numbers as T calls of step(), without Python between the steps.
+        Returns the poses after each step (B, T, 3) if record, else None; `contact` is
+        then each robot's flag of the last step it ran."""
+        cmd = np.asarray(commands, dtype=float)
+        if cmd.ndim != 3 or cmd.shape[1:] != (self.n_robots, 2):
+            raise ValueError(f"commands must have shape (T, {self.n_robots}, 2) for {self.n_robots} robots, "
+                             f"got {cmd.shape}")
+        if not np.isfinite(cmd).all():
+            raise ValueError("wheel commands must be finite numbers")
+        T = cmd.shape[0]
+        zw, zk, zi = (self._noise.take(k, T) for k in ("wheel", "kick", "ir"))
+        traj = np.zeros((self.n_robots, T, 3)) if record else np.zeros((1, 1, 3))
+        E.run_commands(self.world_of, np.ascontiguousarray(cmd), self.step_count, zw, zk, zi, self.active,
+                       self.terminate_on_contact, self.worlds.kernel_args(), self.mc, self.irg, self.dp, self.pose,
+                       self.clearance_m, self.encoder_pulses, self.executed_units, self.contact, self._prox,
+                       self.ir_distance_m, self.first_contact_step, traj, bool(record))
+        self.step_count += T
+        return traj if record else None

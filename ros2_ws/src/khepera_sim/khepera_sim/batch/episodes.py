@@ -11,6 +11,10 @@ Controllers (controllers.py) in the kernel, family code `fam`:
   FAM_ESN:  reservoir r = res_of[g]: x <- tanh(W_in[r] u + W[r] x), W in CSR
             (ptr (R, N + 1) absolute, idx, val), readout y = tanh(ro[g] . [x, (u), 1]).
 Inputs u = proximity * in_scale, command = rint(out_scale * y) (thesis §3.3.4).
+In run_episodes a thread steps LANES robots in lock-step so that their reservoir updates
+vectorise across robots; each robot is computed exactly as it would be alone.
+Note: numba's cache keys a function on its own file only: after editing kernels.py,
+delete batch/__pycache__ (or touch this file), or stale compiled callers stay in use.
 """
 from __future__ import annotations
 
@@ -54,6 +58,32 @@ def step_all(world_of, cmd, time_s, zw, zk, zi, active, geo, mc, irg, dp,
         w = world_of[b]
         contact[b] = K.step(b, w, cmd[b, 0], cmd[b, 1], time_s, zw[b], zk[b], geo, mc, dp[b], pose, clear, enc, exe)
         K.sense(b, w, pose, geo, mc, irg, zi[b], prox, dist)
+
+
+@njit(cache=True, parallel=True)
+def run_commands(world_of, cmds, t0, zw, zk, zi, active, terminate, geo, mc, irg, dp,
+                 pose, clear, enc, exe, contact, prox, dist, first_contact, traj, record):
+    """T = cmds.shape[0] steps of every active robot with commands cmds (T, B, 2), speed
+    units, from step t0; noise rows zw/zk/zi[:, t] (IR: the sensing after step t). The
+    same numbers as T calls of step_all; traj (B, T, 3) poses after each step if record."""
+    dt = mc[K.MC_DT]
+    for b in prange(pose.shape[0]):
+        if not active[b]:
+            contact[b] = False
+            continue
+        w = world_of[b]
+        for t in range(cmds.shape[0]):
+            c = K.step(b, w, cmds[t, b, 0], cmds[t, b, 1], (t0 + t) * dt, zw[b, _row(zw, t)], zk[b, _row(zk, t)],
+                       geo, mc, dp[b], pose, clear, enc, exe)
+            K.sense(b, w, pose, geo, mc, irg, zi[b, _row(zi, t)], prox, dist)
+            contact[b] = c
+            if c and first_contact[b] < 0:
+                first_contact[b] = t0 + t + 1
+            if record:
+                traj[b, t, :] = pose[b, :]
+            if c and terminate:
+                active[b] = False
+                break
 
 
 @njit(**K.HOT)

@@ -126,10 +126,22 @@ class BufferedNoise:
 
     def next(self, kind: str) -> np.ndarray:
         """(B, width) next row of stream kind ('wheel', 'ir', 'kick'); zeros if it is off."""
+        return self.take(kind, 1)[:, 0]
+
+    def take(self, kind: str, n: int) -> np.ndarray:
+        """(B, n, width) next n rows of stream kind, continuing the buffered rows; a
+        (B, 1, width) block of zeros if the stream is off."""
         if not self.source.is_on(kind):
-            return np.zeros((self.source.n_robots, WIDTH[kind]))
+            return np.zeros((self.source.n_robots, 1, WIDTH[kind]))
         buf, pos = self._buf.get(kind, (None, 0))
-        if buf is None or pos >= buf.shape[1]:
-            buf, pos = getattr(self.source, f"take_{kind}")(self.chunk), 0
-        self._buf[kind] = (buf, pos + 1)
-        return np.ascontiguousarray(buf[:, pos])
+        parts, need = [], n
+        while need > 0:
+            if buf is None or pos >= buf.shape[1]:
+                buf, pos = getattr(self.source, f"take_{kind}")(max(self.chunk, need)), 0
+            k = min(need, buf.shape[1] - pos)
+            parts.append(buf[:, pos:pos + k])
+            pos, need = pos + k, need - k
+        self._buf[kind] = (buf, pos)
+        if not parts:
+            return np.zeros((self.source.n_robots, 0, WIDTH[kind]))
+        return np.ascontiguousarray(parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1))

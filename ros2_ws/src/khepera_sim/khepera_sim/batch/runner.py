@@ -82,7 +82,7 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
     dp = disturbance_params(disturbance, n_ep, control_period_s)
     stats = _empty_stats(n_ep, cells, targets.shape[1], steps if record else None, world_of)
     gen_of = np.repeat(np.arange(n_gen, dtype=np.int64), epochs)
-    chunk = chunk_robots or max(1, NOISE_BYTES_PER_CHUNK // (8 * 14 * (steps + 1)))
+    chunk = chunk_robots or max(E.LANES, NOISE_BYTES_PER_CHUNK // (8 * 14 * (steps + 1)) // E.LANES * E.LANES)
     for c, lo in enumerate(range(0, n_ep, chunk)):
         sl = slice(lo, min(lo + chunk, n_ep))
         src_seed = np.random.SeedSequence([seed, c]).generate_state(1)[0]
