@@ -32,9 +32,11 @@ DP_KICK_THR, DP_KICK_HEADING_SD, DP_KICK_SLIDE_SD, DP_HAS_KICKS = 6, 7, 8, 9
 DP_SIZE = 10
 
 # The helpers below allocate nothing, so they are compiled without numba's reference
-# counting (the private but stable flag _nrt=False, numba <= 0.68 tested): with it, every
+# counting (_nrt=False, a private flag, tested with numba 0.68): with refcounting, every
 # array argument costs an atomic incref/decref pair per call that LLVM can't always
 # remove, ~20 ns on each of the millions of calls (doc/batch_engine.md, measurements).
+# error_model="numpy": no ZeroDivisionError check per division (the divisions that could
+# see a zero are guarded).
 HOT = dict(cache=True, _nrt=False, error_model="numpy")
 
 # Ray prefilter slack: a segment is skipped without division only when it is missed by
