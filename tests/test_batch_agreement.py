@@ -126,22 +126,21 @@ def test_after_contact_the_batch_robot_keeps_its_place_and_turns():
 
 
 def test_a_post_passed_within_one_step_is_a_contact():
-    """At 127 units a robot moves 10 cm per step: it could jump over a 2 cm post. The batch
-    engine checks the pymunk simulator's substep poses too, so it stops, and flags a
-    contact, where pymunk's substeps hit the post; simulator.contact_flag, which looks at
-    the end of the arc only, says no contact there (documented difference)."""
+    """At 127 units a robot moves 10 cm per step: it could jump over a 2 cm post. Both
+    engines check the commanded arc at the substep poses, so both flag the contact; the
+    batch robot stays put, pymunk's is deflected (the documented post-contact difference)."""
     world = world_from_dict({"name": "post", "unit_m": 1.0,
                              "boxes": [[-1, -1, 1, -0.98, 0], [-1, 0.98, 1, 1, 0], [-1, -1, -0.98, 1, 0],
                                        [0.98, -1, 1, 1, 0], [-0.01, -0.02, 0.01, 0.0, 0]]})
     start = np.array([[-0.05, 0.03, 0.0]])
     eng = BatchEngine(world, poses=start, noise=QUIET)
-    sim = Simulator(world, poses=start, noise=QUIET)
+    sim = Simulator(world, poses=start, noise=QUIET, speed_limit_units=127)
     end = start[0, :2] + [127 * DEFAULT_MODEL.speed_unit_m_s * 0.1, 0]
     assert clearance_of(world, end) > 0 and clearance_of(world, [0.0, 0.03]) < 0
     eng.step([[127, 127]])
     sim.set_command(0, 127, 127)
     sim.step()
-    assert eng.contact[0] and not sim.robots[0].contact
+    assert eng.contact[0] and sim.robots[0].contact
     np.testing.assert_array_equal(eng.pose[0], start[0])
     assert np.abs(sim.robots[0].pose[:2] - end).max() > 1e-3     # pymunk's robot was deflected
 

@@ -8,7 +8,8 @@ One step of simulated time (control_period_s) runs in this order, for all robots
   3. integrate: `substeps` pymunk steps, each moving every robot along the exact arc of
      its wheel speeds (velocity set per substep), pymunk resolving robot-wall,
      robot-robot and robot-ball contacts; then isolated kicks;
-  4. contact flags (see contact_flag());
+  4. contact flags: the commanded arc, checked at the substep poses, would go into an
+     obstacle (contact_flag(), commanded_path_clearances());
   5. sensors on one consistent snapshot: IR of every robot, then camera images on
      request (rendering never feeds the sensors);
   6. time advances; the caller publishes.
@@ -52,9 +53,29 @@ def spawn_robot_rngs(seed: int, n_robots: int):
 
 def contact_flag(clearance_now, clearance_intended):
     """A robot is in contact when the move it was commanded would take it into an
-    obstacle deeper than it already is: clearance after the unconstrained arc below
+    obstacle deeper than it already is: clearance along the unconstrained arc below
     min(0, clearance now). Rotating in place or backing off a wall is not contact."""
     return clearance_intended < np.minimum(0.0, clearance_now) - CONTACT_TOLERANCE_M
+
+
+def commanded_path_clearances(clearance_at, pose, v, omega, dt, substeps, clearance_now):
+    """Clearances the commanded (unconstrained) arc would have at its substep poses
+    k dt / substeps, k = 1 .. substeps, ending early at the first that is in contact:
+    a robot fast enough to pass a post within one control period still touches it.
+    Clearance is 1-Lipschitz in the position, so when clearance now + at the end exceeds
+    the arc length no intermediate pose can touch and only the end is checked (the batch
+    engine's kernel does the same)."""
+    dx, dy, _ = arc_displacement(pose[2], v, omega, dt)
+    end = clearance_at(pose[:2] + np.array([dx, dy]))
+    if contact_flag(clearance_now, end) or clearance_now + end > abs(v) * dt:
+        return end
+    h = dt / substeps
+    for k in range(1, substeps):
+        dx, dy, _ = arc_displacement(pose[2], v, omega, k * h)
+        c = clearance_at(pose[:2] + np.array([dx, dy]))
+        if contact_flag(clearance_now, c):
+            return c
+    return end
 
 
 @dataclass
@@ -228,17 +249,18 @@ class Simulator:
     def step(self):
         """Advance one control period for every robot (order in the module docstring)."""
         dt, h = self.control_period_s, self.control_period_s / self.substeps
-        twists, intended = [], []
+        twists = []
         for i, robot in enumerate(self.robots):
             rim, enc = self._executed_units(i)
             robot.executed_units = rim
             robot.encoder_pulses = robot.encoder_pulses + self.model.pulses_per_step(enc, dt)
             v, omega = wheel_twist(*(rim * self.model.speed_unit_m_s), self.model.wheel_base_m)
             twists.append((float(v), float(omega)))
-            dx, dy, _ = arc_displacement(robot.pose[2], v, omega, dt)
-            intended.append(robot.pose[:2] + np.array([dx, dy]))
         clear_now = [self._obstacle_clearance(i, r.pose[:2]) for i, r in enumerate(self.robots)]
-        clear_intended = [self._obstacle_clearance(i, intended[i]) for i in range(self.n_robots)]
+        clear_intended = [
+            commanded_path_clearances(lambda xy, i=i: self._obstacle_clearance(i, xy), r.pose, *twists[i], dt,
+                                      self.substeps, clear_now[i])
+            for i, r in enumerate(self.robots)]
         for _ in range(self.substeps):
             for body, (v, omega) in zip(self._bodies, twists):
                 dx, dy, dth = arc_displacement(body.angle, v, omega, h)

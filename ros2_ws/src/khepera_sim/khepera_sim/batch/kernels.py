@@ -267,9 +267,10 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, d, pose, clear, enc, exe):
     robot's disturbance row (DP_SIZE,).
     Updates pose[b] (x m, y m, theta rad unwrapped), clear[b] (clearance of the new pose,
     m), enc[b] (encoder pulses), exe[b] (rim speed, units). Returns the contact flag: the
-    commanded arc would overlap an obstacle (at its end, simulator.contact_flag, or at a
-    substep pose) deeper than the robot already is; the robot then keeps its position and
-    turns on the spot by the commanded rotation (thesis A.1: "movements if possible").
+    commanded arc would overlap an obstacle (at its end or at a substep pose, as
+    simulator.commanded_path_clearances) deeper than the robot already is; the robot
+    then keeps its position and turns on the spot by the commanded rotation (thesis
+    A.1: "movements if possible").
     """
     lim = mc[MC_SPEED_LIMIT]
     ql = np.rint(min(max(cmd_l, -lim), lim))           # the robot runs integers
