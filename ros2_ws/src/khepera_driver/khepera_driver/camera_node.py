@@ -19,7 +19,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from khepera_sim import ros_msgs as rm
-from khepera_sim.node_main import run_node
+from khepera_sim.node_main import log_event, run_node
 from khepera_sim.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
 from .camera_source import FrameSource, classify, to_rgb
@@ -117,22 +117,11 @@ class CameraNode(Node):
             self.tracker.reset()
         return None
 
-    def _log(self, level, text):
-        log = self.get_logger()           # one call site per severity (rclpy requires it)
-        if level == "debug":
-            log.debug(text)
-        elif level == "info":
-            log.info(text)
-        elif level == "warn":
-            log.warning(text)
-        else:
-            log.error(text)
-
     def _tick(self):
         now = time.monotonic()
         frame = self.source.read(now)
         for level, text in self.source.events:
-            self._log(level, text)
+            log_event(self, level, text)
         self.source.events.clear()
         if self.source.counters["opens"] != self._opens_seen:      # reopened: frames not consecutive
             self._opens_seen = self.source.counters["opens"]

@@ -24,7 +24,7 @@ from std_msgs.msg import UInt16MultiArray
 from khepera_sim import ros_msgs as rm
 from khepera_sim.ir_sensor import distance_from_reading
 from khepera_sim.model import DEFAULT_MODEL
-from khepera_sim.node_main import run_node
+from khepera_sim.node_main import log_event, run_node
 from khepera_sim.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
 from .driver_core import DriverConfig, DriverCore, LinkState
@@ -210,21 +210,9 @@ class KheperaDriverNode(Node):
                 next_t = now
             self._stop.wait(next_t - now)
 
-    def _log(self, level, text):
-        # One call site per severity: rclpy refuses a second severity from the same line.
-        log = self.get_logger()
-        if level == "debug":
-            log.debug(text)
-        elif level == "info":
-            log.info(text)
-        elif level == "warn":
-            log.warning(text)
-        else:
-            log.error(text)
-
     def _publish(self, result):
         for level, text in result.events:
-            self._log(level, text)
+            log_event(self, level, text)
         t = self.get_clock().now().nanoseconds * 1e-9
         if result.proximity is not None:
             ranges = distance_from_reading(result.proximity, self.values["ir_floor"], self.model)

@@ -36,3 +36,17 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def log_event(node: Node, level: str, text: str):
+    """Log a core's (level, text) event at its severity: 'debug', 'info', 'warn', else error.
+    One call site per severity, since rclpy refuses a second severity from one line."""
+    log = node.get_logger()
+    if level == "debug":
+        log.debug(text)
+    elif level == "info":
+        log.info(text)
+    elif level == "warn":
+        log.warning(text)
+    else:
+        log.error(text)
