@@ -312,3 +312,25 @@ def test_two_robots_each_get_their_namespace(tmp_path):
     finally:
         probe.close()
         assert sim.stop() == 0, sim.log
+
+
+def test_running_sim_changes_speed_and_keeps_publishing_clock(tmp_path):
+    from rosgraph_msgs.msg import Clock
+    world = tmp_path / "square.yaml"
+    world.write_text(SQUARE)
+    sim = NodeProcess("khepera_sim", "sim", params={"world": str(world), "start_poses": [0.5, 0.5, 0.0],
+                                                     "camera_enabled": False, "real_time_factor": 1.0},
+                      ros_args=["-r", "__ns:=/rtf"]).start()
+    probe = Probe()
+    try:
+        clock = probe.subscribe(Clock, "/clock", 10)
+        probe.wait_for_publishers(clock)
+        probe.wait_for(clock, lambda m: m.clock.sec + 1e-9 * m.clock.nanosec >= 0.3)
+        req = SetParameters.Request(parameters=[Parameter("real_time_factor", value=0.0).to_parameter_msg()])
+        assert probe.call(SetParameters, "/rtf/khepera_sim/set_parameters", req).results[0].successful
+        # As fast as possible from now on: simulated time runs on past 60 s (10 min at x1).
+        probe.wait_for(clock, lambda m: m.clock.sec >= 60, timeout=60)
+        sim.wait_for_log("real-time factor")
+    finally:
+        probe.close()
+        assert sim.stop() == 0, sim.log
