@@ -21,12 +21,9 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
 
-SENSOR_QOS = qos_profile_sensor_data
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+from khepera_sim.ros_msgs import COMMAND_QOS, SENSOR_QOS  # noqa: F401  (re-exported for the tests)
+
 DEFAULT_TIMEOUT = 30.0
 
 

@@ -9,23 +9,11 @@ import pytest
 
 from khepera_driver.driver_core import DriverConfig, DriverCore, LinkState, clamp_command, executed_units
 from khepera_driver.transport import SerialTransport
-from khepera_sim.emulator import EmulatedKhepera, FaultConfig, SerialEmulator
-from khepera_sim.model import DEFAULT_MODEL, NoiseModel
-from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world
+from khepera_sim.emulator import FaultConfig
+from khepera_sim.model import DEFAULT_MODEL
 
-EXACT = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
+from emulator_rig import emulator  # noqa: F401  (the shared pty fixture)
 FAST = dict(reply_timeout_s=0.05, retries=2)
-
-
-@pytest.fixture
-def emulator(tmp_path):
-    sim = Simulator(load_world("arena"), seed=0, noise=EXACT, speed_limit_units=127)
-    emu = SerialEmulator(EmulatedKhepera(sim), str(tmp_path / "ttyKH0"), baud=115200, real_time=False,
-                         event_log=str(tmp_path / "events.jsonl"))
-    emu.start()
-    yield emu
-    emu.stop()
 
 
 def received(tmp_path):

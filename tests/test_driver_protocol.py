@@ -8,12 +8,9 @@ from khepera_protocol.protocol import (COMMANDS, Client, EchoMismatch, ErrorRepl
                                      RequestFailed, encode_command, encode_error, encode_reply, parse_command,
                                      parse_reply)
 from khepera_driver.transport import SerialTransport, bits_per_byte
-from khepera_sim.emulator import EmulatedKhepera, FaultConfig, SerialEmulator
-from khepera_sim.model import NoiseModel
-from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world
+from khepera_sim.emulator import FaultConfig
 
-EXACT = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
+from emulator_rig import emulator  # noqa: F401  (the shared pty fixture)
 
 
 # --- encoding -----------------------------------------------------------------------
@@ -104,16 +101,6 @@ def test_bits_per_byte():
 
 
 # --- the client over a real pty ---------------------------------------------------------
-@pytest.fixture
-def emulator(tmp_path):
-    sim = Simulator(load_world("arena"), seed=0, noise=EXACT, speed_limit_units=127)
-    emu = SerialEmulator(EmulatedKhepera(sim), str(tmp_path / "ttyKH0"), baud=115200, real_time=False,
-                         event_log=str(tmp_path / "events.jsonl"))
-    emu.start()
-    yield emu
-    emu.stop()
-
-
 @pytest.fixture
 def client(emulator):
     tr = SerialTransport(emulator.link_path, baud=115200)
