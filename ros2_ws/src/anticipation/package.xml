@@ -8,7 +8,7 @@
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>khepera_msgs</exec_depend>
-  <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>khepera_common</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <export>
     <build_type>ament_python</build_type>

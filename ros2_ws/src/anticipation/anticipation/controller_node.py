@@ -9,9 +9,9 @@ from __future__ import annotations
 import sys
 
 from khepera_msgs.msg import Proximity, WheelSpeeds
-from khepera_sim import ros_msgs as rm
-from khepera_sim.node_main import run_node
-from khepera_sim.node_params import ParamSpec, declare_all, finite_range
+from khepera_common import ros_msgs as rm
+from khepera_common.node_main import run_node
+from khepera_common.node_params import ParamSpec, declare_all, finite_range
 from rclpy.node import Node
 
 from .braitenberg import BraitenbergParams, braitenberg_command

@@ -18,9 +18,9 @@ from khepera_msgs.msg import HeadingChange
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from khepera_sim import ros_msgs as rm
-from khepera_sim.node_main import log_event, run_node
-from khepera_sim.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
+from khepera_common import ros_msgs as rm
+from khepera_common.node_main import log_event, run_node
+from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
 from .camera_source import FrameSource, classify, to_rgb
 from .landmark_tracker import LandmarkTracker, TrackerConfig

@@ -26,8 +26,8 @@ import time
 from dataclasses import dataclass, field
 from enum import Enum
 
-from khepera_sim.model import DEFAULT_MODEL
-from khepera_sim.odometry import OdometryState, counter_delta, odometry_step
+from khepera_common.model import DEFAULT_MODEL
+from khepera_common.odometry import OdometryState, counter_delta, odometry_step
 
 from khepera_protocol.protocol import SPEED_MAX, Client, LinkError, LinkStats, RequestFailed
 
@@ -117,7 +117,7 @@ class CycleResult:
     proximity: tuple | None = None         # 8 raw values
     ambient: tuple | None = None
     encoders: tuple | None = None          # pulses
-    odometry: OdometryState | None = None  # khepera_sim.odometry state after this cycle's H
+    odometry: OdometryState | None = None  # khepera_common.odometry state after this cycle's H
     odometry_time_s: float | None = None   # clock time of that H reading
     executed: tuple | None = None          # speeds the robot acknowledged (None: unknown)
     events: list = field(default_factory=list)   # (level, text): level debug/info/warn/error
@@ -228,7 +228,7 @@ class DriverCore:
         return result
 
     def _integrate(self, counts, t, result):
-        """Odometry from a new H reading at clock time t (khepera_sim.odometry, the sim's own)."""
+        """Odometry from a new H reading at clock time t (khepera_common.odometry, the sim's own)."""
         st = self.odom
         if st.encoders is None:
             self.odom = odometry_step(st, counts, 1.0, self.model)           # baseline only

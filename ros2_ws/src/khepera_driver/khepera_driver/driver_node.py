@@ -21,11 +21,11 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import UInt16MultiArray
 
-from khepera_sim import ros_msgs as rm
-from khepera_sim.ir_sensor import distance_from_reading
-from khepera_sim.model import DEFAULT_MODEL
-from khepera_sim.node_main import log_event, run_node
-from khepera_sim.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
+from khepera_common import ros_msgs as rm
+from khepera_common.ir_sensor import distance_from_reading
+from khepera_common.model import DEFAULT_MODEL
+from khepera_common.node_main import log_event, run_node
+from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
 from .driver_core import DriverConfig, DriverCore, LinkState
 from .transport import BAUDS, SerialTransport

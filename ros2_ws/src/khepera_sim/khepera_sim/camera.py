@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import ray_segments
-from .model import CameraModel, KheperaModel, DEFAULT_MODEL
+from khepera_common.model import CameraModel, KheperaModel, DEFAULT_MODEL
 from .world import WALL_HEIGHT_M
 
 SKY_RGB = np.array([30, 30, 40], dtype=np.uint8)

@@ -27,9 +27,9 @@ from std_srvs.srv import SetBool
 from khepera_protocol.protocol import BAUDS
 
 from .emulator import EmulatedKhepera, FaultConfig, SerialEmulator
-from .model import DEFAULT_NOISE, NoiseModel
-from .node_main import run_node
-from .node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
+from khepera_common.model import DEFAULT_NOISE, NoiseModel
+from khepera_common.node_main import run_node
+from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 from .simulator import Simulator
 from .world import load_world
 

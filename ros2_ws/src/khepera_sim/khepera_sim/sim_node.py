@@ -19,13 +19,13 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
-from . import ros_msgs as rm
+from khepera_common import ros_msgs as rm
 from .camera import render_camera
 from .disturbances import Disturbance
-from .model import DEG, CameraModel, NoiseModel
-from .node_main import run_node
-from .node_params import ParameterError, declare_all
-from .odometry import OdometryState, odometry_step
+from khepera_common.model import DEG, CameraModel, NoiseModel
+from khepera_common.node_main import run_node
+from khepera_common.node_params import ParameterError, declare_all
+from khepera_common.odometry import OdometryState, odometry_step
 from .render import TopView
 from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS
 from .simulator import Simulator

@@ -6,8 +6,8 @@ import math
 
 from rclpy.parameter import Parameter
 
-from .model import CONTROL_PERIOD_S, PHYSICS_SUBSTEPS
-from .node_params import ParamSpec, finite_range, int_range
+from khepera_common.model import CONTROL_PERIOD_S, PHYSICS_SUBSTEPS
+from khepera_common.node_params import ParamSpec, finite_range, int_range
 from .world import WorldError, load_world
 
 DISTURBANCE_PARAMS = {   # node parameter -> Disturbance field

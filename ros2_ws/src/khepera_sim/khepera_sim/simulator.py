@@ -28,9 +28,9 @@ import pymunk
 
 from .disturbances import KICK_DRAWS_PER_STEP, Disturbance, kick_from_draws, wheel_offsets_units
 from .geometry import circle_clearance
-from .ir_sensor import distance_from_reading, reading_from_distance
-from .kinematics import arc_displacement, wheel_twist
-from .model import (CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel,
+from khepera_common.ir_sensor import distance_from_reading, reading_from_distance
+from khepera_common.kinematics import arc_displacement, wheel_twist
+from khepera_common.model import (CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel,
                     NoiseModel)
 from .sensors import ir_distances
 from .world import BALL_COLOR_RGB, World

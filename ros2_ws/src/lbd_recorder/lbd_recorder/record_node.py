@@ -9,8 +9,8 @@ from __future__ import annotations
 import importlib
 import sys
 
-from khepera_sim.node_main import run_node
-from khepera_sim.node_params import ParameterError, ParamSpec, declare_all
+from khepera_common.node_main import run_node
+from khepera_common.node_params import ParameterError, ParamSpec, declare_all
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 

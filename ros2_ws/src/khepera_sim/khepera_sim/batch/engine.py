@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel, NoiseModel
+from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel, NoiseModel
 from ..world import World
 from . import episodes as E
 from .noise import BufferedNoise, ExactNoise, FastNoise

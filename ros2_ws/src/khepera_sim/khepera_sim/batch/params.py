@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from ..disturbances import Disturbance, kick_threshold
-from ..model import KheperaModel, NoiseModel
+from khepera_common.model import KheperaModel, NoiseModel
 from ..simulator import CONTACT_TOLERANCE_M
 from . import kernels as K
 

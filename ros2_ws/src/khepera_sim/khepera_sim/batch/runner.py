@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel, NoiseModel
+from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel, NoiseModel
 from . import episodes as E
 from .engine import BatchEngine, as_worldset, check_start_clear, make_noise
 from .fitness import Coverage, EpisodeStats, requirements

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-from ..model import DEFAULT_MODEL, KheperaModel
+from khepera_common.model import DEFAULT_MODEL, KheperaModel
 from ..world import World
 
 DEFAULT_CELL_M = 0.05          # chosen by measurement, see doc/batch_engine.md

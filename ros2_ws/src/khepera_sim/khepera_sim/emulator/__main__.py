@@ -10,7 +10,7 @@ import signal
 import sys
 import threading
 
-from ..model import DEFAULT_NOISE, NoiseModel
+from khepera_common.model import DEFAULT_NOISE, NoiseModel
 from ..simulator import Simulator
 from ..world import load_world
 from . import EmulatedKhepera, FaultConfig, SerialEmulator
