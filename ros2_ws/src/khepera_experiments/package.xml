@@ -1,0 +1,15 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>khepera_experiments</name>
+  <version>0.1.0</version>
+  <description>The thesis' experiments (chapters 3 and 5), one command each, writing results folders with tables and plots.</description>
+  <maintainer email="dev@khepera-stack.invalid">Khepera stack developers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>khepera_common</exec_depend>
+  <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
