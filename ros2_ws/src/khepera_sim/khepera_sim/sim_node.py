@@ -27,7 +27,7 @@ from khepera_common.node_main import run_node
 from khepera_common.node_params import ParameterError, declare_all
 from khepera_common.odometry import OdometryState, odometry_step
 from .render import TopView
-from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS
+from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS, apply_profile
 from .simulator import Simulator
 from .world import load_world
 
@@ -62,12 +62,14 @@ class SimNode(Node):
     def __init__(self):
         super().__init__("khepera_sim")
         self.p = declare_all(self, SIM_PARAMS, self._on_params)
+        self.profile, self.p = apply_profile(self.p, getattr(self, "_parameter_overrides", {}))
         self.world = load_world(self.p["world"])
         names = list(self.p["robot_names"])
         poses = self._start_poses(names)
         self.sim = Simulator(self.world, poses=poses, seed=self.p["seed"], noise=self._noise(self.p),
                              disturbance=self._disturbance(self.p), speed_limit_units=self.p["speed_limit"],
-                             control_period_s=self.p["control_period_s"], substeps=self.p["physics_substeps"])
+                             control_period_s=self.p["control_period_s"], substeps=self.p["physics_substeps"],
+                             profile=self.profile)
         self.camera = CameraModel(self.p["camera_width"], self.p["camera_height"], self.p["camera_hfov_deg"] * DEG)
         self.top_view = TopView(self.world, self.p["top_view_px_per_m"])
         self.robots = [RobotIO(self, i, n, self._on_wheels, self._on_twist) for i, n in enumerate(names)]

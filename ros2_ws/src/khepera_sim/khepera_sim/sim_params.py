@@ -8,6 +8,7 @@ from rclpy.parameter import Parameter
 
 from khepera_common.model import CONTROL_PERIOD_S, PHYSICS_SUBSTEPS
 from khepera_common.node_params import ParamSpec, finite_range, int_range
+from khepera_common.profiles import PROFILES, Profile, get_profile
 from .world import WorldError, load_world
 
 DISTURBANCE_PARAMS = {   # node parameter -> Disturbance field
@@ -17,6 +18,28 @@ DISTURBANCE_PARAMS = {   # node parameter -> Disturbance field
     "kick_rate_hz": "kick_rate_hz", "kick_heading_sd_rad": "kick_heading_sd_rad",
     "kick_slide_sd_m": "kick_slide_sd_m",
 }
+
+
+# Node parameters a calibration profile supplies -> Profile field. The profile's value is
+# used unless the parameter is set explicitly at start-up (a launch/--ros-args override).
+PROFILE_PARAMS = {
+    "control_period_s": "control_period_s", "physics_substeps": "substeps",
+    "ir_noise_sd": "ir_sd", "wheel_noise_sd": "wheel_sd_units", "ir_floor": "ir_floor",
+}
+
+
+def _profile_check(v):
+    return None if v in PROFILES else f"must be a calibration profile ({', '.join(sorted(PROFILES))}), got {v!r}"
+
+
+def apply_profile(p: dict, overridden) -> tuple[Profile, dict]:
+    """(the profile with the explicitly set parameters in it, the parameter values with
+    the profile's in place of the defaults of the parameters not set explicitly)."""
+    base = get_profile(p["profile"])
+    changes = {field: p[name] for name, field in PROFILE_PARAMS.items() if name in overridden}
+    profile = base.with_changes(**changes) if changes else base
+    values = dict(p, **{name: getattr(profile, field) for name, field in PROFILE_PARAMS.items()})
+    return profile, values
 
 
 def _world_check(v):
@@ -42,6 +65,9 @@ def _poses_check(v):
 
 
 SIM_PARAMS = [
+    ParamSpec("profile", "khepera_ii", "calibration profile (khepera_common.profiles: khepera_ii, thesis); supplies "
+              "control_period_s, physics_substeps, ir_noise_sd, wheel_noise_sd, ir_floor unless set explicitly, "
+              "and the command execution (integer/float)", _profile_check, read_only=True),
     ParamSpec("world", "thesis_maze", "bundled world name (thesis_maze, arena, go_forward) or YAML path",
               _world_check, read_only=True),
     ParamSpec("robot_names", ["khepera"], "one namespace per robot; topics are <name>/...", _names_check,

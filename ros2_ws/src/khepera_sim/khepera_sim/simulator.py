@@ -2,7 +2,7 @@
 
 One step of simulated time (control_period_s) runs in this order, for all robots:
   1. commands: the last accepted command, clamped to the speed limit and rounded to an
-     integer as the robot executes it;
+     integer as the robot executes it (or kept as a float: the profile's command_mode);
   2. disturbances and noise: executed rim speed = command + calibration offset + wear(t)
      + N(0, wheel_sd); encoders count command + noise (they can't see the disturbance);
   3. integrate: `substeps` pymunk steps, each moving every robot along the exact arc of
@@ -30,8 +30,8 @@ from .disturbances import KICK_DRAWS_PER_STEP, Disturbance, kick_from_draws, whe
 from .geometry import circle_clearance
 from khepera_common.ir_sensor import distance_from_reading, reading_from_distance
 from khepera_common.kinematics import arc_displacement, wheel_twist
-from khepera_common.model import (CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel,
-                    NoiseModel)
+from khepera_common.model import KheperaModel, NoiseModel
+from khepera_common.profiles import Profile, quantise, resolve_engine_args
 from .sensors import ir_distances
 from .world import BALL_COLOR_RGB, World
 
@@ -98,9 +98,16 @@ class Simulator:
     """Several Khepera II in one world. Not thread-safe: one caller steps it."""
 
     def __init__(self, world: World, poses=None, n_robots: int | None = None, seed: int = 0,
-                 model: KheperaModel = DEFAULT_MODEL, noise: NoiseModel = DEFAULT_NOISE,
+                 model: KheperaModel | None = None, noise: NoiseModel | None = None,
                  disturbance: Disturbance | None = None, speed_limit_units: float = 127,
-                 control_period_s: float = CONTROL_PERIOD_S, substeps: int = PHYSICS_SUBSTEPS):
+                 control_period_s: float | None = None, substeps: int | None = None,
+                 command_mode: str | None = None, profile: Profile | str | None = None):
+        """profile (khepera_common.profiles; default khepera_ii) supplies model, noise,
+        control_period_s, substeps and command_mode; any of them given explicitly wins."""
+        args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
+        model, noise = args["model"], args["noise"]
+        control_period_s, substeps = args["control_period_s"], args["substeps"]
+        self.command_mode = args["command_mode"]
         if poses is None:
             poses = [world.start] * (n_robots or 1)
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
@@ -230,7 +237,7 @@ class Simulator:
     def _executed_units(self, i):
         """Step 2: rim speeds (units) and encoder speeds (units) of robot i."""
         robot = self.robots[i]
-        commanded = np.rint(robot.command_units)                      # the robot runs integers
+        commanded = quantise(robot.command_units, self.command_mode)  # integers (or floats, §3.3.4)
         noise = self.noise.wheel_sd_units * self._rngs[i][0].standard_normal(2) \
             if self.noise.wheel_sd_units > 0 else np.zeros(2)
         off_l, off_r = wheel_offsets_units(self.disturbances[i], self.time_s)

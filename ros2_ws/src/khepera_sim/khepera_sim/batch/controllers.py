@@ -8,7 +8,10 @@ Each family gives
     (reset(), step(proximity) -> commands); the tests hold the kernel against it.
 Inputs are the raw IR readings times in_scale (1/1023: values in [0, 1], §3.3.4
 "normalised ... in [-1, 1]"); outputs y in [-1, 1] become integer wheel commands
-rint(out_scale * y), out_scale = 20 (§3.3.4: integer commands in [-20, 20]).
+rint(out_scale * y), out_scale = 20 (§3.3.4: integer commands in [-20, 20]); the
+profile's command_mode (khepera_common.profiles) may round by truncation instead or keep
+the floats (§3.3.4's floating-point runs): the kernel reads it from the model constants,
+the numpy policies take it as `command_mode`.
 """
 from __future__ import annotations
 
@@ -16,6 +19,8 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+
+from khepera_common.profiles import quantise
 
 from .episodes import FAM_ESN, FAM_FFNN
 
@@ -36,8 +41,8 @@ def check_genomes(genomes, n_weights: int) -> np.ndarray:
     return np.ascontiguousarray(g)
 
 
-def _commands(y, out_scale):
-    return np.rint(out_scale * y)
+def _commands(y, out_scale, command_mode="rint"):
+    return quantise(out_scale * y, command_mode)
 
 
 def _no_esn(n_genomes):
@@ -85,9 +90,9 @@ class FFNN:
         h = np.tanh(np.einsum("bjk,bk->bj", w1[:, :, :N_INPUTS], u) + w1[:, :, N_INPUTS])
         return np.tanh(np.einsum("boj,bj->bo", w2[:, :, :H], h) + w2[:, :, H])
 
-    def policy(self, genomes, gen_of=None) -> "FFNNPolicy":
+    def policy(self, genomes, gen_of=None, command_mode: str = "rint") -> "FFNNPolicy":
         g = check_genomes(genomes, self.n_weights)
-        return FFNNPolicy(self, g, _gen_of(gen_of, len(g)))
+        return FFNNPolicy(self, g, _gen_of(gen_of, len(g)), command_mode)
 
     def kernel_args(self, genomes, res_of=None) -> dict:
         g = check_genomes(genomes, self.n_weights)
@@ -111,13 +116,14 @@ class FFNNPolicy:
     family: FFNN
     genomes: np.ndarray
     gen_of: np.ndarray
+    command_mode: str = "rint"
 
     def reset(self):
         pass
 
     def step(self, proximity) -> np.ndarray:
         u = np.asarray(proximity, dtype=float) * self.family.in_scale
-        return _commands(self.family.forward(self.genomes[self.gen_of], u), self.family.out_scale)
+        return _commands(self.family.forward(self.genomes[self.gen_of], u), self.family.out_scale, self.command_mode)
 
 
 @dataclass(frozen=True)
@@ -200,9 +206,10 @@ class ESN:
                     readout_inputs=bool(self.readout_inputs), n_res=self.n, in_scale=float(self.in_scale),
                     out_scale=float(self.out_scale))
 
-    def policy(self, genomes, gen_of=None, res_of=None) -> "ESNPolicy":
+    def policy(self, genomes, gen_of=None, res_of=None, command_mode: str = "rint") -> "ESNPolicy":
         g = check_genomes(genomes, self.n_weights)
-        return ESNPolicy(self, g.reshape(len(g), 2, -1), _gen_of(gen_of, len(g)), self._res_of(res_of, len(g)))
+        return ESNPolicy(self, g.reshape(len(g), 2, -1), _gen_of(gen_of, len(g)), self._res_of(res_of, len(g)),
+                         command_mode=command_mode)
 
 
 def _csr(reservoirs):
@@ -229,6 +236,7 @@ class ESNPolicy:
     gen_of: np.ndarray
     res_of: np.ndarray
     x: np.ndarray = None
+    command_mode: str = "rint"
 
     def reset(self):
         self.x = np.zeros((len(self.gen_of), self.family.n))
@@ -244,4 +252,4 @@ class ESNPolicy:
         feats = [self.x, u] if self.family.readout_inputs else [self.x]
         z = np.concatenate(feats + [np.ones((len(u), 1))], axis=1)
         y = np.tanh(np.einsum("bom,bm->bo", self.readouts[self.gen_of], z))
-        return _commands(y, self.family.out_scale)
+        return _commands(y, self.family.out_scale, self.command_mode)

@@ -16,7 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
-from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel, NoiseModel
+from khepera_common.model import DEFAULT_MODEL, KheperaModel, NoiseModel
+from khepera_common.profiles import Profile, get_profile, resolve_engine_args
 from ..world import World
 from . import episodes as E
 from .noise import BufferedNoise, ExactNoise, FastNoise
@@ -86,13 +87,20 @@ class BatchEngine:
     terminate_on_contact: evaluation mode, a robot's episode ends at its first contact
     (thesis §3.3.4): it is then frozen and `active` is False.
     noise_source: 'exact' (the simulator's numbers) or 'fast' (noise.FastNoise).
+    profile (khepera_common.profiles; default khepera_ii) supplies model, noise,
+    control_period_s, substeps and command_mode; any of them given explicitly wins.
     """
 
     def __init__(self, worlds, n_robots: int | None = None, world_index=None, poses=None, seed: int = 0,
-                 seeds=None, model: KheperaModel = DEFAULT_MODEL, noise: NoiseModel = DEFAULT_NOISE,
-                 disturbance=None, speed_limit_units: float = 127, control_period_s: float = CONTROL_PERIOD_S,
-                 substeps: int = PHYSICS_SUBSTEPS, terminate_on_contact: bool = False,
-                 cell_m: float = DEFAULT_CELL_M, noise_source: str = "exact"):
+                 seeds=None, model: KheperaModel | None = None, noise: NoiseModel | None = None,
+                 disturbance=None, speed_limit_units: float = 127, control_period_s: float | None = None,
+                 substeps: int | None = None, terminate_on_contact: bool = False,
+                 cell_m: float = DEFAULT_CELL_M, noise_source: str = "exact", command_mode: str | None = None,
+                 profile: Profile | str | None = None):
+        self.profile = get_profile(profile)
+        args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
+        model, noise = args["model"], args["noise"]
+        control_period_s, substeps, self.command_mode = args["control_period_s"], args["substeps"], args["command_mode"]
         self.worlds = as_worldset(worlds, cell_m, model)
         sized = dict(world_index=None if world_index is None or np.ndim(world_index) == 0 else world_index,
                      poses=poses, seeds=seeds,
@@ -100,7 +108,7 @@ class BatchEngine:
         self.n_robots = robot_count(n_robots, **sized)
         self.world_of = self.worlds.check_index(world_index, self.n_robots)
         self.model, self.noise = model, noise
-        self.mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps)
+        self.mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps, self.command_mode)
         self.irg = ir_geometry(model)
         self.dp = disturbance_params(disturbance, self.n_robots, control_period_s)
         self.terminate_on_contact = bool(terminate_on_contact)
@@ -153,7 +161,8 @@ class BatchEngine:
     # --- stepping ---------------------------------------------------------------
     def step(self, commands):
         """Advance one control period; commands (B, 2) wheel speeds in speed units
-        (clamped to the speed limit and rounded, as the robot runs them)."""
+        (clamped to the speed limit and rounded as the robot runs them, or kept as floats:
+        the profile's command_mode)."""
         cmd = np.asarray(commands, dtype=float)
         if cmd.shape != (self.n_robots, 2):
             raise ValueError(f"commands must have shape ({self.n_robots}, 2) for {self.n_robots} robots, "

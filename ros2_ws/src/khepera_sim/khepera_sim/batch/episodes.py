@@ -10,7 +10,8 @@ Controllers (controllers.py) in the kernel, family code `fam`:
   FAM_FFNN: thesis §3.3.3, weights ffw (G, n_weights), `hidden` hidden tanh units;
   FAM_ESN:  reservoir r = res_of[g]: x <- tanh(W_in[r] u + W[r] x), W in CSR
             (ptr (R, N + 1) absolute, idx, val), readout y = tanh(ro[g] . [x, (u), 1]).
-Inputs u = proximity * in_scale, command = rint(out_scale * y) (thesis §3.3.4).
+Inputs u = proximity * in_scale, command = quantise(out_scale * y) (thesis §3.3.4: integers,
+rounded by the profile's mode, or floats).
 In run_episodes a thread steps LANES robots in lock-step so that their reservoir updates
 vectorise across robots; each robot is computed exactly as it would be alone.
 Note: numba's cache keys a function on its own file only: after editing kernels.py,
@@ -98,14 +99,39 @@ def coverage_cell(x, y, bounds_w, ni, nj):
 
 
 @njit(**K.HOT)
-def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts):
+def cover_disc(x, y, r, bounds_w, ni, nj, explored, b):
+    """Mark explored[b] for every coverage cell the disc of radius r at (x, y) overlaps
+    (footprint coverage; the profile's coverage = "footprint")."""
+    cw = (bounds_w[2] - bounds_w[0]) / ni
+    ch = (bounds_w[3] - bounds_w[1]) / nj
+    i0 = max(0, int(math.floor((x - r - bounds_w[0]) / cw)))
+    i1 = min(ni - 1, int(math.floor((x + r - bounds_w[0]) / cw)))
+    j0 = max(0, int(math.floor((y - r - bounds_w[1]) / ch)))
+    j1 = min(nj - 1, int(math.floor((y + r - bounds_w[1]) / ch)))
+    for i in range(i0, i1 + 1):
+        cx0 = bounds_w[0] + i * cw
+        px = min(max(x, cx0), cx0 + cw)
+        for j in range(j0, j1 + 1):
+            cy0 = bounds_w[1] + j * ch
+            py = min(max(y, cy0), cy0 + ch)
+            if (px - x) * (px - x) + (py - y) * (py - y) <= r * r:
+                explored[b, i * nj + j] = 1
+
+
+@njit(**K.HOT)
+def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts,
+               cover_r):
     """Trajectory statistics of robot b after step t (1-based; t = 0 at reset: only the
-    explored cell): explored cells, min distance (m) to each target of world w (steps
-    1..T, thesis §5.3.2), first contact step (-1: none) and contact count."""
+    explored cell): explored cells (the centre's, or with cover_r > 0 every cell under the
+    disc), min distance (m) to each target of world w (steps 1..T, thesis §5.3.2), first
+    contact step (-1: none) and contact count."""
     if ni > 0:
-        c = coverage_cell(x, y, bounds[w], ni, nj)
-        if c >= 0:
-            explored[b, c] = 1
+        if cover_r > 0:
+            cover_disc(x, y, cover_r, bounds[w], ni, nj, explored, b)
+        else:
+            c = coverage_cell(x, y, bounds[w], ni, nj)
+            if c >= 0:
+                explored[b, c] = 1
     if t == 0:
         return
     for p in range(targets.shape[1]):
@@ -121,12 +147,12 @@ def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d,
 
 @njit(cache=True, parallel=True)
 def accumulate_all(t, world_of, active_before, pose, contact, bounds, ni, nj, explored, targets, min_d,
-                   first_contact, n_contacts, steps_run):
+                   first_contact, n_contacts, steps_run, cover_r):
     """accumulate() for every robot that was active during step t."""
     for b in prange(pose.shape[0]):
         if active_before[b]:
             accumulate(b, world_of[b], t, pose[b, 0], pose[b, 1], contact[b], bounds, ni, nj,
-                       explored, targets, min_d, first_contact, n_contacts)
+                       explored, targets, min_d, first_contact, n_contacts, cover_r)
             if t > 0:
                 steps_run[b] = t
 
@@ -272,6 +298,7 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
     (B, T + 1, 3) poses when record.
     """
     n_in = irg[0].shape[0]
+    mode, cover_r = mc[K.MC_COMMAND_MODE], mc[K.MC_COVER_R]
     n_groups = (pose.shape[0] + LANES - 1) // LANES
     for grp in prange(n_groups):
         b0 = grp * LANES
@@ -297,7 +324,7 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
             clear[l] = K.clearance(lp[l, 0], lp[l, 1], w, geo, mc[K.MC_RADIUS])
             K.sense(l, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
             accumulate(b, w, 0, lp[l, 0], lp[l, 1], False, bounds, ni, nj, explored, targets, min_d,
-                       first_contact, n_contacts)
+                       first_contact, n_contacts, cover_r)
             if record:
                 traj[b, 0, :] = lp[l, :]
             alive[l] = True
@@ -314,12 +341,12 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
                     continue
                 b = b0 + l
                 w = world_of[b]
-                cmd_l, cmd_r = np.rint(out_scale * Y[0, l]), np.rint(out_scale * Y[1, l])
+                cmd_l, cmd_r = K.quantise(out_scale * Y[0, l], mode), K.quantise(out_scale * Y[1, l], mode)
                 contact = K.step(l, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)],
                                  geo, mc, dp[b], lp, clear, enc, exe)
                 K.sense(l, w, lp, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
                 accumulate(b, w, t + 1, lp[l, 0], lp[l, 1], contact, bounds, ni, nj, explored, targets, min_d,
-                           first_contact, n_contacts)
+                           first_contact, n_contacts, cover_r)
                 if record:
                     traj[b, t + 1, :] = lp[l, :]
                 done[l] = t + 1

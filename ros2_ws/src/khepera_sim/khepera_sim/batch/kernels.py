@@ -25,7 +25,8 @@ from numba import njit
 MC_RADIUS, MC_WHEEL_BASE, MC_SPEED_UNIT, MC_DT, MC_SUBSTEPS = 0, 1, 2, 3, 4
 MC_PULSE_FACTOR, MC_IR_RANGE, MC_IR_FLOOR, MC_IR_SD, MC_WHEEL_SD = 5, 6, 7, 8, 9
 MC_SPEED_LIMIT, MC_IR_MAX, MC_TOL = 10, 11, 12
-MC_SIZE = 13
+MC_COMMAND_MODE, MC_COVER_R = 13, 14     # profiles.COMMAND_MODE_CODE; coverage disc radius (0: centre)
+MC_SIZE = 15
 # Per-robot disturbance (dp), disturbances.Disturbance in numbers.
 DP_OFF_L, DP_OFF_R, DP_WEAR_L, DP_WEAR_R, DP_TAU, DP_T_THR = 0, 1, 2, 3, 4, 5
 DP_KICK_THR, DP_KICK_HEADING_SD, DP_KICK_SLIDE_SD, DP_HAS_KICKS = 6, 7, 8, 9
@@ -51,6 +52,17 @@ def arc_factor(h):
     if abs(h) < 1e-6:
         return 1.0 - h * h / 6.0
     return math.sin(h) / h
+
+
+@njit(**HOT)
+def quantise(c, mode):
+    """What the robot executes of command c (profiles.quantise): mode 0 rint (half to
+    even), 1 trunc (towards zero), 2 the float itself (thesis §3.3.4 float runs)."""
+    if mode == 0.0:
+        return np.rint(c)
+    if mode == 1.0:
+        return float(math.trunc(c))
+    return c
 
 
 @njit(**HOT)
@@ -272,9 +284,9 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, d, pose, clear, enc, exe):
     then keeps its position and turns on the spot by the commanded rotation (thesis
     A.1: "movements if possible").
     """
-    lim = mc[MC_SPEED_LIMIT]
-    ql = np.rint(min(max(cmd_l, -lim), lim))           # the robot runs integers
-    qr = np.rint(min(max(cmd_r, -lim), lim))
+    lim, mode = mc[MC_SPEED_LIMIT], mc[MC_COMMAND_MODE]
+    ql = quantise(min(max(cmd_l, -lim), lim), mode)    # the robot runs integers (or floats)
+    qr = quantise(min(max(cmd_r, -lim), lim), mode)
     sd = mc[MC_WHEEL_SD]
     nl = sd * zw[0] if sd > 0 else 0.0
     nr = sd * zw[1] if sd > 0 else 0.0

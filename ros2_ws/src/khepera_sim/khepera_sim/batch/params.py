@@ -6,13 +6,21 @@ import numpy as np
 
 from ..disturbances import Disturbance, kick_threshold
 from khepera_common.model import KheperaModel, NoiseModel
+from khepera_common.profiles import COMMAND_MODE_CODE, ProfileError
 from ..simulator import CONTACT_TOLERANCE_M
 from . import kernels as K
 
 
 def model_constants(model: KheperaModel, noise: NoiseModel, speed_limit_units: float,
-                    control_period_s: float, substeps: int) -> np.ndarray:
-    """mc (MC_SIZE,) float64, indices kernels.MC_*."""
+                    control_period_s: float, substeps: int, command_mode: str = "rint",
+                    coverage_radius_m: float = 0.0) -> np.ndarray:
+    """mc (MC_SIZE,) float64, indices kernels.MC_*. command_mode: profiles.COMMAND_MODES;
+    coverage_radius_m: 0 counts the cell of the robot centre, > 0 every cell the disc of
+    that radius overlaps."""
+    if command_mode not in COMMAND_MODE_CODE:
+        raise ProfileError(f"command_mode must be one of {tuple(COMMAND_MODE_CODE)}, got {command_mode!r}")
+    if not (coverage_radius_m >= 0 and math.isfinite(coverage_radius_m)):
+        raise ValueError(f"coverage_radius_m must be a finite number >= 0, got {coverage_radius_m!r}")
     if not (isinstance(speed_limit_units, (int, float)) and 0 < speed_limit_units <= model.protocol_speed_limit):
         raise ValueError(f"speed limit must be in (0, {model.protocol_speed_limit}] units, got {speed_limit_units!r}")
     if not (control_period_s > 0 and math.isfinite(control_period_s)) or int(substeps) < 1:
@@ -31,6 +39,8 @@ def model_constants(model: KheperaModel, noise: NoiseModel, speed_limit_units: f
     mc[K.MC_SPEED_LIMIT] = float(speed_limit_units)
     mc[K.MC_IR_MAX] = model.ir_max_value
     mc[K.MC_TOL] = CONTACT_TOLERANCE_M
+    mc[K.MC_COMMAND_MODE] = COMMAND_MODE_CODE[command_mode]
+    mc[K.MC_COVER_R] = float(coverage_radius_m)
     return mc
 
 

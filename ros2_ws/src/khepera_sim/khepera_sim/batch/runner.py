@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS, KheperaModel, NoiseModel
+from khepera_common.model import KheperaModel, NoiseModel
+from khepera_common.profiles import Profile, get_profile, resolve_engine_args
 from . import episodes as E
 from .engine import BatchEngine, as_worldset, check_start_clear, make_noise
 from .fitness import Coverage, EpisodeStats, requirements
@@ -57,10 +58,11 @@ def _setup(worlds, genomes_n, epochs, world_index, starts, seed, seeds, model, c
 
 def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000, fitness=None, *,
                  world_index=None, starts=None, seed: int = 0, seeds=None, terminate_on_contact: bool = True,
-                 model: KheperaModel = DEFAULT_MODEL, noise: NoiseModel = DEFAULT_NOISE, disturbance=None,
-                 speed_limit_units: float = 127, control_period_s: float = CONTROL_PERIOD_S,
-                 substeps: int = PHYSICS_SUBSTEPS, noise_source: str = "exact", res_of=None,
-                 cell_m: float = DEFAULT_CELL_M, chunk_robots: int | None = None) -> EpisodeResult:
+                 model: KheperaModel | None = None, noise: NoiseModel | None = None, disturbance=None,
+                 speed_limit_units: float = 127, control_period_s: float | None = None,
+                 substeps: int | None = None, noise_source: str = "exact", res_of=None,
+                 cell_m: float = DEFAULT_CELL_M, chunk_robots: int | None = None, command_mode: str | None = None,
+                 coverage: str | None = None, profile: Profile | str | None = None) -> EpisodeResult:
     """Evaluate genomes (G, controller.n_weights) over `epochs` episodes of `steps` steps.
 
     controller: FFNN or ESN (controllers.py); fitness: a callable on EpisodeStats
@@ -68,7 +70,15 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
     episode at its first contact (thesis §3.3.4). disturbance: None, one Disturbance, or
     G * K of them (row g * K + k). noise_source 'fast' trades the simulator's numbers for
     speed (noise.FastNoise, seeded per chunk of robots from `seed`).
+    profile (khepera_common.profiles; default khepera_ii) supplies model, noise,
+    control_period_s, substeps, command_mode (how the controller's outputs become the
+    commands the robot runs) and coverage ("centre" | "footprint"); any of them given
+    explicitly wins.
     """
+    args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
+    model, noise = args["model"], args["noise"]
+    control_period_s, substeps, command_mode = args["control_period_s"], args["substeps"], args["command_mode"]
+    cover_r = coverage_radius(profile, coverage, model)
     fitness = Coverage() if fitness is None else fitness
     if not (isinstance(epochs, (int, np.integer)) and epochs >= 1 and isinstance(steps, (int, np.integer))
             and steps >= 0):
@@ -78,7 +88,7 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
     ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
     n_ep = len(world_of)
     cells, targets, record = requirements(fitness, len(ws))
-    mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps)
+    mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps, command_mode, cover_r)
     dp = disturbance_params(disturbance, n_ep, control_period_s)
     stats = _empty_stats(n_ep, cells, targets.shape[1], steps if record else None, world_of)
     gen_of = np.repeat(np.arange(n_gen, dtype=np.int64), epochs)
@@ -91,6 +101,15 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
                    cells, targets, stats, record)
     per = np.asarray(fitness(stats), dtype=float).reshape(n_gen, epochs)
     return EpisodeResult(per.mean(axis=1), per, stats)
+
+
+def coverage_radius(profile, coverage, model) -> float:
+    """Radius of the disc whose cells count as explored: 0 (the centre's cell) or the
+    body radius (footprint), from `coverage` if given, else the profile's."""
+    mode = get_profile(profile).coverage if coverage is None else coverage
+    if mode not in ("centre", "footprint"):
+        raise ValueError(f"coverage must be 'centre' or 'footprint', got {mode!r}")
+    return model.body_radius_m if mode == "footprint" else 0.0
 
 
 def _empty_stats(n_ep, cells, n_targets, record_steps, world_of):
@@ -121,17 +140,19 @@ def _run_chunk(sl, src, steps, world_of, start, terminate, ws, mc, model, dp, ge
         stats.trajectory[sl] = traj
 
 
-def rollout(engine: BatchEngine, policy, steps: int, fitness=None):
+def rollout(engine: BatchEngine, policy, steps: int, fitness=None, coverage: str | None = None,
+            profile: Profile | str | None = None):
     """Step `engine` (already reset) for `steps` steps with a Python policy (reset(),
     step(proximity (B, 8)) -> commands (B, 2)): the path for controllers that have no
     kernel (e.g. NEAT nets). Returns (fitness values (B,), EpisodeStats), the same
-    statistics as run_episodes gathers."""
+    statistics as run_episodes gathers (coverage / profile: as run_episodes)."""
     fitness = Coverage() if fitness is None else fitness
     ws, B = engine.worlds, engine.n_robots
     cells, targets, record = requirements(fitness, len(ws))
     stats = _empty_stats(B, cells, targets.shape[1], steps if record else None, engine.world_of)
     args = (ws.bounds, cells[0], cells[1], stats.explored, targets, stats.min_distance_m, stats.first_contact_step,
-            stats.n_contacts, stats.steps_run)
+            stats.n_contacts, stats.steps_run,
+            coverage_radius(engine.profile if profile is None else profile, coverage, engine.model))
     policy.reset()
     E.accumulate_all(0, engine.world_of, engine.active.copy(), engine.pose, engine.contact, *args)
     if record:
