@@ -15,5 +15,12 @@ setup(
     maintainer="Khepera stack developers",
     description="Demonstration recording, replay and training (thesis chapter 4)",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["record = lbd_recorder.record_node:main"]},
+    entry_points={"console_scripts": [
+        "record = lbd_recorder.record_node:main",
+        "recover = lbd_recorder.recover:main",
+        "teleop_keyboard = lbd_recorder.teleop_node:main",
+        "replay = lbd_recorder.replay_node:main",
+        "train = lbd_recorder.train:main",
+        "evaluate = lbd_recorder.evaluate:main",
+    ]},
 )

@@ -1,17 +1,31 @@
-"""Writing rosbag2 bags with MCAP storage from serialized (CDR) messages.
+"""Writing rosbag2 bags with MCAP storage from serialized (CDR) messages, losing nothing.
 
-Shaped like mcap_ros2's writer: an options object, open/write/close, a context manager,
-a finish() that is safe to call twice, nanosecond timestamps. The heavy lifting (MCAP
-framing, metadata.yaml, type hashes) is rosbags'; this module adds the project's
-message definitions to its type store and checks what callers hand it.
+Shaped like mcap_ros2's writer: an options object, open/write/finish, a context manager,
+a finish() that is safe to call twice, nanosecond timestamps. The MCAP framing, the
+metadata.yaml and the RIHS01 type hashes are rosbags'; this module adds
+
+- the project's message definitions in the type store;
+- chunks bounded in time: a chunk is closed, flushed and fsync'ed once its first message
+  is `chunk_period_s` old (rosbags alone closes a chunk per MiB, which at 10 Hz of
+  proximity is minutes of data), so a SIGKILL or a power cut loses at most the last
+  chunk and `recover` rebuilds the rest;
+- an overwrite that only ever removes a finished bag (metadata.yaml and the storage files
+  it lists, nothing else in the folder), never an arbitrary folder;
+- one-line BagErrors for paths that can't be written (unwritable, non-directory parent,
+  full disk) instead of tracebacks.
 """
 from __future__ import annotations
 
+import os
 import pathlib
+import time
 from dataclasses import dataclass, field
 
+import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+DEFAULT_CHUNK_PERIOD_S = 0.5     # issue 8: chunks bounded in time (<= 1 s)
 
 
 class BagError(RuntimeError):
@@ -44,34 +58,110 @@ def khepera_msg_dirs():
     return dirs
 
 
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def bag_files(path: pathlib.Path) -> list[pathlib.Path]:
+    """The files that make up the finished rosbag2 bag in folder `path` (metadata.yaml and
+    the storage files it lists); BagError when `path` is anything else."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        raise BagError(f"{path} is not a rosbag2 bag (no metadata.yaml); refusing to replace it")
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        listed = [str(p) for p in info["relative_file_paths"]]
+    except Exception:
+        raise BagError(f"{path}/metadata.yaml is not a rosbag2 metadata file; refusing to replace {path}") from None
+    files = [meta]
+    for rel in listed:
+        f = path / rel
+        if pathlib.PurePath(rel).name != rel or not f.is_file() or f.is_symlink():
+            raise BagError(f"{path}/metadata.yaml lists {rel!r}, which is not a storage file in the bag; "
+                           f"refusing to replace {path}")
+        files.append(f)
+    others = sorted(p.name for p in path.iterdir() if p not in files)
+    if others:
+        shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
+        raise BagError(f"{path} holds files that are not part of its bag ({shown}); refusing to replace it")
+    return files
+
+
+def remove_bag(path) -> None:
+    """Remove the finished bag in folder `path`, file by file; anything else is refused."""
+    path = pathlib.Path(path)
+    if path.is_symlink():
+        raise BagError(f"{path} is a symbolic link; refusing to replace it")
+    resolved = path.resolve()
+    cwd = pathlib.Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents or resolved == pathlib.Path.home().resolve():
+        raise BagError(f"{path} is the current folder, one above it or the home folder; refusing to replace it")
+    if not path.is_dir():
+        raise BagError(f"{path} exists and is not a folder; refusing to replace it")
+    files = bag_files(path)
+    try:
+        for f in files:
+            f.unlink()
+        path.rmdir()
+    except OSError as exc:
+        raise BagError(f"can't remove the old bag {path}: {_os_reason(exc)}") from None
+
+
 @dataclass
 class BagWriterOptions:
     path: pathlib.Path
     overwrite: bool = False
     msg_dirs: tuple = field(default_factory=tuple)
+    chunk_period_s: float = DEFAULT_CHUNK_PERIOD_S
+    fsync: bool = True
 
 
 class BagWriter:
-    def __init__(self, options: BagWriterOptions):
+    def __init__(self, options: BagWriterOptions, clock=time.monotonic):
         self.options = options
         self.path = pathlib.Path(options.path)
         self._writer = None
         self._connections = {}
         self.counts = {}
+        self.chunks_flushed = 0
+        self._chunk_opened_at = None        # clock() at the first message of the pending chunk
+        self._clock = clock
         self._store = project_typestore(options.msg_dirs)
 
+    @property
+    def typestore(self):
+        return self._store
+
     def open(self) -> "BagWriter":
-        if self.path.exists():
+        path = self.path
+        if path.exists() or path.is_symlink():
             if not self.options.overwrite:
-                raise BagError(f"bag {self.path} exists already (set overwrite to replace it)")
-            import shutil
-            shutil.rmtree(self.path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+                raise BagError(f"bag {path} exists already (set overwrite to replace it)")
+            remove_bag(path)
+        parent = path.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise BagError(f"can't create bag {path}: {parent} is not a folder") from None
+        except OSError as exc:
+            raise BagError(f"can't create bag {path}: {parent}: {_os_reason(exc)}") from None
+        if not parent.is_dir():
+            raise BagError(f"can't create bag {path}: {parent} is not a folder")
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        try:
+            writer.open()
+        except OSError as exc:
+            raise BagError(f"can't create bag {path}: {_os_reason(exc)}") from None
+        except Exception as exc:       # rosbags' WriterError for a folder that appeared meanwhile
+            raise BagError(f"can't create bag {path}: {exc}") from None
+        self._writer = writer
         return self
 
-    def add_topic(self, topic: str, msgtype: str):
+    @property
+    def is_open(self) -> bool:
+        return self._writer is not None
+
+    def add_topic(self, topic: str, msgtype: str, offered_qos_profiles=()):
         """msgtype like 'khepera_msgs/msg/Proximity'."""
         if self._writer is None:
             raise BagError("bag writer is not open")
@@ -79,20 +169,73 @@ class BagWriter:
             return
         if msgtype not in self._store.fielddefs:
             raise BagError(f"topic {topic}: type {msgtype} is unknown to the bag's type store")
-        self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=self._store)
+        self._guard(lambda: self._connections.__setitem__(topic, self._writer.add_connection(
+            topic, msgtype, typestore=self._store, offered_qos_profiles=list(offered_qos_profiles))))
         self.counts[topic] = 0
 
     def write(self, topic: str, timestamp_ns: int, cdr: bytes):
         if topic not in self._connections:
             raise BagError(f"topic {topic} was never added")
-        self._writer.write(self._connections[topic], int(timestamp_ns), cdr)
+        if self._writer is None:
+            raise BagError("bag writer is not open")
+        self._guard(lambda: self._writer.write(self._connections[topic], int(timestamp_ns), cdr))
         self.counts[topic] += 1
+        if self._chunk_opened_at is None:
+            self._chunk_opened_at = self._clock()
+        self.poll()
+
+    def poll(self):
+        """Close the pending chunk once its first message is chunk_period_s old; call it
+        often (the recorder does from a timer) so that quiet topics are bounded too."""
+        if self._chunk_opened_at is not None and self._clock() - self._chunk_opened_at >= self.options.chunk_period_s:
+            self.flush_chunk()
+
+    def flush_chunk(self):
+        """Write the pending chunk to disk now (and fsync it)."""
+        if self._writer is None or self._chunk_opened_at is None:
+            return
+        storage = self._writer.storage
+
+        def flush():
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+            if self.options.fsync:
+                os.fsync(storage.bio.fileno())
+
+        self._guard(flush)
+        self._chunk_opened_at = None
+        self.chunks_flushed += 1
+
+    def _guard(self, fn):
+        try:
+            fn()
+        except OSError as exc:
+            self.abort()
+            raise BagError(f"writing bag {self.path} failed: {_os_reason(exc)}; the chunks written so far "
+                           f"can be rebuilt with: ros2 run lbd_recorder recover {self.path}") from None
+
+    def abort(self):
+        """Stop writing without a footer (what a crash leaves; `recover` rebuilds it)."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            try:
+                writer.abort()
+            except OSError:
+                pass
 
     def finish(self):
         """Close the bag (writes the MCAP footer and metadata.yaml); safe to call twice."""
         if self._writer is not None:
-            writer, self._writer = self._writer, None
-            writer.close()
+            writer = self._writer
+            try:
+                writer.close()
+            except OSError as exc:
+                self._writer = writer
+                self.abort()
+                raise BagError(f"finishing bag {self.path} failed: {_os_reason(exc)}; rebuild it with: "
+                               f"ros2 run lbd_recorder recover {self.path}") from None
+            self._writer = None
 
     close = finish
 
