@@ -1,0 +1,158 @@
+"""Controllers read from model files (khepera_learning.model_io): the thesis' evolved
+feed-forward nets (§3.3.3) and Echo State Networks (§2.3.4, ch. 4-5), plus the
+hand-written go-forward controller of §3.6.1 (Fig. 3.8). Pure numpy, no ROS.
+
+A controller is state-in/state-out: `initial_state()`, then `step(state, raw) ->
+(state', (left, right))` with raw the 8 proximity readings (0..1023) and the command in
+speed units. The nets' numbers come from khepera_learning (one definition of FFNN and
+ESN for the batch engine, the trainers and these nodes).
+
+Input and output scaling live in the model file's meta (the file says how it was trained):
+  in_scale, in_offset  net input x = raw * in_scale + in_offset (scalars or one per
+                       input; defaults 1/1023 and 0, the batch engine's inputs in [0, 1])
+  out_scale            command = out_scale * y (default 20: tanh outputs -> [-20, 20], §3.3.4)
+  integer_outputs      round the command to an integer (default true, §3.3.4's integer runs)
+The command is then clamped to +-speed_limit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from khepera_learning.esn import ESNModel
+from khepera_learning.model_io import ModelFileError, load_ffnn, load_model
+
+N_IR = 8
+DEFAULT_IN_SCALE = 1.0 / 1023.0     # khepera_sim.batch.controllers.IN_SCALE: inputs in [0, 1]
+DEFAULT_OUT_SCALE = 20.0            # §3.3.4: commands in [-20, 20]
+CONTROLLER_KINDS = ("ffnn", "esn")
+
+
+def meta_vector(path, meta: dict, key: str, default: float, n: int) -> np.ndarray:
+    """meta[key] as (n,) floats: a number (broadcast) or a list of n; ModelFileError naming
+    the file and the key otherwise."""
+    value = meta.get(key, default)
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelFileError(f"{path}: meta key {key!r} must be a number or {n} numbers, got {value!r}") from None
+    if v.ndim == 0:
+        v = np.full(n, float(v))
+    if v.shape != (n,) or not np.isfinite(v).all():
+        raise ModelFileError(f"{path}: meta key {key!r} must be a finite number or {n} numbers, got {value!r}")
+    return v
+
+
+def meta_number(path, meta: dict, key: str, default: float, positive=False) -> float:
+    value = meta.get(key, default)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    if not ok or (positive and value <= 0):
+        raise ModelFileError(f"{path}: meta key {key!r} must be a finite{' positive' if positive else ''} "
+                             f"number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class OutputMap:
+    scale: float = DEFAULT_OUT_SCALE
+    integer: bool = True
+    limit: float = 20.0
+
+    def command(self, y) -> tuple[float, float]:
+        c = self.scale * np.asarray(y, dtype=float)
+        if self.integer:
+            c = np.rint(c)
+        c = np.clip(c, -self.limit, self.limit)
+        return float(c[0]), float(c[1])
+
+
+@dataclass(frozen=True, eq=False)
+class FFNNController:
+    """A feed-forward net 8 -> ... -> 2; stateless (the state is always None)."""
+
+    net: object
+    genome: np.ndarray
+    in_scale: np.ndarray
+    in_offset: np.ndarray
+    out: OutputMap
+
+    kind = "ffnn"
+
+    def initial_state(self):
+        return None
+
+    def step(self, state, raw):
+        x = np.asarray(raw, dtype=float) * self.in_scale + self.in_offset
+        return state, self.out.command(self.net.forward(self.genome, x))
+
+    def describe(self) -> str:
+        return self.net.describe()
+
+
+@dataclass(frozen=True, eq=False)
+class ESNController:
+    """An Echo State Network 8 -> reservoir -> 2; the state is the reservoir's (N,)."""
+
+    model: ESNModel
+    in_scale: np.ndarray
+    in_offset: np.ndarray
+    out: OutputMap
+
+    kind = "esn"
+
+    def initial_state(self):
+        return self.model.initial_state()
+
+    def step(self, state, raw):
+        u = np.asarray(raw, dtype=float) * self.in_scale + self.in_offset
+        x, y = self.model.step(state, u)
+        return x, self.out.command(y)
+
+    def describe(self) -> str:
+        return f"ESN {self.model.n_inputs}-{self.model.n}-{self.model.n_outputs}"
+
+
+@dataclass(frozen=True)
+class GoForwardController:
+    """Thesis §3.6.1, Fig. 3.8: the hand-written go-forward behaviour, a constant command
+    whatever the sensors say (the thesis gives no speed; ours is a parameter)."""
+
+    left: float = 10.0
+    right: float = 10.0
+
+    kind = "go_forward"
+
+    def initial_state(self):
+        return None
+
+    def step(self, state, raw):
+        return state, (float(self.left), float(self.right))
+
+    def describe(self) -> str:
+        return f"go-forward ({self.left:g}, {self.right:g})"
+
+
+def load_controller(path, speed_limit: float = 20.0):
+    """An FFNNController or ESNController from a model file with 8 inputs and 2 outputs.
+    Every problem with the file is a ModelFileError whose message starts with its path."""
+    kind, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS, expect_inputs=N_IR)
+    in_scale = meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE, N_IR)
+    in_offset = meta_vector(path, meta, "in_offset", 0.0, N_IR)
+    out = OutputMap(meta_number(path, meta, "out_scale", DEFAULT_OUT_SCALE, positive=True),
+                    bool(meta.get("integer_outputs", True)), float(speed_limit))
+    if kind == "ffnn":
+        net, genome, _ = load_ffnn(path, expect_inputs=N_IR)
+        if net.n_outputs != 2:
+            raise ModelFileError(f"{path}: wrong output count: the ffnn model has {net.n_outputs} outputs, "
+                                 f"a controller needs 2 (left, right)")
+        return FFNNController(net, genome, in_scale, in_offset, out)
+    try:
+        model, _ = ESNModel.load(path, expect_inputs=N_IR)
+    except ValueError as exc:
+        if isinstance(exc, ModelFileError):
+            raise
+        raise ModelFileError(f"{path}: {exc}") from None
+    if model.n_outputs != 2:
+        raise ModelFileError(f"{path}: wrong output count: the esn model has {model.n_outputs} outputs, "
+                             f"a controller needs 2 (left, right)")
+    return ESNController(model, in_scale, in_offset, out)
