@@ -3,7 +3,7 @@ tests talk to: noise-free, the arena world, 115200 baud, not paced in real time.
 import pytest
 
 from khepera_sim.emulator import EmulatedKhepera, SerialEmulator
-from khepera_sim.model import NoiseModel
+from khepera_common.model import NoiseModel
 from khepera_sim.simulator import Simulator
 from khepera_sim.world import load_world
 

@@ -22,7 +22,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from khepera_sim.ros_msgs import COMMAND_QOS, SENSOR_QOS  # noqa: F401  (re-exported for the tests)
+from khepera_common.ros_msgs import COMMAND_QOS, SENSOR_QOS  # noqa: F401  (re-exported for the tests)
 
 DEFAULT_TIMEOUT = 30.0
 

@@ -4,7 +4,7 @@ import pytest
 
 from khepera_sim.batch import BatchEngine, WorldSet
 from khepera_sim.disturbances import Disturbance
-from khepera_sim.model import NoiseModel
+from khepera_common.model import NoiseModel
 from khepera_sim.world import load_world
 from test_batch_geometry import cluttered_world
 

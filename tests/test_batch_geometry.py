@@ -5,8 +5,8 @@ import pytest
 from khepera_sim.batch import BatchEngine, WorldSet
 from khepera_sim.batch import episodes as E
 from khepera_sim.geometry import circle_clearance, point_segment_distance
-from khepera_sim.ir_sensor import reading_from_distance
-from khepera_sim.model import DEFAULT_MODEL, NoiseModel
+from khepera_common.ir_sensor import reading_from_distance
+from khepera_common.model import DEFAULT_MODEL, NoiseModel
 from khepera_sim.sensors import ir_distances
 from khepera_sim.simulator import spawn_robot_rngs
 from khepera_sim.world import load_world, world_from_dict

@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from khepera_msgs.msg import HeadingChange  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
-from khepera_sim.ros_msgs import STATE_QOS, image_to_array  # noqa: E402
+from khepera_common.ros_msgs import STATE_QOS, image_to_array  # noqa: E402
 
 STEP_DEG = 2.0
 

@@ -9,7 +9,7 @@ import pytest
 from khepera_driver.camera_source import FrameSource, classify, to_rgb
 from khepera_driver.landmark_tracker import LandmarkTracker, TrackerConfig, column_bearings, observe
 from khepera_sim.camera import render_camera
-from khepera_sim.model import CameraModel
+from khepera_common.model import CameraModel
 from khepera_sim.world import load_world
 
 # Stated tolerance of one heading change measured by the tracker on rendered 320x240

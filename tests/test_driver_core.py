@@ -10,7 +10,7 @@ import pytest
 from khepera_driver.driver_core import DriverConfig, DriverCore, LinkState, clamp_command, executed_units
 from khepera_driver.transport import SerialTransport
 from khepera_sim.emulator import FaultConfig
-from khepera_sim.model import DEFAULT_MODEL
+from khepera_common.model import DEFAULT_MODEL
 
 from emulator_rig import emulator  # noqa: F401  (the shared pty fixture)
 FAST = dict(reply_timeout_s=0.05, retries=2)

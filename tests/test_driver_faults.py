@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from khepera_msgs.msg import Proximity  # noqa: E402
 from std_srvs.srv import SetBool  # noqa: E402
 
-from khepera_sim.ros_msgs import STATE_QOS  # noqa: E402
+from khepera_common.ros_msgs import STATE_QOS  # noqa: E402
 
 CLEAR = dict(drop_rate=0.0, corrupt_rate=0.0, garbage_rate=0.0, wrong_echo_rate=0.0, error_rate=0.0, delay_rate=0.0)
 

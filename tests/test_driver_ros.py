@@ -22,9 +22,9 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 
-from khepera_sim.model import DEFAULT_MODEL  # noqa: E402
-from khepera_sim.odometry import OdometryState, odometry_step  # noqa: E402
-from khepera_sim.ros_msgs import STATE_QOS, quaternion_yaw  # noqa: E402
+from khepera_common.model import DEFAULT_MODEL  # noqa: E402
+from khepera_common.odometry import OdometryState, odometry_step  # noqa: E402
+from khepera_common.ros_msgs import STATE_QOS, quaternion_yaw  # noqa: E402
 
 # Facing the +x wall of the arena from 17 cm, clear of the ball: driving forward brings
 # the front sensors from the floor value up the curve.

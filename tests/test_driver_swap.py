@@ -13,7 +13,7 @@ from test_driver_ros import START_POSE, driver_process, emulator_process
 from khepera_msgs.msg import Proximity, WheelSpeeds  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 
-from khepera_sim.ros_msgs import COMMAND_QOS, STATE_QOS  # noqa: E402
+from khepera_common.ros_msgs import COMMAND_QOS, STATE_QOS  # noqa: E402
 
 CONTROLLER = dict(base_speed=5.0, turn_gain=12.0)                   # identical in both runs
 SHARED = dict(robot_names=["khepera"], control_period_s=0.1, speed_limit=20.0, command_timeout_s=1.0,

@@ -9,7 +9,7 @@ from khepera_protocol.protocol import LinkError, parse_reply
 from khepera_driver.transport import SerialTransport
 from khepera_sim.emulator import EmulatedKhepera, FaultConfig, FaultInjector, SerialEmulator
 from khepera_sim.emulator.wire import WireClock
-from khepera_sim.model import NoiseModel
+from khepera_common.model import NoiseModel
 from khepera_sim.simulator import Simulator
 from khepera_sim.world import load_world
 

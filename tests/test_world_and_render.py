@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from khepera_sim.camera import render_camera
-from khepera_sim.model import CameraModel
+from khepera_common.model import CameraModel
 from khepera_sim.render import TopView
 from khepera_sim.simulator import Simulator
 from khepera_sim.world import THESIS_UNIT_M, WorldError, bundled_worlds, load_world
