@@ -13,7 +13,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
-from std_msgs.msg import Bool
+from khepera_msgs.msg import Contact
 from std_srvs.srv import SetBool, Trigger
 
 from khepera_sim.render import MARGIN_PX
@@ -50,7 +50,7 @@ class SimSession:
         self.truth = probe.subscribe(Odometry, f"/{ns}/ground_truth", STATE_QOS)
         self.wheels = probe.subscribe(WheelSpeeds, f"/{ns}/wheel_speeds", STATE_QOS)
         self.prox = probe.subscribe(Proximity, f"/{ns}/proximity", SENSOR_QOS)
-        self.contact = probe.subscribe(Bool, f"/{ns}/contact", STATE_QOS)
+        self.contact = probe.subscribe(Contact, f"/{ns}/contact", STATE_QOS)
         self.cmd = probe.publisher(WheelSpeeds, f"/{ns}/wheel_cmd", COMMAND_QOS)
         self.twist = probe.publisher(Twist, f"/{ns}/cmd_vel", COMMAND_QOS)
         for sub in (self.truth, self.wheels, self.prox):
@@ -168,7 +168,7 @@ def test_approaching_a_wall_follows_the_curve_and_stops(square):
     assert r2[-1] >= 1000                                       # touching: saturated
     # It stopped at the wall, to within pymunk's contact slop, and says so.
     assert WALL_X - 0.035 - 0.0003 <= xs[-1] <= WALL_X - 0.035 + 0.0002
-    assert s.probe.wait_for(s.contact, lambda m: m.data) is not None
+    assert s.probe.wait_for(s.contact, lambda m: m.in_contact) is not None
 
 
 def test_bad_commands_are_refused_and_the_node_lives_on(square):

@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WheelSpeeds.msg"
   "msg/AnticipationState.msg"
   "msg/HeadingChange.msg"
+  "msg/Contact.msg"
   DEPENDENCIES std_msgs
 )
 

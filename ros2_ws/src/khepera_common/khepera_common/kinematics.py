@@ -48,3 +48,18 @@ def integrate_pose(pose, left_m_s, right_m_s, wheel_base_m, dt_s):
 def wrap_angle(theta):
     """Angle(s) into [-pi, pi)."""
     return (np.asarray(theta, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def scale_to_limit(left, right, limit):
+    """Scale both wheel speeds by one factor so that neither exceeds +-limit.
+
+    Used for cmd_vel: clipping each wheel on its own would turn (0.5 m/s, 1 rad/s) into
+    (20, 20), straight ahead. One common factor keeps the ratio of the wheels, so the
+    curvature omega / v (the path's shape) is kept; v and omega both shrink by the factor.
+    Returns (left, right, factor) with factor in (0, 1]."""
+    biggest = max(abs(float(left)), abs(float(right)))
+    if biggest <= limit or biggest == 0.0:
+        return float(left), float(right), 1.0
+    factor = float(limit) / biggest
+    clip = lambda x: min(max(x * factor, -float(limit)), float(limit))   # noqa: E731  (no ulp over)
+    return clip(float(left)), clip(float(right)), factor

@@ -1,8 +1,11 @@
 """The one way every node of the project starts and stops (ros2/demos' talker on Jazzy):
 spin in try, leave quietly on Ctrl-C or an external shutdown, always destroy the node and
-shut rclpy down; a bad parameter becomes a one-line message and exit code 2."""
+shut rclpy down; a bad parameter (also a malformed `-p` value or `--params-file`) becomes a
+one-line message and exit code 2; `--help` prints the node's parameters without starting it."""
 from __future__ import annotations
 
+import os
+import re
 import sys
 from typing import Callable
 
@@ -10,16 +13,144 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from .node_params import EXIT_BAD_PARAMETER, ParameterError
+from . import node_params
+from .node_params import EXIT_BAD_PARAMETER, HelpRequested, ParameterError
+
+
+def _split_ros_args(argv):
+    """(user arguments, ROS arguments) of argv[1:]; ROS arguments follow --ros-args up to --."""
+    user, ros, inside = [], [], False
+    for a in argv[1:]:
+        if a == "--ros-args":
+            inside = True
+        elif a == "--" and inside:
+            inside = False
+        elif inside:
+            ros.append(a)
+        else:
+            user.append(a)
+    return user, ros
+
+
+def params_file_problem(ros_args) -> str | None:
+    """A missing, unreadable or non-YAML --params-file, said in one line (rcl's own message
+    for these ends in C source positions)."""
+    import yaml
+    for i, a in enumerate(ros_args):
+        if a != "--params-file":
+            continue
+        if i + 1 >= len(ros_args):
+            return "--params-file needs a file name"
+        path = ros_args[i + 1]
+        if os.path.isdir(path):
+            return f"params file {path}: is a directory"
+        if not os.path.exists(path):
+            return f"params file {path}: no such file"
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = yaml.safe_load(f)
+        except OSError as exc:
+            return f"params file {path}: can't be read ({exc.strerror})"
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            return f"params file {path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}"
+        if not isinstance(data, dict) or not all(isinstance(v, dict) and "ros__parameters" in v
+                                                 for v in data.values()):
+            return (f"params file {path}: expected '<node name or /**>: {{ros__parameters: {{name: value}}}}' "
+                    f"at the top level")
+    return None
+
+
+def param_override_problem(ros_args) -> str | None:
+    """A `-p NAME:=VALUE` that rcl would refuse with a C-level error: no `:=`, or a VALUE
+    that is not YAML (rcl parses it as YAML)."""
+    import yaml
+    for i, a in enumerate(ros_args):
+        if a not in ("-p", "--param"):
+            continue
+        rule = ros_args[i + 1] if i + 1 < len(ros_args) else ""
+        name, sep, value = rule.partition(":=")
+        if not sep or not name:
+            return f"'-p {rule}': expected -p NAME:=VALUE"
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            return f"parameter '{name.split(':')[-1]}': value {value!r} is not valid YAML ({getattr(exc, 'problem', exc)})"
+        if isinstance(parsed, dict):
+            return f"parameter '{name.split(':')[-1]}': value {value!r} is a mapping; give a number, string, bool or list"
+    return None
+
+
+def _rcl_message(exc) -> str:
+    """rcl's init error without the C source positions."""
+    text = str(exc).replace("failed to initialize rcl: ", "")
+    text = re.sub(r",? at /[^,]*:\d+", "", text)
+    return " ".join(text.split())
+
+
+def _program(argv) -> str:
+    exe = os.path.basename(argv[0]) if argv else "node"
+    pkg = os.path.basename(os.path.dirname(os.path.abspath(argv[0]))) if argv else ""
+    return f"ros2 run {pkg} {exe}" if pkg and pkg != "bin" else exe
+
+
+def format_help(program: str, node_name: str, specs, doc: str | None = None, topics=()) -> str:
+    lines = [f"usage: {program} [--help] [--ros-args -p NAME:=VALUE ... --params-file FILE]", ""]
+    if doc:
+        lines += [doc.strip(), ""]
+    lines.append(f"Parameters of node '{node_name}' (units in the descriptions; * = fixed once started):")
+    width = max((len(s.name) for s in specs), default=4)
+    for spec in specs:
+        default = spec.default
+        shown = "[]" if isinstance(default, (list, tuple)) and not default else repr(default)
+        shown = shown.replace("True", "true").replace("False", "false")
+        lines.append(f"  {spec.name:<{width}} {'*' if spec.read_only else ' '} default {shown}")
+        lines.append(f"  {'':<{width}}   {spec.description}")
+    if topics:
+        lines += ["", "Topics and services:"] + [f"  {t}" for t in topics]
+    return "\n".join(lines)
+
+
+def _print_help(factory, argv, topics) -> int:
+    node_params.set_help_mode(True)
+    rclpy.init(args=[argv[0] if argv else "node"])
+    try:
+        factory()
+    except HelpRequested as h:
+        module = sys.modules.get(getattr(factory, "__module__", ""), None)
+        print(format_help(_program(argv), h.node_name, h.specs, getattr(module, "__doc__", None), topics))
+        return 0
+    finally:
+        node_params.set_help_mode(False)
+        rclpy.try_shutdown()
+    print(f"{_program(argv)}: this node declares no parameters")
+    return 0
 
 
 def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callable[[Node], None] | None = None,
-             config_errors=(ParameterError,)) -> int:
+             config_errors=(ParameterError,), topics=()) -> int:
     """Construct the node with factory(), spin it, and clean up; returns the exit code.
 
     on_exit(node) runs before destroy_node (e.g. a recorder closing its bag). Exceptions
-    of config_errors raised while constructing are reported as configuration errors."""
-    rclpy.init(args=args)
+    of config_errors raised while constructing are reported as configuration errors.
+    `--help` (before any --ros-args) prints the module docstring, the parameter table
+    (default, description) and `topics` (lines) and exits 0 without starting the node."""
+    argv = list(sys.argv if args is None else args)
+    user, ros = _split_ros_args(argv)
+    if "--help" in user or "-h" in user:
+        return _print_help(factory, argv, topics)
+    problem = params_file_problem(ros) or param_override_problem(ros)
+    if problem:
+        print(f"{label}: {problem}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:          # rclpy's RCLError: a -p value or params file rcl can't parse
+        if type(exc).__name__ != "RCLError":
+            raise
+        print(f"{label}: {_rcl_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
     node = None
     try:
         node = factory()
@@ -50,3 +181,23 @@ def log_event(node: Node, level: str, text: str):
         log.warning(text)
     else:
         log.error(text)
+
+
+class LogThrottle:
+    """At most one line per `period_s` for each key (e.g. a topic), counting what it held back:
+    a flood of bad commands (thousands a second) must not flood the log."""
+
+    def __init__(self, period_s: float = 1.0, clock=None):
+        import time
+        self.period_s = period_s
+        self._clock = clock or time.monotonic
+        self._last, self._held = {}, {}
+
+    def __call__(self, key) -> int | None:
+        """None: stay quiet; else the number of lines held back since the last one."""
+        now = self._clock()
+        if now - self._last.get(key, -float("inf")) < self.period_s:
+            self._held[key] = self._held.get(key, 0) + 1
+            return None
+        self._last[key] = now
+        return self._held.pop(key, 0)

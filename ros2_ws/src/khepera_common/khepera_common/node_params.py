@@ -21,6 +21,24 @@ class ParameterError(ValueError):
     pass
 
 
+class HelpRequested(BaseException):
+    """Raised by declare_all() while a node is built for `--help` only: carries the node's
+    parameter table so that run_node() prints it before anything else of the node starts.
+    A BaseException so that a node's own `except Exception` can't swallow it."""
+
+    def __init__(self, node_name: str, specs):
+        super().__init__(node_name)
+        self.node_name, self.specs = node_name, list(specs)
+
+
+_HELP_MODE = False     # set by node_main.run_node for `--help`
+
+
+def set_help_mode(on: bool):
+    global _HELP_MODE
+    _HELP_MODE = bool(on)
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     name: str
@@ -52,6 +70,8 @@ def int_range(lo, hi):
 
 def declare_all(node, specs: list[ParamSpec], on_change: Callable[[dict], str | None] | None = None) -> dict:
     """Declare every spec on node; return {name: value}. Raises ParameterError at start-up."""
+    if _HELP_MODE:
+        raise HelpRequested(node.get_name(), specs)
     by_name = {s.name: s for s in specs}
     unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - set(by_name) - {"use_sim_time"})
     if unknown:

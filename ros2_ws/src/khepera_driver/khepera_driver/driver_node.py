@@ -23,6 +23,7 @@ from std_msgs.msg import UInt16MultiArray
 
 from khepera_common import ros_msgs as rm
 from khepera_common.ir_sensor import distance_from_reading
+from khepera_common.kinematics import scale_to_limit
 from khepera_common.model import DEFAULT_MODEL
 from khepera_common.node_main import log_event, run_node
 from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
@@ -72,6 +73,7 @@ PARAMS = [
               finite_range(0.0, 3600.0)),
     ParamSpec("ir_floor", 100.0, "IR reading with no obstacle in range, for the calibrated range_m",
               finite_range(10.0, 200.0)),
+    ParamSpec("global_cmd_vel", True, "also take Twist commands on /cmd_vel (stock teleop)", read_only=True),
     # serial line (fixed while running)
     ParamSpec("port", "/dev/ttyUSB0", "serial device of the robot", _non_empty, read_only=True),
     ParamSpec("baud", 9600, "baud rate: the robot's start mode (9600 ... 115200)", one_of(*BAUDS), read_only=True),
@@ -123,6 +125,9 @@ class KheperaDriverNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(WheelSpeeds, f"{r}/wheel_cmd", self._on_wheel_cmd, rm.COMMAND_QOS)
         self.create_subscription(Twist, f"{r}/cmd_vel", self._on_cmd_vel, rm.COMMAND_QOS)
+        if v["global_cmd_vel"] and self.resolve_topic_name(f"{r}/cmd_vel") != "/cmd_vel":
+            # stock teleop tools publish /cmd_vel; the one robot takes it without a remap
+            self.create_subscription(Twist, "/cmd_vel", lambda m: self._on_cmd_vel(m, "/cmd_vel"), rm.COMMAND_QOS)
         self._diag_timer = self.create_timer(v["diagnostics_period_s"], self._publish_diagnostics)
 
         self._last_state = None
@@ -176,12 +181,14 @@ class KheperaDriverNode(Node):
     def _on_wheel_cmd(self, msg: WheelSpeeds):
         self._command(msg.left, msg.right, "wheel_cmd")
 
-    def _on_cmd_vel(self, msg: Twist):
+    def _on_cmd_vel(self, msg: Twist, source="cmd_vel"):
         v, w = msg.linear.x, msg.angular.z
         if not (math.isfinite(v) and math.isfinite(w)):
-            self._command(math.nan, math.nan, f"cmd_vel (linear.x={v}, angular.z={w})")
+            self._command(math.nan, math.nan, f"{source} (linear.x={v}, angular.z={w})")
             return
-        self._command(*self.model.twist_to_units(v, w), "cmd_vel")
+        # Beyond the limit both wheels shrink by one factor, keeping the curvature (README).
+        left, right, _ = scale_to_limit(*self.model.twist_to_units(v, w), self.config.speed_limit)
+        self._command(left, right, source)
 
     # --- poll thread ----------------------------------------------------------------------
     def _poll_loop(self):
@@ -256,8 +263,11 @@ class KheperaDriverNode(Node):
 
 def _close(node: KheperaDriverNode):
     acknowledged = node.close()
-    print(f"[khepera_driver] shutdown: D,0,0 {'acknowledged by the robot' if acknowledged else 'not acknowledged'}",
-          file=sys.stderr, flush=True)
+    if node.core.counters["connects"] == 0:
+        text = "the robot never answered, nothing to stop"
+    else:
+        text = f"D,0,0 {'acknowledged by the robot' if acknowledged else 'not acknowledged'}"
+    print(f"[khepera_driver] shutdown: {text}", file=sys.stderr, flush=True)
 
 
 def main(args=None):

@@ -12,20 +12,35 @@ WALL = (70, 70, 80)
 ROBOT = (40, 90, 200)
 TRAIL_COLOURS = ((30, 120, 220), (220, 120, 30), (40, 160, 60), (160, 40, 160))
 MARGIN_PX = 10
+# Longest side of the image, px: a 100 m world at the default 300 px/m would need 2.7 GB;
+# bigger worlds are drawn at a coarser scale instead (self.scale says which).
+MAX_SIDE_PX = 4096
 
 
 class TopView:
-    """Maps world metres to pixels (y up) and draws; one instance per world."""
+    """Maps world metres to pixels (y up) and draws; one instance per world.
 
-    def __init__(self, world, px_per_m: float = 300.0):
+    The image is allocated when first drawn (a node that never publishes its top view
+    never pays for it) and its longest side is at most max_side_px: the scale shrinks
+    below px_per_m for worlds too big for that."""
+
+    def __init__(self, world, px_per_m: float = 300.0, max_side_px: int = MAX_SIDE_PX):
         if not (10 <= px_per_m <= 5000):
             raise ValueError(f"px_per_m must be in [10, 5000], got {px_per_m!r}")
-        self.world, self.scale = world, float(px_per_m)
+        self.world = world
         x0, y0, x1, y1 = world.bounds
+        extent = max(x1 - x0, y1 - y0, 1e-9)
+        self.scale = min(float(px_per_m), (max_side_px - 2 * MARGIN_PX) / extent)
         self.origin = np.array([x0, y1])
         self.size = (int(np.ceil((x1 - x0) * self.scale)) + 2 * MARGIN_PX,
                      int(np.ceil((y1 - y0) * self.scale)) + 2 * MARGIN_PX)
-        self._background = self._draw_static()
+        self._static = None
+
+    @property
+    def _background(self) -> np.ndarray:
+        if self._static is None:
+            self._static = self._draw_static()
+        return self._static
 
     def to_px(self, xy) -> np.ndarray:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)

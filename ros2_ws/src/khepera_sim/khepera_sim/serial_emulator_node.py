@@ -59,6 +59,34 @@ def _non_empty(v):
     return None if v else "must not be empty"
 
 
+PTY_PREFIX = "/dev/pts/"     # what os.openpty()'s slave is called on Linux: the links this emulator makes
+
+
+def link_path_problem(path: str) -> str | None:
+    """Why `path` can't be the device link, or None. The emulator replaces the path with a
+    symlink and removes it on exit, so anything there that is not one of its own old links
+    (a symlink to a pty) would be destroyed: refuse it. A missing folder is created; one that
+    can't be is refused."""
+    path = os.path.abspath(path)
+    folder = os.path.dirname(path)
+    if not os.path.isdir(folder):
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            return f"folder {folder} does not exist and can't be created ({exc.strerror or exc})"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"folder {folder} is not writable"
+    if os.path.islink(path):
+        target = os.readlink(path)
+        if not target.startswith(PTY_PREFIX):
+            return f"{path} exists and is a link to {target}, not an emulator device link: refusing to replace it"
+        return None
+    if os.path.lexists(path):
+        kind = "a directory" if os.path.isdir(path) else "a file"
+        return f"{path} exists and is {kind}, not an emulator device link: refusing to replace it"
+    return None
+
+
 RATE = finite_range(0.0, 1.0)
 FAULT_PARAMS = ("drop_rate", "corrupt_rate", "garbage_rate", "wrong_echo_rate", "error_rate", "delay_rate", "delay_s")
 
@@ -121,6 +149,10 @@ class SerialEmulatorNode(Node):
             faults = FaultConfig(**{k: v[k] for k in FAULT_PARAMS})
         except ValueError as e:                 # WorldError is a ValueError
             raise ParameterError(str(e)) from None
+        if v["link_path"]:
+            problem = link_path_problem(v["link_path"])
+            if problem:
+                raise ParameterError(f"parameter 'link_path': {problem}")
         link = v["link_path"] or os.path.join(tempfile.gettempdir(), f"khepera_emulator_{os.getpid()}", "ttyKH0")
         self.pub_device = self.create_publisher(String, "~/device", LATCHED_QOS)
         self.pub_exchange = self.create_publisher(String, "~/exchange", EVENT_QOS)

@@ -11,19 +11,19 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, Twist
-from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
+from khepera_msgs.msg import Contact, HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
-from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from khepera_common import ros_msgs as rm
 from .camera import render_camera
 from .disturbances import Disturbance
 from khepera_common.model import DEG, CameraModel, NoiseModel
-from khepera_common.node_main import run_node
+from khepera_common.kinematics import scale_to_limit
+from khepera_common.node_main import LogThrottle, run_node
 from khepera_common.node_params import ParameterError, declare_all
 from khepera_common.odometry import OdometryState, odometry_step
 from .render import TopView
@@ -38,7 +38,7 @@ MAX_CATCH_UP_STEPS = 50      # real-time mode never runs more steps than this in
 class RobotIO:
     """Publishers, subscriptions and per-robot state of one simulated robot."""
 
-    def __init__(self, node: Node, index: int, name: str, on_wheels, on_twist):
+    def __init__(self, node: Node, index: int, name: str, on_wheels, on_twist, global_cmd_vel=False):
         self.index, self.name = index, name
         self.frame = f"{name}/base_link"
         self.pub_prox = node.create_publisher(Proximity, f"{name}/proximity", rm.SENSOR_QOS)
@@ -47,9 +47,11 @@ class RobotIO:
         self.pub_truth = node.create_publisher(Odometry, f"{name}/ground_truth", rm.STATE_QOS)
         self.pub_wheels = node.create_publisher(WheelSpeeds, f"{name}/wheel_speeds", rm.STATE_QOS)
         self.pub_heading = node.create_publisher(HeadingChange, f"{name}/heading_change", rm.STATE_QOS)
-        self.pub_contact = node.create_publisher(Bool, f"{name}/contact", rm.STATE_QOS)
+        self.pub_contact = node.create_publisher(Contact, f"{name}/contact", rm.STATE_QOS)
         node.create_subscription(WheelSpeeds, f"{name}/wheel_cmd", lambda m: on_wheels(index, m), rm.COMMAND_QOS)
         node.create_subscription(Twist, f"{name}/cmd_vel", lambda m: on_twist(index, m), rm.COMMAND_QOS)
+        if global_cmd_vel:        # stock teleop tools publish /cmd_vel; one robot can take it unremapped
+            node.create_subscription(Twist, "/cmd_vel", lambda m: on_twist(index, m, "/cmd_vel"), rm.COMMAND_QOS)
         self.reset()
 
     def reset(self):
@@ -72,7 +74,9 @@ class SimNode(Node):
                              profile=self.profile)
         self.camera = CameraModel(self.p["camera_width"], self.p["camera_height"], self.p["camera_hfov_deg"] * DEG)
         self.top_view = TopView(self.world, self.p["top_view_px_per_m"])
-        self.robots = [RobotIO(self, i, n, self._on_wheels, self._on_twist) for i, n in enumerate(names)]
+        self._throttle = LogThrottle(1.0)
+        teleop = bool(self.p["global_cmd_vel"]) and len(names) == 1 and self._resolves_elsewhere(names[0])
+        self.robots = [RobotIO(self, i, n, self._on_wheels, self._on_twist, teleop) for i, n in enumerate(names)]
         self.pub_clock = self.create_publisher(Clock, "/clock", rm.CLOCK_QOS)
         self.pub_top = self.create_publisher(Image, "sim/top_view", rm.SENSOR_QOS)
         self.pub_ball = self.create_publisher(PointStamped, "sim/ball", rm.STATE_QOS) if self.world.ball else None
@@ -91,6 +95,10 @@ class SimNode(Node):
             f"step {self.sim.control_period_s} s, real-time factor {self.p['real_time_factor'] or 'max'}")
 
     # --- parameters -------------------------------------------------------------
+    def _resolves_elsewhere(self, name):
+        """False when R/cmd_vel already is /cmd_vel (a remap), so nothing is received twice."""
+        return self.resolve_topic_name(f"{name}/cmd_vel") != "/cmd_vel"
+
     def _start_poses(self, names):
         flat = list(self.p["start_poses"])
         if not flat:
@@ -130,29 +138,41 @@ class SimNode(Node):
         return None
 
     # --- commands ---------------------------------------------------------------
+    def _reject(self, index, source, text):
+        where = source if source.startswith("/") else f"{self.robots[index].name}/{source}"
+        held = self._throttle(where)
+        if held is not None:
+            more = f" ({held} more since the last report)" if held else ""
+            self.get_logger().error(f"{where}: rejected {text}; keeping the last command{more}")
+
     def _accept(self, index, left, right, source):
         try:
             kept = self.sim.set_command(index, left, right)
         except ValueError as exc:
-            self.get_logger().error(f"{self.robots[index].name}/{source}: rejected ({exc}); keeping the last command")
+            self._reject(index, source, f"({exc})")
             return
+        kept = tuple(float(k) for k in kept)
         if kept != (left, right):
             self.get_logger().warning(
                 f"{self.robots[index].name}/{source}: ({left:g}, {right:g}) clamped to +-{self.sim.speed_limit_units:g} "
-                f"units -> {kept}", throttle_duration_sec=2.0)
+                f"units -> ({kept[0]:g}, {kept[1]:g})", throttle_duration_sec=2.0)
         self.robots[index].last_command_time = self.sim.time_s
 
     def _on_wheels(self, index, msg: WheelSpeeds):
         self._accept(index, msg.left, msg.right, "wheel_cmd")
 
-    def _on_twist(self, index, msg: Twist):
+    def _on_twist(self, index, msg: Twist, source="cmd_vel"):
         v, w = msg.linear.x, msg.angular.z
         if not (math.isfinite(v) and math.isfinite(w)):
-            self.get_logger().error(f"{self.robots[index].name}/cmd_vel: rejected non-finite twist "
-                                    f"(linear.x={v}, angular.z={w}); keeping the last command")
+            self._reject(index, source, f"non-finite twist (linear.x={v}, angular.z={w})")
             return
-        left, right = self.sim.model.twist_to_units(v, w)
-        self._accept(index, left, right, "cmd_vel")
+        # Beyond the limit both wheels shrink by one factor: the curvature is kept (README).
+        left, right, factor = scale_to_limit(*self.sim.model.twist_to_units(v, w), self.sim.speed_limit_units)
+        if factor < 1.0:
+            self.get_logger().info(
+                f"{source} (linear.x={v:g}, angular.z={w:g}) exceeds +-{self.sim.speed_limit_units:g} units: both "
+                f"wheels scaled by {factor:.3g} -> ({left:g}, {right:g}), same curvature", throttle_duration_sec=2.0)
+        self._accept(index, left, right, source)
 
     def _watchdog(self):
         timeout = self.p["command_timeout_s"]
@@ -225,7 +245,9 @@ class SimNode(Node):
                 r.pub_heading.publish(rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading,
                                                             self.sim.control_period_s))
             r.last_heading = s.pose[2]
-            r.pub_contact.publish(Bool(data=bool(s.contact)))
+            contact = Contact(in_contact=bool(s.contact))
+            contact.header.stamp, contact.header.frame_id = rm.stamp(t), r.frame
+            r.pub_contact.publish(contact)
             if self.p["camera_enabled"] and r.pub_image.get_subscription_count() > 0:
                 img = render_camera(s.pose, self.world.segments, self.sim.scene_circles(), self.camera, self.sim.model)
                 r.pub_image.publish(rm.image_msg(t, f"{r.name}/camera", img))

@@ -51,7 +51,9 @@ def _world_check(v):
 
 
 def _names_check(v):
-    if not v or any(not n or not n.replace("_", "").isalnum() or n[0].isdigit() for n in v):
+    if not v:
+        return "must name at least one robot, e.g. ['khepera'], got an empty list"
+    if any(not n or not n.replace("_", "").isalnum() or n[0].isdigit() for n in v):
         return f"must be a non-empty list of names (letters, digits, _; not starting with a digit), got {v!r}"
     if len(set(v)) != len(v):
         return f"must not repeat a name, got {v!r}"
@@ -74,6 +76,8 @@ SIM_PARAMS = [
               read_only=True),
     ParamSpec("start_poses", [], "x, y, theta per robot (m, m, rad); empty: the world's start", _poses_check,
               read_only=True, empty_type=Parameter.Type.DOUBLE_ARRAY),
+    ParamSpec("global_cmd_vel", True, "with one robot, also take Twist commands on /cmd_vel (stock teleop)",
+              read_only=True),
     ParamSpec("start_paused", False, "start paused (un-pause with the sim/pause service)", read_only=True),
     ParamSpec("seed", 0, "seed of every random draw (noise, kicks); used again on reset", int_range(0, 2**63 - 1)),
     ParamSpec("real_time_factor", 1.0, "sim seconds per wall second; 0 = as fast as possible",

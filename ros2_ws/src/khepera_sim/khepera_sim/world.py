@@ -30,6 +30,9 @@ from .geometry import box_corners, polygons_to_segments
 THESIS_UNIT_M = 0.1
 WALL_HEIGHT_M = 0.10          # for the camera; the thesis gives none
 BALL_COLOR_RGB = (220, 20, 20)
+# Largest magnitude of any number in a world file (world units); far beyond any arena, small
+# enough that products with unit_m and corner sums stay finite.
+MAX_COORD = 1e9
 
 BUNDLED_DIR = pathlib.Path(__file__).resolve().parent / "worlds"
 TOP_KEYS = {"name", "description", "unit_m", "frame", "boxes", "walls", "landmarks", "ball", "start"}
@@ -100,6 +103,8 @@ def resolve_world_path(name_or_path: str) -> pathlib.Path:
     """A bundled world's name (thesis_maze, arena, go_forward) or a path to a YAML file."""
     path = pathlib.Path(name_or_path).expanduser()
     if path.suffix in (".yaml", ".yml") or path.exists():
+        if path.is_dir():
+            raise WorldError(f"world file {path}: is a directory, not a world file")
         if not path.is_file():
             raise WorldError(f"world file {path}: no such file")
         return path
@@ -120,9 +125,15 @@ def load_world(name_or_path: str) -> World:
 
 
 def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise WorldError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
+    try:
+        number = float(value)                      # an int of 400 digits overflows here
+    except OverflowError:
+        raise WorldError(f"{where}: number too large ({len(str(abs(value)))} digits)") from None
+    if not math.isfinite(number) or abs(number) > MAX_COORD:
+        raise WorldError(f"{where}: expected a finite number of magnitude <= {MAX_COORD:g}, got {value!r}")
+    return number
 
 
 def _numbers(row, count: int, where: str) -> list[float]:
@@ -225,5 +236,7 @@ def world_from_dict(data, source: str = "<memory>") -> World:
         theta = _number(s.get("theta", 0.0), f"{where}.theta")
         start = (_number(s["x"], f"{where}.x") * unit, fy(_number(s["y"], f"{where}.y")) * unit, fr(theta))
 
+    if not np.all(np.isfinite(np.asarray(quads, dtype=float))):
+        raise WorldError(f"world file {src}: box or wall coordinates overflow once scaled by unit_m={unit:g}")
     return World(name=str(data.get("name", pathlib.Path(src).stem)), quads=np.array(quads),
                  landmarks=tuple(landmarks), ball=ball, start=start, source=src)
