@@ -18,6 +18,12 @@ setup(
     entry_points={
         "console_scripts": [
             # chapter 3 (anticipation and correction)
+            "ch3_table31 = khepera_experiments.ch3_cli:main_table31",
+            "ch3_table32 = khepera_experiments.ch3_cli:main_table32",
+            "ch3_anticipation = khepera_experiments.ch3_cli:main_anticipation",
+            "ch3_goforward = khepera_experiments.ch3_cli:main_goforward",
+            "ch3_disturbed = khepera_experiments.ch3_cli:main_disturbed",
+            "ch3_models = khepera_experiments.ch3_cli:main_models",
             # chapter 5 (Tolman comb)
         ],
     },
