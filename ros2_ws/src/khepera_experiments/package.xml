@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
   <exec_depend>khepera_common</exec_depend>
   <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>khepera_learning</exec_depend>
+  <exec_depend>anticipation</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <export>
     <build_type>ament_python</build_type>
