@@ -1,0 +1,305 @@
+"""Echo State Networks (thesis §2.3.4, §4.3.2, Tables 4.1-4.2, §5.3.2).
+
+Reservoir: N tanh units, inputs fully connected (W_in uniform in [-1, 1]), internal weights
+zero with probability 1 - density, else uniform in [-0.5, 0.5], then rescaled so that the
+largest eigenvalue modulus is the damping factor (spectral_radius). No leak, no reservoir
+bias, no output feedback, no input -> output connection (§2.3.4, §4.5.2). The update is
+synchronous (a matrix product; PROTOCOLS.md §0.4 notes the thesis' "asynchronous" remark
+and its JAMA-based library): x(t) = tanh(W_in u(t) + W x(t-1)), x(-1) = 0 unless given.
+
+Readout: y = g(W_out [x, 1]) (bias last), with g = tanh (the thesis' tanh outputs) or the
+identity, fitted by linear regression after a washout (§2.2.2: beta = (Z^T Z)^-1 Z^T Y),
+with an optional ridge term. The reactive ESN of Table 4.2 is density 0 (no recurrence).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+# atanh targets: |y| is clipped to this before atanh, so that targets of exactly +-1 (a
+# saturated command) give a finite regression target (atanh(0.999) = 3.8). Thesis silent.
+ATANH_CLIP = 0.999
+# run_states steps W x as a sparse product when at most this share of W is non-zero.
+SPARSE_FRACTION = 0.3
+
+
+@dataclass(frozen=True, eq=False)
+class Reservoir:
+    """A fixed reservoir: w_in (N, n_inputs), w (N, N). density, spectral_radius and seed
+    record how random() drew it (None for a reservoir given as arrays)."""
+
+    w_in: np.ndarray
+    w: np.ndarray
+    density: float | None = field(default=None, compare=False)
+    spectral_radius: float | None = field(default=None, compare=False)
+    seed: int | None = field(default=None, compare=False)
+
+    @classmethod
+    def random(cls, n: int = 100, density: float = 0.1, spectral_radius: float = 0.9, n_inputs: int = 8,
+               seed: int = 0) -> "Reservoir":
+        """Thesis §2.3.4 / §4.3.2, all numbers from np.random.default_rng(seed): first W_in
+        (N, n_inputs) U[-1, 1], then the (N, N) mask rng.random < density, then the (N, N)
+        values U[-0.5, 0.5]; W = mask * values scaled to the spectral radius."""
+        if not (isinstance(n, (int, np.integer)) and n >= 1) or not (0 <= density <= 1) or not (spectral_radius >= 0):
+            raise ValueError(f"reservoir needs n >= 1, density in [0, 1], spectral_radius >= 0; "
+                             f"got {n}, {density}, {spectral_radius}")
+        if not (isinstance(n_inputs, (int, np.integer)) and n_inputs >= 1):
+            raise ValueError(f"reservoir needs n_inputs >= 1, got {n_inputs!r}")
+        rng = np.random.default_rng(seed)
+        w_in = rng.uniform(-1.0, 1.0, (n, n_inputs))
+        w = np.where(rng.random((n, n)) < density, rng.uniform(-0.5, 0.5, (n, n)), 0.0)
+        radius = np.abs(np.linalg.eigvals(w)).max() if w.any() else 0.0
+        if radius > 0:
+            w = w * (spectral_radius / radius)
+        return cls(w_in, w, float(density), float(spectral_radius), None if seed is None else int(seed))
+
+    def __post_init__(self):
+        w_in, w = np.asarray(self.w_in, dtype=float), np.asarray(self.w, dtype=float)
+        if w.ndim != 2 or w.shape[0] != w.shape[1] or w_in.ndim != 2 or w_in.shape[0] != w.shape[0]:
+            raise ValueError(f"reservoir needs w (N, N) and w_in (N, n_inputs); got {w.shape}, {w_in.shape}")
+        object.__setattr__(self, "w_in", w_in)
+        object.__setattr__(self, "w", w)
+
+    @property
+    def n(self) -> int:
+        return self.w.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.w_in.shape[1]
+
+    def radius(self) -> float:
+        """The largest eigenvalue modulus of w (computed)."""
+        return float(np.abs(np.linalg.eigvals(self.w)).max()) if self.w.any() else 0.0
+
+    def meta(self) -> dict:
+        return dict(n=self.n, n_inputs=self.n_inputs, density=self.density, spectral_radius=self.spectral_radius,
+                    seed=self.seed)
+
+
+def esn_step(res: Reservoir, x, u) -> np.ndarray:
+    """One synchronous update x' = tanh(W_in u + W x); x (N,) or (B, N), u (n_in,) or (B, n_in)."""
+    return np.tanh(np.asarray(u, dtype=float) @ res.w_in.T + np.asarray(x, dtype=float) @ res.w.T)
+
+
+def _inputs(res, U):
+    U = np.asarray(U, dtype=float)
+    if U.ndim != 2 or U.shape[1] != res.n_inputs:
+        raise ValueError(f"inputs must have shape (T, {res.n_inputs}) for this reservoir, got {U.shape}")
+    return U
+
+
+def run_states(res: Reservoir, U, x0=None) -> np.ndarray:
+    """States X (T, N) driven by U (T, n_inputs) from x0 (default zeros): X[t] = x(t)."""
+    U = _inputs(res, U)
+    T, n = len(U), res.n
+    drive = U @ res.w_in.T                 # all input terms in one product
+    x = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(n)
+    if not res.w.any():                    # reactive ESN (density 0): no recurrence
+        return np.tanh(drive)
+    X = np.empty((T, n))
+    rows, cols = np.nonzero(res.w)
+    if len(rows) <= SPARSE_FRACTION * n * n:
+        # Sparse reservoir (the thesis' densities 0.05-0.1): W x by a gather and a segment
+        # sum over the non-empty rows; no BLAS call, whose threads only cost time on a
+        # matrix-vector product this small.
+        val = res.w[rows, cols]
+        starts = np.flatnonzero(np.diff(np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])))
+        seg = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])[starts]
+        prod = np.empty(len(val))
+        for t in range(T):
+            np.multiply(x[cols], val, out=prod)
+            z = drive[t].copy()
+            z[starts] += np.add.reduceat(prod, seg)
+            np.tanh(z, out=X[t])
+            x = X[t]
+        return X
+    w = res.w
+    for t in range(T):
+        z = w @ x
+        z += drive[t]
+        np.tanh(z, out=X[t])
+        x = X[t]
+    return X
+
+
+def _episodes(states, Y):
+    if isinstance(states, np.ndarray) or (isinstance(states, Sequence) and len(states) and np.ndim(states[0]) == 1):
+        return [np.asarray(states, dtype=float)], [np.asarray(Y, dtype=float)]
+    S, Ys = [np.asarray(s, dtype=float) for s in states], [np.asarray(y, dtype=float) for y in Y]
+    if len(S) != len(Ys):
+        raise ValueError(f"{len(S)} state sequences but {len(Ys)} target sequences")
+    return S, Ys
+
+
+def normal_equations(states, Y, washout: int = 0, bias: bool = True, targets: str = "linear",
+                     chunk: int = 16384):
+    """(A, B, count): A = Z^T Z, B = Z^T T accumulated in float64 over the episodes (after
+    dropping `washout` rows of each), Z = [X, 1] (bias) or X, T = Y or atanh(Y)."""
+    if targets not in ("linear", "atanh"):
+        raise ValueError(f"targets must be 'linear' or 'atanh', got {targets!r}")
+    if not (isinstance(washout, (int, np.integer)) and washout >= 0):
+        raise ValueError(f"washout must be an integer >= 0, got {washout!r}")
+    S, Ys = _episodes(states, Y)
+    n = S[0].shape[1] if S[0].ndim == 2 else None
+    n_out = None
+    A = B = None
+    count = 0
+    for k, (X, Yk) in enumerate(zip(S, Ys)):
+        if X.ndim != 2 or X.shape[1] != n:
+            raise ValueError(f"states of episode {k} must have shape (T, {n}), got {X.shape}")
+        if Yk.ndim == 1:
+            Yk = Yk[:, None]
+        if Yk.ndim != 2 or len(Yk) != len(X):
+            raise ValueError(f"targets of episode {k} must have shape ({len(X)}, n_outputs), got {Yk.shape}")
+        if n_out is None:
+            n_out = Yk.shape[1]
+            m = n + (1 if bias else 0)
+            A, B = np.zeros((m, m)), np.zeros((m, n_out))
+        elif Yk.shape[1] != n_out:
+            raise ValueError(f"targets of episode {k} have {Yk.shape[1]} outputs, episode 0 has {n_out}")
+        X, Yk = X[washout:], Yk[washout:]
+        if targets == "atanh":
+            Yk = np.arctanh(np.clip(Yk, -ATANH_CLIP, ATANH_CLIP))
+        for s in range(0, len(X), chunk):
+            Xc, Yc = X[s:s + chunk], Yk[s:s + chunk]
+            A[:n, :n] += Xc.T @ Xc
+            B[:n] += Xc.T @ Yc
+            if bias:
+                sx = Xc.sum(axis=0)
+                A[n, :n] += sx
+                A[:n, n] += sx
+                A[n, n] += len(Xc)
+                B[n] += Yc.sum(axis=0)
+        count += len(X)
+    if count == 0:
+        raise ValueError(f"no samples left after a washout of {washout} steps")
+    return A, B, count
+
+
+def solve_readout(A, B, ridge: float = 0.0) -> np.ndarray:
+    """W_out (n_outputs, m) from the normal equations (A + ridge I) W^T = B; np.linalg.solve,
+    and the minimum-norm least-squares solution (lstsq) when the system is singular."""
+    if not (np.isfinite(ridge) and ridge >= 0):
+        raise ValueError(f"ridge must be >= 0, got {ridge!r}")
+    A = A + ridge * np.eye(len(A)) if ridge else A
+    try:
+        W = np.linalg.solve(A, B)
+        if not np.isfinite(W).all():
+            raise np.linalg.LinAlgError("non-finite solution")
+        # A nearly singular system solves without an error but badly: check the residual.
+        if np.linalg.norm(A @ W - B) > 1e-8 * max(1.0, np.linalg.norm(B)):
+            raise np.linalg.LinAlgError("inaccurate solution")
+    except np.linalg.LinAlgError:
+        W = np.linalg.lstsq(A, B, rcond=None)[0]
+    return np.ascontiguousarray(W.T)
+
+
+def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
+                targets: str = "linear") -> np.ndarray:
+    """Readout W_out (n_outputs, N + 1) (bias last; (n_outputs, N) with bias=False) by linear
+    regression of Y (or atanh(Y), |Y| clipped to ATANH_CLIP) on the states after `washout`
+    rows; ridge adds ridge * I to Z^T Z (on every coefficient, the bias included, as
+    ReservoirPy's Ridge does). states/Y: arrays (T, N)/(T, n_out), or lists of them (one per
+    episode, the washout dropped from each)."""
+    A, B, _ = normal_equations(states, Y, washout, bias, targets)
+    return solve_readout(A, B, ridge)
+
+
+def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
+    """The readout's input rows [x, (u), (1)] (T, m)."""
+    parts = [np.asarray(X, dtype=float)]
+    if U is not None:
+        parts.append(np.asarray(U, dtype=float))
+    if bias:
+        parts.append(np.ones((len(parts[0]), 1)))
+    return np.concatenate(parts, axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class ESNModel:
+    """A reservoir and its readout. y(t) = g(W_out [x(t), (u(t)), 1]), g = tanh
+    (out_activation "tanh") or the identity ("linear"). readout_inputs adds the inputs to
+    the readout (the batch engine's option; the thesis' ESN has none)."""
+
+    reservoir: Reservoir
+    w_out: np.ndarray
+    out_activation: str = "tanh"
+    readout_inputs: bool = False
+
+    def __post_init__(self):
+        w_out = np.asarray(self.w_out, dtype=float)
+        m = self.reservoir.n + (self.reservoir.n_inputs if self.readout_inputs else 0) + 1
+        if w_out.ndim != 2 or w_out.shape[1] != m:
+            raise ValueError(f"w_out must have shape (n_outputs, {m}) for this reservoir, got {w_out.shape}")
+        if self.out_activation not in ("tanh", "linear"):
+            raise ValueError(f"out_activation must be 'tanh' or 'linear', got {self.out_activation!r}")
+        object.__setattr__(self, "w_out", w_out)
+
+    @property
+    def n(self) -> int:
+        return self.reservoir.n
+
+    @property
+    def n_inputs(self) -> int:
+        return self.reservoir.n_inputs
+
+    @property
+    def n_outputs(self) -> int:
+        return self.w_out.shape[0]
+
+    def _g(self, z):
+        return np.tanh(z) if self.out_activation == "tanh" else z
+
+    def readout(self, X, U=None) -> np.ndarray:
+        """Outputs (T, n_outputs) of states X (T, N) (and inputs U when readout_inputs)."""
+        return self._g(readout_features(X, U if self.readout_inputs else None) @ self.w_out.T)
+
+    def run(self, U, x0=None) -> np.ndarray:
+        """Outputs (T, n_outputs) for inputs U (T, n_inputs), state from x0 (default zeros)."""
+        U = _inputs(self.reservoir, U)
+        return self.readout(run_states(self.reservoir, U, x0), U)
+
+    def step(self, x, u):
+        """State in, state out: (x', y) for state x (N,) and input u (n_inputs,)."""
+        u = np.asarray(u, dtype=float)
+        x2 = esn_step(self.reservoir, x, u)
+        z = np.concatenate([x2, u, [1.0]] if self.readout_inputs else [x2, [1.0]])
+        return x2, self._g(self.w_out @ z)
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.n)
+
+    @classmethod
+    def fit(cls, reservoir: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, targets: str = "atanh",
+            readout_inputs: bool = False) -> "ESNModel":
+        """Drive the reservoir with U (or each episode of a list, each from a zero state),
+        fit the readout (atanh targets -> tanh outputs; linear targets -> linear outputs)."""
+        Us = [U] if isinstance(U, np.ndarray) else list(U)
+        Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
+        states = []
+        for u in Us:
+            u = _inputs(reservoir, u)
+            X = run_states(reservoir, u)
+            states.append(np.concatenate([X, u], axis=1) if readout_inputs else X)
+        w_out = fit_readout(states, Ys, washout=washout, ridge=ridge, bias=True, targets=targets)
+        return cls(reservoir, w_out, "tanh" if targets == "atanh" else "linear", readout_inputs)
+
+    def save(self, path, **meta):
+        """An esn model file: w_in, w, w_out; meta n, n_inputs, n_outputs, density,
+        spectral_radius, seed, out_activation, readout_inputs, plus the caller's keys."""
+        from .model_io import save_model
+        base = dict(self.reservoir.meta(), n_outputs=self.n_outputs, out_activation=self.out_activation,
+                    readout_inputs=bool(self.readout_inputs))
+        return save_model(path, "esn", dict(w_in=self.reservoir.w_in, w=self.reservoir.w, w_out=self.w_out),
+                          {**meta, **base})
+
+    @classmethod
+    def load(cls, path, expect_inputs=None):
+        """(ESNModel, meta) from an esn model file."""
+        from .model_io import load_model
+        _, a, meta = load_model(path, expect_kind="esn", expect_inputs=expect_inputs)
+        res = Reservoir(a["w_in"], a["w"], meta.get("density"), meta.get("spectral_radius"), meta.get("seed"))
+        return cls(res, a["w_out"], meta.get("out_activation", "tanh"), bool(meta.get("readout_inputs", False))), meta
