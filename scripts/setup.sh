@@ -34,6 +34,18 @@ fi
 # where one is installed).
 install -m 0755 scripts/ros2 "$VENV/bin/ros2"
 
+# `--test` (test.sh): also the optional extras the tests exercise (Ray), kept out of the
+# main job's install; its own stamp so that a plain set-up leaves them as they are.
+if [ "${1:-}" = "--test" ]; then
+  TSTAMP="$VENV/.requirements-test.sha256"
+  twant="$(cat requirements-test.txt requirements-ray.txt | sha256sum | cut -d' ' -f1)"
+  if [ "$(cat "$TSTAMP" 2>/dev/null || true)" != "$twant" ]; then
+    echo "[setup] installing the test extras (requirements-test.txt)"
+    python -m pip install --quiet -r requirements-test.txt
+    echo "$twant" > "$TSTAMP"
+  fi
+fi
+
 echo "[setup] building the colcon workspace"
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 cd "$ROOT/ros2_ws"
