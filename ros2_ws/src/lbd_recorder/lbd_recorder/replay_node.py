@@ -117,6 +117,8 @@ class ReplayNode(Node):
         reader = open_reader(self.p["bag"])
         try:
             conns = [c for c in reader.connections if c.topic in self.pubs]
+            if not conns:                 # (an empty list would mean "all" to AnyReader)
+                return
             wall0 = time.monotonic()
             self.bag_now_ns = first_ns
             for conn, t, raw in reader.messages(connections=conns, start=first_ns):

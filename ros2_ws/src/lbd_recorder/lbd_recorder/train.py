@@ -1,0 +1,158 @@
+"""`ros2 run lbd_recorder train`: demonstration bags in -> model file(s) + an MSE report.
+
+    ros2 run lbd_recorder train --train d1 d2 d3 --test d4 --model esn,nn --out-dir models/
+    ros2 run lbd_recorder train --train d1 --test d2 --cross --inputs image --model esn,resn,nn
+
+Each model is fitted 11 times (§4.2.3: "Training and test are performed 11 times on a
+controller randomly initialised each time"); the report gives mean ± variance of the train
+and test errors in the layout of Table 4.3 (one train/test split) or Table 4.4 (--cross:
+each set trains once and tests the other). The saved model of each kind is the repetition
+with the lowest test error (the lowest train error without a test set): the thesis'
+"best controller" of §4.5.2. Model files: khepera_learning.model_io (.npz, no pickle),
+loadable by `ros2 run anticipation controller -p model_path:=...` (IR inputs).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
+from .trainer import DEFAULTS, MODELS, repeat, seeds_from
+
+EXIT_BAD_INPUT = 2
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(prog="train", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--train", nargs="+", required=True, metavar="BAG", help="training bags")
+    ap.add_argument("--test", nargs="*", default=[], metavar="BAG", help="test bags (held out)")
+    ap.add_argument("--cross", action="store_true", help="also train on the test bags and test on the training "
+                                                         "bags (Table 4.4's layout)")
+    ap.add_argument("--model", default="esn", help=f"comma-separated list of {', '.join(MODELS)} (default esn)")
+    ap.add_argument("--inputs", default="ir", choices=sorted(INPUT_KINDS), help="ir (task 1), image (144 HSB "
+                                                                                "inputs) or ball_x (task 2)")
+    ap.add_argument("--robot", default="khepera", help="robot namespace in the bags (default khepera)")
+    ap.add_argument("--out", help="model file (one model kind only)")
+    ap.add_argument("--out-dir", help="folder for MODEL.npz, report.md and report.json")
+    ap.add_argument("--report", help="report file (markdown); default: printed, and OUT_DIR/report.md")
+    ap.add_argument("--repetitions", type=int, default=11, help="runs per model (thesis: 11)")
+    ap.add_argument("--seed", type=int, default=0, help="master seed of the repetitions")
+    ap.add_argument("--n", type=int, help="ESN reservoir size (Table 4.1: 20, Table 4.2: 100)")
+    ap.add_argument("--density", type=float, help="ESN density (0.1 / 0.05)")
+    ap.add_argument("--damping", type=float, help="ESN spectral radius (0.9 / 0.8)")
+    ap.add_argument("--washout", type=int, default=0, help="ESN steps dropped per episode before the fit")
+    ap.add_argument("--ridge", type=float, default=0.0, help="ESN ridge term (0: plain regression)")
+    ap.add_argument("--hidden", type=int, help="NN hidden units (0 / 100)")
+    ap.add_argument("--iterations", type=int, help="NN back-propagation passes (Table 4.1: 10 000)")
+    ap.add_argument("--learning-rate", type=float, help="NN learning rate (1e-2)")
+    ap.add_argument("--s", type=int, help="MPL pixels per rule (4)")
+    args = ap.parse_args(argv)
+    kinds = [k.strip() for k in args.model.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in MODELS]
+    if bad or not kinds:
+        ap.error(f"--model: unknown {bad or args.model!r}; models: {', '.join(MODELS)}")
+    if args.out and len(kinds) != 1:
+        ap.error("--out takes one model kind; use --out-dir for several")
+    if args.repetitions < 1:
+        ap.error("--repetitions must be >= 1")
+    if args.cross and not args.test:
+        ap.error("--cross needs --test bags")
+    return args, kinds
+
+
+def settings_for(kind, args):
+    s = dict(DEFAULTS[args.inputs][kind])
+    for key, attr in (("n", "n"), ("density", "density"), ("damping", "damping"), ("hidden", "hidden"),
+                      ("iterations", "iterations"), ("learning_rate", "learning_rate"), ("s", "s")):
+        v = getattr(args, attr)
+        if v is not None and key in s:
+            s[key] = v
+    if kind in ("esn", "resn"):
+        s.update(washout=args.washout, ridge=args.ridge)
+    return s
+
+
+def fmt(values):
+    v = np.asarray(values, dtype=float)
+    if np.isnan(v).all():
+        return "–"
+    return f"{np.nanmean(v):.2e} ± {np.nanvar(v):.1e}"
+
+
+def main(argv=None) -> int:
+    args, kinds = parse(sys.argv[1:] if argv is None else argv)
+    try:
+        train_demos = load_demonstrations(args.train, args.inputs, args.robot)
+        test_demos = load_demonstrations(args.test, args.inputs, args.robot) if args.test else []
+    except DatasetError as exc:
+        print(f"train: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    splits = [("train", train_demos, test_demos)]
+    if args.cross:
+        splits.append(("cross", test_demos, train_demos))
+    seeds = seeds_from(args.seed, args.repetitions)
+    results, saved = {}, {}
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else None
+    for kind in kinds:
+        settings = settings_for(kind, args)
+        for name, tr, te in splits:
+            train_seq, test_seq = sequences(tr), sequences(te) if te else None
+            print(f"train: {kind} on {sum(len(x) for x in train_seq[0])} samples "
+                  f"({len(train_seq[0])} episodes), {len(seeds)} repetitions", file=sys.stderr)
+            try:
+                runs = repeat(kind, train_seq, test_seq, seeds, settings)
+            except ValueError as exc:
+                print(f"train: {kind}: {exc}", file=sys.stderr)
+                return EXIT_BAD_INPUT
+            results[(kind, name)] = runs
+            if name == "train":
+                key = [r[2] if test_seq else r[1] for r in runs]
+                best = runs[int(np.nanargmin(key))][0]
+                path = pathlib.Path(args.out) if args.out else (out_dir or pathlib.Path(".")) / f"{kind}.npz"
+                meta = dict(train_bags=[str(b) for b in args.train], test_bags=[str(b) for b in args.test],
+                            robot=args.robot, topics=[f"/{args.robot}/proximity", train_demos[0].command_topic],
+                            train_mse=float(runs[int(np.nanargmin(key))][1]),
+                            test_mse=float(runs[int(np.nanargmin(key))][2]))
+                saved[kind] = str(best.save(path, args.inputs, meta))
+    report = render(results, kinds, args, splits, train_demos, test_demos)
+    print(report)
+    if out_dir or args.report:
+        rp = pathlib.Path(args.report) if args.report else out_dir / "report.md"
+        rp.parent.mkdir(parents=True, exist_ok=True)
+        rp.write_text(report + "\n")
+        js = rp.with_suffix(".json")
+        js.write_text(json.dumps({f"{k}/{n}": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]}
+                                               for r in runs] for (k, n), runs in results.items()}
+                                 | {"models": saved}, indent=1, allow_nan=True))
+    for kind, p in saved.items():
+        print(f"train: saved {kind} model to {p}", file=sys.stderr)
+    return 0
+
+
+def render(results, kinds, args, splits, train_demos, test_demos) -> str:
+    n_tr = sum(d.n_samples for d in train_demos)
+    n_te = sum(d.n_samples for d in test_demos)
+    lines = [f"Demonstrations: training {', '.join(args.train)} ({n_tr} examples)"
+             + (f"; test {', '.join(args.test)} ({n_te} examples)" if test_demos else ""),
+             f"Inputs: {args.inputs}; {args.repetitions} repetitions per model (seed {args.seed}); "
+             "error = mean squared error of the /20-scaled commands, mean ± variance over repetitions", ""]
+    if len(splits) == 1:
+        lines += ["| controller | training average error | test average error |", "|---|---|---|"]
+        for k in kinds:
+            runs = results[(k, "train")]
+            lines.append(f"| {k.upper()} | {fmt([r[1] for r in runs])} | {fmt([r[2] for r in runs])} |")
+    else:
+        lines += ["| input | model | set 1 learn | set 2 test | set 2 learn | set 1 test |", "|---|---|---|---|---|---|"]
+        for k in kinds:
+            a, b = results[(k, "train")], results[(k, "cross")]
+            lines.append(f"| {args.inputs} | {k.upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
+                         f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""Fitting the chapter 4 controllers to demonstrations (pure numpy; the models are
+khepera_learning's, one definition shared with the batch engine and the controller node).
+
+Models (Tables 4.1, 4.2; §2.3.4, §4.3.2):
+  esn   reservoir N, density rho, damping (spectral radius); inputs U[-1, 1], reservoir
+        U[-0.5, 0.5], tanh; readout reservoir + bias -> 2 tanh outputs by linear
+        regression of atanh(y*) (*thesis silent: atanh targets, so that the tanh output
+        reproduces y*), after `washout` steps of each episode (*default 0: a demonstration
+        episode is short), optional ridge (*default 0: §2.2.2's plain (X^T X)^-1 X^T Y).
+        Each episode drives the reservoir from a zero state.
+  resn  the same with density 0 (no recurrence, Table 4.2's rESN).
+  nn    feed-forward net, `hidden` tanh units (0 in task 1, 100 in task 2), weights
+        U[-1, 1], on-line back-propagation (`iterations`, learning rate 1e-2, Table 4.1).
+  mpl   when khepera_learning provides it (mpl.py).
+Error = mean over samples and both outputs of (h(x) - y*)^2 on the /20-scaled commands
+(*the thesis writes a sum and calls it a mean; the mean is what its magnitudes fit).
+Repetitions: 11 (§4.2.3), seed k of `seeds_from(seed, 11)` draws run k's reservoir or
+initial weights.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from khepera_learning.esn import ESNModel, Reservoir
+from khepera_learning.ffnn import FFNN, train_backprop
+
+from .dataset import IR_SCALE, OUT_SCALE
+
+MODELS = ("esn", "resn", "nn", "mpl")
+# Table 4.1 (task 1, IR inputs) and Table 4.2 (task 2, camera inputs).
+DEFAULTS = {
+    "ir": {"esn": dict(n=20, density=0.1, damping=0.9), "resn": dict(n=20, density=0.0, damping=0.9),
+           "nn": dict(hidden=0, iterations=10_000, learning_rate=1e-2), "mpl": dict(s=4)},
+    "image": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
+              "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=4)},
+    "ball_x": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
+               "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=1)},
+}
+
+
+def seeds_from(seed: int, n: int) -> list:
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
+
+
+def mse_of(predict, Xs, Ys) -> float:
+    """Mean squared error over every sample and output of the episodes."""
+    err, count = 0.0, 0
+    for X, Y in zip(Xs, Ys):
+        e = predict(X) - Y
+        err += float(np.sum(e * e))
+        count += e.size
+    return err / count if count else float("nan")
+
+
+@dataclass
+class Fitted:
+    kind: str
+    seed: int
+    model: object            # ESNModel, (FFNN, genome) or an MPL model
+    settings: dict
+
+    def predict(self, X):
+        """Outputs for one episode's inputs (T, d) (an ESN from a zero state)."""
+        if self.kind in ("esn", "resn"):
+            return self.model.run(X)
+        if self.kind == "nn":
+            net, g = self.model
+            return net.forward(g, X)
+        return self.model.predict(X)
+
+    def save(self, path, inputs: str, extra_meta: dict):
+        meta = dict(extra_meta, trained_kind=self.kind, inputs=inputs, train_seed=self.seed, **self.settings,
+                    in_scale=IR_SCALE if inputs == "ir" else 1.0, in_offset=0.0, out_scale=OUT_SCALE,
+                    integer_outputs=True)
+        if self.kind in ("esn", "resn"):
+            return self.model.save(path, **meta)
+        if self.kind == "nn":
+            from khepera_learning.model_io import save_ffnn
+            net, g = self.model
+            return save_ffnn(path, net, g, **meta)
+        return self.model.save(path, **meta)
+
+
+def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
+    """One model of `kind` fitted to the episodes (Xs, Ys) with run seed `seed`."""
+    d = Xs[0].shape[1]
+    if kind in ("esn", "resn"):
+        density = 0.0 if kind == "resn" else settings["density"]
+        res = Reservoir.random(settings["n"], density, settings["damping"], n_inputs=d, seed=seed)
+        model = ESNModel.fit(res, Xs, Ys, washout=settings.get("washout", 0), ridge=settings.get("ridge", 0.0),
+                             targets="atanh")
+        return Fitted(kind, seed, model, dict(settings, density=density))
+    if kind == "nn":
+        net = FFNN(d, settings["hidden"], 2, "tanh")
+        rng = np.random.default_rng(seed)
+        g0 = net.init_genome(rng)
+        X, Y = np.concatenate(Xs), np.concatenate(Ys)
+        g, _ = train_backprop(net, g0, X, Y, int(settings["iterations"]), settings["learning_rate"], rng)
+        return Fitted(kind, seed, (net, g), dict(settings))
+    if kind == "mpl":
+        try:
+            from khepera_learning import mpl
+        except ImportError:
+            raise ValueError("model 'mpl' needs khepera_learning.mpl, which is not installed") from None
+        model = mpl.fit_mpl(np.concatenate(Xs), np.concatenate(Ys), s=settings["s"], seed=seed,
+                            **{k: v for k, v in settings.items() if k not in ("s",)})
+        return Fitted(kind, seed, model, dict(settings))
+    raise ValueError(f"unknown model {kind!r} (one of {MODELS})")
+
+
+def repeat(kind, train, test, seeds, settings):
+    """Fit once per seed: [(Fitted, train_mse, test_mse or nan)]."""
+    out = []
+    for s in seeds:
+        f = fit(kind, train[0], train[1], s, settings)
+        out.append((f, mse_of(f.predict, *train), mse_of(f.predict, *test) if test and test[0] else float("nan")))
+    return out
