@@ -1,0 +1,167 @@
+"""Campaign runner and local backend: seeds, files, resume after SIGKILL, another setting, workers."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from khepera_learning.backends import LocalBackend, get_backend
+from khepera_learning.campaign import Campaign, CampaignError, run_seeds
+from khepera_learning.cmaes import make_es
+
+SETTING = {"dim": 4, "popsize": 6, "budget": 120, "noise": 0.05, "sizes": (1, 2)}
+N_RUNS = 6
+GATE_ENV = "KHEPERA_LEARNING_TEST_GATE"
+
+
+def noisy_sphere_run(setting, run_index, seed):
+    """A tiny CMA-ES run on a noisy sphere: the randomness comes from the seed only."""
+    gate = os.environ.get(GATE_ENV)
+    if gate and run_index >= 3:                 # the killed child stops here until it is killed
+        deadline = time.monotonic() + 120
+        while not Path(gate).exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+    rng = np.random.default_rng(seed)
+    es = make_es(np.full(setting["dim"], 1.0), 0.5, popsize=setting["popsize"], seed=seed,
+                 max_evals=setting["budget"])
+    while not es.stop():
+        X = es.ask()
+        es.tell(X, np.sum(X ** 2, axis=1) + setting["noise"] * rng.standard_normal(len(X)))
+    return {"best_fitness": es.best_f, "best_x": es.best_x, "stats": es.stats(), "run": run_index,
+            "pair": (np.float64(0.5), np.int64(3)), "flag": np.bool_(True), "note": None}
+
+
+def campaign(folder, backend=None, setting=SETTING, seed=11, name="sphere", progress=False):
+    return Campaign(folder, name, setting, N_RUNS, noisy_sphere_run, seed, backend=backend, progress=progress)
+
+
+def assert_same(a, b):
+    assert type(a) is type(b), (a, b)
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert_same(a[k], b[k])
+    elif isinstance(a, list):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            assert_same(x, y)
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert a == b or (a != a and b != b)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted campaign, in this process."""
+    folder = tmp_path_factory.mktemp("ref")
+    return folder, campaign(folder, backend=LocalBackend(1)).run()
+
+
+def test_seeds_and_files(reference):
+    folder, results = reference
+    seeds = run_seeds(11, N_RUNS)
+    assert seeds == [int(s.generate_state(1, np.uint32)[0]) for s in np.random.SeedSequence(11).spawn(N_RUNS)]
+    assert len(set(seeds)) == N_RUNS
+    header = json.loads((folder / "campaign.json").read_text())
+    assert header["setting"]["sizes"] == [1, 2] and header["seed"] == 11 and header["n_runs"] == N_RUNS
+    for i, r in enumerate(results):
+        doc = json.loads((folder / "runs" / f"run_{i:03d}.json").read_text())
+        assert doc["run_index"] == i and doc["seed"] == seeds[i]
+        assert doc["result"]["best_x"] == {"__array__": "best_x"}
+        assert r["run"] == i and r["pair"] == [0.5, 3] and r["flag"] is True and r["note"] is None
+        assert isinstance(r["stats"]["median"], np.ndarray) and r["best_fitness"] < 1.0
+        with np.load(folder / "runs" / f"run_{i:03d}.npz", allow_pickle=False) as z:
+            assert "stats/median" in z.files
+    # same seed, same numbers; the runs differ from each other
+    assert len({r["best_fitness"] for r in results}) == N_RUNS
+    again = campaign(folder, backend=LocalBackend(1)).run()        # everything on disk: nothing recomputed
+    assert_same(again, results)
+
+
+def test_killed_campaign_resumes_with_the_same_numbers(reference, tmp_path):
+    _, want = reference
+    folder = tmp_path / "killed"
+    gate = tmp_path / "never_created"
+    env = dict(os.environ, **{GATE_ENV: str(gate)})
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import test_learning_campaign as t; "
+            "from khepera_learning.backends import LocalBackend; "
+            "t.campaign(sys.argv[2], backend=LocalBackend(1), progress=True).run()")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(Path(__file__).parent), str(folder)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        done = folder / "runs" / "run_002.json"
+        deadline = time.monotonic() + 120
+        while not done.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert done.exists(), "the child campaign did not get through 3 runs"
+        assert proc.poll() is None                              # blocked in run 3: mid-way
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    progress = proc.stderr.read().decode()
+    assert "[sphere] runs 3/6 | best " in progress and "| left " in progress
+    proc.stderr.close()
+    assert sorted(p.name for p in (folder / "runs").glob("run_*.json")) == [f"run_{i:03d}.json" for i in range(3)]
+    got = campaign(folder, backend=LocalBackend(1)).run()
+    assert_same(got, want)
+
+
+def test_two_workers_give_the_same_results(reference, tmp_path):
+    _, want = reference
+    with LocalBackend(2) as backend:
+        got = campaign(tmp_path / "two", backend=backend).run()
+    assert_same(got, want)
+
+
+def test_another_setting_in_the_same_folder_is_refused(reference):
+    folder, _ = reference
+    other = dict(SETTING, popsize=8)
+    with pytest.raises(CampaignError, match=rf"{folder}: holds a campaign of another setting \(differing keys: "
+                                            r"setting.popsize; setting.popsize: folder 6, now 8"):
+        campaign(folder, setting=other).run()
+    with pytest.raises(CampaignError, match=r"differing keys: seed"):
+        campaign(folder, seed=12).run()
+    with pytest.raises(CampaignError, match=r"differing keys: name"):
+        campaign(folder, name="other").run()
+
+
+def test_bad_results_and_failed_runs(tmp_path):
+    with pytest.raises(CampaignError, match="a run failed"):
+        Campaign(tmp_path / "a", "x", {}, 2, noisy_sphere_run, 0, backend="local:1", progress=False).run()
+    with pytest.raises(CampaignError, match=r"value at 'obj' is a object"):
+        Campaign(tmp_path / "b", "x", {}, 1, returns_an_object, 0, backend="local:1", progress=False).run()
+
+
+def returns_an_object(setting, run_index, seed):
+    return {"obj": object()}
+
+
+def test_get_backend_specs():
+    assert get_backend("local:3").workers == 3
+    assert get_backend("local").workers == (os.cpu_count() or 1)
+    b = LocalBackend(1)
+    assert get_backend(b) is b
+    for bad in ("local:0", "local:x", "cluster", 3):
+        with pytest.raises(ValueError, match="backend"):
+            get_backend(bad)
+
+
+def square_rows(chunk, offset):
+    return chunk ** 2 + offset
+
+
+def test_local_map_chunks_keeps_population_order():
+    pop = np.arange(10.0).reshape(5, 2)
+    with LocalBackend(2) as b:
+        np.testing.assert_array_equal(b.map_chunks(square_rows, pop, (1.0,), n_chunks=3), pop ** 2 + 1)
+        assert sorted(b.map_unordered(square_rows, [(np.float64(2), 0), (np.float64(3), 1)])) == [(0, 4.0), (1, 10.0)]
