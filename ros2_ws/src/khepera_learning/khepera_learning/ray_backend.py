@@ -60,13 +60,15 @@ class RayBackend:
     "HOST:PORT" joins the cluster whose head listens there (the GCS port of `ray start --head`).
     cpus_per_task: cores Ray reserves for each task (1: a run is single-threaded).
     max_retries: re-runs of a task whose worker/node died.
+    spread: place tasks on as many nodes as possible (Ray's SPREAD strategy: whole runs are
+    independent, so spreading balances the cluster; False: Ray's default, fill the local node).
     temp_dir: Ray's session folder for a Ray started here (default Ray's /tmp/ray).
     log: where the one-line "connected" message goes (None: silent).
     """
 
     def __init__(self, address: Optional[str] = None, num_cpus: Optional[int] = None,
                  cpus_per_task: float = 1, max_retries: int = DEFAULT_MAX_RETRIES,
-                 temp_dir: Optional[str] = None, object_store_memory: Optional[int] = None,
+                 spread: bool = True, temp_dir: Optional[str] = None, object_store_memory: Optional[int] = None,
                  log=sys.stderr, init_kwargs: Optional[dict] = None):
         if address is not None and (not isinstance(address, str) or not address.strip()):
             raise ValueError(f"Ray address must be 'auto' or HOST:PORT, got {address!r}")
@@ -83,6 +85,7 @@ class RayBackend:
         self.num_cpus = None if num_cpus is None else int(num_cpus)
         self.cpus_per_task = cpus_per_task
         self.max_retries = int(max_retries)
+        self.spread = bool(spread)
         self.temp_dir = temp_dir
         self.object_store_memory = object_store_memory
         self.log = log
@@ -123,8 +126,7 @@ class RayBackend:
         self._ray = ray
         # One remote function for every call: fn travels as an argument (by reference for a
         # module-level function, so the workers import its module as the driver does).
-        self._remote_call = ray.remote(_call).options(
-            max_retries=self.max_retries, retry_exceptions=False, num_cpus=self.cpus_per_task)
+        self._remote_call = ray.remote(_call).options(**self._task_options(self.cpus_per_task))
         if self.log is not None:
             res = ray.cluster_resources()
             nodes = sum(1 for n in ray.nodes() if n.get("Alive"))
@@ -133,6 +135,12 @@ class RayBackend:
                   f"{self.cpus_per_task:g} per task, max {self.max_retries} retries",
                   file=self.log, flush=True)
         return self
+
+    def _task_options(self, num_cpus: float) -> dict:
+        opts = dict(max_retries=self.max_retries, retry_exceptions=False, num_cpus=num_cpus)
+        if self.spread:
+            opts["scheduling_strategy"] = "SPREAD"
+        return opts
 
     def close(self):
         """Shut down a Ray this backend started (a joined cluster keeps running)."""
@@ -210,8 +218,7 @@ class RayBackend:
         if n_chunks is None:
             n_chunks = max(1, int(ray.cluster_resources().get("CPU", 1) // per))
         n_chunks = max(1, min(int(n_chunks), len(population)))
-        remote = ray.remote(_call_chunk).options(
-            max_retries=self.max_retries, retry_exceptions=False, num_cpus=per)
+        remote = ray.remote(_call_chunk).options(**self._task_options(per))
         bounds = np.linspace(0, len(population), n_chunks + 1).round().astype(int)
         args_ref = ray.put(tuple(args))  # shared, sent once to each node
         refs = {remote.remote(fn, population[a:b], args_ref): i

@@ -1,0 +1,118 @@
+"""Module-level run functions for the Ray backend tests and a campaign driver to run in its own
+process against a cluster (`python tests/ray_fns.py --address HOST:PORT --out DIR ...`).
+
+toy_run is a small deterministic (1+1)-ES on a shifted sphere: its numbers depend only on
+(setting, seed). On a test cluster (KH_RAY_TEST_DIR set in the nodes' environment) each run
+leaves a marker `started/INDEX.NODE.PID` as it starts, and a run starting on the node named in
+the `hold` file waits there until the file goes (or its node is killed), so that a test can kill
+a node while it is certainly in the middle of a run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+HOLD_MAX_S = 300.0
+
+
+def _mark_started(run_index: int) -> None:
+    base = os.environ.get("KH_RAY_TEST_DIR")
+    if not base:
+        return
+    tag = os.environ.get("KH_RAY_TEST_NODE") or "driver"
+    pathlib.Path(base, "started", f"{run_index}.{tag}.{os.getpid()}").touch()
+    hold = pathlib.Path(base, "hold")
+    deadline = time.monotonic() + HOLD_MAX_S
+    while time.monotonic() < deadline:
+        try:
+            held = json.loads(hold.read_text())["tag"] == tag
+        except (OSError, ValueError, KeyError):
+            held = False
+        if not held:
+            return
+        time.sleep(0.05)
+
+
+def toy_run(setting: dict, run_index: int, seed: int) -> dict:
+    _mark_started(run_index)
+    rng = np.random.default_rng(seed)
+    dim, iters = int(setting["dim"]), int(setting["iterations"])
+    target = np.linspace(-1.0, 1.0, dim)
+    x = rng.standard_normal(dim)
+    fx = float(np.sum((x - target) ** 2))
+    sigma = 0.5
+    trace = np.empty(iters)
+    for k in range(iters):
+        y = x + sigma * rng.standard_normal(dim)
+        fy = float(np.sum((y - target) ** 2))
+        if fy <= fx:
+            x, fx, sigma = y, fy, sigma * 1.5
+        else:
+            sigma *= 1.5 ** -0.25
+        trace[k] = fx
+    return {"best_fitness": fx, "best_x": x, "trace": trace, "run_index": run_index}
+
+
+def square_rows(chunk, scale):
+    """A population evaluation: one value per row, each depending only on that row."""
+    chunk = np.asarray(chunk, dtype=float)
+    return scale * np.sum(np.tanh(chunk) ** 2, axis=1)
+
+
+def raise_on(setting: dict, run_index: int, seed: int) -> dict:
+    if run_index == setting["bad"]:
+        raise ValueError(f"run {run_index} refuses seed {seed}")
+    return {"best_fitness": float(run_index)}
+
+
+def run_seeds(seed: int, n_runs: int):
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n_runs)]
+
+
+def wait_nodes(ray, n_nodes: int, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        alive = sum(1 for n in ray.nodes() if n.get("Alive"))
+        if alive >= n_nodes:
+            return
+        if time.monotonic() > deadline:
+            raise SystemExit(f"only {alive} of {n_nodes} Ray nodes alive after {timeout_s:.0f} s")
+        time.sleep(0.1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--address", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--n-runs", type=int, default=6)
+    ap.add_argument("--nodes", type=int, default=1, help="wait for this many alive nodes")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--dim", type=int, default=6)
+    ap.add_argument("--iterations", type=int, default=3000)
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+    from khepera_learning.ray_backend import RayBackend
+    from ray_fns import toy_run as run  # by module name, not __main__: workers import it
+
+    backend = RayBackend(address=args.address).start()
+    wait_nodes(backend._ray, args.nodes)
+    setting = {"dim": args.dim, "iterations": args.iterations}
+    seeds = run_seeds(args.seed, args.n_runs)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for index, result in backend.map_unordered(
+            run, [(setting, i, s) for i, s in enumerate(seeds)]):
+        np.savez(out / f"run_{index:03d}.npz", **result)
+        print(f"run {index} done", flush=True)
+    backend.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
