@@ -16,6 +16,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>khepera_protocol</exec_depend>
   <exec_depend>khepera_common</exec_depend>
+  <exec_depend>khepera_learning</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

@@ -21,6 +21,8 @@ from typing import Sequence
 import numpy as np
 
 from khepera_common.profiles import quantise
+from khepera_learning.esn import Reservoir  # noqa: F401 (the one reservoir definition, re-exported)
+from khepera_learning.ffnn import FFNN as Net
 
 from .episodes import FAM_ESN, FAM_FFNN
 
@@ -70,10 +72,13 @@ class FFNN:
             raise ValueError(f"hidden must be an integer >= 0, got {self.hidden!r}")
 
     @property
+    def net(self) -> Net:
+        """The topology in khepera_learning (one definition of the layout and the forward pass)."""
+        return Net(N_INPUTS, self.hidden, 2)
+
+    @property
     def n_weights(self) -> int:
-        if self.hidden == 0:
-            return 2 * (N_INPUTS + 1)
-        return self.hidden * (N_INPUTS + 1) + 2 * (self.hidden + 1)
+        return self.net.n_weights
 
     def forward(self, genomes, inputs) -> np.ndarray:
         """(B, 2) outputs in [-1, 1] of nets genomes (B, n_weights) on inputs (B, 8)."""
@@ -81,14 +86,7 @@ class FFNN:
         u = np.asarray(inputs, dtype=float)
         if u.shape != (len(g), N_INPUTS):
             raise ValueError(f"inputs must have shape ({len(g)}, {N_INPUTS}) for {len(g)} genomes, got {u.shape}")
-        H = self.hidden
-        if H == 0:
-            w = g.reshape(-1, 2, N_INPUTS + 1)
-            return np.tanh(np.einsum("bok,bk->bo", w[:, :, :N_INPUTS], u) + w[:, :, N_INPUTS])
-        w1 = g[:, :H * (N_INPUTS + 1)].reshape(-1, H, N_INPUTS + 1)
-        w2 = g[:, H * (N_INPUTS + 1):].reshape(-1, 2, H + 1)
-        h = np.tanh(np.einsum("bjk,bk->bj", w1[:, :, :N_INPUTS], u) + w1[:, :, N_INPUTS])
-        return np.tanh(np.einsum("boj,bj->bo", w2[:, :, :H], h) + w2[:, :, H])
+        return self.net.forward_many(g, u)
 
     def policy(self, genomes, gen_of=None, command_mode: str = "rint") -> "FFNNPolicy":
         g = check_genomes(genomes, self.n_weights)
@@ -126,36 +124,8 @@ class FFNNPolicy:
         return _commands(self.family.forward(self.genomes[self.gen_of], u), self.family.out_scale, self.command_mode)
 
 
-@dataclass(frozen=True)
-class Reservoir:
-    """A fixed ESN reservoir (thesis §2.3.4, Table 4.1): N units; W_in (N, 8) uniform in
-    [-1, 1]; W (N, N) zero with probability 1 - density, else uniform in [-0.5, 0.5],
-    then scaled to spectral radius `spectral_radius` (the damping factor alpha)."""
-
-    w_in: np.ndarray
-    w: np.ndarray
-
-    @classmethod
-    def random(cls, n: int = 100, density: float = 0.1, spectral_radius: float = 0.9, seed: int = 0):
-        if n < 1 or not (0 <= density <= 1) or spectral_radius < 0:
-            raise ValueError(f"reservoir needs n >= 1, density in [0, 1], spectral_radius >= 0; "
-                             f"got {n}, {density}, {spectral_radius}")
-        rng = np.random.default_rng(seed)
-        w_in = rng.uniform(-1.0, 1.0, (n, N_INPUTS))
-        w = np.where(rng.random((n, n)) < density, rng.uniform(-0.5, 0.5, (n, n)), 0.0)
-        radius = np.abs(np.linalg.eigvals(w)).max() if w.any() else 0.0
-        if radius > 0:
-            w = w * (spectral_radius / radius)
-        return cls(w_in, w)
-
-    def __post_init__(self):
-        n = self.w.shape[0]
-        if self.w.shape != (n, n) or self.w_in.shape != (n, N_INPUTS):
-            raise ValueError(f"reservoir needs w (N, N) and w_in (N, {N_INPUTS}); got {self.w.shape}, {self.w_in.shape}")
-
-    @property
-    def n(self) -> int:
-        return self.w.shape[0]
+# Reservoir: khepera_learning.esn.Reservoir (thesis §2.3.4, Table 4.1), imported above; the
+# batch engine's ESN needs reservoirs with N_INPUTS inputs.
 
 
 @dataclass(frozen=True)
@@ -177,6 +147,9 @@ class ESN:
         res = [self.reservoirs] if isinstance(self.reservoirs, Reservoir) else list(self.reservoirs)
         if not res or any(r.n != res[0].n for r in res):
             raise ValueError(f"ESN needs 1 or more reservoirs of one size, got sizes {[r.n for r in res]}")
+        if any(r.n_inputs != N_INPUTS for r in res):
+            raise ValueError(f"the batch engine's ESN needs reservoirs with {N_INPUTS} inputs, "
+                             f"got {[r.n_inputs for r in res]}")
         object.__setattr__(self, "reservoirs", tuple(res))
         object.__setattr__(self, "_csr", _csr(res))
 
