@@ -65,38 +65,52 @@ def test_gradient_matches_finite_differences(n_in, hidden, n_out, act):
         np.testing.assert_allclose(dg, num, rtol=1e-6, atol=1e-9)
 
 
-def test_backprop_learns_a_linear_map_and_same_seed_gives_same_numbers():
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_backprop_learns_a_linear_map_and_same_seed_gives_same_numbers(engine):
     rng = np.random.default_rng(4)
     A = np.array([[0.5, -0.3], [0.2, 0.1], [-0.4, 0.6]])
     X = rng.uniform(-1, 1, (200, 3))
     Y = X @ A + [0.1, -0.2]
     net = FFNN(3, 0, 2, "linear")
     g0 = net.init_genome(5)
-    g, hist = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=6)
+    g, hist = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=6, engine=engine)
     assert hist.shape == (40,) and hist[-1] < 1e-10 < hist[0]
-    assert mse(net, g, X, Y) == hist[-1]
+    assert mse(net, g, X, Y) == pytest.approx(hist[-1], rel=1e-9, abs=1e-20)
     (W, b), = net.unflatten(g)
     np.testing.assert_allclose(W, A.T, atol=1e-5)
-    g2, hist2 = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=6)
+    g2, hist2 = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=6, engine=engine)
     np.testing.assert_array_equal(g, g2)
     np.testing.assert_array_equal(hist, hist2)
-    g3, _ = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=7)
+    g3, _ = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=7, engine=engine)
     assert not np.array_equal(g, g3)
     np.testing.assert_array_equal(g0, net.init_genome(5))     # genome0 untouched
 
 
-def test_backprop_is_online_in_a_fresh_random_order():
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_backprop_is_online_in_a_fresh_random_order(engine):
     """One iteration equals the per-sample updates done by hand in rng.permutation order."""
     net = FFNN(2, 2, 1)
     rng = np.random.default_rng(8)
     X, Y = rng.uniform(-1, 1, (5, 2)), rng.uniform(-0.5, 0.5, (5, 1))
     g0 = net.init_genome(9)
-    got, _ = train_backprop(net, g0, X, Y, iterations=2, learning_rate=0.1, rng=10)
+    got, _ = train_backprop(net, g0, X, Y, iterations=2, learning_rate=0.1, rng=10, engine=engine)
     g, order_rng = g0.copy(), np.random.default_rng(10)
     for _ in range(2):
         for n in order_rng.permutation(5):
             g = g - 0.1 * net.gradient(g, X[n], Y[n])[1]
     np.testing.assert_allclose(got, g, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("hidden,act", [(0, "tanh"), (3, "linear"), ((4, 3), "tanh")])
+def test_numpy_and_numba_engines_agree(hidden, act):
+    net = FFNN(5, hidden, 2, act)
+    rng = np.random.default_rng(15)
+    X, Y = rng.uniform(-1, 1, (150, 5)), rng.uniform(-0.8, 0.8, (150, 2))
+    g0 = net.init_genome(16)
+    a, ha = train_backprop(net, g0, X, Y, iterations=20, learning_rate=0.02, rng=17, engine="numpy")
+    b, hb = train_backprop(net, g0, X, Y, iterations=20, learning_rate=0.02, rng=17, engine="numba")
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ha, hb, rtol=1e-10, atol=0)
 
 
 def test_tanh_net_with_hidden_units_learns():

@@ -217,14 +217,17 @@ def mse(net: FFNN, genome, X, Y) -> float:
     return float(np.mean(e * e))
 
 
-def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: float = LEARNING_RATE, rng=None):
+def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: float = LEARNING_RATE, rng=None,
+                   engine: str = "auto"):
     """Online back-propagation (§2.3.3): per iteration one pass over the samples in a fresh
     random order (rng.permutation), the weights changed after each sample by
     -learning_rate * gradient of 0.5 ||f(x) - y||^2 at that sample.
 
-    rng: a numpy Generator or a seed. Returns (genome, history): the trained genome (a new
-    array) and the training MSE (mean over samples and outputs) after each iteration,
-    shape (iterations,)."""
+    rng: a numpy Generator or a seed. engine: "numpy", "numba" (a compiled pass, about two
+    orders of magnitude faster on small nets; the same algorithm and sample order, equal to
+    the numpy path to rounding) or "auto" (numba when it is installed). Returns (genome,
+    history): the trained genome (a new array) and the training MSE (mean over samples and
+    outputs) after each iteration, shape (iterations,)."""
     g = net.check_genome(genome0).copy()
     X2, _ = net._inputs(X)
     Y2 = net._targets(Y, len(X2))
@@ -234,7 +237,18 @@ def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: flo
         raise ValueError(f"iterations must be an integer >= 0, got {iterations!r}")
     if not (np.isfinite(learning_rate) and learning_rate > 0):
         raise ValueError(f"learning_rate must be > 0, got {learning_rate!r}")
+    if engine not in ("auto", "numpy", "numba"):
+        raise ValueError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
     rng = np.random.default_rng(rng)
+    if engine != "numpy":
+        try:
+            from . import _backprop_numba as nb
+        except ImportError:
+            if engine == "numba":
+                raise
+            nb = None
+        if nb is not None:
+            return _train_numba(nb, net, g, X2, Y2, int(iterations), float(learning_rate), rng)
     mats = net._augmented(g)            # views: updating them updates g
     L = len(mats)
     tanh_out = net.out_activation == "tanh"
@@ -263,4 +277,17 @@ def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: flo
                 if k:
                     d = d_prev
         history[it] = mse(net, g, Xc, Y2)
+    return g, history
+
+
+def _train_numba(nb, net, g, X, Y, iterations, lr, rng):
+    sizes = np.array(net.sizes, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum([o * (i + 1) for o, i in net.layer_shapes])])[:-1].astype(np.int64)
+    acts, deltas = nb.buffers(net.sizes)
+    X, Y = np.ascontiguousarray(X), np.ascontiguousarray(Y)
+    tanh_out = net.out_activation == "tanh"
+    history = np.empty(iterations)
+    for it in range(iterations):
+        nb.sgd_pass(g, offsets, sizes, tanh_out, X, Y, rng.permutation(len(X)), lr, acts, deltas)
+        history[it] = nb.mse(g, offsets, sizes, tanh_out, X, Y, acts)
     return g, history
