@@ -22,6 +22,8 @@ import numpy as np
 from khepera_learning.esn import ESNModel
 from khepera_learning.model_io import ModelFileError, load_ffnn, load_model
 
+from .braitenberg import BraitenbergParams, braitenberg_command
+
 N_IR = 8
 DEFAULT_IN_SCALE = 1.0 / 1023.0     # khepera_sim.batch.controllers.IN_SCALE: inputs in [0, 1]
 DEFAULT_OUT_SCALE = 20.0            # §3.3.4: commands in [-20, 20]
@@ -130,6 +132,24 @@ class GoForwardController:
 
     def describe(self) -> str:
         return f"go-forward ({self.left:g}, {self.right:g})"
+
+
+@dataclass(frozen=True)
+class BraitenbergController:
+    """The hand-made Braitenberg avoider (braitenberg.py) behind the same step interface."""
+
+    params: BraitenbergParams = BraitenbergParams()
+
+    kind = "braitenberg"
+
+    def initial_state(self):
+        return None
+
+    def step(self, state, raw):
+        return state, braitenberg_command(raw, self.params)
+
+    def describe(self) -> str:
+        return "Braitenberg avoider"
 
 
 def load_controller(path, speed_limit: float = 20.0):

@@ -1,0 +1,135 @@
+"""`ros2 run anticipation correction`: the correction module (thesis §3.2.2, Algorithm 3.1).
+
+Per control step it joins the controller's desired command (<robot>/wheel_cmd_desired),
+the observed heading change (<robot>/heading_change: the sim's compass or the camera
+tracker) and the anticipation module's prediction (<robot>/heading_change_predicted),
+updates alpha_left / alpha_right (speed units, in [0, 1]) and sends the corrected command
+desired + alpha to the robot on <robot>/wheel_cmd; it publishes one khepera_msgs/
+AnticipationState per step on <robot>/anticipation_state. The rule, its sign convention
+and every choice where the thesis is silent: anticipation/correction.py.
+
+`sync` joins the inputs of a step: stamp (the sim: equal stamps; a step missing an input
+after sync_timeout_s, or when the next command comes, goes out with alpha unchanged) or
+latest (the real robot: the newest observation and prediction).
+
+Example (a_s = 0.2, Fig. 3.10):
+  ros2 run anticipation correction --ros-args -p a_s:=0.2
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from khepera_common import ros_msgs as rm
+from khepera_common.model import DEFAULT_MODEL
+from khepera_common.node_main import run_node
+from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range
+from khepera_msgs.msg import AnticipationState, HeadingChange, WheelSpeeds
+from rclpy.node import Node
+
+from .correction import (ALPHA_MAX, ALPHA_MIN, EPSILON_RAD, SIGMAS, CorrectionParams, CorrectionState,
+                         correction_step, unit_heading_rad)
+from .node_common import control_period, name_check, ns_stamp, profile_check, stamp_ns
+from .sync import SYNC_MODES, StepJoiner
+
+CORRECTION_PARAMS = [
+    ParamSpec("robot_name", "khepera", "namespace of the robot's topics", name_check, read_only=True),
+    ParamSpec("a_s", 1.0, "adaptation step size a_s (thesis: 0.2 slow, 1 fast)", finite_range(0, 10)),
+    ParamSpec("epsilon", EPSILON_RAD, "error threshold eps, rad per step (thesis 1e-4)", finite_range(0, 1)),
+    ParamSpec("sigma", "unit", f"sigma of Algorithm 3.1: {', '.join(SIGMAS)} (unit: error in speed units, "
+              "capped at 1)", lambda v: None if v in SIGMAS else f"must be one of {SIGMAS}, got {v!r}"),
+    ParamSpec("unit_heading_rad", 0.0, "heading change per step of one speed unit of wheel difference, rad; "
+              "0 = from the robot model and the control period", finite_range(0, 1)),
+    ParamSpec("profile", "khepera_ii", "calibration profile (khepera_common.profiles): gives the control period",
+              profile_check, read_only=True),
+    ParamSpec("control_period_s", 0.0, "control period, s; 0 = the profile's", finite_range(0, 1), read_only=True),
+    ParamSpec("speed_limit", 20.0, "corrected commands are clamped to +-this, speed units",
+              finite_range(0, 127, lo_open=True)),
+    ParamSpec("alpha_left", 0.0, "initial alpha_left, speed units (thesis: 0)", finite_range(ALPHA_MIN, ALPHA_MAX),
+              read_only=True),
+    ParamSpec("alpha_right", 0.0, "initial alpha_right, speed units (thesis: 0)", finite_range(ALPHA_MIN, ALPHA_MAX),
+              read_only=True),
+    ParamSpec("sync", "stamp", f"how a step's inputs are joined: {', '.join(SYNC_MODES)}",
+              lambda v: None if v in SYNC_MODES else f"must be one of {SYNC_MODES}, got {v!r}", read_only=True),
+    ParamSpec("sync_timeout_s", 0.05, "stamp sync: wall time a desired command waits for its observation and "
+              "prediction, s", finite_range(0.001, 10)),
+]
+
+
+class CorrectionNode(Node):
+    def __init__(self):
+        super().__init__("correction")
+        self.p = declare_all(self, CORRECTION_PARAMS, self._on_params)
+        self.period_s = control_period(self.p)
+        self.params = self._params(self.p)
+        self.state = CorrectionState(alpha_left=self.p["alpha_left"], alpha_right=self.p["alpha_right"])
+        self.joiner = StepJoiner(self.p["sync"], tolerance_ns=int(0.25 * self.period_s * 1e9))
+        name = self.p["robot_name"]
+        self.pub_cmd = self.create_publisher(WheelSpeeds, f"{name}/wheel_cmd", rm.COMMAND_QOS)
+        self.pub_state = self.create_publisher(AnticipationState, f"{name}/anticipation_state", rm.STATE_QOS)
+        self.create_subscription(WheelSpeeds, f"{name}/wheel_cmd_desired", self._on_desired, rm.STATE_QOS)
+        self.create_subscription(HeadingChange, f"{name}/heading_change", self._on_observed, rm.STATE_QOS)
+        self.create_subscription(HeadingChange, f"{name}/heading_change_predicted", self._on_predicted, rm.STATE_QOS)
+        self._frame = f"{name}/base_link"
+        if self.p["sync"] == "stamp":
+            self.create_timer(min(0.01, self.p["sync_timeout_s"] / 2), self._on_timer)
+        self.get_logger().info(
+            f"correction a_s={self.params.a_s:g} eps={self.params.epsilon:g} sigma={self.params.sigma} "
+            f"(1 unit = {self.params.unit_heading:.4g} rad/step): {name}/wheel_cmd_desired -> {name}/wheel_cmd")
+
+    def _params(self, p) -> CorrectionParams:
+        g = p["unit_heading_rad"] or unit_heading_rad(DEFAULT_MODEL, self.period_s)
+        return CorrectionParams(a_s=float(p["a_s"]), epsilon=float(p["epsilon"]), sigma=p["sigma"],
+                                unit_heading=float(g), speed_limit=float(p["speed_limit"]))
+
+    def _on_params(self, changes):
+        merged = dict(self.p, **changes)
+        if hasattr(self, "period_s"):
+            try:
+                self.params = self._params(merged)
+            except ValueError as exc:
+                return str(exc)
+        self.p = merged
+        return None
+
+    # --- inputs -----------------------------------------------------------------
+    def _on_desired(self, msg: WheelSpeeds):
+        self._run(self.joiner.add("desired", stamp_ns(msg.header), (msg.left, msg.right), time.monotonic()))
+
+    def _on_observed(self, msg: HeadingChange):
+        self._run(self.joiner.add("observed", stamp_ns(msg.header), msg.delta_rad, time.monotonic()))
+
+    def _on_predicted(self, msg: HeadingChange):
+        self._run(self.joiner.add("predicted", stamp_ns(msg.header), msg.delta_rad, time.monotonic()))
+
+    def _on_timer(self):
+        self._run(self.joiner.due(time.monotonic(), self.p["sync_timeout_s"]))
+
+    # --- one step ---------------------------------------------------------------
+    def _run(self, steps):
+        for step in steps:
+            self.state, (left, right) = correction_step(self.state, step.desired, step.observed, step.predicted,
+                                                        self.params)
+            stamp = ns_stamp(step.stamp_ns)
+            cmd = WheelSpeeds(left=float(left), right=float(right))
+            cmd.header.stamp, cmd.header.frame_id = stamp, self._frame
+            self.pub_cmd.publish(cmd)
+            s = AnticipationState()
+            s.header.stamp, s.header.frame_id = stamp, self._frame
+            nan = math.nan
+            s.observed_heading_change = float(step.observed) if step.observed is not None else nan
+            s.predicted_heading_change = float(step.predicted) if step.predicted is not None else nan
+            s.error, s.updated = float(self.state.error), bool(self.state.updated)
+            s.alpha_left, s.alpha_right = float(self.state.alpha_left), float(self.state.alpha_right)
+            s.desired_left, s.desired_right = float(step.desired[0]), float(step.desired[1])
+            s.corrected_left, s.corrected_right = float(left), float(right)
+            self.pub_state.publish(s)
+
+
+def main(args=None):
+    return run_node(CorrectionNode, "correction", args, config_errors=(ParameterError, ValueError))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
