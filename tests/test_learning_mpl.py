@@ -1,0 +1,55 @@
+"""MPL (§2.2.4): one conjunctive rule of s random features per example; matching by bins; the vote."""
+import numpy as np
+import pytest
+
+from khepera_learning.model_io import ModelFileError, save_model
+from khepera_learning.mpl import MPLModel, fit_mpl
+
+
+def test_one_rule_of_s_distinct_features_per_example():
+    X = np.random.default_rng(0).uniform(0, 1, (50, 144))
+    Y = np.random.default_rng(1).uniform(-1, 1, (50, 2))
+    m = fit_mpl(X, Y, s=4, seed=2)
+    assert m.features.shape == (50, 4) and m.n_rules == 50
+    assert all(len(set(row)) == 4 for row in m.features)
+    np.testing.assert_array_equal(m.values, np.floor(X[np.arange(50)[:, None], m.features] / 0.1))
+    np.testing.assert_array_equal(fit_mpl(X, Y, s=4, seed=2).features, m.features)       # same seed
+    np.testing.assert_allclose(m.predict(X), Y)          # every training example matches its own rule...
+
+
+def test_vote_is_the_mean_of_matching_rules_and_nearest_when_none_match():
+    # two inputs; rules on feature 0 only (s = 1), bins of width 0.5
+    m = MPLModel(features=[[0], [0], [0]], values=[[0], [0], [1]], outputs=[[1.0], [3.0], [10.0]], n_inputs=2,
+                 tolerance=0.5)
+    np.testing.assert_allclose(m.predict([[0.2, 9.0]]), [[2.0]])           # rules 0 and 1 match: mean
+    np.testing.assert_allclose(m.predict([[0.7, 9.0]]), [[10.0]])          # rule 2 only
+    two = MPLModel(features=[[0, 1], [0, 1]], values=[[0, 0], [1, 1]], outputs=[[1.0], [5.0]], n_inputs=2,
+                   tolerance=0.5)
+    np.testing.assert_allclose(two.predict([[0.1, 0.6]]), [[3.0]])         # no match: both at distance 1
+    np.testing.assert_allclose(two.predict([[0.6, 2.0]]), [[5.0]])         # nearest: rule 1 (distance 1 vs 2)
+    zero = MPLModel(two.features, two.values, two.outputs, 2, 0.5, no_match="zero")
+    np.testing.assert_allclose(zero.predict([[0.1, 0.6], [0.7, 0.9]]), [[0.0], [5.0]])
+
+
+def test_model_file_round_trip_and_errors(tmp_path):
+    X = np.random.default_rng(3).uniform(0, 1, (30, 10))
+    m = fit_mpl(X, X[:, :2], s=3, seed=4, tolerance=0.25)
+    path = m.save(tmp_path / "mpl.npz", topics=["camera"])
+    m2 = MPLModel.load(path, expect_inputs=10)
+    np.testing.assert_array_equal(m2.features, m.features)
+    assert m2.tolerance == 0.25 and m2.meta["topics"] == ["camera"]
+    np.testing.assert_array_equal(m2.predict(X[:5] + 0.01), m.predict(X[:5] + 0.01))
+    with pytest.raises(ModelFileError, match=r"mpl\.npz: wrong input count"):
+        MPLModel.load(path, expect_inputs=144)
+    bad = save_model(tmp_path / "bad.npz", "mpl", dict(features=m.features, values=m.values[:, :2],
+                                                       outputs=m.outputs), {"n_inputs": 10})
+    with pytest.raises(ModelFileError, match=r"bad\.npz: wrong shape of array 'values'"):
+        MPLModel.load(bad)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match=r"s must be an integer in \[1, 3\]"):
+        fit_mpl(np.zeros((4, 3)), np.zeros((4, 2)), s=5)
+    m = fit_mpl(np.zeros((4, 3)), np.zeros((4, 2)), s=2)
+    with pytest.raises(ValueError, match=r"shape \(T, 3\)"):
+        m.predict(np.zeros((2, 4)))
