@@ -3,9 +3,9 @@ process against a cluster (`python tests/ray_fns.py --address HOST:PORT --out DI
 
 toy_run is a small deterministic (1+1)-ES on a shifted sphere: its numbers depend only on
 (setting, seed). On a test cluster (KH_RAY_TEST_DIR set in the nodes' environment) each run
-leaves a marker `started/INDEX.NODE.PID` as it starts, and a run starting on the node named in
-the `hold` file waits there until the file goes (or its node is killed), so that a test can kill
-a node while it is certainly in the middle of a run.
+leaves a marker `started/INDEX.NODE.PID` as it starts and obeys a `control` file (see
+_mark_started), so that a test can make runs land on every node and kill a node while it is
+certainly in the middle of a run; none of this changes a run's numbers.
 """
 from __future__ import annotations
 
@@ -21,20 +21,31 @@ import numpy as np
 HOLD_MAX_S = 300.0
 
 
+def _control(base: str) -> dict:
+    try:
+        return json.loads(pathlib.Path(base, "control").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _started_nodes(base: str) -> set:
+    return {p.name.split(".")[1] for p in pathlib.Path(base, "started").iterdir()}
+
+
 def _mark_started(run_index: int) -> None:
+    """Test hooks (nodes' environment only): leave a marker; with a `control` file, wait until
+    runs have started on `gate_nodes` distinct nodes (so a busy node cannot take every run), and
+    runs on node `hold` then wait until the file changes (or the node is killed)."""
     base = os.environ.get("KH_RAY_TEST_DIR")
     if not base:
         return
     tag = os.environ.get("KH_RAY_TEST_NODE") or "driver"
     pathlib.Path(base, "started", f"{run_index}.{tag}.{os.getpid()}").touch()
-    hold = pathlib.Path(base, "hold")
     deadline = time.monotonic() + HOLD_MAX_S
     while time.monotonic() < deadline:
-        try:
-            held = json.loads(hold.read_text())["tag"] == tag
-        except (OSError, ValueError, KeyError):
-            held = False
-        if not held:
+        ctl = _control(base)
+        gated = len(_started_nodes(base)) < int(ctl.get("gate_nodes", 0))
+        if not gated and ctl.get("hold") != tag:
             return
         time.sleep(0.05)
 

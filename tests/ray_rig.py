@@ -214,11 +214,12 @@ class RayCluster:
     def clear_markers(self) -> None:
         for p in pathlib.Path(self.marker_dir, "started").iterdir():
             p.unlink()
-        self.release()
+        self.control()
 
-    def hold(self, tag: str) -> None:
-        """Runs starting on node `tag` wait (until released or killed) once they have started."""
-        pathlib.Path(self.marker_dir, "hold").write_text(json.dumps({"tag": tag}))
-
-    def release(self) -> None:
-        pathlib.Path(self.marker_dir, "hold").unlink(missing_ok=True)
+    def control(self, gate_nodes: int = 0, hold: str = None) -> None:
+        """Runs wait until runs have started on `gate_nodes` nodes; runs on node `hold` then
+        wait until the control changes (or their node is killed). See tests/ray_fns.py."""
+        path = pathlib.Path(self.marker_dir, "control")
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"gate_nodes": gate_nodes, "hold": hold}))
+        tmp.replace(path)  # atomic: a run never reads half a file

@@ -72,17 +72,19 @@ def assert_same_results(out_dir, expected):
 
 def test_campaign_on_three_nodes_equals_local(cluster, local_results, tmp_path):
     cluster.clear_markers()
+    cluster.control(gate_nodes=3)  # every node takes a run (a busy machine might not spread)
     finish(start_driver(cluster, tmp_path / "runs", n_nodes=3))
     assert_same_results(tmp_path / "runs", local_results)
     started = cluster.started()
     assert sorted(i for i, _, _ in started) == list(range(N_RUNS))  # each run once, no retries
-    assert len({tag for _, tag, _ in started}) >= 2, started        # spread over the nodes
+    assert {tag for _, tag, _ in started} == {"head", "w1", "w2"}, started
 
 
 def test_killing_a_worker_node_mid_run_still_gives_the_same_results(cluster, local_results,
                                                                     tmp_path):
     cluster.clear_markers()
-    cluster.hold("w1")  # the run that starts on w1 waits there: the kill lands mid-run
+    # Every node takes a run; the one on w1 waits there, so the kill lands in mid-run.
+    cluster.control(gate_nodes=3, hold="w1")
     driver = start_driver(cluster, tmp_path / "runs", n_nodes=3)
     deadline = time.monotonic() + DRIVER_TIMEOUT_S
     held = []
