@@ -89,10 +89,10 @@ def test_evaluate_controller_same_noise_in_every_case():
 def test_every_experiment_command_writes_its_results_folder(tmp_path):
     t31, t32, am, gf, dist, models = (tmp_path / n for n in ("t31", "t32", "am", "gf", "dist", "models"))
     assert ch3_cli.table31(["--hidden", "0", "2", "--runs", "2", "--evals", "40", "--popsize", "10",
-                            "--steps", "30", "--out", str(t31)]) == 0
+                            "--steps", "30", "--backend", "local:1", "--out", str(t31)]) == 0
     assert ch3_cli.table32(["--from", str(t31), "--runs", "8", "--steps", "30", "--out", str(t32)]) == 0
     assert ch3_cli.anticipation(["--hidden", "0", "--reps", "2", "--iterations", "2", "--samples", "100",
-                                 "--train", "80", "--out", str(am)]) == 0
+                                 "--train", "80", "--backend", "local:1", "--out", str(am)]) == 0
     amf = am / "anticipation_h0.npz"
     assert ch3_cli.goforward(["--am", str(amf), "--runs", "2", "--steps", "40", "--out", str(gf)]) == 0
     assert ch3_cli.disturbed(["--from", str(t31), "--am", str(amf), "--runs", "4", "--steps", "30",

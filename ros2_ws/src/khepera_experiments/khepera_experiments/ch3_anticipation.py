@@ -12,10 +12,14 @@ Choices where the thesis is silent (khepera_experiments README):
   - each sample is one control step of a robot at rest in open space (the go-forward
     arena's centre, random heading), heading change = true Delta theta of that step, rad,
     counter-clockwise positive, under the profile's noise and command execution;
-  - inputs command / 20 (in [-1, 1]); target Delta theta / OUT_SCALE_RAD, OUT_SCALE_RAD =
-    2 pi (a heading change as a fraction of a turn), so the net's tanh output works in its
-    near-linear range (at 4 cm per step the largest change, a full-speed spin, is 1.5 rad
-    = 0.24 turn);
+  - inputs command / 20 (in [-1, 1]); target Delta theta / OUT_SCALE_RAD with OUT_SCALE_RAD =
+    100 rad: the net's tanh output then works where tanh is linear to better than the
+    correction's eps = 1e-4 rad (the largest change, a full-speed spin, 1.5 rad per step at
+    4 cm per step, maps to 0.015; tanh's curvature error there is 1e-4 rad). With a
+    one-turn scale (2 pi) the best 0-hidden fit is off by 3e-3 rad rms (MSE 2.6e-7 in those
+    units), far above eps, and Algorithm 3.1's alphas (which only grow) would run up on
+    every sharp turn. The thesis' normalisation is not given, so its 2.8e-8 / 2.5e-8 are
+    compared in rad as well as in our units;
   - weights initialised U[-1, 1], learning rate 1e-2 (Table 4.1's back-propagation
     settings, the only ones the thesis gives).
 The model file is the anticipation package's (anticipation.predictor.save_anticipation:
@@ -35,7 +39,7 @@ from khepera_sim.batch import BatchEngine
 from khepera_sim.world import load_world
 
 IN_SCALE = 1.0 / 20.0            # command (speed units) -> net input in [-1, 1]
-OUT_SCALE_RAD = 2.0 * math.pi    # net output 1 = one full turn per step
+OUT_SCALE_RAD = 100.0            # net output 1 = 100 rad per step (see the docstring)
 THESIS_AM = dict(samples=3000, train=2400, test=600, iterations=500, repetitions=10)
 THESIS_AM_ERROR = dict(train=2.8e-8, test=2.5e-8, hidden_train=4.7e-4)   # §3.5
 LEARNING_RATE = 1e-2

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from khepera_common.profiles import PROFILES, Profile, ProfileError, get_profile
+from khepera_learning.campaign import CampaignError
 
 from . import ch3_report as R
 
@@ -56,17 +57,10 @@ def _profile(args) -> Profile:
 
 
 def run_campaign(out, name, setting, n_runs, run_fn, seed, backend=None):
-    """khepera_learning.campaign.Campaign (checkpoints, resume, progress line)."""
-    try:
-        from khepera_learning.campaign import Campaign
-    except ImportError:          # until khepera_learning's runner lands: the same runs, in order, no checkpoints
-        seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n_runs)]
-        return [run_fn(setting, i, s) for i, s in enumerate(seeds)]
-    be = None
-    if backend:
-        from khepera_learning.backends import get_backend
-        be = get_backend(backend)
-    return Campaign(out, name, setting, n_runs, run_fn, seed, backend=be).run()
+    """khepera_learning.campaign.Campaign: checkpoints under `out`, resume, a progress line;
+    backend None = the campaign's default (every core of this machine)."""
+    from khepera_learning.campaign import Campaign
+    return Campaign(out, name, setting, n_runs, run_fn, seed, backend=backend).run()
 
 
 def _load_results(folder: Path, what: str) -> dict:
@@ -391,7 +385,7 @@ def _main(fn):
     def run():
         try:
             return fn()
-        except (ExperimentError, ProfileError, ValueError) as exc:
+        except (ExperimentError, ProfileError, ValueError, CampaignError) as exc:
             print(f"{fn.__name__}: {exc}", file=sys.stderr)
             return 2
     return run

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from khepera_common.profiles import Profile
+from khepera_learning.cmaes import make_es
 from khepera_sim.batch import FFNN, Coverage, run_episodes
 from khepera_sim.world import load_world
 
@@ -37,30 +38,7 @@ def evolution_setting(hidden: int, profile: Profile, evals: int = 20_000, popsiz
                 profile=profile.as_dict())
 
 
-class _PycmaES:
-    """pycma's ask/tell, the interface of khepera_learning.cmaes.make_es (used until that lands)."""
-
-    def __init__(self, x0, sigma0, popsize, seed, max_evals):
-        import cma
-        self.es = cma.CMAEvolutionStrategy(list(np.asarray(x0, dtype=float)), float(sigma0),
-                                           {"popsize": int(popsize), "seed": int(seed), "maxfevals": int(max_evals),
-                                            "verbose": -9})
-
-    def ask(self):
-        return np.array(self.es.ask())
-
-    def tell(self, X, f):
-        self.es.tell(list(X), list(np.asarray(f, dtype=float)))
-
-    def stop(self):
-        return self.es.stop()
-
-
 def _make_es(x0, sigma0, popsize, seed, max_evals):
-    try:
-        from khepera_learning.cmaes import make_es
-    except ImportError:
-        return _PycmaES(x0, sigma0, popsize, seed, max_evals)
     return make_es(x0, sigma0, popsize, seed, max_evals=max_evals)
 
 
