@@ -3,9 +3,9 @@ controller in the go_forward world with -1 speed unit on one wheel hits a side w
 before the far corner; with the anticipation (predictor) and correction nodes in the loop
 (a_s = 1) it arrives within one body diameter of the straight path's end, and alpha settles.
 
-Processes: `ros2 run khepera_sim sim` (world go_forward, profile thesis: its 0.25 s step
-and near noise-free wheels, the chapter's calibration), `ros2 run anticipation
-controller` (kind go_forward), and for the corrected runs `predictor` and `correction`.
+Processes: `ros2 run khepera_sim sim` (world go_forward; the khepera_ii profile's 0.1 s
+step with near noise-free wheels, see WHEEL_NOISE_SD), `ros2 run anticipation controller`
+(kind go_forward), and for the corrected runs `predictor` and `correction`.
 The anticipation model is trained here from simulator samples (anticipation.training).
 The test steps the paused sim one control step at a time (sim/step) and waits for the
 command of each step before the next, so the outcome never depends on the machine's load.
