@@ -36,6 +36,7 @@ def test_default_geometry_meets_the_constraints():
 @pytest.mark.parametrize("change, words", [
     (dict(dprime_range_m=(0.2, 0.3)), "one branch at a time"),
     (dict(branch_length_m=0.4), "branch_length_m too short"),
+    (dict(branch_length_m=0.8), "branch_length_m too long"),
     (dict(branch_width_m=0.06), "wider than the robot"),
     (dict(d_range_m=(0.3, 0.2)), "d_range_m"),
     (dict(d_range_m=(0.05, 0.2)), "out of reach at the start"),

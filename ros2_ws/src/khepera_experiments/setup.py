@@ -25,6 +25,12 @@ setup(
             "ch3_disturbed = khepera_experiments.ch3_cli:main_disturbed",
             "ch3_models = khepera_experiments.ch3_cli:main_models",
             # chapter 5 (Tolman comb)
+            "ch5_evolve = khepera_experiments.tolman_experiments:main_evolve",
+            "ch5_eval = khepera_experiments.tolman_eval:main",
+            "ch5_table55 = khepera_experiments.tolman_experiments:main_table55",
+            "ch5_kstudy = khepera_experiments.tolman_experiments:main_kstudy",
+            "ch5_nstudy = khepera_experiments.tolman_experiments:main_nstudy",
+            "ch5_counting = khepera_experiments.tolman_counting:main",
         ],
     },
 )

@@ -44,7 +44,7 @@ class CombGeometry:
 
     corridor_width_m: float = 0.14
     branch_width_m: float = 0.14
-    branch_length_m: float = 0.55        # from the corridor's wall line to the branch's bottom
+    branch_length_m: float = 0.65        # from the corridor's wall line to the branch's bottom
     wall_m: float = 0.02
     d_range_m: tuple = (0.15, 0.30)
     dprime_range_m: tuple = (0.27, 0.33)
@@ -82,6 +82,11 @@ class CombGeometry:
         if spacing >= self.branch_length_m - r:
             raise ValueError(f"comb geometry: branch spacing {spacing:.3f} m must be below the entry-to-target "
                              f"distance {self.branch_length_m - r:.3f} m (branch_length_m too short)")
+        # Success (within half a branch length of x*) must need branch 3: the nearest a
+        # robot centre in branch 2 gets to x* is dprime + branch_width / 2 + r.
+        if 0.5 * self.branch_length_m >= self.dprime_range_m[0] + 0.5 * self.branch_width_m + r:
+            raise ValueError(f"comb geometry: half the branch length ({0.5 * self.branch_length_m:.3f} m) reaches "
+                             f"into branch 2: branch_length_m too long for dprime >= {self.dprime_range_m[0]}")
         if self.d_range_m[0] < reach:
             raise ValueError(f"comb geometry: d must be >= {reach} m (the first branch out of reach at the start)")
         return self

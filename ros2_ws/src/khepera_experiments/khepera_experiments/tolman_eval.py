@@ -1,0 +1,93 @@
+"""tolman-eval: the semantic evaluation of thesis §5.3.2 for one controller file.
+
+    ros2 run khepera_experiments tolman-eval --controller best.npz --seeds 0:100
+    ros2 run khepera_experiments tolman-eval --controller best.npz --mazes mazes/ other.yaml
+
+Every maze is run once for T steps (default 200, the evolution's epoch); success = the
+robot gets within half a branch length of x* (the bottom of the third branch); steps to
+target = the first step it does (Table 5.6). --seeds A:B draws maze i from seed i
+(draw_combs(1, seed=i)); --mazes reads comb world files (khepera_sim.tolman). Prints the
+success count and the steps; --out DIR also writes result.json. A bad controller or maze
+file -> one line naming it, exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+from khepera_learning.model_io import ModelFileError
+from khepera_sim.tolman import draw_combs, read_combs
+from khepera_sim.world import WorldError
+from .tolman_models import load_controller
+from .tolman_task import STEPS, TolmanTask, semantic
+
+
+def seed_range(text: str) -> range:
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds wants A:B (integers, A < B), got {text!r}") from None
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"--seeds wants A:B with 0 <= A < B, got {text!r}")
+    return range(a, b)
+
+
+def mazes_from_seeds(seeds, geometry=None) -> list:
+    kw = {} if geometry is None else {"geometry": geometry}
+    return [draw_combs(1, seed=s, **kw)[0] for s in seeds]
+
+
+def steps_summary(steps) -> dict:
+    s = np.asarray(steps)
+    s = s[s > 0]
+    if not len(s):
+        return {"best": None, "mean": None, "sd": None}
+    return {"best": int(s.min()), "mean": float(s.mean()), "sd": float(s.std())}
+
+
+def evaluate_file(controller_path, combs, steps=STEPS, noise_seed=0, profile="khepera_ii") -> dict:
+    ctrl = load_controller(controller_path)
+    runner, family, genome = ctrl.runner()
+    task = TolmanTask(steps=steps, out_scale=family.out_scale, profile=profile)
+    r = semantic(family, genome, combs, noise_seed, task, runner=runner)
+    return {"controller": str(controller_path), "kind": ctrl.kind, "mazes": len(combs),
+            "successes": int(r["successes"][0]), "steps_to_target": steps_summary(r["steps"][0]),
+            "per_maze_steps": [int(v) for v in r["steps"][0]]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="tolman-eval", description=__doc__.split("\n")[0])
+    ap.add_argument("--controller", required=True, help="controller file (.npz: esn, ffnn or neat)")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--seeds", type=seed_range, help="maze seeds A:B (maze i drawn from seed i)")
+    src.add_argument("--mazes", nargs="+", help="comb world files or folders of them")
+    ap.add_argument("--steps", type=int, default=STEPS)
+    ap.add_argument("--noise-seed", type=int, default=0)
+    ap.add_argument("--profile", default="khepera_ii")
+    ap.add_argument("--out", help="folder for result.json")
+    args = ap.parse_args(argv)
+    if args.steps < 1:
+        ap.error(f"--steps must be >= 1, got {args.steps}")
+    try:
+        combs = mazes_from_seeds(args.seeds) if args.seeds is not None else read_combs(args.mazes)
+        res = evaluate_file(args.controller, combs, args.steps, args.noise_seed, args.profile)
+    except (ModelFileError, WorldError) as e:
+        print(f"tolman-eval: {e}", file=sys.stderr)
+        return 2
+    s = res["steps_to_target"]
+    steps_txt = "none reached the target" if s["best"] is None else \
+        f"steps to target: best {s['best']}, average {s['mean']:.1f} ± {s['sd']:.1f} (over the successes)"
+    print(f"{res['controller']} ({res['kind']}): success {res['successes']}/{res['mazes']}; {steps_txt}")
+    if args.out:
+        out = pathlib.Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "result.json").write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

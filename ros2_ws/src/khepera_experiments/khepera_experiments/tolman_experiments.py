@@ -1,0 +1,300 @@
+"""Chapter 5 experiments, one command each, on the campaign runner (progress, per-run
+checkpoints, resume, one seed): every cell is a campaign of independent runs in
+OUT/<cell>/, each run's champion saved as a controller file (tolman_models), and a
+results folder with table.md (ours beside the thesis') and PNG plots.
+
+  tolman-evolve   one run (ESN, NEAT or the feed-forward control) -> controller file
+  tolman-table55  Table 5.5 and 5.6: ESN and NEAT, F_d and F_i, K = 16, 16 runs each
+  tolman-kstudy   K in {2, 8, 16, 32} (ESN-100, F_d; Figs 5.8, 5.9, 5.13)
+  tolman-nstudy   N in {50, 100, 200} (K = 16, F_d; Figs 5.10, 5.11, 5.14)
+
+--runs, --budget (epochs per run) and --cells make partial campaigns; a partial table
+says so. Run again with the same arguments to resume.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+from dataclasses import asdict
+
+import numpy as np
+
+from .campaign_compat import make_campaign
+from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
+                          evolve_neat, run_seeds)
+
+# Table 5.5 / 5.6 as PROTOCOLS.md §3.8 re-attached them (rows: fitness, method).
+THESIS_T55 = {("fd", "neat"): (4.6e-2, 0.97, 98, 78, "57.4 ± 37.2"), ("fd", "esn"): (4.5e-2, 0.18, 99, 70, "59.06 ± 31.52"),
+              ("fi", "neat"): (1e-2, 0.94, 95, 76, "72.87 ± 14.8"), ("fi", "esn"): (9.33e-4, 0.84, 98, 24, "43.75 ± 32.0")}
+THESIS_T56 = {("fd", "neat"): (44, "59.6 ± 21.26"), ("fd", "esn"): (40, "47.7 ± 5.43"),
+              ("fi", "neat"): (45, "58.6 ± 14.89"), ("fi", "esn"): (40, "46.45 ± 4.86")}
+THESIS_K = {2: "median success 0, best ~26", 8: "valid best individuals", 16: "best median fitness and success",
+            32: "worse than 16"}
+
+
+def task_from(d: dict) -> TolmanTask:
+    return TolmanTask(**{k: v for k, v in d.items() if k != "geometry"})
+
+
+def run_fn(setting: dict, run_index: int, seed: int) -> dict:
+    """One run of a cell (module level, for the campaign runner's processes)."""
+    task = task_from(setting["task"])
+    if setting["method"] == "neat":
+        return evolve_neat(NEATSetting(**setting["neat"]), task, seed)
+    return evolve_esn(ESNSetting(**setting["esn"]), task, seed)
+
+
+def cell_setting(method: str, fitness: str, k: int, n: int, budget: int, popsize: int = 0, sigma0: float = 0.5,
+                 neat_pop: int = 500) -> dict:
+    task = {"epochs": k, "fitness": fitness}
+    if method == "neat":
+        return {"method": "neat", "task": task, "neat": asdict(NEATSetting(pop_size=neat_pop, budget_epochs=budget))}
+    es = ESNSetting(n=n, popsize=popsize, sigma0=sigma0, budget_epochs=budget, feedforward=(method == "ff"))
+    return {"method": method, "task": task, "esn": asdict(es)}
+
+
+def save_champion(path, setting: dict, result: dict, seed: int):
+    """The run's champion as a controller file."""
+    from khepera_sim.batch.neat_net import NeatNets
+    from .tolman_models import save_esn, save_ffnn0, save_neat
+    task = task_from(setting["task"])
+    meta = {"fitness": setting["task"]["fitness"], "epochs_k": setting["task"]["epochs"], "run_seed": int(seed),
+            "test_successes": int(result["test_successes"])}
+    if setting["method"] == "neat":
+        names = ("slot_ptr", "in_slot", "out_slot", "eval_ptr", "eval_slot", "eval_bias", "eval_resp", "link_ptr",
+                 "link_src", "link_w")
+        arrs = [np.asarray(result["champion_neat_" + n]) for n in names]
+        arrs = [a.astype(np.int64) if a.dtype.kind in "iu" else a.astype(float) for a in arrs]
+        return save_neat(path, NeatNets(*arrs, out_scale=task.out_scale), **meta)
+    es = ESNSetting(**setting["esn"])
+    ctrl = esn_controller(es, run_seeds(seed)["reservoir"], task)
+    if es.feedforward:
+        return save_ffnn0(path, ctrl, result["champion_x"], **meta)
+    return save_esn(path, ctrl, result["champion_x"], run_seeds(seed)["reservoir"], density=es.density,
+                    spectral_radius=es.spectral_radius, **meta)
+
+
+def run_cell(out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, backend=None) -> list:
+    camp = make_campaign(out / name, name, setting, runs, run_fn, seed, backend=backend)
+    results = camp.run()
+    seeds = [int(s.generate_state(1, dtype=np.uint32)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
+    for i, r in enumerate(results):
+        p = out / name / "controllers" / f"run_{i:03d}.npz"
+        if not p.exists():
+            save_champion(p, setting, r, seeds[i])
+    return results
+
+
+# --- summaries, tables and plots ----------------------------------------------------------
+def summarise(results: list) -> dict:
+    f = np.array([r["best_fitness"] for r in results], dtype=float)
+    s = np.array([r["test_successes"] for r in results], dtype=float)
+    steps = np.concatenate([np.asarray(r["test_steps"]).reshape(-1) for r in results])
+    best_run = int(np.argmax(s))
+    bsteps = np.asarray(results[best_run]["test_steps"]).reshape(-1)
+    bsteps = bsteps[bsteps > 0]
+    steps = steps[steps > 0]
+    return {"runs": len(results), "best_fitness": float(f.min()), "median_fitness": float(np.median(f)),
+            "best_success": int(s.max()), "median_success": float(np.median(s)), "mean_success": float(s.mean()),
+            "sd_success": float(s.std()), "best_run": best_run,
+            "steps_best": int(bsteps.min()) if len(bsteps) else None,
+            "steps_mean": float(bsteps.mean()) if len(bsteps) else None,
+            "steps_sd": float(bsteps.std()) if len(bsteps) else None,
+            "steps_all_mean": float(steps.mean()) if len(steps) else None,
+            "wall_s_per_run": float(np.mean([r["wall_s"] for r in results]))}
+
+
+def _fmt(v, spec=".3g"):
+    return "–" if v is None else format(v, spec)
+
+
+def curves_png(path, cells: dict, title: str):
+    """Best-so-far fitness against epochs: median over runs and the quartiles (Figs 5.8-5.12)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for label, results in cells.items():
+        H = [np.asarray(r["history"]) for r in results]
+        grid = np.linspace(max(h[0, 0] for h in H), min(h[-1, 0] for h in H), 200)
+        Y = np.array([np.interp(grid, h[:, 0], h[:, 1]) for h in H])
+        q1, med, q3 = np.percentile(Y, [25, 50, 75], axis=0)
+        line, = ax.plot(grid, med, label=f"{label} (median of {len(H)})")
+        ax.fill_between(grid, q1, q3, color=line.get_color(), alpha=0.2)
+    ax.set_yscale("log")
+    ax.set_xlabel("epochs")
+    ax.set_ylabel("best fitness so far (m, minimised)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def success_png(path, cells: dict, title: str):
+    """Semantic success (out of 100 fresh mazes) of each run's champion (Figs 5.13-5.18)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    labels = list(cells)
+    data = [[r["test_successes"] for r in cells[k]] for k in labels]
+    ax.boxplot(data, labels=labels)
+    for i, d in enumerate(data):
+        ax.plot(np.full(len(d), i + 1) + np.random.default_rng(i).uniform(-0.08, 0.08, len(d)), d, "k.", alpha=0.6)
+    ax.set_ylabel("successes / 100 fresh mazes")
+    ax.set_ylim(-3, 103)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def partial_note(runs, budget, full_runs=16):
+    notes = []
+    if runs < full_runs:
+        notes.append(f"{runs} runs per cell instead of {full_runs}")
+    if budget < BUDGET_EPOCHS:
+        notes.append(f"{budget} epochs per run instead of {BUDGET_EPOCHS}")
+    return ("**Partial:** " + "; ".join(notes) + ".\n\n") if notes else ""
+
+
+def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
+    lines = ["# Tables 5.5 and 5.6 — ESN (N = 100) vs NEAT on the open Tolman comb, K = 16", "",
+             partial_note(args.runs, args.budget),
+             "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
+             "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
+             "mazes; success = getting within half a branch length of x*. Thesis rows from PROTOCOLS.md §3.8.", "",
+             "| fitness | method | runs | best fitness | median fitness | best success | median success | "
+             "average success | thesis: best f | median f | best s | median s | average s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (fit, method), res in cells.items():
+        s = summarise(res)
+        t = THESIS_T55[(fit, method)]
+        lines.append(f"| F_{fit[1]} | {method.upper()} | {s['runs']} | {_fmt(s['best_fitness'])} | "
+                     f"{_fmt(s['median_fitness'])} | {s['best_success']} | {s['median_success']:.1f} | "
+                     f"{s['mean_success']:.1f} ± {s['sd_success']:.1f} | {t[0]} | {t[1]} | {t[2]} | {t[3]} | {t[4]} |")
+    lines += ["", "Table 5.6 — steps to reach the target (the best run's champion on its 100 test mazes; "
+              "our robot does 1.6 cm a step at the ±20 commands, see the khepera_sim README):", "",
+              "| fitness | method | best | average | thesis best | thesis average |", "|---|---|---|---|---|---|"]
+    for (fit, method), res in cells.items():
+        s = summarise(res)
+        t = THESIS_T56[(fit, method)]
+        avg = "–" if s["steps_mean"] is None else f"{s['steps_mean']:.1f} ± {s['steps_sd']:.1f}"
+        lines.append(f"| F_{fit[1]} | {method.upper()} | {_fmt(s['steps_best'], 'd')} | {avg} | {t[0]} | {t[1]} |")
+    lines += ["", "Time per run (s, measured on the shared 2-core machine): " +
+              ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items()),
+              f"; this command's wall time {elapsed:.0f} s.", "", "Command: `" + " ".join(sys.argv) + "`", ""]
+    (out / "table.md").write_text("\n".join(lines))
+
+
+def _common(ap):
+    ap.add_argument("--out", required=True, help="results folder (reused to resume)")
+    ap.add_argument("--runs", type=int, default=16)
+    ap.add_argument("--budget", type=int, default=BUDGET_EPOCHS, help="epochs per run (thesis 200 000)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--backend", default=None, help="campaign backend, e.g. local:2")
+    ap.add_argument("--popsize", type=int, default=0, help="sep-CMA-ES lambda (0: 4 + 3 ln n)")
+    ap.add_argument("--sigma0", type=float, default=0.5)
+
+
+def main_table55(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="tolman-table55", description="Tables 5.5 and 5.6")
+    _common(ap)
+    ap.add_argument("--cells", default="esn-fd,neat-fd,esn-fi,neat-fi")
+    ap.add_argument("--k", type=int, default=16)
+    ap.add_argument("--neat-pop", type=int, default=500)
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out)
+    t0 = time.time()
+    cells = {}
+    for cell in args.cells.split(","):
+        method, fit = cell.split("-")
+        setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop)
+        cells[(fit, method)] = run_cell(out, cell, setting, args.runs, args.seed, args.backend)
+    write_table55(out, cells, args, time.time() - t0)
+    for fit in ("fd", "fi"):
+        sub = {m.upper(): r for (f, m), r in cells.items() if f == fit}
+        if sub:
+            curves_png(out / f"fitness_F{fit[1]}.png", sub, f"best fitness so far, F_{fit[1]}, K = {args.k}")
+            success_png(out / f"success_F{fit[1]}.png", sub, f"semantic success, F_{fit[1]}, K = {args.k}")
+    print((out / "table.md").read_text())
+    return 0
+
+
+def _study(argv, prog, values_name, values_default, make, title, thesis_note):
+    ap = argparse.ArgumentParser(prog=prog)
+    _common(ap)
+    ap.add_argument(f"--{values_name}", default=values_default)
+    args = ap.parse_args(argv)
+    out = pathlib.Path(args.out)
+    t0 = time.time()
+    cells = {}
+    for v in [int(x) for x in getattr(args, values_name).split(",")]:
+        cells[f"{values_name[:-1].upper()}={v}"] = run_cell(out, f"{values_name[:-1]}{v}", make(v, args), args.runs,
+                                                             args.seed, args.backend)
+    lines = [f"# {title}", "", partial_note(args.runs, args.budget),
+             "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
+             "| setting | runs | best fitness | median fitness | best success | median success | average success | "
+             "s per run | thesis |", "|---|---|---|---|---|---|---|---|---|"]
+    for label, res in cells.items():
+        s = summarise(res)
+        lines.append(f"| {label} | {s['runs']} | {_fmt(s['best_fitness'])} | {_fmt(s['median_fitness'])} | "
+                     f"{s['best_success']} | {s['median_success']:.1f} | {s['mean_success']:.1f} ± {s['sd_success']:.1f} "
+                     f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
+    lines += ["", f"Wall time {time.time() - t0:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
+    (out / "table.md").write_text("\n".join(lines))
+    curves_png(out / "fitness.png", cells, title)
+    success_png(out / "success.png", cells, title)
+    print((out / "table.md").read_text())
+    return 0
+
+
+def main_kstudy(argv=None) -> int:
+    return _study(argv, "tolman-kstudy", "ks", "2,8,16,32",
+                  lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0),
+                  "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13",
+                  lambda label: THESIS_K.get(int(label.split("=")[1]), ""))
+
+
+def main_nstudy(argv=None) -> int:
+    notes = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
+    return _study(argv, "tolman-nstudy", "ns", "50,100,200",
+                  lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0),
+                  "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14", lambda label: notes.get(int(label.split("=")[1]), ""))
+
+
+def main_evolve(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="tolman-evolve", description="one evolution run -> controller file")
+    ap.add_argument("--out", required=True, help="controller file to write (.npz)")
+    ap.add_argument("--method", choices=("esn", "neat", "ff"), default="esn")
+    ap.add_argument("--fitness", choices=("fd", "fi"), default="fd")
+    ap.add_argument("--k", type=int, default=16)
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--budget", type=int, default=BUDGET_EPOCHS)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--popsize", type=int, default=0)
+    ap.add_argument("--sigma0", type=float, default=0.5)
+    ap.add_argument("--neat-pop", type=int, default=500)
+    args = ap.parse_args(argv)
+    setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
+                           args.neat_pop)
+
+    def progress(g, G, f, el):
+        if g == G or g % max(1, G // 20) == 0:
+            print(f"generation {g}/{G}: best fitness {f:.4g}; {el:.0f} s", file=sys.stderr, flush=True)
+    task = task_from(setting["task"])
+    if args.method == "neat":
+        r = evolve_neat(NEATSetting(**setting["neat"]), task, args.seed, progress)
+    else:
+        r = evolve_esn(ESNSetting(**setting["esn"]), task, args.seed, progress)
+    save_champion(args.out, setting, r, args.seed)
+    summary = {k: v for k, v in r.items() if not isinstance(v, np.ndarray)}
+    pathlib.Path(args.out).with_suffix(".json").write_text(json.dumps({"setting": setting, **summary}, indent=1,
+                                                                      default=float))
+    print(f"{args.out}: best fitness {r['best_fitness']:.4g}; champion success {r['test_successes']}/100 on fresh "
+          f"mazes; {r['wall_s']:.0f} s")
+    return 0
