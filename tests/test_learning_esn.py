@@ -31,14 +31,16 @@ def test_reservoir_follows_the_thesis_draw():
         Reservoir.random(10, 1.5)
 
 
+@pytest.mark.parametrize("engine", ["numpy", "numba", "auto"])
 @pytest.mark.parametrize("density", [0.1, 0.5, 0.0])   # sparse path, dense path, reactive ESN
-def test_states_against_a_direct_computation(density):
+def test_states_against_a_direct_computation(density, engine):
     res = Reservoir.random(40, density, 0.9, n_inputs=3, seed=5)
     U = np.random.default_rng(6).uniform(-1, 1, (120, 3))
-    np.testing.assert_allclose(run_states(res, U), direct_states(res, U), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(run_states(res, U, engine=engine), direct_states(res, U), rtol=0, atol=1e-13)
     x0 = np.random.default_rng(7).uniform(-1, 1, 40)
     if density:
-        np.testing.assert_allclose(run_states(res, U, x0), direct_states(res, U, x0), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(run_states(res, U, x0, engine=engine), direct_states(res, U, x0),
+                                   rtol=0, atol=1e-13)
     np.testing.assert_allclose(esn_step(res, x0, U[0]), np.tanh(res.w_in @ U[0] + res.w @ x0), atol=1e-15)
     B = np.stack([x0, -x0])
     np.testing.assert_allclose(esn_step(res, B, U[:2]), [esn_step(res, B[i], U[i]) for i in range(2)], atol=1e-15)

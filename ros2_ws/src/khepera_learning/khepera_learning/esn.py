@@ -91,8 +91,12 @@ def _inputs(res, U):
     return U
 
 
-def run_states(res: Reservoir, U, x0=None) -> np.ndarray:
-    """States X (T, N) driven by U (T, n_inputs) from x0 (default zeros): X[t] = x(t)."""
+def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
+    """States X (T, N) driven by U (T, n_inputs) from x0 (default zeros): X[t] = x(t).
+    engine: "numpy", "numba" (a compiled loop over a sparse W: all steps in one call) or
+    "auto" (numba when installed and W is sparse); the engines agree to rounding."""
+    if engine not in ("auto", "numpy", "numba"):
+        raise ValueError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
     U = _inputs(res, U)
     T, n = len(U), res.n
     drive = U @ res.w_in.T                 # all input terms in one product
@@ -101,6 +105,18 @@ def run_states(res: Reservoir, U, x0=None) -> np.ndarray:
         return np.tanh(drive)
     X = np.empty((T, n))
     rows, cols = np.nonzero(res.w)
+    nb = None
+    if engine == "numba" or (engine == "auto" and len(rows) <= SPARSE_FRACTION * n * n):
+        try:
+            from . import _esn_numba as nb
+        except ImportError:
+            if engine == "numba":
+                raise
+    if nb is not None:
+        ptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))]).astype(np.int64)
+        nb.run_csr(ptr, cols.astype(np.int64), np.ascontiguousarray(res.w[rows, cols]),
+                   np.ascontiguousarray(drive), np.ascontiguousarray(x, dtype=float), X)
+        return X
     if len(rows) <= SPARSE_FRACTION * n * n:
         # Sparse reservoir (the thesis' densities 0.05-0.1): W x by a gather and a segment
         # sum over the non-empty rows; no BLAS call, whose threads only cost time on a
