@@ -82,10 +82,6 @@ def raise_on(setting: dict, run_index: int, seed: int) -> dict:
     return {"best_fitness": float(run_index)}
 
 
-def run_seeds(seed: int, n_runs: int):
-    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n_runs)]
-
-
 def wait_nodes(ray, n_nodes: int, timeout_s: float = 120.0) -> None:
     deadline = time.monotonic() + timeout_s
     while True:
@@ -97,8 +93,11 @@ def wait_nodes(ray, n_nodes: int, timeout_s: float = 120.0) -> None:
         time.sleep(0.1)
 
 
+CAMPAIGN_NAME = "ray_toy"
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description="a toy_run campaign on a Ray cluster")
     ap.add_argument("--address", required=True)
     ap.add_argument("--out", required=True)
     ap.add_argument("--n-runs", type=int, default=6)
@@ -107,20 +106,15 @@ def main(argv=None) -> int:
     ap.add_argument("--dim", type=int, default=6)
     ap.add_argument("--iterations", type=int, default=3000)
     args = ap.parse_args(argv)
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+    from khepera_learning.campaign import Campaign
     from khepera_learning.ray_backend import RayBackend
-    from ray_fns import toy_run as run  # by module name, not __main__: workers import it
+    from ray_fns import toy_run  # by module name, not __main__: the workers import it
 
     backend = RayBackend(address=args.address).start()
     wait_nodes(backend._ray, args.nodes)
     setting = {"dim": args.dim, "iterations": args.iterations}
-    seeds = run_seeds(args.seed, args.n_runs)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for index, result in backend.map_unordered(
-            run, [(setting, i, s) for i, s in enumerate(seeds)]):
-        np.savez(out / f"run_{index:03d}.npz", **result)
-        print(f"run {index} done", flush=True)
+    Campaign(args.out, CAMPAIGN_NAME, setting, args.n_runs, toy_run, args.seed,
+             backend=backend).run()
     backend.close()
     return 0
 
