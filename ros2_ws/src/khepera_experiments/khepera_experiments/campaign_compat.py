@@ -19,9 +19,8 @@ try:                                                   # the shared runner, once
 except ImportError:
     Campaign = None
 
-
-class CampaignError(ValueError):
-    pass
+    class CampaignError(ValueError):
+        pass
 
 
 def _split(result: dict):
