@@ -19,6 +19,7 @@ they reach the caller as they would locally.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Tuple
 
@@ -116,12 +117,25 @@ class RayBackend:
             else:
                 kwargs.pop("include_dashboard")
             kwargs.update(self.init_kwargs)
+            # A Ray started here runs its workers with this process' module path (the raylet
+            # inherits the environment), so the workers import the run functions exactly as
+            # this process does, sys.path edits included. Cluster nodes get theirs from the
+            # environment `ray start` ran in (README).
+            saved = os.environ.get("PYTHONPATH")
+            if self.address is None:
+                os.environ["PYTHONPATH"] = os.pathsep.join(
+                    p for p in sys.path if p and os.path.isdir(p))
             try:
                 ray.init(address=self.address, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 where = "a Ray on this machine" if self.address is None else \
                     f"the Ray cluster at {self.address!r}"
                 raise RayBackendError(f"could not start or join {where}: {exc}") from exc
+            finally:
+                if saved is None:
+                    os.environ.pop("PYTHONPATH", None)
+                else:
+                    os.environ["PYTHONPATH"] = saved
             self._owns_ray = True
         self._ray = ray
         # One remote function for every call: fn travels as an argument (by reference for a

@@ -1,0 +1,165 @@
+"""The Ray backend on a Ray started on this machine for the run (address None), the --backend
+option, and Ray staying optional: the main job's modules and the local backend never import it,
+and without Ray installed asking for it says how to install it."""
+import argparse
+import os
+import pathlib
+import secrets
+import shutil
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import pytest
+
+import ray_fns
+from khepera_learning.backend_cli import (add_backend_argument, backend_from_args,
+                                          parse_backend_spec)
+from khepera_learning.backends import LocalBackend, get_backend
+from khepera_learning.campaign import Campaign, CampaignError
+from khepera_learning.ray_backend import RayBackend
+from ray_rig import node_pids, python_path
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SETTING = {"dim": 5, "iterations": 2000}
+
+
+@pytest.fixture(scope="module")
+def ray_here():
+    """A RayBackend that starts Ray on this machine (2 CPUs, own temp dir and token)."""
+    base = tempfile.mkdtemp(prefix="kray")  # short: Ray's unix socket paths are long
+    token = os.path.join(base, "token")
+    pathlib.Path(token).write_text(secrets.token_hex(32))
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED")}
+    os.environ.update(RAY_AUTH_TOKEN_PATH=token, RAY_USAGE_STATS_ENABLED="0")
+    backend = RayBackend(num_cpus=2, temp_dir=os.path.join(base, "ray"),
+                         object_store_memory=100_000_000)
+    try:
+        yield backend.start()
+    finally:
+        backend.close()
+        left = node_pids(os.path.join(base, "ray"))
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        shutil.rmtree(base, ignore_errors=True)
+        assert not left, f"Ray processes left after close(): {left}"
+
+
+def test_campaign_on_a_ray_started_here_equals_local(ray_here, tmp_path):
+    on_ray = Campaign(tmp_path / "ray", "toy", SETTING, 8, ray_fns.toy_run, 11,
+                      backend=ray_here, progress=False).run()
+    local = Campaign(tmp_path / "local", "toy", SETTING, 8, ray_fns.toy_run, 11,
+                     backend=LocalBackend(workers=1), progress=False).run()
+    assert len(on_ray) == len(local) == 8
+    for g, w in zip(on_ray, local):
+        for key in w:
+            assert np.array_equal(np.asarray(g[key]), np.asarray(w[key])), key
+
+
+def test_map_unordered_gives_every_index_once(ray_here):
+    got = dict(ray_here.map_unordered(ray_fns.toy_run,
+                                      [(SETTING, i, 100 + i) for i in range(7)]))
+    assert sorted(got) == list(range(7))
+    for i, r in got.items():
+        want = ray_fns.toy_run(SETTING, i, 100 + i)
+        assert r["best_fitness"] == want["best_fitness"]
+        assert np.array_equal(r["trace"], want["trace"])
+
+
+def test_map_chunks_does_not_depend_on_the_chunking(ray_here):
+    pop = np.random.default_rng(3).standard_normal((23, 4))
+    want = ray_fns.square_rows(pop, 2.0)
+    for n in (None, 1, 3, 23, 50):
+        got = ray_here.map_chunks(ray_fns.square_rows, pop, args=(2.0,), n_chunks=n)
+        assert got.dtype == want.dtype and np.array_equal(got, want), n
+    assert np.array_equal(LocalBackend(workers=1).map_chunks(ray_fns.square_rows, pop, (2.0,), 4),
+                          want)
+
+
+def test_an_exception_in_a_run_reaches_the_campaign(ray_here, tmp_path):
+    with pytest.raises(CampaignError, match="run 2 refuses seed"):
+        Campaign(tmp_path, "bad", {"bad": 2}, 4, ray_fns.raise_on, 1, backend=ray_here,
+                 progress=False).run()
+    with pytest.raises(ValueError, match="run 1 refuses seed 5"):
+        list(ray_here.map_unordered(ray_fns.raise_on, [({"bad": 1}, i, 5) for i in range(3)]))
+
+
+def test_backend_specs():
+    assert parse_backend_spec("local") == ("local", None)
+    assert parse_backend_spec("local:3") == ("local", "3")
+    assert parse_backend_spec("ray") == ("ray", None)
+    assert parse_backend_spec("ray:auto") == ("ray", "auto")
+    assert parse_backend_spec("ray:10.0.0.5:6379") == ("ray", "10.0.0.5:6379")
+    for bad in ("", "spark", "local:0", "local:x", "ray:", "ray:host", "ray:host:99999"):
+        with pytest.raises(ValueError):
+            parse_backend_spec(bad)
+    # get_backend hands the ray specs to RayBackend (nothing starts until the first task).
+    assert get_backend("ray").address is None
+    assert get_backend("ray:auto").address == "auto"
+    assert get_backend("ray:10.0.0.5:6379").address == "10.0.0.5:6379"
+    with pytest.raises(ValueError, match="num_cpus"):
+        RayBackend(address="auto", num_cpus=2)
+
+
+def test_backend_option(capsys):
+    p = argparse.ArgumentParser(prog="cmd")
+    add_backend_argument(p)
+    assert backend_from_args(p.parse_args([])) is None
+    be = backend_from_args(p.parse_args(["--backend", "local:2"]))
+    assert isinstance(be, LocalBackend) and be.workers == 2
+    be = backend_from_args(p.parse_args(["--backend", "ray:127.0.0.1:6379"]))
+    assert isinstance(be, RayBackend) and be.address == "127.0.0.1:6379"
+    with pytest.raises(SystemExit) as exc:
+        p.parse_args(["--backend", "ray:nohost"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "HOST:PORT" in err[-1] and "ray:nohost" in err[-1]
+
+
+# Imports what the main job and the local-backend campaigns use, then reports whether Ray got
+# imported. With BLOCK_RAY, `import ray` fails as it does where Ray is not installed.
+NO_RAY_SCRIPT = r"""
+import importlib, importlib.util, json, sys
+if sys.argv[1] == "block":
+    sys.modules["ray"] = None
+spec = importlib.util.spec_from_file_location("main_job", sys.argv[2])
+spec.loader.exec_module(importlib.util.module_from_spec(spec))
+for m in ("khepera_learning", "khepera_learning.backends", "khepera_learning.campaign",
+          "khepera_learning.backend_cli", "khepera_learning.ffnn", "khepera_learning.esn",
+          "khepera_learning.cmaes", "khepera_learning.model_io", "khepera_sim.simulator",
+          "khepera_sim.batch", "anticipation.braitenberg"):
+    importlib.import_module(m)
+import ray_fns
+from khepera_learning.campaign import Campaign
+from khepera_learning.backends import get_backend
+runs = Campaign(sys.argv[3], "toy", {"dim": 3, "iterations": 50}, 2, ray_fns.toy_run, 1,
+                backend="local:1", progress=False).run()
+imported = sys.modules.get("ray") is not None
+error = None
+if sys.argv[1] == "block":
+    try:
+        get_backend("ray").start()
+    except Exception as exc:
+        error = f"{type(exc).__name__}: {exc}"
+print(json.dumps({"ray_imported": imported, "runs": len(runs), "ray_error": error}))
+"""
+
+
+@pytest.mark.parametrize("mode", ["block", "installed"])
+def test_main_job_and_local_campaigns_do_not_need_ray(mode, tmp_path):
+    import json
+    env = dict(os.environ, PYTHONPATH=python_path())
+    proc = subprocess.run([sys.executable, "-c", NO_RAY_SCRIPT, mode,
+                           str(ROOT / "scripts" / "main_job.py"), str(tmp_path)],
+                          env=env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["runs"] == 2
+    if mode == "block":
+        assert report["ray_error"].startswith("RayBackendError")
+        assert "pip install -r requirements-ray.txt" in report["ray_error"]
+    assert not report["ray_imported"]
