@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -107,6 +108,43 @@ def remove_bag(path) -> None:
         raise BagError(f"can't remove the old bag {path}: {_os_reason(exc)}") from None
 
 
+class _Syncer:
+    """One background thread that fsyncs the bag file whenever asked (os.fsync releases
+    the GIL, so the recorder's executor goes on receiving while the disk catches up).
+    An fsync error is kept and raised by the next check()."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        self.error = None
+        self._wake = threading.Event()
+        self._quit = False
+        self._thread = threading.Thread(target=self._run, name="bag-fsync", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            try:
+                os.fsync(self.fd)
+            except OSError as exc:
+                self.error = exc
+            if self._quit:
+                return
+
+    def request(self):
+        self._wake.set()
+
+    def check(self):
+        if self.error is not None:
+            raise self.error
+
+    def stop(self):
+        self._quit = True
+        self._wake.set()
+        self._thread.join()
+
+
 @dataclass
 class BagWriterOptions:
     path: pathlib.Path
@@ -127,6 +165,7 @@ class BagWriter:
         self._chunk_opened_at = None        # clock() at the first message of the pending chunk
         self._clock = clock
         self._store = project_typestore(options.msg_dirs)
+        self._syncer = None
 
     @property
     def typestore(self):
@@ -155,6 +194,8 @@ class BagWriter:
         except Exception as exc:       # rosbags' WriterError for a folder that appeared meanwhile
             raise BagError(f"can't create bag {path}: {exc}") from None
         self._writer = writer
+        if self.options.fsync:
+            self._syncer = _Syncer(writer.storage.bio.fileno())
         return self
 
     @property
@@ -197,11 +238,13 @@ class BagWriter:
         storage = self._writer.storage
 
         def flush():
+            if self._syncer is not None:
+                self._syncer.check()
             if storage.chunk.bio.tell():
                 storage.close_chunk()
             storage.bio.flush()
-            if self.options.fsync:
-                os.fsync(storage.bio.fileno())
+            if self._syncer is not None:
+                self._syncer.request()       # fsync in the background: the executor keeps receiving
 
         self._guard(flush)
         self._chunk_opened_at = None
@@ -215,8 +258,18 @@ class BagWriter:
             raise BagError(f"writing bag {self.path} failed: {_os_reason(exc)}; the chunks written so far "
                            f"can be rebuilt with: ros2 run lbd_recorder recover {self.path}") from None
 
+    def _stop_syncer(self):
+        syncer, self._syncer = self._syncer, None
+        if syncer is not None:
+            syncer.stop()
+            syncer.check()
+
     def abort(self):
         """Stop writing without a footer (what a crash leaves; `recover` rebuilds it)."""
+        try:
+            self._stop_syncer()
+        except OSError:
+            pass
         writer, self._writer = self._writer, None
         if writer is not None:
             try:
@@ -229,6 +282,7 @@ class BagWriter:
         if self._writer is not None:
             writer = self._writer
             try:
+                self._stop_syncer()
                 writer.close()
             except OSError as exc:
                 self._writer = writer

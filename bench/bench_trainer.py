@@ -1,0 +1,70 @@
+"""ESN fit time of the trainer (khepera_learning.esn: states + linear-regression readout)
+beside ReservoirPy in the same run, on the same weights and data.
+
+For each reservoir size N: T samples of 8 inputs U[0, 1] and 2 targets, a reservoir of
+density 0.05 and damping 0.8 (Table 4.2); ours = run_states + fit_readout (ridge 0);
+ReservoirPy 0.4.2 = Reservoir(W, Win, lr=1, tanh).run + Ridge(ridge=0).fit, given W dense
+(the same array) and as a scipy CSR matrix (the form its own initialisers make). Prints
+the median wall time of --repeats fits each, the speed-up, and the largest readout
+difference to ReservoirPy (goal: same to 1e-8).
+Usage: source activate.sh && python bench/bench_trainer.py [--sizes 100 500 1000] [--samples 100000] [--repeats 3]
+"""
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+
+def timed(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 500, 1000])
+    ap.add_argument("--samples", type=int, default=100_000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    import scipy.sparse
+    from reservoirpy.nodes import Reservoir as RPyReservoir
+    from reservoirpy.nodes import Ridge
+
+    from khepera_learning.esn import Reservoir, fit_readout, run_states
+
+    rng = np.random.default_rng(0)
+    U = rng.uniform(0.0, 1.0, (args.samples, 8))
+    Y = np.tanh(rng.normal(0.0, 0.5, (args.samples, 2)))
+    print(f"{args.samples} samples, {args.repeats} repeats, median wall times (s)")
+    print("| N | ours | ReservoirPy (dense W) | ReservoirPy (CSR W) | speed-up vs best | max readout diff |")
+    print("|---|---|---|---|---|---|")
+    for n in args.sizes:
+        res = Reservoir.random(n, 0.05, 0.8, n_inputs=8, seed=n)
+
+        def ours():
+            return fit_readout(run_states(res, U), Y, ridge=0.0, targets="linear")
+
+        def theirs(w):
+            def fit():
+                r = RPyReservoir(units=n, W=w, Win=res.w_in, bias=np.zeros(n), lr=1.0, activation="tanh",
+                                 input_dim=8)
+                ridge = Ridge(ridge=0.0, fit_bias=True)
+                ridge.fit(r.run(U), Y)
+                return np.concatenate([ridge.Wout.T, np.ravel(ridge.bias)[:, None]], axis=1)
+            return fit
+
+        t_ours, w_ours = timed(ours, args.repeats)
+        t_dense, w_dense = timed(theirs(res.w), args.repeats)
+        t_csr, w_csr = timed(theirs(scipy.sparse.csr_array(res.w)), args.repeats)
+        diff = max(np.abs(w_ours - w_dense).max(), np.abs(w_ours - w_csr).max())
+        print(f"| {n} | {t_ours:.2f} | {t_dense:.2f} | {t_csr:.2f} | {min(t_dense, t_csr) / t_ours:.2f}x | "
+              f"{diff:.1e} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
