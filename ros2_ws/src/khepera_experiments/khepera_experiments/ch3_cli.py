@@ -84,8 +84,9 @@ def _best_controllers(folder: Path):
 
 
 def _header(title, prof: Profile, argv) -> str:
+    argv = [Path(argv[0]).name] + list(argv[1:])
     return (f"# {title}\n\nProfile `{prof.name}`: {json.dumps(prof.as_dict())}\n\n"
-            f"Command: `{' '.join(argv)}`\n\n")
+            f"Command: `ros2 run khepera_experiments {' '.join(argv)}`\n\n")
 
 
 # --- Table 3.1 --------------------------------------------------------------------
@@ -181,7 +182,7 @@ def table32(argv=None):
 
 # --- §3.5 anticipation ------------------------------------------------------------
 def anticipation(argv=None):
-    from .ch3_anticipation import THESIS_AM_ERROR, am_setting, save_am, train_am
+    from .ch3_anticipation import OUT_SCALE_RAD, THESIS_AM_ERROR, am_setting, save_am, train_am
     p = argparse.ArgumentParser(prog="ch3_anticipation", description="§3.5, Figs. 3.6-3.7: training the "
                                 "anticipation module by back-propagation")
     _profile_arg(p)
@@ -216,7 +217,8 @@ def anticipation(argv=None):
     text = _header("§3.5: anticipation module", prof, sys.argv if argv is None else ["ch3_anticipation"] + argv)
     text += (f"{args.reps} repetitions of {args.samples} samples ({args.train} train / {args.samples - args.train} "
              f"test), {args.iterations} iterations of online back-propagation. MSE on the normalised target "
-             "(heading change / 2 pi), medians over the repetitions; rad² = the test MSE in rad².\n\n")
+             f"(heading change / {OUT_SCALE_RAD:g} rad), medians over the repetitions; rad² = the test MSE in rad² "
+             "(the thesis does not give its normalisation, so its numbers compare in order only).\n\n")
     text += md_table(["hidden", "train MSE", "test MSE", "best test MSE", "test MSE rad²", "train (thesis)",
                       "test (thesis)"], rows)
     (out / "table.md").write_text(text)
