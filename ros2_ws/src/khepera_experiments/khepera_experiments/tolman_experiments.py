@@ -48,8 +48,10 @@ def run_fn(setting: dict, run_index: int, seed: int) -> dict:
 
 
 def cell_setting(method: str, fitness: str, k: int, n: int, budget: int, popsize: int = 0, sigma0: float = 0.5,
-                 neat_pop: int = 500) -> dict:
+                 neat_pop: int = 500, in_scale: float | None = None) -> dict:
     task = {"epochs": k, "fitness": fitness}
+    if in_scale is not None:
+        task["in_scale"] = float(in_scale)
     if method == "neat":
         return {"method": "neat", "task": task, "neat": asdict(NEATSetting(pop_size=neat_pop, budget_epochs=budget))}
     es = ESNSetting(n=n, popsize=popsize, sigma0=sigma0, budget_epochs=budget, feedforward=(method == "ff"))
@@ -68,7 +70,7 @@ def save_champion(path, setting: dict, result: dict, seed: int):
                  "link_src", "link_w")
         arrs = [np.asarray(result["champion_neat_" + n]) for n in names]
         arrs = [a.astype(np.int64) if a.dtype.kind in "iu" else a.astype(float) for a in arrs]
-        return save_neat(path, NeatNets(*arrs, out_scale=task.out_scale), **meta)
+        return save_neat(path, NeatNets(*arrs, in_scale=task.in_scale, out_scale=task.out_scale), **meta)
     es = ESNSetting(**setting["esn"])
     ctrl = esn_controller(es, run_seeds(seed)["reservoir"], task)
     if es.feedforward:
@@ -104,7 +106,11 @@ def summarise(results: list) -> dict:
             "steps_mean": float(bsteps.mean()) if len(bsteps) else None,
             "steps_sd": float(bsteps.std()) if len(bsteps) else None,
             "steps_all_mean": float(steps.mean()) if len(steps) else None,
-            "wall_s_per_run": float(np.mean([r["wall_s"] for r in results]))}
+            "wall_s_per_run": float(np.mean([r["wall_s"] for r in results])),
+            # over-fitting: the champion's fitness on the K mazes it was picked on vs on 100 fresh ones
+            "median_champion_fitness": float(np.median([r["champion_fitness"] for r in results])),
+            "median_fresh_fitness": float(np.median([r.get("test_fitness", np.nan) for r in results])),
+            "median_validation_success": float(np.median([r["champion_validation_successes"] for r in results]))}
 
 
 def _fmt(v, spec=".3g"):
@@ -199,6 +205,7 @@ def _common(ap):
     ap.add_argument("--backend", default=None, help="campaign backend, e.g. local:2")
     ap.add_argument("--popsize", type=int, default=0, help="sep-CMA-ES lambda (0: 4 + 3 ln n)")
     ap.add_argument("--sigma0", type=float, default=0.5)
+    ap.add_argument("--in-scale", type=float, default=None, help="network input per IR unit (default 1/1023)")
 
 
 def main_table55(argv=None) -> int:
@@ -213,7 +220,8 @@ def main_table55(argv=None) -> int:
     cells = {}
     for cell in args.cells.split(","):
         method, fit = cell.split("-")
-        setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop)
+        setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop,
+                               args.in_scale)
         cells[(fit, method)] = run_cell(out, cell, setting, args.runs, args.seed, args.backend)
     write_table55(out, cells, args, time.time() - t0)
     for fit in ("fd", "fi"):
@@ -239,11 +247,13 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     lines = [f"# {title}", "", partial_note(args.runs, args.budget),
              "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
              "| setting | runs | best fitness | median fitness | best success | median success | average success | "
-             "s per run | thesis |", "|---|---|---|---|---|---|---|---|---|"]
+             "champion F on its K mazes → on 100 fresh (medians) | s per run | thesis |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label, res in cells.items():
         s = summarise(res)
         lines.append(f"| {label} | {s['runs']} | {_fmt(s['best_fitness'])} | {_fmt(s['median_fitness'])} | "
                      f"{s['best_success']} | {s['median_success']:.1f} | {s['mean_success']:.1f} ± {s['sd_success']:.1f} "
+                     f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
                      f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
     lines += ["", f"Wall time {time.time() - t0:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
     (out / "table.md").write_text("\n".join(lines))
@@ -255,7 +265,7 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
 
 def main_kstudy(argv=None) -> int:
     return _study(argv, "tolman-kstudy", "ks", "2,8,16,32",
-                  lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0),
+                  lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale),
                   "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13",
                   lambda label: THESIS_K.get(int(label.split("=")[1]), ""))
 
@@ -263,7 +273,7 @@ def main_kstudy(argv=None) -> int:
 def main_nstudy(argv=None) -> int:
     notes = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
     return _study(argv, "tolman-nstudy", "ns", "50,100,200",
-                  lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0),
+                  lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale),
                   "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14", lambda label: notes.get(int(label.split("=")[1]), ""))
 
 
@@ -279,9 +289,10 @@ def main_evolve(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=0)
     ap.add_argument("--sigma0", type=float, default=0.5)
     ap.add_argument("--neat-pop", type=int, default=500)
+    ap.add_argument("--in-scale", type=float, default=None)
     args = ap.parse_args(argv)
     setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
-                           args.neat_pop)
+                           args.neat_pop, args.in_scale)
 
     def progress(g, G, f, el):
         if g == G or g % max(1, G // 20) == 0:

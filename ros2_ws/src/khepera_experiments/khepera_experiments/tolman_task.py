@@ -31,6 +31,7 @@ BUDGET_EPOCHS = 200_000         # per run, §5.3.2 (see README: the budget is in
 # Table 5.6's 40-60 steps (twice this speed) that route would fit in T and a reactive
 # controller could solve the comb (README, "The Tolman comb").
 OUT_SCALE = 20.0
+IN_SCALE = 1.0 / 1023.0           # the batch engine's default (raw reading / 1023)
 SEMANTIC_MAZES = 100            # §5.3.2
 
 
@@ -40,6 +41,7 @@ class TolmanTask:
     steps: int = STEPS
     fitness: str = "fd"                     # 'fd' or 'fi'
     out_scale: float = OUT_SCALE
+    in_scale: float = IN_SCALE              # IR reading (0..1023) -> network input
     noise_source: str = "fast"              # the simulator's noise model, one stream per chunk
     profile: str = "khepera_ii"             # khepera_common.profiles
     geometry: CombGeometry = field(default=DEFAULT_GEOMETRY)
@@ -98,7 +100,10 @@ def semantic(controller, genomes, combs, seed: int, task: TolmanTask, runner=Non
     hit = inside.any(axis=2)
     steps = np.where(hit, inside.argmax(axis=2) + 1, -1)
     ends = inside[:, :, -1]
-    return {"successes": hit.sum(axis=1), "success": hit, "steps": steps, "min_distance": res.per_epoch,
+    _, _, z, _ = comb_arrays_light(combs)
+    fi = d[:, :, 1:].min(axis=2)
+    dz = np.hypot(traj[..., 1:, 0] - z[None, :, None, 0], traj[..., 1:, 1] - z[None, :, None, 1]).min(axis=2)
+    return {"successes": hit.sum(axis=1), "success": hit, "steps": steps, "fi": fi, "fd": (dz + 1.0) * fi,
             "ends_inside": ends.sum(axis=1)}
 
 
@@ -134,10 +139,10 @@ def make_sep_es(x0, sigma0, popsize, seed):
 def esn_controller(setting: ESNSetting, reservoir_seed: int, task: TolmanTask):
     if setting.feedforward:
         from khepera_sim.batch import FFNN
-        return FFNN(hidden=0, out_scale=task.out_scale)
+        return FFNN(hidden=0, in_scale=task.in_scale, out_scale=task.out_scale)
     res = Reservoir.random(setting.n, density=setting.density, spectral_radius=setting.spectral_radius,
                            seed=reservoir_seed)
-    return ESN(res, out_scale=task.out_scale)
+    return ESN(res, in_scale=task.in_scale, out_scale=task.out_scale)
 
 
 def run_seeds(seed: int) -> dict:
@@ -190,6 +195,7 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
         "champion_fitness": champ[2], "champion_generation": champ[0], "champion_epochs": champ[1],
         "champion_validation_successes": champ[3], "test_successes": int(st["successes"][0]),
         "test_steps": steps, "history": history,
+        "test_fitness": float(st[task.fitness][0].mean()), "test_ends_inside": int(st["ends_inside"][0]),
         "tested": np.array([(t[0], t[1], t[2], t[3]) for t in tested], dtype=float),
         "generations": gens, "popsize": lam, "n_weights": ctrl.n_weights, "reservoir_seed": sd["reservoir"],
         "wall_s": time.perf_counter() - t0,
@@ -263,7 +269,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
 
     def eval_genomes(items, config):
         genomes = [g for _, g in items]
-        nets = compile_nets(genomes, config, out_scale=task.out_scale)
+        nets = compile_nets(genomes, config, in_scale=task.in_scale, out_scale=task.out_scale)
         combs = draw_combs(task.epochs, rng=maze_rng, geometry=task.geometry)
         f = evaluate(nets, None, combs, int(noise_rng.integers(2 ** 62)), task, runner=_neat_runner).fitness
         for g, v in zip(genomes, f):
@@ -272,7 +278,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         g_no = state["gen"]
         if f[i] < state["best_f"]:
             state["best_f"] = float(f[i])
-            one = compile_nets([genomes[i]], config, out_scale=task.out_scale)
+            one = compile_nets([genomes[i]], config, in_scale=task.in_scale, out_scale=task.out_scale)
             s = semantic(one, None, val, int(noise_rng.integers(2 ** 62)), task, runner=_neat_runner)
             state["tested"].append((g_no, (g_no + 1) * len(genomes) * task.epochs, float(f[i]),
                                     int(s["successes"][0]), one, int(one.n_hidden()[0])))
@@ -292,6 +298,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         "best_fitness": state["best_f"], "champion_fitness": champ[2], "champion_generation": champ[0],
         "champion_epochs": champ[1], "champion_validation_successes": champ[3],
         "test_successes": int(st["successes"][0]), "test_steps": st["steps"][0],
+        "test_fitness": float(st[task.fitness][0].mean()), "test_ends_inside": int(st["ends_inside"][0]),
         "history": np.array(state["history"]), "champion_hidden": champ[5],
         "tested": np.array([(t[0], t[1], t[2], t[3]) for t in tested], dtype=float),
         "generations": gens, "popsize": setting.pop_size, "wall_s": time.perf_counter() - t0,
