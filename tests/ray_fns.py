@@ -76,6 +76,19 @@ def square_rows(chunk, scale):
     return scale * np.sum(np.tanh(chunk) ** 2, axis=1)
 
 
+def batch_fitness(rows, genomes, seeds, setting):
+    """Coverage fitness of genomes[rows] on the batch engine (its threads: the worker's cores),
+    each episode seeded by its own seeds[rows] row, so a row's fitness does not depend on the
+    chunk it is evaluated in. rows: indices into genomes (map_chunks splits the indices; the
+    genomes and seeds travel once, as args)."""
+    from khepera_sim.batch import FFNN, Coverage, run_episodes
+    from khepera_sim.world import load_world
+    rows = np.asarray(rows, dtype=np.int64)
+    return run_episodes(load_world(setting["world"]), FFNN(hidden=int(setting["hidden"])),
+                        genomes[rows], steps=int(setting["steps"]), fitness=Coverage((20, 20)),
+                        seeds=seeds[rows]).fitness
+
+
 def raise_on(setting: dict, run_index: int, seed: int) -> dict:
     if run_index == setting["bad"]:
         raise ValueError(f"run {run_index} refuses seed {seed}")

@@ -80,6 +80,20 @@ def test_map_chunks_does_not_depend_on_the_chunking(ray_here):
                           want)
 
 
+def test_population_chunks_on_the_batch_engine_equal_one_whole_evaluation(ray_here):
+    from khepera_sim.batch import FFNN
+    setting = {"world": "thesis_maze", "hidden": 2, "steps": 60}
+    rng = np.random.default_rng(5)
+    genomes = rng.uniform(-1, 1, (10, FFNN(hidden=2).n_weights))
+    seeds = rng.integers(0, 2 ** 63 - 1, size=(10, 1))
+    rows = np.arange(len(genomes))
+    whole = ray_fns.batch_fitness(rows, genomes, seeds, setting)
+    assert len(np.unique(whole)) > 1  # the genomes behave differently: a real check
+    got = ray_here.map_chunks(ray_fns.batch_fitness, rows, args=(genomes, seeds, setting),
+                              n_chunks=3, cpus_per_chunk=1)
+    assert got.dtype == whole.dtype and np.array_equal(got, whole)
+
+
 def test_an_exception_in_a_run_reaches_the_campaign(ray_here, tmp_path):
     with pytest.raises(CampaignError, match="run 2 refuses seed"):
         Campaign(tmp_path, "bad", {"bad": 2}, 4, ray_fns.raise_on, 1, backend=ray_here,
