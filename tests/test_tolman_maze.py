@@ -130,6 +130,13 @@ def test_same_seed_same_combs_and_draws_cover_the_ranges():
     assert d.max() - d.min() > 0.9 * (G.d_range_m[1] - G.d_range_m[0])
 
 
+def test_the_fast_world_has_the_world_formats_corners():
+    from khepera_sim.geometry import box_corners
+    for c in extreme_combs():
+        ref = np.array([box_corners(x1, y1, x2, y2, r) for x1, y1, x2, y2, r in c.boxes()])
+        assert np.array_equal(c.world().quads, ref)
+
+
 def test_maze_files_round_trip_and_load_as_worlds(tmp_path):
     combs = draw_combs(3, seed=8)
     paths = write_combs(tmp_path / "set", combs)

@@ -27,7 +27,6 @@ import numpy as np
 import yaml
 
 from khepera_common.model import DEFAULT_MODEL, KheperaModel
-from .geometry import box_corners
 from .world import World, WorldError, world_from_dict
 
 COMB_KEY = "tolman_comb"
@@ -159,8 +158,13 @@ class Comb:
 
     def world(self, closed=()) -> World:
         """The World (metres) for the simulator and the batch engine; built directly, not
-        through the YAML validator, so that thousands of epochs' mazes are cheap."""
-        quads = np.array([box_corners(x1, y1, x2, y2, 0.0) for x1, y1, x2, y2, _ in self.boxes(closed)])
+        through the YAML validator, so that thousands of epochs' mazes are cheap (the
+        corners are geometry.box_corners' numbers for rotation 0, vectorised)."""
+        b = np.array(self.boxes(closed))[:, :4]
+        lo, hi = np.minimum(b[:, :2], b[:, 2:]), np.maximum(b[:, :2], b[:, 2:])
+        local = np.stack([lo, np.stack([hi[:, 0], lo[:, 1]], 1), hi, np.stack([lo[:, 0], hi[:, 1]], 1)], axis=1)
+        centre = local.mean(axis=1, keepdims=True)
+        quads = (local - centre) + centre
         return World(name=f"tolman_comb_d{self.d_m:.4f}_dp{self.dprime_m:.4f}", quads=quads, start=self.start)
 
     def to_dict(self) -> dict:
