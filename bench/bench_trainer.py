@@ -2,7 +2,7 @@
 beside ReservoirPy in the same run, on the same weights and data.
 
 For each reservoir size N: T samples of 8 inputs U[0, 1] and 2 targets, a reservoir of
-density 0.05 and damping 0.8 (Table 4.2); ours = run_states + fit_readout (ridge 0);
+density 0.05 and damping 0.8 (Table 4.2); ours = the trainer's path (khepera_learning.esn: run_states + fit_readout, dense W);
 ReservoirPy 0.4.2 = Reservoir(W, Win, lr=1, tanh).run + Ridge(ridge=0).fit, given W dense
 (the same array) and as a scipy CSR matrix (the form its own initialisers make). Prints
 the median wall time of --repeats fits each, the speed-up, and the largest readout
@@ -30,6 +30,8 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 500, 1000])
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dense-max", type=int, default=100, help="run ReservoirPy with dense W only up to this N "
+                    "(its dense run is the slowest by far: about 90 s per 10 000 samples at N = 1000 here)")
     args = ap.parse_args()
     import scipy.sparse
     from reservoirpy.nodes import Reservoir as RPyReservoir
@@ -46,7 +48,7 @@ def main():
     for n in args.sizes:
         res = Reservoir.random(n, 0.05, 0.8, n_inputs=8, seed=n)
 
-        def ours():
+        def ours():                    # what the trainer runs (ESNModel.fit: these two steps)
             return fit_readout(run_states(res, U), Y, ridge=0.0, targets="linear")
 
         def theirs(w):
@@ -59,10 +61,14 @@ def main():
             return fit
 
         t_ours, w_ours = timed(ours, args.repeats)
-        t_dense, w_dense = timed(theirs(res.w), args.repeats)
         t_csr, w_csr = timed(theirs(scipy.sparse.csr_array(res.w)), args.repeats)
-        diff = max(np.abs(w_ours - w_dense).max(), np.abs(w_ours - w_csr).max())
-        print(f"| {n} | {t_ours:.2f} | {t_dense:.2f} | {t_csr:.2f} | {min(t_dense, t_csr) / t_ours:.2f}x | "
+        diff = np.abs(w_ours - w_csr).max()
+        t_dense = float("inf")
+        if n <= args.dense_max:
+            t_dense, w_dense = timed(theirs(res.w), args.repeats)
+            diff = max(diff, np.abs(w_ours - w_dense).max())
+        dense = f"{t_dense:.2f}" if np.isfinite(t_dense) else "–"
+        print(f"| {n} | {t_ours:.2f} | {dense} | {t_csr:.2f} | {min(t_dense, t_csr) / t_ours:.2f}x | "
               f"{diff:.1e} |", flush=True)
 
 

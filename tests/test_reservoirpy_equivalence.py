@@ -51,3 +51,4 @@ def test_the_trainers_esn_is_reservoirpys_esn_on_atanh_targets():
     readout.fit(states, np.arctanh(Y))
     assert np.abs(f.model.w_out[:, :-1] - readout.Wout.T).max() < 1e-8
     assert np.abs(f.predict(U) - np.tanh(readout.run(states))).max() < 1e-8
+
