@@ -1,0 +1,1 @@
+"""ros2 command line verbs on rclpy (see README)."""

@@ -1,0 +1,860 @@
+"""`ros2 topic | node | param | service | interface | bag | launch` on rclpy.
+
+Output is shaped like ros2cli's (Jazzy) so that documented commands and habits carry
+over; differences are listed in the package README. Exit codes: 0 done, 1 failed
+(e.g. a node that is not there, a refused parameter), 2 bad usage.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import time
+
+USAGE_EXIT = 2
+
+
+class CliError(RuntimeError):
+    """Ends the command with this one-line message and exit code 1."""
+
+
+def _cli(name):
+    from .graph import CliNode
+    return CliNode(name)
+
+
+def _print(text=""):
+    print(text, flush=True)
+
+
+# --- topic -----------------------------------------------------------------------------------
+def _qos_for(cli, topic, args=None):
+    """A subscription QoS compatible with every publisher (ros2cli's choice): reliable and/or
+    transient local only when all publishers offer it."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    infos = cli.node.get_publishers_info_by_topic(topic)
+    reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    if args is not None and getattr(args, "qos_reliability", None):
+        reliable = args.qos_reliability == "reliable"
+    if args is not None and getattr(args, "qos_durability", None):
+        latched = args.qos_durability == "transient_local"
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def _resolve_type(cli, topic, given, wait_s=5.0):
+    from .messages import get_interface
+    if given:
+        return given, get_interface(given)
+    if not cli.wait_until(lambda: cli.topic_types(topic), wait_s):
+        raise CliError(f"WARNING: topic [{topic}] does not appear to be published yet\n"
+                       f"Could not determine the type for the passed topic")
+    name = cli.topic_types(topic)[0]
+    return name, get_interface(name)
+
+
+def topic_list(args):
+    cli = _cli("topic_list")
+    try:
+        topics = cli.settle(cli.topics)
+    finally:
+        cli.close()
+    if args.count_topics:
+        _print(str(len(topics)))
+        return 0
+    for name, types in topics:
+        _print(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    return 0
+
+
+def topic_info(args):
+    cli = _cli("topic_info")
+    try:
+        cli.wait_until(lambda: cli.topic_types(args.topic_name), 5.0)
+        cli.settle(lambda: (len(cli.node.get_publishers_info_by_topic(args.topic_name)),
+                            len(cli.node.get_subscriptions_info_by_topic(args.topic_name))), minimum=0.5)
+        types = cli.topic_types(args.topic_name)
+        if not types:
+            raise CliError(f"Unknown topic '{args.topic_name}'")
+        pubs = cli.node.get_publishers_info_by_topic(args.topic_name)
+        subs = [s for s in cli.node.get_subscriptions_info_by_topic(args.topic_name)
+                if not s.node_name.startswith("_")]
+    finally:
+        cli.close()
+    _print(f"Type: {types[0]}")
+    if args.verbose:
+        _print()
+    _print(f"Publisher count: {len(pubs)}")
+    if args.verbose:
+        _print()
+        for p in pubs:
+            _print(_endpoint_text(p))
+    _print(f"Subscription count: {len(subs)}")
+    if args.verbose:
+        _print()
+        for s in subs:
+            _print(_endpoint_text(s))
+    return 0
+
+
+def _endpoint_text(info):
+    q = info.qos_profile
+    name = lambda v: getattr(v, "name", str(v)).upper()   # noqa: E731
+    return (f"Node name: {info.node_name}\nNode namespace: {info.node_namespace}\nTopic type: {info.topic_type}\n"
+            f"Endpoint type: {name(info.endpoint_type)}\nQoS profile:\n  Reliability: {name(q.reliability)}\n"
+            f"  History (Depth): {name(q.history)} ({q.depth})\n  Durability: {name(q.durability)}\n")
+
+
+def topic_echo(args):
+    from .messages import message_to_yaml
+    cli = _cli("topic_echo")
+    received = [0]
+    try:
+        _type_name, cls = _resolve_type(cli, args.topic_name, args.message_type)
+        cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic_name), 5.0)
+        qos = _qos_for(cli, args.topic_name, args)
+        truncate = None if args.full_length else args.truncate_length
+
+        def on_msg(msg):
+            if args.field:
+                for part in args.field.split("."):
+                    if not hasattr(msg, part):
+                        raise CliError(f"Invalid field '{args.field}': message has no field '{part}'")
+                    msg = getattr(msg, part)
+            from .messages import is_message
+            if is_message(msg):
+                text = message_to_yaml(msg, truncate, args.no_arr, args.no_str, args.flow_style)
+            else:
+                import yaml
+                from .messages import _plain
+                text = yaml.safe_dump(_plain(msg, truncate, args.no_arr, args.no_str), default_flow_style=False)
+                text = text[:-len("...\n")] if text.endswith("...\n") else text
+            sys.stdout.write(text + "---\n")
+            sys.stdout.flush()
+            received[0] += 1
+
+        cli.node.create_subscription(cls, args.topic_name, on_msg, qos)
+        limit = 1 if args.once else None
+        while limit is None or received[0] < limit:
+            cli.spin_once(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        cli.close()
+    return 0
+
+
+def topic_hz(args):
+    """Rate over the last `window` arrivals (receive times), reported once a second."""
+    import collections
+    cli = _cli("topic_hz")
+    stamps = collections.deque(maxlen=max(args.window, 1) + 1)
+    try:
+        _name, cls = _resolve_type(cli, args.topic_name, None)
+        cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic_name), 5.0)
+        qos = _qos_for(cli, args.topic_name)
+        cli.node.create_subscription(cls, args.topic_name, lambda _m: stamps.append(time.monotonic()), qos, raw=True)
+        next_report = time.monotonic() + 1.0
+        last_seen = None
+        while True:
+            cli.spin_once(0.05)
+            if time.monotonic() < next_report:
+                continue
+            next_report += 1.0
+            if len(stamps) < 2 or stamps[-1] == last_seen:
+                _print("no new messages")
+                continue
+            last_seen = stamps[-1]
+            window = list(stamps)
+            gaps = [b - a for a, b in zip(window, window[1:])]
+            mean = sum(gaps) / len(gaps)
+            std = math.sqrt(sum((g - mean) ** 2 for g in gaps) / len(gaps))
+            _print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s "
+                   f"std dev: {std:.5f}s window: {len(window)}")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        cli.close()
+    return 0
+
+
+def topic_pub(args):
+    from .messages import get_interface, message_from_yaml
+    cls = get_interface(args.message_type)
+    msg = message_from_yaml(cls, args.values)
+    cli = _cli("topic_pub")
+    try:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=args.qos_depth,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if args.qos_reliability == "best_effort"
+                         else ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if args.qos_durability == "transient_local"
+                         else DurabilityPolicy.VOLATILE)
+        pub = cli.node.create_publisher(cls, args.topic_name, qos)
+        times = 1 if args.once else args.times
+        wait = args.wait_matching_subscriptions
+        if wait is None:
+            wait = 1 if times else 0
+        if wait:
+            cli.wait_until(lambda: pub.get_subscription_count() >= wait, 10.0)
+        _print("publisher: beginning loop")
+        count = 0
+        period = 1.0 / args.rate if args.rate > 0 else None
+        next_t = time.monotonic()
+        while times == 0 or count < times:
+            count += 1
+            pub.publish(msg)
+            _print(f"publishing #{count}: {msg!r}\n")
+            if times and count >= times:
+                break
+            if period is None:
+                break
+            next_t += period
+            while time.monotonic() < next_t:
+                cli.spin_once(min(0.05, max(0.0, next_t - time.monotonic())))
+        if args.once or times:
+            cli.spin_for(0.3)          # let reliable delivery finish before the participant goes
+    except KeyboardInterrupt:
+        pass
+    finally:
+        cli.close()
+    return 0
+
+
+# --- node ----------------------------------------------------------------------------------
+def node_list(args):
+    cli = _cli("node_list")
+    try:
+        names = cli.settle(lambda: cli.nodes(include_hidden=args.all))
+    finally:
+        cli.close()
+    if args.count_nodes:
+        _print(str(len(names)))
+        return 0
+    for n in names:
+        _print(n)
+    return 0
+
+
+def node_info(args):
+    from .graph import split_node_name
+    full = "/" + args.node_name.lstrip("/")
+    cli = _cli("node_info")
+    try:
+        if not cli.wait_for_node(full):
+            raise CliError(f"Unable to find node '{args.node_name}'")
+        name, ns = split_node_name(full)
+        g = cli.node
+
+        def snapshot():
+            return (g.get_subscriber_names_and_types_by_node(name, ns),
+                    g.get_publisher_names_and_types_by_node(name, ns),
+                    g.get_service_names_and_types_by_node(name, ns),
+                    g.get_client_names_and_types_by_node(name, ns))
+
+        subs, pubs, servers, clients = cli.settle(snapshot, minimum=0.5)
+    finally:
+        cli.close()
+    _print(full)
+    for title, items in (("Subscribers", subs), ("Publishers", pubs), ("Service Servers", servers),
+                         ("Service Clients", clients), ("Action Servers", []), ("Action Clients", [])):
+        _print(f"  {title}:")
+        for topic, types in sorted(items):
+            _print(f"    {topic}: {', '.join(types)}")
+    return 0
+
+
+# --- param -----------------------------------------------------------------------------------
+def _param_call(cli, node, srv_name, srv_type, request, timeout=5.0):
+    client = cli.node.create_client(srv_type, f"{node}/{srv_name}")
+    if not cli.wait_until(client.service_is_ready, timeout):
+        raise CliError(f"Node not found" if not cli.wait_for_node(node, 0.1) else
+                       f"node '{node}' offers no {srv_name} service")
+    future = client.call_async(request)
+    cli.wait_until(future.done, timeout)
+    if not future.done():
+        raise CliError(f"no reply from {node}/{srv_name}")
+    return future.result()
+
+
+def _value_of(pv):
+    from rcl_interfaces.msg import ParameterType as T
+    return {T.PARAMETER_BOOL: lambda: pv.bool_value, T.PARAMETER_INTEGER: lambda: pv.integer_value,
+            T.PARAMETER_DOUBLE: lambda: pv.double_value, T.PARAMETER_STRING: lambda: pv.string_value,
+            T.PARAMETER_BYTE_ARRAY: lambda: list(pv.byte_array_value),
+            T.PARAMETER_BOOL_ARRAY: lambda: list(pv.bool_array_value),
+            T.PARAMETER_INTEGER_ARRAY: lambda: list(pv.integer_array_value),
+            T.PARAMETER_DOUBLE_ARRAY: lambda: list(pv.double_array_value),
+            T.PARAMETER_STRING_ARRAY: lambda: list(pv.string_array_value)}.get(pv.type, lambda: None)()
+
+
+def _get_values(cli, node, names):
+    from rcl_interfaces.srv import GetParameters
+    return _param_call(cli, node, "get_parameters", GetParameters, GetParameters.Request(names=names)).values
+
+
+def _list_names(cli, node):
+    from rcl_interfaces.srv import ListParameters
+    return sorted(_param_call(cli, node, "list_parameters", ListParameters, ListParameters.Request()).result.names)
+
+
+def _node_arg(cli, name):
+    full = "/" + name.lstrip("/")
+    if not cli.wait_for_node(full):
+        raise CliError("Node not found")
+    return full
+
+
+def param_list(args):
+    cli = _cli("param_list")
+    try:
+        if args.node_name:
+            nodes = [_node_arg(cli, args.node_name)]
+        else:
+            nodes = cli.settle(cli.nodes)
+        out = []
+        for n in nodes:
+            try:
+                names = _list_names(cli, n)
+            except CliError:
+                continue
+            if args.param_prefixes:
+                names = [x for x in names if any(x.startswith(p) for p in args.param_prefixes)]
+            out.append((n, names))
+    finally:
+        cli.close()
+    for n, names in out:
+        _print(f"{n}:")
+        for x in names:
+            _print(f"  {x}")
+    return 0
+
+
+PARAM_LABELS = {1: "Boolean value is:", 2: "Integer value is:", 3: "Double value is:", 4: "String value is:",
+                5: "Byte values are:", 6: "Boolean values are:", 7: "Integer values are:", 8: "Double values are:",
+                9: "String values are:"}
+
+
+def param_get(args):
+    cli = _cli("param_get")
+    try:
+        node = _node_arg(cli, args.node_name)
+        values = _get_values(cli, node, [args.parameter_name])
+    finally:
+        cli.close()
+    if not values or values[0].type == 0:
+        _print("Parameter not set.")
+        return 1
+    pv = values[0]
+    if args.hide_type:
+        _print(str(_value_of(pv)))
+    else:
+        _print(f"{PARAM_LABELS[pv.type]} {_value_of(pv)}")
+    return 0
+
+
+def _parameter_value(text: str, current_type: int | None):
+    """YAML text -> ParameterValue; an int given for a double parameter is taken as a double."""
+    import yaml
+    from rcl_interfaces.msg import ParameterType as T, ParameterValue
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        value = text
+    pv = ParameterValue()
+    if current_type == T.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if current_type == T.PARAMETER_DOUBLE_ARRAY and isinstance(value, list) and \
+            all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        value = [float(v) for v in value]
+    if current_type == T.PARAMETER_STRING and not isinstance(value, str):
+        value = text
+    if isinstance(value, bool):
+        pv.type, pv.bool_value = T.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        pv.type, pv.integer_value = T.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        pv.type, pv.double_value = T.PARAMETER_DOUBLE, value
+    elif isinstance(value, str):
+        pv.type, pv.string_value = T.PARAMETER_STRING, value
+    elif isinstance(value, list) and value and all(isinstance(v, bool) for v in value):
+        pv.type, pv.bool_array_value = T.PARAMETER_BOOL_ARRAY, value
+    elif isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+        pv.type, pv.integer_array_value = T.PARAMETER_INTEGER_ARRAY, value
+    elif isinstance(value, list) and value and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                   for v in value):
+        pv.type, pv.double_array_value = T.PARAMETER_DOUBLE_ARRAY, [float(v) for v in value]
+    elif isinstance(value, list) and all(isinstance(v, str) for v in value):
+        pv.type, pv.string_array_value = T.PARAMETER_STRING_ARRAY, value
+    else:
+        pv.type, pv.string_value = T.PARAMETER_STRING, text
+    return pv
+
+
+def param_set(args):
+    from rcl_interfaces.msg import Parameter
+    from rcl_interfaces.srv import SetParameters
+    cli = _cli("param_set")
+    try:
+        node = _node_arg(cli, args.node_name)
+        current = _get_values(cli, node, [args.parameter_name])
+        current_type = current[0].type if current else None
+        param = Parameter(name=args.parameter_name, value=_parameter_value(args.value, current_type))
+        result = _param_call(cli, node, "set_parameters", SetParameters,
+                             SetParameters.Request(parameters=[param])).results[0]
+    finally:
+        cli.close()
+    if result.successful:
+        msg = "Set parameter successful"
+        if result.reason:
+            msg += ": " + result.reason
+        _print(msg)
+        return 0
+    msg = "Set parameter failed"
+    if result.reason:
+        msg += ": " + result.reason
+    print(msg, file=sys.stderr, flush=True)
+    return 1
+
+
+def param_dump(args):
+    import yaml
+    cli = _cli("param_dump")
+    try:
+        node = _node_arg(cli, args.node_name)
+        names = _list_names(cli, node)
+        values = _get_values(cli, node, names)
+        if len(values) != len(names):     # one is declared without a value: the reply is empty
+            pairs = [(n, _get_values(cli, node, [n])) for n in names]
+            names, values = [n for n, v in pairs if v], [v[0] for n, v in pairs if v]
+    finally:
+        cli.close()
+    data = {node: {"ros__parameters": {n: _value_of(v) for n, v in zip(names, values)}}}
+    sys.stdout.write(yaml.safe_dump(data, default_flow_style=False, sort_keys=True))
+    return 0
+
+
+# --- service ---------------------------------------------------------------------------------
+def service_list(args):
+    cli = _cli("service_list")
+    try:
+        services = cli.settle(cli.services)
+    finally:
+        cli.close()
+    if args.count_services:
+        _print(str(len(services)))
+        return 0
+    for name, types in services:
+        _print(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    return 0
+
+
+def service_type(args):
+    cli = _cli("service_type")
+    try:
+        cli.wait_until(lambda: dict(cli.services(include_hidden=True)).get(args.service_name), 5.0)
+        types = dict(cli.services(include_hidden=True)).get(args.service_name)
+    finally:
+        cli.close()
+    if not types:
+        raise CliError(f"Unknown service '{args.service_name}'")
+    for t in types:
+        _print(t)
+    return 0
+
+
+def service_call(args):
+    from .messages import get_interface, set_message_fields
+    import yaml
+    srv = get_interface(args.service_type, "srv")
+    try:
+        values = yaml.safe_load(args.values) if args.values else {}
+    except yaml.YAMLError as exc:
+        raise CliError(f"the request values are not valid YAML: {exc}") from None
+    from .messages import InterfaceError
+    try:
+        request = set_message_fields(srv.Request(), values or {})
+    except InterfaceError as exc:
+        raise CliError(str(exc)) from None
+    cli = _cli("service_call")
+    try:
+        client = cli.node.create_client(srv, args.service_name)
+        if not client.service_is_ready():
+            _print("waiting for service to become available...")
+            cli.wait_until(client.service_is_ready, 1e9)
+        for i in range(args.times if args.rate else 1):
+            _print(f"requester: making request: {request!r}\n")
+            future = client.call_async(request)
+            cli.wait_until(future.done, 60.0)
+            if not future.done():
+                raise CliError(f"no response from {args.service_name}")
+            _print(f"response:\n{future.result()!r}\n")
+            if args.rate:
+                cli.spin_for(1.0 / args.rate)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        cli.close()
+    return 0
+
+
+# --- interface ---------------------------------------------------------------------------------
+def _interface_file(name, kind_hint="msg"):
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    from .messages import InterfaceError, split_type
+    parts = name.strip("/").split("/")
+    kinds = [parts[1]] if len(parts) == 3 else ["msg", "srv", "action"]
+    pkg, cls = parts[0], parts[-1]
+    if len(parts) not in (2, 3):
+        raise InterfaceError(f"Invalid name '{name}'. Expected pkg/msg/Name, pkg/srv/Name or pkg/action/Name")
+    try:
+        share = get_package_share_directory(pkg)
+    except PackageNotFoundError:
+        raise InterfaceError(f"Unknown package '{pkg}'") from None
+    for kind in kinds:
+        path = os.path.join(share, kind, f"{cls}.{kind}")
+        if os.path.isfile(path):
+            return path, pkg, kind
+    split_type(name, kind_hint)
+    raise InterfaceError(f"Could not find the interface '{name}'")
+
+
+PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+              "int64", "uint64", "string", "wstring"}
+
+
+def _expand(text, pkg, indent, no_comments, seen_depth=0):
+    lines = []
+    for line in text.splitlines():
+        stripped = line.strip()
+        if no_comments:
+            line = line.split("#", 1)[0].rstrip()
+            if not line:
+                continue
+        lines.append(indent + line)
+        if not stripped or stripped.startswith("#") or stripped == "---":
+            continue
+        field_type = stripped.split()[0].split("[")[0].split("<")[0]
+        if field_type in PRIMITIVES or "=" in stripped.split("#")[0] or seen_depth > 8:
+            continue
+        if "/" not in field_type:
+            field_type = "std_msgs/Header" if field_type == "Header" else f"{pkg}/{field_type}"
+        try:
+            path, sub_pkg, _ = _interface_file(field_type.replace("/msg/", "/"), "msg")
+        except ValueError:
+            continue
+        with open(path, encoding="utf-8") as f:
+            lines += _expand(f.read(), sub_pkg, indent + "\t", no_comments, seen_depth + 1)
+    return lines
+
+
+def interface_show(args):
+    from .messages import InterfaceError
+    try:
+        path, pkg, _kind = _interface_file(args.type)
+    except InterfaceError as exc:
+        raise CliError(str(exc)) from None
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    for line in _expand(text, pkg, "", args.no_comments):
+        _print(line)
+    return 0
+
+
+# --- bag ----------------------------------------------------------------------------------------
+def _size(n):
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{n} B"
+        n /= 1024.0
+    return f"{n:.1f} GiB"
+
+
+def _when(ns):
+    t = ns / 1e9
+    return time.strftime("%b %d %Y %H:%M:%S", time.localtime(t)) + f".{int(ns % 1_000_000_000 / 1e6):03d} ({t:.9f})"
+
+
+def bag_info(args):
+    import pathlib
+    from rosbags.rosbag2 import Reader
+    path = pathlib.Path(args.bag_path)
+    if not path.exists():
+        raise CliError(f"[ERROR] [ros2bag]: bag {path}: no such file or folder")
+    if path.is_dir() and not (path / "metadata.yaml").exists():
+        raise CliError(f"bag {path}: no metadata.yaml (not a bag, or a recording that was killed: "
+                       f"`ros2 run lbd_recorder recover` rebuilds it)")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:           # rosbags raises several types for damaged bags
+        raise CliError(f"bag {path} can't be read: {exc}") from None
+    try:
+        files = sorted(p.name for p in (path.iterdir() if path.is_dir() else [path])
+                       if p.suffix in (".mcap", ".db3"))
+        size = sum((path / f).stat().st_size if path.is_dir() else path.stat().st_size for f in files)
+        storage = "mcap" if any(f.endswith(".mcap") for f in files) else "sqlite3"
+        conns = sorted(reader.connections, key=lambda c: c.topic)
+        count = reader.message_count
+        start, end = (reader.start_time, reader.end_time) if count else (0, 0)
+        lines = [
+            "",
+            f"Files:             {files[0] if files else ''}",
+            *[f"                   {f}" for f in files[1:]],
+            f"Bag size:          {_size(size)}",
+            f"Storage id:        {storage}",
+            f"ROS Distro:        {getattr(reader, 'ros_distro', None) or 'jazzy'}",
+            f"Duration:          {(end - start) / 1e9:.9f}s",
+            f"Start:             {_when(start)}",
+            f"End:               {_when(end)}",
+            f"Messages:          {count}",
+        ]
+        topic_lines = [f"Topic: {c.topic} | Type: {c.msgtype} | Count: {c.msgcount} | Serialization Format: cdr"
+                       for c in conns]
+        if topic_lines:
+            lines.append(f"Topic information: {topic_lines[0]}")
+            lines += [f"                   {t}" for t in topic_lines[1:]]
+        else:
+            lines.append("Topic information: ")
+        lines += ["Service:           0", "Service information: "]
+    finally:
+        reader.close()
+    for line in lines:
+        _print(line)
+    return 0
+
+
+def _run_node(pkg, exe, params: dict, extra=()):
+    """exec `ros2 run pkg exe --ros-args -p ...` (signals then reach the node directly)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        prefix = get_package_prefix(pkg)
+    except PackageNotFoundError:
+        raise CliError(f"package '{pkg}' is not installed (is the workspace sourced?)") from None
+    path = os.path.join(prefix, "lib", pkg, exe)
+    if not os.access(path, os.X_OK):
+        return None
+    argv = [path, "--ros-args"]
+    for k, v in params.items():
+        argv += ["-p", f"{k}:={v}"]
+    argv += list(extra)
+    sys.stdout.flush()
+    os.execv(path, argv)
+
+
+def _yaml_list(items):
+    return "[" + ",".join(f"'{t}'" for t in items) + "]"
+
+
+def bag_record(args):
+    params = {}
+    if args.output:
+        params["output"] = args.output
+    else:
+        params["output"] = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+    if args.all:
+        raise CliError("ros2 bag record: -a/--all is not supported by lbd_recorder's recorder; name the topics "
+                       "(its default set is the demonstration topics: run it without topics)")
+    if args.topics:
+        params["topics"] = _yaml_list(args.topics)
+    if _run_node("lbd_recorder", "record", params) is None:
+        raise CliError("the recorder (lbd_recorder record) is not installed")
+    return 0
+
+
+def bag_play(args):
+    params = {"bag": args.bag_path, "rate": float(args.rate)}
+    if args.loop:
+        params["loop"] = "true"
+    if args.topics:
+        params["topics"] = _yaml_list(args.topics)
+    if args.clock:
+        params["clock"] = "true"
+    if args.start_offset:
+        params["start_offset_s"] = float(args.start_offset)
+    if _run_node("lbd_recorder", "replay", params) is None:
+        raise CliError("ros2 bag play: the replay node (lbd_recorder replay) has not landed yet; "
+                       "read bags with lbd_recorder.bag_reader or `ros2 bag info` meanwhile")
+    return 0
+
+
+# --- launch -------------------------------------------------------------------------------------
+def launch(args):
+    """`ros2 launch FILE.yaml [--only ...]` or `ros2 launch PKG FILE.yaml` (share/PKG/launch/FILE.yaml)."""
+    from . import bringup
+    rest = list(args.rest)
+    target = args.package_or_file
+    if target is None:
+        raise CliError("usage: ros2 launch [PKG] FILE.yaml [--only LABEL,...] [--list]")
+    if not os.path.exists(target) and rest and not rest[0].startswith("-"):
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            share = get_package_share_directory(target)
+        except PackageNotFoundError:
+            raise CliError(f"Package '{target}' not found") from None
+        name = rest.pop(0)
+        candidates = [os.path.join(share, "launch", name), os.path.join(share, name)]
+        found = [c for c in candidates if os.path.isfile(c)]
+        if not found:
+            raise CliError(f"file '{name}' was not found in the share directory of package '{target}' "
+                           f"[{share}]")
+        target = found[0]
+    if target.endswith(".py") or target.endswith(".xml"):
+        raise CliError(f"{target}: launch files in Python or XML need the launch package, which is not "
+                       f"installable here; this ros2 launch starts bring-up YAML files (khepera_ros2cli README)")
+    return bringup.main([target, *rest])
+
+
+# --- the parser -----------------------------------------------------------------------------------
+def _parser():
+    p = argparse.ArgumentParser(prog="ros2", description="ros2 command line (rclpy stand-in for ros2cli)")
+    verbs = p.add_subparsers(dest="verb", metavar="VERB")
+
+    topic = verbs.add_parser("topic", help="topics").add_subparsers(dest="sub", metavar="COMMAND")
+    t = topic.add_parser("list", help="Output a list of available topics")
+    t.add_argument("-t", "--show-types", action="store_true")
+    t.add_argument("-c", "--count-topics", action="store_true")
+    t.add_argument("--no-daemon", action="store_true", help=argparse.SUPPRESS)
+    t.set_defaults(func=topic_list)
+    t = topic.add_parser("info", help="Print information about a topic")
+    t.add_argument("topic_name")
+    t.add_argument("-v", "--verbose", action="store_true")
+    t.set_defaults(func=topic_info)
+    t = topic.add_parser("echo", help="Output messages from a topic")
+    t.add_argument("topic_name")
+    t.add_argument("message_type", nargs="?")
+    t.add_argument("--once", action="store_true")
+    t.add_argument("--field")
+    t.add_argument("--full-length", "-f", action="store_true")
+    t.add_argument("--truncate-length", "-l", type=int, default=128)
+    t.add_argument("--no-arr", action="store_true")
+    t.add_argument("--no-str", action="store_true")
+    t.add_argument("--flow-style", action="store_true")
+    t.add_argument("--qos-reliability", choices=["reliable", "best_effort"])
+    t.add_argument("--qos-durability", choices=["volatile", "transient_local"])
+    t.set_defaults(func=topic_echo)
+    t = topic.add_parser("hz", help="Print the average publishing rate to screen")
+    t.add_argument("topic_name")
+    t.add_argument("--window", "-w", type=int, default=10000)
+    t.set_defaults(func=topic_hz)
+    t = topic.add_parser("pub", help="Publish a message to a topic")
+    t.add_argument("topic_name")
+    t.add_argument("message_type")
+    t.add_argument("values", nargs="?", default="{}")
+    t.add_argument("-r", "--rate", type=float, default=1.0)
+    t.add_argument("-1", "--once", action="store_true")
+    t.add_argument("-t", "--times", type=int, default=0)
+    t.add_argument("-w", "--wait-matching-subscriptions", type=int, default=None)
+    t.add_argument("--qos-depth", type=int, default=1)
+    t.add_argument("--qos-reliability", choices=["reliable", "best_effort"], default="reliable")
+    t.add_argument("--qos-durability", choices=["volatile", "transient_local"], default="volatile")
+    t.set_defaults(func=topic_pub)
+
+    node = verbs.add_parser("node", help="nodes").add_subparsers(dest="sub", metavar="COMMAND")
+    n = node.add_parser("list", help="Output a list of available nodes")
+    n.add_argument("-a", "--all", action="store_true")
+    n.add_argument("-c", "--count-nodes", action="store_true")
+    n.set_defaults(func=node_list)
+    n = node.add_parser("info", help="Output information about a node")
+    n.add_argument("node_name")
+    n.set_defaults(func=node_info)
+
+    param = verbs.add_parser("param", help="parameters").add_subparsers(dest="sub", metavar="COMMAND")
+    q = param.add_parser("list", help="Output a list of available parameters")
+    q.add_argument("node_name", nargs="?")
+    q.add_argument("--param-prefixes", nargs="*", default=[])
+    q.set_defaults(func=param_list)
+    q = param.add_parser("get", help="Get parameter")
+    q.add_argument("node_name")
+    q.add_argument("parameter_name")
+    q.add_argument("--hide-type", action="store_true")
+    q.set_defaults(func=param_get)
+    q = param.add_parser("set", help="Set parameter")
+    q.add_argument("node_name")
+    q.add_argument("parameter_name")
+    q.add_argument("value")
+    q.set_defaults(func=param_set)
+    q = param.add_parser("dump", help="Show all of the parameters of a node in a YAML file format")
+    q.add_argument("node_name")
+    q.set_defaults(func=param_dump)
+
+    service = verbs.add_parser("service", help="services").add_subparsers(dest="sub", metavar="COMMAND")
+    s = service.add_parser("list", help="Output a list of available services")
+    s.add_argument("-t", "--show-types", action="store_true")
+    s.add_argument("-c", "--count-services", action="store_true")
+    s.set_defaults(func=service_list)
+    s = service.add_parser("type", help="Output a service's type")
+    s.add_argument("service_name")
+    s.set_defaults(func=service_type)
+    s = service.add_parser("call", help="Call a service")
+    s.add_argument("service_name")
+    s.add_argument("service_type")
+    s.add_argument("values", nargs="?", default="{}")
+    s.add_argument("-r", "--rate", type=float, default=0.0)
+    s.add_argument("--times", type=int, default=1, help=argparse.SUPPRESS)
+    s.set_defaults(func=service_call)
+
+    interface = verbs.add_parser("interface", help="interfaces").add_subparsers(dest="sub", metavar="COMMAND")
+    i = interface.add_parser("show", help="Output the interface definition")
+    i.add_argument("type")
+    i.add_argument("--no-comments", action="store_true")
+    i.set_defaults(func=interface_show)
+
+    bag = verbs.add_parser("bag", help="bags (on lbd_recorder)").add_subparsers(dest="sub", metavar="COMMAND")
+    b = bag.add_parser("info", help="Print information about a bag to the screen")
+    b.add_argument("bag_path")
+    b.set_defaults(func=bag_info)
+    b = bag.add_parser("record", help="Record ROS data to a bag (lbd_recorder record)")
+    b.add_argument("topics", nargs="*")
+    b.add_argument("-o", "--output")
+    b.add_argument("-a", "--all", action="store_true")
+    b.set_defaults(func=bag_record)
+    b = bag.add_parser("play", help="Play back ROS data from a bag (lbd_recorder replay)")
+    b.add_argument("bag_path")
+    b.add_argument("-r", "--rate", type=float, default=1.0)
+    b.add_argument("-l", "--loop", action="store_true")
+    b.add_argument("--topics", nargs="*", default=[])
+    b.add_argument("--clock", nargs="?", const=40.0, type=float)
+    b.add_argument("--start-offset", type=float, default=0.0)
+    b.set_defaults(func=bag_play)
+
+    la = verbs.add_parser("launch", help="start a bring-up YAML file (khepera_ros2cli bringup)")
+    la.add_argument("package_or_file", nargs="?")
+    la.add_argument("rest", nargs=argparse.REMAINDER)
+    la.set_defaults(func=launch)
+    return p
+
+
+VERBS = ("topic", "node", "param", "service", "interface", "bag", "launch")
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.parse_args(argv + ["--help"])
+        return USAGE_EXIT
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    from .messages import InterfaceError
+    try:
+        return args.func(args) or 0
+    except (CliError, InterfaceError) as exc:
+        print(str(exc), file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    except BrokenPipeError:              # `ros2 topic echo ... | head`
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""A hidden rclpy node for the command line, and waiting on the ROS graph (there is no
+ros2 daemon here: each command discovers the graph itself)."""
+from __future__ import annotations
+
+import os
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+DISCOVERY_MIN_S = 1.0      # what a fresh participant needs to hear its peers on loopback
+DISCOVERY_STABLE_S = 0.5   # ... and the graph no longer changing for this long
+DISCOVERY_MAX_S = 5.0      # discovery sometimes stalls ~3 s (ROS_PIP.md)
+
+
+class CliNode:
+    """rclpy initialised, one hidden node (leading underscore: `node list` leaves it out)."""
+
+    def __init__(self, name="ros2cli"):
+        rclpy.init(args=["ros2"])
+        self.node = rclpy.create_node(f"_{name}_{os.getpid()}", start_parameter_services=False)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+
+    def spin_once(self, timeout=0.05):
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
+
+    def wait_until(self, predicate, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.spin_once(0.05)
+        return bool(predicate())
+
+    def settle(self, snapshot, minimum=DISCOVERY_MIN_S, stable=DISCOVERY_STABLE_S, maximum=DISCOVERY_MAX_S):
+        """Spin until snapshot() stops changing (at least `minimum`, at most `maximum` s)."""
+        start = time.monotonic()
+        last, since = snapshot(), time.monotonic()
+        while time.monotonic() - start < maximum:
+            self.spin_once(0.05)
+            now = snapshot()
+            if now != last:
+                last, since = now, time.monotonic()
+            elif (time.monotonic() - start >= minimum and time.monotonic() - since >= stable
+                  and self.nodes()):       # an empty graph is more often a slow discovery than the truth
+                break
+        return last
+
+    # --- the graph -------------------------------------------------------------------------
+    def topics(self, include_hidden=False):
+        return sorted((n, t) for n, t in self.node.get_topic_names_and_types() if include_hidden or not _hidden(n))
+
+    def services(self, include_hidden=False):
+        return sorted((n, t) for n, t in self.node.get_service_names_and_types() if include_hidden or not _hidden(n))
+
+    def nodes(self, include_hidden=False):
+        names = []
+        for name, ns in self.node.get_node_names_and_namespaces():
+            if not include_hidden and name.startswith("_"):
+                continue
+            names.append(("/" if ns == "/" else ns + "/") + name)
+        return sorted(set(names))
+
+    def wait_for_node(self, full_name, timeout=DISCOVERY_MAX_S):
+        return self.wait_until(lambda: full_name in self.nodes(include_hidden=True), timeout)
+
+    def topic_types(self, topic):
+        return dict(self.node.get_topic_names_and_types()).get(topic, [])
+
+    def close(self):
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _hidden(name: str) -> bool:
+    """ros2cli hides names with a part starting with '_' (e.g. this command's own node)."""
+    return any(part.startswith("_") for part in name.split("/"))
+
+
+def split_node_name(full_name: str) -> tuple[str, str]:
+    """'/ns/name' -> ('name', '/ns'); '/name' -> ('name', '/')."""
+    full_name = "/" + full_name.lstrip("/")
+    ns, _, name = full_name.rpartition("/")
+    return name, ns or "/"

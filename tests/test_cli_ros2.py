@@ -1,0 +1,133 @@
+"""The `ros2` verbs against a running sim, as a user types them: output in ros2cli's shape."""
+import os
+import re
+import signal
+import subprocess
+
+import pytest
+import yaml
+from ros_harness import NodeProcess
+
+
+def ros2(*args, timeout=60, check=True):
+    r = subprocess.run(["ros2", *args], capture_output=True, text=True, timeout=timeout)
+    if check:
+        assert r.returncode == 0, f"ros2 {' '.join(args)} -> {r.returncode}\n{r.stdout}\n{r.stderr}"
+    return r
+
+
+def ros2_many(*commands, timeout=90):
+    """Several independent `ros2` commands at once (each spends most of its time discovering)."""
+    procs = [subprocess.Popen(["ros2", *c], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for c in commands]
+    results = []
+    for c, p in zip(commands, procs):
+        out, err = p.communicate(timeout=timeout)
+        assert p.returncode == 0, f"ros2 {' '.join(c)} -> {p.returncode}\n{out}\n{err}"
+        results.append(out)
+    return results
+
+
+@pytest.fixture(scope="module")
+def sim():
+    with NodeProcess("khepera_sim", "sim", params={"camera_enabled": False, "world": "arena"}) as proc:
+        proc.wait_for_log("simulating 1 robot")
+        yield proc
+
+
+def test_topic_echo_prints_yaml_documents(sim):
+    r = ros2("topic", "echo", "/khepera/proximity", "--once")
+    assert r.stdout.endswith("---\n")
+    msg = yaml.safe_load(r.stdout.split("---\n")[0])
+    assert list(msg) == ["header", "raw", "range_m"]
+    assert msg["header"]["frame_id"] == "khepera/base_link" and set(msg["header"]["stamp"]) == {"sec", "nanosec"}
+    assert len(msg["raw"]) == 8 and all(isinstance(v, int) for v in msg["raw"])
+    assert len(msg["range_m"]) == 8          # .inf where nothing is in range, as ros2cli prints it
+    field = ros2("topic", "echo", "/khepera/odom", "--once", "--field", "child_frame_id")
+    assert field.stdout == "khepera/base_link\n---\n"
+
+
+def test_topic_hz_reports_the_rate_like_ros2cli(sim):
+    p = subprocess.Popen(["ros2", "topic", "hz", "/khepera/odom"], stdout=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    lines = []
+    try:
+        while sum(line.startswith("\tmin:") for line in lines) < 2:
+            line = p.stdout.readline()
+            assert line, f"ros2 topic hz ended early: {lines}"
+            lines.append(line.rstrip("\n"))
+    finally:
+        os.killpg(p.pid, signal.SIGINT)
+        rc = p.wait(10)
+    assert rc == 0
+    i = [k for k, line in enumerate(lines) if line.startswith("average rate:")][-1]
+    rate = float(lines[i].split(":")[1])
+    assert 2.0 < rate < 50.0                     # the sim publishes at 10 Hz of sim time, real time x1
+    assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: \d+", lines[i + 1])
+
+
+def test_param_set_get_list_dump(sim):
+    assert ros2("param", "set", "/khepera_sim", "speed_limit", "10").stdout == "Set parameter successful\n"
+    got, listed, dump = ros2_many(("param", "get", "/khepera_sim", "speed_limit"), ("param", "list", "/khepera_sim"),
+                                  ("param", "dump", "/khepera_sim"))
+    assert got == "Double value is: 10.0\n"
+    listed = listed.splitlines()
+    assert listed[0] == "/khepera_sim:" and "  speed_limit" in listed and "  seed" in listed
+    params = yaml.safe_load(dump)["/khepera_sim"]["ros__parameters"]
+    assert params["speed_limit"] == 10.0 and params["world"] == "arena" and params["camera_enabled"] is False
+    bad = ros2("param", "set", "/khepera_sim", "speed_limit", "500", check=False)
+    assert bad.returncode == 1 and bad.stderr.startswith("Set parameter failed: parameter 'speed_limit' must be in")
+
+
+def test_node_topic_service_and_interface_verbs(sim):
+    nodes, info, topics, tinfo, services, call, shown, pub = ros2_many(
+        ("node", "list"), ("node", "info", "/khepera_sim"), ("topic", "list", "-t"),
+        ("topic", "info", "/khepera/odom"), ("service", "list", "-t"),
+        ("service", "call", "/sim/step", "std_srvs/srv/Trigger"),
+        ("interface", "show", "khepera_msgs/msg/WheelSpeeds"),
+        ("topic", "pub", "--once", "/khepera/wheel_cmd", "khepera_msgs/msg/WheelSpeeds", "{left: 3, right: 4}"))
+    assert "/khepera_sim" in nodes.splitlines()
+    info = info.splitlines()
+    assert info[0] == "/khepera_sim" and "  Subscribers:" in info and "  Publishers:" in info
+    assert "    /khepera/odom: nav_msgs/msg/Odometry" in info and "    /cmd_vel: geometry_msgs/msg/Twist" in info
+    assert "    /sim/step: std_srvs/srv/Trigger" in info
+    assert "/khepera/proximity [khepera_msgs/msg/Proximity]" in topics.splitlines()
+    t = tinfo.splitlines()
+    assert t[0] == "Type: nav_msgs/msg/Odometry" and t[1] == "Publisher count: 1"
+    assert re.fullmatch(r"Subscription count: \d+", t[2])
+    services = services.splitlines()
+    assert "/sim/pause [std_srvs/srv/SetBool]" in services and not any("/_" in s for s in services)
+    assert "requester: making request: std_srvs.srv.Trigger_Request()" in call
+    assert "response:\nstd_srvs.srv.Trigger_Response(success=False, message='single steps only while paused" in call
+    shown = shown.splitlines()
+    assert "std_msgs/Header header" in shown and "\tstring frame_id" in shown and "float64 left" in shown
+    assert pub.startswith("publisher: beginning loop\npublishing #1: khepera_msgs.msg.WheelSpeeds(")
+    assert "left=3.0, right=4.0" in pub
+
+
+def test_bag_record_then_info(sim, tmp_path):
+    bag = tmp_path / "bag"
+    rec = subprocess.Popen(["ros2", "bag", "record", "-o", str(bag), "/khepera/odom", "/clock"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        seen = []
+        while not any("recording /khepera/odom" in line for line in seen):
+            line = rec.stdout.readline()
+            assert line, "".join(seen)
+            seen.append(line)
+        # let a few odometry messages in: wait for the sim to publish them (topic echo returns on one)
+        ros2("topic", "echo", "/khepera/odom", "--once")
+    finally:
+        os.killpg(rec.pid, signal.SIGINT)
+        assert rec.wait(20) == 0
+    out = ros2("bag", "info", str(bag)).stdout.splitlines()
+    assert out[0] == "" and out[1].startswith("Files:             ") and out[1].endswith(".mcap")
+    assert out[3] == "Storage id:        mcap"
+    assert re.fullmatch(r"Duration:          \d+\.\d{9}s", out[5])
+    count = int(out[8].split()[-1])
+    assert out[8].startswith("Messages:") and count > 0
+    topic = [line for line in out if "Topic: /khepera/odom" in line][0]
+    assert re.search(r"Topic: /khepera/odom \| Type: nav_msgs/msg/Odometry \| Count: [1-9]\d* \| "
+                     r"Serialization Format: cdr", topic)
+    missing = ros2("bag", "info", str(tmp_path / "nothing"), check=False)
+    assert missing.returncode == 1 and "no such file or folder" in missing.stderr
