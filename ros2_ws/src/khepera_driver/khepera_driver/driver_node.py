@@ -270,8 +270,20 @@ def _close(node: KheperaDriverNode):
     print(f"[khepera_driver] shutdown: {text}", file=sys.stderr, flush=True)
 
 
+TOPICS = [   # for --help; R = the name in robot_names
+    "pub R/proximity       khepera_msgs/Proximity     N reply: raw 0..1023, calibrated range m",
+    "pub R/odom            nav_msgs/Odometry          from the encoders, frame R/odom -> R/base_link",
+    "pub R/wheel_speeds    khepera_msgs/WheelSpeeds   speeds the robot acknowledged, speed units",
+    "pub R/heading_change  khepera_msgs/HeadingChange with publish_heading_change (encoders)",
+    "pub R/ambient_light   std_msgs/UInt16MultiArray  with poll_ambient",
+    "pub /diagnostics      diagnostic_msgs/DiagnosticArray  link state and counters",
+    "sub R/wheel_cmd       khepera_msgs/WheelSpeeds   wheel command, speed units",
+    "sub R/cmd_vel, /cmd_vel geometry_msgs/Twist      m/s, rad/s (/cmd_vel with global_cmd_vel)",
+]
+
+
 def main(args=None):
-    return run_node(KheperaDriverNode, "[khepera_driver] error", args, on_exit=_close)
+    return run_node(KheperaDriverNode, "[khepera_driver] error", args, on_exit=_close, topics=TOPICS)
 
 
 if __name__ == "__main__":

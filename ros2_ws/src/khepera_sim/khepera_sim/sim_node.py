@@ -303,9 +303,25 @@ class SimNode(Node):
         return resp
 
 
+TOPICS = [   # for --help; R = each name in robot_names
+    "pub R/proximity          khepera_msgs/Proximity     8 raw IR readings 0..1023, calibrated range m",
+    "pub R/odom               nav_msgs/Odometry          wheel odometry (m, rad, m/s), frame R/odom -> R/base_link",
+    "pub R/ground_truth       nav_msgs/Odometry          true pose, frame world",
+    "pub R/wheel_speeds       khepera_msgs/WheelSpeeds   the command being executed, speed units (8 mm/s)",
+    "pub R/heading_change     khepera_msgs/HeadingChange heading change per step, rad CCW",
+    "pub R/contact            khepera_msgs/Contact       stopped by an obstacle this step",
+    "pub R/camera/image_raw   sensor_msgs/Image          rgb8, while subscribed and camera_enabled",
+    "pub /clock               rosgraph_msgs/Clock        simulated time",
+    "pub sim/top_view         sensor_msgs/Image          top-down view, while subscribed",
+    "sub R/wheel_cmd          khepera_msgs/WheelSpeeds   wheel command, speed units",
+    "sub R/cmd_vel, /cmd_vel  geometry_msgs/Twist        m/s, rad/s (/cmd_vel: one robot, global_cmd_vel)",
+    "srv sim/reset, sim/step  std_srvs/Trigger; sim/pause std_srvs/SetBool; sim/save_top_view std_srvs/Trigger",
+]
+
+
 def main(args=None):
     # A world or pose that can't be used raises ValueError from the core: a config error too.
-    return run_node(SimNode, "khepera_sim", args, config_errors=(ParameterError, ValueError))
+    return run_node(SimNode, "khepera_sim", args, config_errors=(ParameterError, ValueError), topics=TOPICS)
 
 
 if __name__ == "__main__":
