@@ -94,7 +94,6 @@ class RayBackend:
         self._ray = None
         self._owns_ray = False      # True when this backend called ray.init (so it shuts down)
         self._remote_call = None
-        self._remote_chunk = None
 
     # --- life cycle -------------------------------------------------------------------------
     def start(self):
@@ -163,7 +162,6 @@ class RayBackend:
         self._ray = None
         self._owns_ray = False
         self._remote_call = None
-        self._remote_chunk = None
 
     def __enter__(self):
         return self.start()
