@@ -31,7 +31,7 @@ def test_reservoir_follows_the_thesis_draw():
         Reservoir.random(10, 1.5)
 
 
-@pytest.mark.parametrize("engine", ["numpy", "numba", "auto"])
+@pytest.mark.parametrize("engine", ["numpy", "numba", "scipy", "auto"])
 @pytest.mark.parametrize("density", [0.1, 0.5, 0.0])   # sparse path, dense path, reactive ESN
 def test_states_against_a_direct_computation(density, engine):
     res = Reservoir.random(40, density, 0.9, n_inputs=3, seed=5)
@@ -120,3 +120,23 @@ def test_bad_shapes_are_named():
         fit_readout(np.zeros((5, 10)), np.zeros((5, 2)), washout=5)
     with pytest.raises(ValueError, match=r"w_out must have shape \(n_outputs, 11\)"):
         ESNModel(res, np.zeros((2, 10)))
+
+
+def test_compiled_tanh_is_within_two_ulp_of_numpy():
+    from numba import njit
+
+    from khepera_learning._esn_numba import _tanh
+
+    @njit
+    def many(z):
+        out = np.empty_like(z)
+        for i in range(len(z)):
+            out[i] = _tanh(z[i])
+        return out
+
+    z = np.concatenate([np.linspace(-30, 30, 200001), np.logspace(-300, 1.5, 2000), -np.logspace(-300, 1.5, 2000),
+                        [0.0, 19.99, 20.01, np.inf, -np.inf]])
+    want = np.tanh(z)
+    got = many(z)
+    assert np.all(np.abs(got - want) <= 2 * np.spacing(np.abs(want)))
+    assert np.array_equal(np.signbit(got), np.signbit(want))

@@ -23,6 +23,10 @@ import numpy as np
 ATANH_CLIP = 0.999
 # run_states steps W x as a sparse product when at most this share of W is non-zero.
 SPARSE_FRACTION = 0.3
+# ... and, for N at least this, through scipy.sparse when it is installed (faster than the
+# compiled loop there; below, the per-step call dominates).
+SCIPY_MIN_N = 400
+ENGINES = ("auto", "numpy", "numba", "scipy")
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,10 +97,15 @@ def _inputs(res, U):
 
 def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
     """States X (T, N) driven by U (T, n_inputs) from x0 (default zeros): X[t] = x(t).
-    engine: "numpy", "numba" (a compiled loop over a sparse W: all steps in one call) or
-    "auto" (numba when installed and W is sparse); the engines agree to rounding."""
-    if engine not in ("auto", "numpy", "numba"):
-        raise ValueError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
+
+    engine: "numba" (a compiled loop over W in CSR form, all steps in one call), "scipy" (a
+    scipy.sparse product per step: faster than the compiled loop for N >~ 300, where the
+    per-step call costs little beside the product), "numpy" (BLAS for a dense W, a gather and
+    segment sum for a sparse one), or "auto": for a sparse W (<= SPARSE_FRACTION non-zero)
+    scipy when importable and N >= SCIPY_MIN_N, else numba when importable, else numpy; a
+    dense W always uses numpy's BLAS. All engines agree to rounding."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     U = _inputs(res, U)
     T, n = len(U), res.n
     drive = U @ res.w_in.T                 # all input terms in one product
@@ -104,26 +113,36 @@ def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
     if not res.w.any():                    # reactive ESN (density 0): no recurrence
         return np.tanh(drive)
     X = np.empty((T, n))
-    rows, cols = np.nonzero(res.w)
-    nb = None
-    if engine == "numba" or (engine == "auto" and len(rows) <= SPARSE_FRACTION * n * n):
-        try:
-            from . import _esn_numba as nb
-        except ImportError:
-            if engine == "numba":
-                raise
-    if nb is not None:
-        ptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))]).astype(np.int64)
-        nb.run_csr(ptr, cols.astype(np.int64), np.ascontiguousarray(res.w[rows, cols]),
-                   np.ascontiguousarray(drive), np.ascontiguousarray(x, dtype=float), X)
+    nnz = np.count_nonzero(res.w)
+    if engine == "auto":
+        engine = "numpy"
+        if nnz <= SPARSE_FRACTION * n * n:
+            if n >= SCIPY_MIN_N and _importable("scipy.sparse"):
+                engine = "scipy"
+            elif _importable("numba"):
+                engine = "numba"
+    if engine == "numba":
+        from . import _esn_numba as nb
+        ptr, cols, val = nb.csr(res.w)
+        nb.run_csr(ptr, cols, val, np.ascontiguousarray(drive), np.ascontiguousarray(x, dtype=float), X)
         return X
-    if len(rows) <= SPARSE_FRACTION * n * n:
-        # Sparse reservoir (the thesis' densities 0.05-0.1): W x by a gather and a segment
-        # sum over the non-empty rows; no BLAS call, whose threads only cost time on a
-        # matrix-vector product this small.
+    if engine == "scipy":
+        import scipy.sparse
+        w = scipy.sparse.csr_array(res.w)
+        for t in range(T):
+            z = w @ x
+            z += drive[t]
+            np.tanh(z, out=X[t])
+            x = X[t]
+        return X
+    if nnz <= SPARSE_FRACTION * n * n:
+        # A sparse W without numba or scipy: W x by a gather and a segment sum over the
+        # non-empty rows (no BLAS call, whose threads only cost time on a product this small).
+        rows, cols = np.nonzero(res.w)
         val = res.w[rows, cols]
-        starts = np.flatnonzero(np.diff(np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])))
-        seg = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])[starts]
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+        starts = np.flatnonzero(np.diff(bounds))
+        seg = bounds[starts]
         prod = np.empty(len(val))
         for t in range(T):
             np.multiply(x[cols], val, out=prod)
@@ -139,6 +158,19 @@ def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
         np.tanh(z, out=X[t])
         x = X[t]
     return X
+
+
+_IMPORTABLE = {}
+
+
+def _importable(name: str) -> bool:
+    if name not in _IMPORTABLE:
+        try:
+            __import__(name)
+            _IMPORTABLE[name] = True
+        except ImportError:
+            _IMPORTABLE[name] = False
+    return _IMPORTABLE[name]
 
 
 def _episodes(states, Y):
