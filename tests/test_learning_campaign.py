@@ -109,18 +109,25 @@ def test_killed_campaign_resumes_with_the_same_numbers(reference, tmp_path):
             proc.kill()
             proc.wait()
     progress = proc.stderr.read().decode()
-    assert "[sphere] runs 3/6 | best " in progress and "| left " in progress
+    # run 2's file exists, so the line written after run 1 is out (run 2's own may not be yet)
+    assert "[sphere] runs 2/6 | best " in progress and "| left " in progress
     proc.stderr.close()
     assert sorted(p.name for p in (folder / "runs").glob("run_*.json")) == [f"run_{i:03d}.json" for i in range(3)]
     got = campaign(folder, backend=LocalBackend(1)).run()
     assert_same(got, want)
 
 
-def test_two_workers_give_the_same_results(reference, tmp_path):
-    _, want = reference
+@pytest.fixture(scope="module")
+def two_workers():
     with LocalBackend(2) as backend:
-        got = campaign(tmp_path / "two", backend=backend).run()
+        yield backend
+
+
+def test_two_workers_give_the_same_results(reference, tmp_path, two_workers):
+    _, want = reference
+    got = campaign(tmp_path / "two", backend=two_workers).run()
     assert_same(got, want)
+    assert two_workers._pool is not None          # the campaign does not close a backend it was given
 
 
 def test_another_setting_in_the_same_folder_is_refused(reference):
@@ -160,8 +167,9 @@ def square_rows(chunk, offset):
     return chunk ** 2 + offset
 
 
-def test_local_map_chunks_keeps_population_order():
+def test_local_map_chunks_keeps_population_order(two_workers):
     pop = np.arange(10.0).reshape(5, 2)
-    with LocalBackend(2) as b:
-        np.testing.assert_array_equal(b.map_chunks(square_rows, pop, (1.0,), n_chunks=3), pop ** 2 + 1)
-        assert sorted(b.map_unordered(square_rows, [(np.float64(2), 0), (np.float64(3), 1)])) == [(0, 4.0), (1, 10.0)]
+    b = two_workers
+    np.testing.assert_array_equal(b.map_chunks(square_rows, pop, (1.0,), n_chunks=3), pop ** 2 + 1)
+    assert sorted(b.map_unordered(square_rows, [(np.float64(2), 0), (np.float64(3), 1)])) == [(0, 4.0), (1, 10.0)]
+    np.testing.assert_array_equal(LocalBackend(1).map_chunks(square_rows, pop, (1.0,), n_chunks=2), pop ** 2 + 1)

@@ -16,13 +16,13 @@ def direct_states(res, U, x0=None):
 
 
 def test_reservoir_follows_the_thesis_draw():
-    res = Reservoir.random(200, 0.1, 0.9, seed=4)
-    assert res.w_in.shape == (200, 8) and res.w.shape == (200, 200)
+    res = Reservoir.random(120, 0.1, 0.9, seed=4)
+    assert res.w_in.shape == (120, 8) and res.w.shape == (120, 120)
     assert abs(res.radius() - 0.9) < 1e-9 and res.w_in.min() >= -1 and res.w_in.max() <= 1
-    assert 0.08 < np.count_nonzero(res.w) / 200 ** 2 < 0.12
+    assert 0.08 < np.count_nonzero(res.w) / 120 ** 2 < 0.12
     rng = np.random.default_rng(4)                       # the same numbers by hand
-    w_in = rng.uniform(-1, 1, (200, 8))
-    raw = np.where(rng.random((200, 200)) < 0.1, rng.uniform(-0.5, 0.5, (200, 200)), 0.0)
+    w_in = rng.uniform(-1, 1, (120, 8))
+    raw = np.where(rng.random((120, 120)) < 0.1, rng.uniform(-0.5, 0.5, (120, 120)), 0.0)
     np.testing.assert_array_equal(res.w_in, w_in)
     np.testing.assert_allclose(res.w, raw * 0.9 / np.abs(np.linalg.eigvals(raw)).max(), rtol=1e-12)
     assert Reservoir.random(5, 0.0, 0.9, n_inputs=3, seed=1).radius() == 0.0
