@@ -100,36 +100,56 @@ def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
         expected = np.clip(np.rint(20 * ctl_net.forward(ctl_genome, np.array(raw) / 1023)), -20, 20)
         g = unit_heading_rad()
         params = CorrectionParams(a_s=0.5)
-        state = CorrectionState()
         pred = math.tanh(0.3 * (expected[1] - expected[0]) / 20)    # the anticipation model's output
-        # observed over the step ending at t: none predicted yet, then left slow, then right slow
-        heading = {0.1: 0.0, 0.2: pred + 0.6 * g, 0.3: pred - 0.3 * g}
-        for t in (0.1, 0.2, 0.3):
+
+        def one_step(t, heading):
             msg = stamped(Proximity(), t)
             msg.raw = raw
             # Until the nodes have matched the probe's writers a message can be lost (the
             # first ones, best-effort sensor QoS): publish again until it is answered.
             for _ in range(100):
-                observed.publish(stamped(HeadingChange(delta_rad=heading[t], period_s=0.1), t))
+                observed.publish(stamped(HeadingChange(delta_rad=heading, period_s=0.1), t))
                 prox.publish(msg)
                 try:
-                    d = probe.wait_for(desired, at(t), timeout=0.3)
-                    break
+                    return probe.wait_for(desired, at(t), timeout=0.3)
                 except AssertionError:
                     pass
-            cmd = probe.wait_for(executed, at(t))
+            raise AssertionError(f"no desired command for t = {t}")
+
+        # Warm-up until one step is complete end to end (every link matched both ways);
+        # observed = predicted, so alpha must stay 0. The first step has no prediction.
+        k = 0
+        while True:
+            k += 1
+            assert k < 40, "the pipeline never completed a step:\n" + "\n".join(n.log for n in nodes)
+            t = round(0.1 * k, 6)
+            one_step(t, pred if k > 1 else 0.0)
+            s = probe.wait_for(states, at(t))
+            assert (s.alpha_left, s.alpha_right) == (0.0, 0.0) and not s.updated
+            if k == 1:
+                assert math.isnan(s.predicted_heading_change) and math.isnan(s.error)
+            if math.isfinite(s.error) and any(at(t, 0.1)(m) for m in probe.messages(predicted)):
+                assert abs(s.error) < 1e-12
+                break
+
+        state = CorrectionState()
+        # observed over the step ending at t: the left wheel slow, then the right one
+        for t, heading in ((t + 0.1, pred + 0.6 * g), (t + 0.2, pred - 0.3 * g)):
+            t = round(t, 6)
+            d = one_step(t, heading)
             assert (d.left, d.right) == tuple(expected)
+            cmd = probe.wait_for(executed, at(t))
             # the prediction for the desired command of t is stamped t + one period
             p = probe.wait_for(predicted, at(t, 0.1))
             assert p.delta_rad == pytest.approx(pred, rel=1e-12)
             # the correction of step t: its observation and the prediction made one step before
-            state, want = correction_step(state, expected, heading[t], pred if t > 0.15 else None, params)
+            state, want = correction_step(state, expected, heading, pred, params)
             assert (cmd.left, cmd.right) == pytest.approx(want, abs=1e-12), (t, state)
             s = probe.wait_for(states, at(t))
             assert (s.alpha_left, s.alpha_right) == pytest.approx((state.alpha_left, state.alpha_right), abs=1e-12)
             assert (s.desired_left, s.desired_right) == tuple(expected)
             assert (s.corrected_left, s.corrected_right) == pytest.approx(want, abs=1e-12)
-            assert s.updated == state.updated
+            assert s.updated and s.error == pytest.approx(heading - pred, abs=1e-15)
         assert (state.alpha_left, state.alpha_right) == pytest.approx((0.3, 0.15))   # both branches ran
     finally:
         probe.close()

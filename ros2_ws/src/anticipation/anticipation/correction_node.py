@@ -53,7 +53,7 @@ CORRECTION_PARAMS = [
     ParamSpec("sync", "stamp", f"how a step's inputs are joined: {', '.join(SYNC_MODES)}",
               lambda v: None if v in SYNC_MODES else f"must be one of {SYNC_MODES}, got {v!r}", read_only=True),
     ParamSpec("sync_timeout_s", 0.05, "stamp sync: wall time a desired command waits for its observation and "
-              "prediction, s", finite_range(0.001, 10)),
+              "prediction, s", finite_range(0.001, 10), read_only=True),
 ]
 
 
@@ -72,8 +72,10 @@ class CorrectionNode(Node):
         self.create_subscription(HeadingChange, f"{name}/heading_change", self._on_observed, rm.STATE_QOS)
         self.create_subscription(HeadingChange, f"{name}/heading_change_predicted", self._on_predicted, rm.STATE_QOS)
         self._frame = f"{name}/base_link"
-        if self.p["sync"] == "stamp":
-            self.create_timer(min(0.01, self.p["sync_timeout_s"] / 2), self._on_timer)
+        # A one-shot wake-up for a step still waiting for an input (not a polling timer:
+        # every timer tick would cost the executor a wake-up on the control path).
+        self._timer = self.create_timer(self.p["sync_timeout_s"], self._on_timer)
+        self._timer.cancel()
         self.get_logger().info(
             f"correction a_s={self.params.a_s:g} eps={self.params.epsilon:g} sigma={self.params.sigma} "
             f"(1 unit = {self.params.unit_heading:.4g} rad/step): {name}/wheel_cmd_desired -> {name}/wheel_cmd")
@@ -96,6 +98,8 @@ class CorrectionNode(Node):
     # --- inputs -----------------------------------------------------------------
     def _on_desired(self, msg: WheelSpeeds):
         self._run(self.joiner.add("desired", stamp_ns(msg.header), (msg.left, msg.right), time.monotonic()))
+        if self.joiner.waiting and self._timer.is_canceled():
+            self._timer.reset()
 
     def _on_observed(self, msg: HeadingChange):
         self._run(self.joiner.add("observed", stamp_ns(msg.header), msg.delta_rad, time.monotonic()))
@@ -105,6 +109,8 @@ class CorrectionNode(Node):
 
     def _on_timer(self):
         self._run(self.joiner.due(time.monotonic(), self.p["sync_timeout_s"]))
+        if not self.joiner.waiting:
+            self._timer.cancel()
 
     # --- one step ---------------------------------------------------------------
     def _run(self, steps):

@@ -105,4 +105,10 @@ class StepJoiner:
 
     @property
     def pending(self) -> int:
+        """Steps with any input held."""
         return len(self._pending)
+
+    @property
+    def waiting(self) -> int:
+        """Steps whose desired command is in but not yet released."""
+        return sum(1 for v in self._pending.values() if v["desired"] is not None)
