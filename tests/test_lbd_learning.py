@@ -96,11 +96,12 @@ def demos(tmp_path_factory):
 
 def test_train_and_evaluate_from_the_command_line(tmp_path, demos):
     out = tmp_path / "models"
-    done = run("train", "--train", demos[0], demos[1], "--test", demos[2], "--model", "esn,nn", "--iterations", 20,
+    done = run("train", "--train", demos[0], demos[1], "--test", demos[2], "--model", "esn,nn,mpl", "--iterations", 20,
                "--repetitions", 3, "--out-dir", out)
     assert done.returncode == 0, done.stderr
     assert "| controller | training average error | test average error |" in done.stdout
-    assert "| ESN |" in done.stdout and "| NN |" in done.stdout
+    assert "| ESN |" in done.stdout and "| NN |" in done.stdout and "| MPL |" in done.stdout
+    assert load_model(out / "mpl.npz")[0] == "mpl"
     kind, arrays, meta = load_model(out / "esn.npz", expect_inputs=8)
     assert kind == "esn" and arrays["w_out"].shape == (2, 21) and arrays["w"].shape == (20, 20)
     assert meta["density"] == 0.1 and meta["spectral_radius"] == 0.9 and meta["out_scale"] == 20.0

@@ -75,8 +75,8 @@ def test_joystick_formula():
 class PtyTeleop:
     """`ros2 run lbd_recorder teleop_keyboard` with its stdin/stdout on a pseudo-terminal."""
 
-    def __init__(self, params):
-        self.cmd = ["ros2", "run", "lbd_recorder", "teleop_keyboard", "--ros-args", *_param_args(params)]
+    def __init__(self, params, cmd=None):
+        self.cmd = cmd or ["ros2", "run", "lbd_recorder", "teleop_keyboard", "--ros-args", *_param_args(params)]
         self.pid, self.fd = pty.fork()
         if self.pid == 0:
             os.execvp(self.cmd[0], self.cmd)
@@ -186,6 +186,42 @@ def test_sigterm_while_driving_sends_zero_and_restores_the_terminal(sim):
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
             os.kill(tele.pid, signal.SIGTERM)
             assert tele.wait() == 0
+            last = probe.messages(teacher)[-1]
+            assert (last.left, last.right) == (0.0, 0.0)
+            assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO
+        finally:
+            try:
+                os.kill(tele.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+CRASHING_TELEOP = """
+import sys
+import lbd_recorder.teleop_node as t
+feed = t.TeleopNode.feed_keys
+def feed_then_fail(self, data, final=True):      # a fault injected from outside the node
+    feed(self, data, final)
+    if b"!" in data:
+        raise RuntimeError("injected fault")
+t.TeleopNode.feed_keys = feed_then_fail
+sys.exit(t.main())
+"""
+
+
+def test_a_crash_while_driving_sends_zero_and_restores_the_terminal(sim):
+    import sys
+    with Probe("teleop_test3") as probe:
+        teacher = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd", qos=COMMAND_QOS)
+        tele = PtyTeleop({}, cmd=[sys.executable, "-c", CRASHING_TELEOP])
+        try:
+            probe.wait_for_publishers(teacher)
+            probe.wait_until(lambda: not tele.lflag() & termios.ICANON, what="raw mode")
+            tele.hold(UP, 0.3)
+            probe.wait_for(teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
+            tele.send(UP + b"!")
+            assert tele.wait() == 1
+            assert "injected fault" in tele.text()
             last = probe.messages(teacher)[-1]
             assert (last.left, last.right) == (0.0, 0.0)
             assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO

@@ -62,6 +62,26 @@ def matching_qos(infos) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
+def offered_qos(infos) -> list:
+    """The publishers' QoS profiles as rosbags writes them into metadata.yaml (rosbag2's
+    offered_qos_profiles); rclpy's and rosbags' enums share their numbers."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def t(d):
+        sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
+        return QosTime(sec, nsec)
+    out = []
+    for i in infos:
+        q = i.qos_profile
+        try:
+            out.append(Qos(QosHistory(int(q.history)), int(q.depth), QosReliability(int(q.reliability)),
+                           QosDurability(int(q.durability)), t(q.deadline), t(q.lifespan),
+                           QosLiveliness(int(q.liveliness)), t(q.liveliness_lease_duration), False))
+        except (ValueError, TypeError):
+            continue                        # an enum value rosbags does not know: leave it out
+    return out
+
+
 class RecordNode(Node):
     def __init__(self):
         super().__init__("recorder")
@@ -96,7 +116,7 @@ class RecordNode(Node):
                 continue          # only a subscriber so far: wait for a publisher to learn its QoS
             try:
                 cls = message_class(msgtype)
-                self.bag.add_topic(topic, msgtype)
+                self.bag.add_topic(topic, msgtype, offered_qos(infos))
             except (BagError, ImportError, AttributeError, ValueError) as exc:
                 if isinstance(exc, BagError) and not self.bag.is_open:
                     raise

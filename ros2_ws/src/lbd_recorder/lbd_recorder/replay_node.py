@@ -28,6 +28,18 @@ REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
                         durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
+def replay_qos(conn) -> QoSProfile:
+    """Reliable (reaches every subscriber); transient local when every recorded publisher
+    of the topic was (latched topics such as a map stay latched)."""
+    profiles = getattr(conn.ext, "offered_qos_profiles", None) or []
+    latched = bool(profiles) and all(int(getattr(q, "durability", 0)) == int(DurabilityPolicy.TRANSIENT_LOCAL)
+                                     for q in profiles)
+    if not latched:
+        return REPLAY_QOS
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 REPLAY_PARAMS = [
     ParamSpec("bag", "", "bag folder to play", lambda v: None if v else "must name a bag folder", read_only=True),
     ParamSpec("rate", 1.0, "playback speed factor (2 = twice as fast)", finite_range(0.01, 100.0), read_only=True),
@@ -71,7 +83,7 @@ class ReplayNode(Node):
             except (ImportError, AttributeError, ValueError):
                 self.get_logger().warning(f"not replaying {c.topic}: type {c.msgtype} is not installed")
                 continue
-            self.pubs[c.topic] = self.create_publisher(cls, c.topic, REPLAY_QOS)
+            self.pubs[c.topic] = self.create_publisher(cls, c.topic, replay_qos(c))
         self.topics = sorted(self.pubs)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.p["clock"] else None
         self.bag_now_ns = None

@@ -1,0 +1,180 @@
+"""`ros2 run khepera_experiments ch4_table43`: thesis §4.4 (task 1, wandering, in-silico).
+
+Four demonstrations of about the same length from the maze's start: the first three are
+the training set, the fourth the test set (the thesis: 429 and 137 examples); NN (Table 4.1:
+0 hidden, 10 000 back-propagation iterations, rate 1e-2) and ESN (N = 20, density 0.1,
+damping 0.9, linear regression) fitted 11 times each. Writes to --out:
+  report.md     Table 4.3 with the thesis' numbers beside ours, and the closed-loop
+                wandering of the best of each (collision-free time, coverage) beside an
+                untrained controller;
+  report.json   every number;
+  demos/        the demonstration bags (rosbag2 MCAP);
+  models/       esn.npz, nn.npz (loadable by `ros2 run anticipation controller`);
+  trajectories.png  demonstrated vs reproduced trajectories;
+  outputs.png   the teacher's commands and the models' outputs over the test demonstration.
+The demonstrations come from lbd_recorder's scripted teacher (`--bags` takes bags a person
+recorded instead: the first ones train, the last one tests). The teacher's scale is the
+teleop's top speed (18 units forward); each demonstration starts at the world's start with
+its own noise seed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+THESIS_TABLE_43 = {"NN": ("0.2e-2 ± 1.5e-6", "0.28e-2 ± 5.9e-7"), "ESN": ("0.8e-5 ± 2.8e-8", "1.0e-3 ± 4.4e-8")}
+DEMO_STEPS = (143, 143, 143, 137)       # 429 training and 137 test examples, as in §4.4
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="ch4_table43", description="Thesis Table 4.3 and the wandering task (§4.4).")
+    ap.add_argument("--out", default="ch4_table43", help="output folder")
+    ap.add_argument("--bags", nargs="*", help="demonstration bags (the last one is the test set)")
+    ap.add_argument("--repetitions", type=int, default=11)
+    ap.add_argument("--iterations", type=int, default=10_000, help="NN back-propagation passes (Table 4.1)")
+    ap.add_argument("--runs", type=int, default=11, help="closed-loop runs per controller")
+    ap.add_argument("--steps", type=int, default=1000, help="closed-loop steps per run (0.1 s each)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
+    from lbd_recorder.evaluate import closed_loop
+    from lbd_recorder.scripted_teacher import demonstration_bag
+    from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
+
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.bags:
+        if len(args.bags) < 2:
+            ap.error("--bags needs at least 2 bags (training ones, then the test one)")
+        bags = [pathlib.Path(b) for b in args.bags]
+    else:
+        (out / "demos").mkdir(exist_ok=True)
+        bags = []
+        for k, steps in enumerate(DEMO_STEPS):
+            b = out / "demos" / f"demo{k + 1}"
+            if not b.exists():
+                demonstration_bag(b, steps, seed=args.seed + k)
+            bags.append(b)
+    try:
+        train = load_demonstrations(bags[:-1])
+        test = load_demonstrations(bags[-1:])
+    except DatasetError as exc:
+        print(f"ch4_table43: {exc}", file=sys.stderr)
+        return 2
+    tr, te = sequences(train), sequences(test)
+    seeds = seeds_from(args.seed, args.repetitions)
+    results, timing = {}, {}
+    (out / "models").mkdir(exist_ok=True)
+    for kind in ("nn", "esn"):
+        settings = dict(DEFAULTS["ir"][kind])
+        if kind == "nn":
+            settings["iterations"] = args.iterations
+        else:
+            settings.update(washout=0, ridge=0.0)
+        t0 = time.perf_counter()
+        runs = repeat(kind, tr, te, seeds, settings)
+        timing[kind] = (time.perf_counter() - t0) / len(runs)
+        best = min(runs, key=lambda r: r[2])
+        path = best[0].save(out / "models" / f"{kind}.npz", "ir",
+                            dict(train_bags=[str(b) for b in bags[:-1]], test_bags=[str(bags[-1])],
+                                 topics=["/khepera/proximity", train[0].command_topic],
+                                 train_mse=float(best[1]), test_mse=float(best[2])))
+        results[kind] = {"runs": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]} for r in runs],
+                         "model": str(path), "best": best[0]}
+    loops = {k: closed_loop(results[k]["model"], runs=args.runs, steps=args.steps, seed=args.seed)
+             for k in ("nn", "esn")}
+    n_tr = sum(len(x) for x in tr[0])
+    n_te = sum(len(x) for x in te[0])
+    lines = [f"# Thesis Table 4.3 (wandering, §4.4): {n_tr} training and {n_te} test examples",
+             "", f"Demonstrations: {', '.join(str(b) for b in bags)}; {args.repetitions} repetitions; error = "
+             "mean squared error of the /20-scaled commands; mean ± variance over repetitions.", "",
+             "| controller | training average error | test average error | thesis training | thesis test | "
+             "fit time per run |", "|---|---|---|---|---|---|"]
+    for kind, name in (("nn", "NN"), ("esn", "ESN")):
+        r = results[kind]["runs"]
+        tr_v = np.array([x["train_mse"] for x in r])
+        te_v = np.array([x["test_mse"] for x in r])
+        lines.append(f"| {name} | {tr_v.mean():.2e} ± {tr_v.var():.1e} | {te_v.mean():.2e} ± {te_v.var():.1e} | "
+                     f"{THESIS_TABLE_43[name][0]} | {THESIS_TABLE_43[name][1]} | {timing[kind]:.2f} s |")
+    lines += ["", f"Closed loop, best controller of each type (lowest test error), {args.runs} runs of "
+              f"{args.steps} steps from the maze's start (batch engine):", "",
+              "| controller | collision-free time (s) | coverage (cells of 400) |", "|---|---|---|"]
+    for kind, name in (("nn", "NN"), ("esn", "ESN")):
+        for who in ("trained", "untrained"):
+            c = loops[kind][who]
+            lines.append(f"| {name} {who} | {np.mean(c['collision_free_s']):.1f} ± {np.std(c['collision_free_s']):.1f} "
+                         f"| {np.mean(c['coverage_cells']):.1f} ± {np.std(c['coverage_cells']):.1f} |")
+    report = "\n".join(lines)
+    (out / "report.md").write_text(report + "\n")
+    (out / "report.json").write_text(json.dumps(
+        {k: {"runs": v["runs"], "model": v["model"], "fit_time_s": timing[k]} for k, v in results.items()}
+        | {"closed_loop": loops}, indent=1))
+    plots(out, bags, test, results)
+    print(report)
+    return 0
+
+
+def plots(out, bags, test, results):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from khepera_sim.world import load_world
+    from lbd_recorder.bag_reader import poses_from_odometry, read_topic
+    from lbd_recorder.evaluate import batch_controller, load_predictor
+
+    w = load_world("thesis_maze")
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for q in w.quads:
+        ax.fill(q[:, 0], q[:, 1], color="0.6")
+    for k, bag in enumerate(bags):
+        P = poses_from_odometry(read_topic(bag, "/khepera/ground_truth"))
+        ax.plot(P[:, 1], P[:, 2], "-", lw=1.5, color="k", alpha=0.35 + 0.15 * k,
+                label="demonstrations" if k == 0 else None)
+    colours = {"nn": "tab:blue", "esn": "tab:red"}
+    for kind in ("nn", "esn"):
+        kk, _, meta, model = load_predictor(results[kind]["model"], "ir")
+        fam, genome = batch_controller(kk, model, meta, results[kind]["model"])
+        traj = _trajectory(w, fam, genome, 600)
+        ax.plot(traj[:, 0], traj[:, 1], "-", lw=1.2, color=colours[kind], label=f"{kind.upper()} (60 s)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("Demonstrated vs reproduced trajectories (thesis maze)")
+    fig.savefig(out / "trajectories.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    ep = test[0].episodes[0]
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    t = (ep.t_ns - ep.t_ns[0]) * 1e-9
+    for j, side in enumerate(("left", "right")):
+        axes[j].step(t, 20 * ep.Y[:, j], where="post", color="k", label="teacher")
+        for kind in ("nn", "esn"):
+            y = results[kind]["best"].predict(ep.X)
+            axes[j].plot(t, 20 * y[:, j], color=colours[kind], label=kind.upper())
+        axes[j].set_ylabel(f"{side} (units)")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("time (s), test demonstration")
+    fig.savefig(out / "outputs.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _trajectory(world, fam, genome, steps):
+    """(steps + 1, 2) x, y of one closed-loop run from the world's start (the batch engine's numpy policy)."""
+    from khepera_sim.batch import BatchEngine
+    eng = BatchEngine(world, n_robots=1, seed=0)
+    pol = fam.policy(genome)
+    xy = [eng.pose[0, :2].copy()]
+    for _ in range(steps):
+        eng.step(pol.step(eng.proximity))
+        xy.append(eng.pose[0, :2].copy())
+    return np.array(xy)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
