@@ -81,6 +81,10 @@ class LocalCampaign:
         p.with_suffix(".json.tmp").write_text(json.dumps(scalars, default=float))
         p.with_suffix(".json.tmp").replace(p.with_suffix(".json"))
 
+    def results(self) -> list:
+        """Every run's result, None for the runs not finished yet."""
+        return [self._load(i) for i in range(self.n_runs)]
+
     def run(self) -> list:
         self._check_folder()
         results = [self._load(i) for i in range(self.n_runs)]

@@ -79,13 +79,15 @@ def save_champion(path, setting: dict, result: dict, seed: int):
                     spectral_radius=es.spectral_radius, **meta)
 
 
-def run_cell(out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, backend=None) -> list:
+def run_cell(out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, backend=None,
+             report_only: bool = False) -> list:
+    """The cell's runs (running the missing ones; with report_only, only the finished ones)."""
     camp = make_campaign(out / name, name, setting, runs, run_fn, seed, backend=backend)
-    results = camp.run()
+    results = [r for r in camp.results() if r is not None] if report_only else camp.run()
     seeds = [int(s.generate_state(1, dtype=np.uint32)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
     for i, r in enumerate(results):
         p = out / name / "controllers" / f"run_{i:03d}.npz"
-        if not p.exists():
+        if not p.exists() and not report_only:
             save_champion(p, setting, r, seeds[i])
     return results
 
@@ -111,6 +113,10 @@ def summarise(results: list) -> dict:
             "median_champion_fitness": float(np.median([r["champion_fitness"] for r in results])),
             "median_fresh_fitness": float(np.median([r.get("test_fitness", np.nan) for r in results])),
             "median_validation_success": float(np.median([r["champion_validation_successes"] for r in results]))}
+
+
+def _label(k):
+    return f"{k[1].upper()}/F_{k[0][1]}" if isinstance(k, tuple) else str(k)
 
 
 def _fmt(v, spec=".3g"):
@@ -159,9 +165,14 @@ def success_png(path, cells: dict, title: str):
     plt.close(fig)
 
 
-def partial_note(runs, budget, full_runs=16):
+def partial_note(runs, budget, full_runs=16, cells=None):
     notes = []
-    if runs < full_runs:
+    if cells:
+        got = {k: len(v) for k, v in cells.items()}
+        if min(got.values()) < full_runs:
+            notes.append("runs per cell " + ", ".join(f"{_label(k)}: {n}" for k, n in got.items())
+                         + f" instead of {full_runs}")
+    elif runs < full_runs:
         notes.append(f"{runs} runs per cell instead of {full_runs}")
     if budget < BUDGET_EPOCHS:
         notes.append(f"{budget} epochs per run instead of {BUDGET_EPOCHS}")
@@ -170,7 +181,7 @@ def partial_note(runs, budget, full_runs=16):
 
 def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
     lines = ["# Tables 5.5 and 5.6 — ESN (N = 100) vs NEAT on the open Tolman comb, K = 16", "",
-             partial_note(args.runs, args.budget),
+             partial_note(args.runs, args.budget, cells=cells),
              "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
              "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
              "mazes; success = getting within half a branch length of x*. Thesis rows from PROTOCOLS.md §3.8.", "",
@@ -206,6 +217,7 @@ def _common(ap):
     ap.add_argument("--popsize", type=int, default=0, help="sep-CMA-ES lambda (0: 4 + 3 ln n)")
     ap.add_argument("--sigma0", type=float, default=0.5)
     ap.add_argument("--in-scale", type=float, default=None, help="network input per IR unit (default 1/1023)")
+    ap.add_argument("--report-only", action="store_true", help="write the tables from the finished runs only")
 
 
 def main_table55(argv=None) -> int:
@@ -222,7 +234,9 @@ def main_table55(argv=None) -> int:
         method, fit = cell.split("-")
         setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop,
                                args.in_scale)
-        cells[(fit, method)] = run_cell(out, cell, setting, args.runs, args.seed, args.backend)
+        res = run_cell(out, cell, setting, args.runs, args.seed, args.backend, args.report_only)
+        if res:
+            cells[(fit, method)] = res
     write_table55(out, cells, args, time.time() - t0)
     for fit in ("fd", "fi"):
         sub = {m.upper(): r for (f, m), r in cells.items() if f == fit}
@@ -242,9 +256,11 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     t0 = time.time()
     cells = {}
     for v in [int(x) for x in getattr(args, values_name).split(",")]:
-        cells[f"{values_name[:-1].upper()}={v}"] = run_cell(out, f"{values_name[:-1]}{v}", make(v, args), args.runs,
-                                                             args.seed, args.backend)
-    lines = [f"# {title}", "", partial_note(args.runs, args.budget),
+        res = run_cell(out, f"{values_name[:-1]}{v}", make(v, args), args.runs, args.seed, args.backend,
+                       args.report_only)
+        if res:
+            cells[f"{values_name[:-1].upper()}={v}"] = res
+    lines = [f"# {title}", "", partial_note(args.runs, args.budget, cells=cells),
              "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
              "| setting | runs | best fitness | median fitness | best success | median success | average success | "
              "champion F on its K mazes → on 100 fresh (medians) | s per run | thesis |",
@@ -257,8 +273,9 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
                      f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
     lines += ["", f"Wall time {time.time() - t0:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
     (out / "table.md").write_text("\n".join(lines))
-    curves_png(out / "fitness.png", cells, title)
-    success_png(out / "success.png", cells, title)
+    if cells:
+        curves_png(out / "fitness.png", cells, title)
+        success_png(out / "success.png", cells, title)
     print((out / "table.md").read_text())
     return 0
 
