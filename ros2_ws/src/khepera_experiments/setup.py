@@ -26,6 +26,7 @@ setup(
             "ch3_models = khepera_experiments.ch3_cli:main_models",
             # chapter 4 (learning by demonstration)
             "ch4_table43 = khepera_experiments.ch4_wandering:main",
+            "ch4_table44 = khepera_experiments.ch4_target:main",
             # chapter 5 (Tolman comb)
             "ch5_evolve = khepera_experiments.tolman_experiments:main_evolve",
             "ch5_eval = khepera_experiments.tolman_eval:main",

@@ -148,3 +148,71 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+# --- Task 2 closed loop (§4.5.2): find and reach the red ball with the camera -------------
+REACH_GAP_M = 0.015          # *success: the robot's edge within 1.5 cm of the ball's ...
+REACH_BEARING_RAD = 0.6      # ... and the ball within 35 degrees of its heading ("in front")
+
+
+def model_stepper(kind, model):
+    """state-in/state-out step (state, u) -> (state', y) for a loaded model."""
+    if kind == "esn":
+        return model.initial_state(), model.step
+    if kind == "ffnn":
+        net, g = model
+        return None, (lambda s, u: (s, net.forward(g, np.asarray(u)[None])[0]))
+    return None, (lambda s, u: (s, model.predict(np.asarray(u)[None])[0]))
+
+
+def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.0, seed: int = 0,
+                    camera=(80, 60), world: str = "arena") -> dict:
+    """One trial: the model drives from `start` with the ball at `ball_xy`; reached = the
+    gap and bearing conditions above within the time limit (*the thesis gives neither)."""
+    import dataclasses
+
+    from khepera_common.model import CameraModel
+    from khepera_sim.camera import render_camera
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+
+    from .camera_features import CameraPipeline
+    kind, _, meta, model = load_predictor(path, inputs)
+    w = load_world(world)
+    w = dataclasses.replace(w, ball=dataclasses.replace(w.ball, x=float(ball_xy[0]), y=float(ball_xy[1])))
+    sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
+    cam = CameraModel(width=camera[0], height=camera[1])
+    pipe = CameraPipeline()
+    state, step = model_stepper(kind, model)
+    steps = int(round(time_limit_s / sim.control_period_s))
+    for k in range(steps):
+        r = sim.robots[0]
+        bx, by = sim.ball_position
+        d = np.hypot(bx - r.pose[0], by - r.pose[1]) - sim.model.body_radius_m - w.ball.radius
+        bearing = np.arctan2(by - r.pose[1], bx - r.pose[0]) - r.pose[2]
+        bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
+        if d <= REACH_GAP_M and abs(bearing) <= REACH_BEARING_RAD:
+            return {"reached": True, "time_s": k * sim.control_period_s}
+        img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
+        f144, x = pipe(img)
+        u = f144 if inputs == "image" else np.array([x])
+        state, y = step(state, u)
+        cmd = np.clip(np.rint(OUT_SCALE * np.asarray(y, dtype=float)), -20, 20)
+        sim.set_command(0, float(cmd[0]), float(cmd[1]))
+        sim.step()
+    return {"reached": False, "time_s": None}
+
+
+def ball_starts(ball_xy, n: int, seed: int, distance=(0.15, 0.20), bearing_deg: float = 90.0):
+    """§4.5.2 experiment 1: starts 15-20 cm from the ball with the ball about `bearing_deg`
+    to the robot's left (90: out of view); positions around the ball drawn at random."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        d = rng.uniform(*distance)
+        a = rng.uniform(-np.pi, np.pi)
+        x, y = ball_xy[0] + d * np.cos(a), ball_xy[1] + d * np.sin(a)
+        to_ball = np.arctan2(ball_xy[1] - y, ball_xy[0] - x)
+        heading = to_ball - np.deg2rad(bearing_deg) + rng.normal(0, np.deg2rad(5))
+        out.append((x, y, heading))
+    return out

@@ -105,3 +105,92 @@ class PtyTeacher:
         self.keys.append(key)
         self._write(KEY_BYTES[key])
         return key
+
+
+# --- Task 2 (§4.5): find the red ball, reach it, stop in front of it -----------------
+BALL_CENTRE_BAND = 0.25     # |ball x| within this: straight on
+REACHED_IR = 600.0          # the ball fills the front IR pair: stop (the ball reflects IR)
+
+
+SEARCH_TURN_EVERY = 3       # finding: one left press in 3, forward otherwise (a wide left turn)
+
+
+def ball_key(ball_x: float, raw, step: int = 0) -> str:
+    """§4.5: finding = "moving forward while slightly turning", always to the left (ball
+    out of sight, x = -1): the teacher presses left one step in SEARCH_TURN_EVERY and up
+    otherwise, and turns left at once when a wall comes close; reaching = straight to the
+    ball, keeping it centred; "once reached, the robot has to stop in front of the target"."""
+    raw = np.asarray(raw, dtype=float)
+    if max(raw[2], raw[3]) >= REACHED_IR and ball_x > -1.0:
+        return "stop"
+    if ball_x <= -1.0:
+        if max(raw[1:5]) >= NEAR or step % SEARCH_TURN_EVERY == 0:
+            return "left"
+        return "up"
+    if ball_x < -BALL_CENTRE_BAND:
+        return "left"
+    if ball_x > BALL_CENTRE_BAND:
+        return "right"
+    return "up"
+
+
+def random_ball_scene(rng, world):
+    """The arena with the ball and the robot placed at random (§4.5: "placed at random for
+    each demonstration"), at least 25 cm apart; returns (world with the ball moved, pose)."""
+    import dataclasses
+    x0, y0, x1, y1 = world.bounds
+    m = 0.12
+    while True:
+        bx, by = rng.uniform(x0 + m, x1 - m), rng.uniform(y0 + m, y1 - m)
+        rx, ry = rng.uniform(x0 + m, x1 - m), rng.uniform(y0 + m, y1 - m)
+        if np.hypot(bx - rx, by - ry) > 0.25:
+            break
+    w = dataclasses.replace(world, ball=dataclasses.replace(world.ball, x=bx, y=by))
+    return w, (rx, ry, rng.uniform(-np.pi, np.pi))
+
+
+def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena", scale_index: int = 3,
+                           camera=(80, 60), robot: str = "khepera"):
+    """One find-and-reach demonstration in the simulator core, recorded as the recorder
+    would: R/proximity, R/camera/image_raw (rgb8, `camera` pixels: 80 x 60 keeps the bags
+    small; the pipeline's 20 x 15 is 4 x 4 blocks of it), R/teacher_cmd, R/ground_truth.
+    The teacher sees the ball through the same camera pipeline the learner gets."""
+    from khepera_common import ros_msgs as rm
+    from khepera_common.model import CameraModel
+    from khepera_sim.camera import render_camera
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+    from rclpy.serialization import serialize_message
+
+    from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from .camera_features import CameraPipeline
+    rng = np.random.default_rng(seed)
+    w, start = random_ball_scene(rng, load_world(world))
+    sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
+    cam = CameraModel(width=camera[0], height=camera[1])
+    pipe = CameraPipeline()
+    t0 = 1_000_000_000
+    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
+        for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                           (f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
+                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                           (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")):
+            bag.add_topic(topic, typ)
+        for k in range(steps):
+            t = k * sim.control_period_s
+            ns = t0 + int(round(t * 1e9))
+            r = sim.robots[0]
+            img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
+            bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", img)))
+            bag.write(f"/{robot}/proximity", ns + 1, serialize_message(
+                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0))))
+            bag.write(f"/{robot}/ground_truth", ns + 2, serialize_message(
+                rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
+            _, bx = pipe(img)
+            key = ball_key(bx, r.proximity, k)
+            left, right = (0, 0) if key == "stop" else key_command(key, scale_index)
+            bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
+                rm.wheel_speeds_msg(t, f"{robot}/base_link", left, right)))
+            sim.set_command(0, left, right)
+            sim.step()
+    return path
