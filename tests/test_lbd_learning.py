@@ -156,3 +156,16 @@ def test_wrong_model_files_are_named(tmp_path, demos):
     text = tmp_path / "text.npz"
     text.write_text("not a model")
     one_line(run("evaluate", "--model", text, "--closed-loop"), "evaluate", str(text), "not an npz")
+
+
+def test_corrections_keep_exactly_the_overridden_steps(tmp_path, demos):
+    """Interactive correction: the learned controller drives, the teacher's overrides are
+    recorded between marks, and the dataset keeps exactly those steps."""
+    from lbd_recorder.scripted_teacher import correction_bag
+    model = tmp_path / "m.npz"
+    assert run("train", "--train", demos[0], "--model", "esn", "--repetitions", 1, "--out", model).returncode == 0
+    bag, n_over, _ = correction_bag(model, tmp_path / "corr", 200, seed=3)
+    assert n_over > 0
+    d = load_demonstration(bag)
+    assert d.n_samples == n_over
+    assert d.command_topic == "/khepera/teacher_cmd"

@@ -27,6 +27,7 @@ setup(
             # chapter 4 (learning by demonstration)
             "ch4_table43 = khepera_experiments.ch4_wandering:main",
             "ch4_table44 = khepera_experiments.ch4_target:main",
+            "ch4_dagger = khepera_experiments.ch4_dagger:main",
             # chapter 5 (Tolman comb)
             "ch5_evolve = khepera_experiments.tolman_experiments:main_evolve",
             "ch5_eval = khepera_experiments.tolman_eval:main",

@@ -99,9 +99,11 @@ def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline
     first = st.first_contact_step.reshape(len(genomes), runs)
     free = np.where(first >= 0, first - 1, steps) * dt
     cover = st.n_explored.reshape(len(genomes), runs)
+    contacts = st.n_contacts.reshape(len(genomes), runs)
     out = {"model": str(path), "kind": kind, "world": world, "runs": runs, "steps": steps, "seed": seed}
     for name, i in (("trained", 0), ("untrained", 1))[:len(genomes)]:
         out[name] = {"collision_free_s": free[i].tolist(), "coverage_cells": cover[i].tolist(),
+                     "contact_steps": contacts[i].tolist(), "contact_steps_mean": float(contacts[i].mean()),
                      "collision_free_s_mean": float(free[i].mean()), "coverage_cells_mean": float(cover[i].mean())}
     return out
 

@@ -194,3 +194,74 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
             sim.set_command(0, left, right)
             sim.step()
     return path
+
+
+# --- Interactive correction (thesis ch. 6 perspective, DAgger-style) ---------------------
+def correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "thesis_maze", scale_index: int = 5,
+                   robot: str = "khepera", start=None):
+    """The learned controller drives; the wandering teacher takes over while it would press
+    a different key near a wall (a wall within NEAR), i.e. while a person would hold a key;
+    each override is recorded between episode marks (start/stop), so the dataset keeps
+    exactly the corrected steps. Written like demonstration_bag; returns (path, overrides,
+    contacts) with contacts = steps in contact during the run."""
+    import json
+
+    from khepera_common import ros_msgs as rm
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from .evaluate import load_predictor, model_stepper
+    kind, _, meta, model = load_predictor(model_path, "ir")
+    state, step = model_stepper(kind, model)
+    w = load_world(world)
+    sim = Simulator(w, poses=None if start is None else [start], seed=seed, speed_limit_units=20)
+    keys = {k: key_command(k, scale_index) for k in MOTION}
+    t0, dt = 1_000_000_000, sim.control_period_s
+    overriding, n_over, episode, contacts = False, 0, 0, 0
+    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
+        for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                           (f"/{robot}/wheel_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                           (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry"),
+                           ("/lbd/episode", "std_msgs/msg/String")):
+            bag.add_topic(topic, typ)
+
+        def mark(event, ns):
+            bag.write("/lbd/episode", ns, serialize_message(String(data=json.dumps(
+                {"event": event, "episode": episode, "time_ns": ns}))))
+        for k in range(steps):
+            t = k * dt
+            ns = t0 + int(round(t * 1e9))
+            r = sim.robots[0]
+            raw = r.proximity
+            bag.write(f"/{robot}/proximity", ns, serialize_message(
+                rm.proximity_msg(t, f"{robot}/base_link", raw, sim.proximity_range_m(0))))
+            bag.write(f"/{robot}/ground_truth", ns + 1, serialize_message(
+                rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
+            state, y = step(state, np.asarray(raw, dtype=float) * meta.get("in_scale", 1 / 1023))
+            mine = tuple(int(v) for v in np.clip(np.rint(20.0 * np.asarray(y)), -20, 20))
+            want = wander_key(raw)
+            nearest = min(keys, key=lambda q: (keys[q][0] - mine[0]) ** 2 + (keys[q][1] - mine[1]) ** 2)
+            press = max(raw[:6]) >= NEAR and nearest != want
+            if press and not overriding:
+                episode += 1
+                mark("start", ns - 1)
+            if not press and overriding:
+                mark("stop", ns - 1)
+            overriding = press
+            cmd = keys[want] if press else mine
+            if press:
+                n_over += 1
+                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
+                    rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
+            bag.write(f"/{robot}/wheel_cmd", ns + 2_000_001, serialize_message(
+                rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
+            sim.set_command(0, *cmd)
+            sim.step()
+            contacts += int(sim.robots[0].contact)
+        if overriding:
+            mark("stop", t0 + int(round(steps * dt * 1e9)))
+    return path, n_over, contacts
