@@ -13,9 +13,10 @@ damping 0.9, linear regression) fitted 11 times each. Writes to --out:
   trajectories.png  demonstrated vs reproduced trajectories;
   outputs.png   the teacher's commands and the models' outputs over the test demonstration.
 The demonstrations come from lbd_recorder's scripted teacher (`--bags` takes bags a person
-recorded instead: the first ones train, the last one tests). The teacher's scale is the
-teleop's top speed (18 units forward); each demonstration starts at the world's start with
-its own noise seed.
+recorded instead: the first ones train, the last one tests). The teacher presses the
+thesis' keys at --scale (default 1: (3, 3) forward, as §4.3.1 gives them; the errors scale
+with the square of the commands); each demonstration starts at the world's start with its
+own noise seed.
 """
 from __future__ import annotations
 
@@ -40,6 +41,9 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=11, help="closed-loop runs per controller")
     ap.add_argument("--steps", type=int, default=1000, help="closed-loop steps per run (0.1 s each)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scale", type=int, default=1, choices=range(1, 7),
+                    help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward (§4.3.1: "
+                         "\"the speed of the controller is artificially reduced\"); 6 = the teleop's top speed")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
     from lbd_recorder.evaluate import closed_loop
@@ -56,9 +60,9 @@ def main(argv=None) -> int:
         (out / "demos").mkdir(exist_ok=True)
         bags = []
         for k, steps in enumerate(DEMO_STEPS):
-            b = out / "demos" / f"demo{k + 1}"
+            b = out / "demos" / f"demo{k + 1}_scale{args.scale}"
             if not b.exists():
-                demonstration_bag(b, steps, seed=args.seed + k)
+                demonstration_bag(b, steps, seed=args.seed + k, scale_index=args.scale - 1)
             bags.append(b)
     try:
         train = load_demonstrations(bags[:-1])
