@@ -3,7 +3,8 @@
 For camera off and on, starts the sim node (a separate process, real DDS), subscribes to
 /clock (and to the camera, which the sim renders only for a subscriber), and measures
 simulated seconds per wall second over a window after start-up. Prints the median of
---runs runs, and the core Simulator alone (no ROS) for comparison.
+--runs runs, and the core Simulator alone (no ROS) for comparison. Each run measures the
+node with /tf and the markers off and on, one after the other (so both see the same load).
 Usage: source activate.sh && python bench/bench_sim_rtf.py [--runs 3] [--seconds 5]
 """
 import argparse
@@ -24,9 +25,19 @@ from sensor_msgs.msg import Image  # noqa: E402
 from ros_harness import SENSOR_QOS, NodeProcess, Probe  # noqa: E402
 
 
-def node_rtf(camera: bool, seconds: float, world: str) -> float:
+def cpu_s(pid: int) -> float:
+    """User + system CPU time of a process, s (/proc/PID/stat fields 14, 15)."""
+    fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def node_rtf(camera: bool, seconds: float, world: str, views: bool = True, per_cpu: list | None = None,
+             listen: bool = False) -> float:
+    """Sim seconds per wall second; per_cpu gets sim seconds per CPU second of the node
+    (what a shared, loaded machine can still compare fairly)."""
     sim = NodeProcess("khepera_sim", "sim", params={"world": world, "real_time_factor": 0.0,
-                                                     "camera_enabled": camera, "top_view_rate_hz": 0.0})
+                                                     "camera_enabled": camera, "top_view_rate_hz": 0.0,
+                                                     "publish_tf": views, "publish_markers": views})
     sim.start()
     probe = Probe("bench")
     try:
@@ -34,6 +45,12 @@ def node_rtf(camera: bool, seconds: float, world: str) -> float:
         if camera:
             image = probe.subscribe(Image, "/khepera/camera/image_raw", SENSOR_QOS, keep=1)
             probe.wait_for_publishers(image)
+        if views and listen:            # someone looks at the views (a recorder, Foxglove): they are built
+            from tf2_msgs.msg import TFMessage
+            from visualization_msgs.msg import Marker
+            for sub in (probe.subscribe(TFMessage, "/tf", 100, keep=1),
+                        probe.subscribe(Marker, "/khepera/ir_markers", 10, keep=1)):
+                probe.wait_for_publishers(sub)
         probe.wait_for_publishers(clock)
         probe.wait_for(clock)
         time.sleep(1.0)                                   # past start-up and discovery
@@ -41,9 +58,12 @@ def node_rtf(camera: bool, seconds: float, world: str) -> float:
         def now():
             m = probe.messages(clock)[-1]
             return m.clock.sec + 1e-9 * m.clock.nanosec
-        t0, w0 = now(), time.monotonic()
+        t0, w0, c0 = now(), time.monotonic(), cpu_s(sim.proc.pid)
         time.sleep(seconds)
-        return (now() - t0) / (time.monotonic() - w0)
+        t1, w1, c1 = now(), time.monotonic(), cpu_s(sim.proc.pid)
+        if per_cpu is not None:
+            per_cpu.append((t1 - t0) / max(c1 - c0, 1e-9))
+        return (t1 - t0) / (w1 - w0)
     finally:
         probe.close()
         sim.stop()
@@ -70,15 +90,29 @@ def main():
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--world", default="thesis_maze")
+    ap.add_argument("--listen-views", action="store_true",
+                    help="subscribe to /tf and the IR markers in the runs with them on (else nobody listens)")
     args = ap.parse_args()
-    print(f"world {args.world}, control period 0.1 s, {args.runs} runs of {args.seconds:g} s; medians")
+    print(f"world {args.world}, control period 0.1 s, {args.runs} runs of {args.seconds:g} s; medians; "
+          f"views {'listened to' if args.listen_views else 'not listened to'}")
     for camera in (False, True):
-        node = [node_rtf(camera, args.seconds, args.world) for _ in range(args.runs)]
+        cpu_bare, cpu_views = [], []
+        pairs = [(node_rtf(camera, args.seconds, args.world, views=False, per_cpu=cpu_bare),
+                  node_rtf(camera, args.seconds, args.world, views=True, per_cpu=cpu_views,
+                           listen=args.listen_views))
+                 for _ in range(args.runs)]
+        bare, node = [a for a, _ in pairs], [b for _, b in pairs]
         core = [core_rtf(camera, min(args.seconds, 3.0), args.world) for _ in range(args.runs)]
         label = "camera on " if camera else "camera off"
         print(f"{label}: sim node real-time factor {statistics.median(node):7.1f} "
               f"(runs {', '.join(f'{v:.1f}' for v in node)}); core alone {statistics.median(core):7.1f}; "
               f"node/core {statistics.median(node) / statistics.median(core):.2f}")
+        print(f"            without /tf and markers {statistics.median(bare):7.1f} "
+              f"(runs {', '.join(f'{v:.1f}' for v in bare)}); with/without "
+              f"{statistics.median(node) / statistics.median(bare):.2f}")
+        print(f"            sim s per node CPU s: with {statistics.median(cpu_views):.1f}, without "
+              f"{statistics.median(cpu_bare):.1f}; with/without "
+              f"{statistics.median(cpu_views) / statistics.median(cpu_bare):.2f}")
 
 
 if __name__ == "__main__":

@@ -134,7 +134,8 @@ def main(argv=None) -> int:
         return EXIT_BAD_ARGUMENT
     bag = out / "bag"
     topics = [f"/{ROBOT}/{t}" for t in ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth",
-                                        "contact", "heading_change")] + ["/clock"]
+                                        "contact", "heading_change", "ir_markers")] + ["/clock", "/tf",
+                                                                                      "/sim/world_markers"]
     recorder = ros2_run("lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
                                                      "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"},
                         out / "record.log")

@@ -213,7 +213,7 @@ def test_odometry_integrates_the_encoder_counts(rig):
         match = [c for p, c in poses if abs(p[0] - x) < 1e-9 and abs(p[1] - y) < 1e-9
                  and abs(math.remainder(p[2] - yaw, 2 * math.pi)) < 1e-9]
         assert match, f"odom pose {(x, y, yaw)} is no integration of the robot's counts"
-        assert m.header.frame_id == "odom" and m.child_frame_id == "khepera/base_link"
+        assert m.header.frame_id == "khepera/odom" and m.child_frame_id == "khepera/base_link"
     last = probe.messages(rig["odom"])[-1]
     yaw = quaternion_yaw(last.pose.pose.orientation)
     counts = next(c for p, c in poses if abs(math.remainder(p[2] - yaw, 2 * math.pi)) < 1e-9)

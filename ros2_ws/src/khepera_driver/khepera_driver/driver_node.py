@@ -74,6 +74,8 @@ PARAMS = [
     ParamSpec("ir_floor", 100.0, "IR reading with no obstacle in range, for the calibrated range_m",
               finite_range(10.0, 200.0)),
     ParamSpec("global_cmd_vel", True, "also take Twist commands on /cmd_vel (stock teleop)", read_only=True),
+    ParamSpec("publish_tf", True, "publish /tf: R/odom -> R/base_link from the encoders", read_only=True),
+    ParamSpec("publish_markers", True, "publish R/ir_markers (the IR readings as segments)", read_only=True),
     # serial line (fixed while running)
     ParamSpec("port", "/dev/ttyUSB0", "serial device of the robot", _non_empty, read_only=True),
     ParamSpec("baud", 9600, "baud rate: the robot's start mode (9600 ... 115200)", one_of(*BAUDS), read_only=True),
@@ -115,7 +117,16 @@ class KheperaDriverNode(Node):
         self.core = DriverCore(self.config, transport)
 
         r = self.robot
-        self.frame = f"{r}/base_link"
+        self.odom_frame, self.frame = rm.robot_frames(r)
+        self.pub_tf = self.pub_ir_marker = None
+        if v["publish_tf"]:
+            from tf2_msgs.msg import TFMessage
+            self.pub_tf = self.create_publisher(TFMessage, "/tf", rm.TF_QOS)
+            self.tf = rm.TfChain([(self.odom_frame, self.frame)])
+        if v["publish_markers"]:
+            from visualization_msgs.msg import Marker
+            self.pub_ir_marker = self.create_publisher(Marker, f"{r}/ir_markers", rm.STATE_QOS)
+            self.ir_marker = rm.IrMarker(self.frame, self.model)
         self.pub_prox = self.create_publisher(Proximity, f"{r}/proximity", rm.SENSOR_QOS)
         self.pub_odom = self.create_publisher(Odometry, f"{r}/odom", rm.STATE_QOS)
         self.pub_speeds = self.create_publisher(WheelSpeeds, f"{r}/wheel_speeds", rm.STATE_QOS)
@@ -224,11 +235,15 @@ class KheperaDriverNode(Node):
         if result.proximity is not None:
             ranges = distance_from_reading(result.proximity, self.values["ir_floor"], self.model)
             self.pub_prox.publish(rm.proximity_msg(t, self.frame, result.proximity, ranges))
+            if self.pub_ir_marker is not None:
+                self.pub_ir_marker.publish(self.ir_marker.update(t, ranges))
         if result.ambient is not None:
             self.pub_ambient.publish(UInt16MultiArray(data=[int(x) for x in result.ambient]))
         if result.odometry is not None and result.encoders is not None:
             odom = result.odometry
-            self.pub_odom.publish(rm.odometry_msg(t, "odom", self.frame, odom.pose, *odom.twist))
+            self.pub_odom.publish(rm.odometry_msg(t, self.odom_frame, self.frame, odom.pose, *odom.twist))
+            if self.pub_tf is not None:
+                self.pub_tf.publish(self.tf.update(t, [odom.pose]))
             if self.pub_heading is not None:
                 yaw = odom.pose[2]
                 if self._last_yaw is not None:
@@ -276,6 +291,8 @@ TOPICS = [   # for --help; R = the name in robot_names
     "pub R/wheel_speeds    khepera_msgs/WheelSpeeds   speeds the robot acknowledged, speed units",
     "pub R/heading_change  khepera_msgs/HeadingChange with publish_heading_change (encoders)",
     "pub R/ambient_light   std_msgs/UInt16MultiArray  with poll_ambient",
+    "pub /tf               tf2_msgs/TFMessage         R/odom -> R/base_link (publish_tf)",
+    "pub R/ir_markers      visualization_msgs/Marker  IR readings as segments in R/base_link (publish_markers)",
     "pub /diagnostics      diagnostic_msgs/DiagnosticArray  link state and counters",
     "sub R/wheel_cmd       khepera_msgs/WheelSpeeds   wheel command, speed units",
     "sub R/cmd_vel, /cmd_vel geometry_msgs/Twist      m/s, rad/s (/cmd_vel with global_cmd_vel)",

@@ -30,6 +30,7 @@ from .render import TopView
 from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS, apply_profile
 from .simulator import Simulator
 from .world import load_world
+from .world_markers import world_markers
 
 AFAP_SLICE_S = 0.01          # as-fast-as-possible: step for this long, then serve callbacks
 MAX_CATCH_UP_STEPS = 50      # real-time mode never runs more steps than this in one go
@@ -40,7 +41,7 @@ class RobotIO:
 
     def __init__(self, node: Node, index: int, name: str, on_wheels, on_twist, global_cmd_vel=False):
         self.index, self.name = index, name
-        self.frame = f"{name}/base_link"
+        self.odom_frame, self.frame = rm.robot_frames(name)
         self.pub_prox = node.create_publisher(Proximity, f"{name}/proximity", rm.SENSOR_QOS)
         self.pub_image = node.create_publisher(Image, f"{name}/camera/image_raw", rm.SENSOR_QOS)
         self.pub_odom = node.create_publisher(Odometry, f"{name}/odom", rm.STATE_QOS)
@@ -48,6 +49,12 @@ class RobotIO:
         self.pub_wheels = node.create_publisher(WheelSpeeds, f"{name}/wheel_speeds", rm.STATE_QOS)
         self.pub_heading = node.create_publisher(HeadingChange, f"{name}/heading_change", rm.STATE_QOS)
         self.pub_contact = node.create_publisher(Contact, f"{name}/contact", rm.STATE_QOS)
+        self.pub_ir_marker = None
+        if node.p["publish_markers"]:
+            from visualization_msgs.msg import Marker
+            self.pub_ir_marker = node.create_publisher(Marker, f"{name}/ir_markers", rm.STATE_QOS)
+            self.ir_marker = rm.IrMarker(self.frame, node.sim.model)
+
         node.create_subscription(WheelSpeeds, f"{name}/wheel_cmd", lambda m: on_wheels(index, m), rm.COMMAND_QOS)
         node.create_subscription(Twist, f"{name}/cmd_vel", lambda m: on_twist(index, m), rm.COMMAND_QOS)
         if global_cmd_vel:        # stock teleop tools publish /cmd_vel; one robot can take it unremapped
@@ -80,6 +87,16 @@ class SimNode(Node):
         self.pub_clock = self.create_publisher(Clock, "/clock", rm.CLOCK_QOS)
         self.pub_top = self.create_publisher(Image, "sim/top_view", rm.SENSOR_QOS)
         self.pub_ball = self.create_publisher(PointStamped, "sim/ball", rm.STATE_QOS) if self.world.ball else None
+        self.pub_tf = None
+        if self.p["publish_tf"]:
+            from tf2_msgs.msg import TFMessage
+            self.pub_tf = self.create_publisher(TFMessage, "/tf", rm.TF_QOS)
+            self.tf = rm.TfChain([pair for r in self.robots for pair in (("world", r.odom_frame),
+                                                                           (r.odom_frame, r.frame))])
+        if self.p["publish_markers"]:
+            from visualization_msgs.msg import MarkerArray
+            self.pub_world = self.create_publisher(MarkerArray, "sim/world_markers", rm.LATCHED_QOS)
+            self.pub_world.publish(world_markers(self.world, names, self.sim.model))
         self.create_service(Trigger, "sim/reset", self._srv_reset)
         self.create_service(SetBool, "sim/pause", self._srv_pause)
         self.create_service(Trigger, "sim/step", self._srv_step)
@@ -230,6 +247,8 @@ class SimNode(Node):
             ball.header.stamp, ball.header.frame_id = rm.stamp(t), "world"
             ball.point.x, ball.point.y = (float(v) for v in self.sim.ball_position)
             self.pub_ball.publish(ball)
+        transforms = []
+        tf_wanted = self.pub_tf is not None and self.pub_tf.get_subscription_count() > 0
         for r in self.robots:
             s = self.sim.robots[r.index]
             r.pub_prox.publish(rm.proximity_msg(t, r.frame, s.proximity, self.sim.proximity_range_m(r.index)))
@@ -238,9 +257,16 @@ class SimNode(Node):
                 r.odom = odometry_step(r.odom, s.encoders, self.sim.control_period_s, self.sim.model)
             else:
                 r.odom = odometry_step(OdometryState(), s.encoders, 1.0, self.sim.model)
-            r.pub_odom.publish(rm.odometry_msg(t, "odom", r.frame, r.odom.pose, *r.odom.twist))
+            r.pub_odom.publish(rm.odometry_msg(t, r.odom_frame, r.frame, r.odom.pose, *r.odom.twist))
             v, w = self.sim.model.units_to_twist(*s.executed_units)
             r.pub_truth.publish(rm.odometry_msg(t, "world", r.frame, s.pose, v, w))
+            if tf_wanted:
+                # world -> R/odom is where the odometry's origin must be for base_link to sit at the
+                # true pose (what a perfect localiser would publish): odometry drift shows as its motion.
+                transforms += (rm.compose_inverse(s.pose, r.odom.pose), r.odom.pose)
+            # Views cost only while someone looks (as the camera): no subscriber, no message built.
+            if r.pub_ir_marker is not None and r.pub_ir_marker.get_subscription_count() > 0:
+                r.pub_ir_marker.publish(r.ir_marker.update(t, self.sim.proximity_range_m(r.index)))
             if r.last_heading is not None:
                 r.pub_heading.publish(rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading,
                                                             self.sim.control_period_s))
@@ -251,6 +277,8 @@ class SimNode(Node):
             if self.p["camera_enabled"] and r.pub_image.get_subscription_count() > 0:
                 img = render_camera(s.pose, self.world.segments, self.sim.scene_circles(), self.camera, self.sim.model)
                 r.pub_image.publish(rm.image_msg(t, f"{r.name}/camera", img))
+        if tf_wanted:
+            self.pub_tf.publish(self.tf.update(t, transforms))
 
     # --- top view ---------------------------------------------------------------
     def _set_top_view_rate(self, hz):
@@ -312,6 +340,9 @@ TOPICS = [   # for --help; R = each name in robot_names
     "pub R/contact            khepera_msgs/Contact       stopped by an obstacle this step",
     "pub R/camera/image_raw   sensor_msgs/Image          rgb8, while subscribed and camera_enabled",
     "pub /clock               rosgraph_msgs/Clock        simulated time",
+    "pub /tf                  tf2_msgs/TFMessage         world -> R/odom -> R/base_link, each step (publish_tf)",
+    "pub sim/world_markers    visualization_msgs/MarkerArray  walls, landmarks, robot bodies; latched",
+    "pub R/ir_markers         visualization_msgs/Marker  IR readings as segments in R/base_link",
     "pub sim/top_view         sensor_msgs/Image          top-down view, while subscribed",
     "sub R/wheel_cmd          khepera_msgs/WheelSpeeds   wheel command, speed units",
     "sub R/cmd_vel, /cmd_vel  geometry_msgs/Twist        m/s, rad/s (/cmd_vel: one robot, global_cmd_vel)",
