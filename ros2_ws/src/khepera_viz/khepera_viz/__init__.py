@@ -1,0 +1,1 @@
+"""Live views of the robot for Foxglove (and RViz-style tools)."""
