@@ -14,9 +14,11 @@ damping 0.9, linear regression) fitted 11 times each. Writes to --out:
   outputs.png   the teacher's commands and the models' outputs over the test demonstration.
 The demonstrations come from lbd_recorder's scripted teacher (`--bags` takes bags a person
 recorded instead: the first ones train, the last one tests). The teacher presses the
-thesis' keys at --scale (default 1: (3, 3) forward, as §4.3.1 gives them; the errors scale
-with the square of the commands); each demonstration starts at the world's start with its
-own noise seed.
+thesis' keys at --scale 6 by default ((18, 18) forward): the thesis' time step is unknown,
+and at ours (0.1 s) its key speeds ((3, 3) = 2.4 cm/s) cover 34 cm in a 143-step
+demonstration, too little to leave the start pocket (every demonstration is then "forward"
+only and both models fit it exactly). The errors scale with the square of the commands (36x
+at scale 6). Each demonstration starts at the world's start with its own noise seed.
 """
 from __future__ import annotations
 
@@ -41,9 +43,9 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=11, help="closed-loop runs per controller")
     ap.add_argument("--steps", type=int, default=1000, help="closed-loop steps per run (0.1 s each)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scale", type=int, default=1, choices=range(1, 7),
-                    help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward (§4.3.1: "
-                         "\"the speed of the controller is artificially reduced\"); 6 = the teleop's top speed")
+    ap.add_argument("--scale", type=int, default=6, choices=range(1, 7),
+                    help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward; 6 (default) "
+                         "= the teleop's top speed, (18, 18)")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
     from lbd_recorder.evaluate import closed_loop
