@@ -129,5 +129,7 @@ def test_bag_record_then_info(sim, tmp_path):
     topic = [line for line in out if "Topic: /khepera/odom" in line][0]
     assert re.search(r"Topic: /khepera/odom \| Type: nav_msgs/msg/Odometry \| Count: [1-9]\d* \| "
                      r"Serialization Format: cdr", topic)
+    played = ros2("bag", "play", str(bag), "-r", "10", "--topics", "/khepera/odom")   # lbd_recorder replay
+    assert "replayed" in played.stdout + played.stderr
     missing = ros2("bag", "info", str(tmp_path / "nothing"), check=False)
     assert missing.returncode == 1 and "no such file or folder" in missing.stderr
