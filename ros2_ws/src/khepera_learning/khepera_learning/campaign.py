@@ -79,6 +79,8 @@ def split_result(result: dict, where: str = "result"):
                 raise CampaignError(f"{where}: array {'/'.join(path)!r} has dtype {v.dtype}; "
                                     f"results hold numbers (no object arrays: they would need pickling)")
             name = "/".join(path)
+            if name in arrays:
+                raise CampaignError(f"{where}: two arrays would both be stored as {name!r} (a key holding '/')")
             arrays[name] = v
             return {ARRAY_TAG: name}
         if isinstance(v, dict):

@@ -99,7 +99,7 @@ def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
     """States X (T, N) driven by U (T, n_inputs) from x0 (default zeros): X[t] = x(t).
 
     engine: "numba" (a compiled loop over W in CSR form, all steps in one call), "scipy" (a
-    scipy.sparse product per step: faster than the compiled loop for N >~ 300, where the
+    scipy.sparse product per step: faster than the compiled loop for N >~ 400, where the
     per-step call costs little beside the product), "numpy" (BLAS for a dense W, a gather and
     segment sum for a sparse one), or "auto": for a sparse W (<= SPARSE_FRACTION non-zero)
     scipy when importable and N >= SCIPY_MIN_N, else numba when importable, else numpy; a
