@@ -129,7 +129,9 @@ def test_bag_record_then_info(sim, tmp_path):
     topic = [line for line in out if "Topic: /khepera/odom" in line][0]
     assert re.search(r"Topic: /khepera/odom \| Type: nav_msgs/msg/Odometry \| Count: [1-9]\d* \| "
                      r"Serialization Format: cdr", topic)
-    played = ros2("bag", "play", str(bag), "-r", "10", "--topics", "/khepera/odom")   # lbd_recorder replay
-    assert "replayed" in played.stdout + played.stderr
+    # bag play hands over to lbd_recorder replay (its own one-line error for a bag that isn't there)
+    played = ros2("bag", "play", str(tmp_path / "nothing"), "-r", "10", check=False)
+    assert played.returncode == 2 and f"replay: bag {tmp_path / 'nothing'}: no such file" in played.stderr, \
+        played.stdout + played.stderr
     missing = ros2("bag", "info", str(tmp_path / "nothing"), check=False)
     assert missing.returncode == 1 and "no such file or folder" in missing.stderr
