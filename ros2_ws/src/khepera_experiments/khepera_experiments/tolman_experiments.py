@@ -154,7 +154,8 @@ def success_png(path, cells: dict, title: str):
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     labels = list(cells)
     data = [[r["test_successes"] for r in cells[k]] for k in labels]
-    ax.boxplot(data, labels=labels)
+    ax.boxplot(data)
+    ax.set_xticks(range(1, len(labels) + 1), labels)
     for i, d in enumerate(data):
         ax.plot(np.full(len(d), i + 1) + np.random.default_rng(i).uniform(-0.08, 0.08, len(d)), d, "k.", alpha=0.6)
     ax.set_ylabel("successes / 100 fresh mazes")
