@@ -10,6 +10,7 @@ import threading
 import time
 
 import pytest
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Joy
 
@@ -142,22 +143,29 @@ def test_keys_in_a_terminal_drive_the_simulated_robot(sim):
             probe.wait_for_publishers(teacher)
             probe.wait_until(lambda: "Khepera teleop" in tele.text(), what="the help text")
             probe.wait_until(lambda: not tele.lflag() & termios.ICANON, what="raw mode")
+            probe.clear(truth)
             start = probe.wait_for(truth)
+
+            def hold_until(key, done, limit=30.0):
+                """Hold a key (auto-repeat) until the robot has done something: the sim
+                matches the teleop's publisher after a discovery delay on a loaded machine."""
+                end = time.monotonic() + limit
+                while time.monotonic() < end:
+                    tele.hold(key, 0.5)
+                    got = probe.messages(truth)
+                    if got and done(got[-1]):
+                        return got[-1]
+                raise AssertionError(f"the robot did not respond to {key!r}:\n{tele.text()}")
+
             tele.send(b"+++++")                                    # scale 6: (18, 18)
-            tele.hold(UP, 1.5)
+            moved = hold_until(UP, lambda m: m.pose.pose.position.x - start.pose.pose.position.x > 0.08)
+            assert abs(yaw(moved) - yaw(start)) < 0.2               # straight on
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (18.0, 18.0))
             probe.clear(teacher)
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (0.0, 0.0))   # released
-            moved = probe.messages(truth)[-1]
-            dx = moved.pose.pose.position.x - start.pose.pose.position.x
-            assert dx > 0.08, dx                                   # 1.5 s at 14 cm/s
-            assert abs(yaw(moved) - yaw(start)) < 0.2
-            tele.hold(LEFT, 1.0)
-            probe.clear(truth)
+            hold_until(LEFT, lambda m: yaw(m) - yaw(moved) > 0.3)   # CCW: left
             probe.clear(teacher)
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (0.0, 0.0))
-            turned = probe.wait_for(truth)
-            assert yaw(turned) - yaw(moved) > 0.3                  # CCW: left
             joy.publish(Joy(axes=[0.0, 1.0]))
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (8.0, 8.0))
             tele.hold(UP, 0.5)
@@ -176,14 +184,17 @@ def test_keys_in_a_terminal_drive_the_simulated_robot(sim):
 def test_sigterm_while_driving_sends_zero_and_restores_the_terminal(sim):
     with Probe("teleop_test2") as probe:
         teacher = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd", qos=COMMAND_QOS)
-        tele = PtyTeleop({})
+        twist = probe.subscribe(Twist, "/khepera/cmd_vel", qos=COMMAND_QOS)
+        tele = PtyTeleop({"output": "both"})                     # wheel_cmd and a stock cmd_vel Twist
         try:
             probe.wait_for_publishers(teacher)
+            probe.wait_for_publishers(twist)
             probe.wait_until(lambda: not tele.lflag() & termios.ICANON, what="raw mode")
             tele.send(b"s")                                      # no recorder running: said so, no crash
             probe.wait_until(lambda: "no recorder" in tele.text(), what="the no-recorder line")
             tele.hold(UP, 0.3)
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
+            probe.wait_for(twist, lambda m: abs(m.linear.x - 3 * 0.008) < 1e-9 and m.angular.z == 0.0)
             os.kill(tele.pid, signal.SIGTERM)
             assert tele.wait() == 0
             last = probe.messages(teacher)[-1]

@@ -1,6 +1,7 @@
 """`ros2 run lbd_recorder record`: record a demonstration to a rosbag2 MCAP bag, losing nothing.
 
-Subscribes raw (serialized) so messages go to the bag byte for byte; types come from the
+Subscribes raw (serialized) so messages go to the bag byte for byte, handed to a writer
+thread (bag_thread.py: a Ctrl-C can't tear a record); types come from the
 ROS graph, and a periodic graph scan picks up topics that appear later. Each subscription
 takes the reliability and durability its publishers offer (as rosbag2 does), so reliable
 topics are recorded reliably. Chunks are closed and fsync'ed every `chunk_period_s`
@@ -24,6 +25,7 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from .bag_thread import ThreadedBagWriter
 from .bag_writer import BagError, BagWriter, BagWriterOptions, khepera_msg_dirs
 from .episodes import EPISODE_QOS_DEPTH, EPISODE_TOPIC, EpisodeBook
 
@@ -88,8 +90,9 @@ class RecordNode(Node):
         self.p = declare_all(self, RECORD_PARAMS)
         self.topics = [t for t in self.p["topics"] if t != EPISODE_TOPIC]
         try:
-            self.bag = BagWriter(BagWriterOptions(self.p["output"], self.p["overwrite"], tuple(khepera_msg_dirs()),
-                                                  chunk_period_s=self.p["chunk_period_s"], fsync=self.p["fsync"]))
+            self.bag = ThreadedBagWriter(BagWriter(BagWriterOptions(
+                self.p["output"], self.p["overwrite"], tuple(khepera_msg_dirs()),
+                chunk_period_s=self.p["chunk_period_s"], fsync=self.p["fsync"])))
             self.bag.open()
             self.bag.add_topic(EPISODE_TOPIC, "std_msgs/msg/String")
         except BagError as exc:
@@ -102,7 +105,7 @@ class RecordNode(Node):
         self._subs = {}
         self._scan()
         self.create_timer(0.2, self._scan)
-        self.create_timer(POLL_PERIOD_S, self.bag.poll)
+        self.create_timer(POLL_PERIOD_S, self.bag.poll)      # raises a writer-thread error (disk full) here
         self.get_logger().info(f"recording {self.topics} and {EPISODE_TOPIC} to {self.bag.path}")
 
     def _scan(self):
@@ -155,6 +158,7 @@ class RecordNode(Node):
 
     def close(self):
         if not self.bag.is_open:          # a write error already ended it (and said so)
+            self.bag.abort()
             return
         try:
             self.bag.finish()

@@ -21,6 +21,7 @@ import time
 import tty
 
 import rclpy
+from rclpy.duration import Duration
 from geometry_msgs.msg import Twist
 from khepera_common import ros_msgs as rm
 from khepera_common.model import DEFAULT_MODEL
@@ -34,6 +35,7 @@ from std_srvs.srv import Trigger
 from . import teleop_core as core
 
 OUTPUTS = ("wheel_cmd", "cmd_vel", "both")
+STOP_ACK_TIMEOUT_S = 1.0         # how long the final zero may wait for its acknowledgements
 STOP_REPEATS = 3                     # the final zero is sent this many times (a lost one must not leave it driving)
 
 
@@ -168,6 +170,13 @@ class TeleopNode(Node):
         for _ in range(STOP_REPEATS):
             self.publish(0, 0)
         self.last_cmd = (0, 0)
+        # reliable publishers: wait (briefly) until every matched subscriber has the zero
+        for pub in (self.pub_teacher, self.pub_wheels, self.pub_twist):
+            if pub is not None:
+                try:
+                    pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT_S))
+                except Exception:         # a context already gone: nothing more to do
+                    pass
 
 
 class Terminal:
