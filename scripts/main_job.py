@@ -73,6 +73,19 @@ def start_when_recorded(node: Node, topics, procs, timeout_s=60.0):
     return False
 
 
+def pause_and_drain(node: Node, drain_s=1.0):
+    """Pause the sim (the step under way still publishes all its topics), then give the
+    recorder time to take in what is in flight: stopping at once lost the last step's
+    messages (the clock comes first in a step, the ground truth after it)."""
+    client = node.create_client(SetBool, "/sim/pause")
+    if client.wait_for_service(timeout_sec=5):
+        future = client.call_async(SetBool.Request(data=True))
+        rclpy.spin_until_future_complete(node, future, timeout_sec=10)
+    end = time.monotonic() + drain_s
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 def stop(procs):
     for p, _ in procs:
         if p.poll() is None:
@@ -155,6 +168,8 @@ def main(argv=None) -> int:
         rtf = args.real_time_factor if args.real_time_factor > 0 else 10.0
         reached = wait_sim_time(node, args.sim_seconds, timeout_s=60 + 3 * args.sim_seconds / max(rtf, 0.1),
                                 procs=named)
+        pause_and_drain(node)
+        check_children(named)
     except ChildExited as exc:
         died = exc
     finally:

@@ -79,6 +79,12 @@ def test_bad_worlds_and_robot_lists_name_the_problem(tmp_path):
         assert "got None" not in r.stderr and "no such file" not in r.stderr
 
 
+def test_an_empty_list_override_is_an_empty_list_not_none():
+    r = run(["ros2", "run", "khepera_driver", "driver", "--ros-args", "-p", "robot_names:=[]"])
+    one_line_error(r, "'robot_names' must name exactly one robot")
+    assert "got []" in r.stderr and "None" not in r.stderr
+
+
 # --- the serial emulator never replaces what it did not make --------------------------------------
 def test_emulator_refuses_to_replace_a_file_a_foreign_link_or_use_an_impossible_folder(tmp_path):
     precious = tmp_path / "notes.txt"

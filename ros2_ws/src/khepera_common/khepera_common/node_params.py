@@ -86,6 +86,8 @@ def declare_all(node, specs: list[ParamSpec], on_change: Callable[[dict], str | 
                 value = [] if value is None else list(value)
             else:
                 value = node.declare_parameter(spec.name, spec.default, descriptor).value
+                if value is None and isinstance(spec.default, (list, tuple)):
+                    value = []          # `-p name:=[]` comes as a value of no type: an empty list
         except Exception as exc:   # rclpy raises its own type errors for a wrong override type
             raise ParameterError(f"parameter '{spec.name}': {exc}") from None
         error = spec.check(value)
