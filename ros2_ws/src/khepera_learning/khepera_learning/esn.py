@@ -13,6 +13,7 @@ with an optional ridge term. The reactive ESN of Table 4.2 is density 0 (no recu
 """
 from __future__ import annotations
 
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -27,6 +28,23 @@ SPARSE_FRACTION = 0.3
 # compiled loop there; below, the per-step call dominates).
 SCIPY_MIN_N = 400
 ENGINES = ("auto", "numpy", "numba", "scipy")
+# BLAS threads for the readout fit and the reservoir run (threadpoolctl, when installed; None
+# leaves BLAS as it is). One: on this 2-core machine shared with other work, OpenBLAS's two
+# threads made the fit's Z^T Z 12x slower at N = 100 and 1.6x at N = 1000 than one thread
+# (their spin-waits compete with every other process), and campaign workers running fits in
+# parallel would oversubscribe the cores anyway.
+BLAS_THREADS = 1
+
+
+def blas_limit():
+    """A context manager holding BLAS to BLAS_THREADS threads (a no-op without threadpoolctl)."""
+    if BLAS_THREADS is None:
+        return nullcontext()
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return nullcontext()
+    return threadpool_limits(limits=BLAS_THREADS, user_api="blas")
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +125,11 @@ def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     U = _inputs(res, U)
+    with blas_limit():
+        return _run_states(res, U, x0, engine)
+
+
+def _run_states(res, U, x0, engine):
     T, n = len(U), res.n
     drive = U @ res.w_in.T                 # all input terms in one product
     x = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(n)
@@ -252,8 +275,9 @@ def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = Tr
     rows; ridge adds ridge * I to Z^T Z (on every coefficient, the bias included, as
     ReservoirPy's Ridge does). states/Y: arrays (T, N)/(T, n_out), or lists of them (one per
     episode, the washout dropped from each)."""
-    A, B, _ = normal_equations(states, Y, washout, bias, targets)
-    return solve_readout(A, B, ridge)
+    with blas_limit():
+        A, B, _ = normal_equations(states, Y, washout, bias, targets)
+        return solve_readout(A, B, ridge)
 
 
 def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
