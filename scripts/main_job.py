@@ -1,8 +1,15 @@
-"""The main job: simulator + Braitenberg controller + recorder as separate processes.
+"""The main job: thesis chapter 3 on a simulated Khepera II, every node a separate process.
 
-Runs about `--sim-seconds` of simulated time, records the robot's topics to an MCAP bag,
-reads the bag back with an independent reader and draws the recorded trajectory to PNG.
-Usage (after `source activate.sh`): python scripts/main_job.py [--out out/demo]
+A robot with a wheel disturbance (-1 speed unit on the left wheel, Fig. 3.8 / Table 3.3)
+runs under an evolved controller (the shipped ros2_ws/src/anticipation/models/, else the
+go-forward controller of Fig. 3.8 in its square world) twice, under the `thesis`
+calibration profile: first through controller -> predictor -> correction (the chapter's
+pipeline, recorded to bag/), then with the controller driving the wheels alone (the
+disturbance uncorrected, bag_without_correction/). Each run: `khepera_sim sim` (paused),
+the nodes and `lbd_recorder record`; the sim is un-paused once every recorded topic and
+every pipeline link has its subscribers, stopped with SIGINT after the simulated time.
+The bags are read back with rosbags' AnyReader; trajectory.png shows both trajectories
+and alpha over time. Usage (after `source activate.sh`): python scripts/main_job.py [--out out/demo]
 """
 from __future__ import annotations
 
@@ -15,17 +22,25 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
-from khepera_sim.render import TopView
 from khepera_sim.world import WorldError, load_world
 from lbd_recorder.bag_reader import poses_from_odometry, read_topic, topic_counts
 
 ROBOT = "khepera"
 EXIT_BAD_ARGUMENT = 2
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MODELS = ROOT / "ros2_ws" / "src" / "anticipation" / "models"
+SHIPPED_CONTROLLER = MODELS / "controller_h8.npz"      # chapter 3's best 8-hidden controller (CH3 models)
+SHIPPED_ANTICIPATION = MODELS / "anticipation_h0.npz"
+PROFILE = "thesis"                                    # the chapter's calibration (khepera_common.profiles)
+RECORDED = ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth", "contact", "heading_change",
+            "ir_markers")
+PIPELINE_RECORDED = ("wheel_cmd_desired", "heading_change_predicted", "anticipation_state")
 
 
 class ChildExited(RuntimeError):
@@ -58,11 +73,11 @@ def wait_sim_time(node: Node, target_s: float, timeout_s: float, procs) -> float
     return latest[0]
 
 
-def start_when_recorded(node: Node, topics, procs, timeout_s=60.0):
-    """Un-pause the sim once every recorded topic has its subscribers (nothing is lost)."""
+def start_when_recorded(node: Node, needed: dict, procs, timeout_s=60.0):
+    """Un-pause the sim once every topic has its subscribers (topic -> how many: the
+    recorder and the nodes that read it), so that nothing is lost."""
     client = node.create_client(SetBool, "/sim/pause")
     deadline = time.monotonic() + timeout_s
-    needed = {t: 2 if t.endswith("/proximity") else 1 for t in topics}   # proximity: controller too
     while time.monotonic() < deadline:
         check_children(procs)
         if all(node.count_subscribers(t) >= n for t, n in needed.items()) and client.service_is_ready():
@@ -132,69 +147,151 @@ def check_arguments(args):
     return out, world
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="out/demo", help="output folder (bag, PNG, logs)")
-    ap.add_argument("--world", default="thesis_maze", help="bundled world name or world YAML path")
-    ap.add_argument("--sim-seconds", type=float, default=20.0, help="simulated time to run, s")
-    ap.add_argument("--real-time-factor", type=float, default=2.0, help="sim seconds per wall second (0 = max)")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    try:
-        out, world = check_arguments(args)
-    except ValueError as exc:
-        print(f"main_job: {exc}", file=sys.stderr)
-        return EXIT_BAD_ARGUMENT
-    bag = out / "bag"
-    topics = [f"/{ROBOT}/{t}" for t in ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth",
-                                        "contact", "heading_change", "ir_markers")] + ["/clock", "/tf",
-                                                                                      "/sim/world_markers"]
-    recorder = ros2_run("lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
-                                                     "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"},
-                        out / "record.log")
-    controller = ros2_run("anticipation", "controller", {}, out / "controller.log")
-    sim = ros2_run("khepera_sim", "sim", {"world": args.world, "real_time_factor": args.real_time_factor,
-                                          "seed": args.seed, "camera_enabled": "false",
-                                          "start_paused": "true"}, out / "sim.log")
-    named = {"sim": sim, "controller": controller, "record": recorder}
-    procs = [sim, controller, recorder]
+def choose_models(args, out: pathlib.Path):
+    """(controller kind or model path, anticipation model path, note) for the run: the
+    shipped chapter-3 models when they are there and fit the profile's control period;
+    the go-forward controller and an anticipation model trained here otherwise."""
+    from khepera_common.profiles import get_profile
+    from khepera_learning.model_io import ModelFileError
+
+    from anticipation.predictor import load_anticipation
+    from anticipation.training import make_anticipation_model
+    period = get_profile(PROFILE).control_period_s
+    controller = args.controller or (str(SHIPPED_CONTROLLER) if SHIPPED_CONTROLLER.exists() else "go_forward")
+    am = args.anticipation or (str(SHIPPED_ANTICIPATION) if SHIPPED_ANTICIPATION.exists() else None)
+    note = ""
+    if am is not None:
+        try:
+            load_anticipation(am, period)
+        except ModelFileError as exc:
+            if args.anticipation:
+                raise ValueError(f"--anticipation: {exc}") from None
+            note = f"shipped anticipation model not used ({exc}); "
+            am = None
+    if am is None:
+        am = str(out / "anticipation.npz")
+        path, mse = make_anticipation_model(am, n=600, seed=args.seed, profile=PROFILE)
+        note += f"anticipation model trained from 600 simulator samples (test MSE {mse:.1e} rad^2) -> {path}"
+    return controller, am, note
+
+
+def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str | None, suffix: str):
+    """One run; returns (bag, reached sim time, exit codes) or raises ChildExited."""
+    corrected = am is not None
+    bag = out / f"bag{suffix}"
+    topics = [f"/{ROBOT}/{t}" for t in RECORDED + (PIPELINE_RECORDED if corrected else ())]
+    topics += ["/clock", "/tf", "/sim/world_markers"]
+    model = controller not in ("go_forward", "braitenberg")
+    ctl = {"kind": "model" if model else controller, "output": "wheel_cmd_desired" if corrected else "wheel_cmd"}
+    if model:
+        ctl["model_path"] = controller
+    specs = [("sim", "khepera_sim", "sim", {
+                 "world": world_name, "profile": PROFILE, "real_time_factor": args.real_time_factor,
+                 "seed": args.seed, "camera_enabled": "false", "start_paused": "true",
+                 "offset_left": args.offset_left, "offset_right": args.offset_right}),
+             ("controller", "anticipation", "controller", ctl)]
+    if corrected:
+        specs += [("predictor", "anticipation", "predictor", {"model_path": am, "profile": PROFILE}),
+                  ("correction", "anticipation", "correction", {"a_s": args.a_s, "profile": PROFILE})]
+    specs += [("record", "lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
+                                                    "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"})]
+    named = {}
+    for name, pkg, exe, params in reversed(specs):           # the sim last: it waits paused anyway
+        named[name + suffix] = ros2_run(pkg, exe, params, out / f"{name}{suffix}.log")
+    # subscribers each topic needs before the sim runs: the recorder, plus the nodes reading it
+    readers = {"proximity": 1, "heading_change": 1 if corrected else 0, "wheel_cmd": 1,
+               "wheel_cmd_desired": 2 if corrected else 0, "heading_change_predicted": 1 if corrected else 0}
+    needed = {t: 1 + readers.get(t.rsplit("/", 1)[-1], 0) for t in topics if t != "/clock"}
     rclpy.init()
     node = Node("main_job_clock_watch")
-    died = None
-    reached = 0.0
+    reached, codes = 0.0, []
     try:
-        if not start_when_recorded(node, [t for t in topics if t != "/clock"], named):
-            print("the recorder or controller never subscribed; see the logs in", out)
+        if not start_when_recorded(node, needed, named):
+            print("the recorder or a node never subscribed; see the logs in", out)
         rtf = args.real_time_factor if args.real_time_factor > 0 else 10.0
         reached = wait_sim_time(node, args.sim_seconds, timeout_s=60 + 3 * args.sim_seconds / max(rtf, 0.1),
                                 procs=named)
         pause_and_drain(node)
         check_children(named)
-    except ChildExited as exc:
-        died = exc
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        codes = stop(procs)
-    if died is not None:
-        name = str(died).split()[0]
-        print(f"main_job: {died}; the job stopped at once. Its log ({out / f'{name}.log'}) ends:\n"
-              f"{_last_lines(out / f'{name}.log')}", file=sys.stderr)
-        return 1
-    print(f"sim time reached {reached:.1f} s; exit codes sim/controller/recorder {codes}")
-    if reached < args.sim_seconds or any(c not in (0, -2) for c in codes):
-        for name in ("sim", "controller", "record"):
-            print(f"--- {name}.log ---\n{(out / f'{name}.log').read_text()[-2000:]}")
-        return 1
+        codes = stop(list(named.values()))
+    return bag, reached, dict(zip(named, codes))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/demo", help="output folder (bags, PNG, logs)")
+    ap.add_argument("--world", default=None, help="bundled world name or world YAML path (default: thesis_maze "
+                    "for an evolved controller, go_forward for the go-forward one)")
+    ap.add_argument("--sim-seconds", type=float, default=20.0, help="simulated time to run, s (each of the two runs)")
+    ap.add_argument("--real-time-factor", type=float, default=2.0, help="sim seconds per wall second (0 = max)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--controller", default=None, help="controller model file, or go_forward / braitenberg "
+                    f"(default: {SHIPPED_CONTROLLER.name} when shipped, else go_forward)")
+    ap.add_argument("--anticipation", default=None, help="anticipation model file (default: "
+                    f"{SHIPPED_ANTICIPATION.name} when shipped and fitting the profile, else one trained here)")
+    ap.add_argument("--offset-left", type=float, default=-1.0, help="disturbance on the left wheel, speed units")
+    ap.add_argument("--offset-right", type=float, default=0.0, help="disturbance on the right wheel, speed units")
+    ap.add_argument("--a-s", type=float, default=1.0, help="adaptation step a_s of the correction (thesis 0.2, 1)")
+    args = ap.parse_args(argv)
+    evolved = args.controller not in ("go_forward", "braitenberg") and (args.controller or SHIPPED_CONTROLLER.exists())
+    if args.world is None:
+        args.world = "thesis_maze" if evolved else "go_forward"
+    try:
+        out, world = check_arguments(args)
+        for name in ("offset_left", "offset_right", "a_s"):
+            v = getattr(args, name)
+            if not (math.isfinite(v) and abs(v) <= 20 and (name != "a_s" or 0 <= v <= 10)):
+                raise ValueError(f"--{name.replace('_', '-')} must be a finite number in "
+                                 f"{'[0, 10]' if name == 'a_s' else '[-20, 20]'}, got {v:g}")
+        if args.controller not in (None, "go_forward", "braitenberg") and not pathlib.Path(args.controller).is_file():
+            raise ValueError(f"--controller {args.controller}: no such model file")
+        controller, am, note = choose_models(args, out)
+    except ValueError as exc:
+        print(f"main_job: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGUMENT
+    if note:
+        print(note)
+    results = {}
+    for label, suffix, model in (("with correction", "", am), ("without correction", "_without_correction", None)):
+        try:
+            bag, reached, codes = run_once(out, args, args.world, controller, model, suffix)
+        except ChildExited as exc:
+            name = str(exc).split()[0]
+            print(f"main_job: {exc}; the job stopped at once. Its log ({out / f'{name}.log'}) ends:\n"
+                  f"{_last_lines(out / f'{name}.log')}", file=sys.stderr)
+            return 1
+        print(f"{label}: sim time reached {reached:.1f} s; exit codes " +
+              ", ".join(f"{n} {c}" for n, c in codes.items()))
+        if reached < args.sim_seconds or any(c not in (0, -2) for c in codes.values()):
+            for name in codes:
+                print(f"--- {name}.log ---\n{(out / f'{name}.log').read_text()[-2000:]}")
+            return 1
+        results[label] = bag
+    from anticipation.demo_plot import chapter_png
+    runs, summary = {}, []
+    for label, bag in reversed(list(results.items())):          # drawn: without, then with correction
+        truth = poses_from_odometry(read_topic(bag, f"/{ROBOT}/ground_truth"))
+        contacts = sum(m.in_contact for _, m in read_topic(bag, f"/{ROBOT}/contact"))
+        path_m = float(np.sqrt((np.diff(truth[:, 1:3], axis=0) ** 2).sum(axis=1)).sum())
+        runs[label] = truth
+        summary.append(f"{label}: {len(truth)} poses over {truth[-1, 0] - truth[0, 0]:.1f} s, {path_m:.2f} m driven, "
+                       f"{contacts} steps in contact")
+    bag = results["with correction"]
+    states = np.array([(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.alpha_left, m.alpha_right, m.error)
+                       for _, m in read_topic(bag, f"/{ROBOT}/anticipation_state")]).reshape(-1, 4)
+    what = pathlib.Path(controller).name if controller not in ("go_forward", "braitenberg") else controller
+    png = chapter_png(out / "trajectory.png", world, runs, states,
+                      f"{what}, left {args.offset_left:+g} / right {args.offset_right:+g} units, a_s = {args.a_s:g}, "
+                      f"profile {PROFILE}")
     counts = topic_counts(bag)
-    truth = poses_from_odometry(read_topic(bag, f"/{ROBOT}/ground_truth"))
-    contacts = sum(m.in_contact for _, m in read_topic(bag, f"/{ROBOT}/contact"))
-    view = TopView(world)
-    png = view.save_png(out / "trajectory.png", view.draw([truth[-1, 1:]], [truth[:, 1:]]))
-    path_m = float(((truth[1:, 1:3] - truth[:-1, 1:3]) ** 2).sum(axis=1).__pow__(0.5).sum())
     print(f"bag {bag}: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
-    print(f"trajectory: {len(truth)} poses over {truth[-1, 0] - truth[0, 0]:.1f} s, {path_m:.2f} m driven, "
-          f"{contacts} steps in contact -> {png}")
+    for line in summary:
+        print(line)
+    if len(states):
+        print(f"alpha_left {states[-1, 1]:.3f}, alpha_right {states[-1, 2]:.3f} after {len(states)} steps -> {png}")
     return 0
 
 

@@ -18,7 +18,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("tf_job") / "demo"
-    r = subprocess.run([sys.executable, "scripts/main_job.py", "--out", str(out), "--sim-seconds", "3",
+    r = subprocess.run([sys.executable, "scripts/main_job.py", "--out", str(out), "--sim-seconds", "8",
                         "--real-time-factor", "4"], capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     return out / "bag"
