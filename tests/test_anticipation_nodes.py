@@ -155,3 +155,14 @@ def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
         probe.close()
         for n in nodes:
             n.stop()
+
+
+@pytest.mark.parametrize("exe,words", [("controller", ["go_forward", "wheel_cmd_desired"]),
+                                       ("predictor", ["heading_change_predicted", "desired"]),
+                                       ("correction", ["Algorithm 3.1", "a_s", "anticipation_state"])])
+def test_help_lists_parameters_and_topics_without_starting(exe, words):
+    r = subprocess.run(["ros2", "run", "anticipation", exe, "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert f"ros2 run anticipation {exe}" in r.stdout and "Topics" in r.stdout
+    for w in words:
+        assert w in r.stdout

@@ -103,8 +103,16 @@ class ControllerNode(Node):
         self.pub.publish(out)
 
 
+TOPICS = [   # for --help; R = robot_name
+    "sub R/proximity          khepera_msgs/Proximity    8 raw IR readings 0..1023",
+    "pub R/wheel_cmd          khepera_msgs/WheelSpeeds  the command, speed units (output wheel_cmd)",
+    "pub R/wheel_cmd_desired  khepera_msgs/WheelSpeeds  the desired command (output wheel_cmd_desired)",
+]
+
+
 def main(args=None):
-    return run_node(ControllerNode, "controller", args, config_errors=(ParameterError, ModelFileError))
+    return run_node(ControllerNode, "controller", args, config_errors=(ParameterError, ModelFileError),
+                    topics=TOPICS)
 
 
 if __name__ == "__main__":

@@ -133,8 +133,17 @@ class CorrectionNode(Node):
             self.pub_state.publish(s)
 
 
+TOPICS = [   # for --help; R = robot_name
+    "sub R/wheel_cmd_desired         khepera_msgs/WheelSpeeds        the controller's command, speed units",
+    "sub R/heading_change            khepera_msgs/HeadingChange      observed heading change, rad/step CCW",
+    "sub R/heading_change_predicted  khepera_msgs/HeadingChange      predicted heading change, rad/step CCW",
+    "pub R/wheel_cmd                 khepera_msgs/WheelSpeeds        desired + alpha, speed units",
+    "pub R/anticipation_state        khepera_msgs/AnticipationState  one per step (alpha, error, commands)",
+]
+
+
 def main(args=None):
-    return run_node(CorrectionNode, "correction", args, config_errors=(ParameterError, ValueError))
+    return run_node(CorrectionNode, "correction", args, config_errors=(ParameterError, ValueError), topics=TOPICS)
 
 
 if __name__ == "__main__":

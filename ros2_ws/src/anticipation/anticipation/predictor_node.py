@@ -66,8 +66,16 @@ class PredictorNode(Node):
         self.pub.publish(out)
 
 
+TOPICS = [   # for --help; R = robot_name
+    "sub R/wheel_cmd_desired         khepera_msgs/WheelSpeeds    input desired (speed units)",
+    "sub R/wheel_speeds              khepera_msgs/WheelSpeeds    input executed (speed units)",
+    "pub R/heading_change_predicted  khepera_msgs/HeadingChange  predicted heading change, rad/step CCW",
+]
+
+
 def main(args=None):
-    return run_node(PredictorNode, "predictor", args, config_errors=(ParameterError, ModelFileError))
+    return run_node(PredictorNode, "predictor", args, config_errors=(ParameterError, ModelFileError),
+                    topics=TOPICS)
 
 
 if __name__ == "__main__":
