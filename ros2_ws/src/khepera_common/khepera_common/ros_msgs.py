@@ -199,6 +199,8 @@ class IrMarker:
     def update(self, time_s, range_m) -> bytes:
         values = []
         reach = self.reach
+        if hasattr(range_m, "tolist"):
+            range_m = range_m.tolist()          # Python floats: numpy scalars are slow one by one
         for (px, py, ca, sa), r in zip(self._rays, range_m):
             length = (r if r < reach else reach) if math.isfinite(r) else 0.0
             values += (px + length * ca, py + length * sa)

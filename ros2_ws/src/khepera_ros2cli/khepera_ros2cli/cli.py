@@ -272,7 +272,7 @@ def node_info(args):
 def _param_call(cli, node, srv_name, srv_type, request, timeout=5.0):
     client = cli.node.create_client(srv_type, f"{node}/{srv_name}")
     if not cli.wait_until(client.service_is_ready, timeout):
-        raise CliError(f"Node not found" if not cli.wait_for_node(node, 0.1) else
+        raise CliError("Node not found" if not cli.wait_for_node(node, 0.1) else
                        f"node '{node}' offers no {srv_name} service")
     future = client.call_async(request)
     cli.wait_until(future.done, timeout)

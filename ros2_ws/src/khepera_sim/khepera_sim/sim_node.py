@@ -251,7 +251,8 @@ class SimNode(Node):
         tf_wanted = self.pub_tf is not None and self.pub_tf.get_subscription_count() > 0
         for r in self.robots:
             s = self.sim.robots[r.index]
-            r.pub_prox.publish(rm.proximity_msg(t, r.frame, s.proximity, self.sim.proximity_range_m(r.index)))
+            ranges = self.sim.proximity_range_m(r.index)
+            r.pub_prox.publish(rm.proximity_msg(t, r.frame, s.proximity, ranges))
             r.pub_wheels.publish(rm.wheel_speeds_msg(t, r.frame, *np.rint(s.command_units)))
             if self.sim.step_count > 0:
                 r.odom = odometry_step(r.odom, s.encoders, self.sim.control_period_s, self.sim.model)
@@ -266,7 +267,7 @@ class SimNode(Node):
                 transforms += (rm.compose_inverse(s.pose, r.odom.pose), r.odom.pose)
             # Views cost only while someone looks (as the camera): no subscriber, no message built.
             if r.pub_ir_marker is not None and r.pub_ir_marker.get_subscription_count() > 0:
-                r.pub_ir_marker.publish(r.ir_marker.update(t, self.sim.proximity_range_m(r.index)))
+                r.pub_ir_marker.publish(r.ir_marker.update(t, ranges))
             if r.last_heading is not None:
                 r.pub_heading.publish(rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading,
                                                             self.sim.control_period_s))
