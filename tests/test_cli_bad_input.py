@@ -59,6 +59,13 @@ def test_malformed_ros_args_and_params_files_are_one_line_errors(tmp_path):
         one_line_error(run(["ros2", "run", "khepera_sim", "sim", "--ros-args", *ros_args]), words)
 
 
+def test_a_namespaced_params_file_is_still_accepted(tmp_path):
+    f = tmp_path / "p.yaml"
+    f.write_text("/lab:\n  khepera_sim:\n    ros__parameters:\n      speed_limit: 500.0\n")
+    r = run(["ros2", "run", "khepera_sim", "sim", "--ros-args", "-r", "__ns:=/lab", "--params-file", str(f)])
+    one_line_error(r, "parameter 'speed_limit' must be in")      # the file's value reached the node
+
+
 def test_bad_worlds_and_robot_lists_name_the_problem(tmp_path):
     huge = tmp_path / "huge.yaml"
     huge.write_text("boxes: [[0, 0, 1" + "0" * 400 + ", 1, 0]]\n")

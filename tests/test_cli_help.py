@@ -6,7 +6,8 @@ NODES = [("khepera_sim", "sim", ["speed_limit", "world", "global_cmd_vel"], "R/p
          ("khepera_driver", "driver", ["port", "speed_limit"], "/diagnostics"),
          ("khepera_driver", "camera", ["source"], None),
          ("anticipation", "controller", ["base_speed"], None),
-         ("lbd_recorder", "record", ["output", "topics"], None)]
+         ("lbd_recorder", "record", ["output", "topics"], None),
+         ("khepera_viz", "foxglove", ["port", "topics"], None)]
 
 
 def test_every_node_prints_its_parameters_and_does_not_start(tmp_path):

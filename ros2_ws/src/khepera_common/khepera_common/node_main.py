@@ -32,6 +32,14 @@ def _split_ros_args(argv):
     return user, ros
 
 
+def _params_tree(data, depth=0) -> bool:
+    """rcl's params layout: node names (or /**), possibly under namespaces, each holding
+    ros__parameters."""
+    if not isinstance(data, dict) or not data or depth > 16:
+        return False
+    return all(isinstance(v, dict) and ("ros__parameters" in v or _params_tree(v, depth + 1)) for v in data.values())
+
+
 def params_file_problem(ros_args) -> str | None:
     """A missing, unreadable or non-YAML --params-file, said in one line (rcl's own message
     for these ends in C source positions)."""
@@ -55,8 +63,7 @@ def params_file_problem(ros_args) -> str | None:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""
             return f"params file {path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}"
-        if not isinstance(data, dict) or not all(isinstance(v, dict) and "ros__parameters" in v
-                                                 for v in data.values()):
+        if not _params_tree(data):
             return (f"params file {path}: expected '<node name or /**>: {{ros__parameters: {{name: value}}}}' "
                     f"at the top level")
     return None
