@@ -140,3 +140,20 @@ def test_compiled_tanh_is_within_two_ulp_of_numpy():
     got = many(z)
     assert np.all(np.abs(got - want) <= 2 * np.spacing(np.abs(want)))
     assert np.array_equal(np.signbit(got), np.signbit(want))
+
+
+@pytest.mark.parametrize("readout_inputs", [False, True])
+def test_fit_driven_equals_fit_readout_on_run_states(readout_inputs):
+    from khepera_learning.esn import fit_driven
+    res = Reservoir.random(40, 0.1, 0.9, n_inputs=3, seed=20)
+    rng = np.random.default_rng(21)
+    Us = [rng.uniform(-1, 1, (700, 3)), rng.uniform(-1, 1, (450, 3))]
+    Ys = [np.tanh(u[:, :2] * 0.9) for u in Us]
+    states = [np.concatenate([run_states(res, u), u], axis=1) if readout_inputs else run_states(res, u) for u in Us]
+    for washout, targets, ridge in ((0, "linear", 0.0), (130, "atanh", 0.1)):
+        want = fit_readout(states, Ys, washout=washout, ridge=ridge, targets=targets)
+        got = fit_driven(res, Us, Ys, washout=washout, ridge=ridge, targets=targets, readout_inputs=readout_inputs,
+                         chunk=100)          # many chunks, the washout across chunk edges
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10)
+    model = ESNModel.fit(res, Us, Ys, washout=50, readout_inputs=readout_inputs)
+    np.testing.assert_allclose(model.w_out, fit_readout(states, Ys, washout=50, targets="atanh"), rtol=0, atol=1e-10)

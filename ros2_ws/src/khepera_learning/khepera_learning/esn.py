@@ -235,19 +235,24 @@ def normal_equations(states, Y, washout: int = 0, bias: bool = True, targets: st
         if targets == "atanh":
             Yk = np.arctanh(np.clip(Yk, -ATANH_CLIP, ATANH_CLIP))
         for s in range(0, len(X), chunk):
-            Xc, Yc = X[s:s + chunk], Yk[s:s + chunk]
-            A[:n, :n] += Xc.T @ Xc
-            B[:n] += Xc.T @ Yc
-            if bias:
-                sx = Xc.sum(axis=0)
-                A[n, :n] += sx
-                A[:n, n] += sx
-                A[n, n] += len(Xc)
-                B[n] += Yc.sum(axis=0)
+            _accumulate(A, B, X[s:s + chunk], Yk[s:s + chunk], bias)
         count += len(X)
     if count == 0:
         raise ValueError(f"no samples left after a washout of {washout} steps")
     return A, B, count
+
+
+def _accumulate(A, B, Xc, Yc, bias):
+    """A += Zc^T Zc, B += Zc^T Yc for Zc = [Xc, (1)] (the ones column from sums, not stored)."""
+    n = Xc.shape[1]
+    A[:n, :n] += Xc.T @ Xc
+    B[:n] += Xc.T @ Yc
+    if bias:
+        sx = Xc.sum(axis=0)
+        A[n, :n] += sx
+        A[:n, n] += sx
+        A[n, n] += len(Xc)
+        B[n] += Yc.sum(axis=0)
 
 
 def solve_readout(A, B, ridge: float = 0.0) -> np.ndarray:
@@ -278,6 +283,60 @@ def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = Tr
     with blas_limit():
         A, B, _ = normal_equations(states, Y, washout, bias, targets)
         return solve_readout(A, B, ridge)
+
+
+def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
+               targets: str = "linear", readout_inputs: bool = False, chunk: int = 16384) -> np.ndarray:
+    """W_out fitted to the states of the reservoir driven by U (an array (T, n_inputs) or a
+    list of episodes, each from a zero state), as fit_readout(run_states(...)) would, but
+    without keeping the states: they are computed chunk by chunk, and each chunk's Z^T Z and
+    Z^T Y are accumulated in a second thread while the reservoir runs the next chunk (BLAS
+    releases the interpreter lock), so on two cores the fit costs little beyond the run.
+    Equal to fit_readout(run_states(...)) to rounding."""
+    from concurrent.futures import ThreadPoolExecutor
+    if targets not in ("linear", "atanh"):
+        raise ValueError(f"targets must be 'linear' or 'atanh', got {targets!r}")
+    if not (isinstance(washout, (int, np.integer)) and washout >= 0):
+        raise ValueError(f"washout must be an integer >= 0, got {washout!r}")
+    Us = [U] if isinstance(U, np.ndarray) else list(U)
+    Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
+    if len(Us) != len(Ys):
+        raise ValueError(f"{len(Us)} input sequences but {len(Ys)} target sequences")
+    n = res.n + (res.n_inputs if readout_inputs else 0)
+    A = B = None
+    count = 0
+    with blas_limit(), ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        for k, (u, y) in enumerate(zip(Us, Ys)):
+            u = _inputs(res, u)
+            y = np.asarray(y, dtype=float)
+            y = y[:, None] if y.ndim == 1 else y
+            if y.ndim != 2 or len(y) != len(u):
+                raise ValueError(f"targets of episode {k} must have shape ({len(u)}, n_outputs), got {y.shape}")
+            if A is None:
+                m = n + (1 if bias else 0)
+                A, B = np.zeros((m, m)), np.zeros((m, y.shape[1]))
+            elif y.shape[1] != B.shape[1]:
+                raise ValueError(f"targets of episode {k} have {y.shape[1]} outputs, episode 0 has {B.shape[1]}")
+            if targets == "atanh":
+                y = np.arctanh(np.clip(y, -ATANH_CLIP, ATANH_CLIP))
+            x = None
+            for a in range(0, len(u), chunk):
+                X = run_states(res, u[a:a + chunk], x0=x)
+                x = X[-1]
+                lo = max(0, washout - a)             # rows of the washout in this chunk
+                if lo >= len(X):
+                    continue
+                Z = np.concatenate([X[lo:], u[a + lo:a + chunk]], axis=1) if readout_inputs else X[lo:]
+                if pending is not None:
+                    pending.result()                 # one chunk in flight: bounded memory
+                pending = pool.submit(_accumulate, A, B, Z, y[a + lo:a + chunk], bias)
+                count += len(Z)
+        if pending is not None:
+            pending.result()
+    if count == 0:
+        raise ValueError(f"no samples left after a washout of {washout} steps")
+    return solve_readout(A, B, ridge)
 
 
 def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
@@ -348,15 +407,10 @@ class ESNModel:
     def fit(cls, reservoir: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, targets: str = "atanh",
             readout_inputs: bool = False) -> "ESNModel":
         """Drive the reservoir with U (or each episode of a list, each from a zero state),
-        fit the readout (atanh targets -> tanh outputs; linear targets -> linear outputs)."""
-        Us = [U] if isinstance(U, np.ndarray) else list(U)
-        Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
-        states = []
-        for u in Us:
-            u = _inputs(reservoir, u)
-            X = run_states(reservoir, u)
-            states.append(np.concatenate([X, u], axis=1) if readout_inputs else X)
-        w_out = fit_readout(states, Ys, washout=washout, ridge=ridge, bias=True, targets=targets)
+        fit the readout (atanh targets -> tanh outputs; linear targets -> linear outputs);
+        fit_driven: the states are never all in memory, the fit overlaps the run."""
+        w_out = fit_driven(reservoir, U, Y, washout=washout, ridge=ridge, bias=True, targets=targets,
+                           readout_inputs=readout_inputs)
         return cls(reservoir, w_out, "tanh" if targets == "atanh" else "linear", readout_inputs)
 
     def save(self, path, **meta):
