@@ -6,7 +6,12 @@ from rosgraph_msgs.msg import Clock
 
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 from ros_harness import NodeProcess, Probe
+
+# reliable and deep: nothing the replay sends may be lost on the probe's side
+ALL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 T0 = 1_700_000_000 * 10**9
 
@@ -34,9 +39,9 @@ def play(bag, probe, subs, **params):
 
 def test_replay_in_order_with_rate_and_clock(bag):
     with Probe("replay_test") as probe:
-        prox = probe.subscribe(Proximity, "/khepera/proximity")
-        cmd = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd")
-        clock = probe.subscribe(Clock, "/clock")
+        prox = probe.subscribe(Proximity, "/khepera/proximity", qos=ALL)
+        cmd = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd", qos=ALL)
+        clock = probe.subscribe(Clock, "/clock", qos=ALL)
         node = play(bag, probe, [prox, cmd], rate=4.0, clock=True)
         assert node.wait_exit(60) == 0, node.log
         assert [m.header.stamp.sec for m in probe.messages(prox)] == list(range(20))
@@ -50,7 +55,7 @@ def test_replay_in_order_with_rate_and_clock(bag):
 
 def test_start_offset_and_loop(bag):
     with Probe("replay_test2") as probe:
-        prox = probe.subscribe(Proximity, "/khepera/proximity")
+        prox = probe.subscribe(Proximity, "/khepera/proximity", qos=ALL)
         node = play(bag, probe, [prox], rate=10.0, start_offset_s=1.5, topics=["/khepera/proximity"])
         assert node.wait_exit(60) == 0, node.log
         assert [m.header.stamp.sec for m in probe.messages(prox)] == [15, 16, 17, 18, 19]

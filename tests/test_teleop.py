@@ -121,6 +121,14 @@ class PtyTeleop:
         raise AssertionError(f"teleop did not exit:\n{self.text()}")
 
 
+def last_is_zero(probe, sub):
+    """The last command heard is zero (acknowledged by DDS before the teleop exited; the
+    probe's executor may still be handing it over)."""
+    probe.wait_until(lambda: probe.messages(sub) and (probe.messages(sub)[-1].left,
+                                                      probe.messages(sub)[-1].right) == (0.0, 0.0),
+                     timeout=10, what="a final zero command")
+
+
 def yaw(m):
     q = m.pose.pose.orientation
     return 2.0 * math.atan2(q.z, q.w)
@@ -171,7 +179,7 @@ def test_keys_in_a_terminal_drive_the_simulated_robot(sim):
             tele.hold(UP, 0.5)
             tele.send(b"q")
             assert tele.wait() == 0
-            assert probe.messages(teacher)[-1].left == 0.0 and probe.messages(teacher)[-1].right == 0.0
+            last_is_zero(probe, teacher)
             assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO   # terminal restored
         finally:
             if tele.pid:
@@ -197,8 +205,7 @@ def test_sigterm_while_driving_sends_zero_and_restores_the_terminal(sim):
             probe.wait_for(twist, lambda m: abs(m.linear.x - 3 * 0.008) < 1e-9 and m.angular.z == 0.0)
             os.kill(tele.pid, signal.SIGTERM)
             assert tele.wait() == 0
-            last = probe.messages(teacher)[-1]
-            assert (last.left, last.right) == (0.0, 0.0)
+            last_is_zero(probe, teacher)
             assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO
         finally:
             try:
@@ -233,8 +240,7 @@ def test_a_crash_while_driving_sends_zero_and_restores_the_terminal(sim):
             tele.send(UP + b"!")
             assert tele.wait() == 1
             assert "injected fault" in tele.text()
-            last = probe.messages(teacher)[-1]
-            assert (last.left, last.right) == (0.0, 0.0)
+            last_is_zero(probe, teacher)
             assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO
         finally:
             try:

@@ -246,8 +246,8 @@ def main(args=None) -> int:
         try:
             _loop(node, executor, fd)
         finally:
-            node.stop_robot()                     # zero first, on every way out
-            executor.spin_once(timeout_sec=0.05)  # let the zero go out before the node goes
+            node.timer.cancel()                   # no tick may send a held key's command after the zero
+            node.stop_robot()                     # zero first, on every way out (acknowledged)
         return 0
     finally:
         if term is not None:
