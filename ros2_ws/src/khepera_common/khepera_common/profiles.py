@@ -129,8 +129,10 @@ KHEPERA_II = Profile(
 # Chosen on the undisturbed chapter-3 results only (khepera_sim README, "Calibration
 # profile"): 4 cm per step at speed 20 (FIDELITY.md §B: dt 0.25 s brings Table 3.1's
 # magnitudes), near noise-free wheels so that the §3.5 anticipation error reaches the
-# thesis' 1e-8 order and the heading noise stays under Algorithm 3.1's eps, and float
-# commands so that a fractional alpha acts (§3.3.4 ran float outputs too).
+# thesis' 1e-8 order and the heading noise stays under Algorithm 3.1's eps, and the
+# thesis' integer commands (§3.3.4), rounded half to even; alpha is in speed units, so a
+# one-unit correction survives the rounding (anticipation/correction.py). Float commands
+# (§3.3.4's other runs) are a profile field away: commands="float".
 THESIS = Profile(
     "thesis",
     control_period_s=0.25,
