@@ -75,3 +75,42 @@ def test_missing_bag_or_topic_is_one_line(tmp_path, bag):
     node = NodeProcess("lbd_recorder", "replay", params={"bag": str(bag), "topics": ["/nope"]}).start()
     assert node.wait_exit() == 2
     assert "no topic(s) ['/nope']" in node.log
+
+
+@pytest.fixture(scope="module")
+def latched_bag(tmp_path_factory):
+    """A bag whose metadata.yaml carries the publishers' QoS, as the recorder writes it:
+    one transient-local (latched) topic and one volatile topic."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    zero = QosTime(0, 0)
+
+    def qos(durability):
+        return Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, durability, zero, zero,
+                   QosLiveliness.AUTOMATIC, zero, False)
+    path = tmp_path_factory.mktemp("replay_qos") / "latched"
+    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as w:
+        w.add_topic("/khepera/latched_cmd", "khepera_msgs/msg/WheelSpeeds", [qos(QosDurability.TRANSIENT_LOCAL)])
+        w.add_topic("/khepera/teacher_cmd", "khepera_msgs/msg/WheelSpeeds", [qos(QosDurability.VOLATILE)])
+        w.write("/khepera/latched_cmd", T0, serialize_message(WheelSpeeds(left=7.0, right=7.0)))
+        w.write("/khepera/teacher_cmd", T0 + 1, serialize_message(WheelSpeeds(left=1.0, right=2.0)))
+    return path
+
+
+def test_recorded_qos_is_read_back_and_latched_topics_stay_latched(latched_bag):
+    """A recorder bag (QoS profiles in its metadata, read back by rosbags as its enums)
+    replays, and a transient-local subscriber that joins after the node has started
+    still gets the latched topic's message."""
+    from rclpy.qos import DurabilityPolicy
+    node = NodeProcess("lbd_recorder", "replay", params={"bag": str(latched_bag), "wait_for_subscribers": 0,
+                                                          "rate": 10.0, "exit_when_done": False})
+    node.start()
+    try:
+        node.wait_for_log("replaying")
+        late = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        with Probe("replay_latched") as probe:
+            sub = probe.subscribe(WheelSpeeds, "/khepera/latched_cmd", qos=late)
+            msg = probe.wait_for(sub)
+            assert msg is not None and (msg.left, msg.right) == (7.0, 7.0)
+    finally:
+        node.stop()

@@ -28,12 +28,18 @@ REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
                         durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
+def _durability(qos) -> int:
+    """A recorded profile's durability as a number: rosbags reads it back as its
+    QosDurability enum (a plain Enum, not an int); rclpy's policy numbers are the same."""
+    d = getattr(qos, "durability", 0)
+    return int(getattr(d, "value", d))
+
+
 def replay_qos(conn) -> QoSProfile:
     """Reliable (reaches every subscriber); transient local when every recorded publisher
     of the topic was (latched topics such as a map stay latched)."""
     profiles = getattr(conn.ext, "offered_qos_profiles", None) or []
-    latched = bool(profiles) and all(int(getattr(q, "durability", 0)) == int(DurabilityPolicy.TRANSIENT_LOCAL)
-                                     for q in profiles)
+    latched = bool(profiles) and all(_durability(q) == int(DurabilityPolicy.TRANSIENT_LOCAL) for q in profiles)
     if not latched:
         return REPLAY_QOS
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
