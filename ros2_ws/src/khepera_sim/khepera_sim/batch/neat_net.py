@@ -24,14 +24,14 @@ import numpy as np
 from numba import njit, prange
 
 from khepera_common.model import KheperaModel, NoiseModel
-from khepera_common.profiles import Profile, resolve_engine_args
+from khepera_common.profiles import Profile
 from . import episodes as E
 from . import kernels as K
 from .controllers import IN_SCALE, N_INPUTS, OUT_SCALE
 from .engine import make_noise
-from .fitness import Coverage, requirements
+from .fitness import requirements
 from .params import disturbance_params, ir_geometry, model_constants
-from .runner import NOISE_BYTES_PER_CHUNK, EpisodeResult, _empty_stats, _setup, coverage_radius
+from .runner import NOISE_BYTES_PER_CHUNK, EpisodeResult, _empty_stats, _episode_settings, _setup
 from .worldset import DEFAULT_CELL_M
 
 NEAT_TANH_GAIN = 2.5          # neat.activations.tanh_activation: tanh(2.5 z), z clamped to +-60/2.5
@@ -227,14 +227,8 @@ def run_neat_episodes(worlds, nets: NeatNets, epochs: int = 1, steps: int = 1000
                       profile: Profile | str | None = None) -> EpisodeResult:
     """runner.run_episodes for compiled NEAT nets: the same arguments, episode layout,
     seeds, noise and statistics (episode e = g * K + k)."""
-    args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
-    model, noise = args["model"], args["noise"]
-    control_period_s, substeps, command_mode = args["control_period_s"], args["substeps"], args["command_mode"]
-    cover_r = coverage_radius(profile, coverage, model)
-    fitness = Coverage() if fitness is None else fitness
-    if not (isinstance(epochs, (int, np.integer)) and epochs >= 1 and isinstance(steps, (int, np.integer))
-            and steps >= 0):
-        raise ValueError(f"epochs must be >= 1 and steps >= 0 integers, got {epochs!r}, {steps!r}")
+    model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
+        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps)
     n_gen = len(nets)
     ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
     n_ep = len(world_of)

@@ -56,6 +56,20 @@ def _setup(worlds, genomes_n, epochs, world_index, starts, seed, seeds, model, c
     return ws, world_of, np.ascontiguousarray(start), seeds
 
 
+def _episode_settings(profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness,
+                      epochs, steps):
+    """The engine settings of an episode run (the profile, any explicit argument winning),
+    the coverage radius and the fitness, with epochs and steps checked: one place for
+    run_episodes and the NEAT runner (neat_net.run_neat_episodes)."""
+    args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
+    model = args["model"]
+    if not (isinstance(epochs, (int, np.integer)) and epochs >= 1 and isinstance(steps, (int, np.integer))
+            and steps >= 0):
+        raise ValueError(f"epochs must be >= 1 and steps >= 0 integers, got {epochs!r}, {steps!r}")
+    return (model, args["noise"], args["control_period_s"], args["substeps"], args["command_mode"],
+            coverage_radius(profile, coverage, model), Coverage() if fitness is None else fitness)
+
+
 def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000, fitness=None, *,
                  world_index=None, starts=None, seed: int = 0, seeds=None, terminate_on_contact: bool = True,
                  model: KheperaModel | None = None, noise: NoiseModel | None = None, disturbance=None,
@@ -75,14 +89,8 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
     commands the robot runs) and coverage ("centre" | "footprint"); any of them given
     explicitly wins.
     """
-    args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
-    model, noise = args["model"], args["noise"]
-    control_period_s, substeps, command_mode = args["control_period_s"], args["substeps"], args["command_mode"]
-    cover_r = coverage_radius(profile, coverage, model)
-    fitness = Coverage() if fitness is None else fitness
-    if not (isinstance(epochs, (int, np.integer)) and epochs >= 1 and isinstance(steps, (int, np.integer))
-            and steps >= 0):
-        raise ValueError(f"epochs must be >= 1 and steps >= 0 integers, got {epochs!r}, {steps!r}")
+    model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
+        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps)
     kargs = controller.kernel_args(genomes, res_of)
     n_gen = len(kargs["ffw"]) if kargs["fam"] == E.FAM_FFNN else len(kargs["ro"])
     ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
