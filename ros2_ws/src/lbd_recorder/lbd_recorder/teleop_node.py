@@ -37,6 +37,7 @@ from . import teleop_core as core
 OUTPUTS = ("wheel_cmd", "cmd_vel", "both")
 STOP_ACK_TIMEOUT_S = 1.0         # how long the final zero may wait for its acknowledgements
 STOP_REPEATS = 3                     # the final zero is sent this many times (a lost one must not leave it driving)
+MARK_WAIT_S = 10.0               # an episode key waits this long for the recorder's service (discovery)
 
 
 def _name(v):
@@ -84,6 +85,7 @@ class TeleopNode(Node):
             self.create_subscription(Joy, self.p["joy_topic"], self._on_joy, rm.SENSOR_QOS)
         self.episode_clients = {e: self.create_client(Trigger, f"/{self.p['recorder']}/{e}_episode")
                         for e in ("start", "stop", "discard")}
+        self.pending_marks = []                 # (kind, deadline): marks waiting for the recorder
         self.decoder = core.KeyDecoder()
         self.last_cmd = None
         self.quit = False
@@ -124,6 +126,8 @@ class TeleopNode(Node):
 
     def tick(self):
         t = time.monotonic()
+        if self.pending_marks:
+            self._send_marks()
         cmd = self.current_command(t)
         moving = cmd != (0, 0)
         if moving or self.p["publish_idle"] or self.last_cmd not in (None, (0, 0)):
@@ -157,14 +161,27 @@ class TeleopNode(Node):
         elif ev == "quit":
             self.quit = True
         elif ev.startswith("episode_"):
-            kind = ev.split("_", 1)[1]
+            self.pending_marks.append((ev.split("_", 1)[1], time.monotonic() + MARK_WAIT_S))
+            self._send_marks()
+
+    def _send_marks(self):
+        """Send the episode marks whose recorder service is there. A mark pressed before
+        discovery has found the recorder (a few seconds after start on a busy machine)
+        waits for it up to MARK_WAIT_S, in key order, instead of being lost; after that
+        the teleop says there is no recorder."""
+        now = time.monotonic()
+        while self.pending_marks:
+            kind, deadline = self.pending_marks[0]
             client = self.episode_clients[kind]
             if not client.service_is_ready():
+                if now < deadline:
+                    return                      # tick() tries again
                 self.say(f"episode {kind}: no recorder ({client.srv_name} is not available)")
-                return
-            client.call_async(Trigger.Request()).add_done_callback(
-                lambda f, k=kind: self.say(f"episode {k}: {f.result().message}" if f.result() else
-                                           f"episode {k}: no reply"))
+            else:
+                client.call_async(Trigger.Request()).add_done_callback(
+                    lambda f, k=kind: self.say(f"episode {k}: {f.result().message}" if f.result() else
+                                               f"episode {k}: no reply"))
+            self.pending_marks.pop(0)
 
     def stop_robot(self):
         for _ in range(STOP_REPEATS):
