@@ -57,18 +57,24 @@ def _resolve_type(cli, topic, given, wait_s=5.0):
     return name, get_interface(name)
 
 
-def topic_list(args):
-    cli = _cli("topic_list")
+def _print_names(node_name, graph_query, count, show_types):
+    """`topic list` and `service list`: the settled graph's (name, types) pairs, as
+    ros2cli prints them (a count, names, or names with their types)."""
+    cli = _cli(node_name)
     try:
-        topics = cli.settle(cli.topics)
+        entries = cli.settle(graph_query(cli))
     finally:
         cli.close()
-    if args.count_topics:
-        _print(str(len(topics)))
+    if count:
+        _print(str(len(entries)))
         return 0
-    for name, types in topics:
-        _print(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    for name, types in entries:
+        _print(f"{name} [{', '.join(types)}]" if show_types else name)
     return 0
+
+
+def topic_list(args):
+    return _print_names("topic_list", lambda cli: cli.topics, args.count_topics, args.show_types)
 
 
 def topic_info(args):
@@ -440,17 +446,7 @@ def param_dump(args):
 
 # --- service ---------------------------------------------------------------------------------
 def service_list(args):
-    cli = _cli("service_list")
-    try:
-        services = cli.settle(cli.services)
-    finally:
-        cli.close()
-    if args.count_services:
-        _print(str(len(services)))
-        return 0
-    for name, types in services:
-        _print(f"{name} [{', '.join(types)}]" if args.show_types else name)
-    return 0
+    return _print_names("service_list", lambda cli: cli.services, args.count_services, args.show_types)
 
 
 def service_type(args):
