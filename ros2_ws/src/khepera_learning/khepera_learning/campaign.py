@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from .backends import get_backend
-from .model_io import ModelFileError, read_npz
+from .model_io import ModelFileError, read_npz, json_default as _json_default
 
 FORMAT = "khepera_learning.campaign"
 FORMAT_VERSION = 1
@@ -51,17 +51,6 @@ def _canonical(v):
     """JSON-normal form of a setting (tuples -> lists, numpy scalars -> Python)."""
     return json.loads(json.dumps(v, default=_json_default, sort_keys=True))
 
-
-def _json_default(v):
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.floating):
-        return float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    raise TypeError(f"{type(v).__name__} is not JSON-able")
 
 
 def _sha(setting) -> str:

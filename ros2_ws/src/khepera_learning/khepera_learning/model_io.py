@@ -32,19 +32,30 @@ class ModelFileError(ValueError):
     """A model file that is missing, unreadable or inconsistent; the message names the file."""
 
 
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
+def json_default(v):
+    """json.dumps' `default`: numpy scalars and arrays as Python values (model files'
+    meta, campaign settings and run results); anything else is not JSON-able."""
     if isinstance(v, np.bool_):
         return bool(v)
     if isinstance(v, np.integer):
         return int(v)
     if isinstance(v, np.floating):
         return float(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    raise TypeError(f"{type(v).__name__} is not JSON-able")
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.ndarray, np.generic)):
+        try:
+            return _jsonable(json_default(v))
+        except TypeError:
+            return v
     return v
 
 
