@@ -200,8 +200,7 @@ def test_sigterm_while_driving_sends_zero_and_restores_the_terminal(sim):
             probe.wait_until(lambda: not tele.lflag() & termios.ICANON, what="raw mode")
             tele.send(b"s")                                      # no recorder running: said so, no crash
             probe.wait_until(lambda: "no recorder" in tele.text(), what="the no-recorder line")
-            tele.hold(UP, 0.3)
-            probe.wait_for(teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
+            hold_until_sent(probe, tele, UP, teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
             probe.wait_for(twist, lambda m: abs(m.linear.x - 3 * 0.008) < 1e-9 and m.angular.z == 0.0)
             os.kill(tele.pid, signal.SIGTERM)
             assert tele.wait() == 0
@@ -227,6 +226,18 @@ sys.exit(t.main())
 """
 
 
+def hold_until_sent(probe, tele, key, sub, done, limit=30.0):
+    """Hold a key in short bursts until a matching command has arrived: the teleop's
+    writer may match the probe's reader a moment after the probe has seen the writer, and
+    a command sent before that is not delivered (volatile), as a person would press again."""
+    end = time.monotonic() + limit
+    while time.monotonic() < end:
+        tele.hold(key, 0.3)
+        if any(done(m) for m in probe.messages(sub)):
+            return
+    raise AssertionError(f"no matching command on {sub.topic_name} while holding {key!r}:\n{tele.text()}")
+
+
 def test_a_crash_while_driving_sends_zero_and_restores_the_terminal(sim):
     import sys
     with Probe("teleop_test3") as probe:
@@ -235,8 +246,7 @@ def test_a_crash_while_driving_sends_zero_and_restores_the_terminal(sim):
         try:
             probe.wait_for_publishers(teacher)
             probe.wait_until(lambda: not tele.lflag() & termios.ICANON, what="raw mode")
-            tele.hold(UP, 0.3)
-            probe.wait_for(teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
+            hold_until_sent(probe, tele, UP, teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
             tele.send(UP + b"!")
             assert tele.wait() == 1
             assert "injected fault" in tele.text()
