@@ -4,13 +4,15 @@ For camera off and on, starts the sim node (a separate process, real DDS), subsc
 /clock (and to the camera, which the sim renders only for a subscriber), and measures
 simulated seconds per wall second over a window after start-up. Prints the median of
 --runs runs, and the core Simulator alone (no ROS) for comparison. Each run measures the
-node with /tf and the markers off and on, one after the other (so both see the same load).
+node with /tf and the markers off and on, one after the other (so both see the same load),
+alternating which goes first.
 Usage: source activate.sh && python bench/bench_sim_rtf.py [--runs 3] [--seconds 5]
 """
 import argparse
 import os
 import pathlib
 import statistics
+import subprocess
 import sys
 import time
 
@@ -32,25 +34,28 @@ def cpu_s(pid: int) -> float:
 
 
 def node_rtf(camera: bool, seconds: float, world: str, views: bool = True, per_cpu: list | None = None,
-             listen: bool = False) -> float:
+             listen: bool = False, views_seen: list | None = None) -> float:
     """Sim seconds per wall second; per_cpu gets sim seconds per CPU second of the node
     (what a shared, loaded machine can still compare fairly)."""
     sim = NodeProcess("khepera_sim", "sim", params={"world": world, "real_time_factor": 0.0,
                                                      "camera_enabled": camera, "top_view_rate_hz": 0.0,
                                                      "publish_tf": views, "publish_markers": views})
     sim.start()
-    probe = Probe("bench")
+    probe, viewer = Probe("bench"), None
     try:
         clock = probe.subscribe(Clock, "/clock", 10, keep=1)
         if camera:
             image = probe.subscribe(Image, "/khepera/camera/image_raw", SENSOR_QOS, keep=1)
             probe.wait_for_publishers(image)
-        if views and listen:            # someone looks at the views (a recorder, Foxglove): they are built
-            from tf2_msgs.msg import TFMessage
-            from visualization_msgs.msg import Marker
-            for sub in (probe.subscribe(TFMessage, "/tf", 100, keep=1),
-                        probe.subscribe(Marker, "/khepera/ir_markers", 10, keep=1)):
-                probe.wait_for_publishers(sub)
+        if views and listen:
+            # Someone looks at the views (RViz, Foxglove, a recorder): they are built. The viewer is
+            # its own process, as those are: subscribed from this measuring process, the views would
+            # slow its /clock executor and, on 2 cores, the sim beside it (0.89-0.91 of the rate
+            # even at 1 view/s).
+            viewer = subprocess.Popen([sys.executable, str(ROOT / "bench" / "view_listener.py")],
+                                      stdout=subprocess.PIPE, text=True)
+            if viewer.stdout.readline().strip() != "ready":
+                raise RuntimeError("view listener did not start")
         probe.wait_for_publishers(clock)
         probe.wait_for(clock)
         time.sleep(1.0)                                   # past start-up and discovery
@@ -65,6 +70,11 @@ def node_rtf(camera: bool, seconds: float, world: str, views: bool = True, per_c
             per_cpu.append((t1 - t0) / max(c1 - c0, 1e-9))
         return (t1 - t0) / (w1 - w0)
     finally:
+        if viewer is not None:
+            viewer.terminate()
+            seen = viewer.communicate(timeout=10)[0].strip()
+            if views_seen is not None:
+                views_seen.append(seen)
         probe.close()
         sim.stop()
 
@@ -96,11 +106,17 @@ def main():
     print(f"world {args.world}, control period 0.1 s, {args.runs} runs of {args.seconds:g} s; medians; "
           f"views {'listened to' if args.listen_views else 'not listened to'}")
     for camera in (False, True):
-        cpu_bare, cpu_views = [], []
-        pairs = [(node_rtf(camera, args.seconds, args.world, views=False, per_cpu=cpu_bare),
-                  node_rtf(camera, args.seconds, args.world, views=True, per_cpu=cpu_views,
-                           listen=args.listen_views))
-                 for _ in range(args.runs)]
+        cpu_bare, cpu_views, seen = [], [], []
+        pairs = []
+        for i in range(args.runs):
+            # Alternate which goes first: on a shared machine the rate drifts between runs, and
+            # a fixed order would put that drift into the ratio.
+            run = {}
+            for views in ((False, True) if i % 2 == 0 else (True, False)):
+                run[views] = node_rtf(camera, args.seconds, args.world, views=views,
+                                      per_cpu=cpu_views if views else cpu_bare,
+                                      listen=args.listen_views and views, views_seen=seen)
+            pairs.append((run[False], run[True]))
         bare, node = [a for a, _ in pairs], [b for _, b in pairs]
         core = [core_rtf(camera, min(args.seconds, 3.0), args.world) for _ in range(args.runs)]
         label = "camera on " if camera else "camera off"
@@ -109,10 +125,13 @@ def main():
               f"node/core {statistics.median(node) / statistics.median(core):.2f}")
         print(f"            without /tf and markers {statistics.median(bare):7.1f} "
               f"(runs {', '.join(f'{v:.1f}' for v in bare)}); with/without "
-              f"{statistics.median(node) / statistics.median(bare):.2f}")
+              f"{statistics.median(node) / statistics.median(bare):.2f}; median of the runs' ratios "
+              f"{statistics.median(b / a for a, b in pairs):.2f}")
         print(f"            sim s per node CPU s: with {statistics.median(cpu_views):.1f}, without "
               f"{statistics.median(cpu_bare):.1f}; with/without "
               f"{statistics.median(cpu_views) / statistics.median(cpu_bare):.2f}")
+        if seen:
+            print(f"            the viewer received (whole run, start-up included): {seen[0]}")
 
 
 if __name__ == "__main__":

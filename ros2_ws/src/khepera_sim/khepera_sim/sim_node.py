@@ -102,6 +102,7 @@ class SimNode(Node):
         self.create_service(Trigger, "sim/step", self._srv_step)
         self.create_service(Trigger, "sim/save_top_view", self._srv_save)
         self.paused = bool(self.p["start_paused"])
+        self._views_wall, self._view_tokens = time.monotonic(), 1.0
         self._rebase_clock()
         self._timer = self.create_timer(self._timer_period(), self._on_timer)
         self._top_timer = None
@@ -239,6 +240,23 @@ class SimNode(Node):
             if self.context.ok():
                 raise
 
+    def _views_due(self) -> bool:
+        """The views (/tf, IR markers) are for eyes and viewers, which need no more than a screen's
+        rate: faster than real time they are thinned by wall clock, since two more DDS messages
+        per step cost the as-fast-as-possible sim ~15 % of its rate (bench/bench_sim_rtf.py)."""
+        rate = self.p["views_max_rate_hz"]
+        if rate == 0:
+            return True
+        # A token bucket holding up to one second's worth: below the cap every step goes, bursts
+        # of catch-up steps included; above it, the views come at the cap.
+        now = time.monotonic()
+        self._view_tokens = min(max(rate, 1.0), self._view_tokens + (now - self._views_wall) * rate)
+        self._views_wall = now
+        if self._view_tokens < 1.0:
+            return False
+        self._view_tokens -= 1.0
+        return True
+
     def _publish(self):
         t = self.sim.time_s
         self.pub_clock.publish(Clock(clock=rm.stamp(t)))
@@ -248,7 +266,8 @@ class SimNode(Node):
             ball.point.x, ball.point.y = (float(v) for v in self.sim.ball_position)
             self.pub_ball.publish(ball)
         transforms = []
-        tf_wanted = self.pub_tf is not None and self.pub_tf.get_subscription_count() > 0
+        views_due = self._views_due()
+        tf_wanted = views_due and self.pub_tf is not None and self.pub_tf.get_subscription_count() > 0
         for r in self.robots:
             s = self.sim.robots[r.index]
             ranges = self.sim.proximity_range_m(r.index)
@@ -266,7 +285,7 @@ class SimNode(Node):
                 # true pose (what a perfect localiser would publish): odometry drift shows as its motion.
                 transforms += (rm.compose_inverse(s.pose, r.odom.pose), r.odom.pose)
             # Views cost only while someone looks (as the camera): no subscriber, no message built.
-            if r.pub_ir_marker is not None and r.pub_ir_marker.get_subscription_count() > 0:
+            if views_due and r.pub_ir_marker is not None and r.pub_ir_marker.get_subscription_count() > 0:
                 r.pub_ir_marker.publish(r.ir_marker.update(t, ranges))
             if r.last_heading is not None:
                 r.pub_heading.publish(rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading,
@@ -341,7 +360,7 @@ TOPICS = [   # for --help; R = each name in robot_names
     "pub R/contact            khepera_msgs/Contact       stopped by an obstacle this step",
     "pub R/camera/image_raw   sensor_msgs/Image          rgb8, while subscribed and camera_enabled",
     "pub /clock               rosgraph_msgs/Clock        simulated time",
-    "pub /tf                  tf2_msgs/TFMessage         world -> R/odom -> R/base_link, each step (publish_tf)",
+    "pub /tf                  tf2_msgs/TFMessage         world -> R/odom -> R/base_link, each step, <= views_max_rate_hz (publish_tf)",
     "pub sim/world_markers    visualization_msgs/MarkerArray  walls, landmarks, robot bodies; latched",
     "pub R/ir_markers         visualization_msgs/Marker  IR readings as segments in R/base_link",
     "pub sim/top_view         sensor_msgs/Image          top-down view, while subscribed",

@@ -81,6 +81,8 @@ SIM_PARAMS = [
     ParamSpec("publish_tf", True, "publish /tf: world -> R/odom -> R/base_link each step", read_only=True),
     ParamSpec("publish_markers", True, "publish sim/world_markers (latched) and R/ir_markers each step",
               read_only=True),
+    ParamSpec("views_max_rate_hz", 30.0, "most /tf and R/ir_markers messages per wall second; faster than real "
+              "time, steps in between send none (at rtf 1 every step goes); 0 = every step", finite_range(0.0, 10000.0)),
     ParamSpec("start_paused", False, "start paused (un-pause with the sim/pause service)", read_only=True),
     ParamSpec("seed", 0, "seed of every random draw (noise, kicks); used again on reset", int_range(0, 2**63 - 1)),
     ParamSpec("real_time_factor", 1.0, "sim seconds per wall second; 0 = as fast as possible",
