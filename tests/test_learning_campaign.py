@@ -173,3 +173,23 @@ def test_local_map_chunks_keeps_population_order(two_workers):
     np.testing.assert_array_equal(b.map_chunks(square_rows, pop, (1.0,), n_chunks=3), pop ** 2 + 1)
     assert sorted(b.map_unordered(square_rows, [(np.float64(2), 0), (np.float64(3), 1)])) == [(0, 4.0), (1, 10.0)]
     np.testing.assert_array_equal(LocalBackend(1).map_chunks(square_rows, pop, (1.0,), n_chunks=2), pop ** 2 + 1)
+
+
+def thread_settings(_x):
+    import numba
+    from threadpoolctl import threadpool_info
+    blas = [p["num_threads"] for p in threadpool_info() if p.get("user_api") == "blas"]
+    return numba.get_num_threads(), os.environ.get("NUMBA_NUM_THREADS"), blas
+
+
+def test_workers_share_the_cores_instead_of_each_taking_all(two_workers):
+    from khepera_learning.backends import worker_threads
+    share = worker_threads(2)
+    assert share == max(1, (os.cpu_count() or 1) // 2)
+    seen = [r for _, r in two_workers.map_unordered(thread_settings, [(i,) for i in range(4)])]
+    for numba_threads, env, blas in seen:
+        if "NUMBA_NUM_THREADS" in os.environ:         # the user's setting wins
+            assert env == os.environ["NUMBA_NUM_THREADS"]
+        else:
+            assert numba_threads == share and env == str(share), seen
+            assert all(n == share for n in blas), seen

@@ -29,6 +29,36 @@ import numpy as np
 START_METHOD = "spawn"
 
 
+# Thread pools a worker's libraries start (numba's parallel loops, BLAS): each would take every
+# core, so W workers on C cores would run W x C threads. Numba's pool in particular spins
+# while it waits: oversubscribed, a 1000-robot evaluation ran 6x slower (khepera_experiments
+# README, "Speed"). Each worker gets C // W threads instead, unless the user set them.
+THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def worker_threads(workers: int, cores: int | None = None) -> int:
+    """Threads per worker process when `workers` share `cores` (default: this machine's)."""
+    return max(1, (cores or os.cpu_count() or 1) // max(1, workers))
+
+
+def _init_worker(threads: int):
+    """Runs first in each spawned worker. A spawned worker has already imported the parent's
+    main module, which may have loaded numba or BLAS: those are limited where they stand."""
+    import sys
+    for name in THREAD_VARIABLES:
+        os.environ.setdefault(name, str(threads))
+    threads = int(os.environ["NUMBA_NUM_THREADS"])
+    if "numba" in sys.modules:
+        import numba
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    if "numpy" in sys.modules:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:
+            return
+        threadpool_limits(int(os.environ["OPENBLAS_NUM_THREADS"]))
+
+
 def _chunk_bounds(n_rows: int, n_chunks: int) -> np.ndarray:
     return np.linspace(0, n_rows, n_chunks + 1).round().astype(int)
 
@@ -54,7 +84,8 @@ class LocalBackend:
     def _get_pool(self):
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers,
-                                             mp_context=multiprocessing.get_context(self.start_method))
+                                             mp_context=multiprocessing.get_context(self.start_method),
+                                             initializer=_init_worker, initargs=(worker_threads(self.workers),))
         return self._pool
 
     def map_unordered(self, fn: Callable, args_list: Iterable[Sequence[Any]]) -> Iterator[Tuple[int, Any]]:
