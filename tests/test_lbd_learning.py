@@ -11,7 +11,7 @@ from std_msgs.msg import String
 
 from khepera_common import ros_msgs as rm
 from khepera_learning.model_io import load_model, save_model
-from lbd_recorder import camera_features as cf
+from khepera_common import camera_features as cf
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
 from lbd_recorder.dataset import DatasetError, load_demonstration
 from lbd_recorder.scripted_teacher import demonstration_bag

@@ -11,6 +11,7 @@
   <exec_depend>khepera_common</exec_depend>
   <exec_depend>khepera_learning</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

@@ -10,7 +10,11 @@ Controllers (`kind`):
   braitenberg  a hand-made obstacle avoider (the default when no model file is given)
   go_forward   thesis §3.6.1, Fig. 3.8: a constant command (forward_left, forward_right)
   model        a saved FFNN or ESN model file (khepera_learning.model_io, `model_path`):
-               8 IR inputs, 2 outputs; scaling from the file (anticipation/models.py)
+               2 outputs; 8 IR inputs, or, for a model trained on the camera (lbd_recorder
+               train --inputs image / ball_x), the camera's features: the node then also
+               subscribes <robot>/camera/image_raw and runs the trainer's camera
+               pre-processing (anticipation/camera_inputs.py); scaling from the file
+               (anticipation/models.py)
   auto         model when model_path is set, else braitenberg
 A missing or bad model file stops the node with one line naming the file, exit code 2.
 
@@ -27,10 +31,12 @@ from khepera_common.node_params import ParameterError, ParamSpec, declare_all, f
 from khepera_learning.model_io import ModelFileError
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from rclpy.node import Node
+from sensor_msgs.msg import Image
 
 from .braitenberg import BraitenbergParams
+from .camera_inputs import CameraInputs
 from .models import BraitenbergController, GoForwardController, load_controller
-from .node_common import name_check
+from .node_common import name_check, stamp_ns
 
 KINDS = ("auto", "braitenberg", "go_forward", "model")
 OUTPUTS = ("wheel_cmd", "wheel_cmd_desired")
@@ -53,6 +59,8 @@ CONTROLLER_PARAMS = [
     ParamSpec("front_turn", 8.0, "braitenberg: extra turn when the front is blocked, speed units",
               finite_range(-40, 40)),
     ParamSpec("ir_floor", 100.0, "braitenberg: IR reading with nothing in range", finite_range(10, 200)),
+    ParamSpec("camera_wait_s", 0.05, "camera models: wall time a proximity reading waits for the camera frame of its "
+              "own step before the newest earlier frame is used, s", finite_range(0.001, 10), read_only=True),
     ParamSpec("speed_limit", 20.0, "command clamp, speed units (the thesis' +-20)", finite_range(0, 127, lo_open=True)),
 ]
 
@@ -77,9 +85,18 @@ class ControllerNode(Node):
         qos = rm.COMMAND_QOS if self.p["output"] == "wheel_cmd" else rm.STATE_QOS
         self.pub = self.create_publisher(WheelSpeeds, topic, qos)
         self.create_subscription(Proximity, f"{name}/proximity", self._on_proximity, rm.SENSOR_QOS)
+        inputs = getattr(self.controller, "inputs", "ir")
+        self.camera = None
+        if inputs != "ir":
+            self.camera = CameraInputs(inputs)
+            self.create_subscription(Image, f"{name}/camera/image_raw", self._on_image, rm.SENSOR_QOS)
+            # A one-shot wake-up for a reading still waiting for its frame (as the correction node's).
+            self._timer = self.create_timer(self.p["camera_wait_s"], self._on_timer)
+            self._timer.cancel()
         what = self.controller.describe() if hasattr(self.controller, "describe") else kind
         source = f" from {self.p['model_path']}" if self.model is not None else ""
-        self.get_logger().info(f"{kind} controller ({what}){source}: {name}/proximity -> {topic}")
+        seen = f"{name}/proximity" + (f" + {name}/camera/image_raw ({inputs})" if self.camera else "")
+        self.get_logger().info(f"{kind} controller ({what}){source}: {seen} -> {topic}")
 
     def _configure(self, p):
         if self.kind == "model":
@@ -97,14 +114,46 @@ class ControllerNode(Node):
         return None
 
     def _on_proximity(self, msg: Proximity):
-        self.state, (left, right) = self.controller.step(self.state, msg.raw)
+        if self.camera is None:
+            self._command(msg.header, msg.raw)
+            return
+        self._answer(self.camera.reading(stamp_ns(msg.header), msg.header))
+        if self.camera.waiting:
+            self._timer.reset()
+
+    def _on_image(self, msg: Image):
+        try:
+            rgb = rm.image_to_array(msg)
+        except ValueError as exc:
+            self.get_logger().warning(f"camera frame ignored: {exc}", throttle_duration_sec=5.0)
+            return
+        self._answer(self.camera.frame(stamp_ns(msg.header), rgb))
+
+    def _on_timer(self):
+        self._timer.cancel()
+        self._answer(self.camera.release())
+
+    def _answer(self, steps):
+        for header, features in steps:
+            if features is None:          # no frame yet: the camera model has nothing to see
+                self.get_logger().warning("no camera frame yet: commanding a stop", throttle_duration_sec=5.0)
+                self._publish(header, 0.0, 0.0)
+            else:
+                self._command(header, features)
+
+    def _command(self, header, inputs):
+        self.state, (left, right) = self.controller.step(self.state, inputs)
+        self._publish(header, left, right)
+
+    def _publish(self, header, left, right):
         out = WheelSpeeds(left=float(left), right=float(right))
-        out.header = msg.header
+        out.header = header
         self.pub.publish(out)
 
 
 TOPICS = [   # for --help; R = robot_name
-    "sub R/proximity          khepera_msgs/Proximity    8 raw IR readings 0..1023",
+    "sub R/proximity          khepera_msgs/Proximity    8 raw IR readings 0..1023 (one command per reading)",
+    "sub R/camera/image_raw   sensor_msgs/Image         rgb8/bgr8, only for a model trained on the camera",
     "pub R/wheel_cmd          khepera_msgs/WheelSpeeds  the command, speed units (output wheel_cmd)",
     "pub R/wheel_cmd_desired  khepera_msgs/WheelSpeeds  the desired command (output wheel_cmd_desired)",
 ]

@@ -3,13 +3,16 @@ feed-forward nets (§3.3.3) and Echo State Networks (§2.3.4, ch. 4-5), plus the
 hand-written go-forward controller of §3.6.1 (Fig. 3.8). Pure numpy, no ROS.
 
 A controller is state-in/state-out: `initial_state()`, then `step(state, raw) ->
-(state', (left, right))` with raw the 8 proximity readings (0..1023) and the command in
-speed units. The nets' numbers come from khepera_learning (one definition of FFNN and
+(state', (left, right))` with raw the 8 proximity readings (0..1023), or for a model
+trained on the camera (meta "inputs" image / ball_x, chapter 4 task 2) the camera
+features of khepera_common.camera_features (144 values or the ball's x), and the command
+in speed units. The nets' numbers come from khepera_learning (one definition of FFNN and
 ESN for the batch engine, the trainers and these nodes).
 
 Input and output scaling live in the model file's meta (the file says how it was trained):
   in_scale, in_offset  net input x = raw * in_scale + in_offset (scalars or one per
-                       input; defaults 1/1023 and 0, the batch engine's inputs in [0, 1])
+                       input; defaults 1/1023 (1 for camera inputs) and 0, the batch
+                       engine's inputs in [0, 1])
   out_scale            command = out_scale * y (default 20: tanh outputs -> [-20, 20], §3.3.4)
   integer_outputs      round the command to an integer (default true, §3.3.4's integer runs)
 The command is then clamped to +-speed_limit.
@@ -25,6 +28,9 @@ from khepera_learning.model_io import ModelFileError, load_ffnn, load_model
 from .braitenberg import BraitenbergParams, braitenberg_command
 
 N_IR = 8
+# What a model file's meta "inputs" says its inputs are (lbd_recorder's trainer writes it; a
+# file without it is an IR controller, as every chapter-3 file is), and how many there are.
+INPUT_SIZES = {"ir": N_IR, "image": 144, "ball_x": 1}   # 144 = camera_features.N_IMAGE_INPUTS
 DEFAULT_IN_SCALE = 1.0 / 1023.0     # khepera_sim.batch.controllers.IN_SCALE: inputs in [0, 1]
 DEFAULT_OUT_SCALE = 20.0            # §3.3.4: commands in [-20, 20]
 CONTROLLER_KINDS = ("ffnn", "esn")
@@ -77,6 +83,7 @@ class FFNNController:
     in_scale: np.ndarray
     in_offset: np.ndarray
     out: OutputMap
+    inputs: str = "ir"        # INPUT_SIZES: what step()'s `raw` holds
 
     kind = "ffnn"
 
@@ -99,6 +106,7 @@ class ESNController:
     in_scale: np.ndarray
     in_offset: np.ndarray
     out: OutputMap
+    inputs: str = "ir"        # INPUT_SIZES: what step()'s `raw` holds
 
     kind = "esn"
 
@@ -152,22 +160,35 @@ class BraitenbergController:
         return "Braitenberg avoider"
 
 
+def model_inputs(path, meta: dict) -> str:
+    """The model file's input kind (meta "inputs", default "ir"); ModelFileError if unknown."""
+    inputs = meta.get("inputs", "ir")
+    if inputs not in INPUT_SIZES:
+        raise ModelFileError(f"{path}: meta key 'inputs' must be one of {sorted(INPUT_SIZES)}, got {inputs!r}")
+    return inputs
+
+
 def load_controller(path, speed_limit: float = 20.0):
-    """An FFNNController or ESNController from a model file with 8 inputs and 2 outputs.
-    Every problem with the file is a ModelFileError whose message starts with its path."""
-    kind, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS, expect_inputs=N_IR)
-    in_scale = meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE, N_IR)
-    in_offset = meta_vector(path, meta, "in_offset", 0.0, N_IR)
+    """An FFNNController or ESNController from a model file with 2 outputs and the inputs
+    its meta names: 8 IR readings (the default), the camera's 144 inputs or the ball's x
+    (INPUT_SIZES). Every problem with the file is a ModelFileError whose message starts
+    with its path."""
+    _, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS)
+    inputs = model_inputs(path, meta)
+    n_in = INPUT_SIZES[inputs]
+    kind, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS, expect_inputs=n_in)
+    in_scale = meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE if inputs == "ir" else 1.0, n_in)
+    in_offset = meta_vector(path, meta, "in_offset", 0.0, n_in)
     out = OutputMap(meta_number(path, meta, "out_scale", DEFAULT_OUT_SCALE, positive=True),
                     bool(meta.get("integer_outputs", True)), float(speed_limit))
     if kind == "ffnn":
-        net, genome, _ = load_ffnn(path, expect_inputs=N_IR)
+        net, genome, _ = load_ffnn(path, expect_inputs=n_in)
         if net.n_outputs != 2:
             raise ModelFileError(f"{path}: wrong output count: the ffnn model has {net.n_outputs} outputs, "
                                  f"a controller needs 2 (left, right)")
-        return FFNNController(net, genome, in_scale, in_offset, out)
+        return FFNNController(net, genome, in_scale, in_offset, out, inputs)
     try:
-        model, _ = ESNModel.load(path, expect_inputs=N_IR)
+        model, _ = ESNModel.load(path, expect_inputs=n_in)
     except ValueError as exc:
         if isinstance(exc, ModelFileError):
             raise
@@ -175,4 +196,4 @@ def load_controller(path, speed_limit: float = 20.0):
     if model.n_outputs != 2:
         raise ModelFileError(f"{path}: wrong output count: the esn model has {model.n_outputs} outputs, "
                              f"a controller needs 2 (left, right)")
-    return ESNController(model, in_scale, in_offset, out)
+    return ESNController(model, in_scale, in_offset, out, inputs)

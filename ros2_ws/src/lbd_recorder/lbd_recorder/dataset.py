@@ -2,7 +2,7 @@
 
 One sample per proximity reading (the sim and the driver publish one per control step):
 - x_i: the 8 IR readings x 1/1023 (inputs "ir", task 1), or the camera's 144 HSB inputs
-  or the ball's x (inputs "image" / "ball_x", task 2; camera_features.py), taken from the
+  or the ball's x (inputs "image" / "ball_x", task 2; khepera_common.camera_features), taken from the
   last frame at or before the reading;
 - y*_i: the teacher's command in effect when the robot acted on x_i, i.e. the last
   command received before the next reading (*thesis silent; the robot executes during
@@ -24,7 +24,7 @@ import numpy as np
 
 from .bag_reader import open_reader
 from .bag_writer import BagError
-from .camera_features import N_IMAGE_INPUTS, CameraPipeline
+from khepera_common.camera_features import N_IMAGE_INPUTS, CameraPipeline
 from .episodes import EPISODE_TOPIC, episodes_from_marks
 
 IR_SCALE = 1.0 / 1023.0       # the batch engine's and the controller's input scaling

@@ -178,7 +178,7 @@ def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
 
-    from .camera_features import CameraPipeline
+    from khepera_common.camera_features import CameraPipeline
     kind, _, meta, model = load_predictor(path, inputs)
     w = load_world(world)
     w = dataclasses.replace(w, ball=dataclasses.replace(w.ball, x=float(ball_xy[0]), y=float(ball_xy[1])))

@@ -163,7 +163,7 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
     from rclpy.serialization import serialize_message
 
     from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-    from .camera_features import CameraPipeline
+    from khepera_common.camera_features import CameraPipeline
     rng = np.random.default_rng(seed)
     w, start = random_ball_scene(rng, load_world(world))
     sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)

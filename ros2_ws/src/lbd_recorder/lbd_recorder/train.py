@@ -9,7 +9,7 @@ and test errors in the layout of Table 4.3 (one train/test split) or Table 4.4 (
 each set trains once and tests the other). The saved model of each kind is the repetition
 with the lowest test error (the lowest train error without a test set): the thesis'
 "best controller" of §4.5.2. Model files: khepera_learning.model_io (.npz, no pickle),
-loadable by `ros2 run anticipation controller -p model_path:=...` (IR inputs).
+loadable by `ros2 run anticipation controller -p model_path:=...` (ESN and NN; IR or camera inputs).
 """
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Camera pre-processing of thesis §4.2.1 and §4.5.1 (pure numpy + OpenCV, no ROS).
+"""Camera pre-processing of thesis §4.2.1 and §4.5.1 (pure numpy + OpenCV, no ROS), shared by
+the dataset (lbd_recorder), the closed-loop evaluation and the controller node (anticipation).
 
 Pipeline per frame (every step's choice where the thesis is silent is marked *):
 1. RGB -> HSB (OpenCV's HSV, hue as a fraction of the circle in [0, 1), S and B in [0, 1]).
