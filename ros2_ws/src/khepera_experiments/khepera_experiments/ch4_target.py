@@ -10,7 +10,9 @@ inputs. Then experiment 1 (§4.5.2) for the best image controller of each kind (
 error on set 2): --trials starts 15-20 cm from the ball with the ball about 90 degrees to
 the left (out of view), a --time-limit per trial; success = reached (evaluate.py). The
 thesis runs 11 trials on each of 11 controllers; --controllers takes more than the best one.
-Writes report.md / report.json to --out.
+Then Table 4.5 (experiment 2): the best image controller of each kind from about 20 cm with
+the ball on its left, rear and right (90, 180, 270 degrees), --t45-reps starts each (thesis
+3), time to reach as min to max. Writes report.md / report.json to --out.
 """
 from __future__ import annotations
 
@@ -30,12 +32,44 @@ THESIS_TABLE_44 = {
     ("image", "resn"): ("3.9e-4 ± 1.6e-5", "0.5e-2 ± 1.5e-3", "5.2e-4 ± 3.0e-5", "0.4e-2 ± 1.3e-3"),
 }
 THESIS_SUCCESS = {"esn": "73 %", "resn": "70 %", "mpl": "67 %", "nn": "0 %"}
+# Table 4.5 (§4.5.2 experiment 2): time to reach from about 20 cm, per orientation column as
+# printed (PROTOCOLS.md §2.6: the column order likely is not the listed 90/180/270 order).
+THESIS_TABLE_45 = {"mpl": ("57 s to 80 s", "9 s to 10 s", "never reach"),
+                   "esn": ("11 s to 32 s", "7 s to 8 s", "12 s to 19 s"),
+                   "resn": ("12 s to 36 s", "8 s to 10 s", "13 s to 23 s")}
+T45_BEARINGS = (90.0, 180.0, 270.0)      # the ball on the robot's left, rear, right
+T45_DISTANCE = 0.20                      # m, "about 20 cm"
 ROWS = [("ball_x", "nn"), ("ball_x", "esn"), ("image", "nn"), ("image", "mpl"), ("image", "esn"), ("image", "resn")]
 
 
 def fmt(v):
     v = np.asarray(v, dtype=float)
     return f"{v.mean():.2e} ± {v.var():.1e}"
+
+
+def table45(best, ball, args) -> dict:
+    """Per kind, per orientation: the trials of the best image controller (find_ball_trial)."""
+    from lbd_recorder.evaluate import ball_starts, find_ball_trial
+    out = {}
+    for kind in ("mpl", "esn", "resn", "nn"):
+        path = best[("image", kind)][0]
+        cols = []
+        for j, bearing in enumerate(T45_BEARINGS):
+            starts = ball_starts(ball, args.t45_reps, args.seed + 1000 + j, distance=(T45_DISTANCE, T45_DISTANCE),
+                                 bearing_deg=bearing)
+            cols.append([find_ball_trial(path, "image", s, ball, args.time_limit, seed=i)
+                         for i, s in enumerate(starts)])
+        out[kind] = cols
+        print(f"ch4_table44: Table 4.5 {kind} done", file=sys.stderr, flush=True)
+    return out
+
+
+def span(trials) -> str:
+    """'a s to b s' over the trials that reached, with how many did; 'never reach' if none."""
+    t = [r["time_s"] for r in trials if r["reached"]]
+    if not t:
+        return "never reach"
+    return f"{min(t):.0f} s to {max(t):.0f} s ({len(t)}/{len(trials)})"
 
 
 def main(argv=None) -> int:
@@ -48,6 +82,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", type=int, default=11)
     ap.add_argument("--controllers", type=int, default=1, help="best controllers of each kind evaluated")
     ap.add_argument("--time-limit", type=float, default=60.0, help="s per trial")
+    ap.add_argument("--t45-reps", type=int, default=3, help="Table 4.5: repetitions per orientation (thesis 3)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from lbd_recorder.dataset import load_demonstrations, sequences
@@ -112,13 +147,23 @@ def main(argv=None) -> int:
         t = f"{np.mean([r['time_s'] for r in ok]):.1f}" if ok else "–"
         lines.append(f"| {kind.upper()} | {len(ok)}/{len(res)} ({100 * len(ok) / len(res):.0f} %) | {t} | "
                      f"{THESIS_SUCCESS[kind]} |")
+    t45 = table45(best, ball, args)
+    lines += ["", f"Table 4.5 (§4.5.2 experiment 2): best image controller of each kind, {args.t45_reps} "
+              f"start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, {args.time_limit:g} s limit; "
+              "time to reach, min to max ('never reach' when no start did):", "",
+              "| model | ball 90° (left) | 180° (rear) | 270° (right) | thesis (orientation 1 / 2 / 3 as printed) |",
+              "|---|---|---|---|---|"]
+    for kind, cols in t45.items():
+        lines.append(f"| {kind.upper()} | {' | '.join(span(c) for c in cols)} | "
+                     f"{' / '.join(THESIS_TABLE_45.get(kind, ('-',) * 3))} |")
     report = "\n".join(lines)
     (out / "report.md").write_text(report + "\n")
     (out / "report.json").write_text(json.dumps({
         "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
                                       "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
                     for k, (a, b) in table.items()},
-        "trials": trials}, indent=1))
+        "trials": trials, "table45": {k: dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
+        indent=1))
     print(report)
     return 0
 
