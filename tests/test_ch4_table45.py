@@ -29,7 +29,7 @@ def test_a_tiny_run_writes_table_45_beside_the_thesis(tmp_path):
     out = tmp_path / "t44"
     r = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_table44", "--out", str(out), "--demos", "1",
                         "--demo-steps", "100", "--repetitions", "1", "--trials", "1", "--time-limit", "2",
-                        "--t45-reps", "2"], capture_output=True, text=True, timeout=600)
+                        "--t45-reps", "2", "--t45-time-limit", "2"], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     report = (out / "report.md").read_text()
     assert "Table 4.5" in report and "| ESN |" in report.split("Table 4.5")[1]

@@ -57,7 +57,7 @@ def table45(best, ball, args) -> dict:
         for j, bearing in enumerate(T45_BEARINGS):
             starts = ball_starts(ball, args.t45_reps, args.seed + 1000 + j, distance=(T45_DISTANCE, T45_DISTANCE),
                                  bearing_deg=bearing)
-            cols.append([find_ball_trial(path, "image", s, ball, args.time_limit, seed=i)
+            cols.append([find_ball_trial(path, "image", s, ball, args.t45_time_limit, seed=i)
                          for i, s in enumerate(starts)])
         out[kind] = cols
         print(f"ch4_table44: Table 4.5 {kind} done", file=sys.stderr, flush=True)
@@ -83,6 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", type=int, default=1, help="best controllers of each kind evaluated")
     ap.add_argument("--time-limit", type=float, default=60.0, help="s per trial")
     ap.add_argument("--t45-reps", type=int, default=3, help="Table 4.5: repetitions per orientation (thesis 3)")
+    ap.add_argument("--t45-time-limit", type=float, default=120.0,
+                    help="Table 4.5: s per start (the thesis' slowest success took 80 s)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from lbd_recorder.dataset import load_demonstrations, sequences
@@ -149,7 +151,7 @@ def main(argv=None) -> int:
                      f"{THESIS_SUCCESS[kind]} |")
     t45 = table45(best, ball, args)
     lines += ["", f"Table 4.5 (§4.5.2 experiment 2): best image controller of each kind, {args.t45_reps} "
-              f"start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, {args.time_limit:g} s limit; "
+              f"start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, {args.t45_time_limit:g} s limit; "
               "time to reach, min to max ('never reach' when no start did):", "",
               "| model | ball 90° (left) | 180° (rear) | 270° (right) | thesis (orientation 1 / 2 / 3 as printed) |",
               "|---|---|---|---|---|"]
