@@ -2,7 +2,9 @@
 beside ReservoirPy in the same run, on the same weights and data.
 
 For each reservoir size N: T samples of 8 inputs U[0, 1] and 2 targets, a reservoir of
-density 0.05 and damping 0.8 (Table 4.2); ours = the trainer's path (khepera_learning.esn: run_states + fit_readout, dense W);
+density 0.05 and damping 0.8 (Table 4.2); ours = the trainer's path (lbd_recorder train ->
+ESNModel.fit -> khepera_learning.esn.fit_driven: the states chunk by chunk on the compiled
+jagged-diagonal loop, each chunk's Z^T Z in a second thread meanwhile), given the dense W;
 ReservoirPy 0.4.2 = Reservoir(W, Win, lr=1, tanh).run + Ridge(ridge=0).fit, given W dense
 (the same array) and as a scipy CSR matrix (the form its own initialisers make). Prints
 the median wall time of --repeats fits each, the speed-up, and the largest readout
@@ -37,7 +39,7 @@ def main():
     from reservoirpy.nodes import Reservoir as RPyReservoir
     from reservoirpy.nodes import Ridge
 
-    from khepera_learning.esn import Reservoir, fit_readout, run_states
+    from khepera_learning.esn import Reservoir, fit_driven
 
     rng = np.random.default_rng(0)
     U = rng.uniform(0.0, 1.0, (args.samples, 8))
@@ -48,8 +50,8 @@ def main():
     for n in args.sizes:
         res = Reservoir.random(n, 0.05, 0.8, n_inputs=8, seed=n)
 
-        def ours():                    # what the trainer runs (ESNModel.fit: these two steps)
-            return fit_readout(run_states(res, U), Y, ridge=0.0, targets="linear")
+        def ours():                    # what the trainer runs (ESNModel.fit; linear targets here, as Ridge's)
+            return fit_driven(res, U, Y, ridge=0.0, targets="linear")
 
         def theirs(w):
             def fit():
@@ -60,6 +62,7 @@ def main():
                 return np.concatenate([ridge.Wout.T, np.ravel(ridge.bias)[:, None]], axis=1)
             return fit
 
+        fit_driven(res, U[:100], Y[:100])          # compile (or load) the numba loop before timing
         t_ours, w_ours = timed(ours, args.repeats)
         t_csr, w_csr = timed(theirs(scipy.sparse.csr_array(res.w)), args.repeats)
         diff = np.abs(w_ours - w_csr).max()

@@ -24,9 +24,6 @@ import numpy as np
 ATANH_CLIP = 0.999
 # run_states steps W x as a sparse product when at most this share of W is non-zero.
 SPARSE_FRACTION = 0.3
-# ... and, for N at least this, through scipy.sparse when it is installed (faster than the
-# compiled loop there; below, the per-step call dominates).
-SCIPY_MIN_N = 400
 ENGINES = ("auto", "numpy", "numba", "scipy")
 # BLAS threads for the readout fit and the reservoir run (threadpoolctl, when installed; None
 # leaves BLAS as it is). One: on this 2-core machine shared with other work, OpenBLAS's two
@@ -116,49 +113,65 @@ def _inputs(res, U):
 def run_states(res: Reservoir, U, x0=None, engine: str = "auto") -> np.ndarray:
     """States X (T, N) driven by U (T, n_inputs) from x0 (default zeros): X[t] = x(t).
 
-    engine: "numba" (a compiled loop over W in CSR form, all steps in one call), "scipy" (a
-    scipy.sparse product per step: faster than the compiled loop for N >~ 400, where the
-    per-step call costs little beside the product), "numpy" (BLAS for a dense W, a gather and
-    segment sum for a sparse one), or "auto": for a sparse W (<= SPARSE_FRACTION non-zero)
-    scipy when importable and N >= SCIPY_MIN_N, else numba when importable, else numpy; a
-    dense W always uses numpy's BLAS. All engines agree to rounding."""
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    engine: "numba" (a compiled loop over W in jagged-diagonal form, all steps in one call:
+    _esn_numba), "scipy" (a scipy.sparse CSR product per step, ReservoirPy's own way),
+    "numpy" (BLAS for a dense W, a gather and segment sum for a sparse one), or "auto": for
+    a sparse W (<= SPARSE_FRACTION non-zero) numba when importable, else scipy when
+    importable, else numpy; a dense W always uses numpy's BLAS. All engines agree to rounding
+    (the numba and scipy sums are the same; their tanh differ by <= 2 ulp)."""
     U = _inputs(res, U)
     with blas_limit():
-        return _run_states(res, U, x0, engine)
+        return _stepper(res, engine)(U, x0)
 
 
-def _run_states(res, U, x0, engine):
-    T, n = len(U), res.n
-    drive = U @ res.w_in.T                 # all input terms in one product
-    x = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(n)
+def _stepper(res, engine):
+    """run(U, x0=None, out=None) -> X for this reservoir on `engine` ("auto" resolved), its
+    set-up (the sparse form of W) done once, so that fit_driven pays it once for all its
+    chunks; X is out[:len(U)] when out (T_max, N) is given (fit_driven reuses two buffers:
+    fresh pages cost a fault each, some 10 % of a step at N = 1000)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    n = res.n
+
+    def start(x0):
+        return np.zeros(n) if x0 is None else np.array(x0, dtype=float).reshape(n)
+
+    def states(U, out):
+        return np.empty((len(U), n)) if out is None else out[:len(U)]
+
     if not res.w.any():                    # reactive ESN (density 0): no recurrence
-        return np.tanh(drive)
-    X = np.empty((T, n))
-    nnz = np.count_nonzero(res.w)
+        def run(U, x0=None, out=None):
+            return np.tanh(U @ res.w_in.T, out=states(U, out))
+        return run
+    sparse = np.count_nonzero(res.w) <= SPARSE_FRACTION * n * n
     if engine == "auto":
         engine = "numpy"
-        if nnz <= SPARSE_FRACTION * n * n:
-            if n >= SCIPY_MIN_N and _importable("scipy.sparse"):
-                engine = "scipy"
-            elif _importable("numba"):
-                engine = "numba"
+        if sparse:
+            engine = "numba" if _importable("numba") else "scipy" if _importable("scipy.sparse") else "numpy"
     if engine == "numba":
         from . import _esn_numba as nb
-        ptr, cols, val = nb.csr(res.w)
-        nb.run_csr(ptr, cols, val, np.ascontiguousarray(drive), np.ascontiguousarray(x, dtype=float), X)
-        return X
+        order, off, cols, val = nb.jagged(res.w)
+        w_in = np.ascontiguousarray(res.w_in[order])          # drive in the jagged order
+
+        def run(U, x0=None, out=None):
+            X = states(U, out)
+            nb.run_jagged(order, off, cols, val, U @ w_in.T, start(x0)[order], X)
+            return X
+        return run
     if engine == "scipy":
         import scipy.sparse
         w = scipy.sparse.csr_array(res.w)
-        for t in range(T):
-            z = w @ x
-            z += drive[t]
-            np.tanh(z, out=X[t])
-            x = X[t]
-        return X
-    if nnz <= SPARSE_FRACTION * n * n:
+
+        def run(U, x0=None, out=None):
+            drive, x, X = U @ res.w_in.T, start(x0), states(U, out)
+            for t in range(len(U)):
+                z = w @ x
+                z += drive[t]
+                np.tanh(z, out=X[t])
+                x = X[t]
+            return X
+        return run
+    if sparse:
         # A sparse W without numba or scipy: W x by a gather and a segment sum over the
         # non-empty rows (no BLAS call, whose threads only cost time on a product this small).
         rows, cols = np.nonzero(res.w)
@@ -166,21 +179,28 @@ def _run_states(res, U, x0, engine):
         bounds = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
         starts = np.flatnonzero(np.diff(bounds))
         seg = bounds[starts]
-        prod = np.empty(len(val))
-        for t in range(T):
-            np.multiply(x[cols], val, out=prod)
-            z = drive[t].copy()
-            z[starts] += np.add.reduceat(prod, seg)
+
+        def run(U, x0=None, out=None):
+            drive, x, X = U @ res.w_in.T, start(x0), states(U, out)
+            prod = np.empty(len(val))
+            for t in range(len(U)):
+                np.multiply(x[cols], val, out=prod)
+                z = drive[t].copy()
+                z[starts] += np.add.reduceat(prod, seg)
+                np.tanh(z, out=X[t])
+                x = X[t]
+            return X
+        return run
+
+    def run(U, x0=None, out=None):
+        drive, x, w, X = U @ res.w_in.T, start(x0), res.w, states(U, out)
+        for t in range(len(U)):
+            z = w @ x
+            z += drive[t]
             np.tanh(z, out=X[t])
             x = X[t]
         return X
-    w = res.w
-    for t in range(T):
-        z = w @ x
-        z += drive[t]
-        np.tanh(z, out=X[t])
-        x = X[t]
-    return X
+    return run
 
 
 _IMPORTABLE = {}
@@ -302,13 +322,21 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
     Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
     if len(Us) != len(Ys):
         raise ValueError(f"{len(Us)} input sequences but {len(Ys)} target sequences")
+    if not (isinstance(chunk, (int, np.integer)) and chunk >= 1):
+        raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+    Us = [_inputs(res, u) for u in Us]
     n = res.n + (res.n_inputs if readout_inputs else 0)
     A = B = None
     count = 0
+    run = _stepper(res, "auto")
+    # Two state buffers, used in turn: the reservoir fills one while the other's Gram is
+    # accumulated (waited for before that buffer is filled again).
+    rows = min(chunk, max((len(u) for u in Us), default=0))
+    bufs = [np.empty((rows, res.n)), np.empty((rows, res.n))]
+    turn = 0
     with blas_limit(), ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
         for k, (u, y) in enumerate(zip(Us, Ys)):
-            u = _inputs(res, u)
             y = np.asarray(y, dtype=float)
             y = y[:, None] if y.ndim == 1 else y
             if y.ndim != 2 or len(y) != len(u):
@@ -322,15 +350,16 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
                 y = np.arctanh(np.clip(y, -ATANH_CLIP, ATANH_CLIP))
             x = None
             for a in range(0, len(u), chunk):
-                X = run_states(res, u[a:a + chunk], x0=x)
-                x = X[-1]
+                X = run(u[a:a + chunk], x, out=bufs[turn])
+                x = X[-1].copy()
                 lo = max(0, washout - a)             # rows of the washout in this chunk
                 if lo >= len(X):
                     continue
                 Z = np.concatenate([X[lo:], u[a + lo:a + chunk]], axis=1) if readout_inputs else X[lo:]
                 if pending is not None:
-                    pending.result()                 # one chunk in flight: bounded memory
+                    pending.result()                 # the other buffer is free again
                 pending = pool.submit(_accumulate, A, B, Z, y[a + lo:a + chunk], bias)
+                turn = 1 - turn
                 count += len(Z)
         if pending is not None:
             pending.result()
