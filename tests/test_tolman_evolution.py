@@ -1,5 +1,6 @@
 """Evolution on the Tolman comb: same seed -> same run (sep-CMA-ES on ESN readouts, NEAT),
-the memory-less control fails on the open randomised comb, campaigns resume and refuse a
+the memory-less control fails on the open randomised comb, K = 2 over-fits where K = 16
+does not, campaigns resume and refuse a
 folder of another setting, and the semantic evaluation command on controller files
 (bad controller / maze files -> one line naming the file, exit 2)."""
 import subprocess
@@ -43,6 +44,19 @@ def test_a_feed_forward_controller_evolved_the_same_way_fails_on_the_open_comb()
     r = evolve_esn(ESNSetting(feedforward=True, budget_epochs=3000, validation_mazes=30), TolmanTask(epochs=8), 2)
     assert r["n_weights"] == 18
     assert r["test_successes"] <= 35             # of 100 fresh mazes
+
+
+def test_an_esn_evolved_on_k_2_mazes_over_fits_them_where_k_16_does_not():
+    """§5.4.1's K study: with K = 2 epochs per evaluation, evolution fits the two combs of a
+    generation (its champion nearly reaches x* on them) but not fresh ones; with K = 16 the
+    fitness on its own mazes is what it gets on 100 fresh ones. Same budget in epochs."""
+    gap = {}
+    for k in (2, 16):
+        r = evolve_esn(ESNSetting(n=20, budget_epochs=12_000, validation_mazes=30), TolmanTask(epochs=k), 1)
+        gap[k] = (r["champion_fitness"], r["test_fitness"])
+    (train2, fresh2), (train16, fresh16) = gap[2], gap[16]
+    assert fresh2 > 5 * train2, gap            # over-fitted: measured 0.006 -> 0.33
+    assert fresh16 < 1.5 * train16, gap        # generalises: measured 0.28 -> 0.33
 
 
 @pytest.fixture(scope="module")
