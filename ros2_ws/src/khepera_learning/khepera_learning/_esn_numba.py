@@ -96,13 +96,15 @@ def _steps(order, off, cols, val, drive, prev, acc, X):
 
 
 @njit(cache=True, error_model="numpy", boundscheck=False, nogil=True)
-def run_jagged(order, off, cols, val, drive, x0, X):
+def run_jagged(order, off, cols, val, drive, x0, X, on_stack=True):
     """X[t, order[r]] = x_r(t) = tanh(drive[t, r] + sum_j val[off[j] + r] x_cols(t-1)) for
     t < T: drive (T, N) and x0 (N,) in the jagged order (unit order[r] at r), X (T, N) in
-    the units' own order. Releases the interpreter lock (the fit's Gram runs meanwhile)."""
+    the units' own order. The accumulator is on the stack when on_stack (the caller's
+    choice: N <= STACK_MAX), else on the heap (the same numbers, not vectorised). Releases the
+    interpreter lock (the fit's Gram runs meanwhile)."""
     n = len(x0)
     prev = x0.copy()
-    if n <= STACK_MAX:
+    if on_stack:
         _steps(order, off, cols, val, drive, prev, carray(_stack_empty(n), (n,)), X)
     else:
         _steps(order, off, cols, val, drive, prev, np.empty(n), X)

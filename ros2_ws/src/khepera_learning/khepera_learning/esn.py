@@ -155,7 +155,7 @@ def _stepper(res, engine):
 
         def run(U, x0=None, out=None):
             X = states(U, out)
-            nb.run_jagged(order, off, cols, val, U @ w_in.T, start(x0)[order], X)
+            nb.run_jagged(order, off, cols, val, U @ w_in.T, start(x0)[order], X, n <= nb.STACK_MAX)
             return X
         return run
     if engine == "scipy":
@@ -306,13 +306,15 @@ def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = Tr
 
 
 def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
-               targets: str = "linear", readout_inputs: bool = False, chunk: int = 16384) -> np.ndarray:
+               targets: str = "linear", readout_inputs: bool = False, chunk: int = 4096) -> np.ndarray:
     """W_out fitted to the states of the reservoir driven by U (an array (T, n_inputs) or a
     list of episodes, each from a zero state), as fit_readout(run_states(...)) would, but
     without keeping the states: they are computed chunk by chunk, and each chunk's Z^T Z and
     Z^T Y are accumulated in a second thread while the reservoir runs the next chunk (BLAS
-    releases the interpreter lock), so on two cores the fit costs little beyond the run.
-    Equal to fit_readout(run_states(...)) to rounding."""
+    releases the interpreter lock, and so does the compiled reservoir loop), so on two cores
+    the fit costs little beyond the run. chunk: rows a chunk (4096: the last chunk's Gram,
+    which nothing overlaps, stays short; 1000 units make it 33 MB). Equal to
+    fit_readout(run_states(...)) to rounding."""
     from concurrent.futures import ThreadPoolExecutor
     if targets not in ("linear", "atanh"):
         raise ValueError(f"targets must be 'linear' or 'atanh', got {targets!r}")
