@@ -365,9 +365,11 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
                 count += len(Z)
         if pending is not None:
             pending.result()
-    if count == 0:
-        raise ValueError(f"no samples left after a washout of {washout} steps")
-    return solve_readout(A, B, ridge)
+        if count == 0:
+            raise ValueError(f"no samples left after a washout of {washout} steps")
+        # under the same one-thread limit: OpenBLAS's threads made this 101 x 101 solve
+        # take 0.15 s on the shared machine, more than the whole fit at N = 100
+        return solve_readout(A, B, ridge)
 
 
 def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
