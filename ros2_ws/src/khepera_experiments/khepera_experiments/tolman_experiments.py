@@ -308,9 +308,15 @@ def main_evolve(argv=None) -> int:
     ap.add_argument("--sigma0", type=float, default=0.5)
     ap.add_argument("--neat-pop", type=int, default=500)
     ap.add_argument("--in-scale", type=float, default=None)
+    ap.add_argument("--racing", action="store_true",
+                    help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)")
     args = ap.parse_args(argv)
     setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
                            args.neat_pop, args.in_scale)
+    if args.racing:
+        if args.method == "neat":
+            ap.error("--racing applies to the ESN (sep-CMA-ES) runs only")
+        setting["esn"]["racing"] = True
 
     def progress(g, G, f, el):
         if g == G or g % max(1, G // 20) == 0:

@@ -126,6 +126,10 @@ class ESNSetting:
     budget_epochs: int = BUDGET_EPOCHS
     validation_mazes: int = SEMANTIC_MAZES
     feedforward: bool = False           # the memory-less control: readout on [u, 1] only
+    racing: bool = False                # race each generation's K epochs (racing.py; beyond the thesis)
+    race_first: int = 4                 # epochs every candidate runs before it can be eliminated
+    race_block: int = 4                 # epochs added per round to the candidates still racing
+    race_z: float = 2.0                 # interval half-width, in standard errors
 
 
 def make_sep_es(x0, sigma0, popsize, seed):
@@ -169,22 +173,29 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
     noise_rng = np.random.default_rng(sd["noise"])
     val = draw_combs(setting.validation_mazes, seed=sd["validation"], geometry=task.geometry)
     best_f, best_x = math.inf, None
-    history = np.zeros((gens, 3))                   # epochs used, best-so-far f, generation median f
+    # history rows: epochs used so far, best-so-far f, generation median f
     tested = []                                      # (generation, epochs, f, successes, x)
     t0 = time.perf_counter()
-    for g in range(gens):
-        X = es.ask()
+    rows, used, g = [], 0, 0
+    # Racing spends a variable number of epochs per generation: it runs generations until the
+    # budget in epochs is spent (at least a generation's first stage must still fit).
+    while (g < gens) if not setting.racing else (g == 0 or used + lam * min(setting.race_first, task.epochs)
+                                                 <= setting.budget_epochs):
+        X = np.asarray(es.ask())
         combs = draw_combs(task.epochs, rng=maze_rng, geometry=task.geometry)
-        f = evaluate(ctrl, X, combs, int(noise_rng.integers(2 ** 62)), task, runner=runner).fitness
-        es.tell(X, f)
+        f, spent = _generation_fitness(ctrl, X, combs, noise_rng, task, setting, es, runner)
+        used += spent
+        es.tell(list(X), f)
         i = int(np.argmin(f))
         if f[i] < best_f:
             best_f, best_x = float(f[i]), X[i].copy()
             s = semantic(ctrl, best_x, val, int(noise_rng.integers(2 ** 62)), task, runner=runner)
-            tested.append((g, (g + 1) * lam * task.epochs, best_f, int(s["successes"][0]), best_x))
-        history[g] = ((g + 1) * lam * task.epochs, best_f, float(np.median(f)))
+            tested.append((g, used, best_f, int(s["successes"][0]), best_x))
+        rows.append((used, best_f, float(np.median(f))))
+        g += 1
         if progress:
-            progress(g + 1, gens, best_f, time.perf_counter() - t0)
+            progress(g, max(gens, g), best_f, time.perf_counter() - t0)
+    history, gens = np.array(rows, dtype=float).reshape(-1, 3), g
     k = max(range(len(tested)), key=lambda j: (tested[j][3], j))
     champ = tested[k]
     test = draw_combs(SEMANTIC_MAZES, seed=sd["test"], geometry=task.geometry)
@@ -200,6 +211,21 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
         "generations": gens, "popsize": lam, "n_weights": ctrl.n_weights, "reservoir_seed": sd["reservoir"],
         "wall_s": time.perf_counter() - t0,
     }
+
+
+def _generation_fitness(ctrl, X, combs, noise_rng, task, setting, es, runner):
+    """(fitness (lambda,), epochs spent): every candidate on every comb, or raced."""
+    if not setting.racing:
+        f = evaluate(ctrl, X, combs, int(noise_rng.integers(2 ** 62)), task, runner=runner).fitness
+        return f, len(X) * len(combs)
+    from .racing import race_generation
+    mu = int(es.es.sp.weights.mu)            # pycma's parent number (lambda // 2)
+
+    def block(idx, epochs):
+        return evaluate(ctrl, X[idx], combs[epochs], int(noise_rng.integers(2 ** 62)), task,
+                        runner=runner).per_epoch
+    f, n = race_generation(block, len(X), len(combs), mu, setting.race_first, setting.race_block, setting.race_z)
+    return f, int(n.sum())
 
 
 def setting_dict(setting: ESNSetting, task: TolmanTask) -> dict:
