@@ -33,6 +33,7 @@ fi
 # The stand-in for `ros2 run` goes into the venv's bin (it execs the real ros2cli
 # where one is installed).
 install -m 0755 scripts/ros2 "$VENV/bin/ros2"
+install -m 0755 scripts/lbd_recorder "$VENV/bin/lbd_recorder"
 
 # `--test` (test.sh): also the optional extras the tests exercise (Ray), kept out of the
 # main job's install; its own stamp so that a plain set-up leaves them as they are.

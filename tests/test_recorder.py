@@ -40,7 +40,7 @@ def recorder(output, **params):
 
 
 def recover_cli(*args):
-    return subprocess.run(["ros2", "run", "lbd_recorder", "recover", *map(str, args)],
+    return subprocess.run(["lbd_recorder", "recover", *map(str, args)],
                           capture_output=True, text=True, timeout=60)
 
 

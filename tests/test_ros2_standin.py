@@ -27,3 +27,10 @@ def test_ros_args_pass_through_and_the_exit_code_is_the_nodes():
 def test_pkg_executables():
     r = ros2("pkg", "executables", "khepera_sim")
     assert r.returncode == 0 and "khepera_sim sim" in r.stdout.splitlines()
+
+
+def test_lbd_recorder_is_a_bare_command_too():
+    r = subprocess.run(["lbd_recorder"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "usage: lbd_recorder COMMAND" in r.stderr and "recover" in r.stderr
+    r = subprocess.run(["lbd_recorder", "nope"], capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "recover" in r.stdout + r.stderr       # ros2 run lists the executables
