@@ -11,7 +11,31 @@ for pkg in sorted(SRC.iterdir()):
         sys.path.insert(0, str(pkg))
 sys.path.insert(0, str(ROOT / "tests"))
 
-# One DDS domain per test session (pytest-xdist workers would each need their own):
-# derived from the pid so that concurrent runs on one machine don't hear each other.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+
+
+def _claim_domain() -> str:
+    """A DDS domain no other test session on this machine holds: the first of 1..100 (from
+    the pid on) whose lock file this process can lock; kept for the session's lifetime
+    (the OS drops the lock when the process ends, even on SIGKILL)."""
+    import fcntl
+    import tempfile
+    start = os.getpid() % 100
+    for k in range(100):
+        domain = 1 + (start + k) % 100
+        f = open(pathlib.Path(tempfile.gettempdir()) / f"khepera_tests_domain_{domain}.lock", "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _DOMAIN_LOCK.append(f)
+        return str(domain)
+    return str(1 + start)            # all taken: share one, as before
+
+
+_DOMAIN_LOCK = []
+# One DDS domain per test session (pytest-xdist workers would each need their own), locked
+# so that two suites running at once on one machine never share one.
+if "ROS_DOMAIN_ID" not in os.environ:
+    os.environ["ROS_DOMAIN_ID"] = _claim_domain()
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
