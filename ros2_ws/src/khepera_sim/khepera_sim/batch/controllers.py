@@ -49,7 +49,7 @@ def _commands(y, out_scale, command_mode="rint"):
 
 def _no_esn(n_genomes):
     """Dummy ESN arrays for a family without a reservoir (the kernel never reads them)."""
-    return dict(res_of=np.zeros(n_genomes, dtype=np.int64), win=np.zeros((1, N_INPUTS, 1)),
+    return dict(res_of=np.zeros(n_genomes, dtype=np.int64),
                 ptr=np.zeros((1, 1), dtype=np.int64), idx=np.zeros(0, dtype=np.int64), val=np.zeros(0),
                 ro=np.zeros((1, 2, 1)), readout_inputs=False, n_res=0)
 
@@ -151,7 +151,7 @@ class ESN:
             raise ValueError(f"the batch engine's ESN needs reservoirs with {N_INPUTS} inputs, "
                              f"got {[r.n_inputs for r in res]}")
         object.__setattr__(self, "reservoirs", tuple(res))
-        object.__setattr__(self, "_csr", _csr(res))
+        object.__setattr__(self, "_csr", esn_csr(res))
 
     @property
     def n(self) -> int:
@@ -173,8 +173,8 @@ class ESN:
 
     def kernel_args(self, genomes, res_of=None) -> dict:
         g = check_genomes(genomes, self.n_weights)
-        win, ptr, idx, val = self._csr
-        return dict(fam=FAM_ESN, ffw=np.zeros((1, 1)), hidden=0, res_of=self._res_of(res_of, len(g)), win=win,
+        ptr, idx, val = self._csr
+        return dict(fam=FAM_ESN, ffw=np.zeros((1, 1)), hidden=0, res_of=self._res_of(res_of, len(g)),
                     ptr=ptr, idx=idx, val=val, ro=np.ascontiguousarray(g.reshape(len(g), 2, -1)),
                     readout_inputs=bool(self.readout_inputs), n_res=self.n, in_scale=float(self.in_scale),
                     out_scale=float(self.out_scale))
@@ -185,19 +185,25 @@ class ESN:
                          command_mode=command_mode)
 
 
-def _csr(reservoirs):
-    """W_in transposed and stacked (R, 8, N), and every W in CSR form with absolute offsets."""
-    win = np.ascontiguousarray(np.stack([r.w_in.T for r in reservoirs]))
-    n = reservoirs[0].n
+def esn_csr(reservoirs):
+    """[W_in | W] of every reservoir as one CSR matrix with absolute offsets: ptr (R, N + 1),
+    idx, val. Row i holds all K = 8 input weights W_in[i, k] (zeros too) as columns 0..K-1,
+    then W's nonzeros of row i as columns K + j, j increasing: the kernel's sum order
+    (episodes.esn_lanes), x_i = tanh(sum_k W_in[i, k] u_k + sum_j W[i, j] x_j)."""
+    n, n_in = reservoirs[0].n, N_INPUTS
     ptr = np.zeros((len(reservoirs), n + 1), dtype=np.int64)
     idx, val, base = [], [], 0
     for i, r in enumerate(reservoirs):
-        rows, cols = np.nonzero(r.w)
+        rows, cols = np.nonzero(r.w)                  # row-major: columns increasing in a row
+        rows = np.concatenate([np.repeat(np.arange(n), n_in), rows])
+        cols = np.concatenate([np.tile(np.arange(n_in), n), n_in + cols])
+        vals = np.concatenate([r.w_in.reshape(-1), r.w[rows[n * n_in:], cols[n * n_in:] - n_in]])
+        order = np.argsort(rows, kind="stable")       # inputs first within a row, then W
         ptr[i] = base + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
-        idx.append(cols)
-        val.append(r.w[rows, cols])
+        idx.append(cols[order])
+        val.append(vals[order])
         base += len(cols)
-    return win, ptr, np.concatenate(idx).astype(np.int64), np.concatenate(val).astype(float)
+    return ptr, np.concatenate(idx).astype(np.int64), np.concatenate(val).astype(float)
 
 
 @dataclass

@@ -8,14 +8,17 @@ row 0 of zi being the sensing at reset.
 
 Controllers (controllers.py) in the kernel, family code `fam`:
   FAM_FFNN: thesis §3.3.3, weights ffw (G, n_weights), `hidden` hidden tanh units;
-  FAM_ESN:  reservoir r = res_of[g]: x <- tanh(W_in[r] u + W[r] x), W in CSR
-            (ptr (R, N + 1) absolute, idx, val), readout y = tanh(ro[g] . [x, (u), 1]).
+  FAM_ESN:  reservoir r = res_of[g]: x <- tanh(W_in[r] u + W[r] x), [W_in | W] in CSR
+            (ptr (R, N + 1) absolute, idx, val; columns 0..K-1 the inputs, K.. the
+            units), readout y = tanh(ro[g] . [x, (u), 1]).
 Inputs u = proximity * in_scale, command = quantise(out_scale * y) (thesis §3.3.4: integers,
 rounded by the profile's mode, or floats).
 In run_episodes a thread steps LANES robots in lock-step so that their reservoir updates
-vectorise across robots; each robot is computed exactly as it would be alone.
-Note: numba's cache keys a function on its own file only: after editing kernels.py,
-delete batch/__pycache__ (or touch this file), or stale compiled callers stay in use.
+and readouts vectorise across robots (lanes.py); each robot is computed exactly as it
+would be alone.
+Note: numba's cache keys a function on its own file only: after editing kernels.py or
+lanes.py, delete batch/__pycache__ (or touch this file), or stale compiled callers stay
+in use.
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import kernels as K
+from .lanes import LANES, csr_rows, dense_row
 
 FAM_FFNN, FAM_ESN = 0, 1
 
@@ -215,78 +219,111 @@ def _row(z, t):
     return t if z.shape[1] > 1 else 0
 
 
-LANES = 8      # robots stepped in lock-step by one thread: their ESN updates vectorise
+@njit(**K.HOT)
+def tanh_all(a, n):
+    """a[q] = tanh(a[q]) for q < n. A flat loop over contiguous values, which LLVM
+    vectorises; over a (rows, LANES) array the inner lane loop, short and of constant
+    length, is unrolled into scalar code instead (4x slower)."""
+    for q in range(n):
+        a[q] = tanh(a[q])
 
 
 @njit(**K.HOT)
-def esn_lanes(r, l0, l1, win_t, ptr, idx, val, U, X, P):
-    """Reservoir update x <- tanh(W_in u + W x) (thesis §2.3.4) of lanes l0..l1-1, all on
-    reservoir r; U (K, LANES) inputs, X (N, LANES) states, P scratch. Per lane the sums
-    run in the order of a one-robot loop; across lanes they vectorise."""
-    n, n_in = X.shape[0], U.shape[0]
+def esn_lanes(r, n, ptr, idx, val, S, P):
+    """Reservoir update x <- tanh(W_in u + W x) (thesis §2.3.4) of the LANES lanes, all on
+    reservoir r. [W_in | W] is one CSR matrix (controllers.esn_csr) whose column c is
+    S[c * LANES + l]: S = [u (K lanes-vectors), x (N lane-vectors)], P scratch (N LANES).
+    A row's sums are one vector register across lanes (lanes.csr_rows); per lane they run
+    in the order of a one-robot loop (0, W_in's terms by input, W's by column)."""
+    base = S.shape[0] - n * LANES
     for i in range(n):
-        for l in range(l0, l1):
-            P[i, l] = 0.0
-    for k in range(n_in):
-        for i in range(n):
-            wk = win_t[r, k, i]
-            for l in range(l0, l1):
-                P[i, l] += wk * U[k, l]
+        csr_rows(P, i * LANES, val, idx, ptr[r, i], ptr[r, i + 1], S)
+    tanh_all(P, n * LANES)
+    for q in range(n * LANES):
+        S[base + q] = P[q]
+
+
+@njit(**K.HOT)
+def esn_lane(r, l, n, ptr, idx, val, S, P):
+    """esn_lanes for lane l alone (a group whose lanes run different reservoirs): the
+    same sums in the same order."""
+    base = S.shape[0] - n * LANES
     for i in range(n):
+        s = 0.0
         for p in range(ptr[r, i], ptr[r, i + 1]):
-            wp, j = val[p], idx[p]
-            for l in range(l0, l1):
-                P[i, l] += wp * X[j, l]
+            s += val[p] * S[idx[p] * LANES + l]
+        P[i * LANES + l] = tanh(s)
     for i in range(n):
-        for l in range(l0, l1):
-            X[i, l] = tanh(P[i, l])
+        S[base + i * LANES + l] = P[i * LANES + l]
 
 
 @njit(**K.HOT)
-def esn_readout(ro, readout_inputs, U, X, l):
-    """The two tanh outputs of lane l: readout ro (2, N [+ K] + 1) on [x, (u), 1]."""
-    n, n_in = X.shape[0], U.shape[0]
+def esn_readout(ro, g, readout_inputs, n_in, n, S, l):
+    """The two tanh outputs of lane l: readout ro[g] (2, N [+ K] + 1) on [x, (u), 1]."""
     y0 = 0.0
     y1 = 0.0
     for i in range(n):
-        y0 += ro[0, i] * X[i, l]
-        y1 += ro[1, i] * X[i, l]
+        y0 += ro[g, 0, i] * S[(n_in + i) * LANES + l]
+        y1 += ro[g, 1, i] * S[(n_in + i) * LANES + l]
     m = n
     if readout_inputs:
         for k in range(n_in):
-            y0 += ro[0, n + k] * U[k, l]
-            y1 += ro[1, n + k] * U[k, l]
+            y0 += ro[g, 0, n + k] * S[k * LANES + l]
+            y1 += ro[g, 1, n + k] * S[k * LANES + l]
         m = n + n_in
-    return tanh(y0 + ro[0, m]), tanh(y1 + ro[1, m])
+    return tanh(y0 + ro[g, 0, m]), tanh(y1 + ro[g, 1, m])
 
 
 @njit(**K.HOT)
-def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, win, ptr, idx, val, ro, readout_inputs,
-                       U, u, hbuf, X, P, Y):
-    """Y[:, l] = the two outputs of lane l's controller on its inputs U[:, l]."""
+def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
+    """esn_readout of every lane on the one readout ro[g] (a group that runs one genome:
+    the usual case, K epochs of a genome being consecutive robots), vectorised across the
+    lanes with the same sums: R[o * LANES + l] = output o of lane l."""
+    m = ro.shape[2]
+    for o in range(2):
+        dense_row(R, o * LANES, ro, (g * 2 + o) * m, n, S, n_in * LANES, False)
+        if readout_inputs:
+            dense_row(R, o * LANES, ro, (g * 2 + o) * m + n, n_in, S, 0, True)
+        bias = ro[g, o, m - 1]
+        for l in range(LANES):
+            R[o * LANES + l] = tanh(R[o * LANES + l] + bias)
+
+
+@njit(**K.HOT)
+def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs,
+                       n, S, u, hbuf, P, R, Y):
+    """Y[:, l] = the two outputs of lane l's controller on its inputs S[k * LANES + l]."""
+    n_in = u.shape[0]
     if fam == FAM_FFNN:
         for l in range(nl):
             if alive[l]:
-                for k in range(U.shape[0]):
-                    u[k] = U[k, l]
+                for k in range(n_in):
+                    u[k] = S[k * LANES + l]
                 Y[0, l], Y[1, l] = ffnn_forward(ffw[gen_of[b0 + l]], hidden, u, hbuf)
         return
-    r0 = res_of[gen_of[b0]]
-    shared = True
+    g0 = gen_of[b0]
+    r0 = res_of[g0]
+    one_res, one_genome = True, True
     for l in range(nl):
-        shared = shared and res_of[gen_of[b0 + l]] == r0
-    if shared:
-        esn_lanes(r0, 0, nl, win, ptr, idx, val, U, X, P)
+        one_res = one_res and res_of[gen_of[b0 + l]] == r0
+        one_genome = one_genome and gen_of[b0 + l] == g0
+    if one_res:
+        esn_lanes(r0, n, ptr, idx, val, S, P)
     else:
         for l in range(nl):
-            esn_lanes(res_of[gen_of[b0 + l]], l, l + 1, win, ptr, idx, val, U, X, P)
-    for l in range(nl):
-        Y[0, l], Y[1, l] = esn_readout(ro[gen_of[b0 + l]], readout_inputs, U, X, l)
+            esn_lane(res_of[gen_of[b0 + l]], l, n, ptr, idx, val, S, P)
+    if one_genome:
+        esn_readout_lanes(ro, g0, readout_inputs, n_in, n, S, R)
+        for l in range(nl):
+            Y[0, l], Y[1, l] = R[l], R[LANES + l]
+    else:
+        for l in range(nl):
+            Y[0, l], Y[1, l] = esn_readout(ro, gen_of[b0 + l], readout_inputs, n_in, n, S, l)
 
 
 @njit(cache=True, parallel=True)
 def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, dp,
-                 fam, gen_of, ffw, hidden, res_of, win, ptr, idx, val, ro, readout_inputs, n_res,
+                 fam, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n_res,
                  in_scale, out_scale, bounds, ni, nj, targets,
                  pose, explored, min_d, first_contact, n_contacts, steps_run, traj, record):
     """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b]; a thread
@@ -311,10 +348,10 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
         dist = np.zeros((LANES, n_in))
         alive = np.zeros(LANES, dtype=np.bool_)
         done = np.zeros(LANES, dtype=np.int64)
-        U = np.zeros((n_in, LANES))
+        S = np.zeros((n_in + n_res) * LANES)     # [u, x], lane-major (esn_lanes)
+        R = np.zeros(2 * LANES)
         Y = np.zeros((2, LANES))
-        X = np.zeros((n_res, LANES))
-        P = np.zeros((n_res, LANES))
+        P = np.zeros(n_res * LANES)
         u = np.zeros(n_in)
         hbuf = np.zeros(max(hidden, 1))
         for l in range(nl):
@@ -333,9 +370,9 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
                 break
             for l in range(nl):
                 for k in range(n_in):
-                    U[k, l] = prox[l, k] * in_scale
-            controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, win, ptr, idx, val, ro,
-                               readout_inputs, U, u, hbuf, X, P, Y)
+                    S[k * LANES + l] = prox[l, k] * in_scale
+            controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro,
+                               readout_inputs, n_res, S, u, hbuf, P, R, Y)
             for l in range(nl):
                 if not alive[l]:
                     continue

@@ -219,19 +219,20 @@ def sense(b, w, pose, geo, mc, irg, z, prox, dist):
             ey = oy + t_max * (s * ray_cs[i, j, 0] + c * ray_cs[i, j, 1])
             fx0, fx1, fy0, fy1 = min(fx0, ex), max(fx1, ex), min(fy0, ey), max(fy1, ey)
         fx0, fy0, fx1, fy1 = fx0 - _FAN_MARGIN, fy0 - _FAN_MARGIN, fx1 + _FAN_MARGIN, fy1 + _FAN_MARGIN
+        # d = the nearest hit over the fan's rays and the boxes: a min, so every ray and
+        # box starts from the best so far (ray_quad then rejects more boxes early) and
+        # the fan test is made once per box.
         d = np.inf
-        for j in range(n_rays):
-            rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
-            dx, dy = c * rc - s * rs, s * rc + c * rs
-            t = np.inf
-            for k in range(lo, hi):
-                q = cell_quads[k]
-                if box[q, 0] <= fx1 and box[q, 2] >= fx0 and box[q, 1] <= fy1 and box[q, 3] >= fy0:
-                    t = ray_quad(ox, oy, dx, dy, q, geo, t_max, t)
-            for k in range(circ_range[w, 0], circ_range[w, 1]):
-                t = ray_circle(ox, oy, dx, dy, circles[k, 0], circles[k, 1], radii[k], t)
-            if t < d:
-                d = t
+        for k in range(lo, hi):
+            q = cell_quads[k]
+            if box[q, 0] <= fx1 and box[q, 2] >= fx0 and box[q, 1] <= fy1 and box[q, 3] >= fy0:
+                for j in range(n_rays):
+                    rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
+                    d = ray_quad(ox, oy, c * rc - s * rs, s * rc + c * rs, q, geo, t_max, d)
+        for k in range(circ_range[w, 0], circ_range[w, 1]):
+            for j in range(n_rays):
+                rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
+                d = ray_circle(ox, oy, c * rc - s * rs, s * rc + c * rs, circles[k, 0], circles[k, 1], radii[k], d)
         dist[b, i] = d if d <= t_max else np.inf
         prox[b, i] = reading(d, irg, mc, z[i])
 
