@@ -122,35 +122,44 @@ def clearance(x, y, w, geo, radius):
 
 
 @njit(**HOT)
-def ray_quad(ox, oy, dx, dy, q, geo, t_max, best):
-    """min(best, distance along the unit ray (ox, oy) + t (dx, dy) to box q), with the
-    arithmetic of geometry.ray_segments; hits beyond t_max may be left out.
+def fan_quad(ox, oy, c, s, rays, q, geo, t_max, best):
+    """min(best, distance to box q along the nearest of a sensor's unit rays from (ox, oy)):
+    rays (n, 2) are the cos/sin of sensor angle + ray offset, turned by the heading
+    (c, s) = cos/sin(theta). Each ray's hit with the arithmetic of geometry.ray_segments;
+    hits beyond t_max may be left out.
 
     From outside a convex box the nearest hit is where the ray enters, on an edge that
     faces it (outward normal . d < 0, i.e. denom * orientation < 0): the other edges are
-    skipped. A sensor never starts inside a box (the robot never overlaps one)."""
+    skipped. A sensor never starts inside a box (the robot never overlaps one). Edge by
+    edge, what does not depend on the ray (a - o, tn) is computed once, and an edge whose
+    line has the sensor on the box's side (tn * orientation > 0) is skipped for all rays:
+    a facing ray has denom of sign -orientation, so its t = tn / denom would be < 0."""
     edge_a, edge_e, box = geo[0], geo[1], geo[11]
     orient = box[q, 4]                        # +1 counter-clockwise corners, -1 clockwise
-    t_lim = min(best, t_max) * (1.0 + _SLACK)
     for j in range(4):
         ex, ey = edge_e[q, j, 0], edge_e[q, j, 1]
-        denom = dx * ey - dy * ex
-        if denom * orient >= 0:
-            continue
         aox, aoy = edge_a[q, j, 0] - ox, edge_a[q, j, 1] - oy
         tn = aox * ey - aoy * ex
-        un = aox * dy - aoy * dx
-        # Skip without dividing what the divisions below would reject anyway.
-        if denom > 0:
-            if tn < 0 or un < 0 or un > denom * (1.0 + _SLACK) or tn > t_lim * denom:
-                continue
-        elif tn > 0 or un > 0 or un < denom * (1.0 + _SLACK) or tn < t_lim * denom:
+        if tn * orient > 0:
             continue
-        t = tn / denom
-        u = un / denom
-        if t >= 0 and u >= 0 and u <= 1 and t < best:
-            best = t
+        for r in range(rays.shape[0]):
+            rc, rs = rays[r, 0], rays[r, 1]
+            dx, dy = c * rc - s * rs, s * rc + c * rs
+            denom = dx * ey - dy * ex
+            if denom * orient >= 0:
+                continue
+            un = aox * dy - aoy * dx
+            # Skip without dividing what the divisions below would reject anyway.
             t_lim = min(best, t_max) * (1.0 + _SLACK)
+            if denom > 0:
+                if tn < 0 or un < 0 or un > denom * (1.0 + _SLACK) or tn > t_lim * denom:
+                    continue
+            elif tn > 0 or un > 0 or un < denom * (1.0 + _SLACK) or tn < t_lim * denom:
+                continue
+            t = tn / denom
+            u = un / denom
+            if t >= 0 and u >= 0 and u <= 1 and t < best:
+                best = t
     return best
 
 
@@ -219,16 +228,14 @@ def sense(b, w, pose, geo, mc, irg, z, prox, dist):
             ey = oy + t_max * (s * ray_cs[i, j, 0] + c * ray_cs[i, j, 1])
             fx0, fx1, fy0, fy1 = min(fx0, ex), max(fx1, ex), min(fy0, ey), max(fy1, ey)
         fx0, fy0, fx1, fy1 = fx0 - _FAN_MARGIN, fy0 - _FAN_MARGIN, fx1 + _FAN_MARGIN, fy1 + _FAN_MARGIN
-        # d = the nearest hit over the fan's rays and the boxes: a min, so every ray and
-        # box starts from the best so far (ray_quad then rejects more boxes early) and
-        # the fan test is made once per box.
+        # d = the nearest hit over the fan's rays and the boxes: a min, so the boxes and
+        # rays may come in any order, each from the best so far (fan_quad then rejects
+        # more hits before dividing), and the fan test is made once per box.
         d = np.inf
         for k in range(lo, hi):
             q = cell_quads[k]
             if box[q, 0] <= fx1 and box[q, 2] >= fx0 and box[q, 1] <= fy1 and box[q, 3] >= fy0:
-                for j in range(n_rays):
-                    rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
-                    d = ray_quad(ox, oy, c * rc - s * rs, s * rc + c * rs, q, geo, t_max, d)
+                d = fan_quad(ox, oy, c, s, ray_cs[i], q, geo, t_max, d)
         for k in range(circ_range[w, 0], circ_range[w, 1]):
             for j in range(n_rays):
                 rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
