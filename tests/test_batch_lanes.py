@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from numba import njit
 
-from khepera_sim.batch import ESN, Reservoir, TolmanFd, WorldSet, run_episodes
+from khepera_sim.batch import ESN, Reservoir, TolmanFd, run_episodes
+from khepera_sim.batch import episodes as E
 from khepera_sim.batch.lanes import LANES, csr_rows, dense_row
 from khepera_sim.world import load_world
 
@@ -85,3 +86,27 @@ def test_vector_and_per_lane_esn_paths_give_the_same_episodes(readout_inputs):
         np.testing.assert_array_equal(getattr(a.stats, f), getattr(b.stats, f), err_msg=f)
     np.testing.assert_array_equal(a.per_epoch.reshape(-1), b.per_epoch.reshape(-1))
     assert np.ptp(a.stats.final_pose[:, 0]) > 0.01             # the robots went different ways
+
+
+@njit(cache=True)
+def _tanh_vector(a):
+    for q in range(0, a.shape[0], LANES):
+        E.tanh_lanes(a, q)
+
+
+@njit(cache=True)
+def _tanh_scalar(a):
+    for q in range(a.shape[0]):
+        a[q] = E.tanh(a[q])
+
+
+def test_the_lane_tanh_is_the_scalar_tanh():
+    rng = np.random.default_rng(6)
+    x = np.concatenate([rng.normal(0, 2, 200_000), rng.uniform(-25, 25, 100_000), np.geomspace(1e-300, 30, 4000),
+                        -np.geomspace(1e-300, 30, 4000), [0.0, -0.0, 19.99, 20.0, 20.01, 700.0, -1e308, np.nan,
+                                                          np.inf, -np.inf, 5e-324, 1e-20, 0.3465, 0.3466, 0.5]])
+    x = np.concatenate([x, np.zeros(-len(x) % LANES)])
+    a, b = x.copy(), x.copy()
+    _tanh_vector(a)
+    _tanh_scalar(b)
+    np.testing.assert_array_equal(a.view(np.int64), b.view(np.int64))      # bit for bit, signs of zero too

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import kernels as K
-from .lanes import LANES, csr_rows, dense_row
+from .lanes import LANES, csr_rows, dense_row, tanh_intrinsic
 
 FAM_FFNN, FAM_ESN = 0, 1
 
@@ -219,13 +219,17 @@ def _row(z, t):
     return t if z.shape[1] > 1 else 0
 
 
+tanh_lanes = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE)   # tanh() on a lane vector
+
+
 @njit(**K.HOT)
 def tanh_all(a, n):
-    """a[q] = tanh(a[q]) for q < n. A flat loop over contiguous values, which LLVM
-    vectorises; over a (rows, LANES) array the inner lane loop, short and of constant
-    length, is unrolled into scalar code instead (4x slower)."""
-    for q in range(n):
-        a[q] = tanh(a[q])
+    """a[q] = tanh(a[q]) for q < n (n a multiple of LANES), a lane vector at a time: over a
+    (rows, LANES) array the lane loop, short and of constant length, is unrolled into
+    scalar code (16 ns a value); a flat loop LLVM vectorises 4 wide (4.5 ns); the
+    explicit 8-wide vectors run at (measured in doc/batch_engine.md)."""
+    for q in range(0, n, LANES):
+        tanh_lanes(a, q)
 
 
 @njit(**K.HOT)
@@ -286,7 +290,8 @@ def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
             dense_row(R, o * LANES, ro, (g * 2 + o) * m + n, n_in, S, 0, True)
         bias = ro[g, o, m - 1]
         for l in range(LANES):
-            R[o * LANES + l] = tanh(R[o * LANES + l] + bias)
+            R[o * LANES + l] = R[o * LANES + l] + bias
+        tanh_lanes(R, o * LANES)
 
 
 @njit(**K.HOT)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 LANES = 8      # robots stepped in lock-step by one thread
@@ -103,3 +104,52 @@ def dense_row(typingctx, out, oo, coef, c0, n, S, s0, accumulate):
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+def _vec_call(builder, name, args, vty):
+    """LLVM intrinsic `name` (llvm.fabs, llvm.floor, llvm.copysign) on LANES doubles."""
+    fnty = ir.FunctionType(vty, [vty] * len(args))
+    return builder.call(cgutils.get_or_insert_function(builder.module, fnty, f"{name}.v{LANES}f64"), args)
+
+
+def tanh_intrinsic(ln2_hi, ln2_lo, inv_ln2, one_beyond):
+    """An intrinsic tanh_lanes(a, o): a[o + l] = tanh(a[o + l]), l < LANES, with the
+    operations of episodes.tanh in the same order on one vector (2^k from the exponent
+    bits instead of a table: the same powers of two), so the same numbers."""
+    f64 = ir.DoubleType()
+
+    @intrinsic
+    def tanh_lanes(typingctx, a, o):
+        sig = types.void(a, o)
+
+        def codegen(context, builder, signature, args):
+            arr = context.make_array(signature.args[0])(context, builder, args[0])
+            (o_v,) = _ints(context, builder, signature, args, (1,))
+            vty = ir.VectorType(f64, LANES)
+            ity = ir.VectorType(ir.IntType(64), LANES)
+
+            def c(v):
+                return ir.Constant(vty, [float(v)] * LANES)
+
+            ptr = _vec_ptr(builder, arr.data, o_v, vty)
+            x = builder.load(ptr, align=8)
+            a_ = _vec_call(builder, "llvm.fabs", [x], vty)
+            a_ = builder.select(builder.fcmp_ordered("<=", a_, c(one_beyond)), a_, c(one_beyond))
+            y = builder.fmul(c(2.0), a_)
+            k = _vec_call(builder, "llvm.floor", [builder.fadd(builder.fmul(y, c(inv_ln2)), c(0.5))], vty)
+            r = builder.fsub(builder.fsub(y, builder.fmul(k, c(ln2_hi))), builder.fmul(k, c(ln2_lo)))
+            # 1 + r (1 + r (1/2 + r (1/6 + ... r (1/479001600 + r / 6227020800))))
+            p = builder.fdiv(r, c(6227020800))
+            for fact in (479001600, 39916800, 3628800, 362880, 40320, 5040, 720, 120, 24, 6, 2):
+                p = builder.fmul(r, builder.fadd(c(1 / fact), p))
+            p = builder.fadd(c(1.0), builder.fmul(r, builder.fadd(c(1.0), p)))
+            bits = builder.shl(builder.add(builder.fptosi(k, ity), ir.Constant(ity, [1023] * LANES)),
+                               ir.Constant(ity, [52] * LANES))
+            e = builder.fmul(p, builder.bitcast(bits, vty))
+            t = builder.fsub(c(1.0), builder.fdiv(c(2.0), builder.fadd(e, c(1.0))))
+            builder.store(_vec_call(builder, "llvm.copysign", [t, x], vty), ptr, align=8)
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    return tanh_lanes
