@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from sensor_msgs.msg import Image
-from std_srvs.srv import Trigger
 
 from anticipation.camera_inputs import CameraInputs
 from anticipation.models import load_controller
 from khepera_common.camera_features import CameraPipeline
-from khepera_common.ros_msgs import COMMAND_QOS, image_to_array
+from khepera_common.ros_msgs import COMMAND_QOS
 from khepera_learning.esn import ESNModel, Reservoir
 from khepera_learning.ffnn import FFNN
 from khepera_learning.model_io import ModelFileError, save_ffnn
@@ -96,45 +95,64 @@ def test_the_loader_takes_the_inputs_from_the_file(tmp_path):
 
 
 def test_the_controller_node_drives_a_camera_model_as_offline(tmp_path):
+    """The probe plays the robot in closed loop (the core simulator renders each step's
+    frame; the step's proximity and image go out with the step's stamp, in either order)."""
+    from khepera_common.model import CameraModel
+    from khepera_common.ros_msgs import proximity_msg, image_msg
+    from khepera_sim.camera import render_camera
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+
     model = camera_model(tmp_path / "cam.npz")
-    sim = NodeProcess("khepera_sim", "sim", params={
-        "world": "arena", "start_paused": True, "camera_width": 80, "camera_height": 60,
-        "top_view_rate_hz": 0.0, "command_timeout_s": 30.0}).start()
-    ctl = NodeProcess("anticipation", "controller", params={"model_path": str(tmp_path / "cam.npz")})
+    ctl = NodeProcess("anticipation", "controller", params={"model_path": str(tmp_path / "cam.npz"),
+                                                             "camera_wait_s": 1.0}).start()
+    world = load_world("arena")
+    sim, cam = Simulator(world, seed=3, speed_limit_units=20), CameraModel(width=80, height=60)
+    frames_sent, got = [], []
     try:
-        # The controller starts after the sim's start-up step has gone out: it sees only the
-        # steps below, each of which the probe sees too.
-        sim.wait_for_log("simulating 1 robot")
-        ctl.start()
-        ctl.wait_for_log("camera/image_raw (image)")
+        ctl.wait_for_log("camera/image_raw (image)", timeout=90)
         with Probe("camera_controller") as probe:
-            img = probe.subscribe(Image, "/khepera/camera/image_raw", SENSOR_QOS)
-            prox = probe.subscribe(Proximity, "/khepera/proximity", SENSOR_QOS)
+            prox_pub = probe.publisher(Proximity, "/khepera/proximity", SENSOR_QOS)
+            img_pub = probe.publisher(Image, "/khepera/camera/image_raw", SENSOR_QOS)
             cmd = probe.subscribe(WheelSpeeds, "/khepera/wheel_cmd", COMMAND_QOS)
-            for sub in (img, prox, cmd):
-                probe.wait_for_publishers(sub)
-            probe.wait_until(lambda: probe.node.count_subscribers("/khepera/camera/image_raw") >= 2,
-                             what="the controller's camera subscription")
-            for k in range(12):
-                n = len(probe.messages(cmd))
-                assert probe.call(Trigger, "/sim/step").success
-                probe.wait_until(lambda: len(probe.messages(cmd)) > n, what=f"the command of step {k + 1}")
-            frames_, cmds = probe.messages(img), probe.messages(cmd)
+            for pub in (prox_pub, img_pub):
+                probe.wait_for_subscribers(pub, timeout=90)
+            probe.wait_for_publishers(cmd, timeout=90)
+            # Handshake: a reading before any frame is answered with a stop and leaves the
+            # model untouched; repeated until one comes back (the command link is up).
+            k = 0
+            while not probe.messages(cmd):
+                assert k < 20, "the controller never answered a reading"
+                prox_pub.publish(proximity_msg(-1.0 + 0.01 * k, "khepera/base_link", [0] * 8, [0.1] * 8))
+                k += 1
+                try:
+                    probe.wait_until(lambda: probe.messages(cmd), timeout=3, what="a stop")
+                except AssertionError:
+                    pass
+            assert all((m.left, m.right) == (0.0, 0.0) for m in probe.messages(cmd))
+            probe.clear(cmd)
+            for step in range(12):
+                t = 0.1 * (step + 1)
+                s = sim.robots[0]
+                img = render_camera(s.pose, world.segments, sim.scene_circles(), cam, sim.model)
+                frames_sent.append(img)
+                msgs = [proximity_msg(t, "khepera/base_link", s.proximity, [0.1] * 8),
+                        image_msg(t, "khepera/camera", img)]
+                for m in (msgs if step % 2 == 0 else msgs[::-1]):     # the frame first or last
+                    (prox_pub if isinstance(m, Proximity) else img_pub).publish(m)
+                probe.wait_until(lambda: len(probe.messages(cmd)) > step, timeout=30,
+                                 what=f"the command of step {step}")
+                c = probe.messages(cmd)[step]
+                assert abs(c.header.stamp.sec + 1e-9 * c.header.stamp.nanosec - t) < 1e-6
+                got.append((c.left, c.right))
+                sim.set_command(0, c.left, c.right)
+                sim.step()
     finally:
         ctl.stop()
-        sim.stop()
-    key = lambda m: (m.header.stamp.sec, m.header.stamp.nanosec)     # noqa: E731
-    answered = [key(m) for m in cmds]
-    assert len(answered) >= 12 and len(set(answered)) == len(answered)   # one command per step
-    # The sim's start-up step may have gone out before the controller was there: compare on
-    # the steps it answered (each with that step's stamp).
-    frames_ = [m for m in frames_ if key(m) in set(answered)]
-    assert [key(m) for m in frames_] == answered
-    feats = pipeline_features([image_to_array(m) for m in frames_], "image")
+    feats = pipeline_features(frames_sent, "image")
     x, want = model.initial_state(), []
     for f in feats:
         x, y = model.step(x, f)
         want.append(tuple(np.clip(np.rint(20.0 * y), -20, 20)))
-    got = [(m.left, m.right) for m in cmds]
     assert got == want
     assert len(set(got)) > 1                                        # the frames (and commands) changed
