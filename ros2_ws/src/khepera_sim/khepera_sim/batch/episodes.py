@@ -224,10 +224,11 @@ tanh_lanes = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE)   # tanh() on
 
 @njit(**K.HOT)
 def tanh_all(a, n):
-    """a[q] = tanh(a[q]) for q < n (n a multiple of LANES), a lane vector at a time: over a
-    (rows, LANES) array the lane loop, short and of constant length, is unrolled into
-    scalar code (16 ns a value); a flat loop LLVM vectorises 4 wide (4.5 ns); the
-    explicit 8-wide vectors run at (measured in doc/batch_engine.md)."""
+    """a[q] = tanh(a[q]) for q < n (n a multiple of LANES), one 8-wide vector at a time
+    (lanes.tanh_intrinsic, the same numbers as tanh()). Over a (rows, LANES) array a lane
+    loop, short and of constant length, is unrolled into scalar code (16 ns a value); a
+    flat loop LLVM vectorises 4 wide (4.5 ns); explicit 8-wide vectors cut the ESN's time
+    by a further 18 % (doc/batch_engine.md)."""
     for q in range(0, n, LANES):
         tanh_lanes(a, q)
 
