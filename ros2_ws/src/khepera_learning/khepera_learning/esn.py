@@ -139,6 +139,18 @@ def _stepper(res, engine):
     def states(U, out):
         return np.empty((len(U), n)) if out is None else out[:len(U)]
 
+    def product_loop(w):
+        """One step at a time, W x by w's own product (scipy's CSR or BLAS for a dense W)."""
+        def run(U, x0=None, out=None):
+            drive, x, X = U @ res.w_in.T, start(x0), states(U, out)
+            for t in range(len(U)):
+                z = w @ x
+                z += drive[t]
+                np.tanh(z, out=X[t])
+                x = X[t]
+            return X
+        return run
+
     if not res.w.any():                    # reactive ESN (density 0): no recurrence
         def run(U, x0=None, out=None):
             return np.tanh(U @ res.w_in.T, out=states(U, out))
@@ -160,17 +172,7 @@ def _stepper(res, engine):
         return run
     if engine == "scipy":
         import scipy.sparse
-        w = scipy.sparse.csr_array(res.w)
-
-        def run(U, x0=None, out=None):
-            drive, x, X = U @ res.w_in.T, start(x0), states(U, out)
-            for t in range(len(U)):
-                z = w @ x
-                z += drive[t]
-                np.tanh(z, out=X[t])
-                x = X[t]
-            return X
-        return run
+        return product_loop(scipy.sparse.csr_array(res.w))
     if sparse:
         # A sparse W without numba or scipy: W x by a gather and a segment sum over the
         # non-empty rows (no BLAS call, whose threads only cost time on a product this small).
@@ -191,16 +193,7 @@ def _stepper(res, engine):
                 x = X[t]
             return X
         return run
-
-    def run(U, x0=None, out=None):
-        drive, x, w, X = U @ res.w_in.T, start(x0), res.w, states(U, out)
-        for t in range(len(U)):
-            z = w @ x
-            z += drive[t]
-            np.tanh(z, out=X[t])
-            x = X[t]
-        return X
-    return run
+    return product_loop(res.w)             # a dense W: numpy's BLAS
 
 
 _IMPORTABLE = {}
