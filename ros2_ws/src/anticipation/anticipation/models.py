@@ -173,27 +173,27 @@ def load_controller(path, speed_limit: float = 20.0):
     its meta names: 8 IR readings (the default), the camera's 144 inputs or the ball's x
     (INPUT_SIZES). Every problem with the file is a ModelFileError whose message starts
     with its path."""
-    _, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS)
+    kind, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS)
     inputs = model_inputs(path, meta)
     n_in = INPUT_SIZES[inputs]
-    kind, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS, expect_inputs=n_in)
+    if kind == "ffnn":
+        net, genome, _ = load_ffnn(path, expect_inputs=n_in)
+        model, n_out = (net, genome), net.n_outputs
+    else:
+        try:
+            model, _ = ESNModel.load(path, expect_inputs=n_in)
+        except ValueError as exc:
+            if isinstance(exc, ModelFileError):
+                raise
+            raise ModelFileError(f"{path}: {exc}") from None
+        n_out = model.n_outputs
+    if n_out != 2:
+        raise ModelFileError(f"{path}: wrong output count: the {kind} model has {n_out} outputs, "
+                             f"a controller needs 2 (left, right)")
     in_scale = meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE if inputs == "ir" else 1.0, n_in)
     in_offset = meta_vector(path, meta, "in_offset", 0.0, n_in)
     out = OutputMap(meta_number(path, meta, "out_scale", DEFAULT_OUT_SCALE, positive=True),
                     bool(meta.get("integer_outputs", True)), float(speed_limit))
     if kind == "ffnn":
-        net, genome, _ = load_ffnn(path, expect_inputs=n_in)
-        if net.n_outputs != 2:
-            raise ModelFileError(f"{path}: wrong output count: the ffnn model has {net.n_outputs} outputs, "
-                                 f"a controller needs 2 (left, right)")
-        return FFNNController(net, genome, in_scale, in_offset, out, inputs)
-    try:
-        model, _ = ESNModel.load(path, expect_inputs=n_in)
-    except ValueError as exc:
-        if isinstance(exc, ModelFileError):
-            raise
-        raise ModelFileError(f"{path}: {exc}") from None
-    if model.n_outputs != 2:
-        raise ModelFileError(f"{path}: wrong output count: the esn model has {model.n_outputs} outputs, "
-                             f"a controller needs 2 (left, right)")
+        return FFNNController(*model, in_scale, in_offset, out, inputs)
     return ESNController(model, in_scale, in_offset, out, inputs)
