@@ -6,9 +6,13 @@ wall time until the executed command for that stamp arrives on R/wheel_cmd. Two 
 each the nodes as separate processes started with `ros2 run`:
   direct     controller (an 8-4-2 FFNN model file) -> R/wheel_cmd
   pipeline   controller -> R/wheel_cmd_desired -> predictor + correction -> R/wheel_cmd
-The added latency is pipeline minus direct. Prints p50 and p99 per run and their medians
-over --runs runs (goal of issue 7: <= 2 ms added). Nothing is asserted.
+The added latency is pipeline minus direct. Each set-up runs under both executors the
+nodes can spin (`--executors`, $KHEPERA_EXECUTOR): "control" (khepera_common.
+control_executor, the nodes' default) and "standard" (rclpy's SingleThreadedExecutor),
+alternating within each run. Prints p50 and p99 per run and their medians over --runs runs
+(goal of issue 7: <= 2 ms added). Nothing is asserted.
 Usage: source activate.sh && python bench/bench_pipeline_latency.py [--runs 3] [--steps 300] [--rate 50]
+       [--executors control,standard]
 """
 import argparse
 import os
@@ -46,13 +50,14 @@ def model_files(folder: pathlib.Path):
     return folder / "controller.npz", folder / "anticipation.npz"
 
 
-def one_run(pipeline: bool, steps: int, rate_hz: float, folder: pathlib.Path) -> np.ndarray:
+def one_run(pipeline: bool, steps: int, rate_hz: float, folder: pathlib.Path, executor: str) -> np.ndarray:
     ctl, am = model_files(folder)
-    nodes = [NodeProcess("anticipation", "controller", params={
+    env = {"KHEPERA_EXECUTOR": executor}
+    nodes = [NodeProcess("anticipation", "controller", env=env, params={
         "model_path": str(ctl), "output": "wheel_cmd_desired" if pipeline else "wheel_cmd"})]
     if pipeline:
-        nodes += [NodeProcess("anticipation", "predictor", params={"model_path": str(am)}),
-                  NodeProcess("anticipation", "correction", params={"a_s": 1.0})]
+        nodes += [NodeProcess("anticipation", "predictor", env=env, params={"model_path": str(am)}),
+                  NodeProcess("anticipation", "correction", env=env, params={"a_s": 1.0})]
     for n in nodes:
         n.start()
     probe = Probe("bench_latency")
@@ -112,22 +117,28 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--rate", type=float, default=50.0, help="steps per wall second")
+    ap.add_argument("--executors", default="control,standard", help="comma-separated: control, standard")
     a = ap.parse_args(argv)
+    executors = [e for e in a.executors.split(",") if e]
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(a.runs):
-            for pipeline in (False, True):
-                lat = one_run(pipeline, a.steps, a.rate, pathlib.Path(tmp))
-                name = "pipeline" if pipeline else "direct"
-                p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
-                results.setdefault(name, []).append((p50, p99))
-                print(f"run {run + 1} {name:8s}: p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  ({len(lat)} steps)")
+            order = executors if run % 2 == 0 else executors[::-1]     # neither always first
+            for executor in order:
+                for pipeline in (False, True):
+                    lat = one_run(pipeline, a.steps, a.rate, pathlib.Path(tmp), executor)
+                    name = "pipeline" if pipeline else "direct"
+                    p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
+                    results.setdefault((executor, name), []).append((p50, p99))
+                    print(f"run {run + 1} {executor:8s} {name:8s}: p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  "
+                          f"({len(lat)} steps)", flush=True)
     med = {k: (statistics.median(v[0] for v in r), statistics.median(v[1] for v in r)) for k, r in results.items()}
     print(f"\nproximity -> executed command, medians of {a.runs} runs of {a.steps} steps at {a.rate:g} Hz:")
-    for k, (p50, p99) in med.items():
-        print(f"  {k:8s}  p50 {p50:6.2f} ms   p99 {p99:6.2f} ms")
-    print(f"  added     p50 {med['pipeline'][0] - med['direct'][0]:6.2f} ms   "
-          f"p99 {med['pipeline'][1] - med['direct'][1]:6.2f} ms   (goal <= 2 ms)")
+    for executor in executors:
+        d, p = med[(executor, "direct")], med[(executor, "pipeline")]
+        print(f"  {executor:8s} direct    p50 {d[0]:6.2f} ms   p99 {d[1]:6.2f} ms")
+        print(f"  {executor:8s} pipeline  p50 {p[0]:6.2f} ms   p99 {p[1]:6.2f} ms")
+        print(f"  {executor:8s} added     p50 {p[0] - d[0]:6.2f} ms   p99 {p[1] - d[1]:6.2f} ms   (goal <= 2 ms)")
     return 0
 
 

@@ -161,7 +161,7 @@ TOPICS = [   # for --help; R = robot_name
 
 def main(args=None):
     return run_node(ControllerNode, "controller", args, config_errors=(ParameterError, ModelFileError),
-                    topics=TOPICS)
+                    topics=TOPICS, executor="control")
 
 
 if __name__ == "__main__":

@@ -143,7 +143,8 @@ TOPICS = [   # for --help; R = robot_name
 
 
 def main(args=None):
-    return run_node(CorrectionNode, "correction", args, config_errors=(ParameterError, ValueError), topics=TOPICS)
+    return run_node(CorrectionNode, "correction", args, config_errors=(ParameterError, ValueError), topics=TOPICS,
+                    executor="control")
 
 
 if __name__ == "__main__":

@@ -75,7 +75,7 @@ TOPICS = [   # for --help; R = robot_name
 
 def main(args=None):
     return run_node(PredictorNode, "predictor", args, config_errors=(ParameterError, ModelFileError),
-                    topics=TOPICS)
+                    topics=TOPICS, executor="control")
 
 
 if __name__ == "__main__":

@@ -135,14 +135,38 @@ def _print_help(factory, argv, topics) -> int:
     return 0
 
 
+EXECUTOR_ENV = "KHEPERA_EXECUTOR"
+EXECUTORS = ("standard", "control")
+
+
+def executor_choice(default: str) -> str:
+    """"standard" (rclpy's SingleThreadedExecutor) or "control" (khepera_common.
+    control_executor); $KHEPERA_EXECUTOR overrides the node's default (to compare the two)."""
+    choice = os.environ.get(EXECUTOR_ENV) or default
+    if choice not in EXECUTORS:
+        raise ParameterError(f"${EXECUTOR_ENV}={choice!r}: must be one of {', '.join(EXECUTORS)}")
+    return choice
+
+
+def make_executor(choice: str):
+    """The executor named by executor_choice (after rclpy.init: it needs the context)."""
+    if choice == "control":
+        from .control_executor import ControlExecutor
+        return ControlExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
 def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callable[[Node], None] | None = None,
-             config_errors=(ParameterError,), topics=()) -> int:
+             config_errors=(ParameterError,), topics=(), executor: str = "standard") -> int:
     """Construct the node with factory(), spin it, and clean up; returns the exit code.
 
     on_exit(node) runs before destroy_node (e.g. a recorder closing its bag). Exceptions
     of config_errors raised while constructing are reported as configuration errors.
     `--help` (before any --ros-args) prints the module docstring, the parameter table
-    (default, description) and `topics` (lines) and exits 0 without starting the node."""
+    (default, description) and `topics` (lines) and exits 0 without starting the node.
+    `executor`: "standard" (rclpy's) or "control" (one wait per message; the control path's
+    nodes), overridden by $KHEPERA_EXECUTOR."""
     argv = list(sys.argv if args is None else args)
     user, ros = _split_ros_args(argv)
     if "--help" in user or "-h" in user:
@@ -150,6 +174,11 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     problem = params_file_problem(ros) or param_override_problem(ros)
     if problem:
         print(f"{label}: {problem}", file=sys.stderr)
+        return EXIT_BAD_PARAMETER
+    try:
+        choice = executor_choice(executor)   # checked before rclpy.init: a bad choice starts nothing
+    except ParameterError as exc:
+        print(f"{label}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     try:
         rclpy.init(args=args)
@@ -161,7 +190,7 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     node = None
     try:
         node = factory()
-        rclpy.spin(node)
+        rclpy.spin(node, executor=make_executor(choice))
     except config_errors as exc:
         print(f"{label}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
