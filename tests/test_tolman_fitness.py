@@ -100,3 +100,41 @@ def test_semantic_success_is_getting_within_half_a_branch_length_and_counts_the_
     assert r["steps"].tolist() == [[7, 3, -1, -1]]
     assert r["successes"].tolist() == [2]
     assert r["ends_inside"].tolist() == [1]
+
+
+def test_first_branch_tells_a_wrong_count_from_no_turn_and_running_on():
+    """The semantic test's failure breakdown (khepera_experiments.tolman_task.first_branch)
+    on hand-made trajectories in two combs of different d, d'."""
+    from khepera_experiments.tolman_eval import branch_counts
+    from khepera_experiments.tolman_task import OUT_THE_END, first_branch
+    combs = [Comb(0.2, 0.3), Comb(0.28, 0.27)]
+    start = np.array(combs[0].start[:2])
+    w = combs[0].geometry.branch_width_m
+
+    def into(comb, j, depth=-0.2):        # along the corridor to branch j's middle, then down
+        bx = comb.branch_x()[j - 1] + w / 2
+        return np.array([start, (bx, start[1]), (bx, 0.0), (bx, depth)])
+
+    def pad(p, n=6):
+        return np.concatenate([p, np.repeat(p[-1:], n - len(p), axis=0)])
+
+    end_x = combs[0].branch_x()[-1] + w + combs[0].geometry.tail_m
+    cases = [
+        (pad(into(combs[0], 3)), 3),
+        (pad(into(combs[1], 2)), 2),
+        (pad(into(combs[0], 4)), 4),
+        (pad(np.array([start, (0.5, start[1]), (0.9, start[1])])), 0),        # never turns
+        (pad(np.array([start, (end_x + 0.05, start[1]), (end_x + 0.3, -0.3)])), OUT_THE_END),
+        # its front in branch 1's opening but its centre not a body radius past the wall line
+        (pad(np.array([start, (combs[0].branch_x()[0] + w / 2, -0.02)])), 0),
+    ]
+    for path, want in cases:
+        for comb in combs[:1] if want != 2 else combs[1:]:
+            got = first_branch(path[None], [comb])[0]
+            assert got == want, (want, got)
+    # the first entered counts, not the deepest: into 2, back out, then into 3
+    b2, b3 = (combs[0].branch_x()[k] + w / 2 for k in (1, 2))
+    path = np.array([start, (b2, start[1]), (b2, -0.3), (b2, start[1]), (b3, start[1]), (b3, -0.55)])
+    assert first_branch(path[None], combs[:1])[0] == 2
+    counts = branch_counts([3, 3, 2, 0, OUT_THE_END, 4])
+    assert counts == {"1": 0, "2": 1, "3": 2, "4": 1, "none": 1, "out_the_end": 1}

@@ -7,7 +7,8 @@ Every maze is run once for T steps (default 200, the evolution's epoch); success
 robot gets within half a branch length of x* (the bottom of the third branch); steps to
 target = the first step it does (Table 5.6). --seeds A:B draws maze i from seed i
 (draw_combs(1, seed=i)); --mazes reads comb world files (khepera_sim.tolman). Prints the
-success count and the steps; --out DIR also writes result.json. A bad controller or maze
+success count, the steps, and which branch the robot entered first in each maze (a wrong
+count shows as branch 2 or 4); --out DIR also writes result.json. A bad controller or maze
 file -> one line naming it, exit 2.
 """
 from __future__ import annotations
@@ -23,7 +24,7 @@ from khepera_learning.model_io import ModelFileError
 from khepera_sim.tolman import draw_combs, read_combs
 from khepera_sim.world import WorldError
 from .tolman_models import load_controller
-from .tolman_task import STEPS, TolmanTask, semantic
+from .tolman_task import OUT_THE_END, STEPS, TolmanTask, semantic
 
 
 def seed_range(text: str) -> range:
@@ -56,7 +57,18 @@ def evaluate_file(controller_path, combs, steps=STEPS, noise_seed=0, profile="kh
     r = semantic(family, genome, combs, noise_seed, task, runner=runner)
     return {"controller": str(controller_path), "kind": ctrl.kind, "mazes": len(combs),
             "successes": int(r["successes"][0]), "steps_to_target": steps_summary(r["steps"][0]),
-            "per_maze_steps": [int(v) for v in r["steps"][0]]}
+            "per_maze_steps": [int(v) for v in r["steps"][0]], "first_branch": branch_counts(r["first_branch"][0])}
+
+
+def branch_counts(first) -> dict:
+    """{"1".."4" (more if the comb has more), "none", "out_the_end": mazes} from
+    first_branch codes."""
+    names = {0: "none", OUT_THE_END: "out_the_end"}
+    counts = dict.fromkeys(["1", "2", "3", "4", "none", "out_the_end"], 0)
+    for v in np.asarray(first).tolist():
+        key = names.get(v, str(v))
+        counts[key] = counts.get(key, 0) + 1
+    return counts
 
 
 def main(argv=None) -> int:
@@ -82,6 +94,9 @@ def main(argv=None) -> int:
     steps_txt = "none reached the target" if s["best"] is None else \
         f"steps to target: best {s['best']}, average {s['mean']:.1f} ± {s['sd']:.1f} (over the successes)"
     print(f"{res['controller']} ({res['kind']}): success {res['successes']}/{res['mazes']}; {steps_txt}")
+    b = res["first_branch"]
+    print("first branch entered: " + ", ".join(f"{k} {b[k]}" for k in ("1", "2", "3", "4")) +
+          f"; none {b['none']}; out the open end {b['out_the_end']}")
     if args.out:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

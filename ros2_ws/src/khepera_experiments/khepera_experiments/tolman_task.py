@@ -103,8 +103,34 @@ def semantic(controller, genomes, combs, seed: int, task: TolmanTask, runner=Non
     _, _, z, _ = comb_arrays_light(combs)
     fi = d[:, :, 1:].min(axis=2)
     dz = np.hypot(traj[..., 1:, 0] - z[None, :, None, 0], traj[..., 1:, 1] - z[None, :, None, 1]).min(axis=2)
+    first = np.stack([first_branch(traj[g, :, :, :2], combs) for g in range(G)])
     return {"successes": hit.sum(axis=1), "success": hit, "steps": steps, "fi": fi, "fd": (dz + 1.0) * fi,
-            "ends_inside": ends.sum(axis=1)}
+            "ends_inside": ends.sum(axis=1), "first_branch": first}
+
+
+OUT_THE_END = -1                # first_branch's code for leaving by the corridor's open end
+
+
+def first_branch(xy, combs) -> np.ndarray:
+    """Which branch each trajectory xy (M, T + 1, 2) entered first (M,): 1..n, 0 if it
+    entered none within T, OUT_THE_END if it left by the corridor's open end first.
+    Entered = the robot's centre a body radius past the corridor's branch-side wall line
+    (y < -r) within the branch's opening: the whole body inside. It tells a wrong count
+    (branch 2 or 4) from never turning (0) or running on (5) in the semantic test."""
+    from khepera_common.model import DEFAULT_MODEL
+    r = DEFAULT_MODEL.body_radius_m
+    out = np.zeros(len(combs), dtype=int)
+    for m, comb in enumerate(combs):
+        g = comb.geometry
+        x, y = xy[m, :, 0], xy[m, :, 1]
+        bx = comb.branch_x()
+        where = np.full(len(x), 0)
+        for j, left in enumerate(bx, start=1):
+            where[(y < -r) & (x >= left) & (x <= left + g.branch_width_m)] = j
+        where[(x > bx[-1] + g.branch_width_m + g.tail_m) & (y >= -r)] = OUT_THE_END
+        hit = np.flatnonzero(where)
+        out[m] = where[hit[0]] if len(hit) else 0
+    return out
 
 
 def trajectory_fitness(xy, target, entry):
