@@ -203,9 +203,12 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
         t = THESIS_T56[(fit, method)]
         avg = "–" if s["steps_mean"] is None else f"{s['steps_mean']:.1f} ± {s['steps_sd']:.1f}"
         lines.append(f"| F_{fit[1]} | {method.upper()} | {_fmt(s['steps_best'], 'd')} | {avg} | {t[0]} | {t[1]} |")
-    lines += ["", "Time per run (s, measured on the shared 2-core machine): " +
-              ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items()),
-              f"; this command's wall time {elapsed:.0f} s.", "", "Command: `" + " ".join(sys.argv) + "`", ""]
+    total = sum(r["wall_s"] for rs in cells.values() for r in rs)
+    lines += ["", "Time per run (s, mean over the cell's runs, each run on its own worker): " +
+              ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items()) +
+              f"; all runs together {total / 60:.1f} worker-minutes; this invocation's wall time {elapsed:.0f} s "
+              "(the campaign's only when it ran from scratch in one go).", "",
+              "Command: `" + " ".join(sys.argv) + "`", ""]
     (out / "table.md").write_text("\n".join(lines))
 
 
