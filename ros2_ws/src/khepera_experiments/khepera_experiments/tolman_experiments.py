@@ -230,6 +230,9 @@ def main_table55(argv=None) -> int:
     ap.add_argument("--cells", default="esn-fd,neat-fd,esn-fi,neat-fi")
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--neat-pop", type=int, default=500)
+    ap.add_argument("--racing", action="store_true",
+                    help="ESN cells: race each generation's K epochs (racing.py; beyond the thesis). The runs get "
+                         "the same seeds as without it, so a folder of raced cells pairs run by run with the plain one")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
     t0 = time.time()
@@ -238,6 +241,8 @@ def main_table55(argv=None) -> int:
         method, fit = cell.split("-")
         setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop,
                                args.in_scale)
+        if args.racing and method == "esn":
+            setting["esn"]["racing"] = True
         res = run_cell(out, cell, setting, args.runs, args.seed, args.backend, args.report_only)
         if res:
             cells[(fit, method)] = res
