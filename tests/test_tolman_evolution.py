@@ -3,6 +3,7 @@ the memory-less control fails on the open randomised comb, K = 2 over-fits where
 does not, campaigns resume and refuse a
 folder of another setting, and the semantic evaluation command on controller files
 (bad controller / maze files -> one line naming the file, exit 2)."""
+import json
 import subprocess
 
 import numpy as np
@@ -88,6 +89,14 @@ def test_eval_command_on_controller_files_and_maze_sets(tiny_campaign, tmp_path,
     write_combs(tmp_path / "mazes", draw_combs(3, seed=1))
     assert eval_main(["--controller", str(ctrl), "--mazes", str(tmp_path / "mazes")]) == 0
     assert "/3" in capsys.readouterr().out
+    # several files: each, then the totals of the first-branch breakdown (each line's counts sum to the mazes)
+    both = [str(ctrl), str(out / "esn-fd" / "controllers" / "run_001.npz")]
+    assert eval_main(["--controller", *both, "--seeds", "0:4", "--out", str(tmp_path / "two")]) == 0
+    text = capsys.readouterr().out
+    assert text.count("first branch entered") == 3 and "2 controllers: successes" in text
+    doc = json.loads((tmp_path / "two" / "result.json").read_text())
+    assert sum(doc["first_branch_total"].values()) == 8
+    assert [sum(r["first_branch"].values()) for r in doc["controllers"]] == [4, 4]
     # same command through ros2 run, as a user runs it
     p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_eval", "--controller", str(ctrl), "--seeds", "0:2"],
                        capture_output=True, text=True, timeout=300)

@@ -2,6 +2,7 @@
 
     ros2 run khepera_experiments tolman-eval --controller best.npz --seeds 0:100
     ros2 run khepera_experiments tolman-eval --controller best.npz --mazes mazes/ other.yaml
+    ros2 run khepera_experiments tolman-eval --controller out/ch5/table55/esn-fd/controllers/*.npz --seeds 1000:1100
 
 Every maze is run once for T steps (default 200, the evolution's epoch); success = the
 robot gets within half a branch length of x* (the bottom of the third branch); steps to
@@ -71,9 +72,23 @@ def branch_counts(first) -> dict:
     return counts
 
 
+def _report(res: dict) -> str:
+    s = res["steps_to_target"]
+    steps_txt = "none reached the target" if s["best"] is None else \
+        f"steps to target: best {s['best']}, average {s['mean']:.1f} ± {s['sd']:.1f} (over the successes)"
+    return (f"{res['controller']} ({res['kind']}): success {res['successes']}/{res['mazes']}; {steps_txt}\n"
+            + _branches_line(res["first_branch"]))
+
+
+def _branches_line(b: dict) -> str:
+    return ("first branch entered: " + ", ".join(f"{k} {b[k]}" for k in ("1", "2", "3", "4")) +
+            f"; none {b['none']}; out the open end {b['out_the_end']}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tolman-eval", description=__doc__.split("\n")[0])
-    ap.add_argument("--controller", required=True, help="controller file (.npz: esn, ffnn or neat)")
+    ap.add_argument("--controller", required=True, nargs="+",
+                    help="controller file(s) (.npz: esn, ffnn or neat); several: each, then the totals")
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--seeds", type=seed_range, help="maze seeds A:B (maze i drawn from seed i)")
     src.add_argument("--mazes", nargs="+", help="comb world files or folders of them")
@@ -86,21 +101,23 @@ def main(argv=None) -> int:
         ap.error(f"--steps must be >= 1, got {args.steps}")
     try:
         combs = mazes_from_seeds(args.seeds) if args.seeds is not None else read_combs(args.mazes)
-        res = evaluate_file(args.controller, combs, args.steps, args.noise_seed, args.profile)
+        results = [evaluate_file(c, combs, args.steps, args.noise_seed, args.profile) for c in args.controller]
     except (ModelFileError, WorldError) as e:
         print(f"tolman-eval: {e}", file=sys.stderr)
         return 2
-    s = res["steps_to_target"]
-    steps_txt = "none reached the target" if s["best"] is None else \
-        f"steps to target: best {s['best']}, average {s['mean']:.1f} ± {s['sd']:.1f} (over the successes)"
-    print(f"{res['controller']} ({res['kind']}): success {res['successes']}/{res['mazes']}; {steps_txt}")
-    b = res["first_branch"]
-    print("first branch entered: " + ", ".join(f"{k} {b[k]}" for k in ("1", "2", "3", "4")) +
-          f"; none {b['none']}; out the open end {b['out_the_end']}")
+    for res in results:
+        print(_report(res))
+    doc = results[0]
+    if len(results) > 1:
+        total = {k: sum(r["first_branch"][k] for r in results) for k in results[0]["first_branch"]}
+        succ = sorted((r["successes"] for r in results), reverse=True)
+        print(f"{len(results)} controllers: successes {succ} (median {float(np.median(succ)):g}); all together "
+              + _branches_line(total))
+        doc = {"controllers": results, "successes": succ, "first_branch_total": total}
     if args.out:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "result.json").write_text(json.dumps(res, indent=1))
+        (out / "result.json").write_text(json.dumps(doc, indent=1))
     return 0
 
 
