@@ -28,6 +28,17 @@ def ctx():
     c.try_shutdown()
 
 
+@pytest.fixture
+def node_ex(ctx):
+    """A node under a ControlExecutor in the test's own context; torn down after."""
+    node = Node("under_test", context=ctx)
+    ex = ControlExecutor(context=ctx)
+    ex.add_node(node)
+    yield node, ex
+    ex.shutdown()
+    node.destroy_node()
+
+
 def spin_until(executor, condition, timeout=WAIT):
     end = time.monotonic() + timeout
     while not condition():
@@ -35,13 +46,11 @@ def spin_until(executor, condition, timeout=WAIT):
         executor.spin_once(timeout_sec=0.05)
 
 
-def test_messages_timers_and_guards(ctx):
+def test_messages_timers_and_guards(node_ex):
     """A relay node under the control executor answers every message a probe (the
     standard executor, another DDS participant) sends; a timer fires while a cancelled one
     never does, until reset; a guard condition's callback runs when triggered."""
-    node = Node("relay", context=ctx)
-    ex = ControlExecutor(context=ctx)
-    ex.add_node(node)
+    node, ex = node_ex
     pub = node.create_publisher(Int32, "/ce_test/out", STATE_QOS)
     node.create_subscription(Int32, "/ce_test/in", lambda m: pub.publish(Int32(data=2 * m.data)), STATE_QOS)
     ticks, parked, guarded = [], [], []
@@ -66,14 +75,10 @@ def test_messages_timers_and_guards(ctx):
         spin_until(ex, lambda: guarded == [1])
     finally:
         probe.close()
-        ex.shutdown()
-        node.destroy_node()
 
 
-def test_tasks_run_and_awaiting_callbacks_are_refused(ctx):
-    node = Node("tasks", context=ctx)
-    ex = ControlExecutor(context=ctx)
-    ex.add_node(node)
+def test_tasks_run_and_awaiting_callbacks_are_refused(node_ex):
+    node, ex = node_ex
     done = []
     ex.create_task(lambda: done.append("task"))
     spin_until(ex, lambda: done == ["task"])
@@ -90,14 +95,10 @@ def test_tasks_run_and_awaiting_callbacks_are_refused(ctx):
         while time.monotonic() < end:
             pub.publish(Int32(data=1))
             ex.spin_once(timeout_sec=0.05)
-    ex.shutdown()
-    node.destroy_node()
 
 
-def test_shutdown_ends_spin(ctx):
-    node = Node("stops", context=ctx)
-    ex = ControlExecutor(context=ctx)
-    ex.add_node(node)
+def test_shutdown_ends_spin(ctx, node_ex):
+    _, ex = node_ex
     ended = []
 
     def spin():
@@ -114,7 +115,6 @@ def test_shutdown_ends_spin(ctx):
     ctx.shutdown()
     t.join(WAIT)
     assert ended == [1]
-    node.destroy_node()
 
 
 def test_parameter_services_across_processes():

@@ -29,6 +29,15 @@ from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
 
+# Per entity kind, in the order their callbacks run: the _Entities list, the WaitSet adder,
+# the kind get_ready_entities names, and the base executor's take function.
+_KINDS = (("subs", "add_subscription", "subscription", "_take_subscription"),
+          ("timers", "add_timer", "timer", "_take_timer"),
+          ("services", "add_service", "service", "_take_service"),
+          ("clients", "add_client", "client", "_take_client"),
+          ("guards", "add_guard_condition", "guard_condition", "_take_guard_condition"))
+
+
 class CallbackAwaited(RuntimeError):
     """A callback awaited something; the control executor runs callbacks synchronously."""
 
@@ -100,16 +109,10 @@ class ControlExecutor(SingleThreadedExecutor):
         e = self._current()
         ws = e.wait_set
         ws.clear_entities()
-        for s in e.subs:
-            ws.add_subscription(s.handle)
-        for c in e.clients:
-            ws.add_client(c.handle)
-        for s in e.services:
-            ws.add_service(s.handle)
-        for t in e.timers:
-            ws.add_timer(t.handle)
-        for g in e.guards:
-            ws.add_guard_condition(g.handle)
+        for attr, add, _, _ in _KINDS:
+            adder = getattr(ws, add)
+            for entity in getattr(e, attr):
+                adder(entity.handle)
         for g in e.own_guards:
             ws.add_guard_condition(g.handle)
         for w in e.waitables:
@@ -126,24 +129,12 @@ class ControlExecutor(SingleThreadedExecutor):
         for w in e.waitables:
             if w.is_ready(ws):
                 _run(self._take_waitable(w))
-        ready = ws.get_ready_entities("subscription")
-        for s in e.subs:
-            if s.handle.pointer in ready:
-                _run(self._take_subscription(s))
-        ready = ws.get_ready_entities("timer")
-        for t in e.timers:
-            # is_timer_ready: rcl reports a cancelled timer's slot (the base checks it too)
-            if t.handle.pointer in ready and t.handle.is_timer_ready():
-                _run(self._take_timer(t))
-        ready = ws.get_ready_entities("service")
-        for s in e.services:
-            if s.handle.pointer in ready:
-                _run(self._take_service(s))
-        ready = ws.get_ready_entities("client")
-        for c in e.clients:
-            if c.handle.pointer in ready:
-                _run(self._take_client(c))
-        ready = ws.get_ready_entities("guard_condition")
-        for g in e.guards:
-            if g.handle.pointer in ready:
-                _run(self._take_guard_condition(g))
+        for attr, _, kind, take in _KINDS:
+            ready = ws.get_ready_entities(kind)
+            if not ready:
+                continue
+            take_fn = getattr(self, take)
+            for entity in getattr(e, attr):
+                # is_timer_ready: rcl reports a cancelled timer's slot too (the base checks it)
+                if entity.handle.pointer in ready and (kind != "timer" or entity.handle.is_timer_ready()):
+                    _run(take_fn(entity))
