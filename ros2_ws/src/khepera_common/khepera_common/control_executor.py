@@ -3,11 +3,12 @@ correction): one wait per message, the callback run straight from the wait set.
 
 Why: rclpy 7.1's SingleThreadedExecutor gathers every entity of the node into a new wait
 set before each wait, wraps each callback in a Task, and triggers its own guard condition
-after each take, so every message costs two full waits. Measured on the 2-core machine
-(a relay node, 320 proximity messages): 0.94 ms of the node's CPU per message; with one
-wait per message and the entities gathered once, 0.42 ms. On the control path three such
-nodes share two cores within a few hundred microseconds of each other, so that CPU is
-latency (`python bench/bench_pipeline_latency.py` compares both executors in one run).
+after each take, so every message costs two full waits. `python bench/bench_executor.py`
+(a relay node, 400 proximity messages, 2-core machine): 1.33 ms of the relay's CPU per
+message under rclpy's executor, 0.85 ms under this one (0.64x; the rest is Fast DDS's
+publish and take). On the control path three such nodes share two cores within a few
+hundred microseconds of each other, so that CPU is latency
+(`python bench/bench_pipeline_latency.py` compares both executors in one run).
 rclpy's own EventsExecutor (rclpy.experimental) would do this in C++, but in these wheels
 it spins a core at 100 % and answers nothing, so this is written by hand.
 
