@@ -89,10 +89,10 @@ class ControlExecutor(SingleThreadedExecutor):
 
     @staticmethod
     def _key(nodes) -> tuple:
-        # Identities, not counts: a destroyed entity replaced by a new one must rebuild.
-        return tuple((id(n), tuple(map(id, n._subscriptions)), tuple(map(id, n._timers)),
-                      tuple(map(id, n._clients)), tuple(map(id, n._services)), tuple(map(id, n._guards)),
-                      tuple(map(id, n.waitables))) for n in nodes)
+        # The entities themselves, not counts or ids: a destroyed entity replaced by a new
+        # one must rebuild (holding them here also keeps an id from being reused).
+        return tuple((n, tuple(n._subscriptions), tuple(n._timers), tuple(n._clients), tuple(n._services),
+                      tuple(n._guards), tuple(n.waitables)) for n in nodes)
 
     def _current(self) -> _Entities:
         e = self._entities
