@@ -2,7 +2,8 @@
 
 Output is shaped like ros2cli's (Jazzy) so that documented commands and habits carry
 over; differences are listed in the package README. Exit codes: 0 done, 1 failed
-(e.g. a node that is not there, a refused parameter), 2 bad usage.
+(e.g. a node that is not there, a refused parameter), 2 bad usage or bad values (a field
+or parameter value that its type can't hold), 15 ended by SIGTERM (ros2cli's code).
 """
 from __future__ import annotations
 
@@ -14,10 +15,17 @@ import sys
 import time
 
 USAGE_EXIT = 2
+SIGTERM_EXIT = signal.SIGTERM          # ros2cli returns the signal's number when SIGTERM ends a verb
+INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
+BW_WINDOW = 100                        # ros2cli's `topic bw` default window, messages
 
 
 class CliError(RuntimeError):
     """Ends the command with this one-line message and exit code 1."""
+
+
+class UsageError(CliError):
+    """Bad input on the command line: this one-line message and exit code 2."""
 
 
 def _cli(name):
@@ -30,17 +38,13 @@ def _print(text=""):
 
 
 # --- topic -----------------------------------------------------------------------------------
-def _qos_for(cli, topic, args=None):
+def _qos_for(cli, topic):
     """A subscription QoS compatible with every publisher (ros2cli's choice): reliable and/or
     transient local only when all publishers offer it."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     infos = cli.node.get_publishers_info_by_topic(topic)
     reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    if args is not None and getattr(args, "qos_reliability", None):
-        reliable = args.qos_reliability == "reliable"
-    if args is not None and getattr(args, "qos_durability", None):
-        latched = args.qos_durability == "transient_local"
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
@@ -57,12 +61,24 @@ def _resolve_type(cli, topic, given, wait_s=5.0):
     return name, get_interface(name)
 
 
-def _print_names(node_name, graph_query, count, show_types):
+def _discover(cli, args, snapshot, until=None, minimum=None):
+    """What snapshot() returns once discovery is done: after exactly --spin-time seconds
+    where given (ros2cli's option), else once `until()` holds (at most the discovery
+    limit) and the graph has settled."""
+    from .graph import DISCOVERY_MAX_S, DISCOVERY_MIN_S
+    if getattr(args, "spin_time", None) is not None:
+        return cli.settle(snapshot, spin_time=args.spin_time)
+    if until is not None:
+        cli.wait_until(until, DISCOVERY_MAX_S)
+    return cli.settle(snapshot, minimum=DISCOVERY_MIN_S if minimum is None else minimum)
+
+
+def _print_names(node_name, graph_query, count, show_types, args=None):
     """`topic list` and `service list`: the settled graph's (name, types) pairs, as
     ros2cli prints them (a count, names, or names with their types)."""
     cli = _cli(node_name)
     try:
-        entries = cli.settle(graph_query(cli))
+        entries = _discover(cli, args, graph_query(cli))
     finally:
         cli.close()
     if count:
@@ -74,15 +90,15 @@ def _print_names(node_name, graph_query, count, show_types):
 
 
 def topic_list(args):
-    return _print_names("topic_list", lambda cli: cli.topics, args.count_topics, args.show_types)
+    return _print_names("topic_list", lambda cli: cli.topics, args.count_topics, args.show_types, args)
 
 
 def topic_info(args):
     cli = _cli("topic_info")
     try:
-        cli.wait_until(lambda: cli.topic_types(args.topic_name), 5.0)
-        cli.settle(lambda: (len(cli.node.get_publishers_info_by_topic(args.topic_name)),
-                            len(cli.node.get_subscriptions_info_by_topic(args.topic_name))), minimum=0.5)
+        _discover(cli, args, lambda: (len(cli.node.get_publishers_info_by_topic(args.topic_name)),
+                                      len(cli.node.get_subscriptions_info_by_topic(args.topic_name))),
+                  until=lambda: cli.topic_types(args.topic_name), minimum=0.5)
         types = cli.topic_types(args.topic_name)
         if not types:
             raise CliError(f"Unknown topic '{args.topic_name}'")
@@ -115,6 +131,113 @@ def _endpoint_text(info):
             f"  History (Depth): {name(q.history)} ({q.depth})\n  Durability: {name(q.durability)}\n")
 
 
+def topic_type(args):
+    """Each type of the topic on a line (ros2cli); an unknown topic: exit 1."""
+    cli = _cli("topic_type")
+    try:
+        types = _discover(cli, args, lambda: cli.topic_types(args.topic_name),
+                          until=lambda: cli.topic_types(args.topic_name), minimum=0.5)
+    finally:
+        cli.close()
+    if not types:
+        raise CliError(f"Unknown topic '{args.topic_name}'")
+    for t in types:
+        _print(t)
+    return 0
+
+
+def _full_type(name):
+    """'pkg/Name' -> 'pkg/msg/Name' (the graph names types in full)."""
+    parts = name.strip("/").split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
+
+
+def topic_find(args):
+    """The topics of one type, one a line, or their count with -c (ros2cli)."""
+    wanted = _full_type(args.topic_type)
+    cli = _cli("topic_find")
+    try:
+        entries = _discover(cli, args, lambda: cli.topics(include_hidden=args.include_hidden_topics))
+    finally:
+        cli.close()
+    found = [name for name, types in entries if wanted in types]
+    if args.count_topics:
+        _print(str(len(found)))
+        return 0
+    for name in found:
+        _print(name)
+    return 0
+
+
+def bandwidth_text(samples, now):
+    """ros2cli's `topic bw` report for (receive time s, size B) samples, or None (< 2)."""
+    if len(samples) < 2:
+        return None
+    sizes = [size for _t, size in samples]
+    per_s = sum(sizes) / max(now - samples[0][0], 1e-9)
+    unit, div = ("B", 1.0) if per_s < 1e3 else ("KB", 1e3) if per_s < 1e6 else ("MB", 1e6)
+    fmt = lambda v: f"{v / div:.2f} {unit}"           # noqa: E731
+    return (f"{fmt(per_s)}/s from {len(sizes)} messages\n"
+            f"\tMessage size mean: {fmt(sum(sizes) / len(sizes))} min: {fmt(min(sizes))} max: {fmt(max(sizes))}")
+
+
+def topic_bw(args):
+    """Received bytes per second over the last `window` messages (serialized sizes),
+    reported once a second as ros2cli does."""
+    import collections
+    if args.window < 1:
+        raise UsageError(f"ros2 topic bw: --window must be a positive integer, got {args.window}")
+    cli = _cli("topic_bw")
+    samples = collections.deque(maxlen=args.window)
+    try:
+        _name, cls = _resolve_type(cli, args.topic, None)
+        cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic), 5.0)
+        cli.node.create_subscription(cls, args.topic, lambda data: samples.append((time.monotonic(), len(data))),
+                                     _qos_for(cli, args.topic), raw=True)
+        _print(f"Subscribed to [{args.topic}]")
+        next_report = time.monotonic() + 1.0
+        while True:
+            cli.spin_once(0.05)
+            if time.monotonic() >= next_report:
+                next_report += 1.0
+                text = bandwidth_text(list(samples), time.monotonic())
+                if text:
+                    _print(text)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        cli.close()
+    return 0
+
+
+QOS_ARGS = ("qos_profile", "qos_depth", "qos_history", "qos_reliability", "qos_durability")
+
+
+def _qos_from_args(args, default_profile):
+    """ros2cli's QoS options: a preset (--qos-profile) with each --qos-* overriding it;
+    None where none was given."""
+    from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles, QoSProfile,
+                           QoSReliabilityPolicy)
+    if all(getattr(args, k, None) is None for k in QOS_ARGS):
+        return None
+    base = QoSPresetProfiles.get_from_short_key(args.qos_profile or default_profile)
+    profile = QoSProfile(history=base.history, depth=base.depth, reliability=base.reliability,
+                         durability=base.durability)
+    if args.qos_history:
+        profile.history = QoSHistoryPolicy.get_from_short_key(args.qos_history)
+    if args.qos_reliability:
+        profile.reliability = QoSReliabilityPolicy.get_from_short_key(args.qos_reliability)
+    if args.qos_durability:
+        profile.durability = QoSDurabilityPolicy.get_from_short_key(args.qos_durability)
+    if args.qos_depth is not None:
+        if args.qos_depth < 0:
+            raise UsageError(f"--qos-depth must be >= 0, got {args.qos_depth}")
+        profile.depth = args.qos_depth
+    elif profile.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 0:
+        profile.depth = 1
+    return profile
+
+
 def topic_echo(args):
     from .messages import message_to_yaml
     cli = _cli("topic_echo")
@@ -122,7 +245,7 @@ def topic_echo(args):
     try:
         _type_name, cls = _resolve_type(cli, args.topic_name, args.message_type)
         cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic_name), 5.0)
-        qos = _qos_for(cli, args.topic_name, args)
+        qos = _qos_from_args(args, "sensor_data") or _qos_for(cli, args.topic_name)
         truncate = None if args.full_length else args.truncate_length
 
         def on_msg(msg):
@@ -191,15 +314,14 @@ def topic_hz(args):
 def topic_pub(args):
     from .messages import get_interface, message_from_yaml
     cls = get_interface(args.message_type)
-    msg = message_from_yaml(cls, args.values)
+    msg = message_from_yaml(cls, args.values)          # every field checked before any node starts
+    _qos_from_args(args, "default")                    # ... and the QoS options
     cli = _cli("topic_pub")
     try:
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=args.qos_depth,
-                         reliability=ReliabilityPolicy.BEST_EFFORT if args.qos_reliability == "best_effort"
-                         else ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if args.qos_durability == "transient_local"
-                         else DurabilityPolicy.VOLATILE)
+        qos = _qos_from_args(args, "default")
+        if qos is None:
+            from rclpy.qos import QoSPresetProfiles
+            qos = QoSPresetProfiles.get_from_short_key("default")
         pub = cli.node.create_publisher(cls, args.topic_name, qos)
         times = 1 if args.once else args.times
         wait = args.wait_matching_subscriptions
@@ -235,7 +357,7 @@ def topic_pub(args):
 def node_list(args):
     cli = _cli("node_list")
     try:
-        names = cli.settle(lambda: cli.nodes(include_hidden=args.all))
+        names = _discover(cli, args, lambda: cli.nodes(include_hidden=args.all))
     finally:
         cli.close()
     if args.count_nodes:
@@ -251,7 +373,9 @@ def node_info(args):
     full = "/" + args.node_name.lstrip("/")
     cli = _cli("node_info")
     try:
-        if not cli.wait_for_node(full):
+        if args.spin_time is not None:
+            cli.spin_for(args.spin_time)
+        if full not in cli.nodes(include_hidden=True) and (args.spin_time is not None or not cli.wait_for_node(full)):
             raise CliError(f"Unable to find node '{args.node_name}'")
         name, ns = split_node_name(full)
         g = cli.node
@@ -262,7 +386,7 @@ def node_info(args):
                     g.get_service_names_and_types_by_node(name, ns),
                     g.get_client_names_and_types_by_node(name, ns))
 
-        subs, pubs, servers, clients = cli.settle(snapshot, minimum=0.5)
+        subs, pubs, servers, clients = snapshot() if args.spin_time is not None else cli.settle(snapshot, minimum=0.5)
     finally:
         cli.close()
     _print(full)
@@ -308,9 +432,11 @@ def _list_names(cli, node):
     return sorted(_param_call(cli, node, "list_parameters", ListParameters, ListParameters.Request()).result.names)
 
 
-def _node_arg(cli, name):
+def _node_arg(cli, name, timeout=None):
+    """The node's full name once it is discovered (within --timeout s), else 'Node not found'."""
+    from .graph import DISCOVERY_MAX_S
     full = "/" + name.lstrip("/")
-    if not cli.wait_for_node(full):
+    if not cli.wait_for_node(full, DISCOVERY_MAX_S if timeout is None else timeout):
         raise CliError("Node not found")
     return full
 
@@ -319,9 +445,9 @@ def param_list(args):
     cli = _cli("param_list")
     try:
         if args.node_name:
-            nodes = [_node_arg(cli, args.node_name)]
+            nodes = [_node_arg(cli, args.node_name, args.timeout)]
         else:
-            nodes = cli.settle(cli.nodes)
+            nodes = _discover(cli, args, cli.nodes)
         out = []
         for n in nodes:
             try:
@@ -348,7 +474,7 @@ PARAM_LABELS = {1: "Boolean value is:", 2: "Integer value is:", 3: "Double value
 def param_get(args):
     cli = _cli("param_get")
     try:
-        node = _node_arg(cli, args.node_name)
+        node = _node_arg(cli, args.node_name, args.timeout)
         values = _get_values(cli, node, [args.parameter_name])
     finally:
         cli.close()
@@ -363,22 +489,50 @@ def param_get(args):
     return 0
 
 
-def _parameter_value(text: str, current_type: int | None):
-    """YAML text -> ParameterValue; an int given for a double parameter is taken as a double."""
+def _parameter_value(text: str, current_type: int | None, name: str = ""):
+    """YAML text -> ParameterValue (see _to_parameter_value)."""
     import yaml
-    from rcl_interfaces.msg import ParameterType as T, ParameterValue
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
         value = text
+    return _to_parameter_value(value, current_type, text, name)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_int64(value, name):
+    """A ROS integer parameter is an int64: a bigger number is refused here, in one line
+    (handed to the message it ends the command with a SystemError)."""
+    values = value if isinstance(value, list) else [value]
+    for v in values:
+        if _is_int(v) and not INT64_MIN <= v <= INT64_MAX:
+            raise UsageError(f"parameter '{name}': {v} is out of range for an integer parameter "
+                             f"(int64: [{INT64_MIN}, {INT64_MAX}])")
+
+
+def _to_float(value, name):
+    try:
+        return [float(v) for v in value] if isinstance(value, list) else float(value)
+    except OverflowError:
+        raise UsageError(f"parameter '{name}': {value} is too large for a double parameter") from None
+
+
+def _to_parameter_value(value, current_type: int | None, text: str, name: str = ""):
+    """A YAML value -> ParameterValue; an int given for a double parameter is taken as a
+    double, a non-string for a string parameter as its text."""
+    from rcl_interfaces.msg import ParameterType as T, ParameterValue
     pv = ParameterValue()
-    if current_type == T.PARAMETER_DOUBLE and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
+    if current_type == T.PARAMETER_DOUBLE and _is_int(value):
+        value = _to_float(value, name)
     if current_type == T.PARAMETER_DOUBLE_ARRAY and isinstance(value, list) and \
             all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        value = [float(v) for v in value]
+        value = _to_float(value, name)
     if current_type == T.PARAMETER_STRING and not isinstance(value, str):
         value = text
+    _check_int64(value, name)
     if isinstance(value, bool):
         pv.type, pv.bool_value = T.PARAMETER_BOOL, value
     elif isinstance(value, int):
@@ -406,10 +560,11 @@ def param_set(args):
     from rcl_interfaces.srv import SetParameters
     cli = _cli("param_set")
     try:
-        node = _node_arg(cli, args.node_name)
+        node = _node_arg(cli, args.node_name, args.timeout)
         current = _get_values(cli, node, [args.parameter_name])
         current_type = current[0].type if current else None
-        param = Parameter(name=args.parameter_name, value=_parameter_value(args.value, current_type))
+        param = Parameter(name=args.parameter_name,
+                          value=_parameter_value(args.value, current_type, args.parameter_name))
         result = _param_call(cli, node, "set_parameters", SetParameters,
                              SetParameters.Request(parameters=[param])).results[0]
     finally:
@@ -431,7 +586,7 @@ def param_dump(args):
     import yaml
     cli = _cli("param_dump")
     try:
-        node = _node_arg(cli, args.node_name)
+        node = _node_arg(cli, args.node_name, args.timeout)
         names = _list_names(cli, node)
         values = _get_values(cli, node, names)
         if len(values) != len(names):     # one is declared without a value: the reply is empty
@@ -442,6 +597,136 @@ def param_dump(args):
     data = {node: {"ros__parameters": {n: _value_of(v) for n, v in zip(names, values)}}}
     sys.stdout.write(yaml.safe_dump(data, default_flow_style=False, sort_keys=True))
     return 0
+
+
+PARAM_TYPE_NAMES = {0: "not set", 1: "boolean", 2: "integer", 3: "double", 4: "string", 5: "byte array",
+                    6: "boolean array", 7: "integer array", 8: "double array", 9: "string array"}
+
+
+def _descriptor_lines(d):
+    """One parameter's description in ros2cli's `param describe` layout."""
+    lines = [f"Parameter name: {d.name}", f"  Type: {PARAM_TYPE_NAMES.get(d.type, d.type)}"]
+    if d.description:
+        lines.append(f"  Description: {d.description}")
+    lines.append("  Constraints:")
+    if d.read_only:
+        lines.append("    Read only: true")
+    if d.dynamic_typing:
+        lines.append("    Dynamic typing: true")
+    ranges = list(d.floating_point_range) + list(d.integer_range)
+    if ranges:
+        lines += [f"    Min value: {ranges[0].from_value}", f"    Max value: {ranges[0].to_value}"]
+        if ranges[0].step:
+            lines.append(f"    Step: {ranges[0].step}")
+    if d.additional_constraints:
+        lines.append(f"    Additional constraints: {d.additional_constraints}")
+    return lines
+
+
+def param_describe(args):
+    from rcl_interfaces.srv import DescribeParameters
+    cli = _cli("param_describe")
+    try:
+        node = _node_arg(cli, args.node_name, args.timeout)
+        reply = _param_call(cli, node, "describe_parameters", DescribeParameters,
+                            DescribeParameters.Request(names=args.parameter_names))
+        missing = []
+        if len(reply.descriptors) != len(args.parameter_names):   # the node answers none if one is unknown
+            known = set(_list_names(cli, node))
+            missing = [n for n in args.parameter_names if n not in known]
+    finally:
+        cli.close()
+    if missing:
+        raise CliError(f"node {node} has no parameter(s) {', '.join(repr(n) for n in missing)}")
+    for d in reply.descriptors:
+        for line in _descriptor_lines(d):
+            _print(line)
+    return 0
+
+
+def _flatten(params: dict, prefix=""):
+    """Nested mappings under ros__parameters -> dotted names, as ROS reads params files."""
+    out = {}
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def _by_namespace(doc, node):
+    """doc['/lab']['khepera_sim'] (or doc['lab'][...]) for node /lab/khepera_sim, else None."""
+    current = doc
+    for i, part in enumerate(node.strip("/").split("/")):
+        if not isinstance(current, dict):
+            return None
+        current = current.get(part, current.get("/" + part) if i == 0 else None)
+    return current if isinstance(current, dict) and "ros__parameters" in current else None
+
+
+def _params_file_for(path, node, use_wildcard):
+    """The parameters a params file gives `node` (its full name, with or without the leading
+    slash, or nested by namespace; '/**' too with --use-wildcard), each error one line."""
+    import yaml
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = yaml.safe_load(f)
+    except FileNotFoundError:
+        raise UsageError(f"params file {path}: no such file") from None
+    except IsADirectoryError:
+        raise UsageError(f"params file {path}: is a directory") from None
+    except UnicodeDecodeError:
+        raise UsageError(f"params file {path}: not UTF-8 text") from None
+    except yaml.YAMLError as exc:
+        raise UsageError(f"params file {path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(doc, dict):
+        raise UsageError(f"params file {path}: expected a mapping of node names, as `ros2 param dump` writes")
+    keys = (["/**"] if use_wildcard else []) + [node, node.lstrip("/")]
+    sections = [(k, doc[k]) for k in dict.fromkeys(keys) if k in doc]
+    nested = _by_namespace(doc, node)
+    if nested is not None and not sections:
+        sections.append((node, nested))
+    if not sections:
+        raise CliError(f"Param file does not contain parameters for {node}, only for nodes: "
+                       f"{', '.join(map(str, doc))}")
+    params = {}
+    for key, section in sections:
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise UsageError(f"params file {path}: '{key}' has no ros__parameters mapping "
+                             f"(expected the layout `ros2 param dump` writes)")
+        params.update(_flatten(section["ros__parameters"]))
+    return params
+
+
+def param_load(args):
+    """Set every parameter a params file gives the node, in one request (ros2cli's
+    `param load`): one line per parameter, exit 1 if any was refused."""
+    from rcl_interfaces.msg import Parameter
+    from rcl_interfaces.srv import SetParameters
+    cli = _cli("param_load")
+    try:
+        node = _node_arg(cli, args.node_name, args.timeout)
+        given = _params_file_for(args.parameter_file, node, args.use_wildcard)
+        names = list(given)
+        current = _get_values(cli, node, names)
+        types = [v.type for v in current] if len(current) == len(names) else [None] * len(names)
+        params = [Parameter(name=n, value=_to_parameter_value(given[n], t, str(given[n]), n))
+                  for n, t in zip(names, types)]
+        results = _param_call(cli, node, "set_parameters", SetParameters,
+                              SetParameters.Request(parameters=params)).results
+    finally:
+        cli.close()
+    failed = 0
+    for name, result in zip(names, results):
+        reason = f": {result.reason}" if result.reason else ""
+        if result.successful:
+            _print(f"Set parameter {name} successful{reason}")
+        else:
+            failed += 1
+            print(f"Set parameter {name} failed{reason}", file=sys.stderr, flush=True)
+    return 1 if failed else 0
 
 
 # --- service ---------------------------------------------------------------------------------
@@ -470,12 +755,8 @@ def service_call(args):
     try:
         values = yaml.safe_load(args.values) if args.values else {}
     except yaml.YAMLError as exc:
-        raise CliError(f"the request values are not valid YAML: {exc}") from None
-    from .messages import InterfaceError
-    try:
-        request = set_message_fields(srv.Request(), values or {})
-    except InterfaceError as exc:
-        raise CliError(str(exc)) from None
+        raise UsageError(f"the request values are not valid YAML: {exc}") from None
+    request = set_message_fields(srv.Request(), values or {})     # a bad field: InterfaceError, exit 2
     cli = _cli("service_call")
     try:
         client = cli.node.create_client(srv, args.service_name)
@@ -548,6 +829,54 @@ def _expand(text, pkg, indent, no_comments, seen_depth=0):
     return lines
 
 
+INTERFACE_KINDS = (("msg", "Messages"), ("srv", "Services"), ("action", "Actions"))
+
+
+def _interfaces(packages=None):
+    """{kind: sorted 'pkg/kind/Name'} from the ament index (rosidl_interfaces resources)."""
+    from ament_index_python import get_resource, get_resources
+    found = {kind: [] for kind, _ in INTERFACE_KINDS}
+    for pkg in sorted(packages or get_resources("rosidl_interfaces")):
+        content, _path = get_resource("rosidl_interfaces", pkg)
+        for line in content.splitlines():
+            kind, _, file = line.strip().partition("/")
+            stem, dot, ext = file.rpartition(".")
+            if kind in found and dot and ext == kind:      # each interface has .idl and its source file
+                found[kind].append(f"{pkg}/{kind}/{stem}")
+    return {kind: sorted(set(names)) for kind, names in found.items()}
+
+
+def interface_list(args):
+    """ros2cli's layout: a heading per kind, each interface indented by four spaces."""
+    only = [k for k, flag in (("msg", args.only_msgs), ("srv", args.only_srvs), ("action", args.only_actions))
+            if flag]
+    found = _interfaces()
+    for kind, title in INTERFACE_KINDS:
+        if only and kind not in only:
+            continue
+        _print(f"{title}:")
+        for name in found[kind]:
+            _print(f"    {name}")
+    return 0
+
+
+def interface_packages(args):
+    from ament_index_python import get_resources
+    for pkg in sorted(get_resources("rosidl_interfaces")):
+        _print(pkg)
+    return 0
+
+
+def interface_package(args):
+    from ament_index_python import get_resources
+    if args.package_name not in get_resources("rosidl_interfaces"):
+        raise CliError(f"Unknown package '{args.package_name}'")
+    for kind, _title in INTERFACE_KINDS:
+        for name in _interfaces([args.package_name])[kind]:
+            _print(name)
+    return 0
+
+
 def interface_show(args):
     from .messages import InterfaceError
     try:
@@ -573,6 +902,20 @@ def _size(n):
 def _when(ns):
     t = ns / 1e9
     return time.strftime("%b %d %Y %H:%M:%S", time.localtime(t)) + f".{int(ns % 1_000_000_000 / 1e6):03d} ({t:.9f})"
+
+
+WRITER_NOT_DISTRO = "rosbags"           # what rosbags' writer puts in metadata's ros_distro
+
+
+def _distro(reader):
+    """The ROS distro the bag's metadata names; rosbags' writer names itself there instead,
+    which says nothing about the distro, so such a bag reads 'unknown (written by rosbags)'."""
+    distro = getattr(reader, "ros_distro", None)
+    if not distro:
+        return "unknown"
+    if distro == WRITER_NOT_DISTRO:
+        return "unknown (written by rosbags)"
+    return distro
 
 
 def bag_info(args):
@@ -603,7 +946,7 @@ def bag_info(args):
             *[f"                   {f}" for f in files[1:]],
             f"Bag size:          {_size(size)}",
             f"Storage id:        {storage}",
-            f"ROS Distro:        {getattr(reader, 'ros_distro', None) or 'jazzy'}",
+            f"ROS Distro:        {_distro(reader)}",
             f"Duration:          {(end - start) / 1e9:.9f}s",
             f"Start:             {_when(start)}",
             f"End:               {_when(end)}",
@@ -706,20 +1049,71 @@ def launch(args):
 
 
 # --- the parser -----------------------------------------------------------------------------------
-def _parser():
-    p = argparse.ArgumentParser(prog="ros2", description="ros2 command line (rclpy stand-in for ros2cli)")
-    verbs = p.add_subparsers(dest="verb", metavar="VERB")
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return value
 
+
+def _strategy_args(parser):
+    """ros2cli's discovery options (NodeStrategy): --spin-time waits exactly that long;
+    there is no daemon here, so --no-daemon changes nothing, and the graph queries take no
+    clock, so --use-sim-time changes nothing either."""
+    parser.add_argument("--spin-time", type=_positive_float, default=None,
+                        help="Spin time in seconds to wait for discovery (default: until the graph settles, 1-5 s)")
+    parser.add_argument("--no-daemon", action="store_true", help="Do not spawn nor use an already running daemon")
+    parser.add_argument("-s", "--use-sim-time", action="store_true", help=argparse.SUPPRESS)
+
+
+def _timeout_arg(parser):
+    from .graph import DISCOVERY_MAX_S
+    parser.add_argument("--timeout", metavar="N", type=_positive_float, default=DISCOVERY_MAX_S,
+                        help="Wait for N seconds until node becomes available (default %(default)s sec)")
+
+
+QOS_PROFILES = ["unknown", "default", "system_default", "sensor_data", "services_default", "parameters",
+                "parameter_events", "action_status_default", "best_available"]
+
+
+def _qos_args(parser, verb, default_profile):
+    """ros2cli's --qos-* options (rclpy's short keys)."""
+    parser.add_argument("--qos-profile", choices=QOS_PROFILES,
+                        help=f"Quality of service preset profile to {verb} with (default: {default_profile})")
+    parser.add_argument("--qos-depth", metavar="N", type=int,
+                        help=f"Queue size setting to {verb} with (overrides depth value of --qos-profile option)")
+    parser.add_argument("--qos-history", choices=["system_default", "keep_last", "keep_all", "unknown"])
+    parser.add_argument("--qos-reliability", choices=["system_default", "reliable", "best_effort", "unknown",
+                                                      "best_available"])
+    parser.add_argument("--qos-durability", choices=["system_default", "transient_local", "volatile", "unknown",
+                                                     "best_available"])
+
+
+def _topic_parser(verbs):
     topic = verbs.add_parser("topic", help="topics").add_subparsers(dest="sub", metavar="COMMAND")
     t = topic.add_parser("list", help="Output a list of available topics")
     t.add_argument("-t", "--show-types", action="store_true")
     t.add_argument("-c", "--count-topics", action="store_true")
-    t.add_argument("--no-daemon", action="store_true", help=argparse.SUPPRESS)
+    _strategy_args(t)
     t.set_defaults(func=topic_list)
     t = topic.add_parser("info", help="Print information about a topic")
     t.add_argument("topic_name")
     t.add_argument("-v", "--verbose", action="store_true")
+    _strategy_args(t)
     t.set_defaults(func=topic_info)
+    t = topic.add_parser("type", help="Print a topic's type")
+    t.add_argument("topic_name")
+    _strategy_args(t)
+    t.set_defaults(func=topic_type)
+    t = topic.add_parser("find", help="Output a list of available topics of a given type")
+    t.add_argument("topic_type")
+    t.add_argument("-c", "--count-topics", action="store_true")
+    t.add_argument("--include-hidden-topics", action="store_true")
+    _strategy_args(t)
+    t.set_defaults(func=topic_find)
     t = topic.add_parser("echo", help="Output messages from a topic")
     t.add_argument("topic_name")
     t.add_argument("message_type", nargs="?")
@@ -730,13 +1124,17 @@ def _parser():
     t.add_argument("--no-arr", action="store_true")
     t.add_argument("--no-str", action="store_true")
     t.add_argument("--flow-style", action="store_true")
-    t.add_argument("--qos-reliability", choices=["reliable", "best_effort"])
-    t.add_argument("--qos-durability", choices=["volatile", "transient_local"])
+    _qos_args(t, "subscribe", "sensor_data")
     t.set_defaults(func=topic_echo)
     t = topic.add_parser("hz", help="Print the average publishing rate to screen")
     t.add_argument("topic_name")
     t.add_argument("--window", "-w", type=int, default=10000)
     t.set_defaults(func=topic_hz)
+    t = topic.add_parser("bw", help="Display bandwidth used by topic")
+    t.add_argument("topic")
+    t.add_argument("--window", "-w", type=int, default=BW_WINDOW,
+                   help="maximum window size, in # of messages, for calculating rate (default: %(default)s)")
+    t.set_defaults(func=topic_bw)
     t = topic.add_parser("pub", help="Publish a message to a topic")
     t.add_argument("topic_name")
     t.add_argument("message_type")
@@ -745,46 +1143,74 @@ def _parser():
     t.add_argument("-1", "--once", action="store_true")
     t.add_argument("-t", "--times", type=int, default=0)
     t.add_argument("-w", "--wait-matching-subscriptions", type=int, default=None)
-    t.add_argument("--qos-depth", type=int, default=1)
-    t.add_argument("--qos-reliability", choices=["reliable", "best_effort"], default="reliable")
-    t.add_argument("--qos-durability", choices=["volatile", "transient_local"], default="volatile")
+    _qos_args(t, "publish", "default")
     t.set_defaults(func=topic_pub)
 
-    node = verbs.add_parser("node", help="nodes").add_subparsers(dest="sub", metavar="COMMAND")
-    n = node.add_parser("list", help="Output a list of available nodes")
-    n.add_argument("-a", "--all", action="store_true")
-    n.add_argument("-c", "--count-nodes", action="store_true")
-    n.set_defaults(func=node_list)
-    n = node.add_parser("info", help="Output information about a node")
-    n.add_argument("node_name")
-    n.set_defaults(func=node_info)
 
+def _param_parser(verbs):
     param = verbs.add_parser("param", help="parameters").add_subparsers(dest="sub", metavar="COMMAND")
     q = param.add_parser("list", help="Output a list of available parameters")
     q.add_argument("node_name", nargs="?")
     q.add_argument("--param-prefixes", nargs="*", default=[])
+    _strategy_args(q)
+    _timeout_arg(q)
     q.set_defaults(func=param_list)
     q = param.add_parser("get", help="Get parameter")
     q.add_argument("node_name")
     q.add_argument("parameter_name")
     q.add_argument("--hide-type", action="store_true")
+    _timeout_arg(q)
     q.set_defaults(func=param_get)
     q = param.add_parser("set", help="Set parameter")
     q.add_argument("node_name")
     q.add_argument("parameter_name")
     q.add_argument("value")
+    _timeout_arg(q)
     q.set_defaults(func=param_set)
+    q = param.add_parser("describe", help="Show descriptive information about declared parameters")
+    q.add_argument("node_name")
+    q.add_argument("parameter_names", nargs="+")
+    _timeout_arg(q)
+    q.set_defaults(func=param_describe)
     q = param.add_parser("dump", help="Show all of the parameters of a node in a YAML file format")
     q.add_argument("node_name")
+    _timeout_arg(q)
     q.set_defaults(func=param_dump)
+    q = param.add_parser("load", help="Load parameter file for a node")
+    q.add_argument("node_name")
+    q.add_argument("parameter_file")
+    q.add_argument("--use-wildcard", action="store_true", help="Load parameters in the '/**' namespace into the node")
+    _timeout_arg(q)
+    q.set_defaults(func=param_load)
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="ros2", description="ros2 command line (rclpy stand-in for ros2cli)")
+    verbs = p.add_subparsers(dest="verb", metavar="VERB")
+    _topic_parser(verbs)
+
+    node = verbs.add_parser("node", help="nodes").add_subparsers(dest="sub", metavar="COMMAND")
+    n = node.add_parser("list", help="Output a list of available nodes")
+    n.add_argument("-a", "--all", action="store_true")
+    n.add_argument("-c", "--count-nodes", action="store_true")
+    _strategy_args(n)
+    n.set_defaults(func=node_list)
+    n = node.add_parser("info", help="Output information about a node")
+    n.add_argument("node_name")
+    _strategy_args(n)
+    n.set_defaults(func=node_info)
+
+    _param_parser(verbs)
 
     service = verbs.add_parser("service", help="services").add_subparsers(dest="sub", metavar="COMMAND")
     s = service.add_parser("list", help="Output a list of available services")
     s.add_argument("-t", "--show-types", action="store_true")
     s.add_argument("-c", "--count-services", action="store_true")
+    _strategy_args(s)
     s.set_defaults(func=service_list)
     s = service.add_parser("type", help="Output a service's type")
     s.add_argument("service_name")
+    _strategy_args(s)
     s.set_defaults(func=service_type)
     s = service.add_parser("call", help="Call a service")
     s.add_argument("service_name")
@@ -799,6 +1225,16 @@ def _parser():
     i.add_argument("type")
     i.add_argument("--no-comments", action="store_true")
     i.set_defaults(func=interface_show)
+    i = interface.add_parser("list", help="List all interface types available")
+    i.add_argument("-m", "--only-msgs", action="store_true", help="Print out only the message types")
+    i.add_argument("-s", "--only-srvs", action="store_true", help="Print out only the service types")
+    i.add_argument("-a", "--only-actions", action="store_true", help="Print out only the action types")
+    i.set_defaults(func=interface_list)
+    i = interface.add_parser("packages", help="Output a list of packages that provide interfaces")
+    i.set_defaults(func=interface_packages)
+    i = interface.add_parser("package", help="Output a list of available interface types within one package")
+    i.add_argument("package_name")
+    i.set_defaults(func=interface_package)
 
     bag = verbs.add_parser("bag", help="bags (on lbd_recorder)").add_subparsers(dest="sub", metavar="COMMAND")
     b = bag.add_parser("info", help="Print information about a bag to the screen")
@@ -836,14 +1272,25 @@ def main(argv=None) -> int:
         parser.parse_args(argv + ["--help"])
         return USAGE_EXIT
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    from rclpy.executors import ExternalShutdownException
     from .messages import InterfaceError
     try:
         return args.func(args) or 0
-    except (CliError, InterfaceError) as exc:
+    except (UsageError, InterfaceError) as exc:     # the user's input: a bad value, type or file
+        print(str(exc), file=sys.stderr, flush=True)
+        return USAGE_EXIT
+    except CliError as exc:
         print(str(exc), file=sys.stderr, flush=True)
         return 1
     except KeyboardInterrupt:
         return 0
+    except ExternalShutdownException:   # SIGTERM (e.g. `timeout`): rclpy shut the context down
+        return SIGTERM_EXIT
+    except RuntimeError:                 # ... and an rclpy call other than spinning then fails
+        from .graph import terminated
+        if terminated():
+            return SIGTERM_EXIT
+        raise
     except BrokenPipeError:              # `ros2 topic echo ... | head`
         try:
             sys.stdout = open(os.devnull, "w")

@@ -3,27 +3,52 @@ ros2 daemon here: each command discovers the graph itself)."""
 from __future__ import annotations
 
 import os
+import signal
+import threading
 import time
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 DISCOVERY_MIN_S = 1.0      # what a fresh participant needs to hear its peers on loopback
 DISCOVERY_STABLE_S = 0.5   # ... and the graph no longer changing for this long
 DISCOVERY_MAX_S = 5.0      # discovery sometimes stalls ~3 s (ROS_PIP.md)
+
+# Set when SIGTERM arrived while a CliNode was open. rclpy's own handler shuts the context
+# down (whatever rclpy call runs next fails) and then calls this one.
+_SIGTERM = threading.Event()
+
+
+def terminated() -> bool:
+    """True once SIGTERM has ended a command's ROS context (the command then ends quietly)."""
+    return _SIGTERM.is_set()
 
 
 class CliNode:
     """rclpy initialised, one hidden node (leading underscore: `node list` leaves it out)."""
 
     def __init__(self, name="ros2cli"):
-        rclpy.init(args=["ros2"])
-        self.node = rclpy.create_node(f"_{name}_{os.getpid()}", start_parameter_services=False)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
+        signal.signal(signal.SIGTERM, lambda _sig, _frame: _SIGTERM.set())   # before rclpy chains to it
+        # SIGTERM waits until node and executor exist: half-built, they fail with tracebacks.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+        try:
+            rclpy.init(args=["ros2"])
+            self.node = rclpy.create_node(f"_{name}_{os.getpid()}", start_parameter_services=False)
+            self.executor = SingleThreadedExecutor()
+            self.executor.add_node(self.node)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 
     def spin_once(self, timeout=0.05):
-        self.executor.spin_once(timeout_sec=timeout)
+        """One executor turn. SIGTERM shuts the context down from rclpy's signal handler; a
+        turn that starts just then fails with an RCLError instead of rclpy's
+        ExternalShutdownException, so both end as the latter (the command ends quietly)."""
+        try:
+            self.executor.spin_once(timeout_sec=timeout)
+        except RuntimeError:
+            if not self.node.context.ok():
+                raise ExternalShutdownException() from None
+            raise
 
     def spin_for(self, seconds):
         end = time.monotonic() + seconds
@@ -38,8 +63,13 @@ class CliNode:
             self.spin_once(0.05)
         return bool(predicate())
 
-    def settle(self, snapshot, minimum=DISCOVERY_MIN_S, stable=DISCOVERY_STABLE_S, maximum=DISCOVERY_MAX_S):
-        """Spin until snapshot() stops changing (at least `minimum`, at most `maximum` s)."""
+    def settle(self, snapshot, minimum=DISCOVERY_MIN_S, stable=DISCOVERY_STABLE_S, maximum=DISCOVERY_MAX_S,
+               spin_time=None):
+        """Spin until snapshot() stops changing (at least `minimum`, at most `maximum` s);
+        `spin_time` (ros2cli's --spin-time) instead spins exactly that long."""
+        if spin_time is not None:
+            self.spin_for(spin_time)
+            return snapshot()
         start = time.monotonic()
         last, since = snapshot(), time.monotonic()
         while time.monotonic() - start < maximum:
@@ -74,9 +104,11 @@ class CliNode:
         return dict(self.node.get_topic_names_and_types()).get(topic, [])
 
     def close(self):
+        """Safe after SIGTERM too (the context is already shut down then)."""
         self.executor.remove_node(self.node)
         self.node.destroy_node()
         rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)     # with no context, SIGTERM ends the process
 
 
 def _hidden(name: str) -> bool:

@@ -87,39 +87,78 @@ def message_to_yaml(msg, truncate_length=128, no_arr=False, no_str=False, flow_s
                      width=10000)
 
 
+FLOAT_TYPES = ("float", "double")
+
+
+def _element_type(ftype: str) -> str:
+    """'sequence<double, 3>' / 'double[9]' / 'double' -> 'double'."""
+    if ftype.startswith("sequence<"):
+        return ftype[len("sequence<"):].split(",")[0].rstrip(">").strip()
+    return ftype.split("[")[0]
+
+
+def _is_bool(value) -> bool:
+    return isinstance(value, bool) or (isinstance(value, (list, tuple)) and any(isinstance(v, bool) for v in value))
+
+
+def _as_floats(value):
+    """YAML integers for float fields become floats (ros2cli takes `{left: 3}`)."""
+    def one(v):
+        return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+    return [one(v) for v in value] if isinstance(value, (list, tuple)) else one(value)
+
+
+def _checked(msg):
+    """Switch the generated field checks on for this instance: Jazzy leaves them off
+    (ROS_PYTHON_CHECK_FIELDS), and an unchecked bad value reaches the C conversion, which
+    aborts the process ({left: abc}) or raises a bare TypeError."""
+    msg._check_fields = True
+    return msg
+
+
+def _field_value(msg, key, ftype, value, path):
+    """The value to assign to msg.key, nested messages filled recursively."""
+    current = getattr(msg, key)
+    if is_message(current):
+        return set_message_fields(_checked(type(current)()), value, f"{path}.")
+    inner = _element_type(ftype)
+    if "/" in inner:                                     # a sequence or array of messages
+        if not isinstance(value, (list, tuple)):
+            raise InterfaceError(f"Failed to populate field '{path}' ({ftype}): expected a list, got {value!r}")
+        cls = get_interface(inner if "/msg/" in inner else inner.replace("/", "/msg/"))
+        return [set_message_fields(_checked(cls()), v, f"{path}[{i}].") for i, v in enumerate(value)]
+    if inner != "boolean" and _is_bool(value):           # bool is an int to Python, not to ROS
+        raise InterfaceError(f"Failed to populate field '{path}' ({ftype}): got {value!r}, a boolean")
+    if inner in FLOAT_TYPES:
+        try:
+            return _as_floats(value)
+        except OverflowError:
+            raise InterfaceError(f"Failed to populate field '{path}' ({ftype}): {value!r} is too large") from None
+    return value
+
+
 def set_message_fields(msg, values: dict, where: str = ""):
-    """Fill msg from a mapping (YAML), converting ints to floats where the field is a float."""
+    """Fill msg from a mapping (YAML), checking every value against its field's type
+    (recursively: nested messages, arrays, integer ranges) with the checks the message
+    code generator wrote, so that bad input is one InterfaceError naming the field."""
     if values is None:
         return msg
     if not isinstance(values, dict):
-        raise InterfaceError(f"{where or type(msg).__name__}: expected a mapping of fields, got {values!r}")
+        raise InterfaceError(f"Failed to populate field '{where.rstrip('.') or type(msg).__name__}': "
+                             f"expected a mapping of fields, got {values!r}")
+    _checked(msg)
     fields = msg.get_fields_and_field_types()
     for key, value in values.items():
         if key not in fields:
             raise InterfaceError(f"{type(msg).__name__} has no field '{where}{key}' "
                                  f"(fields: {', '.join(fields)})")
-        current = getattr(msg, key)
         ftype = fields[key]
+        value = _field_value(msg, key, ftype, value, f"{where}{key}")
         try:
-            if is_message(current):
-                set_message_fields(current, value, f"{where}{key}.")
-                continue
-            if ftype.startswith("sequence<") or ftype.endswith("]"):
-                inner = ftype[len("sequence<"):].split(",")[0].rstrip(">") if ftype.startswith("sequence<") \
-                    else ftype.split("[")[0]
-                if "/" in inner:
-                    pkg, name = inner.split("/")
-                    cls = get_interface(f"{pkg}/msg/{name}")
-                    value = [set_message_fields(cls(), v, f"{where}{key}[{i}].") for i, v in enumerate(value)]
-                elif inner in ("float", "double"):
-                    value = [float(v) for v in value]
-                setattr(msg, key, value)
-                continue
-            if ftype in ("float", "double") and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
             setattr(msg, key, value)
-        except (AssertionError, TypeError, ValueError) as exc:
-            raise InterfaceError(f"field '{where}{key}' ({ftype}) can't take {value!r}: {exc}") from None
+        except (AssertionError, TypeError, ValueError, OverflowError) as exc:
+            raise InterfaceError(f"Failed to populate field '{where}{key}' ({ftype}): can't take {value!r}: "
+                                 f"{exc}") from None
     return msg
 
 
