@@ -3,17 +3,24 @@
 Per control step it joins the controller's desired command (<robot>/wheel_cmd_desired),
 the observed heading change (<robot>/heading_change: the sim's compass or the camera
 tracker) and the anticipation module's prediction (<robot>/heading_change_predicted),
-updates alpha_left / alpha_right (speed units, in [0, 1]) and sends the corrected command
-desired + alpha to the robot on <robot>/wheel_cmd; it publishes one khepera_msgs/
-AnticipationState per step on <robot>/anticipation_state. The rule, its sign convention
-and every choice where the thesis is silent: anticipation/correction.py.
+updates alpha_left / alpha_right (speed units) and sends the corrected command desired +
+alpha to the robot on <robot>/wheel_cmd; it publishes one khepera_msgs/
+AnticipationState per step on <robot>/anticipation_state.
+
+mode: thesis (default) is Algorithm 3.1 as printed, alpha in [0, 1] that only grows
+(anticipation/correction.py: the rule, its sign convention and every choice where the
+thesis is silent); robust is the mode beside it (anticipation/robust_correction.py):
+a two-sided loss estimate within +-alpha_range units that follows wear (gain_min), the
+heading lost meanwhile steered back (heading_gain), and commands scaled to the speed
+limit so that their curvature holds. a_s and sigma are Algorithm 3.1's only.
 
 `sync` joins the inputs of a step: stamp (the sim: equal stamps; a step missing an input
 after sync_timeout_s, or when the next command comes, goes out with alpha unchanged) or
 latest (the real robot: the newest observation and prediction).
 
-Example (a_s = 0.2, Fig. 3.10):
+Examples (a_s = 0.2, Fig. 3.10; the robust mode):
   ros2 run anticipation correction --ros-args -p a_s:=0.2
+  ros2 run anticipation correction --ros-args -p mode:=robust
 """
 from __future__ import annotations
 
@@ -30,11 +37,17 @@ from rclpy.node import Node
 
 from .correction import (ALPHA_MAX, ALPHA_MIN, EPSILON_RAD, SIGMAS, CorrectionParams, CorrectionState,
                          correction_step, unit_heading_rad)
+from .robust_correction import ALPHA_RANGE_UNITS, GAIN_MIN, HEADING_GAIN, RobustParams, from_alphas, robust_step
 from .node_common import control_period, name_check, ns_stamp, profile_check, stamp_ns
 from .sync import SYNC_MODES, StepJoiner
 
+MODES = ("thesis", "robust")
+
 CORRECTION_PARAMS = [
     ParamSpec("robot_name", "khepera", "namespace of the robot's topics", name_check, read_only=True),
+    ParamSpec("mode", "thesis", f"correction rule: {', '.join(MODES)} (thesis: Algorithm 3.1 as printed; robust: "
+              "two-sided, ranged, wear-following, saturation-aware)",
+              lambda v: None if v in MODES else f"must be one of {MODES}, got {v!r}", read_only=True),
     ParamSpec("a_s", 1.0, "adaptation step size a_s (thesis: 0.2 slow, 1 fast)", finite_range(0, 10)),
     ParamSpec("epsilon", EPSILON_RAD, "error threshold eps, rad per step (thesis 1e-4)", finite_range(0, 1)),
     ParamSpec("sigma", "unit", f"sigma of Algorithm 3.1: {', '.join(SIGMAS)} (unit: error in speed units, "
@@ -46,6 +59,12 @@ CORRECTION_PARAMS = [
     ParamSpec("control_period_s", 0.0, "control period, s; 0 = the profile's", finite_range(0, 1), read_only=True),
     ParamSpec("speed_limit", 20.0, "corrected commands are clamped to +-this, speed units",
               finite_range(0, 127, lo_open=True)),
+    ParamSpec("alpha_range", ALPHA_RANGE_UNITS, "robust mode: alpha_left, alpha_right in [0, this], speed units "
+              "(at most speed_limit)", finite_range(0, 127)),
+    ParamSpec("gain_min", GAIN_MIN, "robust mode: smallest gain of the loss estimate (forgetting floor: how fast "
+              "it follows wear)", finite_range(0, 1, lo_open=True)),
+    ParamSpec("heading_gain", HEADING_GAIN, "robust mode: fraction of the heading drifted from the commanded path "
+              "steered back per step", finite_range(0, 1)),
     ParamSpec("alpha_left", 0.0, "initial alpha_left, speed units (thesis: 0)", finite_range(ALPHA_MIN, ALPHA_MAX),
               read_only=True),
     ParamSpec("alpha_right", 0.0, "initial alpha_right, speed units (thesis: 0)", finite_range(ALPHA_MIN, ALPHA_MAX),
@@ -63,7 +82,9 @@ class CorrectionNode(Node):
         self.p = declare_all(self, CORRECTION_PARAMS, self._on_params)
         self.period_s = control_period(self.p)
         self.params = self._params(self.p)
-        self.state = CorrectionState(alpha_left=self.p["alpha_left"], alpha_right=self.p["alpha_right"])
+        robust = self.p["mode"] == "robust"
+        self._step = robust_step if robust else correction_step
+        self.state = (from_alphas if robust else CorrectionState)(self.p["alpha_left"], self.p["alpha_right"])
         self.joiner = StepJoiner(self.p["sync"], tolerance_ns=int(0.25 * self.period_s * 1e9))
         name = self.p["robot_name"]
         self.pub_cmd = self.create_publisher(WheelSpeeds, f"{name}/wheel_cmd", rm.COMMAND_QOS)
@@ -76,12 +97,19 @@ class CorrectionNode(Node):
         # every timer tick would cost the executor a wake-up on the control path).
         self._timer = self.create_timer(self.p["sync_timeout_s"], self._on_timer)
         self._timer.cancel()
+        q = self.params
+        rule = (f"robust alpha_range={q.alpha_range:g} gain_min={q.gain_min:g} heading_gain={q.heading_gain:g}"
+                if robust else f"a_s={q.a_s:g} sigma={q.sigma}")
         self.get_logger().info(
-            f"correction a_s={self.params.a_s:g} eps={self.params.epsilon:g} sigma={self.params.sigma} "
-            f"(1 unit = {self.params.unit_heading:.4g} rad/step): {name}/wheel_cmd_desired -> {name}/wheel_cmd")
+            f"correction {rule} eps={q.epsilon:g} (1 unit = {q.unit_heading:.4g} rad/step): "
+            f"{name}/wheel_cmd_desired -> {name}/wheel_cmd")
 
-    def _params(self, p) -> CorrectionParams:
+    def _params(self, p):
         g = p["unit_heading_rad"] or unit_heading_rad(DEFAULT_MODEL, self.period_s)
+        if p["mode"] == "robust":
+            return RobustParams(epsilon=float(p["epsilon"]), unit_heading=float(g), speed_limit=float(p["speed_limit"]),
+                                alpha_range=float(p["alpha_range"]), gain_min=float(p["gain_min"]),
+                                heading_gain=float(p["heading_gain"]))
         return CorrectionParams(a_s=float(p["a_s"]), epsilon=float(p["epsilon"]), sigma=p["sigma"],
                                 unit_heading=float(g), speed_limit=float(p["speed_limit"]))
 
@@ -115,8 +143,8 @@ class CorrectionNode(Node):
     # --- one step ---------------------------------------------------------------
     def _run(self, steps):
         for step in steps:
-            self.state, (left, right) = correction_step(self.state, step.desired, step.observed, step.predicted,
-                                                        self.params)
+            self.state, (left, right) = self._step(self.state, step.desired, step.observed, step.predicted,
+                                                   self.params)
             stamp = ns_stamp(step.stamp_ns)
             cmd = WheelSpeeds(left=float(left), right=float(right))
             cmd.header.stamp, cmd.header.frame_id = stamp, self._frame
