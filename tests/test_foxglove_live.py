@@ -1,6 +1,7 @@
 """The live view: a WebSocket client speaking the Foxglove WebSocket protocol
 connects to `ros2 run khepera_viz foxglove` beside a running sim, reads the advertised
-channels, subscribes, and decodes the binary messages with the advertised ROS 2 schemas."""
+channels, subscribes, and decodes the binary messages with the advertised ROS 2 schemas,
+under either name of the protocol."""
 import json
 import re
 import struct
@@ -8,11 +9,13 @@ import time
 
 import pytest
 from mcap_ros2._dynamic import generate_dynamic
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from ros_harness import NodeProcess
 
-SUBPROTOCOL = "foxglove.sdk.v1"       # what foxglove-sdk 0.30 speaks (formerly foxglove.websocket.v1)
+SDK = "foxglove.sdk.v1"                # what foxglove-sdk 0.30 speaks
+LEGACY = "foxglove.websocket.v1"       # the same protocol's former name: Lichtblick, older Foxglove
 MESSAGE_DATA = 0x01
 
 
@@ -43,10 +46,11 @@ def receive_json(ws, op, timeout=20):
     raise AssertionError(f"no {op} message")
 
 
-def test_a_foxglove_client_subscribes_and_decodes_tf_markers_and_odometry(bridge):
+@pytest.mark.parametrize("subprotocol", [SDK, LEGACY])
+def test_a_foxglove_client_subscribes_and_decodes_tf_markers_and_odometry(bridge, subprotocol):
     url, _fox = bridge
-    with connect(url, subprotocols=[SUBPROTOCOL], open_timeout=20) as ws:
-        assert ws.subprotocol == SUBPROTOCOL
+    with connect(url, subprotocols=[subprotocol], open_timeout=20) as ws:
+        assert ws.subprotocol == subprotocol
         info = receive_json(ws, "serverInfo")
         assert "name" in info
         channels = {}
@@ -80,6 +84,18 @@ def test_a_foxglove_client_subscribes_and_decodes_tf_markers_and_odometry(bridge
         ("world", "khepera/odom"), ("khepera/odom", "khepera/base_link")]
     assert any(m.ns == "walls" for m in markers.markers)          # latched: sent to a late subscriber
     assert odom.header.frame_id == "khepera/odom" and odom.child_frame_id == "khepera/base_link"
+
+
+def test_the_first_offered_name_we_speak_is_chosen_and_others_are_refused(bridge):
+    url, _fox = bridge
+    for offered, chosen in (([LEGACY, SDK], LEGACY), ([SDK, LEGACY], SDK), (["x.other.v1", LEGACY], LEGACY)):
+        with connect(url, subprotocols=offered, open_timeout=20) as ws:
+            assert ws.subprotocol == chosen
+            assert receive_json(ws, "serverInfo")["name"] == "khepera"
+    for offered in (["x.other.v1"], None):
+        with pytest.raises(InvalidStatus) as refused:
+            connect(url, subprotocols=offered, open_timeout=20)
+        assert refused.value.response.status_code == 400
 
 
 def test_the_port_in_use_is_a_one_line_error(bridge):

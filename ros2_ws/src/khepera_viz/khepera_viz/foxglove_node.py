@@ -7,6 +7,10 @@ channel with message encoding `cdr` and its ROS 2 schema (`ros2msg`: the definit
 its dependencies, as in an MCAP file), so Foxglove decodes it as it decodes a bag. Topics
 that appear later are picked up by a graph scan; latched topics (the world markers) are
 sent again to each client that subscribes.
+
+Clients connect to a front (ws_relay) that accepts both names of the protocol,
+`foxglove.sdk.v1` and `foxglove.websocket.v1` (Lichtblick, older Foxglove), and relays to
+the SDK's server, which listens on a loopback port of its own.
 """
 from __future__ import annotations
 
@@ -91,15 +95,17 @@ class FoxgloveBridgeNode(Node):
                 with bridge._lock:
                     bridge._resend.add(channel.topic)
 
+        from .ws_relay import FoxgloveFront
+        self.server = foxglove.start_server(name="khepera", host="127.0.0.1", port=0, server_listener=Listener())
         try:
-            self.server = foxglove.start_server(name="khepera", host=self.p["host"], port=self.p["port"],
-                                                server_listener=Listener())
-        except Exception as exc:        # the SDK raises its own error for a port in use or a bad host
-            raise ParameterError(f"can't serve on {self.p['host']}:{self.p['port']}: {exc}") from None
+            self.front = FoxgloveFront(self.p["host"], self.p["port"], self.server.port)
+        except OSError as exc:          # a port in use, an address that is not this machine's
+            self.server.stop()
+            raise ParameterError(f"can't serve on {self.p['host']}:{self.p['port']}: {exc.strerror or exc}") from None
         self._scan()
         self.create_timer(self.p["scan_period_s"], self._scan)
         self.create_timer(0.1, self._resend_latched)
-        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.p['host']}:{self.server.port} "
+        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.p['host']}:{self.front.port} "
                                f"serving {list(self.p['topics']) or 'every topic'}")
 
     def _qos(self, topic):
@@ -146,6 +152,7 @@ class FoxgloveBridgeNode(Node):
                 self._channels[topic].log(self._latched[topic], log_time=self.get_clock().now().nanoseconds)
 
     def close(self):
+        self.front.stop()
         self.server.stop()
 
 
