@@ -14,22 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from . import node_params
-from .node_params import EXIT_BAD_PARAMETER, HelpRequested, ParameterError
-
-
-def _split_ros_args(argv):
-    """(user arguments, ROS arguments) of argv[1:]; ROS arguments follow --ros-args up to --."""
-    user, ros, inside = [], [], False
-    for a in argv[1:]:
-        if a == "--ros-args":
-            inside = True
-        elif a == "--" and inside:
-            inside = False
-        elif inside:
-            ros.append(a)
-        else:
-            user.append(a)
-    return user, ros
+from .node_params import EXIT_BAD_PARAMETER, HelpRequested, ParameterError, split_ros_args
 
 
 def _params_tree(data, depth=0) -> bool:
@@ -59,6 +44,8 @@ def params_file_problem(ros_args) -> str | None:
                 data = yaml.safe_load(f)
         except OSError as exc:
             return f"params file {path}: can't be read ({exc.strerror})"
+        except UnicodeDecodeError as exc:
+            return f"params file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})"
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -168,7 +155,7 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     `executor`: "standard" (rclpy's) or "control" (one wait per message; the control path's
     nodes), overridden by $KHEPERA_EXECUTOR."""
     argv = list(sys.argv if args is None else args)
-    user, ros = _split_ros_args(argv)
+    user, ros = split_ros_args(argv)
     if "--help" in user or "-h" in user:
         return _print_help(factory, argv, topics)
     problem = params_file_problem(ros) or param_override_problem(ros)
@@ -180,6 +167,7 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     except ParameterError as exc:
         print(f"{label}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
+    node_params.set_command_line(argv)
     try:
         rclpy.init(args=args)
     except Exception as exc:          # rclpy's RCLError: a -p value or params file rcl can't parse

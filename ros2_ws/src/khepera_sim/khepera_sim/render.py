@@ -81,6 +81,10 @@ class TopView:
     def save_png(self, path, image: np.ndarray) -> pathlib.Path:
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+        try:
+            written = cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        except cv2.error as exc:          # e.g. a name without an image extension
+            raise OSError(f"could not write PNG {path}: {exc.err}") from None
+        if not written:
             raise OSError(f"could not write PNG {path}")
         return path

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pathlib
 
 from rclpy.parameter import Parameter
 
@@ -47,6 +48,26 @@ def _world_check(v):
         load_world(v)
     except WorldError as exc:
         return f"is not a usable world: {exc}"
+    return None
+
+
+def _png_path_check(v):
+    """The save_top_view service writes a PNG here: an image name OpenCV can encode, not a folder
+    (cv2.imwrite raises on a name without an image extension)."""
+    if not v.strip():
+        return "must name a .png file, got an empty string"
+    path = pathlib.Path(v)
+    if path.is_dir():
+        return f"is a folder; name a .png file (e.g. {str(path / 'top_view.png')!r}), got {v!r}"
+    if path.suffix.lower() != ".png":
+        return f"must name a .png file (the top view is saved as PNG), got {v!r}"
+    return None
+
+
+def _sim_is_the_clock(v):
+    if v:
+        return ("must be false: the sim is the clock (it publishes /clock from its own steps, so on sim time it "
+                "would wait for itself); give use_sim_time:=true to the other nodes")
     return None
 
 
@@ -106,7 +127,8 @@ SIM_PARAMS = [
     ParamSpec("top_view_rate_hz", 2.0, "top-down view image rate (wall clock), Hz; 0 = off", finite_range(0.0, 60.0)),
     ParamSpec("top_view_px_per_m", 300.0, "top-down view scale, pixels per metre", finite_range(10.0, 5000.0),
               read_only=True),
-    ParamSpec("top_view_path", "top_view.png", "where the save_top_view service writes the PNG"),
+    ParamSpec("top_view_path", "top_view.png", "where the save_top_view service writes the PNG (a .png name)",
+              _png_path_check),
     ParamSpec("offset_left", 0.0, "calibration offset added to the left wheel, speed units", finite_range(-127, 127)),
     ParamSpec("offset_right", 0.0, "calibration offset added to the right wheel, speed units", finite_range(-127, 127)),
     ParamSpec("wear_left", 0.0, "left wheel wear at its threshold, speed units (negative: slower)",
@@ -118,4 +140,7 @@ SIM_PARAMS = [
     ParamSpec("kick_rate_hz", 0.0, "mean rate of isolated kicks/slides, Hz", finite_range(0.0, 100.0)),
     ParamSpec("kick_heading_sd_rad", 0.2, "sd of a kick's heading jump, rad", finite_range(0.0, 3.2)),
     ParamSpec("kick_slide_sd_m", 0.005, "sd of a kick's sideways slide, m", finite_range(0.0, 0.5)),
+    # Declared by rclpy itself; listed to refuse true, at start and when set.
+    ParamSpec("use_sim_time", False, "ROS's own; must stay false: the sim is the clock (publishes /clock)",
+              _sim_is_the_clock),
 ]

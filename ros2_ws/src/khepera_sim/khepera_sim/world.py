@@ -118,7 +118,12 @@ def resolve_world_path(name_or_path: str) -> pathlib.Path:
 def load_world(name_or_path: str) -> World:
     path = resolve_world_path(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise WorldError(f"world file {path}: can't be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise WorldError(f"world file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                         f"{exc.start}); a world is a YAML file") from None
     except yaml.YAMLError as exc:
         raise WorldError(f"world file {path}: not valid YAML: {exc}") from None
     return world_from_dict(data, source=str(path))
