@@ -78,6 +78,11 @@ def load_bringup(path: str, only=None) -> list[dict]:
     try:
         with open(path, encoding="utf-8") as f:
             data = yaml.safe_load(f)
+    except OSError as exc:
+        raise BringupError(f"bring-up file {path}: can't be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise BringupError(f"bring-up file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                           f"{exc.start})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         raise BringupError(f"bring-up file {path}: not valid YAML"
