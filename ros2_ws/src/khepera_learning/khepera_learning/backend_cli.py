@@ -2,10 +2,14 @@
 
     from khepera_learning.backend_cli import add_backend_argument, backend_from_args
     add_backend_argument(parser)            # --backend local | local:N | ray | ray:ADDRESS
+    args = parser.parse_args()
+    check_backend_args(parser, args)        # a ray:HOST:PORT head that does not answer -> exit 2
     backend = backend_from_args(args)       # None for the default (the campaign's local backend)
 
-A malformed spec is an argparse error (one line, exit 2) before any work starts. Ray is imported
-only when a Ray backend starts, so commands that never ask for it run without Ray installed.
+A malformed spec is an argparse error (one line, exit 2) before any work starts; so is a
+ray:HOST:PORT whose host cannot be resolved or where nothing answers a plain TCP connect
+(check_backend_spec). Ray is imported only when a Ray backend starts, so commands that never
+ask for it run without Ray installed.
 """
 from __future__ import annotations
 
@@ -35,10 +39,36 @@ def parse_backend_spec(spec: str) -> Tuple[str, Optional[str]]:
         return kind, arg
     if arg == "auto":
         return kind, arg
-    host, sep, port = arg.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"ray:ADDRESS needs 'auto' or HOST:PORT (the head's port), got {spec!r}")
+    from .ray_backend import split_address  # noqa: PLC0415 (stdlib only: Ray is not imported)
+    try:
+        split_address(arg)
+    except ValueError:
+        raise ValueError(f"{spec!r}: cannot parse the Ray address {arg!r}: ray:ADDRESS needs 'auto' or "
+                         f"HOST:PORT (the port of `ray start --head --port`)") from None
     return kind, arg
+
+
+def check_backend_spec(spec: Optional[str], timeout_s: Optional[float] = None) -> None:
+    """parse_backend_spec, then for ray:HOST:PORT a plain TCP connect to the head (bounded by
+    timeout_s, default ray_backend.PROBE_TIMEOUT_S): ValueError naming the address and what
+    failed (cannot parse, cannot resolve host, connection refused, timed out). Nothing is started."""
+    if spec is None:
+        return
+    kind, arg = parse_backend_spec(spec)
+    if kind != "ray" or arg in (None, "auto"):
+        return
+    from .ray_backend import PROBE_TIMEOUT_S, head_unreachable  # noqa: PLC0415 (stdlib only)
+    reason = head_unreachable(arg, PROBE_TIMEOUT_S if timeout_s is None else timeout_s)
+    if reason is not None:
+        raise ValueError(f"--backend {spec.strip()}: {reason}")
+
+
+def check_backend_args(parser: argparse.ArgumentParser, args: argparse.Namespace, dest: str = "backend") -> None:
+    """check_backend_spec on a parsed --backend; a failure is parser.error (one line, exit 2)."""
+    try:
+        check_backend_spec(getattr(args, dest, None))
+    except ValueError as exc:
+        parser.error(str(exc))
 
 
 def _spec_type(text: str) -> str:

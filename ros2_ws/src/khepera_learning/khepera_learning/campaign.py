@@ -242,46 +242,56 @@ class Campaign:
 
     # ---- running ----------------------------------------------------------------------------
     def run(self) -> list:
-        """Compute the missing runs; returns every run's result, ordered by run index."""
+        """Compute the missing runs; returns every run's result, ordered by run index. Nothing
+        is created before the folder is checked and the backend is up (a bad backend spec or a
+        Ray head that cannot be reached leaves no folder behind)."""
         self._check_folder()
-        self.runs_dir.mkdir(parents=True, exist_ok=True)
-        for tmp in self.runs_dir.glob(".run_*.tmp*"):       # left by a killed campaign
-            tmp.unlink()
-        header = self.out_dir / "campaign.json"
-        text = json.dumps(self._header(), indent=1).encode()
-        _atomic_write(header, lambda f: f.write(text))
-        results = self.results()
+        results = self.results()                     # reads only: a new folder does not exist yet
         todo = [i for i, r in enumerate(results) if r is None]
-        t0 = time.perf_counter()
-        self._report(results, t0, 0, len(todo))
-        if todo:
-            owns = not hasattr(self.backend, "map_unordered")
-            backend = get_backend(self.backend if self.backend is not None else "local")
-            try:
-                args = [(self.run_fn, self.setting, i, self.seeds[i]) for i in todo]
-                done_now = 0
-                it = backend.map_unordered(_call, args)
-                try:
-                    for k, (result, elapsed) in it:
-                        i = todo[k]
-                        results[i] = self._write_run(i, result, elapsed)
-                        done_now += 1
-                        self._report(results, t0, done_now, len(todo) - done_now)
-                except CampaignError:
-                    raise
-                except Exception as e:
-                    raise CampaignError(f"{self.out_dir}: a run failed ({type(e).__name__}: {e}); the "
-                                        f"finished runs are kept, run again to resume") from e
-                finally:
-                    close = getattr(it, "close", None)
-                    if close:
-                        close()
-            finally:
-                if owns and hasattr(backend, "close"):
-                    backend.close()
+        owns = not hasattr(self.backend, "map_unordered")
+        backend = get_backend(self.backend if self.backend is not None else "local") if todo else None
+        try:
+            if hasattr(backend, "start"):
+                backend.start()
+            self._prepare_folder()
+            self._run_todo(backend, results, todo)
+        finally:
+            if owns and hasattr(backend, "close"):
+                backend.close()
         if self.progress and sys.stderr.isatty():
             sys.stderr.write("\n")             # end the line the updates rewrote in place
         return results
+
+    def _prepare_folder(self):
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+        for tmp in self.runs_dir.glob(".run_*.tmp*"):       # left by a killed campaign
+            tmp.unlink()
+        text = json.dumps(self._header(), indent=1).encode()
+        _atomic_write(self.out_dir / "campaign.json", lambda f: f.write(text))
+
+    def _run_todo(self, backend, results, todo):
+        t0 = time.perf_counter()
+        self._report(results, t0, 0, len(todo))
+        if not todo:
+            return
+        args = [(self.run_fn, self.setting, i, self.seeds[i]) for i in todo]
+        done_now = 0
+        it = backend.map_unordered(_call, args)
+        try:
+            for k, (result, elapsed) in it:
+                i = todo[k]
+                results[i] = self._write_run(i, result, elapsed)
+                done_now += 1
+                self._report(results, t0, done_now, len(todo) - done_now)
+        except CampaignError:
+            raise
+        except Exception as e:
+            raise CampaignError(f"{self.out_dir}: a run failed ({type(e).__name__}: {e}); the "
+                                f"finished runs are kept, run again to resume") from e
+        finally:
+            close = getattr(it, "close", None)
+            if close:
+                close()
 
     def _report(self, results, t0, done_now, left):
         if not self.progress:

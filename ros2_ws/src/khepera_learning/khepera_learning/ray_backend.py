@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import sys
 from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Tuple
 
@@ -27,6 +28,9 @@ from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Tuple
 # a long campaign on a cluster of pre-emptible machines meets more than three losses).
 DEFAULT_MAX_RETRIES = 5
 INSTALL_HINT = "install the optional extra with:  pip install -r requirements-ray.txt"
+# How long the TCP probe of a head's HOST:PORT waits: a head answers in milliseconds, and an
+# address whose packets are dropped (a firewall, a machine that is off) must not hang a command.
+PROBE_TIMEOUT_S = 5.0
 
 
 class RayBackendError(RuntimeError):
@@ -40,6 +44,51 @@ def _import_ray():
         raise RayBackendError(f"the Ray backend needs Ray, which is not installed ({exc}); "
                               f"{INSTALL_HINT}") from exc
     return ray
+
+
+def split_address(address: str) -> Tuple[str, int]:
+    """'HOST:PORT' (also '[v6]:PORT', 'ray://HOST:PORT') -> (host, port); ValueError naming it."""
+    text = str(address).strip()
+    if text.startswith("ray://"):
+        text = text[len("ray://"):]
+    host, sep, port = text.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"cannot parse the Ray head address {address!r}: want HOST:PORT (the port of "
+                         f"`ray start --head --port`) or 'auto'")
+    return host, int(port)
+
+
+def head_unreachable(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> Optional[str]:
+    """Why a plain TCP connect to the head's HOST:PORT fails (None: something answers): cannot
+    parse the address, cannot resolve the host, connection refused (nothing listening), timed
+    out, or the system's reason."""
+    try:
+        host, port = split_address(address)
+    except ValueError as exc:
+        return str(exc)
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        return f"cannot resolve host {host!r} ({exc.strerror})"
+    try:
+        with socket.create_connection(infos[0][4][:2], timeout=timeout_s):
+            return None
+    except ConnectionRefusedError:
+        return (f"connection refused: nothing listening on port {port} of {host} "
+                f"(is `ray start --head --port {port}` running there?)")
+    except (socket.timeout, TimeoutError):
+        return f"timed out after {timeout_s:g} s: no answer from {host} port {port} (a firewall, or the machine is off)"
+    except OSError as exc:
+        return f"cannot connect to {host} port {port} ({exc.strerror or exc})"
+
+
+def probe_head(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> None:
+    """RayBackendError naming the address and head_unreachable's reason, so that an unreachable
+    head is reported as such (Ray's own error for one talks of token authentication)."""
+    reason = head_unreachable(address, timeout_s)
+    if reason is not None:
+        raise RayBackendError(f"Ray head {address}: {reason}")
 
 
 def _call(fn: Callable, args: Sequence[Any]) -> Any:
@@ -105,6 +154,8 @@ class RayBackend:
             # Someone in this process already set Ray up (a notebook, a test): use it as it is.
             self._owns_ray = False
         else:
+            if self.address not in (None, "auto"):
+                probe_head(self.address)
             kwargs = dict(include_dashboard=False, log_to_driver=True,
                           configure_logging=True, logging_level=logging.WARNING)
             if self.address is None:
