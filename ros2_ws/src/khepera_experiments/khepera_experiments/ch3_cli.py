@@ -21,9 +21,12 @@ from pathlib import Path
 import numpy as np
 
 from khepera_common.profiles import PROFILES, Profile, ProfileError, get_profile
+from khepera_learning.backend_cli import add_backend_argument, check_backend_args
 from khepera_learning.campaign import CampaignError
+from khepera_learning.ray_backend import RayBackendError
 
 from . import ch3_report as R
+from .outputs import check_not_inputs, check_out_folder
 
 DEFAULT_OUT = Path("out/ch3")
 REPO_MODELS = Path(__file__).resolve().parents[2] / "anticipation" / "models"
@@ -83,6 +86,21 @@ def _best_controllers(folder: Path):
     return Profile(**res["profile"]), genomes, res
 
 
+def _out_folder(path, names=(), inputs=None, flag="--out") -> Path:
+    """The results folder, checked before anything is computed (khepera_experiments.outputs:
+    a file, an unwritable place, or a folder where `names` would overwrite an input is
+    refused), then created."""
+    out = check_out_folder(path, flag)
+    check_not_inputs(out, names, inputs or {}, flag)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _from_files(folder: Path) -> list:
+    """What the commands taking --from read there (ch3_table31's results)."""
+    return [folder / "results.json", folder / "best_genomes.npz"]
+
+
 def _header(title, prof: Profile, argv) -> str:
     argv = [Path(argv[0]).name] + list(argv[1:])
     return (f"# {title}\n\nProfile `{prof.name}`: {json.dumps(prof.as_dict())}\n\n"
@@ -103,11 +121,12 @@ def table31(argv=None):
     p.add_argument("--sigma0", type=float, default=SIGMA0)
     p.add_argument("--x0", type=float, default=X0)
     p.add_argument("--seed", type=int, default=31)
-    p.add_argument("--backend", default=None, help="campaign backend: local, local:N, ray, ray:ADDRESS")
+    add_backend_argument(p)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "table31")
     args = p.parse_args(argv)
+    check_backend_args(p, args)
     prof = _profile(args)
-    out = R.out_dir(args.out)
+    out = _out_folder(args.out)
     t0 = time.time()
     summary, best = {}, {}
     for h in args.hidden:
@@ -160,7 +179,7 @@ def table32(argv=None):
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "table32")
     args = p.parse_args(argv)
     prof, genomes, _ = _best_controllers(args.src)
-    out = R.out_dir(args.out)
+    out = _out_folder(args.out, ["table.md", "results.json"], {"--from": _from_files(args.src)})
     rows, res = [], {}
     for h in sorted(genomes):
         r = evaluate_controller(h, genomes[h], prof, args.runs, args.steps, args.seed + h)
@@ -192,11 +211,12 @@ def anticipation(argv=None):
     p.add_argument("--samples", type=int, default=3000)
     p.add_argument("--train", type=int, default=2400)
     p.add_argument("--seed", type=int, default=35)
-    p.add_argument("--backend", default=None)
+    add_backend_argument(p)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "anticipation")
     args = p.parse_args(argv)
+    check_backend_args(p, args)
     prof = _profile(args)
-    out = R.out_dir(args.out)
+    out = _out_folder(args.out)
     rows, res, hist = [], {}, {}
     for h in args.hidden:
         setting = am_setting(h, prof, args.samples, args.train, args.iterations)
@@ -250,7 +270,7 @@ def goforward(argv=None):
     args = p.parse_args(argv)
     prof = _profile(args)
     am = _load_am(args.am, prof)
-    out = R.out_dir(args.out)
+    out = _out_folder(args.out, ["table.md", "results.json"], {"--am": args.am})
     dist = calibration_disturbance(args.wheel)
     cases = {"undisturbed": (None, None), "disturbed": (None, dist), "corrected a_s=0.2": (0.2, dist),
              "corrected a_s=1": (1.0, dist)}
@@ -309,7 +329,7 @@ def disturbed(argv=None):
     args = p.parse_args(argv)
     prof, genomes, _ = _best_controllers(args.src)
     am = _load_am(args.am, prof)
-    out = R.out_dir(args.out)
+    out = _out_folder(args.out, ["table.md", "results.json"], {"--from": _from_files(args.src), "--am": args.am})
     res = {}
     for h in sorted(genomes):
         cases = {"none": (None, None)}
@@ -370,13 +390,14 @@ def models(argv=None):
     prof, genomes, res = _best_controllers(args.src)
     if args.hidden not in genomes:
         raise ExperimentError(f"{args.src}: no {args.hidden}-hidden controller (have {sorted(genomes)})")
-    dest = R.out_dir(args.dest)
+    _load_am(args.am, prof)
+    dest = _out_folder(args.dest, [f"controller_h{args.hidden}.npz", "anticipation_h0.npz"],
+                       {"--from": _from_files(args.src), "--am": args.am}, flag="--dest")
     net = FFNN(n_inputs=8, hidden=args.hidden, n_outputs=2)
     ctrl = save_ffnn(dest / f"controller_h{args.hidden}.npz", net, genomes[args.hidden], in_scale=1.0 / 1023.0,
                      in_offset=0.0, out_scale=20.0, integer_outputs=prof.commands == "integer", profile=prof.name,
                      control_period_s=prof.control_period_s,
                      best_fitness=res["summary"][str(args.hidden)]["best"], source="ch3_table31")
-    _load_am(args.am, prof)
     am = dest / "anticipation_h0.npz"
     shutil.copyfile(args.am, am)
     print(f"wrote {ctrl} and {am}")
@@ -387,7 +408,7 @@ def _main(fn):
     def run():
         try:
             return fn()
-        except (ExperimentError, ProfileError, ValueError, CampaignError) as exc:
+        except (ExperimentError, ProfileError, ValueError, CampaignError, RayBackendError) as exc:
             print(f"{fn.__name__}: {exc}", file=sys.stderr)
             return 2
     return run

@@ -17,13 +17,14 @@ over 10 reservoirs per N, each scored by the test MSE (mean over the 2 test sequ
 from __future__ import annotations
 
 import argparse
-import pathlib
 import sys
 import time
 
 import numpy as np
 
 from khepera_learning.esn import Reservoir, fit_readout, readout_features, run_states
+
+from .outputs import check_out_folder, one_line_errors
 
 LENGTH, BLOCK, GAP, LEVEL = 100, 10, 10, 0.25
 NOISE_SD = 0.01
@@ -93,6 +94,7 @@ def run(sizes=SIZES, reservoirs=10, seed=0):
     return out, examples
 
 
+@one_line_errors("ch5_counting")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="ch5_counting", description="thesis §5.3.1, Tables 5.1-5.3")
     ap.add_argument("--out", required=True)
@@ -100,10 +102,16 @@ def main(argv=None) -> int:
     ap.add_argument("--reservoirs", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    out = pathlib.Path(args.out)
+    try:
+        sizes = [int(v) for v in args.sizes.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or min(sizes) < 1 or args.reservoirs < 1:
+        ap.error(f"--sizes wants positive integers separated by commas and --reservoirs >= 1, got "
+                 f"{args.sizes!r} and {args.reservoirs}")
+    out = check_out_folder(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    sizes = [int(v) for v in args.sizes.split(",")]
     errs, examples = run(sizes, args.reservoirs, args.seed)
     lines = ["# Counting with an ESN (thesis §5.3.1, Tables 5.1–5.3)", "",
              f"Test MSE; best and mean ± sd over {args.reservoirs} reservoirs per N (ρ = 0.1, α = 0.9). "

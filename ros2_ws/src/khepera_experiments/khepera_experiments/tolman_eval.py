@@ -9,14 +9,15 @@ robot gets within half a branch length of x* (the bottom of the third branch); s
 target = the first step it does (Table 5.6). --seeds A:B draws maze i from seed i
 (draw_combs(1, seed=i)); --mazes reads comb world files (khepera_sim.tolman). Prints the
 success count, the steps, and which branch the robot entered first in each maze (a wrong
-count shows as branch 2 or 4); --out DIR also writes result.json. A bad controller or maze
-file -> one line naming it, exit 2.
+count shows as branch 2 or 4); --out DIR also writes result.json (DIR is checked before the
+evaluation runs: an existing folder is reused, a file or an unwritable place is refused, and
+so is a result.json that is one of the inputs). A bad controller or maze file (binary, not
+UTF-8, not a comb) -> one line naming it, exit 2.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 
 import numpy as np
@@ -24,6 +25,7 @@ import numpy as np
 from khepera_learning.model_io import ModelFileError
 from khepera_sim.tolman import draw_combs, read_combs
 from khepera_sim.world import WorldError
+from .outputs import OutputError, check_not_inputs, check_out_folder
 from .tolman_models import load_controller
 from .tolman_task import OUT_THE_END, STEPS, TolmanTask, semantic
 
@@ -100,9 +102,12 @@ def main(argv=None) -> int:
     if args.steps < 1:
         ap.error(f"--steps must be >= 1, got {args.steps}")
     try:
+        out = None if args.out is None else check_out_folder(args.out)
+        if out is not None:
+            check_not_inputs(out, ["result.json"], {"--controller": args.controller, "--mazes": args.mazes})
         combs = mazes_from_seeds(args.seeds) if args.seeds is not None else read_combs(args.mazes)
         results = [evaluate_file(c, combs, args.steps, args.noise_seed, args.profile) for c in args.controller]
-    except (ModelFileError, WorldError) as e:
+    except (ModelFileError, WorldError, OutputError) as e:
         print(f"tolman-eval: {e}", file=sys.stderr)
         return 2
     for res in results:
@@ -114,8 +119,7 @@ def main(argv=None) -> int:
         print(f"{len(results)} controllers: successes {succ} (median {float(np.median(succ)):g}); all together "
               + _branches_line(total))
         doc = {"controllers": results, "successes": succ, "first_branch_total": total}
-    if args.out:
-        out = pathlib.Path(args.out)
+    if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "result.json").write_text(json.dumps(doc, indent=1))
     return 0

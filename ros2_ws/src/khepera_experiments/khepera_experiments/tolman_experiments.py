@@ -22,7 +22,9 @@ from dataclasses import asdict
 
 import numpy as np
 
+from khepera_learning.backend_cli import add_backend_argument, check_backend_args
 from .campaign_compat import make_campaign
+from .outputs import check_out_file, check_out_folder, one_line_errors
 from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
                           evolve_neat, run_seeds)
 
@@ -217,13 +219,47 @@ def _common(ap):
     ap.add_argument("--runs", type=int, default=16)
     ap.add_argument("--budget", type=int, default=BUDGET_EPOCHS, help="epochs per run (thesis 200 000)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--backend", default=None, help="campaign backend, e.g. local:2")
+    add_backend_argument(ap)
     ap.add_argument("--popsize", type=int, default=0, help="sep-CMA-ES lambda (0: 4 + 3 ln n)")
     ap.add_argument("--sigma0", type=float, default=0.5)
     ap.add_argument("--in-scale", type=float, default=None, help="network input per IR unit (default 1/1023)")
     ap.add_argument("--report-only", action="store_true", help="write the tables from the finished runs only")
 
 
+def _checked(ap, args) -> pathlib.Path:
+    """The checks every campaign command makes before it computes anything: budgets, the
+    backend (a Ray head that does not answer) and the results folder (--report-only: it must
+    hold the runs already). Returns the folder, not created yet."""
+    if args.runs < 1 or args.budget < 1:
+        ap.error(f"--runs and --budget must be >= 1, got {args.runs} and {args.budget}")
+    check_backend_args(ap, args)
+    return check_out_folder(args.out, must_exist=args.report_only)
+
+
+def _int_list(ap, flag, text) -> list:
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or min(values) < 1:
+        ap.error(f"{flag} wants positive integers separated by commas, got {text!r}")
+    return values
+
+
+def parse_cells(ap, text) -> list:
+    """--cells 'esn-fd,neat-fi' -> [("esn", "fd"), ("neat", "fi")]; a bad name is a usage error."""
+    cells = [tuple(c.split("-")) for c in text.split(",")]
+    bad = [text.split(",")[i] for i, c in enumerate(cells) if c not in THESIS_T55_CELLS]
+    if bad:
+        ap.error(f"--cells: unknown cell(s) {', '.join(map(repr, bad))}; choose from "
+                 + ", ".join(f"{m}-{f}" for m, f in THESIS_T55_CELLS))
+    return cells
+
+
+THESIS_T55_CELLS = [(m, f) for (f, m) in THESIS_T55]
+
+
+@one_line_errors("ch5_table55")
 def main_table55(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tolman-table55", description="Tables 5.5 and 5.6")
     _common(ap)
@@ -234,11 +270,11 @@ def main_table55(argv=None) -> int:
                     help="ESN cells: race each generation's K epochs (racing.py; beyond the thesis). The runs get "
                          "the same seeds as without it, so a folder of raced cells pairs run by run with the plain one")
     args = ap.parse_args(argv)
-    out = pathlib.Path(args.out)
+    out = _checked(ap, args)
     t0 = time.time()
     cells = {}
-    for cell in args.cells.split(","):
-        method, fit = cell.split("-")
+    for method, fit in parse_cells(ap, args.cells):
+        cell = f"{method}-{fit}"
         setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop,
                                args.in_scale)
         if args.racing and method == "esn":
@@ -246,6 +282,7 @@ def main_table55(argv=None) -> int:
         res = run_cell(out, cell, setting, args.runs, args.seed, args.backend, args.report_only)
         if res:
             cells[(fit, method)] = res
+    out.mkdir(parents=True, exist_ok=True)
     write_table55(out, cells, args, time.time() - t0)
     for fit in ("fd", "fi"):
         sub = {m.upper(): r for (f, m), r in cells.items() if f == fit}
@@ -261,10 +298,12 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     _common(ap)
     ap.add_argument(f"--{values_name}", default=values_default)
     args = ap.parse_args(argv)
-    out = pathlib.Path(args.out)
+    values = _int_list(ap, f"--{values_name}", getattr(args, values_name))
+    out = _checked(ap, args)
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     cells = {}
-    for v in [int(x) for x in getattr(args, values_name).split(",")]:
+    for v in values:
         res = run_cell(out, f"{values_name[:-1]}{v}", make(v, args), args.runs, args.seed, args.backend,
                        args.report_only)
         if res:
@@ -289,6 +328,7 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     return 0
 
 
+@one_line_errors("ch5_kstudy")
 def main_kstudy(argv=None) -> int:
     return _study(argv, "tolman-kstudy", "ks", "2,8,16,32",
                   lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale),
@@ -296,6 +336,7 @@ def main_kstudy(argv=None) -> int:
                   lambda label: THESIS_K.get(int(label.split("=")[1]), ""))
 
 
+@one_line_errors("ch5_nstudy")
 def main_nstudy(argv=None) -> int:
     notes = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
     return _study(argv, "tolman-nstudy", "ns", "50,100,200",
@@ -303,9 +344,12 @@ def main_nstudy(argv=None) -> int:
                   "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14", lambda label: notes.get(int(label.split("=")[1]), ""))
 
 
+@one_line_errors("ch5_evolve")
 def main_evolve(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tolman-evolve", description="one evolution run -> controller file")
-    ap.add_argument("--out", required=True, help="controller file to write (.npz)")
+    ap.add_argument("--out", required=True, help="controller file to write (.npz); its summary goes beside it "
+                    "(the same name ending in .json)")
+    ap.add_argument("--force", action="store_true", help="replace --out (and its .json) if they exist")
     ap.add_argument("--method", choices=("esn", "neat", "ff"), default="esn")
     ap.add_argument("--fitness", choices=("fd", "fi"), default="fd")
     ap.add_argument("--k", type=int, default=16)
@@ -319,6 +363,12 @@ def main_evolve(argv=None) -> int:
     ap.add_argument("--racing", action="store_true",
                     help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)")
     args = ap.parse_args(argv)
+    out = check_out_file(args.out, "--out", overwrite=args.force)
+    summary_path = out.with_suffix(".json")
+    if summary_path == out:
+        ap.error(f"--out {out}: the summary is written to NAME.json beside the controller; name the controller "
+                 "otherwise (e.g. .npz)")
+    check_out_file(summary_path, "--out's summary", overwrite=args.force)
     setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
                            args.neat_pop, args.in_scale)
     if args.racing:
@@ -334,10 +384,10 @@ def main_evolve(argv=None) -> int:
         r = evolve_neat(NEATSetting(**setting["neat"]), task, args.seed, progress)
     else:
         r = evolve_esn(ESNSetting(**setting["esn"]), task, args.seed, progress)
-    save_champion(args.out, setting, r, args.seed)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_champion(out, setting, r, args.seed)
     summary = {k: v for k, v in r.items() if not isinstance(v, np.ndarray)}
-    pathlib.Path(args.out).with_suffix(".json").write_text(json.dumps({"setting": setting, **summary}, indent=1,
-                                                                      default=float))
+    summary_path.write_text(json.dumps({"setting": setting, **summary}, indent=1, default=float))
     print(f"{args.out}: best fitness {r['best_fitness']:.4g}; champion success {r['test_successes']}/100 on fresh "
           f"mazes; {r['wall_s']:.0f} s")
     return 0
