@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 
 import numpy as np
+
+from .outputs import OutputError, check_out_folder
 
 
 def main(argv=None) -> int:
@@ -35,7 +36,11 @@ def main(argv=None) -> int:
     from lbd_recorder.scripted_teacher import correction_bag, demonstration_bag
     from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
 
-    out = pathlib.Path(args.out)
+    try:
+        out = check_out_folder(args.out)
+    except OutputError as exc:
+        print(f"ch4_dagger: {exc}", file=sys.stderr)
+        return 2
     (out / "bags").mkdir(parents=True, exist_ok=True)
     demos = []
     for k in range(args.demos):

@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 
 import numpy as np
+
+from .outputs import OutputError, check_out_folder
 
 THESIS_TABLE_44 = {
     ("ball_x", "nn"): ("1.9e-2 ± 4.0e-4", "1.8e-2 ± 9.0e-4", "1.9e-2 ± 8.7e-4", "1.6e-2 ± 4.8e-4"),
@@ -92,7 +93,11 @@ def main(argv=None) -> int:
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
     from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
 
-    out = pathlib.Path(args.out)
+    try:
+        out = check_out_folder(args.out)
+    except OutputError as exc:
+        print(f"ch4_table44: {exc}", file=sys.stderr)
+        return 2
     (out / "demos").mkdir(parents=True, exist_ok=True)
     sets = []
     for s in range(2):

@@ -30,8 +30,12 @@ import time
 
 import numpy as np
 
+from .outputs import OutputError, check_not_inputs, check_out_folder
+
 THESIS_TABLE_43 = {"NN": ("0.2e-2 ± 1.5e-6", "0.28e-2 ± 5.9e-7"), "ESN": ("0.8e-5 ± 2.8e-8", "1.0e-3 ± 4.4e-8")}
 DEMO_STEPS = (143, 143, 143, 137)       # 429 training and 137 test examples, as in §4.4
+# What the command writes into --out (besides demos/ when it makes its own demonstrations).
+OUTPUT_NAMES = ("report.md", "report.json", "models", "trajectories.png", "outputs.png")
 
 
 def main(argv=None) -> int:
@@ -52,24 +56,21 @@ def main(argv=None) -> int:
     from lbd_recorder.scripted_teacher import demonstration_bag
     from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
 
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if args.bags:
-        if len(args.bags) < 2:
-            ap.error("--bags needs at least 2 bags (training ones, then the test one)")
-        bags = [pathlib.Path(b) for b in args.bags]
-    else:
-        (out / "demos").mkdir(exist_ok=True)
-        bags = []
-        for k, steps in enumerate(DEMO_STEPS):
-            b = out / "demos" / f"demo{k + 1}_scale{args.scale}"
-            if not b.exists():
-                demonstration_bag(b, steps, seed=args.seed + k, scale_index=args.scale - 1)
-            bags.append(b)
+    if args.bags and len(args.bags) < 2:
+        ap.error("--bags needs at least 2 bags (training ones, then the test one)")
     try:
-        train = load_demonstrations(bags[:-1])
-        test = load_demonstrations(bags[-1:])
-    except DatasetError as exc:
+        # Where the results go is checked before anything is made or computed; the given
+        # bags are read before the folder is created (a bad bag leaves nothing behind).
+        out = check_out_folder(args.out)
+        check_not_inputs(out, OUTPUT_NAMES, {"--bags": args.bags})
+        if args.bags:
+            bags = [pathlib.Path(b) for b in args.bags]
+            train, test = load_demonstrations(bags[:-1]), load_demonstrations(bags[-1:])
+            out.mkdir(parents=True, exist_ok=True)
+        else:
+            bags = scripted_demos(out, args.scale, args.seed, demonstration_bag)
+            train, test = load_demonstrations(bags[:-1]), load_demonstrations(bags[-1:])
+    except (DatasetError, OutputError) as exc:
         print(f"ch4_table43: {exc}", file=sys.stderr)
         return 2
     tr, te = sequences(train), sequences(test)
@@ -123,6 +124,18 @@ def main(argv=None) -> int:
     plots(out, bags, test, results)
     print(report)
     return 0
+
+
+def scripted_demos(out, scale, seed, demonstration_bag) -> list:
+    """The scripted teacher's demonstrations in OUT/demos (kept: a second call reuses them)."""
+    (out / "demos").mkdir(parents=True, exist_ok=True)
+    bags = []
+    for k, steps in enumerate(DEMO_STEPS):
+        b = out / "demos" / f"demo{k + 1}_scale{scale}"
+        if not b.exists():
+            demonstration_bag(b, steps, seed=seed + k, scale_index=scale - 1)
+        bags.append(b)
+    return bags
 
 
 def plots(out, bags, test, results):
