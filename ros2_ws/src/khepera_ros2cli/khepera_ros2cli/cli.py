@@ -1272,7 +1272,6 @@ def main(argv=None) -> int:
         parser.parse_args(argv + ["--help"])
         return USAGE_EXIT
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    from rclpy.executors import ExternalShutdownException
     from .messages import InterfaceError
     try:
         return args.func(args) or 0
@@ -1284,19 +1283,27 @@ def main(argv=None) -> int:
         return 1
     except KeyboardInterrupt:
         return 0
-    except ExternalShutdownException:   # SIGTERM (e.g. `timeout`): rclpy shut the context down
-        return SIGTERM_EXIT
-    except RuntimeError:                 # ... and an rclpy call other than spinning then fails
-        from .graph import terminated
-        if terminated():
-            return SIGTERM_EXIT
-        raise
     except BrokenPipeError:              # `ros2 topic echo ... | head`
         try:
             sys.stdout = open(os.devnull, "w")
         except OSError:
             pass
         return 0
+    except Exception as exc:
+        if _ended_by_sigterm(exc):
+            return SIGTERM_EXIT
+        raise
+
+
+def _ended_by_sigterm(exc) -> bool:
+    """SIGTERM (e.g. `timeout`) shut rclpy's context down: a spin then ends with
+    ExternalShutdownException, any other rclpy call with an RCLError (a RuntimeError).
+    rclpy is only imported here if the verb used it (bag info and interface list don't)."""
+    if "rclpy" not in sys.modules:
+        return False
+    from rclpy.executors import ExternalShutdownException
+    from .graph import terminated
+    return isinstance(exc, ExternalShutdownException) or (isinstance(exc, RuntimeError) and terminated())
 
 
 if __name__ == "__main__":
