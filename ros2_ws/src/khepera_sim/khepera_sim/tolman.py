@@ -213,9 +213,17 @@ def read_comb(path) -> Comb:
     if not path.is_file():
         raise WorldError(f"maze file {path}: no such file")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise WorldError(f"maze file {path}: not valid YAML: {exc}") from None
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise WorldError(f"maze file {path}: can't be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise WorldError(f"maze file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                         f"{exc.start}); a comb file is a YAML world file") from None
+    except yaml.YAMLError as exc:                        # its text spans lines: keep the error one line
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        why = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise WorldError(f"maze file {path}: not valid YAML{at}: {why}") from None
     world = world_from_dict(data, source=str(path))          # the world format's own checks
     desc = data.get("description")
     try:
