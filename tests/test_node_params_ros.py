@@ -23,7 +23,11 @@ def ros2(*args, timeout=60):
 
 
 def one_line_exit_2(node: NodeProcess, words: str):
-    assert node.wait_exit() == 2, node.log
+    try:
+        code = node.wait_exit()
+    finally:
+        node.stop()                  # a node that did not exit is not left running
+    assert code == 2, node.log
     assert "Traceback" not in node.log, node.log
     assert any(words in line for line in node.output), node.log
 

@@ -1,7 +1,9 @@
 """The one way every node of the project starts and stops (ros2/demos' talker on Jazzy):
 spin in try, leave quietly on Ctrl-C or an external shutdown, always destroy the node and
 shut rclpy down; a bad parameter (also a malformed `-p` value or `--params-file`) becomes a
-one-line message and exit code 2; `--help` prints the node's parameters without starting it."""
+one-line message and exit code 2; `--help` prints the node's parameters without starting it;
+a node a launcher started ($KHEPERA_LAUNCHER_PID) gets SIGTERM when its parent dies
+(parent_death.py)."""
 from __future__ import annotations
 
 import os
@@ -13,7 +15,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from . import node_params
+from . import node_params, parent_death
 from .node_params import EXIT_BAD_PARAMETER, HelpRequested, ParameterError, split_ros_args
 
 
@@ -158,6 +160,8 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     user, ros = split_ros_args(argv)
     if "--help" in user or "-h" in user:
         return _print_help(factory, argv, topics)
+    if not parent_death.arm_from_environment():    # started by a launcher that is gone already
+        return parent_death.EXIT_LAUNCHER_GONE
     problem = params_file_problem(ros) or param_override_problem(ros)
     if problem:
         print(f"{label}: {problem}", file=sys.stderr)

@@ -1,7 +1,9 @@
 """`ros2 run khepera_ros2cli bringup FILE.yaml [--only a,b] [--list]` (also `ros2 launch FILE.yaml`):
 start a chosen set of the project's nodes, each as its own process with its parameters
-from one YAML file; stop them together on Ctrl-C (SIGINT, then SIGTERM, then SIGKILL);
-when one of them ends, say which and how, and stop the others.
+from one YAML file; stop them together on Ctrl-C, SIGTERM or SIGHUP (a closed terminal):
+SIGINT, then SIGTERM, then SIGKILL; when one of them ends, say which and how, and stop the
+others. If the bring-up itself is killed (SIGKILL), each node gets SIGTERM from the kernel
+(Linux's parent-death signal), so none is left running.
 
     # bringup.yaml
     nodes:
@@ -23,14 +25,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 
 import yaml
+
+from khepera_common import parent_death
 
 KNOWN = {   # label -> (package, executable)
     "sim": ("khepera_sim", "sim"),
@@ -46,6 +50,9 @@ KNOWN = {   # label -> (package, executable)
 }
 NODE_KEYS = {"package", "executable", "parameters", "enabled", "namespace", "remappings", "arguments"}
 STOP_GRACE_S = 10.0          # SIGINT, then this long before SIGTERM, and again before SIGKILL
+# What stops the bring-up and its nodes: Ctrl-C, `kill`, and a hang-up (terminal closed,
+# SSH dropped; the nodes, in their own sessions, would not get it themselves).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 EXIT_BAD_FILE = 2
 
 
@@ -133,13 +140,19 @@ def load_bringup(path: str, only=None) -> list[dict]:
     return entries
 
 
-def command_line(entry, params_dir) -> list[str]:
+def _yaml_value(value) -> str:
+    """A parameter value as rcl parses `-p NAME:=VALUE` (YAML, one line)."""
+    text = yaml.safe_dump(value, default_flow_style=True, width=float("inf")).strip()
+    return text[:-3].rstrip() if text.endswith("\n...") else text
+
+
+def command_line(entry) -> list[str]:
+    """The node's command line. Parameters go as `-p NAME:=VALUE`, which the node takes as
+    given to it by name: one it does not know stops it (a params file's `/**` section would
+    only warn, being meant for every node)."""
     argv = [entry["path"], *entry["arguments"], "--ros-args"]
-    if entry["parameters"]:
-        pfile = os.path.join(params_dir, f"{entry['label']}.yaml")
-        with open(pfile, "w", encoding="utf-8") as f:
-            yaml.safe_dump({"/**": {"ros__parameters": entry["parameters"]}}, f)
-        argv += ["--params-file", pfile]
+    for name, value in entry["parameters"].items():
+        argv += ["-p", f"{name}:={_yaml_value(value)}"]
     if entry["namespace"]:
         argv += ["-r", f"__ns:={entry['namespace']}"]
     for a, b in entry["remappings"].items():
@@ -153,6 +166,7 @@ class Bringup:
         self.procs = {}
         self._lock = threading.Lock()
         self._stop_requested = False
+        self.stop_signal = None          # the signal that asked us to stop, if one did
 
     def _write(self, text):
         """Never raises: a closed terminal or pipe must not keep us from stopping the nodes."""
@@ -170,12 +184,20 @@ class Bringup:
         for line in stream:
             self._write(f"[{label}] {line}")
 
-    def start(self, params_dir):
+    def start(self):
+        """Start every entry through parent_death.py, which arms SIGTERM for when we die and
+        then execs the node (same pid). The kernel sends it when the *thread* that forked the
+        child ends, hence children are started from the main thread only."""
+        if threading.current_thread() is not threading.main_thread():
+            raise RuntimeError("Bringup.start must run on the main thread: a child's parent-death signal "
+                               "fires when the thread that started it ends")
         for e in self.entries:
-            argv = command_line(e, params_dir)
-            env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="1")
+            argv = [sys.executable, "-S", "-E", parent_death.__file__, *command_line(e)]
+            env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="1",
+                       **{parent_death.LAUNCHER_ENV: str(os.getpid())})
+            # Own sessions: a Ctrl-C or a hang-up of our terminal reaches us only; we pass it on.
             p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                                 errors="replace", start_new_session=True)   # Ctrl-C reaches us; we pass it on
+                                 errors="replace", start_new_session=True)
             threading.Thread(target=self._pump, args=(e["label"], p.stdout), daemon=True).start()
             self.procs[e["label"]] = p
             self.say(f"started {e['label']} ({e['package']} {e['executable']}) [pid {p.pid}]")
@@ -189,8 +211,14 @@ class Bringup:
             time.sleep(0.1)
         return None
 
-    def request_stop(self, *_):
+    def request_stop(self, signum=None, _frame=None):
+        self.stop_signal = signum
         self._stop_requested = True
+
+    def stop_reason(self) -> str:
+        if self.stop_signal in (None, signal.SIGINT):
+            return "Ctrl-C"
+        return signal.Signals(self.stop_signal).name
 
     def stop_all(self):
         """SIGINT every running child, then SIGTERM, then SIGKILL after STOP_GRACE_S each."""
@@ -235,26 +263,24 @@ def main(argv=None) -> int:
         print(f"bringup: {exc}", file=sys.stderr)
         return EXIT_BAD_FILE
     if args.list:
-        with tempfile.TemporaryDirectory() as tmp:
-            for e in entries:
-                print(f"{e['label']}: {' '.join(command_line(e, tmp))}")
+        for e in entries:
+            print(f"{e['label']}: {shlex.join(command_line(e))}")
         return 0
     run = Bringup(entries)
-    signal.signal(signal.SIGINT, run.request_stop)
-    signal.signal(signal.SIGTERM, run.request_stop)
-    with tempfile.TemporaryDirectory(prefix="bringup_") as tmp:
-        try:
-            run.start(tmp)
-            first = run.wait_first_exit()
-        except BaseException:
-            run.stop_all()
-            raise
-        if first is None:
-            run.say("stopping every node (Ctrl-C)")
-        else:
-            label, code = first
-            run.say(f"{label} {_describe(code)}; stopping the others")
-        codes = run.stop_all()
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, run.request_stop)
+    try:
+        run.start()
+        first = run.wait_first_exit()
+    except BaseException:
+        run.stop_all()
+        raise
+    if first is None:
+        run.say(f"stopping every node ({run.stop_reason()})")
+    else:
+        label, code = first
+        run.say(f"{label} {_describe(code)}; stopping the others")
+    codes = run.stop_all()
     time.sleep(0.1)        # let the output pumps print the last lines
     if first is None:
         run.say("all stopped: " + ", ".join(f"{lb} {_describe(c)}" for lb, c in codes.items()))
