@@ -12,7 +12,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 DISCOVERY_MIN_S = 1.0      # what a fresh participant needs to hear its peers on loopback
 DISCOVERY_STABLE_S = 0.5   # ... and the graph no longer changing for this long
-DISCOVERY_MAX_S = 5.0      # discovery sometimes stalls ~3 s (ROS_PIP.md)
+DISCOVERY_MAX_S = 5.0      # discovery with these pip wheels sometimes stalls ~3 s
 
 # Set when SIGTERM arrived while a CliNode was open. rclpy's own handler shuts the context
 # down (whatever rclpy call runs next fails) and then calls this one.
