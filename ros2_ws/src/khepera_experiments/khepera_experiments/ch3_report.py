@@ -24,7 +24,10 @@ THESIS_T34 = {"disturbed": {0: (0.996, 0.40, 0.82, 0.13), 2: (0.953, 0.47, 0.74,
 
 
 def out_dir(path) -> Path:
-    p = Path(path)
+    """The results folder, created after the checks of khepera_experiments.outputs (a file or
+    an unwritable place: OutputError, before anything is computed)."""
+    from .outputs import check_out_folder
+    p = check_out_folder(path)
     p.mkdir(parents=True, exist_ok=True)
     return p
 
