@@ -95,10 +95,13 @@ def test_sigterm_ends_echo_hz_and_call_quietly_with_ros2clis_code(sim):
         assert "Traceback" not in err and "Exception" not in err, err
 
 
-def test_topic_type_find_and_bw(sim):
-    typed, found, counted, unknown = ros2_many(
+def test_topic_type_find_bw_and_qos_options(sim):
+    typed, found, counted, unknown, echoed = ros2_many(
         ("topic", "type", "/khepera/odom"), ("topic", "find", "nav_msgs/msg/Odometry"),
-        ("topic", "find", "-c", "nav_msgs/msg/Odometry", "--spin-time", "2"), ("topic", "type", "/no/such"))
+        ("topic", "find", "-c", "nav_msgs/msg/Odometry", "--spin-time", "2"), ("topic", "type", "/no/such"),
+        ("topic", "echo", "--once", "--qos-profile", "sensor_data", "--qos-depth", "5", "/khepera/odom",
+         "--field", "child_frame_id"))
+    assert ok(echoed) == "khepera/base_link\n---\n"
     assert ok(typed) == "nav_msgs/msg/Odometry\n"
     assert set(ok(found).split()) == {"/khepera/odom", "/khepera/ground_truth"}
     assert ok(counted) == "2\n"
