@@ -108,6 +108,14 @@ def _as_floats(value):
     return [one(v) for v in value] if isinstance(value, (list, tuple)) else one(value)
 
 
+def _as_octets(value):
+    """YAML integers 0..255 for octet fields become the one-byte bytes rosidl holds them as;
+    anything else is left for the field's check to refuse."""
+    def one(v):
+        return bytes([v]) if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 255 else v
+    return [one(v) for v in value] if isinstance(value, (list, tuple)) else one(value)
+
+
 def _checked(msg):
     """Switch the generated field checks on for this instance: Jazzy leaves them off
     (ROS_PYTHON_CHECK_FIELDS), and an unchecked bad value reaches the C conversion, which
@@ -129,6 +137,8 @@ def _field_value(msg, key, ftype, value, path):
         return [set_message_fields(_checked(cls()), v, f"{path}[{i}].") for i, v in enumerate(value)]
     if inner != "boolean" and _is_bool(value):           # bool is an int to Python, not to ROS
         raise InterfaceError(f"Failed to populate field '{path}' ({ftype}): got {value!r}, a boolean")
+    if inner == "octet":
+        return _as_octets(value)
     if inner in FLOAT_TYPES:
         try:
             return _as_floats(value)
