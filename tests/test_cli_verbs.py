@@ -175,3 +175,20 @@ def test_bag_info_names_the_distro_from_metadata(tmp_path):
               for name, path in bags.items()}
     assert distro == {"by_rosbags": ["ROS Distro:        unknown (written by rosbags)"],
                       "by_rosbag2": ["ROS Distro:        jazzy"]}
+
+
+def test_field_checks_reach_nested_arrays_and_octets():
+    from khepera_ros2cli.messages import InterfaceError, message_from_yaml
+    from rcl_interfaces.msg import ParameterValue
+    from std_msgs.msg import UInt8MultiArray
+    assert list(message_from_yaml(ParameterValue, "{byte_array_value: [1, 255]}").byte_array_value) == [b"\x01", b"\xff"]
+    for cls, text, words in [
+        (ParameterValue, "{byte_array_value: [256]}", "'byte_array_value' (sequence<octet>)"),
+        (UInt8MultiArray, "{layout: {dim: [{size: 3}, {size: -1}]}}", "'layout.dim[1].size' (uint32)"),
+        (UInt8MultiArray, "{data: [1, 300]}", "'data' (sequence<uint8>)"),
+        (UInt8MultiArray, "{layout: {dim: {size: 3}}}", "'layout.dim' (sequence<std_msgs/MultiArrayDimension>): "
+                                                        "expected a list"),
+    ]:
+        with pytest.raises(InterfaceError) as err:
+            message_from_yaml(cls, text)
+        assert words in str(err.value), str(err.value)
