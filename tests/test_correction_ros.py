@@ -89,14 +89,17 @@ def set_sim_parameters(probe, **values):
     assert all(r.successful for r in reply.results), reply
 
 
-def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=False, a_s=1.0):
+def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=False, a_s=1.0, correction=None,
+                   disturbance=None):
     """Step the robot until its body first touches a wall; returns (poses (T, 2) from the
     moment the disturbance is switched on, anticipation states of those steps, lagged steps).
 
     The disturbance is switched on (sim parameters offset_left/right, changeable while it
     runs) once the pipeline has shown that every link carries data: the sim executes the
     commands sent, and (corrected) a step had both an observation and a prediction. Until
-    then the robot goes straight undisturbed, so the straight path's end stays the same."""
+    then the robot goes straight undisturbed, so the straight path's end stays the same.
+    correction: more correction node parameters (e.g. mode); disturbance: more sim
+    parameters switched on with the offsets (e.g. wear_left, wear_tau_s)."""
     bounds = inner_bounds()
     sim_params = {"world": "go_forward", "profile": PROFILE, "wheel_noise_sd": WHEEL_NOISE_SD, "start_paused": True,
                   "camera_enabled": False, "top_view_rate_hz": 0.0}
@@ -105,7 +108,8 @@ def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=Fals
              NodeProcess("anticipation", "controller", params=ctl_params)]
     if corrected:
         procs += [NodeProcess("anticipation", "predictor", params={"model_path": str(model_path), "profile": PROFILE}),
-                  NodeProcess("anticipation", "correction", params={"a_s": a_s, "profile": PROFILE})]
+                  NodeProcess("anticipation", "correction",
+                              params={"a_s": a_s, "profile": PROFILE, **(correction or {})})]
     for p in procs:
         p.start()
     probe = Probe()
@@ -154,7 +158,7 @@ def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=Fals
         else:
             raise AssertionError("the pipeline never closed the loop:\n" + logs())
         assert first(cmd, t, 20.0) is not None, logs()
-        set_sim_parameters(probe, offset_left=offset_left, offset_right=offset_right)
+        set_sim_parameters(probe, offset_left=offset_left, offset_right=offset_right, **(disturbance or {}))
         t_on = t
         for _ in range(MAX_STEPS):
             t = one_step()
