@@ -104,6 +104,15 @@ def test_an_unknown_parameter_in_a_bringup_file_still_stops_the_node(tmp_path):
     assert "[sim] khepera_sim: unknown parameter(s) ['sped_limit']" in run.text
 
 
+def test_a_parameter_without_a_value_in_a_bringup_file_is_one_line_and_starts_nothing(tmp_path):
+    f = tmp_path / "bringup.yaml"
+    f.write_text("nodes:\n  sim:\n    parameters: {world: , camera_enabled: false}\n")
+    r = subprocess.run(["ros2", "launch", str(f)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "[bringup] started" not in r.stdout, r.stdout + r.stderr
+    assert r.stderr.strip().splitlines() == [
+        f"bringup: bring-up file {f}: nodes.sim.parameters: world has no value (give one, or leave it out)"]
+
+
 # --- the stand-in that arms the signal, and nodes that arm themselves --------------------------------
 def test_the_stand_in_does_not_start_a_node_whose_launcher_is_already_gone(tmp_path):
     marker = tmp_path / "ran"

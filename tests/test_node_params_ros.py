@@ -88,6 +88,22 @@ def test_an_unknown_parameter_given_to_the_node_by_name_is_still_an_error(tmp_pa
     assert "base_speed" not in node.log.split("known:")[0]
 
 
+@pytest.mark.parametrize("ros_args, named", [
+    (["-p", "a:=1", "-p", "khepera_sim:b:=2", "-p", "*:c:=3"], {"a", "b"}),
+    (["--params-file", "FILE"], {"own", "nested.deep", "ns_own"}),
+])
+def test_which_parameters_count_as_given_to_the_node_by_name(tmp_path, ros_args, named):
+    from khepera_common.node_params import explicit_names
+    f = tmp_path / "p.yaml"
+    f.write_text("/**:\n  ros__parameters: {shared: 1}\n/*/khepera_sim:\n  ros__parameters: {star: 1}\n"
+                 "/lab/khepera_sim:\n  ros__parameters: {own: 1, nested: {deep: 2}}\n"
+                 "lab:\n  khepera_sim:\n    ros__parameters: {ns_own: 1}\n"
+                 "khepera_sim:\n  ros__parameters: {root_node: 1}\n")
+    args = [str(f) if a == "FILE" else a for a in ros_args]
+    fqn = "/khepera_sim" if ros_args[0] == "-p" else "/lab/khepera_sim"
+    assert explicit_names(args, fqn) == named
+
+
 # --- integers for doubles -------------------------------------------------------------------------
 def test_an_integer_on_the_command_line_is_taken_for_a_double():
     with sim({"speed_limit": 10}) as node:

@@ -126,6 +126,9 @@ def load_bringup(path: str, only=None) -> list[dict]:
         params = spec.get("parameters", {}) or {}
         if not isinstance(params, dict) or any(isinstance(v, dict) for v in params.values()):
             raise BringupError(f"{where}.parameters: expected a flat mapping of name -> value")
+        empty = [name for name, value in params.items() if value is None]
+        if empty:      # rcl would take `-p world:=null` as the string 'null'
+            raise BringupError(f"{where}.parameters: {', '.join(empty)} has no value (give one, or leave it out)")
         remaps = spec.get("remappings", {}) or {}
         if not isinstance(remaps, dict):
             raise BringupError(f"{where}.remappings: expected a mapping of from -> to")
