@@ -14,7 +14,7 @@ from __future__ import annotations
 import http
 import threading
 
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.sync.client import connect
 from websockets.sync.server import serve
 
@@ -70,15 +70,15 @@ class FoxgloveFront:
 
     def _relay(self, client):
         try:
-            upstream = connect(self._upstream, subprotocols=[SDK_SUBPROTOCOL], max_size=None, compression=None,
-                               open_timeout=10)
-        except (OSError, ConnectionClosed, TimeoutError) as exc:
+            with connect(self._upstream, subprotocols=[SDK_SUBPROTOCOL], max_size=None, compression=None,
+                         open_timeout=10) as upstream:
+                back = threading.Thread(target=_pipe, args=(upstream, client), name="foxglove-to-client",
+                                        daemon=True)
+                back.start()
+                _pipe(client, upstream)
+                back.join(5)
+        except (OSError, InvalidHandshake, TimeoutError) as exc:     # the SDK server is gone or refused us
             client.close(1011, f"the Foxglove server is not reachable: {exc}"[:120])
-            return
-        back = threading.Thread(target=_pipe, args=(upstream, client), name="foxglove-to-client", daemon=True)
-        back.start()
-        _pipe(client, upstream)
-        back.join(5)
 
     def stop(self):
         self._server.shutdown()
