@@ -24,6 +24,7 @@ setup(
             "ch3_goforward = khepera_experiments.ch3_cli:main_goforward",
             "ch3_disturbed = khepera_experiments.ch3_cli:main_disturbed",
             "ch3_models = khepera_experiments.ch3_cli:main_models",
+            "ch3_sweep = khepera_experiments.ch3_sweep:main",
             # chapter 4 (learning by demonstration)
             "ch4_table43 = khepera_experiments.ch4_wandering:main",
             "ch4_table44 = khepera_experiments.ch4_target:main",
