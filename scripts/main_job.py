@@ -192,7 +192,8 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
              ("controller", "anticipation", "controller", ctl)]
     if corrected:
         specs += [("predictor", "anticipation", "predictor", {"model_path": am, "profile": PROFILE}),
-                  ("correction", "anticipation", "correction", {"a_s": args.a_s, "profile": PROFILE})]
+                  ("correction", "anticipation", "correction",
+                   {"a_s": args.a_s, "profile": PROFILE, "mode": args.correction})]
     specs += [("record", "lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
                                                     "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"})]
     named = {}
@@ -235,6 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--offset-left", type=float, default=-1.0, help="disturbance on the left wheel, speed units")
     ap.add_argument("--offset-right", type=float, default=0.0, help="disturbance on the right wheel, speed units")
     ap.add_argument("--a-s", type=float, default=1.0, help="adaptation step a_s of the correction (thesis 0.2, 1)")
+    ap.add_argument("--correction", choices=("thesis", "robust"), default="thesis",
+                    help="correction mode: thesis (Algorithm 3.1 as printed) or robust (anticipation README)")
     args = ap.parse_args(argv)
     evolved = args.controller not in ("go_forward", "braitenberg") and (args.controller or SHIPPED_CONTROLLER.exists())
     if args.world is None:
