@@ -16,4 +16,12 @@ _khepera_nounset=0; case $- in *u*) _khepera_nounset=1; set +u;; esac
 # Keep DDS discovery on this machine unless the user says otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export KHEPERA_ROOT="$_khepera_root"
+# Same numbers on every x86-64 machine with AVX2 (CMA-ES campaigns are chaotic: one ulp
+# parts two runs). OpenBLAS picks its kernels by CPU (Haswell's here, SkylakeX's on
+# AVX-512 machines), and they round dot products differently; numpy picks AVX-512 code for
+# some functions. Both are pinned to what an AVX2 machine runs, unless already set.
+if grep -qw avx2 /proc/cpuinfo 2>/dev/null && grep -qw fma /proc/cpuinfo 2>/dev/null; then
+  export OPENBLAS_CORETYPE="${OPENBLAS_CORETYPE:-Haswell}"
+  export NPY_DISABLE_CPU_FEATURES="${NPY_DISABLE_CPU_FEATURES-X86_V4 AVX512_ICL AVX512_SPR}"
+fi
 unset _khepera_root _khepera_nounset

@@ -71,3 +71,19 @@ def test_bad_arguments():
         es.tell(X[:3], np.zeros(3))
     with pytest.raises(ValueError, match="NaN"):
         es.tell(X, [0, 1, np.nan, 2])
+
+
+def test_stable_ties_rank_equal_values_in_the_order_asked():
+    from khepera_learning.cmaes import stable_ranks
+    np.testing.assert_array_equal(stable_ranks(np.array([0.5, 0.25, 0.5, 0.25, 0.75])), [2, 0, 3, 1, 4])
+    counted = lambda X: np.round(ellipsoid(X), 0)                    # many equal values, as a count
+    es = minimise(counted, make_es(np.zeros(6), 0.5, popsize=12, seed=8, max_evals=600, ties="stable"))
+    st = es.stats()
+    assert es.best_f == st["best"].min() == st["best_so_far"][-1] < counted(np.zeros((1, 6)))[0]
+    assert counted(es.best_x[None])[0] == es.best_f
+    again = minimise(counted, make_es(np.zeros(6), 0.5, popsize=12, seed=8, max_evals=600, ties="stable"))
+    np.testing.assert_array_equal(es.mean, again.mean)
+    with pytest.raises(ValueError, match="ties"):
+        make_es(np.zeros(3), 1.0, ties="random")
+    with pytest.raises(ValueError, match="early_stop"):
+        make_es(np.zeros(3), 1.0, ties="stable", early_stop=True)

@@ -11,6 +11,8 @@ Choices where the thesis is silent (khepera_experiments README):
   x0 = 0 (every weight), sigma0 = 0.5, no bounds on the weights (none is mentioned);
   inputs raw IR / 1023 (in [0, 1], inside the thesis' [-1, 1]; an offset to [-1, 1]
   would be absorbed exactly by the first layer's biases), outputs rint(20 tanh(.)).
+  Equal fitness values (multiples of 1/400) are ranked in the order asked (make_es
+  ties="stable"), so that a run is the same on every machine (khepera_learning.cmaes).
 
 `evolve_run` is the Campaign runner's run function (module level, JSON-able setting).
 """
@@ -26,6 +28,7 @@ from khepera_sim.world import load_world
 # Thesis §3.3.4 / §3.4 (given) and our choices (silent), in one place.
 THESIS_EVOLUTION = dict(popsize=50, evals=20_000, steps=1000, cells=20, restarts=0)
 X0, SIGMA0 = 0.0, 0.5
+TIES = "stable"             # CMA-ES ranking of equal fitness values (khepera_learning.cmaes)
 HIDDEN_SIZES = (0, 2, 4, 8)
 WORLD = "thesis_maze"
 
@@ -35,11 +38,11 @@ def evolution_setting(hidden: int, profile: Profile, evals: int = 20_000, popsiz
     """The JSON-able setting of one topology's campaign."""
     return dict(experiment="ch3_evolution", hidden=int(hidden), evals=int(evals), popsize=int(popsize),
                 steps=int(steps), cells=20, sigma0=float(sigma0), x0=float(x0), world=WORLD,
-                profile=profile.as_dict())
+                profile=profile.as_dict(), ties=TIES)
 
 
-def _make_es(x0, sigma0, popsize, seed, max_evals):
-    return make_es(x0, sigma0, popsize, seed, max_evals=max_evals)
+def _make_es(x0, sigma0, popsize, seed, max_evals, ties):
+    return make_es(x0, sigma0, popsize, seed, max_evals=max_evals, ties=ties)
 
 
 def evolve_run(setting: dict, run_index: int, seed: int) -> dict:
@@ -52,7 +55,9 @@ def evolve_run(setting: dict, run_index: int, seed: int) -> dict:
     es_seed, ep_seed = (int(s.generate_state(1)[0] % (2 ** 31 - 1)) + 1 for s in ss.spawn(2))
     rng = np.random.default_rng(ep_seed)
     lam = int(setting["popsize"])
-    es = _make_es(np.full(net.n_weights, setting["x0"]), setting["sigma0"], lam, es_seed, int(setting["evals"]))
+    # settings written before the ranking was chosen ranked ties with numpy's default sort
+    es = _make_es(np.full(net.n_weights, setting["x0"]), setting["sigma0"], lam, es_seed, int(setting["evals"]),
+                  setting.get("ties", "numpy"))
     fitness = Coverage((setting["cells"], setting["cells"]))
     rows, best_f, best_x, evals = [], np.inf, None, 0
     while evals + lam <= setting["evals"] and not es.stop():

@@ -10,6 +10,15 @@ anything else drawing from np.random, cannot disturb each other); a run ends onl
 evaluation budget is spent (pycma's tolerance criteria are ignored unless early_stop=True:
 the thesis runs the whole budget); no restarts; the last generation is a full one, so a
 budget that lambda does not divide is exceeded by less than lambda.
+
+ties="stable" (what the chapter 3 evolution uses): pycma ranks a generation with numpy's
+default argsort, whose order among equal values depends on the sort code numpy picks for
+the CPU (its AVX2 and AVX-512 sorts and the plain one order ties differently), and equal
+fitness values are common where fitness is a count (Table 3.1's grid: multiples of 1/400).
+Then the same seed gives another recombination on another machine, and the runs part.
+With "stable", pycma is told each candidate's rank from a stable sort (ties in the order
+asked) instead of its value: CMA-ES uses only the ranks, so nothing else changes, and the
+ranking no longer depends on the machine. The best candidate is then tracked here.
 """
 from __future__ import annotations
 
@@ -18,6 +27,7 @@ import math
 import cma
 import numpy as np
 
+TIES = ("numpy", "stable")
 STAT_KEYS = ("generation", "evaluations", "best", "q1", "median", "q3", "worst", "mean", "sd", "best_so_far", "sigma")
 
 
@@ -25,7 +35,7 @@ class ES:
     """One CMA-ES / sep-CMA-ES run; minimises. ask() -> (lam, n) candidates, tell(X, f)."""
 
     def __init__(self, x0, sigma0: float, popsize=None, seed: int = 0, diagonal: bool = False, bounds=None,
-                 max_evals=None, early_stop: bool = False, options: dict | None = None):
+                 max_evals=None, early_stop: bool = False, options: dict | None = None, ties: str = "numpy"):
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if not len(x0) or not np.isfinite(x0).all():
             raise ValueError("x0 must be a non-empty finite vector")
@@ -35,6 +45,13 @@ class ES:
             raise ValueError(f"popsize must be an integer >= 2, got {popsize!r}")
         if max_evals is not None and not (max_evals >= 1):
             raise ValueError(f"max_evals must be >= 1, got {max_evals!r}")
+        if ties not in TIES:
+            raise ValueError(f"ties must be one of {TIES}, got {ties!r}")
+        if ties == "stable" and early_stop:
+            raise ValueError("ties='stable' tells pycma ranks, not fitness values: its fitness-based stop criteria "
+                             "(early_stop=True) would not see the values")
+        self.ties = ties
+        self._best = (math.inf, None)             # (f, x) with ties="stable": pycma only sees ranks
         self._rng = np.random.default_rng(seed)
         rng = self._rng
         opts = {
@@ -75,7 +92,13 @@ class ES:
                              f"got {X.shape} and {f.shape}")
         if np.isnan(f).any():
             raise ValueError("fitness values must not be NaN")
-        self.es.tell([x for x in X], f.tolist())
+        if self.ties == "stable":
+            self.es.tell([x for x in X], stable_ranks(f).tolist())
+            k = int(np.argmin(f))                  # the first of equal best values, as asked
+            if f[k] < self._best[0]:
+                self._best = (float(f[k]), X[k].copy())
+        else:
+            self.es.tell([x for x in X], f.tolist())
         self._asked = None
         q1, med, q3 = np.percentile(f, [25, 50, 75])
         row = dict(generation=self.generation, evaluations=self.evaluations, best=f.min(), q1=q1, median=med, q3=q3,
@@ -101,11 +124,15 @@ class ES:
     @property
     def best_x(self) -> np.ndarray:
         """The best candidate told so far (None before the first tell)."""
+        if self.ties == "stable":
+            return None if self._best[1] is None else self._best[1].copy()
         xb = self.es.result.xbest
         return None if xb is None else np.array(xb)
 
     @property
     def best_f(self) -> float:
+        if self.ties == "stable":
+            return self._best[0]
         fb = self.es.result.fbest
         return math.inf if fb is None else float(fb)
 
@@ -131,12 +158,21 @@ class ES:
                 for k, v in self._stats.items()}
 
 
+def stable_ranks(f) -> np.ndarray:
+    """Ranks 0 .. n-1 of f (float), equal values ranked in index order (a stable sort)."""
+    order = np.argsort(f, kind="stable")
+    ranks = np.empty(len(order))
+    ranks[order] = np.arange(len(order))
+    return ranks
+
+
 def make_es(x0, sigma0: float, popsize=None, seed: int = 0, diagonal: bool = False, bounds=None, max_evals=None,
-            early_stop: bool = False, options: dict | None = None) -> ES:
+            early_stop: bool = False, options: dict | None = None, ties: str = "numpy") -> ES:
     """CMA-ES (diagonal=False) or sep-CMA-ES (diagonal=True) from x0 with step size sigma0;
     bounds = (lo, hi) scalars or vectors (pycma's boundary transformation); max_evals the
-    budget stop() checks; options: further pycma options."""
-    return ES(x0, sigma0, popsize, seed, diagonal, bounds, max_evals, early_stop, options)
+    budget stop() checks; options: further pycma options; ties: "numpy" (pycma ranks the
+    values itself) or "stable" (equal values ranked in the order asked, on every machine)."""
+    return ES(x0, sigma0, popsize, seed, diagonal, bounds, max_evals, early_stop, options, ties)
 
 
 def minimise(f, es: ES) -> ES:

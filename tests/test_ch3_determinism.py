@@ -1,0 +1,73 @@
+"""A chapter-3 evolution campaign gives the same run files, byte for byte, whatever
+computes it: in-process (local:1) or in two worker processes (local:2), with one or two
+numba threads, and with numpy's CPU-specific code paths (its AVX2 sort among them) turned
+off as on a machine that lacks them. Each variant is the real command in its own process
+(numba's thread count and numpy's dispatch are fixed when a process starts)."""
+import json
+import os
+import subprocess
+
+from khepera_learning.model_io import read_npz
+
+# Small enough for CI (equal fitness values are common at this size: the fitness is a
+# count of grid cells), long enough for CMA-ES's state to carry a difference forward.
+COMMAND = ["ros2", "run", "khepera_experiments", "ch3_table31", "--hidden", "0", "--runs", "3", "--evals", "96",
+           "--popsize", "12", "--steps", "120"]
+VARIANTS = {         # two backends, numba threads 2 / 1 / 1 per worker, numpy with and without AVX2
+    "local:1, 2 numba threads": (["--backend", "local:1"], {"NUMBA_NUM_THREADS": "2"}),
+    "local:2, a worker each with 1 numba thread": (["--backend", "local:2"], {}),
+    "local:1, 1 numba thread, 1 BLAS thread, no AVX2 in numpy": (
+        ["--backend", "local:1"], {"NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                                   "NPY_DISABLE_CPU_FEATURES": "X86_V3"}),
+}
+
+
+def run_files(folder):
+    """Every run file's content that does not depend on when it ran (elapsed_s out)."""
+    out = {}
+    for path in sorted((folder / "h0" / "runs").iterdir()):
+        if path.suffix == ".json":
+            doc = json.loads(path.read_text())
+            doc.pop("elapsed_s")
+            out[path.name] = json.dumps(doc, sort_keys=True)
+        elif path.suffix == ".npz":
+            out[path.name] = {k: (v.dtype.str, v.shape, v.tobytes()) for k, v in read_npz(path).items()}
+    return out
+
+
+def test_a_campaign_is_the_same_byte_for_byte_whatever_computes_it(tmp_path):
+    files = {}
+    for name, (args, env) in VARIANTS.items():
+        folder = tmp_path / f"variant{len(files)}"
+        clean = {k: v for k, v in os.environ.items() if k not in ("NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                                                  "NPY_DISABLE_CPU_FEATURES")}
+        r = subprocess.run(COMMAND + args + ["--out", str(folder)], env=dict(clean, **env), capture_output=True,
+                           text=True, timeout=600)
+        assert r.returncode == 0, r.stdout + r.stderr
+        files[name] = run_files(folder)
+    reference_name, reference = next(iter(files.items()))
+    assert len(reference) == 6                      # 3 runs, .json and .npz each
+    best = [json.loads(reference[f"run_00{i}.json"])["result"]["best_fitness"] for i in range(3)]
+    assert len(set(best)) > 1 and all(0 < b < 1 for b in best)      # real, different runs
+    for name, got in files.items():
+        assert got.keys() == reference.keys(), name
+        for file in reference:
+            assert got[file] == reference[file], f"{file} differs between '{reference_name}' and '{name}'"
+
+
+
+def test_the_activated_shell_pins_the_cpu_specific_kernels():
+    """activate.sh pins OpenBLAS's kernels and numpy's code paths to an AVX2 machine's (what
+    this one runs), so that an AVX-512 machine computes the same numbers."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES")}
+    r = subprocess.run(["bash", "-c", "source activate.sh && echo \"$OPENBLAS_CORETYPE|$NPY_DISABLE_CPU_FEATURES\" && "
+                        "python -c 'import numpy, threadpoolctl; print(threadpoolctl.threadpool_info()[0][\"architecture\"])'"],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    pinned, arch = r.stdout.split()[0], r.stdout.split()[-1]
+    with open("/proc/cpuinfo") as f:
+        flags = set(f.read().split())
+    if {"avx2", "fma"} <= flags:
+        assert pinned.split("|")[0] == "Haswell" and "X86_V4" in pinned and arch == "Haswell", r.stdout
+    else:
+        assert pinned == "|", r.stdout
