@@ -6,8 +6,10 @@ go-forward controller of Fig. 3.8 in its square world) twice, under the `thesis`
 calibration profile: first through controller -> predictor -> correction (the chapter's
 pipeline, recorded to bag/), then with the controller driving the wheels alone (the
 disturbance uncorrected, bag_without_correction/). Each run: `khepera_sim sim` (paused),
-the nodes and `lbd_recorder record`; the sim is un-paused once every recorded topic and
-every pipeline link has its subscribers, stopped with SIGINT after the simulated time.
+then the nodes and `lbd_recorder record`; the sim runs once every link of the loop has
+matched in both directions, as each node counts its own endpoints (`~/links`,
+khepera_common.links), and its first step executes the loop's command for the start
+state (start_loop); stopped with SIGINT after the simulated time.
 The bags are read back with rosbags' AnyReader; trajectory.png shows both trajectories
 and alpha over time. Usage (after `source activate.sh`): python scripts/main_job.py [--out out/demo]
 """
@@ -26,7 +28,9 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_srvs.srv import SetBool
+from khepera_common.ros_msgs import COMMAND_QOS
+from khepera_msgs.msg import WheelSpeeds
+from std_srvs.srv import SetBool, Trigger
 
 from khepera_sim.world import WorldError, load_world
 from lbd_recorder.bag_reader import poses_from_odometry, read_topic, topic_counts
@@ -41,10 +45,15 @@ PROFILE = "thesis"                                    # the chapter's calibratio
 RECORDED = ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth", "contact", "heading_change",
             "ir_markers")
 PIPELINE_RECORDED = ("wheel_cmd_desired", "heading_change_predicted", "anticipation_state")
+SIM_NODE, RECORDER_NODE, JOB_NODE = "khepera_sim", "recorder", "main_job"     # node names (links)
 
 
 class ChildExited(RuntimeError):
     """One of the job's nodes ended while the job needed it."""
+
+
+class StartError(RuntimeError):
+    """The nodes ran but the control loop never linked up (what did not, in the message)."""
 
 
 def check_children(procs):
@@ -73,19 +82,100 @@ def wait_sim_time(node: Node, target_s: float, timeout_s: float, procs) -> float
     return latest[0]
 
 
-def start_when_recorded(node: Node, needed: dict, procs, timeout_s=60.0):
-    """Un-pause the sim once every topic has its subscribers (topic -> how many: the
-    recorder and the nodes that read it), so that nothing is lost."""
-    client = node.create_client(SetBool, "/sim/pause")
+def loop_links(topics, corrected: bool) -> list:
+    """Every link of one run: the node that publishes each topic and the nodes that read it
+    (the recorder reads every recorded topic; this job reads the executed command)."""
+    from khepera_common.links import Link
+    fed = "correction" if corrected else "controller"
+    chain = {"proximity": (SIM_NODE, ("controller",)),
+             "heading_change": (SIM_NODE, ("correction",) if corrected else ()),
+             "wheel_cmd_desired": ("controller", ("predictor", "correction")),
+             "heading_change_predicted": ("predictor", ("correction",)),
+             "wheel_cmd": (fed, (SIM_NODE, JOB_NODE)),
+             "anticipation_state": ("correction", ())}
+    links = []
+    for t in topics:
+        writer, readers = chain.get(t[len(f"/{ROBOT}/"):], (SIM_NODE, ())) if t.startswith(f"/{ROBOT}/") \
+            else (SIM_NODE, ())
+        links.append(Link(t, writer, readers + (RECORDER_NODE,)))
+    return links
+
+
+def _call(node: Node, client, request, timeout_s: float):
+    """A service call answered within timeout_s, else None."""
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+    return future.result() if future.done() else None
+
+
+def link_answers(node: Node, clients: dict) -> dict:
+    """Each node's `~/links` answer (khepera_common.links), None where there is none yet;
+    this job's own endpoints counted here."""
+    from khepera_common.links import link_counts, parse_counts
+    from std_srvs.srv import Trigger
+    counts = {JOB_NODE: link_counts(node)}
+    for name, client in clients.items():
+        reply = _call(node, client, Trigger.Request(), 2.0) if client.service_is_ready() else None
+        counts[name] = parse_counts(reply.message) if reply is not None and reply.success else None
+    return counts
+
+
+def wait_until_linked(node: Node, links, procs, timeout_s=60.0) -> list:
+    """Wait until every link of the loop has matched in both directions (the writer's
+    publisher to each reader's subscription, and each reader's subscription to the
+    writer's publisher, as the two processes themselves count them): a subscription that
+    is only in the graph can still lose the first messages (DDS discovery is pairwise).
+    Returns [] or, on timeout, what is still unmatched."""
+    from khepera_common.links import LINKS_SERVICE, unmatched
+    from std_srvs.srv import Trigger
+    names = sorted({n for link in links for n in (link.writer,) + link.readers} - {JOB_NODE})
+    clients = {n: node.create_client(Trigger, f"/{n}/{LINKS_SERVICE}") for n in names}
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    missing = ["nothing asked yet"]
+    while missing and time.monotonic() < deadline:
         check_children(procs)
-        if all(node.count_subscribers(t) >= n for t, n in needed.items()) and client.service_is_ready():
-            future = client.call_async(SetBool.Request(data=False))
-            rclpy.spin_until_future_complete(node, future, timeout_sec=10)
-            return future.result() is not None and future.result().success
+        missing = unmatched(link_answers(node, clients), links)
+        if missing:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    for client in clients.values():
+        node.destroy_client(client)
+    return missing
+
+
+def wait_for_service(node: Node, name: str, procs, timeout_s=60.0):
+    """The service client once the service is there (None on timeout)."""
+    client = node.create_client(SetBool if name.endswith("pause") else Trigger, name)
+    deadline = time.monotonic() + timeout_s
+    while not client.service_is_ready() and time.monotonic() < deadline:
+        check_children(procs)
         rclpy.spin_once(node, timeout_sec=0.1)
-    return False
+    return client if client.service_is_ready() else None
+
+
+def start_loop(node: Node, links, procs, timeout_s=60.0) -> list:
+    """Run the sim once the loop can carry every step: all links matched both ways, then
+    the sim re-publishes its start state (sim/reset: the same state and seed; its first
+    publication went out before anyone had matched) and is un-paused only when the loop's
+    command for that state is out, so its first step executes it. Returns [] or what failed."""
+    executed = [link.topic for link in links if JOB_NODE in link.readers][0]
+    first = []
+    sub = node.create_subscription(WheelSpeeds, executed, first.append, COMMAND_QOS)
+    missing = wait_until_linked(node, links, procs, timeout_s)
+    if missing:
+        return missing
+    reset, pause = (wait_for_service(node, f"/sim/{s}", procs, timeout_s) for s in ("reset", "pause"))
+    if reset is None or pause is None or _call(node, reset, Trigger.Request(), 10.0) is None:
+        return ["the sim's reset and pause services did not answer"]
+    deadline = time.monotonic() + timeout_s
+    while not any(m.header.stamp.sec == 0 and m.header.stamp.nanosec == 0 for m in first) \
+            and time.monotonic() < deadline:
+        check_children(procs)
+        rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_subscription(sub)
+    if not any(m.header.stamp.sec == 0 and m.header.stamp.nanosec == 0 for m in first):
+        return [f"no command on {executed} for the start state"]
+    reply = _call(node, pause, SetBool.Request(data=False), 10.0)
+    return [] if reply is not None and reply.success else ["the sim did not un-pause"]
 
 
 def pause_and_drain(node: Node, drain_s=1.0):
@@ -196,19 +286,19 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
                    {"a_s": args.a_s, "profile": PROFILE, "mode": args.correction})]
     specs += [("record", "lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
                                                     "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"})]
-    named = {}
-    for name, pkg, exe, params in reversed(specs):           # the sim last: it waits paused anyway
-        named[name + suffix] = ros2_run(pkg, exe, params, out / f"{name}{suffix}.log")
-    # subscribers each topic needs before the sim runs: the recorder, plus the nodes reading it
-    readers = {"proximity": 1, "heading_change": 1 if corrected else 0, "wheel_cmd": 1,
-               "wheel_cmd_desired": 2 if corrected else 0, "heading_change_predicted": 1 if corrected else 0}
-    needed = {t: 1 + readers.get(t.rsplit("/", 1)[-1], 0) for t in topics if t != "/clock"}
     rclpy.init()
-    node = Node("main_job_clock_watch")
-    reached, codes = 0.0, []
+    node = Node(JOB_NODE)
+    named, reached, codes = {}, 0.0, []
     try:
-        if not start_when_recorded(node, needed, named):
-            print("the recorder or a node never subscribed; see the logs in", out)
+        # The sim first, and the others once it is up: its start-up publication then reaches
+        # no one, and the start state goes out once, when the loop can carry it (start_loop).
+        for name, pkg, exe, params in specs:
+            named[name + suffix] = ros2_run(pkg, exe, params, out / f"{name}{suffix}.log")
+            if name == "sim" and wait_for_service(node, "/sim/pause", named) is None:
+                raise StartError("the sim never offered /sim/pause")
+        failed = start_loop(node, loop_links(topics, corrected), named)
+        if failed:
+            raise StartError("the control loop never linked up: " + "; ".join(failed[:6]))
         rtf = args.real_time_factor if args.real_time_factor > 0 else 10.0
         reached = wait_sim_time(node, args.sim_seconds, timeout_s=60 + 3 * args.sim_seconds / max(rtf, 0.1),
                                 procs=named)
@@ -261,6 +351,9 @@ def main(argv=None) -> int:
     for label, suffix, model in (("with correction", "", am), ("without correction", "_without_correction", None)):
         try:
             bag, reached, codes = run_once(out, args, args.world, controller, model, suffix)
+        except StartError as exc:
+            print(f"main_job: {exc}; see the logs in {out}", file=sys.stderr)
+            return 1
         except ChildExited as exc:
             name = str(exc).split()[0]
             print(f"main_job: {exc}; the job stopped at once. Its log ({out / f'{name}.log'}) ends:\n"

@@ -35,7 +35,8 @@ def test_main_job_records_the_pipeline_and_mcap_reads_it_back(tmp_path):
     for bag in ("bag", "bag_without_correction"):
         assert (out / bag / "metadata.yaml").exists()
     # A second, independent reader: mcap's own, with its ROS 2 decoder.
-    got = read(out / "bag", ["/khepera/ground_truth", "/khepera/wheel_cmd", "/khepera/anticipation_state"])
+    got = read(out / "bag", ["/khepera/ground_truth", "/khepera/wheel_cmd", "/khepera/anticipation_state",
+                             "/khepera/wheel_speeds"])
     stamps = [stamp(m) for m in got["/khepera/ground_truth"]]
     n = int(seconds / PERIOD)
     # every step recorded (the sim waits for the recorder and the pipeline before it runs)
@@ -46,5 +47,18 @@ def test_main_job_records_the_pipeline_and_mcap_reads_it_back(tmp_path):
     # the correction raised alpha_left against the -1 unit on the left wheel
     states = got["/khepera/anticipation_state"]
     assert len(states) >= n - 3 and states[-1].alpha_left >= 0.5, [s.alpha_left for s in states]
-    plain = read(out / "bag_without_correction", ["/khepera/ground_truth", "/khepera/anticipation_state"])
+    plain = read(out / "bag_without_correction", ["/khepera/ground_truth", "/khepera/anticipation_state",
+                                                  "/khepera/wheel_cmd", "/khepera/wheel_speeds"])
     assert len(plain["/khepera/ground_truth"]) >= n - 2 and not plain["/khepera/anticipation_state"]
+    for run in (got, plain):
+        first_step_runs_the_first_command(run["/khepera/wheel_cmd"], run["/khepera/wheel_speeds"])
+
+
+def first_step_runs_the_first_command(commands, executed):
+    """No step lost at the start: the loop answered the start state (t = 0) before the sim
+    ran, and the sim's first step executed that command (wheel_speeds at t = one period
+    is what the step ending there ran), not (0, 0) while the command was in flight."""
+    assert commands and stamp(commands[0]) == 0.0, [stamp(m) for m in commands[:5]]
+    ran = {round(stamp(m), 6): (m.left, m.right) for m in executed}
+    first = (float(round(commands[0].left)), float(round(commands[0].right)))
+    assert first != (0.0, 0.0) and ran[round(PERIOD, 6)] == first, (first, sorted(ran.items())[:4])

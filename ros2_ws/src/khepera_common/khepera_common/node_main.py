@@ -16,6 +16,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from . import node_params, parent_death
+from .links import serve_links
 from .node_params import EXIT_BAD_PARAMETER, HelpRequested, ParameterError, split_ros_args
 
 
@@ -182,6 +183,7 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     node = None
     try:
         node = factory()
+        serve_links(node)        # ~/links: what its endpoints matched (links.py; the main job waits on it)
         rclpy.spin(node, executor=make_executor(choice))
     except config_errors as exc:
         print(f"{label}: {exc}", file=sys.stderr)
