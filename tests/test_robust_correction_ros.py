@@ -6,7 +6,10 @@ correction node runs with mode:=robust. The set-up, the stepping and the warm-up
 tests/test_correction_ros.py's (the sim stepped one control step at a time, so the
 outcome never depends on the machine's load); the disturbance is switched on once every
 link carries data."""
+import subprocess
+
 import numpy as np
+import pytest
 
 from test_correction_ros import BODY, model_path, run_go_forward, straight_path_end  # noqa: F401 (fixture)
 
@@ -36,3 +39,14 @@ def test_robust_mode_follows_wear_on_the_left_wheel(model_path):  # noqa: F811
     assert a_left[-1] > 3.0 and a_left[-1] > a_left[20] + 1.0, (a_left[20], a_left[-1])
     print(f"wear left: miss {miss * 1000:.1f} mm, alpha_left {a_left[20]:.2f} -> {a_left[-1]:.2f}, "
           f"{len(states)} steps")
+
+
+@pytest.mark.parametrize("params,match", [({"mode": "fast"}, "mode"),
+                                          ({"mode": "robust", "alpha_range": 30.0}, "alpha_range"),
+                                          ({"mode": "robust", "heading_gain": 2.0}, "heading_gain")])
+def test_a_bad_correction_mode_setting_is_one_line_and_exit_2(params, match):
+    args = ["ros2", "run", "anticipation", "correction", "--ros-args"]
+    args += sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
+    r = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in (r.stdout + r.stderr).splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and match in lines[0], lines
