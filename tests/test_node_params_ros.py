@@ -1,16 +1,18 @@
 """Parameters as a ROS user expects them, on the real sim through real DDS and the real
 `ros2` command: what `ros2 param dump` wrote loads back, a shared `/**` file starts every
-node, an integer is taken for a double, a set of an undeclared name says the name, the sim
-refuses to run on the time it publishes itself, a top view path that can't be written is
-refused (and never kills the sim), files that are not text name themselves."""
+node, an integer is taken for a double, a set of an undeclared name says the name,
+use_sim_time on the sim does not stop it, a top view path that can't be written is refused
+(and never kills the sim), files that are not text name themselves."""
 import subprocess
 
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
+from khepera_common.ros_msgs import CLOCK_QOS
 from ros_harness import NodeProcess, Probe
 
 NS = "/rt"                      # the module's running sim; start-up tests use the root namespace
@@ -131,19 +133,38 @@ def test_setting_an_undeclared_parameter_names_it(running):
     assert "[]" not in r.stderr
 
 
-# --- the sim is the clock -----------------------------------------------------------------------------
-def test_use_sim_time_on_the_sim_is_refused_at_start():
-    node = sim({"use_sim_time": True}).start()
-    one_line_exit_2(node, "parameter 'use_sim_time' must be false: the sim is the clock")
+# --- the sim is the clock ---------------------------------------------------------------------------
+def clock_reaches(probe, sub, t_s, timeout=60):
+    return probe.wait_for(sub, lambda m: m.clock.sec + 1e-9 * m.clock.nanosec >= t_s, timeout=timeout)
 
 
-def test_use_sim_time_set_on_the_running_sim_is_refused_and_it_keeps_stepping(running):
+def test_use_sim_time_on_the_sim_is_harmless_it_keeps_publishing_clock():
+    # A shared `/**: {use_sim_time: true}` file gives it to the sim too: it must still run.
+    with sim({"use_sim_time": True, "start_paused": False}) as node:
+        node.wait_for_log("simulating 1 robot")
+        probe = Probe("clock_probe")
+        try:
+            sub = probe.subscribe(Clock, "/clock", CLOCK_QOS)
+            clock_reaches(probe, sub, 1.0)
+        finally:
+            probe.close()
+        assert node.proc.poll() is None
+
+
+def test_use_sim_time_set_on_the_running_sim_is_harmless_too(running):
     node, probe = running
     r = ros2("param", "set", f"{NS}/khepera_sim", "use_sim_time", "true")
-    assert r.returncode != 0 and "the sim is the clock" in r.stderr, r.stdout + r.stderr
-    assert ros2("param", "get", f"{NS}/khepera_sim", "use_sim_time").stdout == "Boolean value is: False\n"
-    step = probe.call(Trigger, f"{NS}/sim/step")
-    assert step.success, step.message
+    assert r.returncode == 0, r.stdout + r.stderr
+    try:
+        sub = probe.subscribe(Clock, "/clock", CLOCK_QOS)
+        step = probe.call(Trigger, f"{NS}/sim/step")
+        assert step.success, step.message
+        t_now = float(step.message.split()[2])
+        assert probe.call(SetBool, f"{NS}/sim/pause", SetBool.Request(data=False)).success
+        clock_reaches(probe, sub, t_now + 1.0)
+    finally:
+        assert probe.call(SetBool, f"{NS}/sim/pause", SetBool.Request(data=True)).success
+        assert ros2("param", "set", f"{NS}/khepera_sim", "use_sim_time", "false").returncode == 0
 
 
 # --- the top view path ----------------------------------------------------------------------------

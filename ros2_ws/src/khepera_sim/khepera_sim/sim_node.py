@@ -13,6 +13,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped, Twist
 from khepera_msgs.msg import Contact, HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
@@ -104,7 +105,11 @@ class SimNode(Node):
         self.paused = bool(self.p["start_paused"])
         self._views_wall, self._view_tokens = time.monotonic(), 1.0
         self._rebase_clock()
-        self._timer = self.create_timer(self._timer_period(), self._on_timer)
+        # The sim makes the time, so its timers pace wall time on the steady clock. On the node's
+        # clock, use_sim_time:=true (a shared params file gives it to every node) would have them
+        # wait for the /clock that only these timers publish: the sim stood still.
+        self._wall_clock = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(self._timer_period(), self._on_timer, clock=self._wall_clock)
         self._top_timer = None
         self._set_top_view_rate(self.p["top_view_rate_hz"])
         self._publish()
@@ -306,7 +311,7 @@ class SimNode(Node):
             self.destroy_timer(self._top_timer)
             self._top_timer = None
         if hz > 0:
-            self._top_timer = self.create_timer(1.0 / hz, self._publish_top_view)
+            self._top_timer = self.create_timer(1.0 / hz, self._publish_top_view, clock=self._wall_clock)
 
     def _top_view_image(self):
         return self.top_view.draw([r.pose for r in self.sim.robots], self.sim.trajectories,

@@ -64,13 +64,6 @@ def _png_path_check(v):
     return None
 
 
-def _sim_is_the_clock(v):
-    if v:
-        return ("must be false: the sim is the clock (it publishes /clock from its own steps, so on sim time it "
-                "would wait for itself); give use_sim_time:=true to the other nodes")
-    return None
-
-
 def _names_check(v):
     if not v:
         return "must name at least one robot, e.g. ['khepera'], got an empty list"
@@ -140,7 +133,4 @@ SIM_PARAMS = [
     ParamSpec("kick_rate_hz", 0.0, "mean rate of isolated kicks/slides, Hz", finite_range(0.0, 100.0)),
     ParamSpec("kick_heading_sd_rad", 0.2, "sd of a kick's heading jump, rad", finite_range(0.0, 3.2)),
     ParamSpec("kick_slide_sd_m", 0.005, "sd of a kick's sideways slide, m", finite_range(0.0, 0.5)),
-    # Declared by rclpy itself; listed to refuse true, at start and when set.
-    ParamSpec("use_sim_time", False, "ROS's own; must stay false: the sim is the clock (publishes /clock)",
-              _sim_is_the_clock),
 ]
