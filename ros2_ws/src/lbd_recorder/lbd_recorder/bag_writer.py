@@ -16,6 +16,7 @@ metadata.yaml and the RIHS01 type hashes are rosbags'; this module adds
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import pathlib
 import threading
@@ -61,6 +62,36 @@ def khepera_msg_dirs():
 
 def _os_reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
+
+
+def lock_storage_file(file) -> int:
+    """An exclusive flock on `file` held through its own descriptor (returned; close it
+    to release). The kernel drops it when the process dies, SIGKILL included, so a
+    crashed recorder's bag is recoverable at once while a live one is refused."""
+    fd = os.open(file, os.O_RDONLY | os.O_CLOEXEC)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise
+    return fd
+
+
+def storage_file_in_use(file) -> bool:
+    """True while a BagWriter (a recorder) holds `file`'s lock."""
+    try:
+        fd = os.open(file, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False                 # a file system without flock: nothing to say
+    finally:
+        os.close(fd)
 
 
 def bag_files(path: pathlib.Path) -> list[pathlib.Path]:
@@ -166,6 +197,8 @@ class BagWriter:
         self._clock = clock
         self._store = project_typestore(options.msg_dirs)
         self._syncer = None
+        self._lock_fd = None
+        self.custom_data = {}               # written into metadata.yaml's custom_data at finish
 
     @property
     def typestore(self):
@@ -194,9 +227,18 @@ class BagWriter:
         except Exception as exc:       # rosbags' WriterError for a folder that appeared meanwhile
             raise BagError(f"can't create bag {path}: {exc}") from None
         self._writer = writer
+        try:
+            self._lock_fd = lock_storage_file(writer.storage.path)
+        except OSError:
+            self._lock_fd = None             # no flock on this file system: recover can't tell
         if self.options.fsync:
             self._syncer = _Syncer(writer.storage.bio.fileno())
         return self
+
+    def _unlock(self):
+        fd, self._lock_fd = self._lock_fd, None
+        if fd is not None:
+            os.close(fd)
 
     @property
     def is_open(self) -> bool:
@@ -276,6 +318,7 @@ class BagWriter:
                 writer.abort()
             except OSError:
                 pass
+        self._unlock()
 
     def finish(self):
         """Close the bag (writes the MCAP footer and metadata.yaml); safe to call twice."""
@@ -283,6 +326,8 @@ class BagWriter:
             writer = self._writer
             try:
                 self._stop_syncer()
+                for key, value in self.custom_data.items():
+                    writer.set_custom_data(key, str(value))
                 writer.close()
             except OSError as exc:
                 self._writer = writer
@@ -290,6 +335,7 @@ class BagWriter:
                 raise BagError(f"finishing bag {self.path} failed: {_os_reason(exc)}; rebuild it with: "
                                f"ros2 run lbd_recorder recover {self.path}") from None
             self._writer = None
+            self._unlock()                  # only once metadata.yaml is in place
 
     close = finish
 

@@ -5,16 +5,29 @@ mcap's StreamReader reads the file front to back and yields the records of every
 chunk (a chunk is only emitted whole, so a torn last chunk is dropped, never half-read).
 The schemas and channels travel inside the chunks, so each recovered topic keeps its type
 and its embedded definition; the new bag is written by rosbags from a type store built
-from those embedded definitions, which recomputes the RIHS01 type hashes. The rebuilt bag
-replaces BAG only after it has been read back; the damaged folder is kept beside it as
-BAG.damaged (nothing is deleted).
+from those embedded definitions, which recomputes the RIHS01 type hashes.
+
+What is touched (nothing else ever is):
+- BAG a bag folder holding nothing but its bag (the .mcap file, metadata.yaml if any):
+  the rebuilt bag takes its place once read back, and the damaged folder is kept beside
+  it as BAG.damaged. A bag folder that holds anything else, a symbolic link, the current
+  folder or one above it keep their place and content: the rebuilt bag is written beside
+  as BAG.recovered.
+- BAG a bare .mcap file: the rebuilt bag is the folder STEM.recovered beside the file,
+  which is left as it is; a file STEM.mcap alone in a folder named STEM (the recorder's
+  layout) is that bag folder.
+- `-o OUT`: the rebuilt bag is OUT (which must not exist), BAG is left as it is.
+Every result is built in a temporary folder beside it and renamed into place only when
+complete; a failure removes that folder's files and nothing else. A bag its recorder is
+still writing (the recorder holds a lock on the .mcap file, released when it ends, even
+by SIGKILL) is refused.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import pathlib
-import shutil
+import struct
 import sys
 from dataclasses import dataclass, field
 
@@ -24,7 +37,8 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from .bag_writer import BagError
+from .bag_writer import BagError, storage_file_in_use
+from .outputs import check_output
 
 EXIT_OK, EXIT_NOTHING, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -53,7 +67,8 @@ def salvage_mcap(file: pathlib.Path) -> Salvage:
                 elif isinstance(record, Message):
                     out.messages.append((record.channel_id, record.log_time, record.data))
                 out.complete_bytes = fh.tell()
-        except (McapError, EOFError, ValueError, OSError, KeyError) as exc:   # the torn tail
+            out.complete_bytes = out.file_bytes          # read to its end: nothing torn
+        except (McapError, EOFError, ValueError, OSError, KeyError, struct.error) as exc:   # the torn tail
             out.stop_reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     return out
 
@@ -96,10 +111,40 @@ def _finished_bag(path: pathlib.Path) -> bool:
         return False
 
 
-def recover(bag, output=None) -> dict:
-    """Rebuild `bag` (a folder or its .mcap file). With output=None the rebuilt bag takes
-    the folder's place and the damaged folder is kept as BAG.damaged; else it is written
-    to `output` (which must not exist). Returns a summary dict; BagError on bad input."""
+def _only_a_bag(folder: pathlib.Path, mcap_file: pathlib.Path) -> bool:
+    """True when `folder` holds nothing but the bag of `mcap_file` and may be moved whole:
+    not a link, not the current folder, one above it or the home folder."""
+    if folder.is_symlink():
+        return False
+    resolved, cwd = folder.resolve(), pathlib.Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents or resolved == pathlib.Path.home().resolve():
+        return False
+    allowed = {mcap_file.name, "metadata.yaml"}
+    return all(p.name in allowed and p.is_file() and not p.is_symlink() for p in folder.iterdir())
+
+
+def _free_name(parent: pathlib.Path, name: str) -> pathlib.Path:
+    """parent/name, or parent/name-1, -2 ... when taken."""
+    path, i = parent / name, 1
+    while path.exists() or path.is_symlink():
+        path = parent / f"{name}-{i}"
+        i += 1
+    return path
+
+
+@dataclass
+class Plan:
+    """What recover reads and where its result goes."""
+    mcap_file: pathlib.Path
+    target: pathlib.Path                  # the rebuilt bag folder
+    replaces: pathlib.Path | None = None  # a bag folder moved to `kept` for the result to take its place
+    kept: pathlib.Path | None = None
+    finished: bool = False                # a finished bag folder: nothing to do
+
+
+def plan(bag, output=None) -> Plan:
+    """Where recover reads and writes for `bag` (the rules in the module's docstring);
+    BagError for a path that is not a bag, or an output that can't be created."""
     bag = pathlib.Path(bag)
     if not bag.exists():
         raise BagError(f"bag {bag}: no such file or folder")
@@ -111,26 +156,40 @@ def recover(bag, output=None) -> dict:
             raise BagError(f"bag {bag}: {len(files)} .mcap files ({', '.join(f.name for f in files)}); "
                            "recover one file at a time")
         mcap_file, folder = files[0], bag
+    elif bag.is_file():
+        mcap_file = bag
+        parent = bag.resolve().parent
+        folder = parent if parent.name == bag.stem and _only_a_bag(parent, bag) else None
     else:
-        mcap_file, folder = bag, bag.parent
-    if bag.is_dir() and output is None and _finished_bag(bag):
-        return {"bag": str(bag), "status": "finished", "messages": None}
-    try:
-        salvage = salvage_mcap(mcap_file)
-    except OSError as exc:
-        raise BagError(f"bag {mcap_file}: {exc.strerror or exc}") from None
-    if not salvage.channels and not salvage.messages:
-        raise BagError(f"bag {mcap_file}: no complete chunk to recover ({salvage.file_bytes} bytes, "
-                       f"{salvage.stop_reason or 'nothing readable'})")
-    store = _typestore_for(salvage, str(mcap_file))
+        raise BagError(f"bag {bag}: not a file or folder")
+    if storage_file_in_use(mcap_file):
+        raise BagError(f"bag {mcap_file} is being recorded (its recorder holds it); stop the recorder first")
+    if output is not None:
+        out = pathlib.Path(output)
+        check_output(out, inputs=[bag], overwrite=False, label="output")
+        return Plan(mcap_file, out)
+    if folder is not None and _finished_bag(folder):
+        return Plan(mcap_file, folder, finished=True)
+    if folder is not None and _only_a_bag(folder, mcap_file):
+        folder = folder.resolve() if folder == pathlib.Path(".") else folder
+        return Plan(mcap_file, folder, replaces=folder, kept=_free_name(folder.parent, folder.name + ".damaged"))
+    base = bag.resolve() if bag.is_dir() else bag.resolve().with_suffix("")
+    return Plan(mcap_file, _free_name(base.parent, base.name + ".recovered"))
 
-    if output is None:
-        tmp_root = folder.parent / f".{folder.name}.recovering-{os.getpid()}"
-        target = tmp_root / folder.name
-    else:
-        tmp_root, target = None, pathlib.Path(output)
-        if target.exists():
-            raise BagError(f"output {target} exists already")
+
+def _remove_build(root: pathlib.Path):
+    """Remove a temporary build folder of ours: the files rosbags wrote in root/NAME, then
+    the two folders; never a recursive delete."""
+    for sub in (root.iterdir() if root.is_dir() else ()):
+        for f in (sub.iterdir() if sub.is_dir() and not sub.is_symlink() else ()):
+            f.unlink()
+        sub.rmdir() if sub.is_dir() and not sub.is_symlink() else sub.unlink()
+    if root.is_dir():
+        root.rmdir()
+
+
+def _write_bag(target: pathlib.Path, salvage: Salvage, store) -> dict:
+    """Write the salvaged records as a bag at `target` and read it back: {topic: count}."""
     try:
         writer = Writer(target, version=9, storage_plugin=StoragePlugin.MCAP)
         writer.open()
@@ -153,33 +212,60 @@ def recover(bag, output=None) -> dict:
                 counts[salvage.channels[cid].topic] += 1
     finally:
         writer.close()
-    # Read it back before it replaces anything.
     from rosbags.highlevel import AnyReader
     with AnyReader([target], default_typestore=store) as reader:
         n = sum(1 for _ in reader.messages())
     if n != sum(counts.values()):
         raise BagError(f"rebuilt bag {target} reads back {n} messages, expected {sum(counts.values())}")
-    kept = None
-    if output is None:
-        kept = folder.with_name(folder.name + ".damaged")
-        i = 1
-        while kept.exists():
-            kept = folder.with_name(f"{folder.name}.damaged-{i}")
-            i += 1
-        folder.rename(kept)
-        target.rename(folder)
-        shutil.rmtree(tmp_root)          # the now-empty temporary folder we made
-        target = folder
+    return counts
+
+
+def recover(bag, output=None) -> dict:
+    """Rebuild `bag` (a folder or an .mcap file) where `plan` says; returns a summary dict;
+    BagError on bad input."""
+    p = plan(bag, output)
+    if p.finished:
+        return {"bag": str(p.target), "status": "finished", "messages": None}
+    try:
+        salvage = salvage_mcap(p.mcap_file)
+    except OSError as exc:
+        raise BagError(f"bag {p.mcap_file}: {exc.strerror or exc}") from None
+    if not salvage.channels and not salvage.messages:
+        raise BagError(f"bag {p.mcap_file}: no complete chunk to recover ({salvage.file_bytes} bytes, "
+                       f"{salvage.stop_reason or 'nothing readable'})")
+    store = _typestore_for(salvage, str(p.mcap_file))
+    target = p.target.resolve() if p.target == pathlib.Path(".") else p.target
+    build_root = target.parent / f".{target.name}.recovering-{os.getpid()}"
+    try:
+        build_root.mkdir(parents=True)
+    except OSError as exc:
+        raise BagError(f"can't create {target}: {exc.strerror or exc}") from None
+    built = build_root / target.name
+    try:
+        counts = _write_bag(built, salvage, store)
+        if p.replaces is not None:
+            p.replaces.rename(p.kept)
+            try:
+                built.rename(p.replaces)
+            except OSError:
+                p.kept.rename(p.replaces)          # put the original back
+                raise
+        else:
+            built.rename(target)
+    except OSError as exc:
+        raise BagError(f"can't write {target}: {exc.strerror or exc}") from None
+    finally:
+        _remove_build(build_root)
     return {"bag": str(target), "status": "recovered", "messages": sum(counts.values()), "topics": counts,
-            "lost_bytes": salvage.file_bytes - salvage.complete_bytes, "damaged_kept_at": str(kept) if kept else None,
+            "lost_bytes": salvage.file_bytes - salvage.complete_bytes,
+            "damaged_kept_at": str(p.kept) if p.kept else None, "source": str(p.mcap_file),
             "stop_reason": salvage.stop_reason}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="recover", description="Rebuild a rosbag2 MCAP bag left unfinished by a crash.")
-    ap.add_argument("bag", help="bag folder (or its .mcap file)")
-    ap.add_argument("-o", "--output", help="write the rebuilt bag here instead of replacing BAG "
-                                           "(the damaged folder is then left untouched)")
+    ap.add_argument("bag", help="bag folder, or an .mcap file")
+    ap.add_argument("-o", "--output", help="write the rebuilt bag folder here (must not exist); BAG is left as it is")
     args = ap.parse_args(argv)
     try:
         s = recover(args.bag, args.output)
@@ -190,9 +276,10 @@ def main(argv=None) -> int:
         print(f"recover: {s['bag']} is a finished bag; nothing to recover")
         return EXIT_OK
     topics = ", ".join(f"{t} {c}" for t, c in s["topics"].items())
-    kept = f"; damaged original kept as {s['damaged_kept_at']}" if s["damaged_kept_at"] else ""
-    print(f"recover: rebuilt {s['bag']}: {s['messages']} messages ({topics}); "
-          f"dropped the unfinished tail of {s['lost_bytes']} bytes{kept}")
+    kept = (f"; damaged original kept as {s['damaged_kept_at']}" if s["damaged_kept_at"]
+            else f"; {s['source']} left as it is")
+    tail = f"dropped the unfinished tail of {s['lost_bytes']} bytes" if s["lost_bytes"] else "the file was complete"
+    print(f"recover: rebuilt {s['bag']}: {s['messages']} messages ({topics}); {tail}{kept}")
     return EXIT_OK
 
 
