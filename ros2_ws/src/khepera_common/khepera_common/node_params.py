@@ -179,8 +179,8 @@ def _refuse_unknown(node, by_name: dict):
     if refused:
         raise ParameterError(f"unknown parameter(s) {refused} for node '{node.get_name()}'; "
                              f"known: {sorted(by_name)}")
-    node.get_logger().warning(f"ignoring parameter(s) {unknown} of a shared params section (/**): node '{fqn}' "
-                              f"does not declare them")
+    node.get_logger().warning(f"ignoring parameter(s) {unknown} from a shared params section (a node name with "
+                              f"'*', e.g. /**): node '{fqn}' does not declare them")
 
 
 def _declared_type(spec: ParamSpec):
@@ -226,10 +226,7 @@ def _pre_set(node):
 
 
 def _declare(node, spec: ParamSpec):
-    """The start-up value of one spec. A spec naming a parameter rclpy has declared already
-    (use_sim_time) is not declared again: its value is checked like the others."""
-    if node.has_parameter(spec.name):
-        return node.get_parameter(spec.name).value
+    """The start-up value of one spec (an integer override of a double taken as the double)."""
     overrides = getattr(node, "_parameter_overrides", {})
     if spec.name in overrides and overrides[spec.name].type_ in (Parameter.Type.INTEGER, Parameter.Type.INTEGER_ARRAY):
         overrides[spec.name] = as_declared_type(overrides[spec.name], _declared_type(spec))
