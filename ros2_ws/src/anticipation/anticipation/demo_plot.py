@@ -37,7 +37,8 @@ def chapter_png(path, world, runs: dict, states: np.ndarray | None, title: str =
         t = s[:, 0] - s[0, 0]
         ax_alpha.step(t, s[:, 1], where="post", label="alpha_left")
         ax_alpha.step(t, s[:, 2], where="post", label="alpha_right")
-        ax_alpha.set_ylim(-0.05, 1.1)
+        # Algorithm 3.1's alpha lives in [0, 1]; the robust mode's reaches the loss it undoes.
+        ax_alpha.set_ylim(-0.05, max(1.1, 1.05 * float(np.nanmax(s[:, 1:3]))))
         ax_alpha.set_xlabel("time, s")
         ax_alpha.set_ylabel("alpha, speed units")
         ax_err = ax_alpha.twinx()
@@ -47,7 +48,7 @@ def chapter_png(path, world, runs: dict, states: np.ndarray | None, title: str =
         ax_err.set_ylabel("|error|, rad per step")
         lines = ax_alpha.get_lines() + ax_err.get_lines()
         ax_alpha.legend(lines, [ln.get_label() for ln in lines], loc="center right", fontsize=8)
-        ax_alpha.set_title("correction (Algorithm 3.1)")
+        ax_alpha.set_title("correction: alpha and the prediction error")
     else:
         ax_alpha.text(0.5, 0.5, "no anticipation state recorded", ha="center", va="center")
         ax_alpha.set_axis_off()

@@ -237,9 +237,12 @@ def summary_text(args, res) -> str:
                 and not n.startswith("none")}
         if gaps:
             worst = max(gaps, key=lambda n: abs(gaps[n]))
+            up = max(gaps, key=lambda n: gaps[n])
             ok = all(abs(g) <= CLOSE_POINTS for g in gaps.values())
             lines.append(f"- h{h}: robust mode within {CLOSE_POINTS:g} points of the undisturbed rate in every case: "
-                         f"{'yes' if ok else 'no'}; largest gap {gaps[worst]:+.1f} points ({worst}).")
+                         f"{'yes' if ok else 'no'}; largest gap {gaps[worst]:+.1f} points ({worst}), largest "
+                         f"increase {gaps[up]:+.1f} ({up}); more collisions than undisturbed + {CLOSE_POINTS:g} in "
+                         f"{sum(g > CLOSE_POINTS for g in gaps.values())} of {len(gaps)} cases.")
     return "\n".join(lines) + "\n"
 
 
