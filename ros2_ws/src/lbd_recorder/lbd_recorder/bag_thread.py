@@ -9,6 +9,10 @@ callbacks only hand messages over (a queue put), so a Ctrl-C can at most drop th
 message being handed over at that instant. The thread also closes chunks on time
 (chunk_period_s) while the executor is busy. Errors (a full disk) are kept and raised on
 the caller's next call, as a BagError naming the bag.
+
+The queue is bounded in bytes (`max_queue_bytes`): when the disk can't keep up, a message
+that does not fit is dropped and counted per topic (`dropped`), instead of the memory
+growing until the process is killed and every message not yet written is lost with it.
 """
 from __future__ import annotations
 
@@ -18,14 +22,19 @@ import threading
 from .bag_writer import BagError, BagWriter
 
 POLL_S = 0.05                 # chunk age check when no message comes
+DEFAULT_MAX_QUEUE_BYTES = 256 * 2 ** 20     # ~37 s of the 320x240 camera at 30 Hz
 
 
 class ThreadedBagWriter:
-    def __init__(self, bag: BagWriter):
+    def __init__(self, bag: BagWriter, max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES):
         self.bag = bag
         self._q = queue.SimpleQueue()
         self._error = None
         self._thread = None
+        self.max_queue_bytes = int(max_queue_bytes)
+        self._queued_bytes = 0
+        self._bytes_lock = threading.Lock()
+        self.dropped = {}                    # topic -> messages the full queue could not take
 
     # -- the caller's side
     @property
@@ -62,9 +71,21 @@ class ThreadedBagWriter:
     def add_topic(self, topic, msgtype, offered_qos_profiles=()):
         return self._call(lambda: self.bag.add_topic(topic, msgtype, offered_qos_profiles))
 
-    def write(self, topic, timestamp_ns, cdr):
+    def write(self, topic, timestamp_ns, cdr) -> bool:
+        """Hand a message over; False (and counted in `dropped`) when the queue is full."""
         self._check()
+        size = len(cdr)
+        with self._bytes_lock:
+            if self._queued_bytes + size > self.max_queue_bytes:
+                self.dropped[topic] = self.dropped.get(topic, 0) + 1
+                return False
+            self._queued_bytes += size
         self._q.put(("write", topic, int(timestamp_ns), bytes(cdr)))
+        return True
+
+    def set_custom_data(self, key: str, value: str):
+        """A key of metadata.yaml's custom_data, written when the bag is finished."""
+        self.bag.custom_data[key] = str(value)
 
     def flush_chunk(self):
         """Everything handed over so far is on disk (fsync requested) when this returns."""
@@ -101,6 +122,8 @@ class ThreadedBagWriter:
                     if self._error is None:
                         self.bag.poll()
                 elif item[0] == "write":
+                    with self._bytes_lock:
+                        self._queued_bytes -= len(item[3])
                     if self._error is None:
                         self.bag.write(*item[1:])
                 elif item[0] == "call":

@@ -9,7 +9,10 @@ topics are recorded reliably. Chunks are closed and fsync'ed every `chunk_period
 marks (start, stop, discard) come from this node's services, which the teleop's keys
 call; they go into the bag on /lbd/episode. On SIGINT or SIGTERM the bag is finished
 (MCAP footer, metadata.yaml). A path that can't be written, or a disk that fills up, ends
-the node with one line naming the bag and exit code 2.
+the node with one line naming the bag and exit code 2. Messages lost while receiving
+faster than writing (gaps in the publishers' sequence numbers, a full writer queue;
+losses.py) are warned about while it happens, and counted in the closing line and in
+metadata.yaml's custom_data.
 """
 from __future__ import annotations
 
@@ -28,12 +31,16 @@ from std_srvs.srv import Trigger
 from .bag_thread import ThreadedBagWriter
 from .bag_writer import BagError, BagWriter, BagWriterOptions, khepera_msg_dirs
 from .episodes import EPISODE_QOS_DEPTH, EPISODE_TOPIC, EpisodeBook
+from .losses import SequenceGaps, loss_summary
 
 DEMONSTRATION_TOPICS = ["/khepera/proximity", "/khepera/camera/image_raw", "/khepera/odom",
                         "/khepera/teacher_cmd", "/khepera/wheel_cmd", "/khepera/wheel_speeds",
                         "/khepera/heading_change", "/khepera/ground_truth", "/khepera/contact", "/clock"]
 RECORD_DEPTH = 1000          # queue per subscription: a camera burst must not overflow it
 POLL_PERIOD_S = 0.05         # how often the chunk age is checked (adds to the chunk bound)
+LOSS_REPORT_S = 2.0          # a loss warning at most this often, with what was lost since the last one
+LOST_KEY = "lbd_recorder.lost_messages"          # metadata.yaml custom_data keys
+LOST_DETAIL_KEY = "lbd_recorder.lost_messages_by_cause"
 
 RECORD_PARAMS = [
     ParamSpec("output", "bag", "bag folder to create", lambda v: None if v else "must not be empty", read_only=True),
@@ -45,6 +52,8 @@ RECORD_PARAMS = [
     ParamSpec("chunk_period_s", 0.5, "a chunk is written to disk at the latest this long after its first message, s",
               finite_range(0.01, 1.0), read_only=True),
     ParamSpec("fsync", True, "fsync each chunk (survives a power cut, not only a crash)", read_only=True),
+    ParamSpec("queue_limit_mb", 256, "messages waiting for the disk, MiB; beyond it they are dropped and counted",
+              lambda v: None if 1 <= v <= 65536 else f"must be 1 to 65536, got {v}", read_only=True),
 ]
 
 
@@ -92,7 +101,8 @@ class RecordNode(Node):
         try:
             self.bag = ThreadedBagWriter(BagWriter(BagWriterOptions(
                 self.p["output"], self.p["overwrite"], tuple(khepera_msg_dirs()),
-                chunk_period_s=self.p["chunk_period_s"], fsync=self.p["fsync"])))
+                chunk_period_s=self.p["chunk_period_s"], fsync=self.p["fsync"])),
+                max_queue_bytes=self.p["queue_limit_mb"] * 2 ** 20)
             self.bag.open()
             self.bag.add_topic(EPISODE_TOPIC, "std_msgs/msg/String")
         except BagError as exc:
@@ -103,8 +113,11 @@ class RecordNode(Node):
         for event in ("start", "stop", "discard"):
             self.create_service(Trigger, f"~/{event}_episode", lambda req, res, e=event: self._mark(e, res))
         self._subs = {}
+        self.gaps = SequenceGaps()
+        self._reported = 0                   # losses already warned about
         self._scan()
         self.create_timer(0.2, self._scan)
+        self.create_timer(LOSS_REPORT_S, self._report_losses)
         self.create_timer(POLL_PERIOD_S, self.bag.poll)      # raises a writer-thread error (disk full) here
         self.get_logger().info(f"recording {self.topics} and {EPISODE_TOPIC} to {self.bag.path}")
 
@@ -128,11 +141,26 @@ class RecordNode(Node):
                 continue
             qos = matching_qos(infos)
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic: self._write(t, data), qos, raw=True)
+                cls, topic, lambda data, info, t=topic: self._write(t, data, info), qos, raw=True)
             self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability.name.lower()})")
 
-    def _write(self, topic, data: bytes):
+    def _write(self, topic, data: bytes, info=None):
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+        if info is not None:
+            self.gaps.seen(topic, info.get("publication_sequence_number"),
+                           lambda: self._subs[topic].get_publisher_count())
+
+    def losses(self) -> tuple[dict, dict]:
+        """(writer queue drops, sequence gaps), {topic: messages}."""
+        return dict(self.bag.dropped), dict(self.gaps.missing)
+
+    def _report_losses(self):
+        dropped, gaps = self.losses()
+        total = sum(dropped.values()) + sum(gaps.values())
+        if total > self._reported:
+            self.get_logger().warning(f"receiving faster than recording: {total - self._reported} messages lost "
+                                      f"in the last {LOSS_REPORT_S:g} s; so far {loss_summary(dropped, gaps)}")
+            self._reported = total
 
     def _mark(self, event: str, response):
         now = self.get_clock().now().nanoseconds
@@ -160,13 +188,17 @@ class RecordNode(Node):
         if not self.bag.is_open:          # a write error already ended it (and said so)
             self.bag.abort()
             return
+        dropped, gaps = self.losses()
+        self.bag.set_custom_data(LOST_KEY, str(sum(dropped.values()) + sum(gaps.values())))
+        self.bag.set_custom_data(LOST_DETAIL_KEY, json.dumps({"writer_queue_full": dropped,
+                                                              "publisher_sequence_gaps": gaps}, sort_keys=True))
         try:
             self.bag.finish()
         except BagError as exc:
             print(f"record: {exc}", file=sys.stderr, flush=True)
             return
         total = sum(self.bag.counts.values())
-        self._say(f"closed {self.bag.path}: {total} messages {self.bag.counts}")
+        self._say(f"closed {self.bag.path}: {total} messages {self.bag.counts}; {loss_summary(dropped, gaps)}")
 
 
 def main(args=None):
