@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -378,30 +377,54 @@ def disturbed(argv=None):
 
 # --- models shipped with the repo -------------------------------------------------
 def models(argv=None):
-    from khepera_learning.ffnn import FFNN
-    from khepera_learning.model_io import save_ffnn
-    p = argparse.ArgumentParser(prog="ch3_models", description="Write the evolved controller and the anticipation "
-                                "model the main job uses into the repository")
+    from . import ch3_models as M
+    p = argparse.ArgumentParser(prog="ch3_models", description="Write every topology's evolved champion and the "
+                                "anticipation model the main job uses into the repository, with the campaign, run "
+                                "and commit that made each; --check reruns each shipped champion's run and compares")
     p.add_argument("--from", dest="src", type=Path, default=DEFAULT_OUT / "table31")
     p.add_argument("--am", type=Path, default=DEFAULT_OUT / "anticipation" / "anticipation_h0.npz")
-    p.add_argument("--hidden", type=int, default=8)
+    p.add_argument("--hidden", type=int, nargs="+", default=None, help="topologies (default: all of --from; with "
+                   "--check, every controller_h*.npz of --dest)")
     p.add_argument("--dest", type=Path, default=REPO_MODELS)
+    p.add_argument("--check", action="store_true", help="rerun the recorded run of each shipped champion (its full "
+                   "budget) and compare genome and fitness bit for bit; exit 1 if one differs")
     args = p.parse_args(argv)
+    if args.check:
+        return _check_models(args, M)
     prof, genomes, res = _best_controllers(args.src)
-    if args.hidden not in genomes:
-        raise ExperimentError(f"{args.src}: no {args.hidden}-hidden controller (have {sorted(genomes)})")
+    hidden = sorted(genomes) if args.hidden is None else args.hidden
+    missing = [h for h in hidden if h not in genomes]
+    if missing:
+        raise ExperimentError(f"{args.src}: no controller for --hidden {missing} (have {sorted(genomes)})")
     _load_am(args.am, prof)
-    dest = _out_folder(args.dest, [f"controller_h{args.hidden}.npz", "anticipation_h0.npz"],
+    dest = _out_folder(args.dest, [M.controller_name(h) for h in hidden] + ["anticipation_h0.npz"],
                        {"--from": _from_files(args.src), "--am": args.am}, flag="--dest")
-    net = FFNN(n_inputs=8, hidden=args.hidden, n_outputs=2)
-    ctrl = save_ffnn(dest / f"controller_h{args.hidden}.npz", net, genomes[args.hidden], in_scale=1.0 / 1023.0,
-                     in_offset=0.0, out_scale=20.0, integer_outputs=prof.commands == "integer", profile=prof.name,
-                     control_period_s=prof.control_period_s,
-                     best_fitness=res["summary"][str(args.hidden)]["best"], source="ch3_table31")
-    am = dest / "anticipation_h0.npz"
-    shutil.copyfile(args.am, am)
-    print(f"wrote {ctrl} and {am}")
+    commit = M.git_commit(Path(__file__).resolve().parent)
+    wrote = []
+    for h in hidden:
+        best = M.champion(args.src / f"h{h}")
+        if best["genome"].tobytes() != np.asarray(genomes[h], dtype=float).tobytes():
+            raise ExperimentError(f"{args.src}: best_genomes.npz's h{h} is not the best run's genome")
+        wrote.append(M.save_champion(dest / M.controller_name(h), best, commit))
+    am_best = M.champion(args.am.parent / "h0", key="test_mse", genome_key="genome")
+    wrote.append(M.save_anticipation_record(args.am, dest / "anticipation_h0.npz", am_best, commit))
+    print("wrote " + ", ".join(str(w) for w in wrote) + f" (commit {commit})")
     return 0
+
+
+def _check_models(args, M):
+    paths = sorted(args.dest.glob("controller_h*.npz")) if args.hidden is None else \
+        [args.dest / M.controller_name(h) for h in args.hidden]
+    if not paths:
+        raise ExperimentError(f"{args.dest}: no controller_h*.npz to check")
+    results = []
+    for path in paths:
+        if not path.is_file():
+            raise ExperimentError(f"{path}: no such champion file")
+        same, text = M.check_champion(path)
+        print(("same    " if same else "DIFFERS ") + text, flush=True)
+        results.append(same)
+    return 0 if all(results) else 1
 
 
 def _main(fn):
