@@ -111,6 +111,7 @@ def load_demonstration(bag, inputs: str = "ir", robot: str = "khepera") -> Demon
         X = _camera_inputs(bag, msgs[cam_t], t, inputs)
     ct = np.array([s for s, _ in msgs[cmd_topic]], dtype=np.int64)
     cmds = np.array([(m.left, m.right) for _, m in msgs[cmd_topic]], dtype=float)
+    _check_finite(bag, cmd_topic, ct, cmds)
     order = np.argsort(ct, kind="stable")
     ct, cmds = ct[order], cmds[order]
     period = int(np.median(np.diff(t))) if len(t) > 1 else 100_000_000
@@ -137,6 +138,18 @@ def load_demonstration(bag, inputs: str = "ir", robot: str = "khepera") -> Demon
         raise DatasetError(f"bag {bag}: no samples ({len(t)} readings on {prox_t}, {len(ct)} commands on "
                            f"{cmd_topic}, {len(spans)} kept episode(s), none with a non-zero command)")
     return demo
+
+
+def _check_finite(bag, topic, t_ns, cmds):
+    """A NaN or infinite teacher command is refused, not dropped: it is a broken teleop or
+    a damaged bag, and dropping it would silently pair its readings with the previous
+    command; the line names the first one so the user can find it."""
+    bad = np.nonzero(~np.isfinite(cmds).all(axis=1))[0]
+    if len(bad):
+        i = int(bad[0])
+        raise DatasetError(f"bag {bag}: {topic} message {i} of {len(cmds)} (bag time {t_ns[i] / 1e9:.3f} s) "
+                           f"carries a non-finite command (left {cmds[i, 0]}, right {cmds[i, 1]}); "
+                           f"{len(bad)} such message(s) in the bag")
 
 
 def _poses(truth, t):

@@ -17,14 +17,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
 
 import numpy as np
 
 from .dataset import INPUT_KINDS, IR_SCALE, OUT_SCALE, DatasetError, load_demonstrations
+from .outputs import OutputError, check_output
 from .trainer import mse_of
 
 EXIT_BAD_INPUT = 2
+# Closed-loop bounds, checked before anything runs: the batch engine pre-draws 112 bytes of
+# noise per step for each of 8 robots stepped together (100 000 steps: 90 MB; 1e9 steps
+# would be a MemoryError after the model was loaded), and runs x steps is the CPU time
+# (100 000 steps x 11 runs: about a minute here).
+MAX_STEPS = 100_000           # 10 000 s of simulated time per run
+MAX_RUNS = 10_000
 
 
 class EvaluationError(ValueError):
@@ -108,43 +116,70 @@ def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline
     return out
 
 
-def main(argv=None) -> int:
+def parse(argv):
     ap = argparse.ArgumentParser(prog="evaluate", description="Evaluate a trained demonstration model.")
     ap.add_argument("--model", required=True, help="model file (.npz) written by train")
     ap.add_argument("--bags", nargs="*", default=[], help="held-out bags: offline MSE")
     ap.add_argument("--inputs", default="ir", choices=sorted(INPUT_KINDS))
     ap.add_argument("--robot", default="khepera")
     ap.add_argument("--closed-loop", action="store_true", help="run the model in the simulator (IR models)")
-    ap.add_argument("--world", default="thesis_maze")
-    ap.add_argument("--runs", type=int, default=11)
-    ap.add_argument("--steps", type=int, default=1000, help="control steps per run (0.1 s each)")
+    ap.add_argument("--world", default="thesis_maze", help="bundled world name or world file")
+    ap.add_argument("--runs", type=int, default=11, help=f"closed-loop runs (1 to {MAX_RUNS})")
+    ap.add_argument("--steps", type=int, default=1000, help=f"control steps per run (0.1 s each; 1 to {MAX_STEPS})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the results here too")
-    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    ap.add_argument("--overwrite", action="store_true", help="replace the --json file if it exists")
+    args = ap.parse_args(argv)
     if not args.bags and not args.closed_loop:
         ap.error("give --bags (offline) and/or --closed-loop")
-    if args.runs < 1 or args.steps < 1:
-        ap.error("--runs and --steps must be >= 1")
-    from khepera_learning.model_io import ModelFileError
+    if not 1 <= args.runs <= MAX_RUNS:
+        ap.error(f"--runs must be 1 to {MAX_RUNS}, got {args.runs}")
+    if not 1 <= args.steps <= MAX_STEPS:
+        ap.error(f"--steps must be 1 to {MAX_STEPS} ({MAX_STEPS // 10} s of simulated time), got {args.steps}")
+    return args
+
+
+def check_before_running(args):
+    """Every output and the world, before any work (EvaluationError / OutputError)."""
+    if args.json:
+        check_output(args.json, [args.model, *args.bags], args.overwrite, "--json")
+    if args.closed_loop:
+        from khepera_sim.world import WorldError, load_world
+        try:
+            load_world(args.world)
+        except WorldError as exc:
+            raise EvaluationError(str(exc)) from None
+
+
+def evaluate(args) -> dict:
     result = {}
+    if args.bags:
+        result["offline"] = offline(args.model, args.bags, args.inputs, args.robot)
+        for bag, r in result["offline"]["bags"].items():
+            print(f"evaluate: {bag}: MSE {r['mse']:.3e} over {r['samples']} samples")
+    if args.closed_loop:
+        r = closed_loop(args.model, args.world, args.runs, args.steps, args.seed)
+        result["closed_loop"] = r
+        for name in ("trained", "untrained"):
+            print(f"evaluate: {name}: collision-free {r[name]['collision_free_s_mean']:.1f} s, "
+                  f"coverage {r[name]['coverage_cells_mean']:.1f} cells of 400 "
+                  f"({args.runs} runs of {args.steps} steps in {args.world})")
+    return result
+
+
+def main(argv=None) -> int:
+    args = parse(sys.argv[1:] if argv is None else argv)
+    from khepera_learning.model_io import ModelFileError
     try:
-        if args.bags:
-            result["offline"] = offline(args.model, args.bags, args.inputs, args.robot)
-            for bag, r in result["offline"]["bags"].items():
-                print(f"evaluate: {bag}: MSE {r['mse']:.3e} over {r['samples']} samples")
-        if args.closed_loop:
-            r = closed_loop(args.model, args.world, args.runs, args.steps, args.seed)
-            result["closed_loop"] = r
-            for name in ("trained", "untrained"):
-                print(f"evaluate: {name}: collision-free {r[name]['collision_free_s_mean']:.1f} s, "
-                      f"coverage {r[name]['coverage_cells_mean']:.1f} cells of 400 "
-                      f"({args.runs} runs of {args.steps} steps in {args.world})")
-    except (ModelFileError, DatasetError, EvaluationError) as exc:
+        check_before_running(args)
+        result = evaluate(args)
+    except (ModelFileError, DatasetError, EvaluationError, OutputError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(result, fh, indent=1)
+        path = pathlib.Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result, indent=1))
     return 0
 
 

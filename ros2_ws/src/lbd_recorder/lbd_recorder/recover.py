@@ -38,7 +38,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from .bag_writer import BagError, storage_file_in_use
-from .outputs import check_output
+from .outputs import OutputError, check_output
 
 EXIT_OK, EXIT_NOTHING, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -166,7 +166,12 @@ def plan(bag, output=None) -> Plan:
         raise BagError(f"bag {mcap_file} is being recorded (its recorder holds it); stop the recorder first")
     if output is not None:
         out = pathlib.Path(output)
-        check_output(out, inputs=[bag], overwrite=False, label="output")
+        if out.exists() or out.is_symlink():
+            raise BagError(f"output {out} exists already")
+        try:
+            check_output(out, inputs=[bag], overwrite=False, label="output")
+        except OutputError as exc:
+            raise BagError(str(exc)) from None
         return Plan(mcap_file, out)
     if folder is not None and _finished_bag(folder):
         return Plan(mcap_file, folder, finished=True)

@@ -21,6 +21,7 @@ import sys
 import numpy as np
 
 from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
+from .outputs import OutputError, check_outputs
 from .trainer import DEFAULTS, MODELS, repeat, seeds_from
 
 EXIT_BAD_INPUT = 2
@@ -38,7 +39,10 @@ def parse(argv):
     ap.add_argument("--robot", default="khepera", help="robot namespace in the bags (default khepera)")
     ap.add_argument("--out", help="model file (one model kind only)")
     ap.add_argument("--out-dir", help="folder for MODEL.npz, report.md and report.json")
-    ap.add_argument("--report", help="report file (markdown); default: printed, and OUT_DIR/report.md")
+    ap.add_argument("--report", help="report file (markdown, and its .json beside it); default: printed, "
+                                     "and OUT_DIR/report.md")
+    ap.add_argument("--overwrite", action="store_true", help="replace output files that exist already "
+                                                             "(never an input bag)")
     ap.add_argument("--repetitions", type=int, default=11, help="runs per model (thesis: 11)")
     ap.add_argument("--seed", type=int, default=0, help="master seed of the repetitions")
     ap.add_argument("--n", type=int, help="ESN reservoir size (Table 4.1: 20, Table 4.2: 100)")
@@ -83,8 +87,25 @@ def fmt(values):
     return f"{np.nanmean(v):.2e} ± {np.nanvar(v):.1e}"
 
 
+def output_paths(args, kinds) -> dict:
+    """{label: path} of every file this run will write."""
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else None
+    paths = {f"{k} model": pathlib.Path(args.out) if args.out else (out_dir or pathlib.Path(".")) / f"{k}.npz"
+             for k in kinds}
+    if out_dir or args.report:
+        rp = pathlib.Path(args.report) if args.report else out_dir / "report.md"
+        paths["report"], paths["report data"] = rp, rp.with_suffix(".json")
+    return paths
+
+
 def main(argv=None) -> int:
     args, kinds = parse(sys.argv[1:] if argv is None else argv)
+    try:       # before any work: a bad output must cost nothing, and never replace an input
+        outputs = output_paths(args, kinds)
+        check_outputs(outputs, [*args.train, *args.test], args.overwrite)
+    except OutputError as exc:
+        print(f"train: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         train_demos = load_demonstrations(args.train, args.inputs, args.robot)
         test_demos = load_demonstrations(args.test, args.inputs, args.robot) if args.test else []
@@ -112,7 +133,7 @@ def main(argv=None) -> int:
             if name == "train":
                 key = [r[2] if test_seq else r[1] for r in runs]
                 best = runs[int(np.nanargmin(key))][0]
-                path = pathlib.Path(args.out) if args.out else (out_dir or pathlib.Path(".")) / f"{kind}.npz"
+                path = outputs[f"{kind} model"]
                 meta = dict(train_bags=[str(b) for b in args.train], test_bags=[str(b) for b in args.test],
                             robot=args.robot, topics=[f"/{args.robot}/proximity", train_demos[0].command_topic],
                             train_mse=float(runs[int(np.nanargmin(key))][1]),
@@ -121,10 +142,9 @@ def main(argv=None) -> int:
     report = render(results, kinds, args, splits, train_demos, test_demos)
     print(report)
     if out_dir or args.report:
-        rp = pathlib.Path(args.report) if args.report else out_dir / "report.md"
+        rp, js = outputs["report"], outputs["report data"]
         rp.parent.mkdir(parents=True, exist_ok=True)
         rp.write_text(report + "\n")
-        js = rp.with_suffix(".json")
         js.write_text(json.dumps({f"{k}/{n}": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]}
                                                for r in runs] for (k, n), runs in results.items()}
                                  | {"models": saved}, indent=1, allow_nan=True))
