@@ -122,6 +122,14 @@ def load_champions(folders, files=()):
     return prof, genomes, sources
 
 
+def _shown(path) -> str:
+    """A path as the reader's tree names it: relative to the working folder when inside it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def _settings(args, prof, source):
     return dict(runs=args.runs, steps=args.steps, seed=args.seed, am=str(args.am), profile=prof.as_dict(),
                 source=source)
@@ -288,7 +296,8 @@ def sweep(argv=None):
     res = compute(args, prof, genomes, sources, out)
     text = _header("Tables 3.3 / 3.4 swept over the size of the loss", prof,
                    sys.argv if argv is None else ["ch3_sweep"] + list(argv))
-    text += (f"Controllers: {', '.join(f'h{h} `{sources[h]}`' for h in args.hidden)}; anticipation model `{args.am}`; "
+    text += (f"Controllers: {', '.join(f'h{h} `{_shown(sources[h])}`' for h in args.hidden)}; anticipation model "
+             f"`{_shown(args.am)}`; "
              f"{args.runs} evaluations x {args.steps} steps per case, the same noise seeds in every case. "
              "Modes: none (no correction), thesis (Algorithm 3.1 as printed, a_s = 1, alpha in [0, 1]), robust "
              "(anticipation.robust_correction, its defaults). Calibration: a constant loss of k units on one wheel. "
@@ -298,7 +307,8 @@ def sweep(argv=None):
     plot(out / "sweep.png", args, res)
     (out / "table.md").write_text(text)
     R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, losses=args.losses,
-                                             wear=args.wear, am=str(args.am), sources=sources))
+                                             wear=args.wear, am=_shown(args.am),
+                                             sources={h: _shown(v) for h, v in sources.items()}))
     print(text)
     return 0
 
