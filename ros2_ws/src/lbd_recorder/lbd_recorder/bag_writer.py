@@ -12,7 +12,11 @@ metadata.yaml and the RIHS01 type hashes are rosbags'; this module adds
 - an overwrite that only ever removes a finished bag (metadata.yaml and the storage files
   it lists, nothing else in the folder), never an arbitrary folder;
 - one-line BagErrors for paths that can't be written (unwritable, non-directory parent,
-  full disk) instead of tracebacks.
+  full disk) instead of tracebacks;
+- an exclusive flock on the .mcap file while it is written (until metadata.yaml is in
+  place), which `recover` checks so it never rebuilds a bag under a live recorder; the
+  kernel drops it when the process dies, so a crashed recorder's bag is recoverable;
+- `custom_data` for metadata.yaml (the recorder's lost-message counts).
 """
 from __future__ import annotations
 
@@ -27,7 +31,7 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-DEFAULT_CHUNK_PERIOD_S = 0.5     # issue 8: chunks bounded in time (<= 1 s)
+DEFAULT_CHUNK_PERIOD_S = 0.5     # chunks bounded in time (<= 1 s): what a SIGKILL can lose
 
 
 class BagError(RuntimeError):
