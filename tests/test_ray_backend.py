@@ -18,7 +18,7 @@ from khepera_learning.backend_cli import (add_backend_argument, backend_from_arg
                                           parse_backend_spec)
 from khepera_learning.backends import LocalBackend, get_backend
 from khepera_learning.campaign import Campaign, CampaignError
-from khepera_learning.ray_backend import RayBackend
+from khepera_learning.ray_backend import RayBackend, RayBackendError
 from ray_rig import node_pids, python_path
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -132,6 +132,63 @@ def test_backend_option(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "HOST:PORT" in err[-1] and "ray:nohost" in err[-1]
+
+
+def _closed_port() -> int:
+    """A loopback port nothing listens on (bound, then closed)."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_an_unreachable_head_is_reported_as_such_and_leaves_no_campaign_folder(tmp_path):
+    """Ray's own error for a head where nothing listens talks of token authentication; the
+    backend probes HOST:PORT first and says what failed. A backend that cannot start (or a
+    bad spec) is found before the campaign creates its folder."""
+    address = f"127.0.0.1:{_closed_port()}"
+    folder = tmp_path / "camp"
+    with pytest.raises(RayBackendError, match=f"Ray head {address}: connection refused") as exc:
+        Campaign(folder, "toy", SETTING, 2, ray_fns.toy_run, 1, backend=RayBackend(address=address),
+                 progress=False).run()
+    assert "token" not in str(exc.value).lower()
+    assert not folder.exists()
+    with pytest.raises(ValueError, match="local:0"):
+        Campaign(folder, "toy", SETTING, 2, ray_fns.toy_run, 1, backend="local:0", progress=False).run()
+    assert not folder.exists()
+    with pytest.raises(RayBackendError, match="cannot resolve host 'no.such.host.invalid'"):
+        RayBackend(address="no.such.host.invalid:6379").start()
+
+
+def test_the_head_probe_is_bounded_and_names_each_failure():
+    import socket
+    from khepera_learning.backend_cli import check_backend_spec
+    from khepera_learning.ray_backend import head_unreachable
+    with socket.socket() as srv:           # a listener that never accepts, its queue full: SYNs go unanswered
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(0)
+        port = srv.getsockname()[1]
+        fill = []
+        for _ in range(4):
+            c = socket.socket()
+            c.setblocking(False)
+            c.connect_ex(("127.0.0.1", port))
+            fill.append(c)
+        try:
+            assert head_unreachable(f"127.0.0.1:{port}", timeout_s=0.3).startswith("timed out after 0.3 s")
+        finally:
+            for c in fill:
+                c.close()
+    with socket.socket() as srv:
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(1)
+        assert head_unreachable(f"127.0.0.1:{srv.getsockname()[1]}") is None
+    assert head_unreachable(f"127.0.0.1:{_closed_port()}").startswith("connection refused")
+    assert head_unreachable("garbage").startswith("cannot parse")
+    with pytest.raises(ValueError, match=r"--backend ray:127\.0\.0\.1:\d+: connection refused"):
+        check_backend_spec(f"ray:127.0.0.1:{_closed_port()}")
+    check_backend_spec("ray:auto")          # no address to probe: left to Ray
+    check_backend_spec("local:2")
 
 
 # Imports what the main job and the local-backend campaigns use, then reports whether Ray got
