@@ -10,6 +10,7 @@ import yaml
 from rclpy.serialization import serialize_message
 
 from khepera_msgs.msg import Proximity
+from std_msgs.msg import String
 from lbd_recorder.bag_reader import topic_counts
 from lbd_recorder.bag_thread import ThreadedBagWriter
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
@@ -45,6 +46,7 @@ def test_a_full_writer_queue_drops_and_counts_instead_of_growing(tmp_path):
     w = ThreadedBagWriter(BagWriter(BagWriterOptions(bag, msg_dirs=tuple(khepera_msg_dirs()))),
                           max_queue_bytes=10_000).open()
     w.add_topic("/p", "khepera_msgs/msg/Proximity")
+    w.add_topic("/lbd/episode", "std_msgs/msg/String")
     cdr = serialize_message(Proximity())
     release, busy = threading.Event(), threading.Event()
 
@@ -57,11 +59,12 @@ def test_a_full_writer_queue_drops_and_counts_instead_of_growing(tmp_path):
     fits = 10_000 // len(cdr)
     taken = [w.write("/p", i + 1, cdr) for i in range(fits + 25)]
     assert taken.count(True) == fits and w.dropped == {"/p": 25}
+    assert w.write("/lbd/episode", 10 ** 9, serialize_message(String(data="{}")), always=True)   # a mark
     release.set()
     t.join(10)
     w.set_custom_data("lbd_recorder.lost_messages", "25")
     w.finish()
-    assert topic_counts(bag) == {"/p": fits}
+    assert topic_counts(bag) == {"/p": fits, "/lbd/episode": 1}
     assert custom_data(bag) == {"lbd_recorder.lost_messages": "25"}
 
 

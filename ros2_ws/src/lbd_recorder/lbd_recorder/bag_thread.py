@@ -71,12 +71,13 @@ class ThreadedBagWriter:
     def add_topic(self, topic, msgtype, offered_qos_profiles=()):
         return self._call(lambda: self.bag.add_topic(topic, msgtype, offered_qos_profiles))
 
-    def write(self, topic, timestamp_ns, cdr) -> bool:
-        """Hand a message over; False (and counted in `dropped`) when the queue is full."""
+    def write(self, topic, timestamp_ns, cdr, always: bool = False) -> bool:
+        """Hand a message over; False (and counted in `dropped`) when the queue is full,
+        unless `always` (an episode mark: a few bytes that must never be lost)."""
         self._check()
         size = len(cdr)
         with self._bytes_lock:
-            if self._queued_bytes + size > self.max_queue_bytes:
+            if not always and self._queued_bytes + size > self.max_queue_bytes:
                 self.dropped[topic] = self.dropped.get(topic, 0) + 1
                 return False
             self._queued_bytes += size

@@ -168,7 +168,7 @@ class RecordNode(Node):
         response.success, response.message = ok, text
         if ok:
             msg = String(data=json.dumps(mark, sort_keys=True))
-            self.bag.write(EPISODE_TOPIC, now, serialize_message(msg))
+            self.bag.write(EPISODE_TOPIC, now, serialize_message(msg), always=True)
             self.bag.flush_chunk()          # a mark is on disk before the caller hears back
             self.mark_pub.publish(msg)
             self.get_logger().info(text)

@@ -176,7 +176,6 @@ def plan(bag, output=None) -> Plan:
     if folder is not None and _finished_bag(folder):
         return Plan(mcap_file, folder, finished=True)
     if folder is not None and _only_a_bag(folder, mcap_file):
-        folder = folder.resolve() if folder == pathlib.Path(".") else folder
         return Plan(mcap_file, folder, replaces=folder, kept=_free_name(folder.parent, folder.name + ".damaged"))
     base = bag.resolve() if bag.is_dir() else bag.resolve().with_suffix("")
     return Plan(mcap_file, _free_name(base.parent, base.name + ".recovered"))
@@ -185,12 +184,16 @@ def plan(bag, output=None) -> Plan:
 def _remove_build(root: pathlib.Path):
     """Remove a temporary build folder of ours: the files rosbags wrote in root/NAME, then
     the two folders; never a recursive delete."""
-    for sub in (root.iterdir() if root.is_dir() else ()):
-        for f in (sub.iterdir() if sub.is_dir() and not sub.is_symlink() else ()):
-            f.unlink()
-        sub.rmdir() if sub.is_dir() and not sub.is_symlink() else sub.unlink()
-    if root.is_dir():
-        root.rmdir()
+    if not root.is_dir():
+        return
+    for sub in root.iterdir():
+        if sub.is_dir() and not sub.is_symlink():
+            for f in sub.iterdir():
+                f.unlink()
+            sub.rmdir()
+        else:
+            sub.unlink()
+    root.rmdir()
 
 
 def _write_bag(target: pathlib.Path, salvage: Salvage, store) -> dict:
@@ -225,43 +228,49 @@ def _write_bag(target: pathlib.Path, salvage: Salvage, store) -> dict:
     return counts
 
 
+def _salvage(mcap_file: pathlib.Path) -> Salvage:
+    try:
+        salvage = salvage_mcap(mcap_file)
+    except OSError as exc:
+        raise BagError(f"bag {mcap_file}: {exc.strerror or exc}") from None
+    if not salvage.channels and not salvage.messages:
+        raise BagError(f"bag {mcap_file}: no complete chunk to recover ({salvage.file_bytes} bytes, "
+                       f"{salvage.stop_reason or 'nothing readable'})")
+    return salvage
+
+
+def _move_into_place(p: Plan, built: pathlib.Path):
+    if p.replaces is None:
+        built.rename(p.target)
+        return
+    p.replaces.rename(p.kept)
+    try:
+        built.rename(p.replaces)
+    except OSError:
+        p.kept.rename(p.replaces)          # put the original back
+        raise
+
+
 def recover(bag, output=None) -> dict:
     """Rebuild `bag` (a folder or an .mcap file) where `plan` says; returns a summary dict;
     BagError on bad input."""
     p = plan(bag, output)
     if p.finished:
         return {"bag": str(p.target), "status": "finished", "messages": None}
-    try:
-        salvage = salvage_mcap(p.mcap_file)
-    except OSError as exc:
-        raise BagError(f"bag {p.mcap_file}: {exc.strerror or exc}") from None
-    if not salvage.channels and not salvage.messages:
-        raise BagError(f"bag {p.mcap_file}: no complete chunk to recover ({salvage.file_bytes} bytes, "
-                       f"{salvage.stop_reason or 'nothing readable'})")
-    store = _typestore_for(salvage, str(p.mcap_file))
-    target = p.target.resolve() if p.target == pathlib.Path(".") else p.target
-    build_root = target.parent / f".{target.name}.recovering-{os.getpid()}"
-    try:
+    build_root = p.target.parent / f".{p.target.name}.recovering-{os.getpid()}"
+    try:               # first, so that a place that can't be written costs no reading
         build_root.mkdir(parents=True)
     except OSError as exc:
-        raise BagError(f"can't create {target}: {exc.strerror or exc}") from None
-    built = build_root / target.name
+        raise BagError(f"can't create {p.target}: {exc.strerror or exc}") from None
     try:
-        counts = _write_bag(built, salvage, store)
-        if p.replaces is not None:
-            p.replaces.rename(p.kept)
-            try:
-                built.rename(p.replaces)
-            except OSError:
-                p.kept.rename(p.replaces)          # put the original back
-                raise
-        else:
-            built.rename(target)
+        salvage = _salvage(p.mcap_file)
+        counts = _write_bag(build_root / p.target.name, salvage, _typestore_for(salvage, str(p.mcap_file)))
+        _move_into_place(p, build_root / p.target.name)
     except OSError as exc:
-        raise BagError(f"can't write {target}: {exc.strerror or exc}") from None
+        raise BagError(f"can't write {p.target}: {exc.strerror or exc}") from None
     finally:
         _remove_build(build_root)
-    return {"bag": str(target), "status": "recovered", "messages": sum(counts.values()), "topics": counts,
+    return {"bag": str(p.target), "status": "recovered", "messages": sum(counts.values()), "topics": counts,
             "lost_bytes": salvage.file_bytes - salvage.complete_bytes,
             "damaged_kept_at": str(p.kept) if p.kept else None, "source": str(p.mcap_file),
             "stop_reason": salvage.stop_reason}
