@@ -113,3 +113,27 @@ def test_bad_sweep_input_is_one_line_and_exit_2(tmp_path, args, match):
     r = _sweep(tmp_path / "bad", *args)
     assert r.returncode == 2 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "bad" / "results.json").exists()
+
+
+def test_ch3_disturbed_runs_the_robust_mode_when_asked(tmp_path):
+    # Tables 3.3/3.4's own command with --correction robust, on the shipped champion in a
+    # ch3_table31-shaped folder: the mode is recorded and used (the corrected rows' alphas
+    # differ from Algorithm 3.1's), the uncorrected rows stay the same.
+    from khepera_learning.model_io import load_ffnn
+    src = tmp_path / "t31"
+    src.mkdir()
+    _, genome, _ = load_ffnn(MODELS / "controller_h8.npz")
+    np.savez(src / "best_genomes.npz", h8=genome)
+    (src / "results.json").write_text(json.dumps(dict(profile=PROFILE.as_dict(), summary={})))
+    outs = {}
+    for mode in ("thesis", "robust"):
+        out = tmp_path / mode
+        r = subprocess.run(["ros2", "run", "khepera_experiments", "ch3_disturbed", "--from", str(src), "--am",
+                            str(MODELS / "anticipation_h0.npz"), "--runs", "5", "--steps", "40", "--wheels", "left",
+                            "--correction", mode, "--out", str(out)], capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stderr
+        outs[mode] = json.loads((out / "results.json").read_text())
+        assert outs[mode]["correction"] == mode and f"correction {mode}" in (out / "table.md").read_text()
+    th, rb = outs["thesis"]["summary"]["8"], outs["robust"]["summary"]["8"]
+    assert th["none"] == rb["none"]                                  # the uncorrected rows do not depend on it
+    assert th["calib_left+corr"]["alpha_final_median"] != rb["calib_left+corr"]["alpha_final_median"]

@@ -322,6 +322,8 @@ def disturbed(argv=None):
     p.add_argument("--runs", type=int, default=1000)
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--a-s", type=float, default=TABLE_A_S)
+    p.add_argument("--correction", choices=["thesis", "robust"], default="thesis",
+                   help="thesis: Algorithm 3.1 as printed (the tables); robust: anticipation.robust_correction")
     p.add_argument("--wheels", nargs="+", choices=["left", "right"], default=["left", "right"])
     p.add_argument("--seed", type=int, default=33)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "disturbed")
@@ -342,11 +344,12 @@ def disturbed(argv=None):
         for name, (d, a_s) in cases.items():
             # The same seed in every case: the same noise, so the cases differ by the disturbance only.
             r = evaluate_controller(h, genomes[h], prof, args.runs, args.steps, args.seed + h, d,
-                                    am if a_s is not None else None, a_s)
+                                    am if a_s is not None else None, a_s, mode=args.correction)
             res[h][name] = summarise(r) | dict(alpha_final_median=np.median(r["alpha_final"], axis=0).tolist())
     text = _header("Tables 3.3 / 3.4: disturbances without and with correction", prof,
                    sys.argv if argv is None else ["ch3_disturbed"] + argv)
-    text += (f"Controllers from `{args.src}`, anticipation model `{args.am}`, correction a_s = {args.a_s}, "
+    text += (f"Controllers from `{args.src}`, anticipation model `{args.am}`, correction {args.correction}"
+             f"{f' a_s = {args.a_s}' if args.correction == 'thesis' else ''}, "
              f"eps = 1e-4 rad; {args.runs} evaluations x {args.steps} steps per case, the same noise seeds in every "
              "case. Calibration: -1 unit on one wheel. Wear: -1 unit at the end of the evaluation, logarithmic, "
              "tau = T/10. Cells: collisions / best / average ± sd.\n\n")
@@ -370,7 +373,8 @@ def disturbed(argv=None):
     text += "## Correction on an undisturbed robot (a check)\n\n" + md_table(["hidden", "collisions", "average"],
                                                                               rows)
     (out / "table.md").write_text(text)
-    R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, a_s=args.a_s, am=str(args.am)))
+    R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, a_s=args.a_s, am=str(args.am),
+                                             correction=args.correction))
     print(text)
     return 0
 
