@@ -113,8 +113,8 @@ def test_every_experiment_command_leaves_the_users_files_in_place(home, name):
 
 # --- where a command must not write: refused before computing, nothing created ----------------
 def test_an_output_that_is_one_of_the_inputs_is_refused(home):
-    """ch3_table32 / ch3_disturbed into the table 3.1 folder they read would overwrite its
-    results.json; ch3_models into the folder of its --am would copy the model onto itself;
+    """ch3_table32 / ch3_disturbed / ch3_sweep into the table 3.1 folder they read would
+    overwrite its results.json; ch3_models into the folder of its --am would copy the model onto itself;
     ch5_eval's result.json onto a controller named so."""
     root, table, _ = home
     t31, amf = root / "ch3_table31", root / "ch3_anticipation" / "anticipation_h0.npz"
@@ -123,6 +123,9 @@ def test_an_output_that_is_one_of_the_inputs_is_refused(home):
                    "results.json", "--from")
     one_line_error(ros2_run("ch3_disturbed", "--from", t31, "--am", amf, "--runs", 2, "--steps", 20,
                             "--out", t31, cwd=root), "results.json", "--from")
+    one_line_error(ros2_run("ch3_sweep", "--from", t31, "--am", amf, "--losses", -1, "--wear", "--modes", "none",
+                            "--runs", 2, "--steps", 20, "--out", t31, cwd=root), "results.json", "--from")
+    assert not (t31 / "cases").exists()
     one_line_error(ros2_run("ch3_models", "--from", t31, "--am", amf, "--hidden", 0, "--dest", amf.parent,
                             cwd=root), "anticipation_h0.npz", "--am")
     assert not (amf.parent / "controller_h0.npz").exists()

@@ -255,7 +255,8 @@ def summary_text(args, res) -> str:
 
 
 def sweep(argv=None):
-    from .ch3_cli import DEFAULT_OUT, REPO_MODELS, ExperimentError, _header
+    from .ch3_cli import DEFAULT_OUT, REPO_MODELS, ExperimentError, _from_files, _header
+    from .outputs import check_not_inputs
     p = argparse.ArgumentParser(prog="ch3_sweep", description="Tables 3.3/3.4's protocol over the size of the "
                                 "wheel loss and of wear: no correction, Algorithm 3.1 (thesis), the robust mode")
     p.add_argument("--from", dest="src", type=Path, nargs="*", default=None,
@@ -291,6 +292,9 @@ def sweep(argv=None):
     if missing:
         raise ExperimentError(f"no controller with {missing} hidden units in "
                               f"{[str(s) for s in [*args.src, *args.controllers]]}")
+    check_not_inputs(args.out, ["table.md", "results.json", "sweep.png"],
+                     {"--from": [f for d in args.src for f in _from_files(Path(d))], "--controllers": args.controllers,
+                      "--am": args.am})
     out = R.out_dir(args.out)
     t0 = time.time()
     res = compute(args, prof, genomes, sources, out)
