@@ -33,6 +33,7 @@ THESIS_T55 = {("fd", "neat"): (4.6e-2, 0.97, 98, 78, "57.4 ± 37.2"), ("fd", "es
               ("fi", "neat"): (1e-2, 0.94, 95, 76, "72.87 ± 14.8"), ("fi", "esn"): (9.33e-4, 0.84, 98, 24, "43.75 ± 32.0")}
 THESIS_T56 = {("fd", "neat"): (44, "59.6 ± 21.26"), ("fd", "esn"): (40, "47.7 ± 5.43"),
               ("fi", "neat"): (45, "58.6 ± 14.89"), ("fi", "esn"): (40, "46.45 ± 4.86")}
+THESIS_T55_CELLS = [(m, f) for (f, m) in THESIS_T55]          # --cells names: (method, fitness)
 THESIS_K = {2: "median success 0, best ~26", 8: "valid best individuals", 16: "best median fitness and success",
             32: "worse than 16"}
 
@@ -254,9 +255,6 @@ def parse_cells(ap, text) -> list:
         ap.error(f"--cells: unknown cell(s) {', '.join(map(repr, bad))}; choose from "
                  + ", ".join(f"{m}-{f}" for m, f in THESIS_T55_CELLS))
     return cells
-
-
-THESIS_T55_CELLS = [(m, f) for (f, m) in THESIS_T55]
 
 
 @one_line_errors("ch5_table55")
