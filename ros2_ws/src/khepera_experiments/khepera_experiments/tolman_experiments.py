@@ -298,7 +298,6 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     args = ap.parse_args(argv)
     values = _int_list(ap, f"--{values_name}", getattr(args, values_name))
     out = _checked(ap, args)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     cells = {}
     for v in values:
@@ -318,6 +317,7 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
                      f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
                      f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
     lines += ["", f"Wall time {time.time() - t0:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
+    out.mkdir(parents=True, exist_ok=True)          # the campaigns made it, unless no run was asked for
     (out / "table.md").write_text("\n".join(lines))
     if cells:
         curves_png(out / "fitness.png", cells, title)
