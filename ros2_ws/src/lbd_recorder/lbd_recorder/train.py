@@ -98,26 +98,17 @@ def output_paths(args, kinds) -> dict:
     return paths
 
 
-def main(argv=None) -> int:
-    args, kinds = parse(sys.argv[1:] if argv is None else argv)
-    try:       # before any work: a bad output must cost nothing, and never replace an input
-        outputs = output_paths(args, kinds)
-        check_outputs(outputs, [*args.train, *args.test], args.overwrite)
-    except OutputError as exc:
-        print(f"train: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    try:
-        train_demos = load_demonstrations(args.train, args.inputs, args.robot)
-        test_demos = load_demonstrations(args.test, args.inputs, args.robot) if args.test else []
-    except DatasetError as exc:
-        print(f"train: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    splits = [("train", train_demos, test_demos)]
-    if args.cross:
-        splits.append(("cross", test_demos, train_demos))
+def load_all(args):
+    """(training demonstrations, test demonstrations); DatasetError naming a bad bag."""
+    train_demos = load_demonstrations(args.train, args.inputs, args.robot)
+    test_demos = load_demonstrations(args.test, args.inputs, args.robot) if args.test else []
+    return train_demos, test_demos
+
+
+def fit_all(args, kinds, splits, outputs, train_demos):
+    """Fit every model kind on every split, save the best of each: (results, saved)."""
     seeds = seeds_from(args.seed, args.repetitions)
     results, saved = {}, {}
-    out_dir = pathlib.Path(args.out_dir) if args.out_dir else None
     for kind in kinds:
         settings = settings_for(kind, args)
         for name, tr, te in splits:
@@ -126,28 +117,48 @@ def main(argv=None) -> int:
                   f"({len(train_seq[0])} episodes), {len(seeds)} repetitions", file=sys.stderr)
             try:
                 runs = repeat(kind, train_seq, test_seq, seeds, settings)
-            except ValueError as exc:
-                print(f"train: {kind}: {exc}", file=sys.stderr)
-                return EXIT_BAD_INPUT
+            except ValueError as exc:                  # settings the model refuses
+                raise ValueError(f"{kind}: {exc}") from None
             results[(kind, name)] = runs
             if name == "train":
-                key = [r[2] if test_seq else r[1] for r in runs]
-                best = runs[int(np.nanargmin(key))][0]
-                path = outputs[f"{kind} model"]
+                k = int(np.nanargmin([r[2] if test_seq else r[1] for r in runs]))
                 meta = dict(train_bags=[str(b) for b in args.train], test_bags=[str(b) for b in args.test],
                             robot=args.robot, topics=[f"/{args.robot}/proximity", train_demos[0].command_topic],
-                            train_mse=float(runs[int(np.nanargmin(key))][1]),
-                            test_mse=float(runs[int(np.nanargmin(key))][2]))
-                saved[kind] = str(best.save(path, args.inputs, meta))
+                            train_mse=float(runs[k][1]), test_mse=float(runs[k][2]))
+                saved[kind] = str(runs[k][0].save(outputs[f"{kind} model"], args.inputs, meta))
+    return results, saved
+
+
+def write_report(outputs, report, results, saved):
+    rp, js = outputs["report"], outputs["report data"]
+    rp.parent.mkdir(parents=True, exist_ok=True)
+    rp.write_text(report + "\n")
+    js.write_text(json.dumps({f"{k}/{n}": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]}
+                                           for r in runs] for (k, n), runs in results.items()}
+                             | {"models": saved}, indent=1, allow_nan=True))
+
+
+def main(argv=None) -> int:
+    args, kinds = parse(sys.argv[1:] if argv is None else argv)
+    try:       # outputs first: a bad one must cost nothing, and never replace an input
+        outputs = output_paths(args, kinds)
+        check_outputs(outputs, [*args.train, *args.test], args.overwrite)
+        train_demos, test_demos = load_all(args)
+    except (OutputError, DatasetError) as exc:
+        print(f"train: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    splits = [("train", train_demos, test_demos)]
+    if args.cross:
+        splits.append(("cross", test_demos, train_demos))
+    try:
+        results, saved = fit_all(args, kinds, splits, outputs, train_demos)
+    except ValueError as exc:
+        print(f"train: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     report = render(results, kinds, args, splits, train_demos, test_demos)
     print(report)
-    if out_dir or args.report:
-        rp, js = outputs["report"], outputs["report data"]
-        rp.parent.mkdir(parents=True, exist_ok=True)
-        rp.write_text(report + "\n")
-        js.write_text(json.dumps({f"{k}/{n}": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]}
-                                               for r in runs] for (k, n), runs in results.items()}
-                                 | {"models": saved}, indent=1, allow_nan=True))
+    if "report" in outputs:
+        write_report(outputs, report, results, saved)
     for kind, p in saved.items():
         print(f"train: saved {kind} model to {p}", file=sys.stderr)
     return 0
