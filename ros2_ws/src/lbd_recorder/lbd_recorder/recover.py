@@ -177,7 +177,9 @@ def plan(bag, output=None) -> Plan:
         return Plan(mcap_file, folder, finished=True)
     if folder is not None and _only_a_bag(folder, mcap_file):
         return Plan(mcap_file, folder, replaces=folder, kept=_free_name(folder.parent, folder.name + ".damaged"))
-    base = bag.resolve() if bag.is_dir() else bag.resolve().with_suffix("")
+    # beside the path as given (a link's result beside the link), '..' normalised away
+    base = pathlib.Path(os.path.abspath(bag))
+    base = base if bag.is_dir() else base.with_suffix("")
     return Plan(mcap_file, _free_name(base.parent, base.name + ".recovered"))
 
 
