@@ -105,6 +105,14 @@ def test_a_bag_folder_with_other_files_stays_where_it_is(tmp_path):
     assert done.returncode == 0, done.stderr
     assert snapshot(tmp_path / "pure.damaged") == damaged
     assert topic_counts(pure)["/khepera/proximity"] > 0
+    # a link to a bag folder: neither the link nor its target moves; the result is beside the link
+    (tmp_path / "links").mkdir()
+    link = tmp_path / "links" / "to_damaged"
+    link.symlink_to(tmp_path / "pure.damaged")
+    done = recover_cli(link)
+    assert done.returncode == 0, done.stderr
+    assert link.is_symlink() and snapshot(tmp_path / "pure.damaged") == damaged
+    assert topic_counts(tmp_path / "links" / "to_damaged.recovered")["/khepera/proximity"] > 0
 
 
 @pytest.mark.parametrize("where", ["start", "middle", "before_footer"])
