@@ -1,4 +1,5 @@
-"""Campaign runner and local backend: seeds, files, resume after SIGKILL, another setting, workers."""
+"""Campaign runner and local backend: seeds, files, resume after SIGKILL, another setting, workers,
+and a backend that cannot start leaving no folder behind."""
 import json
 import os
 import signal
@@ -193,3 +194,30 @@ def test_workers_share_the_cores_instead_of_each_taking_all(two_workers):
         else:
             assert numba_threads == share and env == str(share), seen
             assert all(n == share for n in blas), seen
+
+
+def _closed_port() -> int:
+    """A loopback port nothing listens on (bound, then closed)."""
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_backend_that_cannot_start_leaves_no_campaign_folder(tmp_path):
+    """Ray's own error for a head where nothing listens talks of token authentication; the
+    Ray backend probes HOST:PORT first and says what failed. A backend that cannot start, or
+    a bad spec, is found before the campaign creates its folder. (Here, in a process where
+    no Ray is initialised: the Ray backend uses one that is, whatever its address.)"""
+    from khepera_learning.ray_backend import RayBackend, RayBackendError
+    address = f"127.0.0.1:{_closed_port()}"
+    folder = tmp_path / "camp"
+    with pytest.raises(RayBackendError, match=f"Ray head {address}: connection refused") as exc:
+        campaign(folder, backend=RayBackend(address=address)).run()
+    assert "token" not in str(exc.value).lower()
+    assert not folder.exists()
+    with pytest.raises(ValueError, match="local:0"):
+        campaign(folder, backend="local:0").run()
+    assert not folder.exists()
+    with pytest.raises(RayBackendError, match="cannot resolve host 'no.such.host.invalid'"):
+        RayBackend(address="no.such.host.invalid:6379").start()

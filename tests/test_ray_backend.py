@@ -18,7 +18,7 @@ from khepera_learning.backend_cli import (add_backend_argument, backend_from_arg
                                           parse_backend_spec)
 from khepera_learning.backends import LocalBackend, get_backend
 from khepera_learning.campaign import Campaign, CampaignError
-from khepera_learning.ray_backend import RayBackend, RayBackendError
+from khepera_learning.ray_backend import RayBackend
 from ray_rig import node_pids, python_path
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -140,24 +140,6 @@ def _closed_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def test_an_unreachable_head_is_reported_as_such_and_leaves_no_campaign_folder(tmp_path):
-    """Ray's own error for a head where nothing listens talks of token authentication; the
-    backend probes HOST:PORT first and says what failed. A backend that cannot start (or a
-    bad spec) is found before the campaign creates its folder."""
-    address = f"127.0.0.1:{_closed_port()}"
-    folder = tmp_path / "camp"
-    with pytest.raises(RayBackendError, match=f"Ray head {address}: connection refused") as exc:
-        Campaign(folder, "toy", SETTING, 2, ray_fns.toy_run, 1, backend=RayBackend(address=address),
-                 progress=False).run()
-    assert "token" not in str(exc.value).lower()
-    assert not folder.exists()
-    with pytest.raises(ValueError, match="local:0"):
-        Campaign(folder, "toy", SETTING, 2, ray_fns.toy_run, 1, backend="local:0", progress=False).run()
-    assert not folder.exists()
-    with pytest.raises(RayBackendError, match="cannot resolve host 'no.such.host.invalid'"):
-        RayBackend(address="no.such.host.invalid:6379").start()
 
 
 def test_the_head_probe_is_bounded_and_names_each_failure():
