@@ -67,3 +67,20 @@ def test_recorder_refuses_an_existing_bag_at_start_up(tmp_path):
     node = NodeProcess("lbd_recorder", "record", params={"output": str(bag)}).start()
     assert node.wait_exit() == 2
     assert "exists already" in node.log
+
+
+def test_our_bags_and_recovered_bags_name_the_distro_they_were_recorded_under(tmp_path):
+    """rosbags writes `ros_distro: rosbags`; rosbag2 writes the distro, and `ros2 bag info` prints it."""
+    import shutil
+    import subprocess
+    import yaml
+    bag = write_bag(tmp_path / "b")
+    assert yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["ros_distro"] == "jazzy"
+    crashed = tmp_path / "crashed.mcap"                 # a bare storage file, as after a SIGKILL
+    shutil.copy(next(bag.glob("*.mcap")), crashed)
+    rec = subprocess.run(["lbd_recorder", "recover", str(crashed)], capture_output=True, text=True, timeout=120)
+    assert rec.returncode == 0, rec.stdout + rec.stderr
+    rebuilt = tmp_path / "crashed.recovered"
+    info = subprocess.run(["ros2", "bag", "info", str(rebuilt)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0, info.stderr
+    assert [ln.split()[-1] for ln in info.stdout.splitlines() if ln.startswith("ROS Distro:")] == ["jazzy"]

@@ -68,6 +68,24 @@ def _os_reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
+# rosbags writes `ros_distro: rosbags` into metadata.yaml; rosbag2 writes the distro the bag
+# was recorded under, which `ros2 bag info` prints. Ours are recorded under Jazzy (the only
+# distro this stack is built for) unless ROS_DISTRO says otherwise.
+ROS_DISTRO_DEFAULT = "jazzy"
+
+
+def stamp_ros_distro(bag_dir) -> None:
+    """Rewrite metadata.yaml's `ros_distro` from rosbags' placeholder to the recording distro."""
+    meta = pathlib.Path(bag_dir) / "metadata.yaml"
+    text = meta.read_text(encoding="utf-8")
+    distro = os.environ.get("ROS_DISTRO") or ROS_DISTRO_DEFAULT
+    new = text.replace("ros_distro: rosbags", f"ros_distro: {distro}", 1)
+    if new != text:
+        tmp = meta.with_name(".metadata.yaml.tmp")
+        tmp.write_text(new, encoding="utf-8")
+        os.replace(tmp, meta)                # never a half-written metadata.yaml
+
+
 def lock_storage_file(file) -> int:
     """An exclusive flock on `file` held through its own descriptor (returned; close it
     to release). The kernel drops it when the process dies, SIGKILL included, so a
@@ -333,6 +351,7 @@ class BagWriter:
                 for key, value in self.custom_data.items():
                     writer.set_custom_data(key, str(value))
                 writer.close()
+                stamp_ros_distro(self.path)
             except OSError as exc:
                 self._writer = writer
                 self.abort()

@@ -37,7 +37,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from .bag_writer import BagError, storage_file_in_use
+from .bag_writer import BagError, stamp_ros_distro, storage_file_in_use
 from .outputs import OutputError, check_output
 
 EXIT_OK, EXIT_NOTHING, EXIT_BAD_INPUT = 0, 1, 2
@@ -222,6 +222,7 @@ def _write_bag(target: pathlib.Path, salvage: Salvage, store) -> dict:
                 counts[salvage.channels[cid].topic] += 1
     finally:
         writer.close()
+    stamp_ros_distro(target)
     from rosbags.highlevel import AnyReader
     with AnyReader([target], default_typestore=store) as reader:
         n = sum(1 for _ in reader.messages())
