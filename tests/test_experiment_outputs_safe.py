@@ -7,6 +7,7 @@ create nothing. Comb files that are binary or not UTF-8 are one line naming the 
 import pathlib
 import socket
 import subprocess
+from concurrent.futures import ThreadPoolExecutor
 from importlib.metadata import entry_points
 
 import pytest
@@ -26,6 +27,13 @@ COMMANDS = PRODUCERS + ("ch3_table32", "ch3_goforward", "ch3_disturbed", "ch3_mo
 def ros2_run(*args, cwd, timeout=600):
     return subprocess.run(["ros2", "run", "khepera_experiments", *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def ros2_runs(cases, cwd) -> list:
+    """Several short commands [(name, args)], two at a time (the refusals are cheap but each
+    process starts Python): their CompletedProcesses, in order."""
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(lambda c: ros2_run(c[0], *c[1], cwd=cwd), cases))
 
 
 def one_line_error(r, *words):
@@ -111,6 +119,21 @@ def test_every_experiment_command_leaves_the_users_files_in_place(home, name):
     assert changed(root, USER_FILES) == [] and changed(folder, INSIDE_FILES) == []
 
 
+def test_a_campaign_folder_that_exists_is_resumed_not_refused(home):
+    """The output checks keep the campaigns' resume: the same command into its own folder
+    finds its finished run, computes nothing and leaves the run's files as they were."""
+    root, table, _ = home
+    args, folder, _ = table["ch5_table55"]
+    if not (folder / "esn-fd" / "runs" / "run_000.json").exists():
+        assert ros2_run("ch5_table55", *args, cwd=root).returncode == 0
+    runs = {p: p.read_bytes() for p in (folder / "esn-fd" / "runs").iterdir()}
+    r = ros2_run("ch5_table55", *args, cwd=root)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "runs 1/1" in r.stderr.splitlines()[0], r.stderr
+    assert {p: p.read_bytes() for p in (folder / "esn-fd" / "runs").iterdir()} == runs
+    assert changed(folder, INSIDE_FILES) == []
+
+
 # --- where a command must not write: refused before computing, nothing created ----------------
 def test_an_output_that_is_one_of_the_inputs_is_refused(home):
     """ch3_table32 / ch3_disturbed / ch3_sweep into the table 3.1 folder they read would
@@ -180,8 +203,8 @@ def test_an_output_folder_that_is_a_file_is_refused_before_computing(home):
     cases = [(name, args, root / "notes.txt", "is a file, not a folder") for name, args in writers(root).items()]
     cases += [(name, writers(root)[name], root / "notes.txt" / "results", f"{root / 'notes.txt'} is a file")
               for name in ("ch5_eval", "ch4_dagger", "ch5_table55")]
-    for name, args, target, words in cases:
-        r = ros2_run(name, *args, target, cwd=root)
+    done = ros2_runs([(name, [*args, target]) for name, args, target, _ in cases], root)
+    for (name, _, target, words), r in zip(cases, done):
         one_line_error(r, str(target), words)
         assert "success" not in r.stdout and "|" not in r.stdout, name
     assert changed(root, USER_FILES) == []
@@ -223,9 +246,10 @@ def test_a_backend_that_cannot_work_is_refused_before_anything_is_created(home):
     runs += [("ch5_kstudy", ["--runs", 1, "--budget", 12, "--ks", 2], "local:0"),
              ("ch3_table31", ["--runs", 1, "--evals", 20, "--hidden", 0], f"ray:127.0.0.1:{port}"),
              ("ch3_anticipation", ["--reps", 1, "--hidden", 0], "local:0")]
-    for name, extra, spec in runs:
+    done = ros2_runs([(name, [*extra, "--backend", spec, "--out", root / f"backend_{name}"])
+                      for name, extra, spec in runs], root)
+    for (name, _, spec), r in zip(runs, done):
         out = root / f"backend_{name}"
-        r = ros2_run(name, *extra, "--backend", spec, "--out", out, cwd=root)
         one_line_error(r, *cases[spec])
         assert "token" not in r.stderr.lower()
         assert not out.exists(), (name, spec)
