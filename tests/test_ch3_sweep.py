@@ -105,6 +105,26 @@ def test_the_sweep_command_writes_its_folder_and_resumes(tmp_path):
     assert (out / "sweep.png").stat().st_size > 10_000
     again = _sweep(out)
     assert again.returncode == 0 and "0 cases to run, 9 from" in again.stdout, again.stdout[-500:]
+    # The same champion from a ch3_table31-shaped folder: recognised by its weights.
+    from khepera_learning.model_io import load_ffnn
+    src = tmp_path / "t31"
+    src.mkdir()
+    _, genome, _ = load_ffnn(MODELS / "controller_h8.npz")
+    np.savez(src / "best_genomes.npz", h8=genome)
+    (src / "results.json").write_text(json.dumps(dict(profile=PROFILE.as_dict(), summary={})))
+    args = ["--runs", "6", "--steps", "40", "--losses", "-8", "--wear", "-5", "--wheels", "right", "--out", str(out)]
+    folder = subprocess.run(["ros2", "run", "khepera_experiments", "ch3_sweep", "--from", str(src), *args],
+                            capture_output=True, text=True, timeout=900)
+    assert folder.returncode == 0 and "0 cases to run, 9 from" in folder.stdout, folder.stdout[-500:]
+
+
+def test_the_shipped_champions_of_every_topology_load():
+    # Model files with no hidden layer (h0) and with one (h2-h8), as ch3_models writes them.
+    from khepera_experiments.ch3_sweep import load_champions
+    files = sorted(MODELS.glob("controller_h*.npz"))
+    prof, genomes, sources = load_champions([], files)
+    assert prof.name == "thesis" and set(genomes) == {int(f.stem[len("controller_h"):]) for f in files}
+    assert 0 in genomes and genomes[0].size == 18                  # 8 inputs + bias -> 2 outputs
 
 
 @pytest.mark.parametrize("args,match", [(["--losses", "2"], "negative"), (["--modes", "thesis"], "none"),

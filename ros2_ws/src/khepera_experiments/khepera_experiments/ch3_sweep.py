@@ -18,6 +18,7 @@ Writes table.md, results.json and sweep.png (collisions vs loss).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -97,9 +98,9 @@ def _model_file(path: Path):
     except (ModelFileError, OSError) as exc:
         raise ExperimentError(f"{path}: {exc}") from None
     hidden = meta["hidden"]
-    if len(hidden) != 1 or "profile" not in meta:
-        raise ExperimentError(f"{path}: not a ch3 controller (one hidden layer and a profile in its meta)")
-    return get_profile(meta["profile"]), int(hidden[0]), genome
+    if len(hidden) > 1 or "profile" not in meta:
+        raise ExperimentError(f"{path}: not a ch3 controller (at most one hidden layer and a profile in its meta)")
+    return get_profile(meta["profile"]), int(hidden[0]) if hidden else 0, genome
 
 
 def load_champions(folders, files=()):
@@ -130,9 +131,12 @@ def _shown(path) -> str:
         return str(path)
 
 
-def _settings(args, prof, source):
+def _settings(args, prof, genome):
+    """What a cached case must share to be reused: the protocol and the controller itself
+    (its weights' hash, so the same champion from another folder or file is recognised)."""
+    digest = hashlib.sha256(np.ascontiguousarray(genome, dtype=float).tobytes()).hexdigest()
     return dict(runs=args.runs, steps=args.steps, seed=args.seed, am=str(args.am), profile=prof.as_dict(),
-                source=source)
+                genome_sha256=digest)
 
 
 def compute(args, prof, genomes, sources, out: Path) -> dict:
@@ -142,7 +146,7 @@ def compute(args, prof, genomes, sources, out: Path) -> dict:
     res, jobs = {}, []
     for h in args.hidden:
         res[h] = {}
-        settings = _settings(args, prof, sources[h])
+        settings = _settings(args, prof, genomes[h])
         for c in cases:
             f = cache / f"h{h}_{c[0]}.json"
             if f.is_file():
@@ -156,7 +160,7 @@ def compute(args, prof, genomes, sources, out: Path) -> dict:
 
     def keep(h, name, summary):
         res[h][name] = summary
-        R.write_json(cache / f"h{h}_{name}.json", dict(settings=_settings(args, prof, sources[h]), summary=summary))
+        R.write_json(cache / f"h{h}_{name}.json", dict(settings=_settings(args, prof, genomes[h]), summary=summary))
         done[0] += 1
         print(f"[{done[0]}/{len(jobs)}] h{h} {name}: collisions {R.pct(summary['collisions'])} "
               f"({time.time() - t0:.0f} s)", flush=True)
