@@ -1,8 +1,10 @@
 """A chapter-3 evolution campaign gives the same run files, byte for byte, whatever
 computes it: in-process (local:1) or in two worker processes (local:2), with one or two
-numba threads, and with numpy's CPU-specific code paths (its AVX2 sort among them) turned
-off as on a machine that lacks them. Each variant is the real command in its own process
-(numba's thread count and numpy's dispatch are fixed when a process starts)."""
+numba and BLAS threads, and with numpy's CPU-specific code paths (its AVX2 sort among them)
+turned off as on a machine that lacks them. Each variant is the real command in its own
+process (thread counts and numpy's dispatch are fixed when a process starts). h0's fitness
+values repeat (numpy's sort orders ties by CPU); h8's 90 weights with lambda 40 make
+OpenBLAS's result depend on its thread count."""
 import json
 import os
 import subprocess
@@ -11,10 +13,11 @@ from khepera_learning.model_io import read_npz
 
 # Small enough for CI (equal fitness values are common at this size: the fitness is a
 # count of grid cells), long enough for CMA-ES's state to carry a difference forward.
-COMMAND = ["ros2", "run", "khepera_experiments", "ch3_table31", "--hidden", "0", "--runs", "3", "--evals", "96",
-           "--popsize", "12", "--steps", "120"]
-VARIANTS = {         # two backends, numba threads 2 / 1 / 1 per worker, numpy with and without AVX2
-    "local:1, 2 numba threads": (["--backend", "local:1"], {"NUMBA_NUM_THREADS": "2"}),
+COMMAND = ["ros2", "run", "khepera_experiments", "ch3_table31", "--hidden", "0", "8", "--runs", "3", "--evals",
+           "160", "--popsize", "40", "--steps", "60"]
+VARIANTS = {         # two backends, numba and BLAS threads 2 / 1 per worker / 1, numpy with and without AVX2
+    "local:1, 2 numba threads, 2 BLAS threads": (["--backend", "local:1"], {"NUMBA_NUM_THREADS": "2",
+                                                                            "OPENBLAS_NUM_THREADS": "2"}),
     "local:2, a worker each with 1 numba thread": (["--backend", "local:2"], {}),
     "local:1, 1 numba thread, 1 BLAS thread, no AVX2 in numpy": (
         ["--backend", "local:1"], {"NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -25,13 +28,14 @@ VARIANTS = {         # two backends, numba threads 2 / 1 / 1 per worker, numpy w
 def run_files(folder):
     """Every run file's content that does not depend on when it ran (elapsed_s out)."""
     out = {}
-    for path in sorted((folder / "h0" / "runs").iterdir()):
+    for path in sorted(folder.glob("h*/runs/run_*")):
         if path.suffix == ".json":
             doc = json.loads(path.read_text())
             doc.pop("elapsed_s")
-            out[path.name] = json.dumps(doc, sort_keys=True)
+            out[f"{path.parts[-3]}/{path.name}"] = json.dumps(doc, sort_keys=True)
         elif path.suffix == ".npz":
-            out[path.name] = {k: (v.dtype.str, v.shape, v.tobytes()) for k, v in read_npz(path).items()}
+            arrays = read_npz(path)
+            out[f"{path.parts[-3]}/{path.name}"] = {k: (v.dtype.str, v.shape, v.tobytes()) for k, v in arrays.items()}
     return out
 
 
@@ -46,9 +50,12 @@ def test_a_campaign_is_the_same_byte_for_byte_whatever_computes_it(tmp_path):
         assert r.returncode == 0, r.stdout + r.stderr
         files[name] = run_files(folder)
     reference_name, reference = next(iter(files.items()))
-    assert len(reference) == 6                      # 3 runs, .json and .npz each
-    best = [json.loads(reference[f"run_00{i}.json"])["result"]["best_fitness"] for i in range(3)]
-    assert len(set(best)) > 1 and all(0 < b < 1 for b in best)      # real, different runs
+    assert len(reference) == 12                     # 2 topologies x 3 runs, .json and .npz each
+    for h in ("h0", "h8"):
+        best = [json.loads(reference[f"{h}/run_00{i}.json"])["result"]["best_fitness"] for i in range(3)]
+        assert all(0 < b < 1 for b in best)         # real runs
+    genomes = [reference[f"h8/run_00{i}.npz"]["best_genome"] for i in range(3)]
+    assert len(set(g[2] for g in genomes)) == 3     # different runs
     for name, got in files.items():
         assert got.keys() == reference.keys(), name
         for file in reference:

@@ -26,8 +26,14 @@ import math
 
 import cma
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 TIES = ("numpy", "stable")
+# pycma's linear algebra (eigendecomposition, covariance update) runs on one BLAS thread:
+# OpenBLAS's result for the 90-weight nets of Table 3.1 changed with its thread count (a
+# champion rerun in-process, two threads, parted from the same run in a one-thread campaign
+# worker), so a run would depend on the backend that computes it.
+BLAS_THREADS = 1
 STAT_KEYS = ("generation", "evaluations", "best", "q1", "median", "q3", "worst", "mean", "sd", "best_so_far", "sigma")
 
 
@@ -68,7 +74,8 @@ class ES:
             opts["bounds"] = [None if lo is None else (np.asarray(lo, dtype=float).tolist() if np.ndim(lo) else float(lo)),
                               None if hi is None else (np.asarray(hi, dtype=float).tolist() if np.ndim(hi) else float(hi))]
         opts.update(options or {})
-        self.es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+            self.es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
         self.diagonal = bool(diagonal)
         self.max_evals = max_evals
         self.early_stop = bool(early_stop)
@@ -79,7 +86,8 @@ class ES:
 
     # ---- ask / tell ---------------------------------------------------------------------
     def ask(self) -> np.ndarray:
-        self._asked = self.es.ask()
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+            self._asked = self.es.ask()
         return np.array(self._asked)
 
     def tell(self, X, f) -> None:
@@ -92,6 +100,16 @@ class ES:
                              f"got {X.shape} and {f.shape}")
         if np.isnan(f).any():
             raise ValueError("fitness values must not be NaN")
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+            self._tell(X, f)
+        self._asked = None
+        q1, med, q3 = np.percentile(f, [25, 50, 75])
+        row = dict(generation=self.generation, evaluations=self.evaluations, best=f.min(), q1=q1, median=med, q3=q3,
+                   worst=f.max(), mean=f.mean(), sd=f.std(), best_so_far=self.best_f, sigma=self.sigma)
+        for k in STAT_KEYS:
+            self._stats[k].append(row[k])
+
+    def _tell(self, X, f) -> None:
         if self.ties == "stable":
             self.es.tell([x for x in X], stable_ranks(f).tolist())
             k = int(np.argmin(f))                  # the first of equal best values, as asked
@@ -99,12 +117,6 @@ class ES:
                 self._best = (float(f[k]), X[k].copy())
         else:
             self.es.tell([x for x in X], f.tolist())
-        self._asked = None
-        q1, med, q3 = np.percentile(f, [25, 50, 75])
-        row = dict(generation=self.generation, evaluations=self.evaluations, best=f.min(), q1=q1, median=med, q3=q3,
-                   worst=f.max(), mean=f.mean(), sd=f.std(), best_so_far=self.best_f, sigma=self.sigma)
-        for k in STAT_KEYS:
-            self._stats[k].append(row[k])
 
     def stop(self) -> bool:
         """True once max_evals evaluations are told (or, with early_stop, pycma's criteria)."""
