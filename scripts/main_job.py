@@ -142,9 +142,9 @@ def wait_until_linked(node: Node, links, procs, timeout_s=60.0) -> list:
     return missing
 
 
-def wait_for_service(node: Node, name: str, procs, timeout_s=60.0):
+def wait_for_service(node: Node, srv_type, name: str, procs, timeout_s=60.0):
     """The service client once the service is there (None on timeout)."""
-    client = node.create_client(SetBool if name.endswith("pause") else Trigger, name)
+    client = node.create_client(srv_type, name)
     deadline = time.monotonic() + timeout_s
     while not client.service_is_ready() and time.monotonic() < deadline:
         check_children(procs)
@@ -163,7 +163,8 @@ def start_loop(node: Node, links, procs, timeout_s=60.0) -> list:
     missing = wait_until_linked(node, links, procs, timeout_s)
     if missing:
         return missing
-    reset, pause = (wait_for_service(node, f"/sim/{s}", procs, timeout_s) for s in ("reset", "pause"))
+    reset = wait_for_service(node, Trigger, "/sim/reset", procs, timeout_s)
+    pause = wait_for_service(node, SetBool, "/sim/pause", procs, timeout_s)
     if reset is None or pause is None or _call(node, reset, Trigger.Request(), 10.0) is None:
         return ["the sim's reset and pause services did not answer"]
     deadline = time.monotonic() + timeout_s
@@ -294,7 +295,7 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
         # no one, and the start state goes out once, when the loop can carry it (start_loop).
         for name, pkg, exe, params in specs:
             named[name + suffix] = ros2_run(pkg, exe, params, out / f"{name}{suffix}.log")
-            if name == "sim" and wait_for_service(node, "/sim/pause", named) is None:
+            if name == "sim" and wait_for_service(node, SetBool, "/sim/pause", named) is None:
                 raise StartError("the sim never offered /sim/pause")
         failed = start_loop(node, loop_links(topics, corrected), named)
         if failed:
