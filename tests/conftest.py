@@ -39,3 +39,37 @@ _DOMAIN_LOCK = []
 if "ROS_DOMAIN_ID" not in os.environ:
     os.environ["ROS_DOMAIN_ID"] = _claim_domain()
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+import pytest  # noqa: E402  (after the path set-up above)
+
+
+@pytest.fixture(scope="session")
+def ray_here():
+    """A RayBackend that starts Ray on this machine (2 CPUs, own temp dir and token), one per
+    test session: Ray caches the token of the first Ray a process starts, so a second one
+    started in the same process with another token is refused ("InvalidAuthToken")."""
+    import secrets
+    import shutil
+    import tempfile
+    from khepera_learning.ray_backend import RayBackend
+    from ray_rig import node_pids
+    base = tempfile.mkdtemp(prefix="kray")  # short: Ray's unix socket paths are long
+    token = os.path.join(base, "token")
+    pathlib.Path(token).write_text(secrets.token_hex(32))
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED")}
+    os.environ.update(RAY_AUTH_TOKEN_PATH=token, RAY_USAGE_STATS_ENABLED="0")
+    backend = RayBackend(num_cpus=2, temp_dir=os.path.join(base, "ray"),
+                         object_store_memory=100_000_000)
+    try:
+        yield backend.start()
+    finally:
+        backend.close()
+        left = node_pids(os.path.join(base, "ray"))
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        shutil.rmtree(base, ignore_errors=True)
+        assert not left, f"Ray processes left after close(): {left}"

@@ -8,10 +8,7 @@ OpenBLAS's result depend on its thread count."""
 import json
 import os
 import pathlib
-import secrets
-import shutil
 import subprocess
-import tempfile
 
 from khepera_common.profiles import get_profile
 from khepera_experiments.ch3_evolution import evolution_setting, evolve_run
@@ -46,7 +43,7 @@ def run_files(folder):
     return out
 
 
-def test_a_campaign_is_the_same_byte_for_byte_whatever_computes_it(tmp_path):
+def test_a_campaign_is_the_same_byte_for_byte_whatever_computes_it(tmp_path, ray_here):
     files = {}
     for name, (args, env) in VARIANTS.items():
         folder = tmp_path / f"variant{len(files)}"
@@ -63,36 +60,20 @@ def test_a_campaign_is_the_same_byte_for_byte_whatever_computes_it(tmp_path):
         assert all(0 < b < 1 for b in best)         # real runs
     genomes = [reference[f"h8/run_00{i}.npz"]["best_genome"] for i in range(3)]
     assert len(set(g[2] for g in genomes)) == 3     # different runs
-    files["ray (started here, 2 CPUs)"] = on_ray(tmp_path / "ray")
+    files["ray (started here, 2 CPUs)"] = on_ray(tmp_path / "ray", ray_here)
     for name, got in files.items():
         assert got.keys() == reference.keys(), name
         for file in reference:
             assert got[file] == reference[file], f"{file} differs between '{reference_name}' and '{name}'"
 
 
-def on_ray(folder):
-    """The same campaigns as COMMAND on a Ray started here (own temp dir and token), as
-    ch3_table31 builds them (setting, name, seed 31 + h)."""
-    from khepera_learning.ray_backend import RayBackend
-    base = tempfile.mkdtemp(prefix="kray")           # short: Ray's unix socket paths are long
-    token = pathlib.Path(base, "token")
-    token.write_text(secrets.token_hex(32))
-    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED")}
-    os.environ.update(RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0")
-    backend = RayBackend(num_cpus=2, temp_dir=os.path.join(base, "ray"), object_store_memory=100_000_000)
-    try:
-        for h in (0, 8):
-            setting = evolution_setting(h, get_profile("thesis"), evals=160, popsize=40, steps=60)
-            Campaign(folder / f"h{h}", f"table31_h{h}", setting, 3, evolve_run, 31 + h, backend=backend,
-                     progress=False).run()
-    finally:
-        backend.close()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-        shutil.rmtree(base, ignore_errors=True)
+def on_ray(folder, backend):
+    """The same campaigns as COMMAND on a Ray started here (conftest's `ray_here`: own temp dir
+    and token, 2 CPUs), as ch3_table31 builds them (setting, name, seed 31 + h)."""
+    for h in (0, 8):
+        setting = evolution_setting(h, get_profile("thesis"), evals=160, popsize=40, steps=60)
+        Campaign(folder / f"h{h}", f"table31_h{h}", setting, 3, evolve_run, 31 + h, backend=backend,
+                 progress=False).run()
     return run_files(folder)
 
 

@@ -1,14 +1,11 @@
 """The Ray backend on a Ray started on this machine for the run (address None), the --backend
-option, and Ray staying optional: the main job's modules and the local backend never import it,
+option (the Ray is conftest's `ray_here`, one per session), and Ray staying optional: the main job's modules and the local backend never import it,
 and without Ray installed asking for it says how to install it."""
 import argparse
 import os
 import pathlib
-import secrets
-import shutil
 import subprocess
 import sys
-import tempfile
 
 import numpy as np
 import pytest
@@ -19,34 +16,10 @@ from khepera_learning.backend_cli import (add_backend_argument, backend_from_arg
 from khepera_learning.backends import LocalBackend, get_backend
 from khepera_learning.campaign import Campaign, CampaignError
 from khepera_learning.ray_backend import RayBackend
-from ray_rig import node_pids, python_path
+from ray_rig import python_path
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SETTING = {"dim": 5, "iterations": 2000}
-
-
-@pytest.fixture(scope="module")
-def ray_here():
-    """A RayBackend that starts Ray on this machine (2 CPUs, own temp dir and token)."""
-    base = tempfile.mkdtemp(prefix="kray")  # short: Ray's unix socket paths are long
-    token = os.path.join(base, "token")
-    pathlib.Path(token).write_text(secrets.token_hex(32))
-    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED")}
-    os.environ.update(RAY_AUTH_TOKEN_PATH=token, RAY_USAGE_STATS_ENABLED="0")
-    backend = RayBackend(num_cpus=2, temp_dir=os.path.join(base, "ray"),
-                         object_store_memory=100_000_000)
-    try:
-        yield backend.start()
-    finally:
-        backend.close()
-        left = node_pids(os.path.join(base, "ray"))
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-        shutil.rmtree(base, ignore_errors=True)
-        assert not left, f"Ray processes left after close(): {left}"
 
 
 def test_campaign_on_a_ray_started_here_equals_local(ray_here, tmp_path):
