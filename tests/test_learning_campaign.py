@@ -207,8 +207,17 @@ def _closed_port() -> int:
 def test_a_backend_that_cannot_start_leaves_no_campaign_folder(tmp_path):
     """Ray's own error for a head where nothing listens talks of token authentication; the
     Ray backend probes HOST:PORT first and says what failed. A backend that cannot start, or
-    a bad spec, is found before the campaign creates its folder. (Here, in a process where
-    no Ray is initialised: the Ray backend uses one that is, whatever its address.)"""
+    a bad spec, is found before the campaign creates its folder. Run in a fresh interpreter,
+    where no Ray is initialised: the Ray backend uses one that is, whatever its address, and
+    this test session may hold one (conftest's `ray_here`)."""
+    script = ("import pathlib, sys; sys.path.insert(0, sys.argv[1]); import test_learning_campaign as t; "
+              "t.backend_failures_leave_no_folder(pathlib.Path(sys.argv[2]))")
+    r = subprocess.run([sys.executable, "-c", script, str(Path(__file__).parent), str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def backend_failures_leave_no_folder(tmp_path):
     from khepera_learning.ray_backend import RayBackend, RayBackendError
     address = f"127.0.0.1:{_closed_port()}"
     folder = tmp_path / "camp"
