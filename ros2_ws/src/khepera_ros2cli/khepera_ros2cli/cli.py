@@ -239,8 +239,10 @@ def topic_echo(args):
 
         cli.node.create_subscription(cls, args.topic_name, on_msg, qos)
         limit = 1 if args.once else None
-        while limit is None or received[0] < limit:
-            cli.spin_once(0.1)
+        # --timeout as ros2cli's echo has it: stop after N s whether or not anything came (exit 0).
+        deadline = None if args.timeout is None else time.monotonic() + args.timeout
+        while (limit is None or received[0] < limit) and (deadline is None or time.monotonic() < deadline):
+            cli.spin_once(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
     except KeyboardInterrupt:
         pass
     finally:
@@ -758,6 +760,8 @@ def _topic_parser(verbs):
     t.add_argument("topic_name")
     t.add_argument("message_type", nargs="?")
     t.add_argument("--once", action="store_true")
+    t.add_argument("--timeout", metavar="N", type=_positive_float, default=None,
+                   help="Set a timeout in seconds for waiting (then exit 0, with or without messages)")
     t.add_argument("--field")
     t.add_argument("--full-length", "-f", action="store_true")
     t.add_argument("--truncate-length", "-l", type=int, default=128)
