@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 
 from khepera_common.model import DEFAULT_MODEL, KheperaModel
-from .world import World, WorldError, world_from_dict
+from .world import World, WorldError, read_text_file, world_from_dict
 
 COMB_KEY = "tolman_comb"
 BOX_ATOL_M = 1e-9
@@ -212,13 +212,9 @@ def read_comb(path) -> Comb:
     path = pathlib.Path(path)
     if not path.is_file():
         raise WorldError(f"maze file {path}: no such file")
+    text = read_text_file(path, "maze file", "a comb file is a YAML world file")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise WorldError(f"maze file {path}: can't be read ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise WorldError(f"maze file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
-                         f"{exc.start}); a comb file is a YAML world file") from None
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:                        # its text spans lines: keep the error one line
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""

@@ -115,15 +115,23 @@ def resolve_world_path(name_or_path: str) -> pathlib.Path:
     return bundled
 
 
+def read_text_file(path: pathlib.Path, what: str, hint: str) -> str:
+    """The UTF-8 text of a world or comb file; WorldError naming the file (`what` PATH: ...)
+    when it can't be read or isn't UTF-8 text (`hint` says what the file should be)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise WorldError(f"{what} {path}: can't be read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise WorldError(f"{what} {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                         f"{exc.start}); {hint}") from None
+
+
 def load_world(name_or_path: str) -> World:
     path = resolve_world_path(name_or_path)
+    text = read_text_file(path, "world file", "a world is a YAML file")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise WorldError(f"world file {path}: can't be read ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise WorldError(f"world file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
-                         f"{exc.start}); a world is a YAML file") from None
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise WorldError(f"world file {path}: not valid YAML: {exc}") from None
     return world_from_dict(data, source=str(path))
