@@ -75,7 +75,7 @@ def test_a_collision_does_not_end_the_epoch():
 def fake_runner(traj):
     """A runner that 'runs' the given trajectories (G * M, T + 1, 3)."""
     def run(ws, controller, genomes, epochs, steps, fitness, **kw):
-        stats = SimpleNamespace(trajectory=np.asarray(traj, dtype=float))
+        stats = SimpleNamespace(trajectory=np.asarray(traj, dtype=float), steps_run=np.full(len(traj), steps))
         return SimpleNamespace(fitness=np.zeros(len(traj) // epochs), per_epoch=np.zeros((len(traj) // epochs, epochs)),
                                stats=stats)
     return run

@@ -25,6 +25,7 @@ import numpy as np
 from khepera_learning.backend_cli import add_backend_argument, check_backend_args
 from .campaign_compat import make_campaign
 from .outputs import check_out_file, check_out_folder, one_line_errors
+from khepera_sim.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
 from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
                           evolve_neat, run_seeds)
 
@@ -39,7 +40,17 @@ THESIS_K = {2: "median success 0, best ~26", 8: "valid best individuals", 16: "b
 
 
 def task_from(d: dict) -> TolmanTask:
-    return TolmanTask(**{k: v for k, v in d.items() if k != "geometry"})
+    """The task of a run file's setting: its comb setting under "comb" (none: the thesis
+    comb, as every run file written before comb settings existed)."""
+    rest = {k: v for k, v in d.items() if k not in ("geometry", "comb")}
+    task = TolmanTask(**rest)
+    return task.with_comb(comb_setting_from_dict(d["comb"], "the run's comb setting")) if "comb" in d else task
+
+
+def comb_entry(comb: CombSetting) -> dict:
+    """The setting's "comb" entry: none for the thesis comb (so that campaign folders made
+    before comb settings existed resume and report as they are), else the whole setting."""
+    return {} if comb == THESIS_COMB else {"comb": comb.to_dict()}
 
 
 def run_fn(setting: dict, run_index: int, seed: int) -> dict:
@@ -51,8 +62,8 @@ def run_fn(setting: dict, run_index: int, seed: int) -> dict:
 
 
 def cell_setting(method: str, fitness: str, k: int, n: int, budget: int, popsize: int = 0, sigma0: float = 0.5,
-                 neat_pop: int = 500, in_scale: float | None = None) -> dict:
-    task = {"epochs": k, "fitness": fitness}
+                 neat_pop: int = 500, in_scale: float | None = None, comb: CombSetting = THESIS_COMB) -> dict:
+    task = {"epochs": k, "fitness": fitness, **comb_entry(comb)}
     if in_scale is not None:
         task["in_scale"] = float(in_scale)
     if method == "neat":
@@ -67,7 +78,7 @@ def save_champion(path, setting: dict, result: dict, seed: int):
     from .tolman_models import save_esn, save_ffnn0, save_neat
     task = task_from(setting["task"])
     meta = {"fitness": setting["task"]["fitness"], "epochs_k": setting["task"]["epochs"], "run_seed": int(seed),
-            "test_successes": int(result["test_successes"])}
+            "test_successes": int(result["test_successes"]), "comb": task.comb_name}
     if setting["method"] == "neat":
         names = ("slot_ptr", "in_slot", "out_slot", "eval_ptr", "eval_slot", "eval_bias", "eval_resp", "link_ptr",
                  "link_src", "link_w")
@@ -116,6 +127,13 @@ def summarise(results: list) -> dict:
             "median_champion_fitness": float(np.median([r["champion_fitness"] for r in results])),
             "median_fresh_fitness": float(np.median([r.get("test_fitness", np.nan) for r in results])),
             "median_validation_success": float(np.median([r["champion_validation_successes"] for r in results]))}
+
+
+def comb_line(comb: CombSetting) -> str:
+    g = comb.geometry
+    return (f"Comb setting `{comb.name}`: d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, branch "
+            f"width {g.branch_width_m} m, T = {comb.steps}, contact rule `{comb.contact}`, success rule "
+            f"`{comb.success}` (khepera_sim README, \"Comb settings\").")
 
 
 def _label(k):
@@ -189,6 +207,7 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
              "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
              "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
              "mazes; success = getting within half a branch length of x*. Thesis rows from PROTOCOLS.md §3.8.", "",
+             comb_line(args.comb_setting), "",
              "| fitness | method | runs | best fitness | median fitness | best success | median success | "
              "average success | thesis: best f | median f | best s | median s | average s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -225,6 +244,21 @@ def _common(ap):
     ap.add_argument("--sigma0", type=float, default=0.5)
     ap.add_argument("--in-scale", type=float, default=None, help="network input per IR unit (default 1/1023)")
     ap.add_argument("--report-only", action="store_true", help="write the tables from the finished runs only")
+    add_comb_argument(ap)
+
+
+def add_comb_argument(ap):
+    ap.add_argument("--comb", default="thesis", metavar="NAME|FILE.json",
+                    help="comb setting: geometry, T, contact and success rules (presets thesis = legacy, gated; "
+                         "or a JSON file, khepera_sim README). Default thesis")
+
+
+def comb_arg(ap, args) -> CombSetting:
+    """--comb's setting; a bad one is a usage error naming it."""
+    try:
+        return load_comb_setting(args.comb)
+    except ValueError as exc:
+        ap.error(str(exc))
 
 
 def _checked(ap, args) -> pathlib.Path:
@@ -233,6 +267,7 @@ def _checked(ap, args) -> pathlib.Path:
     hold the runs already). Returns the folder, not created yet."""
     if args.runs < 1 or args.budget < 1:
         ap.error(f"--runs and --budget must be >= 1, got {args.runs} and {args.budget}")
+    args.comb_setting = comb_arg(ap, args)
     check_backend_args(ap, args)
     return check_out_folder(args.out, must_exist=args.report_only)
 
@@ -274,7 +309,7 @@ def main_table55(argv=None) -> int:
     for method, fit in parse_cells(ap, args.cells):
         cell = f"{method}-{fit}"
         setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop,
-                               args.in_scale)
+                               args.in_scale, args.comb_setting)
         if args.racing and method == "esn":
             setting["esn"]["racing"] = True
         res = run_cell(out, cell, setting, args.runs, args.seed, args.backend, args.report_only)
@@ -307,6 +342,7 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
             cells[f"{values_name[:-1].upper()}={v}"] = res
     lines = [f"# {title}", "", partial_note(args.runs, args.budget, cells=cells),
              "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
+             comb_line(args.comb_setting), "",
              "| setting | runs | best fitness | median fitness | best success | median success | average success | "
              "champion F on its K mazes → on 100 fresh (medians) | s per run | thesis |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -329,7 +365,8 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
 @one_line_errors("ch5_kstudy")
 def main_kstudy(argv=None) -> int:
     return _study(argv, "tolman-kstudy", "ks", "2,8,16,32",
-                  lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale),
+                  lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale,
+                                               comb=a.comb_setting),
                   "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13",
                   lambda label: THESIS_K.get(int(label.split("=")[1]), ""))
 
@@ -338,7 +375,8 @@ def main_kstudy(argv=None) -> int:
 def main_nstudy(argv=None) -> int:
     notes = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
     return _study(argv, "tolman-nstudy", "ns", "50,100,200",
-                  lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale),
+                  lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale,
+                                               comb=a.comb_setting),
                   "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14", lambda label: notes.get(int(label.split("=")[1]), ""))
 
 
@@ -360,7 +398,9 @@ def main_evolve(argv=None) -> int:
     ap.add_argument("--in-scale", type=float, default=None)
     ap.add_argument("--racing", action="store_true",
                     help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)")
+    add_comb_argument(ap)
     args = ap.parse_args(argv)
+    comb = comb_arg(ap, args)
     out = check_out_file(args.out, "--out", overwrite=args.force)
     summary_path = out.with_suffix(".json")
     if summary_path == out:
@@ -368,7 +408,7 @@ def main_evolve(argv=None) -> int:
                  "otherwise (e.g. .npz)")
     check_out_file(summary_path, "--out's summary", overwrite=args.force)
     setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
-                           args.neat_pop, args.in_scale)
+                           args.neat_pop, args.in_scale, comb)
     if args.racing:
         if args.method == "neat":
             ap.error("--racing applies to the ESN (sep-CMA-ES) runs only")

@@ -5,8 +5,11 @@ One epoch = one comb with freshly drawn d, d' (khepera_sim.tolman), the robot at
 closed end heading into the corridor, T = 200 steps (§5.3.2). An evaluation = K epochs;
 the fitness is the mean over them of F_i = min_t ||x(t) - x*|| or
 F_d = (min_t ||x(t) - z*|| + 1) min_t ||x(t) - x*|| (m, t = 1..T, minimised).
-A collision does not end an epoch: the robot is held where it is (it "moves only if
-possible", RSK, thesis A.1) and may turn away; its distances keep being taken.
+T, the comb's geometry, the contact rule and the success rule come from a comb setting
+(khepera_sim.tolman.CombSetting; `TolmanTask.with_comb`). Under the thesis setting a
+collision does not end an epoch: the robot is held where it is (it "moves only if
+possible", RSK, thesis A.1) and may turn away; its distances keep being taken. Under
+contact 'end' the epoch ends at the first contact.
 All candidates of one generation are evaluated on the same K combs (common random
 numbers), drawn afresh every generation.
 """
@@ -21,9 +24,10 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from khepera_sim.batch import ESN, MinDistance, Reservoir, TolmanFd, WorldSet, run_episodes
-from khepera_sim.tolman import DEFAULT_GEOMETRY, CombGeometry, comb_arrays, draw_combs
+from khepera_sim.tolman import (CONTACT_RULES, DEFAULT_GEOMETRY, SUCCESS_RULES, THESIS_COMB, THESIS_STEPS,
+                                CombGeometry, CombSetting, comb_arrays, draw_combs)
 
-STEPS = 200                     # T, §5.3.2
+STEPS = THESIS_STEPS            # T, §5.3.2
 BUDGET_EPOCHS = 200_000         # per run, §5.3.2 (see README: the budget is in epochs)
 # Motor commands: y in [-1, 1] -> rint(20 y) speed units, the thesis' integer commands in
 # [-20, 20] (§3.3.4; ch. 5 gives none). 1.6 cm a step: the direct route to x* takes ~100
@@ -45,12 +49,27 @@ class TolmanTask:
     noise_source: str = "fast"              # the simulator's noise model, one stream per chunk
     profile: str = "khepera_ii"             # khepera_common.profiles
     geometry: CombGeometry = field(default=DEFAULT_GEOMETRY)
+    contact: str = "hold"                   # CombSetting.contact: 'hold' or 'end'
+    success: str = "reach"                  # CombSetting.success: 'reach' or 'first_branch'
+    comb_name: str = THESIS_COMB.name
 
     def __post_init__(self):
         if self.fitness not in ("fd", "fi"):
             raise ValueError(f"fitness must be 'fd' or 'fi', got {self.fitness!r}")
         if self.epochs < 1 or self.steps < 1:
             raise ValueError(f"epochs and steps must be >= 1, got {self.epochs}, {self.steps}")
+        if self.contact not in CONTACT_RULES or self.success not in SUCCESS_RULES:
+            raise ValueError(f"contact must be one of {CONTACT_RULES} and success one of {SUCCESS_RULES}, "
+                             f"got {self.contact!r}, {self.success!r}")
+
+    def with_comb(self, comb: CombSetting) -> "TolmanTask":
+        """This task on another comb setting (geometry, T, contact and success rules)."""
+        return replace(self, geometry=comb.geometry, steps=comb.steps, contact=comb.contact, success=comb.success,
+                       comb_name=comb.name)
+
+    @property
+    def comb(self) -> CombSetting:
+        return CombSetting(self.comb_name, self.geometry, self.steps, self.contact, self.success)
 
 
 def comb_arrays_light(combs):
@@ -69,7 +88,7 @@ def evaluate(controller, genomes, combs, seed: int, task: TolmanTask, record: bo
         fit = _Recording(fit)
     run = runner or run_episodes
     return run(ws, controller, genomes, epochs=len(combs), steps=task.steps, fitness=fit,
-               world_index=np.arange(len(combs)), seed=int(seed), terminate_on_contact=False,
+               world_index=np.arange(len(combs)), seed=int(seed), terminate_on_contact=task.contact == "end",
                noise_source=task.noise_source, profile=task.profile)
 
 
@@ -87,25 +106,44 @@ class _Recording:
 
 
 def semantic(controller, genomes, combs, seed: int, task: TolmanTask, runner=None) -> dict:
-    """§5.3.2 semantic test: each genome on every comb once (T steps). Success = the robot
-    gets within half a branch length of x*; steps to target = the first step it is.
-    Returns successes (G,), success matrix (G, M) and steps (G, M) (-1: never)."""
+    """§5.3.2 semantic test: each genome on every comb once (T steps). Success (the task's
+    rule): the robot gets within half a branch length of x* ('reach'), and, under
+    'first_branch', branch 3 was the first it entered; steps to target = the first step it
+    is within. Returns successes (G,), success matrix (G, M) and steps (G, M) (-1: never)."""
     semantic_task = replace(task, epochs=len(combs), fitness="fi")
     res = evaluate(controller, genomes, combs, seed, semantic_task, record=True, runner=runner)
-    _, x, _, eps = comb_arrays_light(combs)
     G, M = len(res.fitness), len(combs)
-    traj = res.stats.trajectory.reshape(G, M, -1, 3)
+    traj = held_after_end(res.stats.trajectory, res.stats.steps_run).reshape(G, M, -1, 3)
+    return outcomes(traj, combs, task.success)
+
+
+def held_after_end(traj, steps_run) -> np.ndarray:
+    """Trajectories (E, T + 1, 3) with every pose after an episode's last step (it ended at
+    a contact) set to that step's pose: the robot stays where the epoch ended."""
+    traj = np.array(traj)
+    t = np.arange(traj.shape[1])
+    last = np.minimum(t[None, :], np.asarray(steps_run).reshape(-1, 1))
+    return np.take_along_axis(traj, last[..., None], axis=1)
+
+
+def outcomes(traj, combs, success_rule: str) -> dict:
+    """Scores of trajectories traj (G, M, T + 1, 3), genome g on comb m, under a success
+    rule (khepera_sim.tolman.SUCCESS_RULES): successes (G,), success (G, M), steps (G, M)
+    (first step within the radius of x*, -1: none), fi, fd (G, M), ends_inside (G,),
+    first_branch (G, M) (first_branch's codes)."""
+    _, x, z, eps = comb_arrays_light(combs)
     d = np.hypot(traj[..., 0] - x[None, :, None, 0], traj[..., 1] - x[None, :, None, 1])
     inside = d[:, :, 1:] <= eps[None, :, None]                 # steps 1..T
+    first = np.stack([first_branch(traj[g, :, :, :2], combs) for g in range(len(traj))])
     hit = inside.any(axis=2)
+    if success_rule == "first_branch":
+        target = np.array([c.geometry.target_branch for c in combs])
+        hit &= first == target[None, :]
     steps = np.where(hit, inside.argmax(axis=2) + 1, -1)
-    ends = inside[:, :, -1]
-    _, _, z, _ = comb_arrays_light(combs)
     fi = d[:, :, 1:].min(axis=2)
     dz = np.hypot(traj[..., 1:, 0] - z[None, :, None, 0], traj[..., 1:, 1] - z[None, :, None, 1]).min(axis=2)
-    first = np.stack([first_branch(traj[g, :, :, :2], combs) for g in range(G)])
     return {"successes": hit.sum(axis=1), "success": hit, "steps": steps, "fi": fi, "fd": (dz + 1.0) * fi,
-            "ends_inside": ends.sum(axis=1), "first_branch": first}
+            "ends_inside": (inside[:, :, -1] & hit).sum(axis=1), "first_branch": first}
 
 
 OUT_THE_END = -1                # first_branch's code for leaving by the corridor's open end
@@ -119,18 +157,17 @@ def first_branch(xy, combs) -> np.ndarray:
     (branch 2 or 4) from never turning (0) or running on (5) in the semantic test."""
     from khepera_common.model import DEFAULT_MODEL
     r = DEFAULT_MODEL.body_radius_m
-    out = np.zeros(len(combs), dtype=int)
-    for m, comb in enumerate(combs):
-        g = comb.geometry
-        x, y = xy[m, :, 0], xy[m, :, 1]
-        bx = comb.branch_x()
-        where = np.full(len(x), 0)
-        for j, left in enumerate(bx, start=1):
-            where[(y < -r) & (x >= left) & (x <= left + g.branch_width_m)] = j
-        where[(x > bx[-1] + g.branch_width_m + g.tail_m) & (y >= -r)] = OUT_THE_END
-        hit = np.flatnonzero(where)
-        out[m] = where[hit[0]] if len(hit) else 0
-    return out
+    xy = np.asarray(xy, dtype=float)
+    left = np.array([c.branch_x() for c in combs])                         # (M, n)
+    width = np.array([c.geometry.branch_width_m for c in combs])[:, None, None]
+    end = (left[:, -1] + width[:, 0, 0] + np.array([c.geometry.tail_m for c in combs]))[:, None]
+    x, y = xy[..., 0][..., None], xy[..., 1][..., None]                   # (M, T + 1, 1)
+    inside = (y < -r) & (x >= left[:, None, :]) & (x <= left[:, None, :] + width)   # (M, T + 1, n)
+    where = np.where(inside.any(axis=2), inside.argmax(axis=2) + 1, 0)
+    where[(xy[..., 0] > end) & (xy[..., 1] >= -r)] = OUT_THE_END
+    hit = where != 0
+    t0 = hit.argmax(axis=1)
+    return np.where(hit.any(axis=1), where[np.arange(len(where)), t0], 0)
 
 
 def trajectory_fitness(xy, target, entry):

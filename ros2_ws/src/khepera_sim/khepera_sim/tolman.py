@@ -19,9 +19,10 @@ the comb's, so evaluations can be run on a given set of mazes.
 """
 from __future__ import annotations
 
+import json
 import math
 import pathlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import yaml
@@ -260,3 +261,101 @@ def read_combs(paths) -> list:
         else:
             out.append(read_comb(p))
     return out
+
+
+# --- comb settings: geometry and protocol, one named object ---------------------------
+CONTACT_RULES = ("hold", "end")        # hold: the robot is held and may turn away; end: the epoch ends
+SUCCESS_RULES = ("reach", "first_branch")
+THESIS_STEPS = 200                     # T, §5.3.2
+
+
+@dataclass(frozen=True)
+class CombSetting:
+    """What a chapter-5 epoch is: the comb's geometry (ranges of d and d', branch width
+    and spacing), T, and the two rules the thesis leaves open (package README, "Comb
+    settings").
+
+    contact: 'hold' (a collision holds the robot where it is, the epoch goes on: the
+      thesis' reading so far) or 'end' (the epoch ends at the first contact: distances
+      and success count only what was reached before it, so bouncing off walls is no use).
+    success: 'reach' (within half a branch length of x* at some step, §5.3.2) or
+      'first_branch' (that, and the first branch the robot entered is the target one:
+      passing through branch 3 on the way to another does not count, nor does trying
+      branches in turn).
+    """
+
+    name: str = "thesis"
+    geometry: CombGeometry = field(default=DEFAULT_GEOMETRY)
+    steps: int = THESIS_STEPS
+    contact: str = "hold"
+    success: str = "reach"
+
+    def check(self) -> "CombSetting":
+        """ValueError naming what is wrong."""
+        if not (isinstance(self.name, str) and self.name and self.name.replace("_", "").replace("-", "").isalnum()):
+            raise ValueError(f"comb setting: name must be letters, digits, '-' or '_', got {self.name!r}")
+        if not (isinstance(self.steps, int) and not isinstance(self.steps, bool) and self.steps >= 1):
+            raise ValueError(f"comb setting: steps must be an integer >= 1, got {self.steps!r}")
+        if self.contact not in CONTACT_RULES:
+            raise ValueError(f"comb setting: contact must be one of {', '.join(CONTACT_RULES)}, got {self.contact!r}")
+        if self.success not in SUCCESS_RULES:
+            raise ValueError(f"comb setting: success must be one of {', '.join(SUCCESS_RULES)}, got {self.success!r}")
+        self.geometry.check()
+        return self
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "geometry": _geometry_dict(self.geometry), "steps": self.steps,
+                "contact": self.contact, "success": self.success}
+
+
+def comb_setting_from_dict(d: dict, source: str = "comb setting") -> CombSetting:
+    """A CombSetting from its mapping (to_dict's, or a JSON file's: missing keys take the
+    thesis' values, geometry keys too); ValueError naming `source` and what is wrong."""
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: must be a mapping, got {type(d).__name__}")
+    known = {"name", "geometry", "steps", "contact", "success"}
+    if set(d) - known:
+        raise ValueError(f"{source}: unknown key(s) {', '.join(sorted(set(d) - known))}; known: "
+                         f"{', '.join(sorted(known))}")
+    geo = d.get("geometry", {})
+    if not isinstance(geo, dict):
+        raise ValueError(f"{source}: 'geometry' must be a mapping")
+    fields = set(CombGeometry.__dataclass_fields__)
+    if set(geo) - fields:
+        raise ValueError(f"{source}: unknown geometry key(s) {', '.join(sorted(set(geo) - fields))}")
+    try:
+        g = CombGeometry(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in geo.items()})
+        rest = {k: d[k] for k in ("name", "steps", "contact", "success") if k in d}
+        return CombSetting(geometry=g, **rest).check()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: {exc}") from None
+
+
+# The comb every chapter-5 result up to the gates was computed on (thesis reading, T = 200,
+# contact holds the robot, success = reaching x*), and the one the validity gates chose
+# (khepera_experiments ch5_gates; the sizes and why are in the package README).
+THESIS_COMB = CombSetting()
+GATED_COMB = CombSetting(
+    name="gated",
+    geometry=replace(DEFAULT_GEOMETRY, d_range_m=(0.15, 1.55)),
+    steps=320, contact="end", success="first_branch")
+COMB_PRESETS = {"thesis": THESIS_COMB, "legacy": THESIS_COMB, "gated": GATED_COMB}
+
+
+def load_comb_setting(text: str) -> CombSetting:
+    """--comb NAME (a preset: thesis / legacy, gated) or FILE.json (comb_setting_from_dict's
+    mapping); ValueError naming the preset or file and what is wrong."""
+    if text in COMB_PRESETS:
+        return COMB_PRESETS[text]
+    path = pathlib.Path(text)
+    if path.suffix != ".json":
+        raise ValueError(f"--comb {text!r}: not a preset ({', '.join(COMB_PRESETS)}) nor a .json file")
+    if not path.is_file():
+        raise ValueError(f"--comb {text}: no such file")
+    try:
+        data = json.loads(read_text_file(path, "comb setting file", "a comb setting is a JSON file"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"comb setting file {path}: not valid JSON at line {exc.lineno}: {exc.msg}") from None
+    except WorldError as exc:
+        raise ValueError(str(exc)) from None
+    return comb_setting_from_dict(data, f"comb setting file {path}")
