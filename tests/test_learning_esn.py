@@ -79,7 +79,13 @@ def test_ridge_and_atanh_targets():
     Z, Yw, X = design(res, U, Y, 20)
     lam = 0.5
     want = np.linalg.solve(Z.T @ Z + lam * np.eye(31), Z.T @ Yw).T     # ridge on every coefficient
-    np.testing.assert_allclose(fit_readout(X, Y, washout=20, ridge=lam), want, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fit_readout(X, Y, washout=20, ridge=lam, bias_penalty="penalised"), want,
+                               rtol=0, atol=1e-10)
+    free = np.linalg.solve(Z.T @ Z + lam * np.diag([1.0] * 30 + [0.0]), Z.T @ Yw).T    # the bias unpenalised
+    np.testing.assert_allclose(fit_readout(X, Y, washout=20, ridge=lam), free, rtol=0, atol=1e-10)
+    assert np.abs(free - want).max() > 1e-6                           # the two penalties differ
+    with pytest.raises(ValueError, match="bias_penalty"):
+        fit_readout(X, Y, ridge=lam, bias_penalty="centred")
     T = np.arctanh(np.clip(Yw, -ATANH_CLIP, ATANH_CLIP))
     want = np.linalg.lstsq(Z, T, rcond=None)[0].T
     np.testing.assert_allclose(fit_readout(X, Y, washout=20, targets="atanh"), want, rtol=0, atol=1e-9)

@@ -9,7 +9,13 @@ and its JAMA-based library): x(t) = tanh(W_in u(t) + W x(t-1)), x(-1) = 0 unless
 
 Readout: y = g(W_out [x, 1]) (bias last), with g = tanh (the thesis' tanh outputs) or the
 identity, fitted by linear regression after a washout (§2.2.2: beta = (Z^T Z)^-1 Z^T Y),
-with an optional ridge term. The reactive ESN of Table 4.2 is density 0 (no recurrence).
+with an optional ridge term (on the weights only by default, as ReservoirPy's Ridge, or
+on the bias too), which select_ridge chooses by blocked cross-validation on the training
+data alone. The reactive ESN of Table 4.2 is density 0 (no recurrence).
+
+Start: x(-1) = 0, or, with `warmup` steps, the state reached by holding the first input
+for that many steps from zero (warm_state): a controller then does not command from a
+state it never saw in training (a zero state gave a one-step jolt such as (-16, -7)).
 """
 from __future__ import annotations
 
@@ -31,6 +37,18 @@ ENGINES = ("auto", "numpy", "numba", "scipy")
 # (their spin-waits compete with every other process), and campaign workers running fits in
 # parallel would oversubscribe the cores anyway.
 BLAS_THREADS = 1
+# Ridge penalties: "free" leaves the bias out of the penalty (ReservoirPy's Ridge, which
+# centres the data; scikit-learn's Ridge too): shrinking the bias would pull every output
+# toward 0 instead of toward its mean. "penalised" adds ridge * I to every coefficient.
+# At ridge 0 (the thesis' plain regression) both are the same fit.
+BIAS_PENALTIES = ("free", "penalised")
+# select_ridge's default grid: 0 and the decades 1e-8 ... 1e2 (the states are in [-1, 1],
+# so Z^T Z grows with the sample count: 1e2 on a few hundred samples is already strong).
+RIDGE_GRID = (0.0,) + tuple(10.0 ** k for k in range(-8, 3))
+CV_FOLDS = 5             # contiguous time blocks of select_ridge's cross-validation
+# Steps a controller's reservoir holds its first input before the first command (0.8 ** 100
+# = 2e-10: at the thesis' damping the zero start is forgotten to rounding).
+WARMUP_STEPS = 100
 
 
 def blas_limit():
@@ -268,12 +286,33 @@ def _accumulate(A, B, Xc, Yc, bias):
         B[n] += Yc.sum(axis=0)
 
 
-def solve_readout(A, B, ridge: float = 0.0) -> np.ndarray:
-    """W_out (n_outputs, m) from the normal equations (A + ridge I) W^T = B; np.linalg.solve,
-    and the minimum-norm least-squares solution (lstsq) when the system is singular."""
-    if not (np.isfinite(ridge) and ridge >= 0):
-        raise ValueError(f"ridge must be >= 0, got {ridge!r}")
+def solve_readout(A, B, ridge: float = 0.0, free_last: bool = False) -> np.ndarray:
+    """W_out (n_outputs, m) from the normal equations (A + ridge P) W^T = B, P = I, or I
+    without its last diagonal entry when free_last (the bias, last, not penalised);
+    np.linalg.solve, and the minimum-norm least-squares solution (lstsq) when the system is
+    singular. free_last with ridge > 0 solves the same equations in centred form, as
+    ReservoirPy's Ridge does (the bias = mean(y) - mean(x) W): saturated states make the
+    uncentred system ill-conditioned (1e10 with 144 inputs), which cost 4e-8 on the bias."""
+    if not (isinstance(ridge, (int, float, np.floating)) and np.isfinite(ridge) and ridge >= 0):
+        raise ValueError(f"ridge must be a number >= 0, got {ridge!r}")
+    if ridge and free_last:
+        return _solve_centred(A, B, float(ridge))
     A = A + ridge * np.eye(len(A)) if ridge else A
+    return _solve(A, B)
+
+
+def _solve_centred(A, B, ridge):
+    """A = [[X^T X, sx], [sx^T, n]], B = [[X^T Y], [sy]] (the bias row last): weights from
+    the centred system (C + ridge I) W = D, then the unpenalised bias."""
+    n = A[-1, -1]
+    mx, my = A[-1, :-1] / n, B[-1] / n
+    C = A[:-1, :-1] - n * np.outer(mx, mx)
+    D = B[:-1] - n * np.outer(mx, my)
+    W = _solve(C + ridge * np.eye(len(C)), D)              # (n_out, m - 1)
+    return np.ascontiguousarray(np.concatenate([W, (my - W @ mx)[:, None]], axis=1))
+
+
+def _solve(A, B):
     try:
         W = np.linalg.solve(A, B)
         if not np.isfinite(W).all():
@@ -286,29 +325,41 @@ def solve_readout(A, B, ridge: float = 0.0) -> np.ndarray:
     return np.ascontiguousarray(W.T)
 
 
+def _free_bias(bias_penalty, bias):
+    if bias_penalty not in BIAS_PENALTIES:
+        raise ValueError(f"bias_penalty must be one of {BIAS_PENALTIES}, got {bias_penalty!r}")
+    return bool(bias) and bias_penalty == "free"
+
+
 def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
-                targets: str = "linear") -> np.ndarray:
+                targets: str = "linear", bias_penalty: str = "free") -> np.ndarray:
     """Readout W_out (n_outputs, N + 1) (bias last; (n_outputs, N) with bias=False) by linear
     regression of Y (or atanh(Y), |Y| clipped to ATANH_CLIP) on the states after `washout`
-    rows; ridge adds ridge * I to Z^T Z (on every coefficient, the bias included, as
-    ReservoirPy's Ridge does). states/Y: arrays (T, N)/(T, n_out), or lists of them (one per
-    episode, the washout dropped from each)."""
+    rows; ridge adds ridge to the diagonal of Z^T Z for every weight, and for the bias too
+    when bias_penalty is "penalised" ("free", the default, is ReservoirPy's Ridge: the bias
+    unpenalised). states/Y: arrays (T, N)/(T, n_out), or lists of them (one per episode,
+    the washout dropped from each)."""
+    free = _free_bias(bias_penalty, bias)
     with blas_limit():
         A, B, _ = normal_equations(states, Y, washout, bias, targets)
-        return solve_readout(A, B, ridge)
+        return solve_readout(A, B, ridge, free)
 
 
 def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
-               targets: str = "linear", readout_inputs: bool = False, chunk: int = 4096) -> np.ndarray:
+               targets: str = "linear", readout_inputs: bool = False, chunk: int = 4096,
+               bias_penalty: str = "free", warmup: int = 0) -> np.ndarray:
     """W_out fitted to the states of the reservoir driven by U (an array (T, n_inputs) or a
     list of episodes, each from a zero state), as fit_readout(run_states(...)) would, but
     without keeping the states: they are computed chunk by chunk, and each chunk's Z^T Z and
     Z^T Y are accumulated in a second thread while the reservoir runs the next chunk (BLAS
     releases the interpreter lock, and so does the compiled reservoir loop), so on two cores
     the fit costs little beyond the run. chunk: rows a chunk (4096: the last chunk's Gram,
-    which nothing overlaps, stays short; 1000 units make it 33 MB). Equal to
+    which nothing overlaps, stays short; 1000 units make it 33 MB). warmup: each episode
+    starts from warm_state(res, its first input, warmup) instead of zero. Equal to
     fit_readout(run_states(...)) to rounding."""
     from concurrent.futures import ThreadPoolExecutor
+    free = _free_bias(bias_penalty, bias)
+    _check_warmup(warmup)
     if targets not in ("linear", "atanh"):
         raise ValueError(f"targets must be 'linear' or 'atanh', got {targets!r}")
     if not (isinstance(washout, (int, np.integer)) and washout >= 0):
@@ -343,7 +394,7 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
                 raise ValueError(f"targets of episode {k} have {y.shape[1]} outputs, episode 0 has {B.shape[1]}")
             if targets == "atanh":
                 y = np.arctanh(np.clip(y, -ATANH_CLIP, ATANH_CLIP))
-            x = None
+            x = warm_state(res, u[0], warmup) if warmup and len(u) else None
             for a in range(0, len(u), chunk):
                 X = run(u[a:a + chunk], x, out=bufs[turn])
                 x = X[-1].copy()
@@ -362,7 +413,92 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
             raise ValueError(f"no samples left after a washout of {washout} steps")
         # under the same one-thread limit: OpenBLAS's threads made this 101 x 101 solve
         # take 0.15 s on the shared machine, more than the whole fit at N = 100
-        return solve_readout(A, B, ridge)
+        return solve_readout(A, B, ridge, free)
+
+
+def _check_warmup(warmup):
+    if not (isinstance(warmup, (int, np.integer)) and not isinstance(warmup, bool) and warmup >= 0):
+        raise ValueError(f"warmup must be an integer >= 0 (steps), got {warmup!r}")
+
+
+def warm_state(res: Reservoir, u0, steps: int = WARMUP_STEPS) -> np.ndarray:
+    """The state (N,) after `steps` updates on the constant input u0 from zero: the state
+    the reservoir settles to when it has seen u0 for a while (zeros for steps = 0)."""
+    _check_warmup(steps)
+    u0 = np.asarray(u0, dtype=float).reshape(1, -1)
+    if not steps:
+        return np.zeros(res.n)
+    return run_states(res, np.repeat(_inputs(res, u0), steps, axis=0))[-1].copy()
+
+
+@dataclass(frozen=True)
+class RidgeSelection:
+    """select_ridge's answer: the chosen ridge, the grid, and per grid value the validation
+    MSE (pooled over the held-out blocks, in output space: g(readout) against Y)."""
+
+    ridge: float
+    grid: tuple
+    val_mse: tuple
+    folds: int
+
+    def meta(self) -> dict:
+        return dict(ridge=float(self.ridge), ridge_selection="blocked-cv", ridge_grid=[float(r) for r in self.grid],
+                    ridge_val_mse=[float(e) for e in self.val_mse], ridge_folds=int(self.folds))
+
+
+def blocked_folds(n: int, folds: int) -> list:
+    """`folds` contiguous blocks (index arrays) covering 0..n-1 in order."""
+    if not (isinstance(folds, (int, np.integer)) and 2 <= folds <= n):
+        raise ValueError(f"cross-validation needs 2 <= folds <= samples ({n}), got {folds!r}")
+    return np.array_split(np.arange(n), folds)
+
+
+def select_ridge(res: Reservoir, U, Y, grid=RIDGE_GRID, folds: int = CV_FOLDS, washout: int = 0,
+                 targets: str = "atanh", readout_inputs: bool = False, bias_penalty: str = "free",
+                 warmup: int = 0) -> RidgeSelection:
+    """The ridge of `grid` whose readout predicts held-out time blocks of the training data
+    best: the states of every episode (from its start, as fit_driven runs them) are
+    concatenated in time and cut into `folds` contiguous blocks; each block is predicted
+    by the readout fitted on the others, and the grid value with the lowest pooled MSE of
+    g(readout) against Y wins (the smallest such value on a tie). Nothing but U and Y is
+    looked at: no closed-loop result chooses the ridge."""
+    grid = tuple(float(r) for r in grid)
+    if not grid or any(not (np.isfinite(r) and r >= 0) for r in grid):
+        raise ValueError(f"the ridge grid needs values >= 0, got {grid!r}")
+    if targets not in ("linear", "atanh"):
+        raise ValueError(f"targets must be 'linear' or 'atanh', got {targets!r}")
+    if not (isinstance(washout, (int, np.integer)) and washout >= 0):
+        raise ValueError(f"washout must be an integer >= 0, got {washout!r}")
+    free = _free_bias(bias_penalty, True)
+    _check_warmup(warmup)
+    Us = [U] if isinstance(U, np.ndarray) else list(U)
+    Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
+    if len(Us) != len(Ys):
+        raise ValueError(f"{len(Us)} input sequences but {len(Ys)} target sequences")
+    Z, T, Yo = [], [], []
+    for u, y in zip(Us, Ys):
+        u = _inputs(res, u)
+        y = np.asarray(y, dtype=float).reshape(len(u), -1)
+        x0 = warm_state(res, u[0], warmup) if warmup and len(u) else None
+        X = run_states(res, u, x0)
+        Z.append(readout_features(X, u if readout_inputs else None)[washout:])
+        Yo.append(y[washout:])
+    Z, Yo = np.concatenate(Z), np.concatenate(Yo)
+    T = np.arctanh(np.clip(Yo, -ATANH_CLIP, ATANH_CLIP)) if targets == "atanh" else Yo
+    g = np.tanh if targets == "atanh" else (lambda z: z)
+    blocks = blocked_folds(len(Z), folds)
+    with blas_limit():
+        parts = [(Z[b].T @ Z[b], Z[b].T @ T[b]) for b in blocks]
+        A_all, B_all = sum(p[0] for p in parts), sum(p[1] for p in parts)
+        sse = np.zeros(len(grid))
+        for b, (A_k, B_k) in zip(blocks, parts):
+            for i, r in enumerate(grid):
+                W = solve_readout(A_all - A_k, B_all - B_k, r, free)
+                e = g(Z[b] @ W.T) - Yo[b]
+                sse[i] += float(np.sum(e * e))
+    mse = sse / Yo.size
+    best = int(np.argmin(mse))
+    return RidgeSelection(grid[best], grid, tuple(mse.tolist()), int(folds))
 
 
 def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
@@ -379,12 +515,15 @@ def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
 class ESNModel:
     """A reservoir and its readout. y(t) = g(W_out [x(t), (u(t)), 1]), g = tanh
     (out_activation "tanh") or the identity ("linear"). readout_inputs adds the inputs to
-    the readout (the batch engine's option; the thesis' ESN has none)."""
+    the readout (the batch engine's option; the thesis' ESN has none). warmup: steps the
+    reservoir holds its first input before the first output (run, start_state; 0: from a
+    zero state)."""
 
     reservoir: Reservoir
     w_out: np.ndarray
     out_activation: str = "tanh"
     readout_inputs: bool = False
+    warmup: int = 0
 
     def __post_init__(self):
         w_out = np.asarray(self.w_out, dtype=float)
@@ -393,7 +532,9 @@ class ESNModel:
             raise ValueError(f"w_out must have shape (n_outputs, {m}) for this reservoir, got {w_out.shape}")
         if self.out_activation not in ("tanh", "linear"):
             raise ValueError(f"out_activation must be 'tanh' or 'linear', got {self.out_activation!r}")
+        _check_warmup(self.warmup)
         object.__setattr__(self, "w_out", w_out)
+        object.__setattr__(self, "warmup", int(self.warmup))
 
     @property
     def n(self) -> int:
@@ -415,8 +556,11 @@ class ESNModel:
         return self._g(readout_features(X, U if self.readout_inputs else None) @ self.w_out.T)
 
     def run(self, U, x0=None) -> np.ndarray:
-        """Outputs (T, n_outputs) for inputs U (T, n_inputs), state from x0 (default zeros)."""
+        """Outputs (T, n_outputs) for inputs U (T, n_inputs), state from x0 (default:
+        start_state(U[0]), zeros without warm-up)."""
         U = _inputs(self.reservoir, U)
+        if x0 is None and len(U):
+            x0 = self.start_state(U[0])
         return self.readout(run_states(self.reservoir, U, x0), U)
 
     def step(self, x, u):
@@ -429,29 +573,43 @@ class ESNModel:
     def initial_state(self) -> np.ndarray:
         return np.zeros(self.n)
 
+    def start_state(self, u0) -> np.ndarray:
+        """The state the first step starts from when the first input is u0: warm_state
+        with this model's warm-up (zeros when warmup is 0)."""
+        return warm_state(self.reservoir, u0, self.warmup)
+
     @classmethod
     def fit(cls, reservoir: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, targets: str = "atanh",
-            readout_inputs: bool = False) -> "ESNModel":
-        """Drive the reservoir with U (or each episode of a list, each from a zero state),
-        fit the readout (atanh targets -> tanh outputs; linear targets -> linear outputs);
-        fit_driven: the states are never all in memory, the fit overlaps the run."""
+            readout_inputs: bool = False, bias_penalty: str = "free", warmup: int = 0) -> "ESNModel":
+        """Drive the reservoir with U (or each episode of a list, each from its start state:
+        zeros, or warm on its first input with warmup), fit the readout (atanh targets ->
+        tanh outputs; linear targets -> linear outputs); fit_driven: the states are never
+        all in memory, the fit overlaps the run."""
         w_out = fit_driven(reservoir, U, Y, washout=washout, ridge=ridge, bias=True, targets=targets,
-                           readout_inputs=readout_inputs)
-        return cls(reservoir, w_out, "tanh" if targets == "atanh" else "linear", readout_inputs)
+                           readout_inputs=readout_inputs, bias_penalty=bias_penalty, warmup=warmup)
+        return cls(reservoir, w_out, "tanh" if targets == "atanh" else "linear", readout_inputs, warmup)
 
     def save(self, path, **meta):
         """An esn model file: w_in, w, w_out; meta n, n_inputs, n_outputs, density,
-        spectral_radius, seed, out_activation, readout_inputs, plus the caller's keys."""
+        spectral_radius, seed, out_activation, readout_inputs, warmup_steps, plus the
+        caller's keys."""
         from .model_io import save_model
         base = dict(self.reservoir.meta(), n_outputs=self.n_outputs, out_activation=self.out_activation,
-                    readout_inputs=bool(self.readout_inputs))
+                    readout_inputs=bool(self.readout_inputs), warmup_steps=self.warmup)
         return save_model(path, "esn", dict(w_in=self.reservoir.w_in, w=self.reservoir.w, w_out=self.w_out),
                           {**meta, **base})
 
     @classmethod
-    def load(cls, path, expect_inputs=None):
-        """(ESNModel, meta) from an esn model file."""
-        from .model_io import load_model
+    def load(cls, path, expect_inputs=None, missing_warmup: int = 0):
+        """(ESNModel, meta) from an esn model file; warmup from meta warmup_steps, or
+        `missing_warmup` for a file without the key (one fitted from zero states: 0 runs it
+        as it was fitted, a controller takes WARMUP_STEPS to start without a jolt)."""
+        from .model_io import ModelFileError, load_model
+        _check_warmup(missing_warmup)
         _, a, meta = load_model(path, expect_kind="esn", expect_inputs=expect_inputs)
         res = Reservoir(a["w_in"], a["w"], meta.get("density"), meta.get("spectral_radius"), meta.get("seed"))
-        return cls(res, a["w_out"], meta.get("out_activation", "tanh"), bool(meta.get("readout_inputs", False))), meta
+        warmup = meta.get("warmup_steps", missing_warmup)
+        if not (isinstance(warmup, int) and not isinstance(warmup, bool) and warmup >= 0):
+            raise ModelFileError(f"{path}: meta key 'warmup_steps' must be an integer >= 0, got {warmup!r}")
+        return cls(res, a["w_out"], meta.get("out_activation", "tanh"), bool(meta.get("readout_inputs", False)),
+                   warmup), meta

@@ -22,6 +22,8 @@ import numpy as np
 
 from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
 from .outputs import OutputError, check_outputs
+from khepera_learning.esn import WARMUP_STEPS
+
 from .trainer import DEFAULTS, MODELS, repeat, seeds_from
 
 EXIT_BAD_INPUT = 2
@@ -49,7 +51,12 @@ def parse(argv):
     ap.add_argument("--density", type=float, help="ESN density (0.1 / 0.05)")
     ap.add_argument("--damping", type=float, help="ESN spectral radius (0.9 / 0.8)")
     ap.add_argument("--washout", type=int, default=0, help="ESN steps dropped per episode before the fit")
-    ap.add_argument("--ridge", type=float, default=0.0, help="ESN ridge term (0: plain regression)")
+    ap.add_argument("--ridge", type=ridge_arg, default="auto",
+                    help="ESN ridge term: auto (default: chosen per reservoir by blocked cross-validation on the "
+                         "training bags) or a number >= 0 (0: plain regression)")
+    ap.add_argument("--warmup", type=int, default=WARMUP_STEPS,
+                    help=f"ESN steps each episode's reservoir holds its first input before the fit "
+                         f"(default {WARMUP_STEPS}, the controller's start; 0: from a zero state)")
     ap.add_argument("--hidden", type=int, help="NN hidden units (0 / 100)")
     ap.add_argument("--iterations", type=int, help="NN back-propagation passes (Table 4.1: 10 000)")
     ap.add_argument("--learning-rate", type=float, help="NN learning rate (1e-2)")
@@ -65,7 +72,22 @@ def parse(argv):
         ap.error("--repetitions must be >= 1")
     if args.cross and not args.test:
         ap.error("--cross needs --test bags")
+    if args.warmup < 0:
+        ap.error("--warmup must be >= 0")
     return args, kinds
+
+
+def ridge_arg(text):
+    """--ridge: "auto" or a finite number >= 0."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be auto or a number >= 0, got {text!r}")
+    return value
 
 
 def settings_for(kind, args):
@@ -76,7 +98,7 @@ def settings_for(kind, args):
         if v is not None and key in s:
             s[key] = v
     if kind in ("esn", "resn"):
-        s.update(washout=args.washout, ridge=args.ridge)
+        s.update(washout=args.washout, ridge=args.ridge, warmup=args.warmup)
     return s
 
 
@@ -133,9 +155,30 @@ def write_report(outputs, report, results, saved):
     rp, js = outputs["report"], outputs["report data"]
     rp.parent.mkdir(parents=True, exist_ok=True)
     rp.write_text(report + "\n")
-    js.write_text(json.dumps({f"{k}/{n}": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]}
-                                           for r in runs] for (k, n), runs in results.items()}
+    js.write_text(json.dumps({f"{k}/{n}": [dict({"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]},
+                                                **ridge_record(r[0])) for r in runs]
+                              for (k, n), runs in results.items()}
                              | {"models": saved}, indent=1, allow_nan=True))
+
+
+def ridge_record(fitted) -> dict:
+    """The readout's ridge and, when it was chosen, how (ESN kinds; {} for the others)."""
+    keys = ("ridge", "ridge_selection", "ridge_grid", "ridge_val_mse", "ridge_folds")
+    return {k: fitted.settings[k] for k in keys if k in fitted.settings} if fitted.kind in ("esn", "resn") else {}
+
+
+def ridge_lines(results, kinds) -> list:
+    """One line per ESN kind and split: the ridge of each repetition, and how it was chosen."""
+    lines = []
+    for (k, name), runs in results.items():
+        if k not in ("esn", "resn"):
+            continue
+        ridges = [r[0].settings["ridge"] for r in runs]
+        how = ("chosen per reservoir by %d-fold blocked cross-validation on the training set from %s"
+               % (runs[0][0].settings["ridge_folds"], ", ".join(f"{g:g}" for g in runs[0][0].settings["ridge_grid"]))
+               if "ridge_grid" in runs[0][0].settings else "given")
+        lines.append(f"{k.upper()} ({name}) ridge, {how}: {', '.join(f'{r:g}' for r in ridges)}")
+    return lines
 
 
 def main(argv=None) -> int:
@@ -182,7 +225,8 @@ def render(results, kinds, args, splits, train_demos, test_demos) -> str:
             a, b = results[(k, "train")], results[(k, "cross")]
             lines.append(f"| {args.inputs} | {k.upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
                          f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} |")
-    return "\n".join(lines)
+    extra = ridge_lines(results, kinds)
+    return "\n".join(lines + ([""] + extra if extra else []))
 
 
 if __name__ == "__main__":

@@ -6,8 +6,13 @@ Models (Tables 4.1, 4.2; §2.3.4, §4.3.2):
         U[-0.5, 0.5], tanh; readout reservoir + bias -> 2 tanh outputs by linear
         regression of atanh(y*) (*thesis silent: atanh targets, so that the tanh output
         reproduces y*), after `washout` steps of each episode (*default 0: a demonstration
-        episode is short), optional ridge (*default 0: §2.2.2's plain (X^T X)^-1 X^T Y).
-        Each episode drives the reservoir from a zero state.
+        episode is short), ridge (*default "auto": chosen per reservoir from
+        khepera_learning.esn.RIDGE_GRID by blocked cross-validation on the training
+        episodes alone, esn.select_ridge; a number fixes it, 0 is §2.2.2's plain
+        (X^T X)^-1 X^T Y; the bias is not penalised, as ReservoirPy's Ridge). Each episode
+        drives the reservoir from the state it reaches holding its first input for
+        `warmup` steps (*default esn.WARMUP_STEPS, the controller's start: no zero-state
+        transient in training that the controller never sees, and no start jolt).
   resn  the same with density 0 (no recurrence, Table 4.2's rESN).
   nn    feed-forward net, `hidden` tanh units (0 in task 1, 100 in task 2), weights
         U[-1, 1], on-line back-propagation (`iterations`, learning rate 1e-2, Table 4.1).
@@ -22,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from khepera_learning.esn import ESNModel, Reservoir
+from khepera_learning.esn import WARMUP_STEPS, ESNModel, Reservoir, select_ridge
 from khepera_learning.ffnn import FFNN, train_backprop
 
 from .dataset import IR_SCALE, OUT_SCALE
@@ -86,11 +91,7 @@ def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
     """One model of `kind` fitted to the episodes (Xs, Ys) with run seed `seed`."""
     d = Xs[0].shape[1]
     if kind in ("esn", "resn"):
-        density = 0.0 if kind == "resn" else settings["density"]
-        res = Reservoir.random(settings["n"], density, settings["damping"], n_inputs=d, seed=seed)
-        model = ESNModel.fit(res, Xs, Ys, washout=settings.get("washout", 0), ridge=settings.get("ridge", 0.0),
-                             targets="atanh")
-        return Fitted(kind, seed, model, dict(settings, density=density))
+        return fit_esn(kind, Xs, Ys, seed, settings)
     if kind == "nn":
         net = FFNN(d, settings["hidden"], 2, "tanh")
         rng = np.random.default_rng(seed)
@@ -107,6 +108,23 @@ def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
                             **{k: v for k, v in settings.items() if k not in ("s",)})
         return Fitted(kind, seed, model, dict(settings))
     raise ValueError(f"unknown model {kind!r} (one of {MODELS})")
+
+
+def fit_esn(kind, Xs, Ys, seed, settings) -> Fitted:
+    """An ESN (or rESN: density 0) on run seed `seed`'s reservoir; settings["ridge"] "auto"
+    is chosen by select_ridge on (Xs, Ys) for this reservoir, and the choice with its
+    validation curve goes into the settings (and so into the model file's meta)."""
+    density = 0.0 if kind == "resn" else settings["density"]
+    washout, warmup = settings.get("washout", 0), settings.get("warmup", WARMUP_STEPS)
+    res = Reservoir.random(settings["n"], density, settings["damping"], n_inputs=Xs[0].shape[1], seed=seed)
+    out = dict(settings, density=density, warmup=warmup)
+    ridge = settings.get("ridge", "auto")
+    if ridge == "auto":
+        sel = select_ridge(res, Xs, Ys, washout=washout, targets="atanh", warmup=warmup)
+        out.update(sel.meta())
+        ridge = sel.ridge
+    model = ESNModel.fit(res, Xs, Ys, washout=washout, ridge=ridge, targets="atanh", warmup=warmup)
+    return Fitted(kind, seed, model, out)
 
 
 def repeat(kind, train, test, seeds, settings):
