@@ -16,6 +16,8 @@ Controllers (`kind`):
                pre-processing (anticipation/camera_inputs.py); scaling from the file
                (anticipation/models.py)
   auto         model when model_path is set, else braitenberg
+An ESN model's reservoir holds the first input for `warmup_steps` before the first command
+(anticipation/models.py): no start jolt from a zero state.
 A missing or bad model file stops the node with one line naming the file, exit code 2.
 
 Example:
@@ -27,7 +29,8 @@ import sys
 
 from khepera_common import ros_msgs as rm
 from khepera_common.node_main import run_node
-from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range
+from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
+from khepera_learning.esn import WARMUP_STEPS
 from khepera_learning.model_io import ModelFileError
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from rclpy.node import Node
@@ -61,6 +64,9 @@ CONTROLLER_PARAMS = [
     ParamSpec("ir_floor", 100.0, "braitenberg: IR reading with nothing in range", finite_range(10, 200)),
     ParamSpec("camera_wait_s", 0.05, "camera models: wall time a proximity reading waits for the camera frame of its "
               "own step before the newest earlier frame is used, s", finite_range(0.001, 10), read_only=True),
+    ParamSpec("warmup_steps", -1, "ESN models: steps the reservoir holds its first input before the first command "
+              f"(-1: the model file's warmup_steps, {WARMUP_STEPS} for a file without it; 0: start from a zero state)",
+              int_range(-1, 100_000), read_only=True),
     ParamSpec("speed_limit", 20.0, "command clamp, speed units (the thesis' +-20)", finite_range(0, 127, lo_open=True)),
 ]
 
@@ -77,7 +83,8 @@ class ControllerNode(Node):
         if kind != "model" and self.p["model_path"]:
             raise ParameterError(f"parameter 'model_path' is set but kind is '{kind}' (use kind model or auto)")
         self.kind = kind
-        self.model = load_controller(self.p["model_path"], self.p["speed_limit"]) if kind == "model" else None
+        self.model = (load_controller(self.p["model_path"], self.p["speed_limit"], self.p["warmup_steps"])
+                      if kind == "model" else None)
         self._configure(self.p)
         self.state = self.controller.initial_state()
         name = self.p["robot_name"]

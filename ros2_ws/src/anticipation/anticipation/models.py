@@ -16,13 +16,21 @@ Input and output scaling live in the model file's meta (the file says how it was
   out_scale            command = out_scale * y (default 20: tanh outputs -> [-20, 20], §3.3.4)
   integer_outputs      round the command to an integer (default true, §3.3.4's integer runs)
 The command is then clamped to +-speed_limit.
+
+An ESN controller's reservoir starts warm: before its first command it holds the first
+input for `warmup` steps (khepera_learning.esn.warm_state; the model file's meta
+warmup_steps, which the trainer fits with, and esn.WARMUP_STEPS for a file without it),
+so the first command is the one the reservoir settles to, not the answer of a zero state
+it never saw in training (a one-step jolt such as (-16, -7) otherwise).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from khepera_learning.esn import ESNModel
+import dataclasses
+
+from khepera_learning.esn import WARMUP_STEPS, ESNModel
 from khepera_learning.model_io import ModelFileError, load_ffnn, load_model
 
 from .braitenberg import BraitenbergParams, braitenberg_command
@@ -111,10 +119,13 @@ class ESNController:
     kind = "esn"
 
     def initial_state(self):
-        return self.model.initial_state()
+        """None: not started; the first step starts the reservoir from its first input."""
+        return None
 
     def step(self, state, raw):
         u = np.asarray(raw, dtype=float) * self.in_scale + self.in_offset
+        if state is None:
+            state = self.model.start_state(u)         # warm on the first input (model.warmup steps)
         x, y = self.model.step(state, u)
         return x, self.out.command(y)
 
@@ -168,11 +179,14 @@ def model_inputs(path, meta: dict) -> str:
     return inputs
 
 
-def load_controller(path, speed_limit: float = 20.0):
+def load_controller(path, speed_limit: float = 20.0, warmup_steps: int = -1):
     """An FFNNController or ESNController from a model file with 2 outputs and the inputs
     its meta names: 8 IR readings (the default), the camera's 144 inputs or the ball's x
-    (INPUT_SIZES). Every problem with the file is a ModelFileError whose message starts
-    with its path."""
+    (INPUT_SIZES). warmup_steps (ESN): -1 = the file's meta warmup_steps (WARMUP_STEPS
+    when the file has none), 0 = start from a zero state, k = k steps. Every problem with
+    the file is a ModelFileError whose message starts with its path."""
+    if not (isinstance(warmup_steps, int) and warmup_steps >= -1):
+        raise ValueError(f"warmup_steps must be an integer >= -1, got {warmup_steps!r}")
     kind, _, meta = load_model(path, expect_kind=CONTROLLER_KINDS)
     inputs = model_inputs(path, meta)
     n_in = INPUT_SIZES[inputs]
@@ -181,7 +195,9 @@ def load_controller(path, speed_limit: float = 20.0):
         model, n_out = (net, genome), net.n_outputs
     else:
         try:
-            model, _ = ESNModel.load(path, expect_inputs=n_in)
+            model, _ = ESNModel.load(path, expect_inputs=n_in, missing_warmup=WARMUP_STEPS)
+            if warmup_steps >= 0:
+                model = dataclasses.replace(model, warmup=warmup_steps)
         except ValueError as exc:
             if isinstance(exc, ModelFileError):
                 raise

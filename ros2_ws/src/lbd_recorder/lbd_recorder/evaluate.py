@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from .ball_task import REACH_BEARING_RAD, REACH_GAP_M, reached  # noqa: F401 (the task's names, here too)
 from .dataset import INPUT_KINDS, IR_SCALE, OUT_SCALE, DatasetError, load_demonstrations
 from .outputs import OutputError, check_output
 from .trainer import mse_of
@@ -45,8 +46,9 @@ def load_predictor(path, inputs: str):
     n_in = INPUT_KINDS[inputs]
     kind, _, meta = load_model(path, expect_kind=("esn", "ffnn", "mpl"), expect_inputs=n_in)
     if kind == "esn":
-        from khepera_learning.esn import ESNModel
-        model, meta = ESNModel.load(path, expect_inputs=n_in)
+        from khepera_learning.esn import WARMUP_STEPS, ESNModel
+        # as the controller node loads it (anticipation.models): a file without warmup_steps starts warm too
+        model, meta = ESNModel.load(path, expect_inputs=n_in, missing_warmup=WARMUP_STEPS)
         if model.n_outputs != 2:
             raise ModelFileError(f"{path}: wrong output count: {model.n_outputs}, expected 2 (left, right)")
         return kind, model.run, meta, model
@@ -188,14 +190,16 @@ if __name__ == "__main__":
 
 
 # --- Task 2 closed loop (§4.5.2): find and reach the red ball with the camera -------------
-REACH_GAP_M = 0.015          # *success: the robot's edge within 1.5 cm of the ball's ...
-REACH_BEARING_RAD = 0.6      # ... and the ball within 35 degrees of its heading ("in front")
+# Success ("reached"): ball_task.reached, the judgement the scripted teacher stops by.
 
 
 def model_stepper(kind, model):
-    """state-in/state-out step (state, u) -> (state', y) for a loaded model."""
+    """state-in/state-out step (state, u) -> (state', y) for a loaded model; an ESN's
+    first step starts its reservoir warm on the first input, as the controller node does."""
     if kind == "esn":
-        return model.initial_state(), model.step
+        def esn_step(state, u):
+            return model.step(model.start_state(u) if state is None else state, u)
+        return None, esn_step
     if kind == "ffnn":
         net, g = model
         return None, (lambda s, u: (s, net.forward(g, np.asarray(u)[None])[0]))
@@ -204,8 +208,8 @@ def model_stepper(kind, model):
 
 def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.0, seed: int = 0,
                     camera=(80, 60), world: str = "arena") -> dict:
-    """One trial: the model drives from `start` with the ball at `ball_xy`; reached = the
-    gap and bearing conditions above within the time limit (*the thesis gives neither)."""
+    """One trial: the model drives from `start` with the ball at `ball_xy`; reached =
+    ball_task.reached (gap and bearing) within the time limit."""
     import dataclasses
 
     from khepera_common.model import CameraModel
@@ -224,11 +228,7 @@ def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.
     steps = int(round(time_limit_s / sim.control_period_s))
     for k in range(steps):
         r = sim.robots[0]
-        bx, by = sim.ball_position
-        d = np.hypot(bx - r.pose[0], by - r.pose[1]) - sim.model.body_radius_m - w.ball.radius
-        bearing = np.arctan2(by - r.pose[1], bx - r.pose[0]) - r.pose[2]
-        bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
-        if d <= REACH_GAP_M and abs(bearing) <= REACH_BEARING_RAD:
+        if reached(r.pose, sim.ball_position, w.ball.radius, sim.model.body_radius_m):
             return {"reached": True, "time_s": k * sim.control_period_s}
         img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
         f144, x = pipe(img)
