@@ -21,6 +21,8 @@ import json
 import sys
 
 import numpy as np
+# the start sets: one definition, shared with `lbd_recorder evaluate --starts`
+from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
 
 from .outputs import OutputError, check_out_folder
 
@@ -38,8 +40,6 @@ THESIS_SUCCESS = {"esn": "73 %", "resn": "70 %", "mpl": "67 %", "nn": "0 %"}
 THESIS_TABLE_45 = {"mpl": ("57 s to 80 s", "9 s to 10 s", "never reach"),
                    "esn": ("11 s to 32 s", "7 s to 8 s", "12 s to 19 s"),
                    "resn": ("12 s to 36 s", "8 s to 10 s", "13 s to 23 s")}
-T45_BEARINGS = (90.0, 180.0, 270.0)      # the ball on the robot's left, rear, right
-T45_DISTANCE = 0.20                      # m, "about 20 cm"
 ROWS = [("ball_x", "nn"), ("ball_x", "esn"), ("image", "nn"), ("image", "mpl"), ("image", "esn"), ("image", "resn")]
 
 
@@ -56,7 +56,8 @@ def table45(best, ball, args) -> dict:
         path = best[("image", kind)][0]
         cols = []
         for j, bearing in enumerate(T45_BEARINGS):
-            starts = ball_starts(ball, args.t45_reps, args.seed + 1000 + j, distance=(T45_DISTANCE, T45_DISTANCE),
+            starts = ball_starts(ball, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
+                                 distance=(T45_DISTANCE, T45_DISTANCE),
                                  bearing_deg=bearing)
             cols.append([find_ball_trial(path, "image", s, ball, args.t45_time_limit, seed=i)
                          for i, s in enumerate(starts)])
@@ -120,7 +121,9 @@ def main(argv=None) -> int:
             if kind == "nn":
                 settings["iterations"] = args.iterations
             if kind in ("esn", "resn"):
-                settings.update(washout=0, ridge=0.0)
+                # the readout's ridge chosen per reservoir on the training set alone (blocked
+                # cross-validation, trainer.fit_esn), never on the closed-loop results below
+                settings.update(washout=0, ridge="auto")
             a = repeat(kind, data[0], data[1], seeds, settings)
             b = repeat(kind, data[1], data[0], seeds, settings)
             table[(inputs, kind)] = (a, b)
@@ -138,7 +141,7 @@ def main(argv=None) -> int:
         a, b = table[key]
         lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
                      f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
-    ball = (0.52, 0.52)
+    ball = BALL_XY
     starts = ball_starts(ball, args.trials, args.seed)
     trials = {}
     for kind in ("esn", "resn", "mpl", "nn"):

@@ -3,6 +3,15 @@ closed loop in the simulator (the batch engine: many runs at once).
 
     ros2 run lbd_recorder evaluate --model esn.npz --bags demo4          # offline MSE
     ros2 run lbd_recorder evaluate --model esn.npz --closed-loop --runs 11 --steps 1000
+    ros2 run lbd_recorder evaluate --model image_esn.npz --starts experiment1 --seed 0
+    ros2 run lbd_recorder evaluate --model image_esn.npz --starts table45 --seed 0
+
+Find the ball (task 2, §4.5.2; camera models, their inputs read from the file): --starts
+experiment1 (--trials starts 15-20 cm from the ball with the ball about 90 degrees to the
+left, default 11, 60 s each), table45 (--trials starts 20 cm from the ball per orientation
+90 / 180 / 270 degrees, default 3, 120 s each) or a JSON file {"ball": [x, y], "starts":
+[[x, y, heading_rad], ...]}; the starts are drawn from --seed exactly as ch4_table44 draws
+them, so its experiment 1 and Table 4.5 rerun on any model file.
 
 Closed loop (task 1, wandering, §4.4): the model drives the robot from the world's start
 for `steps` control steps, `runs` times with different noise seeds (*thesis silent on the
@@ -119,7 +128,8 @@ def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="evaluate", description="Evaluate a trained demonstration model.")
+    ap = argparse.ArgumentParser(prog="evaluate", description="Evaluate a trained demonstration model.",
+                                 epilog=__doc__.split("\n\n")[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", required=True, help="model file (.npz) written by train")
     ap.add_argument("--bags", nargs="*", default=[], help="held-out bags: offline MSE")
     ap.add_argument("--inputs", default="ir", choices=sorted(INPUT_KINDS))
@@ -128,12 +138,23 @@ def parse(argv):
     ap.add_argument("--world", default="thesis_maze", help="bundled world name or world file")
     ap.add_argument("--runs", type=int, default=11, help=f"closed-loop runs (1 to {MAX_RUNS})")
     ap.add_argument("--steps", type=int, default=1000, help=f"control steps per run (0.1 s each; 1 to {MAX_STEPS})")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="noise seed of --closed-loop; the seed --starts draws from")
+    ap.add_argument("--starts", metavar="SET", help="find the ball from these starts (camera models): experiment1, "
+                                                    "table45 or a JSON file of starts")
+    ap.add_argument("--trials", type=int, help="--starts experiment1/table45: starts (per orientation) "
+                                               f"(default {START_SETS['experiment1'][0]} / {START_SETS['table45'][0]})")
+    ap.add_argument("--time-limit", type=float, help="--starts: s per start (default "
+                                                     f"{START_SETS['experiment1'][1]:g} / {START_SETS['table45'][1]:g}, "
+                                                     f"{START_SETS['experiment1'][1]:g} for a file)")
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--overwrite", action="store_true", help="replace the --json file if it exists")
     args = ap.parse_args(argv)
-    if not args.bags and not args.closed_loop:
-        ap.error("give --bags (offline) and/or --closed-loop")
+    if not args.bags and not args.closed_loop and not args.starts:
+        ap.error("give --bags (offline), --closed-loop and/or --starts")
+    if args.trials is not None and not 1 <= args.trials <= MAX_RUNS:
+        ap.error(f"--trials must be 1 to {MAX_RUNS}, got {args.trials}")
+    if args.time_limit is not None and not (np.isfinite(args.time_limit) and 0 < args.time_limit <= MAX_STEPS / 10):
+        ap.error(f"--time-limit must be in (0, {MAX_STEPS // 10}] s, got {args.time_limit}")
     if not 1 <= args.runs <= MAX_RUNS:
         ap.error(f"--runs must be 1 to {MAX_RUNS}, got {args.runs}")
     if not 1 <= args.steps <= MAX_STEPS:
@@ -145,6 +166,9 @@ def check_before_running(args):
     """Every output and the world, before any work (EvaluationError / OutputError)."""
     if args.json:
         check_output(args.json, [args.model, *args.bags], args.overwrite, "--json")
+    if args.starts:                                              # a bad set, file or model, before any work
+        start_groups(args.starts, args.trials, args.seed)
+        camera_inputs_of(args.model)
     if args.closed_loop:
         from khepera_sim.world import WorldError, load_world
         try:
@@ -166,6 +190,12 @@ def evaluate(args) -> dict:
             print(f"evaluate: {name}: collision-free {r[name]['collision_free_s_mean']:.1f} s, "
                   f"coverage {r[name]['coverage_cells_mean']:.1f} cells of 400 "
                   f"({args.runs} runs of {args.steps} steps in {args.world})")
+    if args.starts:
+        r = find_ball(args.model, args.starts, args.trials, args.seed, args.time_limit)
+        result["find_ball"] = r
+        for label, trials in r["groups"].items():
+            print(f"evaluate: {label}: {reach_summary(trials)} ({r['time_limit_s']:g} s limit, starts {args.starts}, "
+                  f"seed {args.seed})")
     return result
 
 
@@ -253,3 +283,76 @@ def ball_starts(ball_xy, n: int, seed: int, distance=(0.15, 0.20), bearing_deg: 
         heading = to_ball - np.deg2rad(bearing_deg) + rng.normal(0, np.deg2rad(5))
         out.append((x, y, heading))
     return out
+
+
+# Start sets of §4.5.2, drawn as khepera_experiments' ch4_table44 draws them: the ball at
+# BALL_XY in the arena; experiment 1 from ball_starts(BALL_XY, n, seed); Table 4.5 per
+# orientation j from ball_starts(..., seed + 1000 + j) at T45_DISTANCE.
+BALL_XY = (0.52, 0.52)                   # m, the arena's centre
+T45_BEARINGS = (90.0, 180.0, 270.0)      # the ball on the robot's left, rear, right
+T45_DISTANCE = 0.20                      # m, "about 20 cm"
+T45_SEED_OFFSET = 1000
+START_SETS = {"experiment1": (11, 60.0), "table45": (3, 120.0)}    # default starts (per orientation), s per start
+
+
+def start_groups(name, n=None, seed=0):
+    """(ball_xy, {label: [start (x, y, heading)]}, default time limit) of a start set or a
+    JSON start file; EvaluationError naming a bad one."""
+    if name == "experiment1":
+        n = n or START_SETS[name][0]
+        return BALL_XY, {"experiment 1": ball_starts(BALL_XY, n, seed)}, START_SETS[name][1]
+    if name == "table45":
+        n = n or START_SETS[name][0]
+        return BALL_XY, {f"ball {b:g} deg": ball_starts(BALL_XY, n, seed + T45_SEED_OFFSET + j,
+                                                        distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=b)
+                         for j, b in enumerate(T45_BEARINGS)}, START_SETS[name][1]
+    return read_start_file(name) + (START_SETS["experiment1"][1],)
+
+
+def read_start_file(path):
+    """(ball_xy, {"file": starts}) from {"ball": [x, y], "starts": [[x, y, heading_rad], ...]}."""
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise EvaluationError(f"--starts {path}: not experiment1, table45 or a start file (no such file)")
+    try:
+        doc = json.loads(p.read_text())
+        ball = np.asarray(doc["ball"], dtype=float)
+        starts = np.asarray(doc["starts"], dtype=float)
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError) as exc:
+        raise EvaluationError(f"--starts {path}: not a start file ({{\"ball\": [x, y], \"starts\": [[x, y, "
+                              f"heading_rad], ...]}}): {type(exc).__name__} {exc}") from None
+    if ball.shape != (2,) or starts.ndim != 2 or starts.shape[1:] != (3,) or not len(starts) \
+            or not (np.isfinite(ball).all() and np.isfinite(starts).all()):
+        raise EvaluationError(f"--starts {path}: needs \"ball\" [x, y] and at least one start [x, y, heading_rad] "
+                              f"of finite numbers; got ball {ball.shape}, starts {starts.shape}")
+    return tuple(ball.tolist()), {"file": [tuple(s) for s in starts.tolist()]}
+
+
+def camera_inputs_of(path) -> str:
+    """The model file's inputs (meta "inputs"), which must be the camera's."""
+    from khepera_learning.model_io import load_model
+    _, _, meta = load_model(path, expect_kind=("esn", "ffnn", "mpl"))
+    inputs = meta.get("inputs", "ir")
+    if inputs not in ("image", "ball_x"):
+        raise EvaluationError(f"{path}: --starts runs camera models (inputs image or ball_x); this one has {inputs!r}")
+    return inputs
+
+
+def find_ball(path, starts: str, n=None, seed: int = 0, time_limit_s=None) -> dict:
+    """find_ball_trial from every start of the set (the model's inputs from its file; trial
+    k's simulator noise seed is k, as in ch4_table44)."""
+    inputs = camera_inputs_of(path)
+    ball, groups, default_limit = start_groups(starts, n, seed)
+    limit = float(time_limit_s or default_limit)
+    out = {}
+    for label, group in groups.items():
+        out[label] = [dict(find_ball_trial(path, inputs, s, ball, limit, seed=k), start=list(map(float, s)))
+                      for k, s in enumerate(group)]
+    return {"model": str(path), "inputs": inputs, "starts": starts, "seed": seed, "ball": list(ball),
+            "time_limit_s": limit, "groups": out}
+
+
+def reach_summary(trials) -> str:
+    t = [r["time_s"] for r in trials if r["reached"]]
+    span = f", time to reach {min(t):.1f} s to {max(t):.1f} s" if t else ", never reached"
+    return f"reached {len(t)}/{len(trials)} ({100 * len(t) / len(trials):.0f} %){span}"
