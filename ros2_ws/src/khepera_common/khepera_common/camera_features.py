@@ -28,7 +28,11 @@ import numpy as np
 COARSE = (15, 20)             # rows, columns kept (§4.2.1: 20 x 15)
 LEARN = (6, 8)                # rows, columns for learning (§4.5.1: 8 x 6 x 3 = 144)
 N_IMAGE_INPUTS = LEARN[0] * LEARN[1] * 3
-KALMAN_Q = 1e-3               # process variance per frame (values in [0, 1])
+# Chosen from the camera (bench/bench_camera_latency.py, khepera_common README): q / r = 2
+# gives a gain of 0.73 per frame, the most smoothing that still detects the ball within
+# 2 frames of entering the view at every teleop turn rate (x1-x6) and 0.2-0.8 m; q / r = 0.1
+# (a gain of 0.27) never detected a ball beyond 0.5 m while turning at the teacher's rate.
+KALMAN_Q = 2e-2               # process variance per frame (values in [0, 1])
 KALMAN_R = 1e-2               # measurement variance (camera noise)
 BALL_HUE_TOL = 0.05           # |hue - red| on the circle, fraction of a turn (18 degrees)
 BALL_MIN_S = 0.5
