@@ -11,11 +11,16 @@ within range; back off when the front is about to touch.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from khepera_common.camera_features import UNSEEN_X
+
+from .ball_task import reached, stop_reading
 from .teleop_core import MOTION, SCALES, clamp
 
-KEY_BYTES = {"up": b"\x1b[A", "down": b"\x1b[B", "right": b"\x1b[C", "left": b"\x1b[D"}
+KEY_BYTES = {"up": b"\x1b[A", "down": b"\x1b[B", "right": b"\x1b[C", "left": b"\x1b[D", "stop": b" "}
 NEAR, VERY_NEAR = 300.0, 900.0      # raw IR levels (the floor is about 100, 1023 at 8 mm)
 
 
@@ -108,36 +113,48 @@ class PtyTeacher:
 
 
 # --- Task 2 (§4.5): find the red ball, reach it, stop in front of it -----------------
-BALL_CENTRE_BAND = 0.25     # |ball x| within this: straight on
-REACHED_IR = 600.0          # the ball fills the front IR pair: stop (the ball reflects IR)
+# Finding (§4.5.1): "moving forward while slightly turning until the target object is in
+# the robot sight", "always in the same direction (to the left)", because nothing tells
+# the robot which side the ball is on. The teacher holds the left key: (1, 2) x scale
+# moves forward while turning (a circle of 8 cm radius at any scale), not a turn on the
+# spot, which the text rules out and no thesis key makes. It does not widen into a
+# spiral: a widening needs the time since the search began, which is in none of the
+# learner's inputs (lbd_recorder README, "Task 2").
+BALL_CENTRE_BAND = 0.25         # |ball x| within this: straight on, else turn towards it
+STOP_IR = stop_reading()        # front IR pair this high with the ball in sight: reached, stop
+TEACHER_SCALE_INDEX = 3         # the teleop's x4: left (4, 8), 3.5 degrees a step, its fastest turn
 
 
-SEARCH_TURN_EVERY = 3       # finding: one left press in 3, forward otherwise (a wide left turn)
-
-
-def ball_key(ball_x: float, raw, step: int = 0) -> str:
-    """§4.5: finding = "moving forward while slightly turning", always to the left (ball
-    out of sight, x = -1): the teacher presses left one step in SEARCH_TURN_EVERY and up
-    otherwise, and turns left at once when a wall comes close; reaching = straight to the
-    ball, keeping it centred; "once reached, the robot has to stop in front of the target"."""
+def ball_key(ball_x: float, raw) -> str:
+    """The find-and-reach teacher as a function of what the learner gets (ball x from the
+    camera pipeline, the 8 IR readings): stop once reached (ball_task's gap, read on the
+    front IR pair); out of sight (x = -1, §4.5.1) hold left; in sight turn towards it until
+    it is within ±BALL_CENTRE_BAND of the centre, then go straight."""
     raw = np.asarray(raw, dtype=float)
-    if max(raw[2], raw[3]) >= REACHED_IR and ball_x > -1.0:
+    seen = ball_x > UNSEEN_X
+    if seen and max(raw[2], raw[3]) >= STOP_IR:
         return "stop"
-    if ball_x <= -1.0:
-        if max(raw[1:5]) >= NEAR or step % SEARCH_TURN_EVERY == 0:
-            return "left"
-        return "up"
-    if ball_x < -BALL_CENTRE_BAND:
+    if not seen or ball_x < -BALL_CENTRE_BAND:
         return "left"
     if ball_x > BALL_CENTRE_BAND:
         return "right"
     return "up"
 
 
+def key_wheels(key: str, scale_index: int) -> tuple[int, int]:
+    """What the teleop sends for a held key (the stop key: zero)."""
+    return (0, 0) if key == "stop" else key_command(key, scale_index)
+
+
+def place_ball(world, ball_xy):
+    """The world with its ball moved to ball_xy (m)."""
+    import dataclasses
+    return dataclasses.replace(world, ball=dataclasses.replace(world.ball, x=float(ball_xy[0]), y=float(ball_xy[1])))
+
+
 def random_ball_scene(rng, world):
     """The arena with the ball and the robot placed at random (§4.5: "placed at random for
     each demonstration"), at least 25 cm apart; returns (world with the ball moved, pose)."""
-    import dataclasses
     x0, y0, x1, y1 = world.bounds
     m = 0.12
     while True:
@@ -145,30 +162,72 @@ def random_ball_scene(rng, world):
         rx, ry = rng.uniform(x0 + m, x1 - m), rng.uniform(y0 + m, y1 - m)
         if np.hypot(bx - rx, by - ry) > 0.25:
             break
-    w = dataclasses.replace(world, ball=dataclasses.replace(world.ball, x=bx, y=by))
-    return w, (rx, ry, rng.uniform(-np.pi, np.pi))
+    return place_ball(world, (bx, by)), (rx, ry, rng.uniform(-np.pi, np.pi))
 
 
-def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena", scale_index: int = 3,
-                           camera=(80, 60), robot: str = "khepera"):
+@dataclass
+class BallStep:
+    """One control step of a find-and-reach rollout, before its command is applied."""
+    k: int
+    t: float
+    sim: object
+    image: np.ndarray
+    ball_x: float
+    key: str
+    wheels: tuple
+
+
+def ball_rollout(world, start, steps: int, seed: int = 0, policy=ball_key,
+                 scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60)):
+    """The teacher in closed loop in the simulator core: per step render the camera, run
+    the learner's camera pipeline, ask `policy(ball_x, raw)` for a key, yield a BallStep,
+    then apply the key's wheels and step. The consumer may stop early (break)."""
+    from khepera_common.camera_features import CameraPipeline
+    from khepera_common.model import CameraModel
+    from khepera_sim.camera import render_camera
+    from khepera_sim.simulator import Simulator
+    sim = Simulator(world, poses=[start], seed=seed, speed_limit_units=20)
+    cam = CameraModel(width=camera[0], height=camera[1])
+    pipe = CameraPipeline()
+    for k in range(steps):
+        r = sim.robots[0]
+        img = render_camera(r.pose, world.segments, sim.scene_circles(), cam, sim.model)
+        _, bx = pipe(img)
+        key = policy(bx, r.proximity)
+        wheels = key_wheels(key, scale_index)
+        yield BallStep(k, k * sim.control_period_s, sim, img, bx, key, wheels)
+        sim.set_command(0, *wheels)
+        sim.step()
+
+
+def teacher_trial(world, start, time_limit_s: float = 60.0, seed: int = 0, policy=ball_key,
+                  scale_index: int = TEACHER_SCALE_INDEX) -> dict:
+    """The teacher alone from `start` in `world` (ball placed): reached as the closed-loop
+    evaluation judges it (ball_task.reached, checked before each step's command), the
+    time and steps it took, and the keys pressed."""
+    steps = int(round(time_limit_s / 0.1))
+    keys = {}
+    for st in ball_rollout(world, start, steps, seed, policy, scale_index):
+        pose = st.sim.robots[0].pose
+        if reached(pose, st.sim.ball_position, world.ball.radius, st.sim.model.body_radius_m):
+            return {"reached": True, "time_s": round(st.t, 3), "steps": st.k, "keys": keys}
+        keys[st.key] = keys.get(st.key, 0) + 1
+    return {"reached": False, "time_s": None, "steps": None, "keys": keys}
+
+
+def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena",
+                           scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60), robot: str = "khepera"):
     """One find-and-reach demonstration in the simulator core, recorded as the recorder
     would: R/proximity, R/camera/image_raw (rgb8, `camera` pixels: 80 x 60 keeps the bags
     small; the pipeline's 20 x 15 is 4 x 4 blocks of it), R/teacher_cmd, R/ground_truth.
     The teacher sees the ball through the same camera pipeline the learner gets."""
     from khepera_common import ros_msgs as rm
-    from khepera_common.model import CameraModel
-    from khepera_sim.camera import render_camera
-    from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
     from rclpy.serialization import serialize_message
 
     from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-    from khepera_common.camera_features import CameraPipeline
     rng = np.random.default_rng(seed)
     w, start = random_ball_scene(rng, load_world(world))
-    sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
-    cam = CameraModel(width=camera[0], height=camera[1])
-    pipe = CameraPipeline()
     t0 = 1_000_000_000
     with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
         for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
@@ -176,23 +235,16 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
                            (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
                            (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")):
             bag.add_topic(topic, typ)
-        for k in range(steps):
-            t = k * sim.control_period_s
+        for st in ball_rollout(w, start, steps, seed, ball_key, scale_index, camera):
+            t, r = st.t, st.sim.robots[0]
             ns = t0 + int(round(t * 1e9))
-            r = sim.robots[0]
-            img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
-            bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", img)))
+            bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", st.image)))
             bag.write(f"/{robot}/proximity", ns + 1, serialize_message(
-                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0))))
+                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, st.sim.proximity_range_m(0))))
             bag.write(f"/{robot}/ground_truth", ns + 2, serialize_message(
                 rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
-            _, bx = pipe(img)
-            key = ball_key(bx, r.proximity, k)
-            left, right = (0, 0) if key == "stop" else key_command(key, scale_index)
             bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
-                rm.wheel_speeds_msg(t, f"{robot}/base_link", left, right)))
-            sim.set_command(0, left, right)
-            sim.step()
+                rm.wheel_speeds_msg(t, f"{robot}/base_link", *st.wheels)))
     return path
 
 

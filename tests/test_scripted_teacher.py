@@ -1,0 +1,143 @@
+"""The find-and-reach teacher (chapter 4 task 2) and the camera pre-processing it sees
+through, in the real simulator core with the real renderer and camera pipeline:
+- it reaches the ball from seeded starts with the ball on its left, rear and right, judged
+  as the learned controllers are (ball_task.reached);
+- a teacher that searches by a step counter (left one step in three), as it used to, does
+  not reach a ball 90 degrees to its right from the same start: the trial can fail;
+- it stops at the gap the evaluation calls reached, not short of it, before touching;
+- it finds a ball 40 cm away in a demonstration scene;
+- the filtered image shows a ball within 2 frames of it entering the view while the robot
+  turns at the teacher's rate, at 0.65 m (the filter it replaced never showed it)."""
+import math
+
+import numpy as np
+import pytest
+
+from khepera_common import camera_features as cf
+from khepera_common.model import DEFAULT_MODEL, CameraModel
+from khepera_sim.camera import render_camera
+from khepera_sim.simulator import BALL_COLOR_RGB
+from khepera_sim.world import load_world
+from lbd_recorder.ball_task import REACH_GAP_M, gap_and_bearing, reached
+from lbd_recorder.evaluate import ball_starts
+from lbd_recorder.scripted_teacher import (BALL_CENTRE_BAND, NEAR, TEACHER_SCALE_INDEX, ball_key, ball_rollout,
+                                           place_ball, random_ball_scene, teacher_trial)
+from lbd_recorder.teleop_core import MOTION, SCALES
+
+BALL = (0.52, 0.52)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return place_ball(load_world("arena"), BALL)
+
+
+def table45_start(bearing_deg, seed):
+    return ball_starts(BALL, 1, seed, distance=(0.20, 0.20), bearing_deg=bearing_deg)[0]
+
+
+@pytest.mark.parametrize("bearing_deg,seed", [(90.0, 1000), (180.0, 1001), (270.0, 1002), (270.0, 7)])
+def test_the_teacher_reaches_the_ball_left_rear_and_right(world, bearing_deg, seed):
+    res = teacher_trial(world, table45_start(bearing_deg, seed), time_limit_s=30.0)
+    assert res["reached"], res
+    assert res["keys"].get("left", 0) > 0                  # it searched to the left
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_teacher_reaches_the_ball_from_experiment_1_starts(world, seed):
+    start = ball_starts(BALL, 1, seed)[0]                  # 15-20 cm, ball about 90 degrees left
+    assert teacher_trial(world, start, time_limit_s=30.0)["reached"]
+
+
+def counter_teacher():
+    """The teacher as it was: out of sight, left one step in 3 (a step counter) and up
+    otherwise; stop at a front reading of 600."""
+    step = [0]
+
+    def key(ball_x, raw):
+        k, step[0] = step[0], step[0] + 1
+        raw = np.asarray(raw, dtype=float)
+        if ball_x > cf.UNSEEN_X and max(raw[2], raw[3]) >= 600:
+            return "stop"
+        if ball_x <= cf.UNSEEN_X:
+            return "left" if max(raw[1:5]) >= NEAR or k % 3 == 0 else "up"
+        if ball_x < -BALL_CENTRE_BAND:
+            return "left"
+        return "right" if ball_x > BALL_CENTRE_BAND else "up"
+    return key
+
+
+def test_a_step_counter_teacher_misses_a_ball_on_its_right(world):
+    start = table45_start(270.0, 1002)
+    assert not teacher_trial(world, start, time_limit_s=30.0, policy=counter_teacher())["reached"]
+    assert teacher_trial(world, start, time_limit_s=30.0)["reached"]
+
+
+def test_the_teacher_stops_where_the_evaluation_says_reached(world):
+    """The robot facing the ball at gaps 5-25 mm (the sim's IR noise, 5 seeds each): the
+    teacher presses stop only at gaps the evaluation calls reached (a stop at ~16 mm left
+    the robot short of 'reached' for good), and does stop from 2 mm inside it (the front
+    sensors sit 10 degrees off the axis: they read the ball about 1 mm farther than the gap)."""
+    from khepera_sim.simulator import Simulator
+    stopped = {}
+    for gap_mm in np.arange(5.25, 25.5, 0.5):          # never exactly on the 15 mm line
+        d = BALL[0] - (DEFAULT_MODEL.body_radius_m + world.ball.radius + gap_mm / 1000.0)
+        for seed in range(5):
+            sim = Simulator(world, poses=[(d, BALL[1], 0.0)], seed=seed, speed_limit_units=20)
+            pose = sim.robots[0].pose
+            assert reached(pose, sim.ball_position, world.ball.radius) == (gap_mm <= 1000 * REACH_GAP_M)
+            stopped[(gap_mm, seed)] = ball_key(0.0, sim.robots[0].proximity) == "stop"
+    wrong = [k for k, v in stopped.items() if v and k[0] > 1000 * REACH_GAP_M]
+    short = [k for k, v in stopped.items() if not v and k[0] <= 1000 * REACH_GAP_M - 2.0]
+    assert not wrong and not short, (wrong, short)
+
+
+def test_the_teacher_stops_in_front_of_the_ball_before_touching_it(world):
+    start = table45_start(180.0, 1001)
+    gaps = []
+    for st in ball_rollout(world, start, 300):
+        if st.key == "stop":
+            pose = st.sim.robots[0].pose
+            gaps.append(gap_and_bearing(pose, st.sim.ball_position, world.ball.radius)[0])
+            assert reached(pose, st.sim.ball_position, world.ball.radius)
+    assert gaps and 0.0 < min(gaps) and max(gaps) <= REACH_GAP_M
+
+
+def test_the_teacher_finds_a_ball_40_cm_away_in_a_demonstration_scene():
+    """Demonstration scene 0 (ball_demonstration_bag's seed 0): the ball ~40 cm away, seen
+    only while turning; the old filter hid it and the teacher circled for the whole minute."""
+    w, start = random_ball_scene(np.random.default_rng(0), load_world("arena"))
+    assert teacher_trial(w, start, time_limit_s=30.0, seed=0)["reached"]
+
+
+def detection_delay(distance_m, q=cf.KALMAN_Q, r=cf.KALMAN_R, scale=SCALES[TEACHER_SCALE_INDEX]):
+    """Frames from the ball entering the 80 x 60 view to ball_x seeing it, turning on the
+    spot at the left key's rate, the ball ahead of walls (None: not seen while in view)."""
+    walls = load_world("arena").segments
+    xy = (0.12 + distance_m / math.sqrt(2), 0.12 + distance_m / math.sqrt(2))
+    radius = 0.03
+    circles = [(xy[0], xy[1], radius, 2 * radius, BALL_COLOR_RGB, "ball")]
+    cam = CameraModel(width=80, height=60)
+    left, right = MOTION["left"]
+    turn = (right - left) * scale * DEFAULT_MODEL.speed_unit_m_s / DEFAULT_MODEL.wheel_base_m * 0.1
+    edge = 0.5 * cam.hfov_rad + math.asin(radius / distance_m)
+    pipe = cf.CameraPipeline(q, r)
+    entered = None
+    for k in range(200):
+        heading = math.pi / 4 - edge - 20.5 * turn + k * turn
+        _, x = pipe(render_camera((0.12, 0.12, heading), walls, circles, cam))
+        bearing = math.pi / 4 - heading
+        in_view = abs(bearing) - math.asin(radius / distance_m) < 0.5 * cam.hfov_rad
+        if entered is None and in_view:
+            entered = k
+        if entered is not None:
+            if x > cf.UNSEEN_X:
+                return k - entered
+            if not in_view:
+                return None
+    return None
+
+
+def test_the_filtered_camera_shows_a_ball_within_two_frames_at_the_teachers_turn():
+    assert detection_delay(0.65) is not None and detection_delay(0.65) <= 2
+    assert detection_delay(0.65, q=1e-3, r=1e-2) is None     # the old filter hid it all the way across
