@@ -19,12 +19,12 @@ from khepera_sim.camera import render_camera
 from khepera_sim.simulator import BALL_COLOR_RGB
 from khepera_sim.world import load_world
 from lbd_recorder.ball_task import REACH_GAP_M, gap_and_bearing, reached
-from lbd_recorder.evaluate import ball_starts
+from lbd_recorder.evaluate import BALL_XY, T45_DISTANCE, T45_SEED_OFFSET, ball_starts
 from lbd_recorder.scripted_teacher import (BALL_CENTRE_BAND, NEAR, TEACHER_SCALE_INDEX, ball_key, ball_rollout,
                                            place_ball, random_ball_scene, teacher_trial)
 from lbd_recorder.teleop_core import MOTION, SCALES
 
-BALL = (0.52, 0.52)
+BALL = BALL_XY
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +33,10 @@ def world():
 
 
 def table45_start(bearing_deg, seed):
-    return ball_starts(BALL, 1, seed, distance=(0.20, 0.20), bearing_deg=bearing_deg)[0]
+    return ball_starts(BALL, 1, seed, distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing_deg)[0]
 
 
-@pytest.mark.parametrize("bearing_deg,seed", [(90.0, 1000), (180.0, 1001), (270.0, 1002), (270.0, 7)])
+@pytest.mark.parametrize("bearing_deg,seed", [(90.0, T45_SEED_OFFSET), (180.0, T45_SEED_OFFSET + 1), (270.0, T45_SEED_OFFSET + 2), (270.0, 7)])
 def test_the_teacher_reaches_the_ball_left_rear_and_right(world, bearing_deg, seed):
     res = teacher_trial(world, table45_start(bearing_deg, seed), time_limit_s=30.0)
     assert res["reached"], res
@@ -68,7 +68,7 @@ def counter_teacher():
 
 
 def test_a_step_counter_teacher_misses_a_ball_on_its_right(world):
-    start = table45_start(270.0, 1002)
+    start = table45_start(270.0, T45_SEED_OFFSET + 2)
     assert not teacher_trial(world, start, time_limit_s=30.0, policy=counter_teacher())["reached"]
     assert teacher_trial(world, start, time_limit_s=30.0)["reached"]
 
@@ -93,7 +93,7 @@ def test_the_teacher_stops_where_the_evaluation_says_reached(world):
 
 
 def test_the_teacher_stops_in_front_of_the_ball_before_touching_it(world):
-    start = table45_start(180.0, 1001)
+    start = table45_start(180.0, T45_SEED_OFFSET + 1)
     gaps = []
     for st in ball_rollout(world, start, 300):
         if st.key == "stop":
@@ -141,3 +141,31 @@ def detection_delay(distance_m, q=cf.KALMAN_Q, r=cf.KALMAN_R, scale=SCALES[TEACH
 def test_the_filtered_camera_shows_a_ball_within_two_frames_at_the_teachers_turn():
     assert detection_delay(0.65) is not None and detection_delay(0.65) <= 2
     assert detection_delay(0.65, q=1e-3, r=1e-2) is None     # the old filter hid it all the way across
+
+
+def test_ch4_teacher_writes_its_table_with_the_command(tmp_path):
+    import json
+    import subprocess
+    done = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_teacher", "--out", "res", "--starts", "2",
+                           "--t45-reps", "1", "--scenes", "1"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    table = (tmp_path / "res" / "table.md").read_text()
+    assert table.startswith("Command: `ros2 run khepera_experiments ch4_teacher --out res --starts 2")
+    assert "| experiment 1 | 2/2 (100.0 %) |" in table and "| Table 4.5, ball 270 deg | 1/1 (100.0 %) |" in table
+    sets = json.loads((tmp_path / "res" / "table.json").read_text())["sets"]
+    assert [len(v) for v in sets.values()] == [2, 1, 1, 1, 1]
+    assert all(t["reached"] and t["steps"] > 0 for v in sets.values() for t in v)
+
+
+@pytest.mark.parametrize("args,words", [(["--starts", "-1"], "--starts must be 0 to 100000"),
+                                        (["--time-limit", "0"], "--time-limit must be in (0, 10000]"),
+                                        (["--out", "afile"], "is a file, not a folder")])
+def test_ch4_teacher_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
+    import subprocess
+    (tmp_path / "afile").write_text("mine\n")
+    done = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_teacher", *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert words in done.stderr.strip().splitlines()[-1]
+    assert (tmp_path / "afile").read_text() == "mine\n" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]

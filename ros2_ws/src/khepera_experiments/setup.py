@@ -29,6 +29,7 @@ setup(
             "ch4_table43 = khepera_experiments.ch4_wandering:main",
             "ch4_table44 = khepera_experiments.ch4_target:main",
             "ch4_dagger = khepera_experiments.ch4_dagger:main",
+            "ch4_teacher = khepera_experiments.ch4_teacher:main",
             # chapter 5 (Tolman comb)
             "ch5_evolve = khepera_experiments.tolman_experiments:main_evolve",
             "ch5_eval = khepera_experiments.tolman_eval:main",

@@ -216,18 +216,22 @@ def teacher_trial(world, start, time_limit_s: float = 60.0, seed: int = 0, polic
 
 
 def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena",
-                           scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60), robot: str = "khepera"):
+                           scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60), robot: str = "khepera",
+                           start=None, ball_xy=None):
     """One find-and-reach demonstration in the simulator core, recorded as the recorder
     would: R/proximity, R/camera/image_raw (rgb8, `camera` pixels: 80 x 60 keeps the bags
     small; the pipeline's 20 x 15 is 4 x 4 blocks of it), R/teacher_cmd, R/ground_truth.
-    The teacher sees the ball through the same camera pipeline the learner gets."""
+    The teacher sees the ball through the same camera pipeline the learner gets. The scene
+    is random_ball_scene's for `seed`, or `start` (x, y, theta) with the ball at `ball_xy`."""
     from khepera_common import ros_msgs as rm
     from khepera_sim.world import load_world
     from rclpy.serialization import serialize_message
 
     from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-    rng = np.random.default_rng(seed)
-    w, start = random_ball_scene(rng, load_world(world))
+    if start is None:
+        w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
+    else:
+        w = place_ball(load_world(world), ball_xy)
     t0 = 1_000_000_000
     with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
         for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
