@@ -9,10 +9,16 @@ What the thesis leaves open, settled here (README.md):
     (bin = floor(x / tolerance)); a rule matches when the input's bins equal the rule's bins
     on all its s features. Default tolerance 0.1 (ten bins over an input normalised to
     [0, 1], e.g. an HSB value).
-  - the vote: the mean of the matching rules' outputs (the outputs are continuous wheel
-    commands, so a majority vote over discrete classes does not apply).
+  - the vote (vote="majority", the default): the output given by the most matching rules,
+    each rule one vote (§4.2.2: "MPL can be viewed as a random projection-based
+    classifier"; the keyboard teacher's commands are a few distinct classes). Ties go to
+    the output that comes first in sorted order. vote="mean" averages the matching rules'
+    outputs instead (for a teacher with continuous commands): on the keyboard
+    demonstrations it answers a mix of "turn left" and "forward" votes with a command the
+    teacher never gave, a wide arc that never brought the ball into view (README.md,
+    "MPL: what was wrong").
   - no rule matching: the rules nearest in Hamming distance (the number of their s features
-    whose bins differ from the input's) vote instead, again by their mean; exact matches are
+    whose bins differ from the input's) vote instead, by the same vote; exact matches are
     the distance-0 case of the same rule. no_match="zero" outputs zeros instead.
 """
 from __future__ import annotations
@@ -23,6 +29,9 @@ import numpy as np
 
 TOLERANCE = 0.1
 NO_MATCH = ("nearest", "zero")
+VOTES = ("majority", "mean")
+VOTE = "majority"            # fit_mpl's default
+FILE_VOTE = "mean"           # a model file without "vote" was written when the mean was the only vote
 # predict() compares chunks of inputs against all rules; this bounds the (chunk, rules, s) array.
 _CHUNK_ELEMENTS = 4_000_000
 
@@ -43,6 +52,7 @@ class MPLModel:
     tolerance: float = TOLERANCE
     no_match: str = "nearest"
     meta: dict = field(default_factory=dict, compare=False)
+    vote: str = VOTE
 
     def __post_init__(self):
         f = np.asarray(self.features, dtype=np.int64)
@@ -59,6 +69,8 @@ class MPLModel:
             raise ValueError(f"tolerance must be > 0, got {self.tolerance!r}")
         if self.no_match not in NO_MATCH:
             raise ValueError(f"no_match must be one of {NO_MATCH}, got {self.no_match!r}")
+        if self.vote not in VOTES:
+            raise ValueError(f"vote must be one of {VOTES}, got {self.vote!r}")
         object.__setattr__(self, "features", f)
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "outputs", o)
@@ -87,16 +99,25 @@ class MPLModel:
             raise ValueError(f"inputs must have shape (T, {self.n_inputs}) for this MPL, got {X.shape}")
         return X
 
+    def _classes(self):
+        """(distinct outputs (K, n_outputs) in sorted order, one-hot (R, K) of each rule's)."""
+        classes, which = np.unique(self.outputs, axis=0, return_inverse=True)
+        return classes, np.eye(len(classes))[np.ravel(which)]
+
     def predict(self, X) -> np.ndarray:
         """The vote (T, n_outputs) for inputs X (T, n_inputs)."""
         X = self._inputs(X)
         out = np.zeros((len(X), self.n_outputs))
         step = max(1, _CHUNK_ELEMENTS // max(1, self.n_rules * self.s))
+        classes, onehot = self._classes() if self.vote == "majority" else (None, None)
         for a in range(0, len(X), step):
             d = self.distances(X[a:a + step])
             dmin = d.min(axis=1, keepdims=True)
             voters = (d == dmin).astype(float)
-            y = voters @ self.outputs / voters.sum(axis=1, keepdims=True)
+            if self.vote == "majority":
+                y = classes[np.argmax(voters @ onehot, axis=1)]       # argmax: the first on a tie
+            else:
+                y = voters @ self.outputs / voters.sum(axis=1, keepdims=True)
             if self.no_match == "zero":
                 y[dmin[:, 0] > 0] = 0.0
             out[a:a + step] = y
@@ -104,10 +125,10 @@ class MPLModel:
 
     def save(self, path, **meta):
         """An mpl model file: features, values, outputs; meta n_inputs, s, tolerance,
-        no_match, n_outputs plus the caller's keys."""
+        no_match, vote, n_outputs plus the caller's keys."""
         from .model_io import save_model
         base = dict(n_inputs=int(self.n_inputs), s=self.s, tolerance=float(self.tolerance), no_match=self.no_match,
-                    n_outputs=self.n_outputs)
+                    vote=self.vote, n_outputs=self.n_outputs)
         return save_model(path, "mpl", dict(features=self.features, values=self.values, outputs=self.outputs),
                           {**self.meta, **meta, **base})
 
@@ -118,12 +139,14 @@ class MPLModel:
         _, a, meta = load_model(path, expect_kind="mpl", expect_inputs=expect_inputs)
         try:
             return cls(a["features"], a["values"], a["outputs"], int(meta["n_inputs"]),
-                       float(meta.get("tolerance", TOLERANCE)), meta.get("no_match", "nearest"), meta)
+                       float(meta.get("tolerance", TOLERANCE)), meta.get("no_match", "nearest"), meta,
+                       meta.get("vote", FILE_VOTE))
         except (TypeError, ValueError) as e:
             raise ModelFileError(f"{path}: not a valid MPL ({e})") from None
 
 
-def fit_mpl(X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: str = "nearest") -> MPLModel:
+def fit_mpl(X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: str = "nearest",
+            vote: str = VOTE) -> MPLModel:
     """One rule per example: s distinct random features (np.random.default_rng(seed)), the
     example's bins on them, and its output."""
     X = np.asarray(X, dtype=float)
@@ -140,4 +163,4 @@ def fit_mpl(X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: st
     features = np.argsort(rng.random((len(X), D)), axis=1)[:, :s]
     values = quantise(X[np.arange(len(X))[:, None], features], tolerance)
     return MPLModel(features, values, Y.copy(), D, float(tolerance), no_match,
-                    dict(seed=None if seed is None else int(seed) if np.isscalar(seed) else None))
+                    dict(seed=None if seed is None else int(seed) if np.isscalar(seed) else None), vote)
