@@ -37,6 +37,7 @@ setup(
             "ch5_kstudy = khepera_experiments.tolman_experiments:main_kstudy",
             "ch5_nstudy = khepera_experiments.tolman_experiments:main_nstudy",
             "ch5_counting = khepera_experiments.tolman_counting:main",
+            "ch5_gates = khepera_experiments.ch5_gates:main",
         ],
     },
 )

@@ -1,0 +1,261 @@
+"""ch5_gates: validity gates of a Tolman comb setting, run before any controller is
+evolved on it. The comb is meant to need a memory of the branches passed; these
+controllers have none, or only a memory that is not a count, and must fail it:
+
+  (1) distance  "take the first opening after D m" (dead-reckoned), over a sweep of D
+  (2) clock     "turn into the first opening after step N", over a sweep of N
+  (3) reactive  a right-wall follower (khepera_experiments.tolman_rules)
+  (4) ff        the feed-forward net (8 -> 2, no hidden layer) evolved by sep-CMA-ES with
+                the full budget on the setting (ch5_evolve --method ff), one run per seed
+and one that counts must pass it:
+  (5) count     counts the openings on its right and takes the third
+
+each on --test-combs (100) and --fresh-combs (1000) combs drawn from the setting. For a
+sweep the figure is the best value of the sweep on each set (the most a rule of that kind
+can get, picked with hindsight). The setting is valid when (1)-(4) stay <= --bound (40 %:
+a controller that guesses one of the last three branches gets 33 %, and 40 is that plus
+1.5 binomial sd on 100 combs) and (5) reaches --count-bound (99 %).
+
+    ros2 run khepera_experiments ch5_gates --comb gated
+    ros2 run khepera_experiments ch5_gates --comb thesis --ff-seeds 0,1
+
+Writes OUT/<setting name>/table.md and gates.json (default OUT results/ch5/gates), and
+the feed-forward champions as controller files (ff_seed<S>.npz, for ch5_eval). Exit 0
+whether or not the setting passes (the table says); a bad argument: one line, exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from khepera_sim.batch import BatchEngine, WorldSet
+from khepera_sim.batch.runner import rollout
+from khepera_sim.tolman import CombSetting, draw_combs, load_comb_setting
+from .outputs import check_out_folder, one_line_errors
+from .tolman_rules import Rule, RulePolicy
+from .tolman_task import BUDGET_EPOCHS, ESNSetting, TolmanTask, evolve_esn, held_after_end, outcomes
+
+BOUND_PERCENT = 40.0
+COUNT_BOUND_PERCENT = 99.0
+ROBOTS_PER_ROLLOUT = 20_000          # trajectories of one rollout kept in memory (~150 MB at T = 320)
+CONTROL_PERIOD_S = 0.1
+
+
+class _Trajectories:
+    """A fitness that only asks the loop to keep every pose."""
+    record_trajectory = True
+
+    def __call__(self, stats):
+        return np.zeros(len(stats.steps_run))
+
+
+def run_rules(rules, combs, comb: CombSetting, seed: int, noise_source: str = "fast") -> dict:
+    """Every rule on every comb once under the setting's T and rules: outcomes() of
+    tolman_task with G = len(rules) (successes (R,), success (R, M), first_branch ...)."""
+    M = len(combs)
+    ws = WorldSet([c.world() for c in combs])
+    per = max(1, ROBOTS_PER_ROLLOUT // M)
+    parts = []
+    for c, lo in enumerate(range(0, len(rules), per)):
+        chunk = rules[lo:lo + per]
+        eng = BatchEngine(ws, n_robots=len(chunk) * M, world_index=np.tile(np.arange(M), len(chunk)),
+                          seed=int(np.random.SeedSequence([seed, c]).generate_state(1)[0]),
+                          noise_source=noise_source, terminate_on_contact=comb.contact == "end")
+        policy = RulePolicy([r for r in chunk for _ in range(M)], dt_s=CONTROL_PERIOD_S)
+        _, st = rollout(eng, policy, comb.steps, _Trajectories())
+        traj = held_after_end(st.trajectory, st.steps_run).reshape(len(chunk), M, -1, 3)
+        parts.append(outcomes(traj, combs, comb.success))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def sweeps(comb: CombSetting, distance_step_m: float, clock_step: int) -> dict:
+    """The rules of each gate: D from 0 past the last opening's far edge, N over 0..T."""
+    g = comb.geometry
+    far = g.d_range_m[1] + g.n_branches * (g.branch_width_m + g.dprime_range_m[1])
+    return {"distance": [Rule("distance", float(d)) for d in np.arange(0.0, far + 1e-9, distance_step_m)],
+            "clock": [Rule("clock", float(n)) for n in range(0, comb.steps, clock_step)],
+            "reactive": [Rule("reactive")], "count": [Rule("count")]}
+
+
+def rule_gates(comb, test, fresh, seed, distance_step_m, clock_step) -> dict:
+    """{gate: {rules, test (R,), fresh (R,), first_branch_fresh (counts of the best rule), wall_s}}."""
+    out = {}
+    for gate, rules in sweeps(comb, distance_step_m, clock_step).items():
+        t0 = time.perf_counter()
+        a = run_rules(rules, test, comb, seed)
+        b = run_rules(rules, fresh, comb, seed + 1)
+        best = int(np.argmax(b["successes"]))
+        out[gate] = {"rules": [r.label() for r in rules], "test": a["successes"].tolist(),
+                     "fresh": b["successes"].tolist(), "first_branch_fresh": _branches(b["first_branch"][best]),
+                     "wall_s": time.perf_counter() - t0}
+    return out
+
+
+def _branches(first) -> dict:
+    from .tolman_eval import branch_counts
+    return branch_counts(first)
+
+
+def ff_gate(comb, test, fresh, seeds, budget, k, out_dir) -> dict:
+    """The feed-forward baseline: one ch5_evolve --method ff run per seed on the setting,
+    its champion on the gate's test and fresh combs; champions saved for ch5_eval."""
+    from .tolman_experiments import cell_setting, save_champion
+    from .tolman_task import esn_controller, semantic
+    runs = []
+    for s in seeds:
+        t0 = time.perf_counter()
+        setting = cell_setting("ff", "fd", k, 100, budget, comb=comb)
+        task = TolmanTask(epochs=k).with_comb(comb)
+        es = ESNSetting(**setting["esn"])
+        r = evolve_esn(es, task, s)
+        ctrl = esn_controller(es, 0, task)
+        on = {name: semantic(ctrl, r["champion_x"], combs, s + 7, task) for name, combs in
+              (("test", test), ("fresh", fresh))}
+        save_champion(out_dir / f"ff_seed{s}.npz", setting, r, s)
+        runs.append({"seed": s, "test": int(on["test"]["successes"][0]), "fresh": int(on["fresh"]["successes"][0]),
+                     "first_branch_fresh": _branches(on["fresh"]["first_branch"][0]),
+                     "own_test_successes": r["test_successes"], "wall_s": time.perf_counter() - t0})
+    return {"runs": runs, "test": [r["test"] for r in runs], "fresh": [r["fresh"] for r in runs],
+            "wall_s": sum(r["wall_s"] for r in runs)}
+
+
+def verdict(gates: dict, n_test: int, n_fresh: int, bound: float, count_bound: float) -> dict:
+    """{gate: (best % on test, best % on fresh, passes)} and the setting's validity."""
+    rows = {}
+    for gate, g in gates.items():
+        pt, pf = 100.0 * max(g["test"]) / n_test, 100.0 * max(g["fresh"]) / n_fresh
+        ok = min(pt, pf) >= count_bound if gate == "count" else max(pt, pf) <= bound
+        rows[gate] = (pt, pf, bool(ok))
+    return {"rows": rows, "valid": all(ok for _, _, ok in rows.values())}
+
+
+GATE_TITLES = {"distance": "(1) distance rule, best D of the sweep", "clock": "(2) clock, best N of the sweep",
+               "reactive": "(3) right-wall follower (reactive)", "ff": "(4) feed-forward net, full budget, best seed",
+               "count": "(5) counting rule"}
+
+
+def table(comb, gates, v, args, command, wall_s) -> str:
+    g = comb.geometry
+    lines = [f"# Validity gates of the comb setting `{comb.name}`", "",
+             f"Setting: d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, branch width "
+             f"{g.branch_width_m} m, branch length {g.branch_length_m} m, T = {comb.steps}, contact rule "
+             f"`{comb.contact}`, success rule `{comb.success}`.", "",
+             f"Each controller on {args.test_combs} test combs and {args.fresh_combs} fresh combs drawn from the "
+             f"setting (seeds {args.seed} and {args.seed + 1}). Valid: (1)-(4) ≤ {args.bound:g} %, (5) ≥ "
+             f"{args.count_bound:g} %.", "",
+             f"| gate | best on {args.test_combs} test combs | best on {args.fresh_combs} fresh | rule / seed of the "
+             f"best on fresh | first branch on fresh (1, 2, 3, 4, none, out) | passes | wall s |",
+             "|---|---|---|---|---|---|---|"]
+    for gate in ("distance", "clock", "reactive", "ff", "count"):
+        if gate not in gates:
+            continue
+        d = gates[gate]
+        pt, pf, ok = v["rows"][gate]
+        if gate == "ff":
+            best = int(np.argmax(d["fresh"]))
+            who, fb = f"seed {d['runs'][best]['seed']}", d["runs"][best]["first_branch_fresh"]
+        else:
+            best = int(np.argmax(d["fresh"]))
+            who, fb = d["rules"][best], d["first_branch_fresh"]
+        fbt = ", ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))
+        lines.append(f"| {GATE_TITLES[gate]} | {max(d['test'])}/{args.test_combs} | {max(d['fresh'])}/"
+                     f"{args.fresh_combs} | {who} | {fbt} | {'yes' if ok else '**no**'} | {d['wall_s']:.0f} |")
+    lines += ["", f"**The setting is {'valid' if v['valid'] else 'not valid'}.**", ""]
+    for gate in ("distance", "clock"):
+        if gate in gates:
+            d = gates[gate]
+            lines.append(f"{gate} sweep, successes on the fresh combs: " +
+                         ", ".join(f"{r}: {s}" for r, s in zip(d["rules"], d["fresh"]) if s) + ".")
+            lines.append("")
+    if "ff" in gates:
+        lines.append("feed-forward runs (seed: test, fresh, its own 100 test mazes): " + "; ".join(
+            f"{r['seed']}: {r['test']}, {r['fresh']}, {r['own_test_successes']}" for r in gates["ff"]["runs"]) + ".")
+        lines.append("")
+    lines += [f"Wall time {wall_s:.0f} s on this machine ({os.cpu_count()} cores).", "",
+              f"Command: `{command}`", ""]
+    return "\n".join(lines)
+
+
+def command_line(argv) -> str:
+    """The invocation as a ros2 run line, paths under the working folder made relative."""
+    cwd = pathlib.Path.cwd()
+    words = []
+    for a in argv:
+        p = pathlib.Path(a)
+        if p.is_absolute():
+            try:
+                a = str(p.relative_to(cwd))
+            except ValueError:
+                a = p.name
+        words.append(a)
+    return " ".join(["ros2 run khepera_experiments ch5_gates", *words])
+
+
+def _seeds(ap, text) -> list:
+    if text.strip().lower() == "none":
+        return []
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        values = [-1]
+    if not values or min(values) < 0:
+        ap.error(f"--ff-seeds wants seeds >= 0 separated by commas (or none), got {text!r}")
+    return values
+
+
+@one_line_errors("ch5_gates")
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ap = argparse.ArgumentParser(prog="ch5_gates", description=__doc__.split("\n")[0])
+    ap.add_argument("--comb", default="gated", metavar="NAME|FILE.json",
+                    help="comb setting (presets thesis = legacy, gated; or a JSON file). Default gated")
+    ap.add_argument("--out", default="results/ch5/gates", help="folder; the table goes to OUT/<setting name>/")
+    ap.add_argument("--seed", type=int, default=0, help="test combs from SEED, fresh combs from SEED + 1")
+    ap.add_argument("--test-combs", type=int, default=100)
+    ap.add_argument("--fresh-combs", type=int, default=1000)
+    ap.add_argument("--distance-step", type=float, default=0.04, help="D sweep step, m")
+    ap.add_argument("--clock-step", type=int, default=4, help="N sweep step, control steps")
+    ap.add_argument("--ff-seeds", default="0,1", help="feed-forward runs' seeds (none: skip gate 4)")
+    ap.add_argument("--ff-budget", type=int, default=BUDGET_EPOCHS, help="epochs per feed-forward run")
+    ap.add_argument("--k", type=int, default=16, help="epochs per evaluation of the feed-forward runs")
+    ap.add_argument("--bound", type=float, default=BOUND_PERCENT, help="gates 1-4 pass at or below (%%)")
+    ap.add_argument("--count-bound", type=float, default=COUNT_BOUND_PERCENT, help="gate 5 passes at or above (%%)")
+    args = ap.parse_args(argv)
+    try:
+        comb = load_comb_setting(args.comb)
+    except ValueError as exc:
+        ap.error(str(exc))
+    seeds = _seeds(ap, args.ff_seeds)
+    if min(args.test_combs, args.fresh_combs, args.clock_step, args.ff_budget, args.k) < 1 or \
+            not (args.distance_step > 0) or args.seed < 0:
+        ap.error("--test-combs, --fresh-combs, --clock-step, --ff-budget, --k must be >= 1, --distance-step > 0 "
+                 "and --seed >= 0")
+    out = check_out_folder(pathlib.Path(args.out) / comb.name, "--out")
+    t0 = time.perf_counter()
+    test = draw_combs(args.test_combs, seed=args.seed, geometry=comb.geometry)
+    fresh = draw_combs(args.fresh_combs, seed=args.seed + 1, geometry=comb.geometry)
+    gates = rule_gates(comb, test, fresh, args.seed, args.distance_step, args.clock_step)
+    out.mkdir(parents=True, exist_ok=True)
+    if seeds:
+        gates["ff"] = ff_gate(comb, test, fresh, seeds, args.ff_budget, args.k, out)
+    v = verdict(gates, args.test_combs, args.fresh_combs, args.bound, args.count_bound)
+    wall = time.perf_counter() - t0
+    command = command_line(argv)
+    text = table(comb, gates, v, args, command, wall)
+    (out / "table.md").write_text(text)
+    doc = {"comb": comb.to_dict(), "command": command, "valid": v["valid"], "verdict": v["rows"],
+           "test_combs": args.test_combs, "fresh_combs": args.fresh_combs, "seed": args.seed, "bound": args.bound,
+           "count_bound": args.count_bound, "gates": gates, "wall_s": wall}
+    (out / "gates.json").write_text(json.dumps(doc, indent=1, default=float))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
