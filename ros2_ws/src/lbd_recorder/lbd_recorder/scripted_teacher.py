@@ -8,6 +8,10 @@ so the demonstration goes through the teleop's own key handling, as a person's w
 
 Wandering (task 1, §4.4): go straight; turn away from the nearer side when a wall comes
 within range; back off when the front is about to touch.
+
+Find and reach the red ball (task 2, §4.5): `ball_key` from the ball's x (the learner's
+camera pipeline) and the IR readings; `ball_rollout` / `teacher_trial` run it in closed
+loop, `ball_demonstration_bag` records it.
 """
 from __future__ import annotations
 
