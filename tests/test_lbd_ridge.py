@@ -46,7 +46,7 @@ def test_the_ridge_chosen_by_validation_is_the_one_the_trainer_uses(tmp_path, de
         other = ESNModel.fit(model.reservoir, Xs, Ys, ridge=r, warmup=meta["warmup_steps"]).w_out
         assert np.abs(arrays["w_out"] - other).max() > 1e-6
     # the report names each repetition's ridge, the JSON keeps every curve
-    assert "ridge, chosen per reservoir by 5-fold blocked cross-validation" in done.stdout
+    assert "ESN (train) ridge, chosen per repetition by 5-fold blocked cross-validation" in done.stdout
     report = json.loads((out / "report.json").read_text())
     runs = report["esn/train"]
     assert len(runs) == 2 and all(len(r["ridge_val_mse"]) == len(RIDGE_GRID) for r in runs)
@@ -94,3 +94,28 @@ def test_the_folds_are_contiguous_time_blocks():
     assert all(np.all(np.diff(b) == 1) for b in blocks) and [len(b) for b in blocks] == [5, 5, 5, 4, 4]
     with pytest.raises(ValueError, match="folds"):
         blocked_folds(3, 5)
+
+
+def test_the_mpl_tolerance_chosen_by_validation_is_the_one_the_trainer_uses(tmp_path, demos):
+    from khepera_learning.mpl import MPLModel
+    from lbd_recorder.trainer import MPL_TOLERANCE_GRID, select_mpl_tolerance
+    done = run("train", "--train", demos[0], demos[1], "--model", "mpl", "--repetitions", 2, "--out-dir", tmp_path)
+    assert done.returncode == 0, done.stderr
+    m = MPLModel.load(tmp_path / "mpl.npz")
+    X, Y = (np.concatenate(a) for a in sequences(load_demonstrations([demos[0], demos[1]], "ir")))
+    tol, curve = select_mpl_tolerance(X, Y, 4, m.meta["train_seed"])
+    assert m.tolerance == tol == m.meta["tolerance"] and m.meta["tolerance_grid"] == list(MPL_TOLERANCE_GRID)
+    np.testing.assert_allclose(m.meta["tolerance_val_mse"], curve, rtol=1e-12)
+    assert "MPL (train) tolerance, chosen per repetition" in done.stdout
+
+
+def test_the_tolerance_selection_finds_the_bin_width_that_tells_the_commands_apart():
+    """Two commands whose inputs differ by 0.03 everywhere: bins of 0.05 or more put both in
+    one bin (every rule matches every input), only 0.02 separates them."""
+    from lbd_recorder.trainer import select_mpl_tolerance
+    rng = np.random.default_rng(2)
+    which = rng.random(200) < 0.5
+    X = np.where(which[:, None], 0.41, 0.44) + np.zeros((200, 12))
+    Y = np.where(which[:, None], [0.2, 0.4], [0.6, 0.6])
+    tol, curve = select_mpl_tolerance(X, Y, 4, seed=3)
+    assert tol == 0.02 and curve[0] < 1e-12 < min(curve[1:])

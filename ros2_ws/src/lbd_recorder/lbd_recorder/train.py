@@ -61,6 +61,9 @@ def parse(argv):
     ap.add_argument("--iterations", type=int, help="NN back-propagation passes (Table 4.1: 10 000)")
     ap.add_argument("--learning-rate", type=float, help="NN learning rate (1e-2)")
     ap.add_argument("--s", type=int, help="MPL pixels per rule (4)")
+    ap.add_argument("--tolerance", type=tolerance_arg, help="MPL quantisation bin width: auto (default: chosen by "
+                                                            "blocked cross-validation on the training bags) or a "
+                                                            "number > 0")
     args = ap.parse_args(argv)
     kinds = [k.strip() for k in args.model.split(",") if k.strip()]
     bad = [k for k in kinds if k not in MODELS]
@@ -75,6 +78,19 @@ def parse(argv):
     if args.warmup < 0:
         ap.error("--warmup must be >= 0")
     return args, kinds
+
+
+def tolerance_arg(text):
+    """--tolerance: "auto" or a finite number > 0."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be auto or a number > 0, got {text!r}")
+    return value
 
 
 def ridge_arg(text):
@@ -93,7 +109,8 @@ def ridge_arg(text):
 def settings_for(kind, args):
     s = dict(DEFAULTS[args.inputs][kind])
     for key, attr in (("n", "n"), ("density", "density"), ("damping", "damping"), ("hidden", "hidden"),
-                      ("iterations", "iterations"), ("learning_rate", "learning_rate"), ("s", "s")):
+                      ("iterations", "iterations"), ("learning_rate", "learning_rate"), ("s", "s"),
+                      ("tolerance", "tolerance")):
         v = getattr(args, attr)
         if v is not None and key in s:
             s[key] = v
@@ -161,23 +178,31 @@ def write_report(outputs, report, results, saved):
                              | {"models": saved}, indent=1, allow_nan=True))
 
 
+SELECTED = {"esn": "ridge", "resn": "ridge", "mpl": "tolerance"}     # the hyper-parameter chosen by validation
+
+
 def ridge_record(fitted) -> dict:
-    """The readout's ridge and, when it was chosen, how (ESN kinds; {} for the others)."""
-    keys = ("ridge", "ridge_selection", "ridge_grid", "ridge_val_mse", "ridge_folds")
-    return {k: fitted.settings[k] for k in keys if k in fitted.settings} if fitted.kind in ("esn", "resn") else {}
+    """The ESN readout's ridge or the MPL's tolerance and, when it was chosen, how ({} for
+    the NN)."""
+    name = SELECTED.get(fitted.kind)
+    if name is None:
+        return {}
+    keys = (name, f"{name}_selection", f"{name}_grid", f"{name}_val_mse", f"{name}_folds")
+    return {k: fitted.settings[k] for k in keys if k in fitted.settings}
 
 
 def ridge_lines(results, kinds) -> list:
-    """One line per ESN kind and split: the ridge of each repetition, and how it was chosen."""
+    """One line per ESN / MPL kind and split: each repetition's ridge (tolerance), and how
+    it was chosen."""
     lines = []
     for (k, name), runs in results.items():
-        if k not in ("esn", "resn"):
+        p = SELECTED.get(k)
+        if p is None:
             continue
-        ridges = [r[0].settings["ridge"] for r in runs]
-        how = ("chosen per reservoir by %d-fold blocked cross-validation on the training set from %s"
-               % (runs[0][0].settings["ridge_folds"], ", ".join(f"{g:g}" for g in runs[0][0].settings["ridge_grid"]))
-               if "ridge_grid" in runs[0][0].settings else "given")
-        lines.append(f"{k.upper()} ({name}) ridge, {how}: {', '.join(f'{r:g}' for r in ridges)}")
+        st = runs[0][0].settings
+        how = (f"chosen per repetition by {st[p + '_folds']}-fold blocked cross-validation on the training set "
+               f"from {', '.join(f'{g:g}' for g in st[p + '_grid'])}" if p + "_grid" in st else "given")
+        lines.append(f"{k.upper()} ({name}) {p}, {how}: {', '.join(f'{r[0].settings[p]:g}' for r in runs)}")
     return lines
 
 

@@ -16,7 +16,11 @@ Models (Tables 4.1, 4.2; §2.3.4, §4.3.2):
   resn  the same with density 0 (no recurrence, Table 4.2's rESN).
   nn    feed-forward net, `hidden` tanh units (0 in task 1, 100 in task 2), weights
         U[-1, 1], on-line back-propagation (`iterations`, learning rate 1e-2, Table 4.1).
-  mpl   when khepera_learning provides it (mpl.py).
+  mpl   khepera_learning.mpl: s features per rule (Table 4.2: 4), majority vote; the
+        quantisation tolerance (*thesis silent) "auto" by default: chosen from
+        MPL_TOLERANCE_GRID by blocked cross-validation on the training samples
+        (select_mpl_tolerance), like the ESN's ridge. The vote is not chosen so: an MSE
+        criterion prefers the mean vote, whose blended commands the teacher never gave.
 Error = mean over samples and both outputs of (h(x) - y*)^2 on the /20-scaled commands
 (*the thesis writes a sum and calls it a mean; the mean is what its magnitudes fit).
 Repetitions: 11 (§4.2.3), seed k of `seeds_from(seed, 11)` draws run k's reservoir or
@@ -27,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from khepera_learning.esn import WARMUP_STEPS, ESNModel, Reservoir, select_ridge
+from khepera_learning.esn import CV_FOLDS, WARMUP_STEPS, ESNModel, Reservoir, blocked_folds, select_ridge
 from khepera_learning.ffnn import FFNN, train_backprop
 
 from .dataset import IR_SCALE, OUT_SCALE
@@ -36,12 +40,14 @@ MODELS = ("esn", "resn", "nn", "mpl")
 # Table 4.1 (task 1, IR inputs) and Table 4.2 (task 2, camera inputs).
 DEFAULTS = {
     "ir": {"esn": dict(n=20, density=0.1, damping=0.9), "resn": dict(n=20, density=0.0, damping=0.9),
-           "nn": dict(hidden=0, iterations=10_000, learning_rate=1e-2), "mpl": dict(s=4)},
+           "nn": dict(hidden=0, iterations=10_000, learning_rate=1e-2), "mpl": dict(s=4, tolerance="auto")},
     "image": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
-              "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=4)},
+              "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=4, tolerance="auto")},
     "ball_x": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
-               "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=1)},
+               "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=1, tolerance="auto")},
 }
+# MPL tolerance candidates (bin widths on inputs in [0, 1]: 50 bins ... 2).
+MPL_TOLERANCE_GRID = (0.02, 0.05, 0.1, 0.2, 0.5)
 
 
 def seeds_from(seed: int, n: int) -> list:
@@ -104,10 +110,39 @@ def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
             from khepera_learning import mpl
         except ImportError:
             raise ValueError("model 'mpl' needs khepera_learning.mpl, which is not installed") from None
-        model = mpl.fit_mpl(np.concatenate(Xs), np.concatenate(Ys), s=settings["s"], seed=seed,
-                            **{k: v for k, v in settings.items() if k not in ("s",)})
-        return Fitted(kind, seed, model, dict(settings))
+        X, Y = np.concatenate(Xs), np.concatenate(Ys)
+        out = dict(settings)
+        tolerance = settings.get("tolerance", mpl.TOLERANCE)
+        if tolerance == "auto":
+            tolerance, curve = select_mpl_tolerance(X, Y, settings["s"], seed)
+            out.update(tolerance=tolerance, tolerance_selection="blocked-cv", tolerance_grid=list(MPL_TOLERANCE_GRID),
+                       tolerance_val_mse=curve, tolerance_folds=CV_FOLDS)
+        model = mpl.fit_mpl(X, Y, s=settings["s"], seed=seed, tolerance=tolerance,
+                            vote=settings.get("vote", mpl.VOTE))
+        return Fitted(kind, seed, model, out)
     raise ValueError(f"unknown model {kind!r} (one of {MODELS})")
+
+
+def blocked_cv_mse(fit_predict, X, Y, folds: int = CV_FOLDS) -> float:
+    """MSE pooled over the `folds` contiguous blocks of (X, Y), each block predicted by
+    fit_predict(X_rest, Y_rest, X_block) (a model fitted on the other blocks)."""
+    sse = 0.0
+    for block in blocked_folds(len(X), folds):
+        rest = np.ones(len(X), dtype=bool)
+        rest[block] = False
+        e = fit_predict(X[rest], Y[rest], X[block]) - Y[block]
+        sse += float(np.sum(e * e))
+    return sse / Y.size
+
+
+def select_mpl_tolerance(X, Y, s: int, seed, grid=MPL_TOLERANCE_GRID, folds: int = CV_FOLDS):
+    """(tolerance, validation MSE per grid value): the grid value whose MPL (the same seed's
+    rule draw) predicts held-out time blocks of the training samples best (the smallest on
+    a tie)."""
+    from khepera_learning import mpl
+    curve = [blocked_cv_mse(lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb),
+                            X, Y, folds) for t in grid]
+    return float(grid[int(np.argmin(curve))]), curve
 
 
 def fit_esn(kind, Xs, Ys, seed, settings) -> Fitted:
