@@ -31,7 +31,7 @@ from test_teleop import PtyTeleop
 
 ARENA = load_world("arena")
 BALL = (ARENA.ball.x, ARENA.ball.y)
-DEMO_START = ball_starts(BALL, 1, 3, distance=(0.20, 0.20), bearing_deg=270.0)[0]   # ball on its right
+DEMO_START = ball_starts(BALL, 1, 0, distance=(0.20, 0.20), bearing_deg=270.0)[0]   # ball on its right
 TEST_START = ball_starts(BALL, 1, 8, distance=(0.20, 0.20), bearing_deg=180.0)[0]    # ball behind it
 MAX_DEMO_STEPS = 250        # 25 s: the teacher needs about 10 s from a ball on its right
 STOPS_TO_END = 5            # the demonstration ends once the teacher has held stop this long
