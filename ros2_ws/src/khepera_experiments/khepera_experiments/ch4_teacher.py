@@ -25,7 +25,6 @@ import numpy as np
 
 from .outputs import OutputError, check_out_folder
 
-OUTPUT_NAMES = ("table.md", "table.json")
 TARGET = 0.99                     # the teacher's success the demonstrations need
 
 
