@@ -209,7 +209,8 @@ def teacher_trial(world, start, time_limit_s: float = 60.0, seed: int = 0, polic
     """The teacher alone from `start` in `world` (ball placed): reached as the closed-loop
     evaluation judges it (ball_task.reached, checked before each step's command), the
     time and steps it took, and the keys pressed."""
-    steps = int(round(time_limit_s / 0.1))
+    from khepera_common.model import CONTROL_PERIOD_S
+    steps = int(round(time_limit_s / CONTROL_PERIOD_S))
     keys = {}
     for st in ball_rollout(world, start, steps, seed, policy, scale_index):
         pose = st.sim.robots[0].pose
