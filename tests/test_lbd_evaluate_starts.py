@@ -43,7 +43,8 @@ def test_experiment1_starts_are_ch4s_and_the_trials_are_find_ball_trials(tmp_pat
     # another seed, other starts
     other = run("--model", image_model, "--starts", "experiment1", "--seed", 8, "--trials", 2, "--time-limit", 0.2,
                 "--json", tmp_path / "e2.json")
-    starts8 = [t["start"] for t in json.loads((tmp_path / "e2.json").read_text())["find_ball"]["groups"]["experiment 1"]]
+    groups8 = json.loads((tmp_path / "e2.json").read_text())["find_ball"]["groups"]
+    starts8 = [t["start"] for t in groups8["experiment 1"]]
     assert other.returncode == 0 and starts8 != [t["start"] for t in trials]
 
 

@@ -143,8 +143,8 @@ def parse(argv):
                                                     "table45 or a JSON file of starts")
     ap.add_argument("--trials", type=int, help="--starts experiment1/table45: starts (per orientation) "
                                                f"(default {START_SETS['experiment1'][0]} / {START_SETS['table45'][0]})")
-    ap.add_argument("--time-limit", type=float, help="--starts: s per start (default "
-                                                     f"{START_SETS['experiment1'][1]:g} / {START_SETS['table45'][1]:g}, "
+    limits = f"{START_SETS['experiment1'][1]:g} / {START_SETS['table45'][1]:g}"
+    ap.add_argument("--time-limit", type=float, help=f"--starts: s per start (default {limits}, "
                                                      f"{START_SETS['experiment1'][1]:g} for a file)")
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--overwrite", action="store_true", help="replace the --json file if it exists")
