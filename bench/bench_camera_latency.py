@@ -20,7 +20,7 @@ in) and the noise left on a still image, sqrt(k / (2 - k)) of the camera's (a fi
 filter on white noise), the price paid for speed.
 
 Usage: source activate.sh && python bench/bench_camera_latency.py [--phases 5] [--camera 80x60]
-       [--q 1e-3,1e-2,1e-1,1] [--r 1e-3,1e-2,1e-1] [--distances 0.2,0.35,0.5,0.65,0.8] [--seed 0]
+       [--q 1e-3,1e-2,2e-2,1e-1,1] [--r 1e-3,1e-2,1e-1] [--distances 0.2,0.35,0.5,0.65,0.8] [--seed 0]
 Nothing is asserted.
 """
 import argparse
@@ -91,7 +91,7 @@ def parse():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--phases", type=int, default=5, help="start headings per case (median)")
     ap.add_argument("--camera", default="80x60", help="WxH pixels (the teacher's and evaluation's 80x60)")
-    ap.add_argument("--q", default="1e-3,1e-2,1e-1,1", help="KALMAN_Q values")
+    ap.add_argument("--q", default="1e-3,1e-2,2e-2,1e-1,1", help="KALMAN_Q values")
     ap.add_argument("--r", default="1e-3,1e-2,1e-1", help="KALMAN_R values")
     ap.add_argument("--distances", default="0.2,0.35,0.5,0.65,0.8", help="m")
     ap.add_argument("--scales", default=",".join(map(str, SCALES)), help="teleop speed scales")
