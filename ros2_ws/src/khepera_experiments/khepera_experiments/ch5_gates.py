@@ -91,8 +91,10 @@ def rule_gates(comb, test, fresh, seed, distance_step_m, clock_step) -> dict:
         a = run_rules(rules, test, comb, seed)
         b = run_rules(rules, fresh, comb, seed + 1)
         best = int(np.argmax(b["successes"]))
+        steps = b["steps"][best][b["steps"][best] > 0]
         out[gate] = {"rules": [r.label() for r in rules], "test": a["successes"].tolist(),
                      "fresh": b["successes"].tolist(), "first_branch_fresh": _branches(b["first_branch"][best]),
+                     "steps_fresh": [int(steps.min()), float(steps.mean()), int(steps.max())] if len(steps) else None,
                      "wall_s": time.perf_counter() - t0}
     return out
 
@@ -173,6 +175,10 @@ def table(comb, gates, v, args, command, wall_s) -> str:
             lines.append(f"{gate} sweep, successes on the fresh combs: " +
                          ", ".join(f"{r}: {s}" for r, s in zip(d["rules"], d["fresh"]) if s) + ".")
             lines.append("")
+    if gates["count"]["steps_fresh"]:
+        lo, mean, hi = gates["count"]["steps_fresh"]
+        lines += [f"Counter's steps to x* on the fresh combs (its successes): fastest {lo}, mean {mean:.1f}, slowest "
+                  f"{hi} of T = {comb.steps}.", ""]
     if "ff" in gates:
         lines.append("feed-forward runs (seed: test, fresh, its own 100 test mazes): " + "; ".join(
             f"{r['seed']}: {r['test']}, {r['fresh']}, {r['own_test_successes']}" for r in gates["ff"]["runs"]) + ".")
@@ -226,6 +232,9 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=int, default=16, help="epochs per evaluation of the feed-forward runs")
     ap.add_argument("--bound", type=float, default=BOUND_PERCENT, help="gates 1-4 pass at or below (%%)")
     ap.add_argument("--count-bound", type=float, default=COUNT_BOUND_PERCENT, help="gate 5 passes at or above (%%)")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="numba threads (0: numba's default). The rules step the engine from Python, one short "
+                         "parallel step at a time: on a loaded machine 1 thread is the faster")
     args = ap.parse_args(argv)
     try:
         comb = load_comb_setting(args.comb)
@@ -233,10 +242,13 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     seeds = _seeds(ap, args.ff_seeds)
     if min(args.test_combs, args.fresh_combs, args.clock_step, args.ff_budget, args.k) < 1 or \
-            not (args.distance_step > 0) or args.seed < 0:
+            not (args.distance_step > 0) or min(args.seed, args.threads) < 0:
         ap.error("--test-combs, --fresh-combs, --clock-step, --ff-budget, --k must be >= 1, --distance-step > 0 "
-                 "and --seed >= 0")
+                 "and --seed, --threads >= 0")
     out = check_out_folder(pathlib.Path(args.out) / comb.name, "--out")
+    if args.threads:
+        import numba
+        numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     t0 = time.perf_counter()
     test = draw_combs(args.test_combs, seed=args.seed, geometry=comb.geometry)
     fresh = draw_combs(args.fresh_combs, seed=args.seed + 1, geometry=comb.geometry)

@@ -337,7 +337,7 @@ def comb_setting_from_dict(d: dict, source: str = "comb setting") -> CombSetting
 THESIS_COMB = CombSetting()
 GATED_COMB = CombSetting(
     name="gated",
-    geometry=replace(DEFAULT_GEOMETRY, d_range_m=(0.15, 1.55)),
+    geometry=replace(DEFAULT_GEOMETRY, d_range_m=(0.15, 1.95)),
     steps=320, contact="end", success="first_branch")
 COMB_PRESETS = {"thesis": THESIS_COMB, "legacy": THESIS_COMB, "gated": GATED_COMB}
 
