@@ -28,6 +28,7 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from anticipation.robust_correction import ROBUST_SPEED_LIMIT_UNITS
 from khepera_common.ros_msgs import COMMAND_QOS
 from khepera_msgs.msg import WheelSpeeds
 from std_srvs.srv import SetBool, Trigger
@@ -279,7 +280,9 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
     specs = [("sim", "khepera_sim", "sim", {
                  "world": world_name, "profile": PROFILE, "real_time_factor": args.real_time_factor,
                  "seed": args.seed, "camera_enabled": "false", "start_paused": "true",
-                 "offset_left": args.offset_left, "offset_right": args.offset_right}),
+                 "offset_left": args.offset_left, "offset_right": args.offset_right,
+                 # the robust mode may raise a wheel past the controllers' +-20 (anticipation README)
+                 "speed_limit": ROBUST_SPEED_LIMIT_UNITS if corrected and args.correction == "robust" else 20.0}),
              ("controller", "anticipation", "controller", ctl)]
     if corrected:
         specs += [("predictor", "anticipation", "predictor", {"model_path": am, "profile": PROFILE}),

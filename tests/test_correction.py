@@ -226,12 +226,23 @@ def test_saturation_takes_the_excess_from_the_other_wheel_and_keeps_the_curvatur
 
 
 def test_saturated_wheel_is_corrected_in_closed_loop():
-    # Full speed ahead with 5 units lost on the right wheel: Algorithm 3.1 adds alpha to a
-    # wheel already at 20 (clipped) and the robot keeps turning right; the robust mode
-    # goes straight, slower.
+    # Full speed ahead with 5 units lost on the right wheel. Algorithm 3.1 adds alpha to a
+    # wheel already at the controllers' 20 (clipped) and the robot keeps turning right.
+    # The robust mode's default limit is the robot's headroom, 20 + alpha_range: the
+    # weak wheel is commanded 25 and the robot goes straight at full speed. Held to +-20,
+    # it goes straight, slower (the excess taken from the other wheel).
+    assert RobustParams().speed_limit == 20.0 + RobustParams().alpha_range
     s, heading, run = drive(robust_step, RobustState(), RobustParams(), (20.0, 20.0), lambda t: (0.0, -5.0), 40)
+    assert np.array_equal(run[-10:], np.tile([20.0, 20.0], (10, 1)))
+    assert abs(heading) <= 0.5 * G + 1e-12
+    s, heading, run = drive(robust_step, RobustState(), RobustParams(speed_limit=20.0), (20.0, 20.0),
+                            lambda t: (0.0, -5.0), 40)
     assert np.array_equal(run[-10:], np.tile([15.0, 15.0], (10, 1)))
     assert abs(heading) <= 0.5 * G + 1e-12
+    # Past the headroom (a 12-unit loss, alpha_range 12, limit 30) the scaling takes over.
+    s, heading, run = drive(robust_step, RobustState(), RobustParams(alpha_range=12.0), (20.0, 20.0),
+                            lambda t: (0.0, -12.0), 40)
+    assert np.array_equal(run[-10:], np.tile([18.0, 18.0], (10, 1)))
     _, heading_th, run_th = drive(correction_step, CorrectionState(), CorrectionParams(), (20.0, 20.0),
                                   lambda t: (0.0, -5.0), 40)
     assert heading_th < -100 * G and np.all(run_th[-1] == [20.0, 15.0])
@@ -262,7 +273,7 @@ def test_robust_leaves_an_undisturbed_robot_alone():
 
 
 def test_robust_bad_params_and_commands_are_refused():
-    for kw in ({"alpha_range": 21.0}, {"gain_min": 0.0}, {"heading_gain": 1.5}, {"epsilon": math.nan},
+    for kw in ({"alpha_range": 31.0}, {"alpha_range": 21.0, "speed_limit": 20.0}, {"gain_min": 0.0}, {"heading_gain": 1.5}, {"epsilon": math.nan},
                {"unit_heading": 0.0}):
         with pytest.raises(ValueError, match="robust correction"):
             RobustParams(**kw)

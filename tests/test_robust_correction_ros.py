@@ -42,7 +42,7 @@ def test_robust_mode_follows_wear_on_the_left_wheel(model_path):  # noqa: F811
 
 
 @pytest.mark.parametrize("params,match", [({"mode": "fast"}, "mode"),
-                                          ({"mode": "robust", "alpha_range": 30.0}, "alpha_range"),
+                                          ({"mode": "robust", "alpha_range": 30.0, "speed_limit": 20.0}, "alpha_range"),
                                           ({"mode": "robust", "heading_gain": 2.0}, "heading_gain")])
 def test_a_bad_correction_mode_setting_is_one_line_and_exit_2(params, match):
     args = ["ros2", "run", "anticipation", "correction", "--ros-args"]

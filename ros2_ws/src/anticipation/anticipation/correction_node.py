@@ -12,7 +12,8 @@ mode: thesis (default) is Algorithm 3.1 as printed, alpha in [0, 1] that only gr
 thesis is silent); robust is the mode beside it (anticipation/robust_correction.py):
 a two-sided loss estimate within +-alpha_range units that follows wear (gain_min), the
 heading lost meanwhile steered back (heading_gain), and commands scaled to the speed
-limit so that their curvature holds. a_s and sigma are Algorithm 3.1's only.
+limit so that their curvature holds (by default 20 + alpha_range: a wheel at the
+controllers' +-20 can still be raised by the loss it suffers). a_s and sigma are Algorithm 3.1's only.
 
 `sync` joins the inputs of a step: stamp (the sim: equal stamps; a step missing an input
 after sync_timeout_s, or when the next command comes, goes out with alpha unchanged) or
@@ -35,8 +36,8 @@ from khepera_common.node_params import ParameterError, ParamSpec, declare_all, f
 from khepera_msgs.msg import AnticipationState, HeadingChange, WheelSpeeds
 from rclpy.node import Node
 
-from .correction import (ALPHA_MAX, ALPHA_MIN, EPSILON_RAD, SIGMAS, CorrectionParams, CorrectionState,
-                         correction_step, unit_heading_rad)
+from .correction import (ALPHA_MAX, ALPHA_MIN, EPSILON_RAD, SIGMAS, SPEED_LIMIT_UNITS, CorrectionParams,
+                         CorrectionState, correction_step, unit_heading_rad)
 from .robust_correction import ALPHA_RANGE_UNITS, GAIN_MIN, HEADING_GAIN, RobustParams, from_alphas, robust_step
 from .node_common import control_period, name_check, ns_stamp, profile_check, stamp_ns
 from .sync import SYNC_MODES, StepJoiner
@@ -57,8 +58,9 @@ CORRECTION_PARAMS = [
     ParamSpec("profile", "khepera_ii", "calibration profile (khepera_common.profiles): gives the control period",
               profile_check, read_only=True),
     ParamSpec("control_period_s", 0.0, "control period, s; 0 = the profile's", finite_range(0, 1), read_only=True),
-    ParamSpec("speed_limit", 20.0, "corrected commands are clamped to +-this, speed units",
-              finite_range(0, 127, lo_open=True)),
+    ParamSpec("speed_limit", 0.0, "corrected commands stay within +-this, speed units; 0 = the mode's: thesis "
+              "20 (the controllers' range, §3.3.4), robust 20 + alpha_range (the robot's motors take +-127; the "
+              "sim's speed_limit must allow it)", finite_range(0, 127)),
     ParamSpec("alpha_range", ALPHA_RANGE_UNITS, "robust mode: alpha_left, alpha_right in [0, this], speed units "
               "(at most speed_limit)", finite_range(0, 127)),
     ParamSpec("gain_min", GAIN_MIN, "robust mode: smallest gain of the loss estimate (forgetting floor: how fast "
@@ -101,17 +103,19 @@ class CorrectionNode(Node):
         rule = (f"robust alpha_range={q.alpha_range:g} gain_min={q.gain_min:g} heading_gain={q.heading_gain:g}"
                 if robust else f"a_s={q.a_s:g} sigma={q.sigma}")
         self.get_logger().info(
-            f"correction {rule} eps={q.epsilon:g} (1 unit = {q.unit_heading:.4g} rad/step): "
+            f"correction {rule} eps={q.epsilon:g} limit=+-{q.speed_limit:g} "
+            f"(1 unit = {q.unit_heading:.4g} rad/step): "
             f"{name}/wheel_cmd_desired -> {name}/wheel_cmd")
 
     def _params(self, p):
         g = p["unit_heading_rad"] or unit_heading_rad(DEFAULT_MODEL, self.period_s)
         if p["mode"] == "robust":
-            return RobustParams(epsilon=float(p["epsilon"]), unit_heading=float(g), speed_limit=float(p["speed_limit"]),
+            limit = p["speed_limit"] or SPEED_LIMIT_UNITS + p["alpha_range"]
+            return RobustParams(epsilon=float(p["epsilon"]), unit_heading=float(g), speed_limit=float(limit),
                                 alpha_range=float(p["alpha_range"]), gain_min=float(p["gain_min"]),
                                 heading_gain=float(p["heading_gain"]))
         return CorrectionParams(a_s=float(p["a_s"]), epsilon=float(p["epsilon"]), sigma=p["sigma"],
-                                unit_heading=float(g), speed_limit=float(p["speed_limit"]))
+                                unit_heading=float(g), speed_limit=float(p["speed_limit"] or SPEED_LIMIT_UNITS))
 
     def _on_params(self, changes):
         merged = dict(self.p, **changes)

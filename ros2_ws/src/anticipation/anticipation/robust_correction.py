@@ -36,6 +36,12 @@ and changes four things (anticipation README, "The robust correction mode"):
    from the other wheel. The heading the robot then should follow advances by c times
    the desired turn per step (the same path, slower), and heading_dev counts only the
    departure from that.
+   speed_limit is the robot's, not the controller's: the controllers' outputs span +-20
+   units (§3.3.4) and the Khepera II's motors take +-127, so by default a wheel may reach
+   20 + alpha_range (ROBUST_SPEED_LIMIT_UNITS), and a wheel at 20 that lost up to
+   alpha_range units runs at its commanded speed again. Held at +-20, every champion
+   (one wheel at +-20 in 95-99 % of steps) would be slowed by the loss, and its collision
+   rate would no longer be the undisturbed one (khepera_experiments' ch3_sweep).
 
 No rounding here (as in correction.py): the robot rounds the float command it executes.
 The eps threshold of the thesis stays: a residual |u - shift + n| * g at or below eps
@@ -53,6 +59,7 @@ from .correction import EPSILON_RAD, SPEED_LIMIT_UNITS, unit_heading_rad
 ALPHA_RANGE_UNITS = 10.0      # point 3: half the speed range
 GAIN_MIN = 0.1                # point 2: forgetting floor of the loss estimate
 HEADING_GAIN = 1.0            # point 4: fraction of the heading drift steered back per step
+ROBUST_SPEED_LIMIT_UNITS = SPEED_LIMIT_UNITS + ALPHA_RANGE_UNITS   # point 4: the controllers' +-20 + alpha's range
 
 
 @dataclass(frozen=True)
@@ -62,7 +69,7 @@ class RobustParams:
 
     epsilon: float = EPSILON_RAD
     unit_heading: float = unit_heading_rad()
-    speed_limit: float = SPEED_LIMIT_UNITS
+    speed_limit: float = ROBUST_SPEED_LIMIT_UNITS
     alpha_range: float = ALPHA_RANGE_UNITS
     gain_min: float = GAIN_MIN
     heading_gain: float = HEADING_GAIN

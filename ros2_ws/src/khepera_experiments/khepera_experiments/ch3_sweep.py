@@ -133,10 +133,14 @@ def _shown(path) -> str:
 
 def _settings(args, prof, genome):
     """What a cached case must share to be reused: the protocol and the controller itself
-    (its weights' hash, so the same champion from another folder or file is recognised)."""
+    (its weights' hash, so the same champion from another folder or file is recognised),
+    and the correction rules' settings (a changed default is a new case)."""
+    from dataclasses import asdict
+    from .ch3_validation import correction_params
     digest = hashlib.sha256(np.ascontiguousarray(genome, dtype=float).tobytes()).hexdigest()
+    rules = {m: asdict(correction_params(prof, 1.0, m)) for m in ("thesis", "robust")}
     return dict(runs=args.runs, steps=args.steps, seed=args.seed, am=str(args.am), profile=prof.as_dict(),
-                genome_sha256=digest)
+                genome_sha256=digest, rules=rules)
 
 
 def compute(args, prof, genomes, sources, out: Path) -> dict:

@@ -63,7 +63,7 @@ def correction_params(profile: Profile, a_s: float, mode: str = "thesis"):
     defaults; a_s is Algorithm 3.1's and unused there) for the profile's control period."""
     g = unit_heading_rad(profile.model(), profile.control_period_s)
     if mode == "robust":
-        return RobustParams(epsilon=EPSILON, unit_heading=g, speed_limit=20.0)
+        return RobustParams(epsilon=EPSILON, unit_heading=g)     # its own limit: 20 + alpha_range
     if mode != "thesis":
         raise ValueError(f"correction mode must be one of {MODES}, got {mode!r}")
     return CorrectionParams(a_s=float(a_s), epsilon=EPSILON, sigma="unit", unit_heading=g, speed_limit=20.0)
