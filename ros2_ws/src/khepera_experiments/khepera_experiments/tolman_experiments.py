@@ -207,7 +207,7 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
              "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
              "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
              "mazes; success = getting within half a branch length of x*. Thesis rows from PROTOCOLS.md §3.8.", "",
-             comb_line(args.comb_setting), "",
+             comb_line(getattr(args, "comb_setting", THESIS_COMB)), "",
              "| fitness | method | runs | best fitness | median fitness | best success | median success | "
              "average success | thesis: best f | median f | best s | median s | average s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -342,7 +342,7 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
             cells[f"{values_name[:-1].upper()}={v}"] = res
     lines = [f"# {title}", "", partial_note(args.runs, args.budget, cells=cells),
              "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
-             comb_line(args.comb_setting), "",
+             comb_line(getattr(args, "comb_setting", THESIS_COMB)), "",
              "| setting | runs | best fitness | median fitness | best success | median success | average success | "
              "champion F on its K mazes → on 100 fresh (medians) | s per run | thesis |",
              "|---|---|---|---|---|---|---|---|---|---|"]
