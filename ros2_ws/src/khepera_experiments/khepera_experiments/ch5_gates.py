@@ -92,6 +92,8 @@ def rule_gates(comb, test, fresh, seed, distance_step_m, clock_step) -> dict:
         b = run_rules(rules, fresh, comb, seed + 1)
         best = int(np.argmax(b["successes"]))
         steps = b["steps"][best][b["steps"][best] > 0]
+        print(f"ch5_gates: {gate}: best {a['successes'].max()}/{len(test)} test, {b['successes'].max()}/"
+              f"{len(fresh)} fresh; {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
         out[gate] = {"rules": [r.label() for r in rules], "test": a["successes"].tolist(),
                      "fresh": b["successes"].tolist(), "first_branch_fresh": _branches(b["first_branch"][best]),
                      "steps_fresh": [int(steps.min()), float(steps.mean()), int(steps.max())] if len(steps) else None,
@@ -120,6 +122,9 @@ def ff_gate(comb, test, fresh, seeds, budget, k, out_dir) -> dict:
         on = {name: semantic(ctrl, r["champion_x"], combs, s + 7, task) for name, combs in
               (("test", test), ("fresh", fresh))}
         save_champion(out_dir / f"ff_seed{s}.npz", setting, r, s)
+        print(f"ch5_gates: ff seed {s}: {int(on['test']['successes'][0])}/{len(test)} test, "
+              f"{int(on['fresh']['successes'][0])}/{len(fresh)} fresh; {time.perf_counter() - t0:.0f} s",
+              file=sys.stderr, flush=True)
         runs.append({"seed": s, "test": int(on["test"]["successes"][0]), "fresh": int(on["fresh"]["successes"][0]),
                      "first_branch_fresh": _branches(on["fresh"]["first_branch"][0]),
                      "own_test_successes": r["test_successes"], "wall_s": time.perf_counter() - t0})
