@@ -12,8 +12,9 @@ that opening and follows the branch. What arms them is the rule:
             ("take the first opening after D m")
   clock     step N ("turn into the first opening after step N")
   count     two openings have passed on the right (the counter: it takes the third)
-  reactive  armed from the start, nothing else: the purely reactive right-wall
-            follower (it enters branch 1, follows its walls out and on)
+  reactive  armed from the start, nothing else: the right-wall follower (reactive but
+            for the few steps of its committed turns; it enters branch 1, follows its
+            walls out and on, branch after branch)
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ MAX_STEER_UNITS = 8.0           # readings grow steeply near a wall: a bounded c
 # the robot across a 0.14 m branch
 # The turn into an opening, once the right side sensor has lost the wall (the robot's centre
 # is then 3-5 cm past the opening's near edge): outer wheel SPEED_UNITS, inner 4 units, a
-# quarter turn of radius ~3 cm that ends near the middle of a 0.14 m branch. It is
+# quarter turn of radius ~4 cm that ends near the middle of a 0.14 m branch. It is
 # committed (run for its steps whatever the sensors read: the side readings swing while
 # the robot turns past the corner), and followed by STRAIGHT_M straight ahead, which
 # brings the centre from the corridor (~3 cm above the wall line after the turn) a body
