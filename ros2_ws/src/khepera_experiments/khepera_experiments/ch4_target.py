@@ -6,24 +6,38 @@ Two demonstration sets (§4.5.2: "only two demonstration sets are created"), eac
 the robot placed at random (camera 80 x 60, the pipeline's 20 x 15 = 4 x 4 blocks of it).
 Each set trains the models once per repetition and the other tests them (Table 4.4's
 layout): NN and ESN on the ball's x; NN, MPL, ESN and rESN on the 8 x 6 x 3 = 144 image
-inputs. Then experiment 1 (§4.5.2) for the best image controller of each kind (lowest test
-error on set 2): --trials starts 15-20 cm from the ball with the ball about 90 degrees to
-the left (out of view), a --time-limit per trial; success = reached (evaluate.py). The
-thesis runs 11 trials on each of 11 controllers; --controllers takes more than the best one.
-Then Table 4.5 (experiment 2): the best image controller of each kind from about 20 cm with
-the ball on its left, rear and right (90, 180, 270 degrees), --t45-reps starts each (thesis
-3), time to reach as min to max. Writes report.md / report.json to --out.
+inputs. Then experiment 1 (§4.5.2: "11 trials ... on 11 different controllers") for every
+model of Table 4.4: each of the --repetitions controllers fitted to set 1 (--controllers of
+them, default all) from --trials starts 15-20 cm from the ball with the ball about 90
+degrees to the left (out of view), a --time-limit per trial; success = reached
+(evaluate.py). Then Table 4.5 (experiment 2) for every model: its best controller (lowest
+test error on set 2, the demonstrations only) from about 20 cm with the ball on its left,
+rear and right (90, 180, 270 degrees), --t45-reps starts each (thesis 3), time to reach as
+min to max. The hyper-parameters the thesis leaves open are chosen on the demonstrations
+alone before any closed-loop trial: the ESN/rESN ridge and the MPL tolerance by blocked
+cross-validation on the training set (trainer.fit_esn, select_mpl_tolerance), the best
+controller by set-2 error. --jobs runs the closed-loop trials in that many processes (same
+numbers for any value). Writes to --out: report.md (with the command and the wall time),
+report.json, models/ (every controller, with the command, seed and commit in its meta),
+trajectories.png (teacher vs the best image ESN from experiment-1 starts) and outputs.png
+(teacher commands vs the best image ESN's outputs over a set-2 demonstration, and its
+wheel commands over closed-loop trials).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 # the start sets: one definition, shared with `lbd_recorder evaluate --starts`
 from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
 
+from .ch3_models import git_commit
 from .outputs import OutputError, check_out_folder
 
 THESIS_TABLE_44 = {
@@ -43,27 +57,33 @@ THESIS_TABLE_45 = {"mpl": ("57 s to 80 s", "9 s to 10 s", "never reach"),
 ROWS = [("ball_x", "nn"), ("ball_x", "esn"), ("image", "nn"), ("image", "mpl"), ("image", "esn"), ("image", "resn")]
 
 
+KINDS_T45 = list(ROWS)                 # Table 4.5 for every model of Table 4.4
+PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectories.png
+
+
 def fmt(v):
     v = np.asarray(v, dtype=float)
     return f"{v.mean():.2e} ± {v.var():.1e}"
 
 
-def table45(best, ball, args) -> dict:
-    """Per kind, per orientation: the trials of the best image controller (find_ball_trial)."""
-    from lbd_recorder.evaluate import ball_starts, find_ball_trial
-    out = {}
-    for kind in ("mpl", "esn", "resn", "nn"):
-        path = best[("image", kind)][0]
-        cols = []
-        for j, bearing in enumerate(T45_BEARINGS):
-            starts = ball_starts(ball, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
-                                 distance=(T45_DISTANCE, T45_DISTANCE),
-                                 bearing_deg=bearing)
-            cols.append([find_ball_trial(path, "image", s, ball, args.t45_time_limit, seed=i)
-                         for i, s in enumerate(starts)])
-        out[kind] = cols
-        print(f"ch4_table44: Table 4.5 {kind} done", file=sys.stderr, flush=True)
-    return out
+def _trial(job):
+    """find_ball_trial of one (path, inputs, start, ball, limit, seed[, trace]) (a pool task)."""
+    from lbd_recorder.evaluate import find_ball_trial
+    path, inputs, start, ball, limit, seed, *trace = job
+    return find_ball_trial(path, inputs, start, ball, limit, seed=seed, trace=bool(trace and trace[0]))
+
+
+def run_trials(jobs, n_jobs: int) -> list:
+    """The trials in order; n_jobs > 1 spreads them over processes (each trial is seeded, so
+    the numbers do not depend on n_jobs)."""
+    if n_jobs <= 1:
+        return [_trial(j) for j in jobs]
+    with ProcessPoolExecutor(n_jobs) as pool:
+        return list(pool.map(_trial, jobs, chunksize=1))
+
+
+def label(key) -> str:
+    return f"{key[0]} {key[1].upper()}"
 
 
 def span(trials) -> str:
@@ -74,31 +94,36 @@ def span(trials) -> str:
     return f"{min(t):.0f} s to {max(t):.0f} s ({len(t)}/{len(trials)})"
 
 
-def main(argv=None) -> int:
+def parse(argv):
     ap = argparse.ArgumentParser(prog="ch4_table44", description="Thesis Table 4.4 and §4.5.2 in simulation.")
     ap.add_argument("--out", default="ch4_table44")
     ap.add_argument("--demos", type=int, default=3, help="demonstrations per set")
     ap.add_argument("--demo-steps", type=int, default=400, help="steps per demonstration (0.1 s each)")
     ap.add_argument("--repetitions", type=int, default=11)
     ap.add_argument("--iterations", type=int, default=200, help="NN back-propagation passes (thesis silent)")
-    ap.add_argument("--trials", type=int, default=11)
-    ap.add_argument("--controllers", type=int, default=1, help="best controllers of each kind evaluated")
+    ap.add_argument("--trials", type=int, default=11, help="experiment-1 starts per controller")
+    ap.add_argument("--controllers", type=int, default=0,
+                    help="experiment-1 controllers per model (0, default: every repetition, thesis 11)")
     ap.add_argument("--time-limit", type=float, default=60.0, help="s per trial")
     ap.add_argument("--t45-reps", type=int, default=3, help="Table 4.5: repetitions per orientation (thesis 3)")
     ap.add_argument("--t45-time-limit", type=float, default=120.0,
                     help="Table 4.5: s per start (the thesis' slowest success took 80 s)")
+    ap.add_argument("--jobs", type=int, default=1, help="processes for the closed-loop trials")
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
-    from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.evaluate import ball_starts, find_ball_trial
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
+    args = ap.parse_args(argv)
+    for name in ("demos", "demo_steps", "repetitions", "iterations", "trials", "t45_reps", "jobs"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+    if not 0 <= args.controllers <= args.repetitions:
+        ap.error(f"--controllers must be 0 (all) to --repetitions ({args.repetitions}), got {args.controllers}")
+    if not (args.time_limit > 0 and args.t45_time_limit > 0):
+        ap.error("--time-limit and --t45-time-limit must be positive")
+    return args
 
-    try:
-        out = check_out_folder(args.out)
-    except OutputError as exc:
-        print(f"ch4_table44: {exc}", file=sys.stderr)
-        return 2
+
+def demonstration_sets(out, args) -> list:
+    """The two demonstration sets' bags in OUT/demos (kept: a second call reuses them)."""
+    from lbd_recorder.scripted_teacher import ball_demonstration_bag
     (out / "demos").mkdir(parents=True, exist_ok=True)
     sets = []
     for s in range(2):
@@ -109,8 +134,17 @@ def main(argv=None) -> int:
                 ball_demonstration_bag(b, args.demo_steps, seed=args.seed + 100 * s + k)
             bags.append(b)
         sets.append(bags)
+    return sets
+
+
+def fit_all(out, sets, args, provenance) -> tuple:
+    """Table 4.4's fits: {row: (fits on set 1 tested on set 2, fits on set 2 tested on set 1)}
+    and {row: [model paths of the set-1 fits, repetition order]}. Every choice here is made
+    on the demonstrations: ridge and tolerance by cross-validation inside the training set."""
+    from lbd_recorder.dataset import load_demonstrations, sequences
+    from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
     seeds = seeds_from(args.seed, args.repetitions)
-    table, best = {}, {}
+    table, paths = {}, {}
     (out / "models").mkdir(exist_ok=True)
     for inputs in ("ball_x", "image"):
         data = [sequences(load_demonstrations(b, inputs)) for b in sets]
@@ -127,13 +161,60 @@ def main(argv=None) -> int:
             a = repeat(kind, data[0], data[1], seeds, settings)
             b = repeat(kind, data[1], data[0], seeds, settings)
             table[(inputs, kind)] = (a, b)
-            ranked = sorted(a, key=lambda r: r[2])[:args.controllers]
-            best[(inputs, kind)] = [r[0].save(out / "models" / f"{inputs}_{kind}_{i}.npz", inputs, {})
-                                    for i, r in enumerate(ranked)]
-            print(f"ch4_table44: {inputs} {kind} done", file=sys.stderr, flush=True)
+            paths[(inputs, kind)] = [
+                str(r[0].save(out / "models" / f"{inputs}_{kind}_{i}.npz", inputs, dict(
+                    provenance, repetition=i, train_bags=[str(p.relative_to(out)) for p in sets[0]],
+                    test_bags=[str(p.relative_to(out)) for p in sets[1]], train_mse=float(r[1]),
+                    test_mse=float(r[2]))))
+                for i, r in enumerate(a)]
+            print(f"ch4_table44: {inputs} {kind} fitted", file=sys.stderr, flush=True)
+    return table, paths
+
+
+def best_of(table) -> dict:
+    """Per row, the repetition whose set-1 fit has the lowest set-2 error (the demonstrations'
+    validation; no closed-loop result is used)."""
+    return {key: int(np.argmin([r[2] for r in a])) for key, (a, _) in table.items()}
+
+
+def experiment1(paths, starts, args) -> dict:
+    n = args.controllers or args.repetitions
+    jobs, keys = [], []
+    for key in ROWS:
+        for i, p in enumerate(paths[key][:n]):
+            for k, s in enumerate(starts):
+                jobs.append((p, key[0], s, BALL_XY, args.time_limit, k))
+                keys.append((key, i))
+    res = run_trials(jobs, args.jobs)
+    out = {key: [[] for _ in paths[key][:n]] for key in ROWS}
+    for (key, i), r in zip(keys, res):
+        out[key][i].append(r)
+    print("ch4_table44: experiment 1 done", file=sys.stderr, flush=True)
+    return out
+
+
+def table45(paths, best, args) -> dict:
+    """Per model, per orientation: the trials of its best controller."""
+    from lbd_recorder.evaluate import ball_starts
+    jobs = []
+    for key in KINDS_T45:
+        for j, bearing in enumerate(T45_BEARINGS):
+            starts = ball_starts(BALL_XY, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
+                                 distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing)
+            jobs += [(paths[key][best[key]], key[0], s, BALL_XY, args.t45_time_limit, i) for i, s in enumerate(starts)]
+    res = iter(run_trials(jobs, args.jobs))
+    out = {key: [[next(res) for _ in range(args.t45_reps)] for _ in T45_BEARINGS] for key in KINDS_T45}
+    print("ch4_table44: Table 4.5 done", file=sys.stderr, flush=True)
+    return out
+
+
+def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
+    from lbd_recorder.dataset import load_demonstrations, sequences
     n1 = sum(len(x) for x in sequences(load_demonstrations(sets[0], "image"))[0])
     n2 = sum(len(x) for x in sequences(load_demonstrations(sets[1], "image"))[0])
-    lines = [f"# Thesis Table 4.4 in simulation: set 1 {n1} examples, set 2 {n2} examples "
+    n = args.controllers or args.repetitions
+    lines = [f"Command: `{command}` (wall time {wall_s / 60:.1f} min)", "",
+             f"# Thesis Table 4.4 in simulation: set 1 {n1} examples, set 2 {n2} examples "
              f"({args.demos} demonstrations each), {args.repetitions} repetitions, mean ± variance", "",
              "| input | model | demo 1 learn | demo 2 test | demo 2 learn | demo 1 test | thesis (same columns) |",
              "|---|---|---|---|---|---|---|"]
@@ -141,41 +222,124 @@ def main(argv=None) -> int:
         a, b = table[key]
         lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
                      f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
-    ball = BALL_XY
-    starts = ball_starts(ball, args.trials, args.seed)
-    trials = {}
-    for kind in ("esn", "resn", "mpl", "nn"):
-        res = [find_ball_trial(p, "image", s, ball, args.time_limit, seed=i)
-               for p in best[("image", kind)] for i, s in enumerate(starts)]
-        trials[kind] = res
-        print(f"ch4_table44: trials {kind} done", file=sys.stderr, flush=True)
-    lines += ["", f"Experiment 1 (§4.5.2): {args.trials} starts 15-20 cm from the ball, ball about 90° to the "
-              f"left, {args.time_limit:g} s limit, best {args.controllers} image controller(s) of each kind:", "",
-              "| model | success | mean time to reach (s) | thesis success |", "|---|---|---|---|"]
-    for kind, res in trials.items():
+    lines += ["", f"Experiment 1 (§4.5.2): {n} controllers (the set-1 fits) x {args.trials} starts 15-20 cm from "
+              f"the ball, ball about 90° to the left, {args.time_limit:g} s limit:", "",
+              "| model | success | per controller (reached of {0}) | mean time to reach (s) | best controller (set-2 "
+              "error) | thesis success |".format(args.trials), "|---|---|---|---|---|---|"]
+    for key in ROWS:
+        res = [r for c in trials[key] for r in c]
         ok = [r for r in res if r["reached"]]
+        per = " ".join(str(sum(r["reached"] for r in c)) for c in trials[key])
         t = f"{np.mean([r['time_s'] for r in ok]):.1f}" if ok else "–"
-        lines.append(f"| {kind.upper()} | {len(ok)}/{len(res)} ({100 * len(ok) / len(res):.0f} %) | {t} | "
-                     f"{THESIS_SUCCESS[kind]} |")
-    t45 = table45(best, ball, args)
-    lines += ["", f"Table 4.5 (§4.5.2 experiment 2): best image controller of each kind, {args.t45_reps} "
-              f"start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, {args.t45_time_limit:g} s limit; "
-              "time to reach, min to max ('never reach' when no start did):", "",
+        b = sum(r["reached"] for r in trials[key][best[key]]) if best[key] < len(trials[key]) else "-"
+        thesis = THESIS_SUCCESS[key[1]] if key[0] == "image" else "-"
+        lines.append(f"| {label(key)} | {len(ok)}/{len(res)} ({100 * len(ok) / len(res):.0f} %) | {per} | {t} | "
+                     f"{b}/{args.trials} | {thesis} |")
+    lines += ["", f"Table 4.5 (§4.5.2 experiment 2): the best controller of each model (lowest set-2 error), "
+              f"{args.t45_reps} start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, "
+              f"{args.t45_time_limit:g} s limit; time to reach, min to max (reached of starts; 'never reach' "
+              "when no start did):", "",
               "| model | ball 90° (left) | 180° (rear) | 270° (right) | thesis (orientation 1 / 2 / 3 as printed) |",
               "|---|---|---|---|---|"]
-    for kind, cols in t45.items():
-        lines.append(f"| {kind.upper()} | {' | '.join(span(c) for c in cols)} | "
-                     f"{' / '.join(THESIS_TABLE_45.get(kind, ('-',) * 3))} |")
+    for key in KINDS_T45:
+        thesis = THESIS_TABLE_45.get(key[1], ("-",) * 3) if key[0] == "image" else ("-",) * 3
+        lines.append(f"| {label(key)} | {' | '.join(span(c) for c in t45[key])} | {' / '.join(thesis)} |")
+    return lines
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = parse(argv)
+    try:
+        out = check_out_folder(args.out)
+    except OutputError as exc:
+        print(f"ch4_table44: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    command = "ros2 run khepera_experiments ch4_table44 " + shlex.join(argv)
+    provenance = dict(command=command.strip(), command_seed=args.seed, commit=git_commit(Path(__file__).parent))
+    sets = demonstration_sets(out, args)
+    table, paths = fit_all(out, sets, args, provenance)
+    best = best_of(table)
+    from lbd_recorder.evaluate import ball_starts
+    starts = ball_starts(BALL_XY, args.trials, args.seed)
+    trials = experiment1(paths, starts, args)
+    t45 = table45(paths, best, args)
+    plots(out, sets, paths[("image", "esn")][best[("image", "esn")]], table[("image", "esn")][0][best[("image", "esn")]][0],
+          starts[:PLOT_STARTS], args)
+    lines = report_lines(table, trials, t45, best, sets, args, command.strip(), time.perf_counter() - t0)
     report = "\n".join(lines)
     (out / "report.md").write_text(report + "\n")
     (out / "report.json").write_text(json.dumps({
+        "command": command.strip(), "wall_s": time.perf_counter() - t0, "commit": provenance["commit"],
         "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
                                       "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
                     for k, (a, b) in table.items()},
-        "trials": trials, "table45": {k: dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
+        "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
+        "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},
+        "table45": {f"{k[0]}/{k[1]}": dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
         indent=1))
     print(report)
     return 0
+
+
+def plots(out, sets, esn_path, esn_fit, starts, args):
+    """trajectories.png: the teacher and the best image ESN from the same experiment-1
+    starts; outputs.png: the teacher's commands and the ESN's outputs over the first set-2
+    demonstration (offline), and the ESN's wheel commands over those closed-loop trials."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from khepera_sim.world import load_world
+    from lbd_recorder.dataset import load_demonstrations
+    from lbd_recorder.scripted_teacher import ball_rollout, place_ball
+    from lbd_recorder.ball_task import reached
+
+    w = place_ball(load_world("arena"), BALL_XY)
+    esn = [_trial((esn_path, "image", s, BALL_XY, args.time_limit, k, True)) for k, s in enumerate(starts)]
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.add_patch(plt.Circle(BALL_XY, w.ball.radius, color="red", alpha=0.6))
+    for k, s in enumerate(starts):
+        xy = []
+        for st in ball_rollout(w, s, int(args.time_limit * 10), seed=k):
+            pose = st.sim.robots[0].pose
+            xy.append(pose[:2].copy())
+            if reached(pose, st.sim.ball_position, w.ball.radius, st.sim.model.body_radius_m):
+                break
+        xy = np.array(xy)
+        ax.plot(xy[:, 0], xy[:, 1], "k-", lw=2, alpha=0.5, label="teacher (demonstrated)" if k == 0 else None)
+        p = np.array(esn[k]["poses"])
+        ax.plot(p[:, 0], p[:, 1], "-", color="tab:red", lw=1.2, label="ESN (reproduced)" if k == 0 else None)
+        ax.plot(*s[:2], "o", color="tab:blue")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8)
+    ax.set_title("Find and reach: teacher vs best image ESN, experiment-1 starts")
+    fig.savefig(out / "trajectories.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    ep = load_demonstrations(sets[1][:1], "image")[0].episodes[0]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7))
+    t = (ep.t_ns - ep.t_ns[0]) * 1e-9
+    y = esn_fit.predict(ep.X)
+    for j, side in enumerate(("left", "right")):
+        axes[j].step(t, 20 * ep.Y[:, j], where="post", color="k", label="teacher")
+        axes[j].plot(t, 20 * y[:, j], color="tab:red", label="ESN output")
+        axes[j].set_ylabel(f"{side} (units)")
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("time (s), set-2 demonstration 1 (offline)")
+    for k, r in enumerate(esn):
+        c = np.array(r["commands"]).reshape(-1, 2)
+        tt = 0.1 * np.arange(len(c))
+        axes[2].step(tt, c[:, 0], where="post", color=f"C{k}", label=f"start {k + 1} left")
+        axes[2].step(tt, c[:, 1], where="post", color=f"C{k}", ls="--", label=f"start {k + 1} right")
+    axes[2].set_xlabel("time (s), closed loop from experiment-1 starts (ESN wheel commands)")
+    axes[2].set_ylabel("command (units)")
+    axes[2].legend(fontsize=6, ncol=3)
+    fig.tight_layout()
+    fig.savefig(out / "outputs.png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
 
 
 if __name__ == "__main__":

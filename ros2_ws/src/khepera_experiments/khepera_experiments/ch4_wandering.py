@@ -4,12 +4,16 @@ Four demonstrations of about the same length from the maze's start: the first th
 the training set, the fourth the test set (the thesis: 429 and 137 examples); NN (Table 4.1:
 0 hidden, 10 000 back-propagation iterations, rate 1e-2) and ESN (N = 20, density 0.1,
 damping 0.9, linear regression) fitted 11 times each. Writes to --out:
-  report.md     Table 4.3 with the thesis' numbers beside ours, and the closed-loop
-                wandering of the best of each (collision-free time, coverage) beside an
-                untrained controller;
+  report.md     the command and wall time; Table 4.3 with the thesis' numbers beside
+                ours; the closed-loop wandering of the best of each (collision-free time,
+                coverage) beside an untrained controller (batch engine); and whether they
+                wander without collisions, beside the teacher: contact steps per minute,
+                collision-free time and distance driven of the teacher, NN and ESN from
+                the same starts and noise seeds (the simulator core, one loop for all three);
   report.json   every number;
   demos/        the demonstration bags (rosbag2 MCAP);
-  models/       esn.npz, nn.npz (loadable by `ros2 run anticipation controller`);
+  models/       esn.npz, nn.npz (loadable by `ros2 run anticipation controller`; the
+                command, seed and commit that made each in its meta);
   trajectories.png  demonstrated vs reproduced trajectories;
   outputs.png   the teacher's commands and the models' outputs over the test demonstration.
 The demonstrations come from lbd_recorder's scripted teacher (`--bags` takes bags a person
@@ -25,20 +29,26 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import shlex
 import sys
 import time
 
 import numpy as np
 
+from .ch3_models import git_commit
 from .outputs import OutputError, check_not_inputs, check_out_folder
 
 THESIS_TABLE_43 = {"NN": ("0.2e-2 ± 1.5e-6", "0.28e-2 ± 5.9e-7"), "ESN": ("0.8e-5 ± 2.8e-8", "1.0e-3 ± 4.4e-8")}
 DEMO_STEPS = (143, 143, 143, 137)       # 429 training and 137 test examples, as in §4.4
 # What the command writes into --out (besides demos/ when it makes its own demonstrations).
 OUTPUT_NAMES = ("report.md", "report.json", "models", "trajectories.png", "outputs.png")
+MINUTE_STEPS = 600                      # control steps (0.1 s) in a minute
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    t_start = time.perf_counter()
+    command = ("ros2 run khepera_experiments ch4_table43 " + shlex.join(argv)).strip()
     ap = argparse.ArgumentParser(prog="ch4_table43", description="Thesis Table 4.3 and the wandering task (§4.4).")
     ap.add_argument("--out", default="ch4_table43", help="output folder")
     ap.add_argument("--bags", nargs="*", help="demonstration bags (the last one is the test set)")
@@ -50,7 +60,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=int, default=6, choices=range(1, 7),
                     help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward; 6 (default) "
                          "= the teleop's top speed, (18, 18)")
-    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(argv)
     from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
     from lbd_recorder.evaluate import closed_loop
     from lbd_recorder.scripted_teacher import demonstration_bag
@@ -82,22 +92,27 @@ def main(argv=None) -> int:
         if kind == "nn":
             settings["iterations"] = args.iterations
         else:
-            settings.update(washout=0, ridge=0.0)
+            # the ridge chosen per reservoir on the training demonstrations (blocked CV)
+            settings.update(washout=0, ridge="auto")
         t0 = time.perf_counter()
         runs = repeat(kind, tr, te, seeds, settings)
         timing[kind] = (time.perf_counter() - t0) / len(runs)
         best = min(runs, key=lambda r: r[2])
         path = best[0].save(out / "models" / f"{kind}.npz", "ir",
-                            dict(train_bags=[str(b) for b in bags[:-1]], test_bags=[str(bags[-1])],
+                            dict(command=command, command_seed=args.seed, commit=git_commit(pathlib.Path(__file__).parent),
+                                 train_bags=[str(b) for b in bags[:-1]], test_bags=[str(bags[-1])],
                                  topics=["/khepera/proximity", train[0].command_topic],
                                  train_mse=float(best[1]), test_mse=float(best[2])))
         results[kind] = {"runs": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]} for r in runs],
                          "model": str(path), "best": best[0]}
     loops = {k: closed_loop(results[k]["model"], runs=args.runs, steps=args.steps, seed=args.seed)
              for k in ("nn", "esn")}
+    wander = {"teacher": wander_runs(None, args.runs, args.steps, args.seed, args.scale - 1)}
+    wander |= {k: wander_runs(results[k]["model"], args.runs, args.steps, args.seed) for k in ("nn", "esn")}
     n_tr = sum(len(x) for x in tr[0])
     n_te = sum(len(x) for x in te[0])
-    lines = [f"# Thesis Table 4.3 (wandering, §4.4): {n_tr} training and {n_te} test examples",
+    lines = [f"Command: `{command}` (wall time {(time.perf_counter() - t_start) / 60:.1f} min)", "",
+             f"# Thesis Table 4.3 (wandering, §4.4): {n_tr} training and {n_te} test examples",
              "", f"Demonstrations: {', '.join(str(b) for b in bags)}; {args.repetitions} repetitions; error = "
              "mean squared error of the /20-scaled commands; mean ± variance over repetitions.", "",
              "| controller | training average error | test average error | thesis training | thesis test | "
@@ -116,14 +131,65 @@ def main(argv=None) -> int:
             c = loops[kind][who]
             lines.append(f"| {name} {who} | {np.mean(c['collision_free_s']):.1f} ± {np.std(c['collision_free_s']):.1f} "
                          f"| {np.mean(c['coverage_cells']):.1f} ± {np.std(c['coverage_cells']):.1f} |")
+    lines += ["", f"Wandering without collisions? The teacher and the best controllers, {args.runs} runs of "
+              f"{args.steps} steps from the maze's start, the same noise seeds (simulator core); a contact step is "
+              "one whose commanded move would go into a wall:", "",
+              "| who | contact steps per minute | runs without contact | collision-free time (s) | "
+              "distance driven (m) |", "|---|---|---|---|---|"]
+    for who in ("teacher", "nn", "esn"):
+        w = wander[who]
+        c = np.array(w["contact_steps"])
+        lines.append(f"| {who if who == 'teacher' else who.upper()} | "
+                     f"{MINUTE_STEPS * c.sum() / (args.runs * args.steps):.2f} | {int(np.sum(c == 0))}/{args.runs} | "
+                     f"{np.mean(w['collision_free_s']):.1f} ± {np.std(w['collision_free_s']):.1f} | "
+                     f"{np.mean(w['distance_m']):.2f} ± {np.std(w['distance_m']):.2f} |")
     report = "\n".join(lines)
     (out / "report.md").write_text(report + "\n")
     (out / "report.json").write_text(json.dumps(
         {k: {"runs": v["runs"], "model": v["model"], "fit_time_s": timing[k]} for k, v in results.items()}
-        | {"closed_loop": loops}, indent=1))
+        | {"closed_loop": loops, "wander": wander, "command": command,
+           "wall_s": time.perf_counter() - t_start}, indent=1))
     plots(out, bags, test, results)
     print(report)
     return 0
+
+
+def wander_runs(model_path, runs: int, steps: int, seed: int, scale_index: int = 5, world: str = "thesis_maze") -> dict:
+    """`runs` runs of `steps` from the world's start (noise seed seed + run) driven by the
+    wandering teacher (model_path None: its key at scale_index, the demonstrations') or by a model
+    file: contact steps, collision-free time (s until the first contact) and distance."""
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+    from lbd_recorder.dataset import IR_SCALE, OUT_SCALE
+    from lbd_recorder.evaluate import load_predictor, model_stepper
+    from lbd_recorder.scripted_teacher import key_command, wander_key
+    w = load_world(world)
+    if model_path is not None:
+        kind, _, meta, model = load_predictor(model_path, "ir")
+    out = {"contact_steps": [], "collision_free_s": [], "distance_m": []}
+    for r in range(runs):
+        sim = Simulator(w, seed=seed + r, speed_limit_units=20)
+        state, step = model_stepper(kind, model) if model_path is not None else (None, None)
+        contacts, first, dist = 0, None, 0.0
+        for k in range(steps):
+            robot = sim.robots[0]
+            raw = np.asarray(robot.proximity, dtype=float)
+            if step is None:
+                cmd = key_command(wander_key(raw), scale_index)
+            else:
+                state, y = step(state, raw * IR_SCALE)
+                cmd = np.clip(np.rint(OUT_SCALE * np.asarray(y, dtype=float)), -20, 20)
+            xy = np.array(robot.pose[:2], dtype=float)
+            sim.set_command(0, float(cmd[0]), float(cmd[1]))
+            sim.step()
+            dist += float(np.hypot(*(np.array(sim.robots[0].pose[:2]) - xy)))
+            if sim.robots[0].contact:
+                contacts += 1
+                first = k if first is None else first
+        out["contact_steps"].append(contacts)
+        out["collision_free_s"].append((steps if first is None else first) * sim.control_period_s)
+        out["distance_m"].append(dist)
+    return out
 
 
 def scripted_demos(out, scale, seed, demonstration_bag) -> list:

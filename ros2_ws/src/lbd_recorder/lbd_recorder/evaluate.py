@@ -237,9 +237,10 @@ def model_stepper(kind, model):
 
 
 def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.0, seed: int = 0,
-                    camera=(80, 60), world: str = "arena") -> dict:
+                    camera=(80, 60), world: str = "arena", trace: bool = False) -> dict:
     """One trial: the model drives from `start` with the ball at `ball_xy`; reached =
-    ball_task.reached (gap and bearing) within the time limit."""
+    ball_task.reached (gap and bearing) within the time limit. trace: also the poses
+    (x, y, theta) and wheel commands of every step (for plots)."""
     import dataclasses
 
     from khepera_common.model import CameraModel
@@ -256,18 +257,26 @@ def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.
     pipe = CameraPipeline()
     state, step = model_stepper(kind, model)
     steps = int(round(time_limit_s / sim.control_period_s))
+    poses, cmds = [], []
+
+    def result(ok, t):
+        return {"reached": ok, "time_s": t} | ({"poses": poses, "commands": cmds} if trace else {})
     for k in range(steps):
         r = sim.robots[0]
+        if trace:
+            poses.append([float(v) for v in r.pose])
         if reached(r.pose, sim.ball_position, w.ball.radius, sim.model.body_radius_m):
-            return {"reached": True, "time_s": k * sim.control_period_s}
+            return result(True, k * sim.control_period_s)
         img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
         f144, x = pipe(img)
         u = f144 if inputs == "image" else np.array([x])
         state, y = step(state, u)
         cmd = np.clip(np.rint(OUT_SCALE * np.asarray(y, dtype=float)), -20, 20)
+        if trace:
+            cmds.append([float(cmd[0]), float(cmd[1])])
         sim.set_command(0, float(cmd[0]), float(cmd[1]))
         sim.step()
-    return {"reached": False, "time_s": None}
+    return result(False, None)
 
 
 def ball_starts(ball_xy, n: int, seed: int, distance=(0.15, 0.20), bearing_deg: float = 90.0):
