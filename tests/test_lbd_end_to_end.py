@@ -53,7 +53,11 @@ def drive_with(model_path, probe, subs, steps):
     readings = {stamp(m): m.raw for m in probe.messages(prox)}
     pairs = [(readings[stamp(c)], (c.left, c.right)) for c in probe.messages(cmds)[:steps] if stamp(c) in readings]
     agree = np.mean([nearest_key(c) == wander_key(raw) for raw, c in pairs])
-    xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in probe.messages(truth)[:steps]])
+    # the poses from the controller's first command on: the sim runs on while the node
+    # starts, and on a loaded machine its start-up alone took more than `steps` poses
+    first = stamp(probe.messages(cmds)[0])
+    xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in probe.messages(truth)
+                   if stamp(m) >= first][:steps])
     return xy, float(agree)
 
 
