@@ -100,3 +100,13 @@ def test_the_controller_node_starts_warm_and_warmup_steps_0_starts_cold(tmp_path
     assert np.array_equal(node_first_command(tmp_path / "e.npz", {}), steady)
     cold = node_first_command(tmp_path / "e.npz", {"warmup_steps": 0})
     assert np.abs(cold - steady).max() >= 1.0
+
+
+def test_a_bad_warmup_steps_is_one_line_and_exit_2(tmp_path):
+    import subprocess
+    esn_file(tmp_path / "e.npz", 0)
+    done = subprocess.run(["ros2", "run", "anticipation", "controller", "--ros-args", "-p",
+                           f"model_path:={tmp_path / 'e.npz'}", "-p", "warmup_steps:=-5"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "parameter 'warmup_steps' must be an integer in [-1, 100000], got -5" in done.stderr.strip().splitlines()[-1]
