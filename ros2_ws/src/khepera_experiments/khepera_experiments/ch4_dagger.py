@@ -1,19 +1,35 @@
-"""`ros2 run khepera_experiments ch4_dagger`: interactive correction on the wandering task
-(the thesis' chapter 6 perspective, DAgger-style), in simulation.
+"""`ros2 run khepera_experiments ch4_dagger`: one round of interactive correction (the
+thesis' chapter 6 perspective, DAgger-style: the learner drives, the teacher takes over),
+in simulation, on both tasks of chapter 4.
 
-Round 0: an ESN (Table 4.1) fitted to --demos scripted wandering demonstrations. Round 1:
-the learned controller drives (--runs runs of --steps from the maze's start); the scripted
-teacher takes over while it would press another key near a wall, and each override is
-recorded between episode marks (lbd_recorder.scripted_teacher.correction_bag); the trainer
-then refits on everything gathered (demonstrations + overrides). Both controllers are run in
-closed loop (batch engine, --eval-runs runs of --steps): contact steps, collision-free
-time, coverage. Same --seed, same numbers. Writes report.md / report.json to --out.
+Wandering: round 0 is an ESN (Table 4.1) fitted to --demos scripted wandering
+demonstrations. Round 1: the learned controller drives (--runs runs of --steps from the
+maze's start); the scripted teacher takes over while it would press another key near a
+wall, and each override is recorded between episode marks
+(lbd_recorder.scripted_teacher.correction_bag); the trainer then refits on everything
+gathered (demonstrations + overrides). Both controllers are run in closed loop (batch
+engine, --eval-runs runs of --steps): contact steps, collision-free time, coverage.
+
+Find and reach (--ball-demos > 0): round 0 is the image ESN (Table 4.2) fitted to
+--ball-demos find-and-reach demonstrations (ch4_table44's set 1); round 1: each of round
+0's controllers drives from --ball-runs random scenes (ball_correction_bag) with the
+find-and-reach teacher taking over whenever its key differs from the controller's nearest
+key, the overrides recorded between episode marks, and every controller is refitted on
+demonstrations + its overrides. Both rounds' --ball-reps controllers (the same reservoirs)
+run experiment 1 (--ball-trials starts, 60 s each): failures = starts not reached.
+
+Every choice is made on the demonstrations (the readout's ridge by blocked cross-validation,
+trainer.fit_esn); the closed-loop numbers are only reported. Same --seed, same numbers.
+Writes report.md / report.json to --out.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import shutil
 import sys
+import time
 
 import numpy as np
 
@@ -21,6 +37,9 @@ from .outputs import OutputError, check_out_folder
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    t_start = time.perf_counter()
+    command = ("ros2 run khepera_experiments ch4_dagger " + shlex.join(argv)).strip()
     ap = argparse.ArgumentParser(prog="ch4_dagger", description="Interactive correction, one round (wandering).")
     ap.add_argument("--out", default="ch4_dagger")
     ap.add_argument("--demos", type=int, default=3)
@@ -29,8 +48,20 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--eval-runs", type=int, default=11)
     ap.add_argument("--repetitions", type=int, default=11)
+    ap.add_argument("--ball-demos", type=int, default=3,
+                    help="find-and-reach demonstrations of 400 steps (0: wandering only)")
+    ap.add_argument("--ball-reps", type=int, default=3, help="find-and-reach controllers per round")
+    ap.add_argument("--ball-runs", type=int, default=3, help="corrected runs per controller in round 1")
+    ap.add_argument("--ball-steps", type=int, default=400, help="steps per corrected run")
+    ap.add_argument("--ball-trials", type=int, default=11, help="experiment-1 starts per controller")
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(argv)
+    for name in ("demos", "demo_steps", "runs", "steps", "eval_runs", "repetitions", "ball_reps", "ball_runs",
+                 "ball_steps", "ball_trials"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
+    if args.ball_demos < 0:
+        ap.error(f"--ball-demos must be 0 or more, got {args.ball_demos}")
     from lbd_recorder.dataset import load_demonstrations, sequences
     from lbd_recorder.evaluate import closed_loop
     from lbd_recorder.scripted_teacher import correction_bag, demonstration_bag
@@ -48,7 +79,8 @@ def main(argv=None) -> int:
         if not b.exists():
             demonstration_bag(b, args.demo_steps, seed=args.seed + k)
         demos.append(b)
-    settings = dict(DEFAULTS["ir"]["esn"], washout=0, ridge=0.0)
+    # the readout's ridge chosen per reservoir by blocked CV on the data it is fitted to
+    settings = dict(DEFAULTS["ir"]["esn"], washout=0, ridge="auto")
     seeds = seeds_from(args.seed, args.repetitions)
 
     def train(bags, name):
@@ -61,7 +93,6 @@ def main(argv=None) -> int:
     for k in range(args.runs):
         b = out / "bags" / f"correction{k + 1}"
         if b.exists():
-            import shutil
             shutil.rmtree(b)
         _, n_over, contacts = correction_bag(m0, b, args.steps, seed=args.seed + 1000 + k)
         log.append({"bag": str(b), "overridden_steps": n_over, "contact_steps": contacts})
@@ -80,11 +111,138 @@ def main(argv=None) -> int:
         lines.append(f"| {name} | {np.mean(r['contact_steps']):.1f} ± {np.std(r['contact_steps']):.1f} | "
                      f"{np.mean(r['collision_free_s']):.1f} ± {np.std(r['collision_free_s']):.1f} | "
                      f"{np.mean(r['coverage_cells']):.1f} ± {np.std(r['coverage_cells']):.1f} |")
+    ball = ball_round(out, args) if args.ball_demos else None
+    if ball:
+        lines += ball_lines(ball, args)
+    lines = [f"Command: `{command}` (wall time {(time.perf_counter() - t_start) / 60:.1f} min)", ""] + lines
     report = "\n".join(lines)
     (out / "report.md").write_text(report + "\n")
-    (out / "report.json").write_text(json.dumps({"corrections": log, "closed_loop": ev}, indent=1))
+    (out / "report.json").write_text(json.dumps({"command": command, "wall_s": time.perf_counter() - t_start,
+                                                 "corrections": log, "closed_loop": ev, "ball": ball}, indent=1))
     print(report)
     return 0
+
+
+def ball_round(out, args) -> dict:
+    """Find and reach: round 0 fitted to the demonstrations, round 1 refitted on them plus
+    each controller's own corrected runs; both on the same experiment-1 starts."""
+    from lbd_recorder.dataset import load_demonstrations, sequences
+    from lbd_recorder.evaluate import BALL_XY, ball_starts, find_ball_trial
+    from lbd_recorder.scripted_teacher import ball_demonstration_bag
+    from lbd_recorder.trainer import DEFAULTS, fit, seeds_from
+    settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")
+    demos = []
+    for k in range(args.ball_demos):
+        b = out / "bags" / f"ball_demo{k + 1}"        # ch4_table44's set 1 for the same --seed
+        if not b.exists():
+            ball_demonstration_bag(b, 400, seed=args.seed + k)
+        demos.append(b)
+    starts = ball_starts(BALL_XY, args.ball_trials, args.seed)
+    rounds = {"round 0": [], "round 1": []}
+    log = []
+    for i, s in enumerate(seeds_from(args.seed, args.ball_reps)):
+        m0 = fit("esn", *sequences(load_demonstrations(demos, "image")), s, settings)
+        p0 = str(m0.save(out / f"ball_round0_{i}.npz", "image", {"train_bags": [str(b) for b in demos]}))
+        fixes = []
+        for k in range(args.ball_runs):
+            b = out / "bags" / f"ball_correction{i + 1}_{k + 1}"
+            if b.exists():
+                shutil.rmtree(b)
+            n_over = ball_correction_bag(p0, b, args.ball_steps, seed=args.seed + 2000 + k)
+            log.append({"controller": i, "bag": str(b), "overridden_steps": n_over})
+            if n_over:
+                fixes.append(b)
+        m1 = fit("esn", *sequences(load_demonstrations(demos + fixes, "image")), s, settings)
+        p1 = str(m1.save(out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in demos + fixes]}))
+        for name, p in (("round 0", p0), ("round 1", p1)):
+            rounds[name].append([find_ball_trial(p, "image", st, BALL_XY, 60.0, seed=k) for k, st in enumerate(starts)])
+        print(f"ch4_dagger: find-and-reach controller {i + 1} done", file=sys.stderr, flush=True)
+    return {"corrections": log, "experiment1": rounds}
+
+
+def ball_lines(ball, args) -> list:
+    over = [c["overridden_steps"] for c in ball["corrections"]]
+    lines = ["", f"Find and reach (one round): {args.ball_demos} demonstrations of 400 steps; round 1 adds "
+             f"{args.ball_runs} corrected runs of {args.ball_steps} steps per controller ({sum(over)} overridden "
+             f"steps in all, {min(over)} to {max(over)} per run); experiment 1, {args.ball_reps} controllers x "
+             f"{args.ball_trials} starts, 60 s each:", "",
+             "| controller | failures (not reached) | reached per controller | mean time to reach (s) |",
+             "|---|---|---|---|"]
+    for name, res in ball["experiment1"].items():
+        flat = [r for c in res for r in c]
+        ok = [r["time_s"] for r in flat if r["reached"]]
+        lines.append(f"| {name} | {len(flat) - len(ok)}/{len(flat)} | "
+                     f"{' '.join(str(sum(r['reached'] for r in c)) for c in res)} | "
+                     f"{np.mean(ok) if ok else float('nan'):.1f} |")
+    return lines
+
+
+def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "arena",
+                        robot: str = "khepera") -> int:
+    """The image controller drives from random_ball_scene(seed); the find-and-reach teacher
+    (ball_key, on the same camera pipeline) takes over while its key differs from the
+    controller's nearest key; each override goes between episode marks, written as
+    ball_demonstration_bag writes a demonstration. Returns the overridden steps."""
+    from khepera_common import ros_msgs as rm
+    from khepera_common.camera_features import CameraPipeline
+    from khepera_common.model import CameraModel
+    from khepera_sim.camera import render_camera
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from lbd_recorder.dataset import OUT_SCALE
+    from lbd_recorder.evaluate import load_predictor, model_stepper
+    from lbd_recorder.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, random_ball_scene
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    kind, _, _, model = load_predictor(model_path, "image")
+    state, step = model_stepper(kind, model)
+    w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
+    sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
+    cam, pipe = CameraModel(width=80, height=60), CameraPipeline()
+    keys = {k: key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
+    t0, dt, overriding, n_over, episode = 1_000_000_000, sim.control_period_s, False, 0, 0
+    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
+        for topic, typ in ((f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
+                           (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                           ("/lbd/episode", "std_msgs/msg/String")):
+            bag.add_topic(topic, typ)
+
+        def mark(event, ns):
+            bag.write("/lbd/episode", ns, serialize_message(String(data=json.dumps(
+                {"event": event, "episode": episode, "time_ns": ns}))))
+        for k in range(steps):
+            t = k * dt
+            ns = t0 + int(round(t * 1e9))
+            r = sim.robots[0]
+            img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
+            f144, bx = pipe(img)
+            state, y = step(state, f144)
+            mine = tuple(np.clip(np.rint(OUT_SCALE * np.asarray(y, dtype=float)), -20, 20))
+            want = ball_key(bx, r.proximity)
+            nearest = min(keys, key=lambda q: (keys[q][0] - mine[0]) ** 2 + (keys[q][1] - mine[1]) ** 2)
+            press = nearest != want
+            if press and not overriding:
+                episode += 1
+                mark("start", ns - 1)
+            if not press and overriding:
+                mark("stop", ns - 1)
+            overriding = press
+            cmd = keys[want] if press else mine
+            bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", img)))
+            bag.write(f"/{robot}/proximity", ns + 1, serialize_message(
+                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0))))
+            if press:
+                n_over += 1
+                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
+                    rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
+            sim.set_command(0, float(cmd[0]), float(cmd[1]))
+            sim.step()
+        if overriding:
+            mark("stop", t0 + int(round(steps * dt * 1e9)))
+    return n_over
 
 
 if __name__ == "__main__":
