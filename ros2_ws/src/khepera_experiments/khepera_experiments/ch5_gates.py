@@ -42,6 +42,8 @@ from .tolman_rules import Rule, RulePolicy
 from .tolman_task import BUDGET_EPOCHS, ESNSetting, TolmanTask, evolve_esn, held_after_end, outcomes
 
 BOUND_PERCENT = 40.0
+RULE_GATES = ("distance", "clock", "reactive", "count")
+GATES = RULE_GATES + ("ff",)
 COUNT_BOUND_PERCENT = 99.0
 ROBOTS_PER_ROLLOUT = 20_000          # trajectories of one rollout kept in memory (~150 MB at T = 320)
 CONTROL_PERIOD_S = 0.1
@@ -83,10 +85,12 @@ def sweeps(comb: CombSetting, distance_step_m: float, clock_step: int) -> dict:
             "reactive": [Rule("reactive")], "count": [Rule("count")]}
 
 
-def rule_gates(comb, test, fresh, seed, distance_step_m, clock_step) -> dict:
+def rule_gates(comb, test, fresh, seed, distance_step_m, clock_step, only=RULE_GATES) -> dict:
     """{gate: {rules, test (R,), fresh (R,), first_branch_fresh (counts of the best rule), wall_s}}."""
     out = {}
     for gate, rules in sweeps(comb, distance_step_m, clock_step).items():
+        if gate not in only:
+            continue
         t0 = time.perf_counter()
         a = run_rules(rules, test, comb, seed)
         b = run_rules(rules, fresh, comb, seed + 1)
@@ -139,7 +143,7 @@ def verdict(gates: dict, n_test: int, n_fresh: int, bound: float, count_bound: f
         pt, pf = 100.0 * max(g["test"]) / n_test, 100.0 * max(g["fresh"]) / n_fresh
         ok = min(pt, pf) >= count_bound if gate == "count" else max(pt, pf) <= bound
         rows[gate] = (pt, pf, bool(ok))
-    return {"rows": rows, "valid": all(ok for _, _, ok in rows.values())}
+    return {"rows": rows, "valid": all(ok for _, _, ok in rows.values()) and set(GATES) <= set(gates)}
 
 
 GATE_TITLES = {"distance": "(1) distance rule, best D of the sweep", "clock": "(2) clock, best N of the sweep",
@@ -147,7 +151,7 @@ GATE_TITLES = {"distance": "(1) distance rule, best D of the sweep", "clock": "(
                "count": "(5) counting rule"}
 
 
-def table(comb, gates, v, args, command, wall_s) -> str:
+def table(comb, gates, v, args, command: list, wall_s: list) -> str:
     g = comb.geometry
     lines = [f"# Validity gates of the comb setting `{comb.name}`", "",
              f"Setting: d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, branch width "
@@ -173,14 +177,18 @@ def table(comb, gates, v, args, command, wall_s) -> str:
         fbt = ", ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))
         lines.append(f"| {GATE_TITLES[gate]} | {max(d['test'])}/{args.test_combs} | {max(d['fresh'])}/"
                      f"{args.fresh_combs} | {who} | {fbt} | {'yes' if ok else '**no**'} | {d['wall_s']:.0f} |")
-    lines += ["", f"**The setting is {'valid' if v['valid'] else 'not valid'}.**", ""]
+    missing = [g for g in GATES if g not in gates]
+    failed = [g for g, (_, _, ok) in v["rows"].items() if not ok]
+    verdict_line = (f"**No verdict yet**: gates {', '.join(missing)} not run." if missing and not failed else
+                    f"**The setting is {'valid' if v['valid'] else 'not valid'}.**")
+    lines += ["", verdict_line, ""]
     for gate in ("distance", "clock"):
         if gate in gates:
             d = gates[gate]
             lines.append(f"{gate} sweep, successes on the fresh combs: " +
                          ", ".join(f"{r}: {s}" for r, s in zip(d["rules"], d["fresh"]) if s) + ".")
             lines.append("")
-    if gates["count"]["steps_fresh"]:
+    if "count" in gates and gates["count"]["steps_fresh"]:
         lo, mean, hi = gates["count"]["steps_fresh"]
         lines += [f"Counter's steps to x* on the fresh combs (its successes): fastest {lo}, mean {mean:.1f}, slowest "
                   f"{hi} of T = {comb.steps}.", ""]
@@ -188,8 +196,11 @@ def table(comb, gates, v, args, command, wall_s) -> str:
         lines.append("feed-forward runs (seed: test, fresh, its own 100 test mazes): " + "; ".join(
             f"{r['seed']}: {r['test']}, {r['fresh']}, {r['own_test_successes']}" for r in gates["ff"]["runs"]) + ".")
         lines.append("")
-    lines += [f"Wall time {wall_s:.0f} s on this machine ({os.cpu_count()} cores).", "",
-              f"Command: `{command}`", ""]
+    lines += [f"Wall time {sum(wall_s):.0f} s on this machine ({os.cpu_count()} cores)"
+              + (f", in {len(wall_s)} parts run side by side: " + ", ".join(f"{w:.0f} s" for w in wall_s)
+                 if len(wall_s) > 1 else "") + ".", "",
+              "Command" + ("s" if len(command) > 1 else "") + ":", ""]
+    lines += [f"    {c}" for c in command] + [""]
     return "\n".join(lines)
 
 
@@ -237,6 +248,9 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=int, default=16, help="epochs per evaluation of the feed-forward runs")
     ap.add_argument("--bound", type=float, default=BOUND_PERCENT, help="gates 1-4 pass at or below (%%)")
     ap.add_argument("--count-bound", type=float, default=COUNT_BOUND_PERCENT, help="gate 5 passes at or above (%%)")
+    ap.add_argument("--gates", default=",".join(GATES),
+                    help="gates to run (default all); run in parts, each part adds its gates to OUT/<setting>/gates.json "
+                         "when that file holds the same setting, combs and bounds")
     ap.add_argument("--threads", type=int, default=0,
                     help="numba threads (0: numba's default). The rules step the engine from Python, one short "
                          "parallel step at a time: on a loaded machine 1 thread is the faster")
@@ -246,6 +260,9 @@ def main(argv=None) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     seeds = _seeds(ap, args.ff_seeds)
+    only = [g for g in args.gates.split(",") if g]
+    if not only or set(only) - set(GATES):
+        ap.error(f"--gates wants names from {', '.join(GATES)} separated by commas, got {args.gates!r}")
     if min(args.test_combs, args.fresh_combs, args.clock_step, args.ff_budget, args.k) < 1 or \
             not (args.distance_step > 0) or min(args.seed, args.threads) < 0:
         ap.error("--test-combs, --fresh-combs, --clock-step, --ff-budget, --k must be >= 1, --distance-step > 0 "
@@ -257,21 +274,55 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     test = draw_combs(args.test_combs, seed=args.seed, geometry=comb.geometry)
     fresh = draw_combs(args.fresh_combs, seed=args.seed + 1, geometry=comb.geometry)
-    gates = rule_gates(comb, test, fresh, args.seed, args.distance_step, args.clock_step)
+    gates = rule_gates(comb, test, fresh, args.seed, args.distance_step, args.clock_step, only)
     out.mkdir(parents=True, exist_ok=True)
-    if seeds:
+    if seeds and "ff" in only:
         gates["ff"] = ff_gate(comb, test, fresh, seeds, args.ff_budget, args.k, out)
-    v = verdict(gates, args.test_combs, args.fresh_combs, args.bound, args.count_bound)
-    wall = time.perf_counter() - t0
-    command = command_line(argv)
-    text = table(comb, gates, v, args, command, wall)
-    (out / "table.md").write_text(text)
-    doc = {"comb": comb.to_dict(), "command": command, "valid": v["valid"], "verdict": v["rows"],
-           "test_combs": args.test_combs, "fresh_combs": args.fresh_combs, "seed": args.seed, "bound": args.bound,
-           "count_bound": args.count_bound, "gates": gates, "wall_s": wall}
-    (out / "gates.json").write_text(json.dumps(doc, indent=1, default=float))
+    key = {"comb": comb.to_dict(), "test_combs": args.test_combs, "fresh_combs": args.fresh_combs, "seed": args.seed,
+           "bound": args.bound, "count_bound": args.count_bound}
+    text = write_results(out, key, gates, command_line(argv), time.perf_counter() - t0, args)
     print(text)
     return 0
+
+
+def write_results(out: pathlib.Path, key: dict, gates: dict, command: str, wall_s: float, args) -> str:
+    """gates.json and table.md; gates already in an existing gates.json of the same setting,
+    combs and bounds are kept (a gate run again replaces its entry). Locked: parts of one
+    setting may finish together."""
+    import fcntl
+    with open(out / ".gates.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        path, commands, walls = out / "gates.json", [command], [wall_s]
+        if path.exists():
+            old = json.loads(path.read_text())
+            if {k: old.get(k) for k in key} == json.loads(json.dumps(key)):
+                gates = {**old["gates"], **gates, **_merged_ff(old["gates"].get("ff"), gates.get("ff"))}
+                commands = old.get("commands", []) + commands
+                walls = old.get("walls_s", []) + walls
+        v = verdict(gates, key["test_combs"], key["fresh_combs"], key["bound"], key["count_bound"])
+        comb = load_comb_setting_dict(key["comb"])
+        text = table(comb, gates, v, args, commands, walls)
+        doc = {**key, "commands": commands, "walls_s": walls, "valid": v["valid"], "verdict": v["rows"],
+               "gates": gates, "wall_s": sum(walls)}
+        path.write_text(json.dumps(doc, indent=1, default=float))
+        (out / "table.md").write_text(text)
+    return text
+
+
+def _merged_ff(old, new) -> dict:
+    """The feed-forward runs of both parts, by seed (a seed run again replaces its run)."""
+    if old is None or new is None:
+        return {}
+    runs = {r["seed"]: r for r in old["runs"]}
+    runs.update({r["seed"]: r for r in new["runs"]})
+    runs = [runs[k] for k in sorted(runs)]
+    return {"ff": {"runs": runs, "test": [r["test"] for r in runs], "fresh": [r["fresh"] for r in runs],
+                   "wall_s": sum(r["wall_s"] for r in runs)}}
+
+
+def load_comb_setting_dict(d: dict) -> CombSetting:
+    from khepera_sim.tolman import comb_setting_from_dict
+    return comb_setting_from_dict(d)
 
 
 if __name__ == "__main__":
