@@ -30,6 +30,7 @@ setup(
             "ch4_table44 = khepera_experiments.ch4_target:main",
             "ch4_dagger = khepera_experiments.ch4_dagger:main",
             "ch4_teacher = khepera_experiments.ch4_teacher:main",
+            "ch4_models = khepera_experiments.ch4_models:main",
             # chapter 5 (Tolman comb)
             "ch5_evolve = khepera_experiments.tolman_experiments:main_evolve",
             "ch5_eval = khepera_experiments.tolman_eval:main",

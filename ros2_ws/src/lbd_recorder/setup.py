@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "lbd_recorder"
@@ -9,6 +11,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml", "README.md"]),
+        # chapter 4's shipped controllers (khepera_experiments ch4_models writes and checks them)
+        (f"share/{package_name}/models", glob("models/*.npz") + glob("models/*.md")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
