@@ -55,9 +55,15 @@ def test_the_command_writes_its_table_and_refuses_bad_arguments(tmp_path, capsys
     doc = json.loads((tmp_path / "thesis" / "gates.json").read_text())
     assert doc["comb"]["name"] == "thesis" and set(doc["gates"]) == {"distance", "clock", "reactive", "count"}
     text = (tmp_path / "thesis" / "table.md").read_text()
-    assert "`ros2 run khepera_experiments ch5_gates --comb thesis" in text and str(tmp_path) not in text
+    assert "    ros2 run khepera_experiments ch5_gates --comb thesis" in text and str(tmp_path) not in text
     assert doc["verdict"]["count"][2] is True
-    for bad in (["--comb", "nosuch"], ["--ff-seeds", "a,b"], ["--test-combs", "0"]):
+    assert "**The setting is not valid.**" in text                # the rules get through the thesis comb
+    # a part run later adds its gates to the same table (here: the counter again, replaced)
+    assert ch5_gates.main(args[:-2] + ["--gates", "count"]) == 0
+    again = json.loads((tmp_path / "thesis" / "gates.json").read_text())
+    assert set(again["gates"]) == set(doc["gates"]) and len(again["commands"]) == 2
+    assert again["gates"]["distance"] == doc["gates"]["distance"]
+    for bad in (["--comb", "nosuch"], ["--ff-seeds", "a,b"], ["--test-combs", "0"], ["--gates", "walls"]):
         with pytest.raises(SystemExit) as e:
             ch5_gates.main(bad + ["--out", str(tmp_path)])
         assert e.value.code == 2
