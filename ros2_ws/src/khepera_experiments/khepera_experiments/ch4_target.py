@@ -58,6 +58,10 @@ ROWS = [("ball_x", "nn"), ("ball_x", "esn"), ("image", "nn"), ("image", "mpl"), 
 
 
 KINDS_T45 = list(ROWS)                 # Table 4.5 for every model of Table 4.4
+# The order the models are fitted and run in (the report keeps Table 4.4's): the chapter's
+# result (the image ESN) first, the models whose failed trials run the whole time limit last.
+RUN_ORDER = [("image", "esn"), ("image", "resn"), ("image", "mpl"), ("ball_x", "esn"), ("ball_x", "nn"),
+             ("image", "nn")]
 PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectories.png
 
 
@@ -137,75 +141,58 @@ def demonstration_sets(out, args) -> list:
     return sets
 
 
-def fit_all(out, sets, args, provenance) -> tuple:
-    """Table 4.4's fits: {row: (fits on set 1 tested on set 2, fits on set 2 tested on set 1)}
-    and {row: [model paths of the set-1 fits, repetition order]}. Every choice here is made
-    on the demonstrations: ridge and tolerance by cross-validation inside the training set."""
+def fit_model(out, sets, key, args, provenance, data) -> tuple:
+    """One row of Table 4.4: (fits on set 1 tested on set 2, fits on set 2 tested on set 1)
+    and the set-1 fits' model paths (repetition order). Every choice here is made on the
+    demonstrations: ridge and tolerance by cross-validation inside the training set."""
     from lbd_recorder.dataset import load_demonstrations, sequences
     from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
+    inputs, kind = key
+    if inputs not in data:
+        data[inputs] = [sequences(load_demonstrations(b, inputs)) for b in sets]
+    settings = dict(DEFAULTS[inputs][kind])
+    if kind == "nn":
+        settings["iterations"] = args.iterations
+    if kind in ("esn", "resn"):
+        # the readout's ridge chosen per reservoir on the training set alone (blocked
+        # cross-validation, trainer.fit_esn), never on the closed-loop results
+        settings.update(washout=0, ridge="auto")
     seeds = seeds_from(args.seed, args.repetitions)
-    table, paths = {}, {}
+    a = repeat(kind, data[inputs][0], data[inputs][1], seeds, settings)
+    b = repeat(kind, data[inputs][1], data[inputs][0], seeds, settings)
     (out / "models").mkdir(exist_ok=True)
-    for inputs in ("ball_x", "image"):
-        data = [sequences(load_demonstrations(b, inputs)) for b in sets]
-        for inp, kind in ROWS:
-            if inp != inputs:
-                continue
-            settings = dict(DEFAULTS[inputs][kind])
-            if kind == "nn":
-                settings["iterations"] = args.iterations
-            if kind in ("esn", "resn"):
-                # the readout's ridge chosen per reservoir on the training set alone (blocked
-                # cross-validation, trainer.fit_esn), never on the closed-loop results below
-                settings.update(washout=0, ridge="auto")
-            a = repeat(kind, data[0], data[1], seeds, settings)
-            b = repeat(kind, data[1], data[0], seeds, settings)
-            table[(inputs, kind)] = (a, b)
-            paths[(inputs, kind)] = [
-                str(r[0].save(out / "models" / f"{inputs}_{kind}_{i}.npz", inputs, dict(
-                    provenance, repetition=i, train_bags=[str(p.relative_to(out)) for p in sets[0]],
-                    test_bags=[str(p.relative_to(out)) for p in sets[1]], train_mse=float(r[1]),
-                    test_mse=float(r[2]))))
-                for i, r in enumerate(a)]
-            print(f"ch4_table44: {inputs} {kind} fitted", file=sys.stderr, flush=True)
-    return table, paths
+    paths = [str(r[0].save(out / "models" / f"{inputs}_{kind}_{i}.npz", inputs, dict(
+        provenance, repetition=i, train_bags=[str(q.relative_to(out)) for q in sets[0]],
+        test_bags=[str(q.relative_to(out)) for q in sets[1]], train_mse=float(r[1]), test_mse=float(r[2]))))
+        for i, r in enumerate(a)]
+    print(f"ch4_table44: {inputs} {kind} fitted", file=sys.stderr, flush=True)
+    return (a, b), paths
 
 
-def best_of(table) -> dict:
-    """Per row, the repetition whose set-1 fit has the lowest set-2 error (the demonstrations'
+def best_index(fits) -> int:
+    """The repetition whose set-1 fit has the lowest set-2 error (the demonstrations'
     validation; no closed-loop result is used)."""
-    return {key: int(np.argmin([r[2] for r in a])) for key, (a, _) in table.items()}
+    return int(np.argmin([r[2] for r in fits[0]]))
 
 
-def experiment1(paths, starts, args) -> dict:
+def experiment1(key, paths, starts, args) -> list:
+    """[controller][start] trials of one model's first --controllers controllers."""
     n = args.controllers or args.repetitions
-    jobs, keys = [], []
-    for key in ROWS:
-        for i, p in enumerate(paths[key][:n]):
-            for k, s in enumerate(starts):
-                jobs.append((p, key[0], s, BALL_XY, args.time_limit, k))
-                keys.append((key, i))
-    res = run_trials(jobs, args.jobs)
-    out = {key: [[] for _ in paths[key][:n]] for key in ROWS}
-    for (key, i), r in zip(keys, res):
-        out[key][i].append(r)
-    print("ch4_table44: experiment 1 done", file=sys.stderr, flush=True)
-    return out
+    jobs = [(p, key[0], s, BALL_XY, args.time_limit, k) for p in paths[:n] for k, s in enumerate(starts)]
+    res = iter(run_trials(jobs, args.jobs))
+    return [[next(res) for _ in starts] for _ in paths[:n]]
 
 
-def table45(paths, best, args) -> dict:
-    """Per model, per orientation: the trials of its best controller."""
+def table45(key, path, args) -> list:
+    """[orientation][start] trials of one model's best controller."""
     from lbd_recorder.evaluate import ball_starts
     jobs = []
-    for key in KINDS_T45:
-        for j, bearing in enumerate(T45_BEARINGS):
-            starts = ball_starts(BALL_XY, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
-                                 distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing)
-            jobs += [(paths[key][best[key]], key[0], s, BALL_XY, args.t45_time_limit, i) for i, s in enumerate(starts)]
+    for j, bearing in enumerate(T45_BEARINGS):
+        starts = ball_starts(BALL_XY, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
+                             distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing)
+        jobs += [(path, key[0], s, BALL_XY, args.t45_time_limit, i) for i, s in enumerate(starts)]
     res = iter(run_trials(jobs, args.jobs))
-    out = {key: [[next(res) for _ in range(args.t45_reps)] for _ in T45_BEARINGS] for key in KINDS_T45}
-    print("ch4_table44: Table 4.5 done", file=sys.stderr, flush=True)
-    return out
+    return [[next(res) for _ in range(args.t45_reps)] for _ in T45_BEARINGS]
 
 
 def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
@@ -213,20 +200,25 @@ def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
     n1 = sum(len(x) for x in sequences(load_demonstrations(sets[0], "image"))[0])
     n2 = sum(len(x) for x in sequences(load_demonstrations(sets[1], "image"))[0])
     n = args.controllers or args.repetitions
-    lines = [f"Command: `{command}` (wall time {wall_s / 60:.1f} min)", "",
+    pending = [label(k) for k in ROWS if k not in t45]
+    lines = [f"Command: `{command}` (wall time {wall_s / 60:.1f} min"
+             + (f"; not yet run: {', '.join(pending)})" if pending else ")"), "",
              f"# Thesis Table 4.4 in simulation: set 1 {n1} examples, set 2 {n2} examples "
              f"({args.demos} demonstrations each), {args.repetitions} repetitions, mean ± variance", "",
              "| input | model | demo 1 learn | demo 2 test | demo 2 learn | demo 1 test | thesis (same columns) |",
              "|---|---|---|---|---|---|---|"]
     for key in ROWS:
-        a, b = table[key]
-        lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
-                     f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
+        if key in table:
+            a, b = table[key]
+            lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
+                         f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
     lines += ["", f"Experiment 1 (§4.5.2): {n} controllers (the set-1 fits) x {args.trials} starts 15-20 cm from "
               f"the ball, ball about 90° to the left, {args.time_limit:g} s limit:", "",
               "| model | success | per controller (reached of {0}) | mean time to reach (s) | best controller (set-2 "
               "error) | thesis success |".format(args.trials), "|---|---|---|---|---|---|"]
     for key in ROWS:
+        if key not in trials:
+            continue
         res = [r for c in trials[key] for r in c]
         ok = [r for r in res if r["reached"]]
         per = " ".join(str(sum(r["reached"] for r in c)) for c in trials[key])
@@ -242,9 +234,29 @@ def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
               "| model | ball 90° (left) | 180° (rear) | 270° (right) | thesis (orientation 1 / 2 / 3 as printed) |",
               "|---|---|---|---|---|"]
     for key in KINDS_T45:
+        if key not in t45:
+            continue
         thesis = THESIS_TABLE_45.get(key[1], ("-",) * 3) if key[0] == "image" else ("-",) * 3
         lines.append(f"| {label(key)} | {' | '.join(span(c) for c in t45[key])} | {' / '.join(thesis)} |")
     return lines
+
+
+def write_report(out, table, trials, t45, best, sets, args, provenance, t0) -> str:
+    """report.md / report.json of the rows done so far (rewritten after each model, so a
+    long run's finished models are on disk before the rest)."""
+    wall = time.perf_counter() - t0
+    report = "\n".join(report_lines(table, trials, t45, best, sets, args, provenance["command"], wall))
+    (out / "report.md").write_text(report + "\n")
+    (out / "report.json").write_text(json.dumps({
+        "command": provenance["command"], "wall_s": wall, "commit": provenance["commit"],
+        "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
+                                      "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
+                    for k, (a, b) in table.items()},
+        "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
+        "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},
+        "table45": {f"{k[0]}/{k[1]}": dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
+        indent=1))
+    return report
 
 
 def main(argv=None) -> int:
@@ -256,29 +268,21 @@ def main(argv=None) -> int:
         print(f"ch4_table44: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    command = "ros2 run khepera_experiments ch4_table44 " + shlex.join(argv)
-    provenance = dict(command=command.strip(), command_seed=args.seed, commit=git_commit(Path(__file__).parent))
+    command = ("ros2 run khepera_experiments ch4_table44 " + shlex.join(argv)).strip()
+    provenance = dict(command=command, command_seed=args.seed, commit=git_commit(Path(__file__).parent))
     sets = demonstration_sets(out, args)
-    table, paths = fit_all(out, sets, args, provenance)
-    best = best_of(table)
     from lbd_recorder.evaluate import ball_starts
     starts = ball_starts(BALL_XY, args.trials, args.seed)
-    trials = experiment1(paths, starts, args)
-    t45 = table45(paths, best, args)
-    plots(out, sets, paths[("image", "esn")][best[("image", "esn")]], table[("image", "esn")][0][best[("image", "esn")]][0],
-          starts[:PLOT_STARTS], args)
-    lines = report_lines(table, trials, t45, best, sets, args, command.strip(), time.perf_counter() - t0)
-    report = "\n".join(lines)
-    (out / "report.md").write_text(report + "\n")
-    (out / "report.json").write_text(json.dumps({
-        "command": command.strip(), "wall_s": time.perf_counter() - t0, "commit": provenance["commit"],
-        "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
-                                      "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
-                    for k, (a, b) in table.items()},
-        "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
-        "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},
-        "table45": {f"{k[0]}/{k[1]}": dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
-        indent=1))
+    table, trials, t45, best, data = {}, {}, {}, {}, {}
+    for key in RUN_ORDER:
+        table[key], paths = fit_model(out, sets, key, args, provenance, data)
+        best[key] = best_index(table[key])
+        trials[key] = experiment1(key, paths, starts, args)
+        t45[key] = table45(key, paths[best[key]], args)
+        if key == ("image", "esn"):
+            plots(out, sets, paths[best[key]], table[key][0][best[key]][0], starts[:PLOT_STARTS], args)
+        report = write_report(out, table, trials, t45, best, sets, args, provenance, t0)
+        print(f"ch4_table44: {label(key)} done", file=sys.stderr, flush=True)
     print(report)
     return 0
 
