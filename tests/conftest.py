@@ -34,10 +34,14 @@ def _claim_domain() -> str:
 
 
 _DOMAIN_LOCK = []
-# One DDS domain per test session (pytest-xdist workers would each need their own), locked
-# so that two suites running at once on one machine never share one.
-if "ROS_DOMAIN_ID" not in os.environ:
+# One DDS domain per test process, locked so that two suites running at once on one machine,
+# or two pytest-xdist workers of one suite, never share one. A worker inherits the domain
+# its controller claimed (KHEPERA_TESTS_DOMAIN_OWNER names the claiming process) and claims
+# its own; a ROS_DOMAIN_ID the user set is kept.
+_CLAIMED_BY = os.environ.get("KHEPERA_TESTS_DOMAIN_OWNER")
+if "ROS_DOMAIN_ID" not in os.environ or (_CLAIMED_BY and _CLAIMED_BY != str(os.getpid())):
     os.environ["ROS_DOMAIN_ID"] = _claim_domain()
+    os.environ["KHEPERA_TESTS_DOMAIN_OWNER"] = str(os.getpid())
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 

@@ -14,6 +14,11 @@ from khepera_common.profiles import get_profile
 from khepera_experiments.ch3_evolution import evolution_setting, evolve_run
 from khepera_learning.campaign import Campaign
 from khepera_learning.model_io import read_npz
+import pytest
+
+# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
+# (two Rays starting at once on two cores time out in their start-up).
+pytestmark = pytest.mark.xdist_group("ray")
 
 # Small enough for CI (equal fitness values are common at this size: the fitness is a
 # count of grid cells), long enough for CMA-ES's state to carry a difference forward.

@@ -12,6 +12,10 @@ from importlib.metadata import entry_points
 
 import pytest
 
+# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
+# (two Rays starting at once on two cores time out in their start-up).
+pytestmark = pytest.mark.xdist_group("ray")
+
 # The user's own files: in the results' parent folder and inside a results folder the
 # command accepts as existing. Binary and text, one in a subfolder.
 USER_FILES = {"notes.txt": b"my notes\n", "photo.jpg": bytes(range(256)) * 4,

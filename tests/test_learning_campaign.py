@@ -15,6 +15,10 @@ from khepera_learning.backends import LocalBackend, get_backend
 from khepera_learning.campaign import Campaign, CampaignError, run_seeds
 from khepera_learning.cmaes import make_es
 
+# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
+# (two Rays starting at once on two cores time out in their start-up).
+pytestmark = pytest.mark.xdist_group("ray")
+
 SETTING = {"dim": 4, "popsize": 6, "budget": 120, "noise": 0.05, "sizes": (1, 2)}
 N_RUNS = 6
 GATE_ENV = "KHEPERA_LEARNING_TEST_GATE"

@@ -162,6 +162,10 @@ for m in ("khepera_learning", "khepera_learning.backends", "khepera_learning.cam
 import ray_fns
 from khepera_learning.campaign import Campaign
 from khepera_learning.backends import get_backend
+
+# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
+# (two Rays starting at once on two cores time out in their start-up).
+pytestmark = pytest.mark.xdist_group("ray")
 runs = Campaign(sys.argv[3], "toy", {"dim": 3, "iterations": 50}, 2, ray_fns.toy_run, 1,
                 backend="local:1", progress=False).run()
 imported = sys.modules.get("ray") is not None

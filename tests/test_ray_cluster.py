@@ -17,6 +17,10 @@ from khepera_learning.backends import LocalBackend
 from khepera_learning.campaign import Campaign
 from ray_rig import RayCluster, alive
 
+# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
+# (two Rays starting at once on two cores time out in their start-up).
+pytestmark = pytest.mark.xdist_group("ray")
+
 SETTING = {"dim": 6, "iterations": 3000}
 N_RUNS = 6
 SEED = 7
