@@ -196,9 +196,10 @@ def table(comb, gates, v, args, command: list, wall_s: list) -> str:
         lines.append("feed-forward runs (seed: test, fresh, its own 100 test mazes): " + "; ".join(
             f"{r['seed']}: {r['test']}, {r['fresh']}, {r['own_test_successes']}" for r in gates["ff"]["runs"]) + ".")
         lines.append("")
-    lines += [f"Wall time {sum(wall_s):.0f} s on this machine ({os.cpu_count()} cores)"
-              + (f", in {len(wall_s)} parts run side by side: " + ", ".join(f"{w:.0f} s" for w in wall_s)
-                 if len(wall_s) > 1 else "") + ".", "",
+    lines += [(f"Wall time {wall_s[0]:.0f} s" if len(wall_s) == 1 else
+               f"Wall times of the {len(wall_s)} parts (each its own process, run side by side, so the longest is "
+               f"the elapsed time): " + ", ".join(f"{w:.0f} s" for w in wall_s))
+              + f" on this machine ({os.cpu_count()} cores).", "",
               "Command" + ("s" if len(command) > 1 else "") + ":", ""]
     lines += [f"    {c}" for c in command] + [""]
     return "\n".join(lines)
@@ -290,8 +291,9 @@ def write_results(out: pathlib.Path, key: dict, gates: dict, command: str, wall_
     combs and bounds are kept (a gate run again replaces its entry). Locked: parts of one
     setting may finish together."""
     import fcntl
-    with open(out / ".gates.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    fd = os.open(out, os.O_RDONLY)                   # the folder itself is the lock: no lock file left behind
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
         path, commands, walls = out / "gates.json", [command], [wall_s]
         if path.exists():
             old = json.loads(path.read_text())
@@ -306,6 +308,8 @@ def write_results(out: pathlib.Path, key: dict, gates: dict, command: str, wall_
                "gates": gates, "wall_s": sum(walls)}
         path.write_text(json.dumps(doc, indent=1, default=float))
         (out / "table.md").write_text(text)
+    finally:
+        os.close(fd)
     return text
 
 
