@@ -9,7 +9,10 @@ results folder with table.md (ours beside the thesis') and PNG plots.
   tolman-nstudy   N in {50, 100, 200} (K = 16, F_d; Figs 5.10, 5.11, 5.14)
 
 --runs, --budget (epochs per run) and --cells make partial campaigns; a partial table
-says so. Run again with the same arguments to resume.
+says so. Run again with the same arguments to resume. --comb NAME|FILE.json picks the comb
+setting (khepera_sim.tolman.CombSetting; default thesis); it is written into the run files
+(not for the thesis comb, so that older folders resume) and a folder made on another comb
+refuses to resume.
 """
 from __future__ import annotations
 
@@ -23,9 +26,9 @@ from dataclasses import asdict
 import numpy as np
 
 from khepera_learning.backend_cli import add_backend_argument, check_backend_args
+from khepera_sim.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
 from .campaign_compat import make_campaign
 from .outputs import check_out_file, check_out_folder, one_line_errors
-from khepera_sim.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
 from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
                           evolve_neat, run_seeds)
 
