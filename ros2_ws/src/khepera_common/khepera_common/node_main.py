@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import sys
+import threading
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from . import node_params, parent_death
 from .links import serve_links
@@ -147,6 +150,66 @@ def make_executor(choice: str):
     return SingleThreadedExecutor()
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopOnSignal:
+    """SIGINT and SIGTERM end a node's spin between two callbacks, in the main thread.
+
+    rclpy's own handlers (SignalHandlerOptions.ALL) shut the context down from the signal
+    while the executor may be inside take_message: now and then that killed a node at
+    Ctrl-C with SIGSEGV, or with "RuntimeError: Unable to convert call argument" from
+    take_message (about 1 stop in 20 of a node fed at 100 Hz). Here the signal only asks:
+    Python's wake-up fd gets a byte the moment it arrives, a watcher thread triggers a
+    guard condition (thread-safe in rcl) to wake the executor's wait, and the spin loop
+    returns once the callback in progress is done; everything is then destroyed in order
+    from the main thread (close())."""
+
+    def __init__(self, node: Node):
+        self.requested = False
+        self._guard = node.create_guard_condition(self._ask)
+        self._read, self._write = os.pipe()
+        os.set_blocking(self._write, False)
+        self._old_fd = signal.set_wakeup_fd(self._write, warn_on_full_buffer=False)
+        self._old = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
+        self._watcher = threading.Thread(target=self._watch, name="stop-on-signal", daemon=True)
+        self._watcher.start()
+
+    def _on_signal(self, signum, frame):
+        self.requested = True
+
+    def _ask(self):
+        self.requested = True
+
+    def _watch(self):
+        while True:
+            try:
+                if not os.read(self._read, 64):
+                    return                      # close(): the write end is gone
+            except OSError:
+                return
+            self._guard.trigger()
+
+    def close(self):
+        """Restore the handlers and stop the watcher before the node (and its guard) go."""
+        signal.set_wakeup_fd(self._old_fd)
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        os.close(self._write)
+        self._watcher.join(timeout=2.0)
+        os.close(self._read)
+
+
+def spin_until_stopped(node: Node, executor, stop: StopOnSignal):
+    """rclpy.spin, until a stop signal or an external shutdown."""
+    executor.add_node(node)
+    try:
+        while not stop.requested and executor.context.ok():
+            executor.spin_once()
+    finally:
+        executor.remove_node(node)
+
+
 def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callable[[Node], None] | None = None,
              config_errors=(ParameterError,), topics=(), executor: str = "standard") -> int:
     """Construct the node with factory(), spin it, and clean up; returns the exit code.
@@ -174,23 +237,30 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
         return EXIT_BAD_PARAMETER
     node_params.set_command_line(argv)
     try:
-        rclpy.init(args=args)
+        # no rclpy signal handlers: StopOnSignal ends the spin (why: its docstring)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:          # rclpy's RCLError: a -p value or params file rcl can't parse
         if type(exc).__name__ != "RCLError":
             raise
         print(f"{label}: {_rcl_message(exc)}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
-    node = None
+    node = stop = executor = None
     try:
         node = factory()
         serve_links(node)        # ~/links: what its endpoints matched (links.py; the main job waits on it)
-        rclpy.spin(node, executor=make_executor(choice))
+        stop = StopOnSignal(node)
+        executor = make_executor(choice)
+        spin_until_stopped(node, executor, stop)
     except config_errors as exc:
         print(f"{label}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if stop is not None:
+            stop.close()
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             if on_exit is not None:
                 on_exit(node)

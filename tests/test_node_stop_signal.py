@@ -1,0 +1,66 @@
+"""A node stops at SIGINT or SIGTERM only between callbacks (khepera_common.node_main.
+StopOnSignal): the callback running when the signal comes finishes, its messages go out,
+and the node is destroyed in order, exit code 0. With rclpy's own signal handlers the
+context was shut down from the signal in the middle of the callback: its publish then
+failed (or the KeyboardInterrupt cut it short), and now and then a node fed at 100 Hz died
+with SIGSEGV or a RuntimeError from take_message. Real processes, real DDS."""
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from std_msgs.msg import String
+
+from ros_harness import COMMAND_QOS, Probe
+
+# A node of the project's shape: run_node, one subscription whose callback takes a while
+# (0.8 s) before it answers, and an on_exit that says it ran.
+NODE = textwrap.dedent('''
+    import sys, time
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from khepera_common.node_main import run_node
+    from khepera_common.ros_msgs import COMMAND_QOS
+
+    class Slow(Node):
+        def __init__(self):
+            super().__init__("slow_answer")
+            self.pub = self.create_publisher(String, "/stop_test/answer", COMMAND_QOS)
+            self.create_subscription(String, "/stop_test/ask", self.on_ask, COMMAND_QOS)
+
+        def on_ask(self, msg):
+            print("busy with " + msg.data, flush=True)
+            time.sleep(0.8)
+            self.pub.publish(String(data="answer to " + msg.data))
+            print("answered " + msg.data, flush=True)
+
+    sys.exit(run_node(Slow, "slow_answer", on_exit=lambda node: print("on_exit ran", flush=True)))
+''')
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp_path, sig):
+    script = tmp_path / "slow_node.py"
+    script.write_text(NODE)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    probe = Probe("stop_probe")
+    try:
+        answers = probe.subscribe(String, "/stop_test/answer", qos=COMMAND_QOS)
+        ask = probe.publisher(String, "/stop_test/ask", qos=COMMAND_QOS)
+        probe.wait_for_publishers(answers, timeout=60)
+        probe.wait_for_subscribers(ask, timeout=60)
+        ask.publish(String(data="q1"))
+        assert proc.stdout.readline().strip() == "busy with q1"
+        os.killpg(proc.pid, sig)                         # in the middle of the callback
+        out, _ = proc.communicate(timeout=30)
+        probe.wait_for(answers, lambda m: m.data == "answer to q1", timeout=10)
+    finally:
+        probe.close()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    assert proc.returncode == 0, out
+    assert "answered q1" in out and "on_exit ran" in out and "Traceback" not in out, out
