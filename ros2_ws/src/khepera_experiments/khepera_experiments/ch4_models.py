@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     ap.add_argument("--wander", help="a ch4_table43 output folder")
     ap.add_argument("--to", default=str(DEFAULT_TO), help="where the shipped files go (default: %(default)s)")
     ap.add_argument("--check", action="store_true", help="refit each shipped file and compare, bit for bit")
-    ap.add_argument("names", nargs="*", help=f"files to check (default all: {', '.join(SHIPPED)})")
+    ap.add_argument("names", nargs="*", help=f"files to write or check (default all: {', '.join(SHIPPED)})")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     to = Path(args.to)
     bad = [n for n in args.names if n not in SHIPPED]
@@ -150,7 +150,8 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     commit = git_commit(Path(__file__).parent)
     try:
-        for name, (experiment, inputs, kind) in SHIPPED.items():
+        for name in args.names or list(SHIPPED):
+            experiment, inputs, kind = SHIPPED[name]
             source = args.src if experiment == "ch4_table44" else args.wander
             if source:
                 src = pick(Path(source), experiment, inputs, kind)
