@@ -69,7 +69,7 @@ def commands(home):
                          "--backend", "local:1", "--out", t31], t31, "table.md"),
         "ch3_anticipation": (["--hidden", 0, "--reps", 1, "--iterations", 2, "--samples", 40, "--train", 30,
                               "--backend", "local:1", "--out", am], am, "anticipation_h0.npz"),
-        "ch4_dagger": (["--demos", 2, "--demo-steps", 20, "--runs", 1, "--steps", 20, "--eval-runs", 1,
+        "ch4_dagger": (["--demos", 2, "--demo-steps", 20, "--runs", 1, "--steps", 20, "--eval-runs", 1, "--ball-demos", 0,
                         "--repetitions", 1, "--out", home / "ch4_dagger"], home / "ch4_dagger", "report.md"),
         "ch5_evolve": (["--out", ctrl, "--k", 2, "--n", 10, "--budget", 12, "--popsize", 6], ctrl.parent, "c.json"),
         "ch3_table32": (["--from", t31, "--runs", 2, "--steps", 20, "--out", home / "t32"], home / "t32", "table.md"),
