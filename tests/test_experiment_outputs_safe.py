@@ -23,9 +23,10 @@ USER_FILES = {"notes.txt": b"my notes\n", "photo.jpg": bytes(range(256)) * 4,
 INSIDE_FILES = {"mine.md": b"# my own table\n", "keep/raw.bin": bytes(range(255, -1, -1))}
 
 # Commands whose results (inputs of the others) are made first, in this order.
-PRODUCERS = ("ch3_table31", "ch3_anticipation", "ch4_dagger", "ch5_evolve")
+PRODUCERS = ("ch3_table31", "ch3_anticipation", "ch4_dagger", "ch4_table44", "ch5_evolve")
 COMMANDS = PRODUCERS + ("ch3_table32", "ch3_goforward", "ch3_disturbed", "ch3_models", "ch3_sweep", "ch4_table43",
-                        "ch4_table44", "ch5_eval", "ch5_table55", "ch5_kstudy", "ch5_nstudy", "ch5_counting")
+                        "ch4_teacher", "ch4_models", "ch5_eval", "ch5_table55", "ch5_kstudy", "ch5_nstudy",
+                        "ch5_counting", "ch5_gates")
 
 
 def ros2_run(*args, cwd, timeout=600):
@@ -85,12 +86,18 @@ def commands(home):
         "ch4_table44": (["--demos", 1, "--demo-steps", 20, "--repetitions", 1, "--iterations", 2, "--trials", 1,
                          "--time-limit", 0.5, "--t45-reps", 1, "--t45-time-limit", 0.5, "--out", home / "t44"],
                         home / "t44", "report.md"),
+        "ch4_teacher": (["--starts", 1, "--time-limit", 0.5, "--t45-reps", 1, "--t45-time-limit", 0.5, "--scenes", 1,
+                         "--out", home / "teacher"], home / "teacher", "table.md"),
+        "ch4_models": (["--from", home / "t44", "--to", home / "shipped", "image_esn.npz"], home / "shipped",
+                       "image_esn.npz"),
         "ch5_eval": (["--controller", ctrl, "--seeds", "0:2", "--out", home / "eval"], home / "eval", "result.json"),
         "ch5_table55": (["--out", home / "t55", "--cells", "esn-fd", "--k", 2, *tiny5], home / "t55", "table.md"),
         # the studies run the same campaign code as ch5_table55: their cheap path that writes
         "ch5_kstudy": (["--out", home / "ks", "--ks", 2, "--report-only"], home / "ks", "table.md"),
         "ch5_nstudy": (["--out", home / "ns", "--ns", 10, "--report-only"], home / "ns", "table.md"),
         "ch5_counting": (["--sizes", 10, "--reservoirs", 1, "--out", home / "cnt"], home / "cnt", "table.md"),
+        "ch5_gates": (["--test-combs", 2, "--fresh-combs", 2, "--gates", "count,reactive", "--threads", 1,
+                       "--out", home / "gates"], home / "gates", "gated/table.md"),
     }
 
 

@@ -18,6 +18,10 @@ from khepera_learning.campaign import Campaign, CampaignError
 from khepera_learning.ray_backend import RayBackend
 from ray_rig import python_path
 
+# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
+# (two Rays starting at once on two cores time out in their start-up).
+pytestmark = pytest.mark.xdist_group("ray")
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SETTING = {"dim": 5, "iterations": 2000}
 
@@ -163,9 +167,6 @@ import ray_fns
 from khepera_learning.campaign import Campaign
 from khepera_learning.backends import get_backend
 
-# One Ray at a time: under pytest-xdist every test of a Ray-starting file runs in one worker
-# (two Rays starting at once on two cores time out in their start-up).
-pytestmark = pytest.mark.xdist_group("ray")
 runs = Campaign(sys.argv[3], "toy", {"dim": 3, "iterations": 50}, 2, ray_fns.toy_run, 1,
                 backend="local:1", progress=False).run()
 imported = sys.modules.get("ray") is not None
