@@ -80,30 +80,27 @@ def parse(argv):
     return args, kinds
 
 
-def tolerance_arg(text):
-    """--tolerance: "auto" or a finite number > 0."""
+def _auto_or_number(text, positive: bool):
+    """"auto", or a finite number > 0 (positive) or >= 0: --tolerance and --ridge."""
     if text == "auto":
         return text
     try:
         value = float(text)
     except ValueError:
         value = float("nan")
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be auto or a number > 0, got {text!r}")
+    if not (np.isfinite(value) and (value > 0 if positive else value >= 0)):
+        raise argparse.ArgumentTypeError(f"must be auto or a number {'>' if positive else '>='} 0, got {text!r}")
     return value
+
+
+def tolerance_arg(text):
+    """--tolerance: "auto" or a finite number > 0."""
+    return _auto_or_number(text, positive=True)
 
 
 def ridge_arg(text):
     """--ridge: "auto" or a finite number >= 0."""
-    if text == "auto":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (np.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be auto or a number >= 0, got {text!r}")
-    return value
+    return _auto_or_number(text, positive=False)
 
 
 def settings_for(kind, args):
