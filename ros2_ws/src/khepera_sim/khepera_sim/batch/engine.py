@@ -21,6 +21,7 @@ from khepera_common.profiles import Profile, get_profile, resolve_engine_args
 from ..world import World
 from . import episodes as E
 from .noise import BufferedNoise, ExactNoise, FastNoise
+from .parallel_noise import ParallelNoise
 from .params import disturbance_params, ir_geometry, model_constants
 from .worldset import DEFAULT_CELL_M, WorldSet
 
@@ -66,13 +67,21 @@ def check_start_clear(ws: WorldSet, world_of, poses, radius):
                          f"of world '{ws.worlds[world_of[b]].name}' by {-clear[b] * 1000:.1f} mm")
 
 
+NOISE_SOURCES = ("exact", "fast", "parallel")
+
+
 def make_noise(kind: str, n_robots: int, seed, seeds, noise: NoiseModel, dp: np.ndarray):
-    """The noise source: 'exact' (the pymunk simulator's streams) or 'fast'."""
+    """The noise source: 'exact' (the pymunk simulator's streams), 'fast' (noise.FastNoise)
+    or 'parallel' (parallel_noise.ParallelNoise: per-robot streams drawn on every core)."""
     on = dict(wheel_on=noise.wheel_sd_units > 0, ir_on=noise.ir_sd > 0, kick_on=dp[:, E.K.DP_HAS_KICKS] > 0)
     if kind == "fast":
         return FastNoise(int(seed), n_robots, **on)
+    if kind == "parallel":
+        if seeds is not None:
+            return ParallelNoise(seeds, **on)
+        return ParallelNoise.from_seed(int(seed), n_robots, **on)
     if kind != "exact":
-        raise ValueError(f"noise_source must be 'exact' or 'fast', got {kind!r}")
+        raise ValueError(f"noise_source must be one of {NOISE_SOURCES}, got {kind!r}")
     if seeds is not None:
         return ExactNoise.from_seeds(seeds, **on)
     return ExactNoise.from_seed(int(seed), n_robots, **on)
@@ -86,7 +95,8 @@ class BatchEngine:
     seeds (B,): robot b draws from spawn_robot_rngs(seeds[b], 1)[0] (as Simulator(seed=seeds[b])).
     terminate_on_contact: evaluation mode, a robot's episode ends at its first contact
     (thesis §3.3.4): it is then frozen and `active` is False.
-    noise_source: 'exact' (the simulator's numbers) or 'fast' (noise.FastNoise).
+    noise_source: 'exact' (the simulator's numbers), 'fast' (noise.FastNoise) or 'parallel'
+    (parallel_noise.ParallelNoise, drawn on every core).
     profile (khepera_common.profiles; default khepera_ii) supplies model, noise,
     control_period_s, substeps and command_mode; any of them given explicitly wins.
     """
