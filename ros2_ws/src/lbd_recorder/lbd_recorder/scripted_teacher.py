@@ -222,12 +222,17 @@ def teacher_trial(world, start, time_limit_s: float = 60.0, seed: int = 0, polic
 
 def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena",
                            scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60), robot: str = "khepera",
-                           start=None, ball_xy=None):
+                           start=None, ball_xy=None, end_at_stop: bool = False):
     """One find-and-reach demonstration in the simulator core, recorded as the recorder
     would: R/proximity, R/camera/image_raw (rgb8, `camera` pixels: 80 x 60 keeps the bags
     small; the pipeline's 20 x 15 is 4 x 4 blocks of it), R/teacher_cmd, R/ground_truth.
     The teacher sees the ball through the same camera pipeline the learner gets. The scene
-    is random_ball_scene's for `seed`, or `start` (x, y, theta) with the ball at `ball_xy`."""
+    is random_ball_scene's for `seed`, or `start` (x, y, theta) with the ball at `ball_xy`.
+    end_at_stop: the demonstration ends at the teacher's first stop key (recorded), as a
+    person ends it once the robot stands at the ball (§4.5: "stop in front of the
+    target"); otherwise all `steps` are recorded, with the stop and start again that the IR
+    noise at the stopping gap makes the teacher press (hundreds of zero commands in some
+    scenes, none of which a closed-loop trial, ended when reached, ever gets to)."""
     from khepera_common import ros_msgs as rm
     from khepera_sim.world import load_world
     from rclpy.serialization import serialize_message
@@ -254,6 +259,8 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
                 rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
             bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
                 rm.wheel_speeds_msg(t, f"{robot}/base_link", *st.wheels)))
+            if end_at_stop and st.key == "stop":
+                break
     return path
 
 

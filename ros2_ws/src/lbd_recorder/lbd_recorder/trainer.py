@@ -13,6 +13,9 @@ Models (Tables 4.1, 4.2; §2.3.4, §4.3.2):
         drives the reservoir from the state it reaches holding its first input for
         `warmup` steps (*default esn.WARMUP_STEPS, the controller's start: no zero-state
         transient in training that the controller never sees, and no start jolt).
+        Camera ESNs: W_in scaled by input_scaling (*default "auto": chosen per reservoir
+        from INPUT_SCALING_GRID by the same blocked cross-validation, jointly with the
+        ridge, select_input_scaling; 1 is Table 4.2's U[-1, 1]).
   resn  the same with density 0 (no recurrence, Table 4.2's rESN).
   nn    feed-forward net, `hidden` tanh units (0 in task 1, 100 in task 2), weights
         U[-1, 1], on-line back-propagation (`iterations`, learning rate 1e-2, Table 4.1).
@@ -41,11 +44,18 @@ MODELS = ("esn", "resn", "nn", "mpl")
 DEFAULTS = {
     "ir": {"esn": dict(n=20, density=0.1, damping=0.9), "resn": dict(n=20, density=0.0, damping=0.9),
            "nn": dict(hidden=0, iterations=10_000, learning_rate=1e-2), "mpl": dict(s=4, tolerance="auto")},
-    "image": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
+    "image": {"esn": dict(n=100, density=0.05, damping=0.8, input_scaling="auto"),
+              "resn": dict(n=100, density=0.0, damping=0.8, input_scaling="auto"),
               "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=4, tolerance="auto")},
     "ball_x": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
                "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=1, tolerance="auto")},
 }
+# Input scaling candidates for the camera ESNs (W_in = scaling x U[-1, 1]; *Table 4.2's
+# U[-1, 1] is 1). 144 inputs near 0.33 each drive a unit with W_in u of sd 2.9 at scaling
+# 1: 53 % of the reservoir states beyond |0.95| on the demonstrations, so the readout sees
+# nearly binary units; 0.3 leaves 6 %, 0.1 none. Chosen per reservoir by blocked
+# cross-validation on the training set with its ridge (select_input_scaling).
+INPUT_SCALING_GRID = (1.0, 0.3, 0.1)
 # MPL tolerance candidates (bin widths on inputs in [0, 1]: 50 bins ... 2).
 MPL_TOLERANCE_GRID = (0.02, 0.05, 0.1, 0.2, 0.5)
 
@@ -145,15 +155,43 @@ def select_mpl_tolerance(X, Y, s: int, seed, grid=MPL_TOLERANCE_GRID, folds: int
     return float(grid[int(np.argmin(curve))]), curve
 
 
+def scaled_reservoir(res: Reservoir, scaling: float) -> Reservoir:
+    """The reservoir with W_in multiplied by `scaling` (W unchanged: the same draw)."""
+    return Reservoir(res.w_in * float(scaling), res.w, res.density, res.spectral_radius, res.seed)
+
+
+def select_input_scaling(res, Xs, Ys, washout, warmup, grid=INPUT_SCALING_GRID):
+    """(scaling, its RidgeSelection, best validation MSE per grid value): for each scaling
+    of this reservoir's W_in, select_ridge's blocked cross-validation on the training
+    episodes; the scaling whose best ridge predicts the held-out blocks best wins (the
+    first of the grid on a tie). Nothing but the demonstrations is looked at."""
+    sels = [select_ridge(scaled_reservoir(res, c), Xs, Ys, washout=washout, targets="atanh", warmup=warmup)
+            for c in grid]
+    curve = [min(s.val_mse) for s in sels]
+    best = int(np.argmin(curve))
+    return float(grid[best]), sels[best], curve
+
+
 def fit_esn(kind, Xs, Ys, seed, settings) -> Fitted:
     """An ESN (or rESN: density 0) on run seed `seed`'s reservoir; settings["ridge"] "auto"
-    is chosen by select_ridge on (Xs, Ys) for this reservoir, and the choice with its
-    validation curve goes into the settings (and so into the model file's meta)."""
+    is chosen by select_ridge on (Xs, Ys) for this reservoir, settings["input_scaling"]
+    "auto" (with it) by select_input_scaling, and each choice with its validation curve
+    goes into the settings (and so into the model file's meta). The model file holds the
+    scaled W_in, so every loader runs it unchanged."""
     density = 0.0 if kind == "resn" else settings["density"]
     washout, warmup = settings.get("washout", 0), settings.get("warmup", WARMUP_STEPS)
     res = Reservoir.random(settings["n"], density, settings["damping"], n_inputs=Xs[0].shape[1], seed=seed)
     out = dict(settings, density=density, warmup=warmup)
-    ridge = settings.get("ridge", "auto")
+    ridge, scaling = settings.get("ridge", "auto"), settings.get("input_scaling", 1.0)
+    if scaling == "auto":
+        scaling, sel, curve = select_input_scaling(res, Xs, Ys, washout, warmup)
+        out.update(input_scaling=scaling, input_scaling_selection="blocked-cv",
+                   input_scaling_grid=list(INPUT_SCALING_GRID), input_scaling_val_mse=curve)
+        if ridge == "auto":
+            out.update(sel.meta())
+            ridge = sel.ridge
+    if float(scaling) != 1.0:
+        res = scaled_reservoir(res, scaling)
     if ridge == "auto":
         sel = select_ridge(res, Xs, Ys, washout=washout, targets="atanh", warmup=warmup)
         out.update(sel.meta())
