@@ -90,9 +90,8 @@ def refit(name: str, meta: dict, work: Path):
     args = experiment_args(experiment, made["command"])
     settings = dict(DEFAULTS[inputs][kind])
     if experiment == "ch4_table44":
-        from lbd_recorder.scripted_teacher import ball_demonstration_bag
-        bags = [ball_demonstration_bag(work / f"set1_demo{k + 1}", args.demo_steps, seed=args.seed + k)
-                for k in range(args.demos)]
+        from .ch4_target import demonstration
+        bags = [demonstration(work / f"set1_demo{k + 1}", args, args.seed + k) for k in range(args.demos)]
         if kind == "nn":
             settings["iterations"] = args.iterations
     else:

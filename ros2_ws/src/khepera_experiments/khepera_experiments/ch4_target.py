@@ -2,8 +2,10 @@
 ball with the camera), in the simulator (the thesis ran it on the real robot).
 
 Two demonstration sets (§4.5.2: "only two demonstration sets are created"), each of
---demos find-and-reach demonstrations by lbd_recorder's scripted teacher with the ball and
-the robot placed at random (camera 80 x 60, the pipeline's 20 x 15 = 4 x 4 blocks of it).
+--demos find-and-reach demonstrations (default DEMOS = 20, the thesis 3: chosen from the
+validation error, below) by lbd_recorder's scripted teacher with the ball and the robot
+placed at random, each ended at the teacher's first stop at the ball (camera 80 x 60, the
+pipeline's 20 x 15 = 4 x 4 blocks of it).
 Each set trains the models once per repetition and the other tests them (Table 4.4's
 layout): NN and ESN on the ball's x; NN, MPL, ESN and rESN on the 8 x 6 x 3 = 144 image
 inputs. Then experiment 1 (§4.5.2: "11 trials ... on 11 different controllers") for every
@@ -62,6 +64,12 @@ KINDS_T45 = list(ROWS)                 # Table 4.5 for every model of Table 4.4
 # result (the image ESN) first, the models whose failed trials run the whole time limit last.
 RUN_ORDER = [("image", "esn"), ("image", "resn"), ("image", "mpl"), ("ball_x", "esn"), ("ball_x", "nn"),
              ("image", "nn")]
+# Demonstrations per set (*the thesis: 3). The held-out error of the image ESN (11
+# reservoirs fitted to set-1 demonstrations 1..n, ridge by cross-validation, tested on 20
+# set-2 demonstrations), at input scaling 0.3: 1.1e-2 for n = 3 and 6, 7.6e-3 for 10,
+# 5.5e-3 for 20, then level: 5.3e-3 for 30, 5.4e-3 for 40 (at 1: 1.3e-2, 9.7e-3, 8.5e-3,
+# 6.8e-3, 6.3e-3, 6.1e-3); the khepera_experiments README has the table.
+DEMOS = 20
 PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectories.png
 
 
@@ -101,7 +109,9 @@ def span(trials) -> str:
 def parse(argv):
     ap = argparse.ArgumentParser(prog="ch4_table44", description="Thesis Table 4.4 and §4.5.2 in simulation.")
     ap.add_argument("--out", default="ch4_table44")
-    ap.add_argument("--demos", type=int, default=3, help="demonstrations per set")
+    ap.add_argument("--demos", type=int, default=DEMOS,
+                    help="demonstrations per set (default %(default)s: where the validation error levels off; "
+                         "the thesis used 3)")
     ap.add_argument("--demo-steps", type=int, default=400, help="steps per demonstration (0.1 s each)")
     ap.add_argument("--repetitions", type=int, default=11)
     ap.add_argument("--iterations", type=int, default=200, help="NN back-propagation passes (thesis silent)")
@@ -125,9 +135,15 @@ def parse(argv):
     return args
 
 
+def demonstration(path, args, seed):
+    """One find-and-reach demonstration of seed `seed` (ch4_models rebuilds them so too):
+    the teacher's scene, ended at its first stop at the ball (end_at_stop)."""
+    from lbd_recorder.scripted_teacher import ball_demonstration_bag
+    return ball_demonstration_bag(path, args.demo_steps, seed=seed, end_at_stop=True)
+
+
 def demonstration_sets(out, args) -> list:
     """The two demonstration sets' bags in OUT/demos (kept: a second call reuses them)."""
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
     (out / "demos").mkdir(parents=True, exist_ok=True)
     sets = []
     for s in range(2):
@@ -135,7 +151,7 @@ def demonstration_sets(out, args) -> list:
         for k in range(args.demos):
             b = out / "demos" / f"set{s + 1}_demo{k + 1}"
             if not b.exists():
-                ball_demonstration_bag(b, args.demo_steps, seed=args.seed + 100 * s + k)
+                demonstration(b, args, args.seed + 100 * s + k)
             bags.append(b)
         sets.append(bags)
     return sets
