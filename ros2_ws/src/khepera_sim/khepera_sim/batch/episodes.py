@@ -220,17 +220,25 @@ def _row(z, t):
 
 
 tanh_lanes = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE)   # tanh() on a lane vector
+TANH_WIDE = 4 * LANES
+tanh_wide = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE, TANH_WIDE)   # 4 lane vectors at once
 
 
 @njit(**K.HOT)
 def tanh_all(a, n):
-    """a[q] = tanh(a[q]) for q < n (n a multiple of LANES), one 8-wide vector at a time
+    """a[q] = tanh(a[q]) for q < n (n a multiple of LANES), in 32-wide then 8-wide vectors
     (lanes.tanh_intrinsic, the same numbers as tanh()). Over a (rows, LANES) array a lane
     loop, short and of constant length, is unrolled into scalar code (16 ns a value); a
     flat loop LLVM vectorises 4 wide (4.5 ns); explicit 8-wide vectors cut the ESN's time
-    by a further 18 % (doc/batch_engine.md)."""
-    for q in range(0, n, LANES):
+    by a further 18 %, and 4 vectors at a time let their latency-bound chains overlap
+    (doc/batch_engine.md)."""
+    q = 0
+    while q + TANH_WIDE <= n:
+        tanh_wide(a, q)
+        q += TANH_WIDE
+    while q < n:
         tanh_lanes(a, q)
+        q += LANES
 
 
 @njit(**K.HOT)

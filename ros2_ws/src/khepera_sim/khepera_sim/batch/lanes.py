@@ -107,15 +107,25 @@ def dense_row(typingctx, out, oo, coef, c0, n, S, s0, accumulate):
 
 
 def _vec_call(builder, name, args, vty):
-    """LLVM intrinsic `name` (llvm.fabs, llvm.floor, llvm.copysign) on LANES doubles."""
+    """LLVM intrinsic `name` (llvm.fabs, llvm.floor, llvm.copysign) on a vector of doubles."""
     fnty = ir.FunctionType(vty, [vty] * len(args))
-    return builder.call(cgutils.get_or_insert_function(builder.module, fnty, f"{name}.v{LANES}f64"), args)
+    return builder.call(cgutils.get_or_insert_function(builder.module, fnty, f"{name}.v{vty.count}f64"), args)
 
 
-def tanh_intrinsic(ln2_hi, ln2_lo, inv_ln2, one_beyond):
-    """An intrinsic tanh_lanes(a, o): a[o + l] = tanh(a[o + l]), l < LANES, with the
+# 2^52 as a double: k + 2^52, for an integer-valued 0 <= k < 2^52, has k in its low
+# mantissa bits, so k becomes an integer with an add and a subtract. AVX2 has no packed
+# double -> int64 conversion; fptosi was split into 8 scalar conversions (measured: the
+# lane tanh took 8.5 ns a value on Zen 1, 3 ns without).
+_TWO52 = 4503599627370496.0
+_TWO52_BITS = 0x4330000000000000
+
+
+def tanh_intrinsic(ln2_hi, ln2_lo, inv_ln2, one_beyond, width=LANES):
+    """An intrinsic tanh_lanes(a, o): a[o + l] = tanh(a[o + l]), l < width, with the
     operations of episodes.tanh in the same order on one vector (2^k from the exponent
-    bits instead of a table: the same powers of two), so the same numbers."""
+    bits instead of a table: the same powers of two), so the same numbers. A width of
+    several LANES makes LLVM interleave the independent 8-wide chains (the Horner chain of
+    one vector is latency bound)."""
     f64 = ir.DoubleType()
 
     @intrinsic
@@ -125,11 +135,14 @@ def tanh_intrinsic(ln2_hi, ln2_lo, inv_ln2, one_beyond):
         def codegen(context, builder, signature, args):
             arr = context.make_array(signature.args[0])(context, builder, args[0])
             (o_v,) = _ints(context, builder, signature, args, (1,))
-            vty = ir.VectorType(f64, LANES)
-            ity = ir.VectorType(ir.IntType(64), LANES)
+            vty = ir.VectorType(f64, width)
+            ity = ir.VectorType(ir.IntType(64), width)
 
             def c(v):
-                return ir.Constant(vty, [float(v)] * LANES)
+                return ir.Constant(vty, [float(v)] * width)
+
+            def ci(v):
+                return ir.Constant(ity, [int(v)] * width)
 
             ptr = _vec_ptr(builder, arr.data, o_v, vty)
             x = builder.load(ptr, align=8)
@@ -143,8 +156,9 @@ def tanh_intrinsic(ln2_hi, ln2_lo, inv_ln2, one_beyond):
             for fact in (479001600, 39916800, 3628800, 362880, 40320, 5040, 720, 120, 24, 6, 2):
                 p = builder.fmul(r, builder.fadd(c(1 / fact), p))
             p = builder.fadd(c(1.0), builder.fmul(r, builder.fadd(c(1.0), p)))
-            bits = builder.shl(builder.add(builder.fptosi(k, ity), ir.Constant(ity, [1023] * LANES)),
-                               ir.Constant(ity, [52] * LANES))
+            # 0 <= k <= 58 here: k_int = bits(k + 2^52) - bits(2^52), exactly fptosi(k).
+            k_int = builder.sub(builder.bitcast(builder.fadd(k, c(_TWO52)), ity), ci(_TWO52_BITS))
+            bits = builder.shl(builder.add(k_int, ci(1023)), ci(52))
             e = builder.fmul(p, builder.bitcast(bits, vty))
             t = builder.fsub(c(1.0), builder.fdiv(c(2.0), builder.fadd(e, c(1.0))))
             builder.store(_vec_call(builder, "llvm.copysign", [t, x], vty), ptr, align=8)
