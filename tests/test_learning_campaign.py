@@ -1,6 +1,7 @@
 """Campaign runner and local backend: seeds, files, resume after SIGKILL, another setting, workers,
 and a backend that cannot start leaving no folder behind."""
 import json
+import math
 import os
 import signal
 import subprocess
@@ -234,3 +235,51 @@ def backend_failures_leave_no_folder(tmp_path):
     assert not folder.exists()
     with pytest.raises(RayBackendError, match="cannot resolve host 'no.such.host.invalid'"):
         RayBackend(address="no.such.host.invalid:6379").start()
+
+
+def sleepy_run(setting, run_index, seed):
+    """A run whose length its campaign sets (s), for the scheduler's tests."""
+    time.sleep(setting["sleep_s"])
+    return {"best_fitness": float(seed % 97), "run": run_index, "pid": os.getpid()}
+
+
+def test_several_campaigns_in_one_queue_give_each_campaigns_numbers(reference, tmp_path, two_workers):
+    """run_campaigns: the same results as each campaign run alone, every folder written as
+    Campaign.run writes it (so each resumes alone), finished runs kept and not recomputed."""
+    from khepera_learning.campaign import run_campaigns
+    _, want = reference
+    other = dict(SETTING, noise=0.2)
+    camps = [campaign(tmp_path / "a"), campaign(tmp_path / "b", setting=other, name="other")]
+    sched = run_campaigns(camps, backend=two_workers, cost=[1, 2], progress=False)
+    assert_same(sched.results[0], want)
+    assert_same(sched.results[1], campaign(tmp_path / "b_alone", setting=other, name="other",
+                                           backend=LocalBackend(1)).run())
+    assert len(sched.runs) == 2 * N_RUNS and sched.workers == 2
+    assert_same(campaign(tmp_path / "a", backend=LocalBackend(1)).run(), want)     # read back, nothing run
+    again = run_campaigns([campaign(tmp_path / "a"), campaign(tmp_path / "b", setting=other, name="other")],
+                          backend=two_workers, progress=False)
+    assert again.runs == [] and math.isnan(again.utilisation)
+
+
+def test_the_queue_starts_with_the_costliest_campaign(tmp_path):
+    """In one worker, runs come back in submission order: cost first, then campaign, then run."""
+    from khepera_learning.campaign import run_campaigns
+    camps = [Campaign(tmp_path / n, n, {"sleep_s": 0.0}, 2, sleepy_run, 3) for n in ("cheap", "dear", "mid")]
+    sched = run_campaigns(camps, backend=LocalBackend(1), cost=[1, 9, 5], progress=False)
+    assert [(r["campaign"], r["run"]) for r in sched.runs] == [
+        ("dear", 0), ("dear", 1), ("mid", 0), ("mid", 1), ("cheap", 0), ("cheap", 1)]
+    with pytest.raises(ValueError, match="cost has 2 entries for 3 campaigns"):
+        run_campaigns(camps, backend=LocalBackend(1), cost=[1, 2], progress=False)
+
+
+def test_core_use_is_the_runs_time_over_the_workers_wall_time():
+    """Schedule.utilisation: busy seconds / (workers x time to the last run's end)."""
+    from khepera_learning.campaign import Schedule
+    sched = Schedule([[None]], workers=2)
+    for name, i, el, end in (("long", 0, 1.6, 1.6), ("short", 0, 0.4, 0.4), ("short", 1, 0.4, 0.8),
+                             ("short", 2, 0.4, 1.2), ("short", 3, 0.4, 1.6)):
+        sched.record(name, i, el, end)
+    assert sched.wall_s == 1.6 and sched.utilisation == pytest.approx(1.0)
+    sched.record("late", 0, 0.8, 2.4)
+    assert sched.utilisation == pytest.approx(4.0 / 4.8)
+    assert sched.to_dict()["runs"][-1] == {"campaign": "late", "run": 0, "elapsed_s": 0.8, "finished_at_s": 2.4}

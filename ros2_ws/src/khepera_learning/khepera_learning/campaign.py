@@ -321,3 +321,96 @@ def _get(doc, key):
     if key.startswith("setting."):
         return doc.get("setting", {}).get(key[len("setting."):], "<absent>")
     return doc.get(key, "<absent>")
+
+
+# ---- several campaigns through one pool ---------------------------------------------------
+def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True) -> "Schedule":
+    """Compute the missing runs of several campaigns through one backend, longest first.
+
+    One campaign after the other leaves cores idle at each campaign's end (its last runs,
+    runs of unequal length); one queue of every missing run, submitted in decreasing order of
+    cost[c] (the expected time of a run of campaign c, any unit: longest processing time
+    first), keeps every worker busy until the last few runs of the whole set. A run's result
+    depends on its campaign's setting and its seed only, so the order changes nothing but
+    the wall time. Every folder is checked before any run starts. Returns the Schedule:
+    every campaign's results (run order) and what each run cost."""
+    campaigns = list(campaigns)
+    cost = [1.0] * len(campaigns) if cost is None else [float(c) for c in cost]
+    if len(cost) != len(campaigns):
+        raise ValueError(f"cost has {len(cost)} entries for {len(campaigns)} campaigns")
+    for camp in campaigns:
+        camp._check_folder()
+    results = [camp.results() for camp in campaigns]
+    todo = sorted(((c, i) for c, res in enumerate(results) for i, r in enumerate(res) if r is None),
+                  key=lambda ci: (-cost[ci[0]], ci[0], ci[1]))
+    sched = Schedule(results, workers=1)
+    if not todo:
+        return sched
+    owns = not hasattr(backend, "map_unordered")
+    pool = get_backend(backend if backend is not None else "local")
+    sched.workers = int(getattr(pool, "workers", 1) or 1)
+    try:
+        if hasattr(pool, "start"):
+            pool.start()
+        for camp in {id(c): c for c in campaigns}.values():
+            camp._prepare_folder()
+        args = [(campaigns[c].run_fn, campaigns[c].setting, i, campaigns[c].seeds[i]) for c, i in todo]
+        t0 = time.perf_counter()
+        it = pool.map_unordered(_call, args)
+        try:
+            for k, (result, elapsed) in it:
+                c, i = todo[k]
+                results[c][i] = campaigns[c]._write_run(i, result, elapsed)
+                sched.record(campaigns[c].name, i, elapsed, time.perf_counter() - t0)
+                if progress:
+                    sched.report(len(todo))
+        except CampaignError:
+            raise
+        except Exception as e:
+            raise CampaignError(f"a run failed ({type(e).__name__}: {e}); the finished runs are kept, "
+                                f"run again to resume") from e
+        finally:
+            close = getattr(it, "close", None)
+            if close:
+                close()
+    finally:
+        if owns and hasattr(pool, "close"):
+            pool.close()
+    return sched
+
+
+class Schedule:
+    """What run_campaigns did: results[c] (campaign c's runs, in run order), and per run
+    computed now (campaign name, run index, its own time s, when it finished s after the
+    start). Core use = the runs' time summed / (wall time x workers): 1 when no worker ever
+    waited."""
+
+    def __init__(self, results, workers: int):
+        self.results, self.workers, self.runs = results, workers, []
+
+    def record(self, name, index, elapsed, finished_at):
+        self.runs.append({"campaign": name, "run": int(index), "elapsed_s": round(float(elapsed), 3),
+                          "finished_at_s": round(float(finished_at), 3)})
+
+    @property
+    def wall_s(self) -> float:
+        return max((r["finished_at_s"] for r in self.runs), default=0.0)
+
+    @property
+    def utilisation(self) -> float:
+        """Busy share of the workers from the start to the last run's end (nan: no run)."""
+        busy = sum(r["elapsed_s"] for r in self.runs)
+        return busy / (self.wall_s * self.workers) if self.runs and self.wall_s > 0 else math.nan
+
+    def report(self, total: int):
+        done, wall = len(self.runs), self.wall_s
+        eta = wall / done * (total - done) if done else None
+        line = (f"[{done}/{total} runs] last: {self.runs[-1]['campaign']} run {self.runs[-1]['run']} "
+                f"({_fmt_time(self.runs[-1]['elapsed_s'])}) | elapsed {_fmt_time(wall)} | left {_fmt_time(eta)} | "
+                f"core use {self.utilisation:.0%}")
+        sys.stderr.write(("\r\x1b[K" + line) if sys.stderr.isatty() else line + "\n")
+        sys.stderr.flush()
+
+    def to_dict(self) -> dict:
+        return {"workers": self.workers, "wall_s": round(self.wall_s, 3), "utilisation": self.utilisation,
+                "runs": self.runs}
