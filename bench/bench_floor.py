@@ -24,7 +24,9 @@ G genomes x K = 16 combs, T = 320, the epoch ends at the first contact); 1 and 2
    dependent chains (latency).
 3. floor = sum count x unit cost; measured = the numba kernel alone (run_episodes'
    episodes.run_episodes / neat_net.neat_episodes calls, replayed with the arguments a
-   real call passed: medians of --repeats, first call not timed), over robot-steps run.
+   real call passed: medians of --repeats, first call not timed), over robot-steps run;
+   wall time, and for one thread also the process CPU time (what the kernel costs when
+   another process takes turns on the core; unit costs are CPU times too).
    The serial Python-side parts (noise drawing, set-up, the comb's WorldSet per
    generation) are timed apart and give the Amdahl bound on the two-thread speed-up.
 Prints medians; asserts nothing. The machine is shared: read the numbers with `uptime`.
@@ -329,12 +331,14 @@ def _u_load_branch(x, idx, thr, reps):
 
 
 def _ns_per(fn, args, units, repeats):
+    """Median ns per unit, by process CPU time (single thread: the time the loop ran, not
+    the time another process held the core)."""
     fn(*args)
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn(*args)
-        ts.append(time.perf_counter() - t0)
+        ts.append(time.process_time() - t0)
     return statistics.median(ts) / units * 1e9
 
 
@@ -447,6 +451,15 @@ def controller_work(kind, info):
     raise ValueError(kind)
 
 
+def controller_text(kind, info):
+    if kind == "ffnn0":
+        return "16 multiply-adds, 2 tanh"
+    if kind == "esn":
+        return (f"{info['nnz']} reservoir multiply-adds (8 W_in + W's nonzeros per row), {info['n']} tanh "
+                f"(8-lane), readout {2 * info['n']} terms + 2 tanh")
+    return f"{info['links']:.2f} link multiply-adds, {info['nodes']:.2f} tanh (libm)"
+
+
 def fitness_work(world):
     """accumulate(): maze = Coverage (coverage_cell: 2 divisions) + no targets; comb =
     TolmanFd's 2 targets (a sqrt each)."""
@@ -549,13 +562,15 @@ def capture_kernel(case):
 
 
 def time_kernel(real, calls, repeats):
+    """(median wall s, median process CPU s) of the kernel calls, first call not timed."""
     def once():
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for a in calls:
             real(*a)
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
     once()
-    return statistics.median(once() for _ in range(repeats))
+    runs = [once() for _ in range(repeats)]
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
 
 def time_whole(case, repeats):
@@ -665,7 +680,10 @@ def main():
         meas, whole = {}, {}
         for th in (1, 2):
             numba.set_num_threads(th)
-            meas[th] = time_kernel(real, calls, args.repeats) / steps * 1e9
+            wall, cpu = time_kernel(real, calls, args.repeats)
+            meas[th] = wall / steps * 1e9
+            if th == 1:
+                cpu1 = cpu / steps * 1e9
             whole[th] = time_whole(case, args.repeats) / steps * 1e9
         numba.set_num_threads(1)
         info = case["info"]
@@ -682,11 +700,17 @@ def main():
         print(f"  clearance calls {work['clear_call']:.3f} with {work['clear_edge']:.1f} edges "
               f"(path_blocked run on {work['substep_run']:.3f} of the steps, {work['substep']:.3f} substep "
               f"clearances); contact (held) steps {cnt[N_CONTACT] / steps:.1%}; normals drawn 10 (2 wheel + 8 IR)")
+        cw = controller_work(kind, info)
+        print("  controller per robot-step: " + controller_text(kind, info)
+              + "; units " + ", ".join(f"{k} {v:.1f}" for k, v in cw.items()))
         top = sorted(parts.items(), key=lambda kv: -kv[1])[:4]
         print(f"  floor ns/robot-step: physics {phys_ns:.1f} (largest: "
               + ", ".join(f"{k} {v:.1f}" for k, v in top) + f"), controller {ctrl_ns:.1f}, fitness {fit_ns:.1f}"
               f" -> {floor:.1f}")
-        print(f"  measured kernel ns/robot-step: 1 thread {meas[1]:.1f} (x{meas[1] / floor:.2f} the floor), "
+        cull = parts["box_visit"] * (1 - work["box_fan"] / max(work["box_visit"], 1e-12))
+        print(f"  of which visiting boxes that fail the fan test {cull:.1f} (what perfect culling would save)")
+        print(f"  measured kernel ns/robot-step: 1 thread {meas[1]:.1f} wall (x{meas[1] / floor:.2f} the floor), "
+              f"{cpu1:.1f} CPU (x{cpu1 / floor:.2f}), "
               f"2 threads {meas[2]:.1f} (x{meas[2] / (floor / 2):.2f} the floor / 2; speed-up {meas[1] / meas[2]:.2f})")
         serial1 = whole[1] - meas[1]
         gen = ser["worldset_gen_s"] * 1e9 / steps if world == "comb" else 0.0
@@ -696,18 +720,23 @@ def main():
               f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f}"
               + (f" + the generation's WorldSet {gen:.1f}" if world == "comb" else "")
               + f" -> Amdahl bound on 2 threads {amdahl:.2f}")
-        rows.append((world, kind, floor, meas[1], meas[2], whole[1], whole[2], s))
+        if world == "comb":
+            n_gen = steps / 1e6
+            print(f"  per generation ({info['robots']} episodes): kernel {meas[1] * n_gen:.1f} ms (1 thread), "
+                  f"{meas[2] * n_gen:.1f} ms (2 threads); Python-side {serial1 * n_gen:.1f} ms; WorldSet "
+                  f"{ser['worldset_gen_s'] * 1e3:.1f} ms")
+        rows.append((world, kind, floor, meas[1], cpu1, meas[2], whole[1], whole[2], s))
     print("## serial parts (ns per robot-step, single thread)")
     print(f"  noise blocks (448 robots x 200 steps, 10 normals a step): FastNoise {ser['FastNoise']:.1f}, "
           f"ExactNoise {ser['ExactNoise']:.1f}; 16 gated combs + WorldSet: {ser['worldset_gen_s'] * 1e3:.2f} ms "
           f"a generation")
     print("## summary (ns per robot-step; ratio = measured / floor, 2 threads against floor / 2)")
-    print("| world | controller | floor | 1 thread | ratio | 2 threads | ratio | whole 1 thr | whole 2 thr | serial |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for world, kind, floor, m1, m2, w1, w2, s in rows:
-        print(f"| {world} | {kind} | {floor:.1f} | {m1:.1f} | {m1 / floor:.2f} | {m2:.1f} | {m2 / (floor / 2):.2f} "
-              f"| {w1:.1f} | {w2:.1f} | {s:.1f} |")
-
+    print("| world | controller | floor | kernel 1 thread wall | ratio | CPU | ratio | 2 threads wall | ratio "
+          "(floor / 2) | whole 1 thr | whole 2 thr | serial |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for world, kind, floor, m1, c1, m2, w1, w2, s in rows:
+        print(f"| {world} | {kind} | {floor:.0f} | {m1:.0f} | {m1 / floor:.2f} | {c1:.0f} | {c1 / floor:.2f} | "
+              f"{m2:.0f} | {m2 / (floor / 2):.2f} | {w1:.0f} | {w2:.0f} | {s:.0f} |")
 
 if __name__ == "__main__":
     main()
