@@ -39,6 +39,7 @@ setup(
             "ch5_nstudy = khepera_experiments.tolman_experiments:main_nstudy",
             "ch5_counting = khepera_experiments.tolman_counting:main",
             "ch5_gates = khepera_experiments.ch5_gates:main",
+            "ch5_chapter = khepera_experiments.tolman_chapter:main",
         ],
     },
 )

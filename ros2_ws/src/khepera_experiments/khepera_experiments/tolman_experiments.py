@@ -40,6 +40,7 @@ THESIS_T56 = {("fd", "neat"): (44, "59.6 ± 21.26"), ("fd", "esn"): (40, "47.7 �
 THESIS_T55_CELLS = [(m, f) for (f, m) in THESIS_T55]          # --cells names: (method, fitness)
 THESIS_K = {2: "median success 0, best ~26", 8: "valid best individuals", 16: "best median fitness and success",
             32: "worse than 16"}
+THESIS_N = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
 
 
 def task_from(d: dict) -> TolmanTask:
@@ -101,12 +102,18 @@ def run_cell(out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, 
     """The cell's runs (running the missing ones; with report_only, only the finished ones)."""
     camp = make_campaign(out / name, name, setting, runs, run_fn, seed, backend=backend)
     results = [r for r in camp.results() if r is not None] if report_only else camp.run()
-    seeds = [int(s.generate_state(1, dtype=np.uint32)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
-    for i, r in enumerate(results):
-        p = out / name / "controllers" / f"run_{i:03d}.npz"
-        if not p.exists() and not report_only:
-            save_champion(p, setting, r, seeds[i])
+    if not report_only:
+        save_champions(out / name, setting, results, seed)
     return results
+
+
+def save_champions(folder: pathlib.Path, setting: dict, results: list, seed: int):
+    """Each finished run's champion as folder/controllers/run_XXX.npz (kept if there)."""
+    seeds = [int(s.generate_state(1, dtype=np.uint32)[0]) for s in np.random.SeedSequence(seed).spawn(len(results))]
+    for i, r in enumerate(results):
+        p = folder / "controllers" / f"run_{i:03d}.npz"
+        if r is not None and not p.exists():
+            save_champion(p, setting, r, seeds[i])
 
 
 # --- summaries, tables and plots ----------------------------------------------------------
@@ -216,7 +223,7 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (fit, method), res in cells.items():
         s = summarise(res)
-        t = THESIS_T55[(fit, method)]
+        t = THESIS_T55.get((fit, method), ("–",) * 5)              # the feed-forward control: not in the thesis
         lines.append(f"| F_{fit[1]} | {method.upper()} | {s['runs']} | {_fmt(s['best_fitness'])} | "
                      f"{_fmt(s['median_fitness'])} | {s['best_success']} | {s['median_success']:.1f} | "
                      f"{s['mean_success']:.1f} ± {s['sd_success']:.1f} | {t[0]} | {t[1]} | {t[2]} | {t[3]} | {t[4]} |")
@@ -225,7 +232,7 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
               "| fitness | method | best | average | thesis best | thesis average |", "|---|---|---|---|---|---|"]
     for (fit, method), res in cells.items():
         s = summarise(res)
-        t = THESIS_T56[(fit, method)]
+        t = THESIS_T56.get((fit, method), ("–", "–"))
         avg = "–" if s["steps_mean"] is None else f"{s['steps_mean']:.1f} ± {s['steps_sd']:.1f}"
         lines.append(f"| F_{fit[1]} | {method.upper()} | {_fmt(s['steps_best'], 'd')} | {avg} | {t[0]} | {t[1]} |")
     total = sum(r["wall_s"] for rs in cells.values() for r in rs)
@@ -343,6 +350,13 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
                        args.report_only)
         if res:
             cells[f"{values_name[:-1].upper()}={v}"] = res
+    write_study(out, cells, title, thesis_note, args, time.time() - t0)
+    print((out / "table.md").read_text())
+    return 0
+
+
+def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, elapsed: float):
+    """table.md (and the plots) of a study: cells {label: results}; thesis_note(label) -> str."""
     lines = [f"# {title}", "", partial_note(args.runs, args.budget, cells=cells),
              "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
              comb_line(getattr(args, "comb_setting", THESIS_COMB)), "",
@@ -355,14 +369,12 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
                      f"{s['best_success']} | {s['median_success']:.1f} | {s['mean_success']:.1f} ± {s['sd_success']:.1f} "
                      f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
                      f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
-    lines += ["", f"Wall time {time.time() - t0:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
+    lines += ["", f"Wall time {elapsed:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
     out.mkdir(parents=True, exist_ok=True)          # the campaigns made it, unless no run was asked for
     (out / "table.md").write_text("\n".join(lines))
     if cells:
         curves_png(out / "fitness.png", cells, title)
         success_png(out / "success.png", cells, title)
-    print((out / "table.md").read_text())
-    return 0
 
 
 @one_line_errors("ch5_kstudy")
@@ -376,7 +388,7 @@ def main_kstudy(argv=None) -> int:
 
 @one_line_errors("ch5_nstudy")
 def main_nstudy(argv=None) -> int:
-    notes = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
+    notes = THESIS_N
     return _study(argv, "tolman-nstudy", "ns", "50,100,200",
                   lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale,
                                                comb=a.comb_setting),

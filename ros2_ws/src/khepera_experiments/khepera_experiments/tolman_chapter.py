@@ -1,0 +1,129 @@
+"""The whole of chapter 5 from one command: Tables 5.5 and 5.6, the N study and the K study,
+each with the feed-forward control, every run of every cell in one queue.
+
+  ros2 run khepera_experiments ch5_chapter --out out/ch5/chapter --comb gated
+
+The separate commands (ch5_table55, ch5_nstudy, ch5_kstudy) run their cells one after the
+other, and compute the cell ESN-100 / F_d / K = 16 three times (it is Table 5.5's ESN row,
+the N study's N = 100 and the K study's K = 16). Here each distinct cell is one campaign in
+OUT/cells/<cell>/, computed once, and the missing runs of all of them go through one
+backend queue, costliest cells first (khepera_learning.campaign.run_campaigns), so both
+cores stay busy to the last runs. A cell's runs get the seeds the separate commands give
+them (every cell from --seed), so its numbers are theirs, whatever the worker count.
+
+Feed-forward control (ours; the thesis has none): the ESN's readout on [u, 1] alone (no
+reservoir), evolved by the same sep-CMA-ES with the same budget, in F_d and F_i at K = 16;
+its F_d row is the baseline of the N and K studies too (it has no N, and one K keeps the
+chapter's cost down; say so in the tables).
+Outputs: OUT/table55/table.md, OUT/nstudy/table.md, OUT/kstudy/table.md (with plots), and
+OUT/schedule.json: each run's time and the workers' busy share over the invocation.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import time
+
+from .campaign_compat import make_campaign
+from .outputs import one_line_errors
+from .tolman_experiments import (THESIS_K, THESIS_N, _checked, _common, cell_setting, curves_png, run_fn,
+                                 save_champions, success_png, write_study, write_table55)
+
+T55 = [("esn", "fd"), ("neat", "fd"), ("esn", "fi"), ("neat", "fi"), ("ff", "fd"), ("ff", "fi")]
+N_VALUES, K_VALUES = (50, 100, 200), (2, 8, 16, 32)
+BASE_N, BASE_K = 100, 16
+
+
+def cell_name(method: str, fitness: str, n: int = BASE_N, k: int = BASE_K) -> str:
+    """'esn-fd' for Table 5.5's cells; 'esn-fd-n50', 'esn-fd-k2' for the studies' others."""
+    name = f"{method}-{fitness}"
+    if method == "esn" and n != BASE_N:
+        name += f"-n{n}"
+    if k != BASE_K:
+        name += f"-k{k}"
+    return name
+
+
+def chapter_cells(args) -> dict:
+    """{cell name: setting} of every distinct cell of the chapter."""
+    def setting(method, fit, n=BASE_N, k=BASE_K):
+        return cell_setting(method, fit, k, n, args.budget, args.popsize, args.sigma0, args.neat_pop, args.in_scale,
+                            args.comb_setting)
+    cells = {cell_name(m, f): setting(m, f) for m, f in T55}
+    cells.update({cell_name("esn", "fd", n=n): setting("esn", "fd", n=n) for n in N_VALUES})
+    cells.update({cell_name("esn", "fd", k=k): setting("esn", "fd", k=k) for k in K_VALUES})
+    return cells
+
+
+def expected_cost(setting: dict) -> float:
+    """A run's expected time relative to a memory-less controller's, for the queue's order
+    only: the batch kernel's physics costs about as much as 1 000 multiply-adds per
+    robot-step (doc/batch_engine.md), an ESN-N adds its N (8 + 0.1 N) reservoir terms and N
+    tanh. A NEAT run took about half an ESN-100 run's time on the thesis comb
+    (results/ch5/table55: 61-66 s against 83-124 s a run)."""
+    if setting["method"] == "neat":
+        return 2.0
+    n = setting["esn"]["n"]
+    return 1.0 if setting["esn"].get("feedforward") else 1.0 + n * (8 + 0.1 * n + 10) / 1000
+
+
+def parse(argv):
+    ap = argparse.ArgumentParser(prog="ch5_chapter", description="Chapter 5 in one queue: Tables 5.5/5.6, the N "
+                                 "and K studies, with the feed-forward control")
+    _common(ap)
+    ap.add_argument("--neat-pop", type=int, default=500)
+    args = ap.parse_args(argv)
+    return ap, args, _checked(ap, args)
+
+
+@one_line_errors("ch5_chapter")
+def main(argv=None) -> int:
+    ap, args, out = parse(argv)
+    t0 = time.time()
+    cells = chapter_cells(args)
+    camps = {name: make_campaign(out / "cells" / name, name, s, args.runs, run_fn, args.seed, backend=args.backend)
+             for name, s in cells.items()}
+    if args.report_only:
+        results = {name: [r for r in c.results() if r is not None] for name, c in camps.items()}
+    else:
+        from khepera_learning.campaign import run_campaigns
+        names = list(camps)
+        sched = run_campaigns([camps[n] for n in names], backend=args.backend,
+                              cost=[expected_cost(cells[n]) for n in names])
+        results = dict(zip(names, sched.results))
+        for name in names:
+            save_champions(out / "cells" / name, cells[name], results[name], args.seed)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0),
+                                                      indent=1))
+    write_tables(out, results, args, time.time() - t0)
+    print((out / "table55" / "table.md").read_text())
+    return 0
+
+
+def write_tables(out: pathlib.Path, results: dict, args, elapsed: float):
+    """The three tables from the cells' finished runs (a cell without any is left out)."""
+    done = {k: v for k, v in results.items() if v}
+    t55 = {(f, m): done[cell_name(m, f)] for m, f in T55 if cell_name(m, f) in done}
+    (out / "table55").mkdir(parents=True, exist_ok=True)
+    write_table55(out / "table55", t55, args, elapsed)
+    for fit in ("fd", "fi"):
+        sub = {m.upper(): r for (f, m), r in t55.items() if f == fit}
+        if sub:
+            curves_png(out / "table55" / f"fitness_F{fit[1]}.png", sub, f"best fitness so far, F_{fit[1]}, K = 16")
+            success_png(out / "table55" / f"success_F{fit[1]}.png", sub, f"semantic success, F_{fit[1]}, K = 16")
+    ff = {"FF (no reservoir, K=16)": done["ff-fd"]} if "ff-fd" in done else {}
+    for part, label, values, key, notes, title in (
+            ("nstudy", "N", N_VALUES, "n", THESIS_N, "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14"),
+            ("kstudy", "K", K_VALUES, "k", THESIS_K, "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13")):
+        cells = {f"{label}={v}": done[cell_name("esn", "fd", **{key: v})] for v in values
+                 if cell_name("esn", "fd", **{key: v}) in done}
+        cells.update(ff)
+        write_study(out / part, cells, title, lambda lab, notes=notes: _note(lab, notes), args, elapsed)
+
+
+def _note(label: str, notes: dict) -> str:
+    if "=" not in label or label.startswith("FF"):
+        return "(ours: the memory-less control)"
+    return notes.get(int(label.split("=")[1]), "")

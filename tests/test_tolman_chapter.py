@@ -1,0 +1,89 @@
+"""ch5_chapter: every cell of chapter 5 once, in one queue, with the numbers the separate
+commands give (tolman_chapter.py)."""
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from khepera_experiments.tolman_chapter import chapter_cells, expected_cost, main as chapter_main
+from khepera_experiments.tolman_experiments import main_table55
+
+RUNS, BUDGET = 1, 320          # one generation of 19 genomes x 16 epochs: a smoke-sized chapter
+
+
+@pytest.fixture(scope="module")
+def chapter(tmp_path_factory):
+    out = tmp_path_factory.mktemp("chapter") / "ch5"
+    assert chapter_main(["--out", str(out), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
+                         "--backend", "local:2"]) == 0
+    return out
+
+
+def test_the_chapter_computes_each_distinct_cell_once_and_writes_three_tables(chapter):
+    cells = sorted(p.name for p in (chapter / "cells").iterdir())
+    assert cells == sorted(["esn-fd", "esn-fi", "neat-fd", "neat-fi", "ff-fd", "ff-fi", "esn-fd-n50", "esn-fd-n200",
+                            "esn-fd-k2", "esn-fd-k8", "esn-fd-k32"])
+    for cell in cells:
+        assert (chapter / "cells" / cell / "controllers" / "run_000.npz").exists()
+    t55 = (chapter / "table55" / "table.md").read_text()
+    assert "| F_d | FF | 1 |" in t55 and "| F_i | NEAT | 1 |" in t55 and "Comb setting `gated`" in t55
+    n = (chapter / "nstudy" / "table.md").read_text()
+    k = (chapter / "kstudy" / "table.md").read_text()
+    for v in (50, 100, 200):
+        assert f"| N={v} | 1 |" in n
+    for v in (2, 8, 16, 32):
+        assert f"| K={v} | 1 |" in k
+    assert "FF (no reservoir, K=16)" in n and "FF (no reservoir, K=16)" in k
+    # Table 5.5's ESN/F_d row, N = 100 and K = 16 are one cell: the same best fitness in all three
+    best = json.loads((chapter / "cells" / "esn-fd" / "runs" / "run_000.json").read_text())["result"]["best_fitness"]
+    for text, label in ((n, "N=100"), (k, "K=16")):
+        row = next(line for line in text.splitlines() if line.startswith(f"| {label} |"))
+        assert row.split("|")[3].strip() == format(best, ".3g")
+    sched = json.loads((chapter / "schedule.json").read_text())
+    assert sched["workers"] == 2 and len(sched["runs"]) == len(cells) * RUNS and 0 < sched["utilisation"] <= 1
+
+
+def test_a_cell_has_the_numbers_of_the_separate_command_in_one_process(chapter, tmp_path):
+    """Run in one process (local:1, numba on both cores) by ch5_table55, the ESN/F_d cell's
+    run is the chapter's (two workers, one thread each) to the last digit."""
+    out = tmp_path / "t55"
+    assert main_table55(["--out", str(out), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
+                         "--cells", "esn-fd", "--backend", "local:1"]) == 0
+    a = np.load(chapter / "cells" / "esn-fd" / "runs" / "run_000.npz")
+    b = np.load(out / "esn-fd" / "runs" / "run_000.npz")
+    assert sorted(a.files) == sorted(b.files) and "champion_x" in a.files
+    for key in a.files:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
+    before = (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns
+    assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
+                         "--report-only"]) == 0
+    assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
+                         "--backend", "local:1"]) == 0
+    assert (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns == before
+    assert json.loads((chapter / "schedule.json").read_text())["runs"] == []
+
+
+def test_another_comb_in_the_same_folder_is_refused(chapter):
+    p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_chapter", "--out", str(chapter), "--runs", "1",
+                        "--budget", str(BUDGET), "--comb", "thesis"], capture_output=True, text=True, timeout=300)
+    assert p.returncode != 0 and "another setting" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_bad_arguments_are_usage_errors(tmp_path):
+    p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_chapter", "--out", str(tmp_path / "x"),
+                        "--runs", "0"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "--runs and --budget must be >= 1" in p.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_the_queue_order_puts_the_big_reservoirs_first():
+    class A:
+        budget, popsize, sigma0, neat_pop, in_scale = 1000, 0, 0.5, 500, None
+        from khepera_sim.tolman import GATED_COMB as comb_setting
+    cells = chapter_cells(A)
+    costs = {name: expected_cost(s) for name, s in cells.items()}
+    assert costs["esn-fd-n200"] > costs["esn-fd"] > costs["esn-fd-n50"] > costs["ff-fd"]
