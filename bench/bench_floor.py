@@ -673,6 +673,7 @@ def main():
         numba.set_num_threads(1)
         cnt, steps, (real, calls) = count_case(case)
         work = physics_work(cnt, steps)
+        normals = sum(z.size for a in calls for z in a[3:6] if z.shape[1] > 1) / steps
         phys_ns, parts = physics_floor_ns(work, u)
         ctrl_ns = terms_ns(controller_work(kind, case["info"]), u)
         fit_ns = terms_ns(fitness_work(world), u)
@@ -699,7 +700,8 @@ def main():
               f"interp steps {work['interp']:.1f}")
         print(f"  clearance calls {work['clear_call']:.3f} with {work['clear_edge']:.1f} edges "
               f"(path_blocked run on {work['substep_run']:.3f} of the steps, {work['substep']:.3f} substep "
-              f"clearances); contact (held) steps {cnt[N_CONTACT] / steps:.1%}; normals drawn 10 (2 wheel + 8 IR)")
+              f"clearances); contact (held) steps {cnt[N_CONTACT] / steps:.1%}; normals drawn {normals:.1f} (2 wheel + 8 IR a "
+              f"step, drawn for all T steps before the kernel runs)")
         cw = controller_work(kind, info)
         print("  controller per robot-step: " + controller_text(kind, info)
               + "; units " + ", ".join(f"{k} {v:.1f}" for k, v in cw.items()))
@@ -716,6 +718,7 @@ def main():
         gen = ser["worldset_gen_s"] * 1e9 / steps if world == "comb" else 0.0
         s = serial1 + gen
         amdahl = (s + meas[1]) / (s + meas[1] / 2)
+        print(f"  serial noise floor: {normals:.1f} normals x {u['normal']:.1f} ns = {normals * u['normal']:.1f} ns")
         print(f"  whole run_episodes ns/robot-step: 1 thread {whole[1]:.1f}, 2 threads {whole[2]:.1f} "
               f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f}"
               + (f" + the generation's WorldSet {gen:.1f}" if world == "comb" else "")
