@@ -667,7 +667,7 @@ def main():
     if args.only:
         cases = [c for c in cases if f"{c[0]}:{c[1]}" in args.only]
     ser = serial_parts(args, rng, max(3, args.repeats))
-    rows = []
+    rows, split = [], {}
     for world, kind in cases:
         case = make_case(world, kind, args, rng)
         numba.set_num_threads(1)
@@ -729,6 +729,7 @@ def main():
                   f"{meas[2] * n_gen:.1f} ms (2 threads); Python-side {serial1 * n_gen:.1f} ms; WorldSet "
                   f"{ser['worldset_gen_s'] * 1e3:.1f} ms")
         rows.append((world, kind, floor, meas[1], cpu1, meas[2], whole[1], whole[2], s))
+        split[(world, kind)] = (phys_ns + fit_ns, ctrl_ns, cpu1)
     print("## serial parts (ns per robot-step, single thread)")
     print(f"  noise blocks (448 robots x 200 steps, 10 normals a step): FastNoise {ser['FastNoise']:.1f}, "
           f"ExactNoise {ser['ExactNoise']:.1f}; 16 gated combs + WorldSet: {ser['worldset_gen_s'] * 1e3:.2f} ms "
@@ -740,6 +741,15 @@ def main():
     for world, kind, floor, m1, c1, m2, w1, w2, s in rows:
         print(f"| {world} | {kind} | {floor:.0f} | {m1:.0f} | {m1 / floor:.2f} | {c1:.0f} | {c1 / floor:.2f} | "
               f"{m2:.0f} | {m2 / (floor / 2):.2f} | {w1:.0f} | {w2:.0f} | {s:.0f} |")
+    for (world, kind), (phys, ctrl, cpu1) in split.items():
+        base = split.get((world, "ffnn0"))
+        if kind != "ffnn0" and base is not None:
+            # the controller's share: this kernel minus the FFNN-0 kernel in the same world,
+            # less the physics floor's difference (their robots drive differently)
+            extra = cpu1 - base[2] - (phys - base[0])
+            print(f"  {world} {kind}: controller measured {extra:.0f} ns CPU (kernel - FFNN-0 kernel - physics floor "
+                  f"difference) vs its floor {ctrl:.0f} ns: x{extra / ctrl:.2f}")
+
 
 if __name__ == "__main__":
     main()
