@@ -400,15 +400,15 @@ WORK = {
     "box_fan": (0, 0, 0, 0, 1),                 # fan_quad call, orientation load
     "edge": (3.5, 0, 0, 0, 4),                  # per box edge: a - o, tn, the facing test (7 flops)
     "pair": (5.5, 0, 0, 0, 2),                  # per facing edge x ray: direction, denom, test
-    "pair_denom": (5.5, 0, 0, 0, 0),            # un, t_lim, the 4 reject tests
-    "pair_div": (2, 2, 0, 0, 0),                # t, u and the accept test
+    "pair_denom": (6.5, 0, 0, 0, 0),            # un, t_lim, the 4 reject tests (13 flops)
+    "pair_div": (2.5, 2, 0, 0, 0),              # t, u and the accept test (5 flops)
     "ray_circle": (11, 0, 0, 0, 4),
     "rc_sqrt": (0, 0, 1, 0, 0),
     "interp": (0.5, 0, 0, 0, 1),
     # step(): quantise, noise, offsets, v, omega, the arc (sin for arc_factor, cos, sin)
     "step_fixed": (20, 2, 0, 3, 16),
     "clear_call": (3, 2, 0, 0, 4),              # cell_range + the result
-    "clear_edge": (11, 1, 1, 0, 5),             # per box edge (~22 flops, a division, a sqrt)
+    "clear_edge": (13, 1, 1, 0, 5),             # per box edge (26 flops, a division, a sqrt)
     "clear_circle": (3, 0, 1, 0, 2),
     "substep_run": (3, 0, 0, 0, 2),
     "substep": (6, 0, 0, 3, 2),                 # arc_factor's sin, cos, sin
