@@ -87,3 +87,20 @@ def test_the_queue_order_puts_the_big_reservoirs_first():
     cells = chapter_cells(A)
     costs = {name: expected_cost(s) for name, s in cells.items()}
     assert costs["esn-fd-n200"] > costs["esn-fd"] > costs["esn-fd-n50"] > costs["ff-fd"]
+
+
+def test_the_first_branch_breakdown_covers_every_table55_cell(chapter):
+    text = (chapter / "table55" / "first_branch.md").read_text()
+    for row in ("| ESN / F_d |", "| NEAT / F_i |", "| FF / F_d |"):
+        assert row in text
+    doc = json.loads((chapter / "table55" / "first_branch.json").read_text())
+    for cell in ("esn-fd", "neat-fd", "ff-fi"):
+        assert sum(doc[cell][0]["first_branch"].values()) == 100
+    assert doc["best_esn_1000"]["mazes"] == 1000 and sum(doc["best_esn_1000"]["first_branch"].values()) == 1000
+    assert "on 1000 fresh combs" in text and str(chapter) not in text       # no absolute paths
+
+
+def test_the_tables_print_the_command_as_a_ros2_run_line(chapter):
+    for part in ("table55", "nstudy", "kstudy"):
+        text = (chapter / part / "table.md").read_text()
+        assert "Command: `ros2 run khepera_experiments ch5_chapter --out " in text and "/install/" not in text

@@ -23,7 +23,10 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import sys
 import time
+
+import numpy as np
 
 from .campaign_compat import make_campaign
 from .outputs import one_line_errors
@@ -74,6 +77,7 @@ def parse(argv):
     _common(ap)
     ap.add_argument("--neat-pop", type=int, default=500)
     args = ap.parse_args(argv)
+    args.prog, args.argv = "ch5_chapter", sys.argv[1:] if argv is None else list(argv)
     return ap, args, _checked(ap, args)
 
 
@@ -98,8 +102,59 @@ def main(argv=None) -> int:
         (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0),
                                                       indent=1))
     write_tables(out, results, args, time.time() - t0)
+    write_first_branch(out, results, args)
     print((out / "table55" / "table.md").read_text())
+    print((out / "table55" / "first_branch.md").read_text())
     return 0
+
+
+FRESH_SEEDS = range(1000, 1100)          # combs no run trained, validated or tested on
+BEST_SEEDS = range(1000, 2000)
+
+
+def write_first_branch(out: pathlib.Path, results: dict, args):
+    """table55/first_branch.md (+ .json): each Table 5.5 cell's champions on the same 100
+    fresh combs, with the branch each entered first, and the best ESN champion (most test
+    successes over the ESN cells) on 1000 fresh combs (the must-show figure of the
+    chapter's semantic test)."""
+    from .tolman_eval import evaluate_file, mazes_from_seeds
+    comb = args.comb_setting
+    fresh = mazes_from_seeds(FRESH_SEEDS, comb.geometry)
+    rows, doc, best = [], {"comb": comb.name, "fresh_seeds": [FRESH_SEEDS.start, FRESH_SEEDS.stop]}, None
+    for m, f in T55:
+        name = cell_name(m, f)
+        files = sorted((out / "cells" / name / "controllers").glob("run_*.npz"))
+        if not files:
+            continue
+        evals = [evaluate_file(p, fresh, comb=comb) for p in files]
+        doc[name] = evals
+        fb = {k: sum(e["first_branch"][k] for e in evals) for k in ("1", "2", "3", "4", "none", "out_the_end")}
+        succ = sorted((e["successes"] for e in evals), reverse=True)
+        rows.append(f"| {m.upper()} / F_{f[1]} | {', '.join(map(str, succ))} | {float(np.median(succ)):g} | "
+                    + " | ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end")) + " |")
+        if m == "esn":
+            top = max(evals, key=lambda e: e["successes"])
+            if best is None or top["successes"] > best["successes"]:
+                best = top
+    lines = ["# Where the chapter's champions turned first (the semantic test's breakdown)", "",
+             f"Each cell's champions on the same {len(FRESH_SEEDS)} fresh combs (seeds {FRESH_SEEDS.start}–"
+             f"{FRESH_SEEDS.stop - 1} of comb setting `{comb.name}`, none a run's training, validation or test "
+             "comb). First branch = the first the robot's centre got a body radius into; none = no branch within "
+             "T; out the end = it left by the open end first. Success follows the setting's rule "
+             f"(`{comb.success}`).", "",
+             "| cell | successes of the champions (sorted) | median | first branch 1 | 2 | 3 | 4 | none | out the end |",
+             "|---|---|---|---|---|---|---|---|---|"] + rows
+    if best is not None:
+        wide = evaluate_file(best["controller"], mazes_from_seeds(BEST_SEEDS, comb.geometry), comb=comb)
+        doc["best_esn_1000"] = wide
+        rel = pathlib.Path(wide["controller"]).relative_to(out)
+        lines += ["", f"The best ESN champion (`{rel}`, {best['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
+                  f"combs (seeds {BEST_SEEDS.start}–{BEST_SEEDS.stop - 1}): **{wide['successes']}/"
+                  f"{len(BEST_SEEDS)}**; first branch " + ", ".join(f"{k} {wide['first_branch'][k]}" for k in
+                                                                     ("1", "2", "3", "4", "none", "out_the_end"))
+                  + "."]
+    (out / "table55" / "first_branch.md").write_text("\n".join(lines) + "\n")
+    (out / "table55" / "first_branch.json").write_text(json.dumps(doc, indent=1, default=str))
 
 
 def write_tables(out: pathlib.Path, results: dict, args, elapsed: float):

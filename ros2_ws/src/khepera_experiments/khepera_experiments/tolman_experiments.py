@@ -240,8 +240,18 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
               ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items()) +
               f"; all runs together {total / 60:.1f} worker-minutes; this invocation's wall time {elapsed:.0f} s "
               "(the campaign's only when it ran from scratch in one go).", "",
-              "Command: `" + " ".join(sys.argv) + "`", ""]
+              "Command: `" + command_text(args) + "`", ""]
     (out / "table.md").write_text("\n".join(lines))
+
+
+def command_text(args) -> str:
+    """The invocation as a `ros2 run` line (args.prog: the entry point's name), not the
+    machine's install path of the script."""
+    import shlex
+    prog = getattr(args, "prog", None)
+    if not prog:
+        return " ".join(sys.argv)
+    return f"ros2 run khepera_experiments {prog} " + shlex.join(getattr(args, "argv", sys.argv[1:]))
 
 
 def _common(ap):
@@ -313,6 +323,7 @@ def main_table55(argv=None) -> int:
                     help="ESN cells: race each generation's K epochs (racing.py; beyond the thesis). The runs get "
                          "the same seeds as without it, so a folder of raced cells pairs run by run with the plain one")
     args = ap.parse_args(argv)
+    args.prog, args.argv = "ch5_table55", sys.argv[1:] if argv is None else list(argv)
     out = _checked(ap, args)
     t0 = time.time()
     cells = {}
@@ -341,6 +352,8 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     _common(ap)
     ap.add_argument(f"--{values_name}", default=values_default)
     args = ap.parse_args(argv)
+    args.prog = {"tolman-kstudy": "ch5_kstudy", "tolman-nstudy": "ch5_nstudy"}.get(prog, prog)
+    args.argv = sys.argv[1:] if argv is None else list(argv)
     values = _int_list(ap, f"--{values_name}", getattr(args, values_name))
     out = _checked(ap, args)
     t0 = time.time()
@@ -369,7 +382,7 @@ def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, e
                      f"{s['best_success']} | {s['median_success']:.1f} | {s['mean_success']:.1f} ± {s['sd_success']:.1f} "
                      f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
                      f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
-    lines += ["", f"Wall time {elapsed:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
+    lines += ["", f"Wall time {elapsed:.0f} s. Command: `" + command_text(args) + "`", ""]
     out.mkdir(parents=True, exist_ok=True)          # the campaigns made it, unless no run was asked for
     (out / "table.md").write_text("\n".join(lines))
     if cells:
