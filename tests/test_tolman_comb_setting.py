@@ -124,3 +124,13 @@ def test_ch5_eval_and_ch5_evolve_take_a_setting(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         tolman_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "nosuch"])
     assert e.value.code == 2 and "nosuch" in capsys.readouterr().err
+
+
+def test_a_task_that_left_its_preset_is_no_longer_named_after_it():
+    from dataclasses import replace
+    from khepera_experiments.tolman_task import TolmanTask
+    from khepera_sim.tolman import GATED_COMB
+    assert TolmanTask().comb.name == "thesis"
+    assert TolmanTask().with_comb(GATED_COMB).comb == GATED_COMB
+    assert TolmanTask(steps=300).comb.name == "custom"
+    assert replace(TolmanTask().with_comb(GATED_COMB), contact="hold").comb.name == "custom"

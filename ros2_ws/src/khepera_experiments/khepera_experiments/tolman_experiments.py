@@ -82,7 +82,7 @@ def save_champion(path, setting: dict, result: dict, seed: int):
     from .tolman_models import save_esn, save_ffnn0, save_neat
     task = task_from(setting["task"])
     meta = {"fitness": setting["task"]["fitness"], "epochs_k": setting["task"]["epochs"], "run_seed": int(seed),
-            "test_successes": int(result["test_successes"]), "comb": task.comb_name}
+            "test_successes": int(result["test_successes"]), "comb": task.comb.name}
     if setting["method"] == "neat":
         names = ("slot_ptr", "in_slot", "out_slot", "eval_ptr", "eval_slot", "eval_bias", "eval_resp", "link_ptr",
                  "link_src", "link_w")

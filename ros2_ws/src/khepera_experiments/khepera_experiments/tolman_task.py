@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from khepera_sim.batch import ESN, MinDistance, Reservoir, TolmanFd, WorldSet, run_episodes
-from khepera_sim.tolman import (CONTACT_RULES, DEFAULT_GEOMETRY, SUCCESS_RULES, THESIS_COMB, THESIS_STEPS,
+from khepera_sim.tolman import (COMB_PRESETS, CONTACT_RULES, DEFAULT_GEOMETRY, SUCCESS_RULES, THESIS_COMB, THESIS_STEPS,
                                 CombGeometry, CombSetting, comb_arrays, draw_combs)
 
 STEPS = THESIS_STEPS            # T, §5.3.2
@@ -69,7 +69,13 @@ class TolmanTask:
 
     @property
     def comb(self) -> CombSetting:
-        return CombSetting(self.comb_name, self.geometry, self.steps, self.contact, self.success)
+        """The task's comb setting. A preset's name is kept only while the task matches the
+        preset: TolmanTask(steps=300) is no longer the thesis' setting, it is 'custom'."""
+        mine = CombSetting(self.comb_name, self.geometry, self.steps, self.contact, self.success)
+        preset = COMB_PRESETS.get(self.comb_name)
+        if preset is not None and mine != replace(preset, name=self.comb_name):
+            return replace(mine, name="custom")
+        return mine
 
 
 def comb_arrays_light(combs):
