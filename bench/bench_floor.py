@@ -709,6 +709,13 @@ def main():
         print(f"  floor ns/robot-step: physics {phys_ns:.1f} (largest: "
               + ", ".join(f"{k} {v:.1f}" for k, v in top) + f"), controller {ctrl_ns:.1f}, fitness {fit_ns:.1f}"
               f" -> {floor:.1f}")
+        groups = {"sensing": ("sense_fixed", "box_visit", "box_fan", "edge", "pair", "pair_denom", "pair_div",
+                              "ray_circle", "rc_sqrt", "interp"),
+                  "clearance": ("clear_call", "clear_edge", "clear_circle", "substep_run", "substep"),
+                  "step": ("step_fixed",)}
+        print("  physics floor by part: " + ", ".join(
+            f"{g} {sum(parts[e] for e in evs):.1f} ({sum(parts[e] for e in evs) / phys_ns:.0%})"
+            for g, evs in groups.items()))
         cull = parts["box_visit"] * (1 - work["box_fan"] / max(work["box_visit"], 1e-12))
         print(f"  of which visiting boxes that fail the fan test {cull:.1f} (what perfect culling would save)")
         print(f"  measured kernel ns/robot-step: 1 thread {meas[1]:.1f} wall (x{meas[1] / floor:.2f} the floor), "
