@@ -574,13 +574,14 @@ def time_kernel(real, calls, repeats):
 
 
 def time_whole(case, repeats):
+    """(median wall s, median process CPU s) of the whole runner call."""
     case["run"](case["fit"])
-    ts = []
+    runs = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         case["run"](case["fit"])
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+        runs.append((time.perf_counter() - t0, time.process_time() - c0))
+    return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
 
 def replica_inputs(case):
@@ -602,8 +603,8 @@ def count_case(case):
 
 # --- 3. serial parts ---------------------------------------------------------------------
 def serial_parts(args, rng, repeats):
-    """ns per robot-step of the Python-side work: noise blocks (fast and exact sources)
-    and, for the comb, one generation's mazes + WorldSet."""
+    """ns per robot-step (CPU time) of the Python-side work: noise blocks (fast and exact
+    sources) and, for the comb, one generation's mazes + WorldSet."""
     out = {}
     B, T = 448, 200
     for name, make in (("FastNoise", lambda: FastNoise(7, B, True, True, np.zeros(B, bool))),
@@ -615,9 +616,9 @@ def serial_parts(args, rng, repeats):
         draw()
         ts = []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             draw()
-            ts.append(time.perf_counter() - t0)
+            ts.append(time.process_time() - t0)
         out[name] = statistics.median(ts) / (B * T) * 1e9
 
     def generation():
@@ -627,9 +628,9 @@ def serial_parts(args, rng, repeats):
     generation()
     ts = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         generation()
-        ts.append(time.perf_counter() - t0)
+        ts.append(time.process_time() - t0)
     out["worldset_gen_s"] = statistics.median(ts)
     return out
 
@@ -683,9 +684,10 @@ def main():
             numba.set_num_threads(th)
             wall, cpu = time_kernel(real, calls, args.repeats)
             meas[th] = wall / steps * 1e9
+            w_wall, w_cpu = time_whole(case, args.repeats)
+            whole[th] = w_wall / steps * 1e9
             if th == 1:
-                cpu1 = cpu / steps * 1e9
-            whole[th] = time_whole(case, args.repeats) / steps * 1e9
+                cpu1, whole_cpu1 = cpu / steps * 1e9, w_cpu / steps * 1e9
         numba.set_num_threads(1)
         info = case["info"]
         print(f"## {world} {kind}: {info['robots']} robots, {steps} robot-steps "
@@ -721,23 +723,23 @@ def main():
         print(f"  measured kernel ns/robot-step: 1 thread {meas[1]:.1f} wall (x{meas[1] / floor:.2f} the floor), "
               f"{cpu1:.1f} CPU (x{cpu1 / floor:.2f}), "
               f"2 threads {meas[2]:.1f} (x{meas[2] / (floor / 2):.2f} the floor / 2; speed-up {meas[1] / meas[2]:.2f})")
-        serial1 = whole[1] - meas[1]
+        serial1 = whole_cpu1 - cpu1                # CPU times: steadier than wall on a shared machine
         gen = ser["worldset_gen_s"] * 1e9 / steps if world == "comb" else 0.0
         s = serial1 + gen
-        amdahl = (s + meas[1]) / (s + meas[1] / 2)
+        amdahl = (s + cpu1) / (s + cpu1 / 2)
         print(f"  serial noise floor: {normals:.1f} normals x {u['normal']:.1f} ns = {normals * u['normal']:.1f} ns")
         print(f"  whole run_episodes ns/robot-step: 1 thread {whole[1]:.1f}, 2 threads {whole[2]:.1f} "
-              f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f}"
+              f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f} (CPU)"
               + (f" + the generation's WorldSet {gen:.1f}" if world == "comb" else "")
               + f" -> Amdahl bound on 2 threads {amdahl:.2f}")
         if world == "comb":
             n_gen = steps / 1e6
-            print(f"  per generation ({info['robots']} episodes): kernel {meas[1] * n_gen:.1f} ms (1 thread), "
-                  f"{meas[2] * n_gen:.1f} ms (2 threads); Python-side {serial1 * n_gen:.1f} ms; WorldSet "
+            print(f"  per generation ({info['robots']} episodes): kernel {cpu1 * n_gen:.1f} ms CPU (1 thread), "
+                  f"{meas[2] * n_gen:.1f} ms wall (2 threads); Python-side {serial1 * n_gen:.1f} ms; WorldSet "
                   f"{ser['worldset_gen_s'] * 1e3:.1f} ms")
         rows.append((world, kind, floor, meas[1], cpu1, meas[2], whole[1], whole[2], s))
         split[(world, kind)] = (phys_ns + fit_ns, ctrl_ns, cpu1)
-    print("## serial parts (ns per robot-step, single thread)")
+    print("## serial parts (ns per robot-step, CPU time, single thread)")
     print(f"  noise blocks (448 robots x 200 steps, 10 normals a step): FastNoise {ser['FastNoise']:.1f}, "
           f"ExactNoise {ser['ExactNoise']:.1f}; 16 gated combs + WorldSet: {ser['worldset_gen_s'] * 1e3:.2f} ms "
           f"a generation")
