@@ -40,6 +40,7 @@ setup(
             "ch5_counting = khepera_experiments.tolman_counting:main",
             "ch5_gates = khepera_experiments.ch5_gates:main",
             "ch5_chapter = khepera_experiments.tolman_chapter:main",
+            "ch5_memory = khepera_experiments.tolman_memory:main",
         ],
     },
 )
