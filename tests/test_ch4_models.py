@@ -16,7 +16,7 @@ from lbd_recorder.evaluate import load_predictor
 MODELS = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "lbd_recorder" / "models"
 # The image ESN runs from the first 3 experiment-1 starts of --seed 0 (the same trials as in
 # ch4_table44's experiment 1, noise seed = start index); it reached the ball from starts 0
-# and 2 there (9 of its 11 starts; start 1 is one it misses).
+# and 2 there (8 of its 11 starts; start 1 is one it misses).
 E1_TRIALS = 3
 REACHED = (0, 2)
 
@@ -69,3 +69,15 @@ def test_ch4_models_refuses_an_unknown_file_in_one_line():
     done = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_models", "--check", "nosuch.npz"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and "nosuch.npz" in done.stderr
+
+
+def test_ch4_models_check_names_a_missing_file_and_skips_unshipped_ones_by_default(tmp_path):
+    """--check refits what is shipped; a file that is not there is a line, not a traceback:
+    skipped by default (exit 0: nothing shipped is different), a failure when named."""
+    done = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_models", "--check", "--to", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("not shipped (skipped)") == len(SHIPPED) and "Traceback" not in done.stderr
+    named = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_models", "--check", "--to", str(tmp_path),
+                            "image_nn.npz"], capture_output=True, text=True, timeout=120)
+    assert named.returncode == 1 and "image_nn.npz: not shipped" in named.stdout and "Traceback" not in named.stderr

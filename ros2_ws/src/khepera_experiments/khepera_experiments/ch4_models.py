@@ -139,6 +139,12 @@ def main(argv=None) -> int:
     if args.check:
         ok = True
         for name in args.names or list(SHIPPED):
+            if not (to / name).is_file():
+                # a named file must be there; by default the files not shipped (yet) are
+                # named and skipped, not a traceback
+                print(f"{to / name}: not shipped" + ("" if args.names else " (skipped)"))
+                ok &= not args.names
+                continue
             same, text = check(to / name)
             print(text)
             ok &= same
