@@ -34,10 +34,13 @@ def genomes_for(ctrl, n, seed=0):
 CONTROLLERS = [FFNN(0), FFNN(2), FFNN(4), FFNN(8),
                ESN(Reservoir.random(30, 0.1, 0.9, seed=1)),
                ESN([Reservoir.random(20, 0.2, 0.8, seed=2), Reservoir.random(20, 0.1, 0.95, seed=3)],
-                   readout_inputs=True)]
+                   readout_inputs=True),
+               ESN(Reservoir.random(30, 0.1, 0.9, seed=1), leak=0.3),                  # the leaky variant (ours)
+               ESN([Reservoir.random(20, 0.2, 0.8, seed=2), Reservoir.random(20, 0.1, 0.95, seed=3)], leak=0.5)]
 
 
-@pytest.mark.parametrize("ctrl", CONTROLLERS, ids=lambda c: type(c).__name__ + str(getattr(c, "hidden", "")))
+@pytest.mark.parametrize("ctrl", CONTROLLERS, ids=lambda c: type(c).__name__ + str(getattr(c, "hidden", ""))
+                         + (f"-leak{c.leak}" if getattr(c, "leak", 1.0) != 1.0 else ""))
 def test_the_fused_loop_equals_the_engine_stepped_by_the_numpy_controller(maze, ctrl):
     """Kernel controllers (FFNN §3.3.3, ESN) against their numpy references, stepped
     through BatchEngine from Python: same episodes, same statistics."""
@@ -210,3 +213,14 @@ def test_reservoir_has_the_asked_density_and_spectral_radius():
     assert np.abs(np.linalg.eigvals(res.w)).max() == pytest.approx(0.9, rel=1e-9)
     assert np.abs(res.w_in).max() <= 1.0
     np.testing.assert_array_equal(Reservoir.random(50, seed=1).w, Reservoir.random(50, seed=1).w)
+
+
+def test_a_leak_changes_the_episodes_and_a_bad_one_is_refused(maze):
+    res = Reservoir.random(30, 0.1, 0.9, seed=1)
+    g = genomes_for(ESN(res), 4)
+    a = run_episodes(maze, ESN(res), g, steps=100, terminate_on_contact=False, seed=3)
+    b = run_episodes(maze, ESN(res, leak=0.2), g, steps=100, terminate_on_contact=False, seed=3)
+    assert not np.array_equal(a.stats.final_pose, b.stats.final_pose)
+    for bad in (0.0, 1.5, float("nan"), "0.5"):
+        with pytest.raises(ValueError, match="leak must be a number in"):
+            ESN(res, leak=bad)

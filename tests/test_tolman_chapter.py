@@ -16,18 +16,22 @@ RUNS, BUDGET = 1, 320          # one generation of 19 genomes x 16 epochs: a smo
 def chapter(tmp_path_factory):
     out = tmp_path_factory.mktemp("chapter") / "ch5"
     assert chapter_main(["--out", str(out), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--backend", "local:2"]) == 0
+                         "--backend", "local:2", "--leak", "0.2"]) == 0
     return out
 
 
 def test_the_chapter_computes_each_distinct_cell_once_and_writes_three_tables(chapter):
     cells = sorted(p.name for p in (chapter / "cells").iterdir())
     assert cells == sorted(["esn-fd", "esn-fi", "neat-fd", "neat-fi", "ff-fd", "ff-fi", "esn-fd-n50", "esn-fd-n200",
-                            "esn-fd-k2", "esn-fd-k8", "esn-fd-k32"])
+                            "esn-fd-k2", "esn-fd-k8", "esn-fd-k32", "esn-fd-leak0.2"])
     for cell in cells:
         assert (chapter / "cells" / cell / "controllers" / "run_000.npz").exists()
     t55 = (chapter / "table55" / "table.md").read_text()
     assert "| F_d | FF | 1 |" in t55 and "| F_i | NEAT | 1 |" in t55 and "Comb setting `gated`" in t55
+    assert "| F_d | ESN-LEAK0.2 | 1 |" in t55
+    leaky = json.loads((chapter / "cells" / "esn-fd-leak0.2" / "campaign.json").read_text())["setting"]["esn"]
+    assert leaky["leak"] == 0.2
+    assert "leak" not in json.loads((chapter / "cells" / "esn-fd" / "campaign.json").read_text())["setting"]["esn"]
     n = (chapter / "nstudy" / "table.md").read_text()
     k = (chapter / "kstudy" / "table.md").read_text()
     for v in (50, 100, 200):
@@ -60,9 +64,9 @@ def test_a_cell_has_the_numbers_of_the_separate_command_in_one_process(chapter, 
 def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
     before = (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns
     assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--report-only"]) == 0
+                         "--report-only", "--leak", "0.2"]) == 0
     assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--backend", "local:1"]) == 0
+                         "--backend", "local:1", "--leak", "0.2"]) == 0
     assert (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns == before
     assert json.loads((chapter / "schedule.json").read_text())["runs"] == []
 
@@ -91,12 +95,13 @@ def test_the_queue_order_puts_the_big_reservoirs_first():
 
 def test_the_first_branch_breakdown_covers_every_table55_cell(chapter):
     text = (chapter / "table55" / "first_branch.md").read_text()
-    for row in ("| ESN / F_d |", "| NEAT / F_i |", "| FF / F_d |"):
+    for row in ("| ESN / F_d |", "| NEAT / F_i |", "| FF / F_d |", "| ESN-LEAK0.2 / F_d |"):
         assert row in text
     doc = json.loads((chapter / "table55" / "first_branch.json").read_text())
     for cell in ("esn-fd", "neat-fd", "ff-fi"):
         assert sum(doc[cell][0]["first_branch"].values()) == 100
     assert doc["best_esn_1000"]["mazes"] == 1000 and sum(doc["best_esn_1000"]["first_branch"].values()) == 1000
+    assert doc["best_esn-leak0.2_1000"]["mazes"] == 1000 and "(ours)" in text
     assert "on 1000 fresh combs" in text and str(chapter) not in text       # no absolute paths
 
 
@@ -104,3 +109,10 @@ def test_the_tables_print_the_command_as_a_ros2_run_line(chapter):
     for part in ("table55", "nstudy", "kstudy"):
         text = (chapter / part / "table.md").read_text()
         assert "Command: `ros2 run khepera_experiments ch5_chapter --out " in text and "/install/" not in text
+
+
+def test_the_leaky_champion_file_keeps_its_leak(chapter):
+    from khepera_experiments.tolman_models import load_controller
+    leaky = load_controller(chapter / "cells" / "esn-fd-leak0.2" / "controllers" / "run_000.npz")
+    plain = load_controller(chapter / "cells" / "esn-fd" / "controllers" / "run_000.npz")
+    assert leaky.family.leak == 0.2 and plain.family.leak == 1.0 and "leak" not in plain.meta

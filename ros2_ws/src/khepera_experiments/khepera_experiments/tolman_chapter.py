@@ -48,12 +48,23 @@ def cell_name(method: str, fitness: str, n: int = BASE_N, k: int = BASE_K) -> st
     return name
 
 
+def table55_rows(args) -> list:
+    """[(method label, fitness, cell name)] of Table 5.5's rows: the thesis' four, the
+    feed-forward control's two, and with --leak A the leaky ESN (ours) on F_d."""
+    rows = [(m, f, cell_name(m, f)) for m, f in T55]
+    if getattr(args, "leak", 1.0) != 1.0:
+        rows.append((f"esn-leak{args.leak:g}", "fd", f"esn-fd-leak{args.leak:g}"))
+    return rows
+
+
 def chapter_cells(args) -> dict:
     """{cell name: setting} of every distinct cell of the chapter."""
-    def setting(method, fit, n=BASE_N, k=BASE_K):
+    def setting(method, fit, n=BASE_N, k=BASE_K, leak=1.0):
         return cell_setting(method, fit, k, n, args.budget, args.popsize, args.sigma0, args.neat_pop, args.in_scale,
-                            args.comb_setting)
+                            args.comb_setting, leak=leak)
     cells = {cell_name(m, f): setting(m, f) for m, f in T55}
+    if getattr(args, "leak", 1.0) != 1.0:
+        cells[f"esn-fd-leak{args.leak:g}"] = setting("esn", "fd", leak=args.leak)
     cells.update({cell_name("esn", "fd", n=n): setting("esn", "fd", n=n) for n in N_VALUES})
     cells.update({cell_name("esn", "fd", k=k): setting("esn", "fd", k=k) for k in K_VALUES})
     return cells
@@ -76,7 +87,12 @@ def parse(argv):
                                  "and K studies, with the feed-forward control")
     _common(ap)
     ap.add_argument("--neat-pop", type=int, default=500)
+    ap.add_argument("--leak", type=float, default=1.0,
+                    help="also a leaky-ESN cell (ESN-100, F_d, K = 16, x <- (1 - a) x + a tanh(...); ours, "
+                         "beside the thesis' ESN); 1 = none")
     args = ap.parse_args(argv)
+    if not 0 < args.leak <= 1:
+        ap.error(f"--leak must be in (0, 1], got {args.leak}")
     args.prog, args.argv = "ch5_chapter", sys.argv[1:] if argv is None else list(argv)
     return ap, args, _checked(ap, args)
 
@@ -120,9 +136,8 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
     from .tolman_eval import evaluate_file, mazes_from_seeds
     comb = args.comb_setting
     fresh = mazes_from_seeds(FRESH_SEEDS, comb.geometry)
-    rows, doc, best = [], {"comb": comb.name, "fresh_seeds": [FRESH_SEEDS.start, FRESH_SEEDS.stop]}, None
-    for m, f in T55:
-        name = cell_name(m, f)
+    rows, doc, best = [], {"comb": comb.name, "fresh_seeds": [FRESH_SEEDS.start, FRESH_SEEDS.stop]}, {}
+    for m, f, name in table55_rows(args):
         files = sorted((out / "cells" / name / "controllers").glob("run_*.npz"))
         if not files:
             continue
@@ -132,10 +147,11 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
         succ = sorted((e["successes"] for e in evals), reverse=True)
         rows.append(f"| {m.upper()} / F_{f[1]} | {', '.join(map(str, succ))} | {float(np.median(succ)):g} | "
                     + " | ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end")) + " |")
-        if m == "esn":
+        if m.startswith("esn"):                  # the thesis' ESN, and the leaky one (ours) apart
+            kind = "esn" if m == "esn" else m
             top = max(evals, key=lambda e: e["successes"])
-            if best is None or top["successes"] > best["successes"]:
-                best = top
+            if kind not in best or top["successes"] > best[kind]["successes"]:
+                best[kind] = top
     lines = ["# Where the chapter's champions turned first (the semantic test's breakdown)", "",
              f"Each cell's champions on the same {len(FRESH_SEEDS)} fresh combs (seeds {FRESH_SEEDS.start}–"
              f"{FRESH_SEEDS.stop - 1} of comb setting `{comb.name}`, none a run's training, validation or test "
@@ -144,11 +160,12 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
              f"(`{comb.success}`).", "",
              "| cell | successes of the champions (sorted) | median | first branch 1 | 2 | 3 | 4 | none | out the end |",
              "|---|---|---|---|---|---|---|---|---|"] + rows
-    if best is not None:
-        wide = evaluate_file(best["controller"], mazes_from_seeds(BEST_SEEDS, comb.geometry), comb=comb)
-        doc["best_esn_1000"] = wide
+    for kind, top in best.items():
+        wide = evaluate_file(top["controller"], mazes_from_seeds(BEST_SEEDS, comb.geometry), comb=comb)
+        doc[f"best_{kind}_1000"] = wide
         rel = pathlib.Path(wide["controller"]).relative_to(out)
-        lines += ["", f"The best ESN champion (`{rel}`, {best['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
+        what = "The best ESN champion" if kind == "esn" else f"The best {kind.upper()} champion (ours)"
+        lines += ["", f"{what} (`{rel}`, {top['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
                   f"combs (seeds {BEST_SEEDS.start}–{BEST_SEEDS.stop - 1}): **{wide['successes']}/"
                   f"{len(BEST_SEEDS)}**; first branch " + ", ".join(f"{k} {wide['first_branch'][k]}" for k in
                                                                      ("1", "2", "3", "4", "none", "out_the_end"))
@@ -160,7 +177,7 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
 def write_tables(out: pathlib.Path, results: dict, args, elapsed: float):
     """The three tables from the cells' finished runs (a cell without any is left out)."""
     done = {k: v for k, v in results.items() if v}
-    t55 = {(f, m): done[cell_name(m, f)] for m, f in T55 if cell_name(m, f) in done}
+    t55 = {(f, m): done[name] for m, f, name in table55_rows(args) if name in done}
     (out / "table55").mkdir(parents=True, exist_ok=True)
     write_table55(out / "table55", t55, args, elapsed)
     for fit in ("fd", "fi"):

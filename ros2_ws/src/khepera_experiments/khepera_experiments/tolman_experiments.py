@@ -66,14 +66,18 @@ def run_fn(setting: dict, run_index: int, seed: int) -> dict:
 
 
 def cell_setting(method: str, fitness: str, k: int, n: int, budget: int, popsize: int = 0, sigma0: float = 0.5,
-                 neat_pop: int = 500, in_scale: float | None = None, comb: CombSetting = THESIS_COMB) -> dict:
+                 neat_pop: int = 500, in_scale: float | None = None, comb: CombSetting = THESIS_COMB,
+                 leak: float = 1.0) -> dict:
     task = {"epochs": k, "fitness": fitness, **comb_entry(comb)}
     if in_scale is not None:
         task["in_scale"] = float(in_scale)
     if method == "neat":
         return {"method": "neat", "task": task, "neat": asdict(NEATSetting(pop_size=neat_pop, budget_epochs=budget))}
-    es = ESNSetting(n=n, popsize=popsize, sigma0=sigma0, budget_epochs=budget, feedforward=(method == "ff"))
-    return {"method": method, "task": task, "esn": asdict(es)}
+    es = asdict(ESNSetting(n=n, popsize=popsize, sigma0=sigma0, budget_epochs=budget, feedforward=(method == "ff"),
+                           leak=leak))
+    if es["leak"] == 1.0:
+        del es["leak"]             # the thesis' update: settings (and campaign folders) as before leaks existed
+    return {"method": method, "task": task, "esn": es}
 
 
 def save_champion(path, setting: dict, result: dict, seed: int):
@@ -426,9 +430,13 @@ def main_evolve(argv=None) -> int:
     ap.add_argument("--in-scale", type=float, default=None)
     ap.add_argument("--racing", action="store_true",
                     help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)")
+    ap.add_argument("--leak", type=float, default=1.0,
+                    help="ESN: leaky-integrator reservoir, x <- (1 - a) x + a tanh(...) (ours; 1 = the thesis')")
     add_comb_argument(ap)
     args = ap.parse_args(argv)
     comb = comb_arg(ap, args)
+    if not 0 < args.leak <= 1 or (args.leak != 1 and args.method != "esn"):
+        ap.error(f"--leak must be in (0, 1] and is for --method esn only, got {args.leak} with {args.method}")
     out = check_out_file(args.out, "--out", overwrite=args.force)
     summary_path = out.with_suffix(".json")
     if summary_path == out:
@@ -436,7 +444,7 @@ def main_evolve(argv=None) -> int:
                  "otherwise (e.g. .npz)")
     check_out_file(summary_path, "--out's summary", overwrite=args.force)
     setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
-                           args.neat_pop, args.in_scale, comb)
+                           args.neat_pop, args.in_scale, comb, leak=args.leak)
     if args.racing:
         if args.method == "neat":
             ap.error("--racing applies to the ESN (sep-CMA-ES) runs only")

@@ -48,7 +48,8 @@ def save_esn(path, esn: ESN, genome, reservoir_seed: int, **meta):
     w_out = np.asarray(genome, dtype=float).reshape(2, res.n + 1)
     return save_model(path, "esn", {"w_in": res.w_in, "w": res.w, "w_out": w_out},
                       {"n": res.n, "n_inputs": 8, "seed": int(reservoir_seed), "in_scale": esn.in_scale,
-                       "out_scale": esn.out_scale, "task": "tolman", **meta})
+                       "out_scale": esn.out_scale, "task": "tolman",
+                       **({"leak": esn.leak} if esn.leak != 1.0 else {}), **meta})
 
 
 def save_ffnn0(path, ffnn: FFNN, genome, **meta):
@@ -86,7 +87,10 @@ def load_controller(path) -> TolmanController:
     if kind == "esn":
         if a["w_out"].shape[0] != 2 or meta.get("readout_inputs", False):
             _fail(path, f"a Tolman ESN has 2 outputs on [x, 1]: w_out is {a['w_out'].shape}")
-        esn = ESN(Reservoir(a["w_in"].astype(float), a["w"].astype(float)), **sc)
+        leak = meta.get("leak", 1.0)          # absent: the thesis' update
+        if not (isinstance(leak, (int, float)) and 0 < leak <= 1):
+            _fail(path, f"meta 'leak' must be a number in (0, 1], got {leak!r}")
+        esn = ESN(Reservoir(a["w_in"].astype(float), a["w"].astype(float)), leak=float(leak), **sc)
         return TolmanController(kind, esn, a["w_out"].astype(float).reshape(1, -1), meta)
     if kind == "ffnn":
         if list(meta["hidden"]) != [] or meta["n_outputs"] != 2:

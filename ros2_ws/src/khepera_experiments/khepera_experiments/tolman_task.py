@@ -199,6 +199,7 @@ class ESNSetting:
     race_first: int = 4                 # epochs every candidate runs before it can be eliminated
     race_block: int = 4                 # epochs added per round to the candidates still racing
     race_z: float = 2.0                 # interval half-width, in standard errors
+    leak: float = 1.0                   # 1: the thesis' update; < 1 the leaky integrator (ours, results/ch5/memory)
 
 
 def make_sep_es(x0, sigma0, popsize, seed):
@@ -215,7 +216,7 @@ def esn_controller(setting: ESNSetting, reservoir_seed: int, task: TolmanTask):
         return FFNN(hidden=0, in_scale=task.in_scale, out_scale=task.out_scale)
     res = Reservoir.random(setting.n, density=setting.density, spectral_radius=setting.spectral_radius,
                            seed=reservoir_seed)
-    return ESN(res, in_scale=task.in_scale, out_scale=task.out_scale)
+    return ESN(res, in_scale=task.in_scale, out_scale=task.out_scale, leak=setting.leak)
 
 
 def run_seeds(seed: int) -> dict:

@@ -51,7 +51,7 @@ def _no_esn(n_genomes):
     """Dummy ESN arrays for a family without a reservoir (the kernel never reads them)."""
     return dict(res_of=np.zeros(n_genomes, dtype=np.int64),
                 ptr=np.zeros((1, 1), dtype=np.int64), idx=np.zeros(0, dtype=np.int64), val=np.zeros(0),
-                ro=np.zeros((1, 2, 1)), readout_inputs=False, n_res=0)
+                ro=np.zeros((1, 2, 1)), readout_inputs=False, n_res=0, leak=1.0)
 
 
 @dataclass(frozen=True)
@@ -133,6 +133,8 @@ class ESN:
     """Echo State Networks with evolved readouts (thesis ch. 5): x <- tanh(W_in u + W x),
     y = tanh(W_out [x, (u), 1]). Several reservoirs of the same size may be given; genome
     g uses reservoir res_of[g] (default 0: one reservoir per run, as in §5.3.2).
+    leak < 1: the leaky-integrator update x <- (1 - leak) x + leak tanh(W_in u + W x), not
+    the thesis' (ours: its reservoir does not hold the comb's count, results/ch5/memory).
 
     Genome layout: for each of the 2 outputs, N reservoir weights, then (readout_inputs)
     8 input weights, then the bias."""
@@ -141,9 +143,12 @@ class ESN:
     readout_inputs: bool = False
     in_scale: float = IN_SCALE
     out_scale: float = OUT_SCALE
+    leak: float = 1.0
     _csr: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        if not (isinstance(self.leak, (int, float)) and 0.0 < self.leak <= 1.0):
+            raise ValueError(f"leak must be a number in (0, 1], got {self.leak!r}")
         res = [self.reservoirs] if isinstance(self.reservoirs, Reservoir) else list(self.reservoirs)
         if not res or any(r.n != res[0].n for r in res):
             raise ValueError(f"ESN needs 1 or more reservoirs of one size, got sizes {[r.n for r in res]}")
@@ -176,8 +181,8 @@ class ESN:
         ptr, idx, val = self._csr
         return dict(fam=FAM_ESN, ffw=np.zeros((1, 1)), hidden=0, res_of=self._res_of(res_of, len(g)),
                     ptr=ptr, idx=idx, val=val, ro=np.ascontiguousarray(g.reshape(len(g), 2, -1)),
-                    readout_inputs=bool(self.readout_inputs), n_res=self.n, in_scale=float(self.in_scale),
-                    out_scale=float(self.out_scale))
+                    readout_inputs=bool(self.readout_inputs), n_res=self.n, leak=float(self.leak),
+                    in_scale=float(self.in_scale), out_scale=float(self.out_scale))
 
     def policy(self, genomes, gen_of=None, res_of=None, command_mode: str = "rint") -> "ESNPolicy":
         g = check_genomes(genomes, self.n_weights)
@@ -227,7 +232,9 @@ class ESNPolicy:
         res = [self.family.reservoirs[i] for i in self.res_of[self.gen_of]]
         w_in = np.stack([r.w_in for r in res])
         w = np.stack([r.w for r in res])
-        self.x = np.tanh(np.einsum("bik,bk->bi", w_in, u) + np.einsum("bij,bj->bi", w, self.x))
+        new = np.tanh(np.einsum("bik,bk->bi", w_in, u) + np.einsum("bij,bj->bi", w, self.x))
+        a = self.family.leak
+        self.x = new if a == 1.0 else (1.0 - a) * self.x + a * new
         feats = [self.x, u] if self.family.readout_inputs else [self.x]
         z = np.concatenate(feats + [np.ones((len(u), 1))], axis=1)
         y = np.tanh(np.einsum("bom,bm->bo", self.readouts[self.gen_of], z))

@@ -8,7 +8,8 @@ row 0 of zi being the sensing at reset.
 
 Controllers (controllers.py) in the kernel, family code `fam`:
   FAM_FFNN: thesis §3.3.3, weights ffw (G, n_weights), `hidden` hidden tanh units;
-  FAM_ESN:  reservoir r = res_of[g]: x <- tanh(W_in[r] u + W[r] x), [W_in | W] in CSR
+  FAM_ESN:  reservoir r = res_of[g]: x <- tanh(W_in[r] u + W[r] x) (with leak a < 1:
+            x <- (1 - a) x + a tanh(...), ours), [W_in | W] in CSR
             (ptr (R, N + 1) absolute, idx, val; columns 0..K-1 the inputs, K.. the
             units), readout y = tanh(ro[g] . [x, (u), 1]).
 Inputs u = proximity * in_scale, command = quantise(out_scale * y) (thesis §3.3.4: integers,
@@ -242,7 +243,7 @@ def tanh_all(a, n):
 
 
 @njit(**K.HOT)
-def esn_lanes(r, n, ptr, idx, val, S, P):
+def esn_lanes(r, n, ptr, idx, val, S, P, leak):
     """Reservoir update x <- tanh(W_in u + W x) (thesis §2.3.4) of the LANES lanes, all on
     reservoir r. [W_in | W] is one CSR matrix (controllers.esn_csr) whose column c is
     S[c * LANES + l]: S = [u (K lanes-vectors), x (N lane-vectors)], P scratch (N LANES).
@@ -252,12 +253,23 @@ def esn_lanes(r, n, ptr, idx, val, S, P):
     for i in range(n):
         csr_rows(P, i * LANES, val, idx, ptr[r, i], ptr[r, i + 1], S)
     tanh_all(P, n * LANES)
-    for q in range(n * LANES):
-        S[base + q] = P[q]
+    _new_state(S, base, P, n * LANES, leak)
 
 
 @njit(**K.HOT)
-def esn_lane(r, l, n, ptr, idx, val, S, P):
+def _new_state(S, base, P, m, leak):
+    """S[base + q] = P[q] (the thesis' update), or with leak < 1 the leaky integrator
+    (1 - leak) S + leak P (ours, beside the thesis: results/ch5/memory)."""
+    if leak == 1.0:
+        for q in range(m):
+            S[base + q] = P[q]
+    else:
+        for q in range(m):
+            S[base + q] = (1.0 - leak) * S[base + q] + leak * P[q]
+
+
+@njit(**K.HOT)
+def esn_lane(r, l, n, ptr, idx, val, S, P, leak):
     """esn_lanes for lane l alone (a group whose lanes run different reservoirs): the
     same sums in the same order."""
     base = S.shape[0] - n * LANES
@@ -267,7 +279,10 @@ def esn_lane(r, l, n, ptr, idx, val, S, P):
             s += val[p] * S[idx[p] * LANES + l]
         P[i * LANES + l] = tanh(s)
     for i in range(n):
-        S[base + i * LANES + l] = P[i * LANES + l]
+        if leak == 1.0:
+            S[base + i * LANES + l] = P[i * LANES + l]
+        else:
+            S[base + i * LANES + l] = (1.0 - leak) * S[base + i * LANES + l] + leak * P[i * LANES + l]
 
 
 @njit(**K.HOT)
@@ -305,7 +320,7 @@ def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
 
 @njit(**K.HOT)
 def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs,
-                       n, S, u, hbuf, P, R, Y):
+                       n, leak, S, u, hbuf, P, R, Y):
     """Y[:, l] = the two outputs of lane l's controller on its inputs S[k * LANES + l]."""
     n_in = u.shape[0]
     if fam == FAM_FFNN:
@@ -322,10 +337,10 @@ def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx
         one_res = one_res and res_of[gen_of[b0 + l]] == r0
         one_genome = one_genome and gen_of[b0 + l] == g0
     if one_res:
-        esn_lanes(r0, n, ptr, idx, val, S, P)
+        esn_lanes(r0, n, ptr, idx, val, S, P, leak)
     else:
         for l in range(nl):
-            esn_lane(res_of[gen_of[b0 + l]], l, n, ptr, idx, val, S, P)
+            esn_lane(res_of[gen_of[b0 + l]], l, n, ptr, idx, val, S, P, leak)
     if one_genome:
         esn_readout_lanes(ro, g0, readout_inputs, n_in, n, S, R)
         for l in range(nl):
@@ -337,7 +352,7 @@ def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx
 
 @njit(cache=True, parallel=True)
 def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, dp,
-                 fam, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n_res,
+                 fam, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n_res, leak,
                  in_scale, out_scale, bounds, ni, nj, targets,
                  pose, explored, min_d, first_contact, n_contacts, steps_run, traj, record):
     """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b]; a thread
@@ -386,7 +401,7 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
                 for k in range(n_in):
                     S[k * LANES + l] = prox[l, k] * in_scale
             controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro,
-                               readout_inputs, n_res, S, u, hbuf, P, R, Y)
+                               readout_inputs, n_res, leak, S, u, hbuf, P, R, Y)
             for l in range(nl):
                 if not alive[l]:
                     continue

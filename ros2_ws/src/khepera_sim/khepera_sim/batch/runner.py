@@ -140,7 +140,7 @@ def _run_chunk(sl, src, steps, world_of, start, terminate, ws, mc, model, dp, ge
     E.run_episodes(world_of[sl], start[sl], steps, zw, zk, zi, bool(terminate), ws.kernel_args(), mc,
                    ir_geometry(model), np.ascontiguousarray(dp[sl]), kargs["fam"], gen_of[sl], kargs["ffw"],
                    kargs["hidden"], kargs["res_of"], kargs["ptr"], kargs["idx"], kargs["val"],
-                   kargs["ro"], kargs["readout_inputs"], kargs["n_res"], kargs["in_scale"],
+                   kargs["ro"], kargs["readout_inputs"], kargs["n_res"], kargs["leak"], kargs["in_scale"],
                    kargs["out_scale"], ws.bounds, cells[0], cells[1], targets, *views, traj, record)
     for p, v in zip(parts, views):
         p[sl] = v
