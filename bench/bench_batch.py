@@ -95,6 +95,14 @@ def bench_physics(args, maze, rng):
     rate = report("physics", B * T, med, times, naive, ">= 1.0 M/s  [BatchEngine.run: T steps in one call]")
     med, times = median_time(stepwise, args.repeats)
     report("physics", B * T, med, times, naive, ">= 1.0 M/s  [BatchEngine.step from a Python loop]")
+    par = BatchEngine(maze, n_robots=B, seed=0, noise_source="parallel")
+    par.run(cmds[:2])
+
+    def parallel_noise():
+        par.reset(seed=int(rng.integers(1 << 30)))
+        par.run(cmds)
+    med, times = median_time(parallel_noise, args.repeats)
+    report("physics", B * T, med, times, naive, "[BatchEngine.run, noise_source='parallel': draws on every core]")
     print(f"         {eng.contact.mean():.0%} of the robots in contact at the last step; robots never stop "
           f"(no termination); each run includes reset (B generators)")
     return rate
