@@ -7,7 +7,8 @@ The separate commands (ch5_table55, ch5_nstudy, ch5_kstudy) run their cells one 
 other, and compute the cell ESN-100 / F_d / K = 16 three times (it is Table 5.5's ESN row,
 the N study's N = 100 and the K study's K = 16). Here each distinct cell is one campaign in
 OUT/cells/<cell>/, computed once, and the missing runs of all of them go through one
-backend queue, costliest cells first (khepera_learning.campaign.run_campaigns), so both
+backend queue, Table 5.5's cells first and costliest first within each part
+(khepera_learning.campaign.run_campaigns), so both
 cores stay busy to the last runs. A cell's runs get the seeds the separate commands give
 them (every cell from --seed), so its numbers are theirs, whatever the worker count.
 
@@ -82,6 +83,15 @@ def expected_cost(setting: dict) -> float:
     return 1.0 if setting["esn"].get("feedforward") else 1.0 + n * (8 + 0.1 * n + 10) / 1000
 
 
+def queue_priority(name: str, setting: dict) -> float:
+    """The queue's order: Table 5.5's cells first (the chapter's main result, so that a
+    chapter stopped part-way has it first), then the N study's other cells, then the K
+    study's; costliest first within each part (expected_cost). Only the very end of the
+    queue can leave a worker idle, so ordering by part costs at most one run's tail."""
+    part = 2 if "-n" in name.split("-fd")[-1] else (1 if "-k" in name.split("-fd")[-1] else 3)
+    return part * 1000.0 + expected_cost(setting)
+
+
 def parse(argv):
     ap = argparse.ArgumentParser(prog="ch5_chapter", description="Chapter 5 in one queue: Tables 5.5/5.6, the N "
                                  "and K studies, with the feed-forward control")
@@ -110,7 +120,7 @@ def main(argv=None) -> int:
         from khepera_learning.campaign import run_campaigns
         names = list(camps)
         sched = run_campaigns([camps[n] for n in names], backend=args.backend,
-                              cost=[expected_cost(cells[n]) for n in names])
+                              cost=[queue_priority(n, cells[n]) for n in names])
         results = dict(zip(names, sched.results))
         for name in names:
             save_champions(out / "cells" / name, cells[name], results[name], args.seed)
