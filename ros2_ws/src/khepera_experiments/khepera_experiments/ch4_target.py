@@ -18,7 +18,9 @@ rear and right (90, 180, 270 degrees), --t45-reps starts each (thesis 3), time t
 min to max. The hyper-parameters the thesis leaves open are chosen on the demonstrations
 alone before any closed-loop trial: the ESN/rESN ridge and the MPL tolerance by blocked
 cross-validation on the training set (trainer.fit_esn, select_mpl_tolerance), the best
-controller by set-2 error. --jobs runs the closed-loop trials in that many processes (same
+controller by set-2 error. --models runs only the named rows (e.g. image/esn); --readout key
+fits the ESN and rESN rows with the key readout (trainer: one output per teacher key,
+argmax; *a variant, not the thesis' regression readout, which is the default). --jobs runs the closed-loop trials in that many processes (same
 numbers for any value). Writes to --out: report.md (with the command and the wall time),
 report.json, models/ (every controller, with the command, seed and commit in its meta),
 trajectories.png (teacher vs the best image ESN from experiment-1 starts) and outputs.png
@@ -38,6 +40,8 @@ from pathlib import Path
 import numpy as np
 # the start sets: one definition, shared with `lbd_recorder evaluate --starts`
 from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
+
+from lbd_recorder.trainer import READOUTS
 
 from .ch3_models import git_commit
 from .outputs import OutputError, check_out_folder
@@ -124,7 +128,21 @@ def parse(argv):
                     help="Table 4.5: s per start (the thesis' slowest success took 80 s)")
     ap.add_argument("--jobs", type=int, default=1, help="processes for the closed-loop trials")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--models", default="all",
+                    help="comma-separated rows INPUTS/MODEL to run, e.g. image/esn (default all: "
+                         + ", ".join(f"{i}/{m}" for i, m in ROWS) + ")")
+    ap.add_argument("--readout", default="regression", choices=READOUTS,
+                    help="ESN/rESN readout: regression (default, the thesis') or key (one output per teacher "
+                         "key, the largest one driven)")
     args = ap.parse_args(argv)
+    if args.models == "all":
+        args.rows = list(ROWS)
+    else:
+        args.rows = [tuple(m.strip().split("/", 1)) for m in args.models.split(",") if m.strip()]
+        bad = [m for m in args.rows if m not in ROWS]
+        if bad or not args.rows:
+            ap.error(f"--models: unknown row(s) {['/'.join(b) for b in bad] or args.models!r}; rows: "
+                     + ", ".join(f"{i}/{m}" for i, m in ROWS))
     for name in ("demos", "demo_steps", "repetitions", "iterations", "trials", "t45_reps", "jobs"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
@@ -162,7 +180,7 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
     and the set-1 fits' model paths (repetition order). Every choice here is made on the
     demonstrations: ridge and tolerance by cross-validation inside the training set."""
     from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
+    from lbd_recorder.trainer import DEFAULTS, key_accuracy, repeat, seeds_from
     inputs, kind = key
     if inputs not in data:
         data[inputs] = [sequences(load_demonstrations(b, inputs)) for b in sets]
@@ -173,6 +191,8 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
         # the readout's ridge chosen per reservoir on the training set alone (blocked
         # cross-validation, trainer.fit_esn), never on the closed-loop results
         settings.update(washout=0, ridge="auto")
+        if args.readout != "regression":      # the regression rows' files stay as they were
+            settings["readout"] = args.readout
     seeds = seeds_from(args.seed, args.repetitions)
     a = repeat(kind, data[inputs][0], data[inputs][1], seeds, settings)
     b = repeat(kind, data[inputs][1], data[inputs][0], seeds, settings)
@@ -181,6 +201,8 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
         provenance, repetition=i, train_bags=[str(q.relative_to(out)) for q in sets[0]],
         test_bags=[str(q.relative_to(out)) for q in sets[1]], train_mse=float(r[1]), test_mse=float(r[2]))))
         for i, r in enumerate(a)]
+    # the share of set-2 samples whose rounded command is the teacher's (set-1 fits)
+    data.setdefault("key_accuracy", {})[key] = [key_accuracy(r[0].predict, *data[inputs][1]) for r in a]
     print(f"ch4_table44: {inputs} {kind} fitted", file=sys.stderr, flush=True)
     return (a, b), paths
 
@@ -211,12 +233,12 @@ def table45(key, path, args) -> list:
     return [[next(res) for _ in range(args.t45_reps)] for _ in T45_BEARINGS]
 
 
-def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
+def report_lines(table, trials, t45, best, sets, args, command, wall_s, key_acc=None) -> list:
     from lbd_recorder.dataset import load_demonstrations, sequences
     n1 = sum(len(x) for x in sequences(load_demonstrations(sets[0], "image"))[0])
     n2 = sum(len(x) for x in sequences(load_demonstrations(sets[1], "image"))[0])
     n = args.controllers or args.repetitions
-    pending = [label(k) for k in ROWS if k not in t45]
+    pending = [label(k) for k in args.rows if k not in t45]
     lines = [f"Command: `{command}` (wall time {wall_s / 60:.1f} min"
              + (f"; not yet run: {', '.join(pending)})" if pending else ")"), "",
              f"# Thesis Table 4.4 in simulation: set 1 {n1} examples, set 2 {n2} examples "
@@ -228,6 +250,14 @@ def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
             a, b = table[key]
             lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
                          f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
+    lines += ["", f"ESN/rESN readout: {args.readout}" + (" (the thesis')" if args.readout == "regression" else
+              " (one output per teacher key, the largest driven; not the thesis')") + ". Held-out key accuracy "
+              "(share of set-2 samples whose rounded command of a set-1 fit is the teacher's), mean (min to max) "
+              "over the repetitions:", ""]
+    for key in ROWS:
+        if key_acc and key in key_acc:
+            v = 100 * np.asarray(key_acc[key])
+            lines.append(f"- {label(key)}: {v.mean():.1f} % ({v.min():.1f} to {v.max():.1f} %)")
     lines += ["", f"Experiment 1 (§4.5.2): {n} controllers (the set-1 fits) x {args.trials} starts 15-20 cm from "
               f"the ball, ball about 90° to the left, {args.time_limit:g} s limit:", "",
               "| model | success | per controller (reached of {0}) | mean time to reach (s) | best controller (set-2 "
@@ -257,17 +287,19 @@ def report_lines(table, trials, t45, best, sets, args, command, wall_s) -> list:
     return lines
 
 
-def write_report(out, table, trials, t45, best, sets, args, provenance, t0) -> str:
+def write_report(out, table, trials, t45, best, sets, args, provenance, t0, key_acc=None) -> str:
     """report.md / report.json of the rows done so far (rewritten after each model, so a
     long run's finished models are on disk before the rest)."""
     wall = time.perf_counter() - t0
-    report = "\n".join(report_lines(table, trials, t45, best, sets, args, provenance["command"], wall))
+    report = "\n".join(report_lines(table, trials, t45, best, sets, args, provenance["command"], wall, key_acc))
     (out / "report.md").write_text(report + "\n")
     (out / "report.json").write_text(json.dumps({
         "command": provenance["command"], "wall_s": wall, "commit": provenance["commit"],
         "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
                                       "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
                     for k, (a, b) in table.items()},
+        "readout": args.readout,
+        "key_accuracy": {f"{k[0]}/{k[1]}": v for k, v in (key_acc or {}).items()},
         "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
         "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},
         "table45": {f"{k[0]}/{k[1]}": dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
@@ -290,14 +322,14 @@ def main(argv=None) -> int:
     from lbd_recorder.evaluate import ball_starts
     starts = ball_starts(BALL_XY, args.trials, args.seed)
     table, trials, t45, best, data = {}, {}, {}, {}, {}
-    for key in RUN_ORDER:
+    for key in [k for k in RUN_ORDER if k in args.rows]:
         table[key], paths = fit_model(out, sets, key, args, provenance, data)
         best[key] = best_index(table[key])
         trials[key] = experiment1(key, paths, starts, args)
         t45[key] = table45(key, paths[best[key]], args)
         if key == ("image", "esn"):
             plots(out, sets, paths[best[key]], table[key][0][best[key]][0], starts[:PLOT_STARTS], args)
-        report = write_report(out, table, trials, t45, best, sets, args, provenance, t0)
+        report = write_report(out, table, trials, t45, best, sets, args, provenance, t0, data.get("key_accuracy"))
         print(f"ch4_table44: {label(key)} done", file=sys.stderr, flush=True)
     print(report)
     return 0

@@ -13,6 +13,12 @@ with an optional ridge term (on the weights only by default, as ReservoirPy's Ri
 on the bias too), which select_ridge chooses by blocked cross-validation on the training
 data alone. The reactive ESN of Table 4.2 is density 0 (no recurrence).
 
+Key readout (*not the thesis', whose §4.3-4.5 readouts regress the command): one linear
+output per key (a command of a fixed table, e.g. the distinct commands a teleop teacher
+gave), fitted to one-hot targets, and the model answers the key of the largest output
+(argmax): it chooses one of the keys instead of averaging them. select_key_ridge chooses
+its ridge by the same blocked cross-validation with held-out key accuracy as the criterion.
+
 Start: x(-1) = 0, or, with `warmup` steps, the state reached by holding the first input
 for that many steps from zero (warm_state): a controller then does not command from a
 state it never saw in training (a zero state gave a one-step jolt such as (-16, -7)).
@@ -470,20 +476,7 @@ def select_ridge(res: Reservoir, U, Y, grid=RIDGE_GRID, folds: int = CV_FOLDS, w
     if not (isinstance(washout, (int, np.integer)) and washout >= 0):
         raise ValueError(f"washout must be an integer >= 0, got {washout!r}")
     free = _free_bias(bias_penalty, True)
-    _check_warmup(warmup)
-    Us = [U] if isinstance(U, np.ndarray) else list(U)
-    Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
-    if len(Us) != len(Ys):
-        raise ValueError(f"{len(Us)} input sequences but {len(Ys)} target sequences")
-    Z, T, Yo = [], [], []
-    for u, y in zip(Us, Ys):
-        u = _inputs(res, u)
-        y = np.asarray(y, dtype=float).reshape(len(u), -1)
-        x0 = warm_state(res, u[0], warmup) if warmup and len(u) else None
-        X = run_states(res, u, x0)
-        Z.append(readout_features(X, u if readout_inputs else None)[washout:])
-        Yo.append(y[washout:])
-    Z, Yo = np.concatenate(Z), np.concatenate(Yo)
+    Z, Yo = _cv_rows(res, U, Y, washout, readout_inputs, warmup)
     T = np.arctanh(np.clip(Yo, -ATANH_CLIP, ATANH_CLIP)) if targets == "atanh" else Yo
     g = np.tanh if targets == "atanh" else (lambda z: z)
     blocks = blocked_folds(len(Z), folds)
@@ -499,6 +492,79 @@ def select_ridge(res: Reservoir, U, Y, grid=RIDGE_GRID, folds: int = CV_FOLDS, w
     mse = sse / Yo.size
     best = int(np.argmin(mse))
     return RidgeSelection(grid[best], grid, tuple(mse.tolist()), int(folds))
+
+
+def _cv_rows(res, U, Y, washout, readout_inputs, warmup):
+    """(Z, Y): the readout rows of every episode (driven from its start state, the washout
+    dropped from each) and their targets, concatenated in time (the cross-validations')."""
+    _check_warmup(warmup)
+    Us = [U] if isinstance(U, np.ndarray) else list(U)
+    Ys = [Y] if isinstance(Y, np.ndarray) else list(Y)
+    if len(Us) != len(Ys):
+        raise ValueError(f"{len(Us)} input sequences but {len(Ys)} target sequences")
+    Z, Yo = [], []
+    for u, y in zip(Us, Ys):
+        u = _inputs(res, u)
+        y = np.asarray(y, dtype=float).reshape(len(u), -1)
+        x0 = warm_state(res, u[0], warmup) if warmup and len(u) else None
+        X = run_states(res, u, x0)
+        Z.append(readout_features(X, u if readout_inputs else None)[washout:])
+        Yo.append(y[washout:])
+    return np.concatenate(Z), np.concatenate(Yo)
+
+
+@dataclass(frozen=True)
+class KeySelection:
+    """select_key_ridge's answer: the chosen ridge, the grid, and per grid value the
+    held-out key accuracy (share of held-out samples whose argmax key is the target's)."""
+
+    ridge: float
+    grid: tuple
+    val_accuracy: tuple
+    folds: int
+
+    def meta(self) -> dict:
+        return dict(ridge=float(self.ridge), ridge_selection="blocked-cv-key-accuracy",
+                    ridge_grid=[float(r) for r in self.grid],
+                    ridge_val_key_accuracy=[float(a) for a in self.val_accuracy], ridge_folds=int(self.folds))
+
+
+def one_hot(labels, n_keys: int) -> np.ndarray:
+    """(T, n_keys) targets: 1 in column labels[t], 0 elsewhere."""
+    labels = np.asarray(labels)
+    if labels.ndim != 1 or labels.dtype.kind not in "iu" or (len(labels) and not
+                                                               (0 <= labels.min() and labels.max() < n_keys)):
+        raise ValueError(f"key labels must be integers in [0, {n_keys}), got {labels!r}")
+    out = np.zeros((len(labels), n_keys))
+    out[np.arange(len(labels)), labels] = 1.0
+    return out
+
+
+def select_key_ridge(res: Reservoir, U, labels, n_keys: int, grid=RIDGE_GRID, folds: int = CV_FOLDS,
+                     washout: int = 0, bias_penalty: str = "free", warmup: int = 0) -> KeySelection:
+    """select_ridge for a key readout: labels (an integer array per episode, or one array)
+    name each sample's key; the readout of one-hot targets is fitted on all blocks but one,
+    and the grid value whose argmax names the held-out blocks' keys most often wins (the
+    smallest such value on a tie, as select_ridge). Only U and the labels are looked at."""
+    grid = tuple(float(r) for r in grid)
+    if not grid or any(not (np.isfinite(r) and r >= 0) for r in grid):
+        raise ValueError(f"the ridge grid needs values >= 0, got {grid!r}")
+    free = _free_bias(bias_penalty, True)
+    Ls = [labels] if isinstance(U, np.ndarray) else list(labels)
+    Z, T = _cv_rows(res, U, [one_hot(lab, n_keys) for lab in Ls], washout, False, warmup)
+    lab = np.argmax(T, axis=1)
+    blocks = blocked_folds(len(Z), folds)
+    with blas_limit():
+        parts = [(Z[b].T @ Z[b], Z[b].T @ T[b]) for b in blocks]
+        A_all, B_all = sum(p[0] for p in parts), sum(p[1] for p in parts)
+        hits = np.zeros(len(grid))
+        for b, (A_k, B_k) in zip(blocks, parts):
+            for i, r in enumerate(grid):
+                W = solve_readout(A_all - A_k, B_all - B_k, r, free)
+                hits[i] += int(np.sum(np.argmax(Z[b] @ W.T, axis=1) == lab[b]))
+    acc = hits / len(Z)
+    best = int(np.argmax(acc))
+    return KeySelection(grid[best], grid, tuple(acc.tolist()), int(folds))
 
 
 def readout_features(X, U=None, bias: bool = True) -> np.ndarray:
@@ -517,13 +583,15 @@ class ESNModel:
     (out_activation "tanh") or the identity ("linear"). readout_inputs adds the inputs to
     the readout (the batch engine's option; the thesis' ESN has none). warmup: steps the
     reservoir holds its first input before the first output (run, start_state; 0: from a
-    zero state)."""
+    zero state). keys (K, n_outputs), a key readout (not the thesis'): w_out's K rows score
+    the K keys and the output is keys[argmax(scores)] (scores: the raw outputs)."""
 
     reservoir: Reservoir
     w_out: np.ndarray
     out_activation: str = "tanh"
     readout_inputs: bool = False
     warmup: int = 0
+    keys: np.ndarray | None = None
 
     def __post_init__(self):
         w_out = np.asarray(self.w_out, dtype=float)
@@ -535,6 +603,12 @@ class ESNModel:
         _check_warmup(self.warmup)
         object.__setattr__(self, "w_out", w_out)
         object.__setattr__(self, "warmup", int(self.warmup))
+        if self.keys is not None:
+            keys = np.asarray(self.keys, dtype=float)
+            if keys.ndim != 2 or keys.shape[0] != w_out.shape[0] or not np.isfinite(keys).all():
+                raise ValueError(f"keys must be finite with shape ({w_out.shape[0]}, n_outputs), one per readout "
+                                 f"row, got {keys.shape}")
+            object.__setattr__(self, "keys", keys)
 
     @property
     def n(self) -> int:
@@ -546,14 +620,23 @@ class ESNModel:
 
     @property
     def n_outputs(self) -> int:
-        return self.w_out.shape[0]
+        return self.w_out.shape[0] if self.keys is None else self.keys.shape[1]
 
     def _g(self, z):
         return np.tanh(z) if self.out_activation == "tanh" else z
 
+    def scores(self, X, U=None) -> np.ndarray:
+        """The readout's raw outputs (T, rows of w_out) of states X (a key readout's key scores)."""
+        return self._g(readout_features(X, U if self.readout_inputs else None) @ self.w_out.T)
+
+    def _choose(self, y):
+        """The output of readout values y (..., rows): y itself, or a key readout's key of the
+        largest score (the first on a tie)."""
+        return y if self.keys is None else self.keys[np.argmax(y, axis=-1)]
+
     def readout(self, X, U=None) -> np.ndarray:
         """Outputs (T, n_outputs) of states X (T, N) (and inputs U when readout_inputs)."""
-        return self._g(readout_features(X, U if self.readout_inputs else None) @ self.w_out.T)
+        return self._choose(self.scores(X, U))
 
     def run(self, U, x0=None) -> np.ndarray:
         """Outputs (T, n_outputs) for inputs U (T, n_inputs), state from x0 (default:
@@ -568,7 +651,7 @@ class ESNModel:
         u = np.asarray(u, dtype=float)
         x2 = esn_step(self.reservoir, x, u)
         z = np.concatenate([x2, u, [1.0]] if self.readout_inputs else [x2, [1.0]])
-        return x2, self._g(self.w_out @ z)
+        return x2, self._choose(self._g(self.w_out @ z))
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(self.n)
@@ -589,15 +672,32 @@ class ESNModel:
                            readout_inputs=readout_inputs, bias_penalty=bias_penalty, warmup=warmup)
         return cls(reservoir, w_out, "tanh" if targets == "atanh" else "linear", readout_inputs, warmup)
 
+    @classmethod
+    def fit_keys(cls, reservoir: Reservoir, U, labels, keys, washout: int = 0, ridge: float = 0.0,
+                 bias_penalty: str = "free", warmup: int = 0) -> "ESNModel":
+        """A key readout: one linear output per row of keys (K, n_outputs), fitted by ridge
+        regression to one-hot targets of labels (an integer array per episode of U, the key
+        index of each sample); the model outputs the key of the largest output."""
+        keys = np.asarray(keys, dtype=float)
+        Us = [U] if isinstance(U, np.ndarray) else list(U)
+        Ls = [labels] if isinstance(U, np.ndarray) else list(labels)
+        w_out = fit_driven(reservoir, Us, [one_hot(lab, len(keys)) for lab in Ls], washout=washout, ridge=ridge,
+                           bias=True, targets="linear", bias_penalty=bias_penalty, warmup=warmup)
+        return cls(reservoir, w_out, "linear", False, warmup, keys)
+
     def save(self, path, **meta):
         """An esn model file: w_in, w, w_out; meta n, n_inputs, n_outputs, density,
         spectral_radius, seed, out_activation, readout_inputs, warmup_steps, plus the
-        caller's keys."""
+        caller's keys; a key readout adds the array keys and meta readout "key", n_keys
+        (a file without them is a regression readout, as every earlier file)."""
         from .model_io import save_model
         base = dict(self.reservoir.meta(), n_outputs=self.n_outputs, out_activation=self.out_activation,
                     readout_inputs=bool(self.readout_inputs), warmup_steps=self.warmup)
-        return save_model(path, "esn", dict(w_in=self.reservoir.w_in, w=self.reservoir.w, w_out=self.w_out),
-                          {**meta, **base})
+        arrays = dict(w_in=self.reservoir.w_in, w=self.reservoir.w, w_out=self.w_out)
+        if self.keys is not None:
+            arrays["keys"] = self.keys
+            base.update(readout="key", n_keys=int(len(self.keys)))
+        return save_model(path, "esn", arrays, {**meta, **base})
 
     @classmethod
     def load(cls, path, expect_inputs=None, missing_warmup: int = 0):
@@ -612,4 +712,4 @@ class ESNModel:
         if not (isinstance(warmup, int) and not isinstance(warmup, bool) and warmup >= 0):
             raise ModelFileError(f"{path}: meta key 'warmup_steps' must be an integer >= 0, got {warmup!r}")
         return cls(res, a["w_out"], meta.get("out_activation", "tanh"), bool(meta.get("readout_inputs", False)),
-                   warmup), meta
+                   warmup, a.get("keys")), meta

@@ -8,7 +8,8 @@ allow_pickle=False, so a model file cannot run code; an object array inside is r
 Kinds and what load_model checks (README.md, "Model files"):
   ffnn: genome (n_weights,); meta n_inputs, hidden, n_outputs[, out_activation]
   esn:  w_in (n, n_inputs), w (n, n), w_out (n_outputs, n + 1 [+ n_inputs if
-        meta readout_inputs]); meta n, density, spectral_radius, seed, ...
+        meta readout_inputs]); meta n, density, spectral_radius, seed, ...; a key readout
+        (meta readout "key") also keys (n_outputs of w_out, d): the key each row scores
   mpl:  features (R, s) int, values (R, s), outputs (R, n_outputs); meta n_inputs, s, tolerance
   neat: arrays as its writer documents; meta n_inputs (checked when present)
 Every error is a ModelFileError whose message starts with the file's path.
@@ -204,6 +205,17 @@ def _check_esn(path, arrays, meta):
     if w_out.ndim != 2 or w_out.shape[1] != m:
         _fail(path, f"wrong shape of array 'w_out': {w_out.shape}, expected (n_outputs, {m})")
     _shape(path, arrays, "w_out", w_out.shape)
+    # a key readout (meta readout "key"): one row of w_out per key, the key table in `keys`
+    readout = meta.get("readout", "regression")
+    if readout not in ("regression", "key"):
+        _fail(path, f"meta key 'readout' must be 'regression' or 'key', got {readout!r}")
+    if readout == "key":
+        _need(path, arrays, meta, ["keys"], [])
+        if arrays["keys"].ndim != 2:
+            _fail(path, f"wrong shape of array 'keys': {arrays['keys'].shape}, expected (n_keys, n_outputs)")
+        _shape(path, arrays, "keys", (w_out.shape[0], arrays["keys"].shape[1]))
+    elif "keys" in arrays:
+        _fail(path, "holds an array 'keys' but meta 'readout' is not 'key'")
     if "n_inputs" in meta and meta["n_inputs"] != n_in:
         _fail(path, f"wrong shape of array 'w_in': {w_in.shape}, meta says n_inputs = {meta['n_inputs']}")
     return n_in

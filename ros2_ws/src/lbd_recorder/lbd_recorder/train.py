@@ -24,7 +24,7 @@ from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
 from .outputs import OutputError, check_outputs
 from khepera_learning.esn import WARMUP_STEPS
 
-from .trainer import DEFAULTS, MODELS, repeat, seeds_from
+from .trainer import DEFAULTS, MODELS, READOUTS, repeat, seeds_from
 
 EXIT_BAD_INPUT = 2
 
@@ -57,6 +57,10 @@ def parse(argv):
     ap.add_argument("--warmup", type=int, default=WARMUP_STEPS,
                     help=f"ESN steps each episode's reservoir holds its first input before the fit "
                          f"(default {WARMUP_STEPS}, the controller's start; 0: from a zero state)")
+    ap.add_argument("--readout", default="regression", choices=READOUTS,
+                    help="ESN readout: regression (default, the thesis' §4.3-4.5) or key (one output per distinct "
+                         "teacher command of the training bags, the largest one driven; ridge and input scaling "
+                         "chosen by held-out key accuracy)")
     ap.add_argument("--hidden", type=int, help="NN hidden units (0 / 100)")
     ap.add_argument("--iterations", type=int, help="NN back-propagation passes (Table 4.1: 10 000)")
     ap.add_argument("--learning-rate", type=float, help="NN learning rate (1e-2)")
@@ -113,6 +117,8 @@ def settings_for(kind, args):
             s[key] = v
     if kind in ("esn", "resn"):
         s.update(washout=args.washout, ridge=args.ridge, warmup=args.warmup)
+        if args.readout != "regression":          # a regression file's meta stays as it was
+            s["readout"] = args.readout
     return s
 
 
@@ -184,7 +190,7 @@ def ridge_record(fitted) -> dict:
     name = SELECTED.get(fitted.kind)
     if name is None:
         return {}
-    keys = (name, f"{name}_selection", f"{name}_grid", f"{name}_val_mse", f"{name}_folds")
+    keys = (name, f"{name}_selection", f"{name}_grid", f"{name}_val_mse", f"{name}_val_key_accuracy", f"{name}_folds")
     return {k: fitted.settings[k] for k in keys if k in fitted.settings}
 
 
@@ -198,7 +204,8 @@ def ridge_lines(results, kinds) -> list:
             continue
         st = runs[0][0].settings
         how = (f"chosen per repetition by {st[p + '_folds']}-fold blocked cross-validation on the training set "
-               f"from {', '.join(f'{g:g}' for g in st[p + '_grid'])}" if p + "_grid" in st else "given")
+               + ("(held-out key accuracy) " if st.get("readout") == "key" else "")
+               + f"from {', '.join(f'{g:g}' for g in st[p + '_grid'])}" if p + "_grid" in st else "given")
         lines.append(f"{k.upper()} ({name}) {p}, {how}: {', '.join(f'{r[0].settings[p]:g}' for r in runs)}")
     return lines
 

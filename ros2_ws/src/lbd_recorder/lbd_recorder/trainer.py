@@ -16,6 +16,11 @@ Models (Tables 4.1, 4.2; §2.3.4, §4.3.2):
         Camera ESNs: W_in scaled by input_scaling (*default "auto": chosen per reservoir
         from INPUT_SCALING_GRID by the same blocked cross-validation, jointly with the
         ridge, select_input_scaling; 1 is Table 4.2's U[-1, 1]).
+        readout (*a variant, not the thesis'): "regression" (default, §4.3-4.5: the readout
+        regresses the command) or "key": one output per distinct command of the training
+        demonstrations (teacher_keys), fitted to one-hot targets, the model driving the
+        key of the largest output; ridge and input scaling chosen by the same blocked
+        cross-validation with held-out key accuracy as the criterion (select_key_scaling).
   resn  the same with density 0 (no recurrence, Table 4.2's rESN).
   nn    feed-forward net, `hidden` tanh units (0 in task 1, 100 in task 2), weights
         U[-1, 1], on-line back-propagation (`iterations`, learning rate 1e-2, Table 4.1).
@@ -34,12 +39,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from khepera_learning.esn import CV_FOLDS, WARMUP_STEPS, ESNModel, Reservoir, blocked_folds, select_ridge
+from khepera_learning.esn import (CV_FOLDS, WARMUP_STEPS, ESNModel, Reservoir, blocked_folds, select_key_ridge,
+                                  select_ridge)
 from khepera_learning.ffnn import FFNN, train_backprop
 
 from .dataset import IR_SCALE, OUT_SCALE
 
 MODELS = ("esn", "resn", "nn", "mpl")
+READOUTS = ("regression", "key")        # the ESN readout: the thesis' regression, or a key choice
 # Table 4.1 (task 1, IR inputs) and Table 4.2 (task 2, camera inputs).
 DEFAULTS = {
     "ir": {"esn": dict(n=20, density=0.1, damping=0.9), "resn": dict(n=20, density=0.0, damping=0.9),
@@ -62,6 +69,38 @@ MPL_TOLERANCE_GRID = (0.02, 0.05, 0.1, 0.2, 0.5)
 
 def seeds_from(seed: int, n: int) -> list:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
+
+
+def commands_of(Y) -> np.ndarray:
+    """The wheel commands (integer units) of /OUT_SCALE-scaled outputs, as the controller
+    rounds them (anticipation.models.OutputMap)."""
+    return np.rint(OUT_SCALE * np.asarray(Y, dtype=float)).astype(int)
+
+
+def teacher_keys(Ys):
+    """(keys, labels): the distinct commands of the demonstrations (K, 2) in /OUT_SCALE units,
+    most frequent first (a tie: the smaller command first), and per episode each sample's
+    key index. The teacher presses keys, so its commands are a few values, not a continuum."""
+    C = [commands_of(y) for y in Ys]
+    uniq, inv, counts = np.unique(np.concatenate(C), axis=0, return_inverse=True, return_counts=True)
+    order = np.lexsort((*uniq.T[::-1], -counts))           # most frequent first
+    rank = np.empty(len(order), dtype=int)
+    rank[order] = np.arange(len(order))
+    labels, inv, a = [], rank[np.asarray(inv).reshape(-1)], 0
+    for c in C:
+        labels.append(inv[a:a + len(c)].astype(np.int64))
+        a += len(c)
+    return uniq[order] / OUT_SCALE, labels
+
+
+def key_accuracy(predict, Xs, Ys) -> float:
+    """Share of samples whose command (the output rounded as the controller rounds it)
+    equals the teacher's command on both wheels."""
+    hits, count = 0, 0
+    for X, Y in zip(Xs, Ys):
+        hits += int(np.sum(np.all(commands_of(predict(X)) == commands_of(Y), axis=1)))
+        count += len(Y)
+    return hits / count if count else float("nan")
 
 
 def mse_of(predict, Xs, Ys) -> float:
@@ -172,6 +211,43 @@ def select_input_scaling(res, Xs, Ys, washout, warmup, grid=INPUT_SCALING_GRID):
     return float(grid[best]), sels[best], curve
 
 
+def select_key_scaling(res, Xs, labels, n_keys, washout, warmup, grid=INPUT_SCALING_GRID):
+    """(scaling, its KeySelection, best held-out key accuracy per grid value): as
+    select_input_scaling, the criterion the key accuracy (the highest wins, the first of
+    the grid on a tie)."""
+    sels = [select_key_ridge(scaled_reservoir(res, c), Xs, labels, n_keys, washout=washout, warmup=warmup)
+            for c in grid]
+    curve = [max(s.val_accuracy) for s in sels]
+    best = int(np.argmax(curve))
+    return float(grid[best]), sels[best], curve
+
+
+def fit_esn_keys(res, Xs, Ys, settings, out) -> ESNModel:
+    """A key readout on reservoir `res` (W_in unscaled): the demonstrations' keys, ridge and
+    input scaling by blocked cross-validation on key accuracy ("auto"), each choice and its
+    curve recorded in `out` (the model file's meta)."""
+    washout, warmup = out.get("washout", 0), out["warmup"]
+    keys, labels = teacher_keys(Ys)
+    ridge, scaling = settings.get("ridge", "auto"), settings.get("input_scaling", 1.0)
+    out.update(readout="key", key_commands=commands_of(keys).tolist(),
+               key_counts=[int(sum(np.sum(lab == k) for lab in labels)) for k in range(len(keys))])
+    if scaling == "auto":
+        scaling, sel, curve = select_key_scaling(res, Xs, labels, len(keys), washout, warmup)
+        out.update(input_scaling=scaling, input_scaling_selection="blocked-cv-key-accuracy",
+                   input_scaling_grid=list(INPUT_SCALING_GRID), input_scaling_val_key_accuracy=curve)
+        if ridge == "auto":
+            out.update(sel.meta())
+            ridge = sel.ridge
+    if float(scaling) != 1.0:
+        res = scaled_reservoir(res, scaling)
+    if ridge == "auto":
+        sel = select_key_ridge(res, Xs, labels, len(keys), washout=washout, warmup=warmup)
+        out.update(sel.meta())
+        ridge = sel.ridge
+    out["ridge"] = float(ridge)
+    return ESNModel.fit_keys(res, Xs, labels, keys, washout=washout, ridge=ridge, warmup=warmup)
+
+
 def fit_esn(kind, Xs, Ys, seed, settings) -> Fitted:
     """An ESN (or rESN: density 0) on run seed `seed`'s reservoir; settings["ridge"] "auto"
     is chosen by select_ridge on (Xs, Ys) for this reservoir, settings["input_scaling"]
@@ -182,6 +258,11 @@ def fit_esn(kind, Xs, Ys, seed, settings) -> Fitted:
     washout, warmup = settings.get("washout", 0), settings.get("warmup", WARMUP_STEPS)
     res = Reservoir.random(settings["n"], density, settings["damping"], n_inputs=Xs[0].shape[1], seed=seed)
     out = dict(settings, density=density, warmup=warmup)
+    readout = settings.get("readout", "regression")
+    if readout not in READOUTS:
+        raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
+    if readout == "key":
+        return Fitted(kind, seed, fit_esn_keys(res, Xs, Ys, settings, out), out)
     ridge, scaling = settings.get("ridge", "auto"), settings.get("input_scaling", 1.0)
     if scaling == "auto":
         scaling, sel, curve = select_input_scaling(res, Xs, Ys, washout, warmup)
