@@ -161,3 +161,13 @@ def test_lbd_recorder_train_writes_a_key_model_from_teacher_bags(tmp_path):
     assert meta["readout"] == "key" and {tuple(k) for k in meta["key_commands"]} == taught
     assert {tuple(c) for c in commands_of(model.keys)} == taught
     assert meta["ridge_selection"] == "blocked-cv-key-accuracy"
+
+
+def test_ch4_table44_runs_named_rows_with_the_chosen_readout():
+    from khepera_experiments.ch4_target import ROWS, parse
+    args = parse(["--models", "image/esn", "--readout", "key"])
+    assert args.rows == [("image", "esn")] and args.readout == "key"
+    default = parse([])
+    assert default.rows == list(ROWS) and default.readout == "regression"
+    with pytest.raises(SystemExit):
+        parse(["--models", "image/esx"])
