@@ -169,3 +169,27 @@ def test_ch4_teacher_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert words in done.stderr.strip().splitlines()[-1]
     assert (tmp_path / "afile").read_text() == "mine\n" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_the_wandering_teacher_wanders_the_maze_without_touching_a_wall():
+    """The teacher a wandering demonstration shows must not collide: 3 runs of 600 steps in
+    the thesis maze at the demonstrations' speed, no contact step, and it travels (no
+    dithering in place)."""
+    from khepera_sim.simulator import Simulator
+    from khepera_sim.world import load_world
+    from lbd_recorder.scripted_teacher import key_command, wander_key
+    maze = load_world("thesis_maze")
+    for seed in range(3):
+        sim = Simulator(maze, seed=seed, speed_limit_units=20)
+        contacts, path, prev = 0, 0.0, np.array(sim.robots[0].pose[:2])
+        keys = set()
+        for _ in range(600):
+            k = wander_key(sim.robots[0].proximity)
+            keys.add(k)
+            sim.set_command(0, *key_command(k, 5))
+            sim.step()
+            contacts += bool(sim.robots[0].contact)
+            p = np.array(sim.robots[0].pose[:2])
+            path, prev = path + float(np.hypot(*(p - prev))), p
+        assert contacts == 0, seed
+        assert path > 4.0 and {"up", "left", "right"} <= keys, (seed, path, keys)

@@ -7,7 +7,7 @@ simulator core straight into a bag (fast, for unit tests and experiments), and
 so the demonstration goes through the teleop's own key handling, as a person's would.
 
 Wandering (task 1, §4.4): go straight; turn away from the nearer side when a wall comes
-within range; back off when the front is about to touch.
+within range; back off when the front half is about to touch.
 
 Find and reach the red ball (task 2, §4.5): `ball_key` from the ball's x (the learner's
 camera pipeline) and the IR readings; `ball_rollout` / `teacher_trial` run it in closed
@@ -26,15 +26,22 @@ from .teleop_core import MOTION, SCALES, clamp
 
 KEY_BYTES = {"up": b"\x1b[A", "down": b"\x1b[B", "right": b"\x1b[C", "left": b"\x1b[D", "stop": b" "}
 NEAR, VERY_NEAR = 300.0, 900.0      # raw IR levels (the floor is about 100, 1023 at 8 mm)
+# The wanderer's levels, chosen on the teacher's own collisions (11 runs of 1000 steps in the
+# thesis maze at its x6 speed; doc: lbd_recorder README): it turns away from a wall from
+# 200 (~3.7 cm) and backs off when any forward-facing sensor, the diagonals included,
+# reads 700 (~1.5 cm). Backing off on the two front sensors only (900), it scraped walls it
+# met at an angle while its forward arc turned away: 56 contact steps a minute; these give 0.
+WANDER_NEAR, WANDER_BACK_OFF = 200.0, 700.0
 
 
 def wander_key(raw, floor: float = 100.0) -> str:
+    """Wandering (§4.4) from the IR readings alone: back off when something is about to
+    touch the front half, turn away from the nearer side when a wall is near, else straight."""
     raw = np.asarray(raw, dtype=float)
-    front = max(raw[2], raw[3])
     left, right = max(raw[0], raw[1], raw[2]), max(raw[3], raw[4], raw[5])
-    if front >= VERY_NEAR:
+    if max(raw[1:5]) >= WANDER_BACK_OFF:
         return "down"
-    if max(left, right) < NEAR:
+    if max(left, right) < WANDER_NEAR:
         return "up"
     return "right" if left >= right else "left"
 
