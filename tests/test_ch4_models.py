@@ -35,6 +35,7 @@ def test_each_shipped_file_loads_and_says_what_made_it(name):
     experiment, inputs, kind = SHIPPED[name]
     _, _, meta = load_model(path)
     made = meta["made_by"]
+    experiment = experiment.removesuffix("_key")             # the key-readout file: ch4_table44 --readout key
     assert made["experiment"] == experiment and made["command"].startswith(f"ros2 run khepera_experiments {experiment}")
     assert "/work" not in made["command"] and "/tmp" not in made["command"]     # a command anyone can rerun
     assert isinstance(made["command_seed"], int) and isinstance(made["train_seed"], int)
@@ -55,14 +56,16 @@ def test_the_files_are_the_ones_ch4_models_writes_by_default_and_are_installed()
         assert (share / name).read_bytes() == (MODELS / name).read_bytes()
 
 
-def test_the_image_esn_reaches_the_ball_from_experiment_1_starts(tmp_path):
+@pytest.mark.parametrize("name", ["image_esn.npz", "image_esn_key.npz"])
+def test_the_image_esn_reaches_the_ball_from_experiment_1_starts(tmp_path, name):
     out = tmp_path / "e1.json"
-    done = subprocess.run(["ros2", "run", "lbd_recorder", "evaluate", "--model", str(MODELS / "image_esn.npz"),
+    done = subprocess.run(["ros2", "run", "lbd_recorder", "evaluate", "--model", str(MODELS / name),
                            "--starts", "experiment1", "--seed", "0", "--trials", str(E1_TRIALS), "--json", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     (trials,) = json.loads(out.read_text())["find_ball"]["groups"].values()
-    assert len(trials) == E1_TRIALS and all(trials[k]["reached"] for k in REACHED), trials
+    reached = range(E1_TRIALS) if name == "image_esn_key.npz" else REACHED     # the key readout: every start
+    assert len(trials) == E1_TRIALS and all(trials[k]["reached"] for k in reached), trials
 
 
 def test_ch4_models_refuses_an_unknown_file_in_one_line():

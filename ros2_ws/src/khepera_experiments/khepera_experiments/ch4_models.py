@@ -2,6 +2,7 @@
 each saying what made it, and check that they regenerate bit for bit.
 
     ch4_models --from out/ch4/table44 --wander out/ch4/table43      # write the shipped files
+    ch4_models --from-key out/ch4/table44_key image_esn_key.npz     # the key-readout image ESN
     ch4_models --check                                              # refit each, compare
 
 Shipped (into --to, default lbd_recorder's models/ folder of this checkout):
@@ -9,6 +10,9 @@ Shipped (into --to, default lbd_recorder's models/ folder of this checkout):
       on the 144 camera inputs: of each model's --repetitions fits to demonstration set 1,
       the one with the lowest set-2 error (the demonstrations' validation; no closed-loop
       result chooses);
+  image_esn_key.npz   the image ESN with the key readout (ch4_table44 --readout key: one
+      output per teacher key, the largest drives; ours, not the thesis' regression readout),
+      chosen the same way, from --from-key;
   wander_esn.npz   ch4_table43's ESN on the IR readings (the same choice, on its test
       demonstration).
 Each file is the experiment's own file, with `made_by` added to its meta: the experiment's
@@ -32,6 +36,7 @@ from .ch3_models import git_commit
 
 EXIT_BAD_INPUT = 2
 SHIPPED = {"image_esn.npz": ("ch4_table44", "image", "esn"), "image_resn.npz": ("ch4_table44", "image", "resn"),
+           "image_esn_key.npz": ("ch4_table44_key", "image", "esn"),
            "image_mpl.npz": ("ch4_table44", "image", "mpl"), "image_nn.npz": ("ch4_table44", "image", "nn"),
            "wander_esn.npz": ("ch4_table43", "ir", "esn")}
 DEFAULT_TO = Path(__file__).resolve().parents[2] / "lbd_recorder" / "models"
@@ -46,6 +51,7 @@ def pick(source: Path, experiment: str, inputs: str, kind: str) -> Path:
     """The experiment's controller of `kind` with the lowest test-demonstration error."""
     if experiment == "ch4_table43":
         return source / "models" / f"{kind}.npz"
+    experiment = "ch4_table44"
     files = sorted((source / "models").glob(f"{inputs}_{kind}_*.npz"))
     if not files:
         raise FileNotFoundError(f"{source / 'models'}: no {inputs}_{kind}_*.npz (not a ch4_table44 folder)")
@@ -54,6 +60,7 @@ def pick(source: Path, experiment: str, inputs: str, kind: str) -> Path:
 
 def experiment_args(experiment: str, command: str):
     """The experiment's parsed arguments from its recorded command line."""
+    experiment = "ch4_table44" if experiment == "ch4_table44_key" else experiment
     words = shlex.split(command)
     words = words[words.index(experiment) + 1:]
     if experiment == "ch4_table44":
@@ -75,7 +82,7 @@ def ship(name: str, src: Path, to: Path, commit: str) -> Path:
     model_kind, _, meta = load_model(src)
     args = experiment_args(experiment, meta["command"])
     arrays = {k: v for k, v in read_npz(src).items() if k != META_ARRAY}
-    made_by = dict(experiment=experiment, command=meta["command"], command_seed=args.seed,
+    made_by = dict(experiment=experiment.removesuffix("_key"), command=meta["command"], command_seed=args.seed,
                    repetition=meta.get("repetition"), train_seed=meta["train_seed"], commit=meta["commit"],
                    chosen_by="lowest test-demonstration error of the repetitions")
     return save_model(to / name, model_kind, arrays, dict(meta, made_by=made_by, shipped_at=commit))
@@ -89,11 +96,13 @@ def refit(name: str, meta: dict, work: Path):
     made = meta["made_by"]
     args = experiment_args(experiment, made["command"])
     settings = dict(DEFAULTS[inputs][kind])
-    if experiment == "ch4_table44":
+    if experiment in ("ch4_table44", "ch4_table44_key"):
         from .ch4_target import demonstration
         bags = [demonstration(work / f"set1_demo{k + 1}", args, args.seed + k) for k in range(args.demos)]
         if kind == "nn":
             settings["iterations"] = args.iterations
+        if getattr(args, "readout", "regression") != "regression" and kind in ("esn", "resn"):
+            settings["readout"] = args.readout
     else:
         from lbd_recorder.scripted_teacher import demonstration_bag
 
@@ -127,6 +136,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="ch4_models", description="Ship chapter 4's controllers; check them.")
     ap.add_argument("--from", dest="src", help="a ch4_table44 output folder")
     ap.add_argument("--wander", help="a ch4_table43 output folder")
+    ap.add_argument("--from-key", dest="src_key", help="a ch4_table44 --readout key output folder")
     ap.add_argument("--to", default=str(DEFAULT_TO), help="where the shipped files go (default: %(default)s)")
     ap.add_argument("--check", action="store_true", help="refit each shipped file and compare, bit for bit")
     ap.add_argument("names", nargs="*", help=f"files to write or check (default all: {', '.join(SHIPPED)})")
@@ -149,7 +159,7 @@ def main(argv=None) -> int:
             print(text)
             ok &= same
         return 0 if ok else 1
-    if not (args.src or args.wander):
+    if not (args.src or args.wander or args.src_key):
         print("ch4_models: give --from (a ch4_table44 folder) and/or --wander (a ch4_table43 folder), or --check",
               file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -157,7 +167,7 @@ def main(argv=None) -> int:
     try:
         for name in args.names or list(SHIPPED):
             experiment, inputs, kind = SHIPPED[name]
-            source = args.src if experiment == "ch4_table44" else args.wander
+            source = {"ch4_table44": args.src, "ch4_table44_key": args.src_key}.get(experiment, args.wander)
             if source:
                 src = pick(Path(source), experiment, inputs, kind)
                 print(f"{ship(name, src, to, commit)} <- {src}")
