@@ -283,3 +283,12 @@ def test_core_use_is_the_runs_time_over_the_workers_wall_time():
     sched.record("late", 0, 0.8, 2.4)
     assert sched.utilisation == pytest.approx(4.0 / 4.8)
     assert sched.to_dict()["runs"][-1] == {"campaign": "late", "run": 0, "elapsed_s": 0.8, "finished_at_s": 2.4}
+
+
+def test_on_run_sees_each_run_as_it_is_written(tmp_path):
+    from khepera_learning.campaign import run_campaigns
+    seen = []
+    camps = [Campaign(tmp_path / n, n, {"sleep_s": 0.0}, 2, sleepy_run, 3) for n in ("a", "b")]
+    run_campaigns(camps, backend=LocalBackend(1), progress=False,
+                  on_run=lambda c, i, r: seen.append((c, i, r["run"], (camps[c].runs_dir / f"run_{i:03d}.json").exists())))
+    assert sorted(seen) == [(0, 0, 0, True), (0, 1, 1, True), (1, 0, 0, True), (1, 1, 1, True)]

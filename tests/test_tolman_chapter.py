@@ -63,11 +63,14 @@ def test_a_cell_has_the_numbers_of_the_separate_command_in_one_process(chapter, 
 
 def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
     before = (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns
+    champion = chapter / "cells" / "neat-fi" / "controllers" / "run_000.npz"
+    champion.unlink()                     # as a queue stopped between a run's file and its champion leaves it
     assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
                          "--report-only", "--leak", "0.2"]) == 0
     assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
                          "--backend", "local:1", "--leak", "0.2"]) == 0
     assert (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns == before
+    assert champion.exists()
     assert json.loads((chapter / "schedule.json").read_text())["runs"] == []
 
 

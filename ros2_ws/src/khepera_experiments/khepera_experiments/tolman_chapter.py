@@ -114,19 +114,25 @@ def main(argv=None) -> int:
     cells = chapter_cells(args)
     camps = {name: make_campaign(out / "cells" / name, name, s, args.runs, run_fn, args.seed, backend=args.backend)
              for name, s in cells.items()}
+    names = list(camps)
     if args.report_only:
-        results = {name: [r for r in c.results() if r is not None] for name, c in camps.items()}
+        results = {name: camps[name].results() for name in names}
     else:
         from khepera_learning.campaign import run_campaigns
-        names = list(camps)
+
+        def saved(c, i, result):          # each champion as soon as its run ends: a stopped queue keeps it
+            only = [None] * len(camps[names[c]].seeds)
+            only[i] = result
+            save_champions(out / "cells" / names[c], cells[names[c]], only, args.seed)
         sched = run_campaigns([camps[n] for n in names], backend=args.backend,
-                              cost=[queue_priority(n, cells[n]) for n in names])
+                              cost=[queue_priority(n, cells[n]) for n in names], on_run=saved)
         results = dict(zip(names, sched.results))
-        for name in names:
-            save_champions(out / "cells" / name, cells[name], results[name], args.seed)
         out.mkdir(parents=True, exist_ok=True)
         (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0),
                                                       indent=1))
+    for name in names:                    # and any a stopped invocation left unsaved
+        save_champions(out / "cells" / name, cells[name], results[name], args.seed)
+    results = {name: [r for r in res if r is not None] for name, res in results.items()}
     write_tables(out, results, args, time.time() - t0)
     write_first_branch(out, results, args)
     print((out / "table55" / "table.md").read_text())

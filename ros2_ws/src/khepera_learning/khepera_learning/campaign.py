@@ -324,7 +324,7 @@ def _get(doc, key):
 
 
 # ---- several campaigns through one pool ---------------------------------------------------
-def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True) -> "Schedule":
+def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True, on_run=None) -> "Schedule":
     """Compute the missing runs of several campaigns through one backend, longest first.
 
     One campaign after the other leaves cores idle at each campaign's end (its last runs,
@@ -332,8 +332,10 @@ def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True) -> 
     cost[c] (the expected time of a run of campaign c, any unit: longest processing time
     first), keeps every worker busy until the last few runs of the whole set. A run's result
     depends on its campaign's setting and its seed only, so the order changes nothing but
-    the wall time. Every folder is checked before any run starts. Returns the Schedule:
-    every campaign's results (run order) and what each run cost."""
+    the wall time. Every folder is checked before any run starts. on_run(c, i, result), if
+    given, is called as soon as run i of campaigns[c] is written (e.g. to save what a run
+    makes, so that a queue stopped part-way keeps it). Returns the Schedule: every
+    campaign's results (run order) and what each run cost."""
     campaigns = list(campaigns)
     cost = [1.0] * len(campaigns) if cost is None else [float(c) for c in cost]
     if len(cost) != len(campaigns):
@@ -362,6 +364,8 @@ def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True) -> 
                 c, i = todo[k]
                 results[c][i] = campaigns[c]._write_run(i, result, elapsed)
                 sched.record(campaigns[c].name, i, elapsed, time.perf_counter() - t0)
+                if on_run is not None:
+                    on_run(c, i, results[c][i])
                 if progress:
                     sched.report(len(todo))
         except CampaignError:
