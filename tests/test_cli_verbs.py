@@ -96,15 +96,17 @@ def test_sigterm_ends_echo_hz_and_call_quietly_with_ros2clis_code(sim):
 
 
 def test_topic_type_find_bw_and_qos_options(sim):
-    typed, found, counted, unknown, echoed = ros2_many(
-        ("topic", "type", "/khepera/odom"), ("topic", "find", "nav_msgs/msg/Odometry"),
-        ("topic", "find", "-c", "nav_msgs/msg/Odometry", "--spin-time", "2"), ("topic", "type", "/no/such"),
+    typed, found, unknown, echoed = ros2_many(
+        ("topic", "type", "/khepera/odom"), ("topic", "find", "nav_msgs/msg/Odometry"), ("topic", "type", "/no/such"),
         ("topic", "echo", "--once", "--qos-profile", "sensor_data", "--qos-depth", "5", "/khepera/odom",
          "--field", "child_frame_id"))
-    # after the fixed-time discovery above, not beside it (two more processes would slow it):
-    # without --once, only --timeout ends an echo (else ros2_many's own time-out would raise)
-    timed, no_time = ros2_many(("topic", "echo", "--timeout", "2", "/khepera/odom", "--field", "child_frame_id"),
-                               ("topic", "echo", "--timeout", "0", "/khepera/odom"))
+    # --spin-time is a fixed discovery window (ros2cli's meaning): on a loaded 2-core CI machine,
+    # 2 s beside four other starting processes once found nothing, so 8 s beside two.
+    # Without --once, only --timeout ends an echo (else ros2_many's own time-out would raise).
+    counted, timed, no_time = ros2_many(
+        ("topic", "find", "-c", "nav_msgs/msg/Odometry", "--spin-time", "8"),
+        ("topic", "echo", "--timeout", "2", "/khepera/odom", "--field", "child_frame_id"),
+        ("topic", "echo", "--timeout", "0", "/khepera/odom"))
     assert ok(echoed) == "khepera/base_link\n---\n"
     frames = ok(timed).split("---\n")
     assert len(frames) > 2 and set(frames[:-1]) == {"khepera/base_link\n"} and frames[-1] == ""
