@@ -25,9 +25,32 @@ def test_a_tiny_ball_round_reports_both_rounds_and_keeps_only_the_teachers_overr
 
     # the same correction again, read back: every kept command is one of the teacher's keys
     bag = tmp_path / "again"
-    n_over = ball_correction_bag(out / "ball_round0_0.npz", bag, 40, seed=2000)
-    assert n_over == doc["ball"]["corrections"][0]["overridden_steps"] > 0
+    n_over, ran, stopped = ball_correction_bag(out / "ball_round0_0.npz", bag, 40, seed=2000)
+    first = doc["ball"]["corrections"][0]
+    assert (n_over, ran, stopped) == (first["overridden_steps"], first["steps"], first["ended_at_stop"])
+    assert n_over > 0 and ran <= 40
     teacher = {key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
     (demo,) = load_demonstrations([bag], "image")
     kept = [tuple(int(round(20 * v)) for v in y) for e in demo.episodes for y in e.Y]
     assert kept and len(kept) <= n_over and set(kept) <= teacher
+
+
+def test_a_corrected_run_ends_at_the_teachers_first_stop_as_a_demonstration_does(tmp_path):
+    """The teacher overrides every step the controller's key differs from its own, so it
+    brings the robot to the ball; the run ends there (the steps after the stop are not the
+    task), while end_at_stop=False runs on for every step asked."""
+    from lbd_recorder.bag_reader import read_topic
+    from lbd_recorder.scripted_teacher import ball_demonstration_bag
+    from lbd_recorder.trainer import DEFAULTS, fit
+    from lbd_recorder.dataset import sequences
+    demo = ball_demonstration_bag(tmp_path / "demo", 60, seed=0, end_at_stop=True)
+    model = fit("esn", *sequences(load_demonstrations([demo], "image")), 1,
+                dict(DEFAULTS["image"]["esn"], washout=0, ridge=1e-2)).save(tmp_path / "m.npz", "image", {})
+    n_over, ran, stopped = ball_correction_bag(model, tmp_path / "ends", 400, seed=2001)
+    assert stopped and 0 < n_over <= ran < 400
+    on, ran_on, stopped_on = ball_correction_bag(model, tmp_path / "runs_on", 400, seed=2001, end_at_stop=False)
+    assert (ran_on, stopped_on) == (400, False) and on >= n_over
+
+    def frames(bag):
+        return len(read_topic(bag, "/khepera/camera/image_raw"))
+    assert frames(tmp_path / "ends") == ran and frames(tmp_path / "runs_on") == 400

@@ -11,12 +11,17 @@ gathered (demonstrations + overrides). Both controllers are run in closed loop (
 engine, --eval-runs runs of --steps): contact steps, collision-free time, coverage.
 
 Find and reach (--ball-demos > 0): round 0 is the image ESN (Table 4.2) fitted to
---ball-demos find-and-reach demonstrations (ch4_table44's set 1); round 1: each of round
-0's controllers drives from --ball-runs random scenes (ball_correction_bag) with the
-find-and-reach teacher taking over whenever its key differs from the controller's nearest
-key, the overrides recorded between episode marks, and every controller is refitted on
+--ball-demos find-and-reach demonstrations, each ended at the teacher's first stop
+(ch4_table44's set 1 for the same --seed and --ball-demos: the same bags); round 1: each
+of round 0's controllers drives from --ball-runs random scenes (ball_correction_bag) with
+the find-and-reach teacher taking over whenever its key differs from the controller's
+nearest key, the overrides recorded between episode marks; a corrected run ends, like a
+demonstration, at the teacher's first stop (at the ball: what follows is not the task, and
+before this rule those steps were most of the overrides); every controller is refitted on
 demonstrations + its overrides. Both rounds' --ball-reps controllers (the same reservoirs)
-run experiment 1 (--ball-trials starts, 60 s each): failures = starts not reached.
+run experiment 1 (--ball-trials starts, 60 s each): failures = starts not reached; the
+teacher itself runs the same starts (its row in the report). --jobs spreads the corrected
+runs and the trials over processes (each is seeded: same numbers for any --jobs).
 
 Every choice is made on the demonstrations (the readout's ridge by blocked cross-validation,
 trainer.fit_esn); the closed-loop numbers are only reported. Same --seed, same numbers.
@@ -26,10 +31,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import shutil
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -48,16 +55,18 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--eval-runs", type=int, default=11)
     ap.add_argument("--repetitions", type=int, default=11)
-    ap.add_argument("--ball-demos", type=int, default=3,
-                    help="find-and-reach demonstrations of 400 steps (0: wandering only)")
-    ap.add_argument("--ball-reps", type=int, default=3, help="find-and-reach controllers per round")
+    ap.add_argument("--ball-demos", type=int, default=20,
+                    help="find-and-reach demonstrations of up to 400 steps, ended at the teacher's first stop "
+                         "(default %(default)s, as ch4_table44; 0: wandering only)")
+    ap.add_argument("--ball-reps", type=int, default=11, help="find-and-reach controllers per round")
     ap.add_argument("--ball-runs", type=int, default=3, help="corrected runs per controller in round 1")
     ap.add_argument("--ball-steps", type=int, default=400, help="steps per corrected run")
     ap.add_argument("--ball-trials", type=int, default=11, help="experiment-1 starts per controller")
+    ap.add_argument("--jobs", type=int, default=1, help="processes for the find-and-reach runs and trials")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     for name in ("demos", "demo_steps", "runs", "steps", "eval_runs", "repetitions", "ball_reps", "ball_runs",
-                 "ball_steps", "ball_trials"):
+                 "ball_steps", "ball_trials", "jobs"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if args.ball_demos < 0:
@@ -125,50 +134,87 @@ def main(argv=None) -> int:
 
 def ball_round(out, args) -> dict:
     """Find and reach: round 0 fitted to the demonstrations, round 1 refitted on them plus
-    each controller's own corrected runs; both on the same experiment-1 starts."""
+    each controller's own corrected runs; both, and the teacher, on the same experiment-1
+    starts."""
     from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.evaluate import BALL_XY, ball_starts, find_ball_trial
+    from lbd_recorder.evaluate import BALL_XY, ball_starts
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
     from lbd_recorder.trainer import DEFAULTS, fit, seeds_from
-    settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")
+
+    from .ch4_target import run_trials
+    settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")     # ch4_table44's ESN row
     demos = []
     for k in range(args.ball_demos):
-        b = out / "bags" / f"ball_demo{k + 1}"        # ch4_table44's set 1 for the same --seed
+        b = out / "bags" / f"ball_demo{k + 1}"        # ch4_table44's set1_demo{k + 1} for the same --seed
         if not b.exists():
-            ball_demonstration_bag(b, 400, seed=args.seed + k)
+            ball_demonstration_bag(b, 400, seed=args.seed + k, end_at_stop=True)
         demos.append(b)
+    shown = sequences(load_demonstrations(demos, "image"))
+    seeds = seeds_from(args.seed, args.ball_reps)
+    p0 = [str(fit("esn", *shown, s, settings).save(out / f"ball_round0_{i}.npz", "image",
+                                                   {"train_bags": [str(b) for b in demos]}))
+          for i, s in enumerate(seeds)]
+    runs = [(p0[i], str(out / "bags" / f"ball_correction{i + 1}_{k + 1}"), args.ball_steps, args.seed + 2000 + k)
+            for i in range(len(seeds)) for k in range(args.ball_runs)]
+    overrides = _map(_correction, runs, args.jobs)
+    log = [{"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran,
+            "ended_at_stop": stop} for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))]
+    p1 = []
+    for i, s in enumerate(seeds):
+        bags = demos + [Path(c["bag"]) for c in log if c["controller"] == i and c["overridden_steps"]]
+        p1.append(str(fit("esn", *sequences(load_demonstrations(bags, "image")), s, settings).save(
+            out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in bags]})))
+    print("ch4_dagger: find-and-reach controllers fitted and corrected", file=sys.stderr, flush=True)
     starts = ball_starts(BALL_XY, args.ball_trials, args.seed)
-    rounds = {"round 0": [], "round 1": []}
-    log = []
-    for i, s in enumerate(seeds_from(args.seed, args.ball_reps)):
-        m0 = fit("esn", *sequences(load_demonstrations(demos, "image")), s, settings)
-        p0 = str(m0.save(out / f"ball_round0_{i}.npz", "image", {"train_bags": [str(b) for b in demos]}))
-        fixes = []
-        for k in range(args.ball_runs):
-            b = out / "bags" / f"ball_correction{i + 1}_{k + 1}"
-            if b.exists():
-                shutil.rmtree(b)
-            n_over = ball_correction_bag(p0, b, args.ball_steps, seed=args.seed + 2000 + k)
-            log.append({"controller": i, "bag": str(b), "overridden_steps": n_over})
-            if n_over:
-                fixes.append(b)
-        m1 = fit("esn", *sequences(load_demonstrations(demos + fixes, "image")), s, settings)
-        p1 = str(m1.save(out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in demos + fixes]}))
-        for name, p in (("round 0", p0), ("round 1", p1)):
-            rounds[name].append([find_ball_trial(p, "image", st, BALL_XY, 60.0, seed=k) for k, st in enumerate(starts)])
-        print(f"ch4_dagger: find-and-reach controller {i + 1} done", file=sys.stderr, flush=True)
-    return {"corrections": log, "experiment1": rounds}
+    jobs = [(p, "image", st, BALL_XY, 60.0, k) for p in p0 + p1 for k, st in enumerate(starts)]
+    res = iter(run_trials(jobs, args.jobs))
+    rounds = {name: [[next(res) for _ in starts] for _ in seeds] for name in ("round 0", "round 1")}
+    teacher = _map(_teacher_trial, [(st, k) for k, st in enumerate(starts)], args.jobs)
+    return {"corrections": log, "experiment1": rounds, "teacher": teacher}
+
+
+def _map(fn, jobs, n_jobs: int) -> list:
+    """fn over the jobs in order, in n_jobs processes when > 1 (each job is seeded)."""
+    if n_jobs <= 1:
+        return [fn(j) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+    with ProcessPoolExecutor(n_jobs) as pool:
+        return list(pool.map(fn, jobs, chunksize=1))
+
+
+def _correction(job) -> tuple:
+    """One corrected run (a pool task): its bag written afresh; ball_correction_bag's
+    (overridden steps, steps run, ended at the teacher's stop)."""
+    model, bag, steps, seed = job
+    if os.path.exists(bag):
+        shutil.rmtree(bag)
+    return ball_correction_bag(model, bag, steps, seed=seed)
+
+
+def _teacher_trial(job) -> dict:
+    """The find-and-reach teacher alone on one experiment-1 start (a pool task)."""
+    from khepera_sim.world import load_world
+    from lbd_recorder.evaluate import BALL_XY
+    from lbd_recorder.scripted_teacher import place_ball, teacher_trial
+    start, seed = job
+    r = teacher_trial(place_ball(load_world("arena"), BALL_XY), start, 60.0, seed=seed)
+    return {"reached": r["reached"], "time_s": r["time_s"]}
 
 
 def ball_lines(ball, args) -> list:
     over = [c["overridden_steps"] for c in ball["corrections"]]
-    lines = ["", f"Find and reach (one round): {args.ball_demos} demonstrations of 400 steps; round 1 adds "
-             f"{args.ball_runs} corrected runs of {args.ball_steps} steps per controller ({sum(over)} overridden "
-             f"steps in all, {min(over)} to {max(over)} per run); experiment 1, {args.ball_reps} controllers x "
-             f"{args.ball_trials} starts, 60 s each:", "",
+    lines = ["", f"Find and reach (one round): {args.ball_demos} demonstrations of up to 400 steps; round 1 adds "
+             f"{args.ball_runs} corrected runs of up to {args.ball_steps} steps per controller ({sum(over)} "
+             f"overridden steps in all, {min(over)} to {max(over)} per run); demonstrations and corrected runs end "
+             f"at the teacher's first stop ({sum(c.get('ended_at_stop', False) for c in ball['corrections'])} of "
+             f"{len(over)} corrected runs did, at the ball); experiment 1, {args.ball_reps} controllers x {args.ball_trials} starts, "
+             "60 s each:", "",
              "| controller | failures (not reached) | reached per controller | mean time to reach (s) |",
              "|---|---|---|---|"]
-    for name, res in ball["experiment1"].items():
+    rows = list(ball["experiment1"].items())
+    if ball.get("teacher"):
+        rows.append(("teacher (the same starts)", [ball["teacher"]]))
+    for name, res in rows:
         flat = [r for c in res for r in c]
         ok = [r["time_s"] for r in flat if r["reached"]]
         lines.append(f"| {name} | {len(flat) - len(ok)}/{len(flat)} | "
@@ -178,11 +224,16 @@ def ball_lines(ball, args) -> list:
 
 
 def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "arena",
-                        robot: str = "khepera") -> int:
+                        robot: str = "khepera", end_at_stop: bool = True) -> int:
     """The image controller drives from random_ball_scene(seed); the find-and-reach teacher
     (ball_key, on the same camera pipeline) takes over while its key differs from the
     controller's nearest key; each override goes between episode marks, written as
-    ball_demonstration_bag writes a demonstration. Returns the overridden steps."""
+    ball_demonstration_bag writes a demonstration. end_at_stop: the run ends at the
+    teacher's first stop key (recorded), as a demonstration does (ball_demonstration_bag);
+    else all `steps` run, and a controller that does not stop at the ball gets the teacher's
+    stop, search and approach keys around it for the rest of the run (before this rule,
+    most of a run's overrides). Returns (overridden steps, steps run, whether it ended at
+    the teacher's stop)."""
     from khepera_common import ros_msgs as rm
     from khepera_common.camera_features import CameraPipeline
     from khepera_common.model import CameraModel
@@ -202,7 +253,7 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
     cam, pipe = CameraModel(width=80, height=60), CameraPipeline()
     keys = {k: key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
-    t0, dt, overriding, n_over, episode = 1_000_000_000, sim.control_period_s, False, 0, 0
+    t0, dt, overriding, n_over, episode, stopped = 1_000_000_000, sim.control_period_s, False, 0, 0, False
     with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
         for topic, typ in ((f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
                            (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
@@ -238,11 +289,14 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
                 n_over += 1
                 bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
                     rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
+            if end_at_stop and want == "stop":
+                stopped = True
+                break
             sim.set_command(0, float(cmd[0]), float(cmd[1]))
             sim.step()
         if overriding:
-            mark("stop", t0 + int(round(steps * dt * 1e9)))
-    return n_over
+            mark("stop", t0 + int(round((k + 1) * dt * 1e9)))
+    return n_over, k + 1, stopped
 
 
 if __name__ == "__main__":
