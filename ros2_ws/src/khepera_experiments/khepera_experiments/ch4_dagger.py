@@ -136,7 +136,7 @@ def ball_round(out, args) -> dict:
     """Find and reach: round 0 fitted to the demonstrations, round 1 refitted on them plus
     each controller's own corrected runs; both, and the teacher, on the same experiment-1
     starts."""
-    from lbd_recorder.dataset import load_demonstrations, sequences
+    from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
     from lbd_recorder.evaluate import BALL_XY, ball_starts
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
     from lbd_recorder.trainer import DEFAULTS, fit, seeds_from
@@ -159,9 +159,15 @@ def ball_round(out, args) -> dict:
     overrides = _map(_correction, runs, args.jobs)
     log = [{"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran,
             "ended_at_stop": stop} for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))]
+    for c in log:       # an override of the final stop alone leaves no sample (the dataset drops trailing zeros)
+        try:
+            c["kept_samples"] = sum(len(x) for x in sequences(load_demonstrations([c["bag"]], "image"))[0]) \
+                if c["overridden_steps"] else 0
+        except DatasetError:
+            c["kept_samples"] = 0
     p1 = []
     for i, s in enumerate(seeds):
-        bags = demos + [Path(c["bag"]) for c in log if c["controller"] == i and c["overridden_steps"]]
+        bags = demos + [Path(c["bag"]) for c in log if c["controller"] == i and c["kept_samples"]]
         p1.append(str(fit("esn", *sequences(load_demonstrations(bags, "image")), s, settings).save(
             out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in bags]})))
     print("ch4_dagger: find-and-reach controllers fitted and corrected", file=sys.stderr, flush=True)
@@ -207,7 +213,9 @@ def ball_lines(ball, args) -> list:
              f"{args.ball_runs} corrected runs of up to {args.ball_steps} steps per controller ({sum(over)} "
              f"overridden steps in all, {min(over)} to {max(over)} per run); demonstrations and corrected runs end "
              f"at the teacher's first stop ({sum(c.get('ended_at_stop', False) for c in ball['corrections'])} of "
-             f"{len(over)} corrected runs did, at the ball); experiment 1, {args.ball_reps} controllers x {args.ball_trials} starts, "
+             f"{len(over)} corrected runs did, at the ball; "
+             f"{sum(c.get('kept_samples', 0) for c in ball['corrections'])} corrected samples kept, the final stop "
+             f"dropped as a demonstration's is); experiment 1, {args.ball_reps} controllers x {args.ball_trials} starts, "
              "60 s each:", "",
              "| controller | failures (not reached) | reached per controller | mean time to reach (s) |",
              "|---|---|---|---|"]
