@@ -4,6 +4,8 @@ puts round 0 and round 1 side by side on the same experiment-1 starts."""
 import json
 import subprocess
 
+import pytest
+
 from khepera_experiments.ch4_dagger import ball_correction_bag
 from lbd_recorder.dataset import load_demonstrations
 from lbd_recorder.scripted_teacher import TEACHER_SCALE_INDEX, key_wheels
@@ -54,3 +56,28 @@ def test_a_corrected_run_ends_at_the_teachers_first_stop_as_a_demonstration_does
     def frames(bag):
         return len(read_topic(bag, "/khepera/camera/image_raw"))
     assert frames(tmp_path / "ends") == ran and frames(tmp_path / "runs_on") == 400
+
+
+def test_dagger_labels_every_step_while_the_controller_drives(tmp_path):
+    """labels "all": one episode, a teacher key at every step run; the count returned is of
+    the steps where the teacher's key differs from the controller's nearest key."""
+    from lbd_recorder.bag_reader import read_topic
+    from lbd_recorder.evaluate import BALL_XY, ball_starts
+    from lbd_recorder.scripted_teacher import ball_demonstration_bag
+    from lbd_recorder.trainer import DEFAULTS, fit
+    from lbd_recorder.dataset import sequences
+    demo = ball_demonstration_bag(tmp_path / "demo", 60, seed=0, end_at_stop=True)
+    model = fit("esn", *sequences(load_demonstrations([demo], "image")), 1,
+                dict(DEFAULTS["image"]["esn"], washout=0, ridge=1e-2)).save(tmp_path / "m.npz", "image", {})
+    (start,) = ball_starts(BALL_XY, 1, seed=2000)
+    differs, ran, _ = ball_correction_bag(model, tmp_path / "all", 80, seed=1, labels="all", start=start)
+    labels = read_topic(tmp_path / "all", "/khepera/teacher_cmd")
+    assert 0 <= differs <= ran
+    assert len(labels) == ran and len(read_topic(tmp_path / "all", "/khepera/camera/image_raw")) == ran
+    teacher = {key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
+    assert {(int(m.left), int(m.right)) for _, m in labels} <= teacher
+    assert len(read_topic(tmp_path / "all", "/lbd/episode")) == 2      # one episode: its start and stop marks
+    gated, ran_g, _ = ball_correction_bag(model, tmp_path / "gated", 80, seed=1, start=start)
+    assert len(read_topic(tmp_path / "gated", "/khepera/teacher_cmd")) == gated <= ran_g
+    with pytest.raises(ValueError, match="labels must be one of"):
+        ball_correction_bag(model, tmp_path / "bad", 5, labels="some")

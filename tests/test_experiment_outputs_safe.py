@@ -25,7 +25,7 @@ INSIDE_FILES = {"mine.md": b"# my own table\n", "keep/raw.bin": bytes(range(255,
 # Commands whose results (inputs of the others) are made first, in this order.
 PRODUCERS = ("ch3_table31", "ch3_anticipation", "ch4_dagger", "ch4_table44", "ch5_evolve")
 COMMANDS = PRODUCERS + ("ch3_table32", "ch3_goforward", "ch3_disturbed", "ch3_models", "ch3_sweep", "ch4_table43",
-                        "ch4_teacher", "ch4_models", "ch5_eval", "ch5_table55", "ch5_kstudy", "ch5_nstudy",
+                        "ch4_teacher", "ch4_models", "ch4_mpl", "ch5_eval", "ch5_table55", "ch5_kstudy", "ch5_nstudy",
                         "ch5_counting", "ch5_gates", "ch5_chapter", "ch5_memory")
 
 
@@ -90,6 +90,8 @@ def commands(home):
                          "--out", home / "teacher"], home / "teacher", "table.md"),
         "ch4_models": (["--from", home / "t44", "--to", home / "shipped", "image_esn.npz"], home / "shipped",
                        "image_esn.npz"),
+        "ch4_mpl": (["--demos", 1, "--demo-steps", 30, "--repetitions", 1, "--out", home / "mpl"], home / "mpl",
+                    "report.md"),
         "ch5_eval": (["--controller", ctrl, "--seeds", "0:2", "--out", home / "eval"], home / "eval", "result.json"),
         "ch5_table55": (["--out", home / "t55", "--cells", "esn-fd", "--k", 2, *tiny5], home / "t55", "table.md"),
         # the studies run the same campaign code as ch5_table55: their cheap path that writes
@@ -204,7 +206,7 @@ def writers(root):
             "ch3_disturbed": ["--from", t31, "--am", amf, "--out"],
             "ch3_models": ["--from", t31, "--am", amf, "--hidden", 0, "--dest"],
             "ch3_sweep": ["--from", t31, "--am", amf, "--out"],
-            "ch4_table43": ["--out"], "ch4_table44": ["--out"], "ch4_dagger": ["--out"],
+            "ch4_table43": ["--out"], "ch4_table44": ["--out"], "ch4_dagger": ["--out"], "ch4_mpl": ["--out"],
             "ch5_eval": ["--controller", ctrl, "--seeds", "0:2", "--out"],
             "ch5_table55": ["--runs", 1, "--out"], "ch5_kstudy": ["--runs", 1, "--out"],
             "ch5_nstudy": ["--runs", 1, "--out"], "ch5_counting": ["--out"]}

@@ -119,3 +119,35 @@ def test_the_tolerance_selection_finds_the_bin_width_that_tells_the_commands_apa
     Y = np.where(which[:, None], [0.2, 0.4], [0.6, 0.6])
     tol, curve = select_mpl_tolerance(X, Y, 4, seed=3)
     assert tol == 0.02 and curve[0] < 1e-12 < min(curve[1:])
+
+
+def test_mpl_s_auto_is_chosen_with_the_tolerance_on_key_accuracy_and_used_by_the_trainer(tmp_path, demos):
+    from khepera_learning.mpl import MPLModel
+    from lbd_recorder.trainer import MPL_S_GRID, MPL_TOLERANCE_GRID, select_mpl_s
+    done = run("train", "--train", demos[0], demos[1], "--model", "mpl", "--s", "auto", "--repetitions", 2,
+               "--out-dir", tmp_path)
+    assert done.returncode == 0, done.stderr
+    m = MPLModel.load(tmp_path / "mpl.npz")
+    X, Y = (np.concatenate(a) for a in sequences(load_demonstrations([demos[0], demos[1]], "ir")))
+    s, tol, curve = select_mpl_s(X, Y, m.meta["train_seed"])
+    assert (m.s, m.tolerance) == (s, tol) == (m.meta["s"], m.meta["tolerance"])
+    assert m.meta["s_grid"] == [g for g in MPL_S_GRID if g <= 8] and m.meta["s_tolerance_grid"] == list(MPL_TOLERANCE_GRID)
+    np.testing.assert_allclose(m.meta["s_val_key_accuracy"], curve, rtol=1e-12)
+    assert np.max(curve) == curve[m.meta["s_grid"].index(s)][list(MPL_TOLERANCE_GRID).index(tol)]
+    assert "MPL (train) s and tolerance, chosen together per repetition" in done.stdout
+    bad = run("train", "--train", demos[0], "--model", "mpl", "--s", "0", "--out-dir", tmp_path / "b")
+    assert bad.returncode == 2 and "--s: must be auto or an integer >= 1, got '0'" in bad.stderr
+
+
+def test_the_s_selection_finds_rules_long_enough_to_see_past_a_constant_background():
+    """24 inputs, 20 of them a background that never changes (as the simulator's walls) and
+    4 that tell the commands apart: a rule of 1 input is mostly background, matches every
+    image and votes the commoner command (70 %); rules of 16 inputs nearly all include a
+    telling one."""
+    from lbd_recorder.trainer import select_mpl_s
+    rng = np.random.default_rng(5)
+    which = rng.random(300) < 0.3
+    X = np.hstack([np.full((300, 20), 0.55), np.where(which[:, None], 0.8, 0.2) + np.zeros((300, 4))])
+    Y = np.where(which[:, None], [0.4, 0.2], [0.2, 0.4])
+    s, tol, curve = select_mpl_s(X, Y, seed=1, tol_grid=(0.1,))
+    assert s >= 8 and curve[-1][0] > 0.95 and curve[0][0] < 0.8

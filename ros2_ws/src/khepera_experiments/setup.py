@@ -31,6 +31,7 @@ setup(
             "ch4_dagger = khepera_experiments.ch4_dagger:main",
             "ch4_teacher = khepera_experiments.ch4_teacher:main",
             "ch4_models = khepera_experiments.ch4_models:main",
+            "ch4_mpl = khepera_experiments.ch4_mpl:main",
             # chapter 5 (Tolman comb)
             "ch5_evolve = khepera_experiments.tolman_experiments:main_evolve",
             "ch5_eval = khepera_experiments.tolman_eval:main",

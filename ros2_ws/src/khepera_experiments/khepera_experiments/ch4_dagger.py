@@ -20,7 +20,12 @@ demonstration, at the teacher's first stop (at the ball: what follows is not the
 before this rule those steps were most of the overrides); every controller is refitted on
 demonstrations + its overrides. Both rounds' --ball-reps controllers (the same reservoirs)
 run experiment 1 (--ball-trials starts, 60 s each): failures = starts not reached; the
-teacher itself runs the same starts (its row in the report). --jobs spreads the corrected
+teacher itself runs the same starts (its row in the report). --ball-labels all labels
+every step of a corrected run with the teacher's key while the controller drives (DAgger's
+labelling) instead of the gated overrides; --ball-starts experiment1 starts the corrected
+runs in experiment 1's geometry (ball 90 degrees to the left, out of view) from seeds other
+than the evaluated starts' (the states where round 0 fails), instead of random
+demonstration scenes. --jobs spreads the corrected
 runs and the trials over processes (each is seeded: same numbers for any --jobs).
 
 Every choice is made on the demonstrations (the readout's ridge by blocked cross-validation,
@@ -42,6 +47,9 @@ import numpy as np
 
 from .outputs import OutputError, check_out_folder
 
+CORRECTION_LABELS = ("gated", "all")      # ball_correction_bag: a person's overrides, or DAgger's labels
+CORRECTION_STARTS = ("scenes", "experiment1")
+
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -62,6 +70,14 @@ def main(argv=None) -> int:
     ap.add_argument("--ball-runs", type=int, default=3, help="corrected runs per controller in round 1")
     ap.add_argument("--ball-steps", type=int, default=400, help="steps per corrected run")
     ap.add_argument("--ball-trials", type=int, default=11, help="experiment-1 starts per controller")
+    ap.add_argument("--ball-labels", default="gated", choices=CORRECTION_LABELS,
+                    help="find-and-reach round 1: gated (default: the teacher takes over where its key differs "
+                         "from the controller's nearest key) or all (DAgger: the controller drives, the teacher's "
+                         "key labels every step)")
+    ap.add_argument("--ball-starts", default="scenes", choices=CORRECTION_STARTS,
+                    help="where the corrected runs start: scenes (default: random demonstration scenes) or "
+                         "experiment1 (experiment 1's geometry, ball 90 degrees left, from seeds other than the "
+                         "evaluated starts')")
     ap.add_argument("--jobs", type=int, default=1, help="processes for the find-and-reach runs and trials")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -154,8 +170,11 @@ def ball_round(out, args) -> dict:
     p0 = [str(fit("esn", *shown, s, settings).save(out / f"ball_round0_{i}.npz", "image",
                                                    {"train_bags": [str(b) for b in demos]}))
           for i, s in enumerate(seeds)]
-    runs = [(p0[i], str(out / "bags" / f"ball_correction{i + 1}_{k + 1}"), args.ball_steps, args.seed + 2000 + k)
-            for i in range(len(seeds)) for k in range(args.ball_runs)]
+    # experiment-1 geometry from seed + 2000 + controller: never the evaluated starts (seed's)
+    where = ([ball_starts(BALL_XY, args.ball_runs, args.seed + 2000 + i) for i in range(len(seeds))]
+             if args.ball_starts == "experiment1" else [[None] * args.ball_runs] * len(seeds))
+    runs = [(p0[i], str(out / "bags" / f"ball_correction{i + 1}_{k + 1}"), args.ball_steps, args.seed + 2000 + k,
+             args.ball_labels, where[i][k]) for i in range(len(seeds)) for k in range(args.ball_runs)]
     overrides = _map(_correction, runs, args.jobs)
     log = [{"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran,
             "ended_at_stop": stop} for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))]
@@ -191,10 +210,10 @@ def _map(fn, jobs, n_jobs: int) -> list:
 def _correction(job) -> tuple:
     """One corrected run (a pool task): its bag written afresh; ball_correction_bag's
     (overridden steps, steps run, ended at the teacher's stop)."""
-    model, bag, steps, seed = job
+    model, bag, steps, seed, labels, start = job
     if os.path.exists(bag):
         shutil.rmtree(bag)
-    return ball_correction_bag(model, bag, steps, seed=seed)
+    return ball_correction_bag(model, bag, steps, seed=seed, labels=labels, start=start)
 
 
 def _teacher_trial(job) -> dict:
@@ -209,9 +228,13 @@ def _teacher_trial(job) -> dict:
 
 def ball_lines(ball, args) -> list:
     over = [c["overridden_steps"] for c in ball["corrections"]]
+    how = ("the teacher takes over where its key differs from the controller's nearest key" if args.ball_labels ==
+           "gated" else "DAgger labels: the controller drives, the teacher's key labels every step")
     lines = ["", f"Find and reach (one round): {args.ball_demos} demonstrations of up to 400 steps; round 1 adds "
-             f"{args.ball_runs} corrected runs of up to {args.ball_steps} steps per controller ({sum(over)} "
-             f"overridden steps in all, {min(over)} to {max(over)} per run); demonstrations and corrected runs end "
+             f"{args.ball_runs} corrected runs of up to {args.ball_steps} steps per controller from "
+             + ("random demonstration scenes" if args.ball_starts == "scenes" else
+                "experiment-1 starts of other seeds") + f" ({how}; {sum(over)} steps where the teacher's key "
+             f"differed, {min(over)} to {max(over)} per run); demonstrations and corrected runs end "
              f"at the teacher's first stop ({sum(c.get('ended_at_stop', False) for c in ball['corrections'])} of "
              f"{len(over)} corrected runs did, at the ball; "
              f"{sum(c.get('kept_samples', 0) for c in ball['corrections'])} corrected samples kept, the final stop "
@@ -232,11 +255,16 @@ def ball_lines(ball, args) -> list:
 
 
 def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "arena",
-                        robot: str = "khepera", end_at_stop: bool = True) -> int:
-    """The image controller drives from random_ball_scene(seed); the find-and-reach teacher
+                        robot: str = "khepera", end_at_stop: bool = True, labels: str = "gated",
+                        start=None) -> int:
+    """The image controller drives from random_ball_scene(seed), or from `start` with the
+    ball at BALL_XY; labels "gated" (a person's correction): the find-and-reach teacher
     (ball_key, on the same camera pipeline) takes over while its key differs from the
     controller's nearest key; each override goes between episode marks, written as
-    ball_demonstration_bag writes a demonstration. end_at_stop: the run ends at the
+    ball_demonstration_bag writes a demonstration. labels "all" (DAgger's labelling, Ross
+    et al. 2011): the controller drives every step and the teacher's key at every step is
+    recorded as its label, one episode (the count returned is then of the steps whose
+    nearest key the teacher's differs from). end_at_stop: the run ends at the
     teacher's first stop key (recorded), as a demonstration does (ball_demonstration_bag);
     else all `steps` run, and a controller that does not stop at the ball gets the teacher's
     stop, search and approach keys around it for the rest of the run (before this rule,
@@ -255,9 +283,16 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
+    from lbd_recorder.evaluate import BALL_XY
+    from lbd_recorder.scripted_teacher import place_ball
+    if labels not in CORRECTION_LABELS:
+        raise ValueError(f"labels must be one of {CORRECTION_LABELS}, got {labels!r}")
     kind, _, _, model = load_predictor(model_path, "image")
     state, step = model_stepper(kind, model)
-    w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
+    if start is None:
+        w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
+    else:
+        w = place_ball(load_world(world), BALL_XY)
     sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
     cam, pipe = CameraModel(width=80, height=60), CameraPipeline()
     keys = {k: key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
@@ -282,21 +317,22 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
             mine = tuple(np.clip(np.rint(OUT_SCALE * np.asarray(y, dtype=float)), -20, 20))
             want = ball_key(bx, r.proximity)
             nearest = min(keys, key=lambda q: (keys[q][0] - mine[0]) ** 2 + (keys[q][1] - mine[1]) ** 2)
-            press = nearest != want
+            differs = nearest != want
+            press = differs if labels == "gated" else True        # "all": one episode, every step labelled
             if press and not overriding:
                 episode += 1
                 mark("start", ns - 1)
             if not press and overriding:
                 mark("stop", ns - 1)
             overriding = press
-            cmd = keys[want] if press else mine
+            cmd = keys[want] if differs and labels == "gated" else mine     # "all": the controller always drives
             bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", img)))
             bag.write(f"/{robot}/proximity", ns + 1, serialize_message(
                 rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0))))
             if press:
-                n_over += 1
+                n_over += int(differs)
                 bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
-                    rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
+                    rm.wheel_speeds_msg(t, f"{robot}/base_link", *keys[want])))
             if end_at_stop and want == "stop":
                 stopped = True
                 break

@@ -20,7 +20,9 @@ alone before any closed-loop trial: the ESN/rESN ridge and the MPL tolerance by 
 cross-validation on the training set (trainer.fit_esn, select_mpl_tolerance), the best
 controller by set-2 error. --models runs only the named rows (e.g. image/esn); --readout key
 fits the ESN and rESN rows with the key readout (trainer: one output per teacher key,
-argmax; *a variant, not the thesis' regression readout, which is the default). --jobs runs the closed-loop trials in that many processes (same
+argmax; *a variant, not the thesis' regression readout, which is the default); --mpl-s
+auto fits the MPL row with s chosen with the tolerance by blocked cross-validation on
+held-out key accuracy (*a variant, not the thesis' s = 4, the default). --jobs runs the closed-loop trials in that many processes (same
 numbers for any value). Writes to --out: report.md (with the command and the wall time),
 report.json, models/ (every controller, with the command, seed and commit in its meta),
 trajectories.png (teacher vs the best image ESN from experiment-1 starts) and outputs.png
@@ -134,6 +136,9 @@ def parse(argv):
     ap.add_argument("--readout", default="regression", choices=READOUTS,
                     help="ESN/rESN readout: regression (default, the thesis') or key (one output per teacher "
                          "key, the largest one driven)")
+    ap.add_argument("--mpl-s", default="4", choices=("4", "auto"),
+                    help="MPL pixels per rule: 4 (default, Table 4.2) or auto (chosen with the tolerance per rule "
+                         "set by blocked cross-validation on held-out key accuracy; not the thesis')")
     args = ap.parse_args(argv)
     if args.models == "all":
         args.rows = list(ROWS)
@@ -187,6 +192,8 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
     settings = dict(DEFAULTS[inputs][kind])
     if kind == "nn":
         settings["iterations"] = args.iterations
+    if kind == "mpl" and args.mpl_s == "auto":     # the thesis' s = 4 rows' files stay as they were
+        settings["s"] = "auto"
     if kind in ("esn", "resn"):
         # the readout's ridge chosen per reservoir on the training set alone (blocked
         # cross-validation, trainer.fit_esn), never on the closed-loop results
@@ -251,7 +258,9 @@ def report_lines(table, trials, t45, best, sets, args, command, wall_s, key_acc=
             lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
                          f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
     lines += ["", f"ESN/rESN readout: {args.readout}" + (" (the thesis')" if args.readout == "regression" else
-              " (one output per teacher key, the largest driven; not the thesis')") + ". Held-out key accuracy "
+              " (one output per teacher key, the largest driven; not the thesis')") + "; MPL s: "
+              + ("4 (the thesis')" if args.mpl_s == "4" else "chosen per rule set with the tolerance on held-out key "
+                 "accuracy (not the thesis')") + ". Held-out key accuracy "
               "(share of set-2 samples whose rounded command of a set-1 fit is the teacher's), mean (min to max) "
               "over the repetitions:", ""]
     for key in ROWS:
@@ -298,7 +307,7 @@ def write_report(out, table, trials, t45, best, sets, args, provenance, t0, key_
         "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
                                       "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
                     for k, (a, b) in table.items()},
-        "readout": args.readout,
+        "readout": args.readout, "mpl_s": args.mpl_s,
         "key_accuracy": {f"{k[0]}/{k[1]}": v for k, v in (key_acc or {}).items()},
         "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
         "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},

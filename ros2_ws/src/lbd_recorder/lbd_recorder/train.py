@@ -64,7 +64,9 @@ def parse(argv):
     ap.add_argument("--hidden", type=int, help="NN hidden units (0 / 100)")
     ap.add_argument("--iterations", type=int, help="NN back-propagation passes (Table 4.1: 10 000)")
     ap.add_argument("--learning-rate", type=float, help="NN learning rate (1e-2)")
-    ap.add_argument("--s", type=int, help="MPL pixels per rule (4)")
+    ap.add_argument("--s", type=s_arg, help="MPL pixels per rule: a number >= 1 (default 4, the thesis') or auto "
+                                            "(chosen with the tolerance by blocked cross-validation on held-out key "
+                                            "accuracy)")
     ap.add_argument("--tolerance", type=tolerance_arg, help="MPL quantisation bin width: auto (default: chosen by "
                                                             "blocked cross-validation on the training bags) or a "
                                                             "number > 0")
@@ -100,6 +102,19 @@ def _auto_or_number(text, positive: bool):
 def tolerance_arg(text):
     """--tolerance: "auto" or a finite number > 0."""
     return _auto_or_number(text, positive=True)
+
+
+def s_arg(text):
+    """--s: "auto" or an integer >= 1."""
+    if text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be auto or an integer >= 1, got {text!r}")
+    return value
 
 
 def ridge_arg(text):
@@ -191,6 +206,8 @@ def ridge_record(fitted) -> dict:
     if name is None:
         return {}
     keys = (name, f"{name}_selection", f"{name}_grid", f"{name}_val_mse", f"{name}_val_key_accuracy", f"{name}_folds")
+    if "s_selection" in fitted.settings:          # MPL s "auto": s and the tolerance chosen together
+        keys += ("s", "s_selection", "s_grid", "s_tolerance_grid", "s_val_key_accuracy", "s_folds")
     return {k: fitted.settings[k] for k in keys if k in fitted.settings}
 
 
@@ -203,6 +220,13 @@ def ridge_lines(results, kinds) -> list:
         if p is None:
             continue
         st = runs[0][0].settings
+        if "s_selection" in st:
+            lines.append(f"{k.upper()} ({name}) s and tolerance, chosen together per repetition by {st['s_folds']}-fold "
+                         f"blocked cross-validation on the training set (held-out key accuracy) from s "
+                         f"{', '.join(str(g) for g in st['s_grid'])} x tolerance "
+                         f"{', '.join(f'{g:g}' for g in st['s_tolerance_grid'])}: "
+                         + ", ".join(f"s {r[0].settings['s']} tolerance {r[0].settings['tolerance']:g}" for r in runs))
+            continue
         how = (f"chosen per repetition by {st[p + '_folds']}-fold blocked cross-validation on the training set "
                + ("(held-out key accuracy) " if st.get("readout") == "key" else "")
                + f"from {', '.join(f'{g:g}' for g in st[p + '_grid'])}" if p + "_grid" in st else "given")

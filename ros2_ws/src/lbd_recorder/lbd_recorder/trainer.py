@@ -29,6 +29,10 @@ Models (Tables 4.1, 4.2; §2.3.4, §4.3.2):
         MPL_TOLERANCE_GRID by blocked cross-validation on the training samples
         (select_mpl_tolerance), like the ESN's ridge. The vote is not chosen so: an MSE
         criterion prefers the mean vote, whose blended commands the teacher never gave.
+        s "auto" (*a variant, not the thesis' s = 4): s and the tolerance chosen together
+        from MPL_S_GRID x MPL_TOLERANCE_GRID by the same blocked cross-validation, with
+        held-out key accuracy as the criterion (select_mpl_s: the MPL votes a teacher key,
+        as the key readout does; khepera_learning README, "MPL: what was wrong").
 Error = mean over samples and both outputs of (h(x) - y*)^2 on the /20-scaled commands
 (*the thesis writes a sum and calls it a mean; the mean is what its magnitudes fit).
 Repetitions: 11 (§4.2.3), seed k of `seeds_from(seed, 11)` draws run k's reservoir or
@@ -65,6 +69,9 @@ DEFAULTS = {
 INPUT_SCALING_GRID = (1.0, 0.3, 0.1)
 # MPL tolerance candidates (bin widths on inputs in [0, 1]: 50 bins ... 2).
 MPL_TOLERANCE_GRID = (0.02, 0.05, 0.1, 0.2, 0.5)
+# MPL pixels-per-rule candidates for s "auto" (*the thesis fixes s = 4; 32 of the 144 inputs
+# is the largest tried: beyond it few rules match a new image exactly).
+MPL_S_GRID = (1, 2, 4, 8, 16, 32)
 
 
 def seeds_from(seed: int, n: int) -> list:
@@ -162,6 +169,14 @@ def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
         X, Y = np.concatenate(Xs), np.concatenate(Ys)
         out = dict(settings)
         tolerance = settings.get("tolerance", mpl.TOLERANCE)
+        if settings["s"] == "auto":
+            tols = MPL_TOLERANCE_GRID if tolerance == "auto" else (float(tolerance),)
+            s_best, tolerance, curve = select_mpl_s(X, Y, seed, tol_grid=tols)
+            out.update(s=s_best, s_selection="blocked-cv-key-accuracy", s_grid=mpl_s_grid(X.shape[1]),
+                       s_tolerance_grid=list(tols), s_val_key_accuracy=curve, s_folds=CV_FOLDS,
+                       tolerance=tolerance)
+            model = mpl.fit_mpl(X, Y, s=s_best, seed=seed, tolerance=tolerance, vote=settings.get("vote", mpl.VOTE))
+            return Fitted(kind, seed, model, out)
         if tolerance == "auto":
             tolerance, curve = select_mpl_tolerance(X, Y, settings["s"], seed)
             out.update(tolerance=tolerance, tolerance_selection="blocked-cv", tolerance_grid=list(MPL_TOLERANCE_GRID),
@@ -192,6 +207,37 @@ def select_mpl_tolerance(X, Y, s: int, seed, grid=MPL_TOLERANCE_GRID, folds: int
     curve = [blocked_cv_mse(lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb),
                             X, Y, folds) for t in grid]
     return float(grid[int(np.argmin(curve))]), curve
+
+
+def blocked_cv_key_accuracy(fit_predict, X, Y, folds: int = CV_FOLDS) -> float:
+    """Share of samples, pooled over the `folds` contiguous blocks, whose command predicted
+    by fit_predict(X_rest, Y_rest, X_block) (rounded as the controller rounds it) is the
+    teacher's on both wheels."""
+    hits = 0
+    for block in blocked_folds(len(X), folds):
+        rest = np.ones(len(X), dtype=bool)
+        rest[block] = False
+        hits += int(np.sum(np.all(commands_of(fit_predict(X[rest], Y[rest], X[block])) == commands_of(Y[block]),
+                                  axis=1)))
+    return hits / len(X)
+
+
+def mpl_s_grid(n_inputs: int, s_grid=MPL_S_GRID) -> list:
+    """The s of the grid that fit n_inputs inputs (a rule's s features are distinct)."""
+    return [int(s) for s in s_grid if s <= n_inputs]
+
+
+def select_mpl_s(X, Y, seed, s_grid=MPL_S_GRID, tol_grid=MPL_TOLERANCE_GRID, folds: int = CV_FOLDS):
+    """(s, tolerance, held-out key accuracy [s][tolerance]): the pair whose MPL (the same
+    seed's rule draw) gives the teacher's command on the most held-out time blocks of the
+    training samples (the smallest s, then the smallest tolerance, on a tie). Only s that
+    fit the inputs are tried."""
+    from khepera_learning import mpl
+    grid = mpl_s_grid(X.shape[1], s_grid)
+    curve = [[blocked_cv_key_accuracy(lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb),
+                                      X, Y, folds) for t in tol_grid] for s in grid]
+    i, j = np.unravel_index(int(np.argmax(curve)), (len(grid), len(tol_grid)))      # argmax: the first maximum
+    return int(grid[i]), float(tol_grid[j]), curve
 
 
 def scaled_reservoir(res: Reservoir, scaling: float) -> Reservoir:
