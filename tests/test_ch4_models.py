@@ -35,7 +35,8 @@ def test_each_shipped_file_loads_and_says_what_made_it(name):
     experiment, inputs, kind = SHIPPED[name]
     _, _, meta = load_model(path)
     made = meta["made_by"]
-    experiment = experiment.removesuffix("_key")             # the key-readout file: ch4_table44 --readout key
+    # the key-readout and s-chosen files: ch4_table44 --readout key / --mpl-s auto
+    experiment = experiment.removesuffix("_key").removesuffix("_mplauto")
     assert made["experiment"] == experiment and made["command"].startswith(f"ros2 run khepera_experiments {experiment}")
     assert "/work" not in made["command"] and "/tmp" not in made["command"]     # a command anyone can rerun
     assert isinstance(made["command_seed"], int) and isinstance(made["train_seed"], int)

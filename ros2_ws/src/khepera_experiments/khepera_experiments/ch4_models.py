@@ -3,6 +3,7 @@ each saying what made it, and check that they regenerate bit for bit.
 
     ch4_models --from out/ch4/table44 --wander out/ch4/table43      # write the shipped files
     ch4_models --from-key out/ch4/table44_key image_esn_key.npz     # the key-readout image ESN
+    ch4_models --from-mpl-auto out/ch4/table44_mpl_auto image_mpl_auto.npz   # the MPL with s chosen
     ch4_models --check                                              # refit each, compare
 
 Shipped (into --to, default lbd_recorder's models/ folder of this checkout):
@@ -13,6 +14,9 @@ Shipped (into --to, default lbd_recorder's models/ folder of this checkout):
   image_esn_key.npz   the image ESN with the key readout (ch4_table44 --readout key: one
       output per teacher key, the largest drives; ours, not the thesis' regression readout),
       chosen the same way, from --from-key;
+  image_mpl_auto.npz   the MPL with s chosen with the tolerance by cross-validation on key
+      accuracy (ch4_table44 --mpl-s auto; ours, not the thesis' s = 4), chosen the same
+      way, from --from-mpl-auto;
   wander_esn.npz   ch4_table43's ESN on the IR readings (the same choice, on its test
       demonstration).
 Each file is the experiment's own file, with `made_by` added to its meta: the experiment's
@@ -37,6 +41,7 @@ from .ch3_models import git_commit
 EXIT_BAD_INPUT = 2
 SHIPPED = {"image_esn.npz": ("ch4_table44", "image", "esn"), "image_resn.npz": ("ch4_table44", "image", "resn"),
            "image_esn_key.npz": ("ch4_table44_key", "image", "esn"),
+           "image_mpl_auto.npz": ("ch4_table44_mplauto", "image", "mpl"),
            "image_mpl.npz": ("ch4_table44", "image", "mpl"), "image_nn.npz": ("ch4_table44", "image", "nn"),
            "wander_esn.npz": ("ch4_table43", "ir", "esn")}
 DEFAULT_TO = Path(__file__).resolve().parents[2] / "lbd_recorder" / "models"
@@ -60,7 +65,7 @@ def pick(source: Path, experiment: str, inputs: str, kind: str) -> Path:
 
 def experiment_args(experiment: str, command: str):
     """The experiment's parsed arguments from its recorded command line."""
-    experiment = "ch4_table44" if experiment == "ch4_table44_key" else experiment
+    experiment = "ch4_table44" if experiment.startswith("ch4_table44") else experiment
     words = shlex.split(command)
     words = words[words.index(experiment) + 1:]
     if experiment == "ch4_table44":
@@ -82,7 +87,7 @@ def ship(name: str, src: Path, to: Path, commit: str) -> Path:
     model_kind, _, meta = load_model(src)
     args = experiment_args(experiment, meta["command"])
     arrays = {k: v for k, v in read_npz(src).items() if k != META_ARRAY}
-    made_by = dict(experiment=experiment.removesuffix("_key"), command=meta["command"], command_seed=args.seed,
+    made_by = dict(experiment=experiment.removesuffix("_key").removesuffix("_mplauto"), command=meta["command"], command_seed=args.seed,
                    repetition=meta.get("repetition"), train_seed=meta["train_seed"], commit=meta["commit"],
                    chosen_by="lowest test-demonstration error of the repetitions")
     return save_model(to / name, model_kind, arrays, dict(meta, made_by=made_by, shipped_at=commit))
@@ -96,13 +101,15 @@ def refit(name: str, meta: dict, work: Path):
     made = meta["made_by"]
     args = experiment_args(experiment, made["command"])
     settings = dict(DEFAULTS[inputs][kind])
-    if experiment in ("ch4_table44", "ch4_table44_key"):
+    if experiment.startswith("ch4_table44"):
         from .ch4_target import demonstration
         bags = [demonstration(work / f"set1_demo{k + 1}", args, args.seed + k) for k in range(args.demos)]
         if kind == "nn":
             settings["iterations"] = args.iterations
         if getattr(args, "readout", "regression") != "regression" and kind in ("esn", "resn"):
             settings["readout"] = args.readout
+        if getattr(args, "mpl_s", "4") == "auto" and kind == "mpl":
+            settings["s"] = "auto"
     else:
         from lbd_recorder.scripted_teacher import demonstration_bag
 
@@ -137,6 +144,7 @@ def main(argv=None) -> int:
     ap.add_argument("--from", dest="src", help="a ch4_table44 output folder")
     ap.add_argument("--wander", help="a ch4_table43 output folder")
     ap.add_argument("--from-key", dest="src_key", help="a ch4_table44 --readout key output folder")
+    ap.add_argument("--from-mpl-auto", dest="src_mpl", help="a ch4_table44 --mpl-s auto output folder")
     ap.add_argument("--to", default=str(DEFAULT_TO), help="where the shipped files go (default: %(default)s)")
     ap.add_argument("--check", action="store_true", help="refit each shipped file and compare, bit for bit")
     ap.add_argument("names", nargs="*", help=f"files to write or check (default all: {', '.join(SHIPPED)})")
@@ -159,7 +167,7 @@ def main(argv=None) -> int:
             print(text)
             ok &= same
         return 0 if ok else 1
-    if not (args.src or args.wander or args.src_key):
+    if not (args.src or args.wander or args.src_key or args.src_mpl):
         print("ch4_models: give --from (a ch4_table44 folder) and/or --wander (a ch4_table43 folder), or --check",
               file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -167,7 +175,8 @@ def main(argv=None) -> int:
     try:
         for name in args.names or list(SHIPPED):
             experiment, inputs, kind = SHIPPED[name]
-            source = {"ch4_table44": args.src, "ch4_table44_key": args.src_key}.get(experiment, args.wander)
+            source = {"ch4_table44": args.src, "ch4_table44_key": args.src_key,
+                      "ch4_table44_mplauto": args.src_mpl}.get(experiment, args.wander)
             if source:
                 src = pick(Path(source), experiment, inputs, kind)
                 print(f"{ship(name, src, to, commit)} <- {src}")
