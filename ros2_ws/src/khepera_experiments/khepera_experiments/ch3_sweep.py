@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -170,7 +171,9 @@ def compute(args, prof, genomes, sources, out: Path) -> dict:
               f"({time.time() - t0:.0f} s)", flush=True)
 
     if args.jobs > 1 and jobs:
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+        from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
+        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn"), initializer=die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             for h, name, summary in pool.map(run_case, jobs):
                 keep(h, name, summary)
     else:

@@ -203,7 +203,8 @@ def _map(fn, jobs, n_jobs: int) -> list:
     if n_jobs <= 1:
         return [fn(j) for j in jobs]
     from concurrent.futures import ProcessPoolExecutor
-    with ProcessPoolExecutor(n_jobs) as pool:
+    from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
+    with ProcessPoolExecutor(n_jobs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         return list(pool.map(fn, jobs, chunksize=1))
 
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 import time
@@ -96,7 +97,8 @@ def run_trials(jobs, n_jobs: int) -> list:
     the numbers do not depend on n_jobs)."""
     if n_jobs <= 1:
         return [_trial(j) for j in jobs]
-    with ProcessPoolExecutor(n_jobs) as pool:
+    from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
+    with ProcessPoolExecutor(n_jobs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         return list(pool.map(_trial, jobs, chunksize=1))
 
 

@@ -41,10 +41,35 @@ def worker_threads(workers: int, cores: int | None = None) -> int:
     return max(1, (cores or os.cpu_count() or 1) // max(1, workers))
 
 
-def _init_worker(threads: int):
+def die_with_parent(parent_pid: int):
+    """Linux: have the kernel SIGKILL this process when its parent dies. A campaign command
+    killed outright (SIGKILL, an out-of-memory kill, a closed terminal's process group left
+    behind) cannot shut its pool down, and its workers would compute their runs to the end
+    for nobody: the parent writes every run file, so a worker has nothing to save. Hand-written
+    (ctypes prctl): the standard library has no PR_SET_PDEATHSIG. Elsewhere, nothing."""
+    import signal
+    import sys
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent_pid:          # the parent died before the request took effect
+        os._exit(1)
+
+
+PR_SET_PDEATHSIG = 1                        # <linux/prctl.h>
+
+
+def _init_worker(threads: int, parent_pid: int | None = None):
     """Runs first in each spawned worker. A spawned worker has already imported the parent's
     main module, which may have loaded numba or BLAS: those are limited where they stand."""
     import sys
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     for name in THREAD_VARIABLES:
         os.environ.setdefault(name, str(threads))
     threads = int(os.environ["NUMBA_NUM_THREADS"])
@@ -85,7 +110,8 @@ class LocalBackend:
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers,
                                              mp_context=multiprocessing.get_context(self.start_method),
-                                             initializer=_init_worker, initargs=(worker_threads(self.workers),))
+                                             initializer=_init_worker,
+                                             initargs=(worker_threads(self.workers), os.getpid()))
         return self._pool
 
     def map_unordered(self, fn: Callable, args_list: Iterable[Sequence[Any]]) -> Iterator[Tuple[int, Any]]:
