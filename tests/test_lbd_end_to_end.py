@@ -105,7 +105,8 @@ def test_teach_by_keys_record_train_and_drive(tmp_path):
 
         demo_truth = read_topic(bag, "/khepera/ground_truth")
         demo_xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for _, m in demo_truth])
-        assert np.linalg.norm(demo_xy[-1] - demo_xy[0]) > 0.1        # the keys moved the robot
+        # the keys moved the robot: the path driven (a wandering robot can end near its start)
+        assert np.linalg.norm(np.diff(demo_xy, axis=0), axis=1).sum() > 0.1
         marks = [json.loads(m.data)["event"] for _, m in read_topic(bag, "/lbd/episode")]
         assert marks == ["start", "stop"]
 
