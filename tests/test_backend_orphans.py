@@ -9,6 +9,8 @@ import time
 
 import pytest
 
+from test_bringup_lifecycle import alive       # running, a zombie counting as gone
+
 CHILD = """
 import threading, time
 from khepera_learning.backends import LocalBackend
@@ -23,15 +25,6 @@ if __name__ == "__main__":                               # spawned workers impor
     print(*pool._processes, flush=True)
     time.sleep(600)
 """
-
-
-def alive(pid: int) -> bool:
-    """Running (a zombie waiting for its reaper counts as gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
