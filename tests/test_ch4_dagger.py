@@ -81,3 +81,21 @@ def test_dagger_labels_every_step_while_the_controller_drives(tmp_path):
     assert len(read_topic(tmp_path / "gated", "/khepera/teacher_cmd")) == gated <= ran_g
     with pytest.raises(ValueError, match="labels must be one of"):
         ball_correction_bag(model, tmp_path / "bad", 5, labels="some")
+
+
+def test_dagger_runs_where_the_teacher_never_differs_still_add_their_labels(tmp_path):
+    """--ball-labels all: a run whose every step the controller's nearest key is the
+    teacher's still holds the teacher's exact key at every step (a rounded (5, 8) against
+    (4, 8) is such a step); round 1 must keep those samples."""
+    out = tmp_path / "dagger"
+    args = ["--out", str(out), "--demos", "2", "--demo-steps", "20", "--runs", "1", "--steps", "20",
+            "--eval-runs", "1", "--repetitions", "1", "--ball-demos", "3", "--ball-reps", "2", "--ball-runs", "2",
+            "--ball-steps", "60", "--ball-trials", "1", "--ball-labels", "all", "--ball-starts", "experiment1"]
+    r = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_dagger", *args], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    log = json.loads((out / "report.json").read_text())["ball"]["corrections"]
+    assert any(c["overridden_steps"] == 0 for c in log)            # the case this test is about
+    for c in log:
+        (demo,) = load_demonstrations([c["bag"]], "image")
+        assert c["kept_samples"] == sum(len(e.Y) for e in demo.episodes) > 0

@@ -178,10 +178,12 @@ def ball_round(out, args) -> dict:
     overrides = _map(_correction, runs, args.jobs)
     log = [{"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran,
             "ended_at_stop": stop} for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))]
-    for c in log:       # an override of the final stop alone leaves no sample (the dataset drops trailing zeros)
+    # the samples each bag gives the dataset: none for a gated run without overrides or whose
+    # only override is the final stop (trailing zeros are dropped); with --ball-labels all,
+    # every step, also where the teacher's key is the controller's nearest (a one-unit miss)
+    for c in log:
         try:
-            c["kept_samples"] = sum(len(x) for x in sequences(load_demonstrations([c["bag"]], "image"))[0]) \
-                if c["overridden_steps"] else 0
+            c["kept_samples"] = sum(len(x) for x in sequences(load_demonstrations([c["bag"]], "image"))[0])
         except DatasetError:
             c["kept_samples"] = 0
     p1 = []
