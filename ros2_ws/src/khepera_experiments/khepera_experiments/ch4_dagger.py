@@ -157,7 +157,7 @@ def ball_round(out, args) -> dict:
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
     from lbd_recorder.trainer import DEFAULTS, fit, seeds_from
 
-    from .ch4_target import run_trials
+    from .ch4_target import pool_map, run_trials
     settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")     # ch4_table44's ESN row
     demos = []
     for k in range(args.ball_demos):
@@ -175,39 +175,35 @@ def ball_round(out, args) -> dict:
              if args.ball_starts == "experiment1" else [[None] * args.ball_runs] * len(seeds))
     runs = [(p0[i], str(out / "bags" / f"ball_correction{i + 1}_{k + 1}"), args.ball_steps, args.seed + 2000 + k,
              args.ball_labels, where[i][k]) for i in range(len(seeds)) for k in range(args.ball_runs)]
-    overrides = _map(_correction, runs, args.jobs)
+    overrides = pool_map(_correction, runs, args.jobs)
     log = [{"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran,
             "ended_at_stop": stop} for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))]
     # the samples each bag gives the dataset: none for a gated run without overrides or whose
     # only override is the final stop (trailing zeros are dropped); with --ball-labels all,
     # every step, also where the teacher's key is the controller's nearest (a one-unit miss)
+    kept = {}                    # bag -> its episodes (Xs, Ys), each bag read once
     for c in log:
         try:
-            c["kept_samples"] = sum(len(x) for x in sequences(load_demonstrations([c["bag"]], "image"))[0])
+            kept[c["bag"]] = sequences(load_demonstrations([c["bag"]], "image"))
         except DatasetError:
-            c["kept_samples"] = 0
+            pass
+        c["kept_samples"] = sum(len(x) for x in kept[c["bag"]][0]) if c["bag"] in kept else 0
     p1 = []
     for i, s in enumerate(seeds):
-        bags = demos + [Path(c["bag"]) for c in log if c["controller"] == i and c["kept_samples"]]
-        p1.append(str(fit("esn", *sequences(load_demonstrations(bags, "image")), s, settings).save(
+        fixes = [c["bag"] for c in log if c["controller"] == i and c["bag"] in kept]
+        # the demonstrations' episodes, then each correction's: what loading them together gives
+        Xs = shown[0] + [x for b in fixes for x in kept[b][0]]
+        Ys = shown[1] + [y for b in fixes for y in kept[b][1]]
+        bags = demos + [Path(b) for b in fixes]
+        p1.append(str(fit("esn", Xs, Ys, s, settings).save(
             out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in bags]})))
     print("ch4_dagger: find-and-reach controllers fitted and corrected", file=sys.stderr, flush=True)
     starts = ball_starts(BALL_XY, args.ball_trials, args.seed)
     jobs = [(p, "image", st, BALL_XY, 60.0, k) for p in p0 + p1 for k, st in enumerate(starts)]
     res = iter(run_trials(jobs, args.jobs))
     rounds = {name: [[next(res) for _ in starts] for _ in seeds] for name in ("round 0", "round 1")}
-    teacher = _map(_teacher_trial, [(st, k) for k, st in enumerate(starts)], args.jobs)
+    teacher = pool_map(_teacher_trial, [(st, k) for k, st in enumerate(starts)], args.jobs)
     return {"corrections": log, "experiment1": rounds, "teacher": teacher}
-
-
-def _map(fn, jobs, n_jobs: int) -> list:
-    """fn over the jobs in order, in n_jobs processes when > 1 (each job is seeded)."""
-    if n_jobs <= 1:
-        return [fn(j) for j in jobs]
-    from concurrent.futures import ProcessPoolExecutor
-    from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
-    with ProcessPoolExecutor(n_jobs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
-        return list(pool.map(fn, jobs, chunksize=1))
 
 
 def _correction(job) -> tuple:

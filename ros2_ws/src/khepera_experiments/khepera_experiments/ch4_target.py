@@ -92,14 +92,19 @@ def _trial(job):
     return find_ball_trial(path, inputs, start, ball, limit, seed=seed, trace=bool(trace and trace[0]))
 
 
-def run_trials(jobs, n_jobs: int) -> list:
-    """The trials in order; n_jobs > 1 spreads them over processes (each trial is seeded, so
-    the numbers do not depend on n_jobs)."""
+def pool_map(fn, jobs, n_jobs: int) -> list:
+    """fn (a module-level function) over the jobs, results in order; n_jobs > 1 spreads them
+    over processes (each job is seeded, so the numbers do not depend on n_jobs)."""
     if n_jobs <= 1:
-        return [_trial(j) for j in jobs]
+        return [fn(j) for j in jobs]
     from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
     with ProcessPoolExecutor(n_jobs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
-        return list(pool.map(_trial, jobs, chunksize=1))
+        return list(pool.map(fn, jobs, chunksize=1))
+
+
+def run_trials(jobs, n_jobs: int) -> list:
+    """The trials (find_ball_trial jobs) in order, in n_jobs processes."""
+    return pool_map(_trial, jobs, n_jobs)
 
 
 def label(key) -> str:
