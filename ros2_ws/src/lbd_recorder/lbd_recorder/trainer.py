@@ -168,33 +168,36 @@ def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
             raise ValueError("model 'mpl' needs khepera_learning.mpl, which is not installed") from None
         X, Y = np.concatenate(Xs), np.concatenate(Ys)
         out = dict(settings)
-        tolerance = settings.get("tolerance", mpl.TOLERANCE)
-        if settings["s"] == "auto":
+        s, tolerance = settings["s"], settings.get("tolerance", mpl.TOLERANCE)
+        if s == "auto":
             tols = MPL_TOLERANCE_GRID if tolerance == "auto" else (float(tolerance),)
-            s_best, tolerance, curve = select_mpl_s(X, Y, seed, tol_grid=tols)
-            out.update(s=s_best, s_selection="blocked-cv-key-accuracy", s_grid=mpl_s_grid(X.shape[1]),
+            s, tolerance, curve = select_mpl_s(X, Y, seed, tol_grid=tols)
+            out.update(s=s, s_selection="blocked-cv-key-accuracy", s_grid=mpl_s_grid(X.shape[1]),
                        s_tolerance_grid=list(tols), s_val_key_accuracy=curve, s_folds=CV_FOLDS,
                        tolerance=tolerance)
-            model = mpl.fit_mpl(X, Y, s=s_best, seed=seed, tolerance=tolerance, vote=settings.get("vote", mpl.VOTE))
-            return Fitted(kind, seed, model, out)
-        if tolerance == "auto":
-            tolerance, curve = select_mpl_tolerance(X, Y, settings["s"], seed)
+        elif tolerance == "auto":
+            tolerance, curve = select_mpl_tolerance(X, Y, s, seed)
             out.update(tolerance=tolerance, tolerance_selection="blocked-cv", tolerance_grid=list(MPL_TOLERANCE_GRID),
                        tolerance_val_mse=curve, tolerance_folds=CV_FOLDS)
-        model = mpl.fit_mpl(X, Y, s=settings["s"], seed=seed, tolerance=tolerance,
-                            vote=settings.get("vote", mpl.VOTE))
+        model = mpl.fit_mpl(X, Y, s=s, seed=seed, tolerance=tolerance, vote=settings.get("vote", mpl.VOTE))
         return Fitted(kind, seed, model, out)
     raise ValueError(f"unknown model {kind!r} (one of {MODELS})")
 
 
-def blocked_cv_mse(fit_predict, X, Y, folds: int = CV_FOLDS) -> float:
-    """MSE pooled over the `folds` contiguous blocks of (X, Y), each block predicted by
-    fit_predict(X_rest, Y_rest, X_block) (a model fitted on the other blocks)."""
-    sse = 0.0
+def held_out_blocks(fit_predict, X, Y, folds: int = CV_FOLDS):
+    """(prediction, targets) of each of the `folds` contiguous blocks of (X, Y), the block
+    predicted by fit_predict(X_rest, Y_rest, X_block) (a model fitted on the other blocks)."""
     for block in blocked_folds(len(X), folds):
         rest = np.ones(len(X), dtype=bool)
         rest[block] = False
-        e = fit_predict(X[rest], Y[rest], X[block]) - Y[block]
+        yield fit_predict(X[rest], Y[rest], X[block]), Y[block]
+
+
+def blocked_cv_mse(fit_predict, X, Y, folds: int = CV_FOLDS) -> float:
+    """MSE pooled over the held-out blocks (held_out_blocks)."""
+    sse = 0.0
+    for P, T in held_out_blocks(fit_predict, X, Y, folds):
+        e = P - T
         sse += float(np.sum(e * e))
     return sse / Y.size
 
@@ -210,15 +213,10 @@ def select_mpl_tolerance(X, Y, s: int, seed, grid=MPL_TOLERANCE_GRID, folds: int
 
 
 def blocked_cv_key_accuracy(fit_predict, X, Y, folds: int = CV_FOLDS) -> float:
-    """Share of samples, pooled over the `folds` contiguous blocks, whose command predicted
-    by fit_predict(X_rest, Y_rest, X_block) (rounded as the controller rounds it) is the
-    teacher's on both wheels."""
-    hits = 0
-    for block in blocked_folds(len(X), folds):
-        rest = np.ones(len(X), dtype=bool)
-        rest[block] = False
-        hits += int(np.sum(np.all(commands_of(fit_predict(X[rest], Y[rest], X[block])) == commands_of(Y[block]),
-                                  axis=1)))
+    """Share of samples, pooled over the held-out blocks (held_out_blocks), whose predicted
+    command (rounded as the controller rounds it) is the teacher's on both wheels."""
+    hits = sum(int(np.sum(np.all(commands_of(P) == commands_of(T), axis=1)))
+               for P, T in held_out_blocks(fit_predict, X, Y, folds))
     return hits / len(X)
 
 
