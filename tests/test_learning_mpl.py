@@ -88,3 +88,19 @@ def test_bad_arguments():
     m = fit_mpl(np.zeros((4, 3)), np.zeros((4, 2)), s=2)
     with pytest.raises(ValueError, match=r"shape \(T, 3\)"):
         m.predict(np.zeros((2, 4)))
+
+
+def test_the_voters_are_the_rules_nearest_the_input_and_the_vote_is_predicts():
+    """vote_with_voters: the vote predict gives, the smallest rule distance, and how many
+    rules are at it (computed in predict's chunks, never the whole (T, R, s) array)."""
+    rng = np.random.default_rng(3)
+    X = rng.uniform(0, 1, (60, 8))
+    m = fit_mpl(X, (X[:, :2] > 0.5).astype(float), s=3, seed=1)
+    Q = rng.uniform(0, 1, (25, 8))
+    vote, dist, count = m.vote_with_voters(Q)
+    d = m.distances(Q)
+    np.testing.assert_array_equal(vote, m.predict(Q))
+    np.testing.assert_array_equal(dist, d.min(axis=1))
+    np.testing.assert_array_equal(count, (d == d.min(axis=1, keepdims=True)).sum(axis=1))
+    v0, d0, c0 = m.vote_with_voters(X[:5])                      # each training image matches its own rule
+    assert (d0 == 0).all() and (c0 >= 1).all()

@@ -65,14 +65,13 @@ def read_rule_set(model, X, Y, seen) -> dict:
     """What one rule set votes on the samples (X, Y): key accuracy overall, out of view and
     in view, the left share out of view, the matching rules per image."""
     from lbd_recorder.trainer import commands_of
-    got, want = commands_of(model.predict(X)), commands_of(Y)
+    vote, dist, voters = model.vote_with_voters(X)
+    got, want = commands_of(vote), commands_of(Y)
     hit = np.all(got == want, axis=1)
     left = np.all(got == LEFT, axis=1)
-    d = model.distances(X)
-    voters = (d == d.min(axis=1, keepdims=True)).sum(axis=1)
     return {"accuracy": float(hit.mean()), "accuracy_unseen": float(hit[~seen].mean()),
             "accuracy_seen": float(hit[seen].mean()), "left_unseen": float(left[~seen].mean()),
-            "exact_match_share": float(np.mean(d.min(axis=1) == 0)), "median_voters": float(np.median(voters)),
+            "exact_match_share": float(np.mean(dist == 0)), "median_voters": float(np.median(voters)),
             "rules": int(model.n_rules), "confusion": confusion(want, got)}
 
 

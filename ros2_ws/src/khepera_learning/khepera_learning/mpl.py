@@ -106,8 +106,14 @@ class MPLModel:
 
     def predict(self, X) -> np.ndarray:
         """The vote (T, n_outputs) for inputs X (T, n_inputs)."""
+        return self.vote_with_voters(X)[0]
+
+    def vote_with_voters(self, X):
+        """(the vote (T, n_outputs), the voting rules' distance (T,), how many rules voted
+        (T,)) for inputs X (T, n_inputs); distance 0 = the rules that match exactly."""
         X = self._inputs(X)
         out = np.zeros((len(X), self.n_outputs))
+        dist, count = np.zeros(len(X), dtype=np.int64), np.zeros(len(X), dtype=np.int64)
         step = max(1, _CHUNK_ELEMENTS // max(1, self.n_rules * self.s))
         classes, onehot = self._classes() if self.vote == "majority" else (None, None)
         for a in range(0, len(X), step):
@@ -121,7 +127,8 @@ class MPLModel:
             if self.no_match == "zero":
                 y[dmin[:, 0] > 0] = 0.0
             out[a:a + step] = y
-        return out
+            dist[a:a + step], count[a:a + step] = dmin[:, 0], voters.sum(axis=1)
+        return out, dist, count
 
     def save(self, path, **meta):
         """An mpl model file: features, values, outputs; meta n_inputs, s, tolerance,
