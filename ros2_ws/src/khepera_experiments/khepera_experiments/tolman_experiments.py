@@ -32,7 +32,8 @@ from .outputs import check_out_file, check_out_folder, one_line_errors
 from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
                           evolve_neat, run_seeds)
 
-# Table 5.5 / 5.6 as PROTOCOLS.md §3.8 re-attached them (rows: fitness, method).
+# Tables 5.5 / 5.6 with their rows re-attached from §5.3.3's text (doc/chapter5.md, "The thesis'
+# Tables 5.5 and 5.6"; rows: fitness, method).
 THESIS_T55 = {("fd", "neat"): (4.6e-2, 0.97, 98, 78, "57.4 ± 37.2"), ("fd", "esn"): (4.5e-2, 0.18, 99, 70, "59.06 ± 31.52"),
               ("fi", "neat"): (1e-2, 0.94, 95, 76, "72.87 ± 14.8"), ("fi", "esn"): (9.33e-4, 0.84, 98, 24, "43.75 ± 32.0")}
 THESIS_T56 = {("fd", "neat"): (44, "59.6 ± 21.26"), ("fd", "esn"): (40, "47.7 ± 5.43"),
@@ -220,7 +221,8 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
              partial_note(args.runs, args.budget, cells=cells),
              "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
              "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
-             "mazes; success = getting within half a branch length of x*. Thesis rows from PROTOCOLS.md §3.8.", "",
+             "mazes; success = getting within half a branch length of x*. Thesis rows: §5.3.3, re-attached from "
+             "its text (doc/chapter5.md of khepera_experiments, \"The thesis' Tables 5.5 and 5.6\").", "",
              comb_line(getattr(args, "comb_setting", THESIS_COMB)), "",
              "| fitness | method | runs | best fitness | median fitness | best success | median success | "
              "average success | thesis: best f | median f | best s | median s | average s |",
