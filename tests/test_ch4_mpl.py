@@ -55,3 +55,10 @@ def test_reading_a_rule_set_splits_by_whether_the_ball_is_in_view():
     m1 = mpl.fit_mpl(X, Y, s=1, seed=0, tolerance=0.1)          # mostly background rules: all match
     r1 = read_rule_set(m1, X, Y, seen)
     assert r1["median_voters"] > 10
+
+
+def test_a_bad_count_is_one_line_before_any_demonstration(tmp_path):
+    r = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_mpl", "--out", str(tmp_path / "m"),
+                        "--repetitions", "0"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--repetitions must be at least 1, got 0" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "m").exists()
