@@ -6,7 +6,10 @@ controllers have none, or only a memory that is not a count, and must fail it:
   (2) clock     "turn into the first opening after step N", over a sweep of N
   (3) reactive  a right-wall follower (khepera_experiments.tolman_rules)
   (4) ff        the feed-forward net (8 -> 2, no hidden layer) evolved by sep-CMA-ES with
-                the full budget on the setting (ch5_evolve --method ff), one run per seed
+                the full budget on the setting (ch5_evolve --method ff --fitness fd), one
+                run per seed: as many seeds as a chapter cell has runs (16), since one
+                lucky run in sixteen is what a cell's best reports
+      ff_fi     the same with F_i (--fitness fi): the chapter has both
 and one that counts must pass it:
   (5) count     counts the openings on its right and takes the third
 
@@ -16,11 +19,13 @@ can get, picked with hindsight). The setting is valid when (1)-(4) stay <= --bou
 a controller that guesses one of the last three branches gets 33 %, and 40 is that plus
 1.5 binomial sd on 100 combs) and (5) reaches --count-bound (99 %).
 
-    ros2 run khepera_experiments ch5_gates --comb gated
+    ros2 run khepera_experiments ch5_gates --comb gated2
     ros2 run khepera_experiments ch5_gates --comb thesis --ff-seeds 0,1
+    ros2 run khepera_experiments ch5_gates --comb gated2 --gates ff --ff-seeds 0:8    # a part
 
 Writes OUT/<setting name>/table.md and gates.json (default OUT results/ch5/gates), and
-the feed-forward champions as controller files (ff_seed<S>.npz, for ch5_eval). Exit 0
+the feed-forward champions as controller files (ff_seed<S>.npz for F_d, ff_fi_seed<S>.npz
+for F_i, for ch5_eval). Exit 0
 whether or not the setting passes (the table says); a bad argument: one line, exit 2.
 """
 from __future__ import annotations
@@ -43,7 +48,9 @@ from .tolman_task import BUDGET_EPOCHS, ESNSetting, TolmanTask, evolve_esn, held
 
 BOUND_PERCENT = 40.0
 RULE_GATES = ("distance", "clock", "reactive", "count")
-GATES = RULE_GATES + ("ff",)
+FF_GATES = {"ff": "fd", "ff_fi": "fi"}        # gate -> the fitness its runs are evolved on
+GATES = RULE_GATES + tuple(FF_GATES)
+FF_SEEDS = "0:16"                            # a chapter cell's 16 runs
 COUNT_BOUND_PERCENT = 99.0
 ROBOTS_PER_ROLLOUT = 20_000          # trajectories of one rollout kept in memory (~150 MB at T = 320)
 CONTROL_PERIOD_S = 0.1
@@ -110,23 +117,24 @@ def _branches(first) -> dict:
     return branch_counts(first)
 
 
-def ff_gate(comb, test, fresh, seeds, budget, k, out_dir) -> dict:
-    """The feed-forward baseline: one ch5_evolve --method ff run per seed on the setting,
-    its champion on the gate's test and fresh combs; champions saved for ch5_eval."""
+def ff_gate(comb, test, fresh, seeds, budget, k, out_dir, fitness="fd") -> dict:
+    """The feed-forward baseline: one ch5_evolve --method ff --fitness FITNESS run per seed
+    on the setting, its champion on the gate's test and fresh combs; champions saved for
+    ch5_eval."""
     from .tolman_experiments import cell_setting, save_champion
     from .tolman_task import esn_controller, semantic
     runs = []
     for s in seeds:
         t0 = time.perf_counter()
-        setting = cell_setting("ff", "fd", k, 100, budget, comb=comb)
-        task = TolmanTask(epochs=k).with_comb(comb)
+        setting = cell_setting("ff", fitness, k, 100, budget, comb=comb)
+        task = TolmanTask(epochs=k, fitness=fitness).with_comb(comb)
         es = ESNSetting(**setting["esn"])
         r = evolve_esn(es, task, s)
         ctrl = esn_controller(es, 0, task)
         on = {name: semantic(ctrl, r["champion_x"], combs, s + 7, task) for name, combs in
               (("test", test), ("fresh", fresh))}
-        save_champion(out_dir / f"ff_seed{s}.npz", setting, r, s)
-        print(f"ch5_gates: ff seed {s}: {int(on['test']['successes'][0])}/{len(test)} test, "
+        save_champion(out_dir / f"{'ff' if fitness == 'fd' else 'ff_fi'}_seed{s}.npz", setting, r, s)
+        print(f"ch5_gates: ff {fitness} seed {s}: {int(on['test']['successes'][0])}/{len(test)} test, "
               f"{int(on['fresh']['successes'][0])}/{len(fresh)} fresh; {time.perf_counter() - t0:.0f} s",
               file=sys.stderr, flush=True)
         runs.append({"seed": s, "test": int(on["test"]["successes"][0]), "fresh": int(on["fresh"]["successes"][0]),
@@ -147,7 +155,9 @@ def verdict(gates: dict, n_test: int, n_fresh: int, bound: float, count_bound: f
 
 
 GATE_TITLES = {"distance": "(1) distance rule, best D of the sweep", "clock": "(2) clock, best N of the sweep",
-               "reactive": "(3) right-wall follower (reactive)", "ff": "(4) feed-forward net, full budget, best seed",
+               "reactive": "(3) right-wall follower (reactive)",
+               "ff": "(4) feed-forward net, F_d, full budget, best seed",
+               "ff_fi": "(4) feed-forward net, F_i, full budget, best seed",
                "count": "(5) counting rule"}
 
 
@@ -163,12 +173,12 @@ def table(comb, gates, v, args, command: list, wall_s: list) -> str:
              f"| gate | best on {args.test_combs} test combs | best on {args.fresh_combs} fresh | rule / seed of the "
              f"best on fresh | first branch on fresh (1, 2, 3, 4, none, out) | passes | wall s |",
              "|---|---|---|---|---|---|---|"]
-    for gate in ("distance", "clock", "reactive", "ff", "count"):
+    for gate in ("distance", "clock", "reactive", "ff", "ff_fi", "count"):
         if gate not in gates:
             continue
         d = gates[gate]
         pt, pf, ok = v["rows"][gate]
-        if gate == "ff":
+        if gate in FF_GATES:
             best = int(np.argmax(d["fresh"]))
             who, fb = f"seed {d['runs'][best]['seed']}", d["runs"][best]["first_branch_fresh"]
         else:
@@ -192,10 +202,13 @@ def table(comb, gates, v, args, command: list, wall_s: list) -> str:
         lo, mean, hi = gates["count"]["steps_fresh"]
         lines += [f"Counter's steps to x* on the fresh combs (its successes): fastest {lo}, mean {mean:.1f}, slowest "
                   f"{hi} of T = {comb.steps}.", ""]
-    if "ff" in gates:
-        lines.append("feed-forward runs (seed: test, fresh, its own 100 test mazes): " + "; ".join(
-            f"{r['seed']}: {r['test']}, {r['fresh']}, {r['own_test_successes']}" for r in gates["ff"]["runs"]) + ".")
-        lines.append("")
+    for gate, fitness in FF_GATES.items():
+        if gate in gates:
+            runs = gates[gate]["runs"]
+            lines.append(f"feed-forward F_{fitness[1]} runs, {len(runs)} seeds (seed: test, fresh, its own 100 test "
+                         "mazes): " + "; ".join(f"{r['seed']}: {r['test']}, {r['fresh']}, {r['own_test_successes']}"
+                                                for r in runs) + ".")
+            lines.append("")
     lines += [(f"Wall time {wall_s[0]:.0f} s" if len(wall_s) == 1 else
                f"Wall times of the {len(wall_s)} parts (each its own process, run side by side, so the longest is "
                f"the elapsed time): " + ", ".join(f"{w:.0f} s" for w in wall_s))
@@ -221,14 +234,19 @@ def command_line(argv) -> str:
 
 
 def _seeds(ap, text) -> list:
+    """--ff-seeds: none, A:B (seeds A..B-1) or seeds separated by commas."""
     if text.strip().lower() == "none":
         return []
     try:
-        values = [int(v) for v in text.split(",")]
+        if ":" in text:
+            a, b = (int(v) for v in text.split(":"))
+            values = list(range(a, b)) or [-1]
+        else:
+            values = [int(v) for v in text.split(",")]
     except ValueError:
         values = [-1]
     if not values or min(values) < 0:
-        ap.error(f"--ff-seeds wants seeds >= 0 separated by commas (or none), got {text!r}")
+        ap.error(f"--ff-seeds wants seeds >= 0: A:B or separated by commas (or none), got {text!r}")
     return values
 
 
@@ -236,15 +254,16 @@ def _seeds(ap, text) -> list:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ap = argparse.ArgumentParser(prog="ch5_gates", description=__doc__.split("\n")[0])
-    ap.add_argument("--comb", default="gated", metavar="NAME|FILE.json",
-                    help="comb setting (presets thesis = legacy, gated; or a JSON file). Default gated")
+    ap.add_argument("--comb", default="gated2", metavar="NAME|FILE.json",
+                    help="comb setting (presets thesis = legacy, gated, gated2; or a JSON file). Default gated2")
     ap.add_argument("--out", default="results/ch5/gates", help="folder; the table goes to OUT/<setting name>/")
     ap.add_argument("--seed", type=int, default=0, help="test combs from SEED, fresh combs from SEED + 1")
     ap.add_argument("--test-combs", type=int, default=100)
     ap.add_argument("--fresh-combs", type=int, default=1000)
     ap.add_argument("--distance-step", type=float, default=0.04, help="D sweep step, m")
     ap.add_argument("--clock-step", type=int, default=4, help="N sweep step, control steps")
-    ap.add_argument("--ff-seeds", default="0,1", help="feed-forward runs' seeds (none: skip gate 4)")
+    ap.add_argument("--ff-seeds", default=FF_SEEDS,
+                    help=f"feed-forward runs' seeds, A:B or commas (none: skip gate 4). Default {FF_SEEDS}")
     ap.add_argument("--ff-budget", type=int, default=BUDGET_EPOCHS, help="epochs per feed-forward run")
     ap.add_argument("--k", type=int, default=16, help="epochs per evaluation of the feed-forward runs")
     ap.add_argument("--bound", type=float, default=BOUND_PERCENT, help="gates 1-4 pass at or below (%%)")
@@ -277,8 +296,9 @@ def main(argv=None) -> int:
     fresh = draw_combs(args.fresh_combs, seed=args.seed + 1, geometry=comb.geometry)
     gates = rule_gates(comb, test, fresh, args.seed, args.distance_step, args.clock_step, only)
     out.mkdir(parents=True, exist_ok=True)
-    if seeds and "ff" in only:
-        gates["ff"] = ff_gate(comb, test, fresh, seeds, args.ff_budget, args.k, out)
+    for gate, fitness in FF_GATES.items():
+        if seeds and gate in only:
+            gates[gate] = ff_gate(comb, test, fresh, seeds, args.ff_budget, args.k, out, fitness)
     key = {"comb": comb.to_dict(), "test_combs": args.test_combs, "fresh_combs": args.fresh_combs, "seed": args.seed,
            "bound": args.bound, "count_bound": args.count_bound}
     text = write_results(out, key, gates, command_line(argv), time.perf_counter() - t0, args)
@@ -298,7 +318,8 @@ def write_results(out: pathlib.Path, key: dict, gates: dict, command: str, wall_
         if path.exists():
             old = json.loads(path.read_text())
             if {k: old.get(k) for k in key} == json.loads(json.dumps(key)):
-                gates = {**old["gates"], **gates, **_merged_ff(old["gates"].get("ff"), gates.get("ff"))}
+                gates = {**old["gates"], **gates,
+                         **{g: m for g in FF_GATES if (m := _merged_ff(old["gates"].get(g), gates.get(g)))}}
                 commands = old.get("commands", []) + commands
                 walls = old.get("walls_s", []) + walls
         v = verdict(gates, key["test_combs"], key["fresh_combs"], key["bound"], key["count_bound"])
@@ -313,15 +334,16 @@ def write_results(out: pathlib.Path, key: dict, gates: dict, command: str, wall_
     return text
 
 
-def _merged_ff(old, new) -> dict:
-    """The feed-forward runs of both parts, by seed (a seed run again replaces its run)."""
+def _merged_ff(old, new):
+    """The feed-forward runs of both parts, by seed (a seed run again replaces its run);
+    None when one part has none."""
     if old is None or new is None:
-        return {}
+        return None
     runs = {r["seed"]: r for r in old["runs"]}
     runs.update({r["seed"]: r for r in new["runs"]})
     runs = [runs[k] for k in sorted(runs)]
-    return {"ff": {"runs": runs, "test": [r["test"] for r in runs], "fresh": [r["fresh"] for r in runs],
-                   "wall_s": sum(r["wall_s"] for r in runs)}}
+    return {"runs": runs, "test": [r["test"] for r in runs], "fresh": [r["fresh"] for r in runs],
+            "wall_s": sum(r["wall_s"] for r in runs)}
 
 
 def load_comb_setting_dict(d: dict) -> CombSetting:

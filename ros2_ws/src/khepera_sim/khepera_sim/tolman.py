@@ -339,11 +339,21 @@ GATED_COMB = CombSetting(
     name="gated",
     geometry=replace(DEFAULT_GEOMETRY, d_range_m=(0.15, 1.95)),
     steps=320, contact="end", success="first_branch")
-COMB_PRESETS = {"thesis": THESIS_COMB, "legacy": THESIS_COMB, "gated": GATED_COMB}
+# The second setting the gates chose: `gated` with d' spread over all the constraints allow
+# (spacing d' + width below L - r). On `gated` a feed-forward net counted with its body: it
+# weaves down the corridor with a period near the narrow d' range's spacing, each opening
+# kicks the weave up in phase, and by the third its heading takes it in. With d' this wide
+# the kicks come at any phase of the weave (package README, "Comb settings").
+# d is drawn up to 2.25 m so that the wider spacing does not widen the distance rule's and
+# the clock's window (their best stays near 30 %), and T is again half as much as the
+# counter's slowest success (252 steps) on top of it.
+GATED2_COMB = replace(GATED_COMB, name="gated2", steps=380,
+                      geometry=replace(GATED_COMB.geometry, d_range_m=(0.15, 2.25), dprime_range_m=(0.27, 0.47)))
+COMB_PRESETS = {"thesis": THESIS_COMB, "legacy": THESIS_COMB, "gated": GATED_COMB, "gated2": GATED2_COMB}
 
 
 def load_comb_setting(text: str) -> CombSetting:
-    """--comb NAME (a preset: thesis / legacy, gated) or FILE.json (comb_setting_from_dict's
+    """--comb NAME (a preset: thesis / legacy, gated, gated2) or FILE.json (comb_setting_from_dict's
     mapping); ValueError naming the preset or file and what is wrong."""
     if text in COMB_PRESETS:
         return COMB_PRESETS[text]
