@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from khepera_experiments import ch5_gates
+from khepera_experiments.tolman_models import load_controller
 from khepera_experiments.tolman_rules import Rule
-from khepera_sim.tolman import GATED_COMB, THESIS_COMB, draw_combs
+from khepera_sim.tolman import GATED2_COMB, GATED_COMB, THESIS_COMB, draw_combs
 
 N_COMBS = 40
 
@@ -35,13 +36,14 @@ def best_fraction(comb, kind, seed=11):
 
 
 @pytest.mark.parametrize("kind", ["distance", "clock"])
-def test_rules_without_a_count_fail_the_chosen_comb_and_solve_the_thesis_comb(kind):
+def test_rules_without_a_count_fail_the_chosen_combs_and_solve_the_thesis_comb(kind):
     assert best_fraction(GATED_COMB, kind) <= BOUND
+    assert best_fraction(GATED2_COMB, kind) <= BOUND
     assert best_fraction(THESIS_COMB, kind) >= 0.9
 
 
-def test_the_counter_solves_both_combs():
-    for comb in (GATED_COMB, THESIS_COMB):
+def test_the_counter_solves_every_preset():
+    for comb in (GATED2_COMB, GATED_COMB, THESIS_COMB):
         combs = draw_combs(N_COMBS, seed=4, geometry=comb.geometry)
         r = ch5_gates.run_rules([Rule("count"), Rule("reactive")], combs, comb, 4)
         assert r["successes"][0] >= N_COMBS - 1
@@ -68,3 +70,23 @@ def test_the_command_writes_its_table_and_refuses_bad_arguments(tmp_path, capsys
             ch5_gates.main(bad + ["--out", str(tmp_path)])
         assert e.value.code == 2
         assert len(capsys.readouterr().err.strip().splitlines()[-1:]) == 1
+
+
+def test_the_feed_forward_gates_run_both_fitnesses_and_parts_merge_by_seed(tmp_path):
+    """Gate (4) for F_d and F_i: one champion file per seed, and a later part adds its
+    seeds (a seed run again replaces its run). Default: a chapter cell's 16 seeds."""
+    args = ["--comb", "gated2", "--out", str(tmp_path), "--test-combs", "3", "--fresh-combs", "3",
+            "--ff-budget", "2", "--k", "1"]
+    assert ch5_gates.main(args + ["--gates", "ff,ff_fi", "--ff-seeds", "0:2"]) == 0
+    doc = json.loads((tmp_path / "gated2" / "gates.json").read_text())
+    assert [r["seed"] for r in doc["gates"]["ff_fi"]["runs"]] == [0, 1] and set(doc["gates"]) == {"ff", "ff_fi"}
+    assert all((tmp_path / "gated2" / f).is_file() for f in ("ff_seed1.npz", "ff_fi_seed1.npz"))
+    fi = load_controller(tmp_path / "gated2" / "ff_fi_seed0.npz").meta
+    assert (fi["fitness"], fi["comb"], fi["run_seed"]) == ("fi", "gated2", 0)
+    assert ch5_gates.main(args + ["--gates", "ff_fi", "--ff-seeds", "2,1"]) == 0
+    again = json.loads((tmp_path / "gated2" / "gates.json").read_text())
+    assert [r["seed"] for r in again["gates"]["ff_fi"]["runs"]] == [0, 1, 2]
+    assert again["gates"]["ff"] == doc["gates"]["ff"]
+    text = (tmp_path / "gated2" / "table.md").read_text()
+    assert "feed-forward F_i runs, 3 seeds" in text and "(4) feed-forward net, F_d" in text
+    assert ch5_gates._seeds(None, ch5_gates.FF_SEEDS) == list(range(16))

@@ -9,7 +9,7 @@ import pytest
 from khepera_experiments import tolman_eval, tolman_experiments as tx
 from khepera_experiments.tolman_task import TolmanTask, evaluate, outcomes, semantic
 from khepera_sim.batch import FFNN
-from khepera_sim.tolman import (GATED_COMB, THESIS_COMB, Comb, CombSetting, comb_setting_from_dict, draw_combs,
+from khepera_sim.tolman import (GATED2_COMB, GATED_COMB, THESIS_COMB, Comb, CombSetting, comb_setting_from_dict, draw_combs,
                                 load_comb_setting)
 
 SHORT = CombSetting(name="short", steps=37, contact="end", success="first_branch")
@@ -27,6 +27,12 @@ def test_presets_files_and_round_trip(tmp_path):
     assert load_comb_setting("legacy") is load_comb_setting("thesis") is THESIS_COMB
     assert THESIS_COMB.steps == 200 and THESIS_COMB.contact == "hold" and THESIS_COMB.success == "reach"
     assert comb_setting_from_dict(GATED_COMB.to_dict()) == GATED_COMB
+    assert load_comb_setting("gated2") is GATED2_COMB and comb_setting_from_dict(GATED2_COMB.to_dict()) == GATED2_COMB
+    # gated2 is gated with d and d' spread wider: the constraints still hold, the draws span them
+    g2 = GATED2_COMB.geometry
+    assert (g2.d_range_m, g2.dprime_range_m, GATED2_COMB.steps) == ((0.15, 2.25), (0.27, 0.47), 380)
+    dp = np.array([c.dprime_m for c in draw_combs(400, seed=2, geometry=g2)])
+    assert dp.min() < 0.29 and dp.max() > 0.45
     f = tmp_path / "wide.json"
     f.write_text(json.dumps({"name": "wide", "geometry": {"d_range_m": [0.2, 1.0]}, "steps": 300}))
     s = load_comb_setting(str(f))
@@ -124,6 +130,35 @@ def test_ch5_eval_and_ch5_evolve_take_a_setting(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         tolman_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "nosuch"])
     assert e.value.code == 2 and "nosuch" in capsys.readouterr().err
+
+
+def test_ch5_eval_plots_the_paths_it_scored(tmp_path, capsys):
+    """--plot N draws the first N mazes' paths; the trajectories semantic keeps for it are
+    the ones it scored (the same outcomes again) and start at the comb's start."""
+    ffnn, g = curving_right()
+    combs = draw_combs(3, seed=5, geometry=GATED2_COMB.geometry)
+    task = TolmanTask().with_comb(GATED2_COMB)
+    r = semantic(ffnn, g, combs, 0, task, keep_trajectories=True)
+    traj = r.pop("trajectories")
+    assert traj.shape == (1, 3, GATED2_COMB.steps + 1, 3)
+    np.testing.assert_allclose(traj[0, :, 0], [c.start for c in combs])
+    again = outcomes(traj, combs, task.success)
+    assert all(np.array_equal(again[k], r[k]) for k in r)
+    assert "trajectories" not in semantic(ffnn, g, combs, 0, task)
+    rc, made = _evolve(tmp_path, "--comb", "gated2")
+    assert rc == 0
+    sizes = []
+    for n in (1, 3):
+        out = tmp_path / f"ev{n}"
+        assert tolman_eval.main(["--controller", str(made), "--seeds", "0:4", "--comb", "gated2", "--out", str(out),
+                                 "--plot", str(n)]) == 0
+        import matplotlib.image
+        sizes.append(matplotlib.image.imread(out / "paths.png").shape[0])
+    assert sizes[1] > 2 * sizes[0]                       # one panel per maze
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        tolman_eval.main(["--controller", str(made), "--seeds", "0:4", "--plot", "2"])
+    assert e.value.code == 2 and "--out" in capsys.readouterr().err
 
 
 def test_a_task_that_left_its_preset_is_no_longer_named_after_it():

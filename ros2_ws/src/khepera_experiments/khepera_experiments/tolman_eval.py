@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
 from dataclasses import replace
 
@@ -59,19 +60,55 @@ def steps_summary(steps) -> dict:
 
 
 def evaluate_file(controller_path, combs, steps=None, noise_seed=0, profile="khepera_ii",
-                  comb: CombSetting = THESIS_COMB) -> dict:
+                  comb: CombSetting = THESIS_COMB, plot_path=None, plot_combs=0) -> dict:
     """The semantic test of one controller file on `combs` under a comb setting's T and
-    rules (steps, if given, replaces its T)."""
+    rules (steps, if given, replaces its T); plot_path: the paths in the first plot_combs
+    combs drawn there (plot_paths)."""
     ctrl = load_controller(controller_path)
     runner, family, genome = ctrl.runner()
     task = TolmanTask(out_scale=family.out_scale, profile=profile).with_comb(comb)
     if steps is not None:
         task = replace(task, steps=int(steps))
-    r = semantic(family, genome, combs, noise_seed, task, runner=runner)
+    r = semantic(family, genome, combs, noise_seed, task, runner=runner, keep_trajectories=plot_path is not None)
+    if plot_path is not None:
+        plot_paths(plot_path, combs[:plot_combs], r["trajectories"][0], r["first_branch"][0], r["success"][0],
+                   f"{pathlib.Path(controller_path).name} on `{comb.name}`")
     return {"controller": str(controller_path), "kind": ctrl.kind, "comb": comb.name, "steps": task.steps,
             "contact": task.contact, "success_rule": task.success, "mazes": len(combs),
             "successes": int(r["successes"][0]), "steps_to_target": steps_summary(r["steps"][0]),
             "per_maze_steps": [int(v) for v in r["steps"][0]], "first_branch": branch_counts(r["first_branch"][0])}
+
+
+PLOT_STRETCH, PLOT_DEPTH_M = 3.0, 0.2    # y drawn 3x x; the branches' first 0.2 m shown
+
+
+def plot_paths(path, combs, traj, first, success, title: str):
+    """One panel per comb: its walls and the robot's path in the corridor and the top of
+    the branches, y stretched PLOT_STRETCH times so that a weave of a few cm shows; the
+    title says the first branch entered; a triangle marks the target branch."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    spans = [(q[:, 0].min(), q[:, 0].max()) for c in combs for q in [np.concatenate(c.world().quads)]]
+    x0, width = min(a for a, _ in spans), max(b - a for a, b in spans)
+    panel_h = (combs[0].geometry.corridor_width_m + 0.05 + PLOT_DEPTH_M) * PLOT_STRETCH / width * 11
+    fig, axs = plt.subplots(len(combs), 1, figsize=(11, (panel_h + 0.45) * len(combs)), squeeze=False)
+    for ax, comb, tr, fb, ok in zip(axs[:, 0], combs, traj, first, success):
+        for q in comb.world().quads:
+            ax.fill(q[:, 0], q[:, 1], color="0.45", lw=0)
+        ax.plot(tr[:, 0], tr[:, 1], color="tab:green" if ok else "tab:red", lw=1.0)
+        ax.plot(comb.entry[0], -PLOT_DEPTH_M + 0.02, "kv", ms=6)       # above x*, at the panel's foot
+        fb_txt = {0: "none", OUT_THE_END: "out the open end"}.get(int(fb), str(int(fb)))
+        ax.set_title(f"d = {comb.d_m:.2f} m, d' = {comb.dprime_m:.2f} m: first branch {fb_txt}"
+                     f"{' (success)' if ok else ''}", fontsize=8)
+        ax.set_ylim(-PLOT_DEPTH_M, comb.geometry.corridor_width_m + 0.05)
+        ax.set_xlim(x0, x0 + width)                  # one scale for every panel
+        ax.set_aspect(PLOT_STRETCH)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / fig.get_figheight()))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def branch_counts(first) -> dict:
@@ -112,7 +149,12 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-seed", type=int, default=0)
     ap.add_argument("--profile", default="khepera_ii")
     ap.add_argument("--out", help="folder for result.json")
+    ap.add_argument("--plot", type=int, default=0, metavar="N",
+                    help="with --out: paths.png (one controller: paths.png; several: paths_<i>.png), the paths in "
+                         "the first N mazes")
     args = ap.parse_args(argv)
+    if args.plot < 0 or (args.plot and args.out is None):
+        ap.error("--plot wants N >= 0 and --out")
     if args.steps is not None and args.steps < 1:
         ap.error(f"--steps must be >= 1, got {args.steps}")
     try:
@@ -124,7 +166,14 @@ def main(argv=None) -> int:
         if out is not None:
             check_not_inputs(out, ["result.json"], {"--controller": args.controller, "--mazes": args.mazes})
         combs = mazes_from_seeds(args.seeds, comb.geometry) if args.seeds is not None else read_combs(args.mazes)
-        results = [evaluate_file(c, combs, args.steps, args.noise_seed, args.profile, comb) for c in args.controller]
+        def plot_path(i):
+            if not args.plot:
+                return None
+            return out / ("paths.png" if len(args.controller) == 1 else f"paths_{i}.png")
+        if args.plot:
+            out.mkdir(parents=True, exist_ok=True)
+        results = [evaluate_file(c, combs, args.steps, args.noise_seed, args.profile, comb, plot_path(i), args.plot)
+                   for i, c in enumerate(args.controller)]
     except (ModelFileError, WorldError, OutputError) as e:
         print(f"tolman-eval: {e}", file=sys.stderr)
         return 2

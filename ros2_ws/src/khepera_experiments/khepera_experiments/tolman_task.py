@@ -111,16 +111,20 @@ class _Recording:
         return self.inner(stats)
 
 
-def semantic(controller, genomes, combs, seed: int, task: TolmanTask, runner=None) -> dict:
+def semantic(controller, genomes, combs, seed: int, task: TolmanTask, runner=None, keep_trajectories=False) -> dict:
     """§5.3.2 semantic test: each genome on every comb once (T steps). Success (the task's
     rule): the robot gets within half a branch length of x* ('reach'), and, under
     'first_branch', branch 3 was the first it entered; steps to target = the first step it
-    is within. Returns successes (G,), success matrix (G, M) and steps (G, M) (-1: never)."""
+    is within. Returns successes (G,), success matrix (G, M) and steps (G, M) (-1: never);
+    with keep_trajectories also "trajectories" (G, M, T + 1, 3), held after a contact end."""
     semantic_task = replace(task, epochs=len(combs), fitness="fi")
     res = evaluate(controller, genomes, combs, seed, semantic_task, record=True, runner=runner)
     G, M = len(res.fitness), len(combs)
     traj = held_after_end(res.stats.trajectory, res.stats.steps_run).reshape(G, M, -1, 3)
-    return outcomes(traj, combs, task.success)
+    out = outcomes(traj, combs, task.success)
+    if keep_trajectories:
+        out["trajectories"] = traj
+    return out
 
 
 def held_after_end(traj, steps_run) -> np.ndarray:
