@@ -145,7 +145,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help=f"T (default: the comb setting's, {STEPS} for thesis)")
     ap.add_argument("--comb", default="thesis", metavar="NAME|FILE.json",
                     help="comb setting (geometry of --seeds' mazes, T, contact and success rules): thesis = legacy, "
-                         "gated, or a JSON file (khepera_sim README). Default thesis")
+                         "gated, gated2, or a JSON file (khepera_sim README). Default thesis")
     ap.add_argument("--noise-seed", type=int, default=0)
     ap.add_argument("--profile", default="khepera_ii")
     ap.add_argument("--out", help="folder for result.json")

@@ -275,7 +275,7 @@ def _common(ap):
 
 def add_comb_argument(ap):
     ap.add_argument("--comb", default="thesis", metavar="NAME|FILE.json",
-                    help="comb setting: geometry, T, contact and success rules (presets thesis = legacy, gated; "
+                    help="comb setting: geometry, T, contact and success rules (presets thesis = legacy, gated, gated2; "
                          "or a JSON file, khepera_sim README). Default thesis")
 
 
