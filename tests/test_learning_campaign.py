@@ -272,6 +272,18 @@ def test_the_queue_starts_with_the_costliest_campaign(tmp_path):
         run_campaigns(camps, backend=LocalBackend(1), cost=[1, 2], progress=False)
 
 
+def test_a_queue_in_parts_goes_in_rounds_within_each_part(tmp_path):
+    """part: lower parts first; within a part every campaign's run i before any run i + 1,
+    costliest first in a round; finished runs are not queued again."""
+    from khepera_learning.campaign import run_campaigns
+    camps = [Campaign(tmp_path / n, n, {"sleep_s": 0.0}, 2, sleepy_run, 3) for n in ("late", "dear", "cheap")]
+    sched = run_campaigns(camps, backend=LocalBackend(1), cost=[5, 9, 1], part=[1, 0, 0], progress=False)
+    order = [(r["campaign"], r["run"]) for r in sched.runs]
+    assert order == [("dear", 0), ("cheap", 0), ("dear", 1), ("cheap", 1), ("late", 0), ("late", 1)]
+    with pytest.raises(ValueError, match="part has 1 entries for 3 campaigns"):
+        run_campaigns(camps, backend=LocalBackend(1), part=[0], progress=False)
+
+
 def test_core_use_is_the_runs_time_over_the_workers_wall_time():
     """Schedule.utilisation: busy seconds / (workers x time to the last run's end)."""
     from khepera_learning.campaign import Schedule

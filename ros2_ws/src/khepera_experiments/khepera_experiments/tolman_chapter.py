@@ -7,8 +7,8 @@ The separate commands (ch5_table55, ch5_nstudy, ch5_kstudy) run their cells one 
 other, and compute the cell ESN-100 / F_d / K = 16 three times (it is Table 5.5's ESN row,
 the N study's N = 100 and the K study's K = 16). Here each distinct cell is one campaign in
 OUT/cells/<cell>/, computed once, and the missing runs of all of them go through one
-backend queue, Table 5.5's cells first and costliest first within each part
-(khepera_learning.campaign.run_campaigns), so both
+backend queue, Table 5.5's cells first, in rounds (run i of every cell before run i + 1)
+and costliest first within a round (khepera_learning.campaign.run_campaigns), so both
 cores stay busy to the last runs. A cell's runs get the seeds the separate commands give
 them (every cell from --seed), so its numbers are theirs, whatever the worker count.
 
@@ -83,13 +83,16 @@ def expected_cost(setting: dict) -> float:
     return 1.0 if setting["esn"].get("feedforward") else 1.0 + n * (8 + 0.1 * n + 10) / 1000
 
 
-def queue_priority(name: str, setting: dict) -> float:
-    """The queue's order: Table 5.5's cells first (the chapter's main result, so that a
-    chapter stopped part-way has it first), then the N study's other cells, then the K
-    study's; costliest first within each part (expected_cost). Only the very end of the
-    queue can leave a worker idle, so ordering by part costs at most one run's tail."""
-    part = 2 if "-n" in name.split("-fd")[-1] else (1 if "-k" in name.split("-fd")[-1] else 3)
-    return part * 1000.0 + expected_cost(setting)
+def queue_part(name: str) -> int:
+    """The queue's parts: Table 5.5's cells first (0: the chapter's main result, so that a
+    chapter stopped part-way has it first), then the N study's other cells (1), then the K
+    study's (2). Within a part the queue goes in rounds, run i of every cell before run
+    i + 1, costliest first in a round (expected_cost; run_campaigns' part): a chapter
+    stopped part-way has a few runs in every cell of its table, the feed-forward control
+    included. Only the very end of the queue can leave a worker idle, so ordering by part
+    costs at most one run's tail."""
+    tail = name.split("-fd")[-1]
+    return 1 if "-n" in tail else (2 if "-k" in tail else 0)
 
 
 def parse(argv):
@@ -125,7 +128,8 @@ def main(argv=None) -> int:
             only[i] = result
             save_champions(out / "cells" / names[c], cells[names[c]], only, args.seed)
         sched = run_campaigns([camps[n] for n in names], backend=args.backend,
-                              cost=[queue_priority(n, cells[n]) for n in names], on_run=saved)
+                              cost=[expected_cost(cells[n]) for n in names], part=[queue_part(n) for n in names],
+                              on_run=saved)
         results = dict(zip(names, sched.results))
         out.mkdir(parents=True, exist_ok=True)
         (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0),

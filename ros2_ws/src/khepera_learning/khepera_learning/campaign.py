@@ -324,7 +324,7 @@ def _get(doc, key):
 
 
 # ---- several campaigns through one pool ---------------------------------------------------
-def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True, on_run=None) -> "Schedule":
+def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True, on_run=None, part=None) -> "Schedule":
     """Compute the missing runs of several campaigns through one backend, longest first.
 
     One campaign after the other leaves cores idle at each campaign's end (its last runs,
@@ -334,7 +334,11 @@ def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True, on_
     depends on its campaign's setting and its seed only, so the order changes nothing but
     the wall time. Every folder is checked before any run starts. on_run(c, i, result), if
     given, is called as soon as run i of campaigns[c] is written (e.g. to save what a run
-    makes, so that a queue stopped part-way keeps it). Returns the Schedule: every
+    makes, so that a queue stopped part-way keeps it). part[c], if given, orders the queue
+    in parts (lower first) and each part in rounds: every campaign's run i before any
+    campaign's run i + 1 of the same part, costliest first within a round, so that a queue
+    stopped part-way has about as many runs of each campaign of its part (a table with a
+    few runs in every cell, not all the runs of some). Returns the Schedule: every
     campaign's results (run order) and what each run cost."""
     campaigns = list(campaigns)
     cost = [1.0] * len(campaigns) if cost is None else [float(c) for c in cost]
@@ -343,8 +347,13 @@ def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True, on_
     for camp in campaigns:
         camp._check_folder()
     results = [camp.results() for camp in campaigns]
-    todo = sorted(((c, i) for c, res in enumerate(results) for i, r in enumerate(res) if r is None),
-                  key=lambda ci: (-cost[ci[0]], ci[0], ci[1]))
+    if part is not None and len(part) != len(campaigns):
+        raise ValueError(f"part has {len(part)} entries for {len(campaigns)} campaigns")
+    missing = [(c, i) for c, res in enumerate(results) for i, r in enumerate(res) if r is None]
+    if part is None:
+        todo = sorted(missing, key=lambda ci: (-cost[ci[0]], ci[0], ci[1]))
+    else:
+        todo = sorted(missing, key=lambda ci: (part[ci[0]], ci[1], -cost[ci[0]], ci[0]))
     sched = Schedule(results, workers=1)
     if not todo:
         return sched
