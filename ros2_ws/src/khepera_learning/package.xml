@@ -7,6 +7,8 @@
   <maintainer email="dev@khepera-stack.invalid">Khepera stack developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-cma-pip</exec_depend>
+  <exec_depend>python3-threadpoolctl-pip</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

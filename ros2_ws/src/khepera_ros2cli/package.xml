@@ -11,6 +11,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>khepera_common</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

@@ -11,6 +11,10 @@
   <exec_depend>khepera_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <exec_depend>python3-websockets-pip</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>
