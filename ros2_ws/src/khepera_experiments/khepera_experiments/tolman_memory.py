@@ -54,7 +54,9 @@ class Variant:
 
 VARIANTS = (Variant("thesis: N = 100, ρ 0.9, u/1023"), Variant("N = 50", n=50), Variant("N = 200", n=200),
             Variant("ρ 0.99", spectral_radius=0.99), Variant("inputs ×4", in_scale=4 * IN_SCALE),
-            Variant("inputs ×16", in_scale=16 * IN_SCALE), Variant("leak 0.2 (ours)", leak=0.2),
+            Variant("inputs ×16", in_scale=16 * IN_SCALE), Variant("leak 0.5 (ours)", leak=0.5),
+            Variant("leak 0.2 (ours)", leak=0.2), Variant("leak 0.1 (ours)", leak=0.1),
+            Variant("leak 0.05 (ours)", leak=0.05),
             Variant("leak 0.2, ρ 0.99, inputs ×4 (ours)", leak=0.2, spectral_radius=0.99, in_scale=4 * IN_SCALE))
 
 
