@@ -251,20 +251,20 @@ def bench_tanh():
     @njit(error_model="numpy")
     def libm(x, o):
         for i in range(x.shape[0]):
-            for l in range(x.shape[1]):
-                o[i, l] = math.tanh(x[i, l])
+            for j in range(x.shape[1]):
+                o[i, j] = math.tanh(x[i, j])
 
     @njit(error_model="numpy")
     def exp_form(x, o):
         for i in range(x.shape[0]):
-            for l in range(x.shape[1]):
-                o[i, l] = 1.0 - 2.0 / (math.exp(2.0 * x[i, l]) + 1.0)
+            for j in range(x.shape[1]):
+                o[i, j] = 1.0 - 2.0 / (math.exp(2.0 * x[i, j]) + 1.0)
 
     @njit(error_model="numpy")
     def kernel(x, o):
         for i in range(x.shape[0]):
-            for l in range(x.shape[1]):
-                o[i, l] = kernel_tanh(x[i, l])
+            for j in range(x.shape[1]):
+                o[i, j] = kernel_tanh(x[i, j])
     x = np.random.default_rng(0).normal(0, 2, (100, 8))
     o = np.zeros_like(x)
     for name, fn in (("libm tanh", libm), ("1 - 2/(exp(2x)+1)", exp_form), ("kernels' tanh", kernel)):

@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     print(f"campaign wall, median of {args.repeats}: local {ml:.2f} s, ray {mr:.2f} s, "
           f"ratio ray/local {mr / ml:.3f} (median run {statistics.median(run_s):.2f} s; "
           f"results identical)")
-    print("  ratio per repeat: " + ", ".join(f"{r / l:.3f}" for l, r in zip(local_walls, ray_walls))
+    print("  ratio per repeat: " + ", ".join(f"{r / lo:.3f}" for lo, r in zip(local_walls, ray_walls))
           + f"; load average {os.getloadavg()[0]:.1f} at the end (other work shares the cores)")
     print(f"ray adds per run over local: {per_run_extra * 1e3:+.1f} ms "
           f"= {100 * per_run_extra / LONG_RUN_S:+.3f} % of a {LONG_RUN_S:g} s run")

@@ -3,7 +3,6 @@ own process (as RViz, Foxglove or a recorder would), prints "ready" once both ar
 on SIGTERM, how many messages of each it received."""
 import signal
 import sys
-import time
 
 import rclpy
 from rclpy.node import Node

@@ -137,7 +137,8 @@ def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
 
         state = CorrectionState()
         # observed over the step ending at t: the left wheel slow, then the right one
-        for t, heading in ((t + 0.1, pred + 0.6 * g), (t + 0.2, pred - 0.3 * g)):
+        observations = ((t + 0.1, pred + 0.6 * g), (t + 0.2, pred - 0.3 * g))
+        for t, heading in observations:
             t = round(t, 6)
             d = one_step(t, heading)
             assert (d.left, d.right) == tuple(expected)

@@ -87,7 +87,8 @@ def test_same_until_contact_with_calibration_wear_and_kicks():
     rng = np.random.default_rng(8)
     seeds = [21, 22, 23]
     commands = np.stack([wander_commands(rng, 200) for _ in seeds], axis=1)
-    parted = lambda sim: clearance_of(world, sim.robots[0].pose[:2]) < 0
+    def parted(sim):
+        return clearance_of(world, sim.robots[0].pose[:2]) < 0
     compared, first = run_pair(world, seeds, commands, stop_early=parted, disturbance=dist)
     assert compared.min() > 10 and compared.sum() > 100
 
@@ -170,7 +171,7 @@ def test_one_seed_for_all_robots_is_a_several_robot_simulator():
     sim = Simulator(world, poses=poses, seed=77)
     rng = np.random.default_rng(1)
     np.testing.assert_array_equal(eng.proximity, [r.proximity for r in sim.robots])
-    for t in range(40):
+    for _ in range(40):
         cmd = rng.integers(0, 11, (2, 2)).astype(float)
         eng.step(cmd)
         for b in range(2):

@@ -21,11 +21,11 @@ def _csr_vector(out, val, idx, ptr, S):
 @njit(cache=True)
 def _csr_scalar(out, val, idx, ptr, S):
     for i in range(ptr.shape[0] - 1):
-        for l in range(LANES):
+        for lane in range(LANES):
             s = 0.0
             for p in range(ptr[i], ptr[i + 1]):
-                s += val[p] * S[idx[p] * LANES + l]
-            out[i * LANES + l] = s
+                s += val[p] * S[idx[p] * LANES + lane]
+            out[i * LANES + lane] = s
 
 
 @njit(cache=True)
@@ -35,11 +35,11 @@ def _dense_vector(out, coef, c0, n, S, s0, acc):
 
 @njit(cache=True)
 def _dense_scalar(out, coef, c0, n, S, s0, acc):
-    for l in range(LANES):
-        s = out[l] if acc else 0.0
+    for lane in range(LANES):
+        s = out[lane] if acc else 0.0
         for i in range(n):
-            s += coef.flat[c0 + i] * S[s0 + i * LANES + l]
-        out[l] = s
+            s += coef.flat[c0 + i] * S[s0 + i * LANES + lane]
+        out[lane] = s
 
 
 def test_lane_intrinsics_sum_as_the_scalar_loops():

@@ -7,7 +7,6 @@ values repeat (numpy's sort orders ties by CPU); h8's 90 weights with lambda 40 
 OpenBLAS's result depend on its thread count."""
 import json
 import os
-import pathlib
 import subprocess
 
 from khepera_common.profiles import get_profile

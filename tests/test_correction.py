@@ -290,7 +290,7 @@ def test_robust_batch_agrees_with_the_scalar_step():
     scalar = [RobustState() for _ in range(B)]
     loss = rng.uniform(-12, 0, (B, 2)) * (rng.random((B, 2)) < 0.5)
     observed = predicted = np.full(B, np.nan)
-    for t in range(60):
+    for _ in range(60):
         desired = rng.integers(-20, 21, (B, 2)).astype(float)
         before = (batch.offset.copy(), batch.shift.copy())
         batch, corrected, error = robust_step_batch(batch, desired, observed, predicted, p)

@@ -12,7 +12,7 @@ from khepera_driver.transport import SerialTransport
 from khepera_sim.emulator import FaultConfig
 from khepera_common.model import DEFAULT_MODEL
 
-from emulator_rig import emulator  # noqa: F401  (the shared pty fixture)
+from emulator_rig import emulator_fixture  # noqa: F401  (the shared pty fixture `emulator`)
 FAST = dict(reply_timeout_s=0.05, retries=2)
 
 

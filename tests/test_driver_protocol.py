@@ -10,7 +10,7 @@ from khepera_protocol.protocol import (COMMANDS, Client, EchoMismatch, ErrorRepl
 from khepera_driver.transport import SerialTransport, bits_per_byte
 from khepera_sim.emulator import FaultConfig
 
-from emulator_rig import emulator  # noqa: F401  (the shared pty fixture)
+from emulator_rig import emulator_fixture  # noqa: F401  (the shared pty fixture `emulator`)
 
 
 # --- encoding -----------------------------------------------------------------------

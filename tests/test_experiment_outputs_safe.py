@@ -114,7 +114,7 @@ def home(tmp_path_factory):
     root = tmp_path_factory.mktemp("home")
     put(root, USER_FILES)
     table = commands(root)
-    for name, (_, folder, _) in table.items():
+    for _, folder, _ in table.values():
         put(folder, INSIDE_FILES)
     done = {name: ros2_run(name, *table[name][0], cwd=root) for name in PRODUCERS}
     return root, table, done

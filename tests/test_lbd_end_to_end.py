@@ -6,7 +6,6 @@ controller` with that model file drives the robot: in the situations it meets it
 does what the teacher would have done (the teacher's key, most of the time), moving on
 through the maze, where an untrained controller of the same shape does not."""
 import json
-import math
 import os
 import signal
 import subprocess
@@ -49,7 +48,8 @@ def drive_with(model_path, probe, subs, steps):
     with NodeProcess("anticipation", "controller", params={"model_path": str(model_path)}) as ctl:
         ctl.wait_for_log("controller")
         probe.wait_until(lambda: len(probe.messages(cmds)) >= steps, timeout=60, what=f"{steps} commands")
-    stamp = lambda m: (m.header.stamp.sec, m.header.stamp.nanosec)
+    def stamp(m):
+        return m.header.stamp.sec, m.header.stamp.nanosec
     readings = {stamp(m): m.raw for m in probe.messages(prox)}
     pairs = [(readings[stamp(c)], (c.left, c.right)) for c in probe.messages(cmds)[:steps] if stamp(c) in readings]
     agree = np.mean([nearest_key(c) == wander_key(raw) for raw, c in pairs])
@@ -63,7 +63,7 @@ def drive_with(model_path, probe, subs, steps):
 
 def test_teach_by_keys_record_train_and_drive(tmp_path):
     bag = tmp_path / "demo"
-    with NodeProcess("khepera_sim", "sim", params={"camera_enabled": False, "seed": 3}) as sim, \
+    with NodeProcess("khepera_sim", "sim", params={"camera_enabled": False, "seed": 3}), \
             NodeProcess("lbd_recorder", "record", params={
                 "output": str(bag), "topics": ["/khepera/proximity", "/khepera/teacher_cmd",
                                                "/khepera/wheel_speeds", "/khepera/ground_truth"]}) as rec, \
@@ -126,7 +126,8 @@ def test_teach_by_keys_record_train_and_drive(tmp_path):
         cmds = probe.subscribe(WheelSpeeds, "/khepera/wheel_cmd", qos=STATE_QOS)
         xy_trained, agree_trained = drive_with(model, probe, (truth, prox, cmds), RUN_STEPS)
         xy_untrained, agree_untrained = drive_with(untrained, probe, (truth, prox, cmds), RUN_STEPS)
-        path = lambda xy: float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+        def path(xy):
+            return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
         print(f"e2e: demo {len(demo_xy)} poses, path {path(demo_xy[:RUN_STEPS]):.2f} m, "
               f"coverage {coverage(demo_xy[:RUN_STEPS])}; trained path {path(xy_trained):.2f} m, coverage "
               f"{coverage(xy_trained)}, agreement {agree_trained:.2f}; untrained path {path(xy_untrained):.2f} m, "

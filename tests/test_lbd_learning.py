@@ -13,7 +13,7 @@ from khepera_common import ros_msgs as rm
 from khepera_learning.model_io import load_model, save_model
 from khepera_common import camera_features as cf
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-from lbd_recorder.dataset import DatasetError, load_demonstration
+from lbd_recorder.dataset import load_demonstration
 from lbd_recorder.scripted_teacher import demonstration_bag
 
 S = 1_000_000_000
@@ -116,6 +116,7 @@ def test_train_and_evaluate_from_the_command_line(tmp_path, demos):
     # same seed -> same numbers
     again = run("train", "--train", demos[0], demos[1], "--test", demos[2], "--model", "esn", "--repetitions", 3,
                 "--out", tmp_path / "again.npz")
+    assert again.returncode == 0, again.stderr
     assert np.array_equal(load_model(tmp_path / "again.npz")[1]["w_out"], arrays["w_out"])
     ev = run("evaluate", "--model", out / "esn.npz", "--bags", demos[2], "--closed-loop", "--runs", 3,
              "--steps", 200, "--json", tmp_path / "ev.json")

@@ -52,7 +52,8 @@ def test_sep_mode_keeps_a_diagonal_covariance():
 
 def test_bounds_hold_and_no_early_stop():
     es = make_es(np.zeros(3), 2.0, popsize=8, seed=7, bounds=(-0.5, 0.5), max_evals=400)
-    flat = lambda X: np.ones(len(X))                   # pycma would stop on flat fitness
+    def flat(X):                                       # pycma would stop on flat fitness
+        return np.ones(len(X))
     while not es.stop():
         X = es.ask()
         assert X.min() >= -0.5 and X.max() <= 0.5
@@ -76,7 +77,8 @@ def test_bad_arguments():
 def test_stable_ties_rank_equal_values_in_the_order_asked():
     from khepera_learning.cmaes import stable_ranks
     np.testing.assert_array_equal(stable_ranks(np.array([0.5, 0.25, 0.5, 0.25, 0.75])), [2, 0, 3, 1, 4])
-    counted = lambda X: np.round(ellipsoid(X), 0)                    # many equal values, as a count
+    def counted(X):                                                  # many equal values, as a count
+        return np.round(ellipsoid(X), 0)
     es = minimise(counted, make_es(np.zeros(6), 0.5, popsize=12, seed=8, max_evals=600, ties="stable"))
     st = es.stats()
     assert es.best_f == st["best"].min() == st["best_so_far"][-1] < counted(np.zeros((1, 6)))[0]

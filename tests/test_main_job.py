@@ -43,7 +43,7 @@ def test_main_job_records_the_pipeline_and_mcap_reads_it_back(tmp_path):
     assert len(stamps) >= n - 2 and stamps == sorted(stamps)
     assert {round(b - a, 6) for a, b in zip(stamps, stamps[1:])} == {PERIOD}
     commands = [(m.left, m.right) for m in got["/khepera/wheel_cmd"]]
-    assert len(commands) >= n - 3 and any(l != 0 or r != 0 for l, r in commands)
+    assert len(commands) >= n - 3 and any(left != 0 or right != 0 for left, right in commands)
     # the correction raised alpha_left against the -1 unit on the left wheel
     states = got["/khepera/anticipation_state"]
     assert len(states) >= n - 3 and states[-1].alpha_left >= 0.5, [s.alpha_left for s in states]

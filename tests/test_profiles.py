@@ -8,7 +8,7 @@ import pytest
 from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS
 from khepera_common.profiles import (PROFILES, Profile, ProfileError, get_profile, quantise,
                                      resolve_engine_args)
-from khepera_sim.batch import FFNN, BatchEngine, Coverage, run_episodes
+from khepera_sim.batch import FFNN, BatchEngine, run_episodes
 from khepera_sim.batch.runner import rollout
 from khepera_sim.sim_params import apply_profile
 from khepera_sim.simulator import Simulator

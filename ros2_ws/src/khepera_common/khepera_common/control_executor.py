@@ -123,7 +123,7 @@ class ControlExecutor(SingleThreadedExecutor):
         if self._is_shutdown:
             return
         if not self._context.ok():
-            raise ExternalShutdownException()
+            raise ExternalShutdownException
         self._dispatch(e, ws)
 
     def _dispatch(self, e: _Entities, ws) -> None:

@@ -21,7 +21,6 @@ repeated").
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -223,7 +223,7 @@ def _check_esn(path, arrays, meta):
 
 def _check_mpl(path, arrays, meta):
     _need(path, arrays, meta, ["features", "values", "outputs"], ["n_inputs"])
-    f, v, o = arrays["features"], arrays["values"], arrays["outputs"]
+    f, o = arrays["features"], arrays["outputs"]
     if f.ndim != 2 or f.dtype.kind not in "iu":
         _fail(path, f"wrong shape of array 'features': {f.shape} {f.dtype}, expected (rules, s) integers")
     _shape(path, arrays, "values", f.shape)

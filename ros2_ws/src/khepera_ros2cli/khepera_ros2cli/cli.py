@@ -405,7 +405,7 @@ def service_call(args):
         if not client.service_is_ready():
             _print("waiting for service to become available...")
             cli.wait_until(client.service_is_ready, 1e9)
-        for i in range(args.times if args.rate else 1):
+        for _ in range(args.times if args.rate else 1):
             _print(f"requester: making request: {request!r}\n")
             future = client.call_async(request)
             cli.wait_until(future.done, 60.0)
@@ -684,7 +684,7 @@ def launch(args):
             raise CliError(f"file '{name}' was not found in the share directory of package '{target}' "
                            f"[{share}]")
         target = found[0]
-    if target.endswith(".py") or target.endswith(".xml"):
+    if target.endswith((".py", ".xml")):
         raise CliError(f"{target}: launch files in Python or XML need the launch package, which is not "
                        f"installable here; this ros2 launch starts bring-up YAML files (khepera_ros2cli README)")
     return bringup.main([target, *rest])

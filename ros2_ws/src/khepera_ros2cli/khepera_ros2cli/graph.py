@@ -47,7 +47,7 @@ class CliNode:
             self.executor.spin_once(timeout_sec=timeout)
         except RuntimeError:
             if not self.node.context.ok():
-                raise ExternalShutdownException() from None
+                raise ExternalShutdownException from None
             raise
 
     def spin_for(self, seconds):

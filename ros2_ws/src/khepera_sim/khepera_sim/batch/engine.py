@@ -18,7 +18,6 @@ import numpy as np
 
 from khepera_common.model import DEFAULT_MODEL, KheperaModel, NoiseModel
 from khepera_common.profiles import Profile, get_profile, resolve_engine_args
-from ..world import World
 from . import episodes as E
 from .noise import BufferedNoise, ExactNoise, FastNoise
 from .parallel_noise import ParallelNoise

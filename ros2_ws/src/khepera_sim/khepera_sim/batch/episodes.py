@@ -246,7 +246,7 @@ def tanh_all(a, n):
 def esn_lanes(r, n, ptr, idx, val, S, P, leak):
     """Reservoir update x <- tanh(W_in u + W x) (thesis §2.3.4) of the LANES lanes, all on
     reservoir r. [W_in | W] is one CSR matrix (controllers.esn_csr) whose column c is
-    S[c * LANES + l]: S = [u (K lanes-vectors), x (N lane-vectors)], P scratch (N LANES).
+    S[c * LANES + lane]: S = [u (K lanes-vectors), x (N lane-vectors)], P scratch (N LANES).
     A row's sums are one vector register across lanes (lanes.csr_rows); per lane they run
     in the order of a one-robot loop (0, W_in's terms by input, W's by column)."""
     base = S.shape[0] - n * LANES
@@ -269,35 +269,35 @@ def _new_state(S, base, P, m, leak):
 
 
 @njit(**K.HOT)
-def esn_lane(r, l, n, ptr, idx, val, S, P, leak):
-    """esn_lanes for lane l alone (a group whose lanes run different reservoirs): the
+def esn_lane(r, lane, n, ptr, idx, val, S, P, leak):
+    """esn_lanes for one lane alone (a group whose lanes run different reservoirs): the
     same sums in the same order."""
     base = S.shape[0] - n * LANES
     for i in range(n):
         s = 0.0
         for p in range(ptr[r, i], ptr[r, i + 1]):
-            s += val[p] * S[idx[p] * LANES + l]
-        P[i * LANES + l] = tanh(s)
+            s += val[p] * S[idx[p] * LANES + lane]
+        P[i * LANES + lane] = tanh(s)
     for i in range(n):
         if leak == 1.0:
-            S[base + i * LANES + l] = P[i * LANES + l]
+            S[base + i * LANES + lane] = P[i * LANES + lane]
         else:
-            S[base + i * LANES + l] = (1.0 - leak) * S[base + i * LANES + l] + leak * P[i * LANES + l]
+            S[base + i * LANES + lane] = (1.0 - leak) * S[base + i * LANES + lane] + leak * P[i * LANES + lane]
 
 
 @njit(**K.HOT)
-def esn_readout(ro, g, readout_inputs, n_in, n, S, l):
-    """The two tanh outputs of lane l: readout ro[g] (2, N [+ K] + 1) on [x, (u), 1]."""
+def esn_readout(ro, g, readout_inputs, n_in, n, S, lane):
+    """The two tanh outputs of one lane: readout ro[g] (2, N [+ K] + 1) on [x, (u), 1]."""
     y0 = 0.0
     y1 = 0.0
     for i in range(n):
-        y0 += ro[g, 0, i] * S[(n_in + i) * LANES + l]
-        y1 += ro[g, 1, i] * S[(n_in + i) * LANES + l]
+        y0 += ro[g, 0, i] * S[(n_in + i) * LANES + lane]
+        y1 += ro[g, 1, i] * S[(n_in + i) * LANES + lane]
     m = n
     if readout_inputs:
         for k in range(n_in):
-            y0 += ro[g, 0, n + k] * S[k * LANES + l]
-            y1 += ro[g, 1, n + k] * S[k * LANES + l]
+            y0 += ro[g, 0, n + k] * S[k * LANES + lane]
+            y1 += ro[g, 1, n + k] * S[k * LANES + lane]
         m = n + n_in
     return tanh(y0 + ro[g, 0, m]), tanh(y1 + ro[g, 1, m])
 
@@ -306,48 +306,48 @@ def esn_readout(ro, g, readout_inputs, n_in, n, S, l):
 def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
     """esn_readout of every lane on the one readout ro[g] (a group that runs one genome:
     the usual case, K epochs of a genome being consecutive robots), vectorised across the
-    lanes with the same sums: R[o * LANES + l] = output o of lane l."""
+    lanes with the same sums: R[o * LANES + lane] = output o of that lane."""
     m = ro.shape[2]
     for o in range(2):
         dense_row(R, o * LANES, ro, (g * 2 + o) * m, n, S, n_in * LANES, False)
         if readout_inputs:
             dense_row(R, o * LANES, ro, (g * 2 + o) * m + n, n_in, S, 0, True)
         bias = ro[g, o, m - 1]
-        for l in range(LANES):
-            R[o * LANES + l] = R[o * LANES + l] + bias
+        for lane in range(LANES):
+            R[o * LANES + lane] = R[o * LANES + lane] + bias
         tanh_lanes(R, o * LANES)
 
 
 @njit(**K.HOT)
 def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs,
                        n, leak, S, u, hbuf, P, R, Y):
-    """Y[:, l] = the two outputs of lane l's controller on its inputs S[k * LANES + l]."""
+    """Y[:, lane] = the two outputs of that lane's controller on its inputs S[k * LANES + lane]."""
     n_in = u.shape[0]
     if fam == FAM_FFNN:
-        for l in range(nl):
-            if alive[l]:
+        for lane in range(nl):
+            if alive[lane]:
                 for k in range(n_in):
-                    u[k] = S[k * LANES + l]
-                Y[0, l], Y[1, l] = ffnn_forward(ffw[gen_of[b0 + l]], hidden, u, hbuf)
+                    u[k] = S[k * LANES + lane]
+                Y[0, lane], Y[1, lane] = ffnn_forward(ffw[gen_of[b0 + lane]], hidden, u, hbuf)
         return
     g0 = gen_of[b0]
     r0 = res_of[g0]
     one_res, one_genome = True, True
-    for l in range(nl):
-        one_res = one_res and res_of[gen_of[b0 + l]] == r0
-        one_genome = one_genome and gen_of[b0 + l] == g0
+    for lane in range(nl):
+        one_res = one_res and res_of[gen_of[b0 + lane]] == r0
+        one_genome = one_genome and gen_of[b0 + lane] == g0
     if one_res:
         esn_lanes(r0, n, ptr, idx, val, S, P, leak)
     else:
-        for l in range(nl):
-            esn_lane(res_of[gen_of[b0 + l]], l, n, ptr, idx, val, S, P, leak)
+        for lane in range(nl):
+            esn_lane(res_of[gen_of[b0 + lane]], lane, n, ptr, idx, val, S, P, leak)
     if one_genome:
         esn_readout_lanes(ro, g0, readout_inputs, n_in, n, S, R)
-        for l in range(nl):
-            Y[0, l], Y[1, l] = R[l], R[LANES + l]
+        for lane in range(nl):
+            Y[0, lane], Y[1, lane] = R[lane], R[LANES + lane]
     else:
-        for l in range(nl):
-            Y[0, l], Y[1, l] = esn_readout(ro, gen_of[b0 + l], readout_inputs, n_in, n, S, l)
+        for lane in range(nl):
+            Y[0, lane], Y[1, lane] = esn_readout(ro, gen_of[b0 + lane], readout_inputs, n_in, n, S, lane)
 
 
 @njit(cache=True, parallel=True)
@@ -383,41 +383,41 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
         P = np.zeros(n_res * LANES)
         u = np.zeros(n_in)
         hbuf = np.zeros(max(hidden, 1))
-        for l in range(nl):
-            b = b0 + l
+        for lane in range(nl):
+            b = b0 + lane
             w = world_of[b]
-            lp[l, :] = start[b, :]
-            clear[l] = K.clearance(lp[l, 0], lp[l, 1], w, geo, mc[K.MC_RADIUS])
-            K.sense(l, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
-            accumulate(b, w, 0, lp[l, 0], lp[l, 1], False, bounds, ni, nj, explored, targets, min_d,
+            lp[lane, :] = start[b, :]
+            clear[lane] = K.clearance(lp[lane, 0], lp[lane, 1], w, geo, mc[K.MC_RADIUS])
+            K.sense(lane, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
+            accumulate(b, w, 0, lp[lane, 0], lp[lane, 1], False, bounds, ni, nj, explored, targets, min_d,
                        first_contact, n_contacts, cover_r)
             if record:
-                traj[b, 0, :] = lp[l, :]
-            alive[l] = True
+                traj[b, 0, :] = lp[lane, :]
+            alive[lane] = True
         for t in range(n_steps):
             if not alive[:nl].any():
                 break
-            for l in range(nl):
+            for lane in range(nl):
                 for k in range(n_in):
-                    S[k * LANES + l] = prox[l, k] * in_scale
+                    S[k * LANES + lane] = prox[lane, k] * in_scale
             controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro,
                                readout_inputs, n_res, leak, S, u, hbuf, P, R, Y)
-            for l in range(nl):
-                if not alive[l]:
+            for lane in range(nl):
+                if not alive[lane]:
                     continue
-                b = b0 + l
+                b = b0 + lane
                 w = world_of[b]
-                cmd_l, cmd_r = K.quantise(out_scale * Y[0, l], mode), K.quantise(out_scale * Y[1, l], mode)
-                contact = K.step(l, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)],
+                cmd_l, cmd_r = K.quantise(out_scale * Y[0, lane], mode), K.quantise(out_scale * Y[1, lane], mode)
+                contact = K.step(lane, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)],
                                  geo, mc, dp[b], lp, clear, enc, exe)
-                K.sense(l, w, lp, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
-                accumulate(b, w, t + 1, lp[l, 0], lp[l, 1], contact, bounds, ni, nj, explored, targets, min_d,
+                K.sense(lane, w, lp, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
+                accumulate(b, w, t + 1, lp[lane, 0], lp[lane, 1], contact, bounds, ni, nj, explored, targets, min_d,
                            first_contact, n_contacts, cover_r)
                 if record:
-                    traj[b, t + 1, :] = lp[l, :]
-                done[l] = t + 1
+                    traj[b, t + 1, :] = lp[lane, :]
+                done[lane] = t + 1
                 if contact and terminate:
-                    alive[l] = False
-        for l in range(nl):
-            steps_run[b0 + l] = done[l]
-            pose[b0 + l, :] = lp[l, :]
+                    alive[lane] = False
+        for lane in range(nl):
+            steps_run[b0 + lane] = done[lane]
+            pose[b0 + lane, :] = lp[lane, :]
