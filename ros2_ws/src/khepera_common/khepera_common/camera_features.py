@@ -80,6 +80,7 @@ def kalman_step(state: KalmanState, z: np.ndarray, q: float = KALMAN_Q, r: float
     """One predict/update of the per-value random-walk filter; state in, state out."""
     if state.x is None:
         return KalmanState(z.copy(), np.full(z.shape, r))
+    assert state.p is not None                               # set together with x
     p = state.p + q
     k = p / (p + r)
     innov = z - state.x
@@ -116,4 +117,6 @@ class CameraPipeline:
     def __call__(self, rgb: np.ndarray):
         coarse = pool_hsb(rgb_to_hsb(rgb), *COARSE)
         self.state = kalman_step(self.state, coarse, self.q, self.r)
-        return learning_inputs(self.state.x), ball_x(self.state.x)
+        x = self.state.x
+        assert x is not None                                     # kalman_step always sets it
+        return learning_inputs(x), ball_x(x)

@@ -118,7 +118,7 @@ class ControlExecutor(SingleThreadedExecutor):
             ws.add_guard_condition(g.handle)
         for w in e.waitables:
             w.add_to_wait_set(ws)
-        with self._context.handle:
+        with self._context.handle:  # type: ignore[union-attr]  # a context that is ok() has its handle
             ws.wait(timeout_sec_to_nsec(timeout_sec))
         if self._is_shutdown:
             return

@@ -32,7 +32,8 @@ class Link:
 
 def link_counts(node) -> dict:
     """The matched counts of a node's publishers and subscriptions, by topic."""
-    pubs, subs = {}, {}
+    pubs: dict[str, int] = {}
+    subs: dict[str, int] = {}
     for p in node.publishers:
         pubs[p.topic_name] = min(pubs.get(p.topic_name, 1 << 30), p.get_subscription_count())
     for s in node.subscriptions:

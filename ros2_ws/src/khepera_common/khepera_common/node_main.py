@@ -244,13 +244,15 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
             raise
         print(f"{label}: {_rcl_message(exc)}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
-    node = stop = executor = None
+    node: Node | None = None
+    stop: StopOnSignal | None = None
+    spinner = None           # the executor object (`executor` names the choice)
     try:
         node = factory()
         serve_links(node)        # ~/links: what its endpoints matched (links.py; the main job waits on it)
         stop = StopOnSignal(node)
-        executor = make_executor(choice)
-        spin_until_stopped(node, executor, stop)
+        spinner = make_executor(choice)
+        spin_until_stopped(node, spinner, stop)
     except config_errors as exc:
         print(f"{label}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
@@ -259,8 +261,8 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     finally:
         if stop is not None:
             stop.close()
-        if executor is not None:
-            executor.shutdown()
+        if spinner is not None:
+            spinner.shutdown()
         if node is not None:
             if on_exit is not None:
                 on_exit(node)
@@ -291,7 +293,8 @@ class LogThrottle:
         import time
         self.period_s = period_s
         self._clock = clock or time.monotonic
-        self._last, self._held = {}, {}
+        self._last: dict = {}
+        self._held: dict = {}
 
     def __call__(self, key) -> int | None:
         """None: stay quiet; else the number of lines held back since the last one."""

@@ -112,7 +112,7 @@ def split_ros_args(argv):
 
 def _flatten(params: dict, prefix="") -> set:
     """Parameter names of a ros__parameters mapping: nested mappings are dotted names."""
-    names = set()
+    names: set[str] = set()
     for key, value in params.items():
         name = f"{prefix}{key}"
         names |= _flatten(value, f"{name}.") if isinstance(value, dict) else {name}

@@ -197,7 +197,7 @@ class IrMarker:
         self._template = CdrTemplate(msg, [(e, a) for e in ends for a in ("x", "y")], [msg.header.stamp])
 
     def update(self, time_s, range_m) -> bytes:
-        values = []
+        values: list[float] = []
         reach = self.reach
         if hasattr(range_m, "tolist"):
             range_m = range_m.tolist()          # Python floats: numpy scalars are slow one by one
@@ -228,7 +228,7 @@ class TfChain:
         self._template = CdrTemplate(msg, slots, [t.header.stamp for t in msg.transforms])
 
     def update(self, time_s, poses) -> bytes:
-        values = []
+        values: list[float] = []
         for x, y, th in poses:
             values += (float(x), float(y), math.sin(0.5 * float(th)), math.cos(0.5 * float(th)))
         return self._template.bytes(values, time_s)

@@ -250,7 +250,7 @@ def parse_reply(line: bytes, letter: str) -> tuple:
         return tuple(_parse_int(f) for f in head_fields) + (rest,)
     if len(fields) != len(spec.reply):
         raise GarbageReply(f"reply to {letter} has {len(fields)} field(s), expected {len(spec.reply)}: {text!r}")
-    values = []
+    values: list[int | str] = []
     for i, (kind, f) in enumerate(zip(spec.reply, fields)):
         if kind == "s":
             if not f.strip():
