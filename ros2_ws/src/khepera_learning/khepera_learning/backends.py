@@ -75,7 +75,7 @@ def _init_worker(threads: int, parent_pid: int | None = None):
     threads = int(os.environ["NUMBA_NUM_THREADS"])
     if "numba" in sys.modules:
         import numba
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     if "numpy" in sys.modules:
         try:
             from threadpoolctl import threadpool_limits
@@ -142,7 +142,7 @@ class LocalBackend:
             raise ValueError("map_chunks needs a non-empty population (rows = individuals)")
         n_chunks = max(1, min(int(n_chunks or self.workers), len(population)))
         b = _chunk_bounds(len(population), n_chunks)
-        parts = [None] * n_chunks
+        parts: list[Any] = [None] * n_chunks
         for i, part in self.map_unordered(_call_chunk, [(fn, population[lo:hi], tuple(args))
                                                         for lo, hi in zip(b[:-1], b[1:])]):
             parts[i] = np.asarray(part)

@@ -251,12 +251,12 @@ class Campaign:
         owns = not hasattr(self.backend, "map_unordered")
         backend = get_backend(self.backend if self.backend is not None else "local") if todo else None
         try:
-            if hasattr(backend, "start"):
+            if backend is not None and hasattr(backend, "start"):
                 backend.start()
             self._prepare_folder()
             self._run_todo(backend, results, todo)
         finally:
-            if owns and hasattr(backend, "close"):
+            if owns and backend is not None and hasattr(backend, "close"):
                 backend.close()
         if self.progress and sys.stderr.isatty():
             sys.stderr.write("\n")             # end the line the updates rewrote in place
@@ -399,7 +399,8 @@ class Schedule:
     waited."""
 
     def __init__(self, results, workers: int):
-        self.results, self.workers, self.runs = results, workers, []
+        self.results, self.workers = results, workers
+        self.runs: list = []
 
     def record(self, name, index, elapsed, finished_at):
         self.runs.append({"campaign": name, "run": int(index), "elapsed_s": round(float(elapsed), 3),

@@ -82,7 +82,7 @@ class ES:
         self.n = len(x0)
         self.popsize = self.es.popsize
         self._asked = None
-        self._stats = {k: [] for k in STAT_KEYS}
+        self._stats: dict[str, list] = {k: [] for k in STAT_KEYS}
 
     # ---- ask / tell ---------------------------------------------------------------------
     def ask(self) -> np.ndarray:
@@ -134,7 +134,7 @@ class ES:
         return int(self.es.countevals)
 
     @property
-    def best_x(self) -> np.ndarray:
+    def best_x(self) -> np.ndarray | None:
         """The best candidate told so far (None before the first tell)."""
         if self.ties == "stable":
             return None if self._best[1] is None else self._best[1].copy()

@@ -220,7 +220,7 @@ def _stepper(res, engine):
     return product_loop(res.w)             # a dense W: numpy's BLAS
 
 
-_IMPORTABLE = {}
+_IMPORTABLE: dict[str, bool] = {}
 
 
 def _importable(name: str) -> bool:
@@ -393,7 +393,7 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
             y = y[:, None] if y.ndim == 1 else y
             if y.ndim != 2 or len(y) != len(u):
                 raise ValueError(f"targets of episode {k} must have shape ({len(u)}, n_outputs), got {y.shape}")
-            if A is None:
+            if A is None or B is None:                       # set together, on the first episode
                 m = n + (1 if bias else 0)
                 A, B = np.zeros((m, m)), np.zeros((m, y.shape[1]))
             elif y.shape[1] != B.shape[1]:

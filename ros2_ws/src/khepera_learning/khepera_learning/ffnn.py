@@ -21,6 +21,7 @@ repeated").
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -240,6 +241,7 @@ def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: flo
         raise ValueError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
     rng = np.random.default_rng(rng)
     if engine != "numpy":
+        nb: ModuleType | None
         try:
             from . import _backprop_numba as nb
         except ImportError:

@@ -68,7 +68,7 @@ def save_model(path, kind: str, arrays: dict, meta: dict) -> Path:
         raise ValueError(f"unknown model kind {kind!r}; kinds: {', '.join(KINDS)}")
     if META_ARRAY in arrays:
         raise ValueError(f"array name {META_ARRAY!r} is reserved for the metadata")
-    out = {}
+    out: dict = {}              # name -> array (np.savez's keywords)
     for name, a in arrays.items():
         a = np.asarray(a)
         if a.dtype.hasobject or a.dtype.kind not in "biuf":

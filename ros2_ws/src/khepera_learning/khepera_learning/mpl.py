@@ -170,4 +170,5 @@ def fit_mpl(X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: st
     features = np.argsort(rng.random((len(X), D)), axis=1)[:, :s]
     values = quantise(X[np.arange(len(X))[:, None], features], tolerance)
     return MPLModel(features, values, Y.copy(), D, float(tolerance), no_match,
-                    dict(seed=None if seed is None else int(seed) if np.isscalar(seed) else None), vote)
+                    dict(seed=None if seed is None else int(seed) if np.isscalar(seed) else None),  # type: ignore[arg-type]
+                    vote)

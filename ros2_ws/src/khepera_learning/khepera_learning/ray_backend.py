@@ -22,7 +22,7 @@ import logging
 import os
 import socket
 import sys
-from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Tuple
+from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Tuple, cast
 
 # How often Ray re-runs a task whose worker or node died before giving up (Ray's own default is 3;
 # a long campaign on a cluster of pre-emptible machines meets more than three losses).
@@ -72,7 +72,7 @@ def head_unreachable(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> Option
     except socket.gaierror as exc:
         return f"cannot resolve host {host!r} ({exc.strerror})"
     try:
-        with socket.create_connection(infos[0][4][:2], timeout=timeout_s):
+        with socket.create_connection(cast(Tuple[str, int], infos[0][4][:2]), timeout=timeout_s):
             return None
     except ConnectionRefusedError:
         return (f"connection refused: nothing listening on port {port} of {host} "
@@ -140,9 +140,9 @@ class RayBackend:
         self.object_store_memory = object_store_memory
         self.log = log
         self.init_kwargs = dict(init_kwargs or {})
-        self._ray = None
+        self._ray: Any = None       # the ray module once started
         self._owns_ray = False      # True when this backend called ray.init (so it shuts down)
-        self._remote_call = None
+        self._remote_call: Any = None
 
     # --- life cycle -------------------------------------------------------------------------
     def start(self):
@@ -156,7 +156,7 @@ class RayBackend:
         else:
             if self.address not in (None, "auto"):
                 probe_head(self.address)
-            kwargs = dict(include_dashboard=False, log_to_driver=True,
+            kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=True,
                           configure_logging=True, logging_level=logging.WARNING)
             if self.address is None:
                 kwargs["num_cpus"] = self.num_cpus
@@ -201,7 +201,7 @@ class RayBackend:
         return self
 
     def _task_options(self, num_cpus: float) -> dict:
-        opts = dict(max_retries=self.max_retries, retry_exceptions=False, num_cpus=num_cpus)
+        opts: dict[str, Any] = dict(max_retries=self.max_retries, retry_exceptions=False, num_cpus=num_cpus)
         if self.spread:
             opts["scheduling_strategy"] = "SPREAD"
         return opts
@@ -286,7 +286,7 @@ class RayBackend:
         args_ref = ray.put(tuple(args))  # shared, sent once to each node
         refs = {remote.remote(fn, population[a:b], args_ref): i
                 for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))}
-        parts = [None] * n_chunks
+        parts: list[Any] = [None] * n_chunks
         for i, part in self._collect(refs):
             parts[i] = np.asarray(part)
         return np.concatenate(parts, axis=0)
