@@ -4,7 +4,6 @@ passes; on the thesis comb both rules get through (a comb setting that lets them
 fails here). The command writes its table, and refuses bad arguments in one line."""
 import json
 
-import numpy as np
 import pytest
 
 from khepera_experiments import ch5_gates

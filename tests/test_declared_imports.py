@@ -16,10 +16,7 @@ sys.modules["check_imports"] = check_imports
 _spec.loader.exec_module(check_imports)
 
 PACKAGES = check_imports.python_packages()
-# khepera_experiments' package.xml is left to the rework of that package under way: it still
-# lacks lbd_recorder, python3-matplotlib, python3-neat-python-pip, python3-numba-pip, rclpy and
-# std_msgs. Strict: once they are declared this mark fails the test and must go.
-PENDING = {"khepera_experiments": "package.xml does not declare all its imports yet"}
+PENDING: dict = {}       # package name -> why its package.xml may lag (strict xfail); none now
 
 
 def _params():

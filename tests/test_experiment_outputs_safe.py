@@ -99,7 +99,7 @@ def commands(home):
         "ch5_nstudy": (["--out", home / "ns", "--ns", 10, "--report-only"], home / "ns", "table.md"),
         "ch5_counting": (["--sizes", 10, "--reservoirs", 1, "--out", home / "cnt"], home / "cnt", "table.md"),
         "ch5_gates": (["--test-combs", 2, "--fresh-combs", 2, "--gates", "count,reactive", "--threads", 1,
-                       "--out", home / "gates"], home / "gates", "gated/table.md"),
+                       "--out", home / "gates"], home / "gates", "gated2/table.md"),
         # the chapter runs the same campaigns as ch5_table55 (tested there): its cheap path that writes
         "ch5_chapter": (["--out", home / "chapter", "--report-only", "--comb", "gated"], home / "chapter",
                         "table55/table.md"),

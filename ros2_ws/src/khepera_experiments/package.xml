@@ -10,7 +10,13 @@
   <exec_depend>khepera_sim</exec_depend>
   <exec_depend>khepera_learning</exec_depend>
   <exec_depend>anticipation</exec_depend>
+  <exec_depend>lbd_recorder</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-neat-python-pip</exec_depend>
+  <exec_depend>python3-numba-pip</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

@@ -27,7 +27,6 @@ Choices where the thesis is silent (khepera_experiments README):
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

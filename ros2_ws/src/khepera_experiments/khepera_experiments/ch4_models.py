@@ -32,7 +32,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 
 from khepera_learning.model_io import META_ARRAY
 
