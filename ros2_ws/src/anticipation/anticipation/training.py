@@ -51,20 +51,25 @@ def heading_change_samples(n: int, seed: int = 0, profile=None, speed_limit: flo
 
 
 def train_anticipation(commands, dtheta, hidden: int = 0, schedule=SCHEDULE, seed: int = 0,
-                       speed_limit: float = 20.0, mirror: bool = True):
+                       in_scale: float = DEFAULT_IN_SCALE, mirror: bool = True, out_scale: float | None = None):
     """(net, genome, out_scale, history): the 2 -> hidden -> 1 tanh net trained by online
     back-propagation (khepera_learning.ffnn.train_backprop, one call per stage of
-    `schedule`) on normalised data: commands / speed_limit, heading change / out_scale with
-    out_scale = OUTPUT_HEADROOM * max|dtheta|. mirror: add each sample's mirror image
-    (left and right swapped, heading change negated): the robot is left-right symmetric,
-    and the symmetric data keep the net from learning a turn the robot does not have."""
+    `schedule`) on normalised data: commands * in_scale (the predictor's own input scaling,
+    saved in the model file), heading change / out_scale with
+    out_scale = OUTPUT_HEADROOM * max|dtheta| unless given. mirror: add each sample's mirror
+    image (left and right swapped, heading change negated): the robot is left-right
+    symmetric, and the symmetric data keep the net from learning a turn the robot does not
+    have. The one trainer of the stack: the §3.5 experiment (khepera_experiments
+    ch3_anticipation) calls it with the thesis' one stage, no mirror and a fixed out_scale;
+    seed (an int or a numpy Generator) draws the initial weights, then each stage's order."""
     c = np.asarray(commands, dtype=float)
     d = np.asarray(dtheta, dtype=float)
     if mirror:
         c, d = np.vstack([c, c[:, ::-1]]), np.concatenate([d, -d])
     net = FFNN(2, hidden, 1)
-    out_scale = OUTPUT_HEADROOM * float(np.max(np.abs(d))) or 1.0
-    X, Y = c / speed_limit, (d / out_scale)[:, None]
+    if out_scale is None:
+        out_scale = OUTPUT_HEADROOM * float(np.max(np.abs(d))) or 1.0
+    X, Y = c * in_scale, (d / out_scale)[:, None]
     rng = np.random.default_rng(seed)
     genome, history = net.init_genome(rng), []
     for iterations, rate in schedule:

@@ -33,8 +33,9 @@ import math
 import numpy as np
 
 from khepera_common.profiles import Profile
-from khepera_learning.ffnn import FFNN, mse, train_backprop
+from khepera_learning.ffnn import FFNN, mse
 from anticipation.predictor import AnticipationModel, save_anticipation
+from anticipation.training import train_anticipation
 from khepera_sim.batch import BatchEngine
 from khepera_sim.world import load_world
 
@@ -84,10 +85,12 @@ def train_am(setting: dict, run_index: int, seed: int) -> dict:
     X, Y = cmd * IN_SCALE, (dth / OUT_SCALE_RAD)[:, None]
     order = np.random.default_rng(split_seed).permutation(len(X))
     tr, te = order[:int(setting["train"])], order[int(setting["train"]):]
-    net = FFNN(n_inputs=2, hidden=int(setting["hidden"]), n_outputs=1, out_activation="tanh")
-    rng = np.random.default_rng(train_seed)
-    g0 = net.init_genome(rng)
-    g, hist = train_backprop(net, g0, X[tr], Y[tr], int(setting["iterations"]), setting["learning_rate"], rng)
+    # the anticipation package's trainer with §3.3.4's one stage of 500 iterations, the
+    # data as they are (no mirror) and the fixed output scale above
+    net, g, _, hist = train_anticipation(cmd[tr], dth[tr], int(setting["hidden"]),
+                                         schedule=((int(setting["iterations"]), setting["learning_rate"]),),
+                                         seed=train_seed, in_scale=IN_SCALE, mirror=False,
+                                         out_scale=OUT_SCALE_RAD)
     test = mse(net, g, X[te], Y[te])
     return dict(best_fitness=test, train_mse=float(hist[-1]) if len(hist) else mse(net, g, X[tr], Y[tr]),
                 test_mse=test, test_mse_rad2=test * OUT_SCALE_RAD ** 2, history=hist, genome=g,
