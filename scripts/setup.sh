@@ -22,7 +22,7 @@ if [ "$(cat "$STAMP" 2>/dev/null || true)" != "$want" ]; then
   python -m pip install --quiet -r requirements.txt
   # The ros-jazzy wheels' exported CMake files name the wheel build machine's Python
   # include and numpy paths; message generation fails until they point at this venv.
-  # It must run after every fresh install (ROS_PIP.md, "Known wheel defect").
+  # It must run after every fresh install (doc/ros_pip.md, "Known wheel defect").
   python scripts/fix_wheel_cmake.py "$VENV"
   echo "$want" > "$STAMP"
 else

@@ -15,7 +15,7 @@ from khepera_sim.simulator import COLLISION_SLOP_M, Simulator
 from khepera_sim.world import load_world, world_from_dict
 
 QUIET = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
-# The manual's curve (KHEPERA.md), typed here independently of the model module.
+# The manual's curve (doc/khepera_ii.md), typed here independently of the model module.
 MANUAL_CURVE_MM = [(1023, 8), (1000, 10), (450, 20), (275, 30), (190, 40), (150, 50),
                    (125, 60), (110, 70), (100, 80), (90, 90), (80, 100)]
 

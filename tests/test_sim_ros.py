@@ -19,7 +19,7 @@ from std_srvs.srv import SetBool, Trigger
 from khepera_sim.render import MARGIN_PX
 from ros_harness import COMMAND_QOS, SENSOR_QOS, NodeProcess, Probe
 
-UNIT = 0.008          # m/s per speed unit (KHEPERA.md)
+UNIT = 0.008          # m/s per speed unit (doc/khepera_ii.md)
 WHEEL_BASE = 0.053
 WALL_X = 1.0          # inner face of the +x wall of the test world
 MANUAL_CURVE_MM = [(1023, 8), (1000, 10), (450, 20), (275, 30), (190, 40), (150, 50),

@@ -12,7 +12,7 @@ Algorithm 3.1 as printed (the Require line lists desiredMotor_right twice):
 with vs the heading change observed over the last step, va the one the anticipation
 module predicted, alpha_left and alpha_right constrained to [0, 1] and initialised at 0
 (§3.3.4), eps = 1e-4 (§3.6.1) and a_s = 0.2 or 1 (Figs. 3.9, 3.10). The thesis leaves
-five things open (PROTOCOLS.md §1.5); this module settles them as follows.
+five things open (doc/thesis.md, "Algorithm 3.1"); this module settles them as follows.
 
 1. Sign, against our counter-clockwise-positive heading change (REP-103, the
    `R/heading_change` topic). A slower left wheel turns the robot LEFT, i.e. the observed

@@ -1,7 +1,8 @@
 """The Khepera II robot model: every physical constant of the simulated robot, in one place.
 
-Sources: ../shared/KHEPERA.md (K-Team Khepera II manual v1.1, sections 3.1.6-3.1.8 and 6.2)
-and the thesis (Hartland 2010, section 3.3.4: integer wheel commands in [-20, 20]).
+Sources: the K-Team Khepera II manual v1.1, sections 3.1.6-3.1.8 and 6.2, and what other
+sources give where it is silent or they differ (doc/khepera_ii.md, at the repository's
+root); the thesis (Hartland 2010, section 3.3.4: integer wheel commands in [-20, 20]).
 Everything here is SI (metres, seconds, radians) except where the robot speaks its own
 units (speed units, encoder pulses, 10-bit sensor values), which the names say.
 """

@@ -2,7 +2,7 @@
 
 The thesis (Hartland 2010, ch. 3 and appendix A.1) gives no time step, no metres per
 speed unit, no noise magnitudes, no IR range and does not say whether a "visited region"
-is the one under the robot's centre or under its body (../shared/FIDELITY.md, rows 3-16).
+is the one under the robot's centre or under its body (doc/fidelity.md, §A).
 A profile names one choice of all of them:
 
   control_period_s, substeps   distance per step: a speed unit is 8 mm/s (the Khepera II's
@@ -127,7 +127,7 @@ KHEPERA_II = Profile(
                 "IR sd 10, wheel sd 0.1 unit, integers rounded half to even, centre coverage)")
 
 # Chosen on the undisturbed chapter-3 results only (khepera_sim README, "Calibration
-# profile"): 4 cm per step at speed 20 (FIDELITY.md §B: dt 0.25 s brings Table 3.1's
+# profiles"): 4 cm per step at speed 20 (doc/fidelity.md §B: dt 0.25 s brings Table 3.1's
 # magnitudes), near noise-free wheels so that the §3.5 anticipation error reaches the
 # thesis' 1e-8 order and the heading noise stays under Algorithm 3.1's eps, and the
 # thesis' integer commands (§3.3.4), rounded half to even; alpha is in speed units, so a

@@ -4,7 +4,7 @@ Reservoir: N tanh units, inputs fully connected (W_in uniform in [-1, 1]), inter
 zero with probability 1 - density, else uniform in [-0.5, 0.5], then rescaled so that the
 largest eigenvalue modulus is the damping factor (spectral_radius). No leak, no reservoir
 bias, no output feedback, no input -> output connection (§2.3.4, §4.5.2). The update is
-synchronous (a matrix product; PROTOCOLS.md §0.4 notes the thesis' "asynchronous" remark
+synchronous (a matrix product; doc/thesis.md, ch. 2, notes the thesis' "asynchronous" remark
 and its JAMA-based library): x(t) = tanh(W_in u(t) + W x(t-1)), x(-1) = 0 unless given.
 
 Readout: y = g(W_out [x, 1]) (bias last), with g = tanh (the thesis' tanh outputs) or the

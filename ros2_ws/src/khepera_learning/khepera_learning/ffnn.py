@@ -210,8 +210,8 @@ class FFNN:
 
 
 def mse(net: FFNN, genome, X, Y) -> float:
-    """Mean over samples and outputs of the squared error (the thesis' E(h), §2.4 of
-    PROTOCOLS.md, is the sum: multiply by len(X) * n_outputs)."""
+    """Mean over samples and outputs of the squared error (the thesis' E(h), §4.2.3 and
+    doc/thesis.md, is the sum: multiply by len(X) * n_outputs)."""
     X2, _ = net._inputs(X)
     e = net.forward(genome, X2) - net._targets(Y, len(X2))
     return float(np.mean(e * e))

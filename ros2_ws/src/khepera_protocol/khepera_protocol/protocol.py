@@ -33,7 +33,7 @@ INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
 PROXIMITY_MAX = 1023            # 10-bit readings
 SPEED_MAX = 127                 # D,l,r accepts -127..127 pulses per 10 ms
 PWM_MAX = 255
-KHEPERA_BAUDS = (9600, 19200, 38400, 57600, 115200)   # the robot's start modes (KHEPERA.md)
+KHEPERA_BAUDS = (9600, 19200, 38400, 57600, 115200)   # the robot's start modes (doc/khepera_ii.md)
 # What a serial line may be set to (slower and faster rates for adapters and tests).
 BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)
 

@@ -9,9 +9,10 @@ came for the release timeout: before the first repeat the timeout must outlast t
 auto-repeat delay; once repeats are seen it shrinks to a few repeat intervals, so a
 release stops the robot quickly (key-repeat aware).
 
-Joystick (§4.2.1, PROTOCOLS.md §2.1): s = sqrt(x^2 + y^2) the stick displacement, o the
-lateral deflection ("orientation"), motors (a(o - s), a(-o - s)) as printed, with a = 8;
-read with the sign inverted so that a pushed stick drives forward:
+Joystick (§4.2.1; doc/thesis.md, "Teleoperation", on how it is read): s = sqrt(x^2 + y^2)
+the stick displacement, o the lateral deflection ("orientation"), motors (a(o - s),
+a(-o - s)) as printed, with a = 8; read with the sign inverted so that a pushed stick
+drives forward:
 left = a(s - o), right = a(s + o), o = axes[0] (ROS Joy: + = left).
 """
 from __future__ import annotations
