@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Robot-steps per second of the batch engine, beside a naive per-robot loop over the
-pymunk simulator measured in the same run (project issue 3).
+pymunk simulator measured in the same run (design and figures: khepera_sim/doc/batch_engine.md).
 
   physics  kinematics + 8 IR + collisions in the thesis maze, B robots driven by
            pre-drawn wandering commands, through BatchEngine.run (all steps in one call) and
@@ -131,7 +131,7 @@ def bench_esn(args, maze, rng):
 def open_comb(d_m, dp_m, corridor_m=0.2, branch_m=0.3, wall_m=0.02):
     """An open Tolman comb (thesis Fig. 5.4) for the budget: a corridor along +x, four
     branches down, d from the start to the first branch and d' between branches, open at
-    the far end. Sizes are this benchmark's (the comb's own module is another issue's)."""
+    the far end. Sizes are this benchmark's (the experiments' comb is khepera_sim.tolman's)."""
     w, c = wall_m, corridor_m
     starts = [d_m + i * (dp_m + c) for i in range(4)]
     end = starts[-1] + c + 0.3

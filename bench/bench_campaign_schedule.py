@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Core use of a chapter-5 campaign: the cells one after the other (as ch5_table55,
 ch5_nstudy and ch5_kstudy run them) against one queue, costliest cells first (ch5_chapter,
-khepera_learning.campaign.run_campaigns), on the same worker pool (project issue 21).
+khepera_learning.campaign.run_campaigns), on the same worker pool.
 
 Each variant computes the same runs from scratch (a short budget, so that the bench takes
 minutes: the runs' lengths differ between cells as at the full budget, ESN-200 about four

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The batch kernel against its floor (project issue 21): per robot-step, the work the
+"""The batch kernel against its floor (khepera_sim/doc/batch_engine.md, "Floor"): per robot-step, the work the
 kernel does (counted on the poses real runs visit), the machine's measured cost of each
 unit of that work, their product summed (the floor) and the kernel's measured time over it.
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""khepera_learning timings (issues 7 and 8).
+"""khepera_learning timings: the ESN fit and back-propagation.
 
   esn       ESN N = 100, 500, 1000 (density 0.1, spectral radius 0.9, 8 inputs, 2 outputs) on
             T = 100 000 samples: run_states (the reservoir driven by the inputs), fit_readout
@@ -10,7 +10,7 @@
             2 -> 0/2 -> 1 (the anticipation module, §3.3.4), 8 -> 0/8 -> 2 (§3.3.3, Table 4.1),
             144 -> 100 -> 2 (Table 4.2), numba and numpy engines.
 Medians of --repeats runs; first calls (numba compilation or cache loading) not timed;
-asserts nothing. The ReservoirPy comparison of issue 8 is bench/bench_trainer.py's.
+asserts nothing. The comparison with ReservoirPy is bench/bench_trainer.py's.
 
     source activate.sh && python bench/bench_learning.py [--quick] [--repeats 3] [--only esn|backprop]
 """

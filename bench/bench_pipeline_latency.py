@@ -10,7 +10,7 @@ The added latency is pipeline minus direct. Each set-up runs under both executor
 nodes can spin (`--executors`, $KHEPERA_EXECUTOR): "control" (khepera_common.
 control_executor, the nodes' default) and "standard" (rclpy's SingleThreadedExecutor),
 alternating within each run. Prints p50 and p99 per run and their medians over --runs runs
-(goal of issue 7: <= 2 ms added). Nothing is asserted.
+(the target: <= 2 ms added). Nothing is asserted.
 Usage: source activate.sh && python bench/bench_pipeline_latency.py [--runs 3] [--steps 300] [--rate 50]
        [--executors control,standard]
 """

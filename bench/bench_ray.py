@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The Ray backend against the local backend on this machine (project issue 11).
+"""The Ray backend against the local backend on this machine.
 
   campaign  one campaign of --runs short runs (a CPU-bound (1+1)-ES of about --run-seconds
             each), through khepera_learning's Campaign on LocalBackend(workers=W) and on a
@@ -31,7 +31,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "khepera_learning"))
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-LONG_RUN_S = 10.0  # the issue's yardstick: overhead <= 5 % of a run of >= 10 s
+LONG_RUN_S = 10.0  # the yardstick: Ray's overhead <= 5 % of a run of >= 10 s
 
 
 def bench_run(setting: dict, run_index: int, seed: int) -> dict:

@@ -6,8 +6,8 @@ for the ESN (N = 100, sep-CMA-ES, lambda 19, K = 16: 657 generations) and for NE
 (16 runs x {ESN, NEAT} x {F_d, F_i}) extrapolated from the per-run times.
 
 Each run is what ch5_table55 runs: fresh combs every generation, the batch kernel, the
-optimiser, and the semantic test of every new best-so-far individual on 100 mazes. Goals
-(issue 9): ESN run <= 60 s; NEAT <= 3x the ESN's; Table 5.5 <= 2 h. Prints medians of
+optimiser, and the semantic test of every new best-so-far individual on 100 mazes. Targets:
+ESN run <= 60 s; NEAT <= 3x the ESN's; Table 5.5 <= 2 h. Prints medians of
 --repeats runs (the first run of each kind also loads numba's cache); asserts nothing.
 
     source activate.sh && python bench/bench_tolman.py [--fraction 0.1] [--repeats 3] [--only esn|neat]

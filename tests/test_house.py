@@ -1,5 +1,5 @@
 """The driver side installs without the simulator: importing the driver, the camera node
-and the shared package must not load khepera_sim, pymunk or numba (issue: 'the house')."""
+and the shared package must not load khepera_sim, pymunk or numba (a lab that drives a real robot installs none of them)."""
 import subprocess
 import sys
 

@@ -1,5 +1,5 @@
 """Batch simulation engine: thousands of Khepera II robots, their controllers and their
-fitness in one numba loop (project issue 3; doc/batch_engine.md).
+fitness in one numba loop (design, choices and figures: the package's doc/batch_engine.md).
 
     from khepera_sim.batch import BatchEngine, FFNN, ESN, Reservoir, Coverage, run_episodes
     result = run_episodes(load_world("thesis_maze"), FFNN(hidden=2), genomes, epochs=1,
