@@ -8,6 +8,7 @@ or parameter value that its type can't hold), 15 ended by SIGTERM (ros2cli's cod
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import signal
@@ -47,11 +48,8 @@ def _resolve_type(cli, topic, given, wait_s=5.0):
 def _print_names(node_name, graph_query, count, show_types, args=None):
     """`topic list` and `service list`: the settled graph's (name, types) pairs, as
     ros2cli prints them (a count, names, or names with their types)."""
-    cli = _cli(node_name)
-    try:
+    with _cli(node_name) as cli:
         entries = _discover(cli, args, graph_query(cli))
-    finally:
-        cli.close()
     if count:
         _print(str(len(entries)))
         return 0
@@ -65,8 +63,7 @@ def topic_list(args):
 
 
 def topic_info(args):
-    cli = _cli("topic_info")
-    try:
+    with _cli("topic_info") as cli:
         _discover(cli, args, lambda: (len(cli.node.get_publishers_info_by_topic(args.topic_name)),
                                       len(cli.node.get_subscriptions_info_by_topic(args.topic_name))),
                   until=lambda: cli.topic_types(args.topic_name), minimum=0.5)
@@ -76,8 +73,6 @@ def topic_info(args):
         pubs = cli.node.get_publishers_info_by_topic(args.topic_name)
         subs = [s for s in cli.node.get_subscriptions_info_by_topic(args.topic_name)
                 if not s.node_name.startswith("_")]
-    finally:
-        cli.close()
     _print(f"Type: {types[0]}")
     if args.verbose:
         _print()
@@ -104,12 +99,9 @@ def _endpoint_text(info):
 
 def topic_type(args):
     """Each type of the topic on a line (ros2cli); an unknown topic: exit 1."""
-    cli = _cli("topic_type")
-    try:
+    with _cli("topic_type") as cli:
         types = _discover(cli, args, lambda: cli.topic_types(args.topic_name),
                           until=lambda: cli.topic_types(args.topic_name), minimum=0.5)
-    finally:
-        cli.close()
     if not types:
         raise CliError(f"Unknown topic '{args.topic_name}'")
     for t in types:
@@ -126,11 +118,8 @@ def _full_type(name):
 def topic_find(args):
     """The topics of one type, one a line, or their count with -c (ros2cli)."""
     wanted = _full_type(args.topic_type)
-    cli = _cli("topic_find")
-    try:
+    with _cli("topic_find") as cli:
         entries = _discover(cli, args, lambda: cli.topics(include_hidden=args.include_hidden_topics))
-    finally:
-        cli.close()
     found = [name for name, types in entries if wanted in types]
     if args.count_topics:
         _print(str(len(found)))
@@ -158,9 +147,8 @@ def topic_bw(args):
     import collections
     if args.window < 1:
         raise UsageError(f"ros2 topic bw: --window must be a positive integer, got {args.window}")
-    cli = _cli("topic_bw")
     samples = collections.deque(maxlen=args.window)
-    try:
+    with _cli("topic_bw") as cli, contextlib.suppress(KeyboardInterrupt):
         _name, cls = _resolve_type(cli, args.topic, None)
         cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic), 5.0)
         cli.node.create_subscription(cls, args.topic, lambda data: samples.append((time.monotonic(), len(data))),
@@ -174,10 +162,6 @@ def topic_bw(args):
                 text = bandwidth_text(list(samples), time.monotonic())
                 if text:
                     _print(text)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        cli.close()
     return 0
 
 
@@ -211,9 +195,8 @@ def _qos_from_args(args, default_profile):
 
 def topic_echo(args):
     from .messages import message_to_yaml
-    cli = _cli("topic_echo")
     received = [0]
-    try:
+    with _cli("topic_echo") as cli, contextlib.suppress(KeyboardInterrupt):
         _type_name, cls = _resolve_type(cli, args.topic_name, args.message_type)
         cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic_name), 5.0)
         qos = _qos_from_args(args, "sensor_data") or _qos_for(cli, args.topic_name)
@@ -243,19 +226,14 @@ def topic_echo(args):
         deadline = None if args.timeout is None else time.monotonic() + args.timeout
         while (limit is None or received[0] < limit) and (deadline is None or time.monotonic() < deadline):
             cli.spin_once(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
-    except KeyboardInterrupt:
-        pass
-    finally:
-        cli.close()
     return 0
 
 
 def topic_hz(args):
     """Rate over the last `window` arrivals (receive times), reported once a second."""
     import collections
-    cli = _cli("topic_hz")
     stamps = collections.deque(maxlen=max(args.window, 1) + 1)
-    try:
+    with _cli("topic_hz") as cli, contextlib.suppress(KeyboardInterrupt):
         _name, cls = _resolve_type(cli, args.topic_name, None)
         cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic_name), 5.0)
         qos = _qos_for(cli, args.topic_name)
@@ -277,10 +255,6 @@ def topic_hz(args):
             std = math.sqrt(sum((g - mean) ** 2 for g in gaps) / len(gaps))
             _print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s "
                    f"std dev: {std:.5f}s window: {len(window)}")
-    except KeyboardInterrupt:
-        pass
-    finally:
-        cli.close()
     return 0
 
 
@@ -289,8 +263,7 @@ def topic_pub(args):
     cls = get_interface(args.message_type)
     msg = message_from_yaml(cls, args.values)          # every field checked before any node starts
     _qos_from_args(args, "default")                    # ... and the QoS options
-    cli = _cli("topic_pub")
-    try:
+    with _cli("topic_pub") as cli, contextlib.suppress(KeyboardInterrupt):
         qos = _qos_from_args(args, "default")
         if qos is None:
             from rclpy.qos import QoSPresetProfiles
@@ -319,20 +292,13 @@ def topic_pub(args):
                 cli.spin_once(min(0.05, max(0.0, next_t - time.monotonic())))
         if args.once or times:
             cli.spin_for(0.3)          # let reliable delivery finish before the participant goes
-    except KeyboardInterrupt:
-        pass
-    finally:
-        cli.close()
     return 0
 
 
 # --- node ----------------------------------------------------------------------------------
 def node_list(args):
-    cli = _cli("node_list")
-    try:
+    with _cli("node_list") as cli:
         names = _discover(cli, args, lambda: cli.nodes(include_hidden=args.all))
-    finally:
-        cli.close()
     if args.count_nodes:
         _print(str(len(names)))
         return 0
@@ -344,8 +310,7 @@ def node_list(args):
 def node_info(args):
     from .graph import split_node_name
     full = "/" + args.node_name.lstrip("/")
-    cli = _cli("node_info")
-    try:
+    with _cli("node_info") as cli:
         if args.spin_time is not None:
             cli.spin_for(args.spin_time)
         if full not in cli.nodes(include_hidden=True) and (args.spin_time is not None or not cli.wait_for_node(full)):
@@ -360,8 +325,6 @@ def node_info(args):
                     g.get_client_names_and_types_by_node(name, ns))
 
         subs, pubs, servers, clients = snapshot() if args.spin_time is not None else cli.settle(snapshot, minimum=0.5)
-    finally:
-        cli.close()
     _print(full)
     for title, items in (("Subscribers", subs), ("Publishers", pubs), ("Service Servers", servers),
                          ("Service Clients", clients), ("Action Servers", []), ("Action Clients", [])):
@@ -377,12 +340,9 @@ def service_list(args):
 
 
 def service_type(args):
-    cli = _cli("service_type")
-    try:
+    with _cli("service_type") as cli:
         cli.wait_until(lambda: dict(cli.services(include_hidden=True)).get(args.service_name), 5.0)
         types = dict(cli.services(include_hidden=True)).get(args.service_name)
-    finally:
-        cli.close()
     if not types:
         raise CliError(f"Unknown service '{args.service_name}'")
     for t in types:
@@ -399,8 +359,7 @@ def service_call(args):
     except yaml.YAMLError as exc:
         raise UsageError(f"the request values are not valid YAML: {exc}") from None
     request = set_message_fields(srv.Request(), values or {})     # a bad field: InterfaceError, exit 2
-    cli = _cli("service_call")
-    try:
+    with _cli("service_call") as cli, contextlib.suppress(KeyboardInterrupt):
         client = cli.node.create_client(srv, args.service_name)
         if not client.service_is_ready():
             _print("waiting for service to become available...")
@@ -414,10 +373,6 @@ def service_call(args):
             _print(f"response:\n{future.result()!r}\n")
             if args.rate:
                 cli.spin_for(1.0 / args.rate)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        cli.close()
     return 0
 
 

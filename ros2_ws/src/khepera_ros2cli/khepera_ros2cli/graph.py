@@ -25,7 +25,12 @@ def terminated() -> bool:
 
 
 class CliNode:
-    """rclpy initialised, one hidden node (leading underscore: `node list` leaves it out)."""
+    """rclpy initialised, one hidden node (leading underscore: `node list` leaves it out).
+
+    A context manager: `with CliNode(name) as cli:` closes it (node, executor, rclpy's
+    context) however the block ends, an exception or a Ctrl-C included, which then go on
+    as they came; a verb that ends quietly on Ctrl-C adds `contextlib.suppress(KeyboardInterrupt)`
+    inside it, so the node still closes after the interrupt is swallowed."""
 
     def __init__(self, name="ros2cli"):
         signal.signal(signal.SIGTERM, lambda _sig, _frame: _SIGTERM.set())   # before rclpy chains to it
@@ -102,6 +107,13 @@ class CliNode:
 
     def topic_types(self, topic):
         return dict(self.node.get_topic_names_and_types()).get(topic, [])
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False                  # an exception of the block goes on to the caller
 
     def close(self):
         """Safe after SIGTERM too (the context is already shut down then)."""

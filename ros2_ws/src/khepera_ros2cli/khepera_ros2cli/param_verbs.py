@@ -52,8 +52,7 @@ def _node_arg(cli, name, timeout=None):
 
 
 def param_list(args):
-    cli = _cli("param_list")
-    try:
+    with _cli("param_list") as cli:
         if args.node_name:
             nodes = [_node_arg(cli, args.node_name, args.timeout)]
         else:
@@ -67,8 +66,6 @@ def param_list(args):
             if args.param_prefixes:
                 names = [x for x in names if any(x.startswith(p) for p in args.param_prefixes)]
             out.append((n, names))
-    finally:
-        cli.close()
     for n, names in out:
         _print(f"{n}:")
         for x in names:
@@ -82,12 +79,9 @@ PARAM_LABELS = {1: "Boolean value is:", 2: "Integer value is:", 3: "Double value
 
 
 def param_get(args):
-    cli = _cli("param_get")
-    try:
+    with _cli("param_get") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         values = _get_values(cli, node, [args.parameter_name])
-    finally:
-        cli.close()
     if not values or values[0].type == 0:
         _print("Parameter not set.")
         return 1
@@ -168,8 +162,7 @@ def _to_parameter_value(value, current_type: int | None, text: str, name: str = 
 def param_set(args):
     from rcl_interfaces.msg import Parameter
     from rcl_interfaces.srv import SetParameters
-    cli = _cli("param_set")
-    try:
+    with _cli("param_set") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         current = _get_values(cli, node, [args.parameter_name])
         current_type = current[0].type if current else None
@@ -177,8 +170,6 @@ def param_set(args):
                           value=_parameter_value(args.value, current_type, args.parameter_name))
         result = _param_call(cli, node, "set_parameters", SetParameters,
                              SetParameters.Request(parameters=[param])).results[0]
-    finally:
-        cli.close()
     if result.successful:
         msg = "Set parameter successful"
         if result.reason:
@@ -194,16 +185,13 @@ def param_set(args):
 
 def param_dump(args):
     import yaml
-    cli = _cli("param_dump")
-    try:
+    with _cli("param_dump") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         names = _list_names(cli, node)
         values = _get_values(cli, node, names)
         if len(values) != len(names):     # one is declared without a value: the reply is empty
             pairs = [(n, _get_values(cli, node, [n])) for n in names]
             names, values = [n for n, v in pairs if v], [v[0] for n, v in pairs if v]
-    finally:
-        cli.close()
     data = {node: {"ros__parameters": {n: _value_of(v) for n, v in zip(names, values)}}}
     sys.stdout.write(yaml.safe_dump(data, default_flow_style=False, sort_keys=True))
     return 0
@@ -235,8 +223,7 @@ def _descriptor_lines(d):
 
 def param_describe(args):
     from rcl_interfaces.srv import DescribeParameters
-    cli = _cli("param_describe")
-    try:
+    with _cli("param_describe") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         reply = _param_call(cli, node, "describe_parameters", DescribeParameters,
                             DescribeParameters.Request(names=args.parameter_names))
@@ -244,8 +231,6 @@ def param_describe(args):
         if len(reply.descriptors) != len(args.parameter_names):   # the node answers none if one is unknown
             known = set(_list_names(cli, node))
             missing = [n for n in args.parameter_names if n not in known]
-    finally:
-        cli.close()
     if missing:
         raise CliError(f"node {node} has no parameter(s) {', '.join(repr(n) for n in missing)}")
     for d in reply.descriptors:
@@ -315,8 +300,7 @@ def param_load(args):
     `param load`): one line per parameter, exit 1 if any was refused."""
     from rcl_interfaces.msg import Parameter
     from rcl_interfaces.srv import SetParameters
-    cli = _cli("param_load")
-    try:
+    with _cli("param_load") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         given = _params_file_for(args.parameter_file, node, args.use_wildcard)
         names = list(given)
@@ -326,8 +310,6 @@ def param_load(args):
                   for n, t in zip(names, types)]
         results = _param_call(cli, node, "set_parameters", SetParameters,
                               SetParameters.Request(parameters=params)).results
-    finally:
-        cli.close()
     failed = 0
     for name, result in zip(names, results):
         reason = f": {result.reason}" if result.reason else ""
