@@ -43,7 +43,7 @@ def test_a_corrected_run_ends_at_the_teachers_first_stop_as_a_demonstration_does
     task), while end_at_stop=False runs on for every step asked."""
     from lbd_recorder.bag_reader import read_topic
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.trainer import DEFAULTS, fit
+    from lbd_recorder.model_fitting import DEFAULTS, fit
     from lbd_recorder.dataset import sequences
     demo = ball_demonstration_bag(tmp_path / "demo", 60, seed=0, end_at_stop=True)
     model = fit("esn", *sequences(load_demonstrations([demo], "image")), 1,
@@ -64,7 +64,7 @@ def test_dagger_labels_every_step_while_the_controller_drives(tmp_path):
     from lbd_recorder.bag_reader import read_topic
     from lbd_recorder.evaluate import BALL_XY, ball_starts
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.trainer import DEFAULTS, fit
+    from lbd_recorder.model_fitting import DEFAULTS, fit
     from lbd_recorder.dataset import sequences
     demo = ball_demonstration_bag(tmp_path / "demo", 60, seed=0, end_at_stop=True)
     model = fit("esn", *sequences(load_demonstrations([demo], "image")), 1,

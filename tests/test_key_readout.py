@@ -11,7 +11,7 @@ from anticipation.models import load_controller
 from khepera_learning.esn import ESNModel, Reservoir, select_key_ridge
 from khepera_learning.model_io import ModelFileError, read_npz, save_model
 from lbd_recorder.evaluate import model_stepper
-from lbd_recorder.trainer import commands_of, fit, key_accuracy, teacher_keys
+from lbd_recorder.model_fitting import commands_of, fit, key_accuracy, teacher_keys
 
 KEYS = np.array([[4, 8], [12, 12], [8, 4]])         # left, forward, right, as the ch4 teacher's
 REPO = Path(__file__).resolve().parents[1]

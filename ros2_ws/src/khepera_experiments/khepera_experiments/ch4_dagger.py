@@ -29,7 +29,7 @@ demonstration scenes. --jobs spreads the corrected
 runs and the trials over processes (each is seeded: same numbers for any --jobs).
 
 Every choice is made on the demonstrations (the readout's ridge by blocked cross-validation,
-trainer.fit_esn); the closed-loop numbers are only reported. Same --seed, same numbers.
+model_fitting.fit_esn); the closed-loop numbers are only reported. Same --seed, same numbers.
 Writes report.md / report.json to --out.
 """
 from __future__ import annotations
@@ -90,7 +90,7 @@ def main(argv=None) -> int:
     from lbd_recorder.dataset import load_demonstrations, sequences
     from lbd_recorder.evaluate import closed_loop
     from lbd_recorder.scripted_teacher import correction_bag, demonstration_bag
-    from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
+    from lbd_recorder.model_fitting import DEFAULTS, repeat, seeds_from
 
     try:
         out = check_out_folder(args.out)
@@ -155,7 +155,7 @@ def ball_round(out, args) -> dict:
     from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
     from lbd_recorder.evaluate import BALL_XY, ball_starts
     from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.trainer import DEFAULTS, fit, seeds_from
+    from lbd_recorder.model_fitting import DEFAULTS, fit, seeds_from
 
     from .ch4_target import pool_map, run_trials
     settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")     # ch4_table44's ESN row

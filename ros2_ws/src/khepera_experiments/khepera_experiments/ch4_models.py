@@ -93,9 +93,9 @@ def ship(name: str, src: Path, to: Path, commit: str) -> Path:
 
 
 def refit(name: str, meta: dict, work: Path):
-    """The model refitted from what its meta says made it (a trainer.Fitted)."""
+    """The model refitted from what its meta says made it (a model_fitting.Fitted)."""
     from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.trainer import DEFAULTS, fit
+    from lbd_recorder.model_fitting import DEFAULTS, fit
     experiment, inputs, kind = SHIPPED[name]
     made = meta["made_by"]
     args = experiment_args(experiment, made["command"])

@@ -11,7 +11,7 @@ set 2's samples:
    "left" votes where the ball is out of view, how many rules match an image, and the
    pooled confusion (teacher key -> MPL key);
 2. s and the tolerance over MPL_S_GRID x MPL_TOLERANCE_GRID: the blocked cross-validation
-   key accuracy on set 1 (trainer.select_mpl_s, the criterion of `train --s auto`, and the
+   key accuracy on set 1 (model_fitting.select_mpl_s, the criterion of `train --s auto`, and the
    pair it picks per rule set) beside the set-2 key accuracy and "left" share, reported only.
 Closed loop for the chosen s: `ch4_table44 --models image/mpl --mpl-s auto`.
 Writes report.md (with the command and wall time), report.json and grid.png to --out.
@@ -64,7 +64,7 @@ def load_sets(out, args):
 def read_rule_set(model, X, Y, seen) -> dict:
     """What one rule set votes on the samples (X, Y): key accuracy overall, out of view and
     in view, the left share out of view, the matching rules per image."""
-    from lbd_recorder.trainer import commands_of
+    from lbd_recorder.model_fitting import commands_of
     vote, dist, voters = model.vote_with_voters(X)
     got, want = commands_of(vote), commands_of(Y)
     hit = np.all(got == want, axis=1)
@@ -86,7 +86,7 @@ def confusion(want, got) -> dict:
 
 def thesis_rows(sets, seeds):
     """Part 1: the thesis' MPL (s = 4, the trainer's tolerance) of each run seed."""
-    from lbd_recorder.trainer import DEFAULTS, fit
+    from lbd_recorder.model_fitting import DEFAULTS, fit
     (X1, Y1, _), (X2, Y2, seen2) = sets
     rows = []
     for s in seeds:
@@ -99,7 +99,7 @@ def grid(sets, seeds):
     """Part 2: per run seed, select_mpl_s's cross-validation curve and choice on set 1, and
     the set-2 key accuracy and left share out of view of every (s, tolerance)."""
     from khepera_learning import mpl
-    from lbd_recorder.trainer import MPL_S_GRID, MPL_TOLERANCE_GRID, mpl_s_grid, select_mpl_s
+    from lbd_recorder.model_fitting import MPL_S_GRID, MPL_TOLERANCE_GRID, mpl_s_grid, select_mpl_s
     (X1, Y1, _), (X2, Y2, seen2) = sets
     s_grid = mpl_s_grid(X1.shape[1], MPL_S_GRID)
     per_seed = []
@@ -121,7 +121,7 @@ def pct(v) -> str:
 
 def report_lines(sets, rows, g, command, wall_s) -> list:
     (X1, Y1, seen1), (X2, Y2, seen2) = sets
-    from lbd_recorder.trainer import commands_of
+    from lbd_recorder.model_fitting import commands_of
 
     def keys(Y):
         u, c = np.unique(commands_of(Y), axis=0, return_counts=True)
@@ -189,7 +189,7 @@ def main(argv=None) -> int:
     except OutputError as exc:
         print(f"ch4_mpl: {exc}", file=sys.stderr)
         return 2
-    from lbd_recorder.trainer import seeds_from
+    from lbd_recorder.model_fitting import seeds_from
     t0 = time.perf_counter()
     command = ("ros2 run khepera_experiments ch4_mpl " + shlex.join(argv)).strip()
     sets = load_sets(Path(out), args)

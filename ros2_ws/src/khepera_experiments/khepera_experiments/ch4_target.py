@@ -17,7 +17,7 @@ test error on set 2, the demonstrations only) from about 20 cm with the ball on 
 rear and right (90, 180, 270 degrees), --t45-reps starts each (thesis 3), time to reach as
 min to max. The hyper-parameters the thesis leaves open are chosen on the demonstrations
 alone before any closed-loop trial: the ESN/rESN ridge and the MPL tolerance by blocked
-cross-validation on the training set (trainer.fit_esn, select_mpl_tolerance), the best
+cross-validation on the training set (model_fitting.fit_esn, select_mpl_tolerance), the best
 controller by set-2 error. --models runs only the named rows (e.g. image/esn); --readout key
 fits the ESN and rESN rows with the key readout (trainer: one output per teacher key,
 argmax; *a variant, not the thesis' regression readout, which is the default); --mpl-s
@@ -44,7 +44,7 @@ import numpy as np
 # the start sets: one definition, shared with `lbd_recorder evaluate --starts`
 from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
 
-from lbd_recorder.trainer import READOUTS
+from lbd_recorder.model_fitting import READOUTS
 
 from .ch3_models import git_commit
 from .outputs import OutputError, check_out_folder
@@ -192,7 +192,7 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
     and the set-1 fits' model paths (repetition order). Every choice here is made on the
     demonstrations: ridge and tolerance by cross-validation inside the training set."""
     from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.trainer import DEFAULTS, key_accuracy, repeat, seeds_from
+    from lbd_recorder.model_fitting import DEFAULTS, key_accuracy, repeat, seeds_from
     inputs, kind = key
     if inputs not in data:
         data[inputs] = [sequences(load_demonstrations(b, inputs)) for b in sets]
@@ -203,7 +203,7 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
         settings["s"] = "auto"
     if kind in ("esn", "resn"):
         # the readout's ridge chosen per reservoir on the training set alone (blocked
-        # cross-validation, trainer.fit_esn), never on the closed-loop results
+        # cross-validation, model_fitting.fit_esn), never on the closed-loop results
         settings.update(washout=0, ridge="auto")
         if args.readout != "regression":      # the regression rows' files stay as they were
             settings["readout"] = args.readout

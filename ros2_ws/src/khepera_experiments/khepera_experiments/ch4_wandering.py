@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
     from lbd_recorder.evaluate import closed_loop
     from lbd_recorder.scripted_teacher import demonstration_bag
-    from lbd_recorder.trainer import DEFAULTS, repeat, seeds_from
+    from lbd_recorder.model_fitting import DEFAULTS, repeat, seeds_from
 
     if args.bags and len(args.bags) < 2:
         ap.error("--bags needs at least 2 bags (training ones, then the test one)")

@@ -34,7 +34,7 @@ import numpy as np
 from .ball_task import REACH_BEARING_RAD, REACH_GAP_M, reached  # noqa: F401 (the task's names, here too)
 from .dataset import INPUT_KINDS, IR_SCALE, OUT_SCALE, DatasetError, load_demonstrations
 from .outputs import OutputError, check_output
-from .trainer import mse_of
+from .model_fitting import mse_of
 
 EXIT_BAD_INPUT = 2
 # Closed-loop bounds, checked before anything runs: the batch engine pre-draws 112 bytes of

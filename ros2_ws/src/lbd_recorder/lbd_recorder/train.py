@@ -24,7 +24,7 @@ from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
 from .outputs import OutputError, check_outputs
 from khepera_learning.esn import WARMUP_STEPS
 
-from .trainer import DEFAULTS, MODELS, READOUTS, repeat, seeds_from
+from .model_fitting import DEFAULTS, MODELS, READOUTS, repeat, seeds_from
 
 EXIT_BAD_INPUT = 2
 
