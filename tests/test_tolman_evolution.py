@@ -116,6 +116,35 @@ def test_neat_and_feed_forward_controller_files_evaluate(tmp_path, capsys):
     assert "(ffnn)" in capsys.readouterr().out
 
 
+def test_an_esn_with_the_readings_in_its_readout_round_trips(tmp_path):
+    """--readout-inputs (ours): the readout on [x, u, 1] has 2 (N + 8 + 1) weights, its file
+    says so and reloads to the same scores as the run's own test; the thesis' settings
+    do not carry the key (their campaign folders are unchanged)."""
+    from khepera_experiments.tolman_models import load_controller
+    from khepera_sim.tolman import draw_combs
+    from khepera_experiments.tolman_task import semantic
+    task = TolmanTask(epochs=2, steps=40)
+    setting = cell_setting("esn", "fd", 2, 20, 8, popsize=4, leak=0.1, readout_inputs=True)
+    assert setting["esn"]["readout_inputs"] is True and "readout_inputs" not in cell_setting("esn", "fd", 2, 20, 8)["esn"]
+    es = ESNSetting(**dict(setting["esn"], validation_mazes=3))
+    r = evolve_esn(es, task, 3)
+    assert np.asarray(r["champion_x"]).shape == (2 * (20 + 8 + 1),)
+    save_champion(tmp_path / "esn_u.npz", setting, r, 3)
+    ctrl = load_controller(tmp_path / "esn_u.npz")
+    assert ctrl.meta["readout_inputs"] is True and ctrl.family.readout_inputs and ctrl.family.leak == 0.1
+    combs = draw_combs(4, seed=8)
+    a = semantic(ctrl.family, ctrl.genome, combs, 2, task)
+    from khepera_experiments.tolman_task import esn_controller, run_seeds
+    b = semantic(esn_controller(es, run_seeds(3)["reservoir"], task), np.asarray(r["champion_x"])[None], combs, 2, task)
+    assert np.array_equal(a["steps"], b["steps"]) and np.array_equal(a["first_branch"], b["first_branch"])
+    # a file whose readout does not match its meta is refused, naming the shape
+    from khepera_learning.model_io import ModelFileError, load_model
+    kind, arrays, meta = load_model(tmp_path / "esn_u.npz")
+    save_model(tmp_path / "lie.npz", "esn", arrays, {k: v for k, v in meta.items() if k != "readout_inputs"})
+    with pytest.raises(ModelFileError, match=r"'w_out': \(2, 29\), expected \(n_outputs, 21\)"):
+        load_controller(tmp_path / "lie.npz")
+
+
 def _bad_files(tmp_path, good):
     from khepera_learning.model_io import load_model
     kind, arrays, meta = load_model(good)

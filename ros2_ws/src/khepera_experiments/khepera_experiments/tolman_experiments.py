@@ -68,16 +68,18 @@ def run_fn(setting: dict, run_index: int, seed: int) -> dict:
 
 def cell_setting(method: str, fitness: str, k: int, n: int, budget: int, popsize: int = 0, sigma0: float = 0.5,
                  neat_pop: int = 500, in_scale: float | None = None, comb: CombSetting = THESIS_COMB,
-                 leak: float = 1.0) -> dict:
+                 leak: float = 1.0, readout_inputs: bool = False) -> dict:
     task = {"epochs": k, "fitness": fitness, **comb_entry(comb)}
     if in_scale is not None:
         task["in_scale"] = float(in_scale)
     if method == "neat":
         return {"method": "neat", "task": task, "neat": asdict(NEATSetting(pop_size=neat_pop, budget_epochs=budget))}
     es = asdict(ESNSetting(n=n, popsize=popsize, sigma0=sigma0, budget_epochs=budget, feedforward=(method == "ff"),
-                           leak=leak))
+                           leak=leak, readout_inputs=bool(readout_inputs)))
     if es["leak"] == 1.0:
         del es["leak"]             # the thesis' update: settings (and campaign folders) as before leaks existed
+    if not es["readout_inputs"]:
+        del es["readout_inputs"]   # the thesis' readout on [x, 1]: settings as before the option existed
     return {"method": method, "task": task, "esn": es}
 
 
@@ -434,11 +436,15 @@ def main_evolve(argv=None) -> int:
                     help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)")
     ap.add_argument("--leak", type=float, default=1.0,
                     help="ESN: leaky-integrator reservoir, x <- (1 - a) x + a tanh(...) (ours; 1 = the thesis')")
+    ap.add_argument("--readout-inputs", action="store_true",
+                    help="ESN: readout on [x, u, 1], the IR readings beside the state (ours; the thesis' is [x, 1])")
     add_comb_argument(ap)
     args = ap.parse_args(argv)
     comb = comb_arg(ap, args)
     if not 0 < args.leak <= 1 or (args.leak != 1 and args.method != "esn"):
         ap.error(f"--leak must be in (0, 1] and is for --method esn only, got {args.leak} with {args.method}")
+    if args.readout_inputs and args.method != "esn":
+        ap.error(f"--readout-inputs is for --method esn only, got {args.method}")
     out = check_out_file(args.out, "--out", overwrite=args.force)
     summary_path = out.with_suffix(".json")
     if summary_path == out:
@@ -446,7 +452,7 @@ def main_evolve(argv=None) -> int:
                  "otherwise (e.g. .npz)")
     check_out_file(summary_path, "--out's summary", overwrite=args.force)
     setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
-                           args.neat_pop, args.in_scale, comb, leak=args.leak)
+                           args.neat_pop, args.in_scale, comb, leak=args.leak, readout_inputs=args.readout_inputs)
     if args.racing:
         if args.method == "neat":
             ap.error("--racing applies to the ESN (sep-CMA-ES) runs only")

@@ -1,7 +1,8 @@
 """Controller files of the Tolman experiments (khepera_learning.model_io, .npz, no pickle):
 
-  esn   w_in (n, 8), w (n, n), w_out (2, n + 1) (last column: bias); meta n, density,
-        spectral_radius, seed, in_scale, out_scale, task
+  esn   w_in (n, 8), w (n, n), w_out (2, n + 1) (last column: bias), or (2, n + 8 + 1)
+        with meta readout_inputs true (the readout on [x, u, 1], ours); meta n, density,
+        spectral_radius, seed, in_scale, out_scale, task, leak (absent: 1)
   ffnn  genome (18,) (8 -> 2, per output its inputs then its bias: the batch FFNN(0)
         layout); meta n_inputs 8, hidden [], n_outputs 2, in_scale, out_scale
   neat  one compiled net (khepera_sim.batch.neat_net.NeatNets with G = 1): slot_ptr,
@@ -45,11 +46,12 @@ def _neat_runner(ws, nets, genomes, **kw):
 
 def save_esn(path, esn: ESN, genome, reservoir_seed: int, **meta):
     res = esn.reservoirs[0]
-    w_out = np.asarray(genome, dtype=float).reshape(2, res.n + 1)
+    w_out = np.asarray(genome, dtype=float).reshape(2, res.n + (8 if esn.readout_inputs else 0) + 1)
     return save_model(path, "esn", {"w_in": res.w_in, "w": res.w, "w_out": w_out},
                       {"n": res.n, "n_inputs": 8, "seed": int(reservoir_seed), "in_scale": esn.in_scale,
                        "out_scale": esn.out_scale, "task": "tolman",
-                       **({"leak": esn.leak} if esn.leak != 1.0 else {}), **meta})
+                       **({"leak": esn.leak} if esn.leak != 1.0 else {}),
+                       **({"readout_inputs": True} if esn.readout_inputs else {}), **meta})
 
 
 def save_ffnn0(path, ffnn: FFNN, genome, **meta):
@@ -85,12 +87,17 @@ def load_controller(path) -> TolmanController:
             _fail(path, f"meta {k!r} must be a number > 0, got {meta.get(k)!r}")
     sc = dict(in_scale=float(meta["in_scale"]), out_scale=float(meta["out_scale"]))
     if kind == "esn":
-        if a["w_out"].shape[0] != 2 or meta.get("readout_inputs", False):
-            _fail(path, f"a Tolman ESN has 2 outputs on [x, 1]: w_out is {a['w_out'].shape}")
+        ri = meta.get("readout_inputs", False)
+        if not isinstance(ri, bool):
+            _fail(path, f"meta 'readout_inputs' must be true or false, got {ri!r}")
+        width = a["w"].shape[0] + (8 if ri else 0) + 1
+        if a["w_out"].shape != (2, width):
+            _fail(path, f"a Tolman ESN has 2 outputs on [x, {'u, ' if ri else ''}1]: w_out must be (2, {width}), "
+                        f"is {a['w_out'].shape}")
         leak = meta.get("leak", 1.0)          # absent: the thesis' update
         if not (isinstance(leak, (int, float)) and 0 < leak <= 1):
             _fail(path, f"meta 'leak' must be a number in (0, 1], got {leak!r}")
-        esn = ESN(Reservoir(a["w_in"].astype(float), a["w"].astype(float)), leak=float(leak), **sc)
+        esn = ESN(Reservoir(a["w_in"].astype(float), a["w"].astype(float)), leak=float(leak), readout_inputs=ri, **sc)
         return TolmanController(kind, esn, a["w_out"].astype(float).reshape(1, -1), meta)
     if kind == "ffnn":
         if list(meta["hidden"]) != [] or meta["n_outputs"] != 2:

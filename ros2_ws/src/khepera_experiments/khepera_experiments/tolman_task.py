@@ -204,6 +204,7 @@ class ESNSetting:
     race_block: int = 4                 # epochs added per round to the candidates still racing
     race_z: float = 2.0                 # interval half-width, in standard errors
     leak: float = 1.0                   # 1: the thesis' update; < 1 the leaky integrator (ours, results/ch5/memory)
+    readout_inputs: bool = False        # True: readout on [x, u, 1], the IR readings beside the state (ours)
 
 
 def make_sep_es(x0, sigma0, popsize, seed):
@@ -220,7 +221,8 @@ def esn_controller(setting: ESNSetting, reservoir_seed: int, task: TolmanTask):
         return FFNN(hidden=0, in_scale=task.in_scale, out_scale=task.out_scale)
     res = Reservoir.random(setting.n, density=setting.density, spectral_radius=setting.spectral_radius,
                            seed=reservoir_seed)
-    return ESN(res, in_scale=task.in_scale, out_scale=task.out_scale, leak=setting.leak)
+    return ESN(res, in_scale=task.in_scale, out_scale=task.out_scale, leak=setting.leak,
+               readout_inputs=setting.readout_inputs)
 
 
 def run_seeds(seed: int) -> dict:
