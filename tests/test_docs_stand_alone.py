@@ -34,7 +34,7 @@ PENDING_ISSUE_NUMBERS = {
 OUTSIDE_FOLDER = re.compile(r"\.\./shared|\bshared[/][A-Z][A-Z0-9_]*\.md")
 # Any upper-case .md name (README.md, ...): it must be the name of a file in the repository.
 UPPER_MD = re.compile(r"\b([A-Z][A-Z0-9_]*\.md)\b")
-# "issue 12", "issues 7 and 8", "issue #12", "#12" in the tracker's sense ("project issue 3").
+# An issue, or several, by number, with or without '#', or a '#' number in brackets.
 ISSUE_NUMBER = re.compile(r"\b[Ii]ssues?\s+#?\d+|(?:\(|\bsee\s+)#\d+\b")
 
 
@@ -117,7 +117,7 @@ def test_no_issue_is_cited_by_number(texts, part):
 def test_the_checks_catch_what_they_are_for():
     # The bad lines are built from pieces, so that this file does not hold them itself.
     names = {"README.md"}
-    bad = {"a.py": "# see ../" + "shared" + "/X.md\n", "b.md": "facts in shared" + "/KHEPERA.md\n",
+    bad = {"a.py": "# see ../" + "shared" + "/X" + ".md\n", "b.md": "facts in shared" + "/KHEPERA" + ".md\n",
            "c.py": "(PROTOCOLS" + ".md §1.5)\n", "d.py": '"""timings (project issue ' + '21)."""\n',
            "e.md": "goals of issues " + "7 and 8\n", "f.md": "(#" + "12)\n"}
     good = {"g.md": "see [README.md](README.md), doc/thesis.md and a shared section (`/**:`)\n",
