@@ -1,15 +1,23 @@
 """Shared test set-up: pure-core tests import the packages from the source tree; ROS tests
-need the activated environment (test.sh does it) and get their own ROS_DOMAIN_ID."""
+(marked `ros`, below) need the activated environment (test.sh does it) and get their own
+ROS_DOMAIN_ID. `pytest -m "not ros"` runs the cores alone, without a colcon build."""
 import os
 import pathlib
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SRC = ROOT / "ros2_ws" / "src"
-for pkg in sorted(SRC.iterdir()):
-    if (pkg / "setup.py").exists() and str(pkg) not in sys.path:
-        sys.path.insert(0, str(pkg))
+_PACKAGE_DIRS = [str(pkg) for pkg in sorted(SRC.iterdir()) if (pkg / "setup.py").exists()]
+for pkg in _PACKAGE_DIRS:
+    if pkg not in sys.path:
+        sys.path.insert(0, pkg)
 sys.path.insert(0, str(ROOT / "tests"))
+# Without the colcon install on PYTHONPATH (activate.sh not sourced: a venv of the pip
+# requirements and no build, where `pytest -m "not ros"` runs the cores), the Python
+# interpreters the tests start import the packages from their sources too.
+_PYTHONPATH = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+if not any(str(ROOT / "ros2_ws" / "install") in p for p in _PYTHONPATH):
+    os.environ["PYTHONPATH"] = os.pathsep.join(_PACKAGE_DIRS + [p for p in _PYTHONPATH if p not in _PACKAGE_DIRS])
 
 
 
@@ -46,6 +54,41 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 import pytest  # noqa: E402  (after the path set-up above)
+from ros_marking import needs_ros, ros_tests  # noqa: E402
+
+
+# --- the `ros` marker (pytest.ini registers it; ros_marking.py says which files get it) ---
+def _selects_no_ros_test(config) -> bool:
+    """True when the -m expression deselects every test marked `ros`, whatever its other marks
+    (e.g. `-m "not ros"`)."""
+    expr = (config.getoption("markexpr", "") or "").strip()
+    if not expr:
+        return False
+    try:
+        from _pytest.mark.expression import Expression
+        compiled = Expression.compile(expr)
+        return not any(compiled.evaluate(lambda name, **kw: name == "ros" or (others and not kw))
+                       for others in (False, True))
+    except Exception:          # an expression or a pytest this does not understand: collect as usual
+        return False
+
+
+def pytest_ignore_collect(collection_path, config):
+    """With `ros` tests deselected, their files are not even imported: on a machine without
+    the colcon build their imports (khepera_msgs, ros_harness, ...) would fail."""
+    if (collection_path.suffix == ".py" and collection_path.name.startswith("test_")
+            and collection_path.resolve().parent == ROOT / "tests" and _selects_no_ros_test(config)
+            and needs_ros(collection_path)):
+        return True
+    return None
+
+
+@pytest.hookimpl(tryfirst=True)           # before -m deselects by marker
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.resolve().parent == ROOT / "tests" and (needs_ros(item.path)
+                                                             or getattr(item, "originalname", None) in ros_tests(item.path)):
+            item.add_marker(pytest.mark.ros)
 
 
 @pytest.fixture(scope="session")
