@@ -115,11 +115,13 @@ def test_no_issue_is_cited_by_number(texts, part):
 
 
 def test_the_checks_catch_what_they_are_for():
-    # The bad lines are built from pieces, so that this file does not hold them itself.
+    # The bad lines are joined at run time (a join is not folded into one constant), so that
+    # neither this file nor its compiled form holds them.
+    j = "".join
     names = {"README.md"}
-    bad = {"a.py": "# see ../" + "shared" + "/X" + ".md\n", "b.md": "facts in shared" + "/KHEPERA" + ".md\n",
-           "c.py": "(PROTOCOLS" + ".md §1.5)\n", "d.py": '"""timings (project issue ' + '21)."""\n',
-           "e.md": "goals of issues " + "7 and 8\n", "f.md": "(#" + "12)\n"}
+    bad = {"a.py": j(("# see ../", "shared", "/X", ".md\n")), "b.md": j(("facts in shared", "/KHEPERA", ".md\n")),
+           "c.py": j(("(PROTOCOLS", ".md §1.5)\n")), "d.py": j(('"""timings (project issue ', '21)."""\n')),
+           "e.md": j(("goals of issues ", "7 and 8\n")), "f.md": j(("(#", "12)\n"))}
     good = {"g.md": "see [README.md](README.md), doc/thesis.md and a shared section (`/**:`)\n",
             "h.py": "assert out.startswith('publishing #1: khepera_msgs.msg.WheelSpeeds(')\n",
             "i.py": "colour = '#ff0000'  # the issue's goal, on the shared machine\n"}
