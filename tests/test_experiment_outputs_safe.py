@@ -26,7 +26,7 @@ INSIDE_FILES = {"mine.md": b"# my own table\n", "keep/raw.bin": bytes(range(255,
 PRODUCERS = ("ch3_table31", "ch3_anticipation", "ch4_dagger", "ch4_table44", "ch5_evolve")
 COMMANDS = PRODUCERS + ("ch3_table32", "ch3_goforward", "ch3_disturbed", "ch3_models", "ch3_sweep", "ch4_table43",
                         "ch4_teacher", "ch4_models", "ch4_mpl", "ch5_eval", "ch5_table55", "ch5_kstudy", "ch5_nstudy",
-                        "ch5_counting", "ch5_gates", "ch5_chapter", "ch5_memory")
+                        "ch5_counting", "ch5_gates", "ch5_chapter", "ch5_memory", "ch5_imitate")
 
 
 def ros2_run(*args, cwd, timeout=600):
@@ -104,6 +104,8 @@ def commands(home):
         "ch5_chapter": (["--out", home / "chapter", "--report-only", "--comb", "gated"], home / "chapter",
                         "table55/table.md"),
         "ch5_memory": (["--train", 5, "--test", 2, "--reservoirs", 1, "--out", home / "mem"], home / "mem", "table.md"),
+        "ch5_imitate": (["--train", 5, "--test", 2, "--reservoirs", 1, "--rounds", 1, "--out", home / "imit"],
+                        home / "imit", "table.md"),
     }
 
 

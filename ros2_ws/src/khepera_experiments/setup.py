@@ -42,6 +42,7 @@ setup(
             "ch5_gates = khepera_experiments.ch5_gates:main",
             "ch5_chapter = khepera_experiments.tolman_chapter:main",
             "ch5_memory = khepera_experiments.tolman_memory:main",
+            "ch5_imitate = khepera_experiments.tolman_imitation:main",
         ],
     },
 )
