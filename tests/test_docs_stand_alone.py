@@ -22,13 +22,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXCLUDED = ("results/",)
 
 # Parts still to be cleaned: (prefix, what they still hold).
-PENDING_OUTSIDE_DOCS = {
-    "ros2_ws/src/khepera_experiments/": "cites FIDELITY / PROTOCOLS / INTERFACES notes that are not in the repository",
-}
-PENDING_ISSUE_NUMBERS = {
-    "ros2_ws/src/khepera_experiments/": "racing.py names an issue by number",
-    "ros2_ws/src/khepera_sim/khepera_sim/batch/parallel_noise.py": "its docstring names an issue by number",
-}
+PENDING_OUTSIDE_DOCS: dict[str, str] = {}        # none now
+PENDING_ISSUE_NUMBERS: dict[str, str] = {}
 
 # A folder beside the checkout, or one of its upper-case notes.
 OUTSIDE_FOLDER = re.compile(r"\.\./shared|\bshared[/][A-Z][A-Z0-9_]*\.md")

@@ -1,5 +1,5 @@
 """The campaign runner: khepera_learning.campaign.Campaign where it exists, else this
-stand-in with the same interface (INTERFACES.md): per-run seeds from
+stand-in with the same interface: per-run seeds from
 SeedSequence(seed).spawn(n_runs), each finished run written at once to
 out_dir/runs/run_XXX.npz + .json, a killed campaign resumes from its finished runs, a
 folder holding another setting -> CampaignError naming the folder and the keys, and a

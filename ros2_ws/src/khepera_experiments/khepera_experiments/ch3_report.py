@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-# Thesis Tables 3.1-3.4 (PROTOCOLS.md §1.3, §1.6): hidden -> numbers.
+# Thesis Tables 3.1-3.4 (doc/thesis.md at the repository root, "Tables 3.1–3.4"): hidden -> numbers.
 THESIS_T31 = {0: (0.39, 0.55, 0.18), 2: (0.41, 0.55, 0.17), 4: (0.35, 0.40, 0.039), 8: (0.34, 0.42, 0.12)}
 # (collisions, best, mean, sd)
 THESIS_T32 = {0: (0.863, 0.42, 0.66, 0.14), 2: (0.631, 0.43, 0.57, 0.13), 4: (0.538, 0.38, 0.56, 0.16),

@@ -59,7 +59,7 @@ THESIS_TABLE_44 = {
 }
 THESIS_SUCCESS = {"esn": "73 %", "resn": "70 %", "mpl": "67 %", "nn": "0 %"}
 # Table 4.5 (§4.5.2 experiment 2): time to reach from about 20 cm, per orientation column as
-# printed (PROTOCOLS.md §2.6: the column order likely is not the listed 90/180/270 order).
+# printed (doc/thesis.md, "Table 4.5": the column order likely is not the listed 90/180/270 order).
 THESIS_TABLE_45 = {"mpl": ("57 s to 80 s", "9 s to 10 s", "never reach"),
                    "esn": ("11 s to 32 s", "7 s to 8 s", "12 s to 19 s"),
                    "resn": ("12 s to 36 s", "8 s to 10 s", "13 s to 23 s")}

@@ -1,4 +1,4 @@
-"""Racing the epochs of one generation (issue 9's "beyond the thesis", the thesis' ch. 6
+"""Racing the epochs of one generation (beyond the thesis: its ch. 6
 perspective): each candidate gets only as many of the generation's K epochs as it takes to
 tell whether it belongs among the parents. Pure: the evaluation is passed in.
 

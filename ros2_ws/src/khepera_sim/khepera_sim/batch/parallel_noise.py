@@ -3,7 +3,7 @@
 The 'exact' and 'fast' sources (noise.py) draw with numpy, one call per robot or per
 block, on one core: ~300 ns per robot-step for the 10 normals a noisy step needs (2
 wheel, 8 IR), a serial part that bounds the two-thread speed-up of the fused loop
-(project issue 21). Here every robot has its own generator state for each of the
+(bench/bench_floor.py). Here every robot has its own generator state for each of the
 (wheel, ir, kick) streams, and a prange loop over robots fills the blocks, so the draws
 run on every core and a robot's numbers depend only on its own seed: not on the batch
 it is in, the chunking, the order of robots or the number of threads.
