@@ -6,7 +6,7 @@ Data: 3000 (command, heading change) samples from the simulator, split at random
 2400 training and 600 test samples; online back-propagation (khepera_learning.ffnn
 .train_backprop) for 500 iterations; the whole done 10 times (§3.3.4).
 
-Choices where the thesis is silent (khepera_experiments README):
+Choices where the thesis is silent (khepera_experiments doc/chapter3.md):
   - commands: integer pairs drawn uniformly from [-20, 20]^2 (the "1600 possible motor
     activation combinations"; 3000 draws, so repeats carry different noise);
   - each sample is one control step of a robot at rest in open space (the go-forward

@@ -7,7 +7,7 @@ An evaluation is one episode of Tmax = 1000 steps in the thesis maze from the st
 pose, ending at the first collision, scored by the 20 x 20 grid coverage fitness
 F = unexplored fraction (minimised), with fresh simulator noise per evaluation (§3.3.4).
 
-Choices where the thesis is silent (khepera_experiments README):
+Choices where the thesis is silent (khepera_experiments doc/chapter3.md):
   x0 = 0 (every weight), sigma0 = 0.5, no bounds on the weights (none is mentioned);
   inputs raw IR / 1023 (in [0, 1], inside the thesis' [-1, 1]; an offset to [-1, 1]
   would be absorbed exactly by the first layer's biases), outputs rint(20 tanh(.)).

@@ -15,7 +15,7 @@ docstring, point 4):
                 profile says (rounded, or as a float).
 Without correction A*_t = A_t. Every evaluation ends at its first collision (§3.3.4).
 
-Choices where the thesis is silent (khepera_experiments README):
+Choices where the thesis is silent (khepera_experiments doc/chapter3.md):
   - Table 3.3's disturbance: -1 speed unit on the LEFT wheel (Figs. 3.8-3.10 name the left
     wheel; Table 3.3 names none); the right wheel is run as well and reported beside it;
   - Table 3.4's wear: W = -1 unit on the left wheel at its threshold, reached at the end

@@ -75,7 +75,7 @@ RUN_ORDER = [("image", "esn"), ("image", "resn"), ("image", "mpl"), ("ball_x", "
 # reservoirs fitted to set-1 demonstrations 1..n, ridge by cross-validation, tested on 20
 # set-2 demonstrations), at input scaling 0.3: 1.1e-2 for n = 3 and 6, 7.6e-3 for 10,
 # 5.5e-3 for 20, then level: 5.3e-3 for 30, 5.4e-3 for 40 (at 1: 1.3e-2, 9.7e-3, 8.5e-3,
-# 6.8e-3, 6.3e-3, 6.1e-3); the khepera_experiments README has the table.
+# 6.8e-3, 6.3e-3, 6.1e-3); doc/chapter4.md of khepera_experiments has the table.
 DEMOS = 20
 PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectories.png
 
