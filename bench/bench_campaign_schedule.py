@@ -24,7 +24,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 for _pkg in ("khepera_sim", "khepera_experiments", "khepera_common", "khepera_learning"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
-from khepera_experiments.campaign_compat import make_campaign  # noqa: E402
+from khepera_learning.campaign import Campaign  # noqa: E402
 from khepera_experiments.tolman_chapter import chapter_cells, expected_cost  # noqa: E402
 from khepera_experiments.tolman_experiments import run_fn  # noqa: E402
 from khepera_learning.backends import LocalBackend  # noqa: E402
@@ -33,7 +33,7 @@ from khepera_sim.tolman import load_comb_setting  # noqa: E402
 
 
 def campaigns(folder, cells, runs, seed):
-    return {n: make_campaign(folder / n, n, s, runs, run_fn, seed, progress=False) for n, s in cells.items()}
+    return {n: Campaign(folder / n, n, s, runs, run_fn, seed, progress=False) for n, s in cells.items()}
 
 
 def main():

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from khepera_experiments.campaign_compat import CampaignError
+from khepera_learning.campaign import CampaignError
 from khepera_experiments.tolman_eval import main as eval_main
 from khepera_experiments.tolman_experiments import cell_setting, run_cell, save_champion
 from khepera_experiments.tolman_task import ESNSetting, NEATSetting, TolmanTask, evolve_esn, evolve_neat

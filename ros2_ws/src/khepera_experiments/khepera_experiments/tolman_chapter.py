@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from .campaign_compat import make_campaign
+from khepera_learning.campaign import Campaign
 from .outputs import one_line_errors
 from .tolman_experiments import (THESIS_K, THESIS_N, _checked, _common, cell_setting, curves_png, run_fn,
                                  save_champions, success_png, write_study, write_table55)
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
     ap, args, out = parse(argv)
     t0 = time.time()
     cells = chapter_cells(args)
-    camps = {name: make_campaign(out / "cells" / name, name, s, args.runs, run_fn, args.seed, backend=args.backend)
+    camps = {name: Campaign(out / "cells" / name, name, s, args.runs, run_fn, args.seed, backend=args.backend)
              for name, s in cells.items()}
     names = list(camps)
     if args.report_only:

@@ -27,7 +27,7 @@ import numpy as np
 
 from khepera_learning.backend_cli import add_backend_argument, check_backend_args
 from khepera_sim.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
-from .campaign_compat import make_campaign
+from khepera_learning.campaign import Campaign
 from .outputs import check_out_file, check_out_folder, one_line_errors
 from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
                           evolve_neat, run_seeds)
@@ -107,7 +107,7 @@ def save_champion(path, setting: dict, result: dict, seed: int):
 def run_cell(out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, backend=None,
              report_only: bool = False) -> list:
     """The cell's runs (running the missing ones; with report_only, only the finished ones)."""
-    camp = make_campaign(out / name, name, setting, runs, run_fn, seed, backend=backend)
+    camp = Campaign(out / name, name, setting, runs, run_fn, seed, backend=backend)
     results = [r for r in camp.results() if r is not None] if report_only else camp.run()
     if not report_only:
         save_champions(out / name, setting, results, seed)
