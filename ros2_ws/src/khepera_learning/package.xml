@@ -6,6 +6,7 @@
   <description>Learning core shared by the chapter 3, 4 and 5 work: feed-forward nets with back-propagation, Echo State Networks with a linear-regression readout, MPL, CMA-ES and sep-CMA-ES (pycma), model files (.npz, no pickle), and a campaign runner with checkpoints, resume and pluggable execution backends.</description>
   <maintainer email="dev@khepera-stack.invalid">Khepera stack developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>khepera_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-cma-pip</exec_depend>
   <exec_depend>python3-threadpoolctl-pip</exec_depend>

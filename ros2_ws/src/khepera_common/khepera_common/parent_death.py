@@ -39,8 +39,11 @@ def arm(sig: int = DEATH_SIGNAL) -> bool:
     there is no prctl (not Linux)."""
     if not sys.platform.startswith("linux"):
         return False
-    libc = ctypes.CDLL(None, use_errno=True)
-    return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):           # no libc prctl to call
+        return False
 
 
 def launcher_pid(environ=os.environ) -> int | None:

@@ -45,23 +45,15 @@ def die_with_parent(parent_pid: int):
     """Linux: have the kernel SIGKILL this process when its parent dies. A campaign command
     killed outright (SIGKILL, an out-of-memory kill, a closed terminal's process group left
     behind) cannot shut its pool down, and its workers would compute their runs to the end
-    for nobody: the parent writes every run file, so a worker has nothing to save. Hand-written
-    (ctypes prctl): the standard library has no PR_SET_PDEATHSIG. Elsewhere, nothing."""
+    for nobody: the parent writes every run file, so a worker has nothing to save. SIGKILL,
+    not the nodes' SIGTERM (khepera_common.parent_death, whose prctl call this uses): a
+    worker has nothing to close. Elsewhere, nothing."""
     import signal
-    import sys
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):
+    from khepera_common.parent_death import arm
+    if not arm(signal.SIGKILL):
         return
     if os.getppid() != parent_pid:          # the parent died before the request took effect
         os._exit(1)
-
-
-PR_SET_PDEATHSIG = 1                        # <linux/prctl.h>
 
 
 def _init_worker(threads: int, parent_pid: int | None = None):
