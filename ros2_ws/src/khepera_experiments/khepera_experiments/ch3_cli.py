@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from khepera_common.profiles import PROFILES, Profile, ProfileError, get_profile
+from khepera_common.tables import md_table
 from khepera_learning.backend_cli import add_backend_argument, check_backend_args
 from khepera_learning.campaign import CampaignError
 from khepera_learning.ray_backend import RayBackendError
@@ -160,10 +161,6 @@ def table31(argv=None):
 
 def pm(mean, sd):
     return R.pm(mean, sd)
-
-
-def md_table(h, rows):
-    return R.md_table(h, rows)
 
 
 # --- Table 3.2 --------------------------------------------------------------------

@@ -46,12 +46,6 @@ def write_json(path, data):
     Path(path).write_text(json.dumps(conv(data), indent=1) + "\n")
 
 
-def md_table(header, rows) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
-
-
 def pct(x) -> str:
     return f"{100 * x:.1f} %"
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from khepera_common.profiles import Profile
+from khepera_common.tables import md_table
 
 from . import ch3_report as R
 
@@ -201,7 +202,7 @@ def tables(args, res, prof) -> str:
                     gap = f"{100 * (rob['collisions'] - base):+.1f}" if rob else "-"
                     rows.append([f"{label} {k:g}", w, *(_cell(r, n) for n in names), gap])
         text += (f"## h{h}: collisions / mean fitness, undisturbed {R.pct(base)}\n\n"
-                 + R.md_table(["disturbance", "wheel", *args.modes, "robust - undisturbed (points)"], rows) + "\n")
+                 + md_table(["disturbance", "wheel", *args.modes, "robust - undisturbed (points)"], rows) + "\n")
     return text
 
 
@@ -216,11 +217,11 @@ def speed_text(args, res, prof) -> str:
     radius = [[f"{k:g}", *(f"{100 * abs(turning_radius_m(v, -k, L)):.0f}" for v in (20, 10, 5, 2.5))]
               for k in args.losses]
     return ("## The champions' wheel speeds (undisturbed runs, steps before the first contact)\n\n"
-            + R.md_table(["controller", "left at ±20", "right at ±20", "either at ±20", "median |left| / |right|",
+            + md_table(["controller", "left at ±20", "right at ±20", "either at ±20", "median |left| / |right|",
                           "median fastest wheel"], rows)
             + f"\nTurning radius of a k-unit loss, R = L (2v - k) / (2k) cm (L = {1000 * L:.0f} mm), for a robot "
             "whose faster wheel runs at v units:\n\n"
-            + R.md_table(["loss k", "v = 20", "v = 10", "v = 5", "v = 2.5"], radius) + "\n")
+            + md_table(["loss k", "v = 20", "v = 10", "v = 5", "v = 2.5"], radius) + "\n")
 
 
 def plot(path, args, res):

@@ -44,6 +44,7 @@ import numpy as np
 # the start sets: one definition, shared with `lbd_recorder evaluate --starts`
 from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
 
+from khepera_common.tables import mean_var as fmt
 from lbd_recorder.model_fitting import READOUTS
 
 from .ch3_models import git_commit
@@ -78,11 +79,6 @@ RUN_ORDER = [("image", "esn"), ("image", "resn"), ("image", "mpl"), ("ball_x", "
 # 6.8e-3, 6.3e-3, 6.1e-3); doc/chapter4.md of khepera_experiments has the table.
 DEMOS = 20
 PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectories.png
-
-
-def fmt(v):
-    v = np.asarray(v, dtype=float)
-    return f"{v.mean():.2e} ± {v.var():.1e}"
 
 
 def _trial(job):

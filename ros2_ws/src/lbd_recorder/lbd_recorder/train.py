@@ -22,6 +22,7 @@ import numpy as np
 
 from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
 from .outputs import OutputError, check_outputs
+from khepera_common.tables import mean_var as fmt
 from khepera_learning.esn import WARMUP_STEPS
 
 from .model_fitting import DEFAULTS, MODELS, READOUTS, repeat, seeds_from
@@ -135,13 +136,6 @@ def settings_for(kind, args):
         if args.readout != "regression":          # a regression file's meta stays as it was
             s["readout"] = args.readout
     return s
-
-
-def fmt(values):
-    v = np.asarray(values, dtype=float)
-    if np.isnan(v).all():
-        return "–"
-    return f"{np.nanmean(v):.2e} ± {np.nanvar(v):.1e}"
 
 
 def output_paths(args, kinds) -> dict:
