@@ -105,6 +105,9 @@ def test_the_first_branch_breakdown_covers_every_table55_cell(chapter):
         assert sum(doc[cell][0]["first_branch"].values()) == 100
     assert doc["best_esn_1000"]["mazes"] == 1000 and sum(doc["best_esn_1000"]["first_branch"].values()) == 1000
     assert doc["best_esn-leak0.2_1000"]["mazes"] == 1000 and "(ours)" in text
+    # the memory-less control and NEAT on the same 1000 combs, beside the ESN
+    assert doc["best_ff_1000"]["mazes"] == doc["best_neat_1000"]["mazes"] == 1000
+    assert "The best feed-forward champion (the memory-less control, ours)" in text and "The best NEAT champion" in text
     assert "on 1000 fresh combs" in text and str(chapter) not in text       # no absolute paths
 
 

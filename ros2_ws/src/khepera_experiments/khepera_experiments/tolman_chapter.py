@@ -150,9 +150,10 @@ BEST_SEEDS = range(1000, 2000)
 
 def write_first_branch(out: pathlib.Path, results: dict, args):
     """table55/first_branch.md (+ .json): each Table 5.5 cell's champions on the same 100
-    fresh combs, with the branch each entered first, and the best ESN champion (most test
-    successes over the ESN cells) on 1000 fresh combs (the must-show figure of the
-    chapter's semantic test)."""
+    fresh combs, with the branch each entered first, and the best champion of each method
+    (most successes on those 100 over its cells: the thesis' ESN, NEAT, the feed-forward
+    control, the leaky ESN apart) on 1000 fresh combs: the chapter's semantic test with its
+    memory-less baseline beside it."""
     from .tolman_eval import evaluate_file, mazes_from_seeds
     comb = args.comb_setting
     fresh = mazes_from_seeds(FRESH_SEEDS, comb.geometry)
@@ -167,11 +168,10 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
         succ = sorted((e["successes"] for e in evals), reverse=True)
         rows.append(f"| {m.upper()} / F_{f[1]} | {', '.join(map(str, succ))} | {float(np.median(succ)):g} | "
                     + " | ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end")) + " |")
-        if m.startswith("esn"):                  # the thesis' ESN, and the leaky one (ours) apart
-            kind = "esn" if m == "esn" else m
-            top = max(evals, key=lambda e: e["successes"])
-            if kind not in best or top["successes"] > best[kind]["successes"]:
-                best[kind] = top
+        kind = m                                 # esn, neat, ff, and the leaky ESN (ours) apart
+        top = max(evals, key=lambda e: e["successes"])
+        if kind not in best or top["successes"] > best[kind]["successes"]:
+            best[kind] = top
     lines = ["# Where the chapter's champions turned first (the semantic test's breakdown)", "",
              f"Each cell's champions on the same {len(FRESH_SEEDS)} fresh combs (seeds {FRESH_SEEDS.start}–"
              f"{FRESH_SEEDS.stop - 1} of comb setting `{comb.name}`, none a run's training, validation or test "
@@ -184,7 +184,9 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
         wide = evaluate_file(top["controller"], mazes_from_seeds(BEST_SEEDS, comb.geometry), comb=comb)
         doc[f"best_{kind}_1000"] = wide
         rel = pathlib.Path(wide["controller"]).relative_to(out)
-        what = "The best ESN champion" if kind == "esn" else f"The best {kind.upper()} champion (ours)"
+        what = {"esn": "The best ESN champion", "neat": "The best NEAT champion",
+                "ff": "The best feed-forward champion (the memory-less control, ours)"}.get(
+            kind, f"The best {kind.upper()} champion (ours)")
         lines += ["", f"{what} (`{rel}`, {top['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
                   f"combs (seeds {BEST_SEEDS.start}–{BEST_SEEDS.stop - 1}): **{wide['successes']}/"
                   f"{len(BEST_SEEDS)}**; first branch " + ", ".join(f"{k} {wide['first_branch'][k]}" for k in
