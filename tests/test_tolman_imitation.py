@@ -15,7 +15,7 @@ from khepera_sim.tolman import GATED2_COMB, draw_combs
 
 def test_the_teacher_runs_are_the_counters_and_stop_at_a_contact():
     combs = draw_combs(4, seed=3, geometry=GATED2_COMB.geometry)
-    prox, cmd, alive = ti.teacher_runs(combs, GATED2_COMB.steps, 1)
+    prox, cmd, alive = ti.counter_runs(combs, GATED2_COMB.steps, 1)
     assert prox.shape == (4, GATED2_COMB.steps, 8) and cmd.shape == (4, GATED2_COMB.steps, 2)
     assert alive[:, 0].all() and np.abs(cmd).max() <= ti.OUT_SCALE
     # the counter turns into a branch: both wheels differ somewhere, and it is not always alive
@@ -27,7 +27,7 @@ def test_features_are_the_kernels_reservoir_and_a_fitted_readout_drives_it():
     """The numpy states equal the batch ESN's: a readout fitted to constant commands,
     run by the kernel, reproduces its own prediction on the first step."""
     combs = draw_combs(3, seed=5, geometry=GATED2_COMB.geometry)
-    prox, cmd, alive = ti.teacher_runs(combs, 30, 2)
+    prox, cmd, alive = ti.counter_runs(combs, 30, 2)
     res = Reservoir.random(20, density=0.2, spectral_radius=0.9, seed=4)
     F = ti.features(prox, res, 0.1, True)
     assert F.shape == (3, 30, 20 + 8 + 1) and np.allclose(F[..., -1], 1.0)
@@ -48,7 +48,7 @@ def test_a_dagger_round_labels_the_learners_own_states():
     the counter gives (its top speed bounds them), on the learner's path, not a copy of
     the teacher's runs."""
     combs = draw_combs(3, seed=6, geometry=GATED2_COMB.geometry)
-    prox, cmd, alive = ti.teacher_runs(combs, 60, 2)
+    prox, cmd, alive = ti.counter_runs(combs, 60, 2)
     F0 = ti.features(prox, None, 1.0, False)
     W, _ = ti.fit_readout(F0, cmd, alive)
     F, lab, al = ti.learner_runs(combs, 60, 7, None, 1.0, False, W)

@@ -33,12 +33,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from khepera_common.model import CONTROL_PERIOD_S
+from khepera_learning.esn import readout_features
 from khepera_sim.batch import ESN, FFNN, BatchEngine, Reservoir, WorldSet
 from khepera_sim.tolman import draw_combs
 from .outputs import check_out_folder, one_line_errors
 from .tolman_eval import branch_counts
 from .tolman_experiments import add_comb_argument, comb_arg, command_text
-from .tolman_memory import ridge_fit
+from .tolman_memory import ridge_fit, state_step
 from .tolman_rules import Rule, RulePolicy
 from .tolman_task import IN_SCALE, OUT_SCALE, TolmanTask, semantic
 
@@ -58,70 +59,66 @@ ROWS = (Row("feed-forward [u, 1]", None), Row("thesis reservoir, readout [x, 1]"
         Row("leak 0.1, readout [x, 1] (ours)", 0.1), Row("leak 0.1, readout [x, u, 1] (ours)", 0.1, True))
 
 
-def teacher_runs(combs, steps: int, seed: int):
-    """The counter on every comb under the setting's T: readings (M, T, 8) it saw before
-    each step, its commands (M, T, 2), and alive (M, T): the step ran (before a contact
-    ended the epoch)."""
+def counter_runs(combs, steps: int, seed: int, drive=None):
+    """The counter on every comb under the setting's T (contacts end an epoch): the readings
+    (M, T, 8) seen before each step, the counter's command at each step (M, T, 2), and alive
+    (M, T): the step ran. drive(t, readings) -> commands (M, 2), if given, drives the robot
+    instead, the counter shadowing it on the same readings (its own state machine, counting
+    as it would): DAgger's labels. Without it the counter drives itself."""
     M = len(combs)
     eng = BatchEngine(WorldSet([c.world() for c in combs]), n_robots=M, world_index=np.arange(M), seed=seed,
                       terminate_on_contact=True)
-    policy = RulePolicy([Rule("count")] * M, dt_s=CONTROL_PERIOD_S)
-    prox, cmd, alive = np.zeros((M, steps, 8)), np.zeros((M, steps, 2)), np.zeros((M, steps), dtype=bool)
-    policy.reset()
+    counter = RulePolicy([Rule("count")] * M, dt_s=CONTROL_PERIOD_S)
+    counter.reset()
+    prox, lab, alive = np.zeros((M, steps, 8)), np.zeros((M, steps, 2)), np.zeros((M, steps), dtype=bool)
     for t in range(steps):
         prox[:, t], alive[:, t] = eng.proximity, eng.active
-        cmd[:, t] = policy.step(eng.proximity)
-        eng.step(cmd[:, t])
-    return prox, cmd, alive
+        lab[:, t] = counter.step(prox[:, t])
+        eng.step(lab[:, t] if drive is None else drive(t, prox[:, t]))
+    return prox, lab, alive
+
+
+def readout_rows(x, u, readout_inputs: bool) -> np.ndarray:
+    """The readout's input rows (M, F): [x, (u), 1], or [u, 1] without a reservoir (x None)."""
+    return readout_features(u) if x is None else readout_features(x, u if readout_inputs else None)
 
 
 def learner_runs(combs, steps: int, seed: int, res, leak: float, readout_inputs: bool, W):
     """DAgger's other half: the fitted readout W drives the robot (the ESN stepped here as
-    the batch kernel steps it), and the counter, shadowing on the same readings, gives
-    the command it would have given: features (M, T, F), the counter's labels (M, T, 2),
-    alive (M, T)."""
+    the batch kernel steps it) and the counter shadows it: features (M, T, F), the
+    counter's labels (M, T, 2), alive (M, T)."""
     M = len(combs)
-    eng = BatchEngine(WorldSet([c.world() for c in combs]), n_robots=M, world_index=np.arange(M), seed=seed,
-                      terminate_on_contact=True)
-    shadow = RulePolicy([Rule("count")] * M, dt_s=CONTROL_PERIOD_S)
-    shadow.reset()
     F = np.zeros((M, steps, W.shape[0]))
-    lab, alive = np.zeros((M, steps, 2)), np.zeros((M, steps), dtype=bool)
     x = None if res is None else np.zeros((M, res.n))
-    for t in range(steps):
-        p = eng.proximity
-        alive[:, t] = eng.active
-        lab[:, t] = shadow.step(p)
+
+    def drive(t, p):
+        nonlocal x
         u = p * IN_SCALE
-        if res is None:
-            z = np.concatenate([u, np.ones((M, 1))], axis=1)
-        else:
-            x = (1 - leak) * x + leak * np.tanh(u @ res.w_in.T + x @ res.w.T)
-            z = np.concatenate([x, u, np.ones((M, 1))] if readout_inputs else [x, np.ones((M, 1))], axis=1)
-        F[:, t] = z
-        eng.step(OUT_SCALE * np.tanh(z @ W))
+        if res is not None:
+            x = state_step(x, u, res, leak)
+        F[:, t] = readout_rows(x, u, readout_inputs)
+        return OUT_SCALE * np.tanh(F[:, t] @ W)
+    _, lab, alive = counter_runs(combs, steps, seed, drive)
     return F, lab, alive
 
 
 def features(prox, res: Reservoir | None, leak: float, readout_inputs: bool) -> np.ndarray:
     """(M, T, F): [x, (u), 1] with x after input u_t from x = 0 (the batch kernel's order),
-    or [u, 1] without a reservoir."""
-    u = prox * IN_SCALE
-    ones = np.ones(prox.shape[:2] + (1,))
-    if res is None:
-        return np.concatenate([u, ones], axis=2)
+    or [u, 1] without a reservoir: the rows learner_runs builds, for recorded readings."""
     M, T, _ = prox.shape
-    x, xs = np.zeros((M, res.n)), np.zeros((M, T, res.n))
+    u = prox * IN_SCALE
+    x = None if res is None else np.zeros((M, res.n))
+    out = []
     for t in range(T):
-        x = (1 - leak) * x + leak * np.tanh(u[:, t] @ res.w_in.T + x @ res.w.T)
-        xs[:, t] = x
-    parts = [xs, u, ones] if readout_inputs else [xs, ones]
-    return np.concatenate(parts, axis=2)
+        if res is not None:
+            x = state_step(x, u[:, t], res, leak)
+        out.append(readout_rows(x, u[:, t], readout_inputs))
+    return np.stack(out, axis=1)
 
 
-def fit_readout(F, cmd, alive) -> np.ndarray:
-    """W (F, 2) by ridge on the alive steps, the ridge picked by the held-out last fifth of
-    the combs (mean squared error of the clipped atanh targets)."""
+def fit_readout(F, cmd, alive) -> tuple:
+    """(W (F, 2), its ridge): ridge on the alive steps, the ridge picked by the held-out last
+    fifth of the combs (mean squared error of the clipped atanh targets)."""
     Y = np.arctanh(np.clip(cmd / OUT_SCALE, -TARGET_CLIP, TARGET_CLIP))
     cut = max(1, len(F) * 4 // 5)
     a, v = (F[:cut][alive[:cut]], Y[:cut][alive[:cut]]), (F[cut:][alive[cut:]], Y[cut:][alive[cut:]])
@@ -159,7 +156,7 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, rounds:
     task = TolmanTask().with_comb(comb)
     train = draw_combs(n_train, seed=seed, geometry=comb.geometry)
     test = draw_combs(n_test, seed=seed + 1, geometry=comb.geometry)
-    prox, cmd, alive = teacher_runs(train, comb.steps, seed)
+    prox, cmd, alive = counter_runs(train, comb.steps, seed)
     from .ch5_gates import run_rules
     teacher = run_rules([Rule("count")], test, comb, seed + 3)
     out = {"teacher": {"successes": int(teacher["successes"][0]),

@@ -93,14 +93,19 @@ def opening_labels(combs, pose) -> np.ndarray:
     return lab
 
 
+def state_step(x, u, res, leak: float = 1.0):
+    """One step of the batch kernel's reservoir update for rows of robots:
+    x <- (1 - leak) x + leak tanh(W_in u + W x), u the scaled readings (M, 8)."""
+    return (1 - leak) * x + leak * np.tanh(u @ res.w_in.T + x @ res.w.T)
+
+
 def reservoir_states(prox, v: Variant, seed: int) -> np.ndarray:
     """(M, T, N) states x_t after input u_t, from x = 0 (the batch kernel's order)."""
     res = Reservoir.random(v.n, density=v.density, spectral_radius=v.spectral_radius, seed=seed)
     M, T, _ = prox.shape
     x, out = np.zeros((M, v.n)), np.zeros((M, T, v.n))
     for t in range(T):
-        pre = prox[:, t] * v.in_scale @ res.w_in.T + x @ res.w.T
-        x = (1 - v.leak) * x + v.leak * np.tanh(pre)
+        x = state_step(x, prox[:, t] * v.in_scale, res, v.leak)
         out[:, t] = x
     return out
 
