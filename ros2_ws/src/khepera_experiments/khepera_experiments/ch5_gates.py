@@ -117,10 +117,11 @@ def _branches(first) -> dict:
     return branch_counts(first)
 
 
-def ff_gate(comb, test, fresh, seeds, budget, k, out_dir, fitness="fd") -> dict:
-    """The feed-forward baseline: one ch5_evolve --method ff --fitness FITNESS run per seed
-    on the setting, its champion on the gate's test and fresh combs; champions saved for
-    ch5_eval."""
+def ff_gate(comb, test, fresh, seeds, budget, k, out_dir, gate="ff") -> dict:
+    """The feed-forward baseline of `gate` (FF_GATES: its fitness): one ch5_evolve --method ff
+    run per seed on the setting, its champion on the gate's test and fresh combs; champions
+    saved as <gate>_seed<S>.npz for ch5_eval."""
+    fitness = FF_GATES[gate]
     from .tolman_experiments import cell_setting, save_champion
     from .tolman_task import esn_controller, semantic
     runs = []
@@ -133,7 +134,7 @@ def ff_gate(comb, test, fresh, seeds, budget, k, out_dir, fitness="fd") -> dict:
         ctrl = esn_controller(es, 0, task)
         on = {name: semantic(ctrl, r["champion_x"], combs, s + 7, task) for name, combs in
               (("test", test), ("fresh", fresh))}
-        save_champion(out_dir / f"{'ff' if fitness == 'fd' else 'ff_fi'}_seed{s}.npz", setting, r, s)
+        save_champion(out_dir / f"{gate}_seed{s}.npz", setting, r, s)
         print(f"ch5_gates: ff {fitness} seed {s}: {int(on['test']['successes'][0])}/{len(test)} test, "
               f"{int(on['fresh']['successes'][0])}/{len(fresh)} fresh; {time.perf_counter() - t0:.0f} s",
               file=sys.stderr, flush=True)
@@ -296,9 +297,9 @@ def main(argv=None) -> int:
     fresh = draw_combs(args.fresh_combs, seed=args.seed + 1, geometry=comb.geometry)
     gates = rule_gates(comb, test, fresh, args.seed, args.distance_step, args.clock_step, only)
     out.mkdir(parents=True, exist_ok=True)
-    for gate, fitness in FF_GATES.items():
+    for gate in FF_GATES:
         if seeds and gate in only:
-            gates[gate] = ff_gate(comb, test, fresh, seeds, args.ff_budget, args.k, out, fitness)
+            gates[gate] = ff_gate(comb, test, fresh, seeds, args.ff_budget, args.k, out, gate)
     key = {"comb": comb.to_dict(), "test_combs": args.test_combs, "fresh_combs": args.fresh_combs, "seed": args.seed,
            "bound": args.bound, "count_bound": args.count_bound}
     text = write_results(out, key, gates, command_line(argv), time.perf_counter() - t0, args)

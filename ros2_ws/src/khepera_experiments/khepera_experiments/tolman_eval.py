@@ -89,12 +89,13 @@ def plot_paths(path, combs, traj, first, success, title: str):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    spans = [(q[:, 0].min(), q[:, 0].max()) for c in combs for q in [np.concatenate(c.world().quads)]]
-    x0, width = min(a for a, _ in spans), max(b - a for a, b in spans)
+    walls = [c.world().quads for c in combs]                       # (boxes, 4, 2) per comb
+    x0 = min(float(w[..., 0].min()) for w in walls)
+    width = max(float(w[..., 0].max() - w[..., 0].min()) for w in walls)
     panel_h = (combs[0].geometry.corridor_width_m + 0.05 + PLOT_DEPTH_M) * PLOT_STRETCH / width * 11
     fig, axs = plt.subplots(len(combs), 1, figsize=(11, (panel_h + 0.45) * len(combs)), squeeze=False)
-    for ax, comb, tr, fb, ok in zip(axs[:, 0], combs, traj, first, success):
-        for q in comb.world().quads:
+    for ax, comb, quads, tr, fb, ok in zip(axs[:, 0], combs, walls, traj, first, success):
+        for q in quads:
             ax.fill(q[:, 0], q[:, 1], color="0.45", lw=0)
         ax.plot(tr[:, 0], tr[:, 1], color="tab:green" if ok else "tab:red", lw=1.0)
         ax.plot(comb.entry[0], -PLOT_DEPTH_M + 0.02, "kv", ms=6)       # above x*, at the panel's foot
