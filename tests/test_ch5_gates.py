@@ -64,7 +64,8 @@ def test_the_command_writes_its_table_and_refuses_bad_arguments(tmp_path, capsys
     again = json.loads((tmp_path / "thesis" / "gates.json").read_text())
     assert set(again["gates"]) == set(doc["gates"]) and len(again["commands"]) == 2
     assert again["gates"]["distance"] == doc["gates"]["distance"]
-    for bad in (["--comb", "nosuch"], ["--ff-seeds", "a,b"], ["--test-combs", "0"], ["--gates", "walls"]):
+    for bad in (["--comb", "nosuch"], ["--ff-seeds", "a,b"], ["--ff-seeds", "3:1"], ["--test-combs", "0"],
+                ["--gates", "walls"]):
         with pytest.raises(SystemExit) as e:
             ch5_gates.main(bad + ["--out", str(tmp_path)])
         assert e.value.code == 2

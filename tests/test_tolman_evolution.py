@@ -145,6 +145,17 @@ def test_an_esn_with_the_readings_in_its_readout_round_trips(tmp_path):
         load_controller(tmp_path / "lie.npz")
 
 
+
+@pytest.mark.parametrize("bad, words", [(["--method", "ff", "--readout-inputs"], "--readout-inputs is for --method esn"),
+                                        (["--method", "neat", "--leak", "0.5"], "--leak must be in (0, 1]")])
+def test_evolve_refuses_esn_options_on_other_methods(tmp_path, capsys, bad, words):
+    from khepera_experiments.tolman_experiments import main_evolve
+    with pytest.raises(SystemExit) as e:
+        main_evolve(["--out", str(tmp_path / "c.npz"), *bad])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and words in err[-1] and not (tmp_path / "c.npz").exists()
+
+
 def _bad_files(tmp_path, good):
     from khepera_learning.model_io import load_model
     kind, arrays, meta = load_model(good)
