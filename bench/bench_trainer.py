@@ -2,7 +2,7 @@
 beside ReservoirPy in the same run, on the same weights and data.
 
 For each reservoir size N: T samples of 8 inputs U[0, 1] and 2 targets, a reservoir of
-density 0.05 and damping 0.8 (Table 4.2); ours = the trainer's path (lbd_recorder train ->
+density 0.05 and damping 0.8 (Table 4.2); ours = the trainer's path (lbd_training train ->
 ESNModel.fit -> khepera_learning.esn.fit_driven: the states chunk by chunk on the compiled
 jagged-diagonal loop, each chunk's Z^T Z in a second thread meanwhile), given the dense W;
 ReservoirPy 0.4.2 = Reservoir(W, Win, lr=1, tanh).run + Ridge(ridge).fit, given W dense

@@ -121,16 +121,31 @@ def own_names(package_dir: pathlib.Path) -> Set[str]:
     return names
 
 
+def import_statements(tree: ast.AST, module_level_only: bool = False) -> List[Tuple[int, str, List[str]]]:
+    """(line, module, names imported from it) for every absolute import in a tree: `import a.b`
+    gives ("a.b", []), `from a import b, c` ("a", ["b", "c"]). module_level_only skips
+    function bodies (what runs when the module is imported). The one import walker of the
+    repository: tests/ros_marking.py uses it too."""
+    found: List[Tuple[int, str, List[str]]] = []
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if module_level_only and isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                continue
+            if isinstance(child, ast.Import):
+                found.extend((child.lineno, a.name, []) for a in child.names)
+            elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
+                found.append((child.lineno, child.module, [a.name for a in child.names]))
+            visit(child)
+
+    visit(tree)
+    return found
+
+
 def imports(path: pathlib.Path) -> List[Tuple[int, str]]:
     """(line, top-level name) of every absolute import in a file, at any depth."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    found = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found += [(node.lineno, alias.name.split(".")[0]) for alias in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            found.append((node.lineno, node.module.split(".")[0]))
-    return sorted(found)
+    return sorted((line, module.split(".")[0]) for line, module, _ in import_statements(tree))
 
 
 def key_for(name: str, workspace: Set[str]) -> Optional[str]:

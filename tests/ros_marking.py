@@ -20,10 +20,25 @@ from __future__ import annotations
 
 import ast
 import functools
+import importlib.util
 import pathlib
+import sys
 
 TESTS = pathlib.Path(__file__).resolve().parent
 SRC = TESTS.parent / "ros2_ws" / "src"
+
+
+def _load_check_imports():
+    """scripts/check_imports.py (stdlib only), the repository's one import walker."""
+    if "check_imports" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("check_imports", TESTS.parent / "scripts" / "check_imports.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["check_imports"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["check_imports"]
+
+
+check_imports = _load_check_imports()
 
 ROS_MODULES = {"rclpy", "launch", "launch_ros", "launch_testing", "ament_index_python", "rosidl_runtime_py",
                "rosidl_parser", "rosbag2_py", "ros2cli", "rcl_interfaces", "builtin_interfaces",
@@ -52,21 +67,8 @@ def is_ros_module(name: str) -> bool:
 
 def _imports(tree: ast.AST, module_level_only: bool) -> list[tuple[str, list[str]]]:
     """(module, names imported from it) for each import; module_level_only skips function bodies
-    (what runs when the module is imported)."""
-    found: list[tuple[str, list[str]]] = []
-
-    def visit(node: ast.AST):
-        for child in ast.iter_child_nodes(node):
-            if module_level_only and isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
-                continue
-            if isinstance(child, ast.Import):
-                found.extend((a.name, []) for a in child.names)
-            elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
-                found.append((child.module, [a.name for a in child.names]))
-            visit(child)
-
-    visit(tree)
-    return found
+    (what runs when the module is imported). The walk is scripts/check_imports.py's."""
+    return [(module, names) for _, module, names in check_imports.import_statements(tree, module_level_only)]
 
 
 @functools.lru_cache(maxsize=None)

@@ -7,8 +7,8 @@ import subprocess
 import pytest
 
 from khepera_experiments.ch4_dagger import ball_correction_bag
-from lbd_recorder.dataset import load_demonstrations
-from lbd_recorder.scripted_teacher import TEACHER_SCALE_INDEX, key_wheels
+from lbd_training.dataset import load_demonstrations
+from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, key_wheels
 
 
 def test_a_tiny_ball_round_reports_both_rounds_and_keeps_only_the_teachers_overrides(tmp_path):
@@ -42,9 +42,9 @@ def test_a_corrected_run_ends_at_the_teachers_first_stop_as_a_demonstration_does
     brings the robot to the ball; the run ends there (the steps after the stop are not the
     task), while end_at_stop=False runs on for every step asked."""
     from lbd_recorder.bag_reader import read_topic
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.model_fitting import DEFAULTS, fit
-    from lbd_recorder.dataset import sequences
+    from lbd_training.scripted_teacher import ball_demonstration_bag
+    from lbd_training.model_fitting import DEFAULTS, fit
+    from lbd_training.dataset import sequences
     demo = ball_demonstration_bag(tmp_path / "demo", 60, seed=0, end_at_stop=True)
     model = fit("esn", *sequences(load_demonstrations([demo], "image")), 1,
                 dict(DEFAULTS["image"]["esn"], washout=0, ridge=1e-2)).save(tmp_path / "m.npz", "image", {})
@@ -62,10 +62,10 @@ def test_dagger_labels_every_step_while_the_controller_drives(tmp_path):
     """labels "all": one episode, a teacher key at every step run; the count returned is of
     the steps where the teacher's key differs from the controller's nearest key."""
     from lbd_recorder.bag_reader import read_topic
-    from lbd_recorder.evaluate import BALL_XY, ball_starts
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.model_fitting import DEFAULTS, fit
-    from lbd_recorder.dataset import sequences
+    from lbd_training.evaluate import BALL_XY, ball_starts
+    from lbd_training.scripted_teacher import ball_demonstration_bag
+    from lbd_training.model_fitting import DEFAULTS, fit
+    from lbd_training.dataset import sequences
     demo = ball_demonstration_bag(tmp_path / "demo", 60, seed=0, end_at_stop=True)
     model = fit("esn", *sequences(load_demonstrations([demo], "image")), 1,
                 dict(DEFAULTS["image"]["esn"], washout=0, ridge=1e-2)).save(tmp_path / "m.npz", "image", {})

@@ -8,9 +8,9 @@ import pytest
 from khepera_experiments.ch4_target import DEMOS, demonstration, parse
 from khepera_learning.esn import WARMUP_STEPS, Reservoir, select_ridge
 from khepera_learning.model_io import read_npz
-from lbd_recorder.dataset import load_demonstrations, sequences
-from lbd_recorder.scripted_teacher import ball_demonstration_bag
-from lbd_recorder.model_fitting import DEFAULTS, INPUT_SCALING_GRID, fit
+from lbd_training.dataset import load_demonstrations, sequences
+from lbd_training.scripted_teacher import ball_demonstration_bag
+from lbd_training.model_fitting import DEFAULTS, INPUT_SCALING_GRID, fit
 
 # Scene 6 (set 1's 7th demonstration at --seed 0): the teacher stops at the ball by its IR
 # reading and the noise starts it again; 400 steps recorded 242 zero commands between moves.

@@ -1,5 +1,5 @@
-"""Chapter 4's shipped controllers (lbd_recorder/models, written by `ch4_models`): each file
-loads where it is meant to be used (the controller node's loader, `lbd_recorder evaluate`),
+"""Chapter 4's shipped controllers (lbd_training/models, written by `ch4_models`): each file
+loads where it is meant to be used (the controller node's loader, `lbd_training evaluate`),
 says what made it (command, seeds, commit), is installed with the package, and the image
 ESN reaches the ball in closed loop from experiment-1 starts."""
 import json
@@ -11,9 +11,9 @@ import pytest
 from anticipation.models import load_controller
 from khepera_experiments.ch4_models import DEFAULT_TO, SHIPPED
 from khepera_learning.model_io import load_model
-from lbd_recorder.evaluate import load_predictor
+from lbd_training.evaluate import load_predictor
 
-MODELS = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "lbd_recorder" / "models"
+MODELS = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "lbd_training" / "models"
 # The image ESN runs from the first 3 experiment-1 starts of --seed 0 (the same trials as in
 # ch4_table44's experiment 1, noise seed = start index); it reached the ball from starts 0
 # and 2 there (8 of its 11 starts; start 1 is one it misses).
@@ -52,7 +52,7 @@ def test_each_shipped_file_loads_and_says_what_made_it(name):
 def test_the_files_are_the_ones_ch4_models_writes_by_default_and_are_installed():
     assert DEFAULT_TO == MODELS
     from ament_index_python.packages import get_package_share_directory
-    share = Path(get_package_share_directory("lbd_recorder")) / "models"
+    share = Path(get_package_share_directory("lbd_training")) / "models"
     for name in SHIPPED_FILES:
         assert (share / name).read_bytes() == (MODELS / name).read_bytes()
 
@@ -60,7 +60,7 @@ def test_the_files_are_the_ones_ch4_models_writes_by_default_and_are_installed()
 @pytest.mark.parametrize("name", ["image_esn.npz", "image_esn_key.npz"])
 def test_the_image_esn_reaches_the_ball_from_experiment_1_starts(tmp_path, name):
     out = tmp_path / "e1.json"
-    done = subprocess.run(["ros2", "run", "lbd_recorder", "evaluate", "--model", str(MODELS / name),
+    done = subprocess.run(["ros2", "run", "lbd_training", "evaluate", "--model", str(MODELS / name),
                            "--starts", "experiment1", "--seed", "0", "--trials", str(E1_TRIALS), "--json", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

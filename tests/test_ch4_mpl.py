@@ -9,8 +9,8 @@ import numpy as np
 
 from khepera_experiments.ch4_mpl import read_rule_set
 from khepera_learning import mpl
-from lbd_recorder.dataset import load_demonstrations, sequences
-from lbd_recorder.model_fitting import commands_of, seeds_from, select_mpl_s
+from lbd_training.dataset import load_demonstrations, sequences
+from lbd_training.model_fitting import commands_of, seeds_from, select_mpl_s
 
 
 def test_a_tiny_run_reports_what_its_bags_give(tmp_path):

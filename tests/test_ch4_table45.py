@@ -10,7 +10,7 @@ import pytest
 
 from khepera_experiments.ch4_target import ROWS, T45_BEARINGS, T45_DISTANCE, span
 from khepera_learning.model_io import load_model
-from lbd_recorder.evaluate import ball_starts
+from lbd_training.evaluate import ball_starts
 
 
 @pytest.mark.parametrize("bearing", T45_BEARINGS)

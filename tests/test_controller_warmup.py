@@ -1,7 +1,7 @@
 """An ESN controller's reservoir starts warm (it holds its first input for warmup steps
 before its first command), so there is no start jolt: the first command on a constant
 input is the steady one; from a zero state it is not. In the pure controller, in the
-controller node over DDS (parameter warmup_steps), and in lbd_recorder evaluate's closed
+controller node over DDS (parameter warmup_steps), and in lbd_training evaluate's closed
 loop."""
 import numpy as np
 import pytest

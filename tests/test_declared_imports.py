@@ -1,19 +1,15 @@
 """Every package.xml declares what its package's code imports (scripts/check_imports.py walks
 each .py file's imports, function-level ones included), and the checker itself catches an
 undeclared workspace or third-party import with its file and line."""
-import importlib.util
 import pathlib
 import re
-import sys
 
 import pytest
 import yaml
 
+from ros_marking import check_imports    # scripts/check_imports.py, loaded once
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("check_imports", ROOT / "scripts" / "check_imports.py")
-check_imports = importlib.util.module_from_spec(_spec)
-sys.modules["check_imports"] = check_imports
-_spec.loader.exec_module(check_imports)
 
 PACKAGES = check_imports.python_packages()
 PENDING: dict = {}       # package name -> why its package.xml may lag (strict xfail); none now
@@ -33,7 +29,7 @@ def test_package_declares_its_imports(package_dir):
 
 def test_every_python_package_is_checked():
     names = {p.name for p in PACKAGES}
-    assert {"khepera_common", "khepera_protocol", "khepera_learning", "khepera_sim", "lbd_recorder",
+    assert {"khepera_common", "khepera_protocol", "khepera_learning", "khepera_sim", "lbd_recorder", "lbd_training",
             "khepera_driver", "anticipation", "khepera_ros2cli", "khepera_viz"} <= names
     assert "khepera_msgs" not in names            # interfaces only, no Python
 
@@ -93,7 +89,7 @@ def test_checker_names_an_unknown_library(tmp_path):
 
 def _pinned():
     names = set()
-    for req in ("requirements.txt", "requirements-ray.txt", "requirements-test.txt"):
+    for req in ("requirements-robot.txt", "requirements.txt", "requirements-ray.txt", "requirements-test.txt"):
         for line in (ROOT / req).read_text().splitlines():
             m = re.match(r"([A-Za-z0-9_.\-]+)", line.strip())
             if m and not line.startswith(("#", "-")):

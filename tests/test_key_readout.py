@@ -10,8 +10,8 @@ import pytest
 from anticipation.models import load_controller
 from khepera_learning.esn import ESNModel, Reservoir, select_key_ridge
 from khepera_learning.model_io import ModelFileError, read_npz, save_model
-from lbd_recorder.evaluate import model_stepper
-from lbd_recorder.model_fitting import commands_of, fit, key_accuracy, teacher_keys
+from lbd_training.evaluate import model_stepper
+from lbd_training.model_fitting import commands_of, fit, key_accuracy, teacher_keys
 
 KEYS = np.array([[4, 8], [12, 12], [8, 4]])         # left, forward, right, as the ch4 teacher's
 REPO = Path(__file__).resolve().parents[1]
@@ -95,7 +95,7 @@ def test_key_model_file_round_trips_to_the_controller_and_the_evaluator(tmp_path
     assert meta["readout"] == "key" and meta["n_keys"] == 3 and model.n_outputs == 2
     X = test[0][0]
     np.testing.assert_array_equal(model.run(X), f.predict(X))
-    # the evaluator's stepper (lbd_recorder evaluate) and the controller node's controller
+    # the evaluator's stepper (lbd_training evaluate) and the controller node's controller
     _, step = model_stepper("esn", model)
     state, ys = None, []
     for u in X:
@@ -136,7 +136,7 @@ def test_regression_files_load_unchanged(tmp_path):
     assert model.keys is None and meta.get("readout", "regression") == "regression"
     np.testing.assert_array_equal(model.run(episodes(2)[0][0]), f.predict(episodes(2)[0][0]))
     # the shipped chapter-4 image ESN (written before the key readout) drives as before
-    shipped = REPO / "ros2_ws/src/lbd_recorder/models/image_esn.npz"
+    shipped = REPO / "ros2_ws/src/lbd_training/models/image_esn.npz"
     model, meta = ESNModel.load(shipped)
     assert model.keys is None and model.n_outputs == 2 == model.w_out.shape[0]
     assert load_controller(shipped).out.integer
@@ -148,14 +148,14 @@ def test_unknown_readout_is_refused():
 
 
 def test_lbd_recorder_train_writes_a_key_model_from_teacher_bags(tmp_path):
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.train import main as train_main
+    from lbd_training.scripted_teacher import ball_demonstration_bag
+    from lbd_training.train import main as train_main
     bags = [str(ball_demonstration_bag(tmp_path / f"d{k}", 150, seed=k, end_at_stop=True)) for k in range(2)]
     out = tmp_path / "key.npz"
     assert train_main(["--train", bags[0], "--test", bags[1], "--inputs", "image", "--model", "esn",
                        "--readout", "key", "--repetitions", "1", "--out", str(out)]) == 0
     model, meta = ESNModel.load(out, expect_inputs=144)
-    from lbd_recorder.dataset import load_demonstrations, sequences
+    from lbd_training.dataset import load_demonstrations, sequences
     Xs, Ys = sequences(load_demonstrations([bags[0]], "image"))
     taught = {tuple(c) for y in Ys for c in commands_of(y)}
     assert meta["readout"] == "key" and {tuple(k) for k in meta["key_commands"]} == taught

@@ -2,7 +2,7 @@
 find-and-reach teacher watches the sim's camera and proximity over DDS and presses its keys
 in `teleop_keyboard` on a real pseudo-terminal; the teleop drives `ros2 run khepera_sim sim`;
 `ros2 run lbd_recorder record` writes the bag (camera, proximity, teacher commands, episode
-marks from the teleop's s/e keys); `ros2 run lbd_recorder train --inputs image` fits an ESN
+marks from the teleop's s/e keys); `ros2 run lbd_training train --inputs image` fits an ESN
 on it; `ros2 run anticipation controller` with that model file then drives a fresh sim from
 a start the teacher never showed (the ball behind the robot instead of on its right, from
 another place) until the robot reaches the ball (ball_task.reached, the evaluation's
@@ -23,9 +23,9 @@ from khepera_common.ros_msgs import STATE_QOS, image_to_array, quaternion_yaw
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from khepera_sim.world import load_world
 from lbd_recorder.bag_reader import read_topic
-from lbd_recorder.ball_task import reached
-from lbd_recorder.evaluate import ball_starts
-from lbd_recorder.scripted_teacher import KEY_BYTES, TEACHER_SCALE_INDEX, PtyTeacher, ball_key
+from lbd_training.ball_task import reached
+from lbd_training.evaluate import ball_starts
+from lbd_training.scripted_teacher import KEY_BYTES, TEACHER_SCALE_INDEX, PtyTeacher, ball_key
 from ros_harness import COMMAND_QOS, SENSOR_QOS, NodeProcess, Probe
 from test_teleop import PtyTeleop
 
@@ -142,7 +142,7 @@ def test_teach_the_ball_by_keys_record_train_and_the_controller_reaches_it(tmp_p
     assert len(read_topic(bag, "/khepera/camera/image_raw")) >= len(keys) - 5
 
     model = tmp_path / "esn.npz"
-    done = subprocess.run(["ros2", "run", "lbd_recorder", "train", "--train", str(bag), "--inputs", "image",
+    done = subprocess.run(["ros2", "run", "lbd_training", "train", "--train", str(bag), "--inputs", "image",
                            "--model", "esn", "--n", "100", "--density", "0.05", "--damping", "0.8",
                            "--repetitions", "1", "--out", str(model)], capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr

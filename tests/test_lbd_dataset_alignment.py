@@ -10,7 +10,7 @@ from rclpy.serialization import serialize_message
 from khepera_common import ros_msgs as rm
 from khepera_common.camera_features import CameraPipeline
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-from lbd_recorder.dataset import OUT_SCALE, load_demonstration
+from lbd_training.dataset import OUT_SCALE, load_demonstration
 
 S = 1_000_000_000
 PERIOD = S // 10

@@ -1,7 +1,7 @@
 """Chapter 4 end to end, as a person would do it: the teleop in a real pseudo-terminal
 drives `ros2 run khepera_sim sim` (the scripted teacher presses the keys from what the
 robot senses), `ros2 run lbd_recorder record` writes the bag, episode marks come from the
-teleop's s/e keys, `ros2 run lbd_recorder train` fits an ESN, and `ros2 run anticipation
+teleop's s/e keys, `ros2 run lbd_training train` fits an ESN, and `ros2 run anticipation
 controller` with that model file drives the robot: in the situations it meets itself it
 does what the teacher would have done (the teacher's key, most of the time), moving on
 through the maze, where an untrained controller of the same shape does not."""
@@ -19,7 +19,7 @@ from khepera_common.ros_msgs import STATE_QOS
 from khepera_learning.esn import ESNModel
 from khepera_msgs.msg import Proximity, WheelSpeeds
 from lbd_recorder.bag_reader import read_topic
-from lbd_recorder.scripted_teacher import PtyTeacher, key_command, wander_key
+from lbd_training.scripted_teacher import PtyTeacher, key_command, wander_key
 from ros_harness import COMMAND_QOS, SENSOR_QOS, NodeProcess, Probe
 from test_teleop import PtyTeleop
 
@@ -111,7 +111,7 @@ def test_teach_by_keys_record_train_and_drive(tmp_path):
         assert marks == ["start", "stop"]
 
         model = tmp_path / "esn.npz"
-        done = subprocess.run(["ros2", "run", "lbd_recorder", "train", "--train", str(bag), "--model", "esn",
+        done = subprocess.run(["ros2", "run", "lbd_training", "train", "--train", str(bag), "--model", "esn",
                                "--repetitions", "3", "--out", str(model)], capture_output=True, text=True,
                               timeout=120)
         assert done.returncode == 0, done.stderr

@@ -1,4 +1,4 @@
-"""`lbd_recorder evaluate --starts experiment1|table45|FILE --seed N`: the find-the-ball
+"""`lbd_training evaluate --starts experiment1|table45|FILE --seed N`: the find-the-ball
 closed loop of §4.5.2 from the command line, on the start sets ch4_table44 draws (the same
 starts for the same seed), with bad start sets refused in one line before any work."""
 import json
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from khepera_learning.esn import ESNModel, Reservoir
-from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, ball_starts, find_ball_trial
+from lbd_training.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, ball_starts, find_ball_trial
 
 
 def run(*args):
-    return subprocess.run(["ros2", "run", "lbd_recorder", "evaluate", *map(str, args)], capture_output=True,
+    return subprocess.run(["ros2", "run", "lbd_training", "evaluate", *map(str, args)], capture_output=True,
                           text=True, timeout=300)
 
 

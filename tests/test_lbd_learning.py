@@ -13,8 +13,8 @@ from khepera_common import ros_msgs as rm
 from khepera_learning.model_io import load_model, save_model
 from khepera_common import camera_features as cf
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-from lbd_recorder.dataset import load_demonstration
-from lbd_recorder.scripted_teacher import demonstration_bag
+from lbd_training.dataset import load_demonstration
+from lbd_training.scripted_teacher import demonstration_bag
 
 S = 1_000_000_000
 
@@ -75,7 +75,7 @@ def test_camera_pipeline_ball_x_and_144_inputs():
 
 
 def run(cmd, *args):
-    return subprocess.run(["ros2", "run", "lbd_recorder", cmd, *map(str, args)], capture_output=True, text=True,
+    return subprocess.run(["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True,
                           timeout=300)
 
 
@@ -162,7 +162,7 @@ def test_wrong_model_files_are_named(tmp_path, demos):
 def test_corrections_keep_exactly_the_overridden_steps(tmp_path, demos):
     """Interactive correction: the learned controller drives, the teacher's overrides are
     recorded between marks, and the dataset keeps exactly those steps."""
-    from lbd_recorder.scripted_teacher import correction_bag
+    from lbd_training.scripted_teacher import correction_bag
     model = tmp_path / "m.npz"
     assert run("train", "--train", demos[0], "--model", "esn", "--repetitions", 1, "--out", model).returncode == 0
     bag, n_over, _ = correction_bag(model, tmp_path / "corr", 200, seed=3)

@@ -11,14 +11,14 @@ from rclpy.serialization import serialize_message
 
 from khepera_common import ros_msgs as rm
 from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-from lbd_recorder.scripted_teacher import demonstration_bag
+from lbd_training.scripted_teacher import demonstration_bag
 
 S = 1_000_000_000
 QUICK = ("--model", "esn", "--repetitions", "1")
 
 
 def run(cmd, *args, cwd=None):
-    return subprocess.run(["ros2", "run", "lbd_recorder", cmd, *map(str, args)], capture_output=True, text=True,
+    return subprocess.run(["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True,
                           timeout=300, cwd=cwd)
 
 

@@ -10,12 +10,12 @@ import pytest
 
 from khepera_learning.esn import RIDGE_GRID, ESNModel, Reservoir, select_ridge
 from khepera_learning.model_io import load_model
-from lbd_recorder.dataset import load_demonstrations, sequences
-from lbd_recorder.scripted_teacher import demonstration_bag
+from lbd_training.dataset import load_demonstrations, sequences
+from lbd_training.scripted_teacher import demonstration_bag
 
 
 def run(cmd, *args):
-    return subprocess.run(["ros2", "run", "lbd_recorder", cmd, *map(str, args)], capture_output=True, text=True,
+    return subprocess.run(["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True,
                           timeout=300)
 
 
@@ -98,7 +98,7 @@ def test_the_folds_are_contiguous_time_blocks():
 
 def test_the_mpl_tolerance_chosen_by_validation_is_the_one_the_trainer_uses(tmp_path, demos):
     from khepera_learning.mpl import MPLModel
-    from lbd_recorder.model_fitting import MPL_TOLERANCE_GRID, select_mpl_tolerance
+    from lbd_training.model_fitting import MPL_TOLERANCE_GRID, select_mpl_tolerance
     done = run("train", "--train", demos[0], demos[1], "--model", "mpl", "--repetitions", 2, "--out-dir", tmp_path)
     assert done.returncode == 0, done.stderr
     m = MPLModel.load(tmp_path / "mpl.npz")
@@ -112,7 +112,7 @@ def test_the_mpl_tolerance_chosen_by_validation_is_the_one_the_trainer_uses(tmp_
 def test_the_tolerance_selection_finds_the_bin_width_that_tells_the_commands_apart():
     """Two commands whose inputs differ by 0.03 everywhere: bins of 0.05 or more put both in
     one bin (every rule matches every input), only 0.02 separates them."""
-    from lbd_recorder.model_fitting import select_mpl_tolerance
+    from lbd_training.model_fitting import select_mpl_tolerance
     rng = np.random.default_rng(2)
     which = rng.random(200) < 0.5
     X = np.where(which[:, None], 0.41, 0.44) + np.zeros((200, 12))
@@ -123,7 +123,7 @@ def test_the_tolerance_selection_finds_the_bin_width_that_tells_the_commands_apa
 
 def test_mpl_s_auto_is_chosen_with_the_tolerance_on_key_accuracy_and_used_by_the_trainer(tmp_path, demos):
     from khepera_learning.mpl import MPLModel
-    from lbd_recorder.model_fitting import MPL_S_GRID, MPL_TOLERANCE_GRID, select_mpl_s
+    from lbd_training.model_fitting import MPL_S_GRID, MPL_TOLERANCE_GRID, select_mpl_s
     done = run("train", "--train", demos[0], demos[1], "--model", "mpl", "--s", "auto", "--repetitions", 2,
                "--out-dir", tmp_path)
     assert done.returncode == 0, done.stderr
@@ -144,7 +144,7 @@ def test_the_s_selection_finds_rules_long_enough_to_see_past_a_constant_backgrou
     4 that tell the commands apart: a rule of 1 input is mostly background, matches every
     image and votes the commoner command (70 %); rules of 16 inputs nearly all include a
     telling one."""
-    from lbd_recorder.model_fitting import select_mpl_s
+    from lbd_training.model_fitting import select_mpl_s
     rng = np.random.default_rng(5)
     which = rng.random(300) < 0.3
     X = np.hstack([np.full((300, 20), 0.55), np.where(which[:, None], 0.8, 0.2) + np.zeros((300, 4))])

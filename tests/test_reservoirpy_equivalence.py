@@ -13,7 +13,7 @@ from reservoirpy.nodes import Reservoir as RPyReservoir
 from reservoirpy.nodes import Ridge
 
 from khepera_learning.esn import ESNModel, Reservoir, fit_driven, fit_readout, run_states
-from lbd_recorder.model_fitting import fit, seeds_from
+from lbd_training.model_fitting import fit, seeds_from
 
 
 def rpy_reservoir(res):

@@ -18,9 +18,9 @@ from khepera_common.model import DEFAULT_MODEL, CameraModel
 from khepera_sim.camera import render_camera
 from khepera_sim.simulator import BALL_COLOR_RGB
 from khepera_sim.world import load_world
-from lbd_recorder.ball_task import REACH_GAP_M, gap_and_bearing, reached
-from lbd_recorder.evaluate import BALL_XY, T45_DISTANCE, T45_SEED_OFFSET, ball_starts
-from lbd_recorder.scripted_teacher import (BALL_CENTRE_BAND, NEAR, TEACHER_SCALE_INDEX, ball_key, ball_rollout,
+from lbd_training.ball_task import REACH_GAP_M, gap_and_bearing, reached
+from lbd_training.evaluate import BALL_XY, T45_DISTANCE, T45_SEED_OFFSET, ball_starts
+from lbd_training.scripted_teacher import (BALL_CENTRE_BAND, NEAR, TEACHER_SCALE_INDEX, ball_key, ball_rollout,
                                            place_ball, random_ball_scene, teacher_trial)
 from lbd_recorder.teleop_core import MOTION, SCALES
 
@@ -177,7 +177,7 @@ def test_the_wandering_teacher_wanders_the_maze_without_touching_a_wall():
     dithering in place)."""
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
-    from lbd_recorder.scripted_teacher import key_command, wander_key
+    from lbd_training.scripted_teacher import key_command, wander_key
     maze = load_world("thesis_maze")
     for seed in range(3):
         sim = Simulator(maze, seed=seed, speed_limit_units=20)

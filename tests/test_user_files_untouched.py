@@ -13,7 +13,7 @@ import pytest
 
 from khepera_msgs.msg import Proximity
 from lbd_recorder.bag_reader import topic_counts
-from lbd_recorder.scripted_teacher import demonstration_bag
+from lbd_training.scripted_teacher import demonstration_bag
 from ros_harness import COMMAND_QOS, NodeProcess, Probe
 
 USER_FILES = {

@@ -11,6 +11,7 @@
   <exec_depend>khepera_learning</exec_depend>
   <exec_depend>anticipation</exec_depend>
   <exec_depend>lbd_recorder</exec_depend>
+  <exec_depend>lbd_training</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -3,7 +3,7 @@
 <package format="3">
   <name>lbd_recorder</name>
   <version>0.1.0</version>
-  <description>Demonstration recording to rosbag2 MCAP bags, replay, datasets and training (thesis chapter 4).</description>
+  <description>Demonstrations on the robot (thesis chapter 4): keyboard teleop, recording to rosbag2 MCAP bags, replay and recovery. Needs no simulator; training and evaluation are in lbd_training.</description>
   <maintainer email="dev@khepera-stack.invalid">Khepera stack developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
@@ -15,8 +15,6 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>khepera_sim</exec_depend>
-  <exec_depend>khepera_learning</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>

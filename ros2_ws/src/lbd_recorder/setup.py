@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "lbd_recorder"
@@ -11,20 +9,16 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml", "README.md"]),
-        # chapter 4's shipped controllers (khepera_experiments ch4_models writes and checks them)
-        (f"share/{package_name}/models", glob("models/*.npz") + glob("models/*.md")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="Khepera stack developers",
-    description="Demonstration recording, replay and training (thesis chapter 4)",
+    description="Demonstrations on the robot: keyboard teleop, recording to rosbag2 MCAP bags, replay, recovery",
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "record = lbd_recorder.record_node:main",
         "recover = lbd_recorder.recover:main",
         "teleop_keyboard = lbd_recorder.teleop_node:main",
         "replay = lbd_recorder.replay_node:main",
-        "train = lbd_recorder.train:main",
-        "evaluate = lbd_recorder.evaluate:main",
     ]},
 )

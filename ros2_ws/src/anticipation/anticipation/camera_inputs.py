@@ -2,7 +2,7 @@
 features go with each control step. Pure: stamps come in, nothing reads a clock.
 
 A camera model steps at the proximity (control) rate, as the trainer's dataset does: a
-step stamped t uses the newest frame stamped <= t (lbd_recorder.dataset._camera_inputs),
+step stamped t uses the newest frame stamped <= t (lbd_training.dataset._camera_inputs),
 every frame run in order through one khepera_common.camera_features.CameraPipeline (its
 Kalman filter holds state between frames). The sim publishes a step's proximity before
 its image, so a reading first waits for the frame of its own stamp; the caller releases

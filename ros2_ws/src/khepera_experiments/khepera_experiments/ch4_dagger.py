@@ -6,7 +6,7 @@ Wandering: round 0 is an ESN (Table 4.1) fitted to --demos scripted wandering
 demonstrations. Round 1: the learned controller drives (--runs runs of --steps from the
 maze's start); the scripted teacher takes over while it would press another key near a
 wall, and each override is recorded between episode marks
-(lbd_recorder.scripted_teacher.correction_bag); the trainer then refits on everything
+(lbd_training.scripted_teacher.correction_bag); the trainer then refits on everything
 gathered (demonstrations + overrides). Both controllers are run in closed loop (batch
 engine, --eval-runs runs of --steps): contact steps, collision-free time, coverage.
 
@@ -87,10 +87,10 @@ def main(argv=None) -> int:
             ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if args.ball_demos < 0:
         ap.error(f"--ball-demos must be 0 or more, got {args.ball_demos}")
-    from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.evaluate import closed_loop
-    from lbd_recorder.scripted_teacher import correction_bag, demonstration_bag
-    from lbd_recorder.model_fitting import DEFAULTS, repeat, seeds_from
+    from lbd_training.dataset import load_demonstrations, sequences
+    from lbd_training.evaluate import closed_loop
+    from lbd_training.scripted_teacher import correction_bag, demonstration_bag
+    from lbd_training.model_fitting import DEFAULTS, repeat, seeds_from
 
     try:
         out = check_out_folder(args.out)
@@ -152,10 +152,10 @@ def ball_round(out, args) -> dict:
     """Find and reach: round 0 fitted to the demonstrations, round 1 refitted on them plus
     each controller's own corrected runs; both, and the teacher, on the same experiment-1
     starts."""
-    from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
-    from lbd_recorder.evaluate import BALL_XY, ball_starts
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
-    from lbd_recorder.model_fitting import DEFAULTS, fit, seeds_from
+    from lbd_training.dataset import DatasetError, load_demonstrations, sequences
+    from lbd_training.evaluate import BALL_XY, ball_starts
+    from lbd_training.scripted_teacher import ball_demonstration_bag
+    from lbd_training.model_fitting import DEFAULTS, fit, seeds_from
 
     from .ch4_target import pool_map, run_trials
     settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")     # ch4_table44's ESN row
@@ -218,8 +218,8 @@ def _correction(job) -> tuple:
 def _teacher_trial(job) -> dict:
     """The find-and-reach teacher alone on one experiment-1 start (a pool task)."""
     from khepera_sim.world import load_world
-    from lbd_recorder.evaluate import BALL_XY
-    from lbd_recorder.scripted_teacher import place_ball, teacher_trial
+    from lbd_training.evaluate import BALL_XY
+    from lbd_training.scripted_teacher import place_ball, teacher_trial
     start, seed = job
     r = teacher_trial(place_ball(load_world("arena"), BALL_XY), start, 60.0, seed=seed)
     return {"reached": r["reached"], "time_s": r["time_s"]}
@@ -276,14 +276,14 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
     from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
-    from lbd_recorder.dataset import OUT_SCALE
-    from lbd_recorder.evaluate import load_predictor, model_stepper
-    from lbd_recorder.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, random_ball_scene
+    from lbd_training.dataset import OUT_SCALE
+    from lbd_training.evaluate import load_predictor, model_stepper
+    from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, random_ball_scene
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from lbd_recorder.evaluate import BALL_XY
-    from lbd_recorder.scripted_teacher import place_ball
+    from lbd_training.evaluate import BALL_XY
+    from lbd_training.scripted_teacher import place_ball
     if labels not in CORRECTION_LABELS:
         raise ValueError(f"labels must be one of {CORRECTION_LABELS}, got {labels!r}")
     kind, _, _, model = load_predictor(model_path, "image")

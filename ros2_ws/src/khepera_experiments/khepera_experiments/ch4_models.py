@@ -6,7 +6,7 @@ each saying what made it, and check that they regenerate bit for bit.
     ch4_models --from-mpl-auto out/ch4/table44_mpl_auto image_mpl_auto.npz   # the MPL with s chosen
     ch4_models --check                                              # refit each, compare
 
-Shipped (into --to, default lbd_recorder's models/ folder of this checkout):
+Shipped (into --to, default lbd_training's models/ folder of this checkout):
   image_esn.npz, image_resn.npz, image_mpl.npz, image_nn.npz   ch4_table44's controllers
       on the 144 camera inputs: of each model's --repetitions fits to demonstration set 1,
       the one with the lowest set-2 error (the demonstrations' validation; no closed-loop
@@ -43,7 +43,7 @@ SHIPPED = {"image_esn.npz": ("ch4_table44", "image", "esn"), "image_resn.npz": (
            "image_mpl_auto.npz": ("ch4_table44_mplauto", "image", "mpl"),
            "image_mpl.npz": ("ch4_table44", "image", "mpl"), "image_nn.npz": ("ch4_table44", "image", "nn"),
            "wander_esn.npz": ("ch4_table43", "ir", "esn")}
-DEFAULT_TO = Path(__file__).resolve().parents[2] / "lbd_recorder" / "models"
+DEFAULT_TO = Path(__file__).resolve().parents[2] / "lbd_training" / "models"
 
 
 def _meta(path):
@@ -94,8 +94,8 @@ def ship(name: str, src: Path, to: Path, commit: str) -> Path:
 
 def refit(name: str, meta: dict, work: Path):
     """The model refitted from what its meta says made it (a model_fitting.Fitted)."""
-    from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.model_fitting import DEFAULTS, fit
+    from lbd_training.dataset import load_demonstrations, sequences
+    from lbd_training.model_fitting import DEFAULTS, fit
     experiment, inputs, kind = SHIPPED[name]
     made = meta["made_by"]
     args = experiment_args(experiment, made["command"])
@@ -110,7 +110,7 @@ def refit(name: str, meta: dict, work: Path):
         if getattr(args, "mpl_s", "4") == "auto" and kind == "mpl":
             settings["s"] = "auto"
     else:
-        from lbd_recorder.scripted_teacher import demonstration_bag
+        from lbd_training.scripted_teacher import demonstration_bag
 
         from .ch4_wandering import DEMO_STEPS
         bags = [demonstration_bag(work / f"demo{k + 1}", s, seed=args.seed + k, scale_index=args.scale - 1)

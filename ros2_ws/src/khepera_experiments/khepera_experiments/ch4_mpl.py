@@ -50,7 +50,7 @@ def parse(argv):
 def load_sets(out, args):
     """[(X image, Y, ball in view)] for set 1 and set 2, the samples of every episode."""
     from khepera_common.camera_features import UNSEEN_X
-    from lbd_recorder.dataset import load_demonstrations, sequences
+    from lbd_training.dataset import load_demonstrations, sequences
 
     from .ch4_target import demonstration_sets
     sets = []
@@ -64,7 +64,7 @@ def load_sets(out, args):
 def read_rule_set(model, X, Y, seen) -> dict:
     """What one rule set votes on the samples (X, Y): key accuracy overall, out of view and
     in view, the left share out of view, the matching rules per image."""
-    from lbd_recorder.model_fitting import commands_of
+    from lbd_training.model_fitting import commands_of
     vote, dist, voters = model.vote_with_voters(X)
     got, want = commands_of(vote), commands_of(Y)
     hit = np.all(got == want, axis=1)
@@ -86,7 +86,7 @@ def confusion(want, got) -> dict:
 
 def thesis_rows(sets, seeds):
     """Part 1: the thesis' MPL (s = 4, the trainer's tolerance) of each run seed."""
-    from lbd_recorder.model_fitting import DEFAULTS, fit
+    from lbd_training.model_fitting import DEFAULTS, fit
     (X1, Y1, _), (X2, Y2, seen2) = sets
     rows = []
     for s in seeds:
@@ -99,7 +99,7 @@ def grid(sets, seeds):
     """Part 2: per run seed, select_mpl_s's cross-validation curve and choice on set 1, and
     the set-2 key accuracy and left share out of view of every (s, tolerance)."""
     from khepera_learning import mpl
-    from lbd_recorder.model_fitting import MPL_S_GRID, MPL_TOLERANCE_GRID, mpl_s_grid, select_mpl_s
+    from lbd_training.model_fitting import MPL_S_GRID, MPL_TOLERANCE_GRID, mpl_s_grid, select_mpl_s
     (X1, Y1, _), (X2, Y2, seen2) = sets
     s_grid = mpl_s_grid(X1.shape[1], MPL_S_GRID)
     per_seed = []
@@ -121,7 +121,7 @@ def pct(v) -> str:
 
 def report_lines(sets, rows, g, command, wall_s) -> list:
     (X1, Y1, seen1), (X2, Y2, seen2) = sets
-    from lbd_recorder.model_fitting import commands_of
+    from lbd_training.model_fitting import commands_of
 
     def keys(Y):
         u, c = np.unique(commands_of(Y), axis=0, return_counts=True)
@@ -189,7 +189,7 @@ def main(argv=None) -> int:
     except OutputError as exc:
         print(f"ch4_mpl: {exc}", file=sys.stderr)
         return 2
-    from lbd_recorder.model_fitting import seeds_from
+    from lbd_training.model_fitting import seeds_from
     t0 = time.perf_counter()
     command = ("ros2 run khepera_experiments ch4_mpl " + shlex.join(argv)).strip()
     sets = load_sets(Path(out), args)

@@ -41,11 +41,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-# the start sets: one definition, shared with `lbd_recorder evaluate --starts`
-from lbd_recorder.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
+# the start sets: one definition, shared with `lbd_training evaluate --starts`
+from lbd_training.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
 
 from khepera_common.tables import mean_var as fmt
-from lbd_recorder.model_fitting import READOUTS
+from lbd_training.model_fitting import READOUTS
 
 from .ch3_models import git_commit
 from .outputs import OutputError, check_out_folder
@@ -83,7 +83,7 @@ PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectori
 
 def _trial(job):
     """find_ball_trial of one (path, inputs, start, ball, limit, seed[, trace]) (a pool task)."""
-    from lbd_recorder.evaluate import find_ball_trial
+    from lbd_training.evaluate import find_ball_trial
     path, inputs, start, ball, limit, seed, *trace = job
     return find_ball_trial(path, inputs, start, ball, limit, seed=seed, trace=bool(trace and trace[0]))
 
@@ -164,7 +164,7 @@ def parse(argv):
 def demonstration(path, args, seed):
     """One find-and-reach demonstration of seed `seed` (ch4_models rebuilds them so too):
     the teacher's scene, ended at its first stop at the ball (end_at_stop)."""
-    from lbd_recorder.scripted_teacher import ball_demonstration_bag
+    from lbd_training.scripted_teacher import ball_demonstration_bag
     return ball_demonstration_bag(path, args.demo_steps, seed=seed, end_at_stop=True)
 
 
@@ -187,8 +187,8 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
     """One row of Table 4.4: (fits on set 1 tested on set 2, fits on set 2 tested on set 1)
     and the set-1 fits' model paths (repetition order). Every choice here is made on the
     demonstrations: ridge and tolerance by cross-validation inside the training set."""
-    from lbd_recorder.dataset import load_demonstrations, sequences
-    from lbd_recorder.model_fitting import DEFAULTS, key_accuracy, repeat, seeds_from
+    from lbd_training.dataset import load_demonstrations, sequences
+    from lbd_training.model_fitting import DEFAULTS, key_accuracy, repeat, seeds_from
     inputs, kind = key
     if inputs not in data:
         data[inputs] = [sequences(load_demonstrations(b, inputs)) for b in sets]
@@ -233,7 +233,7 @@ def experiment1(key, paths, starts, args) -> list:
 
 def table45(key, path, args) -> list:
     """[orientation][start] trials of one model's best controller."""
-    from lbd_recorder.evaluate import ball_starts
+    from lbd_training.evaluate import ball_starts
     jobs = []
     for j, bearing in enumerate(T45_BEARINGS):
         starts = ball_starts(BALL_XY, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
@@ -244,7 +244,7 @@ def table45(key, path, args) -> list:
 
 
 def report_lines(table, trials, t45, best, sets, args, command, wall_s, key_acc=None) -> list:
-    from lbd_recorder.dataset import load_demonstrations, sequences
+    from lbd_training.dataset import load_demonstrations, sequences
     n1 = sum(len(x) for x in sequences(load_demonstrations(sets[0], "image"))[0])
     n2 = sum(len(x) for x in sequences(load_demonstrations(sets[1], "image"))[0])
     n = args.controllers or args.repetitions
@@ -331,7 +331,7 @@ def main(argv=None) -> int:
     command = ("ros2 run khepera_experiments ch4_table44 " + shlex.join(argv)).strip()
     provenance = dict(command=command, command_seed=args.seed, commit=git_commit(Path(__file__).parent))
     sets = demonstration_sets(out, args)
-    from lbd_recorder.evaluate import ball_starts
+    from lbd_training.evaluate import ball_starts
     starts = ball_starts(BALL_XY, args.trials, args.seed)
     table, trials, t45, best, data = {}, {}, {}, {}, {}
     for key in [k for k in RUN_ORDER if k in args.rows]:
@@ -355,9 +355,9 @@ def plots(out, sets, esn_path, esn_fit, starts, args):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from khepera_sim.world import load_world
-    from lbd_recorder.dataset import load_demonstrations
-    from lbd_recorder.scripted_teacher import ball_rollout, place_ball
-    from lbd_recorder.ball_task import reached
+    from lbd_training.dataset import load_demonstrations
+    from lbd_training.scripted_teacher import ball_rollout, place_ball
+    from lbd_training.ball_task import reached
 
     w = place_ball(load_world("arena"), BALL_XY)
     esn = [_trial((esn_path, "image", s, BALL_XY, args.time_limit, k, True)) for k, s in enumerate(starts)]

@@ -1,5 +1,5 @@
 """`ros2 run khepera_experiments ch4_teacher`: how well the scripted find-and-reach teacher
-(lbd_recorder.scripted_teacher.ball_key) does the task it demonstrates, alone in closed
+(lbd_training.scripted_teacher.ball_key) does the task it demonstrates, alone in closed
 loop in the simulator, judged as the learned controllers are (ball_task.reached).
 
 Three start sets, each seeded:
@@ -50,8 +50,8 @@ def parse(argv):
 def run_sets(args) -> dict:
     """{set name: [trial dict with its start]} for the three start sets."""
     from khepera_sim.world import load_world
-    from lbd_recorder.evaluate import start_groups
-    from lbd_recorder.scripted_teacher import place_ball, random_ball_scene, teacher_trial
+    from lbd_training.evaluate import start_groups
+    from lbd_training.scripted_teacher import place_ball, random_ball_scene, teacher_trial
     arena = load_world("arena")
     sets = {}
 
@@ -87,8 +87,8 @@ def row(name, trials) -> str:
 
 
 def report(sets, args, command) -> str:
-    from lbd_recorder.ball_task import REACH_BEARING_RAD, REACH_GAP_M
-    from lbd_recorder.scripted_teacher import STOP_IR, TEACHER_SCALE_INDEX
+    from lbd_training.ball_task import REACH_BEARING_RAD, REACH_GAP_M
+    from lbd_training.scripted_teacher import STOP_IR, TEACHER_SCALE_INDEX
     from lbd_recorder.teleop_core import SCALES
     lines = [f"Command: `{command}`", "",
              "# The scripted find-and-reach teacher alone in closed loop", "",

@@ -61,10 +61,10 @@ def main(argv=None) -> int:
                     help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward; 6 (default) "
                          "= the teleop's top speed, (18, 18)")
     args = ap.parse_args(argv)
-    from lbd_recorder.dataset import DatasetError, load_demonstrations, sequences
-    from lbd_recorder.evaluate import closed_loop
-    from lbd_recorder.scripted_teacher import demonstration_bag
-    from lbd_recorder.model_fitting import DEFAULTS, repeat, seeds_from
+    from lbd_training.dataset import DatasetError, load_demonstrations, sequences
+    from lbd_training.evaluate import closed_loop
+    from lbd_training.scripted_teacher import demonstration_bag
+    from lbd_training.model_fitting import DEFAULTS, repeat, seeds_from
 
     if args.bags and len(args.bags) < 2:
         ap.error("--bags needs at least 2 bags (training ones, then the test one)")
@@ -160,9 +160,9 @@ def wander_runs(model_path, runs: int, steps: int, seed: int, scale_index: int =
     file: contact steps, collision-free time (s until the first contact) and distance."""
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
-    from lbd_recorder.dataset import IR_SCALE, OUT_SCALE
-    from lbd_recorder.evaluate import load_predictor, model_stepper
-    from lbd_recorder.scripted_teacher import key_command, wander_key
+    from lbd_training.dataset import IR_SCALE, OUT_SCALE
+    from lbd_training.evaluate import load_predictor, model_stepper
+    from lbd_training.scripted_teacher import key_command, wander_key
     w = load_world(world)
     if model_path is not None:
         kind, _, meta, model = load_predictor(model_path, "ir")
@@ -210,7 +210,7 @@ def plots(out, bags, test, results):
     import matplotlib.pyplot as plt
     from khepera_sim.world import load_world
     from lbd_recorder.bag_reader import poses_from_odometry, read_topic
-    from lbd_recorder.evaluate import batch_controller, load_predictor
+    from lbd_training.evaluate import batch_controller, load_predictor
 
     w = load_world("thesis_maze")
     fig, ax = plt.subplots(figsize=(6, 6))

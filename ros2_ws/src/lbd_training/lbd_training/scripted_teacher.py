@@ -22,7 +22,7 @@ import numpy as np
 from khepera_common.camera_features import UNSEEN_X
 
 from .ball_task import reached, stop_reading
-from .teleop_core import MOTION, SCALES, clamp
+from lbd_recorder.teleop_core import MOTION, SCALES, clamp
 
 KEY_BYTES = {"up": b"\x1b[A", "down": b"\x1b[B", "right": b"\x1b[C", "left": b"\x1b[D", "stop": b" "}
 NEAR, VERY_NEAR = 300.0, 900.0      # raw IR levels (the floor is about 100, 1023 at 8 mm)
@@ -65,7 +65,7 @@ def demonstration_bag(path, steps: int, seed: int = 0, world: str = "thesis_maze
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
     w = load_world(world)
     sim = Simulator(w, poses=None if start is None else [start], seed=seed, speed_limit_units=20)
     dt = sim.control_period_s
@@ -244,7 +244,7 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
     from khepera_sim.world import load_world
     from rclpy.serialization import serialize_message
 
-    from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
     if start is None:
         w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
     else:
@@ -287,7 +287,7 @@ def correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "th
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from .bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
     from .evaluate import load_predictor, model_stepper
     kind, _, meta, model = load_predictor(model_path, "ir")
     state, step = model_stepper(kind, model)

@@ -1,7 +1,7 @@
-"""`ros2 run lbd_recorder train`: demonstration bags in -> model file(s) + an MSE report.
+"""`ros2 run lbd_training train`: demonstration bags in -> model file(s) + an MSE report.
 
-    ros2 run lbd_recorder train --train d1 d2 d3 --test d4 --model esn,nn --out-dir models/
-    ros2 run lbd_recorder train --train d1 --test d2 --cross --inputs image --model esn,resn,nn
+    ros2 run lbd_training train --train d1 d2 d3 --test d4 --model esn,nn --out-dir models/
+    ros2 run lbd_training train --train d1 --test d2 --cross --inputs image --model esn,resn,nn
 
 Each model is fitted 11 times (§4.2.3: "Training and test are performed 11 times on a
 controller randomly initialised each time"); the report gives mean ± variance of the train
@@ -21,7 +21,7 @@ import sys
 import numpy as np
 
 from .dataset import INPUT_KINDS, DatasetError, load_demonstrations, sequences
-from .outputs import OutputError, check_outputs
+from lbd_recorder.outputs import OutputError, check_outputs
 from khepera_common.tables import mean_var as fmt
 from khepera_learning.esn import WARMUP_STEPS
 

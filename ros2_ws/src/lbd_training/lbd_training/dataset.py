@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bag_reader import open_reader
-from .bag_writer import BagError
+from lbd_recorder.bag_reader import open_reader
+from lbd_recorder.bag_writer import BagError
 from khepera_common.camera_features import N_IMAGE_INPUTS, CameraPipeline
-from .episodes import EPISODE_TOPIC, episodes_from_marks
+from lbd_recorder.episodes import EPISODE_TOPIC, episodes_from_marks
 
 IR_SCALE = 1.0 / 1023.0       # the batch engine's and the controller's input scaling
 OUT_SCALE = 20.0              # command = 20 * y (§3.3.4)

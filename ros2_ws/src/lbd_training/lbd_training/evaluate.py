@@ -1,10 +1,10 @@
-"""`ros2 run lbd_recorder evaluate`: a trained model offline on held-out bags (MSE) and in
+"""`ros2 run lbd_training evaluate`: a trained model offline on held-out bags (MSE) and in
 closed loop in the simulator (the batch engine: many runs at once).
 
-    ros2 run lbd_recorder evaluate --model esn.npz --bags demo4          # offline MSE
-    ros2 run lbd_recorder evaluate --model esn.npz --closed-loop --runs 11 --steps 1000
-    ros2 run lbd_recorder evaluate --model image_esn.npz --starts experiment1 --seed 0
-    ros2 run lbd_recorder evaluate --model image_esn.npz --starts table45 --seed 0
+    ros2 run lbd_training evaluate --model esn.npz --bags demo4          # offline MSE
+    ros2 run lbd_training evaluate --model esn.npz --closed-loop --runs 11 --steps 1000
+    ros2 run lbd_training evaluate --model image_esn.npz --starts experiment1 --seed 0
+    ros2 run lbd_training evaluate --model image_esn.npz --starts table45 --seed 0
 
 Find the ball (task 2, §4.5.2; camera models, their inputs read from the file): --starts
 experiment1 (--trials starts 15-20 cm from the ball with the ball about 90 degrees to the
@@ -33,7 +33,7 @@ import numpy as np
 
 from .ball_task import REACH_BEARING_RAD, REACH_GAP_M, reached  # noqa: F401 (the task's names, here too)
 from .dataset import INPUT_KINDS, IR_SCALE, OUT_SCALE, DatasetError, load_demonstrations
-from .outputs import OutputError, check_output
+from lbd_recorder.outputs import OutputError, check_output
 from .model_fitting import mse_of
 
 EXIT_BAD_INPUT = 2
