@@ -275,15 +275,10 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     from khepera_sim.camera import render_camera
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
-    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
     from lbd_training.dataset import OUT_SCALE
-    from lbd_training.evaluate import load_predictor, model_stepper
-    from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, random_ball_scene
-    from rclpy.serialization import serialize_message
-    from std_msgs.msg import String
-
-    from lbd_training.evaluate import BALL_XY
-    from lbd_training.scripted_teacher import place_ball
+    from lbd_training.evaluate import BALL_XY, load_predictor, model_stepper
+    from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, place_ball, random_ball_scene
+    from lbd_training.sim_bag import Overrides, SimBag, step_ns
     if labels not in CORRECTION_LABELS:
         raise ValueError(f"labels must be one of {CORRECTION_LABELS}, got {labels!r}")
     kind, _, _, model = load_predictor(model_path, "image")
@@ -295,20 +290,14 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     sim = Simulator(w, poses=[start], seed=seed, speed_limit_units=20)
     cam, pipe = CameraModel(width=80, height=60), CameraPipeline()
     keys = {k: key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
-    t0, dt, overriding, n_over, episode, stopped = 1_000_000_000, sim.control_period_s, False, 0, 0, False
-    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
-        for topic, typ in ((f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
-                           (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                           ("/lbd/episode", "std_msgs/msg/String")):
-            bag.add_topic(topic, typ)
-
-        def mark(event, ns):
-            bag.write("/lbd/episode", ns, serialize_message(String(data=json.dumps(
-                {"event": event, "episode": episode, "time_ns": ns}))))
+    dt, n_over, stopped = sim.control_period_s, 0, False
+    with SimBag(path, [(f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
+                       (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds")], marks=True) as bag:
+        episodes = Overrides(bag)
         for k in range(steps):
             t = k * dt
-            ns = t0 + int(round(t * 1e9))
+            ns = step_ns(t)
             r = sim.robots[0]
             img = render_camera(r.pose, w.segments, sim.scene_circles(), cam, sim.model)
             f144, bx = pipe(img)
@@ -318,27 +307,20 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
             nearest = min(keys, key=lambda q: (keys[q][0] - mine[0]) ** 2 + (keys[q][1] - mine[1]) ** 2)
             differs = nearest != want
             press = differs if labels == "gated" else True        # "all": one episode, every step labelled
-            if press and not overriding:
-                episode += 1
-                mark("start", ns - 1)
-            if not press and overriding:
-                mark("stop", ns - 1)
-            overriding = press
+            episodes.step(press, ns)
             cmd = keys[want] if differs and labels == "gated" else mine     # "all": the controller always drives
-            bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", img)))
-            bag.write(f"/{robot}/proximity", ns + 1, serialize_message(
-                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0))))
+            bag.write(f"/{robot}/camera/image_raw", ns, rm.image_msg(t, f"{robot}/camera", img))
+            bag.write(f"/{robot}/proximity", ns + 1, rm.proximity_msg(t, f"{robot}/base_link", r.proximity,
+                                                                      sim.proximity_range_m(0)))
             if press:
                 n_over += int(differs)
-                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
-                    rm.wheel_speeds_msg(t, f"{robot}/base_link", *keys[want])))
+                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", *keys[want]))
             if end_at_stop and want == "stop":
                 stopped = True
                 break
             sim.set_command(0, float(cmd[0]), float(cmd[1]))
             sim.step()
-        if overriding:
-            mark("stop", t0 + int(round((k + 1) * dt * 1e9)))
+        episodes.finish(step_ns((k + 1) * dt))
     return n_over, k + 1, stopped
 
 

@@ -57,48 +57,35 @@ def demonstration_bag(path, steps: int, seed: int = 0, world: str = "thesis_maze
     """Roll the wandering teacher out in the simulator core and write what the recorder
     would have: R/proximity, R/teacher_cmd, R/wheel_speeds, R/ground_truth, episode marks.
     Bag time = simulated time (0.1 s a step). Returns the path."""
-    import json
-
     from khepera_common import ros_msgs as rm
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
-    from rclpy.serialization import serialize_message
-    from std_msgs.msg import String
 
-    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from .sim_bag import SimBag, step_ns
     w = load_world(world)
     sim = Simulator(w, poses=None if start is None else [start], seed=seed, speed_limit_units=20)
     dt = sim.control_period_s
-    t0 = 1_000_000_000
-    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
-        for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                           (f"/{robot}/wheel_speeds", "khepera_msgs/msg/WheelSpeeds"),
-                           (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry"),
-                           ("/lbd/episode", "std_msgs/msg/String")):
-            bag.add_topic(topic, typ)
+    with SimBag(path, [(f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                       (f"/{robot}/wheel_speeds", "khepera_msgs/msg/WheelSpeeds"),
+                       (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")], marks=True) as bag:
         if marks:
-            bag.write("/lbd/episode", t0 - 1, serialize_message(String(data=json.dumps(
-                {"event": "start", "episode": 1, "time_ns": t0 - 1}))))
+            bag.mark("start", 1, step_ns(0.0) - 1)
         for k in range(steps):
             t = k * dt
-            ns = t0 + int(round(t * 1e9))
+            ns = step_ns(t)
             r = sim.robots[0]
-            bag.write(f"/{robot}/proximity", ns, serialize_message(
-                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0))))
-            bag.write(f"/{robot}/ground_truth", ns + 1, serialize_message(
-                rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
+            bag.write(f"/{robot}/proximity", ns, rm.proximity_msg(t, f"{robot}/base_link", r.proximity,
+                                                                  sim.proximity_range_m(0)))
+            bag.write(f"/{robot}/ground_truth", ns + 1, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0))
             left, right = key_command(wander_key(r.proximity), scale_index)
-            bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
-                rm.wheel_speeds_msg(t, f"{robot}/base_link", left, right)))
+            bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", left, right))
             sim.set_command(0, left, right)
             sim.step()
-            bag.write(f"/{robot}/wheel_speeds", ns + 3_000_000, serialize_message(
-                rm.wheel_speeds_msg(t, f"{robot}/base_link", *sim.robots[0].command_units)))
+            bag.write(f"/{robot}/wheel_speeds", ns + 3_000_000,
+                      rm.wheel_speeds_msg(t, f"{robot}/base_link", *sim.robots[0].command_units))
         if marks:
-            end = t0 + int(round(steps * dt * 1e9))
-            bag.write("/lbd/episode", end, serialize_message(String(data=json.dumps(
-                {"event": "stop", "episode": 1, "time_ns": end}))))
+            bag.mark("stop", 1, step_ns(steps * dt))
     return path
 
 
@@ -242,30 +229,24 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
     scenes, none of which a closed-loop trial, ended when reached, ever gets to)."""
     from khepera_common import ros_msgs as rm
     from khepera_sim.world import load_world
-    from rclpy.serialization import serialize_message
 
-    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
+    from .sim_bag import SimBag, step_ns
     if start is None:
         w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
     else:
         w = place_ball(load_world(world), ball_xy)
-    t0 = 1_000_000_000
-    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
-        for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                           (f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
-                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                           (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")):
-            bag.add_topic(topic, typ)
+    with SimBag(path, [(f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                       (f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
+                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                       (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")]) as bag:
         for st in ball_rollout(w, start, steps, seed, ball_key, scale_index, camera):
             t, r = st.t, st.sim.robots[0]
-            ns = t0 + int(round(t * 1e9))
-            bag.write(f"/{robot}/camera/image_raw", ns, serialize_message(rm.image_msg(t, f"{robot}/camera", st.image)))
-            bag.write(f"/{robot}/proximity", ns + 1, serialize_message(
-                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, st.sim.proximity_range_m(0))))
-            bag.write(f"/{robot}/ground_truth", ns + 2, serialize_message(
-                rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
-            bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
-                rm.wheel_speeds_msg(t, f"{robot}/base_link", *st.wheels)))
+            ns = step_ns(t)
+            bag.write(f"/{robot}/camera/image_raw", ns, rm.image_msg(t, f"{robot}/camera", st.image))
+            bag.write(f"/{robot}/proximity", ns + 1, rm.proximity_msg(t, f"{robot}/base_link", r.proximity,
+                                                                      st.sim.proximity_range_m(0)))
+            bag.write(f"/{robot}/ground_truth", ns + 2, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0))
+            bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", *st.wheels))
             if end_at_stop and st.key == "stop":
                 break
     return path
@@ -279,64 +260,44 @@ def correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "th
     each override is recorded between episode marks (start/stop), so the dataset keeps
     exactly the corrected steps. Written like demonstration_bag; returns (path, overrides,
     contacts) with contacts = steps in contact during the run."""
-    import json
-
     from khepera_common import ros_msgs as rm
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
-    from rclpy.serialization import serialize_message
-    from std_msgs.msg import String
 
-    from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
     from .evaluate import load_predictor, model_stepper
+    from .sim_bag import Overrides, SimBag, step_ns
     kind, _, meta, model = load_predictor(model_path, "ir")
     state, step = model_stepper(kind, model)
     w = load_world(world)
     sim = Simulator(w, poses=None if start is None else [start], seed=seed, speed_limit_units=20)
     keys = {k: key_command(k, scale_index) for k in MOTION}
-    t0, dt = 1_000_000_000, sim.control_period_s
-    overriding, n_over, episode, contacts = False, 0, 0, 0
-    with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
-        for topic, typ in ((f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                           (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                           (f"/{robot}/wheel_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                           (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry"),
-                           ("/lbd/episode", "std_msgs/msg/String")):
-            bag.add_topic(topic, typ)
-
-        def mark(event, ns):
-            bag.write("/lbd/episode", ns, serialize_message(String(data=json.dumps(
-                {"event": event, "episode": episode, "time_ns": ns}))))
+    dt = sim.control_period_s
+    n_over, contacts = 0, 0
+    with SimBag(path, [(f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                       (f"/{robot}/wheel_cmd", "khepera_msgs/msg/WheelSpeeds"),
+                       (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")], marks=True) as bag:
+        episodes = Overrides(bag)
         for k in range(steps):
             t = k * dt
-            ns = t0 + int(round(t * 1e9))
+            ns = step_ns(t)
             r = sim.robots[0]
             raw = r.proximity
-            bag.write(f"/{robot}/proximity", ns, serialize_message(
-                rm.proximity_msg(t, f"{robot}/base_link", raw, sim.proximity_range_m(0))))
-            bag.write(f"/{robot}/ground_truth", ns + 1, serialize_message(
-                rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)))
+            bag.write(f"/{robot}/proximity", ns, rm.proximity_msg(t, f"{robot}/base_link", raw, sim.proximity_range_m(0)))
+            bag.write(f"/{robot}/ground_truth", ns + 1, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0))
             state, y = step(state, np.asarray(raw, dtype=float) * meta.get("in_scale", 1 / 1023))
             mine = tuple(int(v) for v in np.clip(np.rint(20.0 * np.asarray(y)), -20, 20))
             want = wander_key(raw)
             nearest = min(keys, key=lambda q: (keys[q][0] - mine[0]) ** 2 + (keys[q][1] - mine[1]) ** 2)
             press = max(raw[:6]) >= NEAR and nearest != want
-            if press and not overriding:
-                episode += 1
-                mark("start", ns - 1)
-            if not press and overriding:
-                mark("stop", ns - 1)
-            overriding = press
+            episodes.step(press, ns)
             cmd = keys[want] if press else mine
             if press:
                 n_over += 1
-                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, serialize_message(
-                    rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
-            bag.write(f"/{robot}/wheel_cmd", ns + 2_000_001, serialize_message(
-                rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd)))
+                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd))
+            bag.write(f"/{robot}/wheel_cmd", ns + 2_000_001, rm.wheel_speeds_msg(t, f"{robot}/base_link", *cmd))
             sim.set_command(0, *cmd)
             sim.step()
             contacts += int(sim.robots[0].contact)
-        if overriding:
-            mark("stop", t0 + int(round(steps * dt * 1e9)))
+        episodes.finish(step_ns(steps * dt))
     return path, n_over, contacts
