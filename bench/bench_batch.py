@@ -19,6 +19,7 @@ not timed); asserts nothing.
 
     source activate.sh && python bench/bench_batch.py [--quick] [--repeats 5] [--alternatives]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,7 +37,7 @@ from khepera_sim.batch import ESN, FFNN, BatchEngine, Coverage, MinDistance, Res
 from khepera_sim.simulator import Simulator  # noqa: E402
 from khepera_sim.world import load_world, world_from_dict  # noqa: E402
 
-THESIS_STEPS_PER_S = 40e6 / (36 * 3600)     # 40 M robot-steps in 24-48 h: ~300 /s at the midpoint
+THESIS_STEPS_PER_S = 40e6 / (36 * 3600)  # 40 M robot-steps in 24-48 h: ~300 /s at the midpoint
 
 
 def median_time(fn, repeats):
@@ -69,9 +70,11 @@ def naive_rate(world, commands, n_robots, n_steps, policy_for=None):
 
 def report(name, steps, median_s, times, naive, goal):
     rate = steps / median_s
-    print(f"{name:8s} {steps / 1e6:7.2f} M robot-steps: median {median_s:7.3f} s -> {rate / 1e6:6.3f} M/s "
-          f"(runs {', '.join(f'{t:.3f}' for t in times)} s); naive pymunk loop {naive:8.0f} /s; "
-          f"ratio {rate / naive:7.0f}x; goal {goal}")
+    print(
+        f"{name:8s} {steps / 1e6:7.2f} M robot-steps: median {median_s:7.3f} s -> {rate / 1e6:6.3f} M/s "
+        f"(runs {', '.join(f'{t:.3f}' for t in times)} s); naive pymunk loop {naive:8.0f} /s; "
+        f"ratio {rate / naive:7.0f}x; goal {goal}"
+    )
     return rate
 
 
@@ -79,7 +82,7 @@ def bench_physics(args, maze, rng):
     B, T = args.robots, args.steps
     cmds = wander_commands(rng, T, B)
     eng = BatchEngine(maze, n_robots=B, seed=0)
-    eng.step(cmds[0])                                    # compile / load the cache
+    eng.step(cmds[0])  # compile / load the cache
     eng.run(cmds[:2])
 
     def stepwise():
@@ -90,6 +93,7 @@ def bench_physics(args, maze, rng):
     def one_call():
         eng.reset(seed=int(rng.integers(1 << 30)))
         eng.run(cmds)
+
     naive = statistics.median(naive_rate(maze, cmds, args.naive_robots, args.naive_steps) for _ in range(3))
     med, times = median_time(one_call, args.repeats)
     rate = report("physics", B * T, med, times, naive, ">= 1.0 M/s  [BatchEngine.run: T steps in one call]")
@@ -101,10 +105,13 @@ def bench_physics(args, maze, rng):
     def parallel_noise():
         par.reset(seed=int(rng.integers(1 << 30)))
         par.run(cmds)
+
     med, times = median_time(parallel_noise, args.repeats)
     report("physics", B * T, med, times, naive, "[BatchEngine.run, noise_source='parallel': draws on every core]")
-    print(f"         {eng.contact.mean():.0%} of the robots in contact at the last step; robots never stop "
-          f"(no termination); each run includes reset (B generators)")
+    print(
+        f"         {eng.contact.mean():.0%} of the robots in contact at the last step; robots never stop "
+        f"(no termination); each run includes reset (B generators)"
+    )
     return rate
 
 
@@ -120,10 +127,12 @@ def bench_esn(args, maze, rng):
 
     def run():
         run_episodes(maze, esn, genomes, steps=T, terminate_on_contact=False, seed=int(rng.integers(1 << 30)))
+
     med, times = median_time(run, args.repeats)
     naive = statistics.median(
-        naive_rate(maze, None, args.naive_robots, args.naive_steps, lambda b: esn.policy(genomes[b:b + 1]))
-        for _ in range(3))
+        naive_rate(maze, None, args.naive_robots, args.naive_steps, lambda b: esn.policy(genomes[b : b + 1]))
+        for _ in range(3)
+    )
     return report("esn-100", B * T, med, times, naive, ">= 0.3 M/s"), naive
 
 
@@ -135,17 +144,26 @@ def open_comb(d_m, dp_m, corridor_m=0.2, branch_m=0.3, wall_m=0.02):
     w, c = wall_m, corridor_m
     starts = [d_m + i * (dp_m + c) for i in range(4)]
     end = starts[-1] + c + 0.3
-    boxes = [[-w, -w, 0.0, c + w, 0], [-w, c, end, c + w, 0]]        # closed start, top wall
+    boxes = [[-w, -w, 0.0, c + w, 0], [-w, c, end, c + w, 0]]  # closed start, top wall
     x = -w
-    for s in starts:                                                   # bottom wall between branches
+    for s in starts:  # bottom wall between branches
         boxes.append([x, -w, s, 0.0, 0])
-        boxes += [[s - w, -branch_m, s, 0.0, 0], [s + c, -branch_m, s + c + w, 0.0, 0],
-                  [s - w, -branch_m - w, s + c + w, -branch_m, 0]]
+        boxes += [
+            [s - w, -branch_m, s, 0.0, 0],
+            [s + c, -branch_m, s + c + w, 0.0, 0],
+            [s - w, -branch_m - w, s + c + w, -branch_m, 0],
+        ]
         x = s + c
     boxes.append([x, -w, end, 0.0, 0])
-    world = world_from_dict({"name": f"comb_{d_m:.3f}_{dp_m:.3f}", "unit_m": 1.0, "boxes": boxes,
-                             "start": {"x": 0.1, "y": c / 2, "theta": 0.0}})
-    target = (starts[2] + c / 2, -branch_m + 0.05)                    # end of the third branch
+    world = world_from_dict(
+        {
+            "name": f"comb_{d_m:.3f}_{dp_m:.3f}",
+            "unit_m": 1.0,
+            "boxes": boxes,
+            "start": {"x": 0.1, "y": c / 2, "theta": 0.0},
+        }
+    )
+    target = (starts[2] + c / 2, -branch_m + 0.05)  # end of the third branch
     return world, target
 
 
@@ -160,23 +178,36 @@ def bench_tolman(args, rng, naive_esn_rate):
         ws = WorldSet([c[0] for c in combs])
         fit = MinDistance(np.array([c[1] for c in combs]))
         genomes = rng.normal(0, 0.5, (lam, esn.n_weights))
-        return run_episodes(ws, esn, genomes, epochs=K, steps=T, fitness=fit, world_index=np.arange(K),
-                            terminate_on_contact=False, seed=int(rng.integers(1 << 30)),
-                            noise_source=args.tolman_noise)
+        return run_episodes(
+            ws,
+            esn,
+            genomes,
+            epochs=K,
+            steps=T,
+            fitness=fit,
+            world_index=np.arange(K),
+            terminate_on_contact=False,
+            seed=int(rng.integers(1 << 30)),
+            noise_source=args.tolman_noise,
+        )
+
     generation()
 
     def run():
         for _ in range(gens):
             generation()
+
     med, times = median_time(run, args.tolman_repeats)
     steps = gens * lam * K * T
     rate = steps / med
     full_s = 40e6 / rate
-    print(f"tolman   {gens} generations x {lam} genomes x {K} epochs x {T} steps = {steps / 1e6:.1f} M robot-steps "
-          f"({args.tolman_noise} noise): median {med:.1f} s (runs {', '.join(f'{t:.1f}' for t in times)} s) -> "
-          f"{rate / 1e6:.3f} M/s; 40 M robot-steps: {full_s:.0f} s (goal <= 120 s); naive pymunk+ESN loop "
-          f"{40e6 / naive_esn_rate / 3600:.1f} h (ratio {rate / naive_esn_rate:.0f}x); thesis 24-48 h "
-          f"(ratio {rate / THESIS_STEPS_PER_S:.0f}x at 36 h)")
+    print(
+        f"tolman   {gens} generations x {lam} genomes x {K} epochs x {T} steps = {steps / 1e6:.1f} M robot-steps "
+        f"({args.tolman_noise} noise): median {med:.1f} s (runs {', '.join(f'{t:.1f}' for t in times)} s) -> "
+        f"{rate / 1e6:.3f} M/s; 40 M robot-steps: {full_s:.0f} s (goal <= 120 s); naive pymunk+ESN loop "
+        f"{40e6 / naive_esn_rate / 3600:.1f} h (ratio {rate / naive_esn_rate:.0f}x); thesis 24-48 h "
+        f"(ratio {rate / THESIS_STEPS_PER_S:.0f}x at 36 h)"
+    )
 
 
 def bench_alternatives(args, maze, rng):
@@ -184,6 +215,7 @@ def bench_alternatives(args, maze, rng):
     from khepera_sim.sensors import ir_distances
     from khepera_sim.geometry import ray_segments
     from khepera_sim.sensors import ir_rays
+
     B = 1000
     poses = np.column_stack([rng.uniform(0.3, 1.7, B), rng.uniform(0.3, 1.7, B), rng.uniform(-3, 3, B)])
     # 1. numpy, vectorised over robots: every ray of every robot against every segment.
@@ -191,9 +223,13 @@ def bench_alternatives(args, maze, rng):
     origins = np.concatenate([r[0] for r in rays])
     dirs = np.concatenate([r[1] for r in rays])
     med, _ = median_time(lambda: ray_segments(origins, dirs, maze.segments), 3)
-    print(f"alt  numpy vectorised IR (reference geometry, {len(origins)} rays x {len(maze.segments)} segments): "
-          f"{B / med / 1e6:.3f} M robot-sensings/s")
-    med, _ = median_time(lambda: [ir_distances(p, maze.segments, np.zeros((0, 2)), np.zeros(0)) for p in poses[:200]], 3)
+    print(
+        f"alt  numpy vectorised IR (reference geometry, {len(origins)} rays x {len(maze.segments)} segments): "
+        f"{B / med / 1e6:.3f} M robot-sensings/s"
+    )
+    med, _ = median_time(
+        lambda: [ir_distances(p, maze.segments, np.zeros((0, 2)), np.zeros(0)) for p in poses[:200]], 3
+    )
     print(f"alt  numpy per robot (the pymunk simulator's sensing): {200 / med / 1e6:.4f} M robot-sensings/s")
     # 2. numba, the fused loop (physics + a free FFNN-0), by grid cell size; runs interleaved.
     ff = FFNN(0)
@@ -209,20 +245,27 @@ def bench_alternatives(args, maze, rng):
                 t0 = time.perf_counter()
                 run_episodes(ws, ff, g, steps=200, terminate_on_contact=False, noise_source="fast")
                 times[cell].append(time.perf_counter() - t0)
-        print(f"alt  numba fused FFNN-0 loop in {world.name} ({len(world.quads)} boxes), by grid cell: " + ", ".join(
-            f"{'no grid' if cell > 1 else f'{cell} m'} {B * 200 / statistics.median(t) / 1e6:.2f}"
-            for cell, t in times.items()) + " M robot-steps/s")
+        print(
+            f"alt  numba fused FFNN-0 loop in {world.name} ({len(world.quads)} boxes), by grid cell: "
+            + ", ".join(
+                f"{'no grid' if cell > 1 else f'{cell} m'} {B * 200 / statistics.median(t) / 1e6:.2f}"
+                for cell, t in times.items()
+            )
+            + " M robot-steps/s"
+        )
     esn = esn_family()
     genomes = rng.uniform(-1, 1, (B, esn.n_weights))
     for source in ("exact", "fast"):
-        med, _ = median_time(lambda: run_episodes(maze, esn, genomes, steps=200, terminate_on_contact=False,
-                                                  noise_source=source), args.repeats)
+        med, _ = median_time(
+            lambda: run_episodes(maze, esn, genomes, steps=200, terminate_on_contact=False, noise_source=source),
+            args.repeats,
+        )
         print(f"alt  fused ESN-100 loop, T = 200, {source} noise: {B * 200 / med / 1e6:.3f} M robot-steps/s")
     res = esn.reservoirs[0]
     ro = genomes.reshape(B, 2, -1)
     eng = BatchEngine(maze, n_robots=B, seed=0)
 
-    def stepwise():                       # one shared reservoir: BLAS GEMM + numpy's SIMD tanh
+    def stepwise():  # one shared reservoir: BLAS GEMM + numpy's SIMD tanh
         eng.reset()
         x = np.zeros((B, res.n))
         for _ in range(200):
@@ -230,16 +273,22 @@ def bench_alternatives(args, maze, rng):
             x = np.tanh(u @ res.w_in.T + x @ res.w.T)
             y = np.tanh(np.einsum("bm,bom->bo", np.concatenate([x, np.ones((B, 1))], axis=1), ro))
             eng.step(np.rint(20 * y))
+
     med, _ = median_time(stepwise, args.repeats)
-    print(f"alt  numba BatchEngine.step + numpy ESN-100 (GEMM) per step from Python: "
-          f"{B * 200 / med / 1e6:.3f} M robot-steps/s")
+    print(
+        f"alt  numba BatchEngine.step + numpy ESN-100 (GEMM) per step from Python: "
+        f"{B * 200 / med / 1e6:.3f} M robot-steps/s"
+    )
     bench_tanh()
     ff = FFNN(0)
     g = rng.uniform(-1, 1, (B, ff.n_weights))
-    med, _ = median_time(lambda: run_episodes(maze, ff, g, steps=1000, terminate_on_contact=False,
-                                              fitness=Coverage()), args.repeats)
-    print(f"alt  fused FFNN-0 loop (physics + a controller that costs nothing), T = 1000: "
-          f"{B * 1000 / med / 1e6:.3f} M robot-steps/s")
+    med, _ = median_time(
+        lambda: run_episodes(maze, ff, g, steps=1000, terminate_on_contact=False, fitness=Coverage()), args.repeats
+    )
+    print(
+        f"alt  fused FFNN-0 loop (physics + a controller that costs nothing), T = 1000: "
+        f"{B * 1000 / med / 1e6:.3f} M robot-steps/s"
+    )
 
 
 def bench_tanh():
@@ -265,13 +314,16 @@ def bench_tanh():
         for i in range(x.shape[0]):
             for j in range(x.shape[1]):
                 o[i, j] = kernel_tanh(x[i, j])
+
     x = np.random.default_rng(0).normal(0, 2, (100, 8))
     o = np.zeros_like(x)
     for name, fn in (("libm tanh", libm), ("1 - 2/(exp(2x)+1)", exp_form), ("kernels' tanh", kernel)):
         fn(x, o)
         med, _ = median_time(lambda: [fn(x, o) for _ in range(1000)], 5)
-        print(f"alt  {name}: {med / 1000 / x.size * 1e9:.2f} ns per call, max |error| vs np.tanh "
-              f"{np.abs(o - np.tanh(x)).max():.1e}")
+        print(
+            f"alt  {name}: {med / 1000 / x.size * 1e9:.2f} ns per call, max |error| vs np.tanh "
+            f"{np.abs(o - np.tanh(x)).max():.1e}"
+        )
 
 
 def main():

@@ -23,6 +23,7 @@ Usage: source activate.sh && python bench/bench_camera_latency.py [--phases 5] [
        [--q 1e-3,1e-2,2e-2,1e-1,1] [--r 1e-3,1e-2,1e-1] [--distances 0.2,0.35,0.5,0.65,0.8] [--seed 0]
 Nothing is asserted.
 """
+
 import argparse
 import math
 import statistics
@@ -36,8 +37,8 @@ from khepera_sim.simulator import BALL_COLOR_RGB
 from khepera_sim.world import load_world
 from lbd_recorder.teleop_core import MOTION, SCALES
 
-ROBOT_XY = (0.12, 0.12)          # m, one corner of the 1 m arena; the ball along the diagonal
-WARM_FRAMES = 20                 # frames of walls only before the ball can enter
+ROBOT_XY = (0.12, 0.12)  # m, one corner of the 1 m arena; the ball along the diagonal
+WARM_FRAMES = 20  # frames of walls only before the ball can enter
 
 
 def turn_rate_rad_step(scale: int) -> float:
@@ -64,7 +65,7 @@ def latency(q, r, scale, distance, phase, world, cam, max_frames) -> float:
     circles = [(ball[0], ball[1], radius, 2 * radius, BALL_COLOR_RGB, "ball")]
     step = turn_rate_rad_step(scale)
     edge = 0.5 * cam.hfov_rad + math.asin(radius / distance)
-    heading = a - edge - (WARM_FRAMES + phase) * step      # ball to the left, out of view
+    heading = a - edge - (WARM_FRAMES + phase) * step  # ball to the left, out of view
     pipe = cf.CameraPipeline(q, r)
     entered = None
     for k in range(WARM_FRAMES + 4 + 2 * max_frames + int(2 * edge / step)):
@@ -110,10 +111,13 @@ def main():
     dists = [float(v) for v in args.distances.split(",")]
     scales = [int(v) for v in args.scales.split(",")]
     phases = np.random.default_rng(args.seed).uniform(0.0, 1.0, args.phases)
-    print(f"camera {w}x{h}, {args.phases} phases per case; median frames from entry to detection "
-          f"(never = not detected within {args.max_frames} frames in view); distances {dists} m")
-    print("left-key turn per step (deg): " + ", ".join(
-        f"x{s} {math.degrees(turn_rate_rad_step(s)):.2f}" for s in scales))
+    print(
+        f"camera {w}x{h}, {args.phases} phases per case; median frames from entry to detection "
+        f"(never = not detected within {args.max_frames} frames in view); distances {dists} m"
+    )
+    print(
+        "left-key turn per step (deg): " + ", ".join(f"x{s} {math.degrees(turn_rate_rad_step(s)):.2f}" for s in scales)
+    )
     head = "| q | r | gain k | noise left | scale | " + " | ".join(f"{d:g} m" for d in dists) + " | worst |"
     print(head)
     print("|" + "---|" * (head.count("|") - 1))
@@ -121,12 +125,18 @@ def main():
         for r in rs:
             k = steady_gain(q, r)
             for s in scales:
-                meds = [statistics.median(latency(q, r, s, d, p, world, cam, args.max_frames) for p in phases)
-                        for d in dists]
+                meds = [
+                    statistics.median(latency(q, r, s, d, p, world, cam, args.max_frames) for p in phases)
+                    for d in dists
+                ]
                 cells = ["never" if math.isinf(m) else f"{m:g}" for m in meds]
                 worst = cells[int(np.argmax(meds))]
-                print(f"| {q:g} | {r:g} | {k:.2f} | {math.sqrt(k / (2 - k)):.2f} | x{s} | "
-                      + " | ".join(cells) + f" | {worst} |", flush=True)
+                print(
+                    f"| {q:g} | {r:g} | {k:.2f} | {math.sqrt(k / (2 - k)):.2f} | x{s} | "
+                    + " | ".join(cells)
+                    + f" | {worst} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

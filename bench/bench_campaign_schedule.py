@@ -12,6 +12,7 @@ to the separate command bit for bit); only the order differs. Asserts nothing.
 
     source activate.sh && python bench/bench_campaign_schedule.py [--budget 2000] [--runs 3] [--workers 2]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,12 +47,17 @@ def main():
     args.popsize, args.sigma0, args.neat_pop, args.in_scale, args.leak = 0, 0.5, 500, None, 1.0
     args.comb_setting = load_comb_setting(args.comb)
     cells = chapter_cells(args)
-    print(f"{len(cells)} cells x {args.runs} runs, budget {args.budget} epochs, comb {args.comb}, "
-          f"{args.workers} workers")
+    print(
+        f"{len(cells)} cells x {args.runs} runs, budget {args.budget} epochs, comb {args.comb}, "
+        f"{args.workers} workers"
+    )
     with LocalBackend(args.workers) as pool, tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
-        run_campaigns(list(campaigns(tmp / "warm", {"ff-fd": cells["ff-fd"]}, args.workers, 99).values()),
-                      backend=pool, progress=False)             # start the workers, load numba's cache
+        run_campaigns(
+            list(campaigns(tmp / "warm", {"ff-fd": cells["ff-fd"]}, args.workers, 99).values()),
+            backend=pool,
+            progress=False,
+        )  # start the workers, load numba's cache
         out = {}
         for variant in ("cell by cell", "one queue, costliest first"):
             folder = tmp / variant.split()[0]
@@ -61,13 +67,17 @@ def main():
                 scheds = [run_campaigns([c], backend=pool, progress=False) for c in camps.values()]
                 busy = sum(r["elapsed_s"] for s in scheds for r in s.runs)
             else:
-                s = run_campaigns(list(camps.values()), backend=pool, progress=False,
-                                  cost=[expected_cost(cells[n]) for n in camps])
+                s = run_campaigns(
+                    list(camps.values()), backend=pool, progress=False, cost=[expected_cost(cells[n]) for n in camps]
+                )
                 busy = sum(r["elapsed_s"] for r in s.runs)
             wall = time.perf_counter() - t0
             out[variant] = wall
-            print(f"{variant:28s} wall {wall:7.1f} s, runs' own time {busy:7.1f} s, "
-                  f"core use {busy / (wall * args.workers):5.1%}", flush=True)
+            print(
+                f"{variant:28s} wall {wall:7.1f} s, runs' own time {busy:7.1f} s, "
+                f"core use {busy / (wall * args.workers):5.1%}",
+                flush=True,
+            )
     a, b = out["cell by cell"], out["one queue, costliest first"]
     print(f"one queue / cell by cell wall time: {b / a:.2f} ({a - b:+.1f} s)")
 

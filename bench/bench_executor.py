@@ -9,6 +9,7 @@ the messages is divided by their number. The two executors alternate within each
 --runs runs; medians are printed with the control/standard ratio. Nothing is asserted.
 Usage: source activate.sh && python bench/bench_executor.py [--runs 3] [--messages 400] [--rate 50]
 """
+
 import argparse
 import os
 import pathlib
@@ -64,12 +65,17 @@ def one_run(executor: str, messages: int, rate_hz: float):
     arrived = {}
     try:
         probe.node.create_subscription(
-            WheelSpeeds, f"{R}/wheel_cmd",
+            WheelSpeeds,
+            f"{R}/wheel_cmd",
             lambda m: arrived.setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, time.perf_counter()),
-            STATE_QOS)
+            STATE_QOS,
+        )
         pub = probe.publisher(Proximity, f"{R}/proximity", qos=SENSOR_QOS)
-        probe.wait_until(lambda: pub.get_subscription_count() >= 1
-                         and probe.node.count_publishers(f"{R}/wheel_cmd") >= 1, timeout=60, what="the relay")
+        probe.wait_until(
+            lambda: pub.get_subscription_count() >= 1 and probe.node.count_publishers(f"{R}/wheel_cmd") >= 1,
+            timeout=60,
+            what="the relay",
+        )
         sent, period, next_t = {}, 1.0 / rate_hz, time.perf_counter()
         c0 = None
         for k in range(1, messages + WARMUP + 1):
@@ -81,7 +87,7 @@ def one_run(executor: str, messages: int, rate_hz: float):
             pub.publish(msg)
             next_t += period
             time.sleep(max(0.0, next_t - time.perf_counter()))
-        cpu = cpu_s(proc.pid) - c0       # sampled one period after the last message
+        cpu = cpu_s(proc.pid) - c0  # sampled one period after the last message
         try:
             probe.wait_until(lambda: len(arrived) >= len(sent), timeout=5, what="the last echoes")
         except AssertionError:
@@ -103,11 +109,14 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     res = {}
     for run in range(a.runs):
-        for ex in (("control", "standard") if run % 2 == 0 else ("standard", "control")):
+        for ex in ("control", "standard") if run % 2 == 0 else ("standard", "control"):
             cpu, p50, p99, n = one_run(ex, a.messages, a.rate)
             res.setdefault(ex, []).append((cpu, p50, p99))
-            print(f"run {run + 1} {ex:8s}: relay CPU {cpu:.3f} ms/message, round trip p50 {p50:.2f} ms "
-                  f"p99 {p99:.2f} ms ({n} echoes)", flush=True)
+            print(
+                f"run {run + 1} {ex:8s}: relay CPU {cpu:.3f} ms/message, round trip p50 {p50:.2f} ms "
+                f"p99 {p99:.2f} ms ({n} echoes)",
+                flush=True,
+            )
     med = {ex: [statistics.median(v[i] for v in r) for i in range(3)] for ex, r in res.items()}
     print(f"\nmedians of {a.runs} runs, {a.messages} messages at {a.rate:g} Hz:")
     for ex, (cpu, p50, p99) in med.items():

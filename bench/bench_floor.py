@@ -33,6 +33,7 @@ Prints medians; asserts nothing. The machine is shared: read the numbers with `u
 
     source activate.sh && python bench/bench_floor.py [--quick] [--repeats 5]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,8 +67,25 @@ HOT = dict(cache=True, error_model="numpy")
 
 # --- 1. the counting replica ------------------------------------------------------------
 # Counter slots (per run, summed over poses).
-(N_SENSE, N_BOX_VISIT, N_BOX_FAN, N_EDGE_FACE, N_PAIR, N_PAIR_DENOM, N_PAIR_DIV, N_RAY_CIRCLE, N_RC_SQRT,
- N_INTERP, N_STEP, N_CONTACT, N_CLEAR, N_CLEAR_EDGE, N_CLEAR_CIRCLE, N_SUBSTEP_RUNS, N_SUBSTEP) = range(17)
+(
+    N_SENSE,
+    N_BOX_VISIT,
+    N_BOX_FAN,
+    N_EDGE_FACE,
+    N_PAIR,
+    N_PAIR_DENOM,
+    N_PAIR_DIV,
+    N_RAY_CIRCLE,
+    N_RC_SQRT,
+    N_INTERP,
+    N_STEP,
+    N_CONTACT,
+    N_CLEAR,
+    N_CLEAR_EDGE,
+    N_CLEAR_CIRCLE,
+    N_SUBSTEP_RUNS,
+    N_SUBSTEP,
+) = range(17)
 N_COUNTERS = 17
 
 
@@ -177,23 +195,23 @@ def count_episode(traj, steps, w, geo, mc, irg, cnt):
     r, dt, n_sub, cap = mc[K.MC_RADIUS], mc[K.MC_DT], int(mc[K.MC_SUBSTEPS]), mc[K.MC_IR_RANGE]
     x0, y0, th0 = traj[0, 0], traj[0, 1], traj[0, 2]
     count_sense(x0, y0, th0, w, geo, mc, irg, cnt, dist)
-    clear0 = K.clearance(x0, y0, w, geo, r)                    # reset's clearance (not a step's)
+    clear0 = K.clearance(x0, y0, w, geo, r)  # reset's clearance (not a step's)
     for t in range(1, steps + 1):
         x1, y1, th1 = traj[t, 0], traj[t, 1], traj[t, 2]
         cnt[N_STEP] += 1
-        if x1 == x0 and y1 == y0:                             # held (contact) or v = 0: x1 unknown
+        if x1 == x0 and y1 == y0:  # held (contact) or v = 0: x1 unknown
             cnt[N_CONTACT] += 1
             count_clearance(x0, y0, w, geo, r, cnt)
         else:
             half = 0.5 * (th1 - th0)
             chord = math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
-            vdt = chord / K.arc_factor(half)                   # |v| dt of the arc that was run
+            vdt = chord / K.arc_factor(half)  # |v| dt of the arc that was run
             if (x1 - x0) * math.cos(th0 + half) + (y1 - y0) * math.sin(th0 + half) < 0:
-                vdt = -vdt                                     # v < 0: backwards along the heading
+                vdt = -vdt  # v < 0: backwards along the heading
             clear1 = count_clearance(x1, y1, w, geo, r, cnt)
-            if not (min(clear0, cap) + min(clear1, cap) > abs(vdt)):   # path_blocked's skip test
+            if not (min(clear0, cap) + min(clear1, cap) > abs(vdt)):  # path_blocked's skip test
                 cnt[N_SUBSTEP_RUNS] += 1
-                for k in range(1, n_sub):                       # it moved: no substep blocked
+                for k in range(1, n_sub):  # it moved: no substep blocked
                     cnt[N_SUBSTEP] += 1
                     tk = k * dt / n_sub
                     hk = half * tk / dt
@@ -345,7 +363,7 @@ def _ns_per(fn, args, units, repeats):
 def unit_costs(repeats=7, scale=1.0):
     """ns per unit (single thread, numba)."""
     rng = np.random.default_rng(1)
-    n = 2048                                       # 16 KB: L1-resident (Zen 1: 32 KB L1d)
+    n = 2048  # 16 KB: L1-resident (Zen 1: 32 KB L1d)
     reps = max(1, int(500 * scale))
     x = rng.uniform(0.5, 2.0, n)
     y = rng.uniform(0.5, 2.0, n)
@@ -353,7 +371,7 @@ def unit_costs(repeats=7, scale=1.0):
     u = {}
     u["pair"] = _ns_per(_u_pair, (x, reps), 8 * n * reps, repeats)
     u["chain"] = _ns_per(_u_chain, (x, y, reps), n * reps, repeats)
-    m = 256                                        # 256 terms x 8 lanes: 16 KB
+    m = 256  # 256 terms x 8 lanes: 16 KB
     S = rng.uniform(-1, 1, m * LANES)
     out = np.zeros(LANES)
     u["lane_chain8"] = _ns_per(_u_lane_chain, (out, x[:m].copy(), S, m, reps * 8), m * reps * 8, repeats)
@@ -366,7 +384,7 @@ def unit_costs(repeats=7, scale=1.0):
     copy = _ns_per(_u_copy, (z, buf, reps), n * reps, repeats)
     u["tanh_lane"] = _ns_per(_u_tanh_all, (z, buf, reps), n * reps, repeats) - copy
     idx = rng.integers(0, n, n)
-    u["load_branch"] = _ns_per(_u_load_branch, (x, idx, 10.0, reps), n * reps, repeats)   # always taken
+    u["load_branch"] = _ns_per(_u_load_branch, (x, idx, 10.0, reps), n * reps, repeats)  # always taken
     g = np.random.default_rng(2)
     blk = (64, 200, 8)
     u["normal"] = _ns_per(lambda: g.standard_normal(blk), (), int(np.prod(blk)), repeats)
@@ -395,36 +413,47 @@ UNIT_TEXT = {
 WORK = {
     # sense(): cos, sin; cell_range (2 div, ~6 flops); per sensor 8 flops for the origin,
     # per ray 14 flops for the fan's box (n_rays = 3), 4 margins, the reading's ~12 flops
-    "sense_fixed": (3 + 8 * (4 + 7 * 3 + 2 + 6), 2 + 8, 0, 2, 8 * 8),   # divisions: cell_range 2, a slope per sensor
-    "box_visit": (2, 0, 0, 0, 5),               # q, 4 box loads, up to 4 compares
-    "box_fan": (0, 0, 0, 0, 1),                 # fan_quad call, orientation load
-    "edge": (3.5, 0, 0, 0, 4),                  # per box edge: a - o, tn, the facing test (7 flops)
-    "pair": (5.5, 0, 0, 0, 2),                  # per facing edge x ray: direction, denom, test
-    "pair_denom": (6.5, 0, 0, 0, 0),            # un, t_lim, the 4 reject tests (13 flops)
-    "pair_div": (2.5, 2, 0, 0, 0),              # t, u and the accept test (5 flops)
+    "sense_fixed": (3 + 8 * (4 + 7 * 3 + 2 + 6), 2 + 8, 0, 2, 8 * 8),  # divisions: cell_range 2, a slope per sensor
+    "box_visit": (2, 0, 0, 0, 5),  # q, 4 box loads, up to 4 compares
+    "box_fan": (0, 0, 0, 0, 1),  # fan_quad call, orientation load
+    "edge": (3.5, 0, 0, 0, 4),  # per box edge: a - o, tn, the facing test (7 flops)
+    "pair": (5.5, 0, 0, 0, 2),  # per facing edge x ray: direction, denom, test
+    "pair_denom": (6.5, 0, 0, 0, 0),  # un, t_lim, the 4 reject tests (13 flops)
+    "pair_div": (2.5, 2, 0, 0, 0),  # t, u and the accept test (5 flops)
     "ray_circle": (11, 0, 0, 0, 4),
     "rc_sqrt": (0, 0, 1, 0, 0),
     "interp": (0.5, 0, 0, 0, 1),
     # step(): quantise, noise, offsets, v, omega, the arc (sin for arc_factor, cos, sin)
     "step_fixed": (20, 2, 0, 3, 16),
-    "clear_call": (3, 2, 0, 0, 4),              # cell_range + the result
-    "clear_edge": (13, 1, 1, 0, 5),             # per box edge (26 flops, a division, a sqrt)
+    "clear_call": (3, 2, 0, 0, 4),  # cell_range + the result
+    "clear_edge": (13, 1, 1, 0, 5),  # per box edge (26 flops, a division, a sqrt)
     "clear_circle": (3, 0, 1, 0, 2),
     "substep_run": (3, 0, 0, 0, 2),
-    "substep": (6, 0, 0, 3, 2),                 # arc_factor's sin, cos, sin
+    "substep": (6, 0, 0, 3, 2),  # arc_factor's sin, cos, sin
 }
 
 
 def physics_work(cnt, steps):
     """{event: count per robot-step} from the replica's counters."""
-    per = lambda i: cnt[i] / steps   # noqa: E731
+    per = lambda i: cnt[i] / steps  # noqa: E731
     return {
-        "sense_fixed": per(N_SENSE), "box_visit": per(N_BOX_VISIT), "box_fan": per(N_BOX_FAN),
-        "edge": 4 * per(N_BOX_FAN), "pair": per(N_PAIR), "pair_denom": per(N_PAIR_DENOM),
-        "pair_div": per(N_PAIR_DIV), "ray_circle": per(N_RAY_CIRCLE), "rc_sqrt": per(N_RC_SQRT),
-        "interp": per(N_INTERP), "step_fixed": per(N_STEP), "clear_call": per(N_CLEAR),
-        "clear_edge": per(N_CLEAR_EDGE), "clear_circle": per(N_CLEAR_CIRCLE),
-        "substep_run": per(N_SUBSTEP_RUNS), "substep": per(N_SUBSTEP)}
+        "sense_fixed": per(N_SENSE),
+        "box_visit": per(N_BOX_VISIT),
+        "box_fan": per(N_BOX_FAN),
+        "edge": 4 * per(N_BOX_FAN),
+        "pair": per(N_PAIR),
+        "pair_denom": per(N_PAIR_DENOM),
+        "pair_div": per(N_PAIR_DIV),
+        "ray_circle": per(N_RAY_CIRCLE),
+        "rc_sqrt": per(N_RC_SQRT),
+        "interp": per(N_INTERP),
+        "step_fixed": per(N_STEP),
+        "clear_call": per(N_CLEAR),
+        "clear_edge": per(N_CLEAR_EDGE),
+        "clear_circle": per(N_CLEAR_CIRCLE),
+        "substep_run": per(N_SUBSTEP_RUNS),
+        "substep": per(N_SUBSTEP),
+    }
 
 
 def physics_floor_ns(work, u):
@@ -438,16 +467,20 @@ def physics_floor_ns(work, u):
 
 def controller_work(kind, info):
     """(ns-cost terms per robot-step as {unit: count}) of a controller, from its arrays."""
-    if kind == "ffnn0":                       # 16 mul+add (2 outputs x 8 inputs), 2 tanh, 8 input scalings
+    if kind == "ffnn0":  # 16 mul+add (2 outputs x 8 inputs), 2 tanh, 8 input scalings
         return {"pair": 16 + 8, "tanh": 2, "load_branch": 8}
     if kind == "esn":
         n, nnz = info["n"], info["nnz"]
         # reservoir: nnz terms (8 inputs per row + W's nonzeros) of ordered 8-lane sums,
         # n tanh; readout 2 n terms; 2 tanh; the input scaling (8), the state copy (n)
         return {"lane_chain8": (nnz + 2 * n) / LANES, "tanh_lane": n + 2, "pair": 8, "load_branch": n / LANES}
-    if kind == "neat":                        # links of ordered scalar sums, a tanh per node
-        return {"chain": info["links"], "neat_tanh": info["nodes"], "pair": 2 * info["nodes"] + 8,
-                "load_branch": 2 * info["links"] + 16}
+    if kind == "neat":  # links of ordered scalar sums, a tanh per node
+        return {
+            "chain": info["links"],
+            "neat_tanh": info["nodes"],
+            "pair": 2 * info["nodes"] + 8,
+            "load_branch": 2 * info["links"] + 16,
+        }
     raise ValueError(kind)
 
 
@@ -455,8 +488,10 @@ def controller_text(kind, info):
     if kind == "ffnn0":
         return "16 multiply-adds, 2 tanh"
     if kind == "esn":
-        return (f"{info['nnz']} reservoir multiply-adds (8 W_in + W's nonzeros per row), {info['n']} tanh "
-                f"(8-lane), readout {2 * info['n']} terms + 2 tanh")
+        return (
+            f"{info['nnz']} reservoir multiply-adds (8 W_in + W's nonzeros per row), {info['n']} tanh "
+            f"(8-lane), readout {2 * info['n']} terms + 2 tanh"
+        )
     return f"{info['links']:.2f} link multiply-adds, {info['nodes']:.2f} tanh (libm)"
 
 
@@ -493,6 +528,7 @@ def neat_nets(n_genomes, seed=3):
     config) mutated 25 times each, one mutation per generation of a K = 16 run."""
     import neat
     from khepera_experiments.tolman_task import NEATSetting, neat_config
+
     cfg = neat_config(NEATSetting(pop_size=max(n_genomes, 2)))
     pop = neat.Population(cfg, seed=seed)
     genomes = list(pop.population.values())[:n_genomes]
@@ -521,23 +557,25 @@ def make_case(world, kind, args, rng):
     if kind == "ffnn0":
         ctrl = FFNN(0)
         genomes = rng.uniform(-1, 1, (G, ctrl.n_weights))
-        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)    # noqa: E731
+        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
         info["kernel"] = "episodes.run_episodes"
     elif kind == "esn":
         ctrl = ESN(Reservoir.random(100, density=0.1, spectral_radius=0.9, seed=0))
-        genomes = rng.uniform(-1, 1, (G, ctrl.n_weights)) if world == "maze" else \
-            rng.normal(0, 0.5, (G, ctrl.n_weights))
+        genomes = (
+            rng.uniform(-1, 1, (G, ctrl.n_weights)) if world == "maze" else rng.normal(0, 0.5, (G, ctrl.n_weights))
+        )
         ptr = ctrl.kernel_args(genomes[:1])["ptr"]
         info.update(n=ctrl.n, nnz=int(ptr[0, -1] - ptr[0, 0]))
-        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)    # noqa: E731
+        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
         info["kernel"] = "episodes.run_episodes"
     else:
         nets = neat_nets(G)
         per_g = np.diff(nets.eval_ptr)
-        links = np.array([nets.link_ptr[nets.eval_ptr[g + 1]] - nets.link_ptr[nets.eval_ptr[g]]
-                          for g in range(len(nets))])
+        links = np.array(
+            [nets.link_ptr[nets.eval_ptr[g + 1]] - nets.link_ptr[nets.eval_ptr[g]] for g in range(len(nets))]
+        )
         info.update(nodes=float(per_g.mean()), links=float(links.mean()), hidden=float(nets.n_hidden().mean()))
-        run = lambda f: neat_net.run_neat_episodes(ws, nets, fitness=f, **kw)    # noqa: E731
+        run = lambda f: neat_net.run_neat_episodes(ws, nets, fitness=f, **kw)  # noqa: E731
         info["kernel"] = "neat_net.neat_episodes"
     return dict(run=run, fit=fit, ws=ws, info=info)
 
@@ -553,6 +591,7 @@ def capture_kernel(case):
     def rec(*a):
         calls.append(a)
         return real(*a)
+
     setattr(mod, name, rec)
     try:
         res = case["run"](case["fit"])
@@ -563,11 +602,13 @@ def capture_kernel(case):
 
 def time_kernel(real, calls, repeats):
     """(median wall s, median process CPU s) of the kernel calls, first call not timed."""
+
     def once():
         t0, c0 = time.perf_counter(), time.process_time()
         for a in calls:
             real(*a)
         return time.perf_counter() - t0, time.process_time() - c0
+
     once()
     runs = [once() for _ in range(repeats)]
     return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
@@ -591,8 +632,16 @@ def replica_inputs(case):
     st = case["run"](_Record(case["fit"])).stats
     real, calls, _ = capture_kernel(case)
     a = calls[0]
-    return (np.ascontiguousarray(st.trajectory), st.steps_run.astype(np.int64), st.world_index.astype(np.int64),
-            a[7], a[8], a[9], real, calls)
+    return (
+        np.ascontiguousarray(st.trajectory),
+        st.steps_run.astype(np.int64),
+        st.world_index.astype(np.int64),
+        a[7],
+        a[8],
+        a[9],
+        real,
+        calls,
+    )
 
 
 def count_case(case):
@@ -607,12 +656,18 @@ def serial_parts(args, rng, repeats):
     sources) and, for the comb, one generation's mazes + WorldSet."""
     out = {}
     B, T = 448, 200
-    for name, make in (("FastNoise", lambda: FastNoise(7, B, True, True, np.zeros(B, bool))),
-                       ("ExactNoise", lambda: ExactNoise.from_seeds(np.arange(B), wheel_on=True, ir_on=True,
-                                                                    kick_on=np.zeros(B, bool)))):
+    for name, make in (
+        ("FastNoise", lambda: FastNoise(7, B, True, True, np.zeros(B, bool))),
+        (
+            "ExactNoise",
+            lambda: ExactNoise.from_seeds(np.arange(B), wheel_on=True, ir_on=True, kick_on=np.zeros(B, bool)),
+        ),
+    ):
+
         def draw():
             src = make()
             src.take_wheel(T), src.take_kick(T), src.take_ir(T + 1)
+
         draw()
         ts = []
         for _ in range(repeats):
@@ -625,6 +680,7 @@ def serial_parts(args, rng, repeats):
         combs = draw_combs(16, rng=rng, geometry=GATED_COMB.geometry)
         worlds, x, z, _ = comb_arrays(combs)
         WorldSet(worlds)
+
     generation()
     ts = []
     for _ in range(repeats):
@@ -690,74 +746,121 @@ def main():
                 cpu1, whole_cpu1 = cpu / steps * 1e9, w_cpu / steps * 1e9
         numba.set_num_threads(1)
         info = case["info"]
-        print(f"## {world} {kind}: {info['robots']} robots, {steps} robot-steps "
-              f"({steps / info['robots']:.1f} steps/episode), kernel {info['kernel']} in {len(calls)} chunk(s)"
-              + (f"; nets: {info['nodes']:.2f} evaluated nodes ({info['hidden']:.2f} hidden), "
-                 f"{info['links']:.2f} links" if kind == "neat" else "")
-              + (f"; reservoir nnz (with W_in) {info['nnz']}" if kind == "esn" else ""))
-        print(f"  counted per robot-step: sensings {cnt[N_SENSE] / steps:.3f}, boxes visited {work['box_visit']:.1f}, "
-              f"passing the fan test {work['box_fan']:.2f}, facing edges {cnt[N_EDGE_FACE] / steps:.2f}, "
-              f"edge x ray pairs {work['pair']:.1f} (denom test passed {work['pair_denom']:.1f}, "
-              f"reaching a division {work['pair_div']:.2f}), ray_circle {work['ray_circle']:.1f}, "
-              f"interp steps {work['interp']:.1f}")
-        print(f"  clearance calls {work['clear_call']:.3f} with {work['clear_edge']:.1f} edges "
-              f"(path_blocked run on {work['substep_run']:.3f} of the steps, {work['substep']:.3f} substep "
-              f"clearances); contact (held) steps {cnt[N_CONTACT] / steps:.1%}; normals drawn {normals:.1f} (2 wheel + 8 IR a "
-              f"step, drawn for all T steps before the kernel runs)")
+        print(
+            f"## {world} {kind}: {info['robots']} robots, {steps} robot-steps "
+            f"({steps / info['robots']:.1f} steps/episode), kernel {info['kernel']} in {len(calls)} chunk(s)"
+            + (
+                f"; nets: {info['nodes']:.2f} evaluated nodes ({info['hidden']:.2f} hidden), "
+                f"{info['links']:.2f} links"
+                if kind == "neat"
+                else ""
+            )
+            + (f"; reservoir nnz (with W_in) {info['nnz']}" if kind == "esn" else "")
+        )
+        print(
+            f"  counted per robot-step: sensings {cnt[N_SENSE] / steps:.3f}, boxes visited {work['box_visit']:.1f}, "
+            f"passing the fan test {work['box_fan']:.2f}, facing edges {cnt[N_EDGE_FACE] / steps:.2f}, "
+            f"edge x ray pairs {work['pair']:.1f} (denom test passed {work['pair_denom']:.1f}, "
+            f"reaching a division {work['pair_div']:.2f}), ray_circle {work['ray_circle']:.1f}, "
+            f"interp steps {work['interp']:.1f}"
+        )
+        print(
+            f"  clearance calls {work['clear_call']:.3f} with {work['clear_edge']:.1f} edges "
+            f"(path_blocked run on {work['substep_run']:.3f} of the steps, {work['substep']:.3f} substep "
+            f"clearances); contact (held) steps {cnt[N_CONTACT] / steps:.1%}; normals drawn {normals:.1f} (2 wheel + 8 IR a "
+            f"step, drawn for all T steps before the kernel runs)"
+        )
         cw = controller_work(kind, info)
-        print("  controller per robot-step: " + controller_text(kind, info)
-              + "; units " + ", ".join(f"{k} {v:.1f}" for k, v in cw.items()))
+        print(
+            "  controller per robot-step: "
+            + controller_text(kind, info)
+            + "; units "
+            + ", ".join(f"{k} {v:.1f}" for k, v in cw.items())
+        )
         top = sorted(parts.items(), key=lambda kv: -kv[1])[:4]
-        print(f"  floor ns/robot-step: physics {phys_ns:.1f} (largest: "
-              + ", ".join(f"{k} {v:.1f}" for k, v in top) + f"), controller {ctrl_ns:.1f}, fitness {fit_ns:.1f}"
-              f" -> {floor:.1f}")
-        groups = {"sensing": ("sense_fixed", "box_visit", "box_fan", "edge", "pair", "pair_denom", "pair_div",
-                              "ray_circle", "rc_sqrt", "interp"),
-                  "clearance": ("clear_call", "clear_edge", "clear_circle", "substep_run", "substep"),
-                  "step": ("step_fixed",)}
-        print("  physics floor by part: " + ", ".join(
-            f"{g} {sum(parts[e] for e in evs):.1f} ({sum(parts[e] for e in evs) / phys_ns:.0%})"
-            for g, evs in groups.items()))
+        print(
+            f"  floor ns/robot-step: physics {phys_ns:.1f} (largest: "
+            + ", ".join(f"{k} {v:.1f}" for k, v in top)
+            + f"), controller {ctrl_ns:.1f}, fitness {fit_ns:.1f}"
+            f" -> {floor:.1f}"
+        )
+        groups = {
+            "sensing": (
+                "sense_fixed",
+                "box_visit",
+                "box_fan",
+                "edge",
+                "pair",
+                "pair_denom",
+                "pair_div",
+                "ray_circle",
+                "rc_sqrt",
+                "interp",
+            ),
+            "clearance": ("clear_call", "clear_edge", "clear_circle", "substep_run", "substep"),
+            "step": ("step_fixed",),
+        }
+        print(
+            "  physics floor by part: "
+            + ", ".join(
+                f"{g} {sum(parts[e] for e in evs):.1f} ({sum(parts[e] for e in evs) / phys_ns:.0%})"
+                for g, evs in groups.items()
+            )
+        )
         cull = parts["box_visit"] * (1 - work["box_fan"] / max(work["box_visit"], 1e-12))
         print(f"  of which visiting boxes that fail the fan test {cull:.1f} (what perfect culling would save)")
-        print(f"  measured kernel ns/robot-step: 1 thread {meas[1]:.1f} wall (x{meas[1] / floor:.2f} the floor), "
-              f"{cpu1:.1f} CPU (x{cpu1 / floor:.2f}), "
-              f"2 threads {meas[2]:.1f} (x{meas[2] / (floor / 2):.2f} the floor / 2; speed-up {meas[1] / meas[2]:.2f})")
-        serial1 = whole_cpu1 - cpu1                # CPU times: steadier than wall on a shared machine
+        print(
+            f"  measured kernel ns/robot-step: 1 thread {meas[1]:.1f} wall (x{meas[1] / floor:.2f} the floor), "
+            f"{cpu1:.1f} CPU (x{cpu1 / floor:.2f}), "
+            f"2 threads {meas[2]:.1f} (x{meas[2] / (floor / 2):.2f} the floor / 2; speed-up {meas[1] / meas[2]:.2f})"
+        )
+        serial1 = whole_cpu1 - cpu1  # CPU times: steadier than wall on a shared machine
         gen = ser["worldset_gen_s"] * 1e9 / steps if world == "comb" else 0.0
         s = serial1 + gen
         amdahl = (s + cpu1) / (s + cpu1 / 2)
         print(f"  serial noise floor: {normals:.1f} normals x {u['normal']:.1f} ns = {normals * u['normal']:.1f} ns")
-        print(f"  whole run_episodes ns/robot-step: 1 thread {whole[1]:.1f}, 2 threads {whole[2]:.1f} "
-              f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f} (CPU)"
-              + (f" + the generation's WorldSet {gen:.1f}" if world == "comb" else "")
-              + f" -> Amdahl bound on 2 threads {amdahl:.2f}")
+        print(
+            f"  whole run_episodes ns/robot-step: 1 thread {whole[1]:.1f}, 2 threads {whole[2]:.1f} "
+            f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f} (CPU)"
+            + (f" + the generation's WorldSet {gen:.1f}" if world == "comb" else "")
+            + f" -> Amdahl bound on 2 threads {amdahl:.2f}"
+        )
         if world == "comb":
             n_gen = steps / 1e6
-            print(f"  per generation ({info['robots']} episodes): kernel {cpu1 * n_gen:.1f} ms CPU (1 thread), "
-                  f"{meas[2] * n_gen:.1f} ms wall (2 threads); Python-side {serial1 * n_gen:.1f} ms; WorldSet "
-                  f"{ser['worldset_gen_s'] * 1e3:.1f} ms")
+            print(
+                f"  per generation ({info['robots']} episodes): kernel {cpu1 * n_gen:.1f} ms CPU (1 thread), "
+                f"{meas[2] * n_gen:.1f} ms wall (2 threads); Python-side {serial1 * n_gen:.1f} ms; WorldSet "
+                f"{ser['worldset_gen_s'] * 1e3:.1f} ms"
+            )
         rows.append((world, kind, floor, meas[1], cpu1, meas[2], whole[1], whole[2], s))
         split[(world, kind)] = (phys_ns + fit_ns, ctrl_ns, cpu1)
     print("## serial parts (ns per robot-step, CPU time, single thread)")
-    print(f"  noise blocks (448 robots x 200 steps, 10 normals a step): FastNoise {ser['FastNoise']:.1f}, "
-          f"ExactNoise {ser['ExactNoise']:.1f}; 16 gated combs + WorldSet: {ser['worldset_gen_s'] * 1e3:.2f} ms "
-          f"a generation")
+    print(
+        f"  noise blocks (448 robots x 200 steps, 10 normals a step): FastNoise {ser['FastNoise']:.1f}, "
+        f"ExactNoise {ser['ExactNoise']:.1f}; 16 gated combs + WorldSet: {ser['worldset_gen_s'] * 1e3:.2f} ms "
+        f"a generation"
+    )
     print("## summary (ns per robot-step; ratio = measured / floor, 2 threads against floor / 2)")
-    print("| world | controller | floor | kernel 1 thread wall | ratio | CPU | ratio | 2 threads wall | ratio "
-          "(floor / 2) | whole 1 thr | whole 2 thr | serial |")
+    print(
+        "| world | controller | floor | kernel 1 thread wall | ratio | CPU | ratio | 2 threads wall | ratio "
+        "(floor / 2) | whole 1 thr | whole 2 thr | serial |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for world, kind, floor, m1, c1, m2, w1, w2, s in rows:
-        print(f"| {world} | {kind} | {floor:.0f} | {m1:.0f} | {m1 / floor:.2f} | {c1:.0f} | {c1 / floor:.2f} | "
-              f"{m2:.0f} | {m2 / (floor / 2):.2f} | {w1:.0f} | {w2:.0f} | {s:.0f} |")
+        print(
+            f"| {world} | {kind} | {floor:.0f} | {m1:.0f} | {m1 / floor:.2f} | {c1:.0f} | {c1 / floor:.2f} | "
+            f"{m2:.0f} | {m2 / (floor / 2):.2f} | {w1:.0f} | {w2:.0f} | {s:.0f} |"
+        )
     for (world, kind), (phys, ctrl, cpu1) in split.items():
         base = split.get((world, "ffnn0"))
         if kind != "ffnn0" and base is not None:
             # the controller's share: this kernel minus the FFNN-0 kernel in the same world,
             # less the physics floor's difference (their robots drive differently)
             extra = cpu1 - base[2] - (phys - base[0])
-            print(f"  {world} {kind}: controller measured {extra:.0f} ns CPU (kernel - FFNN-0 kernel - physics floor "
-                  f"difference) vs its floor {ctrl:.0f} ns: x{extra / ctrl:.2f}")
+            print(
+                f"  {world} {kind}: controller measured {extra:.0f} ns CPU (kernel - FFNN-0 kernel - physics floor "
+                f"difference) vs its floor {ctrl:.0f} ns: x{extra / ctrl:.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ asserts nothing. The comparison with ReservoirPy is bench/bench_trainer.py's.
 
     source activate.sh && python bench/bench_learning.py [--quick] [--repeats 3] [--only esn|backprop]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,7 +67,7 @@ def bench_backprop(n_samples, repeats, quick):
         for engine in ("numba", "numpy"):
             iters = 1 if (engine == "numpy" or n_in == 144) else (3 if quick else 20)
             n = n_samples if engine == "numba" or n_in < 144 else max(200, n_samples // 10)
-            train_backprop(net, g0, X[:5], Y[:5], 1, 1e-2, 0, engine=engine)      # compile / warm up
+            train_backprop(net, g0, X[:5], Y[:5], 1, 1e-2, 0, engine=engine)  # compile / warm up
             t, _ = timed(lambda: train_backprop(net, g0, X[:n], Y[:n], iters, 1e-2, 0, engine=engine), repeats)
             label = "-".join(map(str, net.sizes))
             print(f"{label:>14} {net.n_weights:>8} {engine:>7} {iters * n / t:>11.3g}", flush=True)

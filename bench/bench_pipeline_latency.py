@@ -14,6 +14,7 @@ alternating within each run. Prints p50 and p99 per run and their medians over -
 Usage: source activate.sh && python bench/bench_pipeline_latency.py [--runs 3] [--steps 300] [--rate 50]
        [--executors control,standard]
 """
+
 import argparse
 import os
 import pathlib
@@ -45,19 +46,26 @@ def model_files(folder: pathlib.Path):
     net = FFNN(8, 4, 2)
     save_ffnn(folder / "controller.npz", net, net.init_genome(0), in_scale=1 / 1023, out_scale=20.0)
     am = FFNN(2, 0, 1)
-    save_anticipation(folder / "anticipation.npz", am, np.array([-0.3, 0.3, 0.0]), out_scale=1.0,
-                      control_period_s=0.1)
+    save_anticipation(folder / "anticipation.npz", am, np.array([-0.3, 0.3, 0.0]), out_scale=1.0, control_period_s=0.1)
     return folder / "controller.npz", folder / "anticipation.npz"
 
 
 def one_run(pipeline: bool, steps: int, rate_hz: float, folder: pathlib.Path, executor: str) -> np.ndarray:
     ctl, am = model_files(folder)
     env = {"KHEPERA_EXECUTOR": executor}
-    nodes = [NodeProcess("anticipation", "controller", env=env, params={
-        "model_path": str(ctl), "output": "wheel_cmd_desired" if pipeline else "wheel_cmd"})]
+    nodes = [
+        NodeProcess(
+            "anticipation",
+            "controller",
+            env=env,
+            params={"model_path": str(ctl), "output": "wheel_cmd_desired" if pipeline else "wheel_cmd"},
+        )
+    ]
     if pipeline:
-        nodes += [NodeProcess("anticipation", "predictor", env=env, params={"model_path": str(am)}),
-                  NodeProcess("anticipation", "correction", env=env, params={"a_s": 1.0})]
+        nodes += [
+            NodeProcess("anticipation", "predictor", env=env, params={"model_path": str(am)}),
+            NodeProcess("anticipation", "correction", env=env, params={"a_s": 1.0}),
+        ]
     for n in nodes:
         n.start()
     probe = Probe("bench_latency")
@@ -72,12 +80,20 @@ def one_run(pipeline: bool, steps: int, rate_hz: float, folder: pathlib.Path, ex
         probe.node.create_subscription(WheelSpeeds, f"{R}/wheel_cmd", on_cmd, STATE_QOS)
         prox = probe.publisher(Proximity, f"{R}/proximity", qos=SENSOR_QOS)
         heading = probe.publisher(HeadingChange, f"{R}/heading_change", qos=STATE_QOS)
-        probe.wait_until(lambda: probe.node.count_publishers(f"{R}/wheel_cmd") >= 1
-                         and prox.get_subscription_count() >= 1
-                         and (not pipeline or (heading.get_subscription_count() >= 1
-                                               and probe.node.count_subscribers(f"{R}/wheel_cmd_desired") >= 2
-                                               and probe.node.count_publishers(f"{R}/heading_change_predicted") >= 1)),
-                         timeout=60, what="the nodes")
+        probe.wait_until(
+            lambda: probe.node.count_publishers(f"{R}/wheel_cmd") >= 1
+            and prox.get_subscription_count() >= 1
+            and (
+                not pipeline
+                or (
+                    heading.get_subscription_count() >= 1
+                    and probe.node.count_subscribers(f"{R}/wheel_cmd_desired") >= 2
+                    and probe.node.count_publishers(f"{R}/heading_change_predicted") >= 1
+                )
+            ),
+            timeout=60,
+            what="the nodes",
+        )
         rng = np.random.default_rng(0)
         sent = {}
         period = 1.0 / rate_hz
@@ -95,7 +111,7 @@ def one_run(pipeline: bool, steps: int, rate_hz: float, folder: pathlib.Path, ex
             prox.publish(msg)
             next_t += period
             time.sleep(max(0.0, next_t - time.perf_counter()))
-        try:          # best-effort sensor QoS may drop a reading on a loaded machine: count them
+        try:  # best-effort sensor QoS may drop a reading on a loaded machine: count them
             probe.wait_until(lambda: len(arrived) >= len(sent), timeout=5, what="the last commands")
         except AssertionError:
             pass
@@ -123,15 +139,18 @@ def main(argv=None) -> int:
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(a.runs):
-            order = executors if run % 2 == 0 else executors[::-1]     # neither always first
+            order = executors if run % 2 == 0 else executors[::-1]  # neither always first
             for executor in order:
                 for pipeline in (False, True):
                     lat = one_run(pipeline, a.steps, a.rate, pathlib.Path(tmp), executor)
                     name = "pipeline" if pipeline else "direct"
                     p50, p99 = np.percentile(lat, 50), np.percentile(lat, 99)
                     results.setdefault((executor, name), []).append((p50, p99))
-                    print(f"run {run + 1} {executor:8s} {name:8s}: p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  "
-                          f"({len(lat)} steps)", flush=True)
+                    print(
+                        f"run {run + 1} {executor:8s} {name:8s}: p50 {p50:6.2f} ms  p99 {p99:6.2f} ms  "
+                        f"({len(lat)} steps)",
+                        flush=True,
+                    )
     med = {k: (statistics.median(v[0] for v in r), statistics.median(v[1] for v in r)) for k, r in results.items()}
     print(f"\nproximity -> executed command, medians of {a.runs} runs of {a.steps} steps at {a.rate:g} Hz:")
     for executor in executors:

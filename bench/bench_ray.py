@@ -13,6 +13,7 @@ Prints medians of --repeats; asserts nothing. Ray must be installed (requirement
 
     source activate.sh && python bench/bench_ray.py [--runs 16] [--run-seconds 1] [--repeats 3]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,7 +48,7 @@ def bench_run(setting: dict, run_index: int, seed: int) -> dict:
         if fy <= fx:
             x, fx, sigma = y, fy, sigma * 1.5
         else:
-            sigma *= 1.5 ** -0.25
+            sigma *= 1.5**-0.25
     return {"best_fitness": fx, "best_x": x}
 
 
@@ -64,11 +65,12 @@ def calibrate(run_seconds: float, dim: int) -> int:
 
 def timed_campaign(out, setting, n_runs, backend):
     from khepera_learning.campaign import Campaign
+
     shutil.rmtree(out, ignore_errors=True)
     import bench_ray  # by module name (not __main__): the workers import it
+
     t0 = time.perf_counter()
-    runs = Campaign(out, "bench_ray", setting, n_runs, bench_ray.bench_run, 1, backend=backend,
-                    progress=False).run()
+    runs = Campaign(out, "bench_ray", setting, n_runs, bench_ray.bench_run, 1, backend=backend, progress=False).run()
     return time.perf_counter() - t0, runs
 
 
@@ -93,12 +95,15 @@ def main(argv=None) -> int:
     dim = 8
     iters = calibrate(args.run_seconds, dim)
     setting = {"dim": dim, "iterations": iters}
-    print(f"# {args.runs} runs of ~{args.run_seconds:g} s ({iters} iterations), {args.workers} "
-          f"workers, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
+    print(
+        f"# {args.runs} runs of ~{args.run_seconds:g} s ({iters} iterations), {args.workers} "
+        f"workers, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start"
+    )
 
     t0 = time.perf_counter()
-    ray_be = RayBackend(num_cpus=args.workers, temp_dir=os.path.join(base, "ray"),
-                        object_store_memory=100_000_000, log=None).start()
+    ray_be = RayBackend(
+        num_cpus=args.workers, temp_dir=os.path.join(base, "ray"), object_store_memory=100_000_000, log=None
+    ).start()
     ray_start = time.perf_counter() - t0
     ray = ray_be._ray
     # Warm the workers (their Python start-up is paid once per worker, not per task).
@@ -111,15 +116,20 @@ def main(argv=None) -> int:
             for _ in range(args.repeats):
                 wl, rl = timed_campaign(pathlib.Path(base, "local"), setting, args.runs, local_be)
                 wr, rr = timed_campaign(pathlib.Path(base, "ray_c"), setting, args.runs, ray_be)
-                same = all(a["best_fitness"] == b["best_fitness"] and
-                           np.array_equal(a["best_x"], b["best_x"]) for a, b in zip(rl, rr))
+                same = all(
+                    a["best_fitness"] == b["best_fitness"] and np.array_equal(a["best_x"], b["best_x"])
+                    for a, b in zip(rl, rr)
+                )
                 if not same:
                     raise SystemExit("Ray and local campaigns gave different results")
                 local_walls.append(wl)
                 ray_walls.append(wr)
-                run_s.append(statistics.median(
-                    __import__("json").loads(p.read_text())["elapsed_s"]
-                    for p in pathlib.Path(base, "ray_c", "runs").glob("run_*.json")))
+                run_s.append(
+                    statistics.median(
+                        __import__("json").loads(p.read_text())["elapsed_s"]
+                        for p in pathlib.Path(base, "ray_c", "runs").glob("run_*.json")
+                    )
+                )
 
         # Latency: one no-op task at a time, submitted and fetched.
         lat = []
@@ -141,17 +151,28 @@ def main(argv=None) -> int:
     per_run_extra = (mr - ml) * args.workers / args.runs  # CPU-seconds Ray adds per run
     lat_m, thr_m = statistics.median(lat), statistics.median(thr)
     print(f"ray start (ray.init, {args.workers} CPUs): {ray_start:.2f} s (once per campaign command)")
-    print(f"campaign wall, median of {args.repeats}: local {ml:.2f} s, ray {mr:.2f} s, "
-          f"ratio ray/local {mr / ml:.3f} (median run {statistics.median(run_s):.2f} s; "
-          f"results identical)")
-    print("  ratio per repeat: " + ", ".join(f"{r / lo:.3f}" for lo, r in zip(local_walls, ray_walls))
-          + f"; load average {os.getloadavg()[0]:.1f} at the end (other work shares the cores)")
-    print(f"ray adds per run over local: {per_run_extra * 1e3:+.1f} ms "
-          f"= {100 * per_run_extra / LONG_RUN_S:+.3f} % of a {LONG_RUN_S:g} s run")
-    print(f"no-op task latency (alone): median {lat_m * 1e3:.2f} ms "
-          f"= {100 * lat_m / LONG_RUN_S:.4f} % of a {LONG_RUN_S:g} s run")
-    print(f"no-op task, {args.noop} in flight: {thr_m * 1e3:.2f} ms per task "
-          f"= {100 * thr_m / LONG_RUN_S:.4f} % of a {LONG_RUN_S:g} s run")
+    print(
+        f"campaign wall, median of {args.repeats}: local {ml:.2f} s, ray {mr:.2f} s, "
+        f"ratio ray/local {mr / ml:.3f} (median run {statistics.median(run_s):.2f} s; "
+        f"results identical)"
+    )
+    print(
+        "  ratio per repeat: "
+        + ", ".join(f"{r / lo:.3f}" for lo, r in zip(local_walls, ray_walls))
+        + f"; load average {os.getloadavg()[0]:.1f} at the end (other work shares the cores)"
+    )
+    print(
+        f"ray adds per run over local: {per_run_extra * 1e3:+.1f} ms "
+        f"= {100 * per_run_extra / LONG_RUN_S:+.3f} % of a {LONG_RUN_S:g} s run"
+    )
+    print(
+        f"no-op task latency (alone): median {lat_m * 1e3:.2f} ms "
+        f"= {100 * lat_m / LONG_RUN_S:.4f} % of a {LONG_RUN_S:g} s run"
+    )
+    print(
+        f"no-op task, {args.noop} in flight: {thr_m * 1e3:.2f} ms per task "
+        f"= {100 * thr_m / LONG_RUN_S:.4f} % of a {LONG_RUN_S:g} s run"
+    )
     return 0
 
 

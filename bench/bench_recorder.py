@@ -8,6 +8,7 @@ every missing number counts as a drop. Prints per run: messages/s and MB/s writt
 drops per topic; and the median over --runs.
 Usage: source activate.sh && python bench/bench_recorder.py [--runs 3] [--seconds 60]
 """
+
 import argparse
 import os
 import pathlib
@@ -44,7 +45,7 @@ def one_run(seconds: float, folder: pathlib.Path, k: int) -> dict:
         probe.wait_for_subscribers(prox)
         rec.wait_for_log("recording /khepera/camera/image_raw")
         rec.wait_for_log("recording /khepera/proximity")
-        time.sleep(0.5)                       # the subscriptions' QoS matched (graph scan)
+        time.sleep(0.5)  # the subscriptions' QoS matched (graph scan)
         sent = {t: 0 for t in TOPICS}
         t0 = time.monotonic()
         next_cam, next_prox = t0, t0
@@ -62,7 +63,7 @@ def one_run(seconds: float, folder: pathlib.Path, k: int) -> dict:
                 next_prox += 1.0 / PROX_HZ
             time.sleep(max(0.0, min(next_cam, next_prox) - time.monotonic()))
         elapsed = time.monotonic() - t0
-        time.sleep(1.0)                       # deliveries in flight
+        time.sleep(1.0)  # deliveries in flight
     finally:
         probe.close()
         rc = rec.stop()
@@ -77,8 +78,15 @@ def one_run(seconds: float, folder: pathlib.Path, k: int) -> dict:
     size = sum(f.stat().st_size for f in bag.iterdir())
     drops = {t: sent[t] - len(got[t] & set(range(sent[t]))) for t in TOPICS}
     n = sum(len(g) for g in got.values())
-    return {"rc": rc, "seconds": elapsed, "sent": sent, "drops": drops, "msgs_per_s": n / elapsed,
-            "mb_per_s": size / elapsed / 1e6, "publish_rate": {t: sent[t] / elapsed for t in TOPICS}}
+    return {
+        "rc": rc,
+        "seconds": elapsed,
+        "sent": sent,
+        "drops": drops,
+        "msgs_per_s": n / elapsed,
+        "mb_per_s": size / elapsed / 1e6,
+        "publish_rate": {t: sent[t] / elapsed for t in TOPICS},
+    }
 
 
 def main():
@@ -91,15 +99,19 @@ def main():
         for k in range(args.runs):
             r = one_run(args.seconds, pathlib.Path(tmp), k)
             results.append(r)
-            print(f"run {k}: {r['msgs_per_s']:.1f} msg/s, {r['mb_per_s']:.2f} MB/s over {r['seconds']:.1f} s; "
-                  f"published {r['publish_rate']['/khepera/camera/image_raw']:.1f} Hz camera, "
-                  f"{r['publish_rate']['/khepera/proximity']:.1f} Hz proximity; drops {r['drops']}; rc {r['rc']}",
-                  flush=True)
+            print(
+                f"run {k}: {r['msgs_per_s']:.1f} msg/s, {r['mb_per_s']:.2f} MB/s over {r['seconds']:.1f} s; "
+                f"published {r['publish_rate']['/khepera/camera/image_raw']:.1f} Hz camera, "
+                f"{r['publish_rate']['/khepera/proximity']:.1f} Hz proximity; drops {r['drops']}; rc {r['rc']}",
+                flush=True,
+            )
     total_drops = [sum(r["drops"].values()) for r in results]
-    print(f"median over {len(results)} runs of {args.seconds:g} s: "
-          f"{statistics.median(r['msgs_per_s'] for r in results):.1f} msg/s, "
-          f"{statistics.median(r['mb_per_s'] for r in results):.2f} MB/s, drops {statistics.median(total_drops):g} "
-          f"(max {max(total_drops)})")
+    print(
+        f"median over {len(results)} runs of {args.seconds:g} s: "
+        f"{statistics.median(r['msgs_per_s'] for r in results):.1f} msg/s, "
+        f"{statistics.median(r['mb_per_s'] for r in results):.2f} MB/s, drops {statistics.median(total_drops):g} "
+        f"(max {max(total_drops)})"
+    )
 
 
 if __name__ == "__main__":

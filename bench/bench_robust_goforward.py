@@ -8,6 +8,7 @@ is 70 mm) and the final alphas. Nothing is asserted; tests/test_robust_correctio
 asserts two of these cases.
 Usage: source activate.sh && python bench/bench_robust_goforward.py [--modes robust thesis]
 """
+
 import argparse
 import os
 import pathlib
@@ -38,19 +39,27 @@ def main(argv=None):
     profile = get_profile(PROFILE).with_changes(wheel_sd_units=WHEEL_NOISE_SD)
     model, mse = make_anticipation_model(args.out / "anticipation.npz", n=600, seed=1, profile=profile)
     end = straight_path_end()
-    print(f"profile {PROFILE}, wheel sd {WHEEL_NOISE_SD}, anticipation test MSE {mse:.1e} rad^2; "
-          f"body diameter {BODY * 1000:.0f} mm")
-    print("| case | mode | distance from the straight path's end (mm) | within a body diameter | "
-          "alpha_left, alpha_right at the end | steps |")
+    print(
+        f"profile {PROFILE}, wheel sd {WHEEL_NOISE_SD}, anticipation test MSE {mse:.1e} rad^2; "
+        f"body diameter {BODY * 1000:.0f} mm"
+    )
+    print(
+        "| case | mode | distance from the straight path's end (mm) | within a body diameter | "
+        "alpha_left, alpha_right at the end | steps |"
+    )
     print("|---|---|---|---|---|---|")
     for name, (offsets, wear) in CASES.items():
         for mode in args.modes:
-            poses, states, _ = run_go_forward(model, corrected=True, correction={"mode": mode}, disturbance=wear,
-                                              **offsets)
+            poses, states, _ = run_go_forward(
+                model, corrected=True, correction={"mode": mode}, disturbance=wear, **offsets
+            )
             miss = float(np.linalg.norm(poses[-1] - end))
             a = (states[-1].alpha_left, states[-1].alpha_right) if states else (np.nan, np.nan)
-            print(f"| {name} | {mode} | {miss * 1000:.1f} | {'yes' if miss < BODY else 'no'} | "
-                  f"{a[0]:.2f}, {a[1]:.2f} | {len(states)} |", flush=True)
+            print(
+                f"| {name} | {mode} | {miss * 1000:.1f} | {'yes' if miss < BODY else 'no'} | "
+                f"{a[0]:.2f}, {a[1]:.2f} | {len(states)} |",
+                flush=True,
+            )
     return 0
 
 

@@ -14,6 +14,7 @@ SerialTransport. Prints medians; asserts nothing.
 
     source activate.sh && python bench/bench_serial.py [--round-trips 1000] [--baud 9600 115200]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,11 +35,29 @@ from khepera_driver.transport import SerialTransport, bits_per_byte  # noqa: E40
 
 
 def start_emulator(link: str, baud: int, stop_bits: int):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "ros2_ws" / "src" / p)
-                                                        for p in ("khepera_sim", "khepera_driver")]
-                                                       + [os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen([sys.executable, "-m", "khepera_sim.emulator", "--link", link, "--baud", str(baud),
-                             "--stop-bits", str(stop_bits)], env=env, stdout=subprocess.PIPE, text=True)
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(
+            [str(ROOT / "ros2_ws" / "src" / p) for p in ("khepera_sim", "khepera_driver")]
+            + [os.environ.get("PYTHONPATH", "")]
+        ),
+    )
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "khepera_sim.emulator",
+            "--link",
+            link,
+            "--baud",
+            str(baud),
+            "--stop-bits",
+            str(stop_bits),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     line = proc.stdout.readline()
     if "virtual Khepera II" not in line:
         proc.kill()
@@ -72,9 +91,17 @@ def measure(baud: int, round_trips: int, stop_bits: int, warmup: int = 20) -> di
     med_t = statistics.median(times)
     med_bytes = statistics.median(sizes)
     bound_t = med_bytes * bits / baud
-    return dict(baud=baud, n=round_trips, median_ms=med_t * 1e3, p90_ms=sorted(times)[int(0.9 * len(times))] * 1e3,
-                rate=1.0 / med_t, bytes=med_bytes, bound_ms=bound_t * 1e3, bound_rate=1.0 / bound_t,
-                ratio=bound_t / med_t)
+    return dict(
+        baud=baud,
+        n=round_trips,
+        median_ms=med_t * 1e3,
+        p90_ms=sorted(times)[int(0.9 * len(times))] * 1e3,
+        rate=1.0 / med_t,
+        bytes=med_bytes,
+        bound_ms=bound_t * 1e3,
+        bound_rate=1.0 / bound_t,
+        ratio=bound_t / med_t,
+    )
 
 
 def main(argv=None) -> int:
@@ -83,15 +110,21 @@ def main(argv=None) -> int:
     ap.add_argument("--round-trips", type=int, default=0, help="per baud (default: about 5 s of line time)")
     ap.add_argument("--stop-bits", type=int, choices=(1, 2), default=2)
     a = ap.parse_args(argv)
-    print(f"N then D round trips, emulator paced at the baud rate, 8N{a.stop_bits} "
-          f"({bits_per_byte(8, 'N', a.stop_bits)} bits per byte); goal: >= 90 % of the wire bound")
-    print(f"{'baud':>7} {'n':>5} {'bytes':>6} {'median ms':>10} {'p90 ms':>8} {'rt/s':>8} "
-          f"{'bound ms':>9} {'bound rt/s':>11} {'ratio':>7}")
+    print(
+        f"N then D round trips, emulator paced at the baud rate, 8N{a.stop_bits} "
+        f"({bits_per_byte(8, 'N', a.stop_bits)} bits per byte); goal: >= 90 % of the wire bound"
+    )
+    print(
+        f"{'baud':>7} {'n':>5} {'bytes':>6} {'median ms':>10} {'p90 ms':>8} {'rt/s':>8} "
+        f"{'bound ms':>9} {'bound rt/s':>11} {'ratio':>7}"
+    )
     for baud in a.baud:
         n = a.round_trips or max(50, int(5.0 * baud / (11 * 45)))
         r = measure(baud, n, a.stop_bits)
-        print(f"{r['baud']:>7} {r['n']:>5} {r['bytes']:>6.0f} {r['median_ms']:>10.3f} {r['p90_ms']:>8.3f} "
-              f"{r['rate']:>8.1f} {r['bound_ms']:>9.3f} {r['bound_rate']:>11.1f} {100 * r['ratio']:>6.1f}%")
+        print(
+            f"{r['baud']:>7} {r['n']:>5} {r['bytes']:>6.0f} {r['median_ms']:>10.3f} {r['p90_ms']:>8.3f} "
+            f"{r['rate']:>8.1f} {r['bound_ms']:>9.3f} {r['bound_rate']:>11.1f} {100 * r['ratio']:>6.1f}%"
+        )
     return 0
 
 

@@ -13,6 +13,7 @@ Asserts nothing.
     source activate.sh && python bench/bench_table31.py                   # the full campaign
     python bench/bench_table31.py --runs 2 --hidden 0 8                     # what fits; extrapolated
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,6 +35,7 @@ def _counting(run_episodes):
         res = run_episodes(*a, **kw)
         STEPS["n"] += int(res.stats.steps_run.sum())
         return res
+
     return wrapped
 
 
@@ -46,11 +48,13 @@ def main():
     ap.add_argument("--seed", type=int, default=31)
     args = ap.parse_args()
     prof = get_profile(args.profile)
-    E.run_episodes = _counting(batch_runner.run_episodes)       # count the robot-steps of every evaluation
-    E.evolve_run(E.evolution_setting(0, prof, evals=100, steps=50), 0, 1)     # compile / load numba's cache
+    E.run_episodes = _counting(batch_runner.run_episodes)  # count the robot-steps of every evaluation
+    E.evolve_run(E.evolution_setting(0, prof, evals=100, steps=50), 0, 1)  # compile / load numba's cache
     load0 = os.getloadavg()
-    print(f"profile {prof.name}, {args.runs} runs x {args.evals} evaluations per topology {args.hidden}; "
-          f"load average before {load0[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"profile {prof.name}, {args.runs} runs x {args.evals} evaluations per topology {args.hidden}; "
+        f"load average before {load0[0]:.2f} on {os.cpu_count()} cores"
+    )
     per_topo, total_t, total_steps = {}, 0.0, 0
     for h in args.hidden:
         times = []
@@ -63,8 +67,11 @@ def main():
             times.append(dt)
             total_t += dt
             total_steps += STEPS["n"]
-            print(f"  h{h} run {i}: {dt:6.1f} s, {STEPS['n'] / 1e6:6.2f} M robot-steps, "
-                  f"{STEPS['n'] / dt / 1e6:5.2f} M/s, best F {r['best_fitness']:.3f}", flush=True)
+            print(
+                f"  h{h} run {i}: {dt:6.1f} s, {STEPS['n'] / 1e6:6.2f} M robot-steps, "
+                f"{STEPS['n'] / dt / 1e6:5.2f} M/s, best F {r['best_fitness']:.3f}",
+                flush=True,
+            )
         per_topo[h] = times
     load1 = os.getloadavg()
     full_runs = 11 * 4
@@ -72,8 +79,10 @@ def main():
     done = sum(len(ts) for ts in per_topo.values())
     # per topology: mean run time x 11 runs x (20 000 / evaluations run); topologies not run: their mean
     extrap = sum(statistics.mean(ts) * 11 for ts in per_topo.values()) * (4 / len(per_topo)) * (20_000 / args.evals)
-    print(f"\nmeasured: {done} runs in {total_t:.0f} s, {total_steps / total_t / 1e6:.2f} M robot-steps/s, "
-          f"median per run {med:.1f} s")
+    print(
+        f"\nmeasured: {done} runs in {total_t:.0f} s, {total_steps / total_t / 1e6:.2f} M robot-steps/s, "
+        f"median per run {med:.1f} s"
+    )
     for h, ts in per_topo.items():
         print(f"  h{h}: median {statistics.median(ts):.1f} s per run")
     label = "measured" if done == full_runs and args.evals == 20_000 else "extrapolated from the runs above"

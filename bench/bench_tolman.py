@@ -12,6 +12,7 @@ ESN run <= 60 s; NEAT <= 3x the ESN's; Table 5.5 <= 2 h. Prints medians of
 
     source activate.sh && python bench/bench_tolman.py [--fraction 0.1] [--repeats 3] [--only esn|neat]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,8 +26,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 for pkg in ("khepera_sim", "khepera_common", "khepera_learning", "khepera_experiments"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
 
-from khepera_experiments.tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask,  # noqa: E402
-                                             evolve_esn, evolve_neat)
+from khepera_experiments.tolman_task import (  # noqa: E402
+    BUDGET_EPOCHS,
+    ESNSetting,
+    NEATSetting,
+    TolmanTask,
+    evolve_esn,
+    evolve_neat,
+)
 
 
 def timed(fn, repeats):
@@ -47,9 +54,11 @@ def main():
     args = ap.parse_args()
     budget = int(BUDGET_EPOCHS * args.fraction)
     scale = BUDGET_EPOCHS / budget
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start; "
-          f"budget {budget} epochs x 200 steps ({budget * 200 / 1e6:.1f} M robot-steps), times x{scale:.2f} "
-          f"for the full budget")
+    print(
+        f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start; "
+        f"budget {budget} epochs x 200 steps ({budget * 200 / 1e6:.1f} M robot-steps), times x{scale:.2f} "
+        f"for the full budget"
+    )
     task = TolmanTask(epochs=16, noise_source=args.noise)
     # compile / load the numba caches outside the timings
     evolve_esn(ESNSetting(n=100, budget_epochs=16 * 19, validation_mazes=5), TolmanTask(epochs=16, steps=5), 0)
@@ -58,20 +67,26 @@ def main():
     if args.only in (None, "esn"):
         med, times, r = timed(lambda: evolve_esn(ESNSetting(n=100, budget_epochs=budget), task, 1), args.repeats)
         per_run["esn"] = med * scale
-        print(f"ESN-100  {r['generations']} generations x {r['popsize']} x K=16 x 200 steps: median {med:.1f} s "
-              f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s; goal <= 60 s; "
-              f"{len(r['tested'])} best-so-far tests")
+        print(
+            f"ESN-100  {r['generations']} generations x {r['popsize']} x K=16 x 200 steps: median {med:.1f} s "
+            f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s; goal <= 60 s; "
+            f"{len(r['tested'])} best-so-far tests"
+        )
     if args.only in (None, "neat"):
         med, times, r = timed(lambda: evolve_neat(NEATSetting(budget_epochs=budget), task, 1), args.repeats)
         per_run["neat"] = med * scale
         ratio = f"; {per_run['neat'] / per_run['esn']:.2f}x the ESN's (goal <= 3x)" if "esn" in per_run else ""
-        print(f"NEAT-500 {r['generations']} generations x 500 x K=16 x 200 steps: median {med:.1f} s "
-              f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s{ratio}")
+        print(
+            f"NEAT-500 {r['generations']} generations x 500 x K=16 x 200 steps: median {med:.1f} s "
+            f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s{ratio}"
+        )
     if len(per_run) == 2:
         total = 32 * per_run["esn"] + 32 * per_run["neat"]
-        print(f"Table 5.5 (64 runs: 16 x ESN and NEAT x F_d and F_i, F_i costs as F_d): "
-              f"{total / 3600:.2f} h at these rates (goal <= 2 h); ESN part {32 * per_run['esn'] / 60:.0f} min, "
-              f"NEAT part {32 * per_run['neat'] / 60:.0f} min")
+        print(
+            f"Table 5.5 (64 runs: 16 x ESN and NEAT x F_d and F_i, F_i costs as F_d): "
+            f"{total / 3600:.2f} h at these rates (goal <= 2 h); ESN part {32 * per_run['esn'] / 60:.0f} min, "
+            f"NEAT part {32 * per_run['neat'] / 60:.0f} min"
+        )
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 

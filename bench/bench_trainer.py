@@ -14,6 +14,7 @@ the centred system, as ReservoirPy's Ridge does).
 Usage: source activate.sh && python bench/bench_trainer.py [--sizes 100 500 1000] [--samples 100000] [--repeats 3]
        [--ridges 0 0.1]
 """
+
 import argparse
 import statistics
 import time
@@ -35,8 +36,13 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 500, 1000])
     ap.add_argument("--samples", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--dense-max", type=int, default=100, help="run ReservoirPy with dense W only up to this N "
-                    "(its dense run is the slowest by far: about 90 s per 10 000 samples at N = 1000 here)")
+    ap.add_argument(
+        "--dense-max",
+        type=int,
+        default=100,
+        help="run ReservoirPy with dense W only up to this N "
+        "(its dense run is the slowest by far: about 90 s per 10 000 samples at N = 1000 here)",
+    )
     ap.add_argument("--ridges", type=float, nargs="+", default=[0.0, 0.1], help="ridge values (>= 0)")
     args = ap.parse_args()
     if any(not (np.isfinite(r) and r >= 0) for r in args.ridges):
@@ -56,19 +62,19 @@ def main():
     for n, lam in [(n, lam) for n in args.sizes for lam in args.ridges]:
         res = Reservoir.random(n, 0.05, 0.8, n_inputs=8, seed=n)
 
-        def ours():                    # what the trainer runs (ESNModel.fit; linear targets here, as Ridge's)
+        def ours():  # what the trainer runs (ESNModel.fit; linear targets here, as Ridge's)
             return fit_driven(res, U, Y, ridge=lam, targets="linear")
 
         def theirs(w):
             def fit():
-                r = RPyReservoir(units=n, W=w, Win=res.w_in, bias=np.zeros(n), lr=1.0, activation="tanh",
-                                 input_dim=8)
+                r = RPyReservoir(units=n, W=w, Win=res.w_in, bias=np.zeros(n), lr=1.0, activation="tanh", input_dim=8)
                 ridge = Ridge(ridge=lam, fit_bias=True)
                 ridge.fit(r.run(U), Y)
                 return np.concatenate([ridge.Wout.T, np.ravel(ridge.bias)[:, None]], axis=1)
+
             return fit
 
-        fit_driven(res, U[:100], Y[:100])          # compile (or load) the numba loop before timing
+        fit_driven(res, U[:100], Y[:100])  # compile (or load) the numba loop before timing
         t_ours, w_ours = timed(ours, args.repeats)
         t_csr, w_csr = timed(theirs(scipy.sparse.csr_array(res.w)), args.repeats)
         diff = np.abs(w_ours - w_csr).max()
@@ -77,8 +83,11 @@ def main():
             t_dense, w_dense = timed(theirs(res.w), args.repeats)
             diff = max(diff, np.abs(w_ours - w_dense).max())
         dense = f"{t_dense:.2f}" if np.isfinite(t_dense) else "–"
-        print(f"| {n} | {lam:g} | {t_ours:.2f} | {dense} | {t_csr:.2f} | {min(t_dense, t_csr) / t_ours:.2f}x | "
-              f"{diff:.1e} |", flush=True)
+        print(
+            f"| {n} | {lam:g} | {t_ours:.2f} | {dense} | {t_csr:.2f} | {min(t_dense, t_csr) / t_ours:.2f}x | "
+            f"{diff:.1e} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

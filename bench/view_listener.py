@@ -1,6 +1,7 @@
 """A viewer of the sim's views for bench_sim_rtf.py: subscribes to /tf and R/ir_markers in its
 own process (as RViz, Foxglove or a recorder would), prints "ready" once both are matched and,
 on SIGTERM, how many messages of each it received."""
+
 import signal
 import sys
 
@@ -18,7 +19,9 @@ def main():
     def counter(topic):
         def cb(_msg):
             counts[topic] += 1
+
         return cb
+
     node.create_subscription(TFMessage, "/tf", counter("/tf"), 100)
     node.create_subscription(Marker, "/khepera/ir_markers", counter("/khepera/ir_markers"), 10)
     stop = []

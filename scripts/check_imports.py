@@ -14,6 +14,7 @@ and line. Pure Python (stdlib only): it needs neither ROS nor the libraries it c
 Exit code 1 when something is undeclared. The pip-only keys (`*-pip`) are defined in
 rosdep/python.yaml at the repository root (see the README, "Dependencies").
 """
+
 import ast
 import pathlib
 import re
@@ -28,14 +29,14 @@ SRC = ROOT / "ros2_ws" / "src"
 # where rosdistro has one; else a pip key of rosdep/python.yaml (same spelling: python3-<pip name>-pip).
 THIRD_PARTY: Dict[str, str] = {
     "numpy": "python3-numpy",
-    "yaml": "python3-yaml",                       # PyYAML
-    "cv2": "python3-opencv",                      # opencv-python(-headless) on pip
+    "yaml": "python3-yaml",  # PyYAML
+    "cv2": "python3-opencv",  # opencv-python(-headless) on pip
     "matplotlib": "python3-matplotlib",
     "scipy": "python3-scipy",
-    "serial": "python3-serial",                   # pyserial
+    "serial": "python3-serial",  # pyserial
     "mcap": "python3-mcap-pip",
     "rosbags": "python3-rosbags-pip",
-    "cma": "python3-cma-pip",                     # pycma
+    "cma": "python3-cma-pip",  # pycma
     "numba": "python3-numba-pip",
     # llvmlite is numba's compiler back end: numba installs it at the version it pins, and a
     # second, independent install could break that pin.
@@ -43,15 +44,23 @@ THIRD_PARTY: Dict[str, str] = {
     "threadpoolctl": "python3-threadpoolctl-pip",
     "ray": "python3-ray-pip",
     "pymunk": "python3-pymunk-pip",
-    "neat": "python3-neat-python-pip",            # neat-python
-    "foxglove": "python3-foxglove-sdk-pip",       # foxglove-sdk
+    "neat": "python3-neat-python-pip",  # neat-python
+    "foxglove": "python3-foxglove-sdk-pip",  # foxglove-sdk
     "websockets": "python3-websockets-pip",
 }
 
 # ROS packages that are not in this workspace and whose name does not say so (a name
 # ending in _msgs, _srvs or _interfaces is taken as a ROS interface package).
-ROS_PACKAGES: Set[str] = {"rclpy", "ament_index_python", "rosidl_runtime_py", "rosbag2_py",
-                          "launch", "launch_ros", "ros2cli", "tf2_ros"}
+ROS_PACKAGES: Set[str] = {
+    "rclpy",
+    "ament_index_python",
+    "rosidl_runtime_py",
+    "rosbag2_py",
+    "launch",
+    "launch_ros",
+    "ros2cli",
+    "tf2_ros",
+}
 ROS_INTERFACE = re.compile(r".+_(msgs|srvs|interfaces)$")
 
 # Imports that need not be declared, each for a reason; keyed by (package, file relative to
@@ -60,22 +69,33 @@ ROS_INTERFACE = re.compile(r".+_(msgs|srvs|interfaces)$")
 ALLOWED: Dict[Tuple[str, str, str], str] = {
     # The Ray backend is the optional cluster extra (requirements-ray.txt): imported only when
     # a campaign asks for it, and a missing Ray is a RayBackendError naming the install line.
-    ("khepera_learning", "khepera_learning/ray_backend.py", "ray"):
-        "optional cluster backend; ImportError -> RayBackendError with the install hint",
+    (
+        "khepera_learning",
+        "khepera_learning/ray_backend.py",
+        "ray",
+    ): "optional cluster backend; ImportError -> RayBackendError with the install hint",
     # scipy is one of the ESN's optional state-update engines, chosen only when importable
     # (esn._importable) or asked for by name; numpy and numba cover every default.
-    ("khepera_learning", "khepera_learning/esn.py", "scipy"):
-        "optional ESN engine, used only when importable",
+    ("khepera_learning", "khepera_learning/esn.py", "scipy"): "optional ESN engine, used only when importable",
     # numba is khepera_learning's optional accelerator (its README: pure numpy models): the
     # ESN's engine "auto" takes it only when importable, ffnn falls back to numpy on an
     # ImportError of _backprop_numba, and backends touches numba only once it is loaded.
     # (khepera_sim's batch engine needs numba and declares it.)
-    ("khepera_learning", "khepera_learning/_esn_numba.py", "numba"):
-        "optional ESN engine, loaded only when numba is importable or asked for",
-    ("khepera_learning", "khepera_learning/_backprop_numba.py", "numba"):
-        "optional back-propagation engine, ffnn falls back to numpy without it",
-    ("khepera_learning", "khepera_learning/backends.py", "numba"):
-        "sets numba's thread count only when numba is already in sys.modules",
+    (
+        "khepera_learning",
+        "khepera_learning/_esn_numba.py",
+        "numba",
+    ): "optional ESN engine, loaded only when numba is importable or asked for",
+    (
+        "khepera_learning",
+        "khepera_learning/_backprop_numba.py",
+        "numba",
+    ): "optional back-propagation engine, ffnn falls back to numpy without it",
+    (
+        "khepera_learning",
+        "khepera_learning/backends.py",
+        "numba",
+    ): "sets numba's thread count only when numba is already in sys.modules",
 }
 
 # setup.py runs at build time under the ament_python build type, which is setuptools itself:
@@ -88,16 +108,18 @@ BUILD_TAGS = ("depend", "build_depend", "buildtool_depend")
 
 class Finding(NamedTuple):
     package: str
-    path: pathlib.Path          # the file, as given (absolute when the package dir is)
+    path: pathlib.Path  # the file, as given (absolute when the package dir is)
     line: int
-    module: str                 # top-level import name
-    key: Optional[str]          # the rosdep key to declare; None when the checker knows none
+    module: str  # top-level import name
+    key: Optional[str]  # the rosdep key to declare; None when the checker knows none
 
     def __str__(self) -> str:
         where = f"{self.path}:{self.line}"
         if self.key is None:
-            return (f"{where}: import {self.module!r}: no rosdep key known for it "
-                    f"(add it to THIRD_PARTY in scripts/check_imports.py)")
+            return (
+                f"{where}: import {self.module!r}: no rosdep key known for it "
+                f"(add it to THIRD_PARTY in scripts/check_imports.py)"
+            )
         return f"{where}: import {self.module!r} needs <exec_depend>{self.key}</exec_depend> in package.xml"
 
 

@@ -6,6 +6,7 @@ built the wheels. CMake refuses them ("includes non-existent path"), so interfac
 packages (khepera_msgs) cannot be generated. We point them at this interpreter's include
 dir and numpy.get_include(). Idempotent: a file already fixed is left alone.
 """
+
 import argparse
 import pathlib
 import sys

@@ -13,6 +13,7 @@ state (start_loop); stopped with SIGINT after the simulated time.
 The bags are read back with rosbags' AnyReader; trajectory.png shows both trajectories
 and alpha over time. Usage (after `source activate.sh`): python scripts/main_job.py [--out out/demo]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,13 +41,12 @@ ROBOT = "khepera"
 EXIT_BAD_ARGUMENT = 2
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODELS = ROOT / "ros2_ws" / "src" / "anticipation" / "models"
-SHIPPED_CONTROLLER = MODELS / "controller_h8.npz"      # chapter 3's best 8-hidden controller (CH3 models)
+SHIPPED_CONTROLLER = MODELS / "controller_h8.npz"  # chapter 3's best 8-hidden controller (CH3 models)
 SHIPPED_ANTICIPATION = MODELS / "anticipation_h0.npz"
-PROFILE = "thesis"                                    # the chapter's calibration (khepera_common.profiles)
-RECORDED = ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth", "contact", "heading_change",
-            "ir_markers")
+PROFILE = "thesis"  # the chapter's calibration (khepera_common.profiles)
+RECORDED = ("proximity", "wheel_cmd", "wheel_speeds", "odom", "ground_truth", "contact", "heading_change", "ir_markers")
 PIPELINE_RECORDED = ("wheel_cmd_desired", "heading_change_predicted", "anticipation_state")
-SIM_NODE, RECORDER_NODE, JOB_NODE = "khepera_sim", "recorder", "main_job"     # node names (links)
+SIM_NODE, RECORDER_NODE, JOB_NODE = "khepera_sim", "recorder", "main_job"  # node names (links)
 
 
 class ChildExited(RuntimeError):
@@ -74,8 +74,7 @@ def ros2_run(pkg, exe, params: dict, log_path: pathlib.Path):
 
 def wait_sim_time(node: Node, target_s: float, timeout_s: float, procs) -> float:
     latest = [0.0]
-    node.create_subscription(Clock, "/clock", lambda m: latest.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
-                             10)
+    node.create_subscription(Clock, "/clock", lambda m: latest.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec), 10)
     deadline = time.monotonic() + timeout_s
     while latest[0] < target_s and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
@@ -87,17 +86,21 @@ def loop_links(topics, corrected: bool) -> list:
     """Every link of one run: the node that publishes each topic and the nodes that read it
     (the recorder reads every recorded topic; this job reads the executed command)."""
     from khepera_common.links import Link
+
     fed = "correction" if corrected else "controller"
-    chain = {"proximity": (SIM_NODE, ("controller",)),
-             "heading_change": (SIM_NODE, ("correction",) if corrected else ()),
-             "wheel_cmd_desired": ("controller", ("predictor", "correction")),
-             "heading_change_predicted": ("predictor", ("correction",)),
-             "wheel_cmd": (fed, (SIM_NODE, JOB_NODE)),
-             "anticipation_state": ("correction", ())}
+    chain = {
+        "proximity": (SIM_NODE, ("controller",)),
+        "heading_change": (SIM_NODE, ("correction",) if corrected else ()),
+        "wheel_cmd_desired": ("controller", ("predictor", "correction")),
+        "heading_change_predicted": ("predictor", ("correction",)),
+        "wheel_cmd": (fed, (SIM_NODE, JOB_NODE)),
+        "anticipation_state": ("correction", ()),
+    }
     links = []
     for t in topics:
-        writer, readers = chain.get(t[len(f"/{ROBOT}/"):], (SIM_NODE, ())) if t.startswith(f"/{ROBOT}/") \
-            else (SIM_NODE, ())
+        writer, readers = (
+            chain.get(t[len(f"/{ROBOT}/") :], (SIM_NODE, ())) if t.startswith(f"/{ROBOT}/") else (SIM_NODE, ())
+        )
         links.append(Link(t, writer, readers + (RECORDER_NODE,)))
     return links
 
@@ -114,6 +117,7 @@ def link_answers(node: Node, clients: dict) -> dict:
     this job's own endpoints counted here."""
     from khepera_common.links import link_counts, parse_counts
     from std_srvs.srv import Trigger
+
     counts = {JOB_NODE: link_counts(node)}
     for name, client in clients.items():
         reply = _call(node, client, Trigger.Request(), 2.0) if client.service_is_ready() else None
@@ -129,6 +133,7 @@ def wait_until_linked(node: Node, links, procs, timeout_s=60.0) -> list:
     Returns [] or, on timeout, what is still unmatched."""
     from khepera_common.links import LINKS_SERVICE, unmatched
     from std_srvs.srv import Trigger
+
     names = sorted({n for link in links for n in (link.writer,) + link.readers} - {JOB_NODE})
     clients = {n: node.create_client(Trigger, f"/{n}/{LINKS_SERVICE}") for n in names}
     deadline = time.monotonic() + timeout_s
@@ -169,8 +174,9 @@ def start_loop(node: Node, links, procs, timeout_s=60.0) -> list:
     if reset is None or pause is None or _call(node, reset, Trigger.Request(), 10.0) is None:
         return ["the sim's reset and pause services did not answer"]
     deadline = time.monotonic() + timeout_s
-    while not any(m.header.stamp.sec == 0 and m.header.stamp.nanosec == 0 for m in first) \
-            and time.monotonic() < deadline:
+    while (
+        not any(m.header.stamp.sec == 0 and m.header.stamp.nanosec == 0 for m in first) and time.monotonic() < deadline
+    ):
         check_children(procs)
         rclpy.spin_once(node, timeout_sec=0.1)
     node.destroy_subscription(sub)
@@ -220,9 +226,10 @@ def check_arguments(args):
     if not (math.isfinite(args.sim_seconds) and args.sim_seconds > 0):
         raise ValueError(f"--sim-seconds must be a finite number > 0, got {args.sim_seconds:g}")
     if not (math.isfinite(args.real_time_factor) and 0 <= args.real_time_factor <= 1000):
-        raise ValueError(f"--real-time-factor must be in [0, 1000] (0 = as fast as possible), "
-                         f"got {args.real_time_factor:g}")
-    if not 0 <= args.seed < 2 ** 63:
+        raise ValueError(
+            f"--real-time-factor must be in [0, 1000] (0 = as fast as possible), got {args.real_time_factor:g}"
+        )
+    if not 0 <= args.seed < 2**63:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     try:
         world = load_world(args.world)
@@ -248,6 +255,7 @@ def choose_models(args, out: pathlib.Path):
 
     from anticipation.predictor import load_anticipation
     from anticipation.training import make_anticipation_model
+
     period = get_profile(PROFILE).control_period_s
     controller = args.controller or (str(SHIPPED_CONTROLLER) if SHIPPED_CONTROLLER.exists() else "go_forward")
     am = args.anticipation or (str(SHIPPED_ANTICIPATION) if SHIPPED_ANTICIPATION.exists() else None)
@@ -277,19 +285,44 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
     ctl = {"kind": "model" if model else controller, "output": "wheel_cmd_desired" if corrected else "wheel_cmd"}
     if model:
         ctl["model_path"] = controller
-    specs = [("sim", "khepera_sim", "sim", {
-                 "world": world_name, "profile": PROFILE, "real_time_factor": args.real_time_factor,
-                 "seed": args.seed, "camera_enabled": "false", "start_paused": "true",
-                 "offset_left": args.offset_left, "offset_right": args.offset_right,
-                 # the robust mode may raise a wheel past the controllers' +-20 (anticipation README)
-                 "speed_limit": ROBUST_SPEED_LIMIT_UNITS if corrected and args.correction == "robust" else 20.0}),
-             ("controller", "anticipation", "controller", ctl)]
+    specs = [
+        (
+            "sim",
+            "khepera_sim",
+            "sim",
+            {
+                "world": world_name,
+                "profile": PROFILE,
+                "real_time_factor": args.real_time_factor,
+                "seed": args.seed,
+                "camera_enabled": "false",
+                "start_paused": "true",
+                "offset_left": args.offset_left,
+                "offset_right": args.offset_right,
+                # the robust mode may raise a wheel past the controllers' +-20 (anticipation README)
+                "speed_limit": ROBUST_SPEED_LIMIT_UNITS if corrected and args.correction == "robust" else 20.0,
+            },
+        ),
+        ("controller", "anticipation", "controller", ctl),
+    ]
     if corrected:
-        specs += [("predictor", "anticipation", "predictor", {"model_path": am, "profile": PROFILE}),
-                  ("correction", "anticipation", "correction",
-                   {"a_s": args.a_s, "profile": PROFILE, "mode": args.correction})]
-    specs += [("record", "lbd_recorder", "record", {"output": str(bag), "overwrite": "true",
-                                                    "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"})]
+        specs += [
+            ("predictor", "anticipation", "predictor", {"model_path": am, "profile": PROFILE}),
+            (
+                "correction",
+                "anticipation",
+                "correction",
+                {"a_s": args.a_s, "profile": PROFILE, "mode": args.correction},
+            ),
+        ]
+    specs += [
+        (
+            "record",
+            "lbd_recorder",
+            "record",
+            {"output": str(bag), "overwrite": "true", "topics": "[" + ",".join(f"'{t}'" for t in topics) + "]"},
+        )
+    ]
     rclpy.init()
     node = Node(JOB_NODE)
     named, reached, codes = {}, 0.0, []
@@ -304,8 +337,9 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
         if failed:
             raise StartError("the control loop never linked up: " + "; ".join(failed[:6]))
         rtf = args.real_time_factor if args.real_time_factor > 0 else 10.0
-        reached = wait_sim_time(node, args.sim_seconds, timeout_s=60 + 3 * args.sim_seconds / max(rtf, 0.1),
-                                procs=named)
+        reached = wait_sim_time(
+            node, args.sim_seconds, timeout_s=60 + 3 * args.sim_seconds / max(rtf, 0.1), procs=named
+        )
         pause_and_drain(node)
         check_children(named)
     finally:
@@ -318,20 +352,36 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/demo", help="output folder (bags, PNG, logs)")
-    ap.add_argument("--world", default=None, help="bundled world name or world YAML path (default: thesis_maze "
-                    "for an evolved controller, go_forward for the go-forward one)")
+    ap.add_argument(
+        "--world",
+        default=None,
+        help="bundled world name or world YAML path (default: thesis_maze "
+        "for an evolved controller, go_forward for the go-forward one)",
+    )
     ap.add_argument("--sim-seconds", type=float, default=20.0, help="simulated time to run, s (each of the two runs)")
     ap.add_argument("--real-time-factor", type=float, default=2.0, help="sim seconds per wall second (0 = max)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--controller", default=None, help="controller model file, or go_forward / braitenberg "
-                    f"(default: {SHIPPED_CONTROLLER.name} when shipped, else go_forward)")
-    ap.add_argument("--anticipation", default=None, help="anticipation model file (default: "
-                    f"{SHIPPED_ANTICIPATION.name} when shipped and fitting the profile, else one trained here)")
+    ap.add_argument(
+        "--controller",
+        default=None,
+        help="controller model file, or go_forward / braitenberg "
+        f"(default: {SHIPPED_CONTROLLER.name} when shipped, else go_forward)",
+    )
+    ap.add_argument(
+        "--anticipation",
+        default=None,
+        help="anticipation model file (default: "
+        f"{SHIPPED_ANTICIPATION.name} when shipped and fitting the profile, else one trained here)",
+    )
     ap.add_argument("--offset-left", type=float, default=-1.0, help="disturbance on the left wheel, speed units")
     ap.add_argument("--offset-right", type=float, default=0.0, help="disturbance on the right wheel, speed units")
     ap.add_argument("--a-s", type=float, default=1.0, help="adaptation step a_s of the correction (thesis 0.2, 1)")
-    ap.add_argument("--correction", choices=("thesis", "robust"), default="thesis",
-                    help="correction mode: thesis (Algorithm 3.1 as printed) or robust (anticipation README)")
+    ap.add_argument(
+        "--correction",
+        choices=("thesis", "robust"),
+        default="thesis",
+        help="correction mode: thesis (Algorithm 3.1 as printed) or robust (anticipation README)",
+    )
     args = ap.parse_args(argv)
     evolved = args.controller not in ("go_forward", "braitenberg") and (args.controller or SHIPPED_CONTROLLER.exists())
     if args.world is None:
@@ -341,8 +391,10 @@ def main(argv=None) -> int:
         for name in ("offset_left", "offset_right", "a_s"):
             v = getattr(args, name)
             if not (math.isfinite(v) and abs(v) <= 20 and (name != "a_s" or 0 <= v <= 10)):
-                raise ValueError(f"--{name.replace('_', '-')} must be a finite number in "
-                                 f"{'[0, 10]' if name == 'a_s' else '[-20, 20]'}, got {v:g}")
+                raise ValueError(
+                    f"--{name.replace('_', '-')} must be a finite number in "
+                    f"{'[0, 10]' if name == 'a_s' else '[-20, 20]'}, got {v:g}"
+                )
         if args.controller not in (None, "go_forward", "braitenberg") and not pathlib.Path(args.controller).is_file():
             raise ValueError(f"--controller {args.controller}: no such model file")
         controller, am, note = choose_models(args, out)
@@ -360,32 +412,48 @@ def main(argv=None) -> int:
             return 1
         except ChildExited as exc:
             name = str(exc).split()[0]
-            print(f"main_job: {exc}; the job stopped at once. Its log ({out / f'{name}.log'}) ends:\n"
-                  f"{_last_lines(out / f'{name}.log')}", file=sys.stderr)
+            print(
+                f"main_job: {exc}; the job stopped at once. Its log ({out / f'{name}.log'}) ends:\n"
+                f"{_last_lines(out / f'{name}.log')}",
+                file=sys.stderr,
+            )
             return 1
-        print(f"{label}: sim time reached {reached:.1f} s; exit codes " +
-              ", ".join(f"{n} {c}" for n, c in codes.items()))
+        print(
+            f"{label}: sim time reached {reached:.1f} s; exit codes " + ", ".join(f"{n} {c}" for n, c in codes.items())
+        )
         if reached < args.sim_seconds or any(c not in (0, -2) for c in codes.values()):
             for name in codes:
                 print(f"--- {name}.log ---\n{(out / f'{name}.log').read_text()[-2000:]}")
             return 1
         results[label] = bag
     from anticipation.demo_plot import chapter_png
+
     runs, summary = {}, []
-    for label, bag in reversed(list(results.items())):          # drawn: without, then with correction
+    for label, bag in reversed(list(results.items())):  # drawn: without, then with correction
         truth = poses_from_odometry(read_topic(bag, f"/{ROBOT}/ground_truth"))
         contacts = sum(m.in_contact for _, m in read_topic(bag, f"/{ROBOT}/contact"))
         path_m = float(np.sqrt((np.diff(truth[:, 1:3], axis=0) ** 2).sum(axis=1)).sum())
         runs[label] = truth
-        summary.append(f"{label}: {len(truth)} poses over {truth[-1, 0] - truth[0, 0]:.1f} s, {path_m:.2f} m driven, "
-                       f"{contacts} steps in contact")
+        summary.append(
+            f"{label}: {len(truth)} poses over {truth[-1, 0] - truth[0, 0]:.1f} s, {path_m:.2f} m driven, "
+            f"{contacts} steps in contact"
+        )
     bag = results["with correction"]
-    states = np.array([(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.alpha_left, m.alpha_right, m.error)
-                       for _, m in read_topic(bag, f"/{ROBOT}/anticipation_state")]).reshape(-1, 4)
+    states = np.array(
+        [
+            (m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.alpha_left, m.alpha_right, m.error)
+            for _, m in read_topic(bag, f"/{ROBOT}/anticipation_state")
+        ]
+    ).reshape(-1, 4)
     what = pathlib.Path(controller).name if controller not in ("go_forward", "braitenberg") else controller
-    png = chapter_png(out / "trajectory.png", world, runs, states,
-                      f"{what}, left {args.offset_left:+g} / right {args.offset_right:+g} units, a_s = {args.a_s:g}, "
-                      f"profile {PROFILE}")
+    png = chapter_png(
+        out / "trajectory.png",
+        world,
+        runs,
+        states,
+        f"{what}, left {args.offset_left:+g} / right {args.offset_right:+g} units, a_s = {args.a_s:g}, "
+        f"profile {PROFILE}",
+    )
     counts = topic_counts(bag)
     print(f"bag {bag}: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
     for line in summary:

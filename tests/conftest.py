@@ -1,6 +1,7 @@
 """Shared test set-up: pure-core tests import the packages from the source tree; ROS tests
 (marked `ros`, below) need the activated environment (test.sh does it) and get their own
 ROS_DOMAIN_ID. `pytest -m "not ros"` runs the cores alone, without a colcon build."""
+
 import os
 import pathlib
 import sys
@@ -20,13 +21,13 @@ if not any(str(ROOT / "ros2_ws" / "install") in p for p in _PYTHONPATH):
     os.environ["PYTHONPATH"] = os.pathsep.join(_PACKAGE_DIRS + [p for p in _PYTHONPATH if p not in _PACKAGE_DIRS])
 
 
-
 def _claim_domain() -> str:
     """A DDS domain no other test session on this machine holds: the first of 1..100 (from
     the pid on) whose lock file this process can lock; kept for the session's lifetime
     (the OS drops the lock when the process ends, even on SIGKILL)."""
     import fcntl
     import tempfile
+
     start = os.getpid() % 100
     for k in range(100):
         domain = 1 + (start + k) % 100
@@ -38,7 +39,7 @@ def _claim_domain() -> str:
             continue
         _DOMAIN_LOCK.append(f)
         return str(domain)
-    return str(1 + start)            # all taken: share one, as before
+    return str(1 + start)  # all taken: share one, as before
 
 
 _DOMAIN_LOCK = []
@@ -66,28 +67,35 @@ def _selects_no_ros_test(config) -> bool:
         return False
     try:
         from _pytest.mark.expression import Expression
+
         compiled = Expression.compile(expr)
-        return not any(compiled.evaluate(lambda name, **kw: name == "ros" or (others and not kw))
-                       for others in (False, True))
-    except Exception:          # an expression or a pytest this does not understand: collect as usual
+        return not any(
+            compiled.evaluate(lambda name, **kw: name == "ros" or (others and not kw)) for others in (False, True)
+        )
+    except Exception:  # an expression or a pytest this does not understand: collect as usual
         return False
 
 
 def pytest_ignore_collect(collection_path, config):
     """With `ros` tests deselected, their files are not even imported: on a machine without
     the colcon build their imports (khepera_msgs, ros_harness, ...) would fail."""
-    if (collection_path.suffix == ".py" and collection_path.name.startswith("test_")
-            and collection_path.resolve().parent == ROOT / "tests" and _selects_no_ros_test(config)
-            and needs_ros(collection_path)):
+    if (
+        collection_path.suffix == ".py"
+        and collection_path.name.startswith("test_")
+        and collection_path.resolve().parent == ROOT / "tests"
+        and _selects_no_ros_test(config)
+        and needs_ros(collection_path)
+    ):
         return True
     return None
 
 
-@pytest.hookimpl(tryfirst=True)           # before -m deselects by marker
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.path.resolve().parent == ROOT / "tests" and (needs_ros(item.path)
-                                                             or getattr(item, "originalname", None) in ros_tests(item.path)):
+        if item.path.resolve().parent == ROOT / "tests" and (
+            needs_ros(item.path) or getattr(item, "originalname", None) in ros_tests(item.path)
+        ):
             item.add_marker(pytest.mark.ros)
 
 
@@ -101,13 +109,13 @@ def ray_here():
     import tempfile
     from khepera_learning.ray_backend import RayBackend
     from ray_rig import node_pids
+
     base = tempfile.mkdtemp(prefix="kray")  # short: Ray's unix socket paths are long
     token = os.path.join(base, "token")
     pathlib.Path(token).write_text(secrets.token_hex(32))
     saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED")}
     os.environ.update(RAY_AUTH_TOKEN_PATH=token, RAY_USAGE_STATS_ENABLED="0")
-    backend = RayBackend(num_cpus=2, temp_dir=os.path.join(base, "ray"),
-                         object_store_memory=100_000_000)
+    backend = RayBackend(num_cpus=2, temp_dir=os.path.join(base, "ray"), object_store_memory=100_000_000)
     try:
         yield backend.start()
     finally:

@@ -7,6 +7,7 @@ leaves a marker `started/INDEX.NODE.PID` as it starts and obeys a `control` file
 _mark_started), so that a test can make runs land on every node and kill a node while it is
 certainly in the middle of a run; none of this changes a run's numbers.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,7 +66,7 @@ def toy_run(setting: dict, run_index: int, seed: int) -> dict:
         if fy <= fx:
             x, fx, sigma = y, fy, sigma * 1.5
         else:
-            sigma *= 1.5 ** -0.25
+            sigma *= 1.5**-0.25
         trace[k] = fx
     return {"best_fitness": fx, "best_x": x, "trace": trace, "run_index": run_index}
 
@@ -83,10 +84,16 @@ def batch_fitness(rows, genomes, seeds, setting):
     genomes and seeds travel once, as args)."""
     from khepera_sim.batch import FFNN, Coverage, run_episodes
     from khepera_sim.world import load_world
+
     rows = np.asarray(rows, dtype=np.int64)
-    return run_episodes(load_world(setting["world"]), FFNN(hidden=int(setting["hidden"])),
-                        genomes[rows], steps=int(setting["steps"]), fitness=Coverage((20, 20)),
-                        seeds=seeds[rows]).fitness
+    return run_episodes(
+        load_world(setting["world"]),
+        FFNN(hidden=int(setting["hidden"])),
+        genomes[rows],
+        steps=int(setting["steps"]),
+        fitness=Coverage((20, 20)),
+        seeds=seeds[rows],
+    ).fitness
 
 
 def raise_on(setting: dict, run_index: int, seed: int) -> dict:
@@ -126,8 +133,7 @@ def main(argv=None) -> int:
     backend = RayBackend(address=args.address).start()
     wait_nodes(backend._ray, args.nodes)
     setting = {"dim": args.dim, "iterations": args.iterations}
-    Campaign(args.out, CAMPAIGN_NAME, setting, args.n_runs, toy_run, args.seed,
-             backend=backend).run()
+    Campaign(args.out, CAMPAIGN_NAME, setting, args.n_runs, toy_run, args.seed, backend=backend).run()
     backend.close()
     return 0
 

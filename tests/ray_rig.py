@@ -7,6 +7,7 @@ which would end every Ray on the machine.
 Ray maps --node-ip-address=127.0.0.1 to the machine's outward address; 127.0.0.2 (also
 loopback on Linux) keeps the cluster on the loopback interface.
 """
+
 from __future__ import annotations
 
 import json
@@ -54,8 +55,9 @@ def python_path() -> str:
 def ray_executable() -> str:
     exe = pathlib.Path(sys.executable).with_name("ray")
     if not exe.exists():
-        raise RuntimeError(f"`ray` not found next to {sys.executable}: install requirements-test.txt "
-                           "(bash scripts/setup.sh --test)")
+        raise RuntimeError(
+            f"`ray` not found next to {sys.executable}: install requirements-test.txt (bash scripts/setup.sh --test)"
+        )
     return str(exe)
 
 
@@ -67,15 +69,14 @@ def _children() -> dict:
         except OSError:
             continue
         # pid (comm) state ppid ...: comm may hold spaces/parentheses, split after the last ')'.
-        fields = text[text.rindex(")") + 2:].split()
+        fields = text[text.rindex(")") + 2 :].split()
         kids.setdefault(int(fields[1]), []).append(int(stat.parent.name))
     return kids
 
 
 def _cmdline(pid: int) -> str:
     try:
-        return pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(
-            errors="replace")
+        return pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
         return ""
 
@@ -83,8 +84,11 @@ def _cmdline(pid: int) -> str:
 def node_pids(temp_dir: str) -> set:
     """Processes of one Ray node: those naming its temp dir (gcs_server, raylet, monitors) and
     all their descendants (workers, agents)."""
-    roots = [int(p.name) for p in pathlib.Path("/proc").glob("[0-9]*")
-             if temp_dir in _cmdline(int(p.name)) and int(p.name) != os.getpid()]
+    roots = [
+        int(p.name)
+        for p in pathlib.Path("/proc").glob("[0-9]*")
+        if temp_dir in _cmdline(int(p.name)) and int(p.name) != os.getpid()
+    ]
     kids = _children()
     found, todo = set(), list(roots)
     while todo:
@@ -131,9 +135,16 @@ class RayCluster:
     def env(self, tag: str = "") -> dict:
         env = dict(os.environ)
         env.update(FAST_FAILURE_ENV)
-        env.update({"RAY_AUTH_TOKEN_PATH": self.token_path, "RAY_USAGE_STATS_ENABLED": "0",
-                    "PYTHONPATH": python_path(), "KH_RAY_TEST_DIR": self.marker_dir,
-                    "KH_RAY_TEST_NODE": tag, "PYTHONUNBUFFERED": "1"})
+        env.update(
+            {
+                "RAY_AUTH_TOKEN_PATH": self.token_path,
+                "RAY_USAGE_STATS_ENABLED": "0",
+                "PYTHONPATH": python_path(),
+                "KH_RAY_TEST_DIR": self.marker_dir,
+                "KH_RAY_TEST_NODE": tag,
+                "PYTHONUNBUFFERED": "1",
+            }
+        )
         env.update(self.extra_env)
         return env
 
@@ -141,18 +152,23 @@ class RayCluster:
         temp_dir = os.path.join(self.base, tag)
         os.makedirs(temp_dir)
         self.nodes[tag] = temp_dir
-        cmd = [ray_executable(), "start", f"--node-ip-address={NODE_IP}",
-               f"--num-cpus={self.cpus_per_node}", f"--temp-dir={temp_dir}",
-               "--disable-usage-stats", "--object-store-memory=100000000",
-               "--dashboard-agent-listen-port=0", "--include-log-monitor=false"]
+        cmd = [
+            ray_executable(),
+            "start",
+            f"--node-ip-address={NODE_IP}",
+            f"--num-cpus={self.cpus_per_node}",
+            f"--temp-dir={temp_dir}",
+            "--disable-usage-stats",
+            "--object-store-memory=100000000",
+            "--dashboard-agent-listen-port=0",
+            "--include-log-monitor=false",
+        ]
         if head:
-            cmd += ["--head", f"--port={self.port}", "--include-dashboard=false",
-                    f"--dashboard-port={free_port()}"]
+            cmd += ["--head", f"--port={self.port}", "--include-dashboard=false", f"--dashboard-port={free_port()}"]
         else:
             cmd += [f"--address={self.address}"]
         log = open(os.path.join(self.base, f"{tag}.start.log"), "w")
-        return subprocess.Popen(cmd, env=self.env(tag), stdout=log, stderr=subprocess.STDOUT,
-                                cwd=self.base)
+        return subprocess.Popen(cmd, env=self.env(tag), stdout=log, stderr=subprocess.STDOUT, cwd=self.base)
 
     def _wait_started(self, procs) -> None:
         for tag, proc in procs:
@@ -168,8 +184,7 @@ class RayCluster:
     def start(self) -> "RayCluster":
         self._wait_started([("head", self._start_node("head", True))])
         # Workers join in parallel (each `ray start` is seconds of Python start-up).
-        self._wait_started([(f"w{i}", self._start_node(f"w{i}", False))
-                            for i in range(1, self.n_workers + 1)])
+        self._wait_started([(f"w{i}", self._start_node(f"w{i}", False)) for i in range(1, self.n_workers + 1)])
         return self
 
     def kill_node(self, tag: str) -> set:

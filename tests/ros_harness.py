@@ -9,6 +9,7 @@
 Processes are started with `ros2 run` exactly as a user would, so the ament index, the
 console scripts and `--ros-args` handling are exercised too.
 """
+
 from __future__ import annotations
 
 import collections
@@ -43,8 +44,9 @@ def _param_args(params: dict) -> list[str]:
 class NodeProcess:
     """A node started with `ros2 run PKG EXE --ros-args ...`; stopped with SIGINT on exit."""
 
-    def __init__(self, package: str, executable: str, params: dict | None = None, ros_args=(), args=(),
-                 env: dict | None = None):
+    def __init__(
+        self, package: str, executable: str, params: dict | None = None, ros_args=(), args=(), env: dict | None = None
+    ):
         self.cmd = ["ros2", "run", package, executable, *args, "--ros-args", *_param_args(params), *ros_args]
         self.env = dict(os.environ, **(env or {}))
         self.proc = None
@@ -52,8 +54,9 @@ class NodeProcess:
         self._reader = None
 
     def start(self):
-        self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            self.cmd, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         return self
@@ -160,8 +163,7 @@ class Probe:
         self.wait_until(lambda: sub.get_publisher_count() >= count, timeout, f"a publisher on {sub.topic_name}")
 
     def wait_for_subscribers(self, pub, count=1, timeout=DEFAULT_TIMEOUT):
-        self.wait_until(lambda: pub.get_subscription_count() >= count, timeout,
-                        f"a subscriber on {pub.topic_name}")
+        self.wait_until(lambda: pub.get_subscription_count() >= count, timeout, f"a subscriber on {pub.topic_name}")
 
     def wait_for(self, sub, predicate=lambda m: True, timeout=DEFAULT_TIMEOUT):
         """First message (oldest first) that satisfies predicate, from those received so far or later."""

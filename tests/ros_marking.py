@@ -16,6 +16,7 @@ Everything else tests the pure cores: `pytest -m "not ros"` runs it with only th
 sources on the path (no colcon build, no message packages), and conftest.py does not even
 import the `ros` files then, since their imports would fail on such a machine.
 """
+
 from __future__ import annotations
 
 import ast
@@ -40,9 +41,21 @@ def _load_check_imports():
 
 check_imports = _load_check_imports()
 
-ROS_MODULES = {"rclpy", "launch", "launch_ros", "launch_testing", "ament_index_python", "rosidl_runtime_py",
-               "rosidl_parser", "rosbag2_py", "ros2cli", "rcl_interfaces", "builtin_interfaces",
-               "rosgraph_msgs", "std_srvs"}
+ROS_MODULES = {
+    "rclpy",
+    "launch",
+    "launch_ros",
+    "launch_testing",
+    "ament_index_python",
+    "rosidl_runtime_py",
+    "rosidl_parser",
+    "rosbag2_py",
+    "ros2cli",
+    "rcl_interfaces",
+    "builtin_interfaces",
+    "rosgraph_msgs",
+    "std_srvs",
+}
 ROS_SUFFIXES = ("_msgs", "_srvs", "_interfaces")
 
 # What needs ROS although the source does not show it (an interpreter or a script the test
@@ -55,8 +68,7 @@ ROS_FILES: dict[str, str] = {
     "test_tf_bag.py": "its bag is recorded by scripts/main_job.py, which starts the nodes with `ros2 run`",
     "test_ch4_image_esn.py": "scripted_teacher.ball_demonstration_bag writes its bags with khepera_msgs",
     "test_key_readout.py": "scripted_teacher.ball_demonstration_bag writes its bags with khepera_msgs",
-    "test_ray_backend.py::test_main_job_and_local_campaigns_do_not_need_ray":
-        "it imports scripts/main_job.py, which imports khepera_common.ros_msgs (khepera_msgs)",
+    "test_ray_backend.py::test_main_job_and_local_campaigns_do_not_need_ray": "it imports scripts/main_job.py, which imports khepera_common.ros_msgs (khepera_msgs)",
 }
 
 
@@ -116,7 +128,7 @@ def _edges(module: str) -> tuple[str, ...]:
         return ()
     tree = ast.parse(path.read_text(), str(path))
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    for node in ast.walk(tree):                 # relative imports, resolved against the package
+    for node in ast.walk(tree):  # relative imports, resolved against the package
         if isinstance(node, ast.ImportFrom) and node.level:
             parts = package.split(".") if package else []
             base = parts[: len(parts) - (node.level - 1)]
@@ -141,9 +153,10 @@ def _loads_ros(modules) -> bool:
 
 
 def _runs_ros2(tree: ast.AST) -> bool:
-    return any(isinstance(n, ast.Constant) and isinstance(n.value, str)
-               and (n.value == "ros2" or n.value.startswith("ros2 "))
-               for n in ast.walk(tree))
+    return any(
+        isinstance(n, ast.Constant) and isinstance(n.value, str) and (n.value == "ros2" or n.value.startswith("ros2 "))
+        for n in ast.walk(tree)
+    )
 
 
 def ros_tests(path: pathlib.Path) -> set[str]:
@@ -159,5 +172,4 @@ def needs_ros(path: pathlib.Path) -> bool:
     tree = ast.parse(path.read_text(), str(path))
     if _runs_ros2(tree):
         return True
-    return _loads_ros(m for mod, names in _imports(tree, module_level_only=False)
-                      for m in _modules_loaded(mod, names))
+    return _loads_ros(m for mod, names in _imports(tree, module_level_only=False) for m in _modules_loaded(mod, names))

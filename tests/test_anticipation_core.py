@@ -1,5 +1,6 @@
 """The anticipation package's pure parts: controllers and the anticipation module read from
 model files (and the bad files they refuse), and the step joiner of the correction node."""
+
 import numpy as np
 import pytest
 
@@ -32,8 +33,9 @@ def test_ffnn_controller_from_a_model_file(tmp_path):
 def test_scaling_comes_from_the_file(tmp_path):
     net = FFNN(8, 0, 2)
     genome = net.init_genome(1)
-    save_ffnn(tmp_path / "c.npz", net, genome, in_scale=[2 / 1023] * 8, in_offset=-1.0, out_scale=15.0,
-              integer_outputs=False)
+    save_ffnn(
+        tmp_path / "c.npz", net, genome, in_scale=[2 / 1023] * 8, in_offset=-1.0, out_scale=15.0, integer_outputs=False
+    )
     _, cmd = load_controller(tmp_path / "c.npz", speed_limit=12.0).step(None, RAW)
     expected = np.clip(15 * net.forward(genome, RAW * 2 / 1023 - 1), -12, 12)
     assert cmd == pytest.approx(tuple(expected), abs=1e-12)
@@ -58,19 +60,30 @@ def test_go_forward_is_constant():
     assert ctl.step(None, RAW) == (None, (10.0, 9.5))
 
 
-@pytest.mark.parametrize("make,match", [
-    (lambda p: None, "no such model file"),
-    (lambda p: p.write_bytes(b""), "empty"),
-    (lambda p: (ffnn_controller_file(p), p.write_bytes(p.read_bytes()[:200])), "truncated or corrupt"),
-    (lambda p: save_model(p, "ffnn", {"genome": np.zeros(7)}, {"n_inputs": 8, "hidden": [2], "n_outputs": 2}),
-     "wrong shape of array 'genome'"),
-    (lambda p: save_ffnn(p, FFNN(6, 2, 2), np.zeros(FFNN(6, 2, 2).n_weights)), "wrong input count"),
-    (lambda p: save_ffnn(p, FFNN(8, 2, 3), np.zeros(FFNN(8, 2, 3).n_weights)), "wrong output count"),
-    (lambda p: save_ffnn(p, FFNN(8, 0, 2), np.zeros(18), in_scale=[1, 2]), "'in_scale'"),
-    (lambda p: save_model(p, "mpl", {"features": np.zeros((1, 1), int), "values": np.zeros((1, 1)),
-                                     "outputs": np.zeros((1, 2))}, {"n_inputs": 8, "s": 1, "tolerance": 1}),
-     "expected 'ffnn' or 'esn'"),
-])
+@pytest.mark.parametrize(
+    "make,match",
+    [
+        (lambda p: None, "no such model file"),
+        (lambda p: p.write_bytes(b""), "empty"),
+        (lambda p: (ffnn_controller_file(p), p.write_bytes(p.read_bytes()[:200])), "truncated or corrupt"),
+        (
+            lambda p: save_model(p, "ffnn", {"genome": np.zeros(7)}, {"n_inputs": 8, "hidden": [2], "n_outputs": 2}),
+            "wrong shape of array 'genome'",
+        ),
+        (lambda p: save_ffnn(p, FFNN(6, 2, 2), np.zeros(FFNN(6, 2, 2).n_weights)), "wrong input count"),
+        (lambda p: save_ffnn(p, FFNN(8, 2, 3), np.zeros(FFNN(8, 2, 3).n_weights)), "wrong output count"),
+        (lambda p: save_ffnn(p, FFNN(8, 0, 2), np.zeros(18), in_scale=[1, 2]), "'in_scale'"),
+        (
+            lambda p: save_model(
+                p,
+                "mpl",
+                {"features": np.zeros((1, 1), int), "values": np.zeros((1, 1)), "outputs": np.zeros((1, 2))},
+                {"n_inputs": 8, "s": 1, "tolerance": 1},
+            ),
+            "expected 'ffnn' or 'esn'",
+        ),
+    ],
+)
 def test_bad_controller_files_name_the_file(tmp_path, make, match):
     path = tmp_path / "bad.npz"
     make(path)
@@ -138,7 +151,7 @@ def test_joiner_releases_a_step_when_its_three_inputs_are_in():
 
 def test_joiner_releases_incomplete_steps_on_a_newer_command_or_timeout():
     j = StepJoiner("stamp")
-    assert j.add("desired", 100 * MS, (1, 1), now_s=5.0) == []          # first step: nothing else comes
+    assert j.add("desired", 100 * MS, (1, 1), now_s=5.0) == []  # first step: nothing else comes
     [s] = j.add("desired", 200 * MS, (2, 2), now_s=5.1)
     assert s == Step(100 * MS, (1, 1), None, None) and not s.complete
     assert j.due(5.11, timeout_s=0.05) == []

@@ -2,6 +2,7 @@
 line naming the file (exit 2); the controller drives from a model file, the predictor
 stamps its prediction with the step it predicts, and the correction node applies
 Algorithm 3.1 to the inputs of one step, all over DDS between separate processes."""
+
 import math
 import subprocess
 
@@ -43,15 +44,21 @@ def truncated(path):
     path.write_bytes(path.read_bytes()[:300])
 
 
-@pytest.mark.parametrize("exe,make,match", [
-    ("controller", lambda p: None, "no such model file"),
-    ("controller", truncated, "truncated or corrupt"),
-    ("controller", lambda p: save_model(p, "ffnn", {"genome": np.zeros(5)},
-                                        {"n_inputs": 8, "hidden": [2], "n_outputs": 2}), "wrong shape"),
-    ("controller", lambda p: save_ffnn(p, FFNN(5, 0, 2), np.zeros(12)), "wrong input count"),
-    ("predictor", lambda p: controller_file(p), "wrong input count"),
-    ("predictor", lambda p: p.write_text("not a model"), "not an npz"),
-])
+@pytest.mark.parametrize(
+    "exe,make,match",
+    [
+        ("controller", lambda p: None, "no such model file"),
+        ("controller", truncated, "truncated or corrupt"),
+        (
+            "controller",
+            lambda p: save_model(p, "ffnn", {"genome": np.zeros(5)}, {"n_inputs": 8, "hidden": [2], "n_outputs": 2}),
+            "wrong shape",
+        ),
+        ("controller", lambda p: save_ffnn(p, FFNN(5, 0, 2), np.zeros(12)), "wrong input count"),
+        ("predictor", lambda p: controller_file(p), "wrong input count"),
+        ("predictor", lambda p: p.write_text("not a model"), "not an npz"),
+    ],
+)
 def test_a_bad_model_file_is_one_line_naming_it_and_exit_2(tmp_path, exe, make, match):
     path = tmp_path / "model.npz"
     make(path)
@@ -73,10 +80,15 @@ def stamped(msg, t):
 def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
     ctl_net, ctl_genome = controller_file(tmp_path / "ctl.npz")
     am_net, am_genome = anticipation_file(tmp_path / "am.npz")
-    nodes = [NodeProcess("anticipation", "controller",
-                         params={"model_path": str(tmp_path / "ctl.npz"), "output": "wheel_cmd_desired"}),
-             NodeProcess("anticipation", "predictor", params={"model_path": str(tmp_path / "am.npz")}),
-             NodeProcess("anticipation", "correction", params={"a_s": 0.5, "sync_timeout_s": 1.0})]
+    nodes = [
+        NodeProcess(
+            "anticipation",
+            "controller",
+            params={"model_path": str(tmp_path / "ctl.npz"), "output": "wheel_cmd_desired"},
+        ),
+        NodeProcess("anticipation", "predictor", params={"model_path": str(tmp_path / "am.npz")}),
+        NodeProcess("anticipation", "correction", params={"a_s": 0.5, "sync_timeout_s": 1.0}),
+    ]
     for n in nodes:
         n.start()
     probe = Probe()
@@ -92,15 +104,17 @@ def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
             probe.wait_for_publishers(sub)
         probe.wait_for_subscribers(prox)
         probe.wait_for_subscribers(observed)
-        probe.wait_until(lambda: probe.node.count_subscribers(f"{R}/wheel_cmd_desired") >= 3
-                         and probe.node.count_subscribers(f"{R}/heading_change_predicted") >= 2,
-                         what="the nodes' subscriptions")
+        probe.wait_until(
+            lambda: probe.node.count_subscribers(f"{R}/wheel_cmd_desired") >= 3
+            and probe.node.count_subscribers(f"{R}/heading_change_predicted") >= 2,
+            what="the nodes' subscriptions",
+        )
 
         raw = [100, 130, 700, 650, 120, 100, 100, 100]
         expected = np.clip(np.rint(20 * ctl_net.forward(ctl_genome, np.array(raw) / 1023)), -20, 20)
         g = unit_heading_rad()
         params = CorrectionParams(a_s=0.5)
-        pred = math.tanh(0.3 * (expected[1] - expected[0]) / 20)    # the anticipation model's output
+        pred = math.tanh(0.3 * (expected[1] - expected[0]) / 20)  # the anticipation model's output
 
         def one_step(t, heading):
             msg = stamped(Proximity(), t)
@@ -124,7 +138,7 @@ def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
             assert k < 40, "the pipeline never completed a step:\n" + "\n".join(n.log for n in nodes)
             t = round(0.1 * k, 6)
             one_step(t, pred if k > 1 else 0.0)
-            try:           # a warm-up step can go without a state while the links still match (seen under load)
+            try:  # a warm-up step can go without a state while the links still match (seen under load)
                 s = probe.wait_for(states, at(t), timeout=3.0)
             except AssertionError:
                 continue
@@ -154,16 +168,21 @@ def test_controller_predictor_and_correction_nodes_over_dds(tmp_path):
             assert (s.desired_left, s.desired_right) == tuple(expected)
             assert (s.corrected_left, s.corrected_right) == pytest.approx(want, abs=1e-12)
             assert s.updated and s.error == pytest.approx(heading - pred, abs=1e-15)
-        assert (state.alpha_left, state.alpha_right) == pytest.approx((0.3, 0.15))   # both branches ran
+        assert (state.alpha_left, state.alpha_right) == pytest.approx((0.3, 0.15))  # both branches ran
     finally:
         probe.close()
         for n in nodes:
             n.stop()
 
 
-@pytest.mark.parametrize("exe,words", [("controller", ["go_forward", "wheel_cmd_desired"]),
-                                       ("predictor", ["heading_change_predicted", "desired"]),
-                                       ("correction", ["Algorithm 3.1", "a_s", "anticipation_state"])])
+@pytest.mark.parametrize(
+    "exe,words",
+    [
+        ("controller", ["go_forward", "wheel_cmd_desired"]),
+        ("predictor", ["heading_change_predicted", "desired"]),
+        ("correction", ["Algorithm 3.1", "a_s", "anticipation_state"]),
+    ],
+)
 def test_help_lists_parameters_and_topics_without_starting(exe, words):
     r = subprocess.run(["ros2", "run", "anticipation", exe, "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr

@@ -1,4 +1,5 @@
 """Bag writing and reading: project types, round trip through two readers, damaged bags."""
+
 import pytest
 from rclpy.serialization import serialize_message
 
@@ -17,7 +18,7 @@ def write_bag(path, n=50):
             msg.raw = [i % 1024] * 8
             msg.range_m = [0.01 * i] * 8
             bag.write("/khepera/proximity", 1_000_000_000 * (i + 1), serialize_message(msg))
-        bag.finish()          # twice is harmless (the context manager calls it again)
+        bag.finish()  # twice is harmless (the context manager calls it again)
     return path
 
 
@@ -48,7 +49,7 @@ def test_truncated_bag_gives_a_clear_error(tmp_path):
     bag = write_bag(tmp_path / "b", n=2000)
     mcap = next(bag.glob("*.mcap"))
     data = mcap.read_bytes()
-    mcap.write_bytes(data[: len(data) // 2])          # as after a crash: no footer
+    mcap.write_bytes(data[: len(data) // 2])  # as after a crash: no footer
     (bag / "metadata.yaml").unlink()
     with pytest.raises(BagError, match=str(bag)):
         read_topic(bag, "/khepera/proximity")
@@ -74,9 +75,10 @@ def test_our_bags_and_recovered_bags_name_the_distro_they_were_recorded_under(tm
     import shutil
     import subprocess
     import yaml
+
     bag = write_bag(tmp_path / "b")
     assert yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]["ros_distro"] == "jazzy"
-    crashed = tmp_path / "crashed.mcap"                 # a bare storage file, as after a SIGKILL
+    crashed = tmp_path / "crashed.mcap"  # a bare storage file, as after a SIGKILL
     shutil.copy(next(bag.glob("*.mcap")), crashed)
     rec = subprocess.run(["lbd_recorder", "recover", str(crashed)], capture_output=True, text=True, timeout=120)
     assert rec.returncode == 0, rec.stdout + rec.stderr

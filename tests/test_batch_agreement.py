@@ -2,6 +2,7 @@
 seeds -> same poses (1e-9 m), proximity values, encoders and contact flag up to the first
 contact; after it, the documented difference (the batch robot doesn't move, the pymunk
 robot slides)."""
+
 import numpy as np
 import pytest
 
@@ -22,7 +23,7 @@ def wander_commands(rng, n_steps):
     out, t = np.zeros((n_steps, 2)), 0
     while t < n_steps:
         span = rng.integers(5, 30)
-        out[t:t + span] = rng.integers(-8, 21, 2) if rng.random() < 0.8 else rng.integers(-20, 21, 2)
+        out[t : t + span] = rng.integers(-8, 21, 2) if rng.random() < 0.8 else rng.integers(-20, 21, 2)
         t += span
     return out
 
@@ -82,13 +83,22 @@ def test_same_until_contact_with_calibration_wear_and_kicks():
     slide into a wall is where the two may part (the batch engine drops it): the
     comparison stops for a robot once the pymunk robot ends a step overlapping."""
     world = load_world("thesis_maze")
-    dist = Disturbance(offset_left_units=-1.0, wear_right_units=-2.0, wear_tau_s=2.0, wear_time_to_threshold_s=15.0,
-                       kick_rate_hz=1.0, kick_heading_sd_rad=0.1, kick_slide_sd_m=0.002)
+    dist = Disturbance(
+        offset_left_units=-1.0,
+        wear_right_units=-2.0,
+        wear_tau_s=2.0,
+        wear_time_to_threshold_s=15.0,
+        kick_rate_hz=1.0,
+        kick_heading_sd_rad=0.1,
+        kick_slide_sd_m=0.002,
+    )
     rng = np.random.default_rng(8)
     seeds = [21, 22, 23]
     commands = np.stack([wander_commands(rng, 200) for _ in seeds], axis=1)
+
     def parted(sim):
         return clearance_of(world, sim.robots[0].pose[:2]) < 0
+
     compared, first = run_pair(world, seeds, commands, stop_early=parted, disturbance=dist)
     assert compared.min() > 10 and compared.sum() > 100
 
@@ -99,7 +109,7 @@ def test_after_contact_the_batch_robot_keeps_its_place_and_turns():
     of the wall by less than a step) and turns on the spot by the commanded rotation until
     its arc is free again; the pymunk robot goes up to the wall and slides along it."""
     world = load_world("go_forward")
-    start = np.array([[0.5, 0.5, np.pi]])                 # heading for the wall at x = 0.02 m
+    start = np.array([[0.5, 0.5, np.pi]])  # heading for the wall at x = 0.02 m
     eng = BatchEngine(world, poses=start, noise=QUIET)
     sim = Simulator(world, poses=start, noise=QUIET)
     blocked = 0
@@ -109,7 +119,7 @@ def test_after_contact_the_batch_robot_keeps_its_place_and_turns():
         eng.step(cmd[None])
         sim.set_command(0, *cmd)
         sim.step()
-        if eng.first_contact_step[0] == t + 1:           # the first contact comes together
+        if eng.first_contact_step[0] == t + 1:  # the first contact comes together
             assert sim.robots[0].contact and eng.first_contact_step[0] == t + 1
         if eng.contact[0]:
             blocked += 1
@@ -118,21 +128,31 @@ def test_after_contact_the_batch_robot_keeps_its_place_and_turns():
             assert eng.pose[0, 2] == pytest.approx(before[2] + omega * 0.1, abs=1e-12)
         if t == 39:
             step_m = 20 * DEFAULT_MODEL.speed_unit_m_s * 0.1
-            assert 0 < clearance_of(world, eng.pose[0, :2]) < step_m      # short of the wall
+            assert 0 < clearance_of(world, eng.pose[0, :2]) < step_m  # short of the wall
             assert abs(clearance_of(world, sim.robots[0].pose[:2])) < 2e-3  # up to the wall
             assert eng.pose[0, 1] == 0.5 and eng.pose[0, 2] == np.pi
     assert eng.first_contact_step[0] > 0 and blocked > 20
-    assert eng.pose[0, 1] != 0.5                           # turned, then drove off along the wall
-    assert abs(sim.robots[0].pose[1] - 0.5) > 0.01         # pymunk's slid along it
+    assert eng.pose[0, 1] != 0.5  # turned, then drove off along the wall
+    assert abs(sim.robots[0].pose[1] - 0.5) > 0.01  # pymunk's slid along it
 
 
 def test_a_post_passed_within_one_step_is_a_contact():
     """At 127 units a robot moves 10 cm per step: it could jump over a 2 cm post. Both
     engines check the commanded arc at the substep poses, so both flag the contact; the
     batch robot stays put, pymunk's is deflected (the documented post-contact difference)."""
-    world = world_from_dict({"name": "post", "unit_m": 1.0,
-                             "boxes": [[-1, -1, 1, -0.98, 0], [-1, 0.98, 1, 1, 0], [-1, -1, -0.98, 1, 0],
-                                       [0.98, -1, 1, 1, 0], [-0.01, -0.02, 0.01, 0.0, 0]]})
+    world = world_from_dict(
+        {
+            "name": "post",
+            "unit_m": 1.0,
+            "boxes": [
+                [-1, -1, 1, -0.98, 0],
+                [-1, 0.98, 1, 1, 0],
+                [-1, -1, -0.98, 1, 0],
+                [0.98, -1, 1, 1, 0],
+                [-0.01, -0.02, 0.01, 0.0, 0],
+            ],
+        }
+    )
     start = np.array([[-0.05, 0.03, 0.0]])
     eng = BatchEngine(world, poses=start, noise=QUIET)
     sim = Simulator(world, poses=start, noise=QUIET, speed_limit_units=127)
@@ -143,7 +163,7 @@ def test_a_post_passed_within_one_step_is_a_contact():
     sim.step()
     assert eng.contact[0] and sim.robots[0].contact
     np.testing.assert_array_equal(eng.pose[0], start[0])
-    assert np.abs(sim.robots[0].pose[:2] - end).max() > 1e-3     # pymunk's robot was deflected
+    assert np.abs(sim.robots[0].pose[:2] - end).max() > 1e-3  # pymunk's robot was deflected
 
 
 def test_the_batch_robot_never_enters_an_obstacle():

@@ -1,4 +1,5 @@
 """BatchEngine: shapes and errors, seeds, per-robot worlds, early termination."""
+
 import numpy as np
 import pytest
 
@@ -36,17 +37,20 @@ def test_non_finite_commands_are_refused_and_change_nothing(maze):
     assert eng.step_count == 0
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(n_robots=3, world_index=[0, 0]), "world_index has 2 entries but n_robots says 3"),
-    (dict(n_robots=3, seeds=[1, 2]), "seeds has 2 entries but n_robots says 3"),
-    (dict(world_index=[0, 0, 0], seeds=[1, 2]), "seeds has 2 entries but world_index says 3"),
-    (dict(n_robots=2, poses=np.zeros((3, 3)) + [1.05, 0.95, 0]), "poses has 3 entries but n_robots says 2"),
-    (dict(n_robots=2, disturbance=[Disturbance()] * 3), "disturbance has 3 entries but n_robots says 2"),
-    (dict(poses=np.zeros((2, 2))), r"poses must have shape \(2, 3\) for 2 robots, got \(2, 2\)"),
-    (dict(n_robots=2, world_index=[0, 1]), r"world_index must be in \[0, 1\) for 1 worlds"),
-    (dict(n_robots=1, speed_limit_units=200), "speed limit"),
-    (dict(n_robots=1, noise_source="quantum"), "noise_source"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(n_robots=3, world_index=[0, 0]), "world_index has 2 entries but n_robots says 3"),
+        (dict(n_robots=3, seeds=[1, 2]), "seeds has 2 entries but n_robots says 3"),
+        (dict(world_index=[0, 0, 0], seeds=[1, 2]), "seeds has 2 entries but world_index says 3"),
+        (dict(n_robots=2, poses=np.zeros((3, 3)) + [1.05, 0.95, 0]), "poses has 3 entries but n_robots says 2"),
+        (dict(n_robots=2, disturbance=[Disturbance()] * 3), "disturbance has 3 entries but n_robots says 2"),
+        (dict(poses=np.zeros((2, 2))), r"poses must have shape \(2, 3\) for 2 robots, got \(2, 2\)"),
+        (dict(n_robots=2, world_index=[0, 1]), r"world_index must be in \[0, 1\) for 1 worlds"),
+        (dict(n_robots=1, speed_limit_units=200), "speed limit"),
+        (dict(n_robots=1, noise_source="quantum"), "noise_source"),
+    ],
+)
 def test_constructor_errors_name_the_sizes(maze, kwargs, message):
     with pytest.raises(ValueError, match=message):
         BatchEngine(maze, **kwargs)
@@ -93,11 +97,11 @@ def test_robots_in_their_own_worlds_behave_as_in_one_world_engines(maze):
     mixed = BatchEngine(WorldSet(worlds), world_index=idx, seeds=seeds)
     pose, prox = drive(mixed, cmds)
     for b in range(5):
-        alone = BatchEngine(worlds[idx[b]], seeds=seeds[b:b + 1])
-        p, q = drive(alone, cmds[:, b:b + 1])
+        alone = BatchEngine(worlds[idx[b]], seeds=seeds[b : b + 1])
+        p, q = drive(alone, cmds[:, b : b + 1])
         np.testing.assert_array_equal(pose[b], p[0])
         np.testing.assert_array_equal(prox[b], q[0])
-    assert mixed.first_contact_step.max() > 0          # the worlds were felt
+    assert mixed.first_contact_step.max() > 0  # the worlds were felt
 
 
 def test_each_robot_starts_at_its_worlds_start(maze):
@@ -108,7 +112,7 @@ def test_each_robot_starts_at_its_worlds_start(maze):
 
 def test_evaluation_mode_ends_a_robots_episode_at_its_first_contact(maze):
     """Thesis §3.3.4: a robot that collides is stopped for good; the others go on."""
-    poses = np.array([[1.05, 0.95, 0.0], [1.05, 0.95, np.pi / 2]])   # robot 0 drives into the box ahead
+    poses = np.array([[1.05, 0.95, 0.0], [1.05, 0.95, np.pi / 2]])  # robot 0 drives into the box ahead
     eng = BatchEngine(maze, poses=poses, terminate_on_contact=True, noise=NoiseModel(wheel_sd_units=0.0))
     free = BatchEngine(maze, poses=poses, terminate_on_contact=False, noise=NoiseModel(wheel_sd_units=0.0))
     cmds = np.array([[[20.0, 18.0], [3.0, -3.0]]] * 80)
@@ -121,10 +125,10 @@ def test_evaluation_mode_ends_a_robots_episode_at_its_first_contact(maze):
         if frozen is not None:
             np.testing.assert_array_equal(eng.pose[0], frozen)
             assert not eng.active[0]
-            assert eng.contact[0] == (eng.first_contact_step[0] == t + 1)   # flagged once
+            assert eng.contact[0] == (eng.first_contact_step[0] == t + 1)  # flagged once
     assert frozen is not None and eng.active[1]
     assert eng.first_contact_step[0] == free.first_contact_step[0]
-    assert free.pose[0, 2] != frozen[2]          # the non-terminating one goes on turning
+    assert free.pose[0, 2] != frozen[2]  # the non-terminating one goes on turning
     np.testing.assert_array_equal(eng.pose[1], free.pose[1])
 
 
@@ -154,10 +158,8 @@ def test_run_equals_steps_one_by_one(maze, terminate):
     including across the noise buffer's refills and mixed with step() calls."""
     rng = np.random.default_rng(4)
     cmds = rng.integers(-5, 21, (150, 6, 2)).astype(float)
-    a = BatchEngine(maze, n_robots=6, seed=9, terminate_on_contact=terminate,
-                    disturbance=Disturbance(kick_rate_hz=0.5))
-    b = BatchEngine(maze, n_robots=6, seed=9, terminate_on_contact=terminate,
-                    disturbance=Disturbance(kick_rate_hz=0.5))
+    a = BatchEngine(maze, n_robots=6, seed=9, terminate_on_contact=terminate, disturbance=Disturbance(kick_rate_hz=0.5))
+    b = BatchEngine(maze, n_robots=6, seed=9, terminate_on_contact=terminate, disturbance=Disturbance(kick_rate_hz=0.5))
     for c in cmds:
         a.step(c)
     b.step(cmds[0])

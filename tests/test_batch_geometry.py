@@ -1,4 +1,5 @@
 """Kernels of the batch engine against the reference geometry, IR model and tanh."""
+
 import numpy as np
 import pytest
 
@@ -16,12 +17,23 @@ R = DEFAULT_MODEL.body_radius_m
 
 def cluttered_world():
     """Rotated boxes, a thin wall, landmarks: what the thesis maze doesn't exercise."""
-    return world_from_dict({
-        "name": "cluttered", "unit_m": 0.1,
-        "boxes": [[0, 0, 12, 0.2, 0], [0, 0, 0.2, 10, 0], [0, 9.8, 12, 10, 0], [11.8, 0, 12, 10, 0],
-                  [3, 3, 5, 4, 0.5], [7, 6, 9, 6.3, -1.1], [6, 1, 6.2, 4, 0.2]],
-        "landmarks": [{"x": 2.5, "y": 7.5, "radius": 0.4}, {"x": 9.5, "y": 2.5, "radius": 0.6}],
-        "start": {"x": 1.5, "y": 1.5}})
+    return world_from_dict(
+        {
+            "name": "cluttered",
+            "unit_m": 0.1,
+            "boxes": [
+                [0, 0, 12, 0.2, 0],
+                [0, 0, 0.2, 10, 0],
+                [0, 9.8, 12, 10, 0],
+                [11.8, 0, 12, 10, 0],
+                [3, 3, 5, 4, 0.5],
+                [7, 6, 9, 6.3, -1.1],
+                [6, 1, 6.2, 4, 0.2],
+            ],
+            "landmarks": [{"x": 2.5, "y": 7.5, "radius": 0.4}, {"x": 9.5, "y": 2.5, "radius": 0.6}],
+            "start": {"x": 1.5, "y": 1.5},
+        }
+    )
 
 
 def random_points(world, n, rng, margin=0.3):
@@ -59,17 +71,17 @@ def test_every_box_within_reach_is_in_the_cell():
     ws = WorldSet(world, cell_m=0.07)
     rng = np.random.default_rng(2)
     xy = random_points(world, 3000, rng)
-    dist = point_segment_distance(xy, world.segments).reshape(len(xy), -1, 4).min(axis=2)   # (P, quads)
+    dist = point_segment_distance(xy, world.segments).reshape(len(xy), -1, 4).min(axis=2)  # (P, quads)
     ox, oy = ws.grid_origin[0]
     nx, ny = ws.grid_shape[0]
     for p, (x, y) in enumerate(xy):
         near = set(np.flatnonzero(dist[p] <= ws.reach_m))
         fx, fy = (x - ox) / ws.cell_m, (y - oy) / ws.cell_m
         if not (0 <= fx < nx and 0 <= fy < ny):
-            assert not near          # outside the grid: nothing within reach
+            assert not near  # outside the grid: nothing within reach
             continue
         c = int(fy) * nx + int(fx)
-        listed = set(ws.cell_quads[ws.cell_ptr[c]:ws.cell_ptr[c + 1]])
+        listed = set(ws.cell_quads[ws.cell_ptr[c] : ws.cell_ptr[c + 1]])
         assert near <= listed
 
 
@@ -112,8 +124,14 @@ def test_noise_free_readings_and_a_landmark_in_front():
 
 
 def test_fast_tanh_is_within_3e_16_of_numpy():
-    x = np.concatenate([np.linspace(-30, 30, 20001), np.geomspace(1e-300, 1, 2000), -np.geomspace(1e-300, 1, 2000),
-                        [0.0, 700.0, -700.0, 1e308, -1e308]])
+    x = np.concatenate(
+        [
+            np.linspace(-30, 30, 20001),
+            np.geomspace(1e-300, 1, 2000),
+            -np.geomspace(1e-300, 1, 2000),
+            [0.0, 700.0, -700.0, 1e308, -1e308],
+        ]
+    )
     got = np.array([E.tanh(v) for v in x])
     np.testing.assert_allclose(got, np.tanh(x), rtol=0, atol=3e-16)
     assert E.tanh(-0.0) == 0.0 and E.tanh(1e-300) >= 0 and E.tanh(-1e-300) <= 0
@@ -123,6 +141,7 @@ def test_boxes_with_clockwise_corners_are_seen_the_same():
     """The IR kernel skips the edges a ray can only leave a box by; a box given with
     clockwise corners must be handled as well as a counter-clockwise one."""
     from khepera_sim.world import World
+
     ccw = cluttered_world()
     cw = World(name="cw", quads=ccw.quads[:, ::-1].copy(), landmarks=ccw.landmarks, start=ccw.start)
     poses = free_poses(ccw, 800, np.random.default_rng(6))
@@ -138,6 +157,7 @@ def test_boxes_with_clockwise_corners_are_seen_the_same():
 
 def test_a_start_inside_a_big_box_is_refused_whatever_its_corner_order():
     from khepera_sim.world import World
+
     big = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     for quad in (big, big[::-1]):
         with pytest.raises(ValueError, match="overlaps an obstacle"):

@@ -2,6 +2,7 @@
 the one-robot code does: the intrinsics against scalar loops, and whole episodes through
 the vector paths (one reservoir, one genome per group of lanes) against the per-lane
 paths, bit for bit."""
+
 import numpy as np
 import pytest
 from numba import njit
@@ -46,15 +47,15 @@ def test_lane_intrinsics_sum_as_the_scalar_loops():
     rng = np.random.default_rng(3)
     n_cols, nnz, rows = 40, 700, 30
     ptr = np.sort(np.concatenate([[0, nnz], rng.integers(0, nnz, rows - 1)])).astype(np.int64)
-    ptr[5] = ptr[4]                                           # row 4 empty
-    val = rng.normal(size=nnz) * 10.0 ** rng.integers(-8, 8, nnz)   # cancellation-prone magnitudes
+    ptr[5] = ptr[4]  # row 4 empty
+    val = rng.normal(size=nnz) * 10.0 ** rng.integers(-8, 8, nnz)  # cancellation-prone magnitudes
     idx = rng.integers(0, n_cols, nnz).astype(np.int64)
     S = rng.normal(size=n_cols * LANES)
     a, b = np.full(rows * LANES, np.nan), np.full(rows * LANES, np.nan)
     _csr_vector(a, val, idx, ptr, S)
     _csr_scalar(b, val, idx, ptr, S)
     np.testing.assert_array_equal(a, b)
-    assert (a[4 * LANES:5 * LANES] == 0).all()
+    assert (a[4 * LANES : 5 * LANES] == 0).all()
     coef = rng.normal(size=(3, 2, 25))
     for acc in (False, True):
         a, b = rng.normal(size=LANES), None
@@ -74,18 +75,25 @@ def test_vector_and_per_lane_esn_paths_give_the_same_episodes(readout_inputs):
     G, K, T = 2, 8, 150
     one = ESN(res, readout_inputs=readout_inputs)
     genomes = np.random.default_rng(5).normal(0, 0.8, (G, one.n_weights))
-    genomes[:, one.n_weights // 2 - 1] += 0.5                 # forward bias on the left wheel
+    genomes[:, one.n_weights // 2 - 1] += 0.5  # forward bias on the left wheel
     seeds = np.arange(G * K).reshape(G, K) + 77
     fit = TolmanFd(entry=[1.5, 1.0], target=[0.5, 0.5])
     kw = dict(steps=T, fitness=fit, terminate_on_contact=False)
     a = run_episodes(maze, one, genomes, epochs=K, seeds=seeds, **kw)
     two = ESN([res, res], readout_inputs=readout_inputs)
-    b = run_episodes(maze, two, np.repeat(genomes, K, axis=0), epochs=1, seeds=seeds.reshape(-1, 1),
-                     res_of=np.arange(G * K) % 2, **kw)
+    b = run_episodes(
+        maze,
+        two,
+        np.repeat(genomes, K, axis=0),
+        epochs=1,
+        seeds=seeds.reshape(-1, 1),
+        res_of=np.arange(G * K) % 2,
+        **kw,
+    )
     for f in ("final_pose", "min_distance_m", "first_contact_step", "n_contacts", "steps_run"):
         np.testing.assert_array_equal(getattr(a.stats, f), getattr(b.stats, f), err_msg=f)
     np.testing.assert_array_equal(a.per_epoch.reshape(-1), b.per_epoch.reshape(-1))
-    assert np.ptp(a.stats.final_pose[:, 0]) > 0.01             # the robots went different ways
+    assert np.ptp(a.stats.final_pose[:, 0]) > 0.01  # the robots went different ways
 
 
 @njit(cache=True)
@@ -102,11 +110,17 @@ def _tanh_scalar(a):
 
 def test_the_lane_tanh_is_the_scalar_tanh():
     rng = np.random.default_rng(6)
-    x = np.concatenate([rng.normal(0, 2, 200_000), rng.uniform(-25, 25, 100_000), np.geomspace(1e-300, 30, 4000),
-                        -np.geomspace(1e-300, 30, 4000), [0.0, -0.0, 19.99, 20.0, 20.01, 700.0, -1e308, np.nan,
-                                                          np.inf, -np.inf, 5e-324, 1e-20, 0.3465, 0.3466, 0.5]])
+    x = np.concatenate(
+        [
+            rng.normal(0, 2, 200_000),
+            rng.uniform(-25, 25, 100_000),
+            np.geomspace(1e-300, 30, 4000),
+            -np.geomspace(1e-300, 30, 4000),
+            [0.0, -0.0, 19.99, 20.0, 20.01, 700.0, -1e308, np.nan, np.inf, -np.inf, 5e-324, 1e-20, 0.3465, 0.3466, 0.5],
+        ]
+    )
     x = np.concatenate([x, np.zeros(-len(x) % LANES)])
     a, b = x.copy(), x.copy()
     _tanh_vector(a)
     _tanh_scalar(b)
-    np.testing.assert_array_equal(a.view(np.int64), b.view(np.int64))      # bit for bit, signs of zero too
+    np.testing.assert_array_equal(a.view(np.int64), b.view(np.int64))  # bit for bit, signs of zero too

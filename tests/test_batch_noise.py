@@ -1,4 +1,5 @@
 """The batch engine's noise blocks are the pymunk simulator's numbers (noise.py)."""
+
 import numpy as np
 import pytest
 

@@ -1,5 +1,6 @@
 """The 'parallel' noise source (batch/parallel_noise.py): numpy's SFC64 generator per robot,
 ziggurat normals, and numbers that depend on a robot's seed alone."""
+
 import os
 import subprocess
 import sys
@@ -24,7 +25,7 @@ def _numpy_sfc64(state):
     return bg
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2 ** 63 + 12345])
+@pytest.mark.parametrize("seed", [0, 1, 2**63 + 12345])
 def test_the_kernel_generator_is_numpys_sfc64(seed):
     """From the same state, the numba loop's raw output is numpy.random.SFC64's."""
     st = P.sfc_states([seed], 1)
@@ -41,9 +42,9 @@ def test_the_ziggurat_tables_close():
     """Marsaglia & Tsang's constants give 256 layers of equal area v: the top layer,
     x_1 (1 - f(x_1)), is v too, and the base strip's fast bound is below 2^53."""
     k, w, f = P.ziggurat_tables()
-    x1 = w[1] * 2.0 ** 53
+    x1 = w[1] * 2.0**53
     assert abs(x1 * (1 - f[1]) - P.ZIG_V) < 1e-9
-    assert k[1] == 0 and 0 < k[0] < 2 ** 53
+    assert k[1] == 0 and 0 < k[0] < 2**53
     assert np.all(np.diff(w[1:]) > 0) and np.all(np.diff(f) < 0)
 
 
@@ -67,7 +68,7 @@ def test_a_robots_numbers_depend_on_its_seed_alone():
     np.testing.assert_array_equal(parts[1], b.take_ir(10)[0])
     np.testing.assert_array_equal(a.take_wheel(4)[1], b.take_wheel(4)[0])
     np.testing.assert_array_equal(a.take_kick(4)[1], b.take_kick(4)[0])
-    assert not a.take_kick(2)[0].any()                     # robots without kicks draw none
+    assert not a.take_kick(2)[0].any()  # robots without kicks draw none
     assert not np.array_equal(parts[0], parts[2])
 
 
@@ -98,11 +99,13 @@ def test_episodes_do_not_depend_on_chunking_or_batch():
     chunked = run_episodes(maze, ff, g, chunk_robots=8, **kw)
     np.testing.assert_array_equal(whole.per_epoch, chunked.per_epoch)
     np.testing.assert_array_equal(whole.stats.final_pose, chunked.stats.final_pose)
-    alone = run_episodes(maze, ff, g[4:5], epochs=2, steps=120, seeds=seeds[4:5], terminate_on_contact=False,
-                         noise_source="parallel")
+    alone = run_episodes(
+        maze, ff, g[4:5], epochs=2, steps=120, seeds=seeds[4:5], terminate_on_contact=False, noise_source="parallel"
+    )
     np.testing.assert_array_equal(alone.stats.final_pose, whole.stats.final_pose[8:10])
-    other = run_episodes(maze, ff, g, epochs=2, steps=120, seeds=seeds + 1, terminate_on_contact=False,
-                         noise_source="parallel")
+    other = run_episodes(
+        maze, ff, g, epochs=2, steps=120, seeds=seeds + 1, terminate_on_contact=False, noise_source="parallel"
+    )
     assert not np.array_equal(other.stats.final_pose, whole.stats.final_pose)
 
 
@@ -115,7 +118,7 @@ def test_engine_steps_with_the_parallel_source_repeat_from_the_seed():
         eng.run(cmds)
         poses.append(eng.pose.copy())
     np.testing.assert_array_equal(*poses)
-    assert len({tuple(p) for p in poses[0]}) == 4          # the robots' noise differs
+    assert len({tuple(p) for p in poses[0]}) == 4  # the robots' noise differs
 
 
 _THREADS_SCRIPT = """
@@ -134,6 +137,14 @@ def test_the_same_numbers_with_one_or_two_threads():
     outs = []
     for threads in ("1", "2"):
         env = dict(os.environ, NUMBA_NUM_THREADS=threads)
-        outs.append(subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], env=env, capture_output=True,
-                                   text=True, check=True, timeout=300).stdout)
+        outs.append(
+            subprocess.run(
+                [sys.executable, "-c", _THREADS_SCRIPT],
+                env=env,
+                capture_output=True,
+                text=True,
+                check=True,
+                timeout=300,
+            ).stdout
+        )
     assert outs[0] == outs[1] and len(outs[0]) > 100

@@ -1,10 +1,22 @@
 """Episode runner: controllers in the fused loop, fitness accumulators, per-epoch worlds,
 and the whole loop against a naive per-robot loop over the pymunk simulator."""
+
 import numpy as np
 import pytest
 
-from khepera_sim.batch import (ESN, FFNN, BatchEngine, CollisionTime, Coverage, MinDistance, Reservoir, TolmanFd,
-                               WorldSet, rollout, run_episodes)
+from khepera_sim.batch import (
+    ESN,
+    FFNN,
+    BatchEngine,
+    CollisionTime,
+    Coverage,
+    MinDistance,
+    Reservoir,
+    TolmanFd,
+    WorldSet,
+    rollout,
+    run_episodes,
+)
 from khepera_sim.simulator import Simulator
 from khepera_sim.world import load_world
 from test_batch_geometry import cluttered_world
@@ -19,7 +31,7 @@ def braitenberg(hidden=0):
     """An FFNN(0) that wanders: forward bias, turns away from what its front sensors see."""
     w = np.zeros((2, 9))
     w[:, 8] = 0.4
-    w[0, [0, 1, 2]] = [3.0, 4.0, 5.0]        # left wheel sped up by obstacles on the left
+    w[0, [0, 1, 2]] = [3.0, 4.0, 5.0]  # left wheel sped up by obstacles on the left
     w[1, [3, 4, 5]] = [5.0, 4.0, 3.0]
     return w.reshape(-1)
 
@@ -31,16 +43,25 @@ def genomes_for(ctrl, n, seed=0):
     return g
 
 
-CONTROLLERS = [FFNN(0), FFNN(2), FFNN(4), FFNN(8),
-               ESN(Reservoir.random(30, 0.1, 0.9, seed=1)),
-               ESN([Reservoir.random(20, 0.2, 0.8, seed=2), Reservoir.random(20, 0.1, 0.95, seed=3)],
-                   readout_inputs=True),
-               ESN(Reservoir.random(30, 0.1, 0.9, seed=1), leak=0.3),                  # the leaky variant (ours)
-               ESN([Reservoir.random(20, 0.2, 0.8, seed=2), Reservoir.random(20, 0.1, 0.95, seed=3)], leak=0.5)]
+CONTROLLERS = [
+    FFNN(0),
+    FFNN(2),
+    FFNN(4),
+    FFNN(8),
+    ESN(Reservoir.random(30, 0.1, 0.9, seed=1)),
+    ESN([Reservoir.random(20, 0.2, 0.8, seed=2), Reservoir.random(20, 0.1, 0.95, seed=3)], readout_inputs=True),
+    ESN(Reservoir.random(30, 0.1, 0.9, seed=1), leak=0.3),  # the leaky variant (ours)
+    ESN([Reservoir.random(20, 0.2, 0.8, seed=2), Reservoir.random(20, 0.1, 0.95, seed=3)], leak=0.5),
+]
 
 
-@pytest.mark.parametrize("ctrl", CONTROLLERS, ids=lambda c: type(c).__name__ + str(getattr(c, "hidden", ""))
-                         + (f"-leak{c.leak}" if getattr(c, "leak", 1.0) != 1.0 else ""))
+@pytest.mark.parametrize(
+    "ctrl",
+    CONTROLLERS,
+    ids=lambda c: type(c).__name__
+    + str(getattr(c, "hidden", ""))
+    + (f"-leak{c.leak}" if getattr(c, "leak", 1.0) != 1.0 else ""),
+)
 def test_the_fused_loop_equals_the_engine_stepped_by_the_numpy_controller(maze, ctrl):
     """Kernel controllers (FFNN §3.3.3, ESN) against their numpy references, stepped
     through BatchEngine from Python: same episodes, same statistics."""
@@ -58,7 +79,7 @@ def test_the_fused_loop_equals_the_engine_stepped_by_the_numpy_controller(maze, 
     np.testing.assert_array_equal(res.stats.first_contact_step, ref.first_contact_step)
     np.testing.assert_allclose(res.stats.final_pose, ref.final_pose, rtol=0, atol=1e-12)
     np.testing.assert_allclose(res.per_epoch.reshape(-1), ref_fit, rtol=1e-12)
-    assert len(set(res.stats.steps_run)) > 1          # episodes of different lengths
+    assert len(set(res.stats.steps_run)) > 1  # episodes of different lengths
 
 
 def coverage_cells(xy, bounds, cells):
@@ -80,7 +101,7 @@ def test_the_runner_equals_a_naive_loop_over_the_pymunk_simulator(maze):
     for g in range(G):
         for k in range(K):
             sim = Simulator(maze, seed=int(seeds[g, k]))
-            pol = ctrl.policy(genomes[g:g + 1])
+            pol = ctrl.policy(genomes[g : g + 1])
             xy, first = [sim.robots[0].pose[:2]], -1
             for t in range(T):
                 sim.set_command(0, *pol.step(sim.robots[0].proximity[None])[0])
@@ -88,7 +109,7 @@ def test_the_runner_equals_a_naive_loop_over_the_pymunk_simulator(maze):
                 xy.append(sim.robots[0].pose[:2])
                 if sim.robots[0].contact:
                     first = t + 1
-                    xy.pop()                # the batch robot didn't move on that step
+                    xy.pop()  # the batch robot didn't move on that step
                     break
             e = g * K + k
             assert res.stats.first_contact_step[e] == first
@@ -102,6 +123,7 @@ def test_the_runner_equals_a_naive_loop_over_the_pymunk_simulator(maze):
 def test_fitness_values_from_the_recorded_trajectory(maze):
     class Recorded(Coverage):
         record_trajectory = True
+
     ctrl, T = FFNN(0), 200
     genomes = np.array([braitenberg(), genomes_for(ctrl, 2, seed=9)[1]])
     target = np.array([0.5, 1.5])
@@ -109,7 +131,7 @@ def test_fitness_values_from_the_recorded_trajectory(maze):
     traj = res.stats.trajectory
     for e in range(4):
         n = res.stats.steps_run[e]
-        cells = coverage_cells(traj[e, :n + 1, :2], maze.bounds, (10, 7))
+        cells = coverage_cells(traj[e, : n + 1, :2], maze.bounds, (10, 7))
         assert set(np.flatnonzero(res.stats.explored[e]).tolist()) == cells
         np.testing.assert_array_equal(traj[e, n], res.stats.final_pose[e])
     np.testing.assert_allclose(res.per_epoch.reshape(-1), (70 - res.stats.n_explored) / 70)
@@ -118,13 +140,12 @@ def test_fitness_values_from_the_recorded_trajectory(maze):
     md = run_episodes(maze, ctrl, genomes, epochs=2, steps=T, fitness=MinDistance(target), seed=3)
     for e in range(4):
         n = res.stats.steps_run[e]
-        want = np.hypot(*(traj[e, 1:n + 1, :2] - target).T).min() if n else np.inf
+        want = np.hypot(*(traj[e, 1 : n + 1, :2] - target).T).min() if n else np.inf
         assert md.per_epoch.reshape(-1)[e] == pytest.approx(want, abs=1e-12)
     ct = run_episodes(maze, ctrl, genomes, epochs=2, steps=T, fitness=CollisionTime(no_contact=-1.0), seed=3)
     want = np.where(res.stats.first_contact_step > 0, res.stats.first_contact_step, -1.0)
     np.testing.assert_array_equal(ct.per_epoch.reshape(-1), want)
-    fd = run_episodes(maze, ctrl, genomes, epochs=2, steps=T, fitness=TolmanFd(entry=target, target=[1.0, 1.9]),
-                      seed=3)
+    fd = run_episodes(maze, ctrl, genomes, epochs=2, steps=T, fitness=TolmanFd(entry=target, target=[1.0, 1.9]), seed=3)
     d2 = run_episodes(maze, ctrl, genomes, epochs=2, steps=T, fitness=MinDistance([1.0, 1.9]), seed=3)
     np.testing.assert_allclose(fd.per_epoch, (md.per_epoch + 1) * d2.per_epoch)
 
@@ -141,7 +162,9 @@ def test_each_epoch_in_its_own_world(maze):
     np.testing.assert_array_equal(res.stats.world_index, wi.reshape(-1))
     for g in range(G):
         for k in range(K):
-            alone = run_episodes(worlds.worlds[wi[g, k]], ctrl, genomes[g:g + 1], steps=T, seeds=seeds[g:g + 1, k:k + 1])
+            alone = run_episodes(
+                worlds.worlds[wi[g, k]], ctrl, genomes[g : g + 1], steps=T, seeds=seeds[g : g + 1, k : k + 1]
+            )
             np.testing.assert_array_equal(alone.stats.final_pose[0], res.stats.final_pose[g * K + k])
             assert alone.per_epoch[0, 0] == res.per_epoch[g, k]
     # A (K,) world index and (K, 3) starts apply to every genome.
@@ -178,15 +201,21 @@ def test_results_do_not_depend_on_chunking_and_fast_noise_repeats(maze):
     assert not np.array_equal(c.stats.final_pose, a.stats.final_pose)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(genomes=np.zeros((3, 17))), r"genomes must have shape \(G, 18\) for this controller, got \(3, 17\)"),
-    (dict(world_index=[0, 0]), r"world_index must have shape \(3,\) or \(2, 3\) for 2 genomes x 3 epochs, got \(2,\)"),
-    (dict(starts=np.zeros((2, 3))), r"starts must have shape \(3, 3\) or \(2, 3, 3\) .* got \(2, 3\)"),
-    (dict(seeds=np.zeros((3, 2), dtype=int)), r"seeds must have shape \(3,\) or \(2, 3\) .* got \(3, 2\)"),
-    (dict(fitness=MinDistance(np.zeros((4, 2)))), r"targets must have shape \(P, 2\) or \(1, P, 2\) for 1 worlds"),
-    (dict(epochs=0), "epochs must be >= 1"),
-    (dict(disturbance=[None]), "1 disturbances given for 6 robots"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(genomes=np.zeros((3, 17))), r"genomes must have shape \(G, 18\) for this controller, got \(3, 17\)"),
+        (
+            dict(world_index=[0, 0]),
+            r"world_index must have shape \(3,\) or \(2, 3\) for 2 genomes x 3 epochs, got \(2,\)",
+        ),
+        (dict(starts=np.zeros((2, 3))), r"starts must have shape \(3, 3\) or \(2, 3, 3\) .* got \(2, 3\)"),
+        (dict(seeds=np.zeros((3, 2), dtype=int)), r"seeds must have shape \(3,\) or \(2, 3\) .* got \(3, 2\)"),
+        (dict(fitness=MinDistance(np.zeros((4, 2)))), r"targets must have shape \(P, 2\) or \(1, P, 2\) for 1 worlds"),
+        (dict(epochs=0), "epochs must be >= 1"),
+        (dict(disturbance=[None]), "1 disturbances given for 6 robots"),
+    ],
+)
 def test_runner_errors_name_the_sizes(maze, kwargs, message):
     args = dict(genomes=np.zeros((2, 18)), epochs=3, steps=5)
     args.update(kwargs)
@@ -203,7 +232,7 @@ def test_controller_errors():
         ESN([Reservoir.random(10), Reservoir.random(12)])
     with pytest.raises(ValueError, match="res_of has 1 entries for 2 genomes"):
         ESN(Reservoir.random(5)).kernel_args(np.zeros((2, 12)), res_of=[0])
-    assert [FFNN(h).n_weights for h in (0, 2, 4, 8)] == [18, 24, 46, 90]      # thesis §3.3.3
+    assert [FFNN(h).n_weights for h in (0, 2, 4, 8)] == [18, 24, 46, 90]  # thesis §3.3.3
     assert ESN(Reservoir.random(100)).n_weights == 202
 
 

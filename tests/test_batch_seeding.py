@@ -1,11 +1,12 @@
 """seeding.robot_rngs builds the simulator's generators (spawn_robot_rngs) exactly."""
+
 import numpy as np
 import pytest
 
 from khepera_sim.batch import seeding
 from khepera_sim.simulator import spawn_robot_rngs
 
-SEEDS = [0, 1, 7, 2 ** 32 - 1, 2 ** 32, 2 ** 63 - 1, 2 ** 64 - 1, 2 ** 64 + 3, 2 ** 127 + 11]
+SEEDS = [0, 1, 7, 2**32 - 1, 2**32, 2**63 - 1, 2**64 - 1, 2**64 + 3, 2**127 + 11]
 
 
 def same_streams(a, b, n=6):
@@ -20,7 +21,7 @@ def test_one_seed_for_several_robots(seed):
 
 
 def test_one_seed_per_robot_and_the_slow_path(monkeypatch):
-    seeds = np.random.default_rng(3).integers(0, 2 ** 63 - 1, 50)
+    seeds = np.random.default_rng(3).integers(0, 2**63 - 1, 50)
     fast = seeding.robot_rngs(seeds, [0] * len(seeds))
     monkeypatch.setattr(seeding, "_FAST", False)
     slow = seeding.robot_rngs(seeds, [0] * len(seeds))
@@ -32,7 +33,7 @@ def test_one_seed_per_robot_and_the_slow_path(monkeypatch):
 
 def test_states_equal_numpys_seed_sequence_for_any_entropy():
     rng = np.random.default_rng(0)
-    entropy = rng.integers(0, 2 ** 32, (200, 6), dtype=np.uint64).astype(np.uint32)
+    entropy = rng.integers(0, 2**32, (200, 6), dtype=np.uint64).astype(np.uint32)
     got = seeding.pcg64_states(entropy)
     for row, words in zip(entropy, got):
         ss = np.random.SeedSequence([int(v) for v in row[:4]], spawn_key=(int(row[4]), int(row[5])))

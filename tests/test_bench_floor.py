@@ -5,6 +5,7 @@ tests) to count them; if its bounds or tests drifted from the kernels', its dist
 differ from kernels.sense's on some pose. Poses are those real runs visit (recorded by the
 bench's own set-up), in the thesis maze and on gated combs.
 """
+
 import argparse
 import pathlib
 import sys
@@ -17,6 +18,7 @@ from khepera_sim.batch import kernels as K
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 import bench_floor as bf  # noqa: E402  (an importable name: numba's cache needs one)
+
 ARGS = argparse.Namespace(robots=16, steps=60, comb_genomes=2)
 
 
@@ -41,7 +43,7 @@ def test_replica_distances_equal_the_kernels(world, kind):
         bf.count_sense(p[0], p[1], p[2], int(w), geo, mc, irg, np.zeros(bf.N_COUNTERS), mine)
         np.testing.assert_array_equal(mine, dist[0])
         finite += np.isfinite(mine).sum()
-    assert finite > 0.1 * len(poses) * n_sensors        # walls in reach: the fan_quad path is exercised
+    assert finite > 0.1 * len(poses) * n_sensors  # walls in reach: the fan_quad path is exercised
 
 
 def test_counts_are_consistent_with_the_loops():
@@ -52,7 +54,7 @@ def test_counts_are_consistent_with_the_loops():
         bf.count_sense(p[0], p[1], p[2], int(w), geo, mc, irg, cnt, np.zeros(8))
         lo, hi = K.cell_range(p[0], p[1], int(w), geo)
         assert cnt[bf.N_SENSE] == 1
-        assert cnt[bf.N_BOX_VISIT] == 8 * (hi - lo)               # every sensor walks the cell's boxes
+        assert cnt[bf.N_BOX_VISIT] == 8 * (hi - lo)  # every sensor walks the cell's boxes
         assert cnt[bf.N_BOX_FAN] <= cnt[bf.N_BOX_VISIT]
         assert cnt[bf.N_EDGE_FACE] <= 4 * cnt[bf.N_BOX_FAN]
         assert cnt[bf.N_PAIR] == n_rays * cnt[bf.N_EDGE_FACE]
@@ -74,7 +76,7 @@ def test_step_counts_follow_the_recorded_steps():
 def test_unit_costs_and_floor_are_positive_and_ordered():
     u = bf.unit_costs(repeats=3, scale=0.05)
     assert all(v > 0 for v in u.values())
-    assert u["div"] > u["pair"] and u["sqrt"] > u["pair"]          # a division is not a multiply-add
+    assert u["div"] > u["pair"] and u["sqrt"] > u["pair"]  # a division is not a multiply-add
     work = {k: 1.0 for k in bf.WORK}
     total, parts = bf.physics_floor_ns(work, u)
     assert total == pytest.approx(sum(parts.values())) and total > 0

@@ -1,6 +1,7 @@
 """Nodes never outlive the bring-up that started them: a hang-up (closed terminal, dropped
 SSH) stops them as Ctrl-C does, and a SIGKILL of the launcher reaches every node through
 the kernel's parent-death signal. Real `ros2 launch` processes, real signals."""
+
 import os
 import re
 import signal
@@ -21,8 +22,8 @@ nodes:
   controller:
     parameters: {base_speed: 5.0}
 """
-GONE_WITHIN_S = 2.0          # what the bring-up promises after a SIGKILL
-POLL_BOUND_S = 20.0          # how long the test looks before it gives up
+GONE_WITHIN_S = 2.0  # what the bring-up promises after a SIGKILL
+POLL_BOUND_S = 20.0  # how long the test looks before it gives up
 
 
 def alive(pid: int) -> bool:
@@ -63,7 +64,7 @@ def launched(tmp_path):
         assert set(pids) == {"sim", "controller"}, run.text
         yield run, pids
     finally:
-        for pid in [run.p.pid, *node_pids(run).values()]:     # whatever a failed test left, by pid
+        for pid in [run.p.pid, *node_pids(run).values()]:  # whatever a failed test left, by pid
             if alive(pid):
                 os.kill(pid, signal.SIGKILL)
         run.p.wait(10)
@@ -72,7 +73,7 @@ def launched(tmp_path):
 def test_sigkill_of_the_launcher_leaves_no_node_alive_within_2_s(launched):
     run, pids = launched
     assert all(alive(p) for p in pids.values())
-    os.kill(run.p.pid, signal.SIGKILL)            # the launcher only: the nodes are in their own sessions
+    os.kill(run.p.pid, signal.SIGKILL)  # the launcher only: the nodes are in their own sessions
     run.p.wait(10)
     waited = seconds_until_gone(pids.values())
     left = [label for label, p in pids.items() if alive(p)]
@@ -82,7 +83,7 @@ def test_sigkill_of_the_launcher_leaves_no_node_alive_within_2_s(launched):
 
 def test_sighup_stops_every_node_as_ctrl_c_does(launched):
     run, pids = launched
-    os.kill(run.p.pid, signal.SIGHUP)             # what closing its terminal sends
+    os.kill(run.p.pid, signal.SIGHUP)  # what closing its terminal sends
     assert run.finish() == 0, run.text
     assert "[bringup] stopping every node (SIGHUP)" in run.text
     assert "[bringup] all stopped: sim exited with code 0, controller exited with code 0" in run.text
@@ -98,7 +99,7 @@ def test_an_unknown_parameter_in_a_bringup_file_still_stops_the_node(tmp_path):
         code = run.finish(timeout=90)
     finally:
         if run.p.poll() is None:
-            os.kill(run.p.pid, signal.SIGINT)      # it stops its nodes
+            os.kill(run.p.pid, signal.SIGINT)  # it stops its nodes
             run.p.wait(30)
     assert code == 1, run.text
     assert "[sim] khepera_sim: unknown parameter(s) ['sped_limit']" in run.text
@@ -110,19 +111,22 @@ def test_a_parameter_without_a_value_in_a_bringup_file_is_one_line_and_starts_no
     r = subprocess.run(["ros2", "launch", str(f)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "[bringup] started" not in r.stdout, r.stdout + r.stderr
     assert r.stderr.strip().splitlines() == [
-        f"bringup: bring-up file {f}: nodes.sim.parameters: world has no value (give one, or leave it out)"]
+        f"bringup: bring-up file {f}: nodes.sim.parameters: world has no value (give one, or leave it out)"
+    ]
 
 
 # --- the stand-in that arms the signal, and nodes that arm themselves --------------------------------
 def test_the_stand_in_does_not_start_a_node_whose_launcher_is_already_gone(tmp_path):
     marker = tmp_path / "ran"
-    env = dict(os.environ, **{parent_death.LAUNCHER_ENV: str(os.getpid() + 1_000_000)})   # not our parent
-    r = subprocess.run([sys.executable, "-S", "-E", parent_death.__file__, "/bin/touch", str(marker)], env=env,
-                       timeout=30)
+    env = dict(os.environ, **{parent_death.LAUNCHER_ENV: str(os.getpid() + 1_000_000)})  # not our parent
+    r = subprocess.run(
+        [sys.executable, "-S", "-E", parent_death.__file__, "/bin/touch", str(marker)], env=env, timeout=30
+    )
     assert r.returncode == parent_death.EXIT_LAUNCHER_GONE and not marker.exists()
     env[parent_death.LAUNCHER_ENV] = str(os.getpid())
-    r = subprocess.run([sys.executable, "-S", "-E", parent_death.__file__, "/bin/touch", str(marker)], env=env,
-                       timeout=30)
+    r = subprocess.run(
+        [sys.executable, "-S", "-E", parent_death.__file__, "/bin/touch", str(marker)], env=env, timeout=30
+    )
     assert r.returncode == 0 and marker.exists()
 
 
@@ -130,10 +134,19 @@ def test_a_node_behind_a_forking_wrapper_dies_with_the_wrapper():
     # `sh -c 'ros2 run ...; true'` forks the node instead of exec'ing it: the node's own
     # start-up arms the signal (the launcher's stand-in only reaches the wrapper).
     env = dict(os.environ, **{parent_death.LAUNCHER_ENV: str(os.getpid())})
-    wrapper = subprocess.Popen(["sh", "-c", "ros2 run khepera_sim sim --ros-args -p world:=arena "
-                                "-p camera_enabled:=false -p top_view_rate_hz:=0.0; true"],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               start_new_session=True)
+    wrapper = subprocess.Popen(
+        [
+            "sh",
+            "-c",
+            "ros2 run khepera_sim sim --ros-args -p world:=arena "
+            "-p camera_enabled:=false -p top_view_rate_hz:=0.0; true",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     node = None
     try:
         for line in wrapper.stdout:

@@ -3,6 +3,7 @@ controller`: the model file's meta says its inputs, the node subscribes to the c
 runs the trainer's pre-processing and answers each proximity reading with the command
 the model gives on the features of that step's frame, exactly as offline on the same
 frames. Plus the pure frame/reading join and the loader's checks."""
+
 import numpy as np
 import pytest
 from khepera_msgs.msg import Proximity, WheelSpeeds
@@ -18,7 +19,7 @@ from khepera_learning.model_io import ModelFileError, save_ffnn
 from ros_harness import SENSOR_QOS, NodeProcess, Probe
 
 
-MS = 1_000_000      # stamps in ns: a 0.1 s step is 100 ms
+MS = 1_000_000  # stamps in ns: a 0.1 s step is 100 ms
 
 
 def frames(n, seed=0):
@@ -40,10 +41,10 @@ def test_a_reading_gets_the_frame_of_its_own_step(inputs):
     imgs = frames(3)
     want = pipeline_features(imgs, inputs)
     cam = CameraInputs(inputs)
-    assert cam.reading(100 * MS, "r0") == [] and cam.waiting             # its frame is not in yet
-    got = cam.frame(100 * MS, imgs[0])                                   # the frame of step 100 completes it
+    assert cam.reading(100 * MS, "r0") == [] and cam.waiting  # its frame is not in yet
+    got = cam.frame(100 * MS, imgs[0])  # the frame of step 100 completes it
     assert [t for t, _ in got] == ["r0"] and np.array_equal(got[0][1], want[0])
-    cam.frame(200 * MS, imgs[1])                                         # the frame first this time
+    cam.frame(200 * MS, imgs[1])  # the frame first this time
     got = cam.reading(200 * MS, "r1")
     assert [t for t, _ in got] == ["r1"] and np.array_equal(got[0][1], want[1])
 
@@ -52,13 +53,13 @@ def test_a_late_frame_releases_the_reading_with_the_newest_earlier_one():
     imgs = frames(2)
     want = pipeline_features(imgs, "image")
     cam = CameraInputs("image")
-    assert cam.release() == []                                     # nothing waiting
-    assert cam.reading(50 * MS, "r") == [] and cam.release() == [("r", None)]   # no frame at all yet: None
+    assert cam.release() == []  # nothing waiting
+    assert cam.reading(50 * MS, "r") == [] and cam.release() == [("r", None)]  # no frame at all yet: None
     cam.frame(100 * MS, imgs[0])
     assert cam.reading(200 * MS, "a") == []
-    assert [(t, f.tolist()) for t, f in cam.release()] == [("a", want[0].tolist())]   # timed out
+    assert [(t, f.tolist()) for t, f in cam.release()] == [("a", want[0].tolist())]  # timed out
     assert cam.reading(300 * MS, "b") == []
-    got = cam.reading(400 * MS, "c")                                    # the next reading releases the older one
+    got = cam.reading(400 * MS, "c")  # the next reading releases the older one
     assert [t for t, _ in got] == ["b"] and cam.waiting
     got = cam.frame(400 * MS, imgs[1])
     assert [t for t, _ in got] == ["c"] and np.array_equal(got[0][1], want[1])
@@ -72,7 +73,7 @@ def test_unknown_camera_inputs_are_refused():
 def camera_model(path, inputs="image", n_inputs=144, seed=4):
     res = Reservoir.random(30, 0.1, 0.9, n_inputs=n_inputs, seed=seed)
     w_out = np.random.default_rng(seed).uniform(-0.3, 0.3, size=(2, res.n + 1))
-    w_out[:, -1] = [0.3, 0.2]                   # a bias: the robot moves, so the frames change
+    w_out[:, -1] = [0.3, 0.2]  # a bias: the robot moves, so the frames change
     model = ESNModel(res, w_out)
     model.save(path, inputs=inputs, in_scale=1.0, in_offset=0.0, out_scale=20.0, integer_outputs=True)
     return model
@@ -90,7 +91,7 @@ def test_the_loader_takes_the_inputs_from_the_file(tmp_path):
     save_ffnn(tmp_path / "odd.npz", FFNN(8, 0, 2), np.zeros(18), inputs="sonar")
     with pytest.raises(ModelFileError, match=r"odd.npz: meta key 'inputs' must be one of"):
         load_controller(tmp_path / "odd.npz")
-    save_ffnn(tmp_path / "ir.npz", FFNN(8, 0, 2), np.zeros(18))       # chapter 3 files: no "inputs"
+    save_ffnn(tmp_path / "ir.npz", FFNN(8, 0, 2), np.zeros(18))  # chapter 3 files: no "inputs"
     assert load_controller(tmp_path / "ir.npz").inputs == "ir"
 
 
@@ -104,8 +105,9 @@ def test_the_controller_node_drives_a_camera_model_as_offline(tmp_path):
     from khepera_sim.world import load_world
 
     model = camera_model(tmp_path / "cam.npz")
-    ctl = NodeProcess("anticipation", "controller", params={"model_path": str(tmp_path / "cam.npz"),
-                                                             "camera_wait_s": 1.0}).start()
+    ctl = NodeProcess(
+        "anticipation", "controller", params={"model_path": str(tmp_path / "cam.npz"), "camera_wait_s": 1.0}
+    ).start()
     world = load_world("arena")
     sim, cam = Simulator(world, seed=3, speed_limit_units=20), CameraModel(width=80, height=60)
     frames_sent, got = [], []
@@ -136,12 +138,15 @@ def test_the_controller_node_drives_a_camera_model_as_offline(tmp_path):
                 s = sim.robots[0]
                 img = render_camera(s.pose, world.segments, sim.scene_circles(), cam, sim.model)
                 frames_sent.append(img)
-                msgs = [proximity_msg(t, "khepera/base_link", s.proximity, [0.1] * 8),
-                        image_msg(t, "khepera/camera", img)]
-                for m in (msgs if step % 2 == 0 else msgs[::-1]):     # the frame first or last
+                msgs = [
+                    proximity_msg(t, "khepera/base_link", s.proximity, [0.1] * 8),
+                    image_msg(t, "khepera/camera", img),
+                ]
+                for m in msgs if step % 2 == 0 else msgs[::-1]:  # the frame first or last
                     (prox_pub if isinstance(m, Proximity) else img_pub).publish(m)
-                probe.wait_until(lambda: len(probe.messages(cmd)) > step, timeout=30,
-                                 what=f"the command of step {step}")
+                probe.wait_until(
+                    lambda: len(probe.messages(cmd)) > step, timeout=30, what=f"the command of step {step}"
+                )
                 c = probe.messages(cmd)[step]
                 assert abs(c.header.stamp.sec + 1e-9 * c.header.stamp.nanosec - t) < 1e-6
                 got.append((c.left, c.right))
@@ -155,4 +160,4 @@ def test_the_controller_node_drives_a_camera_model_as_offline(tmp_path):
         x, y = model.step(x, f)
         want.append(tuple(np.clip(np.rint(20.0 * y), -20, 20)))
     assert got == want
-    assert len(set(got)) > 1                                        # the frames (and commands) changed
+    assert len(set(got)) > 1  # the frames (and commands) changed

@@ -1,5 +1,6 @@
 """The camera node as its own process: capture from a generated video file, images on the
 topic, the tracker's heading changes of a known rotation, a source that appears late."""
+
 import math
 
 import numpy as np
@@ -32,7 +33,7 @@ def test_video_file_to_images_and_heading_changes(tmp_path):
         img = probe.messages(images)[-1]
         assert (img.width, img.height, img.encoding, img.step) == (320, 240, "rgb8", 960)
         rgb = image_to_array(img)
-        assert rgb[..., 0].max() > 150                          # the red landmark is in it
+        assert rgb[..., 0].max() > 150  # the red landmark is in it
         deltas = [m.delta_rad for m in probe.messages(heading)]
         assert max(abs(d - math.radians(STEP_DEG)) for d in deltas) < TOL_VIDEO_RAD, np.degrees(deltas)
         assert all(m.period_s > 0 for m in probe.messages(heading))
@@ -42,9 +43,13 @@ def test_video_file_to_images_and_heading_changes(tmp_path):
 
 def test_a_source_that_is_missing_at_start_is_reported_then_picked_up(tmp_path):
     video = tmp_path / "late.avi"
-    cam = NodeProcess("khepera_driver", "camera", params=dict(source=str(video), reconnect_backoff_min_s=0.2,
-                                                              reconnect_backoff_max_s=0.4,
-                                                              diagnostics_period_s=0.2))
+    cam = NodeProcess(
+        "khepera_driver",
+        "camera",
+        params=dict(
+            source=str(video), reconnect_backoff_min_s=0.2, reconnect_backoff_max_s=0.4, diagnostics_period_s=0.2
+        ),
+    )
     with cam, Probe("camera_late") as probe:
         diag = probe.subscribe(DiagnosticArray, "/diagnostics", STATE_QOS)
         images = probe.subscribe(Image, "/khepera/camera/image_raw", SENSOR_QOS)
@@ -58,12 +63,15 @@ def test_a_source_that_is_missing_at_start_is_reported_then_picked_up(tmp_path):
         assert cam.proc.poll() is None
 
 
-@pytest.mark.parametrize("params,words", [
-    ({"width": 0}, "'width' and 'height' must both be 0"),
-    ({"landmark_hue_min": 300}, "'landmark_hue_min' must be an integer in [0, 179]"),
-    ({"source": " "}, "camera source must be"),
-    ({"nope": 1}, "unknown parameter(s) ['nope']"),
-])
+@pytest.mark.parametrize(
+    "params,words",
+    [
+        ({"width": 0}, "'width' and 'height' must both be 0"),
+        ({"landmark_hue_min": 300}, "'landmark_hue_min' must be an integer in [0, 179]"),
+        ({"source": " "}, "camera source must be"),
+        ({"nope": 1}, "unknown parameter(s) ['nope']"),
+    ],
+)
 def test_bad_parameters_exit_with_code_2(params, words):
     p = NodeProcess("khepera_driver", "camera", params=params).start()
     assert p.wait_exit(30) == 2

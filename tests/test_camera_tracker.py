@@ -1,5 +1,6 @@
 """Landmark tracker (pure) on frames rendered by the simulator's camera, and the OpenCV
 frame source on a generated video file."""
+
 import math
 
 import cv2
@@ -31,8 +32,7 @@ def rotating_frames(start_deg, step_deg, n):
     return [render(math.radians(start_deg + k * step_deg)) for k in range(n)]
 
 
-@pytest.mark.parametrize("start_deg,step_deg,n", [(-14.0, 2.0, 15), (7.0, -1.0, 15), (-3.0, 0.5, 15),
-                                                    (-15.0, 5.0, 7)])
+@pytest.mark.parametrize("start_deg,step_deg,n", [(-14.0, 2.0, 15), (7.0, -1.0, 15), (-3.0, 0.5, 15), (-15.0, 5.0, 7)])
 def test_heading_change_of_a_known_rotation_is_within_tolerance(start_deg, step_deg, n):
     # The landmark stays inside the 60 degree view over the whole sweep.
     tr = LandmarkTracker()
@@ -51,9 +51,9 @@ def test_heading_change_of_a_known_rotation_is_within_tolerance(start_deg, step_
 def test_bearing_matches_the_pinhole_geometry():
     theta = math.radians(10.0)
     obs = observe(render(theta))
-    true = math.atan2(0.0, 0.95 - 0.30) - theta          # landmark straight along +x
+    true = math.atan2(0.0, 0.95 - 0.30) - theta  # landmark straight along +x
     assert obs.seen and obs.bearing_rad == pytest.approx(true, abs=math.radians(0.3))
-    assert obs.centroid_px[0] > CAM.width / 2              # turned left: the landmark is right of centre
+    assert obs.centroid_px[0] > CAM.width / 2  # turned left: the landmark is right of centre
 
 
 def test_column_bearings_agree_with_the_renderer():
@@ -64,10 +64,10 @@ def test_column_bearings_agree_with_the_renderer():
 
 def test_a_landmark_out_of_view_gives_no_heading_change():
     tr = LandmarkTracker()
-    assert tr.update(render(0.0), 0.0).delta_rad is None       # first frame: nothing to compare
-    out = tr.update(render(math.radians(90.0)), 0.1)           # landmark outside the 60 degree view
+    assert tr.update(render(0.0), 0.0).delta_rad is None  # first frame: nothing to compare
+    out = tr.update(render(math.radians(90.0)), 0.1)  # landmark outside the 60 degree view
     assert not out.observation.seen and out.delta_rad is None
-    assert tr.update(render(math.radians(2.0)), 0.2).delta_rad is None   # back in view: restart
+    assert tr.update(render(math.radians(2.0)), 0.2).delta_rad is None  # back in view: restart
     assert tr.update(render(math.radians(3.0)), 0.3).delta_rad == pytest.approx(math.radians(1.0), abs=TOL_RAD)
 
 
@@ -76,20 +76,20 @@ def test_reset_breaks_the_chain_and_jumps_are_rejected():
     tr.update(render(0.0), 0.0)
     tr.reset()
     assert tr.update(render(math.radians(1.0)), 0.1).delta_rad is None
-    assert tr.update(render(math.radians(-20.0)), 0.2).delta_rad is None     # 21 degrees: rejected
+    assert tr.update(render(math.radians(-20.0)), 0.2).delta_rad is None  # 21 degrees: rejected
     assert tr.rejected == 1
 
 
 def test_other_colours_are_not_the_landmark():
     green = [(0.95, 0.52, 0.03, 0.15, (0, 200, 0), "landmark")]
     assert not observe(render(0.0, circles=green)).seen
-    cfg = TrackerConfig(hue_min=50, hue_max=70)                              # a green landmark
+    cfg = TrackerConfig(hue_min=50, hue_max=70)  # a green landmark
     assert observe(render(0.0, circles=green), cfg).seen
 
 
 def test_the_largest_blob_wins_and_specks_are_ignored():
     img = render(0.0)
-    img[10:12, 10:12] = RED                                # a 4-pixel speck: opened away
+    img[10:12, 10:12] = RED  # a 4-pixel speck: opened away
     obs = observe(img)
     assert obs.seen and obs.centroid_px[0] > 100
 
@@ -146,7 +146,7 @@ def test_a_missing_source_backs_off_and_opens_once_it_appears(tmp_path):
     path = tmp_path / "later.avi"
     src = FrameSource(str(path), backoff_min_s=1.0, backoff_max_s=4.0)
     assert src.read(now=0.0) is None and "does not exist" in src.last_error
-    assert src.read(now=0.5) is None and src.open_failures == 1           # still backing off
+    assert src.read(now=0.5) is None and src.open_failures == 1  # still backing off
     assert src.read(now=1.0) is None and src.next_attempt == pytest.approx(3.0)
     write_video(path, rotating_frames(0.0, 1.0, 2))
     assert src.read(now=3.0) is not None and src.counters["opens"] == 1
@@ -180,5 +180,5 @@ def test_a_live_source_that_stops_giving_frames_is_reopened(tmp_path):
     assert src.read(now=0.0) is not None and src.read(now=0.1) is not None
     assert [src.read(now=0.2 + 0.1 * k) for k in range(3)] == [None] * 3
     assert not src.is_open and src.counters["drops"] == 1 and "stopped giving frames" in src.last_error
-    assert src.read(now=0.8) is None                       # backing off (until 0.4 + 0.5 s)
+    assert src.read(now=0.8) is None  # backing off (until 0.4 + 0.5 s)
     assert src.read(now=0.9) is not None and src.counters["opens"] == 2

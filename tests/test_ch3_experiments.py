@@ -1,6 +1,7 @@
 """Chapter-3 experiments (khepera_experiments.ch3_*) on tiny budgets: the same seed gives
 the same numbers, the anticipation module learns the heading change, and every
 experiment command writes its results folder (table.md beside the thesis, raw data, PNGs)."""
+
 import json
 import subprocess
 
@@ -12,8 +13,12 @@ from khepera_common.profiles import get_profile
 from khepera_experiments import ch3_cli
 from khepera_experiments.ch3_anticipation import am_setting, anticipation_model, sample_heading_changes, train_am
 from khepera_experiments.ch3_evolution import evolution_setting, evolve_run
-from khepera_experiments.ch3_validation import (calibration_disturbance, evaluate_controller, go_forward,
-                                                wear_disturbance)
+from khepera_experiments.ch3_validation import (
+    calibration_disturbance,
+    evaluate_controller,
+    go_forward,
+    wear_disturbance,
+)
 from khepera_learning.model_io import load_ffnn
 
 THESIS = get_profile("thesis")
@@ -53,6 +58,7 @@ def test_the_anticipation_module_learns_the_heading_change():
 def _quick_am(tmp_path):
     r = train_am(am_setting(0, THESIS, samples=300, train=240, iterations=15), 0, 9)
     from khepera_experiments.ch3_anticipation import save_am
+
     path = save_am(tmp_path / "am.npz", r["genome"], 0, THESIS)
     return load_anticipation(path, control_period_s=THESIS.control_period_s)
 
@@ -74,29 +80,83 @@ def test_correction_undoes_the_go_forward_disturbance(tmp_path):
 
 def test_evaluate_controller_same_noise_in_every_case():
     genome = np.zeros(18)
-    genome[[8, 17]] = 0.5                      # straight ahead, 9 units
+    genome[[8, 17]] = 0.5  # straight ahead, 9 units
     a = evaluate_controller(0, genome, THESIS, n_runs=6, steps=60, seed=3)
     b = evaluate_controller(0, genome, THESIS, n_runs=6, steps=60, seed=3)
     np.testing.assert_array_equal(a["fitness"], b["fitness"])
-    w = evaluate_controller(0, genome, THESIS, n_runs=6, steps=60, seed=3,
-                            disturbance=wear_disturbance(THESIS, 60))
-    assert not np.array_equal(a["fitness"], w["fitness"]) or not np.array_equal(a["first_contact"],
-                                                                                 w["first_contact"])
+    w = evaluate_controller(0, genome, THESIS, n_runs=6, steps=60, seed=3, disturbance=wear_disturbance(THESIS, 60))
+    assert not np.array_equal(a["fitness"], w["fitness"]) or not np.array_equal(a["first_contact"], w["first_contact"])
     with pytest.raises(ValueError, match="needs an anticipation model"):
         evaluate_controller(0, genome, THESIS, n_runs=2, steps=5, a_s=1.0)
 
 
 def test_every_experiment_command_writes_its_results_folder(tmp_path):
     t31, t32, am, gf, dist, models = (tmp_path / n for n in ("t31", "t32", "am", "gf", "dist", "models"))
-    assert ch3_cli.table31(["--hidden", "0", "2", "--runs", "2", "--evals", "40", "--popsize", "10",
-                            "--steps", "30", "--backend", "local:1", "--out", str(t31)]) == 0
+    assert (
+        ch3_cli.table31(
+            [
+                "--hidden",
+                "0",
+                "2",
+                "--runs",
+                "2",
+                "--evals",
+                "40",
+                "--popsize",
+                "10",
+                "--steps",
+                "30",
+                "--backend",
+                "local:1",
+                "--out",
+                str(t31),
+            ]
+        )
+        == 0
+    )
     assert ch3_cli.table32(["--from", str(t31), "--runs", "8", "--steps", "30", "--out", str(t32)]) == 0
-    assert ch3_cli.anticipation(["--hidden", "0", "--reps", "2", "--iterations", "2", "--samples", "100",
-                                 "--train", "80", "--backend", "local:1", "--out", str(am)]) == 0
+    assert (
+        ch3_cli.anticipation(
+            [
+                "--hidden",
+                "0",
+                "--reps",
+                "2",
+                "--iterations",
+                "2",
+                "--samples",
+                "100",
+                "--train",
+                "80",
+                "--backend",
+                "local:1",
+                "--out",
+                str(am),
+            ]
+        )
+        == 0
+    )
     amf = am / "anticipation_h0.npz"
     assert ch3_cli.goforward(["--am", str(amf), "--runs", "2", "--steps", "40", "--out", str(gf)]) == 0
-    assert ch3_cli.disturbed(["--from", str(t31), "--am", str(amf), "--runs", "4", "--steps", "30",
-                              "--wheels", "left", "--out", str(dist)]) == 0
+    assert (
+        ch3_cli.disturbed(
+            [
+                "--from",
+                str(t31),
+                "--am",
+                str(amf),
+                "--runs",
+                "4",
+                "--steps",
+                "30",
+                "--wheels",
+                "left",
+                "--out",
+                str(dist),
+            ]
+        )
+        == 0
+    )
     assert ch3_cli.models(["--from", str(t31), "--am", str(amf), "--hidden", "2", "--dest", str(models)]) == 0
     for folder, pngs in ((t31, 2), (t32, 0), (am, 1), (gf, 3), (dist, 0)):
         text = (folder / "table.md").read_text()
@@ -112,8 +172,13 @@ def test_every_experiment_command_writes_its_results_folder(tmp_path):
 
 def test_a_missing_source_folder_is_a_one_line_error(tmp_path):
     """The installed console script: exit 2 and one line naming the file."""
-    proc = subprocess.run(["ros2", "run", "khepera_experiments", "ch3_table32", "--from", str(tmp_path / "nowhere")],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch3_table32", "--from", str(tmp_path / "nowhere")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.strip().splitlines() == [f"table32: {tmp_path / 'nowhere' / 'results.json'}: no results of "
-                                                f"ch3_table31 here (run its command first)"]
+    assert proc.stderr.strip().splitlines() == [
+        f"table32: {tmp_path / 'nowhere' / 'results.json'}: no results of ch3_table31 here (run its command first)"
+    ]

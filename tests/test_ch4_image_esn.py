@@ -2,6 +2,7 @@
 the teacher's stop at the ball, the W_in input scaling chosen with the ridge by blocked
 cross-validation on the demonstrations alone, and that choice the one the model file holds;
 ch4_models rebuilds the demonstrations the way ch4_table44 records them."""
+
 import numpy as np
 import pytest
 
@@ -26,8 +27,8 @@ def test_a_demonstration_ends_at_the_teachers_first_stop(tmp_path):
     full = commands(ball_demonstration_bag(tmp_path / "full", 400, seed=STOPPING_SCENE))
     ended = commands(ball_demonstration_bag(tmp_path / "ended", 400, seed=STOPPING_SCENE, end_at_stop=True))
     stops = np.all(full == 0, axis=1)
-    assert stops.sum() > 100                         # the dwell the option removes
-    assert not np.all(ended == 0, axis=1).any()      # the trailing stop is dropped by the dataset
+    assert stops.sum() > 100  # the dwell the option removes
+    assert not np.all(ended == 0, axis=1).any()  # the trailing stop is dropped by the dataset
     first_stop = int(np.argmax(stops))
     np.testing.assert_array_equal(ended, full[:first_stop])
 
@@ -73,6 +74,7 @@ def test_unit_scaling_saturates_the_reservoir_on_the_camera_inputs(image_demos):
     """Why the scaling is a choice at all: Table 4.2's U[-1, 1] on 144 inputs near 0.33
     drives most reservoir states to |x| > 0.95; the grid's smaller values do not."""
     from khepera_learning.esn import run_states, warm_state
+
     X = np.concatenate(image_demos[0])
     base = Reservoir.random(100, 0.05, 0.8, n_inputs=144, seed=7)
     sat = []

@@ -2,6 +2,7 @@
 demonstrations choose. A tiny run's report holds what the same functions give on its bags:
 a reader recomputes the thesis rule set's key accuracy and the selection, and a broken
 split by ball visibility or a selection on the wrong set is caught."""
+
 import json
 import subprocess
 
@@ -15,8 +16,25 @@ from lbd_training.model_fitting import commands_of, seeds_from, select_mpl_s
 
 def test_a_tiny_run_reports_what_its_bags_give(tmp_path):
     out = tmp_path / "mpl"
-    r = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_mpl", "--out", str(out), "--demos", "2",
-                        "--demo-steps", "60", "--repetitions", "2"], capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "khepera_experiments",
+            "ch4_mpl",
+            "--out",
+            str(out),
+            "--demos",
+            "2",
+            "--demo-steps",
+            "60",
+            "--repetitions",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads((out / "report.json").read_text())
     report = (out / "report.md").read_text()
@@ -38,7 +56,7 @@ def test_a_tiny_run_reports_what_its_bags_give(tmp_path):
             assert row["accuracy_seen"] == hit[seen2].mean() and row["accuracy_unseen"] == hit[~seen2].mean()
         assert sum(row["confusion"].values()) == len(X2)
     for p, seed in zip(doc["grid"]["per_seed"], seeds):
-        s, tol, cv = select_mpl_s(X1, Y1, seed)           # on set 1 only
+        s, tol, cv = select_mpl_s(X1, Y1, seed)  # on set 1 only
         assert (p["s"], p["tolerance"]) == (s, tol) and np.allclose(p["cv_key_accuracy"], cv)
 
 
@@ -48,17 +66,21 @@ def test_reading_a_rule_set_splits_by_whether_the_ball_is_in_view():
     X[10:, 5] = 0.9
     Y = np.vstack([np.tile([4, 8], (10, 1)), np.tile([12, 12], (10, 1))]) / 20
     seen = np.r_[np.zeros(10, bool), np.ones(10, bool)]
-    m = mpl.fit_mpl(X, Y, s=6, seed=0, tolerance=0.1)           # every rule holds the telling input
+    m = mpl.fit_mpl(X, Y, s=6, seed=0, tolerance=0.1)  # every rule holds the telling input
     r = read_rule_set(m, X, Y, seen)
     assert r["accuracy"] == r["accuracy_unseen"] == r["accuracy_seen"] == 1.0 and r["left_unseen"] == 1.0
     assert r["median_voters"] == 10 and r["confusion"] == {"4,8 -> 4,8": 10, "12,12 -> 12,12": 10}
-    m1 = mpl.fit_mpl(X, Y, s=1, seed=0, tolerance=0.1)          # mostly background rules: all match
+    m1 = mpl.fit_mpl(X, Y, s=1, seed=0, tolerance=0.1)  # mostly background rules: all match
     r1 = read_rule_set(m1, X, Y, seen)
     assert r1["median_voters"] > 10
 
 
 def test_a_bad_count_is_one_line_before_any_demonstration(tmp_path):
-    r = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_mpl", "--out", str(tmp_path / "m"),
-                        "--repetitions", "0"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch4_mpl", "--out", str(tmp_path / "m"), "--repetitions", "0"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and "--repetitions must be at least 1, got 0" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "m").exists()

@@ -2,6 +2,7 @@
 ball on the robot's left, rear and right; the time-to-reach cells; and a tiny whole run,
 whose experiment 1 takes every repetition's controller of every model (§4.5.2: 11 trials on
 11 controllers) and whose Table 4.5 covers every model."""
+
 import json
 import subprocess
 
@@ -18,8 +19,8 @@ def test_starts_put_the_ball_at_the_asked_bearing_and_distance(bearing):
     ball = (0.52, 0.52)
     for x, y, th in ball_starts(ball, 5, seed=3, distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing):
         assert np.hypot(ball[0] - x, ball[1] - y) == pytest.approx(T45_DISTANCE)
-        rel = np.degrees(np.arctan2(ball[1] - y, ball[0] - x) - th) % 360     # CCW from the heading
-        assert abs((rel - bearing + 180) % 360 - 180) < 20                       # ~5 degrees sd of noise
+        rel = np.degrees(np.arctan2(ball[1] - y, ball[0] - x) - th) % 360  # CCW from the heading
+        assert abs((rel - bearing + 180) % 360 - 180) < 20  # ~5 degrees sd of noise
 
 
 def test_a_cell_is_min_to_max_of_the_reaching_trials():
@@ -30,10 +31,31 @@ def test_a_cell_is_min_to_max_of_the_reaching_trials():
 
 def test_a_tiny_run_writes_experiment_1_and_table_45_for_every_model(tmp_path):
     out = tmp_path / "t44"
-    args = ["--out", str(out), "--demos", "1", "--demo-steps", "100", "--repetitions", "2", "--iterations", "5",
-            "--trials", "2", "--time-limit", "1", "--t45-reps", "2", "--t45-time-limit", "1", "--jobs", "2"]
-    r = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_table44", *args],
-                       capture_output=True, text=True, timeout=600)
+    args = [
+        "--out",
+        str(out),
+        "--demos",
+        "1",
+        "--demo-steps",
+        "100",
+        "--repetitions",
+        "2",
+        "--iterations",
+        "5",
+        "--trials",
+        "2",
+        "--time-limit",
+        "1",
+        "--t45-reps",
+        "2",
+        "--t45-time-limit",
+        "1",
+        "--jobs",
+        "2",
+    ]
+    r = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch4_table44", *args], capture_output=True, text=True, timeout=600
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     report = (out / "report.md").read_text()
     assert "Table 4.5" in report and "| image ESN |" in report.split("Table 4.5")[1]

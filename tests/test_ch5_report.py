@@ -1,6 +1,7 @@
 """Table 5.5's report (khepera_experiments.tolman_experiments.write_table55) from made-up
 run results: the medians, bests and the time line are the runs' own, and a partial
 campaign says so."""
+
 import pathlib
 from types import SimpleNamespace
 
@@ -10,8 +11,15 @@ from khepera_experiments.tolman_experiments import summarise, write_table55
 
 
 def run(success, fitness, wall, steps):
-    return {"best_fitness": fitness, "test_successes": success, "test_steps": np.array(steps), "wall_s": wall,
-            "champion_fitness": fitness, "test_fitness": 2 * fitness, "champion_validation_successes": success}
+    return {
+        "best_fitness": fitness,
+        "test_successes": success,
+        "test_steps": np.array(steps),
+        "wall_s": wall,
+        "champion_fitness": fitness,
+        "test_fitness": 2 * fitness,
+        "champion_validation_successes": success,
+    }
 
 
 def test_table55_rows_and_time_line(tmp_path: pathlib.Path):
@@ -20,7 +28,7 @@ def test_table55_rows_and_time_line(tmp_path: pathlib.Path):
     cells = {("fd", "esn"): esn, ("fd", "neat"): neat}
     s = summarise(esn)
     assert (s["best_success"], s["median_success"], s["best_fitness"], s["median_fitness"]) == (96, 40.0, 0.05, 0.2)
-    assert (s["steps_best"], s["steps_mean"]) == (80, 90.0)          # the best run's (run 1) successes only
+    assert (s["steps_best"], s["steps_mean"]) == (80, 90.0)  # the best run's (run 1) successes only
     write_table55(tmp_path, cells, SimpleNamespace(runs=16, budget=200_000), elapsed=12.0)
     text = (tmp_path / "table.md").read_text()
     assert "| F_d | ESN | 3 | 0.05 | 0.2 | 96 | 40.0 | 48.7 ± 35.6 |" in text

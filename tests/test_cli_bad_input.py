@@ -1,6 +1,7 @@
 """Bad input from the command line, as a user types it: separate processes, real files,
 real ptys. Nothing of the user's is destroyed, every configuration error is one line and
 exit code 2, a too-fast Twist keeps its curvature, floods of bad commands are throttled."""
+
 import math
 import os
 import pathlib
@@ -63,7 +64,7 @@ def test_a_namespaced_params_file_is_still_accepted(tmp_path):
     f = tmp_path / "p.yaml"
     f.write_text("/lab:\n  khepera_sim:\n    ros__parameters:\n      speed_limit: 500.0\n")
     r = run(["ros2", "run", "khepera_sim", "sim", "--ros-args", "-r", "__ns:=/lab", "--params-file", str(f)])
-    one_line_error(r, "parameter 'speed_limit' must be in")      # the file's value reached the node
+    one_line_error(r, "parameter 'speed_limit' must be in")  # the file's value reached the node
 
 
 def test_bad_worlds_and_robot_lists_name_the_problem(tmp_path):
@@ -100,9 +101,12 @@ def test_emulator_refuses_to_replace_a_file_a_foreign_link_or_use_an_impossible_
     foreign.symlink_to(precious)
     blocker = tmp_path / "plain_file"
     blocker.write_text("")
-    for link, words in [(precious, "exists and is a file"), (foreign, "is a link to"),
-                        (tmp_path, "is a directory"),
-                        (blocker / "sub" / "ttyKH0", "does not exist and can't be created")]:
+    for link, words in [
+        (precious, "exists and is a file"),
+        (foreign, "is a link to"),
+        (tmp_path, "is a directory"),
+        (blocker / "sub" / "ttyKH0", "does not exist and can't be created"),
+    ]:
         r = run(["ros2", "run", "khepera_sim", "serial_emulator", "--ros-args", "-p", f"link_path:={link}"])
         one_line_error(r, words)
     assert precious.read_text() == "my notes\n"
@@ -111,7 +115,7 @@ def test_emulator_refuses_to_replace_a_file_a_foreign_link_or_use_an_impossible_
 
 def test_emulator_reuses_its_own_stale_link(tmp_path):
     link = tmp_path / "ttyKH0"
-    link.symlink_to("/dev/pts/999")          # left behind by an emulator that was killed
+    link.symlink_to("/dev/pts/999")  # left behind by an emulator that was killed
     with NodeProcess("khepera_sim", "serial_emulator", params={"link_path": str(link)}) as emu:
         emu.wait_for_log("virtual Khepera II on")
         assert os.readlink(link).startswith("/dev/pts/") and os.readlink(link) != "/dev/pts/999"
@@ -122,15 +126,22 @@ def test_emulator_reuses_its_own_stale_link(tmp_path):
 # --- the sim node: commands -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    proc = NodeProcess("khepera_sim", "sim", params={"start_paused": True, "camera_enabled": False,
-                                                      "world": "arena", "command_timeout_s": 0.0})
+    proc = NodeProcess(
+        "khepera_sim",
+        "sim",
+        params={"start_paused": True, "camera_enabled": False, "world": "arena", "command_timeout_s": 0.0},
+    )
     proc.start()
     probe = Probe("bad_input")
-    subs = dict(wheels=probe.subscribe(WheelSpeeds, "/khepera/wheel_speeds", STATE_QOS),
-                contact=probe.subscribe(Contact, "/khepera/contact", STATE_QOS))
-    pubs = dict(twist=probe.publisher(Twist, "/khepera/cmd_vel", COMMAND_QOS),
-                teleop=probe.publisher(Twist, "/cmd_vel", COMMAND_QOS),
-                wheels=probe.publisher(WheelSpeeds, "/khepera/wheel_cmd", COMMAND_QOS))
+    subs = dict(
+        wheels=probe.subscribe(WheelSpeeds, "/khepera/wheel_speeds", STATE_QOS),
+        contact=probe.subscribe(Contact, "/khepera/contact", STATE_QOS),
+    )
+    pubs = dict(
+        twist=probe.publisher(Twist, "/khepera/cmd_vel", COMMAND_QOS),
+        teleop=probe.publisher(Twist, "/cmd_vel", COMMAND_QOS),
+        wheels=probe.publisher(WheelSpeeds, "/khepera/wheel_cmd", COMMAND_QOS),
+    )
     for sub in subs.values():
         probe.wait_for_publishers(sub)
     for pub in pubs.values():
@@ -179,7 +190,7 @@ def test_a_flood_of_nan_commands_logs_about_one_line_a_second(sim):
     sent = 400
     for _ in range(sent):
         pub.publish(twist(math.nan, 0.0))
-        time.sleep(0.001)            # pace the flood so that the node takes most of it in
+        time.sleep(0.001)  # pace the flood so that the node takes most of it in
     # A valid command after the flood: once it is executed, the flood has been handled.
     wheel_pub = sim["pub"]["wheels"]
     assert executed_after(sim, lambda: wheel_pub.publish(WheelSpeeds(left=3.0, right=4.0)), (3.0, 4.0)) == (3, 4)
@@ -190,8 +201,9 @@ def test_a_flood_of_nan_commands_logs_about_one_line_a_second(sim):
 def test_contact_is_stamped_with_the_sim_time(sim):
     r = sim["probe"].call(Trigger, "/sim/step")
     t = float(r.message.split("=")[1].split()[0])
-    msg = sim["probe"].wait_for(sim["contact"],
-                                lambda m: abs(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec - t) < 1e-6)
+    msg = sim["probe"].wait_for(
+        sim["contact"], lambda m: abs(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec - t) < 1e-6
+    )
     assert msg.header.frame_id == "khepera/base_link" and isinstance(msg.in_contact, bool)
 
 
@@ -205,17 +217,23 @@ def rss_mb(pid):
 
 def test_a_100_m_world_starts_small_and_its_top_view_is_bounded(tmp_path):
     world = tmp_path / "big.yaml"
-    world.write_text("unit_m: 1.0\nboxes: [[0, 0, 100, 0.5, 0], [0, 99.5, 100, 100, 0], [0, 0, 0.5, 100, 0],"
-                     " [99.5, 0, 100, 100, 0]]\nstart: {x: 50, y: 50}\n")
+    world.write_text(
+        "unit_m: 1.0\nboxes: [[0, 0, 100, 0.5, 0], [0, 99.5, 100, 100, 0], [0, 0, 0.5, 100, 0],"
+        " [99.5, 0, 100, 100, 0]]\nstart: {x: 50, y: 50}\n"
+    )
     png = tmp_path / "top.png"
-    with NodeProcess("khepera_sim", "sim", params={"world": str(world), "camera_enabled": False,
-                                                   "top_view_path": str(png), "start_paused": True},
-                     ros_args=["-r", "__ns:=/big"]) as proc:        # apart from the module's other sim
+    with NodeProcess(
+        "khepera_sim",
+        "sim",
+        params={"world": str(world), "camera_enabled": False, "top_view_path": str(png), "start_paused": True},
+        ros_args=["-r", "__ns:=/big"],
+    ) as proc:  # apart from the module's other sim
         proc.wait_for_log("simulating 1 robot")
-        assert rss_mb(proc.proc.pid) < 500        # was 2.7 GB: a 30000 x 30000 image up front
+        assert rss_mb(proc.proc.pid) < 500  # was 2.7 GB: a 30000 x 30000 image up front
         with Probe("big_world") as probe:
             assert probe.call(Trigger, "/big/sim/save_top_view").success
         import cv2
+
         h, w = cv2.imread(str(png)).shape[:2]
         assert max(h, w) <= 4096 and min(h, w) > 1000
         assert rss_mb(proc.proc.pid) < 600
@@ -231,8 +249,9 @@ def test_a_driver_that_never_connected_does_not_claim_a_failed_stop(tmp_path):
 
 def test_the_driver_scales_a_fast_twist_and_takes_the_global_cmd_vel(tmp_path):
     link = tmp_path / "emu" / "ttyKH0"
-    emu = NodeProcess("khepera_sim", "serial_emulator", params={"link_path": str(link), "baud": 115200,
-                                                                "noise": False}).start()
+    emu = NodeProcess(
+        "khepera_sim", "serial_emulator", params={"link_path": str(link), "baud": 115200, "noise": False}
+    ).start()
     drv = None
     try:
         emu.wait_for_log("virtual Khepera II on")
@@ -246,11 +265,13 @@ def test_the_driver_scales_a_fast_twist_and_takes_the_global_cmd_vel(tmp_path):
             probe.wait_for_subscribers(teleop)
             drv.wait_for_log("connected to")
             for pub, tw, want in [(own, TELEOP_TWIST, TELEOP_WHEELS), (teleop, (0.04, -0.5), (7.0, 3.0))]:
+
                 def seen(m, want=want):
                     return (m.left, m.right) == want
+
                 deadline = time.monotonic() + 20
                 while time.monotonic() < deadline and not any(seen(m) for m in probe.messages(speeds)):
-                    pub.publish(twist(*tw))       # commands are latest-wins: repeat until executed
+                    pub.publish(twist(*tw))  # commands are latest-wins: repeat until executed
                     time.sleep(0.1)
                 assert probe.wait_for(speeds, seen, timeout=5)
     finally:
@@ -260,17 +281,20 @@ def test_the_driver_scales_a_fast_twist_and_takes_the_global_cmd_vel(tmp_path):
 
 
 # --- the main job ----------------------------------------------------------------------------------------
-@pytest.mark.parametrize("args,words", [
-    (["--world", "nope"], "--world: world 'nope': neither a file nor a bundled world"),
-    (["--sim-seconds", "-5"], "--sim-seconds must be a finite number > 0, got -5"),
-    (["--sim-seconds", "nan"], "--sim-seconds must be a finite number > 0, got nan"),
-    (["--real-time-factor", "inf"], "--real-time-factor must be in [0, 1000]"),
-])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["--world", "nope"], "--world: world 'nope': neither a file nor a bundled world"),
+        (["--sim-seconds", "-5"], "--sim-seconds must be a finite number > 0, got -5"),
+        (["--sim-seconds", "nan"], "--sim-seconds must be a finite number > 0, got nan"),
+        (["--real-time-factor", "inf"], "--real-time-factor must be in [0, 1000]"),
+    ],
+)
 def test_main_job_checks_its_arguments_before_starting_anything(tmp_path, args, words):
     out = tmp_path / "job"
     r = run([sys.executable, "scripts/main_job.py", "--out", str(out), *args], cwd=ROOT)
     one_line_error(r, words)
-    assert not list(out.glob("*.log"))             # no node was started
+    assert not list(out.glob("*.log"))  # no node was started
 
 
 def test_main_job_refuses_an_unwritable_output(tmp_path):
@@ -295,8 +319,13 @@ def children(pid):
 
 def test_main_job_ends_at_once_when_a_node_dies(tmp_path):
     out = tmp_path / "job"
-    job = subprocess.Popen([sys.executable, "scripts/main_job.py", "--out", str(out), "--sim-seconds", "600"],
-                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    job = subprocess.Popen(
+        [sys.executable, "scripts/main_job.py", "--out", str(out), "--sim-seconds", "600"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 60
         sim = []
@@ -307,12 +336,12 @@ def test_main_job_ends_at_once_when_a_node_dies(tmp_path):
             time.sleep(0.1)
         assert sim, "the sim never started"
         os.kill(sim[0], signal.SIGKILL)
-        _, err = job.communicate(timeout=40)          # it used to wait out its 2.5 min timeout
+        _, err = job.communicate(timeout=40)  # it used to wait out its 2.5 min timeout
     finally:
         if job.poll() is None:
             job.kill()
             job.wait()
     assert job.returncode == 1, err
     assert "main_job: sim exited with code -9; the job stopped at once" in err
-    assert "simulating 1 robot" in err               # the sim's own log tail
+    assert "simulating 1 robot" in err  # the sim's own log tail
     assert not [pid for pid, _ in children(job.pid)]

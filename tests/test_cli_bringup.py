@@ -1,5 +1,6 @@
 """The bring-up: chosen nodes from one YAML file as separate processes, stopped together on
 Ctrl-C, a clear end when one of them dies, one-line errors for a bad file."""
+
 import os
 import queue
 import signal
@@ -23,8 +24,9 @@ nodes:
 
 class Run:
     def __init__(self, *args):
-        self.p = subprocess.Popen(["ros2", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                  start_new_session=True)
+        self.p = subprocess.Popen(
+            ["ros2", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
         self.lines = []
         self._q = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -76,11 +78,12 @@ def test_bringup_starts_the_chosen_nodes_and_stops_them_on_ctrl_c(tmp_path):
         assert sum("[bringup] started" in ln for ln in run.lines) == 2
         assert not any("recorder" in ln for ln in run.lines)
         # the parameters came from the file
-        r = subprocess.run(["ros2", "param", "get", "/khepera_sim", "speed_limit"], capture_output=True, text=True,
-                           timeout=60)
+        r = subprocess.run(
+            ["ros2", "param", "get", "/khepera_sim", "speed_limit"], capture_output=True, text=True, timeout=60
+        )
         assert r.stdout == "Double value is: 15.0\n"
     finally:
-        os.killpg(run.p.pid, signal.SIGINT)          # what Ctrl-C in its terminal does
+        os.killpg(run.p.pid, signal.SIGINT)  # what Ctrl-C in its terminal does
     assert run.finish() == 0, run.text
     assert "[bringup] stopping every node (Ctrl-C)" in run.text
     assert "[bringup] all stopped: sim exited with code 0, controller exited with code 0" in run.text
@@ -88,20 +91,23 @@ def test_bringup_starts_the_chosen_nodes_and_stops_them_on_ctrl_c(tmp_path):
 
 def test_bringup_ends_with_a_clear_message_when_a_node_dies(tmp_path):
     f = tmp_path / "bringup.yaml"
-    f.write_text(BRINGUP % "500.0")                 # the sim refuses this speed limit
+    f.write_text(BRINGUP % "500.0")  # the sim refuses this speed limit
     run = Run("run", "khepera_ros2cli", "bringup", str(f), "--only", "sim,controller")
     assert run.finish(timeout=90) == 1, run.text
     assert "[sim] khepera_sim: parameter 'speed_limit' must be in (0.0, 127.0], got 500.0" in run.text
     assert "[bringup] sim exited with code 2; stopping the others" in run.text
 
 
-@pytest.mark.parametrize("text,words", [
-    ("nodes: [", "not valid YAML at line"),
-    ("nodes: {}", "expected a top-level 'nodes:' mapping"),
-    ("nodes: {thing: {}}", "nodes.thing: needs 'package' and 'executable'"),
-    ("nodes: {sim: {parameter: {}}}", "nodes.sim: unknown key(s) ['parameter']"),
-    ("nodes: {x: {package: khepera_sim, executable: nope}}", "package 'khepera_sim' has no executable 'nope'"),
-])
+@pytest.mark.parametrize(
+    "text,words",
+    [
+        ("nodes: [", "not valid YAML at line"),
+        ("nodes: {}", "expected a top-level 'nodes:' mapping"),
+        ("nodes: {thing: {}}", "nodes.thing: needs 'package' and 'executable'"),
+        ("nodes: {sim: {parameter: {}}}", "nodes.sim: unknown key(s) ['parameter']"),
+        ("nodes: {x: {package: khepera_sim, executable: nope}}", "package 'khepera_sim' has no executable 'nope'"),
+    ],
+)
 def test_a_bad_bringup_file_is_one_line_and_starts_nothing(tmp_path, text, words):
     f = tmp_path / "b.yaml"
     f.write_text(text)
@@ -111,7 +117,8 @@ def test_a_bad_bringup_file_is_one_line_and_starts_nothing(tmp_path, text, words
 
 
 def test_launch_finds_a_packaged_bringup_file():
-    r = subprocess.run(["ros2", "launch", "khepera_ros2cli", "sim_pipeline.yaml", "--list"], capture_output=True,
-                       text=True, timeout=60)
+    r = subprocess.run(
+        ["ros2", "launch", "khepera_ros2cli", "sim_pipeline.yaml", "--list"], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0, r.stderr
     assert [ln.split(":")[0] for ln in r.stdout.splitlines()] == ["sim", "controller"]

@@ -2,6 +2,7 @@
 context) however its block ends, and an exception or a Ctrl-C goes on as it came unless
 the verb suppresses the Ctrl-C inside it. Each case in its own interpreter: the node
 initialises and shuts down rclpy's global context."""
+
 import subprocess
 import sys
 import textwrap

@@ -1,4 +1,5 @@
 """The `ros2` verbs against a running sim, as a user types them: output in ros2cli's shape."""
+
 import os
 import re
 import signal
@@ -18,8 +19,9 @@ def ros2(*args, timeout=60, check=True):
 
 def ros2_many(*commands, timeout=90):
     """Several independent `ros2` commands at once (each spends most of its time discovering)."""
-    procs = [subprocess.Popen(["ros2", *c], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for c in commands]
+    procs = [
+        subprocess.Popen(["ros2", *c], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for c in commands
+    ]
     results = []
     for c, p in zip(commands, procs):
         out, err = p.communicate(timeout=timeout)
@@ -42,14 +44,15 @@ def test_topic_echo_prints_yaml_documents(sim):
     assert list(msg) == ["header", "raw", "range_m"]
     assert msg["header"]["frame_id"] == "khepera/base_link" and set(msg["header"]["stamp"]) == {"sec", "nanosec"}
     assert len(msg["raw"]) == 8 and all(isinstance(v, int) for v in msg["raw"])
-    assert len(msg["range_m"]) == 8          # .inf where nothing is in range, as ros2cli prints it
+    assert len(msg["range_m"]) == 8  # .inf where nothing is in range, as ros2cli prints it
     field = ros2("topic", "echo", "/khepera/odom", "--once", "--field", "child_frame_id")
     assert field.stdout == "khepera/base_link\n---\n"
 
 
 def test_topic_hz_reports_the_rate_like_ros2cli(sim):
-    p = subprocess.Popen(["ros2", "topic", "hz", "/khepera/odom"], stdout=subprocess.PIPE, text=True,
-                         start_new_session=True)
+    p = subprocess.Popen(
+        ["ros2", "topic", "hz", "/khepera/odom"], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
     lines = []
     try:
         while sum(line.startswith("\tmin:") for line in lines) < 2:
@@ -62,14 +65,17 @@ def test_topic_hz_reports_the_rate_like_ros2cli(sim):
     assert rc == 0
     i = [k for k, line in enumerate(lines) if line.startswith("average rate:")][-1]
     rate = float(lines[i].split(":")[1])
-    assert 2.0 < rate < 50.0                     # the sim publishes at 10 Hz of sim time, real time x1
+    assert 2.0 < rate < 50.0  # the sim publishes at 10 Hz of sim time, real time x1
     assert re.fullmatch(r"\tmin: \d+\.\d{3}s max: \d+\.\d{3}s std dev: \d+\.\d{5}s window: \d+", lines[i + 1])
 
 
 def test_param_set_get_list_dump(sim):
     assert ros2("param", "set", "/khepera_sim", "speed_limit", "10").stdout == "Set parameter successful\n"
-    got, listed, dump = ros2_many(("param", "get", "/khepera_sim", "speed_limit"), ("param", "list", "/khepera_sim"),
-                                  ("param", "dump", "/khepera_sim"))
+    got, listed, dump = ros2_many(
+        ("param", "get", "/khepera_sim", "speed_limit"),
+        ("param", "list", "/khepera_sim"),
+        ("param", "dump", "/khepera_sim"),
+    )
     assert got == "Double value is: 10.0\n"
     listed = listed.splitlines()
     assert listed[0] == "/khepera_sim:" and "  speed_limit" in listed and "  seed" in listed
@@ -81,11 +87,15 @@ def test_param_set_get_list_dump(sim):
 
 def test_node_topic_service_and_interface_verbs(sim):
     nodes, info, topics, tinfo, services, call, shown, pub = ros2_many(
-        ("node", "list"), ("node", "info", "/khepera_sim"), ("topic", "list", "-t"),
-        ("topic", "info", "/khepera/odom"), ("service", "list", "-t"),
+        ("node", "list"),
+        ("node", "info", "/khepera_sim"),
+        ("topic", "list", "-t"),
+        ("topic", "info", "/khepera/odom"),
+        ("service", "list", "-t"),
         ("service", "call", "/sim/step", "std_srvs/srv/Trigger"),
         ("interface", "show", "khepera_msgs/msg/WheelSpeeds"),
-        ("topic", "pub", "--once", "/khepera/wheel_cmd", "khepera_msgs/msg/WheelSpeeds", "{left: 3, right: 4}"))
+        ("topic", "pub", "--once", "/khepera/wheel_cmd", "khepera_msgs/msg/WheelSpeeds", "{left: 3, right: 4}"),
+    )
     assert "/khepera_sim" in nodes.splitlines()
     info = info.splitlines()
     assert info[0] == "/khepera_sim" and "  Subscribers:" in info and "  Publishers:" in info
@@ -107,8 +117,13 @@ def test_node_topic_service_and_interface_verbs(sim):
 
 def test_bag_record_then_info(sim, tmp_path):
     bag = tmp_path / "bag"
-    rec = subprocess.Popen(["ros2", "bag", "record", "-o", str(bag), "/khepera/odom", "/clock"],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    rec = subprocess.Popen(
+        ["ros2", "bag", "record", "-o", str(bag), "/khepera/odom", "/clock"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         seen = []
         while not any("recording /khepera/odom" in line for line in seen):
@@ -127,11 +142,14 @@ def test_bag_record_then_info(sim, tmp_path):
     count = int(out[8].split()[-1])
     assert out[8].startswith("Messages:") and count > 0
     topic = [line for line in out if "Topic: /khepera/odom" in line][0]
-    assert re.search(r"Topic: /khepera/odom \| Type: nav_msgs/msg/Odometry \| Count: [1-9]\d* \| "
-                     r"Serialization Format: cdr", topic)
+    assert re.search(
+        r"Topic: /khepera/odom \| Type: nav_msgs/msg/Odometry \| Count: [1-9]\d* \| Serialization Format: cdr",
+        topic,
+    )
     # bag play hands over to lbd_recorder replay (its own one-line error for a bag that isn't there)
     played = ros2("bag", "play", str(tmp_path / "nothing"), "-r", "10", check=False)
-    assert played.returncode == 2 and f"replay: bag {tmp_path / 'nothing'}: no such file" in played.stderr, \
+    assert played.returncode == 2 and f"replay: bag {tmp_path / 'nothing'}: no such file" in played.stderr, (
         played.stdout + played.stderr
+    )
     missing = ros2("bag", "info", str(tmp_path / "nothing"), check=False)
     assert missing.returncode == 1 and "no such file or folder" in missing.stderr

@@ -2,6 +2,7 @@
 SingleThreadedExecutor does for the entities our nodes use (messages over real DDS,
 timers, cancelled timers, services across processes, guard conditions, Tasks, shutdown),
 and refuses a callback that awaits with a clear error."""
+
 import subprocess
 import threading
 import time
@@ -111,7 +112,7 @@ def test_shutdown_ends_spin(ctx, node_ex):
 
     t = threading.Thread(target=spin, daemon=True)
     t.start()
-    time.sleep(0.1)                 # let it block in the wait (a wait forever)
+    time.sleep(0.1)  # let it block in the wait (a wait forever)
     ctx.shutdown()
     t.join(WAIT)
     assert ended == [1]
@@ -123,7 +124,7 @@ def test_parameter_services_across_processes():
     with NodeProcess("anticipation", "correction", params={"a_s": 1.0}) as node:
         node.wait_for_log("correction a_s=1")
         run = lambda *a: subprocess.run(["ros2", "param", *a], capture_output=True, text=True, timeout=60)  # noqa: E731
-        for _ in range(5):                    # the CLI's own discovery may miss the node at first
+        for _ in range(5):  # the CLI's own discovery may miss the node at first
             r = run("set", "/correction", "a_s", "0.25")
             if "Set parameter successful" in r.stdout:
                 break
@@ -135,7 +136,12 @@ def test_parameter_services_across_processes():
 
 
 def test_bad_executor_choice_is_refused():
-    r = subprocess.run(["ros2", "run", "anticipation", "correction"], capture_output=True, text=True,
-                       timeout=60, env={**__import__("os").environ, "KHEPERA_EXECUTOR": "events"})
+    r = subprocess.run(
+        ["ros2", "run", "anticipation", "correction"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**__import__("os").environ, "KHEPERA_EXECUTOR": "events"},
+    )
     assert r.returncode == 2
     assert "KHEPERA_EXECUTOR='events': must be one of standard, control" in r.stderr

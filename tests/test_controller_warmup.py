@@ -3,6 +3,7 @@ before its first command), so there is no start jolt: the first command on a con
 input is the steady one; from a zero state it is not. In the pure controller, in the
 controller node over DDS (parameter warmup_steps), and in lbd_training evaluate's closed
 loop."""
+
 import numpy as np
 import pytest
 from khepera_msgs.msg import Proximity, WheelSpeeds
@@ -43,9 +44,9 @@ def test_the_first_command_of_a_warm_esn_is_its_steady_command(tmp_path):
     model = esn_file(tmp_path / "e.npz", WARMUP_STEPS)
     steady = steady_command(model)
     warm = first_commands(load_controller(tmp_path / "e.npz"))
-    assert np.abs(warm - steady).max() < 1e-6                      # from the first command on
+    assert np.abs(warm - steady).max() < 1e-6  # from the first command on
     cold = first_commands(load_controller(tmp_path / "e.npz", warmup_steps=0))
-    assert np.abs(cold[0] - steady).max() > 1.0                     # the jolt a zero state gives
+    assert np.abs(cold[0] - steady).max() > 1.0  # the jolt a zero state gives
     # the offline run (what the trainer's errors are computed with) starts the same way
     assert np.abs(20 * model.run(np.tile(RAW / 1023, (3, 1))) - steady).max() < 1e-6
 
@@ -53,13 +54,14 @@ def test_the_first_command_of_a_warm_esn_is_its_steady_command(tmp_path):
 def test_a_file_without_warmup_steps_starts_warm_in_the_controller(tmp_path):
     esn_file(tmp_path / "e.npz", 0)
     from khepera_learning.model_io import load_model
+
     kind, arrays, meta = load_model(tmp_path / "e.npz")
-    del meta["warmup_steps"]                                        # as the files written before it
+    del meta["warmup_steps"]  # as the files written before it
     save_model(tmp_path / "old.npz", kind, arrays, meta)
     model, _ = ESNModel.load(tmp_path / "old.npz")
-    assert model.warmup == 0                                        # run as it was fitted ...
+    assert model.warmup == 0  # run as it was fitted ...
     steady = steady_command(model)
-    warm = first_commands(load_controller(tmp_path / "old.npz"))    # ... but a controller starts warm
+    warm = first_commands(load_controller(tmp_path / "old.npz"))  # ... but a controller starts warm
     assert np.abs(warm - steady).max() < 1e-6
     # a file saying 0 starts from zero
     cold = first_commands(load_controller(tmp_path / "e.npz"))
@@ -79,7 +81,7 @@ def node_first_command(model_path, params):
         probe.wait_for_subscribers(prox)
         msg = Proximity()
         msg.raw = [int(v) for v in RAW]
-        for k in range(200):                    # until answered (best-effort sensor QoS)
+        for k in range(200):  # until answered (best-effort sensor QoS)
             msg.header.stamp = stamp(0.1 * (k + 1))
             prox.publish(msg)
             try:
@@ -104,9 +106,23 @@ def test_the_controller_node_starts_warm_and_warmup_steps_0_starts_cold(tmp_path
 
 def test_a_bad_warmup_steps_is_one_line_and_exit_2(tmp_path):
     import subprocess
+
     esn_file(tmp_path / "e.npz", 0)
-    done = subprocess.run(["ros2", "run", "anticipation", "controller", "--ros-args", "-p",
-                           f"model_path:={tmp_path / 'e.npz'}", "-p", "warmup_steps:=-5"],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "anticipation",
+            "controller",
+            "--ros-args",
+            "-p",
+            f"model_path:={tmp_path / 'e.npz'}",
+            "-p",
+            "warmup_steps:=-5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert "parameter 'warmup_steps' must be an integer in [-1, 100000], got -5" in done.stderr.strip().splitlines()[-1]

@@ -1,12 +1,19 @@
 """Algorithm 3.1 (thesis §3.2.2) as a pure function: each branch, eps, clamping, the sign
 against our counter-clockwise heading change, the order within a step, and the batch form."""
+
 import math
 
 import numpy as np
 import pytest
 
-from anticipation.correction import (CorrectionParams, CorrectionState, correction_step, correction_step_batch,
-                                     sigma, unit_heading_rad)
+from anticipation.correction import (
+    CorrectionParams,
+    CorrectionState,
+    correction_step,
+    correction_step_batch,
+    sigma,
+    unit_heading_rad,
+)
 from khepera_common.kinematics import integrate_pose
 from khepera_common.model import DEFAULT_MODEL
 
@@ -33,16 +40,16 @@ def test_below_eps_nothing_changes_and_the_command_gets_alpha():
 
 def test_slow_left_wheel_raises_alpha_left():
     # A slower left wheel turns the robot left: observed CCW change above the prediction.
-    s, cmd = correction_step(CorrectionState(), (10, 10), observed=G, predicted=0.0,
-                             params=CorrectionParams(a_s=0.2))
+    s, cmd = correction_step(CorrectionState(), (10, 10), observed=G, predicted=0.0, params=CorrectionParams(a_s=0.2))
     assert s.alpha_left == pytest.approx(0.2) and s.alpha_right == 0.0 and s.updated
     assert s.error == pytest.approx(G)
-    assert cmd == pytest.approx((10.2, 10.0))     # updated first, then applied (same step)
+    assert cmd == pytest.approx((10.2, 10.0))  # updated first, then applied (same step)
 
 
 def test_slow_right_wheel_raises_alpha_right():
-    s, cmd = correction_step(CorrectionState(), (5, -5), observed=-0.5 * G - 0.3, predicted=-0.3,
-                             params=CorrectionParams(a_s=1.0))
+    s, cmd = correction_step(
+        CorrectionState(), (5, -5), observed=-0.5 * G - 0.3, predicted=-0.3, params=CorrectionParams(a_s=1.0)
+    )
     assert s.alpha_right == pytest.approx(0.5) and s.alpha_left == 0.0
     assert cmd == pytest.approx((5.0, -4.5))
 
@@ -90,9 +97,15 @@ def test_missing_or_non_finite_inputs_leave_alpha():
         correction_step(s0, (math.nan, 0), 0.0, 0.0)
 
 
-@pytest.mark.parametrize("kind,expected", [
-    ("unit", lambda v: min(1.0, v / G)), ("identity", lambda v: v),
-    ("tanh", lambda v: math.tanh(v / G)), ("logistic", lambda v: 1 / (1 + math.exp(-v)))])
+@pytest.mark.parametrize(
+    "kind,expected",
+    [
+        ("unit", lambda v: min(1.0, v / G)),
+        ("identity", lambda v: v),
+        ("tanh", lambda v: math.tanh(v / G)),
+        ("logistic", lambda v: 1 / (1 + math.exp(-v))),
+    ],
+)
 def test_sigma_variants(kind, expected):
     p = CorrectionParams(sigma=kind, a_s=0.5)
     for v in (2e-4, 0.3 * G, 3 * G):
@@ -102,8 +115,7 @@ def test_sigma_variants(kind, expected):
 
 
 def test_bad_params_are_refused():
-    for kw in ({"a_s": -1}, {"epsilon": math.nan}, {"sigma": "sigmoid"}, {"unit_heading": 0.0},
-               {"speed_limit": 0}):
+    for kw in ({"a_s": -1}, {"epsilon": math.nan}, {"sigma": "sigmoid"}, {"unit_heading": 0.0}, {"speed_limit": 0}):
         with pytest.raises(ValueError, match="correction"):
             CorrectionParams(**kw)
 
@@ -120,7 +132,7 @@ def test_batch_agrees_with_the_scalar_step():
         observed[::37] = np.nan
         a_copy = alpha.copy()
         new_alpha, corrected, error = correction_step_batch(alpha, desired, observed, predicted, p)
-        assert np.array_equal(alpha, a_copy)              # inputs untouched
+        assert np.array_equal(alpha, a_copy)  # inputs untouched
         for b in range(B):
             s, cmd = correction_step(CorrectionState(*alpha[b]), desired[b], observed[b], predicted[b], p)
             assert (s.alpha_left, s.alpha_right) == pytest.approx(tuple(new_alpha[b]), abs=1e-15)
@@ -136,8 +148,15 @@ def test_batch_shape_errors():
 
 
 # --- the robust mode beside Algorithm 3.1 (anticipation.robust_correction) --------------
-from anticipation.robust_correction import (RobustBatchState, RobustParams, RobustState, apply_correction,  # noqa: E402
-                                            from_alphas, robust_step, robust_step_batch)
+from anticipation.robust_correction import (  # noqa: E402
+    RobustBatchState,
+    RobustParams,
+    RobustState,
+    apply_correction,
+    from_alphas,
+    robust_step,
+    robust_step_batch,
+)
 
 
 def drive(step, state, params, desired, loss_lr, steps, rint=True):
@@ -165,16 +184,24 @@ def test_robust_alpha_comes_back_down_after_an_overshoot():
     p = RobustParams()
     s, _, run = drive(robust_step, from_alphas(alpha_left=3.0), p, (10.0, 10.0), lambda t: (-1.0, 0.0), 30)
     assert s.alpha_left == pytest.approx(1.0, abs=0.5) and s.alpha_right == 0.0
-    assert np.array_equal(run[-10:], np.tile([10.0, 10.0], (10, 1)))       # straight again
-    s_th, _, _ = drive(correction_step, CorrectionState(alpha_left=1.0), CorrectionParams(), (10.0, 10.0),
-                       lambda t: (-0.5, 0.0), 30, rint=False)
-    assert s_th.alpha_left == 1.0                                               # thesis: stays
+    assert np.array_equal(run[-10:], np.tile([10.0, 10.0], (10, 1)))  # straight again
+    s_th, _, _ = drive(
+        correction_step,
+        CorrectionState(alpha_left=1.0),
+        CorrectionParams(),
+        (10.0, 10.0),
+        lambda t: (-0.5, 0.0),
+        30,
+        rint=False,
+    )
+    assert s_th.alpha_left == 1.0  # thesis: stays
 
 
 def test_robust_alpha_returns_to_zero_when_the_loss_heals():
     p = RobustParams()
-    s, heading, run = drive(robust_step, RobustState(), p, (10.0, 10.0), lambda t: (-4.0, 0.0) if t < 20 else (0, 0),
-                            60)
+    s, heading, run = drive(
+        robust_step, RobustState(), p, (10.0, 10.0), lambda t: (-4.0, 0.0) if t < 20 else (0, 0), 60
+    )
     assert s.alpha_left == pytest.approx(0.0, abs=0.5)
     assert np.array_equal(run[-10:], np.tile([10.0, 10.0], (10, 1)))
     assert abs(heading) <= 0.5 * G + 1e-12
@@ -187,11 +214,12 @@ def test_robust_undoes_a_loss_within_its_range_and_steers_back_the_lost_heading(
     s, heading, run = drive(robust_step, RobustState(), p, (10.0, 10.0), lambda t: np.eye(2)[wheel] * loss, 40)
     alphas = (s.alpha_left, s.alpha_right)
     assert alphas[wheel] == pytest.approx(-loss, abs=0.5) and alphas[1 - wheel] == 0.0
-    assert run[-1][0] == run[-1][1]                        # straight again
-    assert abs(heading) <= 0.5 * G + 1e-12                 # the heading lost in the first step is back
+    assert run[-1][0] == run[-1][1]  # straight again
+    assert abs(heading) <= 0.5 * G + 1e-12  # the heading lost in the first step is back
     # Algorithm 3.1 as printed stops at 1 unit: a larger loss keeps turning the robot.
-    s_th, heading_th, _ = drive(correction_step, CorrectionState(), CorrectionParams(), (10.0, 10.0),
-                                lambda t: np.eye(2)[wheel] * loss, 40)
+    s_th, heading_th, _ = drive(
+        correction_step, CorrectionState(), CorrectionParams(), (10.0, 10.0), lambda t: np.eye(2)[wheel] * loss, 40
+    )
     assert max(s_th.alpha_left, s_th.alpha_right) <= 1.0
     if loss < -1:
         assert abs(heading_th) > 30 * G
@@ -235,16 +263,19 @@ def test_saturated_wheel_is_corrected_in_closed_loop():
     s, heading, run = drive(robust_step, RobustState(), RobustParams(), (20.0, 20.0), lambda t: (0.0, -5.0), 40)
     assert np.array_equal(run[-10:], np.tile([20.0, 20.0], (10, 1)))
     assert abs(heading) <= 0.5 * G + 1e-12
-    s, heading, run = drive(robust_step, RobustState(), RobustParams(speed_limit=20.0), (20.0, 20.0),
-                            lambda t: (0.0, -5.0), 40)
+    s, heading, run = drive(
+        robust_step, RobustState(), RobustParams(speed_limit=20.0), (20.0, 20.0), lambda t: (0.0, -5.0), 40
+    )
     assert np.array_equal(run[-10:], np.tile([15.0, 15.0], (10, 1)))
     assert abs(heading) <= 0.5 * G + 1e-12
     # Past the headroom (a 12-unit loss, alpha_range 12, limit 30) the scaling takes over.
-    s, heading, run = drive(robust_step, RobustState(), RobustParams(alpha_range=12.0), (20.0, 20.0),
-                            lambda t: (0.0, -12.0), 40)
+    s, heading, run = drive(
+        robust_step, RobustState(), RobustParams(alpha_range=12.0), (20.0, 20.0), lambda t: (0.0, -12.0), 40
+    )
     assert np.array_equal(run[-10:], np.tile([18.0, 18.0], (10, 1)))
-    _, heading_th, run_th = drive(correction_step, CorrectionState(), CorrectionParams(), (20.0, 20.0),
-                                  lambda t: (0.0, -5.0), 40)
+    _, heading_th, run_th = drive(
+        correction_step, CorrectionState(), CorrectionParams(), (20.0, 20.0), lambda t: (0.0, -5.0), 40
+    )
     assert heading_th < -100 * G and np.all(run_th[-1] == [20.0, 15.0])
 
 
@@ -253,10 +284,10 @@ def test_robust_follows_wear_that_keeps_growing():
     # to within the robot's integer rounding, and the heading stays on the path;
     # Algorithm 3.1 stops at 1 unit and the robot turns away.
     p = RobustParams()
-    wear = lambda t: (-6.0 * math.log1p(t / 40) / math.log1p(10), 0.0)      # noqa: E731 (Table 3.4's shape)
+    wear = lambda t: (-6.0 * math.log1p(t / 40) / math.log1p(10), 0.0)  # noqa: E731 (Table 3.4's shape)
     s, heading, run = drive(robust_step, RobustState(), p, (10.0, 10.0), wear, 400)
     assert s.alpha_left == pytest.approx(6.0, abs=0.6)
-    diff = np.abs(run[10:, 1] - run[10:, 0])          # the robot's rounding against a fractional loss
+    diff = np.abs(run[10:, 1] - run[10:, 0])  # the robot's rounding against a fractional loss
     assert diff.mean() < 0.5 and diff.max() < 2.0
     assert abs(heading) < 2 * G
     s_th, heading_th, _ = drive(correction_step, CorrectionState(), CorrectionParams(), (10.0, 10.0), wear, 400)
@@ -273,8 +304,14 @@ def test_robust_leaves_an_undisturbed_robot_alone():
 
 
 def test_robust_bad_params_and_commands_are_refused():
-    for kw in ({"alpha_range": 31.0}, {"alpha_range": 21.0, "speed_limit": 20.0}, {"gain_min": 0.0}, {"heading_gain": 1.5}, {"epsilon": math.nan},
-               {"unit_heading": 0.0}):
+    for kw in (
+        {"alpha_range": 31.0},
+        {"alpha_range": 21.0, "speed_limit": 20.0},
+        {"gain_min": 0.0},
+        {"heading_gain": 1.5},
+        {"epsilon": math.nan},
+        {"unit_heading": 0.0},
+    ):
         with pytest.raises(ValueError, match="robust correction"):
             RobustParams(**kw)
     with pytest.raises(ValueError, match="finite"):

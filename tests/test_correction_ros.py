@@ -10,6 +10,7 @@ The anticipation model is trained here from simulator samples (anticipation.trai
 The test steps the paused sim one control step at a time (sim/step) and waits for the
 command of each step before the next, so the outcome never depends on the machine's load.
 """
+
 import math
 
 import numpy as np
@@ -37,16 +38,17 @@ from ros_harness import NodeProcess, Probe
 PROFILE = "khepera_ii"
 WHEEL_NOISE_SD = 0.002
 R = "/khepera"
-BODY = 2 * DEFAULT_MODEL.body_radius_m          # 70 mm
-MAX_STEPS = 400                                 # the straight path is ~240 steps at 10 units
+BODY = 2 * DEFAULT_MODEL.body_radius_m  # 70 mm
+MAX_STEPS = 400  # the straight path is ~240 steps at 10 units
 
 
 @pytest.fixture(scope="module")
 def model_path(tmp_path_factory):
     profile = get_profile(PROFILE).with_changes(wheel_sd_units=WHEEL_NOISE_SD)
-    path, test_mse = make_anticipation_model(tmp_path_factory.mktemp("am") / "anticipation.npz", n=600,
-                                             seed=1, profile=profile)
-    assert test_mse < 1e-6, test_mse            # near noise-free heading data (thesis: 2.5e-8)
+    path, test_mse = make_anticipation_model(
+        tmp_path_factory.mktemp("am") / "anticipation.npz", n=600, seed=1, profile=profile
+    )
+    assert test_mse < 1e-6, test_mse  # near noise-free heading data (thesis: 2.5e-8)
     return path
 
 
@@ -56,10 +58,14 @@ def inner_bounds():
     world = load_world("go_forward")
     x0, y0, _ = world.start
     r = DEFAULT_MODEL.body_radius_m
-    lo, hi = world.quads.min(axis=1), world.quads.max(axis=1)       # (N, 2) per wall
+    lo, hi = world.quads.min(axis=1), world.quads.max(axis=1)  # (N, 2) per wall
     vertical = (hi[:, 0] - lo[:, 0]) < (hi[:, 1] - lo[:, 1])
-    return (hi[vertical & (hi[:, 0] < x0), 0].max() + r, lo[vertical & (lo[:, 0] > x0), 0].min() - r,
-            hi[~vertical & (hi[:, 1] < y0), 1].max() + r, lo[~vertical & (lo[:, 1] > y0), 1].min() - r)
+    return (
+        hi[vertical & (hi[:, 0] < x0), 0].max() + r,
+        lo[vertical & (lo[:, 0] > x0), 0].min() - r,
+        hi[~vertical & (hi[:, 1] < y0), 1].max() + r,
+        lo[~vertical & (lo[:, 1] > y0), 1].min() - r,
+    )
 
 
 def straight_path_end():
@@ -83,14 +89,17 @@ def stamp_s(header):
 
 def set_sim_parameters(probe, **values):
     request = SetParameters.Request()
-    request.parameters = [Parameter(name=k, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                                 double_value=float(v))) for k, v in values.items()]
+    request.parameters = [
+        Parameter(name=k, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(v)))
+        for k, v in values.items()
+    ]
     reply = probe.call(SetParameters, "/khepera_sim/set_parameters", request)
     assert all(r.successful for r in reply.results), reply
 
 
-def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=False, a_s=1.0, correction=None,
-                   disturbance=None):
+def run_go_forward(
+    model_path, offset_left=0.0, offset_right=0.0, corrected=False, a_s=1.0, correction=None, disturbance=None
+):
     """Step the robot until its body first touches a wall; returns (poses (T, 2) from the
     moment the disturbance is switched on, anticipation states of those steps, lagged steps).
 
@@ -101,19 +110,28 @@ def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=Fals
     correction: more correction node parameters (e.g. mode); disturbance: more sim
     parameters switched on with the offsets (e.g. wear_left, wear_tau_s)."""
     bounds = inner_bounds()
-    sim_params = {"world": "go_forward", "profile": PROFILE, "wheel_noise_sd": WHEEL_NOISE_SD, "start_paused": True,
-                  "camera_enabled": False, "top_view_rate_hz": 0.0}
+    sim_params = {
+        "world": "go_forward",
+        "profile": PROFILE,
+        "wheel_noise_sd": WHEEL_NOISE_SD,
+        "start_paused": True,
+        "camera_enabled": False,
+        "top_view_rate_hz": 0.0,
+    }
     ctl_params = {"kind": "go_forward", "output": "wheel_cmd_desired" if corrected else "wheel_cmd"}
-    procs = [NodeProcess("khepera_sim", "sim", params=sim_params),
-             NodeProcess("anticipation", "controller", params=ctl_params)]
+    procs = [
+        NodeProcess("khepera_sim", "sim", params=sim_params),
+        NodeProcess("anticipation", "controller", params=ctl_params),
+    ]
     if corrected:
-        procs += [NodeProcess("anticipation", "predictor", params={"model_path": str(model_path), "profile": PROFILE}),
-                  NodeProcess("anticipation", "correction",
-                              params={"a_s": a_s, "profile": PROFILE, **(correction or {})})]
+        procs += [
+            NodeProcess("anticipation", "predictor", params={"model_path": str(model_path), "profile": PROFILE}),
+            NodeProcess("anticipation", "correction", params={"a_s": a_s, "profile": PROFILE, **(correction or {})}),
+        ]
     for p in procs:
         p.start()
     probe = Probe()
-    logs = lambda: "\n".join(p.log for p in procs)     # noqa: E731
+    logs = lambda: "\n".join(p.log for p in procs)  # noqa: E731
     try:
         truth = probe.subscribe(Odometry, f"{R}/ground_truth", qos=STATE_QOS)
         cmd = probe.subscribe(WheelSpeeds, f"{R}/wheel_cmd", qos=STATE_QOS)
@@ -122,11 +140,14 @@ def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=Fals
         node = probe.node
         needed = {f"{R}/proximity": 1, f"{R}/wheel_cmd": 1}
         if corrected:
-            needed.update({f"{R}/wheel_cmd_desired": 2, f"{R}/heading_change": 1,
-                           f"{R}/heading_change_predicted": 1})
-        probe.wait_until(lambda: all(node.count_subscribers(t) >= n for t, n in needed.items())
-                         and cmd.get_publisher_count() >= 1 and truth.get_publisher_count() >= 1,
-                         timeout=60, what="the pipeline's endpoints")
+            needed.update({f"{R}/wheel_cmd_desired": 2, f"{R}/heading_change": 1, f"{R}/heading_change_predicted": 1})
+        probe.wait_until(
+            lambda: all(node.count_subscribers(t) >= n for t, n in needed.items())
+            and cmd.get_publisher_count() >= 1
+            and truth.get_publisher_count() >= 1,
+            timeout=60,
+            what="the pipeline's endpoints",
+        )
         step = node.create_client(Trigger, "/sim/step")
         assert step.wait_for_service(timeout_sec=30)
 
@@ -166,15 +187,24 @@ def run_go_forward(model_path, offset_left=0.0, offset_right=0.0, corrected=Fals
             m = first(truth, t, 20.0)
             if at_wall((m.pose.pose.position.x, m.pose.pose.position.y), bounds):
                 break
-        poses = np.array([[m.pose.pose.position.x, m.pose.pose.position.y] for m in probe.messages(truth)
-                          if stamp_s(m.header) >= t_on - 1e-6])
+        poses = np.array(
+            [
+                [m.pose.pose.position.x, m.pose.pose.position.y]
+                for m in probe.messages(truth)
+                if stamp_s(m.header) >= t_on - 1e-6
+            ]
+        )
         # A command that reached the sim after its step ran shows as an executed command
         # other than the one sent for the step before: counted, not asserted.
         sent = {round(stamp_s(m.header), 6): np.rint([m.left, m.right]) for m in probe.messages(cmd)}
         period = get_profile(PROFILE).control_period_s
-        lagged = sum(1 for m in probe.messages(executed) if stamp_s(m.header) > t_on + 1e-6
-                     and (k := round(stamp_s(m.header) - period, 6)) in sent
-                     and not np.array_equal(sent[k], [m.left, m.right]))
+        lagged = sum(
+            1
+            for m in probe.messages(executed)
+            if stamp_s(m.header) > t_on + 1e-6
+            and (k := round(stamp_s(m.header) - period, 6)) in sent
+            and not np.array_equal(sent[k], [m.left, m.right])
+        )
         states = [m for m in probe.messages(state) if stamp_s(m.header) > t_on + 1e-6]
         return poses, states, lagged
     finally:
@@ -214,9 +244,11 @@ def test_go_forward_with_a_wheel_disturbance_is_corrected(model_path, wheel):
     a_own = np.array([getattr(s, own) for s in states])
     a_other = np.array([getattr(s, other) for s in states])
     assert len(states) > 150
-    assert a_own[5] >= 0.9 and np.ptp(a_own[5:]) < 0.01, a_own[:12]   # settled within 5 steps
+    assert a_own[5] >= 0.9 and np.ptp(a_own[5:]) < 0.01, a_own[:12]  # settled within 5 steps
     assert a_other.max() < 0.1, a_other.max()
     err = np.array([s.error for s in states[5:]])
-    print(f"{wheel}: uncorrected closest {closest:.3f} m; corrected miss {miss * 1000:.1f} mm, "
-          f"{own} {a_own[-1]:.3f}, {other} {a_other[-1]:.3f}, median |error| {np.nanmedian(np.abs(err)):.2e} rad, "
-          f"{len(states)} steps, {lagged} lagged")
+    print(
+        f"{wheel}: uncorrected closest {closest:.3f} m; corrected miss {miss * 1000:.1f} mm, "
+        f"{own} {a_own[-1]:.3f}, {other} {a_other[-1]:.3f}, median |error| {np.nanmedian(np.abs(err)):.2e} rad, "
+        f"{len(states)} steps, {lagged} lagged"
+    )

@@ -1,24 +1,28 @@
 """Every package.xml declares what its package's code imports (scripts/check_imports.py walks
 each .py file's imports, function-level ones included), and the checker itself catches an
 undeclared workspace or third-party import with its file and line."""
+
 import pathlib
 import re
 
 import pytest
 import yaml
 
-from ros_marking import check_imports    # scripts/check_imports.py, loaded once
+from ros_marking import check_imports  # scripts/check_imports.py, loaded once
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 PACKAGES = check_imports.python_packages()
-PENDING: dict = {}       # package name -> why its package.xml may lag (strict xfail); none now
+PENDING: dict = {}  # package name -> why its package.xml may lag (strict xfail); none now
 
 
 def _params():
-    return [pytest.param(p, id=p.name,
-                         marks=[pytest.mark.xfail(reason=PENDING[p.name], strict=True)] if p.name in PENDING else [])
-            for p in PACKAGES]
+    return [
+        pytest.param(
+            p, id=p.name, marks=[pytest.mark.xfail(reason=PENDING[p.name], strict=True)] if p.name in PENDING else []
+        )
+        for p in PACKAGES
+    ]
 
 
 @pytest.mark.parametrize("package_dir", _params())
@@ -29,9 +33,19 @@ def test_package_declares_its_imports(package_dir):
 
 def test_every_python_package_is_checked():
     names = {p.name for p in PACKAGES}
-    assert {"khepera_common", "khepera_protocol", "khepera_learning", "khepera_sim", "lbd_recorder", "lbd_training",
-            "khepera_driver", "anticipation", "khepera_ros2cli", "khepera_viz"} <= names
-    assert "khepera_msgs" not in names            # interfaces only, no Python
+    assert {
+        "khepera_common",
+        "khepera_protocol",
+        "khepera_learning",
+        "khepera_sim",
+        "lbd_recorder",
+        "lbd_training",
+        "khepera_driver",
+        "anticipation",
+        "khepera_ros2cli",
+        "khepera_viz",
+    } <= names
+    assert "khepera_msgs" not in names  # interfaces only, no Python
 
 
 def _package(tmp_path, depends=()):
@@ -40,7 +54,8 @@ def _package(tmp_path, depends=()):
     deps = "".join(f"  <exec_depend>{d}</exec_depend>\n" for d in depends)
     (pkg / "package.xml").write_text(
         '<?xml version="1.0"?>\n<package format="3">\n  <name>demo_pkg</name>\n  <version>0.0.0</version>\n'
-        f"{deps}  <export><build_type>ament_python</build_type></export>\n</package>\n")
+        f"{deps}  <export><build_type>ament_python</build_type></export>\n</package>\n"
+    )
     (pkg / "setup.py").write_text("from setuptools import setup\n")
     (pkg / "demo_pkg" / "__init__.py").write_text("")
     (pkg / "demo_pkg" / "core.py").write_text(
@@ -57,7 +72,8 @@ def _package(tmp_path, depends=()):
         "def world():\n"
         "    if True:\n"
         "        from khepera_sim import x\n"
-        "    return x\n")
+        "    return x\n"
+    )
     return pkg
 
 
@@ -65,8 +81,10 @@ def test_checker_reports_undeclared_function_level_imports(tmp_path):
     pkg = _package(tmp_path)
     findings = check_imports.check_package(pkg)
     got = sorted((f.path.relative_to(pkg).as_posix(), f.line, f.module, f.key) for f in findings)
-    assert got == [("demo_pkg/core.py", 7, "numba", "python3-numba-pip"),
-                   ("demo_pkg/core.py", 13, "khepera_sim", "khepera_sim")]
+    assert got == [
+        ("demo_pkg/core.py", 7, "numba", "python3-numba-pip"),
+        ("demo_pkg/core.py", 13, "khepera_sim", "khepera_sim"),
+    ]
     text = "\n".join(str(f) for f in findings)
     assert "core.py:7: import 'numba'" in text and "core.py:13: import 'khepera_sim'" in text
     # the command line says so too, and fails
@@ -104,7 +122,9 @@ def test_pip_keys_are_defined_in_the_project_rosdep_file():
         assert key in rules, f"{key} is not defined in rosdep/python.yaml"
         for os_name, rule in rules[key].items():
             for pip_name in rule["pip"]["packages"]:
-                assert pip_name.lower() in pinned, f"{key} ({os_name}) installs {pip_name}, which no requirements file pins"
+                assert (
+                    pip_name.lower() in pinned
+                ), f"{key} ({os_name}) installs {pip_name}, which no requirements file pins"
     assert set(rules) <= set(check_imports.THIRD_PARTY.values()), "rosdep/python.yaml defines keys nothing uses"
 
 

@@ -8,6 +8,7 @@ packages) and are cited by relative path. Checked on every tracked text file out
 cleaned is a PENDING case: a strict xfail, so its test fails (XPASS) once it is clean
 and the entry must go.
 """
+
 from __future__ import annotations
 
 import pathlib
@@ -22,7 +23,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXCLUDED = ("results/",)
 
 # Parts still to be cleaned: (prefix, what they still hold).
-PENDING_OUTSIDE_DOCS: dict[str, str] = {}        # none now
+PENDING_OUTSIDE_DOCS: dict[str, str] = {}  # none now
 PENDING_ISSUE_NUMBERS: dict[str, str] = {}
 
 # A folder beside the checkout, or one of its upper-case notes.
@@ -47,10 +48,10 @@ def _text_files() -> dict[str, str]:
         if rel.startswith(EXCLUDED):
             continue
         path = ROOT / rel
-        if not path.is_file():                      # deleted in the working tree
+        if not path.is_file():  # deleted in the working tree
             continue
         data = path.read_bytes()
-        if b"\0" in data:                           # binary (model files, images)
+        if b"\0" in data:  # binary (model files, images)
             continue
         texts[rel] = data.decode("utf-8", errors="replace")
     return texts
@@ -72,10 +73,12 @@ def _outside_docs(texts: dict[str, str], names: set[str]) -> list[str]:
 
 
 def _issue_numbers(texts: dict[str, str]) -> list[str]:
-    return [f"{rel}:{n}: {m.group(0)}"
-            for rel, text in texts.items()
-            for n, line in enumerate(text.splitlines(), 1)
-            for m in ISSUE_NUMBER.finditer(line)]
+    return [
+        f"{rel}:{n}: {m.group(0)}"
+        for rel, text in texts.items()
+        for n, line in enumerate(text.splitlines(), 1)
+        for m in ISSUE_NUMBER.finditer(line)
+    ]
 
 
 def _select(texts: dict[str, str], part: str | None, pending) -> dict[str, str]:
@@ -114,11 +117,18 @@ def test_the_checks_catch_what_they_are_for():
     # neither this file nor its compiled form holds them.
     j = "".join
     names = {"README.md"}
-    bad = {"a.py": j(("# see ../", "shared", "/X", ".md\n")), "b.md": j(("facts in shared", "/KHEPERA", ".md\n")),
-           "c.py": j(("(PROTOCOLS", ".md §1.5)\n")), "d.py": j(('"""timings (project issue ', '21)."""\n')),
-           "e.md": j(("goals of issues ", "7 and 8\n")), "f.md": j(("(#", "12)\n"))}
-    good = {"g.md": "see [README.md](README.md), doc/thesis.md and a shared section (`/**:`)\n",
-            "h.py": "assert out.startswith('publishing #1: khepera_msgs.msg.WheelSpeeds(')\n",
-            "i.py": "colour = '#ff0000'  # the issue's goal, on the shared machine\n"}
+    bad = {
+        "a.py": j(("# see ../", "shared", "/X", ".md\n")),
+        "b.md": j(("facts in shared", "/KHEPERA", ".md\n")),
+        "c.py": j(("(PROTOCOLS", ".md §1.5)\n")),
+        "d.py": j(('"""timings (project issue ', '21)."""\n')),
+        "e.md": j(("goals of issues ", "7 and 8\n")),
+        "f.md": j(("(#", "12)\n")),
+    }
+    good = {
+        "g.md": "see [README.md](README.md), doc/thesis.md and a shared section (`/**:`)\n",
+        "h.py": "assert out.startswith('publishing #1: khepera_msgs.msg.WheelSpeeds(')\n",
+        "i.py": "colour = '#ff0000'  # the issue's goal, on the shared machine\n",
+    }
     assert len(_outside_docs(bad, names)) == 3 and not _outside_docs(good, names)
     assert len(_issue_numbers(bad)) == 3 and not _issue_numbers(good)

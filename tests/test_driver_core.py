@@ -2,6 +2,7 @@
 
 The emulator is stepped by the test (real_time=False) and the core is given its clock
 readings (`now`), so watchdog and backoff are checked without waiting for them."""
+
 import json
 import math
 
@@ -13,6 +14,7 @@ from khepera_sim.emulator import FaultConfig
 from khepera_common.model import DEFAULT_MODEL
 
 from emulator_rig import emulator_fixture  # noqa: F401  (the shared pty fixture `emulator`)
+
 FAST = dict(reply_timeout_s=0.05, retries=2)
 
 
@@ -39,7 +41,7 @@ def test_connect_handshake_stops_the_robot_and_baselines_the_encoders(core, emul
     assert r.events[-1][0] == "info" and "connected" in r.events[-1][1]
     r = core.cycle(now=0.1)
     assert r.ok and r.proximity == emulator.robot.proximity() and r.encoders == (0, 0)
-    assert core.sent == (0, 0)          # no command yet: stopped, and no D resent
+    assert core.sent == (0, 0)  # no command yet: stopped, and no D resent
 
 
 def test_commands_are_clamped_rounded_and_reach_the_robot(core, emulator):
@@ -52,7 +54,7 @@ def test_commands_are_clamped_rounded_and_reach_the_robot(core, emulator):
     with pytest.raises(ValueError, match="right must be a finite number"):
         core.set_command(0.0, math.inf)
     assert core.counters["rejected_commands"] == 2
-    assert core.cycle(now=0.2).executed == (20, 5)       # the bad commands changed nothing
+    assert core.cycle(now=0.2).executed == (20, 5)  # the bad commands changed nothing
 
 
 def test_odometry_integrates_the_encoder_counts(core, emulator):
@@ -72,14 +74,14 @@ def test_odometry_integrates_the_encoder_counts(core, emulator):
     r = core.cycle(now=0.2)
     assert r.encoders == (0, 1000)
     assert r.odometry.pose[2] == pytest.approx(1000 * DEFAULT_MODEL.pulse_m / DEFAULT_MODEL.wheel_base_m, rel=1e-12)
-    assert r.odometry.pose[0] == pytest.approx(x, abs=1e-12)   # turning on the spot
+    assert r.odometry.pose[0] == pytest.approx(x, abs=1e-12)  # turning on the spot
 
 
 def test_watchdog_stops_the_motors_and_releases_on_the_next_command(core, emulator):
     core.cycle(now=0.0)
     core.set_command(8, 8, now=0.0)
     assert core.cycle(now=0.5).executed == (8, 8)
-    r = core.cycle(now=1.2)                      # command_timeout_s = 1.0
+    r = core.cycle(now=1.2)  # command_timeout_s = 1.0
     assert r.executed == (0, 0) and emulator.robot.command() == (0, 0) and core.watchdog_stopped
     assert any("watchdog" in text for _, text in r.events)
     assert core.diagnostics()[1] == "connected; motors stopped by the command watchdog"
@@ -100,22 +102,22 @@ def test_a_robot_that_stops_answering_is_told_to_stop_then_the_link_is_reopened(
     core.set_command(10, 10, now=0.0)
     core.cycle(now=0.1)
     assert emulator.robot.command() == (10, 10)
-    emulator.set_faults(FaultConfig(drop_rate=1.0))          # the robot hears, never answers
+    emulator.set_faults(FaultConfig(drop_rate=1.0))  # the robot hears, never answers
     r = core.cycle(now=0.2)
     assert r.state is LinkState.DEGRADED and not r.ok
-    assert emulator.robot.command() == (0, 0)                # the stop went through
+    assert emulator.robot.command() == (0, 0)  # the stop went through
     assert core.diagnostics()[0] == 1 and "degraded" in core.diagnostics()[1]
     core.cycle(now=0.3)
-    r = core.cycle(now=0.4)                                  # link_lost_after = 3
+    r = core.cycle(now=0.4)  # link_lost_after = 3
     assert r.state is LinkState.DISCONNECTED and any("link lost" in t for _, t in r.events)
     assert core.diagnostics()[0] == 2
     emulator.set_faults(FaultConfig())
     core.set_command(10, 10, now=0.45)
-    assert core.cycle(now=0.5).state is LinkState.DISCONNECTED    # backoff (0.2 s) not over yet
+    assert core.cycle(now=0.5).state is LinkState.DISCONNECTED  # backoff (0.2 s) not over yet
     assert core.cycle(now=0.7).state is LinkState.OK
     rx = received(tmp_path)
-    assert rx[rx.index("B", 3):][:2] == ["B", "D,0,0"]       # reconnect: stop first
-    assert core.cycle(now=0.8).executed == (10, 10)          # then the commanded speeds again
+    assert rx[rx.index("B", 3) :][:2] == ["B", "D,0,0"]  # reconnect: stop first
+    assert core.cycle(now=0.8).executed == (10, 10)  # then the commanded speeds again
 
 
 def test_degraded_link_recovers_when_a_cycle_succeeds(core, emulator):
@@ -127,8 +129,8 @@ def test_degraded_link_recovers_when_a_cycle_succeeds(core, emulator):
     emulator.set_faults(FaultConfig())
     core.set_command(6, 6, now=0.25)
     r = core.cycle(now=0.3)
-    assert r.ok and r.state is LinkState.OK and r.executed == (0, 0)    # stopped while degraded
-    assert core.cycle(now=0.4).executed == (6, 6)                       # resumed
+    assert r.ok and r.state is LinkState.OK and r.executed == (0, 0)  # stopped while degraded
+    assert core.cycle(now=0.4).executed == (6, 6)  # resumed
 
 
 @pytest.mark.parametrize("fault", ["corrupt_rate", "garbage_rate", "wrong_echo_rate", "error_rate"])
@@ -154,7 +156,7 @@ def test_pulled_cable_then_reconnect_with_backoff(core, emulator, tmp_path):
     assert r.state is LinkState.DISCONNECTED and "link lost" in r.events[-1][1]
     delays = []
     t = 1.0
-    for _ in range(4):                        # each failed attempt doubles the wait
+    for _ in range(4):  # each failed attempt doubles the wait
         t = core.next_attempt
         core.cycle(now=t)
         delays.append(round(core.next_attempt - t, 6))
@@ -180,7 +182,7 @@ def test_encoder_reset_rebaselines_odometry_and_keeps_the_pose(core, emulator):
     core.cycle(now=0.0)
     core.set_command(5, 5, now=0.0)
     core.cycle(now=0.05)
-    emulator.robot.handle(b"G,500000,500000\n")           # someone else reset the counters
+    emulator.robot.handle(b"G,500000,500000\n")  # someone else reset the counters
     r = core.cycle(now=0.1)
     assert core.counters["encoder_jumps"] == 1 and r.odometry.pose == (0.0, 0.0, 0.0)
     emulator.robot.step()
@@ -208,16 +210,22 @@ def test_shutdown_on_a_silent_robot_still_sends_stop(core, emulator, tmp_path):
     core.set_command(9, 9, now=0.0)
     core.cycle(now=0.1)
     emulator.set_faults(FaultConfig(drop_rate=1.0))
-    assert core.shutdown() is False                    # not acknowledged ...
-    assert emulator.robot.command() == (0, 0)          # ... but heard
+    assert core.shutdown() is False  # not acknowledged ...
+    assert emulator.robot.command() == (0, 0)  # ... but heard
 
 
-@pytest.mark.parametrize("kwargs,words", [
-    ({"speed_limit": 0.0}, "speed_limit must be"), ({"speed_limit": 200.0}, "speed_limit must be"),
-    ({"command_timeout_s": -1.0}, "command_timeout_s must be >= 0"), ({"retries": -1}, "retries must be"),
-    ({"retries": 1.5}, "retries must be"), ({"backoff_min_s": 2.0, "backoff_max_s": 1.0}, "backoff_max_s"),
-    ({"control_period_s": math.nan}, "control_period_s"),
-])
+@pytest.mark.parametrize(
+    "kwargs,words",
+    [
+        ({"speed_limit": 0.0}, "speed_limit must be"),
+        ({"speed_limit": 200.0}, "speed_limit must be"),
+        ({"command_timeout_s": -1.0}, "command_timeout_s must be >= 0"),
+        ({"retries": -1}, "retries must be"),
+        ({"retries": 1.5}, "retries must be"),
+        ({"backoff_min_s": 2.0, "backoff_max_s": 1.0}, "backoff_max_s"),
+        ({"control_period_s": math.nan}, "control_period_s"),
+    ],
+)
 def test_config_says_what_is_wrong(kwargs, words):
     with pytest.raises(ValueError, match=words):
         DriverConfig(**kwargs)
@@ -225,8 +233,8 @@ def test_config_says_what_is_wrong(kwargs, words):
 
 def test_clamp_and_round():
     assert clamp_command(30, -30.5, 20.0) == (20.0, -20.0)
-    assert executed_units((4.5, -4.5), 20.0) == (4, -4)     # round half to even, as np.rint
-    assert executed_units((19.7, 0), 19.5) == (19, 0)      # never beyond the limit
+    assert executed_units((4.5, -4.5), 20.0) == (4, -4)  # round half to even, as np.rint
+    assert executed_units((19.7, 0), 19.5) == (19, 0)  # never beyond the limit
 
 
 def test_ambient_light_is_polled_when_asked(emulator):
@@ -244,15 +252,15 @@ def test_unchanged_speeds_are_refreshed_and_resent_after_a_robot_reset(core, emu
     n = received(tmp_path).count("D,5,5")
     core.set_command(5, 5, now=0.5)
     core.cycle(now=0.5)
-    assert received(tmp_path).count("D,5,5") == n                 # unchanged: not resent ...
+    assert received(tmp_path).count("D,5,5") == n  # unchanged: not resent ...
     core.set_command(5, 5, now=1.1)
     core.cycle(now=1.1)
-    assert received(tmp_path).count("D,5,5") == n + 1             # ... until command_refresh_s (1 s)
+    assert received(tmp_path).count("D,5,5") == n + 1  # ... until command_refresh_s (1 s)
     # The robot rebooted: counters back to 0 and its motors stopped.
     emulator.robot.handle(b"G,0,0\n")
     emulator.robot.handle(b"D,0,0\n")
     emulator.robot.handle(b"G,900000,900000\n")
     core.set_command(5, 5, now=1.2)
-    core.cycle(now=1.2)                                          # sees the jump
-    core.cycle(now=1.3)                                          # and sends the speeds again
+    core.cycle(now=1.2)  # sees the jump
+    core.cycle(now=1.3)  # and sends the speeds again
     assert emulator.robot.command() == (5, 5)

@@ -2,6 +2,7 @@
 
 For each: the driver keeps running, reports the fault on /diagnostics, recovers, and the
 robot is told to stop while the link is bad (checked in the emulator's exchange log)."""
+
 from __future__ import annotations
 
 import pytest
@@ -98,7 +99,7 @@ def test_error_lines_are_counted_and_retried(rig):
 def test_late_replies_are_skipped(rig):
     driving(rig)
     before = counters(rig, "timeouts", "echo_mismatches")
-    faults(rig, delay_rate=0.3, delay_s=0.15)                  # later than reply_timeout_s = 0.1
+    faults(rig, delay_rate=0.3, delay_s=0.15)  # later than reply_timeout_s = 0.1
     # A late reply times its request out, then arrives during the next one (other letter).
     wait_diag(rig, lambda v: grew(before, v))
     faults(rig)
@@ -124,8 +125,8 @@ def test_a_robot_that_stops_answering_is_stopped_reported_and_recovered(rig):
     assert int(v["link_losses"]) >= 1
     i_b = log.wait_rx("B", after=i_stop)
     i_d = next(i for i, e in enumerate(log.exchanges()) if i > i_b and e["rx"].startswith("D,"))
-    assert log.exchanges()[i_d]["rx"] == "D,0,0"              # reconnect: stop first ...
-    log.wait_rx("D,6,6", after=i_d)                           # ... then the command again
+    assert log.exchanges()[i_d]["rx"] == "D,0,0"  # reconnect: stop first ...
+    log.wait_rx("D,6,6", after=i_d)  # ... then the command again
     assert drv.proc.poll() is None
 
 
@@ -136,8 +137,9 @@ def test_cable_pulled_during_a_run_and_plugged_back(rig):
     resp = probe.call(SetBool, "/serial_emulator/set_connected", SetBool.Request(data=False))
     assert resp.success and "disconnected" in resp.message
     v = wait_diag(rig, lambda v: v["state"] == "disconnected")
-    assert v["level"] == 2 and ("end of file" in v["message"] or "failed" in v["message"]
-                                or "cannot open" in v["message"])
+    assert v["level"] == 2 and (
+        "end of file" in v["message"] or "failed" in v["message"] or "cannot open" in v["message"]
+    )
     n = len(log.exchanges())
     resp = probe.call(SetBool, "/serial_emulator/set_connected", SetBool.Request(data=True))
     assert resp.success

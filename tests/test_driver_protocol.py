@@ -1,12 +1,24 @@
 """Khepera II protocol (pure) and the request/retry client over a real pty to the emulator core."""
+
 import math
 import os
 
 import pytest
 
-from khepera_protocol.protocol import (COMMANDS, Client, EchoMismatch, ErrorReply, GarbageReply, LinkError,
-                                     RequestFailed, encode_command, encode_error, encode_reply, parse_command,
-                                     parse_reply)
+from khepera_protocol.protocol import (
+    COMMANDS,
+    Client,
+    EchoMismatch,
+    ErrorReply,
+    GarbageReply,
+    LinkError,
+    RequestFailed,
+    encode_command,
+    encode_error,
+    encode_reply,
+    parse_command,
+    parse_reply,
+)
 from khepera_driver.transport import SerialTransport, bits_per_byte
 from khepera_sim.emulator import FaultConfig
 
@@ -14,14 +26,29 @@ from emulator_rig import emulator_fixture  # noqa: F401  (the shared pty fixture
 
 
 # --- encoding -----------------------------------------------------------------------
-@pytest.mark.parametrize("letter,args,line", [
-    ("A", (3800, 800, 100), b"A,3800,800,100\n"), ("B", (), b"B\n"), ("C", (-500, 1200), b"C,-500,1200\n"),
-    ("D", (5, -5), b"D,5,-5\n"), ("E", (), b"E\n"), ("F", (3000, 20, 4000), b"F,3000,20,4000\n"),
-    ("G", (0, 0), b"G,0,0\n"), ("H", (), b"H\n"), ("I", (2,), b"I,2\n"), ("J", (20, 64, 20, 64), b"J,20,64,20,64\n"),
-    ("K", (), b"K\n"), ("L", (1, 2), b"L,1,2\n"), ("N", (), b"N\n"), ("O", (), b"O\n"), ("P", (-255, 255),
-                                                                                          b"P,-255,255\n"),
-    ("R", (7,), b"R,7\n"), ("T", (1, "B"), b"T,1,B\n"), ("W", (200, 7), b"W,200,7\n"),
-])
+@pytest.mark.parametrize(
+    "letter,args,line",
+    [
+        ("A", (3800, 800, 100), b"A,3800,800,100\n"),
+        ("B", (), b"B\n"),
+        ("C", (-500, 1200), b"C,-500,1200\n"),
+        ("D", (5, -5), b"D,5,-5\n"),
+        ("E", (), b"E\n"),
+        ("F", (3000, 20, 4000), b"F,3000,20,4000\n"),
+        ("G", (0, 0), b"G,0,0\n"),
+        ("H", (), b"H\n"),
+        ("I", (2,), b"I,2\n"),
+        ("J", (20, 64, 20, 64), b"J,20,64,20,64\n"),
+        ("K", (), b"K\n"),
+        ("L", (1, 2), b"L,1,2\n"),
+        ("N", (), b"N\n"),
+        ("O", (), b"O\n"),
+        ("P", (-255, 255), b"P,-255,255\n"),
+        ("R", (7,), b"R,7\n"),
+        ("T", (1, "B"), b"T,1,B\n"),
+        ("W", (200, 7), b"W,200,7\n"),
+    ],
+)
 def test_every_command_encodes_and_the_robot_side_parses_it_back(letter, args, line):
     assert encode_command(letter, *args) == line
     assert parse_command(line) == (letter, args)
@@ -31,11 +58,18 @@ def test_every_command_of_the_table_is_covered():
     assert set(COMMANDS) == set("ABCDEFGHIJKLNOPRTW")
 
 
-@pytest.mark.parametrize("args,words", [
-    ((128, 0), r"left must be in \[-127, 127\]"), ((math.nan, 0), "finite integer"), ((math.inf, 0), "finite integer"),
-    ((2.5, 0), "finite integer"), (("x", 0), "must be an integer"), ((True, 0), "must be an integer"),
-    ((1,), "takes 2 argument"),
-])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        ((128, 0), r"left must be in \[-127, 127\]"),
+        ((math.nan, 0), "finite integer"),
+        ((math.inf, 0), "finite integer"),
+        ((2.5, 0), "finite integer"),
+        (("x", 0), "must be an integer"),
+        ((True, 0), "must be an integer"),
+        ((1,), "takes 2 argument"),
+    ],
+)
 def test_bad_arguments_raise_value_error_naming_them(args, words):
     with pytest.raises(ValueError, match=words):
         encode_command("D", *args)
@@ -56,21 +90,24 @@ def test_replies_parse_to_numbers():
     assert parse_reply(b"h,-2147483648,2147483647\r\n", "H") == (-2147483648, 2147483647)
     assert parse_reply(b"b,5.02,5.01\r\n", "B") == ("5.02", "5.01")
     assert parse_reply(b"d\r\n", "D") == ()
-    assert parse_reply(b"d\n", "D") == ()            # LF alone is accepted too
+    assert parse_reply(b"d\n", "D") == ()  # LF alone is accepted too
     assert parse_reply(b"t,1,b,3\r\n", "T") == (1, "b,3")
 
 
-@pytest.mark.parametrize("line,exc,words", [
-    (b"n,1,2,3\r\n", GarbageReply, "3 field"),
-    (b"n,1,2,3,4,5,6,7,2000\r\n", GarbageReply, "out of range"),
-    (b"n,1,2,3,4,x,6,7,8\r\n", GarbageReply, "not an integer"),
-    (b"\xff\x13n,1\r\n", GarbageReply, "non-printable"),
-    (b"\r\n", GarbageReply, "empty"),
-    (b"d\r\n", EchoMismatch, "expected a reply starting with 'n', got 'd'"),
-    (b"z,Command not found\r\n", ErrorReply, "error line"),
-    (b"Protocol error\r\n", ErrorReply, "error line"),
-    (b"NNN\r\n", GarbageReply, "does not start with 'n'"),
-])
+@pytest.mark.parametrize(
+    "line,exc,words",
+    [
+        (b"n,1,2,3\r\n", GarbageReply, "3 field"),
+        (b"n,1,2,3,4,5,6,7,2000\r\n", GarbageReply, "out of range"),
+        (b"n,1,2,3,4,x,6,7,8\r\n", GarbageReply, "not an integer"),
+        (b"\xff\x13n,1\r\n", GarbageReply, "non-printable"),
+        (b"\r\n", GarbageReply, "empty"),
+        (b"d\r\n", EchoMismatch, "expected a reply starting with 'n', got 'd'"),
+        (b"z,Command not found\r\n", ErrorReply, "error line"),
+        (b"Protocol error\r\n", ErrorReply, "error line"),
+        (b"NNN\r\n", GarbageReply, "does not start with 'n'"),
+    ],
+)
 def test_bad_replies_raise_the_right_error(line, exc, words):
     with pytest.raises(exc, match=words):
         parse_reply(line, "N")
@@ -118,10 +155,15 @@ def test_client_talks_to_the_emulated_robot(client, emulator):
     assert client.stats.retries == 0 and client.stats.replies == 4
 
 
-@pytest.mark.parametrize("fault,counter", [
-    ("drop_rate", "timeouts"), ("corrupt_rate", "garbage"), ("wrong_echo_rate", "echo_mismatches"),
-    ("error_rate", "error_lines"),
-])
+@pytest.mark.parametrize(
+    "fault,counter",
+    [
+        ("drop_rate", "timeouts"),
+        ("corrupt_rate", "garbage"),
+        ("wrong_echo_rate", "echo_mismatches"),
+        ("error_rate", "error_lines"),
+    ],
+)
 def test_client_retries_through_each_fault(client, emulator, fault, counter):
     # A quarter of the replies go wrong (seeded draws: the run repeats exactly); with 5
     # resends the client must still get every answer.

@@ -4,6 +4,7 @@ The emulator logs every exchange (JSON lines, written before the reply leaves), 
 test compares what the driver published with what the robot really answered.
 Also the home of the helpers the other driver test files import.
 """
+
 from __future__ import annotations
 
 import json
@@ -47,7 +48,7 @@ class EventLog:
         for line in text.splitlines():
             try:
                 out.append(json.loads(line))
-            except json.JSONDecodeError:      # a line being written
+            except json.JSONDecodeError:  # a line being written
                 pass
         return out
 
@@ -110,15 +111,24 @@ def set_remote_params(probe, node_name, **values):
 
 def diag_values(msg):
     s = msg.status[0]
-    return dict(level=s.level[0] if isinstance(s.level, bytes) else s.level, message=s.message,
-                **{kv.key: kv.value for kv in s.values})
+    return dict(
+        level=s.level[0] if isinstance(s.level, bytes) else s.level,
+        message=s.message,
+        **{kv.key: kv.value for kv in s.values},
+    )
 
 
 def emulator_process(tmp_path, name="emu", **params):
     link = tmp_path / name / "ttyKH0"
     log = tmp_path / f"{name}.jsonl"
-    p = dict(link_path=str(link), event_log=str(log), noise=False, start_pose=START_POSE, baud=115200,
-             path_file=str(tmp_path / f"{name}.path"))
+    p = dict(
+        link_path=str(link),
+        event_log=str(log),
+        noise=False,
+        start_pose=START_POSE,
+        baud=115200,
+        path_file=str(tmp_path / f"{name}.path"),
+    )
     p.update(params)
     return NodeProcess("khepera_sim", "serial_emulator", params=p), link, EventLog(log)
 
@@ -139,10 +149,12 @@ def rig(tmp_path_factory):
     drv = driver_process(link)
     drv.start()
     probe = Probe("driver_ros")
-    subs = dict(prox=probe.subscribe(Proximity, "/khepera/proximity", SENSOR_QOS),
-                odom=probe.subscribe(Odometry, "/khepera/odom", STATE_QOS),
-                speeds=probe.subscribe(WheelSpeeds, "/khepera/wheel_speeds", STATE_QOS),
-                diag=probe.subscribe(DiagnosticArray, "/diagnostics", STATE_QOS))
+    subs = dict(
+        prox=probe.subscribe(Proximity, "/khepera/proximity", SENSOR_QOS),
+        odom=probe.subscribe(Odometry, "/khepera/odom", STATE_QOS),
+        speeds=probe.subscribe(WheelSpeeds, "/khepera/wheel_speeds", STATE_QOS),
+        diag=probe.subscribe(DiagnosticArray, "/diagnostics", STATE_QOS),
+    )
     cmd = Commander(probe)
     for sub in subs.values():
         probe.wait_for_publishers(sub)
@@ -185,7 +197,7 @@ def test_proximity_on_the_topic_equals_the_emulators_readings(rig):
     replies = {tuple(map(int, e["tx"].split(",")[1:])) for e in log.exchanges() if e["rx"] == "N" and e["tx"]}
     msgs = probe.messages(rig["prox"])
     assert msgs and all(tuple(m.raw) in replies for m in msgs)
-    assert len({tuple(m.raw) for m in msgs}) >= 3            # the values changed while it drove
+    assert len({tuple(m.raw) for m in msgs}) >= 3  # the values changed while it drove
     near = max(msgs, key=lambda m: max(m.raw))
     k = max(range(8), key=lambda j: near.raw[j])
     assert math.isfinite(near.range_m[k]) and 0.008 <= near.range_m[k] <= 0.1
@@ -194,7 +206,7 @@ def test_proximity_on_the_topic_equals_the_emulators_readings(rig):
 
 def test_odometry_integrates_the_encoder_counts(rig):
     log, probe, cmd = rig["log"], rig["probe"], rig["cmd"]
-    cmd.set((-5, 5))                                       # turn on the spot
+    cmd.set((-5, 5))  # turn on the spot
     probe.clear(rig["odom"])
     probe.wait_for(rig["odom"], lambda m: quaternion_yaw(m.pose.pose.orientation) > 0.3, timeout=30)
     cmd.set((0, 0))
@@ -210,8 +222,11 @@ def test_odometry_integrates_the_encoder_counts(rig):
     base = poses[0][1]
     for m in probe.messages(rig["odom"]):
         x, y, yaw = m.pose.pose.position.x, m.pose.pose.position.y, quaternion_yaw(m.pose.pose.orientation)
-        match = [c for p, c in poses if abs(p[0] - x) < 1e-9 and abs(p[1] - y) < 1e-9
-                 and abs(math.remainder(p[2] - yaw, 2 * math.pi)) < 1e-9]
+        match = [
+            c
+            for p, c in poses
+            if abs(p[0] - x) < 1e-9 and abs(p[1] - y) < 1e-9 and abs(math.remainder(p[2] - yaw, 2 * math.pi)) < 1e-9
+        ]
         assert match, f"odom pose {(x, y, yaw)} is no integration of the robot's counts"
         assert m.header.frame_id == "khepera/odom" and m.child_frame_id == "khepera/base_link"
     last = probe.messages(rig["odom"])[-1]
@@ -229,10 +244,10 @@ def test_cmd_vel_drives_the_wheels(rig):
     pub = rig["probe"].publisher(Twist, "/khepera/cmd_vel", COMMAND_QOS)
     rig["probe"].wait_for_subscribers(pub)
     t = Twist()
-    t.linear.x = 0.04                                    # 0.04 m/s = 5 units on both wheels
+    t.linear.x = 0.04  # 0.04 m/s = 5 units on both wheels
     pub.publish(t)
     log.wait_rx("D,5,5", after=n)
-    t.linear.x, t.angular.z = 0.0, 2 * 0.008 * 3 / DEFAULT_MODEL.wheel_base_m     # +-3 units
+    t.linear.x, t.angular.z = 0.0, 2 * 0.008 * 3 / DEFAULT_MODEL.wheel_base_m  # +-3 units
     pub.publish(t)
     log.wait_rx("D,-3,3", after=n)
 
@@ -263,7 +278,7 @@ def test_watchdog_stops_the_motors_when_commands_stop(rig):
     cmd.set((4, 4))
     n = log.wait_rx("D,4,4")
     probe.clear(rig["diag"])
-    cmd.set(None)                                        # the controller went quiet
+    cmd.set(None)  # the controller went quiet
     log.wait_rx("D,0,0", after=n, timeout=10)
     probe.wait_for(rig["speeds"], lambda m: (m.left, m.right) == (0.0, 0.0))
     probe.wait_for(rig["diag"], lambda m: "watchdog" in diag_values(m)["message"])
@@ -282,7 +297,7 @@ def test_invalid_runtime_parameters_are_refused_with_a_reason(rig):
     assert ok[0].successful
     n = len(log.exchanges())
     rig["cmd"].set((9, 9))
-    log.wait_rx("D,3,3", after=n)                        # clamped to the new limit
+    log.wait_rx("D,3,3", after=n)  # clamped to the new limit
     rig["cmd"].set(None)
     assert set_remote_params(probe, "khepera_driver", speed_limit=20.0)[0].successful
     assert rig["drv"].proc.poll() is None
@@ -291,9 +306,10 @@ def test_invalid_runtime_parameters_are_refused_with_a_reason(rig):
 def test_emulator_announces_its_device_on_a_topic_and_in_a_file(rig):
     from std_msgs.msg import String
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     sub = rig["probe"].subscribe(String, "/serial_emulator/device", latched)
-    assert rig["probe"].wait_for(sub).data == str(rig["link"])      # late joiner still gets it
+    assert rig["probe"].wait_for(sub).data == str(rig["link"])  # late joiner still gets it
     assert (rig["tmp"] / "emu.path").read_text().strip() == str(rig["link"])
 
 
@@ -315,7 +331,7 @@ def test_sigint_sends_stop_and_exits_cleanly(rig):
 
 def test_sigterm_sends_stop_too(rig):
     log = rig["log"]
-    rig["drv"].stop()                                    # one client per port (exclusive lock)
+    rig["drv"].stop()  # one client per port (exclusive lock)
     drv = driver_process(rig["link"])
     with drv:
         drv.wait_for_log("connected to")
@@ -326,15 +342,18 @@ def test_sigterm_sends_stop_too(rig):
     assert log.received()[-1] == "D,0,0" and len(log.received()) > n
 
 
-@pytest.mark.parametrize("params,words", [
-    ({"foo": 1}, "unknown parameter(s) ['foo']"),
-    ({"speed_limit": 200.0}, "'speed_limit' must be in"),
-    ({"robot_names": ["a", "b"]}, "exactly one robot"),
-    ({"baud": 1234}, "'baud' must be one of"),
-    ({"stop_bits": 3}, "'stop_bits' must be one of"),
-    ({"command_timeout_s": -1.0}, "'command_timeout_s' must be in"),
-    ({"speed_limit": "fast"}, "'speed_limit'"),
-])
+@pytest.mark.parametrize(
+    "params,words",
+    [
+        ({"foo": 1}, "unknown parameter(s) ['foo']"),
+        ({"speed_limit": 200.0}, "'speed_limit' must be in"),
+        ({"robot_names": ["a", "b"]}, "exactly one robot"),
+        ({"baud": 1234}, "'baud' must be one of"),
+        ({"stop_bits": 3}, "'stop_bits' must be one of"),
+        ({"command_timeout_s": -1.0}, "'command_timeout_s' must be in"),
+        ({"speed_limit": "fast"}, "'speed_limit'"),
+    ],
+)
 def test_bad_start_up_parameters_exit_with_code_2_and_say_why(tmp_path, params, words):
     p = NodeProcess("khepera_driver", "driver", params=dict(port=str(tmp_path / "none"), **params)).start()
     assert p.wait_exit(30) == 2
@@ -349,8 +368,9 @@ def test_emulator_bad_parameters_exit_with_code_2(tmp_path):
 
 
 def test_a_missing_port_is_reported_and_retried_not_fatal(tmp_path):
-    p = NodeProcess("khepera_driver", "driver", params=dict(port=str(tmp_path / "nothing"),
-                                                             reconnect_backoff_max_s=0.5)).start()
+    p = NodeProcess(
+        "khepera_driver", "driver", params=dict(port=str(tmp_path / "nothing"), reconnect_backoff_max_s=0.5)
+    ).start()
     try:
         p.wait_for_log("connect attempt 1 failed: cannot open")
         p.wait_for_log("connect attempt 2 failed")

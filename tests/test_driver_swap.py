@@ -4,6 +4,7 @@ parameters: the pipeline moves from simulation to the (emulated) robot by swappi
 The downstream node is `ros2 run anticipation controller` (Braitenberg: khepera/proximity
 in, khepera/wheel_cmd out). The robot side gets the parameters the sim node and the driver
 share, with the same values; nothing else differs between the two runs but the node."""
+
 import math
 
 
@@ -15,9 +16,10 @@ from nav_msgs.msg import Odometry  # noqa: E402
 
 from khepera_common.ros_msgs import COMMAND_QOS, STATE_QOS  # noqa: E402
 
-CONTROLLER = dict(base_speed=5.0, turn_gain=12.0)                   # identical in both runs
-SHARED = dict(robot_names=["khepera"], control_period_s=0.1, speed_limit=20.0, command_timeout_s=1.0,
-              ir_floor=100.0)                                       # names both robot nodes declare
+CONTROLLER = dict(base_speed=5.0, turn_gain=12.0)  # identical in both runs
+SHARED = dict(
+    robot_names=["khepera"], control_period_s=0.1, speed_limit=20.0, command_timeout_s=1.0, ir_floor=100.0
+)  # names both robot nodes declare
 
 
 def run_pipeline():
@@ -33,6 +35,7 @@ def run_pipeline():
                 probe.wait_for_publishers(sub)
             # The controller reacts to the robot's readings ...
             probe.wait_for(cmd, lambda m: m.left > 0 and m.right > 0)
+
             # ... the robot executes its commands (rounded to integers) ...
             def executed_a_command(m):
                 sent = {(float(round(c.left)), float(round(c.right))) for c in probe.messages(cmd)}
@@ -47,8 +50,11 @@ def run_pipeline():
 
 
 def test_same_controller_drives_the_sim_then_the_serial_robot(tmp_path):
-    sim = NodeProcess("khepera_sim", "sim", params=dict(SHARED, world="arena", start_poses=START_POSE,
-                                                        camera_enabled=False, top_view_rate_hz=0.0))
+    sim = NodeProcess(
+        "khepera_sim",
+        "sim",
+        params=dict(SHARED, world="arena", start_poses=START_POSE, camera_enabled=False, top_view_rate_hz=0.0),
+    )
     with sim:
         seen_sim = run_pipeline()
     assert sim.stop() == 0

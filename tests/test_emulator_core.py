@@ -1,4 +1,5 @@
 """The serial emulator's pure core: protocol answers from the simulator, pty, faults, pacing."""
+
 import json
 import os
 import time
@@ -50,7 +51,7 @@ def test_counters_wrap_at_32_bits(robot):
     ask(robot, b"G,2147483600,0\n", "G")
     ask(robot, b"D,10,0\n", "D")
     robot.step()
-    assert ask(robot, b"H\n", "H") == (2147483600 + 100 - 2 ** 32, 0)
+    assert ask(robot, b"H\n", "H") == (2147483600 + 100 - 2**32, 0)
 
 
 def test_proximity_is_the_simulator_reading(robot):
@@ -87,11 +88,17 @@ def test_leds_bus_adc_pid_pwm_versions(robot):
     assert ask(robot, b"B\n", "B") == ("5.02", "5.01")
 
 
-@pytest.mark.parametrize("line,reply", [
-    (b"X\n", b"z,Command not found\r\n"), (b"\xff\xfe\n", b"z,Command not found\r\n"),
-    (b"D,5\n", b"z,Protocol error\r\n"), (b"D,200,0\n", b"z,Protocol error\r\n"), (b"I,9\n", b"z,Protocol error\r\n"),
-    (b"T,1,B\n", b"z,No turret 1\r\n"),
-])
+@pytest.mark.parametrize(
+    "line,reply",
+    [
+        (b"X\n", b"z,Command not found\r\n"),
+        (b"\xff\xfe\n", b"z,Command not found\r\n"),
+        (b"D,5\n", b"z,Protocol error\r\n"),
+        (b"D,200,0\n", b"z,Protocol error\r\n"),
+        (b"I,9\n", b"z,Protocol error\r\n"),
+        (b"T,1,B\n", b"z,No turret 1\r\n"),
+    ],
+)
 def test_bad_commands_get_an_error_line_and_change_nothing(robot, line, reply):
     assert robot.handle(line) == reply
     assert robot.command() == (0, 0)
@@ -114,9 +121,14 @@ def test_no_fault_passes_replies_through():
     assert FaultInjector().plan(b"d\r\n") == (0.0, [b"d\r\n"], "")
 
 
-@pytest.mark.parametrize("kwargs,words", [({"drop_rate": 1.5}, "drop_rate must be a probability"),
-                                          ({"delay_s": -1.0}, "delay_s must be in"),
-                                          ({"error_rate": float("nan")}, "error_rate")])
+@pytest.mark.parametrize(
+    "kwargs,words",
+    [
+        ({"drop_rate": 1.5}, "drop_rate must be a probability"),
+        ({"delay_s": -1.0}, "delay_s must be in"),
+        ({"error_rate": float("nan")}, "error_rate"),
+    ],
+)
 def test_fault_config_says_what_is_wrong(kwargs, words):
     with pytest.raises(ValueError, match=words):
         FaultConfig(**kwargs)
@@ -125,8 +137,9 @@ def test_fault_config_says_what_is_wrong(kwargs, words):
 # --- pty, pacing, line settings, cable ---------------------------------------------------
 @pytest.fixture
 def emulator(tmp_path, robot):
-    emu = SerialEmulator(robot, str(tmp_path / "dev" / "ttyKH0"), baud=9600, real_time=False,
-                         event_log=str(tmp_path / "events.jsonl"))
+    emu = SerialEmulator(
+        robot, str(tmp_path / "dev" / "ttyKH0"), baud=9600, real_time=False, event_log=str(tmp_path / "events.jsonl")
+    )
     emu.start()
     yield emu
     emu.stop()
@@ -164,7 +177,7 @@ def test_replies_take_at_least_the_wire_time_of_their_bytes(emulator):
 def test_wire_clock_serialises_bytes():
     w = WireClock(9600, 11)
     assert w.received(10, 0.0) == pytest.approx(10 * 11 / 9600)
-    assert w.received(10, 0.0) == pytest.approx(20 * 11 / 9600)   # back to back: queued behind the first
+    assert w.received(10, 0.0) == pytest.approx(20 * 11 / 9600)  # back to back: queued behind the first
     assert w.sent(5, 1.0) == pytest.approx(1.0 + 5 * 11 / 9600)
     assert WireClock(0).sent(1000, 2.0) == 2.0
 
@@ -177,8 +190,9 @@ def test_a_client_at_the_wrong_baud_hears_garbage(emulator, tmp_path):
     tr.close()
     assert line is None or not line.startswith(b"d")
     assert emulator.robot.command() == (0, 0)
-    wait_until(lambda: any(e.get("event") == "line settings mismatch" for e in events(tmp_path)),
-               what="the mismatch event")
+    wait_until(
+        lambda: any(e.get("event") == "line settings mismatch" for e in events(tmp_path)), what="the mismatch event"
+    )
     e = next(e for e in events(tmp_path) if e.get("event") == "line settings mismatch")
     assert e["client"] == "115200 8N1" and e["robot"] == "9600 8N2"
 

@@ -1,6 +1,7 @@
 """The compiled jagged-diagonal reservoir loop (khepera_learning._esn_numba, run_states'
 "numba" engine and so the trainer's fit_driven) against the scipy CSR product per step and
 the numpy engines: the same form of W, the same states and readouts to rounding."""
+
 import numpy as np
 import pytest
 
@@ -24,7 +25,7 @@ def test_the_jagged_form_holds_w_exactly():
         for r in range(off[j + 1] - off[j]):
             back[order[r], order[cols[off[j] + r]]] = val[off[j] + r]
     np.testing.assert_array_equal(back, w)
-    for r in range(37):                       # columns left to right within each row
+    for r in range(37):  # columns left to right within each row
         c = [order[cols[off[j] + r]] for j in range(len(off) - 1) if off[j] + r < off[j + 1]]
         assert c == sorted(c) and len(c) == lens[order[r]]
     order, off, cols, val = nb.jagged(np.zeros((4, 4)))
@@ -41,7 +42,7 @@ def test_compiled_states_agree_with_the_scipy_and_numpy_engines(n, density):
         want = run_states(res, U, start, engine="scipy")
         np.testing.assert_allclose(run_states(res, U, start, engine="numba"), want, rtol=0, atol=1e-13)
         np.testing.assert_allclose(run_states(res, U, start, engine="numpy"), want, rtol=0, atol=1e-13)
-    if np.count_nonzero(res.w) <= SPARSE_FRACTION * n * n:       # auto picks the compiled loop
+    if np.count_nonzero(res.w) <= SPARSE_FRACTION * n * n:  # auto picks the compiled loop
         assert np.array_equal(run_states(res, U, engine="auto"), run_states(res, U, engine="numba"))
 
 

@@ -2,6 +2,7 @@
 connects to `ros2 run khepera_viz foxglove` beside a running sim, reads the advertised
 channels, subscribes, and decodes the binary messages with the advertised ROS 2 schemas,
 under either name of the protocol."""
+
 import json
 import re
 import struct
@@ -14,8 +15,8 @@ from websockets.sync.client import connect
 
 from ros_harness import NodeProcess
 
-SDK = "foxglove.sdk.v1"                # what foxglove-sdk 0.30 speaks
-LEGACY = "foxglove.websocket.v1"       # the same protocol's former name: Lichtblick, older Foxglove
+SDK = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 speaks
+LEGACY = "foxglove.websocket.v1"  # the same protocol's former name: Lichtblick, older Foxglove
 MESSAGE_DATA = 0x01
 
 
@@ -59,15 +60,26 @@ def test_a_foxglove_client_subscribes_and_decodes_tf_markers_and_odometry(bridge
             assert time.monotonic() < deadline, channels.keys()
             for ch in receive_json(ws, "advertise")["channels"]:
                 channels[ch["topic"]] = ch
-        for topic, msgtype in (("/tf", "tf2_msgs/msg/TFMessage"), ("/sim/world_markers",
-                               "visualization_msgs/msg/MarkerArray"), ("/khepera/odom", "nav_msgs/msg/Odometry")):
+        for topic, msgtype in (
+            ("/tf", "tf2_msgs/msg/TFMessage"),
+            ("/sim/world_markers", "visualization_msgs/msg/MarkerArray"),
+            ("/khepera/odom", "nav_msgs/msg/Odometry"),
+        ):
             ch = channels[topic]
             assert ch["encoding"] == "cdr" and ch["schemaEncoding"] == "ros2msg" and ch["schemaName"] == msgtype
         wanted = {1: "/tf", 2: "/sim/world_markers", 3: "/khepera/odom"}
-        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-            {"id": sid, "channelId": channels[t]["id"]} for sid, t in wanted.items()]}))
-        decoders = {sid: generate_dynamic(channels[t]["schemaName"], channels[t]["schema"])[channels[t]["schemaName"]]
-                    for sid, t in wanted.items()}
+        ws.send(
+            json.dumps(
+                {
+                    "op": "subscribe",
+                    "subscriptions": [{"id": sid, "channelId": channels[t]["id"]} for sid, t in wanted.items()],
+                }
+            )
+        )
+        decoders = {
+            sid: generate_dynamic(channels[t]["schemaName"], channels[t]["schema"])[channels[t]["schemaName"]]
+            for sid, t in wanted.items()
+        }
         got = {}
         deadline = time.monotonic() + 30
         while set(got) != set(wanted):
@@ -81,8 +93,10 @@ def test_a_foxglove_client_subscribes_and_decodes_tf_markers_and_odometry(bridge
             got.setdefault(sid, decoders[sid](raw[13:]))
     tf, markers, odom = got[1], got[2], got[3]
     assert [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [
-        ("world", "khepera/odom"), ("khepera/odom", "khepera/base_link")]
-    assert any(m.ns == "walls" for m in markers.markers)          # latched: sent to a late subscriber
+        ("world", "khepera/odom"),
+        ("khepera/odom", "khepera/base_link"),
+    ]
+    assert any(m.ns == "walls" for m in markers.markers)  # latched: sent to a late subscriber
     assert odom.header.frame_id == "khepera/odom" and odom.child_frame_id == "khepera/base_link"
 
 

@@ -2,6 +2,7 @@
 readout): one output per teacher key, the largest driven; its ridge chosen by held-out key
 accuracy; its model file read by the controller and the evaluator as it was fitted, and the
 regression files unchanged."""
+
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from khepera_learning.model_io import ModelFileError, read_npz, save_model
 from lbd_training.evaluate import model_stepper
 from lbd_training.model_fitting import commands_of, fit, key_accuracy, teacher_keys
 
-KEYS = np.array([[4, 8], [12, 12], [8, 4]])         # left, forward, right, as the ch4 teacher's
+KEYS = np.array([[4, 8], [12, 12], [8, 4]])  # left, forward, right, as the ch4 teacher's
 REPO = Path(__file__).resolve().parents[1]
 SETTINGS = dict(n=20, density=0.1, damping=0.9, ridge="auto", input_scaling=1.0, washout=0, warmup=10)
 
@@ -27,7 +28,7 @@ def episodes(seed, n=6, T=80):
         b = np.sin(np.cumsum(rng.normal(0, 0.15, T)) + rng.uniform(-np.pi, np.pi))
         k = np.digitize(b, [-1 / 3, 1 / 3])
         # 8 inputs, as an IR controller's: the bearing, its square and 6 of small noise
-        Xs.append(np.concatenate([np.stack([b, b ** 2], axis=1), 0.05 * rng.uniform(0, 1, (T, 6))], axis=1))
+        Xs.append(np.concatenate([np.stack([b, b**2], axis=1), 0.05 * rng.uniform(0, 1, (T, 6))], axis=1))
         Ys.append(KEYS[k] / 20.0)
     return Xs, Ys
 
@@ -43,7 +44,7 @@ def is_a_key(C):
 def test_teacher_keys_are_the_distinct_commands_most_frequent_first():
     Ys = [np.array([[4, 8], [12, 12], [4, 8]]) / 20, np.array([[8, 4], [4, 8]]) / 20]
     keys, labels = teacher_keys(Ys)
-    np.testing.assert_array_equal(commands_of(keys), [[4, 8], [8, 4], [12, 12]])   # 3, then the 1-1 tie by value
+    np.testing.assert_array_equal(commands_of(keys), [[4, 8], [8, 4], [12, 12]])  # 3, then the 1-1 tie by value
     np.testing.assert_array_equal(labels[0], [0, 2, 0])
     np.testing.assert_array_equal(labels[1], [1, 0])
 
@@ -53,9 +54,9 @@ def test_key_readout_chooses_a_key_where_the_rounded_regression_gives_a_command_
     reg = fit("esn", *train, seed=3, settings=dict(SETTINGS, readout="regression"))
     key = fit("esn", *train, seed=3, settings=dict(SETTINGS, readout="key"))
     T, R, K = (np.concatenate([commands_of(y) for y in test[1]]), stacked(reg, test[0]), stacked(key, test[0]))
-    between = ~is_a_key(R)                       # the regression's blends, e.g. (5, 8)
+    between = ~is_a_key(R)  # the regression's blends, e.g. (5, 8)
     assert between.mean() > 0.3
-    assert is_a_key(K).all()                     # the key readout only ever answers a key
+    assert is_a_key(K).all()  # the key readout only ever answers a key
     assert np.all(K[between] == T[between], axis=1).mean() > 0.9
     assert key_accuracy(key.predict, *test) > 0.95 > 0.6 > key_accuracy(reg.predict, *test)
     assert key.settings["readout"] == "key" and sorted(key.settings["key_commands"]) == sorted(KEYS.tolist())
@@ -150,12 +151,33 @@ def test_unknown_readout_is_refused():
 def test_lbd_recorder_train_writes_a_key_model_from_teacher_bags(tmp_path):
     from lbd_training.scripted_teacher import ball_demonstration_bag
     from lbd_training.train import main as train_main
+
     bags = [str(ball_demonstration_bag(tmp_path / f"d{k}", 150, seed=k, end_at_stop=True)) for k in range(2)]
     out = tmp_path / "key.npz"
-    assert train_main(["--train", bags[0], "--test", bags[1], "--inputs", "image", "--model", "esn",
-                       "--readout", "key", "--repetitions", "1", "--out", str(out)]) == 0
+    assert (
+        train_main(
+            [
+                "--train",
+                bags[0],
+                "--test",
+                bags[1],
+                "--inputs",
+                "image",
+                "--model",
+                "esn",
+                "--readout",
+                "key",
+                "--repetitions",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     model, meta = ESNModel.load(out, expect_inputs=144)
     from lbd_training.dataset import load_demonstrations, sequences
+
     Xs, Ys = sequences(load_demonstrations([bags[0]], "image"))
     taught = {tuple(c) for y in Ys for c in commands_of(y)}
     assert meta["readout"] == "key" and {tuple(k) for k in meta["key_commands"]} == taught
@@ -165,6 +187,7 @@ def test_lbd_recorder_train_writes_a_key_model_from_teacher_bags(tmp_path):
 
 def test_ch4_table44_runs_named_rows_with_the_chosen_readout():
     from khepera_experiments.ch4_target import ROWS, parse
+
     args = parse(["--models", "image/esn", "--readout", "key"])
     assert args.rows == [("image", "esn")] and args.readout == "key"
     default = parse([])

@@ -7,6 +7,7 @@ on it; `ros2 run anticipation controller` with that model file then drives a fre
 a start the teacher never showed (the ball behind the robot instead of on its right, from
 another place) until the robot reaches the ball (ball_task.reached, the evaluation's
 criterion), read from the sim's ground truth and ball topics."""
+
 import json
 import math
 import os
@@ -31,16 +32,21 @@ from test_teleop import PtyTeleop
 
 ARENA = load_world("arena")
 BALL = (ARENA.ball.x, ARENA.ball.y)
-DEMO_START = ball_starts(BALL, 1, 0, distance=(0.20, 0.20), bearing_deg=270.0)[0]   # ball on its right
-TEST_START = ball_starts(BALL, 1, 8, distance=(0.20, 0.20), bearing_deg=180.0)[0]    # ball behind it
-MAX_DEMO_STEPS = 250        # 25 s: the teacher needs about 10 s from a ball on its right
-STOPS_TO_END = 5            # the demonstration ends once the teacher has held stop this long
-DRIVE_STEPS = 300           # 30 s for the learned controller (the teacher takes about 8 s)
+DEMO_START = ball_starts(BALL, 1, 0, distance=(0.20, 0.20), bearing_deg=270.0)[0]  # ball on its right
+TEST_START = ball_starts(BALL, 1, 8, distance=(0.20, 0.20), bearing_deg=180.0)[0]  # ball behind it
+MAX_DEMO_STEPS = 250  # 25 s: the teacher needs about 10 s from a ball on its right
+STOPS_TO_END = 5  # the demonstration ends once the teacher has held stop this long
+DRIVE_STEPS = 300  # 30 s for the learned controller (the teacher takes about 8 s)
 
 
 def sim_params(start, seed):
-    return {"world": "arena", "camera_width": 80, "camera_height": 60, "seed": seed,
-            "start_poses": [float(v) for v in start]}
+    return {
+        "world": "arena",
+        "camera_width": 80,
+        "camera_height": 60,
+        "seed": seed,
+        "start_poses": [float(v) for v in start],
+    }
 
 
 def stamp(m):
@@ -71,9 +77,11 @@ def teach(probe, tele, prox, imgs):
 
 def record_demonstration(bag):
     topics = ["/khepera/proximity", "/khepera/camera/image_raw", "/khepera/teacher_cmd", "/khepera/ground_truth"]
-    with NodeProcess("khepera_sim", "sim", params=sim_params(DEMO_START, 3)), \
-            NodeProcess("lbd_recorder", "record", params={"output": str(bag), "topics": topics}) as rec, \
-            Probe("ball_e2e_teach") as probe:
+    with (
+        NodeProcess("khepera_sim", "sim", params=sim_params(DEMO_START, 3)),
+        NodeProcess("lbd_recorder", "record", params={"output": str(bag), "topics": topics}) as rec,
+        Probe("ball_e2e_teach") as probe,
+    ):
         prox = probe.subscribe(Proximity, "/khepera/proximity", qos=SENSOR_QOS)
         imgs = probe.subscribe(Image, "/khepera/camera/image_raw", qos=SENSOR_QOS)
         teacher_cmd = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd", qos=COMMAND_QOS)
@@ -84,7 +92,7 @@ def record_demonstration(bag):
             probe.wait_for_publishers(teacher_cmd)
             rec.wait_for_log("recording /khepera/teacher_cmd")
             probe.wait_until(lambda: "Khepera teleop" in tele.text(), what="the teleop's help")
-            tele.send(b"+" * TEACHER_SCALE_INDEX)             # the teacher's speed scale
+            tele.send(b"+" * TEACHER_SCALE_INDEX)  # the teacher's speed scale
             tele.send(b"s")
             probe.wait_until(lambda: "episode start: episode 1 started" in tele.text(), what="the start mark")
             probe.clear(prox)
@@ -118,20 +126,21 @@ def drive(model):
                 if not t or not b:
                     return None, None
                 p = t[-1].pose.pose
-                return ((p.position.x, p.position.y, quaternion_yaw(p.orientation)),
-                        (b[-1].point.x, b[-1].point.y))
+                return ((p.position.x, p.position.y, quaternion_yaw(p.orientation)), (b[-1].point.x, b[-1].point.y))
 
             def done():
                 pose, xy = pose_and_ball()
                 return len(probe.messages(truth)) >= DRIVE_STEPS or (
-                    pose is not None and reached(pose, xy, ARENA.ball.radius))
+                    pose is not None and reached(pose, xy, ARENA.ball.radius)
+                )
+
             probe.wait_until(done, timeout=DRIVE_STEPS * 0.1 + 30, what="the controller's run")
             pose, xy = pose_and_ball()
             return reached(pose, xy, ARENA.ball.radius), len(probe.messages(truth)), pose
 
 
 def test_teach_the_ball_by_keys_record_train_and_the_controller_reaches_it(tmp_path):
-    assert math.dist(DEMO_START[:2], TEST_START[:2]) > 0.1          # a start it was not shown
+    assert math.dist(DEMO_START[:2], TEST_START[:2]) > 0.1  # a start it was not shown
     bag = tmp_path / "demo"
     keys = record_demonstration(bag)
     # the teacher searched to the left, turned to the ball, went to it and stopped there
@@ -142,13 +151,39 @@ def test_teach_the_ball_by_keys_record_train_and_the_controller_reaches_it(tmp_p
     assert len(read_topic(bag, "/khepera/camera/image_raw")) >= len(keys) - 5
 
     model = tmp_path / "esn.npz"
-    done = subprocess.run(["ros2", "run", "lbd_training", "train", "--train", str(bag), "--inputs", "image",
-                           "--model", "esn", "--n", "100", "--density", "0.05", "--damping", "0.8",
-                           "--repetitions", "1", "--out", str(model)], capture_output=True, text=True, timeout=180)
+    done = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "lbd_training",
+            "train",
+            "--train",
+            str(bag),
+            "--inputs",
+            "image",
+            "--model",
+            "esn",
+            "--n",
+            "100",
+            "--density",
+            "0.05",
+            "--damping",
+            "0.8",
+            "--repetitions",
+            "1",
+            "--out",
+            str(model),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert done.returncode == 0, done.stderr
     assert "| ESN |" in done.stdout
 
     ok, steps, pose = drive(model)
-    print(f"ball e2e: demonstration {len(keys)} steps ({ {k: keys.count(k) for k in set(keys)} }); "
-          f"controller {'reached' if ok else 'did not reach'} the ball after {steps} steps, at {np.round(pose, 3)}")
+    print(
+        f"ball e2e: demonstration {len(keys)} steps ({ {k: keys.count(k) for k in set(keys)} }); "
+        f"controller {'reached' if ok else 'did not reach'} the ball after {steps} steps, at {np.round(pose, 3)}"
+    )
     assert ok, (steps, pose)

@@ -3,6 +3,7 @@ proximity readings and teacher commands at the control rate, written with the re
 BagWriter and read back), the command of step t is a known function of the image of step
 t, and load_demonstration pairs every image row with exactly that command; a bag whose
 commands come one step late is detected, and so is either one-step shift of the pairs."""
+
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
@@ -36,12 +37,18 @@ def bag(path, command_delay_ns):
         b.add_topic("/khepera/teacher_cmd", "khepera_msgs/msg/WheelSpeeds")
         for i in range(STEPS):
             t = S + i * PERIOD
-            b.write("/khepera/camera/image_raw", t - 10_000_000,
-                    serialize_message(rm.image_msg((t - 10_000_000) / S, "cam", frame(i))))
+            b.write(
+                "/khepera/camera/image_raw",
+                t - 10_000_000,
+                serialize_message(rm.image_msg((t - 10_000_000) / S, "cam", frame(i))),
+            )
             b.write("/khepera/proximity", t, serialize_message(rm.proximity_msg(t / S, "b", [100] * 8, [0.1] * 8)))
             left, right = command_of(frame(i))
-            b.write("/khepera/teacher_cmd", t + command_delay_ns,
-                    serialize_message(rm.wheel_speeds_msg((t + command_delay_ns) / S, "b", left, right)))
+            b.write(
+                "/khepera/teacher_cmd",
+                t + command_delay_ns,
+                serialize_message(rm.wheel_speeds_msg((t + command_delay_ns) / S, "b", left, right)),
+            )
     return path
 
 
@@ -66,11 +73,11 @@ def misaligned(X, Y, feats, cmds) -> int:
 
 def test_each_image_is_paired_with_the_command_that_answered_it(tmp_path):
     feats, cmds = reference()
-    assert len({tuple(f) for f in feats}) == STEPS                  # every step's features differ
+    assert len({tuple(f) for f in feats}) == STEPS  # every step's features differ
     (ep,) = load_demonstration(bag(tmp_path / "b", 30_000_000), inputs="image").episodes
     assert len(ep.X) == STEPS
-    np.testing.assert_array_equal(ep.X, feats)                       # image t in row t ...
-    np.testing.assert_array_equal(ep.Y * OUT_SCALE, cmds)            # ... with command t
+    np.testing.assert_array_equal(ep.X, feats)  # image t in row t ...
+    np.testing.assert_array_equal(ep.Y * OUT_SCALE, cmds)  # ... with command t
     assert misaligned(ep.X, ep.Y, feats, cmds) == 0
     # a one-step shift either way is caught by the same check
     assert misaligned(ep.X[1:], ep.Y[:-1], feats, cmds) == STEPS - 1

@@ -1,6 +1,7 @@
 """Demonstration datasets, the camera pre-processing, the trainer and the evaluator:
 alignment at the control rate, episodes, the Table 4.3 report, model files the controller
 loads, and clear errors on empty, truncated and wrong-topic bags and wrong model files."""
+
 import json
 import subprocess
 
@@ -50,20 +51,25 @@ def test_alignment_pairs_each_reading_with_the_command_that_followed_it(tmp_path
 
 
 def test_episode_marks_cut_and_discard(tmp_path):
-    marks = [(S + 150_000_000, "start", 1), (S + 450_000_000, "stop", 1), (S + 460_000_000, "start", 2),
-             (S + 650_000_000, "discard", 2), (S + 660_000_000, "start", 3)]
+    marks = [
+        (S + 150_000_000, "start", 1),
+        (S + 450_000_000, "stop", 1),
+        (S + 460_000_000, "start", 2),
+        (S + 650_000_000, "discard", 2),
+        (S + 660_000_000, "start", 3),
+    ]
     d = load_demonstration(handmade_bag(tmp_path / "b", marks))
     assert [e.number for e in d.episodes] == [1, 3]
     assert np.allclose(d.episodes[0].Y[:, 0] * 20, [2, 3, 4])
-    assert np.allclose(d.episodes[1].Y[:, 0] * 20, [7, 8])        # episode 3 runs to the end of the bag
+    assert np.allclose(d.episodes[1].Y[:, 0] * 20, [7, 8])  # episode 3 runs to the end of the bag
 
 
 def test_camera_pipeline_ball_x_and_144_inputs():
     img = np.full((240, 320, 3), 200, dtype=np.uint8)
     pipe = cf.CameraPipeline()
     feats, x = pipe(img)
-    assert feats.shape == (144,) and x == cf.UNSEEN_X               # no ball: extreme left
-    img[100:140, 250:290] = (220, 10, 10)                           # a red blob on the right
+    assert feats.shape == (144,) and x == cf.UNSEEN_X  # no ball: extreme left
+    img[100:140, 250:290] = (220, 10, 10)  # a red blob on the right
     for _ in range(10):
         feats, x = pipe(img)
     assert 0.5 < x < 0.9
@@ -75,8 +81,9 @@ def test_camera_pipeline_ball_x_and_144_inputs():
 
 
 def run(cmd, *args):
-    return subprocess.run(["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        ["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True, timeout=300
+    )
 
 
 def one_line(done, label, *words):
@@ -96,8 +103,22 @@ def demos(tmp_path_factory):
 
 def test_train_and_evaluate_from_the_command_line(tmp_path, demos):
     out = tmp_path / "models"
-    done = run("train", "--train", demos[0], demos[1], "--test", demos[2], "--model", "esn,nn,mpl", "--iterations", 20,
-               "--repetitions", 3, "--out-dir", out)
+    done = run(
+        "train",
+        "--train",
+        demos[0],
+        demos[1],
+        "--test",
+        demos[2],
+        "--model",
+        "esn,nn,mpl",
+        "--iterations",
+        20,
+        "--repetitions",
+        3,
+        "--out-dir",
+        out,
+    )
     assert done.returncode == 0, done.stderr
     assert "| controller | training average error | test average error |" in done.stdout
     assert "| ESN |" in done.stdout and "| NN |" in done.stdout and "| MPL |" in done.stdout
@@ -110,16 +131,41 @@ def test_train_and_evaluate_from_the_command_line(tmp_path, demos):
     assert len(report["esn/train"]) == 3
     # the controller node's loader takes it (8 IR inputs, 2 outputs)
     from anticipation.models import load_controller
+
     ctl = load_controller(out / "esn.npz")
     state, cmd = ctl.step(ctl.initial_state(), [100] * 8)
     assert all(float(c).is_integer() and -20 <= c <= 20 for c in cmd)
     # same seed -> same numbers
-    again = run("train", "--train", demos[0], demos[1], "--test", demos[2], "--model", "esn", "--repetitions", 3,
-                "--out", tmp_path / "again.npz")
+    again = run(
+        "train",
+        "--train",
+        demos[0],
+        demos[1],
+        "--test",
+        demos[2],
+        "--model",
+        "esn",
+        "--repetitions",
+        3,
+        "--out",
+        tmp_path / "again.npz",
+    )
     assert again.returncode == 0, again.stderr
     assert np.array_equal(load_model(tmp_path / "again.npz")[1]["w_out"], arrays["w_out"])
-    ev = run("evaluate", "--model", out / "esn.npz", "--bags", demos[2], "--closed-loop", "--runs", 3,
-             "--steps", 200, "--json", tmp_path / "ev.json")
+    ev = run(
+        "evaluate",
+        "--model",
+        out / "esn.npz",
+        "--bags",
+        demos[2],
+        "--closed-loop",
+        "--runs",
+        3,
+        "--steps",
+        200,
+        "--json",
+        tmp_path / "ev.json",
+    )
     assert ev.returncode == 0, ev.stderr
     res = json.loads((tmp_path / "ev.json").read_text())
     assert res["offline"]["bags"][str(demos[2])]["samples"] > 0
@@ -163,6 +209,7 @@ def test_corrections_keep_exactly_the_overridden_steps(tmp_path, demos):
     """Interactive correction: the learned controller drives, the teacher's overrides are
     recorded between marks, and the dataset keeps exactly those steps."""
     from lbd_training.scripted_teacher import correction_bag
+
     model = tmp_path / "m.npz"
     assert run("train", "--train", demos[0], "--model", "esn", "--repetitions", 1, "--out", model).returncode == 0
     bag, n_over, _ = correction_bag(model, tmp_path / "corr", 200, seed=3)

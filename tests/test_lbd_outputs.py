@@ -2,6 +2,7 @@
 an input, an existing file without --overwrite, a folder that can't be made, an unknown
 world, absurd step counts and NaN teacher commands each give one line and exit code 2,
 and leave every file as it was. Real bags, real `ros2 run` subprocesses."""
+
 import json
 import subprocess
 
@@ -18,8 +19,9 @@ QUICK = ("--model", "esn", "--repetitions", "1")
 
 
 def run(cmd, *args, cwd=None):
-    return subprocess.run(["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True,
-                          timeout=300, cwd=cwd)
+    return subprocess.run(
+        ["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True, timeout=300, cwd=cwd
+    )
 
 
 def one_line(done, label, *words):
@@ -63,16 +65,24 @@ def test_train_refuses_existing_outputs_unless_told(tmp_path, demo):
     assert model.read_bytes() == b"an older model"
     notes, notes_json = tmp_path / "notes.md", tmp_path / "notes.json"
     notes.write_text("my notes")
-    one_line(run("train", "--train", demo, *QUICK, "--out", tmp_path / "new.npz", "--report", notes), "train",
-             "notes.md", "exists")
+    one_line(
+        run("train", "--train", demo, *QUICK, "--out", tmp_path / "new.npz", "--report", notes),
+        "train",
+        "notes.md",
+        "exists",
+    )
     notes.unlink()
-    notes_json.write_text("{}")                      # the report's .json beside it is an output too
-    one_line(run("train", "--train", demo, *QUICK, "--out", tmp_path / "new.npz", "--report", notes), "train",
-             "notes.json", "exists")
+    notes_json.write_text("{}")  # the report's .json beside it is an output too
+    one_line(
+        run("train", "--train", demo, *QUICK, "--out", tmp_path / "new.npz", "--report", notes),
+        "train",
+        "notes.json",
+        "exists",
+    )
     assert notes_json.read_text() == "{}" and not notes.exists() and not (tmp_path / "new.npz").exists()
     done = run("train", "--train", demo, *QUICK, "--out", model, "--overwrite")
     assert done.returncode == 0, done.stderr
-    assert model.read_bytes()[:2] == b"PK"          # now an npz
+    assert model.read_bytes()[:2] == b"PK"  # now an npz
 
 
 def test_evaluate_checks_its_json_and_world_before_computing(tmp_path, demo, model):
@@ -82,8 +92,9 @@ def test_evaluate_checks_its_json_and_world_before_computing(tmp_path, demo, mod
     assert json.loads(made.read_text())["offline"]["bags"][str(demo)]["samples"] > 0
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    line = one_line(run("evaluate", "--model", model, "--closed-loop", "--json", blocker / "ev.json"), "evaluate",
-                    "not a folder")
+    line = one_line(
+        run("evaluate", "--model", model, "--closed-loop", "--json", blocker / "ev.json"), "evaluate", "not a folder"
+    )
     assert "collision-free" not in line
     one_line(run("evaluate", "--model", model, "--bags", demo, "--json", made), "evaluate", "exists", "--overwrite")
     assert run("evaluate", "--model", model, "--bags", demo, "--json", made, "--overwrite").returncode == 0
@@ -92,7 +103,7 @@ def test_evaluate_checks_its_json_and_world_before_computing(tmp_path, demo, mod
     assert "collision-free" not in done.stdout
 
 
-@pytest.mark.parametrize("flag, value", [("--steps", 1_000_000_000), ("--runs", 10 ** 9), ("--steps", 0)])
+@pytest.mark.parametrize("flag, value", [("--steps", 1_000_000_000), ("--runs", 10**9), ("--steps", 0)])
 def test_evaluate_bounds_are_checked_up_front(model, flag, value):
     done = run("evaluate", "--model", model, "--closed-loop", flag, value)
     assert done.returncode == 2 and "Traceback" not in done.stderr and "MemoryError" not in done.stderr
@@ -109,7 +120,14 @@ def test_nan_teacher_commands_are_named(tmp_path):
             w.write("/khepera/proximity", t, serialize_message(rm.proximity_msg(0, "b", [i * 10] * 8, [0.0] * 8)))
             left = np.nan if i in (17, 30) else 5
             w.write("/khepera/teacher_cmd", t + 30_000_000, serialize_message(rm.wheel_speeds_msg(0, "b", left, 5)))
-    line = one_line(run("train", "--train", bag, *QUICK, "--out", tmp_path / "m.npz"), "train", str(bag),
-                    "/khepera/teacher_cmd", "message 17", "2.730 s", "2 such")
+    line = one_line(
+        run("train", "--train", bag, *QUICK, "--out", tmp_path / "m.npz"),
+        "train",
+        str(bag),
+        "/khepera/teacher_cmd",
+        "message 17",
+        "2.730 s",
+        "2 such",
+    )
     assert "nan" in line
     assert not (tmp_path / "m.npz").exists()

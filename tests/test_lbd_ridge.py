@@ -2,6 +2,7 @@
 (khepera_learning.esn.select_ridge): the trainer uses the chosen value and writes it, with
 its validation curve, into the model file and the report; and the selection picks a ridge
 above 0 where ridge 0 overfits."""
+
 import json
 import subprocess
 
@@ -15,8 +16,9 @@ from lbd_training.scripted_teacher import demonstration_bag
 
 
 def run(cmd, *args):
-    return subprocess.run(["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        ["ros2", "run", "lbd_training", cmd, *map(str, args)], capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +29,22 @@ def demos(tmp_path_factory):
 
 def test_the_ridge_chosen_by_validation_is_the_one_the_trainer_uses(tmp_path, demos):
     out = tmp_path / "m"
-    done = run("train", "--train", demos[0], demos[1], "--test", demos[2], "--model", "esn", "--n", 60,
-               "--repetitions", 2, "--out-dir", out)
+    done = run(
+        "train",
+        "--train",
+        demos[0],
+        demos[1],
+        "--test",
+        demos[2],
+        "--model",
+        "esn",
+        "--n",
+        60,
+        "--repetitions",
+        2,
+        "--out-dir",
+        out,
+    )
     assert done.returncode == 0, done.stderr
     _, arrays, meta = load_model(out / "esn.npz")
     model, _ = ESNModel.load(out / "esn.npz")
@@ -54,8 +70,19 @@ def test_the_ridge_chosen_by_validation_is_the_one_the_trainer_uses(tmp_path, de
 
 
 def test_an_explicit_ridge_is_used_as_given_and_a_bad_one_is_one_line(tmp_path, demos):
-    done = run("train", "--train", demos[0], "--model", "esn", "--ridge", "0.25", "--repetitions", 1,
-               "--out", tmp_path / "e.npz")
+    done = run(
+        "train",
+        "--train",
+        demos[0],
+        "--model",
+        "esn",
+        "--ridge",
+        "0.25",
+        "--repetitions",
+        1,
+        "--out",
+        tmp_path / "e.npz",
+    )
     assert done.returncode == 0, done.stderr
     meta = load_model(tmp_path / "e.npz")[2]
     assert meta["ridge"] == 0.25 and "ridge_grid" not in meta
@@ -80,7 +107,7 @@ def test_the_selection_picks_a_ridge_above_zero_where_ridge_zero_overfits():
     U, Y = data(150)
     sel = select_ridge(res, U, Y)
     assert sel.ridge > 0
-    assert sel.val_mse[0] > 2 * min(sel.val_mse)          # ridge 0 is far off the best
+    assert sel.val_mse[0] > 2 * min(sel.val_mse)  # ridge 0 is far off the best
     # the choice generalises: fresh data from the same process is predicted better
     Ut, Yt = data(2000)
     mse = {r: float(np.mean((ESNModel.fit(res, U, Y, ridge=r).run(Ut) - Yt) ** 2)) for r in (0.0, sel.ridge)}
@@ -89,6 +116,7 @@ def test_the_selection_picks_a_ridge_above_zero_where_ridge_zero_overfits():
 
 def test_the_folds_are_contiguous_time_blocks():
     from khepera_learning.esn import blocked_folds
+
     blocks = blocked_folds(23, 5)
     assert np.array_equal(np.concatenate(blocks), np.arange(23))
     assert all(np.all(np.diff(b) == 1) for b in blocks) and [len(b) for b in blocks] == [5, 5, 5, 4, 4]
@@ -99,6 +127,7 @@ def test_the_folds_are_contiguous_time_blocks():
 def test_the_mpl_tolerance_chosen_by_validation_is_the_one_the_trainer_uses(tmp_path, demos):
     from khepera_learning.mpl import MPLModel
     from lbd_training.model_fitting import MPL_TOLERANCE_GRID, select_mpl_tolerance
+
     done = run("train", "--train", demos[0], demos[1], "--model", "mpl", "--repetitions", 2, "--out-dir", tmp_path)
     assert done.returncode == 0, done.stderr
     m = MPLModel.load(tmp_path / "mpl.npz")
@@ -113,6 +142,7 @@ def test_the_tolerance_selection_finds_the_bin_width_that_tells_the_commands_apa
     """Two commands whose inputs differ by 0.03 everywhere: bins of 0.05 or more put both in
     one bin (every rule matches every input), only 0.02 separates them."""
     from lbd_training.model_fitting import select_mpl_tolerance
+
     rng = np.random.default_rng(2)
     which = rng.random(200) < 0.5
     X = np.where(which[:, None], 0.41, 0.44) + np.zeros((200, 12))
@@ -124,14 +154,29 @@ def test_the_tolerance_selection_finds_the_bin_width_that_tells_the_commands_apa
 def test_mpl_s_auto_is_chosen_with_the_tolerance_on_key_accuracy_and_used_by_the_trainer(tmp_path, demos):
     from khepera_learning.mpl import MPLModel
     from lbd_training.model_fitting import MPL_S_GRID, MPL_TOLERANCE_GRID, select_mpl_s
-    done = run("train", "--train", demos[0], demos[1], "--model", "mpl", "--s", "auto", "--repetitions", 2,
-               "--out-dir", tmp_path)
+
+    done = run(
+        "train",
+        "--train",
+        demos[0],
+        demos[1],
+        "--model",
+        "mpl",
+        "--s",
+        "auto",
+        "--repetitions",
+        2,
+        "--out-dir",
+        tmp_path,
+    )
     assert done.returncode == 0, done.stderr
     m = MPLModel.load(tmp_path / "mpl.npz")
     X, Y = (np.concatenate(a) for a in sequences(load_demonstrations([demos[0], demos[1]], "ir")))
     s, tol, curve = select_mpl_s(X, Y, m.meta["train_seed"])
     assert (m.s, m.tolerance) == (s, tol) == (m.meta["s"], m.meta["tolerance"])
-    assert m.meta["s_grid"] == [g for g in MPL_S_GRID if g <= 8] and m.meta["s_tolerance_grid"] == list(MPL_TOLERANCE_GRID)
+    assert m.meta["s_grid"] == [g for g in MPL_S_GRID if g <= 8] and m.meta["s_tolerance_grid"] == list(
+        MPL_TOLERANCE_GRID
+    )
     np.testing.assert_allclose(m.meta["s_val_key_accuracy"], curve, rtol=1e-12)
     assert np.max(curve) == curve[m.meta["s_grid"].index(s)][list(MPL_TOLERANCE_GRID).index(tol)]
     assert "MPL (train) s and tolerance, chosen together per repetition" in done.stdout
@@ -145,6 +190,7 @@ def test_the_s_selection_finds_rules_long_enough_to_see_past_a_constant_backgrou
     image and votes the commoner command (70 %); rules of 16 inputs nearly all include a
     telling one."""
     from lbd_training.model_fitting import select_mpl_s
+
     rng = np.random.default_rng(5)
     which = rng.random(300) < 0.3
     X = np.hstack([np.full((300, 20), 0.55), np.where(which[:, None], 0.8, 0.2) + np.zeros((300, 4))])

@@ -2,6 +2,7 @@
 compiled paths) against a numerical gradient: one on-line step on one sample moves the
 weights by exactly -learning_rate times the gradient of 0.5 ||f(x) - y||^2 (central
 differences), so a wrong delta, sign or bias term shows at once."""
+
 import numpy as np
 import pytest
 
@@ -12,6 +13,7 @@ def numerical_gradient(net, g, x, y, h=1e-6):
     def loss(w):
         e = net.forward(w, x[None])[0] - y
         return 0.5 * float(e @ e)
+
     grad = np.empty_like(g)
     for i in range(len(g)):
         d = np.zeros_like(g)

@@ -1,4 +1,5 @@
 """khepera_learning.cmaes: pycma ask/tell wrapper, CMA-ES and sep-CMA-ES, seeds, budget, statistics."""
+
 import numpy as np
 import pytest
 
@@ -10,7 +11,7 @@ ROT = np.linalg.qr(np.random.default_rng(0).normal(size=(6, 6)))[0]
 def ellipsoid(X):
     """A rotated ill-conditioned quadratic: its optimum at 0.3 in every coordinate."""
     Z = (np.atleast_2d(X) - 0.3) @ ROT.T
-    return np.sum(Z ** 2 * np.logspace(0, 3, 6), axis=1)
+    return np.sum(Z**2 * np.logspace(0, 3, 6), axis=1)
 
 
 def run(seed, diagonal=False, **kw):
@@ -22,7 +23,7 @@ def run(seed, diagonal=False, **kw):
 def test_same_seed_same_trajectory_whatever_else_draws_numbers(diagonal):
     a = run(3, diagonal)
     np.random.seed(1)
-    np.random.rand(50)                                  # global numpy state must not matter
+    np.random.rand(50)  # global numpy state must not matter
     b = run(3, diagonal)
     for k in STAT_KEYS:
         np.testing.assert_array_equal(a.stats()[k], b.stats()[k])
@@ -39,7 +40,7 @@ def test_budget_population_and_statistics():
     assert np.all(st["best"] <= st["q1"]) and np.all(st["q1"] <= st["median"]) and np.all(st["median"] <= st["q3"])
     assert np.all(np.diff(st["best_so_far"]) <= 0) and st["best_so_far"][-1] == es.best_f
     assert es.best_f == pytest.approx(ellipsoid(es.best_x)[0])
-    assert es.best_f < 1e-3                               # it optimises
+    assert es.best_f < 1e-3  # it optimises
 
 
 def test_sep_mode_keeps_a_diagonal_covariance():
@@ -52,8 +53,10 @@ def test_sep_mode_keeps_a_diagonal_covariance():
 
 def test_bounds_hold_and_no_early_stop():
     es = make_es(np.zeros(3), 2.0, popsize=8, seed=7, bounds=(-0.5, 0.5), max_evals=400)
-    def flat(X):                                       # pycma would stop on flat fitness
+
+    def flat(X):  # pycma would stop on flat fitness
         return np.ones(len(X))
+
     while not es.stop():
         X = es.ask()
         assert X.min() >= -0.5 and X.max() <= 0.5
@@ -76,9 +79,12 @@ def test_bad_arguments():
 
 def test_stable_ties_rank_equal_values_in_the_order_asked():
     from khepera_learning.cmaes import stable_ranks
+
     np.testing.assert_array_equal(stable_ranks(np.array([0.5, 0.25, 0.5, 0.25, 0.75])), [2, 0, 3, 1, 4])
-    def counted(X):                                                  # many equal values, as a count
+
+    def counted(X):  # many equal values, as a count
         return np.round(ellipsoid(X), 0)
+
     es = minimise(counted, make_es(np.zeros(6), 0.5, popsize=12, seed=8, max_evals=600, ties="stable"))
     st = es.stats()
     assert es.best_f == st["best"].min() == st["best_so_far"][-1] < counted(np.zeros((1, 6)))[0]

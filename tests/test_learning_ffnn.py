@@ -1,4 +1,5 @@
 """khepera_learning.ffnn: genome layout, forward, gradient, online back-propagation (§2.3.3)."""
+
 import numpy as np
 import pytest
 
@@ -7,7 +8,7 @@ from khepera_learning.ffnn import FFNN, mse, train_backprop
 
 @pytest.mark.parametrize("hidden,n", [(0, 18), (2, 24), (4, 46), (8, 90)])
 def test_thesis_nets_have_the_thesis_weight_counts(hidden, n):
-    assert FFNN(8, hidden, 2).n_weights == n           # §3.3.3: 18, 24, 46, 90
+    assert FFNN(8, hidden, 2).n_weights == n  # §3.3.3: 18, 24, 46, 90
 
 
 @pytest.mark.parametrize("hidden", [0, 3, (4, 3), (2, 2, 2)])
@@ -44,12 +45,14 @@ def test_forward_against_a_direct_computation():
     for k in range(7):
         np.testing.assert_allclose(many[k], net.forward(G[k], X[k]), rtol=0, atol=1e-14)
     lin = FFNN(8, 0, 2, "linear")
-    (W, b), = lin.unflatten(g[:18])
+    ((W, b),) = lin.unflatten(g[:18])
     np.testing.assert_allclose(lin.forward(g[:18], X), X @ W.T + b, atol=1e-14)
 
 
-@pytest.mark.parametrize("n_in,hidden,n_out,act", [(8, 0, 2, "tanh"), (8, 2, 2, "tanh"), (2, 0, 1, "linear"),
-                                                   (3, (4, 3), 2, "linear"), (5, 8, 1, "tanh")])
+@pytest.mark.parametrize(
+    "n_in,hidden,n_out,act",
+    [(8, 0, 2, "tanh"), (8, 2, 2, "tanh"), (2, 0, 1, "linear"), (3, (4, 3), 2, "linear"), (5, 8, 1, "tanh")],
+)
 def test_gradient_matches_finite_differences(n_in, hidden, n_out, act):
     net = FFNN(n_in, hidden, n_out, act)
     rng = np.random.default_rng(3)
@@ -59,9 +62,16 @@ def test_gradient_matches_finite_differences(n_in, hidden, n_out, act):
         loss, dg = net.gradient(g, x, y)
         assert loss == pytest.approx(net.loss(g, np.atleast_2d(x), np.atleast_2d(y)), rel=1e-12)
         h = 1e-6
-        num = np.array([(net.loss(g + h * e, np.atleast_2d(x), np.atleast_2d(y)) -
-                         net.loss(g - h * e, np.atleast_2d(x), np.atleast_2d(y))) / (2 * h)
-                        for e in np.eye(net.n_weights)])
+        num = np.array(
+            [
+                (
+                    net.loss(g + h * e, np.atleast_2d(x), np.atleast_2d(y))
+                    - net.loss(g - h * e, np.atleast_2d(x), np.atleast_2d(y))
+                )
+                / (2 * h)
+                for e in np.eye(net.n_weights)
+            ]
+        )
         np.testing.assert_allclose(dg, num, rtol=1e-6, atol=1e-9)
 
 
@@ -76,14 +86,14 @@ def test_backprop_learns_a_linear_map_and_same_seed_gives_same_numbers(engine):
     g, hist = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=6, engine=engine)
     assert hist.shape == (40,) and hist[-1] < 1e-10 < hist[0]
     assert mse(net, g, X, Y) == pytest.approx(hist[-1], rel=1e-9, abs=1e-20)
-    (W, b), = net.unflatten(g)
+    ((W, b),) = net.unflatten(g)
     np.testing.assert_allclose(W, A.T, atol=1e-5)
     g2, hist2 = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=6, engine=engine)
     np.testing.assert_array_equal(g, g2)
     np.testing.assert_array_equal(hist, hist2)
     g3, _ = train_backprop(net, g0, X, Y, iterations=40, learning_rate=0.05, rng=7, engine=engine)
     assert not np.array_equal(g, g3)
-    np.testing.assert_array_equal(g0, net.init_genome(5))     # genome0 untouched
+    np.testing.assert_array_equal(g0, net.init_genome(5))  # genome0 untouched
 
 
 @pytest.mark.parametrize("engine", ["numpy", "numba"])

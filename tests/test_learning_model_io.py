@@ -1,4 +1,5 @@
 """Model files: .npz, never pickled; every bad file -> ModelFileError naming the file and the problem."""
+
 import json
 import zipfile
 
@@ -89,19 +90,31 @@ def test_wrong_shape(tmp_path):
     p = save_model(tmp_path / "f.npz", "ffnn", {"genome": np.zeros(20)}, dict(n_inputs=8, hidden=[2], n_outputs=2))
     with pytest.raises(ModelFileError, match=r"f\.npz: wrong shape of array 'genome': \(20,\), expected \(24,\)"):
         load_model(p)
-    p = save_model(tmp_path / "e.npz", "esn", {"w_in": np.zeros((4, 8)), "w": np.zeros((4, 4)),
-                                              "w_out": np.zeros((2, 4))}, {"n": 4})
-    with pytest.raises(ModelFileError, match=r"e\.npz: wrong shape of array 'w_out': \(2, 4\), expected \(n_outputs, 5\)"):
+    p = save_model(
+        tmp_path / "e.npz",
+        "esn",
+        {"w_in": np.zeros((4, 8)), "w": np.zeros((4, 4)), "w_out": np.zeros((2, 4))},
+        {"n": 4},
+    )
+    with pytest.raises(
+        ModelFileError, match=r"e\.npz: wrong shape of array 'w_out': \(2, 4\), expected \(n_outputs, 5\)"
+    ):
         load_model(p)
-    p = save_model(tmp_path / "r.npz", "esn", {"w_in": np.zeros((4, 8)), "w": np.zeros((5, 5)),
-                                              "w_out": np.zeros((2, 5))}, {"n": 4})
+    p = save_model(
+        tmp_path / "r.npz",
+        "esn",
+        {"w_in": np.zeros((4, 8)), "w": np.zeros((5, 5)), "w_out": np.zeros((2, 5))},
+        {"n": 4},
+    )
     with pytest.raises(ModelFileError, match=r"r\.npz: wrong shape of array 'w'"):
         load_model(p)
 
 
 def test_wrong_input_count(ffnn_file):
     path, _, _ = ffnn_file
-    with pytest.raises(ModelFileError, match=r"ctrl\.npz: wrong input count: the ffnn model takes 8 inputs, expected 144"):
+    with pytest.raises(
+        ModelFileError, match=r"ctrl\.npz: wrong input count: the ffnn model takes 8 inputs, expected 144"
+    ):
         load_model(path, expect_inputs=144)
 
 
@@ -121,5 +134,5 @@ def test_save_refuses_object_arrays_and_writes_atomically(tmp_path):
         save_model(tmp_path / "x.npz", "ffnn", {"genome": np.array([None])}, {})
     assert not list(tmp_path.iterdir())
     p = save_model(tmp_path / "plain_name", "neat", {"nodes": np.zeros((3, 2))}, {"n_inputs": 8})
-    assert p.name == "plain_name" and zipfile.is_zipfile(p)      # no ".npz" appended
+    assert p.name == "plain_name" and zipfile.is_zipfile(p)  # no ".npz" appended
     assert load_model(p, expect_inputs=8)[0] == "neat"

@@ -1,4 +1,5 @@
 """One definition of each model: the batch engine's FFNN and Reservoir are khepera_learning's."""
+
 import numpy as np
 
 import khepera_learning.esn as esn

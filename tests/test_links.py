@@ -2,6 +2,7 @@
 and unmatched() says which link of a loop is not yet matched in both directions. A
 subscription can be in the ROS graph without having matched the publisher (here: a QoS
 the publisher cannot serve): the graph count says 1, the link is still down."""
+
 import json
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -19,15 +20,20 @@ def counts(pubs, subs):
 
 
 def test_unmatched_names_each_side_of_each_link():
-    up = {"sim": counts({"/r/a": 2}, {"/r/b": 1}), "ctl": counts({"/r/b": 1}, {"/r/a": 1}),
-          "rec": counts({}, {"/r/a": 1})}
+    up = {
+        "sim": counts({"/r/a": 2}, {"/r/b": 1}),
+        "ctl": counts({"/r/b": 1}, {"/r/a": 1}),
+        "rec": counts({}, {"/r/a": 1}),
+    }
     assert unmatched(up, LOOP) == []
     # the writer has matched only one of its two readers
     assert unmatched(dict(up, sim=counts({"/r/a": 1}, {"/r/b": 1})), LOOP) == [
-        "sim's publisher on /r/a: 1 of 2 readers matched (ctl, rec)"]
+        "sim's publisher on /r/a: 1 of 2 readers matched (ctl, rec)"
+    ]
     # the writer has matched, the reader not yet (discovery is pairwise: either side can lag)
     assert unmatched(dict(up, ctl=counts({"/r/b": 1}, {"/r/a": 0})), LOOP) == [
-        "ctl's subscription on /r/a has not matched sim's publisher"]
+        "ctl's subscription on /r/a has not matched sim's publisher"
+    ]
     assert unmatched(dict(up, rec=None), LOOP) == ["rec: no links answer yet"]
     assert unmatched(dict(up, ctl=counts({}, {"/r/a": 1})), LOOP) == ["ctl has no publisher on /r/b"]
 
@@ -51,22 +57,27 @@ def test_a_node_counts_what_matched_not_what_is_in_the_graph():
         probe = Probe("links_probe")
         try:
             good = probe.subscribe(Proximity, "/khepera/proximity", qos=SENSOR_QOS)
-            probe.subscribe(Proximity, "/khepera/proximity",
-                            qos=QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+            probe.subscribe(
+                Proximity, "/khepera/proximity", qos=QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+            )
             serve_links(probe.node)
             probe.wait_for_publishers(good)
             probe.wait_until(lambda: probe.node.count_subscribers("/khepera/proximity") >= 2, what="both readers")
             mine = parse_counts(probe.call(Trigger, f"/{probe.node.get_name()}/links").message)
             assert mine == link_counts(probe.node)
-            assert mine["subscriptions"]["/khepera/proximity"] == 0          # the smaller of 1 and 0
+            assert mine["subscriptions"]["/khepera/proximity"] == 0  # the smaller of 1 and 0
             up = {probe.node.get_name(): mine}
             loop = [Link("/khepera/proximity", "khepera_sim", (probe.node.get_name(),))]
-            probe.wait_until(lambda: up.__setitem__("khepera_sim", parse_counts(
-                probe.call(Trigger, "/khepera_sim/links").message)) or
-                up["khepera_sim"]["publishers"].get("/khepera/proximity", 0) >= 1, what="the sim's writer matched")
-            assert up["khepera_sim"]["publishers"]["/khepera/proximity"] == 1   # the good reader only
-            assert unmatched(up, loop) == [f"{probe.node.get_name()}'s subscription on /khepera/proximity has not "
-                                           "matched khepera_sim's publisher"]
+            probe.wait_until(
+                lambda: up.__setitem__("khepera_sim", parse_counts(probe.call(Trigger, "/khepera_sim/links").message))
+                or up["khepera_sim"]["publishers"].get("/khepera/proximity", 0) >= 1,
+                what="the sim's writer matched",
+            )
+            assert up["khepera_sim"]["publishers"]["/khepera/proximity"] == 1  # the good reader only
+            assert unmatched(up, loop) == [
+                f"{probe.node.get_name()}'s subscription on /khepera/proximity has not "
+                "matched khepera_sim's publisher"
+            ]
         finally:
             probe.close()
         assert sim.proc.poll() is None, sim.log

@@ -3,6 +3,7 @@
 node, an integer is taken for a double, a set of an undeclared name says the name,
 use_sim_time on the sim does not stop it, a top view path that can't be written is refused
 (and never kills the sim), files that are not text name themselves."""
+
 import subprocess
 
 import pytest
@@ -15,9 +16,15 @@ from std_srvs.srv import SetBool, Trigger
 from khepera_common.ros_msgs import CLOCK_QOS
 from ros_harness import NodeProcess, Probe
 
-NS = "/rt"                      # the module's running sim; start-up tests use the root namespace
-QUICK = {"world": "arena", "camera_enabled": False, "top_view_rate_hz": 0.0, "start_paused": True,
-         "publish_markers": False, "publish_tf": False}
+NS = "/rt"  # the module's running sim; start-up tests use the root namespace
+QUICK = {
+    "world": "arena",
+    "camera_enabled": False,
+    "top_view_rate_hz": 0.0,
+    "start_paused": True,
+    "publish_markers": False,
+    "publish_tf": False,
+}
 
 
 def ros2(*args, timeout=60):
@@ -28,7 +35,7 @@ def one_line_exit_2(node: NodeProcess, words: str):
     try:
         code = node.wait_exit()
     finally:
-        node.stop()                  # a node that did not exit is not left running
+        node.stop()  # a node that did not exit is not left running
     assert code == 2, node.log
     assert "Traceback" not in node.log, node.log
     assert any(words in line for line in node.output), node.log
@@ -71,7 +78,9 @@ def test_what_param_dump_wrote_loads_back_with_params_file(tmp_path):
 
 def test_a_shared_params_file_starts_a_node_that_lacks_some_of_its_parameters(tmp_path):
     f = tmp_path / "all.yaml"
-    f.write_text("/**:\n  ros__parameters:\n    speed_limit: 12.0\n    base_speed: 4.0\n    qos_overrides./clock.publisher.depth: 3\n")
+    f.write_text(
+        "/**:\n  ros__parameters:\n    speed_limit: 12.0\n    base_speed: 4.0\n    qos_overrides./clock.publisher.depth: 3\n"
+    )
     with sim(ros_args=["--params-file", str(f)]) as node:
         node.wait_for_log("simulating 1 robot")
         warning = node.wait_for_log("ignoring parameter(s)")
@@ -83,24 +92,32 @@ def test_a_shared_params_file_starts_a_node_that_lacks_some_of_its_parameters(tm
 @pytest.mark.parametrize("how", ["own section", "-p"])
 def test_an_unknown_parameter_given_to_the_node_by_name_is_still_an_error(tmp_path, how):
     f = tmp_path / "own.yaml"
-    f.write_text("/**:\n  ros__parameters:\n    base_speed: 4.0\nkhepera_sim:\n  ros__parameters:\n    speed_limt: 12.0\n")
+    f.write_text(
+        "/**:\n  ros__parameters:\n    base_speed: 4.0\nkhepera_sim:\n  ros__parameters:\n    speed_limt: 12.0\n"
+    )
     ros_args = ["--params-file", str(f)] if how == "own section" else ["-p", "speed_limt:=12.0"]
     node = sim(ros_args=ros_args).start()
     one_line_exit_2(node, "unknown parameter(s) ['speed_limt'] for node 'khepera_sim'")
     assert "base_speed" not in node.log.split("known:")[0]
 
 
-@pytest.mark.parametrize("ros_args, named", [
-    (["-p", "a:=1", "-p", "khepera_sim:b:=2", "-p", "*:c:=3"], {"a", "b"}),
-    (["--params-file", "FILE"], {"own", "nested.deep", "ns_own"}),
-])
+@pytest.mark.parametrize(
+    "ros_args, named",
+    [
+        (["-p", "a:=1", "-p", "khepera_sim:b:=2", "-p", "*:c:=3"], {"a", "b"}),
+        (["--params-file", "FILE"], {"own", "nested.deep", "ns_own"}),
+    ],
+)
 def test_which_parameters_count_as_given_to_the_node_by_name(tmp_path, ros_args, named):
     from khepera_common.node_params import explicit_names
+
     f = tmp_path / "p.yaml"
-    f.write_text("/**:\n  ros__parameters: {shared: 1}\n/*/khepera_sim:\n  ros__parameters: {star: 1}\n"
-                 "/lab/khepera_sim:\n  ros__parameters: {own: 1, nested: {deep: 2}}\n"
-                 "lab:\n  khepera_sim:\n    ros__parameters: {ns_own: 1}\n"
-                 "khepera_sim:\n  ros__parameters: {root_node: 1}\n")
+    f.write_text(
+        "/**:\n  ros__parameters: {shared: 1}\n/*/khepera_sim:\n  ros__parameters: {star: 1}\n"
+        "/lab/khepera_sim:\n  ros__parameters: {own: 1, nested: {deep: 2}}\n"
+        "lab:\n  khepera_sim:\n    ros__parameters: {ns_own: 1}\n"
+        "khepera_sim:\n  ros__parameters: {root_node: 1}\n"
+    )
     args = [str(f) if a == "FILE" else a for a in ros_args]
     fqn = "/khepera_sim" if ros_args[0] == "-p" else "/lab/khepera_sim"
     assert explicit_names(args, fqn) == named
@@ -185,13 +202,14 @@ def test_a_bad_top_view_path_set_while_running_is_refused_and_save_answers_error
     reply = probe.call(Trigger, f"{NS}/sim/save_top_view", timeout=20)
     assert not reply.success and reply.message, reply
     assert blocker.read_text() == "mine"
-    assert probe.call(SetBool, f"{NS}/sim/pause", SetBool.Request(data=True)).success     # still alive
+    assert probe.call(SetBool, f"{NS}/sim/pause", SetBool.Request(data=True)).success  # still alive
     assert node.proc.poll() is None
 
 
 def test_saving_under_a_name_opencv_cannot_encode_is_an_oserror(tmp_path):
     from khepera_sim.render import TopView
     from khepera_sim.world import load_world
+
     view = TopView(load_world("arena"))
     with pytest.raises(OSError, match="could not write PNG"):
         view.save_png(tmp_path / "myview", view.draw([(0.5, 0.5, 0.0)]))
@@ -200,7 +218,7 @@ def test_saving_under_a_name_opencv_cannot_encode_is_an_oserror(tmp_path):
 # --- files that are not text ------------------------------------------------------------------------
 def test_a_params_file_that_is_not_utf8_is_one_line_naming_it(tmp_path):
     f = tmp_path / "latin1.yaml"
-    f.write_bytes("/**:\n  ros__parameters:\n    world: \"caf\xe9\"\n".encode("latin-1"))
+    f.write_bytes('/**:\n  ros__parameters:\n    world: "caf\xe9"\n'.encode("latin-1"))
     node = NodeProcess("khepera_sim", "sim", ros_args=["--params-file", str(f)]).start()
     one_line_exit_2(node, f"params file {f}: not UTF-8 text")
 
@@ -214,11 +232,12 @@ def test_a_binary_world_file_is_one_line_naming_it(tmp_path):
 
 def test_a_bringup_file_that_is_not_utf8_is_one_line_naming_it(tmp_path):
     f = tmp_path / "bringup.yaml"
-    data = b"nodes:\n  sim:\n    parameters: {world: \"\xff\xfe\"}\n"
+    data = b'nodes:\n  sim:\n    parameters: {world: "\xff\xfe"}\n'
     f.write_bytes(data)
     offset = data.index(b"\xff")
     r = ros2("launch", str(f))
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.strip().splitlines() == [
-        f"bringup: bring-up file {f}: not UTF-8 text (byte 0xff at offset {offset})"]
+        f"bringup: bring-up file {f}: not UTF-8 text (byte 0xff at offset {offset})"
+    ]
     assert "[bringup] started" not in r.stdout

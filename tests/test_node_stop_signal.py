@@ -4,6 +4,7 @@ and the node is destroyed in order, exit code 0. With rclpy's own signal handler
 context was shut down from the signal in the middle of the callback: its publish then
 failed (or the KeyboardInterrupt cut it short), and now and then a node fed at 100 Hz died
 with SIGSEGV or a RuntimeError from take_message. Real processes, real DDS."""
+
 import os
 import signal
 import subprocess
@@ -17,7 +18,7 @@ from ros_harness import COMMAND_QOS, Probe
 
 # A node of the project's shape: run_node, one subscription whose callback takes a while
 # (0.8 s) before it answers, and an on_exit that says it ran.
-NODE = textwrap.dedent('''
+NODE = textwrap.dedent("""
     import sys, time
     from rclpy.node import Node
     from std_msgs.msg import String
@@ -37,15 +38,20 @@ NODE = textwrap.dedent('''
             print("answered " + msg.data, flush=True)
 
     sys.exit(run_node(Slow, "slow_answer", on_exit=lambda node: print("on_exit ran", flush=True)))
-''')
+""")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp_path, sig):
     script = tmp_path / "slow_node.py"
     script.write_text(NODE)
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     probe = Probe("stop_probe")
     try:
         answers = probe.subscribe(String, "/stop_test/answer", qos=COMMAND_QOS)
@@ -54,7 +60,7 @@ def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp
         probe.wait_for_subscribers(ask, timeout=60)
         ask.publish(String(data="q1"))
         assert proc.stdout.readline().strip() == "busy with q1"
-        os.killpg(proc.pid, sig)                         # in the middle of the callback
+        os.killpg(proc.pid, sig)  # in the middle of the callback
         out, _ = proc.communicate(timeout=30)
         probe.wait_for(answers, lambda m: m.data == "answer to q1", timeout=10)
     finally:

@@ -2,12 +2,12 @@
 constants, read the same way by the pymunk simulator, the batch engine, the episode runner
 and the sim node. Under every profile (and the command modes it can select) the two
 engines still agree to 1e-9 m up to the first contact."""
+
 import numpy as np
 import pytest
 
 from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS
-from khepera_common.profiles import (PROFILES, Profile, ProfileError, get_profile, quantise,
-                                     resolve_engine_args)
+from khepera_common.profiles import PROFILES, Profile, ProfileError, get_profile, quantise, resolve_engine_args
 from khepera_sim.batch import FFNN, BatchEngine, run_episodes
 from khepera_sim.batch.runner import rollout
 from khepera_sim.sim_params import apply_profile
@@ -27,8 +27,7 @@ def test_khepera_ii_is_exactly_the_robot_model():
     assert get_profile() is p and get_profile(None) is p
     kw = p.engine_kwargs()
     assert kw["model"] == DEFAULT_MODEL and kw["noise"] == DEFAULT_NOISE
-    assert (kw["control_period_s"], kw["substeps"], kw["command_mode"]) == (CONTROL_PERIOD_S, PHYSICS_SUBSTEPS,
-                                                                           "rint")
+    assert (kw["control_period_s"], kw["substeps"], kw["command_mode"]) == (CONTROL_PERIOD_S, PHYSICS_SUBSTEPS, "rint")
     assert p.coverage == "centre" and p.coverage_radius_m() == 0.0
 
 
@@ -68,10 +67,10 @@ def test_sim_and_batch_agree_to_1e9_m_under_every_profile(name):
     seeds = [31, 32, 33, 34]
     commands = np.stack([wander_commands(rng, 120) for _ in seeds], axis=1)
     if profile.commands == "float" or profile.rounding == "trunc":
-        commands = commands + rng.uniform(-0.9, 0.9, commands.shape)     # fractions matter here
+        commands = commands + rng.uniform(-0.9, 0.9, commands.shape)  # fractions matter here
     compared, first = run_pair(world, seeds, commands, profile=profile)
     assert compared.sum() > 100
-    if profile.command_mode == "float":          # the fraction really reaches the wheels
+    if profile.command_mode == "float":  # the fraction really reaches the wheels
         sim = Simulator(world, seed=1, profile=profile)
         sim.set_command(0, 3.4, 3.4)
         sim.step()
@@ -97,8 +96,8 @@ def test_footprint_coverage_counts_every_cell_under_the_body():
     world = load_world("thesis_maze")
     net = FFNN(hidden=0)
     genome = np.zeros((1, net.n_weights))
-    genome[0, [8, 17]] = 0.3                     # both biases: straight ahead at 6 units
-    start = [[1.05, 0.98, 0.0]]                  # 10 cm cells: the 35 mm body reaches the row y >= 1 m
+    genome[0, [8, 17]] = 0.3  # both biases: straight ahead at 6 units
+    start = [[1.05, 0.98, 0.0]]  # 10 cm cells: the 35 mm body reaches the row y >= 1 m
     centre = run_episodes(world, net, genome, steps=40, seed=2, starts=start, profile="thesis")
     foot = run_episodes(world, net, genome, steps=40, seed=2, starts=start, profile="thesis", coverage="footprint")
     np.testing.assert_array_equal(centre.stats.final_pose, foot.stats.final_pose)
@@ -111,10 +110,11 @@ def test_footprint_coverage_counts_every_cell_under_the_body():
 
 def test_the_sim_node_takes_the_profile_unless_a_parameter_is_set():
     from khepera_sim.sim_params import SIM_PARAMS
+
     p = {s.name: s.default for s in SIM_PARAMS}
     assert p["profile"] == "khepera_ii"
     prof, values = apply_profile(dict(p), overridden={})
-    assert prof is PROFILES["khepera_ii"] and values == p            # today's defaults, unchanged
+    assert prof is PROFILES["khepera_ii"] and values == p  # today's defaults, unchanged
     p["profile"] = "thesis"
     prof, values = apply_profile(dict(p), overridden={})
     assert values["control_period_s"] == PROFILES["thesis"].control_period_s

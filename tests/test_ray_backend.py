@@ -1,6 +1,7 @@
 """The Ray backend on a Ray started on this machine for the run (address None), the --backend
 option (the Ray is conftest's `ray_here`, one per session), and Ray staying optional: the main job's modules and the local backend never import it,
 and without Ray installed asking for it says how to install it."""
+
 import argparse
 import os
 import pathlib
@@ -11,8 +12,7 @@ import numpy as np
 import pytest
 
 import ray_fns
-from khepera_learning.backend_cli import (add_backend_argument, backend_from_args,
-                                          parse_backend_spec)
+from khepera_learning.backend_cli import add_backend_argument, backend_from_args, parse_backend_spec
 from khepera_learning.backends import LocalBackend, get_backend
 from khepera_learning.campaign import Campaign, CampaignError
 from khepera_learning.ray_backend import RayBackend
@@ -27,10 +27,10 @@ SETTING = {"dim": 5, "iterations": 2000}
 
 
 def test_campaign_on_a_ray_started_here_equals_local(ray_here, tmp_path):
-    on_ray = Campaign(tmp_path / "ray", "toy", SETTING, 8, ray_fns.toy_run, 11,
-                      backend=ray_here, progress=False).run()
-    local = Campaign(tmp_path / "local", "toy", SETTING, 8, ray_fns.toy_run, 11,
-                     backend=LocalBackend(workers=1), progress=False).run()
+    on_ray = Campaign(tmp_path / "ray", "toy", SETTING, 8, ray_fns.toy_run, 11, backend=ray_here, progress=False).run()
+    local = Campaign(
+        tmp_path / "local", "toy", SETTING, 8, ray_fns.toy_run, 11, backend=LocalBackend(workers=1), progress=False
+    ).run()
     assert len(on_ray) == len(local) == 8
     for g, w in zip(on_ray, local):
         for key in w:
@@ -38,8 +38,7 @@ def test_campaign_on_a_ray_started_here_equals_local(ray_here, tmp_path):
 
 
 def test_map_unordered_gives_every_index_once(ray_here):
-    got = dict(ray_here.map_unordered(ray_fns.toy_run,
-                                      [(SETTING, i, 100 + i) for i in range(7)]))
+    got = dict(ray_here.map_unordered(ray_fns.toy_run, [(SETTING, i, 100 + i) for i in range(7)]))
     assert sorted(got) == list(range(7))
     for i, r in got.items():
         want = ray_fns.toy_run(SETTING, i, 100 + i)
@@ -53,28 +52,26 @@ def test_map_chunks_does_not_depend_on_the_chunking(ray_here):
     for n in (None, 1, 3, 23, 50):
         got = ray_here.map_chunks(ray_fns.square_rows, pop, args=(2.0,), n_chunks=n)
         assert got.dtype == want.dtype and np.array_equal(got, want), n
-    assert np.array_equal(LocalBackend(workers=1).map_chunks(ray_fns.square_rows, pop, (2.0,), 4),
-                          want)
+    assert np.array_equal(LocalBackend(workers=1).map_chunks(ray_fns.square_rows, pop, (2.0,), 4), want)
 
 
 def test_population_chunks_on_the_batch_engine_equal_one_whole_evaluation(ray_here):
     from khepera_sim.batch import FFNN
+
     setting = {"world": "thesis_maze", "hidden": 2, "steps": 60}
     rng = np.random.default_rng(5)
     genomes = rng.uniform(-1, 1, (10, FFNN(hidden=2).n_weights))
-    seeds = rng.integers(0, 2 ** 63 - 1, size=(10, 1))
+    seeds = rng.integers(0, 2**63 - 1, size=(10, 1))
     rows = np.arange(len(genomes))
     whole = ray_fns.batch_fitness(rows, genomes, seeds, setting)
     assert len(np.unique(whole)) > 1  # the genomes behave differently: a real check
-    got = ray_here.map_chunks(ray_fns.batch_fitness, rows, args=(genomes, seeds, setting),
-                              n_chunks=3, cpus_per_chunk=1)
+    got = ray_here.map_chunks(ray_fns.batch_fitness, rows, args=(genomes, seeds, setting), n_chunks=3, cpus_per_chunk=1)
     assert got.dtype == whole.dtype and np.array_equal(got, whole)
 
 
 def test_an_exception_in_a_run_reaches_the_campaign(ray_here, tmp_path):
     with pytest.raises(CampaignError, match="run 2 refuses seed"):
-        Campaign(tmp_path, "bad", {"bad": 2}, 4, ray_fns.raise_on, 1, backend=ray_here,
-                 progress=False).run()
+        Campaign(tmp_path, "bad", {"bad": 2}, 4, ray_fns.raise_on, 1, backend=ray_here, progress=False).run()
     with pytest.raises(ValueError, match="run 1 refuses seed 5"):
         list(ray_here.map_unordered(ray_fns.raise_on, [({"bad": 1}, i, 5) for i in range(3)]))
 
@@ -114,6 +111,7 @@ def test_backend_option(capsys):
 def _closed_port() -> int:
     """A loopback port nothing listens on (bound, then closed)."""
     import socket
+
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -123,7 +121,8 @@ def test_the_head_probe_is_bounded_and_names_each_failure():
     import socket
     from khepera_learning.backend_cli import check_backend_spec
     from khepera_learning.ray_backend import head_unreachable
-    with socket.socket() as srv:           # a listener that never accepts, its queue full: SYNs go unanswered
+
+    with socket.socket() as srv:  # a listener that never accepts, its queue full: SYNs go unanswered
         srv.bind(("127.0.0.1", 0))
         srv.listen(0)
         port = srv.getsockname()[1]
@@ -146,7 +145,7 @@ def test_the_head_probe_is_bounded_and_names_each_failure():
     assert head_unreachable("garbage").startswith("cannot parse")
     with pytest.raises(ValueError, match=r"--backend ray:127\.0\.0\.1:\d+: connection refused"):
         check_backend_spec(f"ray:127.0.0.1:{_closed_port()}")
-    check_backend_spec("ray:auto")          # no address to probe: left to Ray
+    check_backend_spec("ray:auto")  # no address to probe: left to Ray
     check_backend_spec("local:2")
 
 
@@ -183,10 +182,15 @@ print(json.dumps({"ray_imported": imported, "runs": len(runs), "ray_error": erro
 @pytest.mark.parametrize("mode", ["block", "installed"])
 def test_main_job_and_local_campaigns_do_not_need_ray(mode, tmp_path):
     import json
+
     env = dict(os.environ, PYTHONPATH=python_path())
-    proc = subprocess.run([sys.executable, "-c", NO_RAY_SCRIPT, mode,
-                           str(ROOT / "scripts" / "main_job.py"), str(tmp_path)],
-                          env=env, capture_output=True, text=True, timeout=180)
+    proc = subprocess.run(
+        [sys.executable, "-c", NO_RAY_SCRIPT, mode, str(ROOT / "scripts" / "main_job.py"), str(tmp_path)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["runs"] == 2

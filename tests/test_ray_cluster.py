@@ -3,6 +3,7 @@ started here with `ray start`), running khepera_learning's Campaign in a driver 
 own: the campaign gives the same results as on the local backend, bit for bit; killing a worker
 node's processes in the middle of a run still completes it with the same results (the lost run
 is re-run on another node); a driver killed mid-campaign resumes from its finished runs."""
+
 import os
 import signal
 import subprocess
@@ -38,8 +39,7 @@ def cluster():
 
 
 def campaign(out, backend=None):
-    return Campaign(out, ray_fns.CAMPAIGN_NAME, SETTING, N_RUNS, ray_fns.toy_run, SEED,
-                    backend=backend, progress=False)
+    return Campaign(out, ray_fns.CAMPAIGN_NAME, SETTING, N_RUNS, ray_fns.toy_run, SEED, backend=backend, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -50,14 +50,27 @@ def local_results(tmp_path_factory):
 
 
 def start_driver(cluster, out, n_nodes):
-    cmd = [sys.executable, os.path.join(os.path.dirname(__file__), "ray_fns.py"),
-           "--address", cluster.address, "--out", str(out), "--n-runs", str(N_RUNS),
-           "--nodes", str(n_nodes), "--seed", str(SEED), "--dim", str(SETTING["dim"]),
-           "--iterations", str(SETTING["iterations"])]
+    cmd = [
+        sys.executable,
+        os.path.join(os.path.dirname(__file__), "ray_fns.py"),
+        "--address",
+        cluster.address,
+        "--out",
+        str(out),
+        "--n-runs",
+        str(N_RUNS),
+        "--nodes",
+        str(n_nodes),
+        "--seed",
+        str(SEED),
+        "--dim",
+        str(SETTING["dim"]),
+        "--iterations",
+        str(SETTING["iterations"]),
+    ]
     env = cluster.env("driver")
     env.pop("KH_RAY_TEST_DIR")  # the driver runs nothing itself
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def finish(driver):
@@ -104,22 +117,21 @@ def test_campaign_on_three_nodes_equals_local(cluster, local_results, tmp_path):
     assert {tag for _, tag, _ in started} == {"head", "w1", "w2"}, started
 
 
-def test_killing_a_worker_node_mid_run_still_gives_the_same_results(cluster, local_results,
-                                                                    tmp_path):
+def test_killing_a_worker_node_mid_run_still_gives_the_same_results(cluster, local_results, tmp_path):
     cluster.clear_markers()
     # Every node takes a run; the one on w1 waits there, so the kill lands in mid-run.
     cluster.control(gate_nodes=3, hold="w1")
     driver = start_driver(cluster, tmp_path, n_nodes=3)
-    index, _, pid = wait_for("a run starting on node w1",
-                             lambda: [m for m in cluster.started() if m[1] == "w1"], driver)[0]
+    index, _, pid = wait_for(
+        "a run starting on node w1", lambda: [m for m in cluster.started() if m[1] == "w1"], driver
+    )[0]
     killed = cluster.kill_node("w1")
     assert pid in killed
     out = finish(driver)
     assert not alive(pid)
     assert_same_results(campaign(tmp_path).results(), local_results)
     # The held run was started again on another node, and Ray said it retried it.
-    assert [tag for i, tag, _ in cluster.started() if i == index and tag != "w1"], \
-        cluster.started()
+    assert [tag for i, tag, _ in cluster.started() if i == index and tag != "w1"], cluster.started()
     assert "will be retried" in out, out[-4000:]
 
 

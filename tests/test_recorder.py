@@ -2,6 +2,7 @@
 SIGKILL at random moments then `recover`, clean stops on SIGINT/SIGTERM, episode marks by
 service, and every bad output path (overwrite of a non-bag, `.`, a non-directory parent,
 an unwritable place, a full disk) refused with one line and exit code 2."""
+
 import json
 import os
 import pathlib
@@ -40,8 +41,7 @@ def recorder(output, **params):
 
 
 def recover_cli(*args):
-    return subprocess.run(["lbd_recorder", "recover", *map(str, args)],
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(["lbd_recorder", "recover", *map(str, args)], capture_output=True, text=True, timeout=60)
 
 
 def wait_recording(node, pub, probe, topic):
@@ -69,7 +69,7 @@ def test_sigkill_at_random_moments_loses_at_most_the_last_chunk(tmp_path, probe)
         wait_recording(node, pub, probe, "/khepera/proximity")
         assert probe.call(Trigger, "/recorder/start_episode").success
         sent, i, t_end = [], 0, time.monotonic() + duration
-        while time.monotonic() < t_end:             # ~100 Hz with its send times
+        while time.monotonic() < t_end:  # ~100 Hz with its send times
             pub.publish(proximity(i))
             sent.append(time.monotonic())
             i += 1
@@ -90,7 +90,7 @@ def test_sigkill_at_random_moments_loses_at_most_the_last_chunk(tmp_path, probe)
         assert len(got) >= must_have, (k, duration, len(got), must_have, len(sent))
         marks = [m.data for _, m in read_topic(bag, "/lbd/episode")]
         assert json.loads(marks[0])["event"] == "start"
-        assert (tmp_path / f"killed{k}.damaged").is_dir()          # nothing deleted
+        assert (tmp_path / f"killed{k}.damaged").is_dir()  # nothing deleted
         # other tools open the rebuilt bag, with the definitions embedded
         with open(next(bag.glob("*.mcap")), "rb") as fh:
             summary = make_reader(fh).get_summary()
@@ -112,7 +112,7 @@ def test_a_signal_finishes_the_bag_that_other_tools_read(tmp_path, probe, sig):
         pub.publish(proximity(i))
         time.sleep(0.005)
     probe.wait_until(lambda: "recording" in node.log, what="recording")
-    time.sleep(0.3)        # let the last messages arrive before stopping (delivery, not timing)
+    time.sleep(0.3)  # let the last messages arrive before stopping (delivery, not timing)
     assert node.stop(sig) == 0
     assert (bag / "metadata.yaml").is_file()
     assert "Failed to publish log message to rosout" not in node.log
@@ -124,11 +124,11 @@ def test_a_signal_finishes_the_bag_that_other_tools_read(tmp_path, probe, sig):
     with open(next(bag.glob("*.mcap")), "rb") as fh:
         reader = make_reader(fh)
         schemas = {s.name: s for s in reader.get_summary().schemas.values()}
-        assert b"range_m" in schemas["khepera_msgs/msg/Proximity"].data      # definition embedded
+        assert b"range_m" in schemas["khepera_msgs/msg/Proximity"].data  # definition embedded
         assert sum(1 for _ in reader.iter_messages()) == n
     marks = [(t, m.data) for t, m in read_topic(bag, "/lbd/episode")]
     kept = episodes_from_marks(marks)
-    assert [e[0] for e in kept] == [2]       # episode 1 discarded, episode 2 open to the end
+    assert [e[0] for e in kept] == [2]  # episode 1 discarded, episode 2 open to the end
     assert topic_counts(bag)["/khepera/proximity"] == 30
 
 
@@ -153,6 +153,7 @@ def write_bag(path, n=5):
     with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as bag:
         bag.add_topic("/p", "khepera_msgs/msg/Proximity")
         from rclpy.serialization import serialize_message
+
         for i in range(n):
             bag.write("/p", i + 1, serialize_message(proximity(i)))
     return path
@@ -178,7 +179,7 @@ def test_overwrite_replaces_a_finished_bag_only(tmp_path):
     node = NodeProcess("lbd_recorder", "record", params={"output": str(bag), "overwrite": True}).start()
     node.wait_for_log("recording")
     assert node.stop() == 0
-    assert topic_counts(bag).get("/p") is None          # the old bag's topic is gone, a new bag is there
+    assert topic_counts(bag).get("/p") is None  # the old bag's topic is gone, a new bag is there
 
 
 def test_non_directory_parent_and_unwritable_place_give_one_line(tmp_path):
@@ -195,9 +196,23 @@ def test_a_full_disk_ends_with_one_line_and_earlier_bags_stay_intact(tmp_path, p
     before = {p.name: p.read_bytes() for p in earlier.iterdir()}
     bag = tmp_path / "full"
     # RLIMIT_FSIZE: writes past 300 KiB fail (EFBIG), as on a full disk (ENOSPC); Python ignores SIGXFSZ.
-    cmd = ["bash", "-c", 'ulimit -f 300; exec "$@"', "record", "ros2", "run", "lbd_recorder", "record",
-           "--ros-args", "-p", f"output:={bag}", "-p", "topics:=['/khepera/camera/image_raw']",
-           "-p", "chunk_period_s:=0.1"]
+    cmd = [
+        "bash",
+        "-c",
+        'ulimit -f 300; exec "$@"',
+        "record",
+        "ros2",
+        "run",
+        "lbd_recorder",
+        "record",
+        "--ros-args",
+        "-p",
+        f"output:={bag}",
+        "-p",
+        "topics:=['/khepera/camera/image_raw']",
+        "-p",
+        "chunk_period_s:=0.1",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     pub = probe.publisher(Image, "/khepera/camera/image_raw", qos=COMMAND_QOS)
     try:

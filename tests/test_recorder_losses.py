@@ -2,6 +2,7 @@
 numbers and a full writer queue are counted, warned about while it happens, and written in
 the closing line and in metadata.yaml's custom_data. The recorder process over real DDS,
 the real writer thread over a real bag."""
+
 import json
 import threading
 import time
@@ -26,12 +27,12 @@ def custom_data(bag):
 
 def test_sequence_gaps_one_publisher_and_several():
     g = SequenceGaps()
-    one = lambda: 1                                            # noqa: E731
-    assert [g.seen("/a", s, one) for s in (7, 8, 9, 12, 13, 20)] == [0, 0, 0, 2, 0, 6]   # joined at 7: no gap
+    one = lambda: 1  # noqa: E731
+    assert [g.seen("/a", s, one) for s in (7, 8, 9, 12, 13, 20)] == [0, 0, 0, 2, 0, 6]  # joined at 7: no gap
     assert g.missing == {"/a": 8}
-    assert g.seen("/a", 1, one) == 0 and g.seen("/a", 2, one) == 0      # a restarted publisher
-    assert g.seen("/a", None, one) == 0                                  # middleware without numbers
-    two = lambda: 2                                            # noqa: E731
+    assert g.seen("/a", 1, one) == 0 and g.seen("/a", 2, one) == 0  # a restarted publisher
+    assert g.seen("/a", None, one) == 0  # middleware without numbers
+    two = lambda: 2  # noqa: E731
     h = SequenceGaps()
     # two publishers interleaved, the second joining at 500; 3 and 502, 503 never arrive
     seqs = [1, 2, 500, 4, 501, 5, 504, 6]
@@ -43,23 +44,25 @@ def test_sequence_gaps_one_publisher_and_several():
 
 def test_a_full_writer_queue_drops_and_counts_instead_of_growing(tmp_path):
     bag = tmp_path / "q"
-    w = ThreadedBagWriter(BagWriter(BagWriterOptions(bag, msg_dirs=tuple(khepera_msg_dirs()))),
-                          max_queue_bytes=10_000).open()
+    w = ThreadedBagWriter(
+        BagWriter(BagWriterOptions(bag, msg_dirs=tuple(khepera_msg_dirs()))), max_queue_bytes=10_000
+    ).open()
     w.add_topic("/p", "khepera_msgs/msg/Proximity")
     w.add_topic("/lbd/episode", "std_msgs/msg/String")
     cdr = serialize_message(Proximity())
     release, busy = threading.Event(), threading.Event()
 
-    def hold():                      # the writer thread stuck on a slow disk
+    def hold():  # the writer thread stuck on a slow disk
         busy.set()
         release.wait(30)
+
     t = threading.Thread(target=w._call, args=(hold,))
     t.start()
     busy.wait(10)
     fits = 10_000 // len(cdr)
     taken = [w.write("/p", i + 1, cdr) for i in range(fits + 25)]
     assert taken.count(True) == fits and w.dropped == {"/p": 25}
-    assert w.write("/lbd/episode", 10 ** 9, serialize_message(String(data="{}")), always=True)   # a mark
+    assert w.write("/lbd/episode", 10**9, serialize_message(String(data="{}")), always=True)  # a mark
     release.set()
     t.join(10)
     w.set_custom_data("lbd_recorder.lost_messages", "25")
@@ -80,14 +83,14 @@ def test_a_flood_is_counted_warned_and_written_in_the_bag(tmp_path):
         probe.wait_for_subscribers(pub)
         sent = 0
         msg = Proximity()
-        for _ in range(4):              # bursts far faster than a Python executor takes them
+        for _ in range(4):  # bursts far faster than a Python executor takes them
             for _ in range(15_000):
                 pub.publish(msg)
                 sent += 1
             time.sleep(0.5)
         warning = node.wait_for_log("receiving faster than recording", timeout=30)
         assert "messages lost" in warning
-        time.sleep(1.0)                 # the last messages in flight (delivery, not timing)
+        time.sleep(1.0)  # the last messages in flight (delivery, not timing)
         assert node.stop() == 0
     finally:
         node.stop()
@@ -98,6 +101,6 @@ def test_a_flood_is_counted_warned_and_written_in_the_bag(tmp_path):
     lost = int(meta["lbd_recorder.lost_messages"])
     detail = json.loads(meta["lbd_recorder.lost_messages_by_cause"])
     assert recorded < sent and lost > 0, (recorded, lost, sent)
-    assert recorded + lost <= sent                         # a lost message is never one recorded
+    assert recorded + lost <= sent  # a lost message is never one recorded
     assert lost == sum(detail["publisher_sequence_gaps"].values()) + sum(detail["writer_queue_full"].values())
     assert f"lost {lost} messages" in closing

@@ -2,6 +2,7 @@
 user's files, a bag folder, a bag being recorded (refused while its recorder lives, rebuilt
 after a SIGKILL) and a finished bag cut inside its summary section. Real bags (the
 project's writer, the recorder process), real `lbd_recorder` subprocesses."""
+
 import os
 import pathlib
 import signal
@@ -19,8 +20,9 @@ from ros_harness import COMMAND_QOS, NodeProcess, Probe
 
 
 def recover_cli(*args, cwd=None):
-    return subprocess.run(["lbd_recorder", "recover", *map(str, args)], capture_output=True, text=True,
-                          timeout=120, cwd=cwd)
+    return subprocess.run(
+        ["lbd_recorder", "recover", *map(str, args)], capture_output=True, text=True, timeout=120, cwd=cwd
+    )
 
 
 def proximity(i):
@@ -36,7 +38,7 @@ def write_bag(path, n=300):
         for i in range(n):
             bag.write("/khepera/proximity", 1_000_000 * (i + 1), serialize_message(proximity(i)))
             if i % 50 == 49:
-                bag.flush_chunk()                  # several chunks, as the recorder writes them
+                bag.flush_chunk()  # several chunks, as the recorder writes them
     return path
 
 
@@ -101,7 +103,7 @@ def test_a_bag_folder_with_other_files_stays_where_it_is(tmp_path):
     crashed_copy(pure, next(pure.glob("*.mcap")))
     (pure / "metadata.yaml").unlink()
     damaged = snapshot(pure)
-    done = recover_cli(pure / "pure.mcap")            # its .mcap, in the recorder's layout, is the bag
+    done = recover_cli(pure / "pure.mcap")  # its .mcap, in the recorder's layout, is the bag
     assert done.returncode == 0, done.stderr
     assert snapshot(tmp_path / "pure.damaged") == damaged
     assert topic_counts(pure)["/khepera/proximity"] > 0
@@ -121,7 +123,7 @@ def test_a_bag_cut_inside_its_summary_keeps_every_message(tmp_path, where):
     mcap = next(bag.glob("*.mcap"))
     data = mcap.read_bytes()
     # footer: opcode 0x02, length, summary_start, summary_offset_start, crc; then the magic
-    summary_start = struct.unpack("<Q", data[-8 - 20:-8 - 12])[0]
+    summary_start = struct.unpack("<Q", data[-8 - 20 : -8 - 12])[0]
     footer_at = len(data) - 8 - 29
     cut = {"start": summary_start + 3, "middle": (summary_start + footer_at) // 2, "before_footer": footer_at}[where]
     assert summary_start < cut <= footer_at
@@ -130,13 +132,14 @@ def test_a_bag_cut_inside_its_summary_keeps_every_message(tmp_path, where):
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
     got = [m.header.stamp.sec for _, m in read_topic(bag, "/khepera/proximity")]
-    assert got == list(range(300))                    # the chunks before the summary are all there
+    assert got == list(range(300))  # the chunks before the summary are all there
 
 
 def test_a_bag_being_recorded_is_refused_and_recovered_after_a_sigkill(tmp_path):
     bag = tmp_path / "live"
-    node = NodeProcess("lbd_recorder", "record", params={"output": str(bag), "topics": ["/khepera/proximity"],
-                                                          "chunk_period_s": 0.05}).start()
+    node = NodeProcess(
+        "lbd_recorder", "record", params={"output": str(bag), "topics": ["/khepera/proximity"], "chunk_period_s": 0.05}
+    ).start()
     probe = Probe("recover_live")
     try:
         pub = probe.publisher(Proximity, "/khepera/proximity", qos=COMMAND_QOS)
@@ -152,10 +155,10 @@ def test_a_bag_being_recorded_is_refused_and_recovered_after_a_sigkill(tmp_path)
             assert "being recorded" in done.stderr and "Traceback" not in done.stderr
         assert sorted(p.name for p in tmp_path.iterdir()) == ["live"]
         assert sorted(p.name for p in bag.iterdir()) == ["live.mcap"]
-        assert node.proc.poll() is None                  # the recording goes on
+        assert node.proc.poll() is None  # the recording goes on
         os.killpg(node.proc.pid, signal.SIGKILL)
         node.wait_exit()
-        done = recover_cli(bag)                          # the kernel dropped the lock with the process
+        done = recover_cli(bag)  # the kernel dropped the lock with the process
         assert done.returncode == 0, done.stderr
         assert topic_counts(bag)["/khepera/proximity"] > 0
     finally:

@@ -1,5 +1,6 @@
 """`ros2 run lbd_recorder replay` through DDS: a bag's messages come back on their topics,
 in order, byte for byte, with the rate factor, a start offset, a loop and /clock."""
+
 import pytest
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
@@ -22,12 +23,15 @@ def bag(tmp_path_factory):
     with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as w:
         w.add_topic("/khepera/proximity", "khepera_msgs/msg/Proximity")
         w.add_topic("/khepera/teacher_cmd", "khepera_msgs/msg/WheelSpeeds")
-        for i in range(20):                                   # 2 s at 10 Hz
+        for i in range(20):  # 2 s at 10 Hz
             m = Proximity()
             m.header.stamp.sec, m.raw = i, [i] * 8
             w.write("/khepera/proximity", T0 + i * 100_000_000, serialize_message(m))
-            w.write("/khepera/teacher_cmd", T0 + i * 100_000_000 + 1,
-                    serialize_message(WheelSpeeds(left=float(i), right=-float(i))))
+            w.write(
+                "/khepera/teacher_cmd",
+                T0 + i * 100_000_000 + 1,
+                serialize_message(WheelSpeeds(left=float(i), right=-float(i))),
+            )
     return path
 
 
@@ -49,7 +53,7 @@ def test_replay_in_order_with_rate_and_clock(bag):
         stamps = [c.clock.sec * 10**9 + c.clock.nanosec for c in probe.messages(clock)]
         assert stamps and stamps == sorted(stamps)
         assert T0 <= stamps[0] and stamps[-1] <= T0 + 2 * 10**9
-        assert len(stamps) >= 5                   # 0.5 s of playback at 40 Hz, at least a few
+        assert len(stamps) >= 5  # 0.5 s of playback at 40 Hz, at least a few
         assert "replayed 40 messages" in node.log
 
 
@@ -60,9 +64,17 @@ def test_start_offset_and_loop(bag):
         assert node.wait_exit(60) == 0, node.log
         assert [m.header.stamp.sec for m in probe.messages(prox)] == [15, 16, 17, 18, 19]
         probe.clear(prox)
-        with NodeProcess("lbd_recorder", "replay", params={"bag": str(bag), "rate": 20.0, "loop": True,
-                                                           "wait_for_subscribers": 1,
-                                                           "topics": ["/khepera/proximity"]}):
+        with NodeProcess(
+            "lbd_recorder",
+            "replay",
+            params={
+                "bag": str(bag),
+                "rate": 20.0,
+                "loop": True,
+                "wait_for_subscribers": 1,
+                "topics": ["/khepera/proximity"],
+            },
+        ):
             probe.wait_until(lambda: len(probe.messages(prox)) >= 45, what="a second pass of the loop")
         secs = [m.header.stamp.sec for m in probe.messages(prox)]
         assert secs[:20] == list(range(20)) and secs[20:40] == list(range(20))
@@ -82,11 +94,22 @@ def latched_bag(tmp_path_factory):
     """A bag whose metadata.yaml carries the publishers' QoS, as the recorder writes it:
     one transient-local (latched) topic and one volatile topic."""
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
     zero = QosTime(0, 0)
 
     def qos(durability):
-        return Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, durability, zero, zero,
-                   QosLiveliness.AUTOMATIC, zero, False)
+        return Qos(
+            QosHistory.KEEP_LAST,
+            1,
+            QosReliability.RELIABLE,
+            durability,
+            zero,
+            zero,
+            QosLiveliness.AUTOMATIC,
+            zero,
+            False,
+        )
+
     path = tmp_path_factory.mktemp("replay_qos") / "latched"
     with BagWriter(BagWriterOptions(path, msg_dirs=tuple(khepera_msg_dirs()))) as w:
         w.add_topic("/khepera/latched_cmd", "khepera_msgs/msg/WheelSpeeds", [qos(QosDurability.TRANSIENT_LOCAL)])
@@ -101,13 +124,21 @@ def test_recorded_qos_is_read_back_and_latched_topics_stay_latched(latched_bag):
     replays, and a transient-local subscriber that joins after the node has started
     still gets the latched topic's message."""
     from rclpy.qos import DurabilityPolicy
-    node = NodeProcess("lbd_recorder", "replay", params={"bag": str(latched_bag), "wait_for_subscribers": 0,
-                                                          "rate": 10.0, "exit_when_done": False})
+
+    node = NodeProcess(
+        "lbd_recorder",
+        "replay",
+        params={"bag": str(latched_bag), "wait_for_subscribers": 0, "rate": 10.0, "exit_when_done": False},
+    )
     node.start()
     try:
         node.wait_for_log("replaying")
-        late = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        late = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=10,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         with Probe("replay_latched") as probe:
             sub = probe.subscribe(WheelSpeeds, "/khepera/latched_cmd", qos=late)
             msg = probe.wait_for(sub)

@@ -7,6 +7,7 @@ centred data, so the bias is not penalised: ours with bias_penalty "free" (the d
 penalises the weights only, the same solution, held here at ridge 0 (the thesis' plain
 regression, §2.2.2) and at ridge > 0; "penalised" (ridge on the bias too) is not
 ReservoirPy's, and the test says so."""
+
 import numpy as np
 import pytest
 from reservoirpy.nodes import Reservoir as RPyReservoir
@@ -17,8 +18,9 @@ from lbd_training.model_fitting import fit, seeds_from
 
 
 def rpy_reservoir(res):
-    return RPyReservoir(units=res.n, W=res.w, Win=res.w_in, bias=np.zeros(res.n), lr=1.0, activation="tanh",
-                        input_dim=res.n_inputs)
+    return RPyReservoir(
+        units=res.n, W=res.w, Win=res.w_in, bias=np.zeros(res.n), lr=1.0, activation="tanh", input_dim=res.n_inputs
+    )
 
 
 @pytest.mark.parametrize("n,density,radius,n_in", [(20, 0.1, 0.9, 8), (100, 0.05, 0.8, 144), (100, 0.0, 0.8, 8)])
@@ -52,7 +54,6 @@ def test_the_trainers_esn_is_reservoirpys_esn_on_atanh_targets():
     readout.fit(states, np.arctanh(Y))
     assert np.abs(f.model.w_out[:, :-1] - readout.Wout.T).max() < 1e-8
     assert np.abs(f.predict(U) - np.tanh(readout.run(states))).max() < 1e-8
-
 
 
 def rpy_readout(states, Y, ridge):

@@ -9,6 +9,7 @@ demonstration to an MCAP bag, which the development environment's reader reads b
 The emulator is the stand-in for the robot, so it runs from the development environment
 (it needs the simulator), in its own process, as the real robot would be on the other end
 of the cable."""
+
 from __future__ import annotations
 
 import json
@@ -28,9 +29,20 @@ from test_teleop import UP, PtyTeleop
 
 ROOT = Path(__file__).resolve().parents[1]
 SIMULATION_SIDE = ("pymunk", "numba", "khepera_sim", "khepera_learning", "lbd_training", "cma", "neat")
-ROBOT_SIDE = ("khepera_protocol", "khepera_common.model", "khepera_driver.driver_node",
-              "khepera_driver.camera_node", "lbd_recorder.record_node", "lbd_recorder.teleop_node",
-              "lbd_recorder.replay_node", "lbd_recorder.recover", "serial", "cv2", "rosbags", "mcap")
+ROBOT_SIDE = (
+    "khepera_protocol",
+    "khepera_common.model",
+    "khepera_driver.driver_node",
+    "khepera_driver.camera_node",
+    "lbd_recorder.record_node",
+    "lbd_recorder.teleop_node",
+    "lbd_recorder.replay_node",
+    "lbd_recorder.recover",
+    "serial",
+    "cv2",
+    "rosbags",
+    "mcap",
+)
 # What the clean shell keeps of ours: the DDS domain this test worker claimed, and pip's
 # settings (where the wheels come from on this machine or in CI).
 PASSED_ON = ("HOME", "ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION", "TMPDIR")
@@ -44,27 +56,47 @@ def clean_env() -> dict:
 
 def in_robot_env(robot: Path, argv) -> list:
     """argv run from a fresh shell that sourced only the robot environment."""
-    return ["env", "-i", *(f"{k}={v}" for k, v in clean_env().items()),
-            "bash", "-c", f'source "{robot}/activate.sh" && exec "$@"', "robot", *map(str, argv)]
+    return [
+        "env",
+        "-i",
+        *(f"{k}={v}" for k, v in clean_env().items()),
+        "bash",
+        "-c",
+        f'source "{robot}/activate.sh" && exec "$@"',
+        "robot",
+        *map(str, argv),
+    ]
 
 
 @pytest.fixture(scope="module")
 def robot(tmp_path_factory):
     where = tmp_path_factory.mktemp("robot_install") / "robot"
-    done = subprocess.run(["env", "-i", *(f"{k}={v}" for k, v in clean_env().items()),
-                           "bash", str(ROOT / "scripts" / "robot_install.sh"), str(where)],
-                          capture_output=True, text=True, timeout=1200)
+    done = subprocess.run(
+        [
+            "env",
+            "-i",
+            *(f"{k}={v}" for k, v in clean_env().items()),
+            "bash",
+            str(ROOT / "scripts" / "robot_install.sh"),
+            str(where),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return where
 
 
 def probe_imports(robot: Path, modules) -> dict:
     """{module: file it was loaded from, or None where it is not importable}."""
-    code = ("import importlib, json, sys\nout = {}\n"
-            f"for m in {list(modules)!r}:\n"
-            "    try:\n        out[m] = getattr(importlib.import_module(m), '__file__', '') or ''\n"
-            "    except ImportError:\n        out[m] = None\n"
-            "print(json.dumps(out))")
+    code = (
+        "import importlib, json, sys\nout = {}\n"
+        f"for m in {list(modules)!r}:\n"
+        "    try:\n        out[m] = getattr(importlib.import_module(m), '__file__', '') or ''\n"
+        "    except ImportError:\n        out[m] = None\n"
+        "print(json.dumps(out))"
+    )
     done = subprocess.run(in_robot_env(robot, ["python", "-c", code]), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -84,7 +116,10 @@ def test_the_check_sees_a_simulator_in_the_environment(robot):
     """The check itself: the development environment does have the simulator, so the same
     probe run with its python finds it."""
     code = "import importlib.util as u; print(u.find_spec('khepera_sim') is not None, u.find_spec('numba') is not None)"
-    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.split() == ["True", "True"]
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.split() == [
+        "True",
+        "True",
+    ]
 
 
 class RobotNode(NodeProcess):
@@ -101,8 +136,10 @@ def test_driver_teleop_and_recorder_from_the_robot_install(robot, tmp_path):
     topics = ["/khepera/proximity", "/khepera/odom", "/khepera/teacher_cmd", "/khepera/wheel_speeds"]
     with emu, Probe("robot_install") as probe:
         emu.wait_for_log("virtual Khepera II on")
-        with RobotNode(robot, "khepera_driver", "driver", params={"port": str(link), "baud": 115200}) as drv, \
-                RobotNode(robot, "lbd_recorder", "record", params={"output": str(bag), "topics": topics}) as rec:
+        with (
+            RobotNode(robot, "khepera_driver", "driver", params={"port": str(link), "baud": 115200}) as drv,
+            RobotNode(robot, "lbd_recorder", "record", params={"output": str(bag), "topics": topics}) as rec,
+        ):
             drv.wait_for_log("connected to")
             for t in topics[:2] + topics[3:]:
                 rec.wait_for_log(f"recording {t}")
@@ -110,7 +147,7 @@ def test_driver_teleop_and_recorder_from_the_robot_install(robot, tmp_path):
             try:
                 probe.wait_until(lambda: "Khepera teleop" in tele.text(), timeout=60, what="the teleop's help")
                 rec.wait_for_log("recording /khepera/teacher_cmd")
-                tele.send(b"+++++")                               # scale 6: up = (18, 18)
+                tele.send(b"+++++")  # scale 6: up = (18, 18)
                 tele.send(b"s")
                 probe.wait_until(lambda: "episode 1 started" in tele.text(), timeout=30, what="the start mark")
                 # drive until the robot has taken the command (log: the driver's speed line)
@@ -138,5 +175,5 @@ def test_driver_teleop_and_recorder_from_the_robot_install(robot, tmp_path):
     assert len(prox) > 10 and all(len(m.raw) == 8 for _, m in prox)
     assert (18.0, 18.0) in teacher and (18.0, 18.0) in executed
     xs = [m.pose.pose.position.x for _, m in odom]
-    assert max(xs) - xs[0] > 0.02, (xs[0], max(xs))                # the robot drove forward
+    assert max(xs) - xs[0] > 0.02, (xs[0], max(xs))  # the robot drove forward
     assert [json.loads(m.data)["event"] for _, m in read_topic(bag, "/lbd/episode")] == ["start", "stop"]

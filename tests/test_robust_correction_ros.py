@@ -6,6 +6,7 @@ correction node runs with mode:=robust. The set-up, the stepping and the warm-up
 tests/test_correction_ros.py's (the sim stepped one control step at a time, so the
 outcome never depends on the machine's load); the disturbance is switched on once every
 link carries data."""
+
 import subprocess
 
 import numpy as np
@@ -37,13 +38,20 @@ def test_robust_mode_follows_wear_on_the_left_wheel(model_path):  # noqa: F811
     a_left = np.array([s.alpha_left for s in states])
     # It grows with the wear (the thesis mode stops at 1 unit).
     assert a_left[-1] > 3.0 and a_left[-1] > a_left[20] + 1.0, (a_left[20], a_left[-1])
-    print(f"wear left: miss {miss * 1000:.1f} mm, alpha_left {a_left[20]:.2f} -> {a_left[-1]:.2f}, "
-          f"{len(states)} steps")
+    print(
+        f"wear left: miss {miss * 1000:.1f} mm, alpha_left {a_left[20]:.2f} -> {a_left[-1]:.2f}, "
+        f"{len(states)} steps"
+    )
 
 
-@pytest.mark.parametrize("params,match", [({"mode": "fast"}, "mode"),
-                                          ({"mode": "robust", "alpha_range": 30.0, "speed_limit": 20.0}, "alpha_range"),
-                                          ({"mode": "robust", "heading_gain": 2.0}, "heading_gain")])
+@pytest.mark.parametrize(
+    "params,match",
+    [
+        ({"mode": "fast"}, "mode"),
+        ({"mode": "robust", "alpha_range": 30.0, "speed_limit": 20.0}, "alpha_range"),
+        ({"mode": "robust", "heading_gain": 2.0}, "heading_gain"),
+    ],
+)
 def test_a_bad_correction_mode_setting_is_one_line_and_exit_2(params, match):
     args = ["ros2", "run", "anticipation", "correction", "--ros-args"]
     args += sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])

@@ -1,4 +1,5 @@
 """The `ros2` stand-in: resolution through the ament index, errors, exit codes, args."""
+
 import subprocess
 
 
@@ -33,4 +34,4 @@ def test_lbd_recorder_is_a_bare_command_too():
     r = subprocess.run(["lbd_recorder"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "usage: lbd_recorder COMMAND" in r.stderr and "recover" in r.stderr
     r = subprocess.run(["lbd_recorder", "nope"], capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0 and "recover" in r.stdout + r.stderr       # ros2 run lists the executables
+    assert r.returncode != 0 and "recover" in r.stdout + r.stderr  # ros2 run lists the executables

@@ -8,6 +8,7 @@ through, in the real simulator core with the real renderer and camera pipeline:
 - it finds a ball 40 cm away in a demonstration scene;
 - the filtered image shows a ball within 2 frames of it entering the view while the robot
   turns at the teacher's rate, at 0.65 m (the filter it replaced never showed it)."""
+
 import math
 
 import numpy as np
@@ -20,8 +21,16 @@ from khepera_sim.simulator import BALL_COLOR_RGB
 from khepera_sim.world import load_world
 from lbd_training.ball_task import REACH_GAP_M, gap_and_bearing, reached
 from lbd_training.evaluate import BALL_XY, T45_DISTANCE, T45_SEED_OFFSET, ball_starts
-from lbd_training.scripted_teacher import (BALL_CENTRE_BAND, NEAR, TEACHER_SCALE_INDEX, ball_key, ball_rollout,
-                                           place_ball, random_ball_scene, teacher_trial)
+from lbd_training.scripted_teacher import (
+    BALL_CENTRE_BAND,
+    NEAR,
+    TEACHER_SCALE_INDEX,
+    ball_key,
+    ball_rollout,
+    place_ball,
+    random_ball_scene,
+    teacher_trial,
+)
 from lbd_recorder.teleop_core import MOTION, SCALES
 
 BALL = BALL_XY
@@ -36,16 +45,19 @@ def table45_start(bearing_deg, seed):
     return ball_starts(BALL, 1, seed, distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing_deg)[0]
 
 
-@pytest.mark.parametrize("bearing_deg,seed", [(90.0, T45_SEED_OFFSET), (180.0, T45_SEED_OFFSET + 1), (270.0, T45_SEED_OFFSET + 2), (270.0, 7)])
+@pytest.mark.parametrize(
+    "bearing_deg,seed",
+    [(90.0, T45_SEED_OFFSET), (180.0, T45_SEED_OFFSET + 1), (270.0, T45_SEED_OFFSET + 2), (270.0, 7)],
+)
 def test_the_teacher_reaches_the_ball_left_rear_and_right(world, bearing_deg, seed):
     res = teacher_trial(world, table45_start(bearing_deg, seed), time_limit_s=30.0)
     assert res["reached"], res
-    assert res["keys"].get("left", 0) > 0                  # it searched to the left
+    assert res["keys"].get("left", 0) > 0  # it searched to the left
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_teacher_reaches_the_ball_from_experiment_1_starts(world, seed):
-    start = ball_starts(BALL, 1, seed)[0]                  # 15-20 cm, ball about 90 degrees left
+    start = ball_starts(BALL, 1, seed)[0]  # 15-20 cm, ball about 90 degrees left
     assert teacher_trial(world, start, time_limit_s=30.0)["reached"]
 
 
@@ -64,6 +76,7 @@ def counter_teacher():
         if ball_x < -BALL_CENTRE_BAND:
             return "left"
         return "right" if ball_x > BALL_CENTRE_BAND else "up"
+
     return key
 
 
@@ -79,8 +92,9 @@ def test_the_teacher_stops_where_the_evaluation_says_reached(world):
     the robot short of 'reached' for good), and does stop from 2 mm inside it (the front
     sensors sit 10 degrees off the axis: they read the ball about 1 mm farther than the gap)."""
     from khepera_sim.simulator import Simulator
+
     stopped = {}
-    for gap_mm in np.arange(5.25, 25.5, 0.5):          # never exactly on the 15 mm line
+    for gap_mm in np.arange(5.25, 25.5, 0.5):  # never exactly on the 15 mm line
         d = BALL[0] - (DEFAULT_MODEL.body_radius_m + world.ball.radius + gap_mm / 1000.0)
         for seed in range(5):
             sim = Simulator(world, poses=[(d, BALL[1], 0.0)], seed=seed, speed_limit_units=20)
@@ -140,15 +154,33 @@ def detection_delay(distance_m, q=cf.KALMAN_Q, r=cf.KALMAN_R, scale=SCALES[TEACH
 
 def test_the_filtered_camera_shows_a_ball_within_two_frames_at_the_teachers_turn():
     assert detection_delay(0.65) is not None and detection_delay(0.65) <= 2
-    assert detection_delay(0.65, q=1e-3, r=1e-2) is None     # the old filter hid it all the way across
+    assert detection_delay(0.65, q=1e-3, r=1e-2) is None  # the old filter hid it all the way across
 
 
 def test_ch4_teacher_writes_its_table_with_the_command(tmp_path):
     import json
     import subprocess
-    done = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_teacher", "--out", "res", "--starts", "2",
-                           "--t45-reps", "1", "--scenes", "1"], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=300)
+
+    done = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "khepera_experiments",
+            "ch4_teacher",
+            "--out",
+            "res",
+            "--starts",
+            "2",
+            "--t45-reps",
+            "1",
+            "--scenes",
+            "1",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     table = (tmp_path / "res" / "table.md").read_text()
     assert table.startswith("Command: `ros2 run khepera_experiments ch4_teacher --out res --starts 2")
@@ -158,14 +190,25 @@ def test_ch4_teacher_writes_its_table_with_the_command(tmp_path):
     assert all(t["reached"] and t["steps"] > 0 for v in sets.values() for t in v)
 
 
-@pytest.mark.parametrize("args,words", [(["--starts", "-1"], "--starts must be 0 to 100000"),
-                                        (["--time-limit", "0"], "--time-limit must be in (0, 10000]"),
-                                        (["--out", "afile"], "is a file, not a folder")])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["--starts", "-1"], "--starts must be 0 to 100000"),
+        (["--time-limit", "0"], "--time-limit must be in (0, 10000]"),
+        (["--out", "afile"], "is a file, not a folder"),
+    ],
+)
 def test_ch4_teacher_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
     import subprocess
+
     (tmp_path / "afile").write_text("mine\n")
-    done = subprocess.run(["ros2", "run", "khepera_experiments", "ch4_teacher", *args], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch4_teacher", *args],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert words in done.stderr.strip().splitlines()[-1]
     assert (tmp_path / "afile").read_text() == "mine\n" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
@@ -178,6 +221,7 @@ def test_the_wandering_teacher_wanders_the_maze_without_touching_a_wall():
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import load_world
     from lbd_training.scripted_teacher import key_command, wander_key
+
     maze = load_world("thesis_maze")
     for seed in range(3):
         sim = Simulator(maze, seed=seed, speed_limit_units=20)

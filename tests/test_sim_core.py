@@ -1,4 +1,5 @@
 """Unit tests of the khepera_sim core: kinematics, sensors, seeds, disturbances, collisions."""
+
 import math
 
 import numpy as np
@@ -16,13 +17,26 @@ from khepera_sim.world import load_world, world_from_dict
 
 QUIET = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
 # The manual's curve (doc/khepera_ii.md), typed here independently of the model module.
-MANUAL_CURVE_MM = [(1023, 8), (1000, 10), (450, 20), (275, 30), (190, 40), (150, 50),
-                   (125, 60), (110, 70), (100, 80), (90, 90), (80, 100)]
+MANUAL_CURVE_MM = [
+    (1023, 8),
+    (1000, 10),
+    (450, 20),
+    (275, 30),
+    (190, 40),
+    (150, 50),
+    (125, 60),
+    (110, 70),
+    (100, 80),
+    (90, 90),
+    (80, 100),
+]
 
 
 def open_world(**extra):
-    data = {"unit_m": 1.0, "boxes": [[-1, -1, 3, -0.98, 0], [-1, 2.98, 3, 3, 0], [-1, -1, -0.98, 3, 0],
-                                     [2.98, -1, 3, 3, 0]]}
+    data = {
+        "unit_m": 1.0,
+        "boxes": [[-1, -1, 3, -0.98, 0], [-1, 2.98, 3, 3, 0], [-1, -1, -0.98, 3, 0], [2.98, -1, 3, 3, 0]],
+    }
     data.update(extra)
     return world_from_dict(data)
 
@@ -71,7 +85,7 @@ def test_simulator_moves_80_mm_in_one_second_and_encoders_count_pulses():
 def test_commands_are_rounded_to_integers_and_clamped():
     sim = Simulator(open_world(), poses=[(0, 1, 0)], noise=QUIET, speed_limit_units=20)
     assert sim.set_command(0, 55, -300) == (20, -20)
-    sim.set_command(0, 9.6, 9.6)      # the robot executes 10
+    sim.set_command(0, 9.6, 9.6)  # the robot executes 10
     sim.step()
     assert sim.robots[0].pose[0] == pytest.approx(0.008, abs=1e-15)
     with pytest.raises(ValueError, match="finite"):
@@ -102,7 +116,7 @@ def test_ir_distance_to_a_wall_ahead_uses_the_nearest_ray():
     x = 2.98 - 0.05 - 0.035
     d = ir_distances(np.array([x, 1.0, 0.0]), world.segments, np.zeros((0, 2)), np.zeros(0))
     sx = x + 0.035 * math.cos(math.radians(10))
-    assert d[2] == pytest.approx((2.98 - sx) / math.cos(math.radians(5)))   # its -5 deg ray
+    assert d[2] == pytest.approx((2.98 - sx) / math.cos(math.radians(5)))  # its -5 deg ray
     assert d[3] == pytest.approx(d[2])
     # The left sensor's 75 deg ray reaches the same wall first: 8.5 cm across, at 75 deg.
     assert d[0] == pytest.approx((2.98 - x) / math.cos(math.radians(75)))
@@ -118,6 +132,7 @@ def test_noise_is_seeded_and_bit_for_bit_repeatable():
             sim.step()
             out.append(np.concatenate([sim.robots[0].pose, sim.robots[0].proximity]))
         return np.array(out)
+
     a, b, c = trace(7), trace(7), trace(8)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
@@ -137,8 +152,8 @@ def test_calibration_offset_bends_by_the_expected_rate():
     L = DEFAULT_MODEL.wheel_base_m
     expected = integrate_pose(np.array([0, 1, 0.0]), 0.072, 0.080, L, 1.0)
     assert pose == pytest.approx(expected, abs=1e-12)
-    assert pose[2] == pytest.approx(0.008 / L)          # turns left at 1 unit / L
-    assert sim.robots[0].encoders.tolist() == [1000, 1000]   # the encoders can't see it
+    assert pose[2] == pytest.approx(0.008 / L)  # turns left at 1 unit / L
+    assert sim.robots[0].encoders.tolist() == [1000, 1000]  # the encoders can't see it
 
 
 def test_wear_grows_logarithmically_to_its_threshold():
@@ -154,12 +169,12 @@ def test_wear_grows_logarithmically_to_its_threshold():
     starts = np.arange(100) * dt
     expected = sum(-(-2.0 * wear_fraction(d, t)) * -0.008 / L * dt for t in starts)
     assert sim.robots[0].pose[2] == pytest.approx(expected, rel=1e-9)
-    assert expected < 0                                    # a slow right wheel turns it right
+    assert expected < 0  # a slow right wheel turns it right
 
 
 def test_kicks_fire_at_the_expected_rate_and_size():
     d = Disturbance(kick_rate_hz=1.0, kick_heading_sd_rad=0.3, kick_slide_sd_m=0.0)
-    assert kick_threshold(d, 0.1) == pytest.approx(1.6448536, rel=1e-6)    # P(|z| > k) = 0.1
+    assert kick_threshold(d, 0.1) == pytest.approx(1.6448536, rel=1e-6)  # P(|z| > k) = 0.1
     sim = Simulator(open_world(), poses=[(1, 1, 0)], noise=QUIET, disturbance=d, seed=5)
     jumps = []
     for _ in range(2000):
@@ -168,7 +183,7 @@ def test_kicks_fire_at_the_expected_rate_and_size():
         jumps.append(sim.robots[0].pose[2] - before)
     jumps = np.array(jumps)
     fired = jumps[jumps != 0]
-    assert 150 < len(fired) < 250                          # ~200 kicks in 200 s at 1 Hz
+    assert 150 < len(fired) < 250  # ~200 kicks in 200 s at 1 Hz
     assert np.std(fired) == pytest.approx(0.3, rel=0.2)
 
 
@@ -195,7 +210,7 @@ def test_robot_stops_at_the_wall_and_flags_contact():
 def test_the_ball_moves_when_pushed():
     sim = Simulator(load_world("arena"), noise=QUIET)
     start = sim.ball_position.copy()
-    run(sim, 10, 10, 80)              # 64 cm: the robot reaches the ball (gap 0.435 m) and pushes
+    run(sim, 10, 10, 80)  # 64 cm: the robot reaches the ball (gap 0.435 m) and pushes
     moved = sim.ball_position - start
     assert moved[0] > 0.05 and abs(moved[1]) < 0.01
     assert not sim.robots[0].contact
@@ -216,7 +231,7 @@ def test_two_robots_collide_with_each_other():
 def test_odometry_integrates_encoders_and_unwraps_the_counter():
     assert counter_delta(5, 2**32 - 5) == 10 and counter_delta(2**32 - 5, 5) == -10
     s = odometry_step(OdometryState(), (2**32 - 500, 0), 0.1)
-    s = odometry_step(s, (500, 1000), 0.1)                   # both wheels +1000 pulses = 80 mm
+    s = odometry_step(s, (500, 1000), 0.1)  # both wheels +1000 pulses = 80 mm
     assert s.pose == pytest.approx((0.08, 0.0, 0.0))
     assert s.twist == pytest.approx((0.8, 0.0))
     with pytest.raises(ValueError):

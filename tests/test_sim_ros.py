@@ -3,6 +3,7 @@
 The sim starts paused and is advanced with its sim/step service, so every assertion is
 about simulated time and none depends on how fast this machine is.
 """
+
 import math
 
 import numpy as np
@@ -19,11 +20,22 @@ from std_srvs.srv import SetBool, Trigger
 from khepera_sim.render import MARGIN_PX
 from ros_harness import COMMAND_QOS, SENSOR_QOS, NodeProcess, Probe
 
-UNIT = 0.008          # m/s per speed unit (doc/khepera_ii.md)
+UNIT = 0.008  # m/s per speed unit (doc/khepera_ii.md)
 WHEEL_BASE = 0.053
-WALL_X = 1.0          # inner face of the +x wall of the test world
-MANUAL_CURVE_MM = [(1023, 8), (1000, 10), (450, 20), (275, 30), (190, 40), (150, 50),
-                   (125, 60), (110, 70), (100, 80), (90, 90), (80, 100)]
+WALL_X = 1.0  # inner face of the +x wall of the test world
+MANUAL_CURVE_MM = [
+    (1023, 8),
+    (1000, 10),
+    (450, 20),
+    (275, 30),
+    (190, 40),
+    (150, 50),
+    (125, 60),
+    (110, 70),
+    (100, 80),
+    (90, 90),
+    (80, 100),
+]
 SQUARE = """
 name: test_square
 unit_m: 1.0
@@ -57,7 +69,7 @@ class SimSession:
             probe.wait_for_publishers(sub)
         probe.wait_for_subscribers(self.cmd)
         probe.wait_for_subscribers(self.twist)
-        self.reset()                  # republishes t = 0, which came before we subscribed
+        self.reset()  # republishes t = 0, which came before we subscribed
 
     def step(self):
         r = self.probe.call(Trigger, f"{self.prefix}/sim/step")
@@ -67,7 +79,7 @@ class SimSession:
 
     def at(self, t):
         """(ground truth, wheel_speeds) published at sim time t."""
-        match = lambda m: abs(t_of(m) - t) < 1e-6   # noqa: E731
+        match = lambda m: abs(t_of(m) - t) < 1e-6  # noqa: E731
         return self.probe.wait_for(self.truth, match), self.probe.wait_for(self.wheels, match)
 
     def prox_at(self, t):
@@ -100,9 +112,18 @@ class SimSession:
 def square(tmp_path_factory):
     world = tmp_path_factory.mktemp("world") / "square.yaml"
     world.write_text(SQUARE)
-    sim = NodeProcess("khepera_sim", "sim", params={
-        "world": str(world), "start_poses": [0.5, 0.5, 0.0], "start_paused": True, "command_timeout_s": 30.0,
-        "camera_enabled": False, "top_view_rate_hz": 0.0})
+    sim = NodeProcess(
+        "khepera_sim",
+        "sim",
+        params={
+            "world": str(world),
+            "start_poses": [0.5, 0.5, 0.0],
+            "start_paused": True,
+            "command_timeout_s": 30.0,
+            "camera_enabled": False,
+            "top_view_rate_hz": 0.0,
+        },
+    )
     sim.start()
     probe = Probe()
     try:
@@ -115,12 +136,15 @@ def square(tmp_path_factory):
 def test_ten_units_for_one_second_move_80_mm(square):
     s, _ = square
     s.reset()
-    before = s.start_command(lambda: s.cmd.publish(WheelSpeeds(left=10.0, right=10.0)),
-                             lambda w: w.left == 10 and w.right == 10)
+    before = s.start_command(
+        lambda: s.cmd.publish(WheelSpeeds(left=10.0, right=10.0)), lambda w: w.left == 10 and w.right == 10
+    )
     for _ in range(9):
         after, _ = s.step()
-    d = math.hypot(after.pose.pose.position.x - before.pose.pose.position.x,
-                   after.pose.pose.position.y - before.pose.pose.position.y)
+    d = math.hypot(
+        after.pose.pose.position.x - before.pose.pose.position.x,
+        after.pose.pose.position.y - before.pose.pose.position.y,
+    )
     # wheel noise sd 0.1 unit per step: 10 steps give ~0.2 mm sd; 1 mm is 5 sd.
     assert d == pytest.approx(0.080, abs=0.001)
 
@@ -128,7 +152,7 @@ def test_ten_units_for_one_second_move_80_mm(square):
 def test_cmd_vel_turns_in_place_at_the_commanded_rate(square):
     s, _ = square
     s.reset()
-    omega = 2 * 5 * UNIT / WHEEL_BASE          # exactly 5 units per wheel
+    omega = 2 * 5 * UNIT / WHEEL_BASE  # exactly 5 units per wheel
     msg = Twist()
     msg.angular.z = omega
     before = s.start_command(lambda: s.twist.publish(msg), lambda w: w.left == -5 and w.right == 5)
@@ -136,9 +160,11 @@ def test_cmd_vel_turns_in_place_at_the_commanded_rate(square):
         after, _ = s.step()
     turned = yaw(after) - yaw(before)
     turned = (turned + math.pi) % (2 * math.pi) - math.pi
-    assert turned == pytest.approx(omega * 1.0, abs=0.035)       # 5 sd of heading noise
-    moved = math.hypot(after.pose.pose.position.x - before.pose.pose.position.x,
-                       after.pose.pose.position.y - before.pose.pose.position.y)
+    assert turned == pytest.approx(omega * 1.0, abs=0.035)  # 5 sd of heading noise
+    moved = math.hypot(
+        after.pose.pose.position.x - before.pose.pose.position.x,
+        after.pose.pose.position.y - before.pose.pose.position.y,
+    )
     assert moved < 0.001
 
 
@@ -156,16 +182,16 @@ def test_approaching_a_wall_follows_the_curve_and_stops(square):
     s.reset()
     s.start_command(lambda: s.cmd.publish(WheelSpeeds(left=4.0, right=4.0)), lambda w: w.left == 4)
     seen = []
-    for _ in range(160):                      # 0.46 m to go at 3.2 mm per step
+    for _ in range(160):  # 0.46 m to go at 3.2 mm per step
         truth, _ = s.step()
         prox = s.prox_at(s.time)
         seen.append((truth.pose.pose.position.x, prox.raw[2], prox.raw[3]))
     xs, r2, r3 = (np.array(c, dtype=float) for c in zip(*seen))
     expected = np.array([expected_front_reading(x) for x in xs])
-    assert np.max(np.abs(r2 - expected)) <= 50 and np.max(np.abs(r3 - expected)) <= 50   # 5 sd
+    assert np.max(np.abs(r2 - expected)) <= 50 and np.max(np.abs(r3 - expected)) <= 50  # 5 sd
     far = xs < WALL_X - 0.035 - 0.12
-    assert np.all(np.abs(r2[far] - 100) <= 50)                 # out of range: the floor
-    assert r2[-1] >= 1000                                       # touching: saturated
+    assert np.all(np.abs(r2[far] - 100) <= 50)  # out of range: the floor
+    assert r2[-1] >= 1000  # touching: saturated
     # It stopped at the wall, to within pymunk's contact slop, and says so.
     assert WALL_X - 0.035 - 0.0003 <= xs[-1] <= WALL_X - 0.035 + 0.0002
     assert s.probe.wait_for(s.contact, lambda m: m.in_contact) is not None
@@ -178,13 +204,14 @@ def test_bad_commands_are_refused_and_the_node_lives_on(square):
     s.cmd.publish(WheelSpeeds(left=float("nan"), right=1.0))
     sim.wait_for_log("wheel_cmd: rejected")
     _, wheels = s.step()
-    assert (wheels.left, wheels.right) == (3.0, 3.0)           # the last good command stays
+    assert (wheels.left, wheels.right) == (3.0, 3.0)  # the last good command stays
     bad = Twist()
     bad.linear.x = float("inf")
     s.twist.publish(bad)
     sim.wait_for_log("cmd_vel: rejected non-finite twist")
-    s.start_command(lambda: s.cmd.publish(WheelSpeeds(left=500.0, right=-500.0)),
-                    lambda w: (w.left, w.right) == (20.0, -20.0))   # clamped to speed_limit
+    s.start_command(
+        lambda: s.cmd.publish(WheelSpeeds(left=500.0, right=-500.0)), lambda w: (w.left, w.right) == (20.0, -20.0)
+    )  # clamped to speed_limit
     sim.wait_for_log("clamped to +-20")
 
 
@@ -234,7 +261,11 @@ def test_services_pause_step_reset_and_save(square, tmp_path):
     assert s.set_params(top_view_rate_hz=5.0)[0].successful
     top = s.probe.subscribe(Image, "/sim/top_view", SENSOR_QOS)
     view = s.probe.wait_for(top)
-    assert (view.encoding, view.width, view.height) == ("rgb8", 2 * MARGIN_PX + 330, 2 * MARGIN_PX + 330)   # 1.1 m at 300 px/m
+    assert (view.encoding, view.width, view.height) == (
+        "rgb8",
+        2 * MARGIN_PX + 330,
+        2 * MARGIN_PX + 330,
+    )  # 1.1 m at 300 px/m
     assert s.set_params(top_view_rate_hz=0.0)[0].successful
     assert s.probe.call(SetBool, "/sim/pause", SetBool.Request(data=False)).success
     refused = s.probe.call(Trigger, "/sim/step")
@@ -242,12 +273,15 @@ def test_services_pause_step_reset_and_save(square, tmp_path):
     assert s.probe.call(SetBool, "/sim/pause", SetBool.Request(data=True)).success
 
 
-@pytest.mark.parametrize("params, message", [
-    ({"start_poses": [0.0, 0.5, 0.0]}, "overlaps an obstacle"),
-    ({"start_poses": [0.5, 0.5]}, "3 per robot"),
-    ({"speed_limit": 400.0}, "parameter 'speed_limit' must be in"),
-    ({"real_time_factor": "fast"}, "real_time_factor"),
-])
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({"start_poses": [0.0, 0.5, 0.0]}, "overlaps an obstacle"),
+        ({"start_poses": [0.5, 0.5]}, "3 per robot"),
+        ({"speed_limit": 400.0}, "parameter 'speed_limit' must be in"),
+        ({"real_time_factor": "fast"}, "real_time_factor"),
+    ],
+)
 def test_bad_start_up_parameters_exit_with_a_clear_message(tmp_path, params, message):
     world = tmp_path / "square.yaml"
     world.write_text(SQUARE)
@@ -266,9 +300,12 @@ def test_malformed_world_file_names_the_file(tmp_path):
 
 def test_ball_moves_when_pushed_and_camera_publishes():
     # Its own namespace: the module's other sim is still running.
-    sim = NodeProcess("khepera_sim", "sim", params={"world": "arena", "start_paused": True,
-                                                     "top_view_rate_hz": 0.0, "command_timeout_s": 30.0},
-                      ros_args=["-r", "__ns:=/balltest"]).start()
+    sim = NodeProcess(
+        "khepera_sim",
+        "sim",
+        params={"world": "arena", "start_paused": True, "top_view_rate_hz": 0.0, "command_timeout_s": 30.0},
+        ros_args=["-r", "__ns:=/balltest"],
+    ).start()
     probe = Probe()
     try:
         s = SimSession(probe, prefix="/balltest")
@@ -277,7 +314,7 @@ def test_ball_moves_when_pushed_and_camera_publishes():
         probe.wait_for_publishers(ball)
         probe.wait_for_publishers(image)
         s.start_command(lambda: s.cmd.publish(WheelSpeeds(left=10.0, right=10.0)), lambda w: w.left == 10)
-        start = probe.wait_for(ball, lambda m: abs(t_of(m) - s.time) < 1e-6).point   # still 0.4 m ahead
+        start = probe.wait_for(ball, lambda m: abs(t_of(m) - s.time) < 1e-6).point  # still 0.4 m ahead
         for _ in range(79):
             s.step()
         end = probe.wait_for(ball, lambda m: abs(t_of(m) - s.time) < 1e-6).point
@@ -293,10 +330,19 @@ def test_ball_moves_when_pushed_and_camera_publishes():
 def test_two_robots_each_get_their_namespace(tmp_path):
     world = tmp_path / "square.yaml"
     world.write_text(SQUARE)
-    sim = NodeProcess("khepera_sim", "sim", params={
-        "world": str(world), "robot_names": ["alpha", "beta"], "start_poses": [0.3, 0.5, 0.0, 0.7, 0.5, 3.14159],
-        "start_paused": True, "camera_enabled": False, "top_view_rate_hz": 0.0},
-        ros_args=["-r", "__ns:=/pair"]).start()
+    sim = NodeProcess(
+        "khepera_sim",
+        "sim",
+        params={
+            "world": str(world),
+            "robot_names": ["alpha", "beta"],
+            "start_poses": [0.3, 0.5, 0.0, 0.7, 0.5, 3.14159],
+            "start_paused": True,
+            "camera_enabled": False,
+            "top_view_rate_hz": 0.0,
+        },
+        ros_args=["-r", "__ns:=/pair"],
+    ).start()
     probe = Probe()
     try:
         a = SimSession(probe, prefix="/pair", robot="alpha")
@@ -308,7 +354,7 @@ def test_two_robots_each_get_their_namespace(tmp_path):
         ta, _ = a.at(a.time)
         tb, _ = b.at(a.time)
         assert ta.pose.pose.position.x > 0.3 + 0.05 and abs(ta.pose.pose.position.y - 0.5) < 0.01
-        assert math.hypot(tb.pose.pose.position.x - 0.7, tb.pose.pose.position.y - 0.5) < 0.002   # turning in place
+        assert math.hypot(tb.pose.pose.position.x - 0.7, tb.pose.pose.position.y - 0.5) < 0.002  # turning in place
     finally:
         probe.close()
         assert sim.stop() == 0, sim.log
@@ -316,11 +362,15 @@ def test_two_robots_each_get_their_namespace(tmp_path):
 
 def test_running_sim_changes_speed_and_keeps_publishing_clock(tmp_path):
     from rosgraph_msgs.msg import Clock
+
     world = tmp_path / "square.yaml"
     world.write_text(SQUARE)
-    sim = NodeProcess("khepera_sim", "sim", params={"world": str(world), "start_poses": [0.5, 0.5, 0.0],
-                                                     "camera_enabled": False, "real_time_factor": 1.0},
-                      ros_args=["-r", "__ns:=/rtf"]).start()
+    sim = NodeProcess(
+        "khepera_sim",
+        "sim",
+        params={"world": str(world), "start_poses": [0.5, 0.5, 0.0], "camera_enabled": False, "real_time_factor": 1.0},
+        ros_args=["-r", "__ns:=/rtf"],
+    ).start()
     probe = Probe()
     try:
         clock = probe.subscribe(Clock, "/clock", 10)

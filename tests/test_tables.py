@@ -1,5 +1,6 @@
 """khepera_common.tables: the one Markdown table and 'mean ± variance' helper every report
 uses (a broken layout would break every results table)."""
+
 import math
 
 from khepera_common.tables import md_table, mean_var
@@ -12,5 +13,5 @@ def test_md_table_layout():
 
 def test_mean_var_ignores_nan_and_says_when_there_is_nothing():
     assert mean_var([1.0, 2.0, 3.0]) == "2.00e+00 ± 6.7e-01"
-    assert mean_var([1.0, math.nan, 3.0]) == "2.00e+00 ± 1.0e+00"       # NaN left out, not counted
+    assert mean_var([1.0, math.nan, 3.0]) == "2.00e+00 ± 1.0e+00"  # NaN left out, not counted
     assert mean_var([math.nan, math.nan]) == "–" and mean_var([]) == "–"

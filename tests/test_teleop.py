@@ -1,6 +1,7 @@
 """The keyboard teleop: its pure key core, then `ros2 run lbd_recorder teleop_keyboard` in a
 real pseudo-terminal driving `ros2 run khepera_sim sim` (keys -> the simulated robot moves),
 with a joystick, the release timeout, the terminal restored and zero sent on q and SIGTERM."""
+
 import math
 import os
 import pty
@@ -28,7 +29,7 @@ def test_key_decoder_splits_escape_sequences_across_reads():
     assert d.feed(b"\x1b[", final=False) == []
     assert d.feed(b"C") == ["right"]
     assert d.feed(b"\x1b") == ["esc"]
-    assert d.feed(b"\x1b[15~i") == ["i"]            # an F-key is skipped whole
+    assert d.feed(b"\x1b[15~i") == ["i"]  # an F-key is skipped whole
 
 
 def test_thesis_bindings_scale_and_release_timeout():
@@ -42,17 +43,17 @@ def test_thesis_bindings_scale_and_release_timeout():
     for _ in range(10):
         core.press(s, "+", 0.0)
     core.press(s, "up", 0.0)
-    assert core.command(s, 0.0, tm) == (18, 18)               # scale 6 at most, within +-20
+    assert core.command(s, 0.0, tm) == (18, 18)  # scale 6 at most, within +-20
     # held key: press, auto-repeat delay, then repeats every 33 ms
     s = core.TeleopState()
     times = [0.0] + [0.5 + 0.033 * k for k in range(10)]
     for t in times:
         core.press(s, "up", t)
         assert core.command(s, t, tm) == (3, 3)
-    assert core.command(s, 0.4, tm) == (3, 3)     # before repeats were known: the long timeout holds
+    assert core.command(s, 0.4, tm) == (3, 3)  # before repeats were known: the long timeout holds
     last = times[-1]
     assert core.command(s, last + 0.14, tm) == (3, 3)
-    assert core.command(s, last + 0.16, tm) == (0, 0)         # 3 x 33 ms < 0.15 s floor: released
+    assert core.command(s, last + 0.16, tm) == (0, 0)  # 3 x 33 ms < 0.15 s floor: released
     core.press(s, "up", 10.0)
     core.press(s, " ", 10.01)
     assert core.command(s, 10.01, tm) == (0, 0)
@@ -62,11 +63,11 @@ def test_thesis_bindings_scale_and_release_timeout():
 
 
 def test_joystick_formula():
-    assert core.joystick_command([0.0, 1.0]) == (8, 8)         # stick forward: straight at a = 8
+    assert core.joystick_command([0.0, 1.0]) == (8, 8)  # stick forward: straight at a = 8
     assert core.joystick_command([0.0, 0.0]) == (0, 0)
-    assert core.joystick_command([1.0, 0.0]) == (0, 16)        # stick left: spins left
+    assert core.joystick_command([1.0, 0.0]) == (0, 16)  # stick left: spins left
     left, right = core.joystick_command([1.0, 1.0])
-    assert (left, right) == (round(8 * (math.sqrt(2) - 1)), 19)   # max 8(1 + sqrt 2) = 19.3
+    assert (left, right) == (round(8 * (math.sqrt(2) - 1)), 19)  # max 8(1 + sqrt 2) = 19.3
     with pytest.raises(ValueError, match="2 axes"):
         core.joystick_command([0.5])
     with pytest.raises(ValueError, match="finite"):
@@ -105,7 +106,7 @@ class PtyTeleop:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.send(key)
-            time.sleep(interval)          # a terminal's auto-repeat rate
+            time.sleep(interval)  # a terminal's auto-repeat rate
 
     def lflag(self):
         return termios.tcgetattr(self.fd)[3]
@@ -124,9 +125,11 @@ class PtyTeleop:
 def last_is_zero(probe, sub):
     """The last command heard is zero (acknowledged by DDS before the teleop exited; the
     probe's executor may still be handing it over)."""
-    probe.wait_until(lambda: probe.messages(sub) and (probe.messages(sub)[-1].left,
-                                                      probe.messages(sub)[-1].right) == (0.0, 0.0),
-                     timeout=10, what="a final zero command")
+    probe.wait_until(
+        lambda: probe.messages(sub) and (probe.messages(sub)[-1].left, probe.messages(sub)[-1].right) == (0.0, 0.0),
+        timeout=10,
+        what="a final zero command",
+    )
 
 
 def yaw(m):
@@ -165,13 +168,13 @@ def test_keys_in_a_terminal_drive_the_simulated_robot(sim):
                         return got[-1]
                 raise AssertionError(f"the robot did not respond to {key!r}:\n{tele.text()}")
 
-            tele.send(b"+++++")                                    # scale 6: (18, 18)
+            tele.send(b"+++++")  # scale 6: (18, 18)
             moved = hold_until(UP, lambda m: m.pose.pose.position.x - start.pose.pose.position.x > 0.08)
-            assert abs(yaw(moved) - yaw(start)) < 0.2               # straight on
+            assert abs(yaw(moved) - yaw(start)) < 0.2  # straight on
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (18.0, 18.0))
             probe.clear(teacher)
-            probe.wait_for(teacher, lambda m: (m.left, m.right) == (0.0, 0.0))   # released
-            hold_until(LEFT, lambda m: yaw(m) - yaw(moved) > 0.3)   # CCW: left
+            probe.wait_for(teacher, lambda m: (m.left, m.right) == (0.0, 0.0))  # released
+            hold_until(LEFT, lambda m: yaw(m) - yaw(moved) > 0.3)  # CCW: left
             probe.clear(teacher)
             probe.wait_for(teacher, lambda m: (m.left, m.right) == (0.0, 0.0))
             joy.publish(Joy(axes=[0.0, 1.0]))
@@ -180,7 +183,7 @@ def test_keys_in_a_terminal_drive_the_simulated_robot(sim):
             tele.send(b"q")
             assert tele.wait() == 0
             last_is_zero(probe, teacher)
-            assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO   # terminal restored
+            assert tele.lflag() & termios.ICANON and tele.lflag() & termios.ECHO  # terminal restored
         finally:
             if tele.pid:
                 try:
@@ -193,12 +196,12 @@ def test_sigterm_while_driving_sends_zero_and_restores_the_terminal(sim):
     with Probe("teleop_test2") as probe:
         teacher = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd", qos=COMMAND_QOS)
         twist = probe.subscribe(Twist, "/khepera/cmd_vel", qos=COMMAND_QOS)
-        tele = PtyTeleop({"output": "both"})                     # wheel_cmd and a stock cmd_vel Twist
+        tele = PtyTeleop({"output": "both"})  # wheel_cmd and a stock cmd_vel Twist
         try:
             probe.wait_for_publishers(teacher)
             probe.wait_for_publishers(twist)
             probe.wait_until(lambda: not tele.lflag() & termios.ICANON, what="raw mode")
-            tele.send(b"s")                                      # no recorder running: said so, no crash
+            tele.send(b"s")  # no recorder running: said so, no crash
             probe.wait_until(lambda: "no recorder" in tele.text(), what="the no-recorder line")
             hold_until_sent(probe, tele, UP, teacher, lambda m: (m.left, m.right) == (3.0, 3.0))
             probe.wait_for(twist, lambda m: abs(m.linear.x - 3 * 0.008) < 1e-9 and m.angular.z == 0.0)
@@ -240,6 +243,7 @@ def hold_until_sent(probe, tele, key, sub, done, limit=30.0):
 
 def test_a_crash_while_driving_sends_zero_and_restores_the_terminal(sim):
     import sys
+
     with Probe("teleop_test3") as probe:
         teacher = probe.subscribe(WheelSpeeds, "/khepera/teacher_cmd", qos=COMMAND_QOS)
         tele = PtyTeleop({}, cmd=[sys.executable, "-c", CRASHING_TELEOP])

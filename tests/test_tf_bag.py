@@ -1,6 +1,7 @@
 """Frames and views in a bag recorded by the main job: /tf (world -> khepera/odom ->
 khepera/base_link), the latched world markers and the IR markers, decoded by rosbags and by
 mcap's own reader; the tf chain puts the robot at its ground-truth pose."""
+
 import math
 import pathlib
 import subprocess
@@ -18,8 +19,13 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("tf_job") / "demo"
-    r = subprocess.run([sys.executable, "scripts/main_job.py", "--out", str(out), "--sim-seconds", "8",
-                        "--real-time-factor", "4"], capture_output=True, text=True, timeout=240, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "scripts/main_job.py", "--out", str(out), "--sim-seconds", "8", "--real-time-factor", "4"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     return out / "bag"
 
@@ -56,7 +62,7 @@ def test_rosbags_decodes_tf_and_markers_and_the_chain_is_the_true_pose(bag):
             checked += 1
     assert checked >= 30
     world = read_topic(bag, "/sim/world_markers")
-    assert len(world) == 1                                    # latched, published once
+    assert len(world) == 1  # latched, published once
     markers = world[0][1].markers
     walls = [m for m in markers if m.ns == "walls"]
     robots = [m for m in markers if m.ns == "robots"]
@@ -71,10 +77,12 @@ def test_mcap_reader_decodes_the_same_topics(bag):
     seen = {}
     with open(mcap_file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        schemas = {c.topic: reader.get_summary().schemas[c.schema_id].name
-                   for c in reader.get_summary().channels.values()}
+        schemas = {
+            c.topic: reader.get_summary().schemas[c.schema_id].name for c in reader.get_summary().channels.values()
+        }
         for _schema, channel, _message, msg in reader.iter_decoded_messages(
-                topics=["/tf", "/sim/world_markers", "/khepera/ir_markers"]):
+            topics=["/tf", "/sim/world_markers", "/khepera/ir_markers"]
+        ):
             seen.setdefault(channel.topic, []).append(msg)
     assert schemas["/tf"] == "tf2_msgs/msg/TFMessage"
     assert schemas["/sim/world_markers"] == "visualization_msgs/msg/MarkerArray"

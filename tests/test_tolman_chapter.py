@@ -1,5 +1,6 @@
 """ch5_chapter: every cell of chapter 5 once, in one queue, with the numbers the separate
 commands give (tolman_chapter.py)."""
+
 import json
 import subprocess
 
@@ -9,21 +10,52 @@ import pytest
 from khepera_experiments.tolman_chapter import chapter_cells, expected_cost, main as chapter_main
 from khepera_experiments.tolman_experiments import main_table55
 
-RUNS, BUDGET = 1, 320          # one generation of 19 genomes x 16 epochs: a smoke-sized chapter
+RUNS, BUDGET = 1, 320  # one generation of 19 genomes x 16 epochs: a smoke-sized chapter
 
 
 @pytest.fixture(scope="module")
 def chapter(tmp_path_factory):
     out = tmp_path_factory.mktemp("chapter") / "ch5"
-    assert chapter_main(["--out", str(out), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--backend", "local:2", "--leak", "0.2"]) == 0
+    assert (
+        chapter_main(
+            [
+                "--out",
+                str(out),
+                "--runs",
+                str(RUNS),
+                "--budget",
+                str(BUDGET),
+                "--comb",
+                "gated",
+                "--backend",
+                "local:2",
+                "--leak",
+                "0.2",
+            ]
+        )
+        == 0
+    )
     return out
 
 
 def test_the_chapter_computes_each_distinct_cell_once_and_writes_three_tables(chapter):
     cells = sorted(p.name for p in (chapter / "cells").iterdir())
-    assert cells == sorted(["esn-fd", "esn-fi", "neat-fd", "neat-fi", "ff-fd", "ff-fi", "esn-fd-n50", "esn-fd-n200",
-                            "esn-fd-k2", "esn-fd-k8", "esn-fd-k32", "esn-fd-leak0.2"])
+    assert cells == sorted(
+        [
+            "esn-fd",
+            "esn-fi",
+            "neat-fd",
+            "neat-fi",
+            "ff-fd",
+            "ff-fi",
+            "esn-fd-n50",
+            "esn-fd-n200",
+            "esn-fd-k2",
+            "esn-fd-k8",
+            "esn-fd-k32",
+            "esn-fd-leak0.2",
+        ]
+    )
     for cell in cells:
         assert (chapter / "cells" / cell / "controllers" / "run_000.npz").exists()
     t55 = (chapter / "table55" / "table.md").read_text()
@@ -52,8 +84,25 @@ def test_a_cell_has_the_numbers_of_the_separate_command_in_one_process(chapter, 
     """Run in one process (local:1, numba on both cores) by ch5_table55, the ESN/F_d cell's
     run is the chapter's (two workers, one thread each) to the last digit."""
     out = tmp_path / "t55"
-    assert main_table55(["--out", str(out), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--cells", "esn-fd", "--backend", "local:1"]) == 0
+    assert (
+        main_table55(
+            [
+                "--out",
+                str(out),
+                "--runs",
+                str(RUNS),
+                "--budget",
+                str(BUDGET),
+                "--comb",
+                "gated",
+                "--cells",
+                "esn-fd",
+                "--backend",
+                "local:1",
+            ]
+        )
+        == 0
+    )
     a = np.load(chapter / "cells" / "esn-fd" / "runs" / "run_000.npz")
     b = np.load(out / "esn-fd" / "runs" / "run_000.npz")
     assert sorted(a.files) == sorted(b.files) and "champion_x" in a.files
@@ -64,25 +113,79 @@ def test_a_cell_has_the_numbers_of_the_separate_command_in_one_process(chapter, 
 def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
     before = (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns
     champion = chapter / "cells" / "neat-fi" / "controllers" / "run_000.npz"
-    champion.unlink()                     # as a queue stopped between a run's file and its champion leaves it
-    assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--report-only", "--leak", "0.2"]) == 0
-    assert chapter_main(["--out", str(chapter), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated",
-                         "--backend", "local:1", "--leak", "0.2"]) == 0
+    champion.unlink()  # as a queue stopped between a run's file and its champion leaves it
+    assert (
+        chapter_main(
+            [
+                "--out",
+                str(chapter),
+                "--runs",
+                str(RUNS),
+                "--budget",
+                str(BUDGET),
+                "--comb",
+                "gated",
+                "--report-only",
+                "--leak",
+                "0.2",
+            ]
+        )
+        == 0
+    )
+    assert (
+        chapter_main(
+            [
+                "--out",
+                str(chapter),
+                "--runs",
+                str(RUNS),
+                "--budget",
+                str(BUDGET),
+                "--comb",
+                "gated",
+                "--backend",
+                "local:1",
+                "--leak",
+                "0.2",
+            ]
+        )
+        == 0
+    )
     assert (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns == before
     assert champion.exists()
     assert json.loads((chapter / "schedule.json").read_text())["runs"] == []
 
 
 def test_another_comb_in_the_same_folder_is_refused(chapter):
-    p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_chapter", "--out", str(chapter), "--runs", "1",
-                        "--budget", str(BUDGET), "--comb", "thesis"], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "khepera_experiments",
+            "ch5_chapter",
+            "--out",
+            str(chapter),
+            "--runs",
+            "1",
+            "--budget",
+            str(BUDGET),
+            "--comb",
+            "thesis",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode != 0 and "another setting" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_bad_arguments_are_usage_errors(tmp_path):
-    p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_chapter", "--out", str(tmp_path / "x"),
-                        "--runs", "0"], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch5_chapter", "--out", str(tmp_path / "x"), "--runs", "0"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 2 and "--runs and --budget must be >= 1" in p.stderr
     assert not (tmp_path / "x").exists()
 
@@ -91,6 +194,7 @@ def test_the_queue_order_puts_the_big_reservoirs_first():
     class A:
         budget, popsize, sigma0, neat_pop, in_scale = 1000, 0, 0.5, 500, None
         from khepera_sim.tolman import GATED_COMB as comb_setting
+
     cells = chapter_cells(A)
     costs = {name: expected_cost(s) for name, s in cells.items()}
     assert costs["esn-fd-n200"] > costs["esn-fd"] > costs["esn-fd-n50"] > costs["ff-fd"]
@@ -108,7 +212,7 @@ def test_the_first_branch_breakdown_covers_every_table55_cell(chapter):
     # the memory-less control and NEAT on the same 1000 combs, beside the ESN
     assert doc["best_ff_1000"]["mazes"] == doc["best_neat_1000"]["mazes"] == 1000
     assert "The best feed-forward champion (the memory-less control, ours)" in text and "The best NEAT champion" in text
-    assert "on 1000 fresh combs" in text and str(chapter) not in text       # no absolute paths
+    assert "on 1000 fresh combs" in text and str(chapter) not in text  # no absolute paths
 
 
 def test_the_tables_print_the_command_as_a_ros2_run_line(chapter):
@@ -119,6 +223,7 @@ def test_the_tables_print_the_command_as_a_ros2_run_line(chapter):
 
 def test_the_leaky_champion_file_keeps_its_leak(chapter):
     from khepera_experiments.tolman_models import load_controller
+
     leaky = load_controller(chapter / "cells" / "esn-fd-leak0.2" / "controllers" / "run_000.npz")
     plain = load_controller(chapter / "cells" / "esn-fd" / "controllers" / "run_000.npz")
     assert leaky.family.leak == 0.2 and plain.family.leak == 1.0 and "leak" not in plain.meta

@@ -1,6 +1,7 @@
 """Comb settings (khepera_sim.tolman.CombSetting): a setting's geometry, T, contact and
 success rules reach the episodes, run files carry them, a campaign folder refuses another
 comb, ch5_eval takes one, and a bad one is one line and exit 2."""
+
 import json
 
 import numpy as np
@@ -9,8 +10,16 @@ import pytest
 from khepera_experiments import tolman_eval, tolman_experiments as tx
 from khepera_experiments.tolman_task import TolmanTask, evaluate, outcomes, semantic
 from khepera_sim.batch import FFNN
-from khepera_sim.tolman import (GATED2_COMB, GATED_COMB, THESIS_COMB, Comb, CombSetting, comb_setting_from_dict, draw_combs,
-                                load_comb_setting)
+from khepera_sim.tolman import (
+    GATED2_COMB,
+    GATED_COMB,
+    THESIS_COMB,
+    Comb,
+    CombSetting,
+    comb_setting_from_dict,
+    draw_combs,
+    load_comb_setting,
+)
 
 SHORT = CombSetting(name="short", steps=37, contact="end", success="first_branch")
 
@@ -19,7 +28,7 @@ def curving_right():
     """An 8 -> 2 net that ignores its sensors and arcs right: into the branch-side walls."""
     ffnn = FFNN(0)
     g = np.zeros(ffnn.n_weights)
-    g[8], g[17] = 1.0, 0.3                  # biases: left wheel faster
+    g[8], g[17] = 1.0, 0.3  # biases: left wheel faster
     return ffnn, g[None]
 
 
@@ -40,10 +49,17 @@ def test_presets_files_and_round_trip(tmp_path):
     assert all(0.2 <= c.d_m <= 1.0 for c in draw_combs(50, seed=1, geometry=s.geometry))
 
 
-@pytest.mark.parametrize("data, words", [
-    ({"contact": "bounce"}, "contact must be one of"), ({"success": "near"}, "success must be one of"),
-    ({"steps": 0}, "steps must be"), ({"geometry": {"d_range_m": [0.5, 0.2]}}, "d_range_m"),
-    ({"geometry": {"widht": 1}}, "unknown geometry key"), ({"T": 3}, "unknown key")])
+@pytest.mark.parametrize(
+    "data, words",
+    [
+        ({"contact": "bounce"}, "contact must be one of"),
+        ({"success": "near"}, "success must be one of"),
+        ({"steps": 0}, "steps must be"),
+        ({"geometry": {"d_range_m": [0.5, 0.2]}}, "d_range_m"),
+        ({"geometry": {"widht": 1}}, "unknown geometry key"),
+        ({"T": 3}, "unknown key"),
+    ],
+)
 def test_bad_settings_name_what_is_wrong(tmp_path, data, words):
     f = tmp_path / "bad.json"
     f.write_text(json.dumps(data))
@@ -52,13 +68,13 @@ def test_bad_settings_name_what_is_wrong(tmp_path, data, words):
 
 
 def test_run_files_carry_the_setting_and_task_from_keeps_it():
-    old = {"epochs": 16, "fitness": "fd"}                       # a run file from before comb settings
+    old = {"epochs": 16, "fitness": "fd"}  # a run file from before comb settings
     assert tx.task_from(old).comb == THESIS_COMB
     setting = tx.cell_setting("esn", "fd", 4, 20, 100, comb=GATED_COMB)
     assert setting["task"]["comb"] == GATED_COMB.to_dict()
     task = tx.task_from(json.loads(json.dumps(setting["task"])))
     assert task.comb == GATED_COMB and task.steps == GATED_COMB.steps and task.contact == "end"
-    assert "comb" not in tx.cell_setting("esn", "fd", 4, 20, 100)["task"]     # thesis: written as before
+    assert "comb" not in tx.cell_setting("esn", "fd", 4, 20, 100)["task"]  # thesis: written as before
 
 
 def test_the_setting_reaches_the_episodes():
@@ -113,7 +129,7 @@ def test_resume_with_another_comb_is_refused(tmp_path, capsys):
     assert tx.main_table55(args + ["--comb", "gated"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "comb" in err[0] and err[0].startswith("ch5_table55:")
-    assert tx.main_table55(args + ["--report-only"]) == 0       # its own comb still reports
+    assert tx.main_table55(args + ["--report-only"]) == 0  # its own comb still reports
 
 
 def test_ch5_eval_and_ch5_evolve_take_a_setting(tmp_path, capsys):
@@ -121,11 +137,19 @@ def test_ch5_eval_and_ch5_evolve_take_a_setting(tmp_path, capsys):
     assert rc == 0
     summary = json.loads(ctrl.with_suffix(".json").read_text())
     assert summary["setting"]["task"]["comb"]["name"] == "gated"
-    assert tolman_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "gated",
-                             "--out", str(tmp_path / "ev")]) == 0
+    assert (
+        tolman_eval.main(
+            ["--controller", str(ctrl), "--seeds", "0:5", "--comb", "gated", "--out", str(tmp_path / "ev")]
+        )
+        == 0
+    )
     res = json.loads((tmp_path / "ev" / "result.json").read_text())
-    assert (res["comb"], res["steps"], res["contact"], res["success_rule"]) == \
-        ("gated", GATED_COMB.steps, "end", "first_branch")
+    assert (res["comb"], res["steps"], res["contact"], res["success_rule"]) == (
+        "gated",
+        GATED_COMB.steps,
+        "end",
+        "first_branch",
+    )
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
         tolman_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "nosuch"])
@@ -150,11 +174,16 @@ def test_ch5_eval_plots_the_paths_it_scored(tmp_path, capsys):
     sizes = []
     for n in (1, 3):
         out = tmp_path / f"ev{n}"
-        assert tolman_eval.main(["--controller", str(made), "--seeds", "0:4", "--comb", "gated2", "--out", str(out),
-                                 "--plot", str(n)]) == 0
+        assert (
+            tolman_eval.main(
+                ["--controller", str(made), "--seeds", "0:4", "--comb", "gated2", "--out", str(out), "--plot", str(n)]
+            )
+            == 0
+        )
         import matplotlib.image
+
         sizes.append(matplotlib.image.imread(out / "paths.png").shape[0])
-    assert sizes[1] > 2 * sizes[0]                       # one panel per maze
+    assert sizes[1] > 2 * sizes[0]  # one panel per maze
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
         tolman_eval.main(["--controller", str(made), "--seeds", "0:4", "--plot", "2"])
@@ -165,6 +194,7 @@ def test_a_task_that_left_its_preset_is_no_longer_named_after_it():
     from dataclasses import replace
     from khepera_experiments.tolman_task import TolmanTask
     from khepera_sim.tolman import GATED_COMB
+
     assert TolmanTask().comb.name == "thesis"
     assert TolmanTask().with_comb(GATED_COMB).comb == GATED_COMB
     assert TolmanTask(steps=300).comb.name == "custom"

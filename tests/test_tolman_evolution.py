@@ -3,6 +3,7 @@ the memory-less control fails on the open randomised comb, K = 2 over-fits where
 does not, campaigns resume and refuse a
 folder of another setting, and the semantic evaluation command on controller files
 (bad controller / maze files -> one line naming the file, exit 2)."""
+
 import json
 import subprocess
 
@@ -21,8 +22,7 @@ TINY_ESN = ESNSetting(n=20, popsize=6, budget_epochs=24, validation_mazes=4)
 
 
 def same(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(
-        np.array_equal(np.asarray(a[k]), np.asarray(b[k])) for k in a if k != "wall_s")
+    return a.keys() == b.keys() and all(np.array_equal(np.asarray(a[k]), np.asarray(b[k])) for k in a if k != "wall_s")
 
 
 def test_same_seed_same_esn_run():
@@ -44,7 +44,7 @@ def test_a_feed_forward_controller_evolved_the_same_way_fails_on_the_open_comb()
     to visit every branch), so its champion fails on fresh mazes."""
     r = evolve_esn(ESNSetting(feedforward=True, budget_epochs=3000, validation_mazes=30), TolmanTask(epochs=8), 2)
     assert r["n_weights"] == 18
-    assert r["test_successes"] <= 35             # of 100 fresh mazes
+    assert r["test_successes"] <= 35  # of 100 fresh mazes
 
 
 def test_an_esn_evolved_on_k_2_mazes_over_fits_them_where_k_16_does_not():
@@ -56,8 +56,8 @@ def test_an_esn_evolved_on_k_2_mazes_over_fits_them_where_k_16_does_not():
         r = evolve_esn(ESNSetting(n=20, budget_epochs=12_000, validation_mazes=30), TolmanTask(epochs=k), 1)
         gap[k] = (r["champion_fitness"], r["test_fitness"])
     (train2, fresh2), (train16, fresh16) = gap[2], gap[16]
-    assert fresh2 > 5 * train2, gap            # over-fitted: measured 0.006 -> 0.33
-    assert fresh16 < 1.5 * train16, gap        # generalises: measured 0.28 -> 0.33
+    assert fresh2 > 5 * train2, gap  # over-fitted: measured 0.006 -> 0.33
+    assert fresh16 < 1.5 * train16, gap  # generalises: measured 0.28 -> 0.33
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +72,7 @@ def tiny_campaign(tmp_path_factory):
 
 def test_a_campaign_resumes_from_its_finished_runs(tiny_campaign):
     out, setting, first = tiny_campaign
-    again = run_cell(out, "esn-fd", setting, 2, seed=5)             # loads, runs nothing
+    again = run_cell(out, "esn-fd", setting, 2, seed=5)  # loads, runs nothing
     assert [r["best_fitness"] for r in again] == [r["best_fitness"] for r in first]
     assert sorted(p.name for p in (out / "esn-fd" / "controllers").iterdir()) == ["run_000.npz", "run_001.npz"]
     other = dict(setting, task=dict(setting["task"], epochs=4))
@@ -98,8 +98,12 @@ def test_eval_command_on_controller_files_and_maze_sets(tiny_campaign, tmp_path,
     assert sum(doc["first_branch_total"].values()) == 8
     assert [sum(r["first_branch"].values()) for r in doc["controllers"]] == [4, 4]
     # same command through ros2 run, as a user runs it
-    p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_eval", "--controller", str(ctrl), "--seeds", "0:2"],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch5_eval", "--controller", str(ctrl), "--seeds", "0:2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0 and "/2" in p.stdout, p.stderr
 
 
@@ -123,9 +127,12 @@ def test_an_esn_with_the_readings_in_its_readout_round_trips(tmp_path):
     from khepera_experiments.tolman_models import load_controller
     from khepera_sim.tolman import draw_combs
     from khepera_experiments.tolman_task import semantic
+
     task = TolmanTask(epochs=2, steps=40)
     setting = cell_setting("esn", "fd", 2, 20, 8, popsize=4, leak=0.1, readout_inputs=True)
-    assert setting["esn"]["readout_inputs"] is True and "readout_inputs" not in cell_setting("esn", "fd", 2, 20, 8)["esn"]
+    assert (
+        setting["esn"]["readout_inputs"] is True and "readout_inputs" not in cell_setting("esn", "fd", 2, 20, 8)["esn"]
+    )
     es = ESNSetting(**dict(setting["esn"], validation_mazes=3))
     r = evolve_esn(es, task, 3)
     assert np.asarray(r["champion_x"]).shape == (2 * (20 + 8 + 1),)
@@ -135,21 +142,28 @@ def test_an_esn_with_the_readings_in_its_readout_round_trips(tmp_path):
     combs = draw_combs(4, seed=8)
     a = semantic(ctrl.family, ctrl.genome, combs, 2, task)
     from khepera_experiments.tolman_task import esn_controller, run_seeds
+
     b = semantic(esn_controller(es, run_seeds(3)["reservoir"], task), np.asarray(r["champion_x"])[None], combs, 2, task)
     assert np.array_equal(a["steps"], b["steps"]) and np.array_equal(a["first_branch"], b["first_branch"])
     # a file whose readout does not match its meta is refused, naming the shape
     from khepera_learning.model_io import ModelFileError, load_model
+
     kind, arrays, meta = load_model(tmp_path / "esn_u.npz")
     save_model(tmp_path / "lie.npz", "esn", arrays, {k: v for k, v in meta.items() if k != "readout_inputs"})
     with pytest.raises(ModelFileError, match=r"'w_out': \(2, 29\), expected \(n_outputs, 21\)"):
         load_controller(tmp_path / "lie.npz")
 
 
-
-@pytest.mark.parametrize("bad, words", [(["--method", "ff", "--readout-inputs"], "--readout-inputs is for --method esn"),
-                                        (["--method", "neat", "--leak", "0.5"], "--leak must be in (0, 1]")])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        (["--method", "ff", "--readout-inputs"], "--readout-inputs is for --method esn"),
+        (["--method", "neat", "--leak", "0.5"], "--leak must be in (0, 1]"),
+    ],
+)
 def test_evolve_refuses_esn_options_on_other_methods(tmp_path, capsys, bad, words):
     from khepera_experiments.tolman_experiments import main_evolve
+
     with pytest.raises(SystemExit) as e:
         main_evolve(["--out", str(tmp_path / "c.npz"), *bad])
     err = capsys.readouterr().err.strip().splitlines()
@@ -158,6 +172,7 @@ def test_evolve_refuses_esn_options_on_other_methods(tmp_path, capsys, bad, word
 
 def _bad_files(tmp_path, good):
     from khepera_learning.model_io import load_model
+
     kind, arrays, meta = load_model(good)
     files = {}
     files["missing"] = (tmp_path / "nope.npz", "no such")
@@ -166,19 +181,34 @@ def _bad_files(tmp_path, good):
     raw = good.read_bytes()
     (tmp_path / "cut.npz").write_bytes(raw[: len(raw) // 2])
     files["truncated"] = (tmp_path / "cut.npz", "truncated or corrupt")
-    save_model(tmp_path / "mpl.npz", "mpl", {"features": np.zeros((1, 1), dtype=int), "values": np.zeros((1, 1)),
-                                              "outputs": np.zeros((1, 2))}, {"n_inputs": 8, "s": 1})
+    save_model(
+        tmp_path / "mpl.npz",
+        "mpl",
+        {"features": np.zeros((1, 1), dtype=int), "values": np.zeros((1, 1)), "outputs": np.zeros((1, 2))},
+        {"n_inputs": 8, "s": 1},
+    )
     files["wrong_kind"] = (tmp_path / "mpl.npz", "expected")
     save_model(tmp_path / "shape.npz", "esn", dict(arrays, w_out=np.zeros((2, 5))), meta)
     files["wrong_shape"] = (tmp_path / "shape.npz", "w_out")
     save_model(tmp_path / "scale.npz", "esn", arrays, dict(meta, out_scale="big"))
     files["bad_meta"] = (tmp_path / "scale.npz", "out_scale")
-    save_model(tmp_path / "neat.npz", "neat", {"slot_ptr": np.array([0, 12]), "in_slot": np.arange(8)[None],
-                                               "out_slot": np.array([[8, 40]]), "eval_ptr": np.array([0, 0]),
-                                               "eval_slot": np.zeros(0, int), "eval_bias": np.zeros(0),
-                                               "eval_resp": np.zeros(0), "link_ptr": np.array([0]),
-                                               "link_src": np.zeros(0, int), "link_w": np.zeros(0)},
-               {"n_inputs": 8, "in_scale": 1 / 1023, "out_scale": 20})
+    save_model(
+        tmp_path / "neat.npz",
+        "neat",
+        {
+            "slot_ptr": np.array([0, 12]),
+            "in_slot": np.arange(8)[None],
+            "out_slot": np.array([[8, 40]]),
+            "eval_ptr": np.array([0, 0]),
+            "eval_slot": np.zeros(0, int),
+            "eval_bias": np.zeros(0),
+            "eval_resp": np.zeros(0),
+            "link_ptr": np.array([0]),
+            "link_src": np.zeros(0, int),
+            "link_w": np.zeros(0),
+        },
+        {"n_inputs": 8, "in_scale": 1 / 1023, "out_scale": 20},
+    )
     files["neat_slots"] = (tmp_path / "neat.npz", "out_slot indexes slots")
     return files
 

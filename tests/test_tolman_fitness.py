@@ -1,5 +1,6 @@
 """F_i and F_d of thesis §5.3.2 on hand-made trajectories, the batch engine's accumulators
 against them, what a collision does to an epoch, and the semantic success / steps count."""
+
 import math
 from types import SimpleNamespace
 
@@ -39,7 +40,7 @@ def test_fi_and_fd_on_hand_made_trajectories():
 def wanderers(n=6, seed=0):
     esn = ESN(Reservoir.random(30, seed=1))
     g = np.random.default_rng(seed).normal(0, 0.6, (n, esn.n_weights))
-    g[:, esn.n] += 1.0                      # forward bias on both wheels
+    g[:, esn.n] += 1.0  # forward bias on both wheels
     g[:, -1] += 1.0
     return esn, g
 
@@ -64,9 +65,10 @@ def test_a_collision_does_not_end_the_epoch():
     distances keep being taken); it never enters the wall."""
     ff = FFNN(0)
     g = np.zeros((1, ff.n_weights))
-    g[0, 8], g[0, 17] = 1.0, 0.2             # left wheel fast, right slow: curves right into the wall
-    res = run_episodes(COMB.world(), ff, g, epochs=1, steps=200, fitness=TolmanFd(Z, X),
-                       terminate_on_contact=False, seed=1)
+    g[0, 8], g[0, 17] = 1.0, 0.2  # left wheel fast, right slow: curves right into the wall
+    res = run_episodes(
+        COMB.world(), ff, g, epochs=1, steps=200, fitness=TolmanFd(Z, X), terminate_on_contact=False, seed=1
+    )
     st = res.stats
     assert st.first_contact_step[0] > 0 and st.n_contacts[0] > 1
     assert st.steps_run[0] == 200
@@ -74,10 +76,13 @@ def test_a_collision_does_not_end_the_epoch():
 
 def fake_runner(traj):
     """A runner that 'runs' the given trajectories (G * M, T + 1, 3)."""
+
     def run(ws, controller, genomes, epochs, steps, fitness, **kw):
         stats = SimpleNamespace(trajectory=np.asarray(traj, dtype=float), steps_run=np.full(len(traj), steps))
-        return SimpleNamespace(fitness=np.zeros(len(traj) // epochs), per_epoch=np.zeros((len(traj) // epochs, epochs)),
-                               stats=stats)
+        return SimpleNamespace(
+            fitness=np.zeros(len(traj) // epochs), per_epoch=np.zeros((len(traj) // epochs, epochs)), stats=stats
+        )
+
     return run
 
 
@@ -85,15 +90,15 @@ def test_semantic_success_is_getting_within_half_a_branch_length_and_counts_the_
     eps = COMB.success_radius_m
     T = 10
     start = np.array([0.0, 0.07, 0.0])
-    near = np.array([X[0], X[1] + 0.99 * eps, 0.0])          # just inside the disc
-    edge_out = np.array([X[0], X[1] + 1.01 * eps, 0.0])      # just outside
+    near = np.array([X[0], X[1] + 0.99 * eps, 0.0])  # just inside the disc
+    edge_out = np.array([X[0], X[1] + 1.01 * eps, 0.0])  # just outside
     a = np.repeat(start[None], T + 1, axis=0)
-    a[7:] = near                                               # reaches at step 7 and stays
+    a[7:] = near  # reaches at step 7 and stays
     b = np.repeat(start[None], T + 1, axis=0)
-    b[3] = near                                                # passes at step 3, leaves again
-    c = np.repeat(edge_out[None], T + 1, axis=0)               # never inside
+    b[3] = near  # passes at step 3, leaves again
+    c = np.repeat(edge_out[None], T + 1, axis=0)  # never inside
     d = np.repeat(near[None], T + 1, axis=0)
-    d[1:] = start                                              # inside only at t = 0: not counted
+    d[1:] = start  # inside only at t = 0: not counted
     combs = [COMB] * 4
     r = semantic(None, np.zeros((1, 1)), combs, 0, TolmanTask(steps=T), runner=fake_runner(np.stack([a, b, c, d])))
     assert r["success"].tolist() == [[True, True, False, False]]
@@ -107,11 +112,12 @@ def test_first_branch_tells_a_wrong_count_from_no_turn_and_running_on():
     on hand-made trajectories in two combs of different d, d'."""
     from khepera_experiments.tolman_eval import branch_counts
     from khepera_experiments.tolman_task import OUT_THE_END, first_branch
+
     combs = [Comb(0.2, 0.3), Comb(0.28, 0.27)]
     start = np.array(combs[0].start[:2])
     w = combs[0].geometry.branch_width_m
 
-    def into(comb, j, depth=-0.2):        # along the corridor to branch j's middle, then down
+    def into(comb, j, depth=-0.2):  # along the corridor to branch j's middle, then down
         bx = comb.branch_x()[j - 1] + w / 2
         return np.array([start, (bx, start[1]), (bx, 0.0), (bx, depth)])
 
@@ -123,7 +129,7 @@ def test_first_branch_tells_a_wrong_count_from_no_turn_and_running_on():
         (pad(into(combs[0], 3)), 3),
         (pad(into(combs[1], 2)), 2),
         (pad(into(combs[0], 4)), 4),
-        (pad(np.array([start, (0.5, start[1]), (0.9, start[1])])), 0),        # never turns
+        (pad(np.array([start, (0.5, start[1]), (0.9, start[1])])), 0),  # never turns
         (pad(np.array([start, (end_x + 0.05, start[1]), (end_x + 0.3, -0.3)])), OUT_THE_END),
         # its front in branch 1's opening but its centre not a body radius past the wall line
         (pad(np.array([start, (combs[0].branch_x()[0] + w / 2, -0.02)])), 0),

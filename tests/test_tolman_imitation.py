@@ -2,6 +2,7 @@
 readouts are fitted on, the features are the batch kernel's reservoir, the DAgger rounds
 label the learner's own states with the shadowing counter, and the command writes its
 table and refuses bad arguments in one line."""
+
 import json
 
 import numpy as np
@@ -57,8 +58,20 @@ def test_a_dagger_round_labels_the_learners_own_states():
 
 
 def test_the_command_writes_its_table_and_refuses_bad_arguments(tmp_path, capsys):
-    args = ["--out", str(tmp_path / "im"), "--comb", "gated2", "--train", "6", "--test", "3", "--reservoirs", "1",
-            "--rounds", "1"]
+    args = [
+        "--out",
+        str(tmp_path / "im"),
+        "--comb",
+        "gated2",
+        "--train",
+        "6",
+        "--test",
+        "3",
+        "--reservoirs",
+        "1",
+        "--rounds",
+        "1",
+    ]
     assert ti.main(args) == 0
     doc = json.loads((tmp_path / "im" / "result.json").read_text())
     assert doc["teacher"]["successes"] == 3 and [r["label"] for r in doc["rows"]] == [r.label for r in ti.ROWS]

@@ -1,6 +1,7 @@
 """The open Tolman comb (thesis §5.2, khepera_sim.tolman): the geometric constraints, the
 aliasing (one branch sensed at a time) for drawn and extreme d, d', reachability of the
 target, seeds, and maze files (round trip, bad files -> errors naming the file)."""
+
 import math
 
 import numpy as np
@@ -10,8 +11,16 @@ import yaml
 from khepera_common.model import DEFAULT_MODEL, NoiseModel
 from khepera_sim.batch import BatchEngine
 from khepera_sim.sensors import ir_distances
-from khepera_sim.tolman import (DEFAULT_GEOMETRY, Comb, CombGeometry, draw_combs, read_comb, read_combs, write_comb,
-                                write_combs)
+from khepera_sim.tolman import (
+    DEFAULT_GEOMETRY,
+    Comb,
+    CombGeometry,
+    draw_combs,
+    read_comb,
+    read_combs,
+    write_comb,
+    write_combs,
+)
 from khepera_sim.world import WorldError, load_world
 
 G = DEFAULT_GEOMETRY
@@ -33,14 +42,18 @@ def test_default_geometry_meets_the_constraints():
         assert c.dprime_m < G.branch_length_m
 
 
-@pytest.mark.parametrize("change, words", [
-    (dict(dprime_range_m=(0.2, 0.3)), "one branch at a time"),
-    (dict(branch_length_m=0.4), "branch_length_m too short"),
-    (dict(branch_length_m=0.8), "branch_length_m too long"),
-    (dict(branch_width_m=0.06), "wider than the robot"),
-    (dict(d_range_m=(0.3, 0.2)), "d_range_m"),
-    (dict(d_range_m=(0.05, 0.2)), "out of reach at the start"),
-    (dict(target_branch=5), "target_branch")])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (dict(dprime_range_m=(0.2, 0.3)), "one branch at a time"),
+        (dict(branch_length_m=0.4), "branch_length_m too short"),
+        (dict(branch_length_m=0.8), "branch_length_m too long"),
+        (dict(branch_width_m=0.06), "wider than the robot"),
+        (dict(d_range_m=(0.3, 0.2)), "d_range_m"),
+        (dict(d_range_m=(0.05, 0.2)), "out of reach at the start"),
+        (dict(target_branch=5), "target_branch"),
+    ],
+)
 def test_bad_geometry_is_refused(change, words):
     with pytest.raises(ValueError, match=words):
         CombGeometry(**change).check()
@@ -70,7 +83,7 @@ def poses_sensing_two_branches(comb, n=300):
     for p in poses:
         nearest = int(np.argmin(abs(centres - p[0])))
         a, b = (ir_distances(p, w.segments, *empty) for w in (full, only[nearest]))
-        a, b = (np.where(v <= DEFAULT_MODEL.ir_range_m, v, np.inf) for v in (a, b))    # what the sensor can see
+        a, b = (np.where(v <= DEFAULT_MODEL.ir_range_m, v, np.inf) for v in (a, b))  # what the sensor can see
         if not (np.array_equal(np.isinf(a), np.isinf(b)) and np.allclose(a, b, atol=1e-12, rtol=0)):
             bad.append(p)
     return bad
@@ -83,7 +96,7 @@ def test_the_sensors_see_one_branch_at_a_time(comb):
 
 
 def test_the_aliasing_check_catches_branches_too_close():
-    close = Comb(0.2, 0.12, CombGeometry(dprime_range_m=(0.1, 0.33)))      # not check()ed
+    close = Comb(0.2, 0.12, CombGeometry(dprime_range_m=(0.1, 0.33)))  # not check()ed
     assert len(poses_sensing_two_branches(close)) > 0
 
 
@@ -99,7 +112,7 @@ def waypoint_commands(pose, goal, speed=40.0):
 def test_the_target_is_reachable_without_contact_and_only_in_branch_three(comb):
     eng = BatchEngine(comb.world(), n_robots=1, noise=NoiseModel(ir_sd=0.0, wheel_sd_units=0.0))
     xc = comb.entry[0]
-    path = [(xc, G.corridor_width_m / 2), (xc, comb.target[1] + 0.01)]      # x* touches the bottom wall
+    path = [(xc, G.corridor_width_m / 2), (xc, comb.target[1] + 0.01)]  # x* touches the bottom wall
     k, steps = 0, 0
     while k < len(path) and steps < 200:
         eng.step(np.array([waypoint_commands(eng.pose[0], path[k])]))
@@ -117,7 +130,7 @@ def test_the_target_is_reachable_without_contact_and_only_in_branch_three(comb):
             continue
         for px in (x0 + R, x0 + G.branch_width_m - R):
             assert math.dist((px, comb.target[1]), comb.target) > comb.success_radius_m
-    assert abs(comb.target[1] - R) > comb.success_radius_m      # the corridor's lowest centre line
+    assert abs(comb.target[1] - R) > comb.success_radius_m  # the corridor's lowest centre line
 
 
 def test_same_seed_same_combs_and_draws_cover_the_ranges():
@@ -132,6 +145,7 @@ def test_same_seed_same_combs_and_draws_cover_the_ranges():
 
 def test_the_fast_world_has_the_world_formats_corners():
     from khepera_sim.geometry import box_corners
+
     for c in extreme_combs():
         ref = np.array([box_corners(x1, y1, x2, y2, r) for x1, y1, x2, y2, r in c.boxes()])
         assert np.array_equal(c.world().quads, ref)
@@ -142,7 +156,7 @@ def test_maze_files_round_trip_and_load_as_worlds(tmp_path):
     paths = write_combs(tmp_path / "set", combs)
     assert read_combs([tmp_path / "set"]) == combs
     assert read_combs(paths[:1]) == combs[:1]
-    w = load_world(str(paths[0]))                        # an ordinary world file for the sim
+    w = load_world(str(paths[0]))  # an ordinary world file for the sim
     assert np.allclose(w.quads, combs[0].world().quads, atol=1e-12)
     assert np.allclose(w.start, combs[0].start)
 
@@ -153,15 +167,18 @@ def _edit(path, fn):
     path.write_text(yaml.safe_dump(data))
 
 
-@pytest.mark.parametrize("damage, words", [
-    ("missing", "no such file"),
-    ("not_yaml", "not valid YAML"),
-    ("plain_world", "not a Tolman comb"),
-    ("moved_box", "boxes are not those"),
-    ("d_out_of_range", "outside its range"),
-    ("bad_param", "bad 'tolman_comb' parameters"),
-    ("bad_box", "boxes"),
-])
+@pytest.mark.parametrize(
+    "damage, words",
+    [
+        ("missing", "no such file"),
+        ("not_yaml", "not valid YAML"),
+        ("plain_world", "not a Tolman comb"),
+        ("moved_box", "boxes are not those"),
+        ("d_out_of_range", "outside its range"),
+        ("bad_param", "bad 'tolman_comb' parameters"),
+        ("bad_box", "boxes"),
+    ],
+)
 def test_bad_maze_files_give_errors_naming_the_file(tmp_path, damage, words):
     path = write_comb(tmp_path / "m.yaml", Comb(0.2, 0.3))
     if damage == "missing":

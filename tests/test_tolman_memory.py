@@ -1,13 +1,13 @@
 """ch5_memory (tolman_memory.py): the labels are where the openings are, the decoder
 finds a count that is in its features and not one that is absent."""
+
 import json
 import subprocess
 
 import numpy as np
 import pytest
 
-from khepera_experiments.tolman_memory import (Variant, corridor_runs, decode, main, opening_labels,
-                                               reservoir_states)
+from khepera_experiments.tolman_memory import Variant, corridor_runs, decode, main, opening_labels, reservoir_states
 from khepera_sim.tolman import GATED_COMB, draw_combs
 
 
@@ -21,8 +21,8 @@ def runs():
 def test_the_follower_passes_every_opening_and_the_labels_agree_with_its_counter(runs):
     combs, prox, pose, count, lab = runs
     for m in range(len(combs)):
-        assert set(np.unique(lab[m])) == {0, 1, 2, 3, 4}, m           # every opening, in the corridor
-        assert (pose[m, :, 1] > -0.01).all()                         # it entered no branch
+        assert set(np.unique(lab[m])) == {0, 1, 2, 3, 4}, m  # every opening, in the corridor
+        assert (pose[m, :, 1] > -0.01).all()  # it entered no branch
     beside = lab > 0
     assert np.array_equal(count[beside], lab[beside])
 
@@ -30,9 +30,9 @@ def test_the_follower_passes_every_opening_and_the_labels_agree_with_its_counter
 def test_the_decoder_reads_a_count_it_is_given_and_not_one_it_is_not(runs):
     combs, prox, pose, count, lab = runs
     tr, te = slice(0, 16), slice(16, None)
-    told = np.eye(count.max() + 1)[count]                                 # the counter itself as features
+    told = np.eye(count.max() + 1)[count]  # the counter itself as features
     assert decode(told[tr], lab[tr], told[te], lab[te], 4)["accuracy"] == 1.0
-    noise = np.random.default_rng(0).normal(size=prox.shape)            # nothing about the openings
+    noise = np.random.default_rng(0).normal(size=prox.shape)  # nothing about the openings
     assert decode(noise[tr], lab[tr], noise[te], lab[te], 4)["accuracy"] < 0.4
 
 
@@ -41,6 +41,7 @@ def test_reservoir_states_follow_the_kernels_update(runs):
     v = Variant("x", n=20)
     x = reservoir_states(prox[:2, :5], v, seed=7)
     from khepera_learning.esn import Reservoir
+
     res = Reservoir.random(20, density=0.1, spectral_radius=0.9, seed=7)
     s = np.zeros(20)
     for t in range(5):
@@ -58,6 +59,10 @@ def test_the_command_writes_its_table(tmp_path):
 
 
 def test_bad_arguments_are_one_line(tmp_path):
-    p = subprocess.run(["ros2", "run", "khepera_experiments", "ch5_memory", "--out", str(tmp_path / "m"),
-                        "--train", "2"], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        ["ros2", "run", "khepera_experiments", "ch5_memory", "--out", str(tmp_path / "m"), "--train", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 2 and "--train must be >= 5" in p.stderr and not (tmp_path / "m").exists()

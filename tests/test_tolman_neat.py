@@ -1,6 +1,7 @@
 """NEAT nets in the batch engine (khepera_sim.batch.neat_net): the compiled kernel against
 neat-python's own RecurrentNetwork on the same genomes (grown with hidden nodes and
 recurrent links), and the fused episode loop against a Python rollout of those nets."""
+
 import pathlib
 import random
 
@@ -20,8 +21,9 @@ CFG = pathlib.Path(khepera_experiments.__file__).parent / "config" / "neat_tolma
 def grown_genomes(n=12, mutations=40, seed=0):
     """Genomes of the Tolman config mutated hard: hidden nodes, recurrent and self links,
     disabled links, nodes whose inputs are gone."""
-    cfg = neat.Config(neat.DefaultGenome, neat.DefaultReproduction, neat.DefaultSpeciesSet, neat.DefaultStagnation,
-                      str(CFG))
+    cfg = neat.Config(
+        neat.DefaultGenome, neat.DefaultReproduction, neat.DefaultSpeciesSet, neat.DefaultStagnation, str(CFG)
+    )
     gc = cfg.genome_config
     gc.node_add_prob, gc.conn_add_prob, gc.conn_delete_prob, gc.node_delete_prob = 0.5, 0.8, 0.1, 0.05
     random.seed(seed)
@@ -58,7 +60,7 @@ def test_kernel_outputs_equal_neat_pythons_recurrent_network(grown):
         expect = np.array([ref.activate(list(u)) for u in U])
         got = run_nets(g, U, *nets_args(nets))
         assert np.abs(got - expect).max() <= 1e-9
-        assert np.abs(expect).max() > 0.1          # the nets do something
+        assert np.abs(expect).max() > 0.1  # the nets do something
 
 
 class NeatPolicy:
@@ -83,13 +85,14 @@ def test_fused_loop_equals_a_rollout_of_neat_pythons_nets(grown):
     fit = TolmanFd(comb.entry, comb.target)
     nets = compile_nets(genomes, cfg, out_scale=40.0)
     seeds = np.arange(len(genomes)).reshape(-1, 1) + 100
-    res = run_neat_episodes(comb.world(), nets, epochs=1, steps=120, fitness=fit, seeds=seeds,
-                            terminate_on_contact=False)
+    res = run_neat_episodes(
+        comb.world(), nets, epochs=1, steps=120, fitness=fit, seeds=seeds, terminate_on_contact=False
+    )
     eng = BatchEngine(comb.world(), n_robots=len(genomes), seeds=seeds.reshape(-1))
     f_ref, stats = rollout(eng, NeatPolicy(genomes, cfg), 120, fit)
     assert np.allclose(res.stats.final_pose, stats.final_pose, atol=1e-9, rtol=0)
     assert np.allclose(res.fitness, f_ref, atol=1e-9, rtol=0)
-    assert np.ptp(res.stats.final_pose[:, 0]) > 0.05              # the robots went different ways
+    assert np.ptp(res.stats.final_pose[:, 0]) > 0.05  # the robots went different ways
 
 
 def test_only_tanh_and_sum_compile(grown):

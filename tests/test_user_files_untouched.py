@@ -3,6 +3,7 @@ run against a folder that holds the user's own files (a few files, a subfolder, 
 file) beside the bags, including attempts to write over them, and afterwards every one of
 those files is in its place with the same bytes. Real processes (`lbd_recorder ...`,
 `ros2 run lbd_recorder record`), real bags, real DDS."""
+
 import os
 import pathlib
 import signal
@@ -41,8 +42,9 @@ def refused(done):
 
 
 def record_a_little(bag: pathlib.Path, probe, sig):
-    node = NodeProcess("lbd_recorder", "record", params={"output": str(bag), "topics": ["/khepera/proximity"],
-                                                          "chunk_period_s": 0.05}).start()
+    node = NodeProcess(
+        "lbd_recorder", "record", params={"output": str(bag), "topics": ["/khepera/proximity"], "chunk_period_s": 0.05}
+    ).start()
     try:
         pub = probe.publisher(Proximity, "/khepera/proximity", qos=COMMAND_QOS)
         node.wait_for_log("recording /khepera/proximity")
@@ -85,8 +87,14 @@ def test_every_command_leaves_the_users_files_in_place(user):
         record_a_little(user / "killed", probe, signal.SIGKILL)
     finally:
         probe.close()
-    refused(subprocess.run(["ros2", "run", "lbd_recorder", "record", "--ros-args", "-p", f"output:={user}",
-                            "-p", "overwrite:=true"], capture_output=True, text=True, timeout=60))
+    refused(
+        subprocess.run(
+            ["ros2", "run", "lbd_recorder", "record", "--ros-args", "-p", f"output:={user}", "-p", "overwrite:=true"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    )
 
     # recover: the killed bag folder (only its bag: rebuilt in place), a bare .mcap copied into
     # the user's folder, the same into a subfolder, and -o into the folder
@@ -111,7 +119,7 @@ def test_every_command_leaves_the_users_files_in_place(user):
     refused(lbd("train", "--train", demo, *quick, "--out", user / "notes.txt"))
     refused(lbd("train", "--train", demo, *quick, "--out", user / "m.npz", "--report", user / "notes.md"))
     refused(lbd("train", "--train", demo, *quick, "--overwrite", "--out", demo / "demo.mcap"))
-    refused(lbd("train", "--train", demo, *quick, "--out-dir", user))          # user/report.md is the user's
+    refused(lbd("train", "--train", demo, *quick, "--out-dir", user))  # user/report.md is the user's
     refused(lbd("train", "--train", demo, *quick, "--overwrite", "--out", user / "photos"))
 
     # evaluate: the results beside the user's files; over them is refused

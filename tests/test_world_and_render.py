@@ -1,4 +1,5 @@
 """World files (bundled and malformed), the camera image and the top-down PNG."""
+
 import math
 
 import cv2
@@ -32,18 +33,21 @@ def test_bundled_worlds_load_with_the_chosen_scale():
     assert load_world("arena").ball is not None
 
 
-@pytest.mark.parametrize("text, message", [
-    ("boxes: [[0, 0, 1, 1, 0]\n  bad", "not valid YAML"),
-    ("boxes: [[0, 0, 1, 1, 0]]\ncolour: red\n", "unknown key(s) ['colour']"),
-    ("boxes: [[0, 0, 1, 0]]\n", "boxes[0]: expected a list of 5 numbers"),
-    ("boxes: [[0, 0, 1, .nan, 0]]\n", "boxes[0][3]: expected a finite number"),
-    ("boxes: [[0, 0, 0, 1, 0]]\n", "boxes[0] has zero width"),
-    ("name: empty\n", "no 'boxes' or 'walls'"),
-    ("- 1\n- 2\n", "expected a mapping at the top"),
-    ("boxes: [[0, 0, 1, 1, 0]]\nball: {x: 1, y: 1}\n", "ball: missing key(s) ['radius']"),
-    ("boxes: [[0, 0, 1, 1, 0]]\nlandmarks: [{x: 1, y: 1, radius: 1, color: [0, 0, 300]}]\n", "0..255"),
-    ("boxes: [[0, 0, 1, 1, 0]]\nframe: left\n", "'frame' must be"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("boxes: [[0, 0, 1, 1, 0]\n  bad", "not valid YAML"),
+        ("boxes: [[0, 0, 1, 1, 0]]\ncolour: red\n", "unknown key(s) ['colour']"),
+        ("boxes: [[0, 0, 1, 0]]\n", "boxes[0]: expected a list of 5 numbers"),
+        ("boxes: [[0, 0, 1, .nan, 0]]\n", "boxes[0][3]: expected a finite number"),
+        ("boxes: [[0, 0, 0, 1, 0]]\n", "boxes[0] has zero width"),
+        ("name: empty\n", "no 'boxes' or 'walls'"),
+        ("- 1\n- 2\n", "expected a mapping at the top"),
+        ("boxes: [[0, 0, 1, 1, 0]]\nball: {x: 1, y: 1}\n", "ball: missing key(s) ['radius']"),
+        ("boxes: [[0, 0, 1, 1, 0]]\nlandmarks: [{x: 1, y: 1, radius: 1, color: [0, 0, 300]}]\n", "0..255"),
+        ("boxes: [[0, 0, 1, 1, 0]]\nframe: left\n", "'frame' must be"),
+    ],
+)
 def test_malformed_world_files_name_the_file_and_key(tmp_path, text, message):
     path = write(tmp_path, text)
     with pytest.raises(WorldError) as err:
@@ -61,7 +65,7 @@ def test_unknown_world_names_list_the_bundled_ones(tmp_path):
 def test_start_pose_inside_a_wall_is_refused():
     maze = load_world("thesis_maze")
     with pytest.raises(ValueError, match="overlaps an obstacle of world 'thesis_maze'"):
-        Simulator(maze, poses=[(0.83, 1.5, 0.0)])          # inside Box(8,0,8.5,12) (y flipped)
+        Simulator(maze, poses=[(0.83, 1.5, 0.0)])  # inside Box(8,0,8.5,12) (y flipped)
     with pytest.raises(ValueError, match="overlap"):
         Simulator(maze, poses=[(1.05, 0.95, 0), (1.08, 0.95, 0)])
 
@@ -73,7 +77,7 @@ def test_camera_sees_the_red_ball_ahead_and_walls_elsewhere():
     assert img.shape == (240, 320, 3) and img.dtype == np.uint8
     red = (img[..., 0] > 150) & (img[..., 1] < 80) & (img[..., 2] < 80)
     cols = np.nonzero(red.any(axis=0))[0]
-    assert len(cols) > 3 and abs(cols.mean() - 159.5) < 2        # straight ahead: centred
+    assert len(cols) > 3 and abs(cols.mean() - 159.5) < 2  # straight ahead: centred
     # Turned 90 deg left, the ball is out of a 60 deg field of view.
     turned = sim.robots[0].pose + np.array([0, 0, math.pi / 2])
     img2 = render_camera(turned, world.segments, sim.scene_circles(), CameraModel())

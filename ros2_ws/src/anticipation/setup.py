@@ -15,9 +15,11 @@ setup(
     maintainer="Khepera stack developers",
     description="Controllers and the anticipation/correction pipeline (thesis chapter 3)",
     license="Apache-2.0",
-    entry_points={"console_scripts": [
-        "controller = anticipation.controller_node:main",
-        "predictor = anticipation.predictor_node:main",
-        "correction = anticipation.correction_node:main",
-    ]},
+    entry_points={
+        "console_scripts": [
+            "controller = anticipation.controller_node:main",
+            "predictor = anticipation.predictor_node:main",
+            "correction = anticipation.correction_node:main",
+        ]
+    },
 )

@@ -15,7 +15,7 @@ setup(
     zip_safe=False,
     maintainer="Khepera stack developers",
     description="The ros2 command's topic, node, param, service, interface, bag and launch verbs on rclpy, "
-                "for machines without ros2cli",
+    "for machines without ros2cli",
     license="Apache-2.0",
     entry_points={"console_scripts": ["bringup = khepera_ros2cli.bringup:main"]},
 )

@@ -15,10 +15,12 @@ setup(
     maintainer="Khepera stack developers",
     description="Demonstrations on the robot: keyboard teleop, recording to rosbag2 MCAP bags, replay, recovery",
     license="Apache-2.0",
-    entry_points={"console_scripts": [
-        "record = lbd_recorder.record_node:main",
-        "recover = lbd_recorder.recover:main",
-        "teleop_keyboard = lbd_recorder.teleop_node:main",
-        "replay = lbd_recorder.replay_node:main",
-    ]},
+    entry_points={
+        "console_scripts": [
+            "record = lbd_recorder.record_node:main",
+            "recover = lbd_recorder.recover:main",
+            "teleop_keyboard = lbd_recorder.teleop_node:main",
+            "replay = lbd_recorder.replay_node:main",
+        ]
+    },
 )

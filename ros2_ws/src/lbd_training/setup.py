@@ -19,8 +19,10 @@ setup(
     maintainer="Khepera stack developers",
     description="Training and evaluating controllers from demonstration bags (thesis chapter 4)",
     license="Apache-2.0",
-    entry_points={"console_scripts": [
-        "train = lbd_training.train:main",
-        "evaluate = lbd_training.evaluate:main",
-    ]},
+    entry_points={
+        "console_scripts": [
+            "train = lbd_training.train:main",
+            "evaluate = lbd_training.evaluate:main",
+        ]
+    },
 )

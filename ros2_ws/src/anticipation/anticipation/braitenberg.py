@@ -6,6 +6,7 @@ the left (sensors 0-2) speeds the left wheel and slows the right one, so the rob
 away; a blocked front slows both and adds a turn to one side, which breaks the symmetric
 dead-lock of a wall straight ahead.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,9 +21,9 @@ FRONT = (2, 3)
 
 @dataclass(frozen=True)
 class BraitenbergParams:
-    base_speed: float = 10.0     # speed units when nothing is seen
-    turn_gain: float = 12.0      # speed units per unit of weighted turn signal
-    front_turn: float = 8.0      # extra turn when the front is blocked, speed units
+    base_speed: float = 10.0  # speed units when nothing is seen
+    turn_gain: float = 12.0  # speed units per unit of weighted turn signal
+    front_turn: float = 8.0  # extra turn when the front is blocked, speed units
     ir_floor: float = 100.0
     speed_limit: float = 20.0
 

@@ -10,6 +10,7 @@ it with the newest earlier frame after a wall-clock timeout (`release`), or when
 reading comes, so a lost or late frame never stalls the robot. Before the first frame
 there are no features (None): the node then commands a stop.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,7 +18,7 @@ import numpy as np
 from khepera_common.camera_features import CameraPipeline
 
 CAMERA_INPUTS = ("image", "ball_x")
-STAMP_TOLERANCE_NS = 1_000_000       # a frame "of" a step: its stamp within 1 ms of the step's
+STAMP_TOLERANCE_NS = 1_000_000  # a frame "of" a step: its stamp within 1 ms of the step's
 
 
 class CameraInputs:
@@ -28,7 +29,7 @@ class CameraInputs:
         self.pipeline = pipeline or CameraPipeline()
         self.features: np.ndarray | None = None
         self.frame_ns: int | None = None
-        self.pending = None                  # (stamp_ns, token) of a reading waiting for its frame
+        self.pending = None  # (stamp_ns, token) of a reading waiting for its frame
 
     @property
     def waiting(self) -> bool:

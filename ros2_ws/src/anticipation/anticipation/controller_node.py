@@ -23,6 +23,7 @@ A missing or bad model file stops the node with one line naming the file, exit c
 Example:
   ros2 run anticipation controller --ros-args -p model_path:=ctl.npz -p output:=wheel_cmd_desired
 """
+
 from __future__ import annotations
 
 import sys
@@ -47,26 +48,52 @@ OUTPUTS = ("wheel_cmd", "wheel_cmd_desired")
 
 CONTROLLER_PARAMS = [
     ParamSpec("robot_name", "khepera", "namespace of the robot's topics", name_check, read_only=True),
-    ParamSpec("kind", "auto", f"controller: {', '.join(KINDS)} (auto: model if model_path is set, else braitenberg)",
-              lambda v: None if v in KINDS else f"must be one of {KINDS}, got {v!r}", read_only=True),
-    ParamSpec("model_path", "", "FFNN or ESN model file (.npz, khepera_learning.model_io) for kind model",
-              read_only=True),
-    ParamSpec("output", "wheel_cmd", "topic the command goes to under the robot: wheel_cmd (drive the robot) or "
-              "wheel_cmd_desired (the desired command, for the correction node)",
-              lambda v: None if v in OUTPUTS else f"must be one of {OUTPUTS}, got {v!r}", read_only=True),
+    ParamSpec(
+        "kind",
+        "auto",
+        f"controller: {', '.join(KINDS)} (auto: model if model_path is set, else braitenberg)",
+        lambda v: None if v in KINDS else f"must be one of {KINDS}, got {v!r}",
+        read_only=True,
+    ),
+    ParamSpec(
+        "model_path", "", "FFNN or ESN model file (.npz, khepera_learning.model_io) for kind model", read_only=True
+    ),
+    ParamSpec(
+        "output",
+        "wheel_cmd",
+        "topic the command goes to under the robot: wheel_cmd (drive the robot) or "
+        "wheel_cmd_desired (the desired command, for the correction node)",
+        lambda v: None if v in OUTPUTS else f"must be one of {OUTPUTS}, got {v!r}",
+        read_only=True,
+    ),
     ParamSpec("forward_left", 10.0, "go_forward: left wheel command, speed units", finite_range(-20, 20)),
     ParamSpec("forward_right", 10.0, "go_forward: right wheel command, speed units", finite_range(-20, 20)),
-    ParamSpec("base_speed", 10.0, "braitenberg: forward speed with nothing in sight, speed units", finite_range(-20, 20)),
-    ParamSpec("turn_gain", 12.0, "braitenberg: turn per unit of weighted proximity, speed units",
-              finite_range(-100, 100)),
-    ParamSpec("front_turn", 8.0, "braitenberg: extra turn when the front is blocked, speed units",
-              finite_range(-40, 40)),
+    ParamSpec(
+        "base_speed", 10.0, "braitenberg: forward speed with nothing in sight, speed units", finite_range(-20, 20)
+    ),
+    ParamSpec(
+        "turn_gain", 12.0, "braitenberg: turn per unit of weighted proximity, speed units", finite_range(-100, 100)
+    ),
+    ParamSpec(
+        "front_turn", 8.0, "braitenberg: extra turn when the front is blocked, speed units", finite_range(-40, 40)
+    ),
     ParamSpec("ir_floor", 100.0, "braitenberg: IR reading with nothing in range", finite_range(10, 200)),
-    ParamSpec("camera_wait_s", 0.05, "camera models: wall time a proximity reading waits for the camera frame of its "
-              "own step before the newest earlier frame is used, s", finite_range(0.001, 10), read_only=True),
-    ParamSpec("warmup_steps", -1, "ESN models: steps the reservoir holds its first input before the first command "
-              f"(-1: the model file's warmup_steps, {WARMUP_STEPS} for a file without it; 0: start from a zero state)",
-              int_range(-1, 100_000), read_only=True),
+    ParamSpec(
+        "camera_wait_s",
+        0.05,
+        "camera models: wall time a proximity reading waits for the camera frame of its "
+        "own step before the newest earlier frame is used, s",
+        finite_range(0.001, 10),
+        read_only=True,
+    ),
+    ParamSpec(
+        "warmup_steps",
+        -1,
+        "ESN models: steps the reservoir holds its first input before the first command "
+        f"(-1: the model file's warmup_steps, {WARMUP_STEPS} for a file without it; 0: start from a zero state)",
+        int_range(-1, 100_000),
+        read_only=True,
+    ),
     ParamSpec("speed_limit", 20.0, "command clamp, speed units (the thesis' +-20)", finite_range(0, 127, lo_open=True)),
 ]
 
@@ -83,8 +110,11 @@ class ControllerNode(Node):
         if kind != "model" and self.p["model_path"]:
             raise ParameterError(f"parameter 'model_path' is set but kind is '{kind}' (use kind model or auto)")
         self.kind = kind
-        self.model = (load_controller(self.p["model_path"], self.p["speed_limit"], self.p["warmup_steps"])
-                      if kind == "model" else None)
+        self.model = (
+            load_controller(self.p["model_path"], self.p["speed_limit"], self.p["warmup_steps"])
+            if kind == "model"
+            else None
+        )
         self._configure(self.p)
         self.state = self.controller.initial_state()
         name = self.p["robot_name"]
@@ -111,8 +141,9 @@ class ControllerNode(Node):
         elif self.kind == "go_forward":
             self.controller = GoForwardController(p["forward_left"], p["forward_right"])
         else:
-            self.controller = BraitenbergController(BraitenbergParams(p["base_speed"], p["turn_gain"], p["front_turn"],
-                                                             p["ir_floor"], p["speed_limit"]))
+            self.controller = BraitenbergController(
+                BraitenbergParams(p["base_speed"], p["turn_gain"], p["front_turn"], p["ir_floor"], p["speed_limit"])
+            )
 
     def _on_params(self, changes):
         self.p = dict(self.p, **changes)
@@ -142,7 +173,7 @@ class ControllerNode(Node):
 
     def _answer(self, steps):
         for header, features in steps:
-            if features is None:          # no frame yet: the camera model has nothing to see
+            if features is None:  # no frame yet: the camera model has nothing to see
                 self.get_logger().warning("no camera frame yet: commanding a stop", throttle_duration_sec=5.0)
                 self._publish(header, 0.0, 0.0)
             else:
@@ -158,7 +189,7 @@ class ControllerNode(Node):
         self.pub.publish(out)
 
 
-TOPICS = [   # for --help; R = robot_name
+TOPICS = [  # for --help; R = robot_name
     "sub R/proximity          khepera_msgs/Proximity    8 raw IR readings 0..1023 (one command per reading)",
     "sub R/camera/image_raw   sensor_msgs/Image         rgb8/bgr8, only for a model trained on the camera",
     "pub R/wheel_cmd          khepera_msgs/WheelSpeeds  the command, speed units (output wheel_cmd)",
@@ -167,8 +198,14 @@ TOPICS = [   # for --help; R = robot_name
 
 
 def main(args=None):
-    return run_node(ControllerNode, "controller", args, config_errors=(ParameterError, ModelFileError),
-                    topics=TOPICS, executor="control")
+    return run_node(
+        ControllerNode,
+        "controller",
+        args,
+        config_errors=(ParameterError, ModelFileError),
+        topics=TOPICS,
+        executor="control",
+    )
 
 
 if __name__ == "__main__":

@@ -65,6 +65,7 @@ DESIRED command (the pipeline's default) makes this an integral controller whose
 goes to zero once alpha cancels the disturbance (Fig. 3.10); the prediction for the
 EXECUTED command stays off by the disturbance itself, so alpha then runs to its clamp.
 """
+
 from __future__ import annotations
 
 import math
@@ -74,9 +75,9 @@ import numpy as np
 
 from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, KheperaModel
 
-EPSILON_RAD = 1e-4            # §3.6.1 p.61: the threshold eps
-ALPHA_MIN, ALPHA_MAX = 0.0, 1.0   # §3.2.2: alpha constrained within [0, 1] (speed units, see 2.)
-SPEED_LIMIT_UNITS = 20.0      # §3.3.4: motor values in [-20, 20]
+EPSILON_RAD = 1e-4  # §3.6.1 p.61: the threshold eps
+ALPHA_MIN, ALPHA_MAX = 0.0, 1.0  # §3.2.2: alpha constrained within [0, 1] (speed units, see 2.)
+SPEED_LIMIT_UNITS = 20.0  # §3.3.4: motor values in [-20, 20]
 SIGMAS = ("unit", "identity", "tanh", "logistic")
 
 
@@ -102,8 +103,10 @@ class CorrectionParams:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"correction {name} must be a finite number >= 0, got {v!r}")
         if self.unit_heading <= 0 or self.speed_limit <= 0:
-            raise ValueError(f"correction unit_heading and speed_limit must be > 0, got "
-                             f"{self.unit_heading!r}, {self.speed_limit!r}")
+            raise ValueError(
+                f"correction unit_heading and speed_limit must be > 0, got "
+                f"{self.unit_heading!r}, {self.speed_limit!r}"
+            )
         if self.sigma not in SIGMAS:
             raise ValueError(f"correction sigma must be one of {SIGMAS}, got {self.sigma!r}")
 
@@ -148,8 +151,9 @@ def _clamp(x, lo, hi):
     return lo if x < lo else hi if x > hi else x
 
 
-def correction_step(state: CorrectionState, desired_lr, observed, predicted,
-                    params: CorrectionParams = CorrectionParams()):
+def correction_step(
+    state: CorrectionState, desired_lr, observed, predicted, params: CorrectionParams = CorrectionParams()
+):
     """One step of Algorithm 3.1 for one robot.
 
     desired_lr: the controller's (left, right) command for the current sensors, speed units.
@@ -163,16 +167,16 @@ def correction_step(state: CorrectionState, desired_lr, observed, predicted,
     a_l, a_r = state.alpha_left, state.alpha_right
     error, updated = math.nan, False
     if observed is not None and predicted is not None:
-        error = float(observed) - float(predicted)      # CCW frame: error = -diff(vs, va) (see 1.)
+        error = float(observed) - float(predicted)  # CCW frame: error = -diff(vs, va) (see 1.)
         if not math.isfinite(error):
             error = math.nan
-    if error == error:                                  # not NaN
+    if error == error:  # not NaN
         v_a = abs(error)
         if v_a > params.epsilon:
             step = params.a_s * _sigma_scalar(v_a, params)
-            if error > 0:        # turned more to the left than predicted: vD < 0, left wheel slow
+            if error > 0:  # turned more to the left than predicted: vD < 0, left wheel slow
                 a_l = _clamp(a_l + step, ALPHA_MIN, ALPHA_MAX)
-            else:                # turned more to the right: vD > 0, right wheel slow
+            else:  # turned more to the right: vD > 0, right wheel slow
                 a_r = _clamp(a_r + step, ALPHA_MIN, ALPHA_MAX)
             updated = True
     lim = params.speed_limit
@@ -191,15 +195,22 @@ def correction_step_batch(alpha, desired, observed, predicted, params: Correctio
     alpha = np.asarray(alpha, dtype=float)
     desired = np.asarray(desired, dtype=float)
     observed, predicted = np.asarray(observed, dtype=float), np.asarray(predicted, dtype=float)
-    if (alpha.ndim != 2 or alpha.shape[1] != 2 or desired.shape != alpha.shape
-            or observed.shape != (len(alpha),) or predicted.shape != observed.shape):
-        raise ValueError(f"need alpha and desired (B, 2) and observed/predicted (B,), got {alpha.shape}, "
-                         f"{desired.shape}, {np.shape(observed)}, {np.shape(predicted)}")
+    if (
+        alpha.ndim != 2
+        or alpha.shape[1] != 2
+        or desired.shape != alpha.shape
+        or observed.shape != (len(alpha),)
+        or predicted.shape != observed.shape
+    ):
+        raise ValueError(
+            f"need alpha and desired (B, 2) and observed/predicted (B,), got {alpha.shape}, "
+            f"{desired.shape}, {np.shape(observed)}, {np.shape(predicted)}"
+        )
     if not np.isfinite(desired).all():
         raise ValueError("desired commands must be finite")
     error = observed - predicted
     v_a = np.abs(error)
-    fire = v_a > params.epsilon                       # NaN compares False: no update
+    fire = v_a > params.epsilon  # NaN compares False: no update
     step = np.where(fire, params.a_s * sigma(np.where(fire, v_a, 0.0), params), 0.0)
     left = fire & (error > 0)
     new_alpha = alpha.copy()

@@ -2,6 +2,7 @@
 correction on the world's top view, and alpha_left / alpha_right (and the error) over
 time. Numbers in, PNG out (matplotlib, Agg); no ROS.
 """
+
 from __future__ import annotations
 
 import pathlib
@@ -12,11 +13,13 @@ import numpy as np
 _TRAILS = ((30, 120, 220), (220, 120, 30), (40, 160, 60), (160, 40, 160))
 
 
-def chapter_png(path, world, runs: dict, states: np.ndarray | None, title: str = "",
-                epsilon: float = 1e-4) -> pathlib.Path:
+def chapter_png(
+    path, world, runs: dict, states: np.ndarray | None, title: str = "", epsilon: float = 1e-4
+) -> pathlib.Path:
     """runs: label -> (T, 4) poses (t s, x m, y m, theta rad), drawn in order; states:
     (S, 4) rows (t s, alpha_left, alpha_right, error rad) of the corrected run, or None."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
@@ -29,8 +32,15 @@ def chapter_png(path, world, runs: dict, states: np.ndarray | None, title: str =
     fig, (ax_map, ax_alpha) = plt.subplots(1, 2, figsize=(12, 5.5), gridspec_kw={"width_ratios": [1, 1.2]})
     ax_map.imshow(image)
     ax_map.set_axis_off()
-    ax_map.legend(handles=[Line2D([], [], color=np.array(_TRAILS[k % len(_TRAILS)]) / 255, lw=2, label=label)
-                           for k, label in enumerate(runs)], loc="lower left", fontsize=8, framealpha=0.8)
+    ax_map.legend(
+        handles=[
+            Line2D([], [], color=np.array(_TRAILS[k % len(_TRAILS)]) / 255, lw=2, label=label)
+            for k, label in enumerate(runs)
+        ],
+        loc="lower left",
+        fontsize=8,
+        framealpha=0.8,
+    )
     ax_map.set_title("trajectory (top view)")
     if states is not None and len(states):
         s = np.asarray(states, dtype=float)

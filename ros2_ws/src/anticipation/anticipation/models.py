@@ -23,6 +23,7 @@ warmup_steps, which the trainer fits with, and esn.WARMUP_STEPS for a file witho
 so the first command is the one the reservoir settles to, not the answer of a zero state
 it never saw in training (a one-step jolt such as (-16, -7) otherwise).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -38,9 +39,9 @@ from .braitenberg import BraitenbergParams, braitenberg_command
 N_IR = 8
 # What a model file's meta "inputs" says its inputs are (lbd_recorder's trainer writes it; a
 # file without it is an IR controller, as every chapter-3 file is), and how many there are.
-INPUT_SIZES = {"ir": N_IR, "image": 144, "ball_x": 1}   # 144 = camera_features.N_IMAGE_INPUTS
-DEFAULT_IN_SCALE = 1.0 / 1023.0     # khepera_sim.batch.controllers.IN_SCALE: inputs in [0, 1]
-DEFAULT_OUT_SCALE = 20.0            # §3.3.4: commands in [-20, 20]
+INPUT_SIZES = {"ir": N_IR, "image": 144, "ball_x": 1}  # 144 = camera_features.N_IMAGE_INPUTS
+DEFAULT_IN_SCALE = 1.0 / 1023.0  # khepera_sim.batch.controllers.IN_SCALE: inputs in [0, 1]
+DEFAULT_OUT_SCALE = 20.0  # §3.3.4: commands in [-20, 20]
 CONTROLLER_KINDS = ("ffnn", "esn")
 
 
@@ -63,8 +64,9 @@ def meta_number(path, meta: dict, key: str, default: float, positive=False) -> f
     value = meta.get(key, default)
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
     if not ok or (positive and value <= 0):
-        raise ModelFileError(f"{path}: meta key {key!r} must be a finite{' positive' if positive else ''} "
-                             f"number, got {value!r}")
+        raise ModelFileError(
+            f"{path}: meta key {key!r} must be a finite{' positive' if positive else ''} number, got {value!r}"
+        )
     return float(value)
 
 
@@ -91,7 +93,7 @@ class FFNNController:
     in_scale: np.ndarray
     in_offset: np.ndarray
     out: OutputMap
-    inputs: str = "ir"        # INPUT_SIZES: what step()'s `raw` holds
+    inputs: str = "ir"  # INPUT_SIZES: what step()'s `raw` holds
 
     kind = "ffnn"
 
@@ -114,7 +116,7 @@ class ESNController:
     in_scale: np.ndarray
     in_offset: np.ndarray
     out: OutputMap
-    inputs: str = "ir"        # INPUT_SIZES: what step()'s `raw` holds
+    inputs: str = "ir"  # INPUT_SIZES: what step()'s `raw` holds
 
     kind = "esn"
 
@@ -125,7 +127,7 @@ class ESNController:
     def step(self, state, raw):
         u = np.asarray(raw, dtype=float) * self.in_scale + self.in_offset
         if state is None:
-            state = self.model.start_state(u)         # warm on the first input (model.warmup steps)
+            state = self.model.start_state(u)  # warm on the first input (model.warmup steps)
         x, y = self.model.step(state, u)
         return x, self.out.command(y)
 
@@ -204,12 +206,16 @@ def load_controller(path, speed_limit: float = 20.0, warmup_steps: int = -1):
             raise ModelFileError(f"{path}: {exc}") from None
         n_out = model.n_outputs
     if n_out != 2:
-        raise ModelFileError(f"{path}: wrong output count: the {kind} model has {n_out} outputs, "
-                             f"a controller needs 2 (left, right)")
+        raise ModelFileError(
+            f"{path}: wrong output count: the {kind} model has {n_out} outputs, a controller needs 2 (left, right)"
+        )
     in_scale = meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE if inputs == "ir" else 1.0, n_in)
     in_offset = meta_vector(path, meta, "in_offset", 0.0, n_in)
-    out = OutputMap(meta_number(path, meta, "out_scale", DEFAULT_OUT_SCALE, positive=True),
-                    bool(meta.get("integer_outputs", True)), float(speed_limit))
+    out = OutputMap(
+        meta_number(path, meta, "out_scale", DEFAULT_OUT_SCALE, positive=True),
+        bool(meta.get("integer_outputs", True)),
+        float(speed_limit),
+    )
     if kind == "ffnn":
         return FFNNController(*model, in_scale, in_offset, out, inputs)
     return ESNController(model, in_scale, in_offset, out, inputs)

@@ -1,4 +1,5 @@
 """What the anticipation package's nodes share: parameter checks and stamp conversions."""
+
 from __future__ import annotations
 
 from builtin_interfaces.msg import Time

@@ -23,6 +23,7 @@ Which command the prediction is for (`PREDICTION_INPUTS`):
               stays at the size of the disturbance and alpha runs on to its clamp.
 The default is "desired" (the only reading under which Fig. 3.10 can happen).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -68,27 +69,44 @@ def load_anticipation(path, control_period_s: float | None = None) -> Anticipati
     file and the caller give a control period they must agree."""
     net, genome, meta = load_ffnn(path, expect_inputs=N_COMMAND)
     if net.n_outputs != 1:
-        raise ModelFileError(f"{path}: wrong output count: the ffnn model has {net.n_outputs} outputs, "
-                             f"an anticipation model has 1 (the heading change)")
+        raise ModelFileError(
+            f"{path}: wrong output count: the ffnn model has {net.n_outputs} outputs, "
+            f"an anticipation model has 1 (the heading change)"
+        )
     if "out_scale" not in meta:
         raise ModelFileError(f"{path}: missing meta key 'out_scale' (rad per step of the net's output)")
     model_period = None
     if "control_period_s" in meta:
         model_period = meta_number(path, meta, "control_period_s", 0.1, positive=True)
         if control_period_s is not None and abs(model_period - control_period_s) > 1e-9:
-            raise ModelFileError(f"{path}: trained for a {model_period:g} s control step, the robot runs "
-                                 f"{control_period_s:g} s")
-    return AnticipationModel(net, genome, meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE, N_COMMAND),
-                             meta_vector(path, meta, "in_offset", 0.0, N_COMMAND),
-                             meta_number(path, meta, "out_scale", 1.0, positive=True), model_period)
+            raise ModelFileError(
+                f"{path}: trained for a {model_period:g} s control step, the robot runs {control_period_s:g} s"
+            )
+    return AnticipationModel(
+        net,
+        genome,
+        meta_vector(path, meta, "in_scale", DEFAULT_IN_SCALE, N_COMMAND),
+        meta_vector(path, meta, "in_offset", 0.0, N_COMMAND),
+        meta_number(path, meta, "out_scale", 1.0, positive=True),
+        model_period,
+    )
 
 
-def save_anticipation(path, net, genome, out_scale: float, control_period_s: float,
-                      in_scale: float = DEFAULT_IN_SCALE, **meta):
+def save_anticipation(
+    path, net, genome, out_scale: float, control_period_s: float, in_scale: float = DEFAULT_IN_SCALE, **meta
+):
     """Write an anticipation model file that load_anticipation reads back."""
-    return save_ffnn(path, net, genome, in_scale=in_scale, in_offset=0.0, out_scale=float(out_scale),
-                     control_period_s=float(control_period_s), quantity="heading change, rad per step, CCW",
-                     **meta)
+    return save_ffnn(
+        path,
+        net,
+        genome,
+        in_scale=in_scale,
+        in_offset=0.0,
+        out_scale=float(out_scale),
+        control_period_s=float(control_period_s),
+        quantity="heading change, rad per step, CCW",
+        **meta,
+    )
 
 
 def prediction_stamp(command_stamp_s: float, prediction_input: str, control_period_s: float) -> float:

@@ -15,6 +15,7 @@ or bad file stops the node with one line naming the file, exit code 2.
 Example:
   ros2 run anticipation predictor --ros-args -p model_path:=anticipation.npz
 """
+
 from __future__ import annotations
 
 import sys
@@ -33,13 +34,27 @@ INPUT_TOPICS = {"desired": "wheel_cmd_desired", "executed": "wheel_speeds"}
 
 PREDICTOR_PARAMS = [
     ParamSpec("robot_name", "khepera", "namespace of the robot's topics", name_check, read_only=True),
-    ParamSpec("model_path", "", "anticipation model file (.npz, ffnn 2 -> 1; required)",
-              lambda v: None if v else "must name the anticipation model file", read_only=True),
-    ParamSpec("input", "desired", f"command the prediction is for: {', '.join(PREDICTION_INPUTS)}",
-              lambda v: None if v in PREDICTION_INPUTS else f"must be one of {PREDICTION_INPUTS}, got {v!r}",
-              read_only=True),
-    ParamSpec("profile", "khepera_ii", "calibration profile (khepera_common.profiles): gives the control period",
-              profile_check, read_only=True),
+    ParamSpec(
+        "model_path",
+        "",
+        "anticipation model file (.npz, ffnn 2 -> 1; required)",
+        lambda v: None if v else "must name the anticipation model file",
+        read_only=True,
+    ),
+    ParamSpec(
+        "input",
+        "desired",
+        f"command the prediction is for: {', '.join(PREDICTION_INPUTS)}",
+        lambda v: None if v in PREDICTION_INPUTS else f"must be one of {PREDICTION_INPUTS}, got {v!r}",
+        read_only=True,
+    ),
+    ParamSpec(
+        "profile",
+        "khepera_ii",
+        "calibration profile (khepera_common.profiles): gives the control period",
+        profile_check,
+        read_only=True,
+    ),
     ParamSpec("control_period_s", 0.0, "control period, s; 0 = the profile's", finite_range(0, 1), read_only=True),
 ]
 
@@ -54,8 +69,10 @@ class PredictorNode(Node):
         name, source = self.p["robot_name"], INPUT_TOPICS[self.p["input"]]
         self.pub = self.create_publisher(HeadingChange, f"{name}/heading_change_predicted", rm.STATE_QOS)
         self.create_subscription(WheelSpeeds, f"{name}/{source}", self._on_command, rm.STATE_QOS)
-        self.get_logger().info(f"anticipation module {self.model.describe()} from {self.p['model_path']}: "
-                               f"{name}/{source} -> {name}/heading_change_predicted (step {self.period_s:g} s)")
+        self.get_logger().info(
+            f"anticipation module {self.model.describe()} from {self.p['model_path']}: "
+            f"{name}/{source} -> {name}/heading_change_predicted (step {self.period_s:g} s)"
+        )
 
     def _on_command(self, msg: WheelSpeeds):
         out = HeadingChange()
@@ -66,7 +83,7 @@ class PredictorNode(Node):
         self.pub.publish(out)
 
 
-TOPICS = [   # for --help; R = robot_name
+TOPICS = [  # for --help; R = robot_name
     "sub R/wheel_cmd_desired         khepera_msgs/WheelSpeeds    input desired (speed units)",
     "sub R/wheel_speeds              khepera_msgs/WheelSpeeds    input executed (speed units)",
     "pub R/heading_change_predicted  khepera_msgs/HeadingChange  predicted heading change, rad/step CCW",
@@ -74,8 +91,14 @@ TOPICS = [   # for --help; R = robot_name
 
 
 def main(args=None):
-    return run_node(PredictorNode, "predictor", args, config_errors=(ParameterError, ModelFileError),
-                    topics=TOPICS, executor="control")
+    return run_node(
+        PredictorNode,
+        "predictor",
+        args,
+        config_errors=(ParameterError, ModelFileError),
+        topics=TOPICS,
+        executor="control",
+    )
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ No rounding here (as in correction.py): the robot rounds the float command it ex
 The eps threshold of the thesis stays: a residual |u - shift + n| * g at or below eps
 leaves n unchanged, so an undisturbed robot keeps n = 0 and its commands unchanged.
 """
+
 from __future__ import annotations
 
 import math
@@ -56,10 +57,10 @@ import numpy as np
 
 from .correction import EPSILON_RAD, SPEED_LIMIT_UNITS, unit_heading_rad
 
-ALPHA_RANGE_UNITS = 10.0      # point 3: half the speed range
-GAIN_MIN = 0.1                # point 2: forgetting floor of the loss estimate
-HEADING_GAIN = 1.0            # point 4: fraction of the heading drift steered back per step
-ROBUST_SPEED_LIMIT_UNITS = SPEED_LIMIT_UNITS + ALPHA_RANGE_UNITS   # point 4: the controllers' +-20 + alpha's range
+ALPHA_RANGE_UNITS = 10.0  # point 3: half the speed range
+GAIN_MIN = 0.1  # point 2: forgetting floor of the loss estimate
+HEADING_GAIN = 1.0  # point 4: fraction of the heading drift steered back per step
+ROBUST_SPEED_LIMIT_UNITS = SPEED_LIMIT_UNITS + ALPHA_RANGE_UNITS  # point 4: the controllers' +-20 + alpha's range
 
 
 @dataclass(frozen=True)
@@ -80,14 +81,20 @@ class RobustParams:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"robust correction {name} must be a finite number >= 0, got {v!r}")
         if self.unit_heading <= 0 or self.speed_limit <= 0:
-            raise ValueError(f"robust correction unit_heading and speed_limit must be > 0, got "
-                             f"{self.unit_heading!r}, {self.speed_limit!r}")
+            raise ValueError(
+                f"robust correction unit_heading and speed_limit must be > 0, got "
+                f"{self.unit_heading!r}, {self.speed_limit!r}"
+            )
         if self.alpha_range > self.speed_limit:
-            raise ValueError(f"robust correction alpha_range ({self.alpha_range!r}) must not exceed speed_limit "
-                             f"({self.speed_limit!r})")
+            raise ValueError(
+                f"robust correction alpha_range ({self.alpha_range!r}) must not exceed speed_limit "
+                f"({self.speed_limit!r})"
+            )
         if not 0 < self.gain_min <= 1 or self.heading_gain > 1:
-            raise ValueError(f"robust correction gain_min must be in (0, 1] and heading_gain in [0, 1], got "
-                             f"{self.gain_min!r}, {self.heading_gain!r}")
+            raise ValueError(
+                f"robust correction gain_min must be in (0, 1] and heading_gain in [0, 1], got "
+                f"{self.gain_min!r}, {self.heading_gain!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -162,9 +169,9 @@ def robust_step(state: RobustState, desired_lr, observed, predicted, params: Rob
         error = float(observed) - float(predicted)
         if not math.isfinite(error):
             error = math.nan
-    if error == error and state.shift == state.shift:       # both not NaN
+    if error == error and state.shift == state.shift:  # both not NaN
         u = error / g
-        residual = u - state.shift + n                       # units of loss alpha has not cancelled
+        residual = u - state.shift + n  # units of loss alpha has not cancelled
         if abs(residual) * g > params.epsilon:
             count += 1
             n = _clamp(n - max(1.0 / count, params.gain_min) * residual, -params.alpha_range, params.alpha_range)
@@ -172,8 +179,7 @@ def robust_step(state: RobustState, desired_lr, observed, predicted, params: Rob
         h += g * (u - state.ref)
     rho = _clamp(-params.heading_gain * h / g, -params.alpha_range, params.alpha_range)
     cmd, shift, ref = apply_correction((left, right), n, rho, params.speed_limit)
-    return RobustState(offset=n, heading_dev=h, count=count, shift=shift, ref=ref, error=error,
-                       updated=updated), cmd
+    return RobustState(offset=n, heading_dev=h, count=count, shift=shift, ref=ref, error=error, updated=updated), cmd
 
 
 # --- B robots at once (the batch engine) -----------------------------------------------
@@ -189,8 +195,13 @@ class RobustBatchState:
 
     @classmethod
     def zeros(cls, n_robots: int) -> "RobustBatchState":
-        return cls(np.zeros(n_robots), np.zeros(n_robots), np.zeros(n_robots, dtype=np.int64),
-                   np.full(n_robots, np.nan), np.full(n_robots, np.nan))
+        return cls(
+            np.zeros(n_robots),
+            np.zeros(n_robots),
+            np.zeros(n_robots, dtype=np.int64),
+            np.full(n_robots, np.nan),
+            np.full(n_robots, np.nan),
+        )
 
     @property
     def alpha(self) -> np.ndarray:
@@ -198,8 +209,13 @@ class RobustBatchState:
         return np.stack([np.maximum(-self.offset, 0.0), np.maximum(self.offset, 0.0)], axis=1)
 
     def robot(self, b: int) -> RobustState:
-        return RobustState(offset=float(self.offset[b]), heading_dev=float(self.heading_dev[b]),
-                           count=int(self.count[b]), shift=float(self.shift[b]), ref=float(self.ref[b]))
+        return RobustState(
+            offset=float(self.offset[b]),
+            heading_dev=float(self.heading_dev[b]),
+            count=int(self.count[b]),
+            shift=float(self.shift[b]),
+            ref=float(self.ref[b]),
+        )
 
 
 def _scale_to_limit_batch(t, a, lim):
@@ -214,8 +230,10 @@ def robust_step_batch(state: RobustBatchState, desired, observed, predicted, par
     observed, predicted = np.asarray(observed, dtype=float), np.asarray(predicted, dtype=float)
     B = len(state.offset)
     if desired.shape != (B, 2) or observed.shape != (B,) or predicted.shape != (B,):
-        raise ValueError(f"need desired (B, 2) and observed/predicted (B,) for B = {B}, got {desired.shape}, "
-                         f"{observed.shape}, {predicted.shape}")
+        raise ValueError(
+            f"need desired (B, 2) and observed/predicted (B,) for B = {B}, got {desired.shape}, "
+            f"{observed.shape}, {predicted.shape}"
+        )
     if not np.isfinite(desired).all():
         raise ValueError("desired commands must be finite")
     g, lim, arange = params.unit_heading, params.speed_limit, params.alpha_range
@@ -235,6 +253,7 @@ def robust_step_batch(state: RobustBatchState, desired, observed, predicted, par
     c = np.clip(np.minimum(_scale_to_limit_batch(t_l, a_l, lim), _scale_to_limit_batch(t_r, a_r, lim)), 0.0, 1.0)
     corrected = np.clip(np.stack([c * t_l + a_l, c * t_r + a_r], axis=1), -lim, lim)
     diff = right - left
-    new = RobustBatchState(offset=n, heading_dev=h, count=count,
-                           shift=(corrected[:, 1] - corrected[:, 0]) - diff, ref=(c - 1.0) * diff)
+    new = RobustBatchState(
+        offset=n, heading_dev=h, count=count, shift=(corrected[:, 1] - corrected[:, 0]) - diff, ref=(c - 1.0) * diff
+    )
     return new, corrected, np.where(np.isfinite(error), error, np.nan)

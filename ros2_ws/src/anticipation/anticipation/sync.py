@@ -13,6 +13,7 @@ Mode "latest" (the real robot, whose camera tracker stamps frames on its own clo
 desired command is a step at once, with the newest observation and the newest prediction
 received since the previous step (each used at most once).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,8 +24,8 @@ SYNC_MODES = ("stamp", "latest")
 @dataclass(frozen=True)
 class Step:
     stamp_ns: int
-    desired: tuple            # (left, right), speed units
-    observed: float | None    # rad per step, CCW
+    desired: tuple  # (left, right), speed units
+    observed: float | None  # rad per step, CCW
     predicted: float | None
 
     @property
@@ -37,10 +38,10 @@ class StepJoiner:
         if mode not in SYNC_MODES:
             raise ValueError(f"sync mode must be one of {SYNC_MODES}, got {mode!r}")
         self.mode, self.tolerance_ns, self.max_pending = mode, int(tolerance_ns), int(max_pending)
-        self._pending: dict[int, dict] = {}       # stamp -> {"desired", "observed", "predicted", "since"}
-        self._last_ns: int | None = None          # stamp of the last released step
+        self._pending: dict[int, dict] = {}  # stamp -> {"desired", "observed", "predicted", "since"}
+        self._last_ns: int | None = None  # stamp of the last released step
         self._latest = {"observed": None, "predicted": None}
-        self.dropped = 0                          # inputs for steps already released
+        self.dropped = 0  # inputs for steps already released
 
     def _slot(self, stamp_ns: int) -> dict | None:
         for key in self._pending:
@@ -50,7 +51,7 @@ class StepJoiner:
             self.dropped += 1
             return None
         slot = self._pending[stamp_ns] = {"desired": None, "observed": None, "predicted": None, "since": None}
-        if len(self._pending) > self.max_pending:            # inputs that never got a command
+        if len(self._pending) > self.max_pending:  # inputs that never got a command
             del self._pending[min(self._pending)]
         return slot
 
@@ -74,10 +75,11 @@ class StepJoiner:
         if kind == "desired":
             slot["since"] = now_s
         ready = []
-        if kind == "desired":    # a newer command: every older step still waiting goes now
+        if kind == "desired":  # a newer command: every older step still waiting goes now
             key = self._key_of(slot)
-            ready += self._release([k for k in sorted(self._pending)
-                                    if k < key and self._pending[k]["desired"] is not None])
+            ready += self._release(
+                [k for k in sorted(self._pending) if k < key and self._pending[k]["desired"] is not None]
+            )
         key = self._key_of(slot)
         if slot["desired"] is not None and slot["observed"] is not None and slot["predicted"] is not None:
             ready += self._release([key])
@@ -85,8 +87,11 @@ class StepJoiner:
 
     def due(self, now_s: float, timeout_s: float) -> list[Step]:
         """Steps whose desired command has waited longer than timeout_s (released incomplete)."""
-        keys = [k for k in sorted(self._pending) if self._pending[k]["desired"] is not None
-                and now_s - self._pending[k]["since"] >= timeout_s]
+        keys = [
+            k
+            for k in sorted(self._pending)
+            if self._pending[k]["desired"] is not None and now_s - self._pending[k]["since"] >= timeout_s
+        ]
         return self._release(keys)
 
     def _key_of(self, slot) -> int:
@@ -98,7 +103,7 @@ class StepJoiner:
             s = self._pending.pop(key)
             out.append(Step(key, tuple(s["desired"]), s["observed"], s["predicted"]))
             self._last_ns = key
-        if out:   # inputs of steps before the last released one can no longer be used
+        if out:  # inputs of steps before the last released one can no longer be used
             for k in [k for k in self._pending if k <= self._last_ns + self.tolerance_ns]:
                 del self._pending[k]
         return out

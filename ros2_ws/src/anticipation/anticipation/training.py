@@ -8,6 +8,7 @@ wall interferes; the target is the heading change over that step (rad, CCW), the
 "compass variation" of §3.3.4. The thesis does not say how commands were sampled;
 uniform over the 41 x 41 integer pairs is our choice.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,8 +19,11 @@ from khepera_learning.ffnn import FFNN, mse, train_backprop
 from .predictor import DEFAULT_IN_SCALE, save_anticipation
 
 # A 2 m square (thesis units of 0.1 m), the robot in its middle: no wall within reach.
-OPEN_SQUARE = {"name": "open_square", "start": {"x": 10, "y": 10, "theta": 0},
-               "boxes": [[0, 0, 20, 0.2, 0], [0, 19.8, 20, 20, 0], [0, 0, 0.2, 20, 0], [19.8, 0, 20, 20, 0]]}
+OPEN_SQUARE = {
+    "name": "open_square",
+    "start": {"x": 10, "y": 10, "theta": 0},
+    "boxes": [[0, 0, 20, 0.2, 0], [0, 19.8, 20, 20, 0], [0, 0, 0.2, 20, 0], [19.8, 0, 20, 20, 0]],
+}
 # Output range: the largest heading change of a [-20, 20] command maps to tanh's 0.05,
 # where tanh is linear to 1e-3: the heading change is linear in (right - left) on the
 # exact arc, and a 0-hidden tanh net fits it only where tanh is (with 0.5 the curvature
@@ -35,6 +39,7 @@ def heading_change_samples(n: int, seed: int = 0, profile=None, speed_limit: flo
     """(commands (n, 2) speed units, heading changes (n,) rad per step) from the simulator."""
     from khepera_sim.simulator import Simulator
     from khepera_sim.world import world_from_dict
+
     rng = np.random.default_rng(seed)
     lim = int(speed_limit)
     commands = rng.integers(-lim, lim + 1, size=(n, 2)).astype(float)
@@ -50,8 +55,16 @@ def heading_change_samples(n: int, seed: int = 0, profile=None, speed_limit: flo
     return commands, dtheta
 
 
-def train_anticipation(commands, dtheta, hidden: int = 0, schedule=SCHEDULE, seed: int = 0,
-                       in_scale: float = DEFAULT_IN_SCALE, mirror: bool = True, out_scale: float | None = None):
+def train_anticipation(
+    commands,
+    dtheta,
+    hidden: int = 0,
+    schedule=SCHEDULE,
+    seed: int = 0,
+    in_scale: float = DEFAULT_IN_SCALE,
+    mirror: bool = True,
+    out_scale: float | None = None,
+):
     """(net, genome, out_scale, history): the 2 -> hidden -> 1 tanh net trained by online
     back-propagation (khepera_learning.ffnn.train_backprop, one call per stage of
     `schedule`) on normalised data: commands * in_scale (the predictor's own input scaling,
@@ -82,11 +95,21 @@ def make_anticipation_model(path, n: int = 600, seed: int = 0, profile=None, hid
     """Sample, train and save an anticipation model file; returns (path, test MSE in rad^2
     on 20 % held-out samples)."""
     from khepera_common.profiles import get_profile
+
     prof = get_profile(profile)
     commands, dtheta = heading_change_samples(n, seed, prof)
     n_train = int(0.8 * n)
     net, genome, out_scale, _ = train_anticipation(commands[:n_train], dtheta[:n_train], hidden, seed=seed)
     test = mse(net, genome, commands[n_train:] * DEFAULT_IN_SCALE, (dtheta[n_train:] / out_scale)[:, None])
-    save_anticipation(path, net, genome, out_scale=out_scale, control_period_s=prof.control_period_s,
-                      profile=prof.name, samples=n, schedule=[list(s) for s in SCHEDULE], seed=seed)
-    return Path(path), test * out_scale ** 2
+    save_anticipation(
+        path,
+        net,
+        genome,
+        out_scale=out_scale,
+        control_period_s=prof.control_period_s,
+        profile=prof.name,
+        samples=n,
+        schedule=[list(s) for s in SCHEDULE],
+        seed=seed,
+    )
+    return Path(path), test * out_scale**2

@@ -18,6 +18,7 @@ Pipeline per frame (every step's choice where the thesis is silent is marked *):
    mapped to [-1, 1] (-1 = left edge); with fewer than BALL_MIN_PIXELS ball sub-pixels
    the ball is out of sight and x = -1, the extreme left (§4.5.1).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -25,20 +26,20 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-COARSE = (15, 20)             # rows, columns kept (§4.2.1: 20 x 15)
-LEARN = (6, 8)                # rows, columns for learning (§4.5.1: 8 x 6 x 3 = 144)
+COARSE = (15, 20)  # rows, columns kept (§4.2.1: 20 x 15)
+LEARN = (6, 8)  # rows, columns for learning (§4.5.1: 8 x 6 x 3 = 144)
 N_IMAGE_INPUTS = LEARN[0] * LEARN[1] * 3
 # Chosen from the camera (bench/bench_camera_latency.py, khepera_common README): q / r = 2
 # gives a gain of 0.73 per frame, the most smoothing that still detects the ball within
 # 2 frames of entering the view at every teleop turn rate (x1-x6) and 0.2-0.8 m; q / r = 0.1
 # (a gain of 0.27) never detected a ball beyond 0.5 m while turning at the teacher's rate.
-KALMAN_Q = 2e-2               # process variance per frame (values in [0, 1])
-KALMAN_R = 1e-2               # measurement variance (camera noise)
-BALL_HUE_TOL = 0.05           # |hue - red| on the circle, fraction of a turn (18 degrees)
+KALMAN_Q = 2e-2  # process variance per frame (values in [0, 1])
+KALMAN_R = 1e-2  # measurement variance (camera noise)
+BALL_HUE_TOL = 0.05  # |hue - red| on the circle, fraction of a turn (18 degrees)
 BALL_MIN_S = 0.5
 BALL_MIN_B = 0.2
 BALL_MIN_PIXELS = 1
-UNSEEN_X = -1.0               # §4.5.1: extreme left when the ball is out of range
+UNSEEN_X = -1.0  # §4.5.1: extreme left when the ball is out of range
 
 
 def rgb_to_hsb(rgb: np.ndarray) -> np.ndarray:
@@ -46,7 +47,7 @@ def rgb_to_hsb(rgb: np.ndarray) -> np.ndarray:
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"image must be (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL).astype(float)   # H 0..255 over the full circle
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV_FULL).astype(float)  # H 0..255 over the full circle
     return hsv / np.array([256.0, 255.0, 255.0])
 
 
@@ -72,19 +73,19 @@ def pool_hsb(hsb: np.ndarray, rows: int, cols: int) -> np.ndarray:
 
 @dataclass
 class KalmanState:
-    x: np.ndarray | None = None       # (15, 20, 3) estimate
-    p: np.ndarray | None = None       # its variance
+    x: np.ndarray | None = None  # (15, 20, 3) estimate
+    p: np.ndarray | None = None  # its variance
 
 
 def kalman_step(state: KalmanState, z: np.ndarray, q: float = KALMAN_Q, r: float = KALMAN_R) -> KalmanState:
     """One predict/update of the per-value random-walk filter; state in, state out."""
     if state.x is None:
         return KalmanState(z.copy(), np.full(z.shape, r))
-    assert state.p is not None                               # set together with x
+    assert state.p is not None  # set together with x
     p = state.p + q
     k = p / (p + r)
     innov = z - state.x
-    innov[..., 0] = (innov[..., 0] + 0.5) % 1.0 - 0.5        # hue: the short way round
+    innov[..., 0] = (innov[..., 0] + 0.5) % 1.0 - 0.5  # hue: the short way round
     x = state.x + k * innov
     x[..., 0] %= 1.0
     return KalmanState(x, (1.0 - k) * p)
@@ -118,5 +119,5 @@ class CameraPipeline:
         coarse = pool_hsb(rgb_to_hsb(rgb), *COARSE)
         self.state = kalman_step(self.state, coarse, self.q, self.r)
         x = self.state.x
-        assert x is not None                                     # kalman_step always sets it
+        assert x is not None  # kalman_step always sets it
         return learning_inputs(x), ball_x(x)

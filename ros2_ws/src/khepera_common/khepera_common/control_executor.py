@@ -22,6 +22,7 @@ callback must not `await` (coroutine callbacks that finish without awaiting are 
 Tasks (`create_task`, a future's done-callbacks) are run by the base executor's own spin
 step whenever any is pending.
 """
+
 from __future__ import annotations
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -32,11 +33,13 @@ from rclpy.waitable import NumberOfEntities
 
 # Per entity kind, in the order their callbacks run: the _Entities list, the WaitSet adder,
 # the kind get_ready_entities names, and the base executor's take function.
-_KINDS = (("subs", "add_subscription", "subscription", "_take_subscription"),
-          ("timers", "add_timer", "timer", "_take_timer"),
-          ("services", "add_service", "service", "_take_service"),
-          ("clients", "add_client", "client", "_take_client"),
-          ("guards", "add_guard_condition", "guard_condition", "_take_guard_condition"))
+_KINDS = (
+    ("subs", "add_subscription", "subscription", "_take_subscription"),
+    ("timers", "add_timer", "timer", "_take_timer"),
+    ("services", "add_service", "service", "_take_service"),
+    ("clients", "add_client", "client", "_take_client"),
+    ("guards", "add_guard_condition", "guard_condition", "_take_guard_condition"),
+)
 
 
 class CallbackAwaited(RuntimeError):
@@ -53,8 +56,10 @@ def _run(make_coroutine) -> None:
     except StopIteration:
         return
     coroutine.close()
-    raise CallbackAwaited("a callback awaited a future; the control executor (khepera_common.control_executor) "
-                          "runs callbacks synchronously: use the standard executor for this node")
+    raise CallbackAwaited(
+        "a callback awaited a future; the control executor (khepera_common.control_executor) "
+        "runs callbacks synchronously: use the standard executor for this node"
+    )
 
 
 class _Entities:
@@ -70,13 +75,24 @@ class _Entities:
         self.guards = [g for n in nodes for g in n.guards]
         self.waitables = [w for n in nodes for w in n.waitables]
         self.own_guards = [executor._guard, executor._sigint_gc]
-        count = NumberOfEntities(len(self.subs), len(self.guards) + len(self.own_guards), len(self.timers),
-                                 len(self.clients), len(self.services))
+        count = NumberOfEntities(
+            len(self.subs),
+            len(self.guards) + len(self.own_guards),
+            len(self.timers),
+            len(self.clients),
+            len(self.services),
+        )
         for w in self.waitables:
             count += w.get_num_entities()
-        self.wait_set = _rclpy.WaitSet(count.num_subscriptions, count.num_guard_conditions, count.num_timers,
-                                       count.num_clients, count.num_services, count.num_events,
-                                       executor.context.handle)
+        self.wait_set = _rclpy.WaitSet(
+            count.num_subscriptions,
+            count.num_guard_conditions,
+            count.num_timers,
+            count.num_clients,
+            count.num_services,
+            count.num_events,
+            executor.context.handle,
+        )
 
 
 class ControlExecutor(SingleThreadedExecutor):
@@ -91,8 +107,18 @@ class ControlExecutor(SingleThreadedExecutor):
     def _key(nodes) -> tuple:
         # The entities themselves, not counts or ids: a destroyed entity replaced by a new
         # one must rebuild (holding them here also keeps an id from being reused).
-        return tuple((n, tuple(n._subscriptions), tuple(n._timers), tuple(n._clients), tuple(n._services),
-                      tuple(n._guards), tuple(n.waitables)) for n in nodes)
+        return tuple(
+            (
+                n,
+                tuple(n._subscriptions),
+                tuple(n._timers),
+                tuple(n._clients),
+                tuple(n._services),
+                tuple(n._guards),
+                tuple(n.waitables),
+            )
+            for n in nodes
+        )
 
     def _current(self) -> _Entities:
         e = self._entities
@@ -101,7 +127,7 @@ class ControlExecutor(SingleThreadedExecutor):
         return e
 
     def _spin_once_impl(self, timeout_sec=None, wait_condition=lambda: False) -> None:
-        with self._tasks_lock:   # finished Tasks leave the list here (the base's generator drops them too)
+        with self._tasks_lock:  # finished Tasks leave the list here (the base's generator drops them too)
             if self._tasks:
                 self._tasks = [t for t in self._tasks if not (t[0].done() or t[0].cancelled())]
             pending = bool(self._tasks)

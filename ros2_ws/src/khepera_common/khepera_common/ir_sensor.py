@@ -7,6 +7,7 @@ Reading model (choices documented in the README):
 The floor is the reading with nothing in range (manual: about 100).
 Each sensor samples its ~30 degree aperture with three rays and keeps the strongest.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,12 +18,12 @@ from .model import DEFAULT_MODEL, KheperaModel
 def reflected_value(distance_m, model: KheperaModel = DEFAULT_MODEL):
     """Noise-free reflected value for an obstacle at distance_m (array), before the floor."""
     d = np.asarray(distance_m, dtype=float)
-    return np.interp(d, model.ir_curve_distance_m, model.ir_curve_value,
-                     left=float(model.ir_max_value), right=0.0)
+    return np.interp(d, model.ir_curve_distance_m, model.ir_curve_value, left=float(model.ir_max_value), right=0.0)
 
 
-def reading_from_distance(distance_m, floor, noise_sd, normal_draws=None,
-                          model: KheperaModel = DEFAULT_MODEL, reflectivity=1.0):
+def reading_from_distance(
+    distance_m, floor, noise_sd, normal_draws=None, model: KheperaModel = DEFAULT_MODEL, reflectivity=1.0
+):
     """Integer readings (uint16) for distances (..., 8); normal_draws: standard normals, same shape."""
     value = np.maximum(reflected_value(distance_m, model) * reflectivity, floor)
     if normal_draws is not None and noise_sd > 0:
@@ -33,7 +34,7 @@ def reading_from_distance(distance_m, floor, noise_sd, normal_draws=None,
 def distance_from_reading(raw, floor, model: KheperaModel = DEFAULT_MODEL):
     """Calibrated range in metres for raw readings: the curve inverted; inf at or below the floor."""
     raw = np.asarray(raw, dtype=float)
-    values = np.asarray(model.ir_curve_value)[::-1]        # increasing, for np.interp
+    values = np.asarray(model.ir_curve_value)[::-1]  # increasing, for np.interp
     distances = np.asarray(model.ir_curve_distance_m)[::-1]
     d = np.interp(raw, values, distances)
     return np.where(raw <= floor, np.inf, d)

@@ -5,6 +5,7 @@ With v = (vl + vr) / 2 and omega = (vr - vl) / L the robot moves on a circular a
 chord of that arc has length v dt sin(h) / h with h = omega dt / 2 and points along the
 mean heading theta + h. This form has no singularity at omega = 0 (straight line).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -61,5 +62,5 @@ def scale_to_limit(left, right, limit):
     if biggest <= limit or biggest == 0.0:
         return float(left), float(right), 1.0
     factor = float(limit) / biggest
-    clip = lambda x: min(max(x * factor, -float(limit)), float(limit))   # noqa: E731  (no ulp over)
+    clip = lambda x: min(max(x * factor, -float(limit)), float(limit))  # noqa: E731  (no ulp over)
     return clip(float(left)), clip(float(right)), factor

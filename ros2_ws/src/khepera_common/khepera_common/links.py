@@ -14,17 +14,19 @@ publishers}} (fully qualified topic names; the smallest count when a node has se
 endpoints on one topic). A tool that must not start a loop before every message can
 flow (the main job un-pausing the sim) asks each node and calls `unmatched()`.
 """
+
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
 
-LINKS_SERVICE = "links"           # private: /<node name>/links
+LINKS_SERVICE = "links"  # private: /<node name>/links
 
 
 @dataclass(frozen=True)
 class Link:
     """One topic of a loop: the node that publishes it and the nodes that read it."""
+
     topic: str
     writer: str
     readers: tuple
@@ -58,8 +60,9 @@ def parse_counts(text: str) -> dict:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"not a links answer: {exc}") from None
-    if not (isinstance(doc, dict) and isinstance(doc.get("publishers"), dict)
-            and isinstance(doc.get("subscriptions"), dict)):
+    if not (
+        isinstance(doc, dict) and isinstance(doc.get("publishers"), dict) and isinstance(doc.get("subscriptions"), dict)
+    ):
         raise ValueError(f"not a links answer: {text[:80]!r}")
     return doc
 
@@ -79,8 +82,10 @@ def unmatched(counts: dict, links) -> list:
             if have is None:
                 missing.append(f"{link.writer} has no publisher on {link.topic}")
             elif have < len(link.readers):
-                missing.append(f"{link.writer}'s publisher on {link.topic}: {have} of {len(link.readers)} readers "
-                               f"matched ({', '.join(link.readers)})")
+                missing.append(
+                    f"{link.writer}'s publisher on {link.topic}: {have} of {len(link.readers)} readers "
+                    f"matched ({', '.join(link.readers)})"
+                )
         for reader in link.readers:
             got = counts.get(reader)
             if got is None:

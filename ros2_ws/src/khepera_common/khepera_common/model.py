@@ -6,6 +6,7 @@ root); the thesis (Hartland 2010, section 3.3.4: integer wheel commands in [-20,
 Everything here is SI (metres, seconds, radians) except where the robot speaks its own
 units (speed units, encoder pulses, 10-bit sensor values), which the names say.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,8 +21,19 @@ DEG = math.pi / 180.0
 IR_ANGLES_DEG = (90.0, 45.0, 10.0, -10.0, -45.0, -90.0, -170.0, 170.0)
 
 # Manual section 3.1.8: reading vs distance to a white paper target, (value, mm).
-IR_CURVE = ((1023, 8), (1000, 10), (450, 20), (275, 30), (190, 40), (150, 50),
-            (125, 60), (110, 70), (100, 80), (90, 90), (80, 100))
+IR_CURVE = (
+    (1023, 8),
+    (1000, 10),
+    (450, 20),
+    (275, 30),
+    (190, 40),
+    (150, 50),
+    (125, 60),
+    (110, 70),
+    (100, 80),
+    (90, 90),
+    (80, 100),
+)
 
 
 @dataclass(frozen=True)
@@ -32,21 +44,21 @@ class KheperaModel:
     listed in the package README.
     """
 
-    body_radius_m: float = 0.035          # 70 mm diameter
+    body_radius_m: float = 0.035  # 70 mm diameter
     height_m: float = 0.030
     mass_kg: float = 0.080
-    wheel_base_m: float = 0.053           # sources give 51.6-56 mm; K-Team's 53 mm
-    speed_unit_m_s: float = 0.008         # 1 unit = 1 pulse / 10 ms = 8 mm/s
-    pulse_m: float = 0.00008              # 0.08 mm per encoder pulse
-    pulse_period_s: float = 0.010         # a speed unit counts pulses per 10 ms
-    protocol_speed_limit: int = 127       # the robot's own limit on D,l,r
+    wheel_base_m: float = 0.053  # sources give 51.6-56 mm; K-Team's 53 mm
+    speed_unit_m_s: float = 0.008  # 1 unit = 1 pulse / 10 ms = 8 mm/s
+    pulse_m: float = 0.00008  # 0.08 mm per encoder pulse
+    pulse_period_s: float = 0.010  # a speed unit counts pulses per 10 ms
+    protocol_speed_limit: int = 127  # the robot's own limit on D,l,r
     ir_angles_rad: tuple = tuple(a * DEG for a in IR_ANGLES_DEG)
     # The sensor's ~30 degree aperture, sampled by three rays (as Enki does).
     ir_ray_offsets_rad: tuple = (-15.0 * DEG, 0.0, 15.0 * DEG)
     ir_curve_value: tuple = tuple(float(v) for v, _ in IR_CURVE)
     ir_curve_distance_m: tuple = tuple(d / 1000.0 for _, d in IR_CURVE)
     ir_max_value: int = 1023
-    camera_height_m: float = 0.050        # turret camera lens above the floor
+    camera_height_m: float = 0.050  # turret camera lens above the floor
 
     @property
     def ir_range_m(self) -> float:

@@ -4,6 +4,7 @@ shut rclpy down; a bad parameter (also a malformed `-p` value or `--params-file`
 one-line message and exit code 2; `--help` prints the node's parameters without starting it;
 a node a launcher started ($KHEPERA_LAUNCHER_PID) gets SIGTERM when its parent dies
 (parent_death.py)."""
+
 from __future__ import annotations
 
 import os
@@ -35,6 +36,7 @@ def params_file_problem(ros_args) -> str | None:
     """A missing, unreadable or non-YAML --params-file, said in one line (rcl's own message
     for these ends in C source positions)."""
     import yaml
+
     for i, a in enumerate(ros_args):
         if a != "--params-file":
             continue
@@ -57,8 +59,10 @@ def params_file_problem(ros_args) -> str | None:
             where = f" at line {mark.line + 1}" if mark is not None else ""
             return f"params file {path}: not valid YAML{where}: {getattr(exc, 'problem', None) or exc}"
         if not _params_tree(data):
-            return (f"params file {path}: expected '<node name or /**>: {{ros__parameters: {{name: value}}}}' "
-                    f"at the top level")
+            return (
+                f"params file {path}: expected '<node name or /**>: {{ros__parameters: {{name: value}}}}' "
+                f"at the top level"
+            )
     return None
 
 
@@ -66,6 +70,7 @@ def param_override_problem(ros_args) -> str | None:
     """A `-p NAME:=VALUE` that rcl would refuse with a C-level error: no `:=`, or a VALUE
     that is not YAML (rcl parses it as YAML)."""
     import yaml
+
     for i, a in enumerate(ros_args):
         if a not in ("-p", "--param"):
             continue
@@ -76,9 +81,13 @@ def param_override_problem(ros_args) -> str | None:
         try:
             parsed = yaml.safe_load(value)
         except yaml.YAMLError as exc:
-            return f"parameter '{name.split(':')[-1]}': value {value!r} is not valid YAML ({getattr(exc, 'problem', exc)})"
+            return (
+                f"parameter '{name.split(':')[-1]}': value {value!r} is not valid YAML ({getattr(exc, 'problem', exc)})"
+            )
         if isinstance(parsed, dict):
-            return f"parameter '{name.split(':')[-1]}': value {value!r} is a mapping; give a number, string, bool or list"
+            return (
+                f"parameter '{name.split(':')[-1]}': value {value!r} is a mapping; give a number, string, bool or list"
+            )
     return None
 
 
@@ -133,7 +142,7 @@ EXECUTORS = ("standard", "control")
 
 
 def executor_choice(default: str) -> str:
-    """"standard" (rclpy's SingleThreadedExecutor) or "control" (khepera_common.
+    """ "standard" (rclpy's SingleThreadedExecutor) or "control" (khepera_common.
     control_executor); $KHEPERA_EXECUTOR overrides the node's default (to compare the two)."""
     choice = os.environ.get(EXECUTOR_ENV) or default
     if choice not in EXECUTORS:
@@ -145,8 +154,10 @@ def make_executor(choice: str):
     """The executor named by executor_choice (after rclpy.init: it needs the context)."""
     if choice == "control":
         from .control_executor import ControlExecutor
+
         return ControlExecutor()
     from rclpy.executors import SingleThreadedExecutor
+
     return SingleThreadedExecutor()
 
 
@@ -185,7 +196,7 @@ class StopOnSignal:
         while True:
             try:
                 if not os.read(self._read, 64):
-                    return                      # close(): the write end is gone
+                    return  # close(): the write end is gone
             except OSError:
                 return
             self._guard.trigger()
@@ -210,8 +221,15 @@ def spin_until_stopped(node: Node, executor, stop: StopOnSignal):
         executor.remove_node(node)
 
 
-def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callable[[Node], None] | None = None,
-             config_errors=(ParameterError,), topics=(), executor: str = "standard") -> int:
+def run_node(
+    factory: Callable[[], Node],
+    label: str,
+    args=None,
+    on_exit: Callable[[Node], None] | None = None,
+    config_errors=(ParameterError,),
+    topics=(),
+    executor: str = "standard",
+) -> int:
     """Construct the node with factory(), spin it, and clean up; returns the exit code.
 
     on_exit(node) runs before destroy_node (e.g. a recorder closing its bag). Exceptions
@@ -224,14 +242,14 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     user, ros = split_ros_args(argv)
     if "--help" in user or "-h" in user:
         return _print_help(factory, argv, topics)
-    if not parent_death.arm_from_environment():    # started by a launcher that is gone already
+    if not parent_death.arm_from_environment():  # started by a launcher that is gone already
         return parent_death.EXIT_LAUNCHER_GONE
     problem = params_file_problem(ros) or param_override_problem(ros)
     if problem:
         print(f"{label}: {problem}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     try:
-        choice = executor_choice(executor)   # checked before rclpy.init: a bad choice starts nothing
+        choice = executor_choice(executor)  # checked before rclpy.init: a bad choice starts nothing
     except ParameterError as exc:
         print(f"{label}: {exc}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
@@ -239,17 +257,17 @@ def run_node(factory: Callable[[], Node], label: str, args=None, on_exit: Callab
     try:
         # no rclpy signal handlers: StopOnSignal ends the spin (why: its docstring)
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:          # rclpy's RCLError: a -p value or params file rcl can't parse
+    except Exception as exc:  # rclpy's RCLError: a -p value or params file rcl can't parse
         if type(exc).__name__ != "RCLError":
             raise
         print(f"{label}: {_rcl_message(exc)}", file=sys.stderr)
         return EXIT_BAD_PARAMETER
     node: Node | None = None
     stop: StopOnSignal | None = None
-    spinner = None           # the executor object (`executor` names the choice)
+    spinner = None  # the executor object (`executor` names the choice)
     try:
         node = factory()
-        serve_links(node)        # ~/links: what its endpoints matched (links.py; the main job waits on it)
+        serve_links(node)  # ~/links: what its endpoints matched (links.py; the main job waits on it)
         stop = StopOnSignal(node)
         spinner = make_executor(choice)
         spin_until_stopped(node, spinner, stop)
@@ -291,6 +309,7 @@ class LogThrottle:
 
     def __init__(self, period_s: float = 1.0, clock=None):
         import time
+
         self.period_s = period_s
         self._clock = clock or time.monotonic
         self._last: dict = {}

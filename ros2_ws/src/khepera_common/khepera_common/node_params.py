@@ -17,6 +17,7 @@ What counts as unknown, as a ROS user expects it:
 An integer given for a double parameter (`-p speed_limit:=10`, or an INTEGER value from a
 `ros2 param set` of any client) is taken as that double, as rclcpp-based tools expect.
 """
+
 from __future__ import annotations
 
 import math
@@ -45,7 +46,7 @@ class HelpRequested(BaseException):
         self.node_name, self.specs = node_name, list(specs)
 
 
-_HELP_MODE = False     # set by node_main.run_node for `--help`
+_HELP_MODE = False  # set by node_main.run_node for `--help`
 
 
 def set_help_mode(on: bool):
@@ -60,7 +61,7 @@ class ParamSpec:
     description: str
     check: Callable[[Any], str | None] = lambda v: None
     read_only: bool = False
-    empty_type: Any = None     # rclpy Parameter.Type for a default of [] (type can't be inferred)
+    empty_type: Any = None  # rclpy Parameter.Type for a default of [] (type can't be inferred)
 
 
 def finite_range(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
@@ -71,6 +72,7 @@ def finite_range(lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
             left, right = "(" if lo_open else "[", ")" if hi_open else "]"
             return f"must be in {left}{lo}, {hi}{right}, got {v!r}"
         return None
+
     return check
 
 
@@ -79,13 +81,14 @@ def int_range(lo, hi):
         if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
             return f"must be an integer in [{lo}, {hi}], got {v!r}"
         return None
+
     return check
 
 
 # Names rclpy declares on an endpoint created with QoS overriding options: accepted as ROS's own.
 ROS_OWN_PREFIXES = ("qos_overrides.",)
 
-_command_line: list | None = None   # set by node_main.run_node; None: sys.argv
+_command_line: list | None = None  # set by node_main.run_node; None: sys.argv
 
 
 def set_command_line(argv):
@@ -142,6 +145,7 @@ def explicit_names(ros_args, node_fqn: str) -> set:
     names under its own (wildcard-free) name in a --params-file. A section whose name holds
     a '*' (`/**`) is shared by every node of the command line: what it gives is not 'by name'."""
     import yaml
+
     names = set()
     for i, arg in enumerate(ros_args[:-1]):
         rule = ros_args[i + 1]
@@ -154,7 +158,7 @@ def explicit_names(ros_args, node_fqn: str) -> set:
                 with open(rule, encoding="utf-8") as f:
                     data = yaml.safe_load(f)
             except (OSError, ValueError, yaml.YAMLError):
-                continue            # said by node_main.params_file_problem before rclpy starts
+                continue  # said by node_main.params_file_problem before rclpy starts
             for key, params in _sections(data):
                 if "*" not in key and _normal_key(key) == node_fqn:
                     names |= params
@@ -169,18 +173,20 @@ def _refuse_unknown(node, by_name: dict):
     """ParameterError for an override given to this node by name that it does not declare;
     a warning for one from a shared params section (meant for other nodes)."""
     overrides = getattr(node, "_parameter_overrides", {})
-    unknown = sorted(n for n in overrides if n not in by_name and not node.has_parameter(n)
-                     and not n.startswith(ROS_OWN_PREFIXES))
+    unknown = sorted(
+        n for n in overrides if n not in by_name and not node.has_parameter(n) and not n.startswith(ROS_OWN_PREFIXES)
+    )
     if not unknown:
         return
     fqn = node.get_fully_qualified_name()
     named = explicit_names(_ros_args_of_process(), fqn)
     refused = [n for n in unknown if n in named]
     if refused:
-        raise ParameterError(f"unknown parameter(s) {refused} for node '{node.get_name()}'; "
-                             f"known: {sorted(by_name)}")
-    node.get_logger().warning(f"ignoring parameter(s) {unknown} from a shared params section (a node name with "
-                              f"'*', e.g. /**): node '{fqn}' does not declare them")
+        raise ParameterError(f"unknown parameter(s) {refused} for node '{node.get_name()}'; known: {sorted(by_name)}")
+    node.get_logger().warning(
+        f"ignoring parameter(s) {unknown} from a shared params section (a node name with "
+        f"'*', e.g. /**): node '{fqn}' does not declare them"
+    )
 
 
 def _declared_type(spec: ParamSpec):
@@ -205,13 +211,17 @@ class UndeclaredParameter(ParameterNotDeclaredException):
     message that names the parameter: rclpy's says "undeclared parameter(s): []"."""
 
     def __init__(self, name: str, node_fqn: str):
-        Exception.__init__(self, f"parameter '{name}' is not declared by node '{node_fqn}' "
-                                 f"(`ros2 param list {node_fqn}` shows those it has)")
+        Exception.__init__(
+            self,
+            f"parameter '{name}' is not declared by node '{node_fqn}' "
+            f"(`ros2 param list {node_fqn}` shows those it has)",
+        )
 
 
 def _pre_set(node):
     """rclpy's pre-set callback: refuse an undeclared name, naming it; an integer for a double
     parameter becomes that double (ros2cli sends `param set NODE x 10` as an integer)."""
+
     def pre_set(params):
         out = []
         for p in params:
@@ -222,6 +232,7 @@ def _pre_set(node):
                 raise UndeclaredParameter(p.name, node.get_fully_qualified_name())
             out.append(as_declared_type(p, Parameter.Type(node.describe_parameter(p.name).type)))
         return out
+
     return pre_set
 
 
@@ -236,10 +247,10 @@ def _declare(node, spec: ParamSpec):
             value = node.declare_parameter(spec.name, spec.empty_type, descriptor).value
             return [] if value is None else list(value)
         value = node.declare_parameter(spec.name, spec.default, descriptor).value
-    except Exception as exc:   # rclpy raises its own type errors for a wrong override type
+    except Exception as exc:  # rclpy raises its own type errors for a wrong override type
         raise ParameterError(f"parameter '{spec.name}': {exc}") from None
     if value is None and isinstance(spec.default, (list, tuple)):
-        value = []          # `-p name:=[]` comes as a value of no type: an empty list
+        value = []  # `-p name:=[]` comes as a value of no type: an empty list
     return value
 
 

@@ -4,6 +4,7 @@ Between two readings each wheel rolled pulses * pulse_m; with constant speeds ov
 interval the pose moves on the exact arc (kinematics.integrate_pose). Counts are 32-bit
 on the robot: deltas are unwrapped modulo 2**32 so a wrap-around is not a jump.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,14 +14,14 @@ import numpy as np
 from .kinematics import integrate_pose
 from .model import DEFAULT_MODEL, KheperaModel
 
-COUNTER_MODULUS = 2 ** 32
+COUNTER_MODULUS = 2**32
 
 
 @dataclass(frozen=True)
 class OdometryState:
-    pose: tuple = (0.0, 0.0, 0.0)       # x m, y m, theta rad in the odom frame
-    encoders: tuple | None = None        # last counts (left, right), None before the first
-    twist: tuple = (0.0, 0.0)            # v m/s, omega rad/s over the last interval
+    pose: tuple = (0.0, 0.0, 0.0)  # x m, y m, theta rad in the odom frame
+    encoders: tuple | None = None  # last counts (left, right), None before the first
+    twist: tuple = (0.0, 0.0)  # v m/s, omega rad/s over the last interval
 
 
 def counter_delta(new: int, old: int) -> int:
@@ -29,8 +30,7 @@ def counter_delta(new: int, old: int) -> int:
     return d - COUNTER_MODULUS if d >= COUNTER_MODULUS // 2 else d
 
 
-def odometry_step(state: OdometryState, encoders, dt_s: float,
-                  model: KheperaModel = DEFAULT_MODEL) -> OdometryState:
+def odometry_step(state: OdometryState, encoders, dt_s: float, model: KheperaModel = DEFAULT_MODEL) -> OdometryState:
     """New state after a reading `encoders` (left, right pulses) taken dt_s after the last."""
     encoders = (int(encoders[0]), int(encoders[1]))
     if state.encoders is None:

@@ -21,6 +21,7 @@ Choices:
 - Arming happens after the fork, so a launcher that died in between is missed by the
   kernel; hence the check, once armed, that the launcher is still the parent (or alive).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -29,9 +30,9 @@ import signal
 import sys
 
 LAUNCHER_ENV = "KHEPERA_LAUNCHER_PID"
-PR_SET_PDEATHSIG = 1              # <linux/prctl.h>
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 DEATH_SIGNAL = signal.SIGTERM
-EXIT_LAUNCHER_GONE = 143          # as if the signal had come (128 + SIGTERM)
+EXIT_LAUNCHER_GONE = 143  # as if the signal had come (128 + SIGTERM)
 
 
 def arm(sig: int = DEATH_SIGNAL) -> bool:
@@ -42,7 +43,7 @@ def arm(sig: int = DEATH_SIGNAL) -> bool:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         return libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
-    except (OSError, AttributeError):           # no libc prctl to call
+    except (OSError, AttributeError):  # no libc prctl to call
         return False
 
 
@@ -82,7 +83,7 @@ def main(argv) -> int:
     pid = launcher_pid()
     if pid is not None:
         arm()
-        if os.getppid() != pid:          # the launcher died before we were armed
+        if os.getppid() != pid:  # the launcher died before we were armed
             return EXIT_LAUNCHER_GONE
     try:
         os.execv(argv[1], argv[1:])

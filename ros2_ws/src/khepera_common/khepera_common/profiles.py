@@ -29,6 +29,7 @@ The simulator, the batch engine and the sim node take a profile (or its name) an
 everything above from it; `command_mode` ("rint" | "trunc" | "float") is what their step
 functions apply to each command.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,7 +42,7 @@ from .model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBST
 COVERAGE_MODES = ("centre", "footprint")
 COMMAND_KINDS = ("integer", "float")
 ROUNDING_MODES = ("rint", "trunc")
-COMMAND_MODES = ("rint", "trunc", "float")      # what a step function applies
+COMMAND_MODES = ("rint", "trunc", "float")  # what a step function applies
 COMMAND_MODE_CODE = {"rint": 0, "trunc": 1, "float": 2}
 
 
@@ -66,8 +67,12 @@ class Profile:
     def __post_init__(self):
         def bad(field, why):
             raise ProfileError(f"profile '{self.name}': {field} {why}")
-        if not (isinstance(self.control_period_s, (int, float)) and math.isfinite(self.control_period_s)
-                and 0 < self.control_period_s <= 1.0):
+
+        if not (
+            isinstance(self.control_period_s, (int, float))
+            and math.isfinite(self.control_period_s)
+            and 0 < self.control_period_s <= 1.0
+        ):
             bad("control_period_s", f"must be in (0, 1] s, got {self.control_period_s!r}")
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 100):
             bad("substeps", f"must be an integer in [1, 100], got {self.substeps!r}")
@@ -92,8 +97,9 @@ class Profile:
         return replace(base, ir_curve_distance_m=tuple(d * self.ir_range_scale for d in base.ir_curve_distance_m))
 
     def noise(self) -> NoiseModel:
-        return NoiseModel(ir_sd=float(self.ir_sd), wheel_sd_units=float(self.wheel_sd_units),
-                          ir_floor=float(self.ir_floor))
+        return NoiseModel(
+            ir_sd=float(self.ir_sd), wheel_sd_units=float(self.wheel_sd_units), ir_floor=float(self.ir_floor)
+        )
 
     @property
     def command_mode(self) -> str:
@@ -111,8 +117,13 @@ class Profile:
 
     def engine_kwargs(self) -> dict:
         """Keyword arguments of Simulator / BatchEngine / run_episodes for this profile."""
-        return dict(model=self.model(), noise=self.noise(), control_period_s=float(self.control_period_s),
-                    substeps=int(self.substeps), command_mode=self.command_mode)
+        return dict(
+            model=self.model(),
+            noise=self.noise(),
+            control_period_s=float(self.control_period_s),
+            substeps=int(self.substeps),
+            command_mode=self.command_mode,
+        )
 
     def with_changes(self, **changes) -> "Profile":
         return replace(self, **changes)
@@ -124,7 +135,8 @@ class Profile:
 KHEPERA_II = Profile(
     "khepera_ii",
     description="the physical Khepera II: khepera_common.model's constants (0.1 s step, 8 mm/s per unit, "
-                "IR sd 10, wheel sd 0.1 unit, integers rounded half to even, centre coverage)")
+    "IR sd 10, wheel sd 0.1 unit, integers rounded half to even, centre coverage)",
+)
 
 # Chosen on the undisturbed chapter-3 results only (khepera_sim README, "Calibration
 # profiles"): 4 cm per step at speed 20 (doc/fidelity.md §B: dt 0.25 s brings Table 3.1's
@@ -141,7 +153,8 @@ THESIS = Profile(
     wheel_sd_units=0.0005,
     commands="integer",
     rounding="rint",
-    description="calibrated on Tables 3.1/3.2 and the §3.5 anticipation error (khepera_sim README)")
+    description="calibrated on Tables 3.1/3.2 and the §3.5 anticipation error (khepera_sim README)",
+)
 
 PROFILES = {p.name: p for p in (KHEPERA_II, THESIS)}
 DEFAULT_PROFILE = "khepera_ii"
@@ -158,14 +171,16 @@ def get_profile(profile: "Profile | str | None" = None) -> Profile:
     raise ProfileError(f"unknown profile {profile!r}; known: {', '.join(sorted(PROFILES))}")
 
 
-def resolve_engine_args(profile=None, model=None, noise=None, control_period_s=None, substeps=None,
-                        command_mode=None) -> dict:
+def resolve_engine_args(
+    profile=None, model=None, noise=None, control_period_s=None, substeps=None, command_mode=None
+) -> dict:
     """The engine settings: from `profile` (default khepera_ii), with any argument that is
     given explicitly (not None) taking its place. Used by Simulator, BatchEngine and
     run_episodes so that a profile and explicit constants combine the same way in all three."""
     base = get_profile(profile).engine_kwargs()
-    given = dict(model=model, noise=noise, control_period_s=control_period_s, substeps=substeps,
-                 command_mode=command_mode)
+    given = dict(
+        model=model, noise=noise, control_period_s=control_period_s, substeps=substeps, command_mode=command_mode
+    )
     out = {k: (base[k] if v is None else v) for k, v in given.items()}
     if out["command_mode"] not in COMMAND_MODES:
         raise ProfileError(f"command_mode must be one of {COMMAND_MODES}, got {out['command_mode']!r}")

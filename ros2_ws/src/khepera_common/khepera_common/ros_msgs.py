@@ -1,5 +1,6 @@
 """Conversions between the core's numpy values and ROS messages, and the named QoS
 profiles; shared by the simulator and driver nodes so both publish the same thing."""
+
 from __future__ import annotations
 
 import array
@@ -10,15 +11,22 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion
 from khepera_msgs.msg import HeadingChange, Proximity, WheelSpeeds
 from nav_msgs.msg import Odometry
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
-SENSOR_QOS = qos_profile_sensor_data                      # proximity, camera: latest wins
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)          # odometry, state
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)        # wheel_cmd, cmd_vel
+SENSOR_QOS = qos_profile_sensor_data  # proximity, camera: latest wins
+STATE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)  # odometry, state
+COMMAND_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)  # wheel_cmd, cmd_vel
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -87,10 +95,18 @@ def image_to_array(msg: Image) -> np.ndarray:
 
 # --- frames and views (tf, markers) ---------------------------------------------------------------
 # tf2's own QoS: /tf reliable, depth 100; /tf_static and the world markers latched.
-TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 def robot_frames(robot: str) -> tuple[str, str]:
@@ -101,6 +117,7 @@ def robot_frames(robot: str) -> tuple[str, str]:
 def transform_msg(time_s, parent: str, child: str, pose):
     """geometry_msgs/TransformStamped of a planar pose (x m, y m, theta rad) of child in parent."""
     from geometry_msgs.msg import TransformStamped
+
     msg = TransformStamped()
     msg.header.stamp, msg.header.frame_id = stamp(time_s), parent
     msg.child_frame_id = child
@@ -113,6 +130,7 @@ def tf_message(transforms):
     """tf2_msgs/TFMessage (the workspace builds it from the upstream definition where no
     tf2_msgs is installed); imported here so that nodes without /tf never need it."""
     from tf2_msgs.msg import TFMessage
+
     return TFMessage(transforms=list(transforms))
 
 
@@ -137,6 +155,7 @@ class CdrTemplate:
         """doubles: [(sub-message, attribute)] of float64 fields; stamps: [builtin_interfaces/Time]."""
         import struct
         from rclpy.serialization import serialize_message
+
         self._pack = struct.pack_into
         for k, (obj, attr) in enumerate(doubles):
             setattr(obj, attr, 987654.0 + k / 64.0)
@@ -153,8 +172,13 @@ class CdrTemplate:
             return at
 
         self._double_at = [offset(struct.pack("<d", 987654.0 + k / 64.0), f"double {k}") for k in range(len(doubles))]
-        self._stamp_at = [(offset(struct.pack("<i", 1_900_000_000 + k), f"sec {k}"),
-                           offset(struct.pack("<I", 999_000_000 + k), f"nanosec {k}")) for k in range(len(stamps))]
+        self._stamp_at = [
+            (
+                offset(struct.pack("<i", 1_900_000_000 + k), f"sec {k}"),
+                offset(struct.pack("<I", 999_000_000 + k), f"nanosec {k}"),
+            )
+            for k in range(len(stamps))
+        ]
         self._buf = bytearray(raw)
 
     def bytes(self, values, time_s=None) -> bytes:
@@ -179,6 +203,7 @@ class IrMarker:
     def __init__(self, frame_id: str, model, ns: str = "ir"):
         from geometry_msgs.msg import Point
         from visualization_msgs.msg import Marker
+
         self.msg = msg = Marker()
         msg.header.frame_id = frame_id
         msg.ns, msg.id, msg.type, msg.action = ns, 0, Marker.LINE_LIST, Marker.ADD
@@ -200,7 +225,7 @@ class IrMarker:
         values: list[float] = []
         reach = self.reach
         if hasattr(range_m, "tolist"):
-            range_m = range_m.tolist()          # Python floats: numpy scalars are slow one by one
+            range_m = range_m.tolist()  # Python floats: numpy scalars are slow one by one
         for (px, py, ca, sa), r in zip(self._rays, range_m):
             length = (r if r < reach else reach) if math.isfinite(r) else 0.0
             values += (px + length * ca, py + length * sa)
@@ -211,6 +236,7 @@ def ir_marker(time_s, frame_id: str, model, range_m, ns: str = "ir"):
     """One IR Marker message (nodes keep an IrMarker and publish its bytes)."""
     from rclpy.serialization import deserialize_message
     from visualization_msgs.msg import Marker
+
     return deserialize_message(IrMarker(frame_id, model, ns).update(time_s, range_m), Marker)
 
 
@@ -223,8 +249,12 @@ class TfChain:
         msg = tf_message([transform_msg(0.0, parent, child, (0.0, 0.0, 0.0)) for parent, child in self.pairs])
         slots = []
         for t in msg.transforms:
-            slots += [(t.transform.translation, "x"), (t.transform.translation, "y"),
-                      (t.transform.rotation, "z"), (t.transform.rotation, "w")]
+            slots += [
+                (t.transform.translation, "x"),
+                (t.transform.translation, "y"),
+                (t.transform.rotation, "z"),
+                (t.transform.rotation, "w"),
+            ]
         self._template = CdrTemplate(msg, slots, [t.header.stamp for t in msg.transforms])
 
     def update(self, time_s, poses) -> bytes:

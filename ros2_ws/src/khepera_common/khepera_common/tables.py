@@ -1,5 +1,6 @@
 """Markdown tables and the figures in them, one place for every report the commands write
 (khepera_experiments' tables, lbd_training train's report)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -11,6 +11,7 @@ backoff_max_s); `events` collects what happened, for the node to log and report.
 A file's end is a drop too: with loop=True it is reopened at once (and counted), with
 loop=False it stays closed ("ended").
 """
+
 from __future__ import annotations
 
 import os
@@ -46,15 +47,22 @@ def to_rgb(frame_bgr: np.ndarray, width: int = 0, height: int = 0) -> np.ndarray
 
 
 class FrameSource:
-    def __init__(self, source: str, loop: bool = True, backoff_min_s: float = 0.5, backoff_max_s: float = 5.0,
-                 max_failures: int = 5, clock=time.monotonic):
+    def __init__(
+        self,
+        source: str,
+        loop: bool = True,
+        backoff_min_s: float = 0.5,
+        backoff_max_s: float = 5.0,
+        max_failures: int = 5,
+        clock=time.monotonic,
+    ):
         self.kind = classify(source)
         if not 0 < backoff_min_s <= backoff_max_s:
             raise ValueError(f"need 0 < backoff_min_s <= backoff_max_s, got {backoff_min_s}, {backoff_max_s}")
         self.source = source.strip()
         self.loop = loop
         self.backoff_min_s, self.backoff_max_s = backoff_min_s, backoff_max_s
-        self.max_failures = max_failures          # failed reads in a row before the source is reopened
+        self.max_failures = max_failures  # failed reads in a row before the source is reopened
         self.clock = clock
         self.cap = None
         self.next_attempt = 0.0
@@ -62,7 +70,7 @@ class FrameSource:
         self.read_failures = 0
         self.ended = False
         self.counters = dict(frames=0, opens=0, drops=0, restarts=0)
-        self.events = []                          # (level, text)
+        self.events = []  # (level, text)
         self.last_error = ""
 
     @property
@@ -84,7 +92,7 @@ class FrameSource:
             cap.release()
             return self._open_failed(now, f"cannot open camera source {self.source!r} ({self.kind})")
         if self.kind != "file":
-            cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)     # live: the newest frame, not a queued one
+            cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # live: the newest frame, not a queued one
         self.cap = cap
         self.open_failures = self.read_failures = 0
         self.counters["opens"] += 1

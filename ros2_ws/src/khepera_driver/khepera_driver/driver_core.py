@@ -17,6 +17,7 @@ the last command, clamped to speed_limit and rounded (the robot runs integers), 
 
 set_command() may be called from any thread. shutdown() sends D,0,0 and closes the port.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -52,16 +53,16 @@ class DriverConfig:
     """Settings of the driver core; each is a node parameter of the same name."""
 
     control_period_s: float = 0.1
-    speed_limit: float = 20.0             # speed units; the thesis uses +-20, the robot +-127
-    command_timeout_s: float = 1.0        # watchdog; 0 disables
-    retries: int = 3                      # resends after the first attempt
-    reply_timeout_s: float = 0.2          # per attempt
-    reads_per_attempt: int = 3            # lines read per attempt before resending
+    speed_limit: float = 20.0  # speed units; the thesis uses +-20, the robot +-127
+    command_timeout_s: float = 1.0  # watchdog; 0 disables
+    retries: int = 3  # resends after the first attempt
+    reply_timeout_s: float = 0.2  # per attempt
+    reads_per_attempt: int = 3  # lines read per attempt before resending
     poll_encoders: bool = True
     poll_ambient: bool = False
-    link_lost_after: int = 3              # failed cycles in a row before the port is reopened
-    command_refresh_s: float = 1.0        # resend an unchanged D this often (a robot that reset
-                                          # itself forgets its speeds); 0 = only on change
+    link_lost_after: int = 3  # failed cycles in a row before the port is reopened
+    command_refresh_s: float = 1.0  # resend an unchanged D this often (a robot that reset
+    # itself forgets its speeds); 0 = only on change
     backoff_min_s: float = 0.2
     backoff_max_s: float = 5.0
     pulse_m: float = DEFAULT_MODEL.pulse_m
@@ -80,14 +81,22 @@ class DriverConfig:
         positive("backoff_max_s", 600.0)
         positive("pulse_m", 0.01)
         positive("wheel_base_m", 1.0)
-        if not (isinstance(self.command_refresh_s, (int, float)) and math.isfinite(self.command_refresh_s)
-                and self.command_refresh_s >= 0):
-            raise ValueError(f"command_refresh_s must be >= 0 s (0: send D only on change), got "
-                             f"{self.command_refresh_s!r}")
-        if not (isinstance(self.command_timeout_s, (int, float)) and math.isfinite(self.command_timeout_s)
-                and self.command_timeout_s >= 0):
-            raise ValueError(f"command_timeout_s must be >= 0 s (0 disables the watchdog), got "
-                             f"{self.command_timeout_s!r}")
+        if not (
+            isinstance(self.command_refresh_s, (int, float))
+            and math.isfinite(self.command_refresh_s)
+            and self.command_refresh_s >= 0
+        ):
+            raise ValueError(
+                f"command_refresh_s must be >= 0 s (0: send D only on change), got {self.command_refresh_s!r}"
+            )
+        if not (
+            isinstance(self.command_timeout_s, (int, float))
+            and math.isfinite(self.command_timeout_s)
+            and self.command_timeout_s >= 0
+        ):
+            raise ValueError(
+                f"command_timeout_s must be >= 0 s (0 disables the watchdog), got {self.command_timeout_s!r}"
+            )
         for name, lo, hi in (("retries", 0, 20), ("reads_per_attempt", 1, 20), ("link_lost_after", 1, 1000)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
@@ -113,14 +122,14 @@ def executed_units(command, limit: float) -> tuple[int, int]:
 @dataclass
 class CycleResult:
     state: LinkState
-    ok: bool = False                       # every request of this cycle was answered
-    proximity: tuple | None = None         # 8 raw values
+    ok: bool = False  # every request of this cycle was answered
+    proximity: tuple | None = None  # 8 raw values
     ambient: tuple | None = None
-    encoders: tuple | None = None          # pulses
+    encoders: tuple | None = None  # pulses
     odometry: OdometryState | None = None  # khepera_common.odometry state after this cycle's H
-    odometry_time_s: float | None = None   # clock time of that H reading
-    executed: tuple | None = None          # speeds the robot acknowledged (None: unknown)
-    events: list = field(default_factory=list)   # (level, text): level debug/info/warn/error
+    odometry_time_s: float | None = None  # clock time of that H reading
+    executed: tuple | None = None  # speeds the robot acknowledged (None: unknown)
+    events: list = field(default_factory=list)  # (level, text): level debug/info/warn/error
 
 
 class DriverCore:
@@ -131,13 +140,14 @@ class DriverCore:
         self.transport = transport
         self.clock = clock
         self.stats = LinkStats()
-        self.client = Client(transport, config.retries, config.reply_timeout_s, config.reads_per_attempt,
-                             stats=self.stats)
+        self.client = Client(
+            transport, config.retries, config.reply_timeout_s, config.reads_per_attempt, stats=self.stats
+        )
         self.state = LinkState.DISCONNECTED
         self._lock = threading.Lock()
         self._command = (0.0, 0.0)
         self._command_time = None
-        self.sent = None                  # speeds the robot last acknowledged; None = unknown
+        self.sent = None  # speeds the robot last acknowledged; None = unknown
         self.sent_time = -math.inf
         self.watchdog_stopped = False
         self.model = dataclasses.replace(DEFAULT_MODEL, pulse_m=config.pulse_m, wheel_base_m=config.wheel_base_m)
@@ -147,8 +157,9 @@ class DriverCore:
         self.consecutive_failures = 0
         self.connect_failures = 0
         self.next_attempt = 0.0
-        self.counters = dict(cycles=0, ok_cycles=0, failed_cycles=0, connects=0, link_losses=0,
-                             encoder_jumps=0, rejected_commands=0)
+        self.counters = dict(
+            cycles=0, ok_cycles=0, failed_cycles=0, connects=0, link_losses=0, encoder_jumps=0, rejected_commands=0
+        )
         self.last_event = ""
 
     # --- commands (any thread) -----------------------------------------------------
@@ -231,17 +242,21 @@ class DriverCore:
         """Odometry from a new H reading at clock time t (khepera_common.odometry, the sim's own)."""
         st = self.odom
         if st.encoders is None:
-            self.odom = odometry_step(st, counts, 1.0, self.model)           # baseline only
+            self.odom = odometry_step(st, counts, 1.0, self.model)  # baseline only
         else:
             dt = t - self.odom_time
             dl, dr = counter_delta(counts[0], st.encoders[0]), counter_delta(counts[1], st.encoders[1])
             limit = MAX_PULSES_PER_S * max(dt, 0.0) + JUMP_MARGIN_PULSES
             if abs(dl) > limit or abs(dr) > limit:
                 self.counters["encoder_jumps"] += 1
-                self._event(result, "warn", f"encoder counts jumped by ({dl}, {dr}) pulses in {dt:.2f} s "
-                                            f"(robot reset?); odometry re-baselined, pose kept")
+                self._event(
+                    result,
+                    "warn",
+                    f"encoder counts jumped by ({dl}, {dr}) pulses in {dt:.2f} s "
+                    f"(robot reset?); odometry re-baselined, pose kept",
+                )
                 self.odom = OdometryState(st.pose, (int(counts[0]), int(counts[1])), (0.0, 0.0))
-                self.sent = None                  # a reset robot forgot its speeds: send them again
+                self.sent = None  # a reset robot forgot its speeds: send them again
             elif dt > 0:
                 self.odom = odometry_step(st, counts, dt, self.model)
         self.odom_time = t
@@ -258,7 +273,7 @@ class DriverCore:
             self.versions = c.request("B")
             c.request("D", 0, 0)
             self.sent, self.sent_time = (0, 0), now
-            self.odom = OdometryState(self.odom.pose, None, (0.0, 0.0))    # counts may have restarted
+            self.odom = OdometryState(self.odom.pose, None, (0.0, 0.0))  # counts may have restarted
             if self.config.poll_encoders:
                 self._integrate(c.request("H"), now, result)
         except (LinkError, RequestFailed) as e:
@@ -267,20 +282,29 @@ class DriverCore:
             self.connect_failures += 1
             delay = min(self.config.backoff_max_s, self.config.backoff_min_s * 2 ** min(self.connect_failures - 1, 30))
             self.next_attempt = now + delay
-            hint = "" if isinstance(e, LinkError) else \
-                " (the port opened but no valid reply came: robot off, or baud/stop bits differ?)"
+            hint = (
+                ""
+                if isinstance(e, LinkError)
+                else " (the port opened but no valid reply came: robot off, or baud/stop bits differ?)"
+            )
             self.stats.note(str(e))
-            level = "error" if self.connect_failures in (1, 2, 4, 8, 16) or self.connect_failures % 32 == 0 \
-                else "debug"
-            self._event(result, level, f"connect attempt {self.connect_failures} failed: {e}{hint}; "
-                                       f"next try in {delay:.1f} s")
+            level = "error" if self.connect_failures in (1, 2, 4, 8, 16) or self.connect_failures % 32 == 0 else "debug"
+            self._event(
+                result,
+                level,
+                f"connect attempt {self.connect_failures} failed: {e}{hint}; next try in {delay:.1f} s",
+            )
             return
         self.state = LinkState.OK
         self.connect_failures = 0
         self.consecutive_failures = 0
         self.counters["connects"] += 1
-        self._event(result, "info", f"connected to {self._describe()}: BIOS {self.versions[0]}, protocol "
-                               f"{self.versions[1]}; motors stopped until the first command")
+        self._event(
+            result,
+            "info",
+            f"connected to {self._describe()}: BIOS {self.versions[0]}, protocol "
+            f"{self.versions[1]}; motors stopped until the first command",
+        )
 
     def _describe(self):
         d = getattr(self.transport, "describe", None)
@@ -309,7 +333,7 @@ class DriverCore:
 
     def _lose_link(self, why: str, now, result):
         if self.transport.is_open:
-            try:                                   # best effort: the port may still carry it
+            try:  # best effort: the port may still carry it
                 self.client.request("D", 0, 0, retries=0)
             except (RequestFailed, LinkError):
                 pass
@@ -329,7 +353,7 @@ class DriverCore:
             if self.transport.is_open:
                 self.client.request("D", 0, 0, retries=1)
                 self.sent = (0, 0)
-        except Exception:       # noqa: BLE001  last resort, the caller already reports the error
+        except Exception:  # noqa: BLE001  last resort, the caller already reports the error
             self.sent = None
 
     # --- shutdown -------------------------------------------------------------------
@@ -359,13 +383,27 @@ class DriverCore:
             level, message = OK_LEVEL, "connected; motors stopped by the command watchdog"
         else:
             level, message = OK_LEVEL, "connected"
-        values = dict(state=self.state.value, port=self._describe(),
-                      bios_version=self.versions[0] if self.versions else "",
-                      protocol_version=self.versions[1] if self.versions else "",
-                      executed=str(self.sent), watchdog_stopped=self.watchdog_stopped,
-                      consecutive_failures=self.consecutive_failures, connect_failures=self.connect_failures,
-                      requests=s.requests, replies=s.replies, retries=s.retries, timeouts=s.timeouts,
-                      garbage_lines=s.garbage, echo_mismatches=s.echo_mismatches, error_lines=s.error_lines,
-                      failed_requests=s.failed_requests, bytes_out=s.bytes_out, bytes_in=s.bytes_in,
-                      last_error=s.last_error, last_event=self.last_event, **self.counters)
+        values = dict(
+            state=self.state.value,
+            port=self._describe(),
+            bios_version=self.versions[0] if self.versions else "",
+            protocol_version=self.versions[1] if self.versions else "",
+            executed=str(self.sent),
+            watchdog_stopped=self.watchdog_stopped,
+            consecutive_failures=self.consecutive_failures,
+            connect_failures=self.connect_failures,
+            requests=s.requests,
+            replies=s.replies,
+            retries=s.retries,
+            timeouts=s.timeouts,
+            garbage_lines=s.garbage,
+            echo_mismatches=s.echo_mismatches,
+            error_lines=s.error_lines,
+            failed_requests=s.failed_requests,
+            bytes_out=s.bytes_out,
+            bytes_in=s.bytes_in,
+            last_error=s.last_error,
+            last_event=self.last_event,
+            **self.counters,
+        )
         return level, message, values

@@ -6,6 +6,7 @@ acknowledged) and /diagnostics; subscribes R/wheel_cmd and R/cmd_vel. The serial
 runs in one poll thread (DriverCore.cycle() each control period); ROS callbacks only
 store the latest command. On shutdown (SIGINT, SIGTERM) the robot is told D,0,0.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,18 +34,27 @@ from .transport import BAUDS, SerialTransport
 
 DIAGNOSTICS_QOS = rm.STATE_QOS
 
-CORE_PARAMS = {   # node parameter -> DriverConfig field
-    "control_period_s": "control_period_s", "speed_limit": "speed_limit", "command_timeout_s": "command_timeout_s",
-    "retries": "retries", "reply_timeout_s": "reply_timeout_s", "poll_encoders": "poll_encoders",
-    "poll_ambient": "poll_ambient", "link_lost_after": "link_lost_after",
-    "reconnect_backoff_min_s": "backoff_min_s", "reconnect_backoff_max_s": "backoff_max_s",
-    "pulse_m": "pulse_m", "wheel_base_m": "wheel_base_m", "command_refresh_s": "command_refresh_s",
+CORE_PARAMS = {  # node parameter -> DriverConfig field
+    "control_period_s": "control_period_s",
+    "speed_limit": "speed_limit",
+    "command_timeout_s": "command_timeout_s",
+    "retries": "retries",
+    "reply_timeout_s": "reply_timeout_s",
+    "poll_encoders": "poll_encoders",
+    "poll_ambient": "poll_ambient",
+    "link_lost_after": "link_lost_after",
+    "reconnect_backoff_min_s": "backoff_min_s",
+    "reconnect_backoff_max_s": "backoff_max_s",
+    "pulse_m": "pulse_m",
+    "wheel_base_m": "wheel_base_m",
+    "command_refresh_s": "command_refresh_s",
 }
 
 
 def one_of(*options):
     def check(v):
         return None if v in options else f"must be one of {', '.join(repr(o) for o in options)}, got {v!r}"
+
     return check
 
 
@@ -63,16 +73,35 @@ def _non_empty(v):
 
 PARAMS = [
     # shared with the sim node: same names, meanings, defaults, checks
-    ParamSpec("robot_names", ["khepera"], "robot name (topic prefix R/...); the driver serves exactly one",
-              _one_robot, read_only=True),
-    ParamSpec("control_period_s", 0.1, "poll period: one D (if changed), N, H (, O) round per period, s",
-              finite_range(0.001, 1.0), read_only=True),
-    ParamSpec("speed_limit", 20.0, "wheel commands are clamped to +-this, speed units (robot max 127)",
-              finite_range(0.0, 127.0, lo_open=True)),
-    ParamSpec("command_timeout_s", 1.0, "watchdog: stop the motors when no command came for this long, s; 0 = never",
-              finite_range(0.0, 3600.0)),
-    ParamSpec("ir_floor", 100.0, "IR reading with no obstacle in range, for the calibrated range_m",
-              finite_range(10.0, 200.0)),
+    ParamSpec(
+        "robot_names",
+        ["khepera"],
+        "robot name (topic prefix R/...); the driver serves exactly one",
+        _one_robot,
+        read_only=True,
+    ),
+    ParamSpec(
+        "control_period_s",
+        0.1,
+        "poll period: one D (if changed), N, H (, O) round per period, s",
+        finite_range(0.001, 1.0),
+        read_only=True,
+    ),
+    ParamSpec(
+        "speed_limit",
+        20.0,
+        "wheel commands are clamped to +-this, speed units (robot max 127)",
+        finite_range(0.0, 127.0, lo_open=True),
+    ),
+    ParamSpec(
+        "command_timeout_s",
+        1.0,
+        "watchdog: stop the motors when no command came for this long, s; 0 = never",
+        finite_range(0.0, 3600.0),
+    ),
+    ParamSpec(
+        "ir_floor", 100.0, "IR reading with no obstacle in range, for the calibrated range_m", finite_range(10.0, 200.0)
+    ),
     ParamSpec("global_cmd_vel", True, "also take Twist commands on /cmd_vel (stock teleop)", read_only=True),
     ParamSpec("publish_tf", True, "publish /tf: R/odom -> R/base_link from the encoders", read_only=True),
     ParamSpec("publish_markers", True, "publish R/ir_markers (the IR readings as segments)", read_only=True),
@@ -85,24 +114,48 @@ PARAMS = [
     # protocol robustness
     ParamSpec("reply_timeout_s", 0.2, "time to wait for each reply, s", finite_range(0.0, 10.0, lo_open=True)),
     ParamSpec("retries", 3, "resends of a command whose reply is missing or invalid", int_range(0, 20)),
-    ParamSpec("command_refresh_s", 1.0, "resend unchanged speeds this often, s (a reset robot forgets them); "
-              "0 = only on change", finite_range(0.0, 3600.0)),
-    ParamSpec("link_lost_after", 3, "failed poll cycles in a row before the port is closed and reopened",
-              int_range(1, 1000)),
-    ParamSpec("reconnect_backoff_min_s", 0.2, "first reconnection delay, s (doubles per failed attempt)",
-              finite_range(0.0, 60.0, lo_open=True)),
+    ParamSpec(
+        "command_refresh_s",
+        1.0,
+        "resend unchanged speeds this often, s (a reset robot forgets them); 0 = only on change",
+        finite_range(0.0, 3600.0),
+    ),
+    ParamSpec(
+        "link_lost_after", 3, "failed poll cycles in a row before the port is closed and reopened", int_range(1, 1000)
+    ),
+    ParamSpec(
+        "reconnect_backoff_min_s",
+        0.2,
+        "first reconnection delay, s (doubles per failed attempt)",
+        finite_range(0.0, 60.0, lo_open=True),
+    ),
     ParamSpec("reconnect_backoff_max_s", 5.0, "longest reconnection delay, s", finite_range(0.0, 600.0, lo_open=True)),
     # what to poll and publish
     ParamSpec("poll_encoders", True, "read the encoders (H) each period and publish R/odom"),
     ParamSpec("poll_ambient", False, "read ambient light (O) each period, published on R/ambient_light"),
-    ParamSpec("publish_heading_change", False,
-              "publish R/heading_change from the encoders (blind to slip; the camera tracker is the thesis' sensor)"),
-    ParamSpec("pulse_m", DEFAULT_MODEL.pulse_m, "encoder pulse, m (sources: 0.08-0.083 mm)",
-              finite_range(0.0, 0.01, lo_open=True)),
-    ParamSpec("wheel_base_m", DEFAULT_MODEL.wheel_base_m, "distance between the wheels, m (odometry, cmd_vel)",
-              finite_range(0.0, 1.0, lo_open=True)),
-    ParamSpec("diagnostics_period_s", 1.0, "period of /diagnostics (also sent at once on a state change), s",
-              finite_range(0.0, 60.0, lo_open=True)),
+    ParamSpec(
+        "publish_heading_change",
+        False,
+        "publish R/heading_change from the encoders (blind to slip; the camera tracker is the thesis' sensor)",
+    ),
+    ParamSpec(
+        "pulse_m",
+        DEFAULT_MODEL.pulse_m,
+        "encoder pulse, m (sources: 0.08-0.083 mm)",
+        finite_range(0.0, 0.01, lo_open=True),
+    ),
+    ParamSpec(
+        "wheel_base_m",
+        DEFAULT_MODEL.wheel_base_m,
+        "distance between the wheels, m (odometry, cmd_vel)",
+        finite_range(0.0, 1.0, lo_open=True),
+    ),
+    ParamSpec(
+        "diagnostics_period_s",
+        1.0,
+        "period of /diagnostics (also sent at once on a state change), s",
+        finite_range(0.0, 60.0, lo_open=True),
+    ),
 ]
 
 
@@ -121,17 +174,22 @@ class KheperaDriverNode(Node):
         self.pub_tf = self.pub_ir_marker = None
         if v["publish_tf"]:
             from tf2_msgs.msg import TFMessage
+
             self.pub_tf = self.create_publisher(TFMessage, "/tf", rm.TF_QOS)
             self.tf = rm.TfChain([(self.odom_frame, self.frame)])
         if v["publish_markers"]:
             from visualization_msgs.msg import Marker
+
             self.pub_ir_marker = self.create_publisher(Marker, f"{r}/ir_markers", rm.STATE_QOS)
             self.ir_marker = rm.IrMarker(self.frame, self.model)
         self.pub_prox = self.create_publisher(Proximity, f"{r}/proximity", rm.SENSOR_QOS)
         self.pub_odom = self.create_publisher(Odometry, f"{r}/odom", rm.STATE_QOS)
         self.pub_speeds = self.create_publisher(WheelSpeeds, f"{r}/wheel_speeds", rm.STATE_QOS)
-        self.pub_heading = self.create_publisher(HeadingChange, f"{r}/heading_change", rm.STATE_QOS) \
-            if v["publish_heading_change"] else None
+        self.pub_heading = (
+            self.create_publisher(HeadingChange, f"{r}/heading_change", rm.STATE_QOS)
+            if v["publish_heading_change"]
+            else None
+        )
         self.pub_ambient = self.create_publisher(UInt16MultiArray, f"{r}/ambient_light", rm.SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(WheelSpeeds, f"{r}/wheel_cmd", self._on_wheel_cmd, rm.COMMAND_QOS)
@@ -147,9 +205,11 @@ class KheperaDriverNode(Node):
         self._stop = threading.Event()
         self._overruns = 0
         self._thread = threading.Thread(target=self._poll_loop, name="khepera-poll", daemon=True)
-        self.get_logger().info(f"Khepera II driver for '{r}' on {transport.describe()}, polling every "
-                               f"{self.config.control_period_s:g} s, speed limit +-{self.config.speed_limit:g}, "
-                               f"watchdog {self.config.command_timeout_s:g} s")
+        self.get_logger().info(
+            f"Khepera II driver for '{r}' on {transport.describe()}, polling every "
+            f"{self.config.control_period_s:g} s, speed limit +-{self.config.speed_limit:g}, "
+            f"watchdog {self.config.command_timeout_s:g} s"
+        )
         self._thread.start()
 
     # --- parameters ---------------------------------------------------------------------
@@ -169,8 +229,7 @@ class KheperaDriverNode(Node):
             return str(e)
         self.values = merged
         self.config = config
-        self.model = dataclasses.replace(DEFAULT_MODEL, wheel_base_m=merged["wheel_base_m"],
-                                         pulse_m=merged["pulse_m"])
+        self.model = dataclasses.replace(DEFAULT_MODEL, wheel_base_m=merged["wheel_base_m"], pulse_m=merged["pulse_m"])
         self.core.set_config(config)
         if "diagnostics_period_s" in changes:
             self._diag_timer.cancel()
@@ -185,7 +244,7 @@ class KheperaDriverNode(Node):
         except ValueError as e:
             now = time.monotonic()
             key = source.split(" ")[0]
-            if now - self._rejected_logged.get(key, -math.inf) > 1.0:   # a line a second per topic
+            if now - self._rejected_logged.get(key, -math.inf) > 1.0:  # a line a second per topic
                 self._rejected_logged[key] = now
                 self.get_logger().warning(f"{source} ignored: {e} (the robot keeps its last valid command)")
 
@@ -207,13 +266,13 @@ class KheperaDriverNode(Node):
         while not self._stop.is_set():
             try:
                 result = self.core.cycle()
-            except Exception as e:      # noqa: BLE001  a bug must not leave the robot driving unwatched
+            except Exception as e:  # noqa: BLE001  a bug must not leave the robot driving unwatched
                 self.get_logger().error(f"poll cycle failed: {type(e).__name__}: {e}; stopping the motors")
                 self.core.emergency_stop()
                 result = None
             if result is not None:
                 if not self.context.ok():
-                    return                  # shutting down: close() sends the stop
+                    return  # shutting down: close() sends the stop
                 try:
                     self._publish(result)
                 except Exception as e:  # noqa: BLE001  the poll thread is the watchdog: it must live on
@@ -247,8 +306,11 @@ class KheperaDriverNode(Node):
             if self.pub_heading is not None:
                 yaw = odom.pose[2]
                 if self._last_yaw is not None:
-                    self.pub_heading.publish(rm.heading_change_msg(t, self.frame, yaw - self._last_yaw[0],
-                                                                   result.odometry_time_s - self._last_yaw[1]))
+                    self.pub_heading.publish(
+                        rm.heading_change_msg(
+                            t, self.frame, yaw - self._last_yaw[0], result.odometry_time_s - self._last_yaw[1]
+                        )
+                    )
                 self._last_yaw = (yaw, result.odometry_time_s)
         if result.executed is not None and result.state is not LinkState.DISCONNECTED:
             self.pub_speeds.publish(rm.wheel_speeds_msg(t, self.frame, *result.executed))
@@ -261,9 +323,13 @@ class KheperaDriverNode(Node):
     def _publish_diagnostics(self):
         level, message, values = self.core.diagnostics()
         values["poll_overruns"] = self._overruns
-        status = DiagnosticStatus(level=bytes([level]), name=f"khepera_driver: {self.robot}", message=message,
-                                  hardware_id=self.values["port"],
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        status = DiagnosticStatus(
+            level=bytes([level]),
+            name=f"khepera_driver: {self.robot}",
+            message=message,
+            hardware_id=self.values["port"],
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+        )
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
@@ -285,7 +351,7 @@ def _close(node: KheperaDriverNode):
     print(f"[khepera_driver] shutdown: {text}", file=sys.stderr, flush=True)
 
 
-TOPICS = [   # for --help; R = the name in robot_names
+TOPICS = [  # for --help; R = the name in robot_names
     "pub R/proximity       khepera_msgs/Proximity     N reply: raw 0..1023, calibrated range m",
     "pub R/odom            nav_msgs/Odometry          from the encoders, frame R/odom -> R/base_link",
     "pub R/wheel_speeds    khepera_msgs/WheelSpeeds   speeds the robot acknowledged, speed units",

@@ -24,6 +24,7 @@ thesis placed it straight ahead, across the arena).
 No heading change is reported when the landmark is missing from either frame, or
 after reset() (source reconnected: the frames are not consecutive).
 """
+
 from __future__ import annotations
 
 import math
@@ -35,13 +36,13 @@ import numpy as np
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    hfov_rad: float = math.radians(60.0)    # the simulator's CameraModel default
-    hue_min: int = 170                      # red: 170..179 and 0..10
+    hfov_rad: float = math.radians(60.0)  # the simulator's CameraModel default
+    hue_min: int = 170  # red: 170..179 and 0..10
     hue_max: int = 10
     sat_min: int = 120
     val_min: int = 70
     min_area_px: int = 20
-    max_step_rad: float = math.radians(30.0)   # a larger jump between frames is a mis-detection
+    max_step_rad: float = math.radians(30.0)  # a larger jump between frames is a mis-detection
 
     def __post_init__(self):
         if not 0 < self.hfov_rad < math.pi:
@@ -61,7 +62,7 @@ class TrackerConfig:
 @dataclass(frozen=True)
 class Observation:
     seen: bool
-    bearing_rad: float = math.nan      # counter-clockwise from the optical axis
+    bearing_rad: float = math.nan  # counter-clockwise from the optical axis
     centroid_px: tuple = (math.nan, math.nan)
     area_px: int = 0
 
@@ -69,7 +70,7 @@ class Observation:
 @dataclass(frozen=True)
 class HeadingObservation:
     observation: Observation
-    delta_rad: float | None = None     # heading change since the previous frame, CCW positive
+    delta_rad: float | None = None  # heading change since the previous frame, CCW positive
     period_s: float | None = None
 
 
@@ -82,8 +83,9 @@ def landmark_mask(rgb: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
     if cfg.hue_min <= cfg.hue_max:
         mask = cv2.inRange(hsv, (cfg.hue_min, *lo_sv), (cfg.hue_max, *hi_sv))
     else:
-        mask = cv2.inRange(hsv, (cfg.hue_min, *lo_sv), (179, *hi_sv)) | cv2.inRange(hsv, (0, *lo_sv),
-                                                                                  (cfg.hue_max, *hi_sv))
+        mask = cv2.inRange(hsv, (cfg.hue_min, *lo_sv), (179, *hi_sv)) | cv2.inRange(
+            hsv, (0, *lo_sv), (cfg.hue_max, *hi_sv)
+        )
     return cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
 
 
@@ -115,7 +117,7 @@ class LandmarkTracker:
 
     def __init__(self, config: TrackerConfig = TrackerConfig()):
         self.config = config
-        self._prev = None          # (bearing, time_s)
+        self._prev = None  # (bearing, time_s)
         self.frames = self.seen = self.rejected = 0
 
     def reset(self):

@@ -8,6 +8,7 @@ changing its timeout re-applies the whole termios configuration every time).
 Every failure of the port itself (missing, unplugged, I/O error, end of file) is raised
 as protocol.LinkError, so the driver core never sees a pyserial type.
 """
+
 from __future__ import annotations
 
 import errno
@@ -19,8 +20,13 @@ import serial
 
 from khepera_protocol.protocol import BAUDS, KHEPERA_BAUDS, MAX_LINE_BYTES, LinkError
 
-PARITIES = {"N": serial.PARITY_NONE, "E": serial.PARITY_EVEN, "O": serial.PARITY_ODD,
-            "M": serial.PARITY_MARK, "S": serial.PARITY_SPACE}
+PARITIES = {
+    "N": serial.PARITY_NONE,
+    "E": serial.PARITY_EVEN,
+    "O": serial.PARITY_ODD,
+    "M": serial.PARITY_MARK,
+    "S": serial.PARITY_SPACE,
+}
 
 
 def check_line_settings(baud, data_bits, parity, stop_bits):
@@ -43,8 +49,15 @@ def bits_per_byte(data_bits=8, parity="N", stop_bits=2) -> int:
 class SerialTransport:
     """A Khepera II serial port. open() may be called again after close() (reconnect)."""
 
-    def __init__(self, port: str, baud: int = 9600, data_bits: int = 8, parity: str = "N", stop_bits: int = 2,
-                 write_timeout_s: float = 1.0):
+    def __init__(
+        self,
+        port: str,
+        baud: int = 9600,
+        data_bits: int = 8,
+        parity: str = "N",
+        stop_bits: int = 2,
+        write_timeout_s: float = 1.0,
+    ):
         if not isinstance(port, str) or not port:
             raise ValueError("port must be a device path such as /dev/ttyUSB0")
         check_line_settings(baud, data_bits, parity, stop_bits)
@@ -64,11 +77,18 @@ class SerialTransport:
     def open(self):
         self.close()
         try:
-            self._ser = serial.Serial(port=self.port, baudrate=self.baud, bytesize=self.data_bits,
-                                      parity=PARITIES[self.parity],
-                                      stopbits=serial.STOPBITS_TWO if self.stop_bits == 2 else serial.STOPBITS_ONE,
-                                      timeout=0, write_timeout=self.write_timeout_s, xonxoff=False, rtscts=False,
-                                      exclusive=True)
+            self._ser = serial.Serial(
+                port=self.port,
+                baudrate=self.baud,
+                bytesize=self.data_bits,
+                parity=PARITIES[self.parity],
+                stopbits=serial.STOPBITS_TWO if self.stop_bits == 2 else serial.STOPBITS_ONE,
+                timeout=0,
+                write_timeout=self.write_timeout_s,
+                xonxoff=False,
+                rtscts=False,
+                exclusive=True,
+            )
         except (serial.SerialException, OSError, ValueError) as e:
             self._ser = None
             raise LinkError(f"cannot open {self.describe()}: {e}") from None

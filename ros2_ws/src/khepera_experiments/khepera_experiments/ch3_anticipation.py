@@ -26,6 +26,7 @@ The model file is the anticipation package's (anticipation.predictor.save_antici
 kind ffnn, meta in_scale = 1/20, out_scale = OUT_SCALE_RAD, control_period_s), so the
 predictor node loads it as it is.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,10 +40,10 @@ from anticipation.training import train_anticipation
 from khepera_sim.batch import BatchEngine
 from khepera_sim.world import load_world
 
-IN_SCALE = 1.0 / 20.0            # command (speed units) -> net input in [-1, 1]
-OUT_SCALE_RAD = 100.0            # net output 1 = 100 rad per step (see the docstring)
+IN_SCALE = 1.0 / 20.0  # command (speed units) -> net input in [-1, 1]
+OUT_SCALE_RAD = 100.0  # net output 1 = 100 rad per step (see the docstring)
 THESIS_AM = dict(samples=3000, train=2400, test=600, iterations=500, repetitions=10)
-THESIS_AM_ERROR = dict(train=2.8e-8, test=2.5e-8, hidden_train=4.7e-4)   # §3.5
+THESIS_AM_ERROR = dict(train=2.8e-8, test=2.5e-8, hidden_train=4.7e-4)  # §3.5
 LEARNING_RATE = 1e-2
 
 
@@ -53,9 +54,10 @@ def sample_heading_changes(profile: Profile, n: int, seed: int):
     cmd = rng.integers(-20, 21, size=(n, 2)).astype(float)
     world = load_world("go_forward")
     (x0, y0, x1, y1) = world.bounds
-    poses = np.column_stack([np.full(n, 0.5 * (x0 + x1)), np.full(n, 0.5 * (y0 + y1)),
-                             rng.uniform(-math.pi, math.pi, n)])
-    eng = BatchEngine(world, poses=poses, seeds=rng.integers(0, 2 ** 63 - 1, n), profile=profile)
+    poses = np.column_stack(
+        [np.full(n, 0.5 * (x0 + x1)), np.full(n, 0.5 * (y0 + y1)), rng.uniform(-math.pi, math.pi, n)]
+    )
+    eng = BatchEngine(world, poses=poses, seeds=rng.integers(0, 2**63 - 1, n), profile=profile)
     eng.step(cmd)
     return cmd, eng.pose[:, 2] - poses[:, 2]
 
@@ -63,15 +65,25 @@ def sample_heading_changes(profile: Profile, n: int, seed: int):
 def anticipation_model(genome, hidden: int, profile: Profile) -> AnticipationModel:
     """The anticipation package's model (the predictor node's) for a trained genome."""
     net = FFNN(n_inputs=2, hidden=int(hidden), n_outputs=1, out_activation="tanh")
-    return AnticipationModel(net, net.check_genome(genome), np.full(2, IN_SCALE), np.zeros(2), OUT_SCALE_RAD,
-                             float(profile.control_period_s))
+    return AnticipationModel(
+        net, net.check_genome(genome), np.full(2, IN_SCALE), np.zeros(2), OUT_SCALE_RAD, float(profile.control_period_s)
+    )
 
 
 def save_am(path, genome, hidden: int, profile: Profile, **meta):
     """An anticipation model file that anticipation.predictor.load_anticipation reads."""
     net = FFNN(n_inputs=2, hidden=int(hidden), n_outputs=1, out_activation="tanh")
-    return save_anticipation(path, net, genome, OUT_SCALE_RAD, profile.control_period_s, IN_SCALE,
-                             profile=profile.name, trained_by="khepera_experiments ch3_anticipation", **meta)
+    return save_anticipation(
+        path,
+        net,
+        genome,
+        OUT_SCALE_RAD,
+        profile.control_period_s,
+        IN_SCALE,
+        profile=profile.name,
+        trained_by="khepera_experiments ch3_anticipation",
+        **meta,
+    )
 
 
 def train_am(setting: dict, run_index: int, seed: int) -> dict:
@@ -84,22 +96,42 @@ def train_am(setting: dict, run_index: int, seed: int) -> dict:
     cmd, dth = sample_heading_changes(profile, int(setting["samples"]), data_seed)
     X, Y = cmd * IN_SCALE, (dth / OUT_SCALE_RAD)[:, None]
     order = np.random.default_rng(split_seed).permutation(len(X))
-    tr, te = order[:int(setting["train"])], order[int(setting["train"]):]
+    tr, te = order[: int(setting["train"])], order[int(setting["train"]) :]
     # the anticipation package's trainer with §3.3.4's one stage of 500 iterations, the
     # data as they are (no mirror) and the fixed output scale above
-    net, g, _, hist = train_anticipation(cmd[tr], dth[tr], int(setting["hidden"]),
-                                         schedule=((int(setting["iterations"]), setting["learning_rate"]),),
-                                         seed=train_seed, in_scale=IN_SCALE, mirror=False,
-                                         out_scale=OUT_SCALE_RAD)
+    net, g, _, hist = train_anticipation(
+        cmd[tr],
+        dth[tr],
+        int(setting["hidden"]),
+        schedule=((int(setting["iterations"]), setting["learning_rate"]),),
+        seed=train_seed,
+        in_scale=IN_SCALE,
+        mirror=False,
+        out_scale=OUT_SCALE_RAD,
+    )
     test = mse(net, g, X[te], Y[te])
-    return dict(best_fitness=test, train_mse=float(hist[-1]) if len(hist) else mse(net, g, X[tr], Y[tr]),
-                test_mse=test, test_mse_rad2=test * OUT_SCALE_RAD ** 2, history=hist, genome=g,
-                hidden=int(setting["hidden"]))
+    return dict(
+        best_fitness=test,
+        train_mse=float(hist[-1]) if len(hist) else mse(net, g, X[tr], Y[tr]),
+        test_mse=test,
+        test_mse_rad2=test * OUT_SCALE_RAD**2,
+        history=hist,
+        genome=g,
+        hidden=int(setting["hidden"]),
+    )
 
 
-def am_setting(hidden: int, profile: Profile, samples=3000, train=2400, iterations=500,
-               learning_rate=LEARNING_RATE) -> dict:
+def am_setting(
+    hidden: int, profile: Profile, samples=3000, train=2400, iterations=500, learning_rate=LEARNING_RATE
+) -> dict:
     if not 0 < train < samples:
         raise ValueError(f"train must be in (0, samples={samples}), got {train}")
-    return dict(experiment="ch3_anticipation", hidden=int(hidden), samples=int(samples), train=int(train),
-                iterations=int(iterations), learning_rate=float(learning_rate), profile=profile.as_dict())
+    return dict(
+        experiment="ch3_anticipation",
+        hidden=int(hidden),
+        samples=int(samples),
+        train=int(train),
+        iterations=int(iterations),
+        learning_rate=float(learning_rate),
+        profile=profile.as_dict(),
+    )

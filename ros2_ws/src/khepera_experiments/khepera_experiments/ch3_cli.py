@@ -9,6 +9,7 @@ results folder: table.md (ours beside the thesis'), results.json, raw .npz, PNG 
     ch3_disturbed    Tables 3.3 and 3.4 (calibration and wear, without / with correction)
     ch3_models       copy the chosen controller and anticipation model into the repo
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,8 +40,13 @@ class ExperimentError(RuntimeError):
 # --- shared -----------------------------------------------------------------------
 def _profile_arg(p: argparse.ArgumentParser, default="thesis"):
     p.add_argument("--profile", default=default, help=f"calibration profile ({', '.join(PROFILES)})")
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="change one profile field for this run (calibration sweeps), e.g. control_period_s=0.2")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change one profile field for this run (calibration sweeps), e.g. control_period_s=0.2",
+    )
 
 
 def _profile(args) -> Profile:
@@ -63,6 +69,7 @@ def run_campaign(out, name, setting, n_runs, run_fn, seed, backend=None):
     """khepera_learning.campaign.Campaign: checkpoints under `out`, resume, a progress line;
     backend None = the campaign's default (every core of this machine)."""
     from khepera_learning.campaign import Campaign
+
     return Campaign(out, name, setting, n_runs, run_fn, seed, backend=backend).run()
 
 
@@ -103,15 +110,21 @@ def _from_files(folder: Path) -> list:
 
 def _header(title, prof: Profile, argv) -> str:
     argv = [Path(argv[0]).name] + list(argv[1:])
-    return (f"# {title}\n\nProfile `{prof.name}`: {json.dumps(prof.as_dict())}\n\n"
-            f"Command: `ros2 run khepera_experiments {' '.join(argv)}`\n\n")
+    return (
+        f"# {title}\n\nProfile `{prof.name}`: {json.dumps(prof.as_dict())}\n\n"
+        f"Command: `ros2 run khepera_experiments {' '.join(argv)}`\n\n"
+    )
 
 
 # --- Table 3.1 --------------------------------------------------------------------
 def table31(argv=None):
     from .ch3_evolution import HIDDEN_SIZES, SIGMA0, X0, evolution_setting, evolve_run
-    p = argparse.ArgumentParser(prog="ch3_table31", description="Table 3.1 and Figs. 3.14-3.17: CMA-ES evolution "
-                                "of the wandering controller (thesis §3.3.3-3.4)")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_table31",
+        description="Table 3.1 and Figs. 3.14-3.17: CMA-ES evolution "
+        "of the wandering controller (thesis §3.3.3-3.4)",
+    )
     _profile_arg(p)
     p.add_argument("--hidden", type=int, nargs="+", default=list(HIDDEN_SIZES))
     p.add_argument("--runs", type=int, default=11)
@@ -131,30 +144,56 @@ def table31(argv=None):
     summary, best = {}, {}
     for h in args.hidden:
         setting = evolution_setting(h, prof, args.evals, args.popsize, args.steps, args.sigma0, args.x0)
-        runs = run_campaign(out / f"h{h}", f"table31_h{h}", setting, args.runs, evolve_run, args.seed + h,
-                            args.backend)
+        runs = run_campaign(out / f"h{h}", f"table31_h{h}", setting, args.runs, evolve_run, args.seed + h, args.backend)
         bests = np.array([r["best_fitness"] for r in runs])
         k = int(np.argmin(bests))
         best[f"h{h}"] = np.asarray(runs[k]["best_genome"], dtype=float)
-        summary[h] = dict(best=float(bests.min()), mean=float(bests.mean()), sd=float(bests.std()),
-                          per_run=bests.tolist(), best_run=k, generations=[int(r["generations"]) for r in runs])
-        R.plot_evolution(out / f"fig3_{14 + HIDDEN_SIZES.index(h) if h in HIDDEN_SIZES else h}_h{h}.png", h, runs,
-                         R.THESIS_T31.get(h, (None,))[0])
+        summary[h] = dict(
+            best=float(bests.min()),
+            mean=float(bests.mean()),
+            sd=float(bests.std()),
+            per_run=bests.tolist(),
+            best_run=k,
+            generations=[int(r["generations"]) for r in runs],
+        )
+        R.plot_evolution(
+            out / f"fig3_{14 + HIDDEN_SIZES.index(h) if h in HIDDEN_SIZES else h}_h{h}.png",
+            h,
+            runs,
+            R.THESIS_T31.get(h, (None,))[0],
+        )
     np.savez(out / "best_genomes.npz", **best)
     rows = []
     for h, s in summary.items():
         th = R.THESIS_T31.get(h)
-        rows.append([h, best[f"h{h}"].size, f"{s['best']:.3f}", pm(s["mean"], s["sd"]),
-                     f"{th[0]:.2f}" if th else "-", pm(th[1], th[2]) if th else "-"])
+        rows.append(
+            [
+                h,
+                best[f"h{h}"].size,
+                f"{s['best']:.3f}",
+                pm(s["mean"], s["sd"]),
+                f"{th[0]:.2f}" if th else "-",
+                pm(th[1], th[2]) if th else "-",
+            ]
+        )
     text = _header("Table 3.1: controller evolution", prof, sys.argv if argv is None else ["ch3_table31"] + argv)
-    text += (f"{args.runs} runs per topology, {args.evals} evaluations, lambda {args.popsize}, {args.steps} steps, "
-             f"x0 {args.x0}, sigma0 {args.sigma0}, no bounds, no restarts; {time.time() - t0:.0f} s.\n"
-             "Best = the best run's best-ever fitness; average = mean ± sd over the runs of each run's best-ever "
-             "fitness (the thesis does not say which it reports).\n\n")
+    text += (
+        f"{args.runs} runs per topology, {args.evals} evaluations, lambda {args.popsize}, {args.steps} steps, "
+        f"x0 {args.x0}, sigma0 {args.sigma0}, no bounds, no restarts; {time.time() - t0:.0f} s.\n"
+        "Best = the best run's best-ever fitness; average = mean ± sd over the runs of each run's best-ever "
+        "fitness (the thesis does not say which it reports).\n\n"
+    )
     text += md_table(["hidden", "weights", "best (ours)", "average (ours)", "best (thesis)", "average (thesis)"], rows)
     (out / "table.md").write_text(text)
-    R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=summary, seconds=time.time() - t0,
-                                             args={k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}))
+    R.write_json(
+        out / "results.json",
+        dict(
+            profile=prof.as_dict(),
+            summary=summary,
+            seconds=time.time() - t0,
+            args={k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+        ),
+    )
     print(text)
     return 0
 
@@ -166,8 +205,11 @@ def pm(mean, sd):
 # --- Table 3.2 --------------------------------------------------------------------
 def table32(argv=None):
     from .ch3_validation import evaluate_controller, summarise
-    p = argparse.ArgumentParser(prog="ch3_table32", description="Table 3.2: the best evolved controller per "
-                                "topology, re-evaluated (1000 runs x 1000 steps)")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_table32",
+        description="Table 3.2: the best evolved controller per topology, re-evaluated (1000 runs x 1000 steps)",
+    )
     p.add_argument("--from", dest="src", type=Path, default=DEFAULT_OUT / "table31")
     p.add_argument("--runs", type=int, default=1000)
     p.add_argument("--steps", type=int, default=1000)
@@ -182,13 +224,24 @@ def table32(argv=None):
         s = res[h] = summarise(r)
         np.savez(out / f"eval_h{h}.npz", fitness=r["fitness"], first_contact=r["first_contact"])
         th = R.THESIS_T32.get(h)
-        rows.append([h, R.pct(s["collisions"]), f"{s['best']:.3f}", pm(s["mean"], s["sd"]),
-                     R.pct(th[0]) if th else "-", f"{th[1]:.2f}" if th else "-", pm(th[2], th[3]) if th else "-"])
-    text = _header("Table 3.2: best controllers re-evaluated", prof,
-                   sys.argv if argv is None else ["ch3_table32"] + argv)
+        rows.append(
+            [
+                h,
+                R.pct(s["collisions"]),
+                f"{s['best']:.3f}",
+                pm(s["mean"], s["sd"]),
+                R.pct(th[0]) if th else "-",
+                f"{th[1]:.2f}" if th else "-",
+                pm(th[2], th[3]) if th else "-",
+            ]
+        )
+    text = _header(
+        "Table 3.2: best controllers re-evaluated", prof, sys.argv if argv is None else ["ch3_table32"] + argv
+    )
     text += f"Controllers from `{args.src}`; {args.runs} evaluations of {args.steps} steps each.\n\n"
-    text += md_table(["hidden", "collisions", "best", "average", "collisions (thesis)", "best (thesis)",
-                      "average (thesis)"], rows)
+    text += md_table(
+        ["hidden", "collisions", "best", "average", "collisions (thesis)", "best (thesis)", "average (thesis)"], rows
+    )
     (out / "table.md").write_text(text)
     R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, source=str(args.src)))
     print(text)
@@ -198,8 +251,11 @@ def table32(argv=None):
 # --- §3.5 anticipation ------------------------------------------------------------
 def anticipation(argv=None):
     from .ch3_anticipation import OUT_SCALE_RAD, THESIS_AM_ERROR, am_setting, save_am, train_am
-    p = argparse.ArgumentParser(prog="ch3_anticipation", description="§3.5, Figs. 3.6-3.7: training the "
-                                "anticipation module by back-propagation")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_anticipation",
+        description="§3.5, Figs. 3.6-3.7: training the anticipation module by back-propagation",
+    )
     _profile_arg(p)
     p.add_argument("--hidden", type=int, nargs="+", default=[0, 2])
     p.add_argument("--reps", type=int, default=10)
@@ -222,21 +278,38 @@ def anticipation(argv=None):
         k = int(np.argmin(te))
         save_am(out / f"anticipation_h{h}.npz", runs[k]["genome"], h, prof, test_mse=float(te[k]))
         hist[h] = [np.asarray(r["history"]) for r in runs]
-        res[h] = dict(train_median=float(np.median(tr)), test_median=float(np.median(te)), train_best=float(tr.min()),
-                      test_best=float(te.min()), test_rad2_median=float(np.median([r["test_mse_rad2"] for r in runs])),
-                      chosen_run=k)
+        res[h] = dict(
+            train_median=float(np.median(tr)),
+            test_median=float(np.median(te)),
+            train_best=float(tr.min()),
+            test_best=float(te.min()),
+            test_rad2_median=float(np.median([r["test_mse_rad2"] for r in runs])),
+            chosen_run=k,
+        )
         th = (THESIS_AM_ERROR["train"], THESIS_AM_ERROR["test"]) if h == 0 else (THESIS_AM_ERROR["hidden_train"], None)
-        rows.append([h, f"{np.median(tr):.2e}", f"{np.median(te):.2e}", f"{te.min():.2e}",
-                     f"{res[h]['test_rad2_median']:.2e}", f"{th[0]:.1e}", f"{th[1]:.1e}" if th[1] else "-"])
+        rows.append(
+            [
+                h,
+                f"{np.median(tr):.2e}",
+                f"{np.median(te):.2e}",
+                f"{te.min():.2e}",
+                f"{res[h]['test_rad2_median']:.2e}",
+                f"{th[0]:.1e}",
+                f"{th[1]:.1e}" if th[1] else "-",
+            ]
+        )
     if hist and all(len(v) and len(v[0]) for v in hist.values()):
         R.plot_training(out / "fig3_6_7_training.png", hist)
     text = _header("§3.5: anticipation module", prof, sys.argv if argv is None else ["ch3_anticipation"] + argv)
-    text += (f"{args.reps} repetitions of {args.samples} samples ({args.train} train / {args.samples - args.train} "
-             f"test), {args.iterations} iterations of online back-propagation. MSE on the normalised target "
-             f"(heading change / {OUT_SCALE_RAD:g} rad), medians over the repetitions; rad² = the test MSE in rad² "
-             "(the thesis does not give its normalisation, so its numbers compare in order only).\n\n")
-    text += md_table(["hidden", "train MSE", "test MSE", "best test MSE", "test MSE rad²", "train (thesis)",
-                      "test (thesis)"], rows)
+    text += (
+        f"{args.reps} repetitions of {args.samples} samples ({args.train} train / {args.samples - args.train} "
+        f"test), {args.iterations} iterations of online back-propagation. MSE on the normalised target "
+        f"(heading change / {OUT_SCALE_RAD:g} rad), medians over the repetitions; rad² = the test MSE in rad² "
+        "(the thesis does not give its normalisation, so its numbers compare in order only).\n\n"
+    )
+    text += md_table(
+        ["hidden", "train MSE", "test MSE", "best test MSE", "test MSE rad²", "train (thesis)", "test (thesis)"], rows
+    )
     (out / "table.md").write_text(text)
     R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res))
     print(text)
@@ -245,6 +318,7 @@ def anticipation(argv=None):
 
 def _load_am(path: Path, prof: Profile):
     from anticipation.predictor import load_anticipation
+
     if not Path(path).is_file():
         raise ExperimentError(f"{path}: no anticipation model (run ch3_anticipation, or give --am)")
     return load_anticipation(path, control_period_s=prof.control_period_s)
@@ -254,8 +328,11 @@ def _load_am(path: Path, prof: Profile):
 def goforward(argv=None):
     from khepera_sim.world import load_world
     from .ch3_validation import EPSILON, calibration_disturbance, go_forward
-    p = argparse.ArgumentParser(prog="ch3_goforward", description="Figs. 3.8-3.10: the go-forward controller "
-                                "without and with the disturbance and the correction")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_goforward",
+        description="Figs. 3.8-3.10: the go-forward controller without and with the disturbance and the correction",
+    )
     _profile_arg(p)
     p.add_argument("--am", type=Path, default=DEFAULT_OUT / "anticipation" / "anticipation_h0.npz")
     p.add_argument("--runs", type=int, default=11)
@@ -268,8 +345,12 @@ def goforward(argv=None):
     am = _load_am(args.am, prof)
     out = _out_folder(args.out, ["table.md", "results.json"], {"--am": args.am})
     dist = calibration_disturbance(args.wheel)
-    cases = {"undisturbed": (None, None), "disturbed": (None, dist), "corrected a_s=0.2": (0.2, dist),
-             "corrected a_s=1": (1.0, dist)}
+    cases = {
+        "undisturbed": (None, None),
+        "disturbed": (None, dist),
+        "corrected a_s=0.2": (0.2, dist),
+        "corrected a_s=1": (1.0, dist),
+    }
     res, rows, traj = {}, [], {}
     ref = None
     for name, (a_s, d) in cases.items():
@@ -280,29 +361,56 @@ def goforward(argv=None):
             ref = np.median(end, axis=0)
         dev = np.hypot(*(end - ref).T)
         a_idx = 0 if args.wheel == "left" else 1
-        res[name] = dict(end_deviation_median_m=float(np.median(dev)), end_deviation_max_m=float(dev.max()),
-                         alpha_final_median=float(np.median(g["alpha"][-1, :, a_idx])) if len(g["alpha"]) else 0.0,
-                         contact_step_median=float(np.median(g["first_contact"])))
-        np.savez(out / f"{name.replace(' ', '_').replace('=', '')}.npz", trajectory=g["trajectory"],
-                 error=g["error"], alpha=g["alpha"], first_contact=g["first_contact"])
+        res[name] = dict(
+            end_deviation_median_m=float(np.median(dev)),
+            end_deviation_max_m=float(dev.max()),
+            alpha_final_median=float(np.median(g["alpha"][-1, :, a_idx])) if len(g["alpha"]) else 0.0,
+            contact_step_median=float(np.median(g["first_contact"])),
+        )
+        np.savez(
+            out / f"{name.replace(' ', '_').replace('=', '')}.npz",
+            trajectory=g["trajectory"],
+            error=g["error"],
+            alpha=g["alpha"],
+            first_contact=g["first_contact"],
+        )
         if a_s == 0.2:
             R.plot_error_alpha(out / "fig3_10_error_alpha.png", g["error"], g["alpha"][:, :, a_idx], EPSILON)
-        rows.append([name, f"{res[name]['end_deviation_median_m'] * 100:.1f}",
-                     f"{res[name]['end_deviation_max_m'] * 100:.1f}", f"{res[name]['contact_step_median']:.0f}",
-                     f"{res[name]['alpha_final_median']:.2f}"])
+        rows.append(
+            [
+                name,
+                f"{res[name]['end_deviation_median_m'] * 100:.1f}",
+                f"{res[name]['end_deviation_max_m'] * 100:.1f}",
+                f"{res[name]['contact_step_median']:.0f}",
+                f"{res[name]['alpha_final_median']:.2f}",
+            ]
+        )
     world = load_world("go_forward")
-    R.plot_trajectories(out / "fig3_8_trajectories.png", world,
-                        {k: traj[k] for k in ("undisturbed", "disturbed")})
-    R.plot_trajectories(out / "fig3_9_trajectories.png", world,
-                        {k: traj[k] for k in ("corrected a_s=0.2", "corrected a_s=1")})
-    text = _header("Figs. 3.8-3.10: go-forward without and with correction", prof,
-                   sys.argv if argv is None else ["ch3_goforward"] + argv)
-    text += (f"-1 unit on the {args.wheel} wheel, {args.runs} runs of up to {args.steps} steps, model `{args.am}`. "
-             "Deviation = distance of the final position (the first wall contact ends a run) from the undisturbed "
-             "runs' median end; thesis: the disturbed robot hits the side wall, corrected it goes straight "
-             "(a_s = 0.2 after a few steps, a_s = 1 at once); error under eps = 1e-4 within a few steps.\n\n")
-    text += md_table(["case", "end deviation median (cm)", "max (cm)", "contact step (median)",
-                      f"alpha_{args.wheel} at the end (median)"], rows)
+    R.plot_trajectories(out / "fig3_8_trajectories.png", world, {k: traj[k] for k in ("undisturbed", "disturbed")})
+    R.plot_trajectories(
+        out / "fig3_9_trajectories.png", world, {k: traj[k] for k in ("corrected a_s=0.2", "corrected a_s=1")}
+    )
+    text = _header(
+        "Figs. 3.8-3.10: go-forward without and with correction",
+        prof,
+        sys.argv if argv is None else ["ch3_goforward"] + argv,
+    )
+    text += (
+        f"-1 unit on the {args.wheel} wheel, {args.runs} runs of up to {args.steps} steps, model `{args.am}`. "
+        "Deviation = distance of the final position (the first wall contact ends a run) from the undisturbed "
+        "runs' median end; thesis: the disturbed robot hits the side wall, corrected it goes straight "
+        "(a_s = 0.2 after a few steps, a_s = 1 at once); error under eps = 1e-4 within a few steps.\n\n"
+    )
+    text += md_table(
+        [
+            "case",
+            "end deviation median (cm)",
+            "max (cm)",
+            "contact step (median)",
+            f"alpha_{args.wheel} at the end (median)",
+        ],
+        rows,
+    )
     (out / "table.md").write_text(text)
     R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, am=str(args.am)))
     print(text)
@@ -312,15 +420,23 @@ def goforward(argv=None):
 # --- Tables 3.3 / 3.4 -------------------------------------------------------------
 def disturbed(argv=None):
     from .ch3_validation import TABLE_A_S, calibration_disturbance, evaluate_controller, summarise, wear_disturbance
-    p = argparse.ArgumentParser(prog="ch3_disturbed", description="Tables 3.3 and 3.4: the best controllers with "
-                                "a calibration disturbance and with wear, without and with correction")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_disturbed",
+        description="Tables 3.3 and 3.4: the best controllers with "
+        "a calibration disturbance and with wear, without and with correction",
+    )
     p.add_argument("--from", dest="src", type=Path, default=DEFAULT_OUT / "table31")
     p.add_argument("--am", type=Path, default=DEFAULT_OUT / "anticipation" / "anticipation_h0.npz")
     p.add_argument("--runs", type=int, default=1000)
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--a-s", type=float, default=TABLE_A_S)
-    p.add_argument("--correction", choices=["thesis", "robust"], default="thesis",
-                   help="thesis: Algorithm 3.1 as printed (the tables); robust: anticipation.robust_correction")
+    p.add_argument(
+        "--correction",
+        choices=["thesis", "robust"],
+        default="thesis",
+        help="thesis: Algorithm 3.1 as printed (the tables); robust: anticipation.robust_correction",
+    )
     p.add_argument("--wheels", nargs="+", choices=["left", "right"], default=["left", "right"])
     p.add_argument("--seed", type=int, default=33)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "disturbed")
@@ -340,38 +456,79 @@ def disturbed(argv=None):
         res[h] = {}
         for name, (d, a_s) in cases.items():
             # The same seed in every case: the same noise, so the cases differ by the disturbance only.
-            r = evaluate_controller(h, genomes[h], prof, args.runs, args.steps, args.seed + h, d,
-                                    am if a_s is not None else None, a_s, mode=args.correction)
+            r = evaluate_controller(
+                h,
+                genomes[h],
+                prof,
+                args.runs,
+                args.steps,
+                args.seed + h,
+                d,
+                am if a_s is not None else None,
+                a_s,
+                mode=args.correction,
+            )
             res[h][name] = summarise(r) | dict(alpha_final_median=np.median(r["alpha_final"], axis=0).tolist())
-    text = _header("Tables 3.3 / 3.4: disturbances without and with correction", prof,
-                   sys.argv if argv is None else ["ch3_disturbed"] + argv)
-    text += (f"Controllers from `{args.src}`, anticipation model `{args.am}`, correction {args.correction}"
-             f"{f' a_s = {args.a_s}' if args.correction == 'thesis' else ''}, "
-             f"eps = 1e-4 rad; {args.runs} evaluations x {args.steps} steps per case, the same noise seeds in every "
-             "case. Calibration: -1 unit on one wheel. Wear: -1 unit at the end of the evaluation, logarithmic, "
-             "tau = T/10. Cells: collisions / best / average ± sd.\n\n")
-    for tname, prefix, thesis in (("Table 3.3 (calibration disturbance)", "calib", R.THESIS_T33),
-                                  ("Table 3.4 (continuous wear)", "wear", R.THESIS_T34)):
+    text = _header(
+        "Tables 3.3 / 3.4: disturbances without and with correction",
+        prof,
+        sys.argv if argv is None else ["ch3_disturbed"] + argv,
+    )
+    text += (
+        f"Controllers from `{args.src}`, anticipation model `{args.am}`, correction {args.correction}"
+        f"{f' a_s = {args.a_s}' if args.correction == 'thesis' else ''}, "
+        f"eps = 1e-4 rad; {args.runs} evaluations x {args.steps} steps per case, the same noise seeds in every "
+        "case. Calibration: -1 unit on one wheel. Wear: -1 unit at the end of the evaluation, logarithmic, "
+        "tau = T/10. Cells: collisions / best / average ± sd.\n\n"
+    )
+    for tname, prefix, thesis in (
+        ("Table 3.3 (calibration disturbance)", "calib", R.THESIS_T33),
+        ("Table 3.4 (continuous wear)", "wear", R.THESIS_T34),
+    ):
         for w in args.wheels:
             rows = []
             for h in sorted(res):
+
                 def cell(s):
                     return f"{R.pct(s['collisions'])} / {s['best']:.2f} / {s['mean']:.2f} ± {s['sd']:.2f}"
 
                 def tcell(t):
                     return f"{R.pct(t[0])} / {t[1]:.2f} / {t[2]:.2f} ± {t[3]:.2f}" if t else "-"
-                rows.append([h, cell(res[h]["none"]), cell(res[h][f"{prefix}_{w}"]), cell(res[h][f"{prefix}_{w}+corr"]),
-                             tcell(R.THESIS_T32.get(h)), tcell(thesis["disturbed"].get(h)),
-                             tcell(thesis["corrected"].get(h))])
-            text += f"## {tname}, {w} wheel\n\n" + md_table(
-                ["hidden", "none (ours)", "disturbed (ours)", "disturbed + correction (ours)", "none (thesis)",
-                 "disturbed (thesis)", "+ correction (thesis)"], rows) + "\n"
+
+                rows.append(
+                    [
+                        h,
+                        cell(res[h]["none"]),
+                        cell(res[h][f"{prefix}_{w}"]),
+                        cell(res[h][f"{prefix}_{w}+corr"]),
+                        tcell(R.THESIS_T32.get(h)),
+                        tcell(thesis["disturbed"].get(h)),
+                        tcell(thesis["corrected"].get(h)),
+                    ]
+                )
+            text += (
+                f"## {tname}, {w} wheel\n\n"
+                + md_table(
+                    [
+                        "hidden",
+                        "none (ours)",
+                        "disturbed (ours)",
+                        "disturbed + correction (ours)",
+                        "none (thesis)",
+                        "disturbed (thesis)",
+                        "+ correction (thesis)",
+                    ],
+                    rows,
+                )
+                + "\n"
+            )
     rows = [[h, R.pct(res[h]["none+corr"]["collisions"]), f"{res[h]['none+corr']['mean']:.2f}"] for h in sorted(res)]
-    text += "## Correction on an undisturbed robot (a check)\n\n" + md_table(["hidden", "collisions", "average"],
-                                                                              rows)
+    text += "## Correction on an undisturbed robot (a check)\n\n" + md_table(["hidden", "collisions", "average"], rows)
     (out / "table.md").write_text(text)
-    R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, a_s=args.a_s, am=str(args.am),
-                                             correction=args.correction))
+    R.write_json(
+        out / "results.json",
+        dict(profile=prof.as_dict(), summary=res, a_s=args.a_s, am=str(args.am), correction=args.correction),
+    )
     print(text)
     return 0
 
@@ -379,16 +536,29 @@ def disturbed(argv=None):
 # --- models shipped with the repo -------------------------------------------------
 def models(argv=None):
     from . import ch3_models as M
-    p = argparse.ArgumentParser(prog="ch3_models", description="Write every topology's evolved champion and the "
-                                "anticipation model the main job uses into the repository, with the campaign, run "
-                                "and commit that made each; --check reruns each shipped champion's run and compares")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_models",
+        description="Write every topology's evolved champion and the "
+        "anticipation model the main job uses into the repository, with the campaign, run "
+        "and commit that made each; --check reruns each shipped champion's run and compares",
+    )
     p.add_argument("--from", dest="src", type=Path, default=DEFAULT_OUT / "table31")
     p.add_argument("--am", type=Path, default=DEFAULT_OUT / "anticipation" / "anticipation_h0.npz")
-    p.add_argument("--hidden", type=int, nargs="+", default=None, help="topologies (default: all of --from; with "
-                   "--check, every controller_h*.npz of --dest)")
+    p.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=None,
+        help="topologies (default: all of --from; with --check, every controller_h*.npz of --dest)",
+    )
     p.add_argument("--dest", type=Path, default=REPO_MODELS)
-    p.add_argument("--check", action="store_true", help="rerun the recorded run of each shipped champion (its full "
-                   "budget) and compare genome and fitness bit for bit; exit 1 if one differs")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="rerun the recorded run of each shipped champion (its full "
+        "budget) and compare genome and fitness bit for bit; exit 1 if one differs",
+    )
     args = p.parse_args(argv)
     if args.check:
         return _check_models(args, M)
@@ -398,8 +568,12 @@ def models(argv=None):
     if missing:
         raise ExperimentError(f"{args.src}: no controller for --hidden {missing} (have {sorted(genomes)})")
     _load_am(args.am, prof)
-    dest = _out_folder(args.dest, [M.controller_name(h) for h in hidden] + ["anticipation_h0.npz"],
-                       {"--from": _from_files(args.src), "--am": args.am}, flag="--dest")
+    dest = _out_folder(
+        args.dest,
+        [M.controller_name(h) for h in hidden] + ["anticipation_h0.npz"],
+        {"--from": _from_files(args.src), "--am": args.am},
+        flag="--dest",
+    )
     commit = M.git_commit(Path(__file__).resolve().parent)
     wrote = []
     for h in hidden:
@@ -414,8 +588,11 @@ def models(argv=None):
 
 
 def _check_models(args, M):
-    paths = sorted(args.dest.glob("controller_h*.npz")) if args.hidden is None else \
-        [args.dest / M.controller_name(h) for h in args.hidden]
+    paths = (
+        sorted(args.dest.glob("controller_h*.npz"))
+        if args.hidden is None
+        else [args.dest / M.controller_name(h) for h in args.hidden]
+    )
     if not paths:
         raise ExperimentError(f"{args.dest}: no controller_h*.npz to check")
     results = []
@@ -435,6 +612,7 @@ def _main(fn):
         except (ExperimentError, ProfileError, ValueError, CampaignError, RayBackendError) as exc:
             print(f"{fn.__name__}: {exc}", file=sys.stderr)
             return 2
+
     return run
 
 

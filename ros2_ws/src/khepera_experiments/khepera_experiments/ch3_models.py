@@ -11,6 +11,7 @@ git names it when the file was written; "+dirty" when files differed from it).
 campaign, its full budget) and compares the genome and the fitness with the file's,
 byte for byte.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -27,7 +28,7 @@ from khepera_learning.model_io import load_ffnn, save_ffnn
 
 from .ch3_evolution import evolve_run
 
-IN_SCALE, OUT_SCALE = 1.0 / 1023.0, 20.0          # raw IR / 1023 in, 20 tanh(.) out (ch3_evolution)
+IN_SCALE, OUT_SCALE = 1.0 / 1023.0, 20.0  # raw IR / 1023 in, 20 tanh(.) out (ch3_evolution)
 
 
 def controller_name(hidden: int) -> str:
@@ -39,8 +40,13 @@ def git_commit(where: Path) -> str:
     "unknown" outside a git checkout."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=where,
-                               capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
     if head.returncode != 0:
@@ -65,21 +71,39 @@ def champion(campaign_dir: Path, key: str = "best_fitness", genome_key: str = "b
     with np.load(campaign_dir / "runs" / f"run_{best:03d}.npz", allow_pickle=False) as z:
         genome = np.array(z[runs[best]["result"][genome_key]["__array__"]])
     setting = doc["setting"]
-    return dict(campaign=dict(name=doc["name"], seed=doc["seed"], n_runs=doc["n_runs"], setting=setting,
-                              setting_sha256=runs[best]["setting_sha256"]),
-                run=dict(index=best, seed=runs[best]["seed"], **{key: runs[best]["result"][key]}),
-                genome=genome)
+    return dict(
+        campaign=dict(
+            name=doc["name"],
+            seed=doc["seed"],
+            n_runs=doc["n_runs"],
+            setting=setting,
+            setting_sha256=runs[best]["setting_sha256"],
+        ),
+        run=dict(index=best, seed=runs[best]["seed"], **{key: runs[best]["result"][key]}),
+        genome=genome,
+    )
 
 
 def save_champion(path: Path, best: dict, commit: str) -> Path:
     setting = best["campaign"]["setting"]
     prof = Profile(**setting["profile"])
     net = FFNN(n_inputs=8, hidden=int(setting["hidden"]), n_outputs=2)
-    return save_ffnn(path, net, best["genome"], in_scale=IN_SCALE, in_offset=0.0, out_scale=OUT_SCALE,
-                     integer_outputs=prof.commands == "integer", profile=prof.name,
-                     control_period_s=prof.control_period_s, best_fitness=best["run"]["best_fitness"],
-                     source="ch3_table31", campaign=dict(best["campaign"], command=command_line(best)), run=best["run"],
-                     commit=commit)
+    return save_ffnn(
+        path,
+        net,
+        best["genome"],
+        in_scale=IN_SCALE,
+        in_offset=0.0,
+        out_scale=OUT_SCALE,
+        integer_outputs=prof.commands == "integer",
+        profile=prof.name,
+        control_period_s=prof.control_period_s,
+        best_fitness=best["run"]["best_fitness"],
+        source="ch3_table31",
+        campaign=dict(best["campaign"], command=command_line(best)),
+        run=best["run"],
+        commit=commit,
+    )
 
 
 def shipped_champion(path: Path) -> dict:
@@ -104,9 +128,11 @@ def check_champion(path: Path) -> tuple:
     again = evolve_run(camp["setting"], run["index"], run["seed"])
     genome = np.asarray(again["best_genome"], dtype=float)
     same = genome.tobytes() == shipped["genome"].tobytes() and again["best_fitness"] == run["best_fitness"]
-    text = (f"{path.name}: run {run['index']} (seed {run['seed']}) of `{camp['command']}` at {shipped['meta']['commit']}"
-            f" -> fitness {again['best_fitness']} (file {run['best_fitness']}), genome "
-            f"{'identical' if genome.tobytes() == shipped['genome'].tobytes() else 'DIFFERENT'}")
+    text = (
+        f"{path.name}: run {run['index']} (seed {run['seed']}) of `{camp['command']}` at {shipped['meta']['commit']}"
+        f" -> fitness {again['best_fitness']} (file {run['best_fitness']}), genome "
+        f"{'identical' if genome.tobytes() == shipped['genome'].tobytes() else 'DIFFERENT'}"
+    )
     return same, text
 
 
@@ -123,11 +149,16 @@ def save_anticipation_record(src: Path, dest: Path, best: dict, commit: str) -> 
     """The anticipation model file `src` (ch3_anticipation's best) written to `dest` with
     its campaign, run and commit in the meta; ValueError if it is not that run's net."""
     from khepera_learning.model_io import load_model, save_model
+
     kind, arrays, meta = load_model(src)
     if arrays["genome"].tobytes() != best["genome"].tobytes():
         raise ValueError(f"{src}: not the net of run {best['run']['index']} of {best['campaign']['name']}")
-    return save_model(dest, kind, arrays, dict(meta, campaign=dict(best["campaign"], command=command_line(best)),
-                                               run=best["run"], commit=commit))
+    return save_model(
+        dest,
+        kind,
+        arrays,
+        dict(meta, campaign=dict(best["campaign"], command=command_line(best)), run=best["run"], commit=commit),
+    )
 
 
 def command_line(best: dict) -> str:
@@ -138,10 +169,16 @@ def command_line(best: dict) -> str:
     flags = {"profile": st["profile"]["name"], "hidden": h}
     if st["experiment"] == "ch3_evolution":
         name = "ch3_table31"
-        flags.update(runs=camp["n_runs"], evals=st["evals"], popsize=st["popsize"], steps=st["steps"],
-                     sigma0=st["sigma0"], x0=st["x0"])
+        flags.update(
+            runs=camp["n_runs"],
+            evals=st["evals"],
+            popsize=st["popsize"],
+            steps=st["steps"],
+            sigma0=st["sigma0"],
+            x0=st["x0"],
+        )
     else:
         name = "ch3_anticipation"
         flags.update(reps=camp["n_runs"], iterations=st["iterations"], samples=st["samples"], train=st["train"])
-    flags["seed"] = camp["seed"] - h           # the commands give topology h the seed --seed + h
+    flags["seed"] = camp["seed"] - h  # the commands give topology h the seed --seed + h
     return " ".join(["ros2 run khepera_experiments", name] + [f"--{k} {v}" for k, v in flags.items()])

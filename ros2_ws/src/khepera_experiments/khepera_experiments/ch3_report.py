@@ -1,5 +1,6 @@
 """Results folders of the chapter-3 experiments: the thesis' numbers, markdown tables
 beside ours, JSON/npz raw data and PNG plots (matplotlib, Agg backend)."""
+
 from __future__ import annotations
 
 import json
@@ -11,22 +12,47 @@ import numpy as np
 # Thesis Tables 3.1-3.4 (doc/thesis.md at the repository root, "Tables 3.1–3.4"): hidden -> numbers.
 THESIS_T31 = {0: (0.39, 0.55, 0.18), 2: (0.41, 0.55, 0.17), 4: (0.35, 0.40, 0.039), 8: (0.34, 0.42, 0.12)}
 # (collisions, best, mean, sd)
-THESIS_T32 = {0: (0.863, 0.42, 0.66, 0.14), 2: (0.631, 0.43, 0.57, 0.13), 4: (0.538, 0.38, 0.56, 0.16),
-              8: (0.388, 0.34, 0.50, 0.14)}
-THESIS_T33 = {"disturbed": {0: (0.996, 0.44, 0.83, 0.13), 2: (0.975, 0.46, 0.85, 0.18), 4: (0.498, 0.44, 0.60, 0.16),
-                            8: (0.999, 0.42, 0.92, 0.11)},
-              "corrected": {0: (0.864, 0.41, 0.66, 0.14), 2: (0.576, 0.43, 0.57, 0.13), 4: (0.525, 0.38, 0.56, 0.16),
-                            8: (0.383, 0.36, 0.51, 0.12)}}
-THESIS_T34 = {"disturbed": {0: (0.996, 0.40, 0.82, 0.13), 2: (0.953, 0.47, 0.74, 0.18), 4: (0.515, 0.43, 0.60, 0.16),
-                            8: (0.998, 0.36, 0.86, 0.11)},
-              "corrected": {0: (0.859, 0.41, 0.67, 0.13), 2: (0.630, 0.42, 0.59, 0.16), 4: (0.552, 0.36, 0.56, 0.17),
-                            8: (0.391, 0.35, 0.52, 0.15)}}
+THESIS_T32 = {
+    0: (0.863, 0.42, 0.66, 0.14),
+    2: (0.631, 0.43, 0.57, 0.13),
+    4: (0.538, 0.38, 0.56, 0.16),
+    8: (0.388, 0.34, 0.50, 0.14),
+}
+THESIS_T33 = {
+    "disturbed": {
+        0: (0.996, 0.44, 0.83, 0.13),
+        2: (0.975, 0.46, 0.85, 0.18),
+        4: (0.498, 0.44, 0.60, 0.16),
+        8: (0.999, 0.42, 0.92, 0.11),
+    },
+    "corrected": {
+        0: (0.864, 0.41, 0.66, 0.14),
+        2: (0.576, 0.43, 0.57, 0.13),
+        4: (0.525, 0.38, 0.56, 0.16),
+        8: (0.383, 0.36, 0.51, 0.12),
+    },
+}
+THESIS_T34 = {
+    "disturbed": {
+        0: (0.996, 0.40, 0.82, 0.13),
+        2: (0.953, 0.47, 0.74, 0.18),
+        4: (0.515, 0.43, 0.60, 0.16),
+        8: (0.998, 0.36, 0.86, 0.11),
+    },
+    "corrected": {
+        0: (0.859, 0.41, 0.67, 0.13),
+        2: (0.630, 0.42, 0.59, 0.16),
+        4: (0.552, 0.36, 0.56, 0.17),
+        8: (0.391, 0.35, 0.52, 0.15),
+    },
+}
 
 
 def out_dir(path) -> Path:
     """The results folder, created after the checks of khepera_experiments.outputs (a file or
     an unwritable place: OutputError, before anything is computed)."""
     from .outputs import check_out_folder
+
     p = check_out_folder(path)
     p.mkdir(parents=True, exist_ok=True)
     return p
@@ -43,6 +69,7 @@ def write_json(path, data):
         if isinstance(v, np.generic):
             return v.item()
         return v
+
     Path(path).write_text(json.dumps(conv(data), indent=1) + "\n")
 
 
@@ -56,8 +83,10 @@ def pm(mean, sd) -> str:
 
 def _plt():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -134,7 +163,7 @@ def plot_error_alpha(path, error, alpha_left, eps: float):
     fig, ax = plt.subplots(2, 1, figsize=(6, 6), sharex=True)
     t = np.arange(1, error.shape[0] + 1)
     for a, data, label in ((ax[0], np.abs(error), "|observed - predicted| (rad)"), (ax[1], alpha_left, "alpha_left")):
-        with warnings.catch_warnings():         # step 1 has no observation yet: all NaN
+        with warnings.catch_warnings():  # step 1 has no observation yet: all NaN
             warnings.simplefilter("ignore", RuntimeWarning)
             q1, med, q3 = np.nanpercentile(data, [25, 50, 75], axis=1)
         a.plot(t, med, label="median")

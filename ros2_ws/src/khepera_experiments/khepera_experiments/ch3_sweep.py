@@ -15,6 +15,7 @@ Each case is written to FOLDER/cases/ as it finishes, so a second run with the s
 settings only computes what is missing (and another --hidden adds topologies).
 Writes table.md, results.json and sweep.png (collisions vs loss).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,7 +40,7 @@ WEAR = (-1.0, -5.0, -10.0)
 MODES = ("none", "thesis", "robust")
 WHEELS = ("left", "right")
 SPEED_LIMIT = 20.0
-CLOSE_POINTS = 3.0        # the robust mode's goal: within this many points of the undisturbed rate
+CLOSE_POINTS = 3.0  # the robust mode's goal: within this many points of the undisturbed rate
 
 
 def case_list(losses, wear, wheels, modes):
@@ -64,26 +65,48 @@ def wheel_speeds(commands, first_contact, limit=SPEED_LIMIT) -> dict:
     fc = np.asarray(first_contact)
     ends = np.where(fc > 0, np.minimum(fc, T), T)
     live = np.arange(T)[:, None] < ends[None, :]
-    c = commands[live]                                   # (steps, 2)
+    c = commands[live]  # (steps, 2)
     at = np.abs(c) >= limit - 1e-9
-    return dict(steps=int(len(c)), left_at_limit=float(at[:, 0].mean()), right_at_limit=float(at[:, 1].mean()),
-                either_at_limit=float(at.any(axis=1).mean()),
-                median_abs_left=float(np.median(np.abs(c[:, 0]))), median_abs_right=float(np.median(np.abs(c[:, 1]))),
-                median_fastest=float(np.median(np.abs(c).max(axis=1))))
+    return dict(
+        steps=int(len(c)),
+        left_at_limit=float(at[:, 0].mean()),
+        right_at_limit=float(at[:, 1].mean()),
+        either_at_limit=float(at.any(axis=1).mean()),
+        median_abs_left=float(np.median(np.abs(c[:, 0]))),
+        median_abs_right=float(np.median(np.abs(c[:, 1]))),
+        median_fastest=float(np.median(np.abs(c).max(axis=1))),
+    )
 
 
 def run_case(job):
     """One case (a process-pool task): returns (h, name, summary)."""
     from anticipation.predictor import load_anticipation
     from .ch3_validation import calibration_disturbance, evaluate_controller, summarise, wear_disturbance
+
     h, genome, prof_dict, am_path, (name, kind, wheel, units, mode), runs, steps, seed = job
     prof = Profile(**prof_dict)
-    dist = (None if kind == "none" else calibration_disturbance(wheel, units) if kind == "calib"
-            else wear_disturbance(prof, steps, wheel, units))
+    dist = (
+        None
+        if kind == "none"
+        else calibration_disturbance(wheel, units)
+        if kind == "calib"
+        else wear_disturbance(prof, steps, wheel, units)
+    )
     am = load_anticipation(am_path, control_period_s=prof.control_period_s) if mode != "none" else None
     record = name == "none_none"
-    r = evaluate_controller(h, genome, prof, runs, steps, seed, dist, am, None if mode == "none" else 1.0,
-                            record=record, mode="thesis" if mode == "none" else mode)
+    r = evaluate_controller(
+        h,
+        genome,
+        prof,
+        runs,
+        steps,
+        seed,
+        dist,
+        am,
+        None if mode == "none" else 1.0,
+        record=record,
+        mode="thesis" if mode == "none" else mode,
+    )
     out = summarise(r) | dict(alpha_final_median=np.median(r["alpha_final"], axis=0).tolist())
     if record:
         out["speeds"] = wheel_speeds(r["command"], r["first_contact"])
@@ -95,6 +118,7 @@ def _model_file(path: Path):
     from khepera_common.profiles import get_profile
     from khepera_learning.model_io import ModelFileError, load_ffnn
     from .ch3_cli import ExperimentError
+
     try:
         _, genome, meta = load_ffnn(path, expect_inputs=8)
     except (ModelFileError, OSError) as exc:
@@ -109,6 +133,7 @@ def load_champions(folders, files=()):
     """Profile and {hidden: genome} of the best_genomes.npz in each folder (ch3_table31)
     and of each controller file (ch3_models); a later source's topology wins."""
     from .ch3_cli import ExperimentError, _best_controllers
+
     prof, genomes, sources = None, {}, {}
     found = [(f, *_best_controllers(Path(f))[:2]) for f in folders]
     for f in files:
@@ -139,10 +164,18 @@ def _settings(args, prof, genome):
     and the correction rules' settings (a changed default is a new case)."""
     from dataclasses import asdict
     from .ch3_validation import correction_params
+
     digest = hashlib.sha256(np.ascontiguousarray(genome, dtype=float).tobytes()).hexdigest()
     rules = {m: asdict(correction_params(prof, 1.0, m)) for m in ("thesis", "robust")}
-    return dict(runs=args.runs, steps=args.steps, seed=args.seed, am=str(args.am), profile=prof.as_dict(),
-                genome_sha256=digest, rules=rules)
+    return dict(
+        runs=args.runs,
+        steps=args.steps,
+        seed=args.seed,
+        am=str(args.am),
+        profile=prof.as_dict(),
+        genome_sha256=digest,
+        rules=rules,
+    )
 
 
 def compute(args, prof, genomes, sources, out: Path) -> dict:
@@ -168,13 +201,18 @@ def compute(args, prof, genomes, sources, out: Path) -> dict:
         res[h][name] = summary
         R.write_json(cache / f"h{h}_{name}.json", dict(settings=_settings(args, prof, genomes[h]), summary=summary))
         done[0] += 1
-        print(f"[{done[0]}/{len(jobs)}] h{h} {name}: collisions {R.pct(summary['collisions'])} "
-              f"({time.time() - t0:.0f} s)", flush=True)
+        print(
+            f"[{done[0]}/{len(jobs)}] h{h} {name}: collisions {R.pct(summary['collisions'])} "
+            f"({time.time() - t0:.0f} s)",
+            flush=True,
+        )
 
     if args.jobs > 1 and jobs:
-        from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn"), initializer=die_with_parent,
-                                 initargs=(os.getpid(),)) as pool:
+        from khepera_learning.backends import die_with_parent  # no orphans if this command is killed
+
+        with ProcessPoolExecutor(
+            args.jobs, mp_context=get_context("spawn"), initializer=die_with_parent, initargs=(os.getpid(),)
+        ) as pool:
             for h, name, summary in pool.map(run_case, jobs):
                 keep(h, name, summary)
     else:
@@ -201,8 +239,11 @@ def tables(args, res, prof) -> str:
                     rob = r.get(f"{kind}{k:g}_{w}_robust")
                     gap = f"{100 * (rob['collisions'] - base):+.1f}" if rob else "-"
                     rows.append([f"{label} {k:g}", w, *(_cell(r, n) for n in names), gap])
-        text += (f"## h{h}: collisions / mean fitness, undisturbed {R.pct(base)}\n\n"
-                 + md_table(["disturbance", "wheel", *args.modes, "robust - undisturbed (points)"], rows) + "\n")
+        text += (
+            f"## h{h}: collisions / mean fitness, undisturbed {R.pct(base)}\n\n"
+            + md_table(["disturbance", "wheel", *args.modes, "robust - undisturbed (points)"], rows)
+            + "\n"
+        )
     return text
 
 
@@ -212,23 +253,45 @@ def speed_text(args, res, prof) -> str:
     for h in args.hidden:
         s = res[h]["none_none"].get("speeds")
         if s:
-            rows.append([f"h{h}", R.pct(s["left_at_limit"]), R.pct(s["right_at_limit"]), R.pct(s["either_at_limit"]),
-                         f"{s['median_abs_left']:.0f} / {s['median_abs_right']:.0f}", f"{s['median_fastest']:.0f}"])
-    radius = [[f"{k:g}", *(f"{100 * abs(turning_radius_m(v, -k, L)):.0f}" for v in (20, 10, 5, 2.5))]
-              for k in args.losses]
-    return ("## The champions' wheel speeds (undisturbed runs, steps before the first contact)\n\n"
-            + md_table(["controller", "left at ±20", "right at ±20", "either at ±20", "median |left| / |right|",
-                          "median fastest wheel"], rows)
-            + f"\nTurning radius of a k-unit loss, R = L (2v - k) / (2k) cm (L = {1000 * L:.0f} mm), for a robot "
-            "whose faster wheel runs at v units:\n\n"
-            + md_table(["loss k", "v = 20", "v = 10", "v = 5", "v = 2.5"], radius) + "\n")
+            rows.append(
+                [
+                    f"h{h}",
+                    R.pct(s["left_at_limit"]),
+                    R.pct(s["right_at_limit"]),
+                    R.pct(s["either_at_limit"]),
+                    f"{s['median_abs_left']:.0f} / {s['median_abs_right']:.0f}",
+                    f"{s['median_fastest']:.0f}",
+                ]
+            )
+    radius = [
+        [f"{k:g}", *(f"{100 * abs(turning_radius_m(v, -k, L)):.0f}" for v in (20, 10, 5, 2.5))] for k in args.losses
+    ]
+    return (
+        "## The champions' wheel speeds (undisturbed runs, steps before the first contact)\n\n"
+        + md_table(
+            [
+                "controller",
+                "left at ±20",
+                "right at ±20",
+                "either at ±20",
+                "median |left| / |right|",
+                "median fastest wheel",
+            ],
+            rows,
+        )
+        + f"\nTurning radius of a k-unit loss, R = L (2v - k) / (2k) cm (L = {1000 * L:.0f} mm), for a robot "
+        "whose faster wheel runs at v units:\n\n"
+        + md_table(["loss k", "v = 20", "v = 10", "v = 5", "v = 2.5"], radius)
+        + "\n"
+    )
 
 
 def plot(path, args, res):
     plt = R._plt()
     kinds = [(k, s) for k, s in (("calib", args.losses), ("wear", args.wear)) if s]
-    fig, axes = plt.subplots(len(args.hidden), len(kinds), figsize=(5.5 * len(kinds), 3.2 * len(args.hidden)),
-                             squeeze=False, sharey=True)
+    fig, axes = plt.subplots(
+        len(args.hidden), len(kinds), figsize=(5.5 * len(kinds), 3.2 * len(args.hidden)), squeeze=False, sharey=True
+    )
     style = {"none": ("tab:gray", "--"), "thesis": ("tab:red", "-"), "robust": ("tab:blue", "-")}
     for i, h in enumerate(args.hidden):
         for j, (kind, sizes) in enumerate(kinds):
@@ -253,29 +316,49 @@ def summary_text(args, res) -> str:
     lines = []
     for h in args.hidden:
         base = res[h]["none_none"]["collisions"]
-        gaps = {n: 100 * (s["collisions"] - base) for n, s in res[h].items() if n.endswith("_robust")
-                and not n.startswith("none")}
+        gaps = {
+            n: 100 * (s["collisions"] - base)
+            for n, s in res[h].items()
+            if n.endswith("_robust") and not n.startswith("none")
+        }
         if gaps:
             worst = max(gaps, key=lambda n: abs(gaps[n]))
             up = max(gaps, key=lambda n: gaps[n])
             ok = all(abs(g) <= CLOSE_POINTS for g in gaps.values())
-            lines.append(f"- h{h}: robust mode within {CLOSE_POINTS:g} points of the undisturbed rate in every case: "
-                         f"{'yes' if ok else 'no'}; largest gap {gaps[worst]:+.1f} points ({worst}), largest "
-                         f"increase {gaps[up]:+.1f} ({up}); more collisions than undisturbed + {CLOSE_POINTS:g} in "
-                         f"{sum(g > CLOSE_POINTS for g in gaps.values())} of {len(gaps)} cases.")
+            lines.append(
+                f"- h{h}: robust mode within {CLOSE_POINTS:g} points of the undisturbed rate in every case: "
+                f"{'yes' if ok else 'no'}; largest gap {gaps[worst]:+.1f} points ({worst}), largest "
+                f"increase {gaps[up]:+.1f} ({up}); more collisions than undisturbed + {CLOSE_POINTS:g} in "
+                f"{sum(g > CLOSE_POINTS for g in gaps.values())} of {len(gaps)} cases."
+            )
     return "\n".join(lines) + "\n"
 
 
 def sweep(argv=None):
     from .ch3_cli import DEFAULT_OUT, REPO_MODELS, ExperimentError, _from_files, _header
     from .outputs import check_not_inputs
-    p = argparse.ArgumentParser(prog="ch3_sweep", description="Tables 3.3/3.4's protocol over the size of the "
-                                "wheel loss and of wear: no correction, Algorithm 3.1 (thesis), the robust mode")
-    p.add_argument("--from", dest="src", type=Path, nargs="*", default=None,
-                   help="ch3_table31 folder(s) with best_genomes.npz (default out/ch3/table31 unless --controllers)")
-    p.add_argument("--controllers", type=Path, nargs="+", default=[],
-                   help="controller model files (ch3_models' format, e.g. the shipped controller_h8.npz); they win "
-                   "over --from for their topology")
+
+    p = argparse.ArgumentParser(
+        prog="ch3_sweep",
+        description="Tables 3.3/3.4's protocol over the size of the "
+        "wheel loss and of wear: no correction, Algorithm 3.1 (thesis), the robust mode",
+    )
+    p.add_argument(
+        "--from",
+        dest="src",
+        type=Path,
+        nargs="*",
+        default=None,
+        help="ch3_table31 folder(s) with best_genomes.npz (default out/ch3/table31 unless --controllers)",
+    )
+    p.add_argument(
+        "--controllers",
+        type=Path,
+        nargs="+",
+        default=[],
+        help="controller model files (ch3_models' format, e.g. the shipped controller_h8.npz); they win "
+        "over --from for their topology",
+    )
     p.add_argument("--am", type=Path, default=REPO_MODELS / "anticipation_h0.npz", help="anticipation model")
     p.add_argument("--hidden", type=int, nargs="+", default=None, help="topologies (default: all in --from)")
     p.add_argument("--losses", type=float, nargs="+", default=list(LOSSES), help="calibration losses, units (< 0)")
@@ -302,29 +385,49 @@ def sweep(argv=None):
     args.hidden = sorted(genomes) if args.hidden is None else args.hidden
     missing = [h for h in args.hidden if h not in genomes]
     if missing:
-        raise ExperimentError(f"no controller with {missing} hidden units in "
-                              f"{[str(s) for s in [*args.src, *args.controllers]]}")
-    check_not_inputs(args.out, ["table.md", "results.json", "sweep.png"],
-                     {"--from": [f for d in args.src for f in _from_files(Path(d))], "--controllers": args.controllers,
-                      "--am": args.am})
+        raise ExperimentError(
+            f"no controller with {missing} hidden units in {[str(s) for s in [*args.src, *args.controllers]]}"
+        )
+    check_not_inputs(
+        args.out,
+        ["table.md", "results.json", "sweep.png"],
+        {
+            "--from": [f for d in args.src for f in _from_files(Path(d))],
+            "--controllers": args.controllers,
+            "--am": args.am,
+        },
+    )
     out = R.out_dir(args.out)
     t0 = time.time()
     res = compute(args, prof, genomes, sources, out)
-    text = _header("Tables 3.3 / 3.4 swept over the size of the loss", prof,
-                   sys.argv if argv is None else ["ch3_sweep"] + list(argv))
-    text += (f"Controllers: {', '.join(f'h{h} `{_shown(sources[h])}`' for h in args.hidden)}; anticipation model "
-             f"`{_shown(args.am)}`; "
-             f"{args.runs} evaluations x {args.steps} steps per case, the same noise seeds in every case. "
-             "Modes: none (no correction), thesis (Algorithm 3.1 as printed, a_s = 1, alpha in [0, 1]), robust "
-             "(anticipation.robust_correction, its defaults). Calibration: a constant loss of k units on one wheel. "
-             "Wear: logarithmic, reaching k units at the end of the evaluation (tau = T/10). "
-             f"{time.time() - t0:.0f} s this run.\n\n")
+    text = _header(
+        "Tables 3.3 / 3.4 swept over the size of the loss",
+        prof,
+        sys.argv if argv is None else ["ch3_sweep"] + list(argv),
+    )
+    text += (
+        f"Controllers: {', '.join(f'h{h} `{_shown(sources[h])}`' for h in args.hidden)}; anticipation model "
+        f"`{_shown(args.am)}`; "
+        f"{args.runs} evaluations x {args.steps} steps per case, the same noise seeds in every case. "
+        "Modes: none (no correction), thesis (Algorithm 3.1 as printed, a_s = 1, alpha in [0, 1]), robust "
+        "(anticipation.robust_correction, its defaults). Calibration: a constant loss of k units on one wheel. "
+        "Wear: logarithmic, reaching k units at the end of the evaluation (tau = T/10). "
+        f"{time.time() - t0:.0f} s this run.\n\n"
+    )
     text += summary_text(args, res) + "\n" + tables(args, res, prof) + speed_text(args, res, prof)
     plot(out / "sweep.png", args, res)
     (out / "table.md").write_text(text)
-    R.write_json(out / "results.json", dict(profile=prof.as_dict(), summary=res, losses=args.losses,
-                                             wear=args.wear, am=_shown(args.am),
-                                             sources={h: _shown(v) for h, v in sources.items()}))
+    R.write_json(
+        out / "results.json",
+        dict(
+            profile=prof.as_dict(),
+            summary=res,
+            losses=args.losses,
+            wear=args.wear,
+            am=_shown(args.am),
+            sources={h: _shown(v) for h, v in sources.items()},
+        ),
+    )
     print(text)
     return 0
 
@@ -332,6 +435,7 @@ def sweep(argv=None):
 def main():
     from khepera_common.profiles import ProfileError
     from .ch3_cli import ExperimentError
+
     try:
         return sweep()
     except (ExperimentError, ProfileError, ValueError) as exc:

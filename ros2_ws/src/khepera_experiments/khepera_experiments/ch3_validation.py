@@ -25,6 +25,7 @@ Choices where the thesis is silent (khepera_experiments doc/chapter3.md):
     Figs. 3.9/3.10; eps = 1e-4 rad (§3.6.1), sigma "unit" (CH3B's default).
   - the go-forward controller drives (10, 10) units (half speed; the thesis gives none).
 """
+
 from __future__ import annotations
 
 
@@ -53,8 +54,7 @@ def wear_disturbance(profile: Profile, steps: int = 1000, wheel: str = "left", u
     """§3.6.2: wear growing logarithmically to its threshold W = units at the end of an
     evaluation (T = steps * dt), tau = T / 10."""
     horizon = steps * profile.control_period_s
-    return Disturbance(**{f"wear_{wheel}_units": units}, wear_tau_s=horizon / 10.0,
-                       wear_time_to_threshold_s=horizon)
+    return Disturbance(**{f"wear_{wheel}_units": units}, wear_tau_s=horizon / 10.0, wear_time_to_threshold_s=horizon)
 
 
 def correction_params(profile: Profile, a_s: float, mode: str = "thesis"):
@@ -62,7 +62,7 @@ def correction_params(profile: Profile, a_s: float, mode: str = "thesis"):
     defaults; a_s is Algorithm 3.1's and unused there) for the profile's control period."""
     g = unit_heading_rad(profile.model(), profile.control_period_s)
     if mode == "robust":
-        return RobustParams(epsilon=EPSILON, unit_heading=g)     # its own limit: 20 + alpha_range
+        return RobustParams(epsilon=EPSILON, unit_heading=g)  # its own limit: 20 + alpha_range
     if mode != "thesis":
         raise ValueError(f"correction mode must be one of {MODES}, got {mode!r}")
     return CorrectionParams(a_s=float(a_s), epsilon=EPSILON, sigma="unit", unit_heading=g, speed_limit=20.0)
@@ -94,12 +94,14 @@ class CorrectedPolicy:
         if self.params is None:
             corrected, error = desired, observed - self.predicted
         elif isinstance(self.params, RobustParams):
-            self.robust, corrected, error = robust_step_batch(self.robust, desired, observed, self.predicted,
-                                                              self.params)
+            self.robust, corrected, error = robust_step_batch(
+                self.robust, desired, observed, self.predicted, self.params
+            )
             self.alpha = self.robust.alpha
         else:
-            self.alpha, corrected, error = correction_step_batch(self.alpha, desired, observed, self.predicted,
-                                                                 self.params)
+            self.alpha, corrected, error = correction_step_batch(
+                self.alpha, desired, observed, self.predicted, self.params
+            )
         if self.am is not None:
             self.predicted = self.am.predict_many(desired)
         self.last_theta = theta
@@ -123,26 +125,45 @@ class ConstantPolicy:
         return self.cmd.copy()
 
 
-def evaluate_controller(hidden: int, genome, profile: Profile, n_runs: int = 1000, steps: int = 1000,
-                        seed: int = 0, disturbance: Disturbance | None = None, am=None, a_s: float | None = None,
-                        world: str = "thesis_maze", record: bool = False, mode: str = "thesis") -> dict:
+def evaluate_controller(
+    hidden: int,
+    genome,
+    profile: Profile,
+    n_runs: int = 1000,
+    steps: int = 1000,
+    seed: int = 0,
+    disturbance: Disturbance | None = None,
+    am=None,
+    a_s: float | None = None,
+    world: str = "thesis_maze",
+    record: bool = False,
+    mode: str = "thesis",
+) -> dict:
     """The Table 3.2-3.4 protocol: n_runs evaluations of `steps` steps of one controller
     from the maze's start, each with its own noise, ending at the first collision.
     a_s None: no correction; mode: "thesis" (Algorithm 3.1) or "robust". Returns fitness
     (n,), collided (n,), and with `record` the errors / alphas / commands per step."""
     net = FFNN(hidden=int(hidden))
-    seeds = np.random.default_rng(seed).integers(0, 2 ** 63 - 1, n_runs)
-    eng = BatchEngine(load_world(world), seeds=seeds, profile=profile, disturbance=disturbance,
-                      terminate_on_contact=True)
-    base = net.policy(np.asarray(genome, dtype=float)[None], gen_of=np.zeros(n_runs, dtype=np.int64),
-                      command_mode=profile.command_mode)
+    seeds = np.random.default_rng(seed).integers(0, 2**63 - 1, n_runs)
+    eng = BatchEngine(
+        load_world(world), seeds=seeds, profile=profile, disturbance=disturbance, terminate_on_contact=True
+    )
+    base = net.policy(
+        np.asarray(genome, dtype=float)[None],
+        gen_of=np.zeros(n_runs, dtype=np.int64),
+        command_mode=profile.command_mode,
+    )
     params = None if a_s is None else correction_params(profile, a_s, mode)
     if params is not None and am is None:
         raise ValueError("correction needs an anticipation model (am)")
     pol = CorrectedPolicy(base, eng, am, params, record)
     fit, stats = rollout(eng, pol, steps, Coverage((20, 20)), profile=profile)
-    out = dict(fitness=fit, collided=stats.first_contact_step > 0, first_contact=stats.first_contact_step,
-               alpha_final=pol.alpha)
+    out = dict(
+        fitness=fit,
+        collided=stats.first_contact_step > 0,
+        first_contact=stats.first_contact_step,
+        alpha_final=pol.alpha,
+    )
     if record:
         out.update(error=np.array(pol.errors), alpha=np.array(pol.alphas), command=np.array(pol.commands))
     return out
@@ -150,26 +171,44 @@ def evaluate_controller(hidden: int, genome, profile: Profile, n_runs: int = 100
 
 def summarise(res: dict) -> dict:
     f = res["fitness"]
-    return dict(collisions=float(res["collided"].mean()), best=float(f.min()), mean=float(f.mean()),
-                sd=float(f.std()), n=int(len(f)))
+    return dict(
+        collisions=float(res["collided"].mean()),
+        best=float(f.min()),
+        mean=float(f.mean()),
+        sd=float(f.std()),
+        n=int(len(f)),
+    )
 
 
-def go_forward(profile: Profile, am, n_runs: int = 11, steps: int = 300, seed: int = 0, a_s: float | None = None,
-               disturbance: Disturbance | None = None, mode: str = "thesis") -> dict:
+def go_forward(
+    profile: Profile,
+    am,
+    n_runs: int = 11,
+    steps: int = 300,
+    seed: int = 0,
+    a_s: float | None = None,
+    disturbance: Disturbance | None = None,
+    mode: str = "thesis",
+) -> dict:
     """Figs. 3.8-3.10: the go-forward controller in the closed square from the upper-left
     corner, n_runs noise seeds; trajectories (n, T + 1, 3), heading error and alpha per step."""
     world = load_world("go_forward")
-    seeds = np.random.default_rng(seed).integers(0, 2 ** 63 - 1, n_runs)
+    seeds = np.random.default_rng(seed).integers(0, 2**63 - 1, n_runs)
     eng = BatchEngine(world, seeds=seeds, profile=profile, disturbance=disturbance, terminate_on_contact=True)
     params = None if a_s is None else correction_params(profile, a_s, mode)
     pol = CorrectedPolicy(ConstantPolicy(n_runs), eng, am, params, record=True)
 
-    class _Traj:          # a fitness that only asks the loop to keep the trajectory
+    class _Traj:  # a fitness that only asks the loop to keep the trajectory
         record_trajectory = True
 
         def __call__(self, stats):
             return np.zeros(len(stats.steps_run))
 
     _, stats = rollout(eng, pol, steps, _Traj(), profile=profile)
-    return dict(trajectory=stats.trajectory, first_contact=stats.first_contact_step,
-                error=np.array(pol.errors), alpha=np.array(pol.alphas), end_xy=stats.final_pose[:, :2])
+    return dict(
+        trajectory=stats.trajectory,
+        first_contact=stats.first_contact_step,
+        error=np.array(pol.errors),
+        alpha=np.array(pol.alphas),
+        end_xy=stats.final_pose[:, :2],
+    )

@@ -32,6 +32,7 @@ Every choice is made on the demonstrations (the readout's ridge by blocked cross
 model_fitting.fit_esn); the closed-loop numbers are only reported. Same --seed, same numbers.
 Writes report.md / report.json to --out.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,7 +48,7 @@ import numpy as np
 
 from .outputs import OutputError, check_out_folder
 
-CORRECTION_LABELS = ("gated", "all")      # ball_correction_bag: a person's overrides, or DAgger's labels
+CORRECTION_LABELS = ("gated", "all")  # ball_correction_bag: a person's overrides, or DAgger's labels
 CORRECTION_STARTS = ("scenes", "experiment1")
 
 
@@ -63,26 +64,49 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--eval-runs", type=int, default=11)
     ap.add_argument("--repetitions", type=int, default=11)
-    ap.add_argument("--ball-demos", type=int, default=20,
-                    help="find-and-reach demonstrations of up to 400 steps, ended at the teacher's first stop "
-                         "(default %(default)s, as ch4_table44; 0: wandering only)")
+    ap.add_argument(
+        "--ball-demos",
+        type=int,
+        default=20,
+        help="find-and-reach demonstrations of up to 400 steps, ended at the teacher's first stop "
+        "(default %(default)s, as ch4_table44; 0: wandering only)",
+    )
     ap.add_argument("--ball-reps", type=int, default=11, help="find-and-reach controllers per round")
     ap.add_argument("--ball-runs", type=int, default=3, help="corrected runs per controller in round 1")
     ap.add_argument("--ball-steps", type=int, default=400, help="steps per corrected run")
     ap.add_argument("--ball-trials", type=int, default=11, help="experiment-1 starts per controller")
-    ap.add_argument("--ball-labels", default="gated", choices=CORRECTION_LABELS,
-                    help="find-and-reach round 1: gated (default: the teacher takes over where its key differs "
-                         "from the controller's nearest key) or all (DAgger: the controller drives, the teacher's "
-                         "key labels every step)")
-    ap.add_argument("--ball-starts", default="scenes", choices=CORRECTION_STARTS,
-                    help="where the corrected runs start: scenes (default: random demonstration scenes) or "
-                         "experiment1 (experiment 1's geometry, ball 90 degrees left, from seeds other than the "
-                         "evaluated starts')")
+    ap.add_argument(
+        "--ball-labels",
+        default="gated",
+        choices=CORRECTION_LABELS,
+        help="find-and-reach round 1: gated (default: the teacher takes over where its key differs "
+        "from the controller's nearest key) or all (DAgger: the controller drives, the teacher's "
+        "key labels every step)",
+    )
+    ap.add_argument(
+        "--ball-starts",
+        default="scenes",
+        choices=CORRECTION_STARTS,
+        help="where the corrected runs start: scenes (default: random demonstration scenes) or "
+        "experiment1 (experiment 1's geometry, ball 90 degrees left, from seeds other than the "
+        "evaluated starts')",
+    )
     ap.add_argument("--jobs", type=int, default=1, help="processes for the find-and-reach runs and trials")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    for name in ("demos", "demo_steps", "runs", "steps", "eval_runs", "repetitions", "ball_reps", "ball_runs",
-                 "ball_steps", "ball_trials", "jobs"):
+    for name in (
+        "demos",
+        "demo_steps",
+        "runs",
+        "steps",
+        "eval_runs",
+        "repetitions",
+        "ball_reps",
+        "ball_runs",
+        "ball_steps",
+        "ball_trials",
+        "jobs",
+    ):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
     if args.ball_demos < 0:
@@ -124,26 +148,49 @@ def main(argv=None) -> int:
         if n_over:
             corrections.append(b)
     m1 = train(demos + corrections, "round1")
-    ev = {name: closed_loop(m, runs=args.eval_runs, steps=args.steps, seed=args.seed, baseline=False)["trained"]
-          for name, m in (("round 0", m0), ("round 1", m1))}
-    lines = [f"# Interactive correction, wandering (one round): {args.demos} demonstrations, "
-             f"{args.runs} corrected runs of {args.steps} steps", "",
-             "| corrected run | overridden steps | contact steps while corrected |", "|---|---|---|"]
+    ev = {
+        name: closed_loop(m, runs=args.eval_runs, steps=args.steps, seed=args.seed, baseline=False)["trained"]
+        for name, m in (("round 0", m0), ("round 1", m1))
+    }
+    lines = [
+        f"# Interactive correction, wandering (one round): {args.demos} demonstrations, "
+        f"{args.runs} corrected runs of {args.steps} steps",
+        "",
+        "| corrected run | overridden steps | contact steps while corrected |",
+        "|---|---|---|",
+    ]
     lines += [f"| {i + 1} | {c['overridden_steps']} | {c['contact_steps']} |" for i, c in enumerate(log)]
-    lines += ["", f"Closed loop, {args.eval_runs} runs of {args.steps} steps (batch engine):", "",
-              "| controller | contact steps | collision-free time (s) | coverage (cells of 400) |", "|---|---|---|---|"]
+    lines += [
+        "",
+        f"Closed loop, {args.eval_runs} runs of {args.steps} steps (batch engine):",
+        "",
+        "| controller | contact steps | collision-free time (s) | coverage (cells of 400) |",
+        "|---|---|---|---|",
+    ]
     for name, r in ev.items():
-        lines.append(f"| {name} | {np.mean(r['contact_steps']):.1f} ± {np.std(r['contact_steps']):.1f} | "
-                     f"{np.mean(r['collision_free_s']):.1f} ± {np.std(r['collision_free_s']):.1f} | "
-                     f"{np.mean(r['coverage_cells']):.1f} ± {np.std(r['coverage_cells']):.1f} |")
+        lines.append(
+            f"| {name} | {np.mean(r['contact_steps']):.1f} ± {np.std(r['contact_steps']):.1f} | "
+            f"{np.mean(r['collision_free_s']):.1f} ± {np.std(r['collision_free_s']):.1f} | "
+            f"{np.mean(r['coverage_cells']):.1f} ± {np.std(r['coverage_cells']):.1f} |"
+        )
     ball = ball_round(out, args) if args.ball_demos else None
     if ball:
         lines += ball_lines(ball, args)
     lines = [f"Command: `{command}` (wall time {(time.perf_counter() - t_start) / 60:.1f} min)", ""] + lines
     report = "\n".join(lines)
     (out / "report.md").write_text(report + "\n")
-    (out / "report.json").write_text(json.dumps({"command": command, "wall_s": time.perf_counter() - t_start,
-                                                 "corrections": log, "closed_loop": ev, "ball": ball}, indent=1))
+    (out / "report.json").write_text(
+        json.dumps(
+            {
+                "command": command,
+                "wall_s": time.perf_counter() - t_start,
+                "corrections": log,
+                "closed_loop": ev,
+                "ball": ball,
+            },
+            indent=1,
+        )
+    )
     print(report)
     return 0
 
@@ -158,30 +205,51 @@ def ball_round(out, args) -> dict:
     from lbd_training.model_fitting import DEFAULTS, fit, seeds_from
 
     from .ch4_target import pool_map, run_trials
-    settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")     # ch4_table44's ESN row
+
+    settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")  # ch4_table44's ESN row
     demos = []
     for k in range(args.ball_demos):
-        b = out / "bags" / f"ball_demo{k + 1}"        # ch4_table44's set1_demo{k + 1} for the same --seed
+        b = out / "bags" / f"ball_demo{k + 1}"  # ch4_table44's set1_demo{k + 1} for the same --seed
         if not b.exists():
             ball_demonstration_bag(b, 400, seed=args.seed + k, end_at_stop=True)
         demos.append(b)
     shown = sequences(load_demonstrations(demos, "image"))
     seeds = seeds_from(args.seed, args.ball_reps)
-    p0 = [str(fit("esn", *shown, s, settings).save(out / f"ball_round0_{i}.npz", "image",
-                                                   {"train_bags": [str(b) for b in demos]}))
-          for i, s in enumerate(seeds)]
+    p0 = [
+        str(
+            fit("esn", *shown, s, settings).save(
+                out / f"ball_round0_{i}.npz", "image", {"train_bags": [str(b) for b in demos]}
+            )
+        )
+        for i, s in enumerate(seeds)
+    ]
     # experiment-1 geometry from seed + 2000 + controller: never the evaluated starts (seed's)
-    where = ([ball_starts(BALL_XY, args.ball_runs, args.seed + 2000 + i) for i in range(len(seeds))]
-             if args.ball_starts == "experiment1" else [[None] * args.ball_runs] * len(seeds))
-    runs = [(p0[i], str(out / "bags" / f"ball_correction{i + 1}_{k + 1}"), args.ball_steps, args.seed + 2000 + k,
-             args.ball_labels, where[i][k]) for i in range(len(seeds)) for k in range(args.ball_runs)]
+    where = (
+        [ball_starts(BALL_XY, args.ball_runs, args.seed + 2000 + i) for i in range(len(seeds))]
+        if args.ball_starts == "experiment1"
+        else [[None] * args.ball_runs] * len(seeds)
+    )
+    runs = [
+        (
+            p0[i],
+            str(out / "bags" / f"ball_correction{i + 1}_{k + 1}"),
+            args.ball_steps,
+            args.seed + 2000 + k,
+            args.ball_labels,
+            where[i][k],
+        )
+        for i in range(len(seeds))
+        for k in range(args.ball_runs)
+    ]
     overrides = pool_map(_correction, runs, args.jobs)
-    log = [{"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran,
-            "ended_at_stop": stop} for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))]
+    log = [
+        {"controller": n // args.ball_runs, "bag": r[1], "overridden_steps": over, "steps": ran, "ended_at_stop": stop}
+        for n, (r, (over, ran, stop)) in enumerate(zip(runs, overrides))
+    ]
     # the samples each bag gives the dataset: none for a gated run without overrides or whose
     # only override is the final stop (trailing zeros are dropped); with --ball-labels all,
     # every step, also where the teacher's key is the controller's nearest (a one-unit miss)
-    kept = {}                    # bag -> its episodes (Xs, Ys), each bag read once
+    kept = {}  # bag -> its episodes (Xs, Ys), each bag read once
     for c in log:
         try:
             kept[c["bag"]] = sequences(load_demonstrations([c["bag"]], "image"))
@@ -195,8 +263,13 @@ def ball_round(out, args) -> dict:
         Xs = shown[0] + [x for b in fixes for x in kept[b][0]]
         Ys = shown[1] + [y for b in fixes for y in kept[b][1]]
         bags = demos + [Path(b) for b in fixes]
-        p1.append(str(fit("esn", Xs, Ys, s, settings).save(
-            out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in bags]})))
+        p1.append(
+            str(
+                fit("esn", Xs, Ys, s, settings).save(
+                    out / f"ball_round1_{i}.npz", "image", {"train_bags": [str(b) for b in bags]}
+                )
+            )
+        )
     print("ch4_dagger: find-and-reach controllers fitted and corrected", file=sys.stderr, flush=True)
     starts = ball_starts(BALL_XY, args.ball_trials, args.seed)
     jobs = [(p, "image", st, BALL_XY, 60.0, k) for p in p0 + p1 for k, st in enumerate(starts)]
@@ -220,6 +293,7 @@ def _teacher_trial(job) -> dict:
     from khepera_sim.world import load_world
     from lbd_training.evaluate import BALL_XY
     from lbd_training.scripted_teacher import place_ball, teacher_trial
+
     start, seed = job
     r = teacher_trial(place_ball(load_world("arena"), BALL_XY), start, 60.0, seed=seed)
     return {"reached": r["reached"], "time_s": r["time_s"]}
@@ -227,35 +301,52 @@ def _teacher_trial(job) -> dict:
 
 def ball_lines(ball, args) -> list:
     over = [c["overridden_steps"] for c in ball["corrections"]]
-    how = ("the teacher takes over where its key differs from the controller's nearest key" if args.ball_labels ==
-           "gated" else "DAgger labels: the controller drives, the teacher's key labels every step")
-    lines = ["", f"Find and reach (one round): {args.ball_demos} demonstrations of up to 400 steps; round 1 adds "
-             f"{args.ball_runs} corrected runs of up to {args.ball_steps} steps per controller from "
-             + ("random demonstration scenes" if args.ball_starts == "scenes" else
-                "experiment-1 starts of other seeds") + f" ({how}; {sum(over)} steps where the teacher's key "
-             f"differed, {min(over)} to {max(over)} per run); demonstrations and corrected runs end "
-             f"at the teacher's first stop ({sum(c.get('ended_at_stop', False) for c in ball['corrections'])} of "
-             f"{len(over)} corrected runs did, at the ball; "
-             f"{sum(c.get('kept_samples', 0) for c in ball['corrections'])} corrected samples kept, the final stop "
-             f"dropped as a demonstration's is); experiment 1, {args.ball_reps} controllers x {args.ball_trials} starts, "
-             "60 s each:", "",
-             "| controller | failures (not reached) | reached per controller | mean time to reach (s) |",
-             "|---|---|---|---|"]
+    how = (
+        "the teacher takes over where its key differs from the controller's nearest key"
+        if args.ball_labels == "gated"
+        else "DAgger labels: the controller drives, the teacher's key labels every step"
+    )
+    lines = [
+        "",
+        f"Find and reach (one round): {args.ball_demos} demonstrations of up to 400 steps; round 1 adds "
+        f"{args.ball_runs} corrected runs of up to {args.ball_steps} steps per controller from "
+        + ("random demonstration scenes" if args.ball_starts == "scenes" else "experiment-1 starts of other seeds")
+        + f" ({how}; {sum(over)} steps where the teacher's key "
+        f"differed, {min(over)} to {max(over)} per run); demonstrations and corrected runs end "
+        f"at the teacher's first stop ({sum(c.get('ended_at_stop', False) for c in ball['corrections'])} of "
+        f"{len(over)} corrected runs did, at the ball; "
+        f"{sum(c.get('kept_samples', 0) for c in ball['corrections'])} corrected samples kept, the final stop "
+        f"dropped as a demonstration's is); experiment 1, {args.ball_reps} controllers x {args.ball_trials} starts, "
+        "60 s each:",
+        "",
+        "| controller | failures (not reached) | reached per controller | mean time to reach (s) |",
+        "|---|---|---|---|",
+    ]
     rows = list(ball["experiment1"].items())
     if ball.get("teacher"):
         rows.append(("teacher (the same starts)", [ball["teacher"]]))
     for name, res in rows:
         flat = [r for c in res for r in c]
         ok = [r["time_s"] for r in flat if r["reached"]]
-        lines.append(f"| {name} | {len(flat) - len(ok)}/{len(flat)} | "
-                     f"{' '.join(str(sum(r['reached'] for r in c)) for c in res)} | "
-                     f"{np.mean(ok) if ok else float('nan'):.1f} |")
+        lines.append(
+            f"| {name} | {len(flat) - len(ok)}/{len(flat)} | "
+            f"{' '.join(str(sum(r['reached'] for r in c)) for c in res)} | "
+            f"{np.mean(ok) if ok else float('nan'):.1f} |"
+        )
     return lines
 
 
-def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "arena",
-                        robot: str = "khepera", end_at_stop: bool = True, labels: str = "gated",
-                        start=None) -> int:
+def ball_correction_bag(
+    model_path,
+    path,
+    steps: int,
+    seed: int = 0,
+    world: str = "arena",
+    robot: str = "khepera",
+    end_at_stop: bool = True,
+    labels: str = "gated",
+    start=None,
+) -> int:
     """The image controller drives from random_ball_scene(seed), or from `start` with the
     ball at BALL_XY; labels "gated" (a person's correction): the find-and-reach teacher
     (ball_key, on the same camera pipeline) takes over while its key differs from the
@@ -279,6 +370,7 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     from lbd_training.evaluate import BALL_XY, load_predictor, model_stepper
     from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, place_ball, random_ball_scene
     from lbd_training.sim_bag import Overrides, SimBag, step_ns
+
     if labels not in CORRECTION_LABELS:
         raise ValueError(f"labels must be one of {CORRECTION_LABELS}, got {labels!r}")
     kind, _, _, model = load_predictor(model_path, "image")
@@ -291,9 +383,15 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
     cam, pipe = CameraModel(width=80, height=60), CameraPipeline()
     keys = {k: key_wheels(k, TEACHER_SCALE_INDEX) for k in ("up", "left", "right", "stop")}
     dt, n_over, stopped = sim.control_period_s, 0, False
-    with SimBag(path, [(f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
-                       (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds")], marks=True) as bag:
+    with SimBag(
+        path,
+        [
+            (f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
+            (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+            (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+        ],
+        marks=True,
+    ) as bag:
         episodes = Overrides(bag)
         for k in range(steps):
             t = k * dt
@@ -306,15 +404,20 @@ def ball_correction_bag(model_path, path, steps: int, seed: int = 0, world: str 
             want = ball_key(bx, r.proximity)
             nearest = min(keys, key=lambda q: (keys[q][0] - mine[0]) ** 2 + (keys[q][1] - mine[1]) ** 2)
             differs = nearest != want
-            press = differs if labels == "gated" else True        # "all": one episode, every step labelled
+            press = differs if labels == "gated" else True  # "all": one episode, every step labelled
             episodes.step(press, ns)
-            cmd = keys[want] if differs and labels == "gated" else mine     # "all": the controller always drives
+            cmd = keys[want] if differs and labels == "gated" else mine  # "all": the controller always drives
             bag.write(f"/{robot}/camera/image_raw", ns, rm.image_msg(t, f"{robot}/camera", img))
-            bag.write(f"/{robot}/proximity", ns + 1, rm.proximity_msg(t, f"{robot}/base_link", r.proximity,
-                                                                      sim.proximity_range_m(0)))
+            bag.write(
+                f"/{robot}/proximity",
+                ns + 1,
+                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0)),
+            )
             if press:
                 n_over += int(differs)
-                bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", *keys[want]))
+                bag.write(
+                    f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", *keys[want])
+                )
             if end_at_stop and want == "stop":
                 stopped = True
                 break

@@ -24,6 +24,7 @@ command, its --seed (command_seed), the repetition and its train_seed, and the c
 experiment ran at (the shipping commit is `shipped_at`). --check rebuilds the demonstrations
 from those seeds, refits the model with the recorded settings and compares every array.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,16 +39,21 @@ from khepera_learning.model_io import META_ARRAY
 from .ch3_models import git_commit
 
 EXIT_BAD_INPUT = 2
-SHIPPED = {"image_esn.npz": ("ch4_table44", "image", "esn"), "image_resn.npz": ("ch4_table44", "image", "resn"),
-           "image_esn_key.npz": ("ch4_table44_key", "image", "esn"),
-           "image_mpl_auto.npz": ("ch4_table44_mplauto", "image", "mpl"),
-           "image_mpl.npz": ("ch4_table44", "image", "mpl"), "image_nn.npz": ("ch4_table44", "image", "nn"),
-           "wander_esn.npz": ("ch4_table43", "ir", "esn")}
+SHIPPED = {
+    "image_esn.npz": ("ch4_table44", "image", "esn"),
+    "image_resn.npz": ("ch4_table44", "image", "resn"),
+    "image_esn_key.npz": ("ch4_table44_key", "image", "esn"),
+    "image_mpl_auto.npz": ("ch4_table44_mplauto", "image", "mpl"),
+    "image_mpl.npz": ("ch4_table44", "image", "mpl"),
+    "image_nn.npz": ("ch4_table44", "image", "nn"),
+    "wander_esn.npz": ("ch4_table43", "ir", "esn"),
+}
 DEFAULT_TO = Path(__file__).resolve().parents[2] / "lbd_training" / "models"
 
 
 def _meta(path):
     from khepera_learning.model_io import load_model
+
     return load_model(path)[2]
 
 
@@ -66,14 +72,23 @@ def experiment_args(experiment: str, command: str):
     """The experiment's parsed arguments from its recorded command line."""
     experiment = "ch4_table44" if experiment.startswith("ch4_table44") else experiment
     words = shlex.split(command)
-    words = words[words.index(experiment) + 1:]
+    words = words[words.index(experiment) + 1 :]
     if experiment == "ch4_table44":
         from .ch4_target import parse
+
         return parse(words)
     import argparse as ap_
+
     ap = ap_.ArgumentParser()
-    for name, default in (("--out", "ch4_table43"), ("--repetitions", 11), ("--iterations", 10_000),
-                          ("--runs", 11), ("--steps", 1000), ("--seed", 0), ("--scale", 6)):
+    for name, default in (
+        ("--out", "ch4_table43"),
+        ("--repetitions", 11),
+        ("--iterations", 10_000),
+        ("--runs", 11),
+        ("--steps", 1000),
+        ("--seed", 0),
+        ("--scale", 6),
+    ):
         ap.add_argument(name, type=type(default), default=default)
     ap.add_argument("--bags", nargs="*")
     return ap.parse_args(words)
@@ -81,14 +96,22 @@ def experiment_args(experiment: str, command: str):
 
 def ship(name: str, src: Path, to: Path, commit: str) -> Path:
     from khepera_learning.model_io import read_npz, save_model
+
     experiment, inputs, kind = SHIPPED[name]
     from khepera_learning.model_io import load_model
+
     model_kind, _, meta = load_model(src)
     args = experiment_args(experiment, meta["command"])
     arrays = {k: v for k, v in read_npz(src).items() if k != META_ARRAY}
-    made_by = dict(experiment=experiment.removesuffix("_key").removesuffix("_mplauto"), command=meta["command"], command_seed=args.seed,
-                   repetition=meta.get("repetition"), train_seed=meta["train_seed"], commit=meta["commit"],
-                   chosen_by="lowest test-demonstration error of the repetitions")
+    made_by = dict(
+        experiment=experiment.removesuffix("_key").removesuffix("_mplauto"),
+        command=meta["command"],
+        command_seed=args.seed,
+        repetition=meta.get("repetition"),
+        train_seed=meta["train_seed"],
+        commit=meta["commit"],
+        chosen_by="lowest test-demonstration error of the repetitions",
+    )
     return save_model(to / name, model_kind, arrays, dict(meta, made_by=made_by, shipped_at=commit))
 
 
@@ -96,12 +119,14 @@ def refit(name: str, meta: dict, work: Path):
     """The model refitted from what its meta says made it (a model_fitting.Fitted)."""
     from lbd_training.dataset import load_demonstrations, sequences
     from lbd_training.model_fitting import DEFAULTS, fit
+
     experiment, inputs, kind = SHIPPED[name]
     made = meta["made_by"]
     args = experiment_args(experiment, made["command"])
     settings = dict(DEFAULTS[inputs][kind])
     if experiment.startswith("ch4_table44"):
         from .ch4_target import demonstration
+
         bags = [demonstration(work / f"set1_demo{k + 1}", args, args.seed + k) for k in range(args.demos)]
         if kind == "nn":
             settings["iterations"] = args.iterations
@@ -113,17 +138,20 @@ def refit(name: str, meta: dict, work: Path):
         from lbd_training.scripted_teacher import demonstration_bag
 
         from .ch4_wandering import DEMO_STEPS
-        bags = [demonstration_bag(work / f"demo{k + 1}", s, seed=args.seed + k, scale_index=args.scale - 1)
-                for k, s in enumerate(DEMO_STEPS[:-1])]
+
+        bags = [
+            demonstration_bag(work / f"demo{k + 1}", s, seed=args.seed + k, scale_index=args.scale - 1)
+            for k, s in enumerate(DEMO_STEPS[:-1])
+        ]
     if kind in ("esn", "resn"):
         settings.update(washout=0, ridge="auto")
-    return fit(kind, *sequences(load_demonstrations(bags, inputs)),
-               made["train_seed"], settings)
+    return fit(kind, *sequences(load_demonstrations(bags, inputs)), made["train_seed"], settings)
 
 
 def check(path: Path) -> tuple:
     """(same, text): the file's arrays against a refit from its meta, bit for bit."""
     from khepera_learning.model_io import read_npz
+
     meta = _meta(path)
     if "made_by" not in meta:
         return False, f"{path}: no 'made_by' in its meta (not written by ch4_models): can't be regenerated"
@@ -133,9 +161,12 @@ def check(path: Path) -> tuple:
         a, b = read_npz(path), read_npz(again)
     keys = sorted(k for k in a if k != META_ARRAY)
     same = keys == sorted(k for k in b if k != META_ARRAY) and all(
-        a[k].shape == b[k].shape and a[k].tobytes() == b[k].tobytes() for k in keys)
-    return same, (f"{path.name}: `{meta['made_by']['command']}` repetition {meta['made_by']['repetition']} "
-                  f"(train_seed {meta['made_by']['train_seed']}) -> {'identical' if same else 'DIFFERENT'}")
+        a[k].shape == b[k].shape and a[k].tobytes() == b[k].tobytes() for k in keys
+    )
+    return same, (
+        f"{path.name}: `{meta['made_by']['command']}` repetition {meta['made_by']['repetition']} "
+        f"(train_seed {meta['made_by']['train_seed']}) -> {'identical' if same else 'DIFFERENT'}"
+    )
 
 
 def main(argv=None) -> int:
@@ -167,15 +198,20 @@ def main(argv=None) -> int:
             ok &= same
         return 0 if ok else 1
     if not (args.src or args.wander or args.src_key or args.src_mpl):
-        print("ch4_models: give --from (a ch4_table44 folder) and/or --wander (a ch4_table43 folder), or --check",
-              file=sys.stderr)
+        print(
+            "ch4_models: give --from (a ch4_table44 folder) and/or --wander (a ch4_table43 folder), or --check",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     commit = git_commit(Path(__file__).parent)
     try:
         for name in args.names or list(SHIPPED):
             experiment, inputs, kind = SHIPPED[name]
-            source = {"ch4_table44": args.src, "ch4_table44_key": args.src_key,
-                      "ch4_table44_mplauto": args.src_mpl}.get(experiment, args.wander)
+            source = {
+                "ch4_table44": args.src,
+                "ch4_table44_key": args.src_key,
+                "ch4_table44_mplauto": args.src_mpl,
+            }.get(experiment, args.wander)
             if source:
                 src = pick(Path(source), experiment, inputs, kind)
                 print(f"{ship(name, src, to, commit)} <- {src}")

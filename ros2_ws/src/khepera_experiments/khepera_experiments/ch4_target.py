@@ -29,6 +29,7 @@ trajectories.png (teacher vs the best image ESN from experiment-1 starts) and ou
 (teacher commands vs the best image ESN's outputs over a set-2 demonstration, and its
 wheel commands over closed-loop trials).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,6 +42,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
 # the start sets: one definition, shared with `lbd_training evaluate --starts`
 from lbd_training.evaluate import BALL_XY, T45_BEARINGS, T45_DISTANCE, T45_SEED_OFFSET
 
@@ -61,29 +63,38 @@ THESIS_TABLE_44 = {
 THESIS_SUCCESS = {"esn": "73 %", "resn": "70 %", "mpl": "67 %", "nn": "0 %"}
 # Table 4.5 (§4.5.2 experiment 2): time to reach from about 20 cm, per orientation column as
 # printed (doc/thesis.md, "Table 4.5": the column order likely is not the listed 90/180/270 order).
-THESIS_TABLE_45 = {"mpl": ("57 s to 80 s", "9 s to 10 s", "never reach"),
-                   "esn": ("11 s to 32 s", "7 s to 8 s", "12 s to 19 s"),
-                   "resn": ("12 s to 36 s", "8 s to 10 s", "13 s to 23 s")}
+THESIS_TABLE_45 = {
+    "mpl": ("57 s to 80 s", "9 s to 10 s", "never reach"),
+    "esn": ("11 s to 32 s", "7 s to 8 s", "12 s to 19 s"),
+    "resn": ("12 s to 36 s", "8 s to 10 s", "13 s to 23 s"),
+}
 ROWS = [("ball_x", "nn"), ("ball_x", "esn"), ("image", "nn"), ("image", "mpl"), ("image", "esn"), ("image", "resn")]
 
 
-KINDS_T45 = list(ROWS)                 # Table 4.5 for every model of Table 4.4
+KINDS_T45 = list(ROWS)  # Table 4.5 for every model of Table 4.4
 # The order the models are fitted and run in (the report keeps Table 4.4's): the chapter's
 # result (the image ESN) first, the models whose failed trials run the whole time limit last.
-RUN_ORDER = [("image", "esn"), ("image", "resn"), ("image", "mpl"), ("ball_x", "esn"), ("ball_x", "nn"),
-             ("image", "nn")]
+RUN_ORDER = [
+    ("image", "esn"),
+    ("image", "resn"),
+    ("image", "mpl"),
+    ("ball_x", "esn"),
+    ("ball_x", "nn"),
+    ("image", "nn"),
+]
 # Demonstrations per set (*the thesis: 3). The held-out error of the image ESN (11
 # reservoirs fitted to set-1 demonstrations 1..n, ridge by cross-validation, tested on 20
 # set-2 demonstrations), at input scaling 0.3: 1.1e-2 for n = 3 and 6, 7.6e-3 for 10,
 # 5.5e-3 for 20, then level: 5.3e-3 for 30, 5.4e-3 for 40 (at 1: 1.3e-2, 9.7e-3, 8.5e-3,
 # 6.8e-3, 6.3e-3, 6.1e-3); doc/chapter4.md of khepera_experiments has the table.
 DEMOS = 20
-PLOT_STARTS = 3                        # experiment-1 starts drawn in trajectories.png
+PLOT_STARTS = 3  # experiment-1 starts drawn in trajectories.png
 
 
 def _trial(job):
     """find_ball_trial of one (path, inputs, start, ball, limit, seed[, trace]) (a pool task)."""
     from lbd_training.evaluate import find_ball_trial
+
     path, inputs, start, ball, limit, seed, *trace = job
     return find_ball_trial(path, inputs, start, ball, limit, seed=seed, trace=bool(trace and trace[0]))
 
@@ -93,7 +104,8 @@ def pool_map(fn, jobs, n_jobs: int) -> list:
     over processes (each job is seeded, so the numbers do not depend on n_jobs)."""
     if n_jobs <= 1:
         return [fn(j) for j in jobs]
-    from khepera_learning.backends import die_with_parent    # no orphans if this command is killed
+    from khepera_learning.backends import die_with_parent  # no orphans if this command is killed
+
     with ProcessPoolExecutor(n_jobs, initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         return list(pool.map(fn, jobs, chunksize=1))
 
@@ -118,30 +130,54 @@ def span(trials) -> str:
 def parse(argv):
     ap = argparse.ArgumentParser(prog="ch4_table44", description="Thesis Table 4.4 and §4.5.2 in simulation.")
     ap.add_argument("--out", default="ch4_table44")
-    ap.add_argument("--demos", type=int, default=DEMOS,
-                    help="demonstrations per set (default %(default)s: where the validation error levels off; "
-                         "the thesis used 3)")
+    ap.add_argument(
+        "--demos",
+        type=int,
+        default=DEMOS,
+        help="demonstrations per set (default %(default)s: where the validation error levels off; "
+        "the thesis used 3)",
+    )
     ap.add_argument("--demo-steps", type=int, default=400, help="steps per demonstration (0.1 s each)")
     ap.add_argument("--repetitions", type=int, default=11)
     ap.add_argument("--iterations", type=int, default=200, help="NN back-propagation passes (thesis silent)")
     ap.add_argument("--trials", type=int, default=11, help="experiment-1 starts per controller")
-    ap.add_argument("--controllers", type=int, default=0,
-                    help="experiment-1 controllers per model (0, default: every repetition, thesis 11)")
+    ap.add_argument(
+        "--controllers",
+        type=int,
+        default=0,
+        help="experiment-1 controllers per model (0, default: every repetition, thesis 11)",
+    )
     ap.add_argument("--time-limit", type=float, default=60.0, help="s per trial")
     ap.add_argument("--t45-reps", type=int, default=3, help="Table 4.5: repetitions per orientation (thesis 3)")
-    ap.add_argument("--t45-time-limit", type=float, default=120.0,
-                    help="Table 4.5: s per start (the thesis' slowest success took 80 s)")
+    ap.add_argument(
+        "--t45-time-limit",
+        type=float,
+        default=120.0,
+        help="Table 4.5: s per start (the thesis' slowest success took 80 s)",
+    )
     ap.add_argument("--jobs", type=int, default=1, help="processes for the closed-loop trials")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--models", default="all",
-                    help="comma-separated rows INPUTS/MODEL to run, e.g. image/esn (default all: "
-                         + ", ".join(f"{i}/{m}" for i, m in ROWS) + ")")
-    ap.add_argument("--readout", default="regression", choices=READOUTS,
-                    help="ESN/rESN readout: regression (default, the thesis') or key (one output per teacher "
-                         "key, the largest one driven)")
-    ap.add_argument("--mpl-s", default="4", choices=("4", "auto"),
-                    help="MPL pixels per rule: 4 (default, Table 4.2) or auto (chosen with the tolerance per rule "
-                         "set by blocked cross-validation on held-out key accuracy; not the thesis')")
+    ap.add_argument(
+        "--models",
+        default="all",
+        help="comma-separated rows INPUTS/MODEL to run, e.g. image/esn (default all: "
+        + ", ".join(f"{i}/{m}" for i, m in ROWS)
+        + ")",
+    )
+    ap.add_argument(
+        "--readout",
+        default="regression",
+        choices=READOUTS,
+        help="ESN/rESN readout: regression (default, the thesis') or key (one output per teacher "
+        "key, the largest one driven)",
+    )
+    ap.add_argument(
+        "--mpl-s",
+        default="4",
+        choices=("4", "auto"),
+        help="MPL pixels per rule: 4 (default, Table 4.2) or auto (chosen with the tolerance per rule "
+        "set by blocked cross-validation on held-out key accuracy; not the thesis')",
+    )
     args = ap.parse_args(argv)
     if args.models == "all":
         args.rows = list(ROWS)
@@ -149,8 +185,10 @@ def parse(argv):
         args.rows = [tuple(m.strip().split("/", 1)) for m in args.models.split(",") if m.strip()]
         bad = [m for m in args.rows if m not in ROWS]
         if bad or not args.rows:
-            ap.error(f"--models: unknown row(s) {['/'.join(b) for b in bad] or args.models!r}; rows: "
-                     + ", ".join(f"{i}/{m}" for i, m in ROWS))
+            ap.error(
+                f"--models: unknown row(s) {['/'.join(b) for b in bad] or args.models!r}; rows: "
+                + ", ".join(f"{i}/{m}" for i, m in ROWS)
+            )
     for name in ("demos", "demo_steps", "repetitions", "iterations", "trials", "t45_reps", "jobs"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
@@ -165,6 +203,7 @@ def demonstration(path, args, seed):
     """One find-and-reach demonstration of seed `seed` (ch4_models rebuilds them so too):
     the teacher's scene, ended at its first stop at the ball (end_at_stop)."""
     from lbd_training.scripted_teacher import ball_demonstration_bag
+
     return ball_demonstration_bag(path, args.demo_steps, seed=seed, end_at_stop=True)
 
 
@@ -189,28 +228,42 @@ def fit_model(out, sets, key, args, provenance, data) -> tuple:
     demonstrations: ridge and tolerance by cross-validation inside the training set."""
     from lbd_training.dataset import load_demonstrations, sequences
     from lbd_training.model_fitting import DEFAULTS, key_accuracy, repeat, seeds_from
+
     inputs, kind = key
     if inputs not in data:
         data[inputs] = [sequences(load_demonstrations(b, inputs)) for b in sets]
     settings = dict(DEFAULTS[inputs][kind])
     if kind == "nn":
         settings["iterations"] = args.iterations
-    if kind == "mpl" and args.mpl_s == "auto":     # the thesis' s = 4 rows' files stay as they were
+    if kind == "mpl" and args.mpl_s == "auto":  # the thesis' s = 4 rows' files stay as they were
         settings["s"] = "auto"
     if kind in ("esn", "resn"):
         # the readout's ridge chosen per reservoir on the training set alone (blocked
         # cross-validation, model_fitting.fit_esn), never on the closed-loop results
         settings.update(washout=0, ridge="auto")
-        if args.readout != "regression":      # the regression rows' files stay as they were
+        if args.readout != "regression":  # the regression rows' files stay as they were
             settings["readout"] = args.readout
     seeds = seeds_from(args.seed, args.repetitions)
     a = repeat(kind, data[inputs][0], data[inputs][1], seeds, settings)
     b = repeat(kind, data[inputs][1], data[inputs][0], seeds, settings)
     (out / "models").mkdir(exist_ok=True)
-    paths = [str(r[0].save(out / "models" / f"{inputs}_{kind}_{i}.npz", inputs, dict(
-        provenance, repetition=i, train_bags=[str(q.relative_to(out)) for q in sets[0]],
-        test_bags=[str(q.relative_to(out)) for q in sets[1]], train_mse=float(r[1]), test_mse=float(r[2]))))
-        for i, r in enumerate(a)]
+    paths = [
+        str(
+            r[0].save(
+                out / "models" / f"{inputs}_{kind}_{i}.npz",
+                inputs,
+                dict(
+                    provenance,
+                    repetition=i,
+                    train_bags=[str(q.relative_to(out)) for q in sets[0]],
+                    test_bags=[str(q.relative_to(out)) for q in sets[1]],
+                    train_mse=float(r[1]),
+                    test_mse=float(r[2]),
+                ),
+            )
+        )
+        for i, r in enumerate(a)
+    ]
     # the share of set-2 samples whose rounded command is the teacher's (set-1 fits)
     data.setdefault("key_accuracy", {})[key] = [key_accuracy(r[0].predict, *data[inputs][1]) for r in a]
     print(f"ch4_table44: {inputs} {kind} fitted", file=sys.stderr, flush=True)
@@ -234,10 +287,16 @@ def experiment1(key, paths, starts, args) -> list:
 def table45(key, path, args) -> list:
     """[orientation][start] trials of one model's best controller."""
     from lbd_training.evaluate import ball_starts
+
     jobs = []
     for j, bearing in enumerate(T45_BEARINGS):
-        starts = ball_starts(BALL_XY, args.t45_reps, args.seed + T45_SEED_OFFSET + j,
-                             distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=bearing)
+        starts = ball_starts(
+            BALL_XY,
+            args.t45_reps,
+            args.seed + T45_SEED_OFFSET + j,
+            distance=(T45_DISTANCE, T45_DISTANCE),
+            bearing_deg=bearing,
+        )
         jobs += [(path, key[0], s, BALL_XY, args.t45_time_limit, i) for i, s in enumerate(starts)]
     res = iter(run_trials(jobs, args.jobs))
     return [[next(res) for _ in range(args.t45_reps)] for _ in T45_BEARINGS]
@@ -245,35 +304,60 @@ def table45(key, path, args) -> list:
 
 def report_lines(table, trials, t45, best, sets, args, command, wall_s, key_acc=None) -> list:
     from lbd_training.dataset import load_demonstrations, sequences
+
     n1 = sum(len(x) for x in sequences(load_demonstrations(sets[0], "image"))[0])
     n2 = sum(len(x) for x in sequences(load_demonstrations(sets[1], "image"))[0])
     n = args.controllers or args.repetitions
     pending = [label(k) for k in args.rows if k not in t45]
-    lines = [f"Command: `{command}` (wall time {wall_s / 60:.1f} min"
-             + (f"; not yet run: {', '.join(pending)})" if pending else ")"), "",
-             f"# Thesis Table 4.4 in simulation: set 1 {n1} examples, set 2 {n2} examples "
-             f"({args.demos} demonstrations each), {args.repetitions} repetitions, mean ± variance", "",
-             "| input | model | demo 1 learn | demo 2 test | demo 2 learn | demo 1 test | thesis (same columns) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Command: `{command}` (wall time {wall_s / 60:.1f} min"
+        + (f"; not yet run: {', '.join(pending)})" if pending else ")"),
+        "",
+        f"# Thesis Table 4.4 in simulation: set 1 {n1} examples, set 2 {n2} examples "
+        f"({args.demos} demonstrations each), {args.repetitions} repetitions, mean ± variance",
+        "",
+        "| input | model | demo 1 learn | demo 2 test | demo 2 learn | demo 1 test | thesis (same columns) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for key in ROWS:
         if key in table:
             a, b = table[key]
-            lines.append(f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
-                         f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |")
-    lines += ["", f"ESN/rESN readout: {args.readout}" + (" (the thesis')" if args.readout == "regression" else
-              " (one output per teacher key, the largest driven; not the thesis')") + "; MPL s: "
-              + ("4 (the thesis')" if args.mpl_s == "4" else "chosen per rule set with the tolerance on held-out key "
-                 "accuracy (not the thesis')") + ". Held-out key accuracy "
-              "(share of set-2 samples whose rounded command of a set-1 fit is the teacher's), mean (min to max) "
-              "over the repetitions:", ""]
+            lines.append(
+                f"| {key[0]} | {key[1].upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
+                f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} | {' / '.join(THESIS_TABLE_44[key])} |"
+            )
+    lines += [
+        "",
+        f"ESN/rESN readout: {args.readout}"
+        + (
+            " (the thesis')"
+            if args.readout == "regression"
+            else " (one output per teacher key, the largest driven; not the thesis')"
+        )
+        + "; MPL s: "
+        + (
+            "4 (the thesis')"
+            if args.mpl_s == "4"
+            else "chosen per rule set with the tolerance on held-out key accuracy (not the thesis')"
+        )
+        + ". Held-out key accuracy "
+        "(share of set-2 samples whose rounded command of a set-1 fit is the teacher's), mean (min to max) "
+        "over the repetitions:",
+        "",
+    ]
     for key in ROWS:
         if key_acc and key in key_acc:
             v = 100 * np.asarray(key_acc[key])
             lines.append(f"- {label(key)}: {v.mean():.1f} % ({v.min():.1f} to {v.max():.1f} %)")
-    lines += ["", f"Experiment 1 (§4.5.2): {n} controllers (the set-1 fits) x {args.trials} starts 15-20 cm from "
-              f"the ball, ball about 90° to the left, {args.time_limit:g} s limit:", "",
-              "| model | success | per controller (reached of {0}) | mean time to reach (s) | best controller (set-2 "
-              "error) | thesis success |".format(args.trials), "|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"Experiment 1 (§4.5.2): {n} controllers (the set-1 fits) x {args.trials} starts 15-20 cm from "
+        f"the ball, ball about 90° to the left, {args.time_limit:g} s limit:",
+        "",
+        "| model | success | per controller (reached of {0}) | mean time to reach (s) | best controller (set-2 "
+        "error) | thesis success |".format(args.trials),
+        "|---|---|---|---|---|---|",
+    ]
     for key in ROWS:
         if key not in trials:
             continue
@@ -283,14 +367,20 @@ def report_lines(table, trials, t45, best, sets, args, command, wall_s, key_acc=
         t = f"{np.mean([r['time_s'] for r in ok]):.1f}" if ok else "–"
         b = sum(r["reached"] for r in trials[key][best[key]]) if best[key] < len(trials[key]) else "-"
         thesis = THESIS_SUCCESS[key[1]] if key[0] == "image" else "-"
-        lines.append(f"| {label(key)} | {len(ok)}/{len(res)} ({100 * len(ok) / len(res):.0f} %) | {per} | {t} | "
-                     f"{b}/{args.trials} | {thesis} |")
-    lines += ["", f"Table 4.5 (§4.5.2 experiment 2): the best controller of each model (lowest set-2 error), "
-              f"{args.t45_reps} start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, "
-              f"{args.t45_time_limit:g} s limit; time to reach, min to max (reached of starts; 'never reach' "
-              "when no start did):", "",
-              "| model | ball 90° (left) | 180° (rear) | 270° (right) | thesis (orientation 1 / 2 / 3 as printed) |",
-              "|---|---|---|---|---|"]
+        lines.append(
+            f"| {label(key)} | {len(ok)}/{len(res)} ({100 * len(ok) / len(res):.0f} %) | {per} | {t} | "
+            f"{b}/{args.trials} | {thesis} |"
+        )
+    lines += [
+        "",
+        f"Table 4.5 (§4.5.2 experiment 2): the best controller of each model (lowest set-2 error), "
+        f"{args.t45_reps} start(s) {100 * T45_DISTANCE:.0f} cm from the ball per orientation, "
+        f"{args.t45_time_limit:g} s limit; time to reach, min to max (reached of starts; 'never reach' "
+        "when no start did):",
+        "",
+        "| model | ball 90° (left) | 180° (rear) | 270° (right) | thesis (orientation 1 / 2 / 3 as printed) |",
+        "|---|---|---|---|---|",
+    ]
     for key in KINDS_T45:
         if key not in t45:
             continue
@@ -305,17 +395,31 @@ def write_report(out, table, trials, t45, best, sets, args, provenance, t0, key_
     wall = time.perf_counter() - t0
     report = "\n".join(report_lines(table, trials, t45, best, sets, args, provenance["command"], wall, key_acc))
     (out / "report.md").write_text(report + "\n")
-    (out / "report.json").write_text(json.dumps({
-        "command": provenance["command"], "wall_s": wall, "commit": provenance["commit"],
-        "table44": {f"{k[0]}/{k[1]}": {"set1_learn": [r[1] for r in a], "set2_test": [r[2] for r in a],
-                                      "set2_learn": [r[1] for r in b], "set1_test": [r[2] for r in b]}
-                    for k, (a, b) in table.items()},
-        "readout": args.readout, "mpl_s": args.mpl_s,
-        "key_accuracy": {f"{k[0]}/{k[1]}": v for k, v in (key_acc or {}).items()},
-        "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
-        "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},
-        "table45": {f"{k[0]}/{k[1]}": dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()}},
-        indent=1))
+    (out / "report.json").write_text(
+        json.dumps(
+            {
+                "command": provenance["command"],
+                "wall_s": wall,
+                "commit": provenance["commit"],
+                "table44": {
+                    f"{k[0]}/{k[1]}": {
+                        "set1_learn": [r[1] for r in a],
+                        "set2_test": [r[2] for r in a],
+                        "set2_learn": [r[1] for r in b],
+                        "set1_test": [r[2] for r in b],
+                    }
+                    for k, (a, b) in table.items()
+                },
+                "readout": args.readout,
+                "mpl_s": args.mpl_s,
+                "key_accuracy": {f"{k[0]}/{k[1]}": v for k, v in (key_acc or {}).items()},
+                "best": {f"{k[0]}/{k[1]}": v for k, v in best.items()},
+                "experiment1": {f"{k[0]}/{k[1]}": v for k, v in trials.items()},
+                "table45": {f"{k[0]}/{k[1]}": dict(zip(map(str, T45_BEARINGS), cols)) for k, cols in t45.items()},
+            },
+            indent=1,
+        )
+    )
     return report
 
 
@@ -332,6 +436,7 @@ def main(argv=None) -> int:
     provenance = dict(command=command, command_seed=args.seed, commit=git_commit(Path(__file__).parent))
     sets = demonstration_sets(out, args)
     from lbd_training.evaluate import ball_starts
+
     starts = ball_starts(BALL_XY, args.trials, args.seed)
     table, trials, t45, best, data = {}, {}, {}, {}, {}
     for key in [k for k in RUN_ORDER if k in args.rows]:
@@ -352,6 +457,7 @@ def plots(out, sets, esn_path, esn_fit, starts, args):
     starts; outputs.png: the teacher's commands and the ESN's outputs over the first set-2
     demonstration (offline), and the ESN's wheel commands over those closed-loop trials."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from khepera_sim.world import load_world

@@ -14,6 +14,7 @@ Three start sets, each seeded:
 Writes table.md (success rate, steps to reach: median and range, the command) and
 table.json (every trial) to --out.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,7 +26,7 @@ import numpy as np
 
 from .outputs import OutputError, check_out_folder
 
-TARGET = 0.99                     # the teacher's success the demonstrations need
+TARGET = 0.99  # the teacher's success the demonstrations need
 
 
 def parse(argv):
@@ -52,16 +53,20 @@ def run_sets(args) -> dict:
     from khepera_sim.world import load_world
     from lbd_training.evaluate import start_groups
     from lbd_training.scripted_teacher import place_ball, random_ball_scene, teacher_trial
+
     arena = load_world("arena")
     sets = {}
 
     def run(name, world, start, limit, seed):
         r = teacher_trial(world, start, limit, seed=seed)
-        sets.setdefault(name, []).append({**r, "start": [float(v) for v in start],
-                                          "ball": [world.ball.x, world.ball.y], "seed": seed})
+        sets.setdefault(name, []).append(
+            {**r, "start": [float(v) for v in start], "ball": [world.ball.x, world.ball.y], "seed": seed}
+        )
 
-    for name, n, limit in (("experiment1", args.starts, args.time_limit), ("table45", args.t45_reps,
-                                                                          args.t45_time_limit)):
+    for name, n, limit in (
+        ("experiment1", args.starts, args.time_limit),
+        ("table45", args.t45_reps, args.t45_time_limit),
+    ):
         if not n:
             continue
         ball, groups, _ = start_groups(name, n, args.seed)
@@ -90,15 +95,22 @@ def report(sets, args, command) -> str:
     from lbd_training.ball_task import REACH_BEARING_RAD, REACH_GAP_M
     from lbd_training.scripted_teacher import STOP_IR, TEACHER_SCALE_INDEX
     from lbd_recorder.teleop_core import SCALES
-    lines = [f"Command: `{command}`", "",
-             "# The scripted find-and-reach teacher alone in closed loop", "",
-             f"`scripted_teacher.ball_key` at the teleop's x{SCALES[TEACHER_SCALE_INDEX]}, seeing through the "
-             f"learner's camera pipeline (80 x 60 frames); reached = the evaluation's criterion (edge within "
-             f"{1000 * REACH_GAP_M:g} mm of the ball's, ball within {REACH_BEARING_RAD:g} rad of the heading); "
-             f"the teacher stops at a front IR reading of {STOP_IR:g}. Limits: experiment 1 and the demonstration "
-             f"scenes {args.time_limit:g} s, Table 4.5 {args.t45_time_limit:g} s; seed {args.seed}. "
-             f"Target: {100 * TARGET:g} % of experiment-1 starts and every Table 4.5 orientation.", "",
-             "| start set | reached | steps to reach: median (min–max), 0.1 s each |", "|---|---|---|"]
+
+    lines = [
+        f"Command: `{command}`",
+        "",
+        "# The scripted find-and-reach teacher alone in closed loop",
+        "",
+        f"`scripted_teacher.ball_key` at the teleop's x{SCALES[TEACHER_SCALE_INDEX]}, seeing through the "
+        f"learner's camera pipeline (80 x 60 frames); reached = the evaluation's criterion (edge within "
+        f"{1000 * REACH_GAP_M:g} mm of the ball's, ball within {REACH_BEARING_RAD:g} rad of the heading); "
+        f"the teacher stops at a front IR reading of {STOP_IR:g}. Limits: experiment 1 and the demonstration "
+        f"scenes {args.time_limit:g} s, Table 4.5 {args.t45_time_limit:g} s; seed {args.seed}. "
+        f"Target: {100 * TARGET:g} % of experiment-1 starts and every Table 4.5 orientation.",
+        "",
+        "| start set | reached | steps to reach: median (min–max), 0.1 s each |",
+        "|---|---|---|",
+    ]
     lines += [row(name, trials) for name, trials in sets.items()]
     failed = [(name, t["seed"]) for name, trials in sets.items() for t in trials if not t["reached"]]
     lines += ["", "Failed starts (set, seed): " + (", ".join(f"{n} #{s}" for n, s in failed) if failed else "none")]

@@ -24,6 +24,7 @@ demonstration, too little to leave the start pocket (every demonstration is then
 only and both models fit it exactly). The errors scale with the square of the commands (36x
 at scale 6). Each demonstration starts at the world's start with its own noise seed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,10 +40,10 @@ from .ch3_models import git_commit
 from .outputs import OutputError, check_not_inputs, check_out_folder
 
 THESIS_TABLE_43 = {"NN": ("0.2e-2 ± 1.5e-6", "0.28e-2 ± 5.9e-7"), "ESN": ("0.8e-5 ± 2.8e-8", "1.0e-3 ± 4.4e-8")}
-DEMO_STEPS = (143, 143, 143, 137)       # 429 training and 137 test examples, as in §4.4
+DEMO_STEPS = (143, 143, 143, 137)  # 429 training and 137 test examples, as in §4.4
 # What the command writes into --out (besides demos/ when it makes its own demonstrations).
 OUTPUT_NAMES = ("report.md", "report.json", "models", "trajectories.png", "outputs.png")
-MINUTE_STEPS = 600                      # control steps (0.1 s) in a minute
+MINUTE_STEPS = 600  # control steps (0.1 s) in a minute
 
 
 def main(argv=None) -> int:
@@ -57,9 +58,14 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=11, help="closed-loop runs per controller")
     ap.add_argument("--steps", type=int, default=1000, help="closed-loop steps per run (0.1 s each)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scale", type=int, default=6, choices=range(1, 7),
-                    help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward; 6 (default) "
-                         "= the teleop's top speed, (18, 18)")
+    ap.add_argument(
+        "--scale",
+        type=int,
+        default=6,
+        choices=range(1, 7),
+        help="the teacher's speed scale: 1 = the thesis' keys as given, (3, 3) forward; 6 (default) "
+        "= the teleop's top speed, (18, 18)",
+    )
     args = ap.parse_args(argv)
     from lbd_training.dataset import DatasetError, load_demonstrations, sequences
     from lbd_training.evaluate import closed_loop
@@ -98,57 +104,94 @@ def main(argv=None) -> int:
         runs = repeat(kind, tr, te, seeds, settings)
         timing[kind] = (time.perf_counter() - t0) / len(runs)
         best = min(runs, key=lambda r: r[2])
-        path = best[0].save(out / "models" / f"{kind}.npz", "ir",
-                            dict(command=command, command_seed=args.seed, commit=git_commit(pathlib.Path(__file__).parent),
-                                 train_bags=[str(b) for b in bags[:-1]], test_bags=[str(bags[-1])],
-                                 topics=["/khepera/proximity", train[0].command_topic],
-                                 train_mse=float(best[1]), test_mse=float(best[2])))
-        results[kind] = {"runs": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]} for r in runs],
-                         "model": str(path), "best": best[0]}
-    loops = {k: closed_loop(results[k]["model"], runs=args.runs, steps=args.steps, seed=args.seed)
-             for k in ("nn", "esn")}
+        path = best[0].save(
+            out / "models" / f"{kind}.npz",
+            "ir",
+            dict(
+                command=command,
+                command_seed=args.seed,
+                commit=git_commit(pathlib.Path(__file__).parent),
+                train_bags=[str(b) for b in bags[:-1]],
+                test_bags=[str(bags[-1])],
+                topics=["/khepera/proximity", train[0].command_topic],
+                train_mse=float(best[1]),
+                test_mse=float(best[2]),
+            ),
+        )
+        results[kind] = {
+            "runs": [{"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]} for r in runs],
+            "model": str(path),
+            "best": best[0],
+        }
+    loops = {
+        k: closed_loop(results[k]["model"], runs=args.runs, steps=args.steps, seed=args.seed) for k in ("nn", "esn")
+    }
     wander = {"teacher": wander_runs(None, args.runs, args.steps, args.seed, args.scale - 1)}
     wander |= {k: wander_runs(results[k]["model"], args.runs, args.steps, args.seed) for k in ("nn", "esn")}
     n_tr = sum(len(x) for x in tr[0])
     n_te = sum(len(x) for x in te[0])
-    lines = [f"Command: `{command}` (wall time {(time.perf_counter() - t_start) / 60:.1f} min)", "",
-             f"# Thesis Table 4.3 (wandering, §4.4): {n_tr} training and {n_te} test examples",
-             "", f"Demonstrations: {', '.join(str(b) for b in bags)}; {args.repetitions} repetitions; error = "
-             "mean squared error of the /20-scaled commands; mean ± variance over repetitions.", "",
-             "| controller | training average error | test average error | thesis training | thesis test | "
-             "fit time per run |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"Command: `{command}` (wall time {(time.perf_counter() - t_start) / 60:.1f} min)",
+        "",
+        f"# Thesis Table 4.3 (wandering, §4.4): {n_tr} training and {n_te} test examples",
+        "",
+        f"Demonstrations: {', '.join(str(b) for b in bags)}; {args.repetitions} repetitions; error = "
+        "mean squared error of the /20-scaled commands; mean ± variance over repetitions.",
+        "",
+        "| controller | training average error | test average error | thesis training | thesis test | "
+        "fit time per run |",
+        "|---|---|---|---|---|---|",
+    ]
     for kind, name in (("nn", "NN"), ("esn", "ESN")):
         r = results[kind]["runs"]
         tr_v = np.array([x["train_mse"] for x in r])
         te_v = np.array([x["test_mse"] for x in r])
-        lines.append(f"| {name} | {tr_v.mean():.2e} ± {tr_v.var():.1e} | {te_v.mean():.2e} ± {te_v.var():.1e} | "
-                     f"{THESIS_TABLE_43[name][0]} | {THESIS_TABLE_43[name][1]} | {timing[kind]:.2f} s |")
-    lines += ["", f"Closed loop, best controller of each type (lowest test error), {args.runs} runs of "
-              f"{args.steps} steps from the maze's start (batch engine):", "",
-              "| controller | collision-free time (s) | coverage (cells of 400) |", "|---|---|---|"]
+        lines.append(
+            f"| {name} | {tr_v.mean():.2e} ± {tr_v.var():.1e} | {te_v.mean():.2e} ± {te_v.var():.1e} | "
+            f"{THESIS_TABLE_43[name][0]} | {THESIS_TABLE_43[name][1]} | {timing[kind]:.2f} s |"
+        )
+    lines += [
+        "",
+        f"Closed loop, best controller of each type (lowest test error), {args.runs} runs of "
+        f"{args.steps} steps from the maze's start (batch engine):",
+        "",
+        "| controller | collision-free time (s) | coverage (cells of 400) |",
+        "|---|---|---|",
+    ]
     for kind, name in (("nn", "NN"), ("esn", "ESN")):
         for who in ("trained", "untrained"):
             c = loops[kind][who]
-            lines.append(f"| {name} {who} | {np.mean(c['collision_free_s']):.1f} ± {np.std(c['collision_free_s']):.1f} "
-                         f"| {np.mean(c['coverage_cells']):.1f} ± {np.std(c['coverage_cells']):.1f} |")
-    lines += ["", f"Wandering without collisions? The teacher and the best controllers, {args.runs} runs of "
-              f"{args.steps} steps from the maze's start, the same noise seeds (simulator core); a contact step is "
-              "one whose commanded move would go into a wall:", "",
-              "| who | contact steps per minute | runs without contact | collision-free time (s) | "
-              "distance driven (m) |", "|---|---|---|---|---|"]
+            lines.append(
+                f"| {name} {who} | {np.mean(c['collision_free_s']):.1f} ± {np.std(c['collision_free_s']):.1f} "
+                f"| {np.mean(c['coverage_cells']):.1f} ± {np.std(c['coverage_cells']):.1f} |"
+            )
+    lines += [
+        "",
+        f"Wandering without collisions? The teacher and the best controllers, {args.runs} runs of "
+        f"{args.steps} steps from the maze's start, the same noise seeds (simulator core); a contact step is "
+        "one whose commanded move would go into a wall:",
+        "",
+        "| who | contact steps per minute | runs without contact | collision-free time (s) | distance driven (m) |",
+        "|---|---|---|---|---|",
+    ]
     for who in ("teacher", "nn", "esn"):
         w = wander[who]
         c = np.array(w["contact_steps"])
-        lines.append(f"| {who if who == 'teacher' else who.upper()} | "
-                     f"{MINUTE_STEPS * c.sum() / (args.runs * args.steps):.2f} | {int(np.sum(c == 0))}/{args.runs} | "
-                     f"{np.mean(w['collision_free_s']):.1f} ± {np.std(w['collision_free_s']):.1f} | "
-                     f"{np.mean(w['distance_m']):.2f} ± {np.std(w['distance_m']):.2f} |")
+        lines.append(
+            f"| {who if who == 'teacher' else who.upper()} | "
+            f"{MINUTE_STEPS * c.sum() / (args.runs * args.steps):.2f} | {int(np.sum(c == 0))}/{args.runs} | "
+            f"{np.mean(w['collision_free_s']):.1f} ± {np.std(w['collision_free_s']):.1f} | "
+            f"{np.mean(w['distance_m']):.2f} ± {np.std(w['distance_m']):.2f} |"
+        )
     report = "\n".join(lines)
     (out / "report.md").write_text(report + "\n")
-    (out / "report.json").write_text(json.dumps(
-        {k: {"runs": v["runs"], "model": v["model"], "fit_time_s": timing[k]} for k, v in results.items()}
-        | {"closed_loop": loops, "wander": wander, "command": command,
-           "wall_s": time.perf_counter() - t_start}, indent=1))
+    (out / "report.json").write_text(
+        json.dumps(
+            {k: {"runs": v["runs"], "model": v["model"], "fit_time_s": timing[k]} for k, v in results.items()}
+            | {"closed_loop": loops, "wander": wander, "command": command, "wall_s": time.perf_counter() - t_start},
+            indent=1,
+        )
+    )
     plots(out, bags, test, results)
     print(report)
     return 0
@@ -163,6 +206,7 @@ def wander_runs(model_path, runs: int, steps: int, seed: int, scale_index: int =
     from lbd_training.dataset import IR_SCALE, OUT_SCALE
     from lbd_training.evaluate import load_predictor, model_stepper
     from lbd_training.scripted_teacher import key_command, wander_key
+
     w = load_world(world)
     if model_path is not None:
         kind, _, meta, model = load_predictor(model_path, "ir")
@@ -206,6 +250,7 @@ def scripted_demos(out, scale, seed, demonstration_bag) -> list:
 
 def plots(out, bags, test, results):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from khepera_sim.world import load_world
@@ -218,8 +263,9 @@ def plots(out, bags, test, results):
         ax.fill(q[:, 0], q[:, 1], color="0.6")
     for k, bag in enumerate(bags):
         P = poses_from_odometry(read_topic(bag, "/khepera/ground_truth"))
-        ax.plot(P[:, 1], P[:, 2], "-", lw=1.5, color="k", alpha=0.35 + 0.15 * k,
-                label="demonstrations" if k == 0 else None)
+        ax.plot(
+            P[:, 1], P[:, 2], "-", lw=1.5, color="k", alpha=0.35 + 0.15 * k, label="demonstrations" if k == 0 else None
+        )
     colours = {"nn": "tab:blue", "esn": "tab:red"}
     for kind in ("nn", "esn"):
         kk, _, meta, model = load_predictor(results[kind]["model"], "ir")
@@ -252,6 +298,7 @@ def plots(out, bags, test, results):
 def _trajectory(world, fam, genome, steps):
     """(steps + 1, 2) x, y of one closed-loop run from the world's start (the batch engine's numpy policy)."""
     from khepera_sim.batch import BatchEngine
+
     eng = BatchEngine(world, n_robots=1, seed=0)
     pol = fam.policy(genome)
     xy = [eng.pose[0, :2].copy()]

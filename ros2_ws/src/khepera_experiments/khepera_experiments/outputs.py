@@ -10,6 +10,7 @@ naming the path and what is wrong. Nothing here creates anything: the command cr
 folders once every check has passed. An existing results folder is reused (a campaign folder
 resumes); the files a command writes into it are its own names, so other files in it stay.
 """
+
 from __future__ import annotations
 
 import functools
@@ -86,26 +87,32 @@ def check_not_inputs(folder, names: Iterable[str], inputs: Mapping[str, object],
     for in_flag, paths in inputs.items():
         if paths is None:
             continue
-        for src in ([paths] if isinstance(paths, (str, os.PathLike)) else paths):
+        for src in [paths] if isinstance(paths, (str, os.PathLike)) else paths:
             src = Path(src)
             for t in targets:
                 if _same(t, src):
-                    raise OutputError(f"{flag} {folder}: would overwrite {t.name}, the input {src} given by "
-                                      f"{in_flag}; write the results elsewhere")
+                    raise OutputError(
+                        f"{flag} {folder}: would overwrite {t.name}, the input {src} given by "
+                        f"{in_flag}; write the results elsewhere"
+                    )
 
 
 def one_line_errors(prog: str, *errors):
     """Decorator for a command's main(argv): OutputError, a campaign's CampaignError, a Ray
     backend's RayBackendError and the given error types -> `prog: message` on stderr, exit 2."""
+
     def wrap(fn):
         @functools.wraps(fn)
         def main(argv=None) -> int:
             from khepera_learning.campaign import CampaignError  # noqa: PLC0415
             from khepera_learning.ray_backend import RayBackendError  # noqa: PLC0415 (Ray not imported)
+
             try:
                 return fn(argv)
             except (OutputError, CampaignError, RayBackendError, *errors) as exc:
                 print(f"{prog}: {exc}", file=sys.stderr)
                 return 2
+
         return main
+
     return wrap

@@ -14,6 +14,7 @@ the parents and their order (what sep-CMA-ES's positive weights use) come from f
 nearly full evaluations; the eliminated are ranked on noisier means (pycma's active update
 gives them small negative weights).
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -21,8 +22,15 @@ from typing import Callable
 import numpy as np
 
 
-def race_generation(evaluate_block: Callable[[np.ndarray, slice], np.ndarray], n_candidates: int, epochs: int,
-                    mu: int, first: int = 4, block: int = 4, z: float = 2.0):
+def race_generation(
+    evaluate_block: Callable[[np.ndarray, slice], np.ndarray],
+    n_candidates: int,
+    epochs: int,
+    mu: int,
+    first: int = 4,
+    block: int = 4,
+    z: float = 2.0,
+):
     """(mean fitness (n,), epochs run (n,)) for n candidates over up to `epochs` epochs.
 
     evaluate_block(idx, epoch_slice) -> (len(idx), len(range of the slice)) per-epoch fitness
@@ -37,8 +45,8 @@ def race_generation(evaluate_block: Callable[[np.ndarray, slice], np.ndarray], n
     n = np.full(n_candidates, first)
     racing = np.ones(n_candidates, dtype=bool)
     while True:
-        mean = np.array([values[i, :n[i]].mean() for i in range(n_candidates)])
-        sd = np.array([values[i, :n[i]].std(ddof=1) for i in range(n_candidates)])
+        mean = np.array([values[i, : n[i]].mean() for i in range(n_candidates)])
+        sd = np.array([values[i, : n[i]].std(ddof=1) for i in range(n_candidates)])
         half = z * sd / np.sqrt(n)
         cut = np.sort(mean + half)[mu - 1]
         racing &= ~(mean - half > cut)
@@ -46,7 +54,7 @@ def race_generation(evaluate_block: Callable[[np.ndarray, slice], np.ndarray], n
         if not racing.any():
             return mean, n
         idx = np.flatnonzero(racing)
-        lo = int(n[idx[0]])                 # every candidate still racing has run the same epochs
+        lo = int(n[idx[0]])  # every candidate still racing has run the same epochs
         hi = min(epochs, lo + block)
         values[idx, lo:hi] = evaluate_block(idx, slice(lo, hi))
         n[idx] = hi

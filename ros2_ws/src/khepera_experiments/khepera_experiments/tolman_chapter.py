@@ -19,6 +19,7 @@ chapter's cost down; say so in the tables).
 Outputs: OUT/table55/table.md, OUT/nstudy/table.md, OUT/kstudy/table.md (with plots), and
 OUT/schedule.json: each run's time and the workers' busy share over the invocation.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,19 @@ import numpy as np
 
 from khepera_learning.campaign import Campaign
 from .outputs import one_line_errors
-from .tolman_experiments import (THESIS_K, THESIS_N, _checked, _common, cell_setting, curves_png, run_fn,
-                                 save_champions, success_png, write_study, write_table55)
+from .tolman_experiments import (
+    THESIS_K,
+    THESIS_N,
+    _checked,
+    _common,
+    cell_setting,
+    curves_png,
+    run_fn,
+    save_champions,
+    success_png,
+    write_study,
+    write_table55,
+)
 
 T55 = [("esn", "fd"), ("neat", "fd"), ("esn", "fi"), ("neat", "fi"), ("ff", "fd"), ("ff", "fi")]
 N_VALUES, K_VALUES = (50, 100, 200), (2, 8, 16, 32)
@@ -60,9 +72,22 @@ def table55_rows(args) -> list:
 
 def chapter_cells(args) -> dict:
     """{cell name: setting} of every distinct cell of the chapter."""
+
     def setting(method, fit, n=BASE_N, k=BASE_K, leak=1.0):
-        return cell_setting(method, fit, k, n, args.budget, args.popsize, args.sigma0, args.neat_pop, args.in_scale,
-                            args.comb_setting, leak=leak)
+        return cell_setting(
+            method,
+            fit,
+            k,
+            n,
+            args.budget,
+            args.popsize,
+            args.sigma0,
+            args.neat_pop,
+            args.in_scale,
+            args.comb_setting,
+            leak=leak,
+        )
+
     cells = {cell_name(m, f): setting(m, f) for m, f in T55}
     if getattr(args, "leak", 1.0) != 1.0:
         cells[f"esn-fd-leak{args.leak:g}"] = setting("esn", "fd", leak=args.leak)
@@ -96,13 +121,19 @@ def queue_part(name: str) -> int:
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="ch5_chapter", description="Chapter 5 in one queue: Tables 5.5/5.6, the N "
-                                 "and K studies, with the feed-forward control")
+    ap = argparse.ArgumentParser(
+        prog="ch5_chapter",
+        description="Chapter 5 in one queue: Tables 5.5/5.6, the N and K studies, with the feed-forward control",
+    )
     _common(ap)
     ap.add_argument("--neat-pop", type=int, default=500)
-    ap.add_argument("--leak", type=float, default=1.0,
-                    help="also a leaky-ESN cell (ESN-100, F_d, K = 16, x <- (1 - a) x + a tanh(...); ours, "
-                         "beside the thesis' ESN); 1 = none")
+    ap.add_argument(
+        "--leak",
+        type=float,
+        default=1.0,
+        help="also a leaky-ESN cell (ESN-100, F_d, K = 16, x <- (1 - a) x + a tanh(...); ours, "
+        "beside the thesis' ESN); 1 = none",
+    )
     args = ap.parse_args(argv)
     if not 0 < args.leak <= 1:
         ap.error(f"--leak must be in (0, 1], got {args.leak}")
@@ -115,26 +146,32 @@ def main(argv=None) -> int:
     ap, args, out = parse(argv)
     t0 = time.time()
     cells = chapter_cells(args)
-    camps = {name: Campaign(out / "cells" / name, name, s, args.runs, run_fn, args.seed, backend=args.backend)
-             for name, s in cells.items()}
+    camps = {
+        name: Campaign(out / "cells" / name, name, s, args.runs, run_fn, args.seed, backend=args.backend)
+        for name, s in cells.items()
+    }
     names = list(camps)
     if args.report_only:
         results = {name: camps[name].results() for name in names}
     else:
         from khepera_learning.campaign import run_campaigns
 
-        def saved(c, i, result):          # each champion as soon as its run ends: a stopped queue keeps it
+        def saved(c, i, result):  # each champion as soon as its run ends: a stopped queue keeps it
             only = [None] * len(camps[names[c]].seeds)
             only[i] = result
             save_champions(out / "cells" / names[c], cells[names[c]], only, args.seed)
-        sched = run_campaigns([camps[n] for n in names], backend=args.backend,
-                              cost=[expected_cost(cells[n]) for n in names], part=[queue_part(n) for n in names],
-                              on_run=saved)
+
+        sched = run_campaigns(
+            [camps[n] for n in names],
+            backend=args.backend,
+            cost=[expected_cost(cells[n]) for n in names],
+            part=[queue_part(n) for n in names],
+            on_run=saved,
+        )
         results = dict(zip(names, sched.results))
         out.mkdir(parents=True, exist_ok=True)
-        (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0),
-                                                      indent=1))
-    for name in names:                    # and any a stopped invocation left unsaved
+        (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0), indent=1))
+    for name in names:  # and any a stopped invocation left unsaved
         save_champions(out / "cells" / name, cells[name], results[name], args.seed)
     results = {name: [r for r in res if r is not None] for name, res in results.items()}
     write_tables(out, results, args, time.time() - t0)
@@ -144,7 +181,7 @@ def main(argv=None) -> int:
     return 0
 
 
-FRESH_SEEDS = range(1000, 1100)          # combs no run trained, validated or tested on
+FRESH_SEEDS = range(1000, 1100)  # combs no run trained, validated or tested on
 BEST_SEEDS = range(1000, 2000)
 
 
@@ -155,6 +192,7 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
     control, the leaky ESN apart) on 1000 fresh combs: the chapter's semantic test with its
     memory-less baseline beside it."""
     from .tolman_eval import evaluate_file, mazes_from_seeds
+
     comb = args.comb_setting
     fresh = mazes_from_seeds(FRESH_SEEDS, comb.geometry)
     rows, doc, best = [], {"comb": comb.name, "fresh_seeds": [FRESH_SEEDS.start, FRESH_SEEDS.stop]}, {}
@@ -166,32 +204,44 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
         doc[name] = evals
         fb = {k: sum(e["first_branch"][k] for e in evals) for k in ("1", "2", "3", "4", "none", "out_the_end")}
         succ = sorted((e["successes"] for e in evals), reverse=True)
-        rows.append(f"| {m.upper()} / F_{f[1]} | {', '.join(map(str, succ))} | {float(np.median(succ)):g} | "
-                    + " | ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end")) + " |")
-        kind = m                                 # esn, neat, ff, and the leaky ESN (ours) apart
+        rows.append(
+            f"| {m.upper()} / F_{f[1]} | {', '.join(map(str, succ))} | {float(np.median(succ)):g} | "
+            + " | ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))
+            + " |"
+        )
+        kind = m  # esn, neat, ff, and the leaky ESN (ours) apart
         top = max(evals, key=lambda e: e["successes"])
         if kind not in best or top["successes"] > best[kind]["successes"]:
             best[kind] = top
-    lines = ["# Where the chapter's champions turned first (the semantic test's breakdown)", "",
-             f"Each cell's champions on the same {len(FRESH_SEEDS)} fresh combs (seeds {FRESH_SEEDS.start}–"
-             f"{FRESH_SEEDS.stop - 1} of comb setting `{comb.name}`, none a run's training, validation or test "
-             "comb). First branch = the first the robot's centre got a body radius into; none = no branch within "
-             "T; out the end = it left by the open end first. Success follows the setting's rule "
-             f"(`{comb.success}`).", "",
-             "| cell | successes of the champions (sorted) | median | first branch 1 | 2 | 3 | 4 | none | out the end |",
-             "|---|---|---|---|---|---|---|---|---|"] + rows
+    lines = [
+        "# Where the chapter's champions turned first (the semantic test's breakdown)",
+        "",
+        f"Each cell's champions on the same {len(FRESH_SEEDS)} fresh combs (seeds {FRESH_SEEDS.start}–"
+        f"{FRESH_SEEDS.stop - 1} of comb setting `{comb.name}`, none a run's training, validation or test "
+        "comb). First branch = the first the robot's centre got a body radius into; none = no branch within "
+        "T; out the end = it left by the open end first. Success follows the setting's rule "
+        f"(`{comb.success}`).",
+        "",
+        "| cell | successes of the champions (sorted) | median | first branch 1 | 2 | 3 | 4 | none | out the end |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ] + rows
     for kind, top in best.items():
         wide = evaluate_file(top["controller"], mazes_from_seeds(BEST_SEEDS, comb.geometry), comb=comb)
         doc[f"best_{kind}_1000"] = wide
         rel = pathlib.Path(wide["controller"]).relative_to(out)
-        what = {"esn": "The best ESN champion", "neat": "The best NEAT champion",
-                "ff": "The best feed-forward champion (the memory-less control, ours)"}.get(
-            kind, f"The best {kind.upper()} champion (ours)")
-        lines += ["", f"{what} (`{rel}`, {top['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
-                  f"combs (seeds {BEST_SEEDS.start}–{BEST_SEEDS.stop - 1}): **{wide['successes']}/"
-                  f"{len(BEST_SEEDS)}**; first branch " + ", ".join(f"{k} {wide['first_branch'][k]}" for k in
-                                                                     ("1", "2", "3", "4", "none", "out_the_end"))
-                  + "."]
+        what = {
+            "esn": "The best ESN champion",
+            "neat": "The best NEAT champion",
+            "ff": "The best feed-forward champion (the memory-less control, ours)",
+        }.get(kind, f"The best {kind.upper()} champion (ours)")
+        lines += [
+            "",
+            f"{what} (`{rel}`, {top['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
+            f"combs (seeds {BEST_SEEDS.start}–{BEST_SEEDS.stop - 1}): **{wide['successes']}/"
+            f"{len(BEST_SEEDS)}**; first branch "
+            + ", ".join(f"{k} {wide['first_branch'][k]}" for k in ("1", "2", "3", "4", "none", "out_the_end"))
+            + ".",
+        ]
     (out / "table55" / "first_branch.md").write_text("\n".join(lines) + "\n")
     (out / "table55" / "first_branch.json").write_text(json.dumps(doc, indent=1, default=str))
 
@@ -209,10 +259,14 @@ def write_tables(out: pathlib.Path, results: dict, args, elapsed: float):
             success_png(out / "table55" / f"success_F{fit[1]}.png", sub, f"semantic success, F_{fit[1]}, K = 16")
     ff = {"FF (no reservoir, K=16)": done["ff-fd"]} if "ff-fd" in done else {}
     for part, label, values, key, notes, title in (
-            ("nstudy", "N", N_VALUES, "n", THESIS_N, "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14"),
-            ("kstudy", "K", K_VALUES, "k", THESIS_K, "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13")):
-        cells = {f"{label}={v}": done[cell_name("esn", "fd", **{key: v})] for v in values
-                 if cell_name("esn", "fd", **{key: v}) in done}
+        ("nstudy", "N", N_VALUES, "n", THESIS_N, "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14"),
+        ("kstudy", "K", K_VALUES, "k", THESIS_K, "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13"),
+    ):
+        cells = {
+            f"{label}={v}": done[cell_name("esn", "fd", **{key: v})]
+            for v in values
+            if cell_name("esn", "fd", **{key: v}) in done
+        }
         cells.update(ff)
         write_study(out / part, cells, title, lambda lab, notes=notes: _note(lab, notes), args, elapsed)
 

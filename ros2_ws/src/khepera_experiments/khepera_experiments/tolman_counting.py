@@ -14,6 +14,7 @@ from the zero state (no washout needed: with no input and no bias the reservoir 
 0); the readout is linear with a bias (§2.2.2, no ridge); "best" and "average ± sd" are
 over 10 reservoirs per N, each scored by the test MSE (mean over the 2 test sequences).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,13 +30,15 @@ from .outputs import check_out_folder, one_line_errors
 LENGTH, BLOCK, GAP, LEVEL = 100, 10, 10, 0.25
 NOISE_SD = 0.01
 SIZES = (10, 20, 50, 100, 150, 200, 300)
-THESIS = {10: ("3.65e-2", "1.4e-1 ± 1.3e-1", "3.66e-2", "4.6e-2 ± 1.5e-2", "3.69e-2", "1.2e-1 ± 1.2e-1"),
-          20: ("3.46e-2", "3.9e-2 ± 1.6e-3", "4.00e-2", "4.4e-2 ± 5.9e-3", "3.57e-2", "6.1e-2 ± 7.0e-2"),
-          50: ("2.76e-2", "3.2e-2 ± 1.8e-3", "3.34e-2", "4.1e-2 ± 3.3e-3", "3.02e-2", "3.3e-2 ± 2.8e-3"),
-          100: ("4.00e-3", "8.4e-3 ± 3.9e-3", "3.20e-3", "1.3e-2 ± 5.4e-3", "2.76e-2", "3.7e-2 ± 1.2e-2"),
-          150: ("1.38e-3", "3.7e-3 ± 1.7e-3", "3.31e-3", "4.6e-3 ± 1.6e-3", "2.04e-2", "5.0e-2 ± 5.3e-2"),
-          200: ("1.28e-3", "2.8e-3 ± 7.0e-3", "2.12e-3", "3.6e-3 ± 9.2e-4", "1.53e-2", "4.9e-2 ± 4.9e-2"),
-          300: ("1.81e-3", "5.3e-3 ± 4.6e-3", "3.89e-3", "8.5e-3 ± 3.8e-3", "6.26e-3", "5.3e-2 ± 6.0e-2")}
+THESIS = {
+    10: ("3.65e-2", "1.4e-1 ± 1.3e-1", "3.66e-2", "4.6e-2 ± 1.5e-2", "3.69e-2", "1.2e-1 ± 1.2e-1"),
+    20: ("3.46e-2", "3.9e-2 ± 1.6e-3", "4.00e-2", "4.4e-2 ± 5.9e-3", "3.57e-2", "6.1e-2 ± 7.0e-2"),
+    50: ("2.76e-2", "3.2e-2 ± 1.8e-3", "3.34e-2", "4.1e-2 ± 3.3e-3", "3.02e-2", "3.3e-2 ± 2.8e-3"),
+    100: ("4.00e-3", "8.4e-3 ± 3.9e-3", "3.20e-3", "1.3e-2 ± 5.4e-3", "2.76e-2", "3.7e-2 ± 1.2e-2"),
+    150: ("1.38e-3", "3.7e-3 ± 1.7e-3", "3.31e-3", "4.6e-3 ± 1.6e-3", "2.04e-2", "5.0e-2 ± 5.3e-2"),
+    200: ("1.28e-3", "2.8e-3 ± 7.0e-3", "2.12e-3", "3.6e-3 ± 9.2e-4", "1.53e-2", "4.9e-2 ± 4.9e-2"),
+    300: ("1.81e-3", "5.3e-3 ± 4.6e-3", "3.89e-3", "8.5e-3 ± 3.8e-3", "6.26e-3", "5.3e-2 ± 6.0e-2"),
+}
 
 
 def sequence(rng, peaks=3, gaps=(GAP, GAP)):
@@ -46,9 +49,9 @@ def sequence(rng, peaks=3, gaps=(GAP, GAP)):
     u, y = np.zeros(LENGTH), np.zeros(LENGTH)
     t = onset
     for p in range(peaks):
-        u[t:t + BLOCK] = LEVEL
+        u[t : t + BLOCK] = LEVEL
         if p == 2:
-            y[t:t + BLOCK] = LEVEL
+            y[t : t + BLOCK] = LEVEL
         t += BLOCK + (g[p] if p < peaks - 1 else 0)
     return u[:, None], y[:, None]
 
@@ -87,9 +90,9 @@ def run(sizes=SIZES, reservoirs=10, seed=0):
     out, examples = {}, {}
     for n, s in zip(sizes, ss.spawn(len(sizes))):
         rng = np.random.default_rng(s)
-        seeds = rng.integers(2 ** 31, size=reservoirs)
+        seeds = rng.integers(2**31, size=reservoirs)
         rows = [one_reservoir(n, int(r), rng) for r in seeds]
-        out[n] = np.array([r[:3] for r in rows])               # (reservoirs, 3)
+        out[n] = np.array([r[:3] for r in rows])  # (reservoirs, 3)
         examples[n] = rows[int(np.argmin(out[n][:, 0]))][3]
     return out, examples
 
@@ -107,24 +110,33 @@ def main(argv=None) -> int:
     except ValueError:
         sizes = []
     if not sizes or min(sizes) < 1 or args.reservoirs < 1:
-        ap.error(f"--sizes wants positive integers separated by commas and --reservoirs >= 1, got "
-                 f"{args.sizes!r} and {args.reservoirs}")
+        ap.error(
+            f"--sizes wants positive integers separated by commas and --reservoirs >= 1, got "
+            f"{args.sizes!r} and {args.reservoirs}"
+        )
     out = check_out_folder(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     errs, examples = run(sizes, args.reservoirs, args.seed)
-    lines = ["# Counting with an ESN (thesis §5.3.1, Tables 5.1–5.3)", "",
-             f"Test MSE; best and mean ± sd over {args.reservoirs} reservoirs per N (ρ = 0.1, α = 0.9). "
-             "T5.1: three peaks; T5.2: the same nets on two-peak sequences (target 0); T5.3: gaps of 10–15 steps.",
-             "", "| N | T5.1 best | T5.1 avg | thesis | T5.2 best | T5.2 avg | thesis | T5.3 best | T5.3 avg | thesis |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Counting with an ESN (thesis §5.3.1, Tables 5.1–5.3)",
+        "",
+        f"Test MSE; best and mean ± sd over {args.reservoirs} reservoirs per N (ρ = 0.1, α = 0.9). "
+        "T5.1: three peaks; T5.2: the same nets on two-peak sequences (target 0); T5.3: gaps of 10–15 steps.",
+        "",
+        "| N | T5.1 best | T5.1 avg | thesis | T5.2 best | T5.2 avg | thesis | T5.3 best | T5.3 avg | thesis |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for n in sizes:
         e = errs[n]
         th = THESIS.get(n, ("–",) * 6)
         cells = []
         for j in range(3):
-            cells += [f"{e[:, j].min():.2e}", f"{e[:, j].mean():.1e} ± {e[:, j].std():.1e}",
-                      f"{th[2 * j]} / {th[2 * j + 1]}"]
+            cells += [
+                f"{e[:, j].min():.2e}",
+                f"{e[:, j].mean():.1e} ± {e[:, j].std():.1e}",
+                f"{th[2 * j]} / {th[2 * j + 1]}",
+            ]
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
     lines += ["", f"Wall time {time.time() - t0:.0f} s. Command: `" + " ".join(sys.argv) + "`", ""]
     (out / "table.md").write_text("\n".join(lines))
@@ -136,12 +148,20 @@ def main(argv=None) -> int:
 
 def _plots(out, sizes, errs, examples):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for j, name in enumerate(("three peaks (T5.1)", "two peaks (T5.2)", "gaps 10-15 (T5.3)")):
-        ax.errorbar(sizes, [errs[n][:, j].mean() for n in sizes], [errs[n][:, j].std() for n in sizes], label=name,
-                    capsize=3, marker="o")
+        ax.errorbar(
+            sizes,
+            [errs[n][:, j].mean() for n in sizes],
+            [errs[n][:, j].std() for n in sizes],
+            label=name,
+            capsize=3,
+            marker="o",
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("reservoir size N")

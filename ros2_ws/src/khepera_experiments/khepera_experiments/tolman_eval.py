@@ -18,6 +18,7 @@ evaluation runs: an existing folder is reused, a file or an unwritable place is 
 so is a result.json that is one of the inputs). A bad controller or maze file (binary, not
 UTF-8, not a comb) -> one line naming it, exit 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,8 +60,16 @@ def steps_summary(steps) -> dict:
     return {"best": int(s.min()), "mean": float(s.mean()), "sd": float(s.std())}
 
 
-def evaluate_file(controller_path, combs, steps=None, noise_seed=0, profile="khepera_ii",
-                  comb: CombSetting = THESIS_COMB, plot_path=None, plot_combs=0) -> dict:
+def evaluate_file(
+    controller_path,
+    combs,
+    steps=None,
+    noise_seed=0,
+    profile="khepera_ii",
+    comb: CombSetting = THESIS_COMB,
+    plot_path=None,
+    plot_combs=0,
+) -> dict:
     """The semantic test of one controller file on `combs` under a comb setting's T and
     rules (steps, if given, replaces its T); plot_path: the paths in the first plot_combs
     combs drawn there (plot_paths)."""
@@ -71,15 +80,30 @@ def evaluate_file(controller_path, combs, steps=None, noise_seed=0, profile="khe
         task = replace(task, steps=int(steps))
     r = semantic(family, genome, combs, noise_seed, task, runner=runner, keep_trajectories=plot_path is not None)
     if plot_path is not None:
-        plot_paths(plot_path, combs[:plot_combs], r["trajectories"][0], r["first_branch"][0], r["success"][0],
-                   f"{pathlib.Path(controller_path).name} on `{comb.name}`")
-    return {"controller": str(controller_path), "kind": ctrl.kind, "comb": comb.name, "steps": task.steps,
-            "contact": task.contact, "success_rule": task.success, "mazes": len(combs),
-            "successes": int(r["successes"][0]), "steps_to_target": steps_summary(r["steps"][0]),
-            "per_maze_steps": [int(v) for v in r["steps"][0]], "first_branch": branch_counts(r["first_branch"][0])}
+        plot_paths(
+            plot_path,
+            combs[:plot_combs],
+            r["trajectories"][0],
+            r["first_branch"][0],
+            r["success"][0],
+            f"{pathlib.Path(controller_path).name} on `{comb.name}`",
+        )
+    return {
+        "controller": str(controller_path),
+        "kind": ctrl.kind,
+        "comb": comb.name,
+        "steps": task.steps,
+        "contact": task.contact,
+        "success_rule": task.success,
+        "mazes": len(combs),
+        "successes": int(r["successes"][0]),
+        "steps_to_target": steps_summary(r["steps"][0]),
+        "per_maze_steps": [int(v) for v in r["steps"][0]],
+        "first_branch": branch_counts(r["first_branch"][0]),
+    }
 
 
-PLOT_STRETCH, PLOT_DEPTH_M = 3.0, 0.2    # y drawn 3x x; the branches' first 0.2 m shown
+PLOT_STRETCH, PLOT_DEPTH_M = 3.0, 0.2  # y drawn 3x x; the branches' first 0.2 m shown
 
 
 def plot_paths(path, combs, traj, first, success, title: str):
@@ -87,9 +111,11 @@ def plot_paths(path, combs, traj, first, success, title: str):
     the branches, y stretched PLOT_STRETCH times so that a weave of a few cm shows; the
     title says the first branch entered; a triangle marks the target branch."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    walls = [c.world().quads for c in combs]                       # (boxes, 4, 2) per comb
+
+    walls = [c.world().quads for c in combs]  # (boxes, 4, 2) per comb
     x0 = min(float(w[..., 0].min()) for w in walls)
     width = max(float(w[..., 0].max() - w[..., 0].min()) for w in walls)
     panel_h = (combs[0].geometry.corridor_width_m + 0.05 + PLOT_DEPTH_M) * PLOT_STRETCH / width * 11
@@ -98,12 +124,14 @@ def plot_paths(path, combs, traj, first, success, title: str):
         for q in quads:
             ax.fill(q[:, 0], q[:, 1], color="0.45", lw=0)
         ax.plot(tr[:, 0], tr[:, 1], color="tab:green" if ok else "tab:red", lw=1.0)
-        ax.plot(comb.entry[0], -PLOT_DEPTH_M + 0.02, "kv", ms=6)       # above x*, at the panel's foot
+        ax.plot(comb.entry[0], -PLOT_DEPTH_M + 0.02, "kv", ms=6)  # above x*, at the panel's foot
         fb_txt = {0: "none", OUT_THE_END: "out the open end"}.get(int(fb), str(int(fb)))
-        ax.set_title(f"d = {comb.d_m:.2f} m, d' = {comb.dprime_m:.2f} m: first branch {fb_txt}"
-                     f"{' (success)' if ok else ''}", fontsize=8)
+        ax.set_title(
+            f"d = {comb.d_m:.2f} m, d' = {comb.dprime_m:.2f} m: first branch {fb_txt}{' (success)' if ok else ''}",
+            fontsize=8,
+        )
         ax.set_ylim(-PLOT_DEPTH_M, comb.geometry.corridor_width_m + 0.05)
-        ax.set_xlim(x0, x0 + width)                  # one scale for every panel
+        ax.set_xlim(x0, x0 + width)  # one scale for every panel
         ax.set_aspect(PLOT_STRETCH)
         ax.tick_params(labelsize=7)
     fig.suptitle(title, fontsize=9)
@@ -125,34 +153,55 @@ def branch_counts(first) -> dict:
 
 def _report(res: dict) -> str:
     s = res["steps_to_target"]
-    steps_txt = "none reached the target" if s["best"] is None else \
-        f"steps to target: best {s['best']}, average {s['mean']:.1f} ± {s['sd']:.1f} (over the successes)"
-    return (f"{res['controller']} ({res['kind']}): success {res['successes']}/{res['mazes']}; {steps_txt}\n"
-            + _branches_line(res["first_branch"]))
+    steps_txt = (
+        "none reached the target"
+        if s["best"] is None
+        else f"steps to target: best {s['best']}, average {s['mean']:.1f} ± {s['sd']:.1f} (over the successes)"
+    )
+    return (
+        f"{res['controller']} ({res['kind']}): success {res['successes']}/{res['mazes']}; {steps_txt}\n"
+        + _branches_line(res["first_branch"])
+    )
 
 
 def _branches_line(b: dict) -> str:
-    return ("first branch entered: " + ", ".join(f"{k} {b[k]}" for k in ("1", "2", "3", "4")) +
-            f"; none {b['none']}; out the open end {b['out_the_end']}")
+    return (
+        "first branch entered: "
+        + ", ".join(f"{k} {b[k]}" for k in ("1", "2", "3", "4"))
+        + f"; none {b['none']}; out the open end {b['out_the_end']}"
+    )
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tolman-eval", description=__doc__.split("\n")[0])
-    ap.add_argument("--controller", required=True, nargs="+",
-                    help="controller file(s) (.npz: esn, ffnn or neat); several: each, then the totals")
+    ap.add_argument(
+        "--controller",
+        required=True,
+        nargs="+",
+        help="controller file(s) (.npz: esn, ffnn or neat); several: each, then the totals",
+    )
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--seeds", type=seed_range, help="maze seeds A:B (maze i drawn from seed i)")
     src.add_argument("--mazes", nargs="+", help="comb world files or folders of them")
     ap.add_argument("--steps", type=int, default=None, help=f"T (default: the comb setting's, {STEPS} for thesis)")
-    ap.add_argument("--comb", default="thesis", metavar="NAME|FILE.json",
-                    help="comb setting (geometry of --seeds' mazes, T, contact and success rules): thesis = legacy, "
-                         "gated, gated2, or a JSON file (khepera_sim README). Default thesis")
+    ap.add_argument(
+        "--comb",
+        default="thesis",
+        metavar="NAME|FILE.json",
+        help="comb setting (geometry of --seeds' mazes, T, contact and success rules): thesis = legacy, "
+        "gated, gated2, or a JSON file (khepera_sim README). Default thesis",
+    )
     ap.add_argument("--noise-seed", type=int, default=0)
     ap.add_argument("--profile", default="khepera_ii")
     ap.add_argument("--out", help="folder for result.json")
-    ap.add_argument("--plot", type=int, default=0, metavar="N",
-                    help="with --out: paths.png (one controller: paths.png; several: paths_<i>.png), the paths in "
-                         "the first N mazes")
+    ap.add_argument(
+        "--plot",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --out: paths.png (one controller: paths.png; several: paths_<i>.png), the paths in "
+        "the first N mazes",
+    )
     args = ap.parse_args(argv)
     if args.plot < 0 or (args.plot and args.out is None):
         ap.error("--plot wants N >= 0 and --out")
@@ -167,14 +216,18 @@ def main(argv=None) -> int:
         if out is not None:
             check_not_inputs(out, ["result.json"], {"--controller": args.controller, "--mazes": args.mazes})
         combs = mazes_from_seeds(args.seeds, comb.geometry) if args.seeds is not None else read_combs(args.mazes)
+
         def plot_path(i):
             if not args.plot:
                 return None
             return out / ("paths.png" if len(args.controller) == 1 else f"paths_{i}.png")
+
         if args.plot:
             out.mkdir(parents=True, exist_ok=True)
-        results = [evaluate_file(c, combs, args.steps, args.noise_seed, args.profile, comb, plot_path(i), args.plot)
-                   for i, c in enumerate(args.controller)]
+        results = [
+            evaluate_file(c, combs, args.steps, args.noise_seed, args.profile, comb, plot_path(i), args.plot)
+            for i, c in enumerate(args.controller)
+        ]
     except (ModelFileError, WorldError, OutputError) as e:
         print(f"tolman-eval: {e}", file=sys.stderr)
         return 2
@@ -184,8 +237,10 @@ def main(argv=None) -> int:
     if len(results) > 1:
         total = {k: sum(r["first_branch"][k] for r in results) for k in results[0]["first_branch"]}
         succ = sorted((r["successes"] for r in results), reverse=True)
-        print(f"{len(results)} controllers: successes {succ} (median {float(np.median(succ)):g}); all together "
-              + _branches_line(total))
+        print(
+            f"{len(results)} controllers: successes {succ} (median {float(np.median(succ)):g}); all together "
+            + _branches_line(total)
+        )
         doc = {"controllers": results, "successes": succ, "first_branch_total": total}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

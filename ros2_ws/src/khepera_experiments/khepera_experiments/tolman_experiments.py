@@ -14,6 +14,7 @@ setting (khepera_sim.tolman.CombSetting; default thesis); it is written into the
 (not for the thesis comb, so that older folders resume) and a folder made on another comb
 refuses to resume.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,18 +30,38 @@ from khepera_learning.backend_cli import add_backend_argument, check_backend_arg
 from khepera_sim.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
 from khepera_learning.campaign import Campaign
 from .outputs import check_out_file, check_out_folder, one_line_errors
-from .tolman_task import (BUDGET_EPOCHS, ESNSetting, NEATSetting, TolmanTask, esn_controller, evolve_esn,
-                          evolve_neat, run_seeds)
+from .tolman_task import (
+    BUDGET_EPOCHS,
+    ESNSetting,
+    NEATSetting,
+    TolmanTask,
+    esn_controller,
+    evolve_esn,
+    evolve_neat,
+    run_seeds,
+)
 
 # Tables 5.5 / 5.6 with their rows re-attached from §5.3.3's text (doc/chapter5.md, "The thesis'
 # Tables 5.5 and 5.6"; rows: fitness, method).
-THESIS_T55 = {("fd", "neat"): (4.6e-2, 0.97, 98, 78, "57.4 ± 37.2"), ("fd", "esn"): (4.5e-2, 0.18, 99, 70, "59.06 ± 31.52"),
-              ("fi", "neat"): (1e-2, 0.94, 95, 76, "72.87 ± 14.8"), ("fi", "esn"): (9.33e-4, 0.84, 98, 24, "43.75 ± 32.0")}
-THESIS_T56 = {("fd", "neat"): (44, "59.6 ± 21.26"), ("fd", "esn"): (40, "47.7 ± 5.43"),
-              ("fi", "neat"): (45, "58.6 ± 14.89"), ("fi", "esn"): (40, "46.45 ± 4.86")}
-THESIS_T55_CELLS = [(m, f) for (f, m) in THESIS_T55]          # --cells names: (method, fitness)
-THESIS_K = {2: "median success 0, best ~26", 8: "valid best individuals", 16: "best median fitness and success",
-            32: "worse than 16"}
+THESIS_T55 = {
+    ("fd", "neat"): (4.6e-2, 0.97, 98, 78, "57.4 ± 37.2"),
+    ("fd", "esn"): (4.5e-2, 0.18, 99, 70, "59.06 ± 31.52"),
+    ("fi", "neat"): (1e-2, 0.94, 95, 76, "72.87 ± 14.8"),
+    ("fi", "esn"): (9.33e-4, 0.84, 98, 24, "43.75 ± 32.0"),
+}
+THESIS_T56 = {
+    ("fd", "neat"): (44, "59.6 ± 21.26"),
+    ("fd", "esn"): (40, "47.7 ± 5.43"),
+    ("fi", "neat"): (45, "58.6 ± 14.89"),
+    ("fi", "esn"): (40, "46.45 ± 4.86"),
+}
+THESIS_T55_CELLS = [(m, f) for (f, m) in THESIS_T55]  # --cells names: (method, fitness)
+THESIS_K = {
+    2: "median success 0, best ~26",
+    8: "valid best individuals",
+    16: "best median fitness and success",
+    32: "worse than 16",
+}
 THESIS_N = {50: "slower on average; best success equal to 100's", 100: "better fitness", 200: "(not reported)"}
 
 
@@ -66,20 +87,40 @@ def run_fn(setting: dict, run_index: int, seed: int) -> dict:
     return evolve_esn(ESNSetting(**setting["esn"]), task, seed)
 
 
-def cell_setting(method: str, fitness: str, k: int, n: int, budget: int, popsize: int = 0, sigma0: float = 0.5,
-                 neat_pop: int = 500, in_scale: float | None = None, comb: CombSetting = THESIS_COMB,
-                 leak: float = 1.0, readout_inputs: bool = False) -> dict:
+def cell_setting(
+    method: str,
+    fitness: str,
+    k: int,
+    n: int,
+    budget: int,
+    popsize: int = 0,
+    sigma0: float = 0.5,
+    neat_pop: int = 500,
+    in_scale: float | None = None,
+    comb: CombSetting = THESIS_COMB,
+    leak: float = 1.0,
+    readout_inputs: bool = False,
+) -> dict:
     task = {"epochs": k, "fitness": fitness, **comb_entry(comb)}
     if in_scale is not None:
         task["in_scale"] = float(in_scale)
     if method == "neat":
         return {"method": "neat", "task": task, "neat": asdict(NEATSetting(pop_size=neat_pop, budget_epochs=budget))}
-    es = asdict(ESNSetting(n=n, popsize=popsize, sigma0=sigma0, budget_epochs=budget, feedforward=(method == "ff"),
-                           leak=leak, readout_inputs=bool(readout_inputs)))
+    es = asdict(
+        ESNSetting(
+            n=n,
+            popsize=popsize,
+            sigma0=sigma0,
+            budget_epochs=budget,
+            feedforward=(method == "ff"),
+            leak=leak,
+            readout_inputs=bool(readout_inputs),
+        )
+    )
     if es["leak"] == 1.0:
-        del es["leak"]             # the thesis' update: settings (and campaign folders) as before leaks existed
+        del es["leak"]  # the thesis' update: settings (and campaign folders) as before leaks existed
     if not es["readout_inputs"]:
-        del es["readout_inputs"]   # the thesis' readout on [x, 1]: settings as before the option existed
+        del es["readout_inputs"]  # the thesis' readout on [x, 1]: settings as before the option existed
     return {"method": method, "task": task, "esn": es}
 
 
@@ -87,12 +128,28 @@ def save_champion(path, setting: dict, result: dict, seed: int):
     """The run's champion as a controller file."""
     from khepera_sim.batch.neat_net import NeatNets
     from .tolman_models import save_esn, save_ffnn0, save_neat
+
     task = task_from(setting["task"])
-    meta = {"fitness": setting["task"]["fitness"], "epochs_k": setting["task"]["epochs"], "run_seed": int(seed),
-            "test_successes": int(result["test_successes"]), "comb": task.comb.name}
+    meta = {
+        "fitness": setting["task"]["fitness"],
+        "epochs_k": setting["task"]["epochs"],
+        "run_seed": int(seed),
+        "test_successes": int(result["test_successes"]),
+        "comb": task.comb.name,
+    }
     if setting["method"] == "neat":
-        names = ("slot_ptr", "in_slot", "out_slot", "eval_ptr", "eval_slot", "eval_bias", "eval_resp", "link_ptr",
-                 "link_src", "link_w")
+        names = (
+            "slot_ptr",
+            "in_slot",
+            "out_slot",
+            "eval_ptr",
+            "eval_slot",
+            "eval_bias",
+            "eval_resp",
+            "link_ptr",
+            "link_src",
+            "link_w",
+        )
         arrs = [np.asarray(result["champion_neat_" + n]) for n in names]
         arrs = [a.astype(np.int64) if a.dtype.kind in "iu" else a.astype(float) for a in arrs]
         return save_neat(path, NeatNets(*arrs, in_scale=task.in_scale, out_scale=task.out_scale), **meta)
@@ -100,12 +157,20 @@ def save_champion(path, setting: dict, result: dict, seed: int):
     ctrl = esn_controller(es, run_seeds(seed)["reservoir"], task)
     if es.feedforward:
         return save_ffnn0(path, ctrl, result["champion_x"], **meta)
-    return save_esn(path, ctrl, result["champion_x"], run_seeds(seed)["reservoir"], density=es.density,
-                    spectral_radius=es.spectral_radius, **meta)
+    return save_esn(
+        path,
+        ctrl,
+        result["champion_x"],
+        run_seeds(seed)["reservoir"],
+        density=es.density,
+        spectral_radius=es.spectral_radius,
+        **meta,
+    )
 
 
-def run_cell(out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, backend=None,
-             report_only: bool = False) -> list:
+def run_cell(
+    out: pathlib.Path, name: str, setting: dict, runs: int, seed: int, backend=None, report_only: bool = False
+) -> list:
     """The cell's runs (running the missing ones; with report_only, only the finished ones)."""
     camp = Campaign(out / name, name, setting, runs, run_fn, seed, backend=backend)
     results = [r for r in camp.results() if r is not None] if report_only else camp.run()
@@ -132,25 +197,34 @@ def summarise(results: list) -> dict:
     bsteps = np.asarray(results[best_run]["test_steps"]).reshape(-1)
     bsteps = bsteps[bsteps > 0]
     steps = steps[steps > 0]
-    return {"runs": len(results), "best_fitness": float(f.min()), "median_fitness": float(np.median(f)),
-            "best_success": int(s.max()), "median_success": float(np.median(s)), "mean_success": float(s.mean()),
-            "sd_success": float(s.std()), "best_run": best_run,
-            "steps_best": int(bsteps.min()) if len(bsteps) else None,
-            "steps_mean": float(bsteps.mean()) if len(bsteps) else None,
-            "steps_sd": float(bsteps.std()) if len(bsteps) else None,
-            "steps_all_mean": float(steps.mean()) if len(steps) else None,
-            "wall_s_per_run": float(np.mean([r["wall_s"] for r in results])),
-            # over-fitting: the champion's fitness on the K mazes it was picked on vs on 100 fresh ones
-            "median_champion_fitness": float(np.median([r["champion_fitness"] for r in results])),
-            "median_fresh_fitness": float(np.median([r.get("test_fitness", np.nan) for r in results])),
-            "median_validation_success": float(np.median([r["champion_validation_successes"] for r in results]))}
+    return {
+        "runs": len(results),
+        "best_fitness": float(f.min()),
+        "median_fitness": float(np.median(f)),
+        "best_success": int(s.max()),
+        "median_success": float(np.median(s)),
+        "mean_success": float(s.mean()),
+        "sd_success": float(s.std()),
+        "best_run": best_run,
+        "steps_best": int(bsteps.min()) if len(bsteps) else None,
+        "steps_mean": float(bsteps.mean()) if len(bsteps) else None,
+        "steps_sd": float(bsteps.std()) if len(bsteps) else None,
+        "steps_all_mean": float(steps.mean()) if len(steps) else None,
+        "wall_s_per_run": float(np.mean([r["wall_s"] for r in results])),
+        # over-fitting: the champion's fitness on the K mazes it was picked on vs on 100 fresh ones
+        "median_champion_fitness": float(np.median([r["champion_fitness"] for r in results])),
+        "median_fresh_fitness": float(np.median([r.get("test_fitness", np.nan) for r in results])),
+        "median_validation_success": float(np.median([r["champion_validation_successes"] for r in results])),
+    }
 
 
 def comb_line(comb: CombSetting) -> str:
     g = comb.geometry
-    return (f"Comb setting `{comb.name}`: d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, branch "
-            f"width {g.branch_width_m} m, T = {comb.steps}, contact rule `{comb.contact}`, success rule "
-            f"`{comb.success}` (khepera_sim README, \"Comb settings\").")
+    return (
+        f"Comb setting `{comb.name}`: d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, branch "
+        f"width {g.branch_width_m} m, T = {comb.steps}, contact rule `{comb.contact}`, success rule "
+        f'`{comb.success}` (khepera_sim README, "Comb settings").'
+    )
 
 
 def _label(k):
@@ -164,15 +238,17 @@ def _fmt(v, spec=".3g"):
 def curves_png(path, cells: dict, title: str):
     """Best-so-far fitness against epochs: median over runs and the quartiles (Figs 5.8-5.12)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for label, results in cells.items():
         H = [np.asarray(r["history"]) for r in results]
         grid = np.linspace(max(h[0, 0] for h in H), min(h[-1, 0] for h in H), 200)
         Y = np.array([np.interp(grid, h[:, 0], h[:, 1]) for h in H])
         q1, med, q3 = np.percentile(Y, [25, 50, 75], axis=0)
-        line, = ax.plot(grid, med, label=f"{label} (median of {len(H)})")
+        (line,) = ax.plot(grid, med, label=f"{label} (median of {len(H)})")
         ax.fill_between(grid, q1, q3, color=line.get_color(), alpha=0.2)
     ax.set_yscale("log")
     ax.set_xlabel("epochs")
@@ -187,8 +263,10 @@ def curves_png(path, cells: dict, title: str):
 def success_png(path, cells: dict, title: str):
     """Semantic success (out of 100 fresh mazes) of each run's champion (Figs 5.13-5.18)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     labels = list(cells)
     data = [[r["test_successes"] for r in cells[k]] for k in labels]
@@ -209,8 +287,9 @@ def partial_note(runs, budget, full_runs=16, cells=None):
     if cells:
         got = {k: len(v) for k, v in cells.items()}
         if min(got.values()) < full_runs:
-            notes.append("runs per cell " + ", ".join(f"{_label(k)}: {n}" for k, n in got.items())
-                         + f" instead of {full_runs}")
+            notes.append(
+                "runs per cell " + ", ".join(f"{_label(k)}: {n}" for k, n in got.items()) + f" instead of {full_runs}"
+            )
     elif runs < full_runs:
         notes.append(f"{runs} runs per cell instead of {full_runs}")
     if budget < BUDGET_EPOCHS:
@@ -219,36 +298,53 @@ def partial_note(runs, budget, full_runs=16, cells=None):
 
 
 def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
-    lines = ["# Tables 5.5 and 5.6 — ESN (N = 100) vs NEAT on the open Tolman comb, K = 16", "",
-             partial_note(args.runs, args.budget, cells=cells),
-             "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
-             "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
-             "mazes; success = getting within half a branch length of x*. Thesis rows: §5.3.3, re-attached from "
-             "its text (doc/chapter5.md of khepera_experiments, \"The thesis' Tables 5.5 and 5.6\").", "",
-             comb_line(getattr(args, "comb_setting", THESIS_COMB)), "",
-             "| fitness | method | runs | best fitness | median fitness | best success | median success | "
-             "average success | thesis: best f | median f | best s | median s | average s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Tables 5.5 and 5.6 — ESN (N = 100) vs NEAT on the open Tolman comb, K = 16",
+        "",
+        partial_note(args.runs, args.budget, cells=cells),
+        "Fitness in metres (minimised; NEAT evolved C − F, reported as F). Success: the run's champion "
+        "(the best-so-far individual with the most successes on 100 validation mazes) on 100 further fresh "
+        "mazes; success = getting within half a branch length of x*. Thesis rows: §5.3.3, re-attached from "
+        'its text (doc/chapter5.md of khepera_experiments, "The thesis\' Tables 5.5 and 5.6").',
+        "",
+        comb_line(getattr(args, "comb_setting", THESIS_COMB)),
+        "",
+        "| fitness | method | runs | best fitness | median fitness | best success | median success | "
+        "average success | thesis: best f | median f | best s | median s | average s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for (fit, method), res in cells.items():
         s = summarise(res)
-        t = THESIS_T55.get((fit, method), ("–",) * 5)              # the feed-forward control: not in the thesis
-        lines.append(f"| F_{fit[1]} | {method.upper()} | {s['runs']} | {_fmt(s['best_fitness'])} | "
-                     f"{_fmt(s['median_fitness'])} | {s['best_success']} | {s['median_success']:.1f} | "
-                     f"{s['mean_success']:.1f} ± {s['sd_success']:.1f} | {t[0]} | {t[1]} | {t[2]} | {t[3]} | {t[4]} |")
-    lines += ["", "Table 5.6 — steps to reach the target (the best run's champion on its 100 test mazes; "
-              "our robot does 1.6 cm a step at the ±20 commands, see the khepera_sim README):", "",
-              "| fitness | method | best | average | thesis best | thesis average |", "|---|---|---|---|---|---|"]
+        t = THESIS_T55.get((fit, method), ("–",) * 5)  # the feed-forward control: not in the thesis
+        lines.append(
+            f"| F_{fit[1]} | {method.upper()} | {s['runs']} | {_fmt(s['best_fitness'])} | "
+            f"{_fmt(s['median_fitness'])} | {s['best_success']} | {s['median_success']:.1f} | "
+            f"{s['mean_success']:.1f} ± {s['sd_success']:.1f} | {t[0]} | {t[1]} | {t[2]} | {t[3]} | {t[4]} |"
+        )
+    lines += [
+        "",
+        "Table 5.6 — steps to reach the target (the best run's champion on its 100 test mazes; "
+        "our robot does 1.6 cm a step at the ±20 commands, see the khepera_sim README):",
+        "",
+        "| fitness | method | best | average | thesis best | thesis average |",
+        "|---|---|---|---|---|---|",
+    ]
     for (fit, method), res in cells.items():
         s = summarise(res)
         t = THESIS_T56.get((fit, method), ("–", "–"))
         avg = "–" if s["steps_mean"] is None else f"{s['steps_mean']:.1f} ± {s['steps_sd']:.1f}"
         lines.append(f"| F_{fit[1]} | {method.upper()} | {_fmt(s['steps_best'], 'd')} | {avg} | {t[0]} | {t[1]} |")
     total = sum(r["wall_s"] for rs in cells.values() for r in rs)
-    lines += ["", "Time per run (s, mean over the cell's runs, each run on its own worker): " +
-              ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items()) +
-              f"; all runs together {total / 60:.1f} worker-minutes; this invocation's wall time {elapsed:.0f} s "
-              "(the campaign's only when it ran from scratch in one go).", "",
-              "Command: `" + command_text(args) + "`", ""]
+    lines += [
+        "",
+        "Time per run (s, mean over the cell's runs, each run on its own worker): "
+        + ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items())
+        + f"; all runs together {total / 60:.1f} worker-minutes; this invocation's wall time {elapsed:.0f} s "
+        "(the campaign's only when it ran from scratch in one go).",
+        "",
+        "Command: `" + command_text(args) + "`",
+        "",
+    ]
     (out / "table.md").write_text("\n".join(lines))
 
 
@@ -256,6 +352,7 @@ def command_text(args) -> str:
     """The invocation as a `ros2 run` line (args.prog: the entry point's name), not the
     machine's install path of the script."""
     import shlex
+
     prog = getattr(args, "prog", None)
     if not prog:
         return " ".join(sys.argv)
@@ -276,9 +373,13 @@ def _common(ap):
 
 
 def add_comb_argument(ap):
-    ap.add_argument("--comb", default="thesis", metavar="NAME|FILE.json",
-                    help="comb setting: geometry, T, contact and success rules (presets thesis = legacy, gated, gated2; "
-                         "or a JSON file, khepera_sim README). Default thesis")
+    ap.add_argument(
+        "--comb",
+        default="thesis",
+        metavar="NAME|FILE.json",
+        help="comb setting: geometry, T, contact and success rules (presets thesis = legacy, gated, gated2; "
+        "or a JSON file, khepera_sim README). Default thesis",
+    )
 
 
 def comb_arg(ap, args) -> CombSetting:
@@ -315,8 +416,10 @@ def parse_cells(ap, text) -> list:
     cells = [tuple(c.split("-")) for c in text.split(",")]
     bad = [text.split(",")[i] for i, c in enumerate(cells) if c not in THESIS_T55_CELLS]
     if bad:
-        ap.error(f"--cells: unknown cell(s) {', '.join(map(repr, bad))}; choose from "
-                 + ", ".join(f"{m}-{f}" for m, f in THESIS_T55_CELLS))
+        ap.error(
+            f"--cells: unknown cell(s) {', '.join(map(repr, bad))}; choose from "
+            + ", ".join(f"{m}-{f}" for m, f in THESIS_T55_CELLS)
+        )
     return cells
 
 
@@ -327,9 +430,12 @@ def main_table55(argv=None) -> int:
     ap.add_argument("--cells", default="esn-fd,neat-fd,esn-fi,neat-fi")
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--neat-pop", type=int, default=500)
-    ap.add_argument("--racing", action="store_true",
-                    help="ESN cells: race each generation's K epochs (racing.py; beyond the thesis). The runs get "
-                         "the same seeds as without it, so a folder of raced cells pairs run by run with the plain one")
+    ap.add_argument(
+        "--racing",
+        action="store_true",
+        help="ESN cells: race each generation's K epochs (racing.py; beyond the thesis). The runs get "
+        "the same seeds as without it, so a folder of raced cells pairs run by run with the plain one",
+    )
     args = ap.parse_args(argv)
     args.prog, args.argv = "ch5_table55", sys.argv[1:] if argv is None else list(argv)
     out = _checked(ap, args)
@@ -337,8 +443,18 @@ def main_table55(argv=None) -> int:
     cells = {}
     for method, fit in parse_cells(ap, args.cells):
         cell = f"{method}-{fit}"
-        setting = cell_setting(method, fit, args.k, 100, args.budget, args.popsize, args.sigma0, args.neat_pop,
-                               args.in_scale, args.comb_setting)
+        setting = cell_setting(
+            method,
+            fit,
+            args.k,
+            100,
+            args.budget,
+            args.popsize,
+            args.sigma0,
+            args.neat_pop,
+            args.in_scale,
+            args.comb_setting,
+        )
         if args.racing and method == "esn":
             setting["esn"]["racing"] = True
         res = run_cell(out, cell, setting, args.runs, args.seed, args.backend, args.report_only)
@@ -367,8 +483,9 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     t0 = time.time()
     cells = {}
     for v in values:
-        res = run_cell(out, f"{values_name[:-1]}{v}", make(v, args), args.runs, args.seed, args.backend,
-                       args.report_only)
+        res = run_cell(
+            out, f"{values_name[:-1]}{v}", make(v, args), args.runs, args.seed, args.backend, args.report_only
+        )
         if res:
             cells[f"{values_name[:-1].upper()}={v}"] = res
     write_study(out, cells, title, thesis_note, args, time.time() - t0)
@@ -378,20 +495,28 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
 
 def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, elapsed: float):
     """table.md (and the plots) of a study: cells {label: results}; thesis_note(label) -> str."""
-    lines = [f"# {title}", "", partial_note(args.runs, args.budget, cells=cells),
-             "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.", "",
-             comb_line(getattr(args, "comb_setting", THESIS_COMB)), "",
-             "| setting | runs | best fitness | median fitness | best success | median success | average success | "
-             "champion F on its K mazes → on 100 fresh (medians) | s per run | thesis |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# {title}",
+        "",
+        partial_note(args.runs, args.budget, cells=cells),
+        "ESN readouts by sep-CMA-ES on F_d; success of each run's champion on 100 fresh test mazes.",
+        "",
+        comb_line(getattr(args, "comb_setting", THESIS_COMB)),
+        "",
+        "| setting | runs | best fitness | median fitness | best success | median success | average success | "
+        "champion F on its K mazes → on 100 fresh (medians) | s per run | thesis |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for label, res in cells.items():
         s = summarise(res)
-        lines.append(f"| {label} | {s['runs']} | {_fmt(s['best_fitness'])} | {_fmt(s['median_fitness'])} | "
-                     f"{s['best_success']} | {s['median_success']:.1f} | {s['mean_success']:.1f} ± {s['sd_success']:.1f} "
-                     f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
-                     f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |")
+        lines.append(
+            f"| {label} | {s['runs']} | {_fmt(s['best_fitness'])} | {_fmt(s['median_fitness'])} | "
+            f"{s['best_success']} | {s['median_success']:.1f} | {s['mean_success']:.1f} ± {s['sd_success']:.1f} "
+            f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
+            f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |"
+        )
     lines += ["", f"Wall time {elapsed:.0f} s. Command: `" + command_text(args) + "`", ""]
-    out.mkdir(parents=True, exist_ok=True)          # the campaigns made it, unless no run was asked for
+    out.mkdir(parents=True, exist_ok=True)  # the campaigns made it, unless no run was asked for
     (out / "table.md").write_text("\n".join(lines))
     if cells:
         curves_png(out / "fitness.png", cells, title)
@@ -400,27 +525,43 @@ def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, e
 
 @one_line_errors("ch5_kstudy")
 def main_kstudy(argv=None) -> int:
-    return _study(argv, "tolman-kstudy", "ks", "2,8,16,32",
-                  lambda k, a: cell_setting("esn", "fd", k, 100, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale,
-                                               comb=a.comb_setting),
-                  "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13",
-                  lambda label: THESIS_K.get(int(label.split("=")[1]), ""))
+    return _study(
+        argv,
+        "tolman-kstudy",
+        "ks",
+        "2,8,16,32",
+        lambda k, a: cell_setting(
+            "esn", "fd", k, 100, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale, comb=a.comb_setting
+        ),
+        "K study (ESN-100, F_d) — Figs 5.8, 5.9, 5.13",
+        lambda label: THESIS_K.get(int(label.split("=")[1]), ""),
+    )
 
 
 @one_line_errors("ch5_nstudy")
 def main_nstudy(argv=None) -> int:
     notes = THESIS_N
-    return _study(argv, "tolman-nstudy", "ns", "50,100,200",
-                  lambda n, a: cell_setting("esn", "fd", 16, n, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale,
-                                               comb=a.comb_setting),
-                  "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14", lambda label: notes.get(int(label.split("=")[1]), ""))
+    return _study(
+        argv,
+        "tolman-nstudy",
+        "ns",
+        "50,100,200",
+        lambda n, a: cell_setting(
+            "esn", "fd", 16, n, a.budget, a.popsize, a.sigma0, in_scale=a.in_scale, comb=a.comb_setting
+        ),
+        "N study (K = 16, F_d) — Figs 5.10, 5.11, 5.14",
+        lambda label: notes.get(int(label.split("=")[1]), ""),
+    )
 
 
 @one_line_errors("ch5_evolve")
 def main_evolve(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="tolman-evolve", description="one evolution run -> controller file")
-    ap.add_argument("--out", required=True, help="controller file to write (.npz); its summary goes beside it "
-                    "(the same name ending in .json)")
+    ap.add_argument(
+        "--out",
+        required=True,
+        help="controller file to write (.npz); its summary goes beside it (the same name ending in .json)",
+    )
     ap.add_argument("--force", action="store_true", help="replace --out (and its .json) if they exist")
     ap.add_argument("--method", choices=("esn", "neat", "ff"), default="esn")
     ap.add_argument("--fitness", choices=("fd", "fi"), default="fd")
@@ -432,12 +573,22 @@ def main_evolve(argv=None) -> int:
     ap.add_argument("--sigma0", type=float, default=0.5)
     ap.add_argument("--neat-pop", type=int, default=500)
     ap.add_argument("--in-scale", type=float, default=None)
-    ap.add_argument("--racing", action="store_true",
-                    help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)")
-    ap.add_argument("--leak", type=float, default=1.0,
-                    help="ESN: leaky-integrator reservoir, x <- (1 - a) x + a tanh(...) (ours; 1 = the thesis')")
-    ap.add_argument("--readout-inputs", action="store_true",
-                    help="ESN: readout on [x, u, 1], the IR readings beside the state (ours; the thesis' is [x, 1])")
+    ap.add_argument(
+        "--racing",
+        action="store_true",
+        help="ESN: race each generation's K epochs (khepera_experiments.racing; beyond the thesis)",
+    )
+    ap.add_argument(
+        "--leak",
+        type=float,
+        default=1.0,
+        help="ESN: leaky-integrator reservoir, x <- (1 - a) x + a tanh(...) (ours; 1 = the thesis')",
+    )
+    ap.add_argument(
+        "--readout-inputs",
+        action="store_true",
+        help="ESN: readout on [x, u, 1], the IR readings beside the state (ours; the thesis' is [x, 1])",
+    )
     add_comb_argument(ap)
     args = ap.parse_args(argv)
     comb = comb_arg(ap, args)
@@ -448,11 +599,25 @@ def main_evolve(argv=None) -> int:
     out = check_out_file(args.out, "--out", overwrite=args.force)
     summary_path = out.with_suffix(".json")
     if summary_path == out:
-        ap.error(f"--out {out}: the summary is written to NAME.json beside the controller; name the controller "
-                 "otherwise (e.g. .npz)")
+        ap.error(
+            f"--out {out}: the summary is written to NAME.json beside the controller; name the controller "
+            "otherwise (e.g. .npz)"
+        )
     check_out_file(summary_path, "--out's summary", overwrite=args.force)
-    setting = cell_setting(args.method, args.fitness, args.k, args.n, args.budget, args.popsize, args.sigma0,
-                           args.neat_pop, args.in_scale, comb, leak=args.leak, readout_inputs=args.readout_inputs)
+    setting = cell_setting(
+        args.method,
+        args.fitness,
+        args.k,
+        args.n,
+        args.budget,
+        args.popsize,
+        args.sigma0,
+        args.neat_pop,
+        args.in_scale,
+        comb,
+        leak=args.leak,
+        readout_inputs=args.readout_inputs,
+    )
     if args.racing:
         if args.method == "neat":
             ap.error("--racing applies to the ESN (sep-CMA-ES) runs only")
@@ -461,6 +626,7 @@ def main_evolve(argv=None) -> int:
     def progress(g, G, f, el):
         if g == G or g % max(1, G // 20) == 0:
             print(f"generation {g}/{G}: best fitness {f:.4g}; {el:.0f} s", file=sys.stderr, flush=True)
+
     task = task_from(setting["task"])
     if args.method == "neat":
         r = evolve_neat(NEATSetting(**setting["neat"]), task, args.seed, progress)
@@ -470,6 +636,8 @@ def main_evolve(argv=None) -> int:
     save_champion(out, setting, r, args.seed)
     summary = {k: v for k, v in r.items() if not isinstance(v, np.ndarray)}
     summary_path.write_text(json.dumps({"setting": setting, **summary}, indent=1, default=float))
-    print(f"{args.out}: best fitness {r['best_fitness']:.4g}; champion success {r['test_successes']}/100 on fresh "
-          f"mazes; {r['wall_s']:.0f} s")
+    print(
+        f"{args.out}: best fitness {r['best_fitness']:.4g}; champion success {r['test_successes']}/100 on fresh "
+        f"mazes; {r['wall_s']:.0f} s"
+    )
     return 0

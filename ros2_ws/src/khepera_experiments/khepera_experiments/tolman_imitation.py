@@ -22,6 +22,7 @@ is there and evolution did not find it; one that does not says it is missing (or
 imitation's own compounding errors are too large: the teacher is only imitated on its
 own paths).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,19 +45,23 @@ from .tolman_rules import Rule, RulePolicy
 from .tolman_task import IN_SCALE, OUT_SCALE, TolmanTask, semantic
 
 RIDGES = (1e-4, 1e-2, 1.0, 1e2)
-TARGET_CLIP = 0.95              # |command| / out_scale fitted at most: atanh(1) is infinite
+TARGET_CLIP = 0.95  # |command| / out_scale fitted at most: atanh(1) is infinite
 
 
 @dataclass(frozen=True)
 class Row:
     label: str
-    leak: float | None          # None: the feed-forward readout [u, 1]
+    leak: float | None  # None: the feed-forward readout [u, 1]
     readout_inputs: bool = False
 
 
-ROWS = (Row("feed-forward [u, 1]", None), Row("thesis reservoir, readout [x, 1]", 1.0),
-        Row("thesis reservoir, readout [x, u, 1] (ours)", 1.0, True),
-        Row("leak 0.1, readout [x, 1] (ours)", 0.1), Row("leak 0.1, readout [x, u, 1] (ours)", 0.1, True))
+ROWS = (
+    Row("feed-forward [u, 1]", None),
+    Row("thesis reservoir, readout [x, 1]", 1.0),
+    Row("thesis reservoir, readout [x, u, 1] (ours)", 1.0, True),
+    Row("leak 0.1, readout [x, 1] (ours)", 0.1),
+    Row("leak 0.1, readout [x, u, 1] (ours)", 0.1, True),
+)
 
 
 def counter_runs(combs, steps: int, seed: int, drive=None):
@@ -66,8 +71,9 @@ def counter_runs(combs, steps: int, seed: int, drive=None):
     instead, the counter shadowing it on the same readings (its own state machine, counting
     as it would): DAgger's labels. Without it the counter drives itself."""
     M = len(combs)
-    eng = BatchEngine(WorldSet([c.world() for c in combs]), n_robots=M, world_index=np.arange(M), seed=seed,
-                      terminate_on_contact=True)
+    eng = BatchEngine(
+        WorldSet([c.world() for c in combs]), n_robots=M, world_index=np.arange(M), seed=seed, terminate_on_contact=True
+    )
     counter = RulePolicy([Rule("count")] * M, dt_s=CONTROL_PERIOD_S)
     counter.reset()
     prox, lab, alive = np.zeros((M, steps, 8)), np.zeros((M, steps, 2)), np.zeros((M, steps), dtype=bool)
@@ -98,6 +104,7 @@ def learner_runs(combs, steps: int, seed: int, res, leak: float, readout_inputs:
             x = state_step(x, u, res, leak)
         F[:, t] = readout_rows(x, u, readout_inputs)
         return OUT_SCALE * np.tanh(F[:, t] @ W)
+
     _, lab, alive = counter_runs(combs, steps, seed, drive)
     return F, lab, alive
 
@@ -132,7 +139,7 @@ def closed_loop(row: Row, res, W, combs, task, seed: int) -> dict:
         family = FFNN(0, in_scale=IN_SCALE, out_scale=OUT_SCALE)
     else:
         family = ESN(res, in_scale=IN_SCALE, out_scale=OUT_SCALE, leak=row.leak, readout_inputs=row.readout_inputs)
-    genome = np.ascontiguousarray(W.T).reshape(1, -1)          # per output: its features' weights, bias last
+    genome = np.ascontiguousarray(W.T).reshape(1, -1)  # per output: its features' weights, bias last
     assert genome.shape[1] == family.n_weights
     r = semantic(family, genome, combs, seed, task)
     return {"successes": int(r["successes"][0]), "first_branch": branch_counts(r["first_branch"][0])}
@@ -158,10 +165,16 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, rounds:
     test = draw_combs(n_test, seed=seed + 1, geometry=comb.geometry)
     prox, cmd, alive = counter_runs(train, comb.steps, seed)
     from .ch5_gates import run_rules
+
     teacher = run_rules([Rule("count")], test, comb, seed + 3)
-    out = {"teacher": {"successes": int(teacher["successes"][0]),
-                       "first_branch": branch_counts(teacher["first_branch"][0])},
-           "train_steps": int(alive.sum()), "rows": []}
+    out = {
+        "teacher": {
+            "successes": int(teacher["successes"][0]),
+            "first_branch": branch_counts(teacher["first_branch"][0]),
+        },
+        "train_steps": int(alive.sum()),
+        "rows": [],
+    }
     log(f"ch5_imitate: the counter {out['teacher']['successes']}/{n_test}; {alive.sum()} training steps")
     for row in ROWS:
         seeds = [None] if row.leak is None else list(range(reservoirs))
@@ -170,8 +183,9 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, rounds:
             res = None if s is None else Reservoir.random(100, density=0.1, spectral_radius=0.9, seed=seed + 100 + s)
             W, lam, gathered = dagger(row, res, prox, cmd, alive, train, comb.steps, rounds, seed)
             r = closed_loop(row, res, W, test, task, seed + 4)
-            runs.append(dict(r, ridge=lam, reservoir_seed=None if s is None else seed + 100 + s,
-                             training_steps=gathered))
+            runs.append(
+                dict(r, ridge=lam, reservoir_seed=None if s is None else seed + 100 + s, training_steps=gathered)
+            )
             log(f"ch5_imitate: {row.label} (reservoir {s}): {r['successes']}/{n_test}")
         out["rows"].append({"label": row.label, "runs": runs, "successes": [r["successes"] for r in runs]})
     return out
@@ -179,20 +193,26 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, rounds:
 
 def table(res: dict, comb, args, wall_s: float) -> str:
     g = comb.geometry
-    fb = lambda b: ", ".join(str(b[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))   # noqa: E731
-    lines = ["# Can an ESN readout count? The counter imitated, then run in closed loop", "",
-             f"Comb setting `{comb.name}` (d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, T = "
-             f"{comb.steps}, contact `{comb.contact}`, success `{comb.success}`). The counter drove {args.train} "
-             f"training combs ({res['train_steps']} steps); each readout was fitted by ridge to its commands, then "
-             f"{args.rounds} DAgger rounds (the readout drives, the counter shadowing on the same readings labels "
-             f"each step, refit on all), and then drove the robot on {args.test} fresh combs. Reservoir rows: "
-             f"{args.reservoirs} reservoir seeds.", "",
-             "| controller | successes (each reservoir) | first branch, first reservoir (1, 2, 3, 4, none, out) |",
-             "|---|---|---|",
-             f"| the counter (teacher) | {res['teacher']['successes']}/{args.test} | {fb(res['teacher']['first_branch'])} |"]
+    fb = lambda b: ", ".join(str(b[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))  # noqa: E731
+    lines = [
+        "# Can an ESN readout count? The counter imitated, then run in closed loop",
+        "",
+        f"Comb setting `{comb.name}` (d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, T = "
+        f"{comb.steps}, contact `{comb.contact}`, success `{comb.success}`). The counter drove {args.train} "
+        f"training combs ({res['train_steps']} steps); each readout was fitted by ridge to its commands, then "
+        f"{args.rounds} DAgger rounds (the readout drives, the counter shadowing on the same readings labels "
+        f"each step, refit on all), and then drove the robot on {args.test} fresh combs. Reservoir rows: "
+        f"{args.reservoirs} reservoir seeds.",
+        "",
+        "| controller | successes (each reservoir) | first branch, first reservoir (1, 2, 3, 4, none, out) |",
+        "|---|---|---|",
+        f"| the counter (teacher) | {res['teacher']['successes']}/{args.test} | {fb(res['teacher']['first_branch'])} |",
+    ]
     for row in res["rows"]:
-        lines.append(f"| {row['label']} | {', '.join(str(s) for s in row['successes'])} of {args.test} | "
-                     f"{fb(row['runs'][0]['first_branch'])} |")
+        lines.append(
+            f"| {row['label']} | {', '.join(str(s) for s in row['successes'])} of {args.test} | "
+            f"{fb(row['runs'][0]['first_branch'])} |"
+        )
     lines += ["", f"Wall time {wall_s:.0f} s. Command: `{command_text(args)}`", ""]
     return "\n".join(lines)
 
@@ -204,8 +224,12 @@ def main(argv=None) -> int:
     ap.add_argument("--train", type=int, default=200, help="training combs (the counter's runs)")
     ap.add_argument("--test", type=int, default=200, help="fresh combs of the closed-loop test")
     ap.add_argument("--reservoirs", type=int, default=3, help="reservoir seeds per reservoir row")
-    ap.add_argument("--rounds", type=int, default=4,
-                    help="DAgger rounds after the fit on the counter's own paths (0: that fit only)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=4,
+        help="DAgger rounds after the fit on the counter's own paths (0: that fit only)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     add_comb_argument(ap)
     args = ap.parse_args(argv)
@@ -217,8 +241,15 @@ def main(argv=None) -> int:
     out = check_out_folder(args.out, "--out")
     args.prog, args.argv = "ch5_imitate", sys.argv[1:] if argv is None else list(argv)
     t0 = time.perf_counter()
-    res = measure(comb, args.train, args.test, args.seed, args.reservoirs, args.rounds,
-                  log=lambda m: print(m, file=sys.stderr, flush=True))
+    res = measure(
+        comb,
+        args.train,
+        args.test,
+        args.seed,
+        args.reservoirs,
+        args.rounds,
+        log=lambda m: print(m, file=sys.stderr, flush=True),
+    )
     out.mkdir(parents=True, exist_ok=True)
     text = table(res, comb, args, time.perf_counter() - t0)
     (out / "table.md").write_text(text)

@@ -19,6 +19,7 @@ Variants beside the thesis' reservoir (N = 100, density 0.1, spectral radius 0.9
 slower reservoir has). Each over --reservoirs seeds; ridge chosen on a held-out part of the
 training combs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,24 +48,32 @@ class Variant:
     n: int = 100
     spectral_radius: float = 0.9
     in_scale: float = IN_SCALE
-    leak: float = 1.0                  # 1: the kernel's update; < 1: leaky integrator (ours)
+    leak: float = 1.0  # 1: the kernel's update; < 1: leaky integrator (ours)
     density: float = 0.1
 
 
-VARIANTS = (Variant("thesis: N = 100, ρ 0.9, u/1023"), Variant("N = 50", n=50), Variant("N = 200", n=200),
-            Variant("ρ 0.99", spectral_radius=0.99), Variant("inputs ×4", in_scale=4 * IN_SCALE),
-            Variant("inputs ×16", in_scale=16 * IN_SCALE), Variant("leak 0.5 (ours)", leak=0.5),
-            Variant("leak 0.2 (ours)", leak=0.2), Variant("leak 0.1 (ours)", leak=0.1),
-            Variant("leak 0.05 (ours)", leak=0.05),
-            Variant("leak 0.2, ρ 0.99, inputs ×4 (ours)", leak=0.2, spectral_radius=0.99, in_scale=4 * IN_SCALE))
+VARIANTS = (
+    Variant("thesis: N = 100, ρ 0.9, u/1023"),
+    Variant("N = 50", n=50),
+    Variant("N = 200", n=200),
+    Variant("ρ 0.99", spectral_radius=0.99),
+    Variant("inputs ×4", in_scale=4 * IN_SCALE),
+    Variant("inputs ×16", in_scale=16 * IN_SCALE),
+    Variant("leak 0.5 (ours)", leak=0.5),
+    Variant("leak 0.2 (ours)", leak=0.2),
+    Variant("leak 0.1 (ours)", leak=0.1),
+    Variant("leak 0.05 (ours)", leak=0.05),
+    Variant("leak 0.2, ρ 0.99, inputs ×4 (ours)", leak=0.2, spectral_radius=0.99, in_scale=4 * IN_SCALE),
+)
 
 
 def corridor_runs(combs, steps: int, seed: int):
     """The never-armed corridor follower on every comb: proximity (M, T, 8) seen before each
     step, poses (M, T, 3) where it was read, the follower's edge count (M, T)."""
     M = len(combs)
-    eng = BatchEngine(WorldSet([c.world() for c in combs]), n_robots=M, world_index=np.arange(M), seed=seed,
-                      noise_source="exact")
+    eng = BatchEngine(
+        WorldSet([c.world() for c in combs]), n_robots=M, world_index=np.arange(M), seed=seed, noise_source="exact"
+    )
     policy = RulePolicy([Rule("distance", 1e9)] * M, dt_s=CONTROL_PERIOD_S)
     prox, pose, count = np.zeros((M, steps, 8)), np.zeros((M, steps, 3)), np.zeros((M, steps), dtype=int)
     for t in range(steps):
@@ -123,22 +132,29 @@ def decode(feat_train, lab_train, feat_test, lab_test, n_classes: int) -> dict:
     mean over openings of the share of its steps called right: chance is 1 / n_classes
     whatever the openings' step counts), and the share of steps beside opening 3 called 3
     and of the other openings' steps called 3."""
+
     def rows(F, L):
         keep = L > 0
         X = np.concatenate([F[keep], np.ones((keep.sum(), 1))], axis=1)
         return X, L[keep]
+
     M = feat_train.shape[0]
     cut = max(1, M * 4 // 5)
     Xa, la = rows(feat_train[:cut], lab_train[:cut])
     Xv, lv = rows(feat_train[cut:], lab_train[cut:])
-    onehot = lambda lab: np.eye(n_classes)[lab - 1]                      # noqa: E731
+    onehot = lambda lab: np.eye(n_classes)[lab - 1]  # noqa: E731
     best = max(RIDGES, key=lambda lam: balanced((Xv @ ridge_fit(Xa, onehot(la), lam)).argmax(1) + 1, lv))
     X, lab = rows(feat_train, lab_train)
     W = ridge_fit(X, onehot(lab), best)
     Xt, lt = rows(feat_test, lab_test)
     pred = (Xt @ W).argmax(1) + 1
-    return {"accuracy": balanced(pred, lt), "third_called_third": float(np.mean(pred[lt == 3] == 3)),
-            "other_called_third": float(np.mean(pred[lt != 3] == 3)), "ridge": best, "test_steps": int(len(lt))}
+    return {
+        "accuracy": balanced(pred, lt),
+        "third_called_third": float(np.mean(pred[lt == 3] == 3)),
+        "other_called_third": float(np.mean(pred[lt != 3] == 3)),
+        "ridge": best,
+        "test_steps": int(len(lt)),
+    }
 
 
 def balanced(pred, lab) -> float:
@@ -153,8 +169,11 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, variant
     lab = opening_labels(combs, pose)
     tr, te = slice(0, n_train), slice(n_train, None)
     beside = lab > 0
-    out = {"label_check": float(np.mean(count[beside] == lab[beside])),
-           "beside_share": float(beside.mean()), "per_opening_steps": [int((lab == k).sum()) for k in range(1, 5)]}
+    out = {
+        "label_check": float(np.mean(count[beside] == lab[beside])),
+        "beside_share": float(beside.mean()),
+        "per_opening_steps": [int((lab == k).sum()) for k in range(1, 5)],
+    }
     t = np.broadcast_to(np.arange(comb.steps, dtype=float)[None, :, None], (len(combs), comb.steps, 1))
     u = prox * IN_SCALE
     out["feed-forward [u]"] = decode(u[tr], lab[tr], u[te], lab[te], g.n_branches)
@@ -165,31 +184,44 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, variant
         for r in range(reservoirs):
             x = reservoir_states(prox, v, seed=1000 + r)
             runs.append(decode(x[tr], lab[tr], x[te], lab[te], g.n_branches))
-        out[v.label] = {"variant": asdict(v), "runs": runs,
-                        **{k: float(np.mean([r[k] for r in runs])) for k in
-                           ("accuracy", "third_called_third", "other_called_third")},
-                        "accuracy_sd": float(np.std([r["accuracy"] for r in runs]))}
+        out[v.label] = {
+            "variant": asdict(v),
+            "runs": runs,
+            **{
+                k: float(np.mean([r[k] for r in runs]))
+                for k in ("accuracy", "third_called_third", "other_called_third")
+            },
+            "accuracy_sd": float(np.std([r["accuracy"] for r in runs])),
+        }
         log(f"ch5_memory: {v.label}: accuracy {out[v.label]['accuracy']:.1%}")
     return out
 
 
 def table(res: dict, comb, args, wall_s: float) -> str:
     g = comb.geometry
-    lines = ["# Can a reservoir tell the openings apart? (linear readout of the state, no evolution)", "",
-             f"Comb setting `{comb.name}` (d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, T = "
-             f"{comb.steps}); {args.train} training and {args.test} test combs; the corridor follower passes every "
-             "opening. At each step beside the far half of an opening (where a counter turns in) a ridge readout "
-             "must say which opening it is (1–4); balanced accuracy (mean over the openings), chance 25 %. "
-             f"Reservoir rows: mean over {args.reservoirs} reservoir seeds.", "",
-             f"Label check (the follower's own edge counter agrees with the geometry): {res['label_check']:.1%} of "
-             f"the {sum(res['per_opening_steps'])} steps beside an opening (per opening "
-             f"{', '.join(map(str, res['per_opening_steps']))}).", "",
-             "| readout of | accuracy (4 openings) | opening 3 called 3 | others called 3 |", "|---|---|---|---|"]
+    lines = [
+        "# Can a reservoir tell the openings apart? (linear readout of the state, no evolution)",
+        "",
+        f"Comb setting `{comb.name}` (d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, T = "
+        f"{comb.steps}); {args.train} training and {args.test} test combs; the corridor follower passes every "
+        "opening. At each step beside the far half of an opening (where a counter turns in) a ridge readout "
+        "must say which opening it is (1–4); balanced accuracy (mean over the openings), chance 25 %. "
+        f"Reservoir rows: mean over {args.reservoirs} reservoir seeds.",
+        "",
+        f"Label check (the follower's own edge counter agrees with the geometry): {res['label_check']:.1%} of "
+        f"the {sum(res['per_opening_steps'])} steps beside an opening (per opening "
+        f"{', '.join(map(str, res['per_opening_steps']))}).",
+        "",
+        "| readout of | accuracy (4 openings) | opening 3 called 3 | others called 3 |",
+        "|---|---|---|---|",
+    ]
     for key, r in res.items():
         if isinstance(r, dict) and "accuracy" in r:
             sd = f" ± {r['accuracy_sd']:.1%}" if "accuracy_sd" in r else ""
-            lines.append(f"| {key} | {r['accuracy']:.1%}{sd} | {r['third_called_third']:.1%} | "
-                         f"{r['other_called_third']:.1%} |")
+            lines.append(
+                f"| {key} | {r['accuracy']:.1%}{sd} | {r['third_called_third']:.1%} | "
+                f"{r['other_called_third']:.1%} |"
+            )
     lines += ["", f"Wall time {wall_s:.0f} s. Command: `{command_text(args)}`", ""]
     return "\n".join(lines)
 
@@ -210,8 +242,9 @@ def main(argv=None) -> int:
     comb = comb_arg(ap, args)
     out = check_out_folder(args.out)
     t0 = time.time()
-    res = measure(comb, args.train, args.test, args.seed, args.reservoirs,
-                  log=lambda s: print(s, file=sys.stderr, flush=True))
+    res = measure(
+        comb, args.train, args.test, args.seed, args.reservoirs, log=lambda s: print(s, file=sys.stderr, flush=True)
+    )
     out.mkdir(parents=True, exist_ok=True)
     text = table(res, comb, args, time.time() - t0)
     (out / "table.md").write_text(text)

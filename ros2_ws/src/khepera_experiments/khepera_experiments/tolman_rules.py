@@ -16,6 +16,7 @@ that opening and follows the branch. What arms them is the rule:
             for the few steps of its committed turns; it enters branch 1, follows its
             walls out and on, branch after branch)
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -25,19 +26,19 @@ import numpy as np
 from khepera_common.model import DEFAULT_MODEL
 
 RULES = ("distance", "clock", "count", "reactive")
-SPEED_UNITS = 20.0              # the controllers' top speed: the evolved nets' (tolman_task.OUT_SCALE)
+SPEED_UNITS = 20.0  # the controllers' top speed: the evolved nets' (tolman_task.OUT_SCALE)
 # IR readings, measured noise-free in the comb (0.035 m from a wall: a robot in the middle
 # of a 0.14 m corridor): side sensor 232, nothing in range 100 (the sensors' floor). An
 # opening is below OPEN on the right side sensor, a wall above WALL (a side wall reads at
 # least ~180 from anywhere in the corridor; nothing in range reads 100 plus noise, sd 10).
 SIDE_REFERENCE, DIAGONAL_REFERENCE = 232.0, 144.0
 OPEN, WALL = 120.0, 170.0
-FRONT_BLOCKED = 300.0           # front sensors (2, 3) above this: a wall ahead, spin left
+FRONT_BLOCKED = 300.0  # front sensors (2, 3) above this: a wall ahead, spin left
 # Steering: units of wheel difference per unit of reading error, side sensor (offset) and
 # diagonal sensor (it reads the heading too: the damping that keeps the follower from
 # oscillating down a long corridor).
 STEER_GAIN, DIAGONAL_GAIN = 0.05, 0.05
-MAX_STEER_UNITS = 8.0           # readings grow steeply near a wall: a bounded correction does not swing
+MAX_STEER_UNITS = 8.0  # readings grow steeply near a wall: a bounded correction does not swing
 # the robot across a 0.14 m branch
 # The turn into an opening, once the right side sensor has lost the wall (the robot's centre
 # is then 3-5 cm past the opening's near edge): outer wheel SPEED_UNITS, inner 4 units, a
@@ -54,8 +55,8 @@ LEFT, LEFT_DIAG, FRONT_L, FRONT_R, RIGHT_DIAG, RIGHT = 0, 1, 2, 3, 4, 5
 
 @dataclass(frozen=True)
 class Rule:
-    kind: str                   # one of RULES
-    value: float = 0.0          # D (m) for distance, N (steps) for clock; unused otherwise
+    kind: str  # one of RULES
+    value: float = 0.0  # D (m) for distance, N (steps) for clock; unused otherwise
 
     def label(self) -> str:
         if self.kind == "distance":
@@ -80,26 +81,26 @@ class RulePolicy:
     def reset(self):
         B = len(self.kind)
         self.mode = np.where(self.kind == RULES.index("reactive"), ARMED, CORRIDOR)
-        self.wall_seen = np.zeros(B, dtype=bool)     # a wall on the right since the last opening / arming
-        self.openings = np.zeros(B, dtype=int)       # openings passed on the right (wall -> open edges)
-        self.odometry_m = np.zeros(B)                # dead-reckoned from the commands
-        self.turning = np.zeros(B, dtype=int)        # steps left of a committed turn
-        self.follow_wall = np.zeros(B, dtype=bool)   # the follower has had a wall on its right since its last turn
+        self.wall_seen = np.zeros(B, dtype=bool)  # a wall on the right since the last opening / arming
+        self.openings = np.zeros(B, dtype=int)  # openings passed on the right (wall -> open edges)
+        self.odometry_m = np.zeros(B)  # dead-reckoned from the commands
+        self.turning = np.zeros(B, dtype=int)  # steps left of a committed turn
+        self.follow_wall = np.zeros(B, dtype=bool)  # the follower has had a wall on its right since its last turn
         self.t = 0
 
     def step(self, proximity) -> np.ndarray:
         p = np.asarray(proximity, dtype=float)
         right = p[:, RIGHT]
-        edge = self.wall_seen & (right < OPEN)       # wall -> opening on the right, this step
+        edge = self.wall_seen & (right < OPEN)  # wall -> opening on the right, this step
         self.openings += edge
         armed_now = self.mode == ARMED
         self.mode[armed_now & edge] = BRANCH
-        self.follow_wall[armed_now & edge] = True     # the opening just found: turn into it now
+        self.follow_wall[armed_now & edge] = True  # the opening just found: turn into it now
         self.wall_seen = np.where(right > WALL, True, np.where(right < OPEN, False, self.wall_seen))
         trigger = self._trigger()
         arm = (self.mode == CORRIDOR) & trigger
         self.mode[arm] = ARMED
-        self.wall_seen[arm] = False                  # edge-triggered: a wall first, then an opening
+        self.wall_seen[arm] = False  # edge-triggered: a wall first, then an opening
         cmd = np.where((self.mode == BRANCH)[:, None], self._right_wall(p), self._left_wall(p))
         self.turning = np.maximum(self.turning - 1, 0)
         self.odometry_m += cmd.mean(axis=1) * self.metres_per_unit_step
@@ -108,8 +109,11 @@ class RulePolicy:
 
     def _trigger(self) -> np.ndarray:
         k = self.kind
-        return np.select([k == 0, k == 1, k == 2], [self.odometry_m >= self.value, self.t >= self.value,
-                                                    self.openings >= 2], default=False)
+        return np.select(
+            [k == 0, k == 1, k == 2],
+            [self.odometry_m >= self.value, self.t >= self.value, self.openings >= 2],
+            default=False,
+        )
 
     def _left_wall(self, p) -> np.ndarray:
         """Follow the corridor's continuous left wall at the corridor's middle (e > 0: too
@@ -119,14 +123,14 @@ class RulePolicy:
 
     def _right_wall(self, p) -> np.ndarray:
         """Right-wall follower: a committed quarter turn right where the right side opens."""
-        e = self._side_error(p, RIGHT, RIGHT_DIAG) - self._too_close(p, LEFT, LEFT_DIAG)   # > 0: turn left
+        e = self._side_error(p, RIGHT, RIGHT_DIAG) - self._too_close(p, LEFT, LEFT_DIAG)  # > 0: turn left
         follow = self._front(p, np.stack([SPEED_UNITS - e, SPEED_UNITS + e], axis=1))
         # A turn needs a wall, then an opening (hysteresis): a follower that drifts a few cm
         # from the wall reads ~130 and would otherwise turn into it.
         self.follow_wall |= (p[:, RIGHT] > WALL) & (self.turning == 0)
         start = (self.turning == 0) & self.follow_wall & (p[:, RIGHT] < OPEN) & (self.mode == BRANCH)
         self.follow_wall[start] = False
-        self.turning[start] = self.turn_steps + self.straight_steps     # this step is the first
+        self.turning[start] = self.turn_steps + self.straight_steps  # this step is the first
         arc, ahead = np.array([[SPEED_UNITS, ARC_INNER_UNITS]]), np.array([[SPEED_UNITS, SPEED_UNITS]])
         manoeuvre = np.where((self.turning > self.straight_steps)[:, None], arc, ahead)
         return np.where((self.turning > 0)[:, None], manoeuvre, follow)
@@ -145,4 +149,6 @@ class RulePolicy:
     @staticmethod
     def _front(p, cmd) -> np.ndarray:
         blocked = np.maximum(p[:, FRONT_L], p[:, FRONT_R]) > FRONT_BLOCKED
-        return np.where(blocked[:, None], np.array([[-SPEED_UNITS / 2, SPEED_UNITS / 2]]), np.clip(cmd, -SPEED_UNITS, SPEED_UNITS))
+        return np.where(
+            blocked[:, None], np.array([[-SPEED_UNITS / 2, SPEED_UNITS / 2]]), np.clip(cmd, -SPEED_UNITS, SPEED_UNITS)
+        )

@@ -13,6 +13,7 @@ contact 'end' the epoch ends at the first contact.
 All candidates of one generation are evaluated on the same K combs (common random
 numbers), drawn afresh every generation.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,33 +25,43 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from khepera_sim.batch import ESN, MinDistance, Reservoir, TolmanFd, WorldSet, run_episodes
-from khepera_sim.tolman import (COMB_PRESETS, CONTACT_RULES, DEFAULT_GEOMETRY, SUCCESS_RULES, THESIS_COMB, THESIS_STEPS,
-                                CombGeometry, CombSetting, comb_arrays, draw_combs)
+from khepera_sim.tolman import (
+    COMB_PRESETS,
+    CONTACT_RULES,
+    DEFAULT_GEOMETRY,
+    SUCCESS_RULES,
+    THESIS_COMB,
+    THESIS_STEPS,
+    CombGeometry,
+    CombSetting,
+    comb_arrays,
+    draw_combs,
+)
 
-STEPS = THESIS_STEPS            # T, §5.3.2
-BUDGET_EPOCHS = 200_000         # per run, §5.3.2 (see README: the budget is in epochs)
+STEPS = THESIS_STEPS  # T, §5.3.2
+BUDGET_EPOCHS = 200_000  # per run, §5.3.2 (see README: the budget is in epochs)
 # Motor commands: y in [-1, 1] -> rint(20 y) speed units, the thesis' integer commands in
 # [-20, 20] (§3.3.4; ch. 5 gives none). 1.6 cm a step: the direct route to x* takes ~100
 # of the T = 200 steps, while a memory-less "enter every branch" route needs ~240. At
 # Table 5.6's 40-60 steps (twice this speed) that route would fit in T and a reactive
 # controller could solve the comb (README, "The Tolman comb").
 OUT_SCALE = 20.0
-IN_SCALE = 1.0 / 1023.0           # the batch engine's default (raw reading / 1023)
-SEMANTIC_MAZES = 100            # §5.3.2
+IN_SCALE = 1.0 / 1023.0  # the batch engine's default (raw reading / 1023)
+SEMANTIC_MAZES = 100  # §5.3.2
 
 
 @dataclass(frozen=True)
 class TolmanTask:
-    epochs: int = 16                        # K
+    epochs: int = 16  # K
     steps: int = STEPS
-    fitness: str = "fd"                     # 'fd' or 'fi'
+    fitness: str = "fd"  # 'fd' or 'fi'
     out_scale: float = OUT_SCALE
-    in_scale: float = IN_SCALE              # IR reading (0..1023) -> network input
-    noise_source: str = "fast"              # the simulator's noise model, one stream per chunk
-    profile: str = "khepera_ii"             # khepera_common.profiles
+    in_scale: float = IN_SCALE  # IR reading (0..1023) -> network input
+    noise_source: str = "fast"  # the simulator's noise model, one stream per chunk
+    profile: str = "khepera_ii"  # khepera_common.profiles
     geometry: CombGeometry = field(default=DEFAULT_GEOMETRY)
-    contact: str = "hold"                   # CombSetting.contact: 'hold' or 'end'
-    success: str = "reach"                  # CombSetting.success: 'reach' or 'first_branch'
+    contact: str = "hold"  # CombSetting.contact: 'hold' or 'end'
+    success: str = "reach"  # CombSetting.success: 'reach' or 'first_branch'
     comb_name: str = THESIS_COMB.name
 
     def __post_init__(self):
@@ -59,13 +70,21 @@ class TolmanTask:
         if self.epochs < 1 or self.steps < 1:
             raise ValueError(f"epochs and steps must be >= 1, got {self.epochs}, {self.steps}")
         if self.contact not in CONTACT_RULES or self.success not in SUCCESS_RULES:
-            raise ValueError(f"contact must be one of {CONTACT_RULES} and success one of {SUCCESS_RULES}, "
-                             f"got {self.contact!r}, {self.success!r}")
+            raise ValueError(
+                f"contact must be one of {CONTACT_RULES} and success one of {SUCCESS_RULES}, "
+                f"got {self.contact!r}, {self.success!r}"
+            )
 
     def with_comb(self, comb: CombSetting) -> "TolmanTask":
         """This task on another comb setting (geometry, T, contact and success rules)."""
-        return replace(self, geometry=comb.geometry, steps=comb.steps, contact=comb.contact, success=comb.success,
-                       comb_name=comb.name)
+        return replace(
+            self,
+            geometry=comb.geometry,
+            steps=comb.steps,
+            contact=comb.contact,
+            success=comb.success,
+            comb_name=comb.name,
+        )
 
     @property
     def comb(self) -> CombSetting:
@@ -80,8 +99,12 @@ class TolmanTask:
 
 def comb_arrays_light(combs):
     """(None, x* (W, 2), z* (W, 2), success radii (W,)) without building the worlds."""
-    return None, np.array([c.target for c in combs]), np.array([c.entry for c in combs]), \
-        np.array([c.success_radius_m for c in combs])
+    return (
+        None,
+        np.array([c.target for c in combs]),
+        np.array([c.entry for c in combs]),
+        np.array([c.success_radius_m for c in combs]),
+    )
 
 
 def evaluate(controller, genomes, combs, seed: int, task: TolmanTask, record: bool = False, runner=None):
@@ -93,9 +116,19 @@ def evaluate(controller, genomes, combs, seed: int, task: TolmanTask, record: bo
     if record:
         fit = _Recording(fit)
     run = runner or run_episodes
-    return run(ws, controller, genomes, epochs=len(combs), steps=task.steps, fitness=fit,
-               world_index=np.arange(len(combs)), seed=int(seed), terminate_on_contact=task.contact == "end",
-               noise_source=task.noise_source, profile=task.profile)
+    return run(
+        ws,
+        controller,
+        genomes,
+        epochs=len(combs),
+        steps=task.steps,
+        fitness=fit,
+        world_index=np.arange(len(combs)),
+        seed=int(seed),
+        terminate_on_contact=task.contact == "end",
+        noise_source=task.noise_source,
+        profile=task.profile,
+    )
 
 
 @dataclass(frozen=True)
@@ -143,7 +176,7 @@ def outcomes(traj, combs, success_rule: str) -> dict:
     first_branch (G, M) (first_branch's codes)."""
     _, x, z, eps = comb_arrays_light(combs)
     d = np.hypot(traj[..., 0] - x[None, :, None, 0], traj[..., 1] - x[None, :, None, 1])
-    inside = d[:, :, 1:] <= eps[None, :, None]                 # steps 1..T
+    inside = d[:, :, 1:] <= eps[None, :, None]  # steps 1..T
     first = np.stack([first_branch(traj[g, :, :, :2], combs) for g in range(len(traj))])
     hit = inside.any(axis=2)
     if success_rule == "first_branch":
@@ -152,11 +185,18 @@ def outcomes(traj, combs, success_rule: str) -> dict:
     steps = np.where(hit, inside.argmax(axis=2) + 1, -1)
     fi = d[:, :, 1:].min(axis=2)
     dz = np.hypot(traj[..., 1:, 0] - z[None, :, None, 0], traj[..., 1:, 1] - z[None, :, None, 1]).min(axis=2)
-    return {"successes": hit.sum(axis=1), "success": hit, "steps": steps, "fi": fi, "fd": (dz + 1.0) * fi,
-            "ends_inside": (inside[:, :, -1] & hit).sum(axis=1), "first_branch": first}
+    return {
+        "successes": hit.sum(axis=1),
+        "success": hit,
+        "steps": steps,
+        "fi": fi,
+        "fd": (dz + 1.0) * fi,
+        "ends_inside": (inside[:, :, -1] & hit).sum(axis=1),
+        "first_branch": first,
+    }
 
 
-OUT_THE_END = -1                # first_branch's code for leaving by the corridor's open end
+OUT_THE_END = -1  # first_branch's code for leaving by the corridor's open end
 
 
 def first_branch(xy, combs) -> np.ndarray:
@@ -166,13 +206,14 @@ def first_branch(xy, combs) -> np.ndarray:
     (y < -r) within the branch's opening: the whole body inside. It tells a wrong count
     (branch 2 or 4) from never turning (0) or running on (5) in the semantic test."""
     from khepera_common.model import DEFAULT_MODEL
+
     r = DEFAULT_MODEL.body_radius_m
     xy = np.asarray(xy, dtype=float)
-    left = np.array([c.branch_x() for c in combs])                         # (M, n)
+    left = np.array([c.branch_x() for c in combs])  # (M, n)
     width = np.array([c.geometry.branch_width_m for c in combs])[:, None, None]
     end = (left[:, -1] + width[:, 0, 0] + np.array([c.geometry.tail_m for c in combs]))[:, None]
-    x, y = xy[..., 0][..., None], xy[..., 1][..., None]                   # (M, T + 1, 1)
-    inside = (y < -r) & (x >= left[:, None, :]) & (x <= left[:, None, :] + width)   # (M, T + 1, n)
+    x, y = xy[..., 0][..., None], xy[..., 1][..., None]  # (M, T + 1, 1)
+    inside = (y < -r) & (x >= left[:, None, :]) & (x <= left[:, None, :] + width)  # (M, T + 1, n)
     where = np.where(inside.any(axis=2), inside.argmax(axis=2) + 1, 0)
     where[(xy[..., 0] > end) & (xy[..., 1] >= -r)] = OUT_THE_END
     hit = where != 0
@@ -192,19 +233,19 @@ def trajectory_fitness(xy, target, entry):
 @dataclass(frozen=True)
 class ESNSetting:
     n: int = 100
-    density: float = 0.1                # rho, §5.3.2
-    spectral_radius: float = 0.9        # damping alpha, §5.3.2
-    popsize: int = 0                    # 0: pycma's default 4 + floor(3 ln n)
+    density: float = 0.1  # rho, §5.3.2
+    spectral_radius: float = 0.9  # damping alpha, §5.3.2
+    popsize: int = 0  # 0: pycma's default 4 + floor(3 ln n)
     sigma0: float = 0.5
     budget_epochs: int = BUDGET_EPOCHS
     validation_mazes: int = SEMANTIC_MAZES
-    feedforward: bool = False           # the memory-less control: readout on [u, 1] only
-    racing: bool = False                # race each generation's K epochs (racing.py; beyond the thesis)
-    race_first: int = 4                 # epochs every candidate runs before it can be eliminated
-    race_block: int = 4                 # epochs added per round to the candidates still racing
-    race_z: float = 2.0                 # interval half-width, in standard errors
-    leak: float = 1.0                   # 1: the thesis' update; < 1 the leaky integrator (ours, results/ch5/memory)
-    readout_inputs: bool = False        # True: readout on [x, u, 1], the IR readings beside the state (ours)
+    feedforward: bool = False  # the memory-less control: readout on [u, 1] only
+    racing: bool = False  # race each generation's K epochs (racing.py; beyond the thesis)
+    race_first: int = 4  # epochs every candidate runs before it can be eliminated
+    race_block: int = 4  # epochs added per round to the candidates still racing
+    race_z: float = 2.0  # interval half-width, in standard errors
+    leak: float = 1.0  # 1: the thesis' update; < 1 the leaky integrator (ours, results/ch5/memory)
+    readout_inputs: bool = False  # True: readout on [x, u, 1], the IR readings beside the state (ours)
 
 
 def make_sep_es(x0, sigma0, popsize, seed):
@@ -212,17 +253,21 @@ def make_sep_es(x0, sigma0, popsize, seed):
     covariance throughout, no restarts, runs the whole budget; popsize 0 -> pycma's
     default 4 + floor(3 ln n) (19 for N = 100's 202 weights)."""
     from khepera_learning.cmaes import make_es
+
     return make_es(x0, sigma0, int(popsize) if popsize else None, int(seed), diagonal=True)
 
 
 def esn_controller(setting: ESNSetting, reservoir_seed: int, task: TolmanTask):
     if setting.feedforward:
         from khepera_sim.batch import FFNN
+
         return FFNN(hidden=0, in_scale=task.in_scale, out_scale=task.out_scale)
-    res = Reservoir.random(setting.n, density=setting.density, spectral_radius=setting.spectral_radius,
-                           seed=reservoir_seed)
-    return ESN(res, in_scale=task.in_scale, out_scale=task.out_scale, leak=setting.leak,
-               readout_inputs=setting.readout_inputs)
+    res = Reservoir.random(
+        setting.n, density=setting.density, spectral_radius=setting.spectral_radius, seed=reservoir_seed
+    )
+    return ESN(
+        res, in_scale=task.in_scale, out_scale=task.out_scale, leak=setting.leak, readout_inputs=setting.readout_inputs
+    )
 
 
 def run_seeds(seed: int) -> dict:
@@ -250,13 +295,16 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
     val = draw_combs(setting.validation_mazes, seed=sd["validation"], geometry=task.geometry)
     best_f, best_x = math.inf, None
     # history rows: epochs used so far, best-so-far f, generation median f
-    tested = []                                      # (generation, epochs, f, successes, x)
+    tested = []  # (generation, epochs, f, successes, x)
     t0 = time.perf_counter()
     rows, used, g = [], 0, 0
     # Racing spends a variable number of epochs per generation: it runs generations until the
     # budget in epochs is spent (at least a generation's first stage must still fit).
-    while (g < gens) if not setting.racing else (g == 0 or used + lam * min(setting.race_first, task.epochs)
-                                                 <= setting.budget_epochs):
+    while (
+        (g < gens)
+        if not setting.racing
+        else (g == 0 or used + lam * min(setting.race_first, task.epochs) <= setting.budget_epochs)
+    ):
         X = np.asarray(es.ask())
         combs = draw_combs(task.epochs, rng=maze_rng, geometry=task.geometry)
         f, spent = _generation_fitness(ctrl, X, combs, noise_rng, task, setting, es, runner)
@@ -265,7 +313,7 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
         i = int(np.argmin(f))
         if f[i] < best_f:
             best_f, best_x = float(f[i]), X[i].copy()
-            s = semantic(ctrl, best_x, val, int(noise_rng.integers(2 ** 62)), task, runner=runner)
+            s = semantic(ctrl, best_x, val, int(noise_rng.integers(2**62)), task, runner=runner)
             tested.append((g, used, best_f, int(s["successes"][0]), best_x))
         rows.append((used, best_f, float(np.median(f))))
         g += 1
@@ -275,16 +323,26 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
     k = max(range(len(tested)), key=lambda j: (tested[j][3], j))
     champ = tested[k]
     test = draw_combs(SEMANTIC_MAZES, seed=sd["test"], geometry=task.geometry)
-    st = semantic(ctrl, champ[4], test, int(noise_rng.integers(2 ** 62)), task, runner=runner)
+    st = semantic(ctrl, champ[4], test, int(noise_rng.integers(2**62)), task, runner=runner)
     steps = st["steps"][0]
     return {
-        "best_fitness": best_f, "final_best_x": best_x, "champion_x": champ[4],
-        "champion_fitness": champ[2], "champion_generation": champ[0], "champion_epochs": champ[1],
-        "champion_validation_successes": champ[3], "test_successes": int(st["successes"][0]),
-        "test_steps": steps, "history": history,
-        "test_fitness": float(st[task.fitness][0].mean()), "test_ends_inside": int(st["ends_inside"][0]),
+        "best_fitness": best_f,
+        "final_best_x": best_x,
+        "champion_x": champ[4],
+        "champion_fitness": champ[2],
+        "champion_generation": champ[0],
+        "champion_epochs": champ[1],
+        "champion_validation_successes": champ[3],
+        "test_successes": int(st["successes"][0]),
+        "test_steps": steps,
+        "history": history,
+        "test_fitness": float(st[task.fitness][0].mean()),
+        "test_ends_inside": int(st["ends_inside"][0]),
         "tested": np.array([(t[0], t[1], t[2], t[3]) for t in tested], dtype=float),
-        "generations": gens, "popsize": lam, "n_weights": ctrl.n_weights, "reservoir_seed": sd["reservoir"],
+        "generations": gens,
+        "popsize": lam,
+        "n_weights": ctrl.n_weights,
+        "reservoir_seed": sd["reservoir"],
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -292,14 +350,15 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
 def _generation_fitness(ctrl, X, combs, noise_rng, task, setting, es, runner):
     """(fitness (lambda,), epochs spent): every candidate on every comb, or raced."""
     if not setting.racing:
-        f = evaluate(ctrl, X, combs, int(noise_rng.integers(2 ** 62)), task, runner=runner).fitness
+        f = evaluate(ctrl, X, combs, int(noise_rng.integers(2**62)), task, runner=runner).fitness
         return f, len(X) * len(combs)
     from .racing import race_generation
-    mu = int(es.es.sp.weights.mu)            # pycma's parent number (lambda // 2)
+
+    mu = int(es.es.sp.weights.mu)  # pycma's parent number (lambda // 2)
 
     def block(idx, epochs):
-        return evaluate(ctrl, X[idx], combs[epochs], int(noise_rng.integers(2 ** 62)), task,
-                        runner=runner).per_epoch
+        return evaluate(ctrl, X[idx], combs[epochs], int(noise_rng.integers(2**62)), task, runner=runner).per_epoch
+
     f, n = race_generation(block, len(X), len(combs), mu, setting.race_first, setting.race_block, setting.race_z)
     return f, int(n.sum())
 
@@ -312,13 +371,13 @@ def setting_dict(setting: ESNSetting, task: TolmanTask) -> dict:
 
 # --- NEAT (thesis Table 5.4, neat-python) ------------------------------------------------
 NEAT_CONFIG = pathlib.Path(__file__).resolve().parent / "config" / "neat_tolman.cfg"
-NEAT_C = 10.0                    # footnote 3: NEAT maximises C - F; F_d, F_i < 10 m here
+NEAT_C = 10.0  # footnote 3: NEAT maximises C - F; F_d, F_i < 10 m here
 
 
 @dataclass(frozen=True)
 class NEATSetting:
-    pop_size: int = 500                 # Table 5.4
-    crossover_prob: float = 0.15        # Table 5.4 (neat-python always crosses: see TolmanGenome)
+    pop_size: int = 500  # Table 5.4
+    crossover_prob: float = 0.15  # Table 5.4 (neat-python always crosses: see TolmanGenome)
     budget_epochs: int = BUDGET_EPOCHS
     validation_mazes: int = SEMANTIC_MAZES
 
@@ -337,20 +396,27 @@ def _genome_class(crossover_prob: float):
                 genome1 = genome2 = fitter
             super().configure_crossover(genome1, genome2, config)
 
-    TolmanGenome.__name__ = "DefaultGenome"          # neat.Config reads the section named after the class
+    TolmanGenome.__name__ = "DefaultGenome"  # neat.Config reads the section named after the class
     return TolmanGenome
 
 
 def neat_config(setting: NEATSetting):
     import neat
-    cfg = neat.Config(_genome_class(setting.crossover_prob), neat.DefaultReproduction, neat.DefaultSpeciesSet,
-                      neat.DefaultStagnation, str(NEAT_CONFIG))
+
+    cfg = neat.Config(
+        _genome_class(setting.crossover_prob),
+        neat.DefaultReproduction,
+        neat.DefaultSpeciesSet,
+        neat.DefaultStagnation,
+        str(NEAT_CONFIG),
+    )
     cfg.pop_size = int(setting.pop_size)
     return cfg
 
 
 def _neat_runner(ws, nets, genomes, **kw):
     from khepera_sim.batch.neat_net import run_neat_episodes
+
     return run_neat_episodes(ws, nets, **kw)
 
 
@@ -359,6 +425,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
     fitness C - F; new best-so-far individuals tested as in evolve_esn."""
     import neat
     from khepera_sim.batch.neat_net import NeatNets, compile_nets
+
     sd = run_seeds(seed)
     cfg = neat_config(setting)
     pop = neat.Population(cfg, seed=sd["es"])
@@ -373,7 +440,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         genomes = [g for _, g in items]
         nets = compile_nets(genomes, config, in_scale=task.in_scale, out_scale=task.out_scale)
         combs = draw_combs(task.epochs, rng=maze_rng, geometry=task.geometry)
-        f = evaluate(nets, None, combs, int(noise_rng.integers(2 ** 62)), task, runner=_neat_runner).fitness
+        f = evaluate(nets, None, combs, int(noise_rng.integers(2**62)), task, runner=_neat_runner).fitness
         for g, v in zip(genomes, f):
             g.fitness = NEAT_C - float(v)
         i = int(np.argmin(f))
@@ -381,9 +448,17 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         if f[i] < state["best_f"]:
             state["best_f"] = float(f[i])
             one = compile_nets([genomes[i]], config, in_scale=task.in_scale, out_scale=task.out_scale)
-            s = semantic(one, None, val, int(noise_rng.integers(2 ** 62)), task, runner=_neat_runner)
-            state["tested"].append((g_no, (g_no + 1) * len(genomes) * task.epochs, float(f[i]),
-                                    int(s["successes"][0]), one, int(one.n_hidden()[0])))
+            s = semantic(one, None, val, int(noise_rng.integers(2**62)), task, runner=_neat_runner)
+            state["tested"].append(
+                (
+                    g_no,
+                    (g_no + 1) * len(genomes) * task.epochs,
+                    float(f[i]),
+                    int(s["successes"][0]),
+                    one,
+                    int(one.n_hidden()[0]),
+                )
+            )
         state["history"].append(((g_no + 1) * len(genomes) * task.epochs, state["best_f"], float(np.median(f))))
         state["gen"] += 1
         if progress:
@@ -394,18 +469,36 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
     k = max(range(len(tested)), key=lambda j: (tested[j][3], j))
     champ = tested[k]
     test = draw_combs(SEMANTIC_MAZES, seed=sd["test"], geometry=task.geometry)
-    st = semantic(champ[4], None, test, int(noise_rng.integers(2 ** 62)), task, runner=_neat_runner)
+    st = semantic(champ[4], None, test, int(noise_rng.integers(2**62)), task, runner=_neat_runner)
     net: NeatNets = champ[4]
     out = {
-        "best_fitness": state["best_f"], "champion_fitness": champ[2], "champion_generation": champ[0],
-        "champion_epochs": champ[1], "champion_validation_successes": champ[3],
-        "test_successes": int(st["successes"][0]), "test_steps": st["steps"][0],
-        "test_fitness": float(st[task.fitness][0].mean()), "test_ends_inside": int(st["ends_inside"][0]),
-        "history": np.array(state["history"]), "champion_hidden": champ[5],
+        "best_fitness": state["best_f"],
+        "champion_fitness": champ[2],
+        "champion_generation": champ[0],
+        "champion_epochs": champ[1],
+        "champion_validation_successes": champ[3],
+        "test_successes": int(st["successes"][0]),
+        "test_steps": st["steps"][0],
+        "test_fitness": float(st[task.fitness][0].mean()),
+        "test_ends_inside": int(st["ends_inside"][0]),
+        "history": np.array(state["history"]),
+        "champion_hidden": champ[5],
         "tested": np.array([(t[0], t[1], t[2], t[3]) for t in tested], dtype=float),
-        "generations": gens, "popsize": setting.pop_size, "wall_s": time.perf_counter() - t0,
+        "generations": gens,
+        "popsize": setting.pop_size,
+        "wall_s": time.perf_counter() - t0,
     }
-    for name in ("slot_ptr", "in_slot", "out_slot", "eval_ptr", "eval_slot", "eval_bias", "eval_resp", "link_ptr",
-                 "link_src", "link_w"):
+    for name in (
+        "slot_ptr",
+        "in_slot",
+        "out_slot",
+        "eval_ptr",
+        "eval_slot",
+        "eval_bias",
+        "eval_resp",
+        "link_ptr",
+        "link_src",
+        "link_w",
+    ):
         out["champion_neat_" + name] = getattr(net, name)
     return out

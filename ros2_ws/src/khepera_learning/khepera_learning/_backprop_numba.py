@@ -6,6 +6,7 @@ floating-point summation order differs (numpy's matrix-vector products go throug
 so the two paths agree to rounding, not bit for bit. numba is the batch engine's
 dependency already; without it train_backprop falls back to numpy.
 """
+
 import math
 
 import numpy as np

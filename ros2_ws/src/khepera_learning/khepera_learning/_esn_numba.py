@@ -14,21 +14,21 @@ tanh: sign(z) (1 - 2 / (exp(2|z|) + 1)) for |z| >= 0.625, Cephes' rational appro
 below, exp by Cephes' Pade form and a power of two; no library call, so the loop over the N
 units vectorises (about 3 us per 1000 against 20 us for libm's tanh one by one). Within 2
 ulp (relative) of np.tanh (tested); NaN stays NaN."""
+
 import math
 
 import numpy as np
 from numba import carray, int64, njit, types, uintp
 from numba.extending import intrinsic
 
-_TANH_ONE = 20.0            # tanh(z) rounds to +-1.0 beyond this
-_TANH_SMALL = 0.625         # Cephes' switch between the rational form and the exp form
+_TANH_ONE = 20.0  # tanh(z) rounds to +-1.0 beyond this
+_TANH_SMALL = 0.625  # Cephes' switch between the rational form and the exp form
 # Cephes tanh.c: tanh(x) = x + x^3 P(x^2) / Q(x^2) for |x| < 0.625 (Q monic).
 _TP = (-9.64399179425052238628e-1, -9.92877231001918586564e1, -1.61468768441708447952e3)
 _TQ = (1.12811678491632931402e2, 2.23548839060100448583e3, 4.84406305325125486048e3)
 # Cephes exp.c: exp(r) = 1 + 2 r P(r^2) / (Q(r^2) - r P(r^2)), |r| <= ln(2) / 2.
 _EP = (1.26177193074810590878e-4, 3.02994407707441961300e-2, 9.99999999999999999910e-1)
-_EQ = (3.00198505138664455042e-6, 2.52448340349684104192e-3, 2.27265548208155028766e-1,
-       2.00000000000000000009e0)
+_EQ = (3.00198505138664455042e-6, 2.52448340349684104192e-3, 2.27265548208155028766e-1, 2.00000000000000000009e0)
 _LOG2E = 1.4426950408889634073599
 _LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
 
@@ -40,7 +40,7 @@ def _tanh(z):
     s = a * a
     small = a + a * s * (((_TP[0] * s + _TP[1]) * s + _TP[2]) / (((s + _TQ[0]) * s + _TQ[1]) * s + _TQ[2]))
     x = 2.0 * min(a, _TANH_ONE)
-    k = math.floor(x * _LOG2E + 0.5)              # exp(x) = 2^k exp(r), 2 <= k <= 58 here
+    k = math.floor(x * _LOG2E + 0.5)  # exp(x) = 2^k exp(r), 2 <= k <= 58 here
     r = (x - k * _LN2_HI) - k * _LN2_LO
     rr = r * r
     px = r * ((_EP[0] * rr + _EP[1]) * rr + _EP[2])
@@ -62,8 +62,10 @@ def _stack_empty(typingctx, size):
     accumulator cannot change the state read through the column indices (a heap array
     might be the same memory), so it vectorises the diagonal loops with gathers; about 25 %
     faster a step at N = 1000 here."""
+
     def codegen(context, builder, signature, args):
         return builder.alloca(context.get_value_type(types.float64), size=args[0])
+
     return types.CPointer(types.float64)(types.intp), codegen
 
 
@@ -74,7 +76,7 @@ def _steps(order, off, cols, val, drive, prev, acc, X):
     for t in range(T):
         acc[:] = 0.0
         j = 0
-        while j + 1 < nj:                   # diagonals j and j + 1: rows [0, m) have both
+        while j + 1 < nj:  # diagonals j and j + 1: rows [0, m) have both
             a, b, c = off[j], off[j + 1], off[j + 2]
             m = c - b
             v1, k1, v2, k2 = val[a:b], cols[a:b], val[b:c], cols[b:c]
@@ -116,14 +118,14 @@ def jagged(w):
     non-zero (columns left to right) of rows order[0], order[1], ... that have one, at
     off[j] + position; cols are positions in that order (the state is kept permuted)."""
     n = w.shape[0]
-    rows, c = np.nonzero(w)                          # row-major: columns ascending in each row
+    rows, c = np.nonzero(w)  # row-major: columns ascending in each row
     lens = np.bincount(rows, minlength=n)
     order = np.argsort(-lens, kind="stable").astype(np.int64)
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
     starts = np.concatenate([[0], np.cumsum(lens)])
-    j = np.arange(len(rows)) - starts[rows]          # the non-zero's place in its row
-    counts = np.bincount(j, minlength=int(lens.max(initial=0)))   # rows with a j-th non-zero
+    j = np.arange(len(rows)) - starts[rows]  # the non-zero's place in its row
+    counts = np.bincount(j, minlength=int(lens.max(initial=0)))  # rows with a j-th non-zero
     off = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     at = off[j] + rank[rows]
     val = np.empty(len(rows))

@@ -11,16 +11,19 @@ ray:HOST:PORT whose host cannot be resolved or where nothing answers a plain TCP
 (check_backend_spec). Ray is imported only when a Ray backend starts, so commands that never
 ask for it run without Ray installed.
 """
+
 from __future__ import annotations
 
 import argparse
 from typing import Optional, Tuple
 
-BACKEND_HELP = ("where the campaign's runs execute: local (this machine, all cores; the "
-                "default), local:N (N worker processes, 1 = in this process), ray (a Ray "
-                "started on this machine for the run), ray:auto (the cluster `ray start` "
-                "started on this machine), ray:HOST:PORT (the cluster whose head is at "
-                "HOST:PORT, the port of `ray start --head --port`)")
+BACKEND_HELP = (
+    "where the campaign's runs execute: local (this machine, all cores; the "
+    "default), local:N (N worker processes, 1 = in this process), ray (a Ray "
+    "started on this machine for the run), ray:auto (the cluster `ray start` "
+    "started on this machine), ray:HOST:PORT (the cluster whose head is at "
+    "HOST:PORT, the port of `ray start --head --port`)"
+)
 
 
 def parse_backend_spec(spec: str) -> Tuple[str, Optional[str]]:
@@ -40,11 +43,14 @@ def parse_backend_spec(spec: str) -> Tuple[str, Optional[str]]:
     if arg == "auto":
         return kind, arg
     from .ray_backend import split_address  # noqa: PLC0415 (stdlib only: Ray is not imported)
+
     try:
         split_address(arg)
     except ValueError:
-        raise ValueError(f"{spec!r}: cannot parse the Ray address {arg!r}: ray:ADDRESS needs 'auto' or "
-                         f"HOST:PORT (the port of `ray start --head --port`)") from None
+        raise ValueError(
+            f"{spec!r}: cannot parse the Ray address {arg!r}: ray:ADDRESS needs 'auto' or "
+            f"HOST:PORT (the port of `ray start --head --port`)"
+        ) from None
     return kind, arg
 
 
@@ -58,6 +64,7 @@ def check_backend_spec(spec: Optional[str], timeout_s: Optional[float] = None) -
     if kind != "ray" or arg in (None, "auto"):
         return
     from .ray_backend import PROBE_TIMEOUT_S, head_unreachable  # noqa: PLC0415 (stdlib only)
+
     reason = head_unreachable(arg, PROBE_TIMEOUT_S if timeout_s is None else timeout_s)
     if reason is not None:
         raise ValueError(f"--backend {spec.strip()}: {reason}")
@@ -79,11 +86,11 @@ def _spec_type(text: str) -> str:
     return text.strip()
 
 
-def add_backend_argument(parser: argparse.ArgumentParser, default: Optional[str] = None,
-                         flag: str = "--backend") -> argparse.Action:
+def add_backend_argument(
+    parser: argparse.ArgumentParser, default: Optional[str] = None, flag: str = "--backend"
+) -> argparse.Action:
     """Add the --backend option (validated as it is parsed)."""
-    return parser.add_argument(flag, type=_spec_type, default=default, metavar="SPEC",
-                               help=BACKEND_HELP)
+    return parser.add_argument(flag, type=_spec_type, default=default, metavar="SPEC", help=BACKEND_HELP)
 
 
 def backend_from_spec(spec: Optional[str]):
@@ -92,6 +99,7 @@ def backend_from_spec(spec: Optional[str]):
         return None
     parse_backend_spec(spec)
     from .backends import get_backend  # noqa: PLC0415 (LEARN's factory; lazy for Ray)
+
     return get_backend(spec.strip())
 
 
@@ -105,4 +113,5 @@ def ray_backend_from_spec(spec: str, **kwargs):
     if kind != "ray":
         raise ValueError(f"not a Ray backend spec: {spec!r}")
     from .ray_backend import RayBackend  # noqa: PLC0415
+
     return RayBackend(address=arg, **kwargs)

@@ -14,6 +14,7 @@ process), "ray" (a Ray started on this machine for the run), "ray:ADDRESS" (an e
 cluster: "auto" or HOST:PORT). The Ray backend lives in khepera_learning.ray_backend and is
 imported only when asked for, so Ray stays optional.
 """
+
 from __future__ import annotations
 
 import multiprocessing
@@ -50,9 +51,10 @@ def die_with_parent(parent_pid: int):
     worker has nothing to close. Elsewhere, nothing."""
     import signal
     from khepera_common.parent_death import arm
+
     if not arm(signal.SIGKILL):
         return
-    if os.getppid() != parent_pid:          # the parent died before the request took effect
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
         os._exit(1)
 
 
@@ -60,6 +62,7 @@ def _init_worker(threads: int, parent_pid: int | None = None):
     """Runs first in each spawned worker. A spawned worker has already imported the parent's
     main module, which may have loaded numba or BLAS: those are limited where they stand."""
     import sys
+
     if parent_pid is not None:
         die_with_parent(parent_pid)
     for name in THREAD_VARIABLES:
@@ -67,6 +70,7 @@ def _init_worker(threads: int, parent_pid: int | None = None):
     threads = int(os.environ["NUMBA_NUM_THREADS"])
     if "numba" in sys.modules:
         import numba
+
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
     if "numpy" in sys.modules:
         try:
@@ -100,10 +104,12 @@ class LocalBackend:
 
     def _get_pool(self):
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers,
-                                             mp_context=multiprocessing.get_context(self.start_method),
-                                             initializer=_init_worker,
-                                             initargs=(worker_threads(self.workers), os.getpid()))
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context(self.start_method),
+                initializer=_init_worker,
+                initargs=(worker_threads(self.workers), os.getpid()),
+            )
         return self._pool
 
     def map_unordered(self, fn: Callable, args_list: Iterable[Sequence[Any]]) -> Iterator[Tuple[int, Any]]:
@@ -122,7 +128,7 @@ class LocalBackend:
                     i = pending.pop(fut)
                     yield i, fut.result()
         finally:
-            for fut in pending:           # an error, or a caller that stopped iterating
+            for fut in pending:  # an error, or a caller that stopped iterating
                 fut.cancel()
 
     def map_chunks(self, fn: Callable, population, args: Sequence[Any] = (), n_chunks: int | None = None):
@@ -135,8 +141,9 @@ class LocalBackend:
         n_chunks = max(1, min(int(n_chunks or self.workers), len(population)))
         b = _chunk_bounds(len(population), n_chunks)
         parts: list[Any] = [None] * n_chunks
-        for i, part in self.map_unordered(_call_chunk, [(fn, population[lo:hi], tuple(args))
-                                                        for lo, hi in zip(b[:-1], b[1:])]):
+        for i, part in self.map_unordered(
+            _call_chunk, [(fn, population[lo:hi], tuple(args)) for lo, hi in zip(b[:-1], b[1:])]
+        ):
             parts[i] = np.asarray(part)
         return np.concatenate(parts, axis=0)
 
@@ -173,6 +180,7 @@ def get_backend(spec=None):
             raise ValueError(f"backend {spec!r}: 'local:N' needs a worker count N >= 1")
         return LocalBackend(n)
     if kind == "ray":
-        from . import ray_backend   # optional dependency: imported only when asked for
+        from . import ray_backend  # optional dependency: imported only when asked for
+
         return ray_backend.RayBackend(address=arg or None)
     raise ValueError(f"unknown backend {spec!r}: use 'local', 'local:N', 'ray' or 'ray:ADDRESS'")

@@ -17,6 +17,7 @@ count or the order in which runs finish. A folder holding another name, seed or 
 CampaignError naming the folder and the keys that differ (n_runs may grow: the first runs'
 seeds do not depend on it).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -52,7 +53,6 @@ def _canonical(v):
     return json.loads(json.dumps(v, default=_json_default, sort_keys=True))
 
 
-
 def _sha(setting) -> str:
     return hashlib.sha256(json.dumps(setting, sort_keys=True).encode()).hexdigest()
 
@@ -65,8 +65,10 @@ def split_result(result: dict, where: str = "result"):
     def walk(v, path):
         if isinstance(v, np.ndarray):
             if v.dtype.hasobject or v.dtype.kind not in "biufc":
-                raise CampaignError(f"{where}: array {'/'.join(path)!r} has dtype {v.dtype}; "
-                                    f"results hold numbers (no object arrays: they would need pickling)")
+                raise CampaignError(
+                    f"{where}: array {'/'.join(path)!r} has dtype {v.dtype}; "
+                    f"results hold numbers (no object arrays: they would need pickling)"
+                )
             name = "/".join(path)
             if name in arrays:
                 raise CampaignError(f"{where}: two arrays would both be stored as {name!r} (a key holding '/')")
@@ -85,8 +87,10 @@ def split_result(result: dict, where: str = "result"):
             return walk(np.asarray(v), path) if v.dtype.kind == "c" else _json_default(v)
         if v is None or isinstance(v, (bool, int, float, str)):
             return v
-        raise CampaignError(f"{where}: value at {'/'.join(path)!r} is a {type(v).__name__}; results hold "
-                            f"JSON values and numpy arrays only")
+        raise CampaignError(
+            f"{where}: value at {'/'.join(path)!r} is a {type(v).__name__}; results hold "
+            f"JSON values and numpy arrays only"
+        )
 
     if not isinstance(result, dict):
         raise CampaignError(f"{where}: run_fn must return a dict, got {type(result).__name__}")
@@ -95,6 +99,7 @@ def split_result(result: dict, where: str = "result"):
 
 def join_result(doc, arrays: dict, where: str = "result"):
     """Inverse of split_result."""
+
     def walk(v):
         if isinstance(v, dict):
             if set(v) == {ARRAY_TAG}:
@@ -105,6 +110,7 @@ def join_result(doc, arrays: dict, where: str = "result"):
         if isinstance(v, list):
             return [walk(x) for x in v]
         return v
+
     return walk(doc)
 
 
@@ -145,8 +151,17 @@ class Campaign:
     backends.get_backend (default "local": every core); progress: a line on stderr per
     finished run (runs done/total, best so far, elapsed, time left)."""
 
-    def __init__(self, out_dir, name: str, setting: dict, n_runs: int, run_fn: Callable, seed: int,
-                 backend=None, progress: bool = True):
+    def __init__(
+        self,
+        out_dir,
+        name: str,
+        setting: dict,
+        n_runs: int,
+        run_fn: Callable,
+        seed: int,
+        backend=None,
+        progress: bool = True,
+    ):
         if not (isinstance(n_runs, (int, np.integer)) and n_runs >= 1):
             raise ValueError(f"n_runs must be an integer >= 1, got {n_runs!r}")
         if not callable(run_fn):
@@ -177,8 +192,15 @@ class Campaign:
 
     def _header(self) -> dict:
         fn = f"{getattr(self.run_fn, '__module__', '?')}:{getattr(self.run_fn, '__qualname__', '?')}"
-        return {"format": FORMAT, "format_version": FORMAT_VERSION, "name": self.name, "setting": self.setting,
-                "seed": self.seed, "n_runs": self.n_runs, "run_fn": fn}
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "name": self.name,
+            "setting": self.setting,
+            "seed": self.seed,
+            "n_runs": self.n_runs,
+            "run_fn": fn,
+        }
 
     def _check_folder(self):
         path = self.out_dir / "campaign.json"
@@ -194,12 +216,17 @@ class Campaign:
             raise CampaignError(f"{path}: not a {FORMAT} header")
         diff = [k for k in ("name", "seed") if old.get(k) != getattr(self, k)]
         old_s = old.get("setting") if isinstance(old.get("setting"), dict) else {}
-        diff += [f"setting.{k}" for k in sorted(set(old_s) | set(self.setting)) if old_s.get(k, _MISSING) !=
-                 self.setting.get(k, _MISSING)]
+        diff += [
+            f"setting.{k}"
+            for k in sorted(set(old_s) | set(self.setting))
+            if old_s.get(k, _MISSING) != self.setting.get(k, _MISSING)
+        ]
         if diff:
             details = "; ".join(f"{k}: folder {_get(old, k)!r}, now {_get(self._header(), k)!r}" for k in diff)
-            raise CampaignError(f"{self.out_dir}: holds a campaign of another setting (differing keys: "
-                                f"{', '.join(diff)}; {details}); use another folder")
+            raise CampaignError(
+                f"{self.out_dir}: holds a campaign of another setting (differing keys: "
+                f"{', '.join(diff)}; {details}); use another folder"
+            )
 
     def load_run(self, index: int):
         """The finished run's result (None if not finished); CampaignError on a bad run file."""
@@ -210,10 +237,15 @@ class Campaign:
             doc = json.loads(jpath.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise CampaignError(f"{jpath}: unreadable run file ({e}); delete it to recompute the run") from None
-        if doc.get("run_index") != index or doc.get("seed") != self.seeds[index] or \
-                doc.get("setting_sha256") != self._sha:
-            raise CampaignError(f"{jpath}: belongs to another campaign (run {doc.get('run_index')}, "
-                                f"seed {doc.get('seed')}; expected run {index}, seed {self.seeds[index]})")
+        if (
+            doc.get("run_index") != index
+            or doc.get("seed") != self.seeds[index]
+            or doc.get("setting_sha256") != self._sha
+        ):
+            raise CampaignError(
+                f"{jpath}: belongs to another campaign (run {doc.get('run_index')}, "
+                f"seed {doc.get('seed')}; expected run {index}, seed {self.seeds[index]})"
+            )
         arrays = {}
         if npath.exists():
             try:
@@ -233,8 +265,13 @@ class Campaign:
             _atomic_write(npath, lambda f: np.savez(f, **arrays))
         elif npath.exists():
             npath.unlink()
-        env = {"run_index": index, "seed": self.seeds[index], "setting_sha256": self._sha,
-               "elapsed_s": round(float(elapsed), 3), "result": doc}
+        env = {
+            "run_index": index,
+            "seed": self.seeds[index],
+            "setting_sha256": self._sha,
+            "elapsed_s": round(float(elapsed), 3),
+            "result": doc,
+        }
         text = json.dumps(env, indent=1, default=_json_default).encode()
         _atomic_write(jpath, lambda f: f.write(text))
         # What the caller gets is what a resumed campaign reads back: JSON-normal values.
@@ -246,7 +283,7 @@ class Campaign:
         is created before the folder is checked and the backend is up (a bad backend spec or a
         Ray head that cannot be reached leaves no folder behind)."""
         self._check_folder()
-        results = self.results()                     # reads only: a new folder does not exist yet
+        results = self.results()  # reads only: a new folder does not exist yet
         todo = [i for i, r in enumerate(results) if r is None]
         owns = not hasattr(self.backend, "map_unordered")
         backend = get_backend(self.backend if self.backend is not None else "local") if todo else None
@@ -259,12 +296,12 @@ class Campaign:
             if owns and backend is not None and hasattr(backend, "close"):
                 backend.close()
         if self.progress and sys.stderr.isatty():
-            sys.stderr.write("\n")             # end the line the updates rewrote in place
+            sys.stderr.write("\n")  # end the line the updates rewrote in place
         return results
 
     def _prepare_folder(self):
         self.runs_dir.mkdir(parents=True, exist_ok=True)
-        for tmp in self.runs_dir.glob(".run_*.tmp*"):       # left by a killed campaign
+        for tmp in self.runs_dir.glob(".run_*.tmp*"):  # left by a killed campaign
             tmp.unlink()
         text = json.dumps(self._header(), indent=1).encode()
         _atomic_write(self.out_dir / "campaign.json", lambda f: f.write(text))
@@ -286,8 +323,10 @@ class Campaign:
         except CampaignError:
             raise
         except Exception as e:
-            raise CampaignError(f"{self.out_dir}: a run failed ({type(e).__name__}: {e}); the "
-                                f"finished runs are kept, run again to resume") from e
+            raise CampaignError(
+                f"{self.out_dir}: a run failed ({type(e).__name__}: {e}); the "
+                f"finished runs are kept, run again to resume"
+            ) from e
         finally:
             close = getattr(it, "close", None)
             if close:
@@ -305,8 +344,10 @@ class Campaign:
         elapsed = time.perf_counter() - t0
         eta = elapsed / done_now * left if done_now else (0.0 if not left else None)
         best_s = f"best {best:.4g} (run {best_i})" if best_i is not None else "best -"
-        line = (f"[{self.name}] runs {done}/{self.n_runs} | {best_s} | elapsed {_fmt_time(elapsed)} | "
-                f"left {_fmt_time(eta)}")
+        line = (
+            f"[{self.name}] runs {done}/{self.n_runs} | {best_s} | elapsed {_fmt_time(elapsed)} | "
+            f"left {_fmt_time(eta)}"
+        )
         if sys.stderr.isatty():
             sys.stderr.write("\r\x1b[K" + line)
         else:
@@ -319,7 +360,7 @@ _MISSING = object()
 
 def _get(doc, key):
     if key.startswith("setting."):
-        return doc.get("setting", {}).get(key[len("setting."):], "<absent>")
+        return doc.get("setting", {}).get(key[len("setting.") :], "<absent>")
     return doc.get(key, "<absent>")
 
 
@@ -380,8 +421,9 @@ def run_campaigns(campaigns, backend=None, cost=None, progress: bool = True, on_
         except CampaignError:
             raise
         except Exception as e:
-            raise CampaignError(f"a run failed ({type(e).__name__}: {e}); the finished runs are kept, "
-                                f"run again to resume") from e
+            raise CampaignError(
+                f"a run failed ({type(e).__name__}: {e}); the finished runs are kept, run again to resume"
+            ) from e
         finally:
             close = getattr(it, "close", None)
             if close:
@@ -403,8 +445,14 @@ class Schedule:
         self.runs: list = []
 
     def record(self, name, index, elapsed, finished_at):
-        self.runs.append({"campaign": name, "run": int(index), "elapsed_s": round(float(elapsed), 3),
-                          "finished_at_s": round(float(finished_at), 3)})
+        self.runs.append(
+            {
+                "campaign": name,
+                "run": int(index),
+                "elapsed_s": round(float(elapsed), 3),
+                "finished_at_s": round(float(finished_at), 3),
+            }
+        )
 
     @property
     def wall_s(self) -> float:
@@ -419,12 +467,18 @@ class Schedule:
     def report(self, total: int):
         done, wall = len(self.runs), self.wall_s
         eta = wall / done * (total - done) if done else None
-        line = (f"[{done}/{total} runs] last: {self.runs[-1]['campaign']} run {self.runs[-1]['run']} "
-                f"({_fmt_time(self.runs[-1]['elapsed_s'])}) | elapsed {_fmt_time(wall)} | left {_fmt_time(eta)} | "
-                f"core use {self.utilisation:.0%}")
+        line = (
+            f"[{done}/{total} runs] last: {self.runs[-1]['campaign']} run {self.runs[-1]['run']} "
+            f"({_fmt_time(self.runs[-1]['elapsed_s'])}) | elapsed {_fmt_time(wall)} | left {_fmt_time(eta)} | "
+            f"core use {self.utilisation:.0%}"
+        )
         sys.stderr.write(("\r\x1b[K" + line) if sys.stderr.isatty() else line + "\n")
         sys.stderr.flush()
 
     def to_dict(self) -> dict:
-        return {"workers": self.workers, "wall_s": round(self.wall_s, 3), "utilisation": self.utilisation,
-                "runs": self.runs}
+        return {
+            "workers": self.workers,
+            "wall_s": round(self.wall_s, 3),
+            "utilisation": self.utilisation,
+            "runs": self.runs,
+        }

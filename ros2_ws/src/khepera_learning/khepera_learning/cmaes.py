@@ -20,6 +20,7 @@ With "stable", pycma is told each candidate's rank from a stable sort (ties in t
 asked) instead of its value: CMA-ES uses only the ranks, so nothing else changes, and the
 ranking no longer depends on the machine. The best candidate is then tracked here.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,8 +41,19 @@ STAT_KEYS = ("generation", "evaluations", "best", "q1", "median", "q3", "worst",
 class ES:
     """One CMA-ES / sep-CMA-ES run; minimises. ask() -> (lam, n) candidates, tell(X, f)."""
 
-    def __init__(self, x0, sigma0: float, popsize=None, seed: int = 0, diagonal: bool = False, bounds=None,
-                 max_evals=None, early_stop: bool = False, options: dict | None = None, ties: str = "numpy"):
+    def __init__(
+        self,
+        x0,
+        sigma0: float,
+        popsize=None,
+        seed: int = 0,
+        diagonal: bool = False,
+        bounds=None,
+        max_evals=None,
+        early_stop: bool = False,
+        options: dict | None = None,
+        ties: str = "numpy",
+    ):
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if not len(x0) or not np.isfinite(x0).all():
             raise ValueError("x0 must be a non-empty finite vector")
@@ -54,25 +66,31 @@ class ES:
         if ties not in TIES:
             raise ValueError(f"ties must be one of {TIES}, got {ties!r}")
         if ties == "stable" and early_stop:
-            raise ValueError("ties='stable' tells pycma ranks, not fitness values: its fitness-based stop criteria "
-                             "(early_stop=True) would not see the values")
+            raise ValueError(
+                "ties='stable' tells pycma ranks, not fitness values: its fitness-based stop criteria "
+                "(early_stop=True) would not see the values"
+            )
         self.ties = ties
-        self._best = (math.inf, None)             # (f, x) with ties="stable": pycma only sees ranks
+        self._best = (math.inf, None)  # (f, x) with ties="stable": pycma only sees ranks
         self._rng = np.random.default_rng(seed)
         rng = self._rng
         opts = {
-            "seed": float("nan"),                  # pycma must not seed the global np.random
+            "seed": float("nan"),  # pycma must not seed the global np.random
             "randn": lambda *shape: rng.standard_normal(shape),
             "CMA_diagonal": bool(diagonal),
             "maxfevals": math.inf if max_evals is None else max_evals,
-            "verbose": -9, "verb_log": 0, "verb_disp": 0,
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
         }
         if popsize is not None:
             opts["popsize"] = int(popsize)
         if bounds is not None:
             lo, hi = bounds
-            opts["bounds"] = [None if lo is None else (np.asarray(lo, dtype=float).tolist() if np.ndim(lo) else float(lo)),
-                              None if hi is None else (np.asarray(hi, dtype=float).tolist() if np.ndim(hi) else float(hi))]
+            opts["bounds"] = [
+                None if lo is None else (np.asarray(lo, dtype=float).tolist() if np.ndim(lo) else float(lo)),
+                None if hi is None else (np.asarray(hi, dtype=float).tolist() if np.ndim(hi) else float(hi)),
+            ]
         opts.update(options or {})
         with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
             self.es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
@@ -96,23 +114,36 @@ class ES:
         if self._asked is None:
             raise RuntimeError("tell() needs a preceding ask()")
         if X.shape != (len(self._asked), self.n) or len(f) != len(X):
-            raise ValueError(f"tell needs X ({len(self._asked)}, {self.n}) and f ({len(self._asked)},), "
-                             f"got {X.shape} and {f.shape}")
+            raise ValueError(
+                f"tell needs X ({len(self._asked)}, {self.n}) and f ({len(self._asked)},), "
+                f"got {X.shape} and {f.shape}"
+            )
         if np.isnan(f).any():
             raise ValueError("fitness values must not be NaN")
         with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
             self._tell(X, f)
         self._asked = None
         q1, med, q3 = np.percentile(f, [25, 50, 75])
-        row = dict(generation=self.generation, evaluations=self.evaluations, best=f.min(), q1=q1, median=med, q3=q3,
-                   worst=f.max(), mean=f.mean(), sd=f.std(), best_so_far=self.best_f, sigma=self.sigma)
+        row = dict(
+            generation=self.generation,
+            evaluations=self.evaluations,
+            best=f.min(),
+            q1=q1,
+            median=med,
+            q3=q3,
+            worst=f.max(),
+            mean=f.mean(),
+            sd=f.std(),
+            best_so_far=self.best_f,
+            sigma=self.sigma,
+        )
         for k in STAT_KEYS:
             self._stats[k].append(row[k])
 
     def _tell(self, X, f) -> None:
         if self.ties == "stable":
             self.es.tell([x for x in X], stable_ranks(f).tolist())
-            k = int(np.argmin(f))                  # the first of equal best values, as asked
+            k = int(np.argmin(f))  # the first of equal best values, as asked
             if f[k] < self._best[0]:
                 self._best = (float(f[k]), X[k].copy())
         else:
@@ -161,13 +192,15 @@ class ES:
         sv = np.broadcast_to(np.asarray(getattr(self.es.sigma_vec, "scaling", 1.0), dtype=float), (self.n,))
         C = getattr(self.es.sm, "C", None)
         C = np.eye(self.n) if C is None or np.ndim(C) == 0 else (np.diag(C) if np.ndim(C) == 1 else np.asarray(C))
-        return self.sigma ** 2 * np.outer(sv, sv) * C
+        return self.sigma**2 * np.outer(sv, sv) * C
 
     def stats(self) -> dict:
         """Per generation (arrays, one entry per tell): generation, evaluations, best, q1,
         median, q3, worst, mean, sd of the told fitness values, best_so_far, sigma."""
-        return {k: np.asarray(v, dtype=float if k not in ("generation", "evaluations") else np.int64)
-                for k, v in self._stats.items()}
+        return {
+            k: np.asarray(v, dtype=float if k not in ("generation", "evaluations") else np.int64)
+            for k, v in self._stats.items()
+        }
 
 
 def stable_ranks(f) -> np.ndarray:
@@ -178,8 +211,18 @@ def stable_ranks(f) -> np.ndarray:
     return ranks
 
 
-def make_es(x0, sigma0: float, popsize=None, seed: int = 0, diagonal: bool = False, bounds=None, max_evals=None,
-            early_stop: bool = False, options: dict | None = None, ties: str = "numpy") -> ES:
+def make_es(
+    x0,
+    sigma0: float,
+    popsize=None,
+    seed: int = 0,
+    diagonal: bool = False,
+    bounds=None,
+    max_evals=None,
+    early_stop: bool = False,
+    options: dict | None = None,
+    ties: str = "numpy",
+) -> ES:
     """CMA-ES (diagonal=False) or sep-CMA-ES (diagonal=True) from x0 with step size sigma0;
     bounds = (lo, hi) scalars or vectors (pycma's boundary transformation); max_evals the
     budget stop() checks; options: further pycma options; ties: "numpy" (pycma ranks the

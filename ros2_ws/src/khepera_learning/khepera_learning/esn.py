@@ -23,6 +23,7 @@ Start: x(-1) = 0, or, with `warmup` steps, the state reached by holding the firs
 for that many steps from zero (warm_state): a controller then does not command from a
 state it never saw in training (a zero state gave a one-step jolt such as (-16, -7)).
 """
+
 from __future__ import annotations
 
 from contextlib import nullcontext
@@ -50,8 +51,8 @@ BLAS_THREADS = 1
 BIAS_PENALTIES = ("free", "penalised")
 # select_ridge's default grid: 0 and the decades 1e-8 ... 1e2 (the states are in [-1, 1],
 # so Z^T Z grows with the sample count: 1e2 on a few hundred samples is already strong).
-RIDGE_GRID = (0.0,) + tuple(10.0 ** k for k in range(-8, 3))
-CV_FOLDS = 5             # contiguous time blocks of select_ridge's cross-validation
+RIDGE_GRID = (0.0,) + tuple(10.0**k for k in range(-8, 3))
+CV_FOLDS = 5  # contiguous time blocks of select_ridge's cross-validation
 # Steps a controller's reservoir holds its first input before the first command (0.8 ** 100
 # = 2e-10: at the thesis' damping the zero start is forgotten to rounding).
 WARMUP_STEPS = 100
@@ -80,14 +81,17 @@ class Reservoir:
     seed: int | None = field(default=None, compare=False)
 
     @classmethod
-    def random(cls, n: int = 100, density: float = 0.1, spectral_radius: float = 0.9, n_inputs: int = 8,
-               seed: int = 0) -> "Reservoir":
+    def random(
+        cls, n: int = 100, density: float = 0.1, spectral_radius: float = 0.9, n_inputs: int = 8, seed: int = 0
+    ) -> "Reservoir":
         """Thesis §2.3.4 / §4.3.2, all numbers from np.random.default_rng(seed): first W_in
         (N, n_inputs) U[-1, 1], then the (N, N) mask rng.random < density, then the (N, N)
         values U[-0.5, 0.5]; W = mask * values scaled to the spectral radius."""
         if not (isinstance(n, (int, np.integer)) and n >= 1) or not (0 <= density <= 1) or not (spectral_radius >= 0):
-            raise ValueError(f"reservoir needs n >= 1, density in [0, 1], spectral_radius >= 0; "
-                             f"got {n}, {density}, {spectral_radius}")
+            raise ValueError(
+                f"reservoir needs n >= 1, density in [0, 1], spectral_radius >= 0; "
+                f"got {n}, {density}, {spectral_radius}"
+            )
         if not (isinstance(n_inputs, (int, np.integer)) and n_inputs >= 1):
             raise ValueError(f"reservoir needs n_inputs >= 1, got {n_inputs!r}")
         rng = np.random.default_rng(seed)
@@ -118,8 +122,9 @@ class Reservoir:
         return float(np.abs(np.linalg.eigvals(self.w)).max()) if self.w.any() else 0.0
 
     def meta(self) -> dict:
-        return dict(n=self.n, n_inputs=self.n_inputs, density=self.density, spectral_radius=self.spectral_radius,
-                    seed=self.seed)
+        return dict(
+            n=self.n, n_inputs=self.n_inputs, density=self.density, spectral_radius=self.spectral_radius, seed=self.seed
+        )
 
 
 def esn_step(res: Reservoir, x, u) -> np.ndarray:
@@ -161,10 +166,11 @@ def _stepper(res, engine):
         return np.zeros(n) if x0 is None else np.array(x0, dtype=float).reshape(n)
 
     def states(U, out):
-        return np.empty((len(U), n)) if out is None else out[:len(U)]
+        return np.empty((len(U), n)) if out is None else out[: len(U)]
 
     def product_loop(w):
         """One step at a time, W x by w's own product (scipy's CSR or BLAS for a dense W)."""
+
         def run(U, x0=None, out=None):
             drive, x, X = U @ res.w_in.T, start(x0), states(U, out)
             for t in range(len(U)):
@@ -173,11 +179,14 @@ def _stepper(res, engine):
                 np.tanh(z, out=X[t])
                 x = X[t]
             return X
+
         return run
 
-    if not res.w.any():                    # reactive ESN (density 0): no recurrence
+    if not res.w.any():  # reactive ESN (density 0): no recurrence
+
         def run(U, x0=None, out=None):
             return np.tanh(U @ res.w_in.T, out=states(U, out))
+
         return run
     sparse = np.count_nonzero(res.w) <= SPARSE_FRACTION * n * n
     if engine == "auto":
@@ -186,16 +195,19 @@ def _stepper(res, engine):
             engine = "numba" if _importable("numba") else "scipy" if _importable("scipy.sparse") else "numpy"
     if engine == "numba":
         from . import _esn_numba as nb
+
         order, off, cols, val = nb.jagged(res.w)
-        w_in = np.ascontiguousarray(res.w_in[order])          # drive in the jagged order
+        w_in = np.ascontiguousarray(res.w_in[order])  # drive in the jagged order
 
         def run(U, x0=None, out=None):
             X = states(U, out)
             nb.run_jagged(order, off, cols, val, U @ w_in.T, start(x0)[order], X, n <= nb.STACK_MAX)
             return X
+
         return run
     if engine == "scipy":
         import scipy.sparse
+
         return product_loop(scipy.sparse.csr_array(res.w))
     if sparse:
         # A sparse W without numba or scipy: W x by a gather and a segment sum over the
@@ -216,8 +228,9 @@ def _stepper(res, engine):
                 np.tanh(z, out=X[t])
                 x = X[t]
             return X
+
         return run
-    return product_loop(res.w)             # a dense W: numpy's BLAS
+    return product_loop(res.w)  # a dense W: numpy's BLAS
 
 
 _IMPORTABLE: dict[str, bool] = {}
@@ -242,8 +255,7 @@ def _episodes(states, Y):
     return S, Ys
 
 
-def normal_equations(states, Y, washout: int = 0, bias: bool = True, targets: str = "linear",
-                     chunk: int = 16384):
+def normal_equations(states, Y, washout: int = 0, bias: bool = True, targets: str = "linear", chunk: int = 16384):
     """(A, B, count): A = Z^T Z, B = Z^T T accumulated in float64 over the episodes (after
     dropping `washout` rows of each), Z = [X, 1] (bias) or X, T = Y or atanh(Y)."""
     if targets not in ("linear", "atanh"):
@@ -272,7 +284,7 @@ def normal_equations(states, Y, washout: int = 0, bias: bool = True, targets: st
         if targets == "atanh":
             Yk = np.arctanh(np.clip(Yk, -ATANH_CLIP, ATANH_CLIP))
         for s in range(0, len(X), chunk):
-            _accumulate(A, B, X[s:s + chunk], Yk[s:s + chunk], bias)
+            _accumulate(A, B, X[s : s + chunk], Yk[s : s + chunk], bias)
         count += len(X)
     if count == 0:
         raise ValueError(f"no samples left after a washout of {washout} steps")
@@ -314,7 +326,7 @@ def _solve_centred(A, B, ridge):
     mx, my = A[-1, :-1] / n, B[-1] / n
     C = A[:-1, :-1] - n * np.outer(mx, mx)
     D = B[:-1] - n * np.outer(mx, my)
-    W = _solve(C + ridge * np.eye(len(C)), D)              # (n_out, m - 1)
+    W = _solve(C + ridge * np.eye(len(C)), D)  # (n_out, m - 1)
     return np.ascontiguousarray(np.concatenate([W, (my - W @ mx)[:, None]], axis=1))
 
 
@@ -337,8 +349,15 @@ def _free_bias(bias_penalty, bias):
     return bool(bias) and bias_penalty == "free"
 
 
-def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
-                targets: str = "linear", bias_penalty: str = "free") -> np.ndarray:
+def fit_readout(
+    states,
+    Y,
+    washout: int = 0,
+    ridge: float = 0.0,
+    bias: bool = True,
+    targets: str = "linear",
+    bias_penalty: str = "free",
+) -> np.ndarray:
     """Readout W_out (n_outputs, N + 1) (bias last; (n_outputs, N) with bias=False) by linear
     regression of Y (or atanh(Y), |Y| clipped to ATANH_CLIP) on the states after `washout`
     rows; ridge adds ridge to the diagonal of Z^T Z for every weight, and for the bias too
@@ -351,9 +370,19 @@ def fit_readout(states, Y, washout: int = 0, ridge: float = 0.0, bias: bool = Tr
         return solve_readout(A, B, ridge, free)
 
 
-def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias: bool = True,
-               targets: str = "linear", readout_inputs: bool = False, chunk: int = 4096,
-               bias_penalty: str = "free", warmup: int = 0) -> np.ndarray:
+def fit_driven(
+    res: Reservoir,
+    U,
+    Y,
+    washout: int = 0,
+    ridge: float = 0.0,
+    bias: bool = True,
+    targets: str = "linear",
+    readout_inputs: bool = False,
+    chunk: int = 4096,
+    bias_penalty: str = "free",
+    warmup: int = 0,
+) -> np.ndarray:
     """W_out fitted to the states of the reservoir driven by U (an array (T, n_inputs) or a
     list of episodes, each from a zero state), as fit_readout(run_states(...)) would, but
     without keeping the states: they are computed chunk by chunk, and each chunk's Z^T Z and
@@ -364,6 +393,7 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
     starts from warm_state(res, its first input, warmup) instead of zero. Equal to
     fit_readout(run_states(...)) to rounding."""
     from concurrent.futures import ThreadPoolExecutor
+
     free = _free_bias(bias_penalty, bias)
     _check_warmup(warmup)
     if targets not in ("linear", "atanh"):
@@ -393,7 +423,7 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
             y = y[:, None] if y.ndim == 1 else y
             if y.ndim != 2 or len(y) != len(u):
                 raise ValueError(f"targets of episode {k} must have shape ({len(u)}, n_outputs), got {y.shape}")
-            if A is None or B is None:                       # set together, on the first episode
+            if A is None or B is None:  # set together, on the first episode
                 m = n + (1 if bias else 0)
                 A, B = np.zeros((m, m)), np.zeros((m, y.shape[1]))
             elif y.shape[1] != B.shape[1]:
@@ -402,15 +432,15 @@ def fit_driven(res: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, bias:
                 y = np.arctanh(np.clip(y, -ATANH_CLIP, ATANH_CLIP))
             x = warm_state(res, u[0], warmup) if warmup and len(u) else None
             for a in range(0, len(u), chunk):
-                X = run(u[a:a + chunk], x, out=bufs[turn])
+                X = run(u[a : a + chunk], x, out=bufs[turn])
                 x = X[-1].copy()
-                lo = max(0, washout - a)             # rows of the washout in this chunk
+                lo = max(0, washout - a)  # rows of the washout in this chunk
                 if lo >= len(X):
                     continue
-                Z = np.concatenate([X[lo:], u[a + lo:a + chunk]], axis=1) if readout_inputs else X[lo:]
+                Z = np.concatenate([X[lo:], u[a + lo : a + chunk]], axis=1) if readout_inputs else X[lo:]
                 if pending is not None:
-                    pending.result()                 # the other buffer is free again
-                pending = pool.submit(_accumulate, A, B, Z, y[a + lo:a + chunk], bias)
+                    pending.result()  # the other buffer is free again
+                pending = pool.submit(_accumulate, A, B, Z, y[a + lo : a + chunk], bias)
                 turn = 1 - turn
                 count += len(Z)
         if pending is not None:
@@ -448,8 +478,13 @@ class RidgeSelection:
     folds: int
 
     def meta(self) -> dict:
-        return dict(ridge=float(self.ridge), ridge_selection="blocked-cv", ridge_grid=[float(r) for r in self.grid],
-                    ridge_val_mse=[float(e) for e in self.val_mse], ridge_folds=int(self.folds))
+        return dict(
+            ridge=float(self.ridge),
+            ridge_selection="blocked-cv",
+            ridge_grid=[float(r) for r in self.grid],
+            ridge_val_mse=[float(e) for e in self.val_mse],
+            ridge_folds=int(self.folds),
+        )
 
 
 def blocked_folds(n: int, folds: int) -> list:
@@ -459,9 +494,18 @@ def blocked_folds(n: int, folds: int) -> list:
     return np.array_split(np.arange(n), folds)
 
 
-def select_ridge(res: Reservoir, U, Y, grid=RIDGE_GRID, folds: int = CV_FOLDS, washout: int = 0,
-                 targets: str = "atanh", readout_inputs: bool = False, bias_penalty: str = "free",
-                 warmup: int = 0) -> RidgeSelection:
+def select_ridge(
+    res: Reservoir,
+    U,
+    Y,
+    grid=RIDGE_GRID,
+    folds: int = CV_FOLDS,
+    washout: int = 0,
+    targets: str = "atanh",
+    readout_inputs: bool = False,
+    bias_penalty: str = "free",
+    warmup: int = 0,
+) -> RidgeSelection:
     """The ridge of `grid` whose readout predicts held-out time blocks of the training data
     best: the states of every episode (from its start, as fit_driven runs them) are
     concatenated in time and cut into `folds` contiguous blocks; each block is predicted
@@ -524,24 +568,40 @@ class KeySelection:
     folds: int
 
     def meta(self) -> dict:
-        return dict(ridge=float(self.ridge), ridge_selection="blocked-cv-key-accuracy",
-                    ridge_grid=[float(r) for r in self.grid],
-                    ridge_val_key_accuracy=[float(a) for a in self.val_accuracy], ridge_folds=int(self.folds))
+        return dict(
+            ridge=float(self.ridge),
+            ridge_selection="blocked-cv-key-accuracy",
+            ridge_grid=[float(r) for r in self.grid],
+            ridge_val_key_accuracy=[float(a) for a in self.val_accuracy],
+            ridge_folds=int(self.folds),
+        )
 
 
 def one_hot(labels, n_keys: int) -> np.ndarray:
     """(T, n_keys) targets: 1 in column labels[t], 0 elsewhere."""
     labels = np.asarray(labels)
-    if labels.ndim != 1 or labels.dtype.kind not in "iu" or (len(labels) and not
-                                                               (0 <= labels.min() and labels.max() < n_keys)):
+    if (
+        labels.ndim != 1
+        or labels.dtype.kind not in "iu"
+        or (len(labels) and not (0 <= labels.min() and labels.max() < n_keys))
+    ):
         raise ValueError(f"key labels must be integers in [0, {n_keys}), got {labels!r}")
     out = np.zeros((len(labels), n_keys))
     out[np.arange(len(labels)), labels] = 1.0
     return out
 
 
-def select_key_ridge(res: Reservoir, U, labels, n_keys: int, grid=RIDGE_GRID, folds: int = CV_FOLDS,
-                     washout: int = 0, bias_penalty: str = "free", warmup: int = 0) -> KeySelection:
+def select_key_ridge(
+    res: Reservoir,
+    U,
+    labels,
+    n_keys: int,
+    grid=RIDGE_GRID,
+    folds: int = CV_FOLDS,
+    washout: int = 0,
+    bias_penalty: str = "free",
+    warmup: int = 0,
+) -> KeySelection:
     """select_ridge for a key readout: labels (an integer array per episode, or one array)
     name each sample's key; the readout of one-hot targets is fitted on all blocks but one,
     and the grid value whose argmax names the held-out blocks' keys most often wins (the
@@ -606,8 +666,10 @@ class ESNModel:
         if self.keys is not None:
             keys = np.asarray(self.keys, dtype=float)
             if keys.ndim != 2 or keys.shape[0] != w_out.shape[0] or not np.isfinite(keys).all():
-                raise ValueError(f"keys must be finite with shape ({w_out.shape[0]}, n_outputs), one per readout "
-                                 f"row, got {keys.shape}")
+                raise ValueError(
+                    f"keys must be finite with shape ({w_out.shape[0]}, n_outputs), one per readout "
+                    f"row, got {keys.shape}"
+                )
             object.__setattr__(self, "keys", keys)
 
     @property
@@ -662,27 +724,65 @@ class ESNModel:
         return warm_state(self.reservoir, u0, self.warmup)
 
     @classmethod
-    def fit(cls, reservoir: Reservoir, U, Y, washout: int = 0, ridge: float = 0.0, targets: str = "atanh",
-            readout_inputs: bool = False, bias_penalty: str = "free", warmup: int = 0) -> "ESNModel":
+    def fit(
+        cls,
+        reservoir: Reservoir,
+        U,
+        Y,
+        washout: int = 0,
+        ridge: float = 0.0,
+        targets: str = "atanh",
+        readout_inputs: bool = False,
+        bias_penalty: str = "free",
+        warmup: int = 0,
+    ) -> "ESNModel":
         """Drive the reservoir with U (or each episode of a list, each from its start state:
         zeros, or warm on its first input with warmup), fit the readout (atanh targets ->
         tanh outputs; linear targets -> linear outputs); fit_driven: the states are never
         all in memory, the fit overlaps the run."""
-        w_out = fit_driven(reservoir, U, Y, washout=washout, ridge=ridge, bias=True, targets=targets,
-                           readout_inputs=readout_inputs, bias_penalty=bias_penalty, warmup=warmup)
+        w_out = fit_driven(
+            reservoir,
+            U,
+            Y,
+            washout=washout,
+            ridge=ridge,
+            bias=True,
+            targets=targets,
+            readout_inputs=readout_inputs,
+            bias_penalty=bias_penalty,
+            warmup=warmup,
+        )
         return cls(reservoir, w_out, "tanh" if targets == "atanh" else "linear", readout_inputs, warmup)
 
     @classmethod
-    def fit_keys(cls, reservoir: Reservoir, U, labels, keys, washout: int = 0, ridge: float = 0.0,
-                 bias_penalty: str = "free", warmup: int = 0) -> "ESNModel":
+    def fit_keys(
+        cls,
+        reservoir: Reservoir,
+        U,
+        labels,
+        keys,
+        washout: int = 0,
+        ridge: float = 0.0,
+        bias_penalty: str = "free",
+        warmup: int = 0,
+    ) -> "ESNModel":
         """A key readout: one linear output per row of keys (K, n_outputs), fitted by ridge
         regression to one-hot targets of labels (an integer array per episode of U, the key
         index of each sample); the model outputs the key of the largest output."""
         keys = np.asarray(keys, dtype=float)
         Us = [U] if isinstance(U, np.ndarray) else list(U)
         Ls = [labels] if isinstance(U, np.ndarray) else list(labels)
-        w_out = fit_driven(reservoir, Us, [one_hot(lab, len(keys)) for lab in Ls], washout=washout, ridge=ridge,
-                           bias=True, targets="linear", bias_penalty=bias_penalty, warmup=warmup)
+        w_out = fit_driven(
+            reservoir,
+            Us,
+            [one_hot(lab, len(keys)) for lab in Ls],
+            washout=washout,
+            ridge=ridge,
+            bias=True,
+            targets="linear",
+            bias_penalty=bias_penalty,
+            warmup=warmup,
+        )
         return cls(reservoir, w_out, "linear", False, warmup, keys)
 
     def save(self, path, **meta):
@@ -691,8 +791,14 @@ class ESNModel:
         caller's keys; a key readout adds the array keys and meta readout "key", n_keys
         (a file without them is a regression readout, as every earlier file)."""
         from .model_io import save_model
-        base = dict(self.reservoir.meta(), n_outputs=self.n_outputs, out_activation=self.out_activation,
-                    readout_inputs=bool(self.readout_inputs), warmup_steps=self.warmup)
+
+        base = dict(
+            self.reservoir.meta(),
+            n_outputs=self.n_outputs,
+            out_activation=self.out_activation,
+            readout_inputs=bool(self.readout_inputs),
+            warmup_steps=self.warmup,
+        )
         arrays = dict(w_in=self.reservoir.w_in, w=self.reservoir.w, w_out=self.w_out)
         if self.keys is not None:
             arrays["keys"] = self.keys
@@ -705,11 +811,18 @@ class ESNModel:
         `missing_warmup` for a file without the key (one fitted from zero states: 0 runs it
         as it was fitted, a controller takes WARMUP_STEPS to start without a jolt)."""
         from .model_io import ModelFileError, load_model
+
         _check_warmup(missing_warmup)
         _, a, meta = load_model(path, expect_kind="esn", expect_inputs=expect_inputs)
         res = Reservoir(a["w_in"], a["w"], meta.get("density"), meta.get("spectral_radius"), meta.get("seed"))
         warmup = meta.get("warmup_steps", missing_warmup)
         if not (isinstance(warmup, int) and not isinstance(warmup, bool) and warmup >= 0):
             raise ModelFileError(f"{path}: meta key 'warmup_steps' must be an integer >= 0, got {warmup!r}")
-        return cls(res, a["w_out"], meta.get("out_activation", "tanh"), bool(meta.get("readout_inputs", False)),
-                   warmup, a.get("keys")), meta
+        return cls(
+            res,
+            a["w_out"],
+            meta.get("out_activation", "tanh"),
+            bool(meta.get("readout_inputs", False)),
+            warmup,
+            a.get("keys"),
+        ), meta

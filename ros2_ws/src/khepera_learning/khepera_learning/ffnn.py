@@ -18,6 +18,7 @@ delta_j x_i); one iteration is one pass over all samples in a fresh random order
 randomly in each training step until all samples are selected once, and the process is
 repeated").
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -98,7 +99,7 @@ class FFNN:
         """Views (out, in + 1) into genome: each row a unit's input weights then its bias."""
         mats, start = [], 0
         for o, i in self.layer_shapes:
-            mats.append(genome[start:start + o * (i + 1)].reshape(o, i + 1))
+            mats.append(genome[start : start + o * (i + 1)].reshape(o, i + 1))
             start += o * (i + 1)
         return mats
 
@@ -116,8 +117,9 @@ class FFNN:
         for k, ((W, b), (o, i)) in enumerate(zip(layers, self.layer_shapes)):
             W, b = np.asarray(W, dtype=float), np.asarray(b, dtype=float)
             if W.shape != (o, i) or b.shape != (o,):
-                raise ValueError(f"layer {k} of {self.describe()} needs W {(o, i)} and b {(o,)}, "
-                                 f"got {W.shape} and {b.shape}")
+                raise ValueError(
+                    f"layer {k} of {self.describe()} needs W {(o, i)} and b {(o,)}, got {W.shape} and {b.shape}"
+                )
             parts.append(np.column_stack([W, b]).ravel())
         return np.concatenate(parts)
 
@@ -131,8 +133,10 @@ class FFNN:
         single = X.ndim == 1
         X2 = X[None, :] if single else X
         if X2.ndim != 2 or X2.shape[1] != self.n_inputs:
-            raise ValueError(f"{what} must have shape (B, {self.n_inputs}) or ({self.n_inputs},) for "
-                             f"{self.describe()}, got {X.shape}")
+            raise ValueError(
+                f"{what} must have shape (B, {self.n_inputs}) or ({self.n_inputs},) for "
+                f"{self.describe()}, got {X.shape}"
+            )
         return X2, single
 
     def _out(self, z):
@@ -163,12 +167,13 @@ class FFNN:
             raise ValueError(f"genomes must have shape (G, {self.n_weights}) for {self.describe()}, got {G.shape}")
         X2, _ = self._inputs(X)
         if len(X2) != len(G):
-            raise ValueError(f"inputs must have shape ({len(G)}, {self.n_inputs}) for {len(G)} genomes, "
-                             f"got {np.shape(X)}")
+            raise ValueError(
+                f"inputs must have shape ({len(G)}, {self.n_inputs}) for {len(G)} genomes, got {np.shape(X)}"
+            )
         a, start = X2, 0
         shapes = self.layer_shapes
         for k, (o, i) in enumerate(shapes):
-            m = G[:, start:start + o * (i + 1)].reshape(len(G), o, i + 1)
+            m = G[:, start : start + o * (i + 1)].reshape(len(G), o, i + 1)
             start += o * (i + 1)
             z = np.einsum("boi,bi->bo", m[:, :, :i], a) + m[:, :, i]
             a = self._out(z) if k == len(shapes) - 1 else np.tanh(z)
@@ -217,8 +222,9 @@ def mse(net: FFNN, genome, X, Y) -> float:
     return float(np.mean(e * e))
 
 
-def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: float = LEARNING_RATE, rng=None,
-                   engine: str = "auto"):
+def train_backprop(
+    net: FFNN, genome0, X, Y, iterations: int, learning_rate: float = LEARNING_RATE, rng=None, engine: str = "auto"
+):
     """Online back-propagation (§2.3.3): per iteration one pass over the samples in a fresh
     random order (rng.permutation), the weights changed after each sample by
     -learning_rate * gradient of 0.5 ||f(x) - y||^2 at that sample.
@@ -250,7 +256,7 @@ def train_backprop(net: FFNN, genome0, X, Y, iterations: int, learning_rate: flo
             nb = None
         if nb is not None:
             return _train_numba(nb, net, g, X2, Y2, int(iterations), float(learning_rate), rng)
-    mats = net._augmented(g)            # views: updating them updates g
+    mats = net._augmented(g)  # views: updating them updates g
     L = len(mats)
     tanh_out = net.out_activation == "tanh"
     # a_aug[k]: layer k's input with a trailing 1 (the bias input), preallocated.

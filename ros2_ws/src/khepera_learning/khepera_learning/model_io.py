@@ -14,6 +14,7 @@ Kinds and what load_model checks (README.md, "Model files"):
   neat: arrays as its writer documents; meta n_inputs (checked when present)
 Every error is a ModelFileError whose message starts with the file's path.
 """
+
 from __future__ import annotations
 
 import json
@@ -68,7 +69,7 @@ def save_model(path, kind: str, arrays: dict, meta: dict) -> Path:
         raise ValueError(f"unknown model kind {kind!r}; kinds: {', '.join(KINDS)}")
     if META_ARRAY in arrays:
         raise ValueError(f"array name {META_ARRAY!r} is reserved for the metadata")
-    out: dict = {}              # name -> array (np.savez's keywords)
+    out: dict = {}  # name -> array (np.savez's keywords)
     for name, a in arrays.items():
         a = np.asarray(a)
         if a.dtype.hasobject or a.dtype.kind not in "biuf":
@@ -136,8 +137,11 @@ def load_model(path, expect_kind=None, expect_inputs=None):
     path = Path(path)
     arrays = read_npz(path)
     if META_ARRAY not in arrays:
-        _fail(path, f"missing array {META_ARRAY!r} (not a khepera_learning model file); arrays: "
-                    f"{', '.join(sorted(arrays)) or 'none'}")
+        _fail(
+            path,
+            f"missing array {META_ARRAY!r} (not a khepera_learning model file); arrays: "
+            f"{', '.join(sorted(arrays)) or 'none'}",
+        )
     raw = arrays.pop(META_ARRAY)
     try:
         doc = json.loads(str(raw[()]) if raw.shape == () else "")
@@ -181,6 +185,7 @@ def _shape(path, arrays, name, want):
 
 def _check_ffnn(path, arrays, meta):
     from .ffnn import FFNN
+
     _need(path, arrays, meta, ["genome"], ["n_inputs", "hidden", "n_outputs"])
     try:
         net = FFNN(meta["n_inputs"], meta["hidden"], meta["n_outputs"], meta.get("out_activation", "tanh"))
@@ -245,14 +250,16 @@ def save_ffnn(path, net, genome, **meta) -> Path:
     """An ffnn model file: array genome, meta n_inputs/hidden/n_outputs/out_activation plus
     the caller's meta (e.g. in_scale, out_scale, integer_outputs, topics)."""
     g = net.check_genome(genome)
-    base = dict(n_inputs=net.n_inputs, hidden=list(net.hidden), n_outputs=net.n_outputs,
-                out_activation=net.out_activation)
+    base = dict(
+        n_inputs=net.n_inputs, hidden=list(net.hidden), n_outputs=net.n_outputs, out_activation=net.out_activation
+    )
     return save_model(path, "ffnn", {"genome": g}, {**meta, **base})
 
 
 def load_ffnn(path, expect_inputs=None):
     """(FFNN, genome, meta) from an ffnn model file."""
     from .ffnn import FFNN
+
     _, arrays, meta = load_model(path, expect_kind="ffnn", expect_inputs=expect_inputs)
     net = FFNN(meta["n_inputs"], meta["hidden"], meta["n_outputs"], meta.get("out_activation", "tanh"))
     return net, arrays["genome"].astype(float), meta

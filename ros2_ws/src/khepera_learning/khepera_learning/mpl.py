@@ -21,6 +21,7 @@ What the thesis leaves open, settled here (README.md):
     whose bins differ from the input's) vote instead, by the same vote; exact matches are
     the distance-0 case of the same rule. no_match="zero" outputs zeros instead.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -30,8 +31,8 @@ import numpy as np
 TOLERANCE = 0.1
 NO_MATCH = ("nearest", "zero")
 VOTES = ("majority", "mean")
-VOTE = "majority"            # fit_mpl's default
-FILE_VOTE = "mean"           # a model file without "vote" was written when the mean was the only vote
+VOTE = "majority"  # fit_mpl's default
+FILE_VOTE = "mean"  # a model file without "vote" was written when the mean was the only vote
 # predict() compares chunks of inputs against all rules; this bounds the (chunk, rules, s) array.
 _CHUNK_ELEMENTS = 4_000_000
 
@@ -61,8 +62,10 @@ class MPLModel:
         if o.ndim == 1:
             o = o[:, None]
         if f.ndim != 2 or v.shape != f.shape or o.ndim != 2 or len(o) != len(f) or len(f) == 0:
-            raise ValueError(f"MPL needs features (R, s), values (R, s), outputs (R, n_outputs) with R >= 1; "
-                             f"got {f.shape}, {v.shape}, {o.shape}")
+            raise ValueError(
+                f"MPL needs features (R, s), values (R, s), outputs (R, n_outputs) with R >= 1; "
+                f"got {f.shape}, {v.shape}, {o.shape}"
+            )
         if f.min() < 0 or f.max() >= self.n_inputs:
             raise ValueError(f"MPL features must index inputs in [0, {self.n_inputs})")
         if not (self.tolerance > 0):
@@ -117,43 +120,63 @@ class MPLModel:
         step = max(1, _CHUNK_ELEMENTS // max(1, self.n_rules * self.s))
         classes, onehot = self._classes() if self.vote == "majority" else (None, None)
         for a in range(0, len(X), step):
-            d = self.distances(X[a:a + step])
+            d = self.distances(X[a : a + step])
             dmin = d.min(axis=1, keepdims=True)
             voters = (d == dmin).astype(float)
             if self.vote == "majority":
-                y = classes[np.argmax(voters @ onehot, axis=1)]       # argmax: the first on a tie
+                y = classes[np.argmax(voters @ onehot, axis=1)]  # argmax: the first on a tie
             else:
                 y = voters @ self.outputs / voters.sum(axis=1, keepdims=True)
             if self.no_match == "zero":
                 y[dmin[:, 0] > 0] = 0.0
-            out[a:a + step] = y
-            dist[a:a + step], count[a:a + step] = dmin[:, 0], voters.sum(axis=1)
+            out[a : a + step] = y
+            dist[a : a + step], count[a : a + step] = dmin[:, 0], voters.sum(axis=1)
         return out, dist, count
 
     def save(self, path, **meta):
         """An mpl model file: features, values, outputs; meta n_inputs, s, tolerance,
         no_match, vote, n_outputs plus the caller's keys."""
         from .model_io import save_model
-        base = dict(n_inputs=int(self.n_inputs), s=self.s, tolerance=float(self.tolerance), no_match=self.no_match,
-                    vote=self.vote, n_outputs=self.n_outputs)
-        return save_model(path, "mpl", dict(features=self.features, values=self.values, outputs=self.outputs),
-                          {**self.meta, **meta, **base})
+
+        base = dict(
+            n_inputs=int(self.n_inputs),
+            s=self.s,
+            tolerance=float(self.tolerance),
+            no_match=self.no_match,
+            vote=self.vote,
+            n_outputs=self.n_outputs,
+        )
+        return save_model(
+            path,
+            "mpl",
+            dict(features=self.features, values=self.values, outputs=self.outputs),
+            {**self.meta, **meta, **base},
+        )
 
     @classmethod
     def load(cls, path, expect_inputs=None) -> "MPLModel":
         """The model of an mpl model file (its meta as .meta)."""
         from .model_io import ModelFileError, load_model
+
         _, a, meta = load_model(path, expect_kind="mpl", expect_inputs=expect_inputs)
         try:
-            return cls(a["features"], a["values"], a["outputs"], int(meta["n_inputs"]),
-                       float(meta.get("tolerance", TOLERANCE)), meta.get("no_match", "nearest"), meta,
-                       meta.get("vote", FILE_VOTE))
+            return cls(
+                a["features"],
+                a["values"],
+                a["outputs"],
+                int(meta["n_inputs"]),
+                float(meta.get("tolerance", TOLERANCE)),
+                meta.get("no_match", "nearest"),
+                meta,
+                meta.get("vote", FILE_VOTE),
+            )
         except (TypeError, ValueError) as e:
             raise ModelFileError(f"{path}: not a valid MPL ({e})") from None
 
 
-def fit_mpl(X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: str = "nearest",
-            vote: str = VOTE) -> MPLModel:
+def fit_mpl(
+    X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: str = "nearest", vote: str = VOTE
+) -> MPLModel:
     """One rule per example: s distinct random features (np.random.default_rng(seed)), the
     example's bins on them, and its output."""
     X = np.asarray(X, dtype=float)
@@ -169,6 +192,13 @@ def fit_mpl(X, Y, s: int = 4, seed=0, tolerance: float = TOLERANCE, no_match: st
     # s distinct indices per example: the first s of a random permutation of the D inputs.
     features = np.argsort(rng.random((len(X), D)), axis=1)[:, :s]
     values = quantise(X[np.arange(len(X))[:, None], features], tolerance)
-    return MPLModel(features, values, Y.copy(), D, float(tolerance), no_match,
-                    dict(seed=None if seed is None else int(seed) if np.isscalar(seed) else None),  # type: ignore[arg-type]
-                    vote)
+    return MPLModel(
+        features,
+        values,
+        Y.copy(),
+        D,
+        float(tolerance),
+        no_match,
+        dict(seed=None if seed is None else int(seed) if np.isscalar(seed) else None),  # type: ignore[arg-type]
+        vote,
+    )

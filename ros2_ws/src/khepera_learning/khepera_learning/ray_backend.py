@@ -16,6 +16,7 @@ Ray re-submits the task elsewhere (and re-runs finished tasks whose results were
 node). Exceptions raised by `fn` itself are not retried: the same arguments would raise again;
 they reach the caller as they would locally.
 """
+
 from __future__ import annotations
 
 import logging
@@ -41,8 +42,7 @@ def _import_ray():
     try:
         import ray  # noqa: PLC0415 (optional dependency, imported only when used)
     except ImportError as exc:
-        raise RayBackendError(f"the Ray backend needs Ray, which is not installed ({exc}); "
-                              f"{INSTALL_HINT}") from exc
+        raise RayBackendError(f"the Ray backend needs Ray, which is not installed ({exc}); {INSTALL_HINT}") from exc
     return ray
 
 
@@ -50,12 +50,14 @@ def split_address(address: str) -> Tuple[str, int]:
     """'HOST:PORT' (also '[v6]:PORT', 'ray://HOST:PORT') -> (host, port); ValueError naming it."""
     text = str(address).strip()
     if text.startswith("ray://"):
-        text = text[len("ray://"):]
+        text = text[len("ray://") :]
     host, sep, port = text.rpartition(":")
     host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"cannot parse the Ray head address {address!r}: want HOST:PORT (the port of "
-                         f"`ray start --head --port`) or 'auto'")
+        raise ValueError(
+            f"cannot parse the Ray head address {address!r}: want HOST:PORT (the port of "
+            f"`ray start --head --port`) or 'auto'"
+        )
     return host, int(port)
 
 
@@ -75,8 +77,10 @@ def head_unreachable(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> Option
         with socket.create_connection(cast(Tuple[str, int], infos[0][4][:2]), timeout=timeout_s):
             return None
     except ConnectionRefusedError:
-        return (f"connection refused: nothing listening on port {port} of {host} "
-                f"(is `ray start --head --port {port}` running there?)")
+        return (
+            f"connection refused: nothing listening on port {port} of {host} "
+            f"(is `ray start --head --port {port}` running there?)"
+        )
     except (socket.timeout, TimeoutError):
         return f"timed out after {timeout_s:g} s: no answer from {host} port {port} (a firewall, or the machine is off)"
     except OSError as exc:
@@ -116,15 +120,25 @@ class RayBackend:
     log: where the one-line "connected" message goes (None: silent).
     """
 
-    def __init__(self, address: Optional[str] = None, num_cpus: Optional[int] = None,
-                 cpus_per_task: float = 1, max_retries: int = DEFAULT_MAX_RETRIES,
-                 spread: bool = True, temp_dir: Optional[str] = None, object_store_memory: Optional[int] = None,
-                 log=sys.stderr, init_kwargs: Optional[dict] = None):
+    def __init__(
+        self,
+        address: Optional[str] = None,
+        num_cpus: Optional[int] = None,
+        cpus_per_task: float = 1,
+        max_retries: int = DEFAULT_MAX_RETRIES,
+        spread: bool = True,
+        temp_dir: Optional[str] = None,
+        object_store_memory: Optional[int] = None,
+        log=sys.stderr,
+        init_kwargs: Optional[dict] = None,
+    ):
         if address is not None and (not isinstance(address, str) or not address.strip()):
             raise ValueError(f"Ray address must be 'auto' or HOST:PORT, got {address!r}")
         if address is not None and num_cpus is not None:
-            raise ValueError("num_cpus applies to a Ray started here (address=None); a cluster's "
-                             "nodes set their cores with `ray start --num-cpus`")
+            raise ValueError(
+                "num_cpus applies to a Ray started here (address=None); a cluster's "
+                "nodes set their cores with `ray start --num-cpus`"
+            )
         if num_cpus is not None and int(num_cpus) < 1:
             raise ValueError(f"num_cpus must be >= 1, got {num_cpus!r}")
         if not cpus_per_task > 0:
@@ -140,8 +154,8 @@ class RayBackend:
         self.object_store_memory = object_store_memory
         self.log = log
         self.init_kwargs = dict(init_kwargs or {})
-        self._ray: Any = None       # the ray module once started
-        self._owns_ray = False      # True when this backend called ray.init (so it shuts down)
+        self._ray: Any = None  # the ray module once started
+        self._owns_ray = False  # True when this backend called ray.init (so it shuts down)
         self._remote_call: Any = None
 
     # --- life cycle -------------------------------------------------------------------------
@@ -156,8 +170,9 @@ class RayBackend:
         else:
             if self.address not in (None, "auto"):
                 probe_head(self.address)
-            kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=True,
-                          configure_logging=True, logging_level=logging.WARNING)
+            kwargs: dict[str, Any] = dict(
+                include_dashboard=False, log_to_driver=True, configure_logging=True, logging_level=logging.WARNING
+            )
             if self.address is None:
                 kwargs["num_cpus"] = self.num_cpus
                 if self.temp_dir:
@@ -173,13 +188,11 @@ class RayBackend:
             # environment `ray start` ran in (README).
             saved = os.environ.get("PYTHONPATH")
             if self.address is None:
-                os.environ["PYTHONPATH"] = os.pathsep.join(
-                    p for p in sys.path if p and os.path.isdir(p))
+                os.environ["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
             try:
                 ray.init(address=self.address, **kwargs)
             except (ConnectionError, RuntimeError, ValueError) as exc:
-                where = "a Ray on this machine" if self.address is None else \
-                    f"the Ray cluster at {self.address!r}"
+                where = "a Ray on this machine" if self.address is None else f"the Ray cluster at {self.address!r}"
                 raise RayBackendError(f"could not start or join {where}: {exc}") from exc
             finally:
                 if saved is None:
@@ -195,9 +208,12 @@ class RayBackend:
             res = ray.cluster_resources()
             nodes = sum(1 for n in ray.nodes() if n.get("Alive"))
             where = "Ray started here" if self.address is None else f"Ray cluster {self.address}"
-            print(f"[ray] {where}: {nodes} node(s), {res.get('CPU', 0):g} CPU(s), "
-                  f"{self.cpus_per_task:g} per task, max {self.max_retries} retries",
-                  file=self.log, flush=True)
+            print(
+                f"[ray] {where}: {nodes} node(s), {res.get('CPU', 0):g} CPU(s), "
+                f"{self.cpus_per_task:g} per task, max {self.max_retries} retries",
+                file=self.log,
+                flush=True,
+            )
         return self
 
     def _task_options(self, num_cpus: float) -> dict:
@@ -225,8 +241,7 @@ class RayBackend:
         return f"RayBackend(address={self.address!r}, num_cpus={self.num_cpus!r})"
 
     # --- work ---------------------------------------------------------------------------------
-    def map_unordered(self, fn: Callable, args_list: Iterable[Sequence[Any]]
-                      ) -> Iterator[Tuple[int, Any]]:
+    def map_unordered(self, fn: Callable, args_list: Iterable[Sequence[Any]]) -> Iterator[Tuple[int, Any]]:
         """Yield `(index, fn(*args_list[index]))` for every index, in the order tasks finish."""
         self.start()
         refs = {}
@@ -244,11 +259,15 @@ class RayBackend:
                     index = pending.pop(ref)
                     try:
                         result = ray.get(ref)
-                    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
-                            ray.exceptions.ObjectLostError) as exc:
+                    except (
+                        ray.exceptions.WorkerCrashedError,
+                        ray.exceptions.NodeDiedError,
+                        ray.exceptions.ObjectLostError,
+                    ) as exc:
                         raise RayBackendError(
                             f"task {index} lost its worker {self.max_retries + 1} times "
-                            f"(max_retries={self.max_retries}): {exc}") from exc
+                            f"(max_retries={self.max_retries}): {exc}"
+                        ) from exc
                     yield index, result
         finally:
             # An error or a caller that stopped iterating: don't leave work running.
@@ -258,8 +277,14 @@ class RayBackend:
                 except Exception:  # noqa: BLE001 (best effort: the task may have just finished)
                     pass
 
-    def map_chunks(self, fn: Callable, population, args: Sequence[Any] = (),
-                   n_chunks: Optional[int] = None, cpus_per_chunk: Optional[float] = None):
+    def map_chunks(
+        self,
+        fn: Callable,
+        population,
+        args: Sequence[Any] = (),
+        n_chunks: Optional[int] = None,
+        cpus_per_chunk: Optional[float] = None,
+    ):
         """Evaluate a population split into chunks, one Ray task per chunk, and return the
         per-individual results concatenated in population order.
 
@@ -284,8 +309,9 @@ class RayBackend:
         remote = ray.remote(_call_chunk).options(**self._task_options(per))
         bounds = np.linspace(0, len(population), n_chunks + 1).round().astype(int)
         args_ref = ray.put(tuple(args))  # shared, sent once to each node
-        refs = {remote.remote(fn, population[a:b], args_ref): i
-                for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))}
+        refs = {
+            remote.remote(fn, population[a:b], args_ref): i for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))
+        }
         parts: list[Any] = [None] * n_chunks
         for i, part in self._collect(refs):
             parts[i] = np.asarray(part)

@@ -17,6 +17,7 @@ an error message (``z,...`` or containing "error"/"not found"/"unknown") raises
 ErrorReply; the client resends the command like for any other bad reply (a corrupted
 command is the usual cause) and reports the text when the retries are spent.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,15 +26,15 @@ from dataclasses import dataclass
 
 LINE_END_COMMAND = b"\n"
 LINE_END_REPLY = b"\r\n"
-MAX_LINE_BYTES = 256           # longer than any reply: a line this long without LF is garbage
-ERROR_LETTER = "z"             # the emulator's error line: "z,Command not found"
+MAX_LINE_BYTES = 256  # longer than any reply: a line this long without LF is garbage
+ERROR_LETTER = "z"  # the emulator's error line: "z,Command not found"
 ERROR_WORDS = ("error", "not found", "unknown", "invalid")
 
-INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
-PROXIMITY_MAX = 1023            # 10-bit readings
-SPEED_MAX = 127                 # D,l,r accepts -127..127 pulses per 10 ms
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+PROXIMITY_MAX = 1023  # 10-bit readings
+SPEED_MAX = 127  # D,l,r accepts -127..127 pulses per 10 ms
 PWM_MAX = 255
-KHEPERA_BAUDS = (9600, 19200, 38400, 57600, 115200)   # the robot's start modes (doc/khepera_ii.md)
+KHEPERA_BAUDS = (9600, 19200, 38400, 57600, 115200)  # the robot's start modes (doc/khepera_ii.md)
 # What a serial line may be set to (slower and faster rates for adapters and tests).
 BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)
 
@@ -48,9 +49,9 @@ class CommandSpec:
 
     letter: str
     meaning: str
-    args: tuple = ()           # ((name, lo, hi), ...)
+    args: tuple = ()  # ((name, lo, hi), ...)
     reply: tuple = ()
-    reply_ranges: tuple = ()   # (lo, hi) per integer reply field, () = int32
+    reply_ranges: tuple = ()  # (lo, hi) per integer reply field, () = int32
 
 
 def _int32(name):
@@ -60,28 +61,35 @@ def _int32(name):
 _U16 = (0, 65535)
 _PROX = tuple((0, PROXIMITY_MAX) for _ in range(8))
 
-COMMANDS = {c.letter: c for c in (
-    CommandSpec("A", "set speed PID", (("Kp", 0, 65535), ("Ki", 0, 65535), ("Kd", 0, 65535))),
-    CommandSpec("B", "read BIOS and protocol versions", (), ("s", "s")),
-    CommandSpec("C", "position target, pulses", (_int32("left"), _int32("right"))),
-    CommandSpec("D", "wheel speeds, pulses per 10 ms", (("left", -SPEED_MAX, SPEED_MAX),
-                                                        ("right", -SPEED_MAX, SPEED_MAX))),
-    CommandSpec("E", "read instantaneous speeds", (), ("i", "i"), ((-SPEED_MAX, SPEED_MAX),) * 2),
-    CommandSpec("F", "set position PID", (("Kp", 0, 65535), ("Ki", 0, 65535), ("Kd", 0, 65535))),
-    CommandSpec("G", "set position counters", (_int32("left"), _int32("right"))),
-    CommandSpec("H", "read position counters, pulses", (), ("i", "i")),
-    CommandSpec("I", "read ADC channel (10 bit)", (("channel", 0, 5),), ("i",), ((0, 1023),)),
-    CommandSpec("J", "set speed profile", (("max_left", 0, SPEED_MAX), ("acc_left", 0, 255),
-                                           ("max_right", 0, SPEED_MAX), ("acc_right", 0, 255))),
-    CommandSpec("K", "read motion controller status", (), ("i",) * 6, ((0, 65535),) * 6),
-    CommandSpec("L", "LED n: 0 off, 1 on, 2 toggle", (("led", 0, 1), ("action", 0, 2))),
-    CommandSpec("N", "read proximity sensors", (), ("i",) * 8, _PROX),
-    CommandSpec("O", "read ambient light sensors", (), ("i",) * 8, _PROX),
-    CommandSpec("P", "direct PWM", (("left", -PWM_MAX, PWM_MAX), ("right", -PWM_MAX, PWM_MAX))),
-    CommandSpec("R", "read extension-bus byte", (("address", 0, 255),), ("i",), ((0, 255),)),
-    CommandSpec("T", "turret command", (("turret_id", 0, 31),), ("i", "*")),
-    CommandSpec("W", "write extension-bus byte", (("data", 0, 255), ("address", 0, 255))),
-)}
+COMMANDS = {
+    c.letter: c
+    for c in (
+        CommandSpec("A", "set speed PID", (("Kp", 0, 65535), ("Ki", 0, 65535), ("Kd", 0, 65535))),
+        CommandSpec("B", "read BIOS and protocol versions", (), ("s", "s")),
+        CommandSpec("C", "position target, pulses", (_int32("left"), _int32("right"))),
+        CommandSpec(
+            "D", "wheel speeds, pulses per 10 ms", (("left", -SPEED_MAX, SPEED_MAX), ("right", -SPEED_MAX, SPEED_MAX))
+        ),
+        CommandSpec("E", "read instantaneous speeds", (), ("i", "i"), ((-SPEED_MAX, SPEED_MAX),) * 2),
+        CommandSpec("F", "set position PID", (("Kp", 0, 65535), ("Ki", 0, 65535), ("Kd", 0, 65535))),
+        CommandSpec("G", "set position counters", (_int32("left"), _int32("right"))),
+        CommandSpec("H", "read position counters, pulses", (), ("i", "i")),
+        CommandSpec("I", "read ADC channel (10 bit)", (("channel", 0, 5),), ("i",), ((0, 1023),)),
+        CommandSpec(
+            "J",
+            "set speed profile",
+            (("max_left", 0, SPEED_MAX), ("acc_left", 0, 255), ("max_right", 0, SPEED_MAX), ("acc_right", 0, 255)),
+        ),
+        CommandSpec("K", "read motion controller status", (), ("i",) * 6, ((0, 65535),) * 6),
+        CommandSpec("L", "LED n: 0 off, 1 on, 2 toggle", (("led", 0, 1), ("action", 0, 2))),
+        CommandSpec("N", "read proximity sensors", (), ("i",) * 8, _PROX),
+        CommandSpec("O", "read ambient light sensors", (), ("i",) * 8, _PROX),
+        CommandSpec("P", "direct PWM", (("left", -PWM_MAX, PWM_MAX), ("right", -PWM_MAX, PWM_MAX))),
+        CommandSpec("R", "read extension-bus byte", (("address", 0, 255),), ("i",), ((0, 255),)),
+        CommandSpec("T", "turret command", (("turret_id", 0, 31),), ("i", "*")),
+        CommandSpec("W", "write extension-bus byte", (("data", 0, 255), ("address", 0, 255))),
+    )
+}
 
 
 # --- errors -------------------------------------------------------------------
@@ -243,10 +251,11 @@ def parse_reply(line: bytes, letter: str) -> tuple:
     fields = parts[1:]
     if spec.reply and spec.reply[-1] == "*":
         if len(fields) < len(spec.reply) - 1:
-            raise GarbageReply(f"reply to {letter} has {len(fields)} field(s), expected at least "
-                               f"{len(spec.reply) - 1}: {text!r}")
-        head_fields = fields[:len(spec.reply) - 1]
-        rest = ",".join(fields[len(spec.reply) - 1:])
+            raise GarbageReply(
+                f"reply to {letter} has {len(fields)} field(s), expected at least {len(spec.reply) - 1}: {text!r}"
+            )
+        head_fields = fields[: len(spec.reply) - 1]
+        rest = ",".join(fields[len(spec.reply) - 1 :])
         return tuple(_parse_int(f) for f in head_fields) + (rest,)
     if len(fields) != len(spec.reply):
         raise GarbageReply(f"reply to {letter} has {len(fields)} field(s), expected {len(spec.reply)}: {text!r}")
@@ -299,11 +308,20 @@ class Client:
     transport failed (never retried here: the caller reconnects).
     """
 
-    def __init__(self, transport, retries: int = 3, reply_timeout_s: float = 0.2, reads_per_attempt: int = 3,
-                 stats: LinkStats | None = None, clock=time.monotonic):
+    def __init__(
+        self,
+        transport,
+        retries: int = 3,
+        reply_timeout_s: float = 0.2,
+        reads_per_attempt: int = 3,
+        stats: LinkStats | None = None,
+        clock=time.monotonic,
+    ):
         if retries < 0 or reads_per_attempt < 1 or not reply_timeout_s > 0:
-            raise ValueError(f"need retries >= 0, reads_per_attempt >= 1, reply_timeout_s > 0; got "
-                             f"{retries}, {reads_per_attempt}, {reply_timeout_s}")
+            raise ValueError(
+                f"need retries >= 0, reads_per_attempt >= 1, reply_timeout_s > 0; got "
+                f"{retries}, {reads_per_attempt}, {reply_timeout_s}"
+            )
         self.transport = transport
         self.retries, self.reply_timeout_s, self.reads_per_attempt = retries, reply_timeout_s, reads_per_attempt
         self.stats = stats or LinkStats()

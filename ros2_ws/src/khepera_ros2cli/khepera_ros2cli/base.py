@@ -1,11 +1,12 @@
 """What every `ros2` verb of this package shares: its errors, its hidden node, printing,
 and discovery (ros2cli's --spin-time)."""
+
 from __future__ import annotations
 
 import signal
 
 USAGE_EXIT = 2
-SIGTERM_EXIT = signal.SIGTERM          # ros2cli returns the signal's number when SIGTERM ends a verb
+SIGTERM_EXIT = signal.SIGTERM  # ros2cli returns the signal's number when SIGTERM ends a verb
 
 
 class CliError(RuntimeError):
@@ -18,6 +19,7 @@ class UsageError(CliError):
 
 def _cli(name):
     from .graph import CliNode
+
     return CliNode(name)
 
 
@@ -30,6 +32,7 @@ def _discover(cli, args, snapshot, until=None, minimum=None):
     where given (ros2cli's option), else once `until()` holds (at most the discovery
     limit) and the graph has settled."""
     from .graph import DISCOVERY_MAX_S, DISCOVERY_MIN_S
+
     if getattr(args, "spin_time", None) is not None:
         return cli.settle(snapshot, spin_time=args.spin_time)
     if until is not None:

@@ -21,6 +21,7 @@ others. If the bring-up itself is killed (SIGKILL), each node gets SIGTERM from 
 Exit codes: 0 stopped by Ctrl-C or every node finished cleanly, 1 a node failed,
 2 a bad bring-up file or command line (nothing started).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,7 +37,7 @@ import yaml
 
 from khepera_common import parent_death
 
-KNOWN = {   # label -> (package, executable)
+KNOWN = {  # label -> (package, executable)
     "sim": ("khepera_sim", "sim"),
     "driver": ("khepera_driver", "driver"),
     "emulator": ("khepera_sim", "serial_emulator"),
@@ -49,7 +50,7 @@ KNOWN = {   # label -> (package, executable)
     "foxglove": ("khepera_viz", "foxglove"),
 }
 NODE_KEYS = {"package", "executable", "parameters", "enabled", "namespace", "remappings", "arguments"}
-STOP_GRACE_S = 10.0          # SIGINT, then this long before SIGTERM, and again before SIGKILL
+STOP_GRACE_S = 10.0  # SIGINT, then this long before SIGTERM, and again before SIGKILL
 # What stops the bring-up and its nodes: Ctrl-C, `kill`, and a hang-up (terminal closed,
 # SSH dropped; the nodes, in their own sessions, would not get it themselves).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -62,11 +63,11 @@ class BringupError(ValueError):
 
 def _executable_path(pkg, exe, where):
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
     try:
         prefix = get_package_prefix(pkg)
     except PackageNotFoundError:
-        raise BringupError(f"{where}: package '{pkg}' is not installed (is the workspace built and sourced?)") \
-            from None
+        raise BringupError(f"{where}: package '{pkg}' is not installed (is the workspace built and sourced?)") from None
     path = os.path.join(prefix, "lib", pkg, exe)
     if not os.access(path, os.X_OK):
         libdir = os.path.join(prefix, "lib", pkg)
@@ -88,12 +89,15 @@ def load_bringup(path: str, only=None) -> list[dict]:
     except OSError as exc:
         raise BringupError(f"bring-up file {path}: can't be read ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
-        raise BringupError(f"bring-up file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
-                           f"{exc.start})") from None
+        raise BringupError(
+            f"bring-up file {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})"
+        ) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        raise BringupError(f"bring-up file {path}: not valid YAML"
-                           f"{f' at line {mark.line + 1}' if mark else ''}: {getattr(exc, 'problem', exc)}") from None
+        raise BringupError(
+            f"bring-up file {path}: not valid YAML"
+            f"{f' at line {mark.line + 1}' if mark else ''}: {getattr(exc, 'problem', exc)}"
+        ) from None
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), dict) or not data["nodes"]:
         raise BringupError(f"bring-up file {path}: expected a top-level 'nodes:' mapping of label -> settings")
     unknown_top = set(data) - {"nodes"}
@@ -119,15 +123,16 @@ def load_bringup(path: str, only=None) -> list[dict]:
             continue
         pkg, exe = spec.get("package"), spec.get("executable")
         if (pkg is None or exe is None) and label not in KNOWN:
-            raise BringupError(f"{where}: needs 'package' and 'executable' (labels known without them: "
-                               f"{', '.join(KNOWN)})")
+            raise BringupError(
+                f"{where}: needs 'package' and 'executable' (labels known without them: {', '.join(KNOWN)})"
+            )
         pkg = pkg or KNOWN[label][0]
         exe = exe or KNOWN[label][1]
         params = spec.get("parameters", {}) or {}
         if not isinstance(params, dict) or any(isinstance(v, dict) for v in params.values()):
             raise BringupError(f"{where}.parameters: expected a flat mapping of name -> value")
         empty = [name for name, value in params.items() if value is None]
-        if empty:      # rcl would take `-p world:=null` as the string 'null'
+        if empty:  # rcl would take `-p world:=null` as the string 'null'
             raise BringupError(f"{where}.parameters: {', '.join(empty)} has no value (give one, or leave it out)")
         remaps = spec.get("remappings", {}) or {}
         if not isinstance(remaps, dict):
@@ -135,9 +140,18 @@ def load_bringup(path: str, only=None) -> list[dict]:
         args = spec.get("arguments", []) or []
         if not isinstance(args, list):
             raise BringupError(f"{where}.arguments: expected a list")
-        entries.append(dict(label=label, package=pkg, executable=exe, path=_executable_path(pkg, exe, where),
-                            parameters=params, namespace=spec.get("namespace"), remappings=remaps,
-                            arguments=[str(a) for a in args]))
+        entries.append(
+            dict(
+                label=label,
+                package=pkg,
+                executable=exe,
+                path=_executable_path(pkg, exe, where),
+                parameters=params,
+                namespace=spec.get("namespace"),
+                remappings=remaps,
+                arguments=[str(a) for a in args],
+            )
+        )
     if not entries:
         raise BringupError(f"bring-up file {path}: no node is enabled (use --only LABEL,...)")
     return entries
@@ -169,7 +183,7 @@ class Bringup:
         self.procs = {}
         self._lock = threading.Lock()
         self._stop_requested = False
-        self.stop_signal = None          # the signal that asked us to stop, if one did
+        self.stop_signal = None  # the signal that asked us to stop, if one did
 
     def _write(self, text):
         """Never raises: a closed terminal or pipe must not keep us from stopping the nodes."""
@@ -192,15 +206,28 @@ class Bringup:
         then execs the node (same pid). The kernel sends it when the *thread* that forked the
         child ends, hence children are started from the main thread only."""
         if threading.current_thread() is not threading.main_thread():
-            raise RuntimeError("Bringup.start must run on the main thread: a child's parent-death signal "
-                               "fires when the thread that started it ends")
+            raise RuntimeError(
+                "Bringup.start must run on the main thread: a child's parent-death signal "
+                "fires when the thread that started it ends"
+            )
         for e in self.entries:
             argv = [sys.executable, "-S", "-E", parent_death.__file__, *command_line(e)]
-            env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="1",
-                       **{parent_death.LAUNCHER_ENV: str(os.getpid())})
+            env = dict(
+                os.environ,
+                PYTHONUNBUFFERED="1",
+                RCUTILS_LOGGING_BUFFERED_STREAM="1",
+                **{parent_death.LAUNCHER_ENV: str(os.getpid())},
+            )
             # Own sessions: a Ctrl-C or a hang-up of our terminal reaches us only; we pass it on.
-            p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
-                                 errors="replace", start_new_session=True)
+            p = subprocess.Popen(
+                argv,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                env=env,
+                errors="replace",
+                start_new_session=True,
+            )
             threading.Thread(target=self._pump, args=(e["label"], p.stdout), daemon=True).start()
             self.procs[e["label"]] = p
             self.say(f"started {e['label']} ({e['package']} {e['executable']}) [pid {p.pid}]")
@@ -239,8 +266,10 @@ class Bringup:
                 time.sleep(0.05)
             if sig is not signal.SIGKILL and any(p.poll() is None for _lb, p in running):
                 late = [lb for lb, p in running if p.poll() is None]
-                self.say(f"{', '.join(late)} still running {STOP_GRACE_S:g} s after "
-                         f"{signal.Signals(sig).name}: sending the next signal")
+                self.say(
+                    f"{', '.join(late)} still running {STOP_GRACE_S:g} s after "
+                    f"{signal.Signals(sig).name}: sending the next signal"
+                )
         return {lb: p.wait() for lb, p in self.procs.items()}
 
 
@@ -253,8 +282,12 @@ def _describe(code):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="bringup", description=__doc__.splitlines()[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="bringup",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__,
+    )
     ap.add_argument("file", help="bring-up YAML file")
     ap.add_argument("--only", help="comma-separated labels to start (default: every entry not enabled: false)")
     ap.add_argument("--list", action="store_true", help="print what would start, start nothing")
@@ -284,7 +317,7 @@ def main(argv=None) -> int:
         label, code = first
         run.say(f"{label} {_describe(code)}; stopping the others")
     codes = run.stop_all()
-    time.sleep(0.1)        # let the output pumps print the last lines
+    time.sleep(0.1)  # let the output pumps print the last lines
     if first is None:
         run.say("all stopped: " + ", ".join(f"{lb} {_describe(c)}" for lb, c in codes.items()))
         return 0

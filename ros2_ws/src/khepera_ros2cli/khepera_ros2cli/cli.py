@@ -5,6 +5,7 @@ over; differences are listed in the package README. Exit codes: 0 done, 1 failed
 (e.g. a node that is not there, a refused parameter), 2 bad usage or bad values (a field
 or parameter value that its type can't hold), 15 ended by SIGTERM (ros2cli's code).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,7 +19,7 @@ import time
 from .base import SIGTERM_EXIT, USAGE_EXIT, CliError, UsageError, _cli, _discover, _print
 from .param_verbs import param_describe, param_dump, param_get, param_list, param_load, param_set
 
-BW_WINDOW = 100                        # ros2cli's `topic bw` default window, messages
+BW_WINDOW = 100  # ros2cli's `topic bw` default window, messages
 
 
 # --- topic -----------------------------------------------------------------------------------
@@ -26,21 +27,28 @@ def _qos_for(cli, topic):
     """A subscription QoS compatible with every publisher (ros2cli's choice): reliable and/or
     transient local only when all publishers offer it."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     infos = cli.node.get_publishers_info_by_topic(topic)
     reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=10,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def _resolve_type(cli, topic, given, wait_s=5.0):
     from .messages import get_interface
+
     if given:
         return given, get_interface(given)
     if not cli.wait_until(lambda: cli.topic_types(topic), wait_s):
-        raise CliError(f"WARNING: topic [{topic}] does not appear to be published yet\n"
-                       f"Could not determine the type for the passed topic")
+        raise CliError(
+            f"WARNING: topic [{topic}] does not appear to be published yet\n"
+            f"Could not determine the type for the passed topic"
+        )
     name = cli.topic_types(topic)[0]
     return name, get_interface(name)
 
@@ -64,15 +72,21 @@ def topic_list(args):
 
 def topic_info(args):
     with _cli("topic_info") as cli:
-        _discover(cli, args, lambda: (len(cli.node.get_publishers_info_by_topic(args.topic_name)),
-                                      len(cli.node.get_subscriptions_info_by_topic(args.topic_name))),
-                  until=lambda: cli.topic_types(args.topic_name), minimum=0.5)
+        _discover(
+            cli,
+            args,
+            lambda: (
+                len(cli.node.get_publishers_info_by_topic(args.topic_name)),
+                len(cli.node.get_subscriptions_info_by_topic(args.topic_name)),
+            ),
+            until=lambda: cli.topic_types(args.topic_name),
+            minimum=0.5,
+        )
         types = cli.topic_types(args.topic_name)
         if not types:
             raise CliError(f"Unknown topic '{args.topic_name}'")
         pubs = cli.node.get_publishers_info_by_topic(args.topic_name)
-        subs = [s for s in cli.node.get_subscriptions_info_by_topic(args.topic_name)
-                if not s.node_name.startswith("_")]
+        subs = [s for s in cli.node.get_subscriptions_info_by_topic(args.topic_name) if not s.node_name.startswith("_")]
     _print(f"Type: {types[0]}")
     if args.verbose:
         _print()
@@ -91,17 +105,24 @@ def topic_info(args):
 
 def _endpoint_text(info):
     q = info.qos_profile
-    name = lambda v: getattr(v, "name", str(v)).upper()   # noqa: E731
-    return (f"Node name: {info.node_name}\nNode namespace: {info.node_namespace}\nTopic type: {info.topic_type}\n"
-            f"Endpoint type: {name(info.endpoint_type)}\nQoS profile:\n  Reliability: {name(q.reliability)}\n"
-            f"  History (Depth): {name(q.history)} ({q.depth})\n  Durability: {name(q.durability)}\n")
+    name = lambda v: getattr(v, "name", str(v)).upper()  # noqa: E731
+    return (
+        f"Node name: {info.node_name}\nNode namespace: {info.node_namespace}\nTopic type: {info.topic_type}\n"
+        f"Endpoint type: {name(info.endpoint_type)}\nQoS profile:\n  Reliability: {name(q.reliability)}\n"
+        f"  History (Depth): {name(q.history)} ({q.depth})\n  Durability: {name(q.durability)}\n"
+    )
 
 
 def topic_type(args):
     """Each type of the topic on a line (ros2cli); an unknown topic: exit 1."""
     with _cli("topic_type") as cli:
-        types = _discover(cli, args, lambda: cli.topic_types(args.topic_name),
-                          until=lambda: cli.topic_types(args.topic_name), minimum=0.5)
+        types = _discover(
+            cli,
+            args,
+            lambda: cli.topic_types(args.topic_name),
+            until=lambda: cli.topic_types(args.topic_name),
+            minimum=0.5,
+        )
     if not types:
         raise CliError(f"Unknown topic '{args.topic_name}'")
     for t in types:
@@ -136,23 +157,31 @@ def bandwidth_text(samples, now):
     sizes = [size for _t, size in samples]
     per_s = sum(sizes) / max(now - samples[0][0], 1e-9)
     unit, div = ("B", 1.0) if per_s < 1e3 else ("KB", 1e3) if per_s < 1e6 else ("MB", 1e6)
-    fmt = lambda v: f"{v / div:.2f} {unit}"           # noqa: E731
-    return (f"{fmt(per_s)}/s from {len(sizes)} messages\n"
-            f"\tMessage size mean: {fmt(sum(sizes) / len(sizes))} min: {fmt(min(sizes))} max: {fmt(max(sizes))}")
+    fmt = lambda v: f"{v / div:.2f} {unit}"  # noqa: E731
+    return (
+        f"{fmt(per_s)}/s from {len(sizes)} messages\n"
+        f"\tMessage size mean: {fmt(sum(sizes) / len(sizes))} min: {fmt(min(sizes))} max: {fmt(max(sizes))}"
+    )
 
 
 def topic_bw(args):
     """Received bytes per second over the last `window` messages (serialized sizes),
     reported once a second as ros2cli does."""
     import collections
+
     if args.window < 1:
         raise UsageError(f"ros2 topic bw: --window must be a positive integer, got {args.window}")
     samples = collections.deque(maxlen=args.window)
     with _cli("topic_bw") as cli, contextlib.suppress(KeyboardInterrupt):
         _name, cls = _resolve_type(cli, args.topic, None)
         cli.wait_until(lambda: cli.node.get_publishers_info_by_topic(args.topic), 5.0)
-        cli.node.create_subscription(cls, args.topic, lambda data: samples.append((time.monotonic(), len(data))),
-                                     _qos_for(cli, args.topic), raw=True)
+        cli.node.create_subscription(
+            cls,
+            args.topic,
+            lambda data: samples.append((time.monotonic(), len(data))),
+            _qos_for(cli, args.topic),
+            raw=True,
+        )
         _print(f"Subscribed to [{args.topic}]")
         next_report = time.monotonic() + 1.0
         while True:
@@ -171,13 +200,14 @@ QOS_ARGS = ("qos_profile", "qos_depth", "qos_history", "qos_reliability", "qos_d
 def _qos_from_args(args, default_profile):
     """ros2cli's QoS options: a preset (--qos-profile) with each --qos-* overriding it;
     None where none was given."""
-    from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles, QoSProfile,
-                           QoSReliabilityPolicy)
+    from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSPresetProfiles, QoSProfile, QoSReliabilityPolicy
+
     if all(getattr(args, k, None) is None for k in QOS_ARGS):
         return None
     base = QoSPresetProfiles.get_from_short_key(args.qos_profile or default_profile)
-    profile = QoSProfile(history=base.history, depth=base.depth, reliability=base.reliability,
-                         durability=base.durability)
+    profile = QoSProfile(
+        history=base.history, depth=base.depth, reliability=base.reliability, durability=base.durability
+    )
     if args.qos_history:
         profile.history = QoSHistoryPolicy.get_from_short_key(args.qos_history)
     if args.qos_reliability:
@@ -195,6 +225,7 @@ def _qos_from_args(args, default_profile):
 
 def topic_echo(args):
     from .messages import message_to_yaml
+
     received = [0]
     with _cli("topic_echo") as cli, contextlib.suppress(KeyboardInterrupt):
         _type_name, cls = _resolve_type(cli, args.topic_name, args.message_type)
@@ -209,13 +240,15 @@ def topic_echo(args):
                         raise CliError(f"Invalid field '{args.field}': message has no field '{part}'")
                     msg = getattr(msg, part)
             from .messages import is_message
+
             if is_message(msg):
                 text = message_to_yaml(msg, truncate, args.no_arr, args.no_str, args.flow_style)
             else:
                 import yaml
                 from .messages import _plain
+
                 text = yaml.safe_dump(_plain(msg, truncate, args.no_arr, args.no_str), default_flow_style=False)
-                text = text[:-len("...\n")] if text.endswith("...\n") else text
+                text = text[: -len("...\n")] if text.endswith("...\n") else text
             sys.stdout.write(text + "---\n")
             sys.stdout.flush()
             received[0] += 1
@@ -232,6 +265,7 @@ def topic_echo(args):
 def topic_hz(args):
     """Rate over the last `window` arrivals (receive times), reported once a second."""
     import collections
+
     stamps = collections.deque(maxlen=max(args.window, 1) + 1)
     with _cli("topic_hz") as cli, contextlib.suppress(KeyboardInterrupt):
         _name, cls = _resolve_type(cli, args.topic_name, None)
@@ -253,20 +287,24 @@ def topic_hz(args):
             gaps = [b - a for a, b in zip(window, window[1:])]
             mean = sum(gaps) / len(gaps)
             std = math.sqrt(sum((g - mean) ** 2 for g in gaps) / len(gaps))
-            _print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s "
-                   f"std dev: {std:.5f}s window: {len(window)}")
+            _print(
+                f"average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s "
+                f"std dev: {std:.5f}s window: {len(window)}"
+            )
     return 0
 
 
 def topic_pub(args):
     from .messages import get_interface, message_from_yaml
+
     cls = get_interface(args.message_type)
-    msg = message_from_yaml(cls, args.values)          # every field checked before any node starts
-    _qos_from_args(args, "default")                    # ... and the QoS options
+    msg = message_from_yaml(cls, args.values)  # every field checked before any node starts
+    _qos_from_args(args, "default")  # ... and the QoS options
     with _cli("topic_pub") as cli, contextlib.suppress(KeyboardInterrupt):
         qos = _qos_from_args(args, "default")
         if qos is None:
             from rclpy.qos import QoSPresetProfiles
+
             qos = QoSPresetProfiles.get_from_short_key("default")
         pub = cli.node.create_publisher(cls, args.topic_name, qos)
         times = 1 if args.once else args.times
@@ -291,7 +329,7 @@ def topic_pub(args):
             while time.monotonic() < next_t:
                 cli.spin_once(min(0.05, max(0.0, next_t - time.monotonic())))
         if args.once or times:
-            cli.spin_for(0.3)          # let reliable delivery finish before the participant goes
+            cli.spin_for(0.3)  # let reliable delivery finish before the participant goes
     return 0
 
 
@@ -309,6 +347,7 @@ def node_list(args):
 
 def node_info(args):
     from .graph import split_node_name
+
     full = "/" + args.node_name.lstrip("/")
     with _cli("node_info") as cli:
         if args.spin_time is not None:
@@ -319,15 +358,23 @@ def node_info(args):
         g = cli.node
 
         def snapshot():
-            return (g.get_subscriber_names_and_types_by_node(name, ns),
-                    g.get_publisher_names_and_types_by_node(name, ns),
-                    g.get_service_names_and_types_by_node(name, ns),
-                    g.get_client_names_and_types_by_node(name, ns))
+            return (
+                g.get_subscriber_names_and_types_by_node(name, ns),
+                g.get_publisher_names_and_types_by_node(name, ns),
+                g.get_service_names_and_types_by_node(name, ns),
+                g.get_client_names_and_types_by_node(name, ns),
+            )
 
         subs, pubs, servers, clients = snapshot() if args.spin_time is not None else cli.settle(snapshot, minimum=0.5)
     _print(full)
-    for title, items in (("Subscribers", subs), ("Publishers", pubs), ("Service Servers", servers),
-                         ("Service Clients", clients), ("Action Servers", []), ("Action Clients", [])):
+    for title, items in (
+        ("Subscribers", subs),
+        ("Publishers", pubs),
+        ("Service Servers", servers),
+        ("Service Clients", clients),
+        ("Action Servers", []),
+        ("Action Clients", []),
+    ):
         _print(f"  {title}:")
         for topic, types in sorted(items):
             _print(f"    {topic}: {', '.join(types)}")
@@ -353,12 +400,13 @@ def service_type(args):
 def service_call(args):
     from .messages import get_interface, set_message_fields
     import yaml
+
     srv = get_interface(args.service_type, "srv")
     try:
         values = yaml.safe_load(args.values) if args.values else {}
     except yaml.YAMLError as exc:
         raise UsageError(f"the request values are not valid YAML: {exc}") from None
-    request = set_message_fields(srv.Request(), values or {})     # a bad field: InterfaceError, exit 2
+    request = set_message_fields(srv.Request(), values or {})  # a bad field: InterfaceError, exit 2
     with _cli("service_call") as cli, contextlib.suppress(KeyboardInterrupt):
         client = cli.node.create_client(srv, args.service_name)
         if not client.service_is_ready():
@@ -380,6 +428,7 @@ def service_call(args):
 def _interface_file(name, kind_hint="msg"):
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     from .messages import InterfaceError, split_type
+
     parts = name.strip("/").split("/")
     kinds = [parts[1]] if len(parts) == 3 else ["msg", "srv", "action"]
     pkg, cls = parts[0], parts[-1]
@@ -397,8 +446,23 @@ def _interface_file(name, kind_hint="msg"):
     raise InterfaceError(f"Could not find the interface '{name}'")
 
 
-PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-              "int64", "uint64", "string", "wstring"}
+PRIMITIVES = {
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+}
 
 
 def _expand(text, pkg, indent, no_comments, seen_depth=0):
@@ -432,21 +496,21 @@ INTERFACE_KINDS = (("msg", "Messages"), ("srv", "Services"), ("action", "Actions
 def _interfaces(packages=None):
     """{kind: sorted 'pkg/kind/Name'} from the ament index (rosidl_interfaces resources)."""
     from ament_index_python import get_resource, get_resources
+
     found = {kind: [] for kind, _ in INTERFACE_KINDS}
     for pkg in sorted(packages or get_resources("rosidl_interfaces")):
         content, _path = get_resource("rosidl_interfaces", pkg)
         for line in content.splitlines():
             kind, _, file = line.strip().partition("/")
             stem, dot, ext = file.rpartition(".")
-            if kind in found and dot and ext == kind:      # each interface has .idl and its source file
+            if kind in found and dot and ext == kind:  # each interface has .idl and its source file
                 found[kind].append(f"{pkg}/{kind}/{stem}")
     return {kind: sorted(set(names)) for kind, names in found.items()}
 
 
 def interface_list(args):
     """ros2cli's layout: a heading per kind, each interface indented by four spaces."""
-    only = [k for k, flag in (("msg", args.only_msgs), ("srv", args.only_srvs), ("action", args.only_actions))
-            if flag]
+    only = [k for k, flag in (("msg", args.only_msgs), ("srv", args.only_srvs), ("action", args.only_actions)) if flag]
     found = _interfaces()
     for kind, title in INTERFACE_KINDS:
         if only and kind not in only:
@@ -459,6 +523,7 @@ def interface_list(args):
 
 def interface_packages(args):
     from ament_index_python import get_resources
+
     for pkg in sorted(get_resources("rosidl_interfaces")):
         _print(pkg)
     return 0
@@ -466,6 +531,7 @@ def interface_packages(args):
 
 def interface_package(args):
     from ament_index_python import get_resources
+
     if args.package_name not in get_resources("rosidl_interfaces"):
         raise CliError(f"Unknown package '{args.package_name}'")
     for kind, _title in INTERFACE_KINDS:
@@ -476,6 +542,7 @@ def interface_package(args):
 
 def interface_show(args):
     from .messages import InterfaceError
+
     try:
         path, pkg, _kind = _interface_file(args.type)
     except InterfaceError as exc:
@@ -501,7 +568,7 @@ def _when(ns):
     return time.strftime("%b %d %Y %H:%M:%S", time.localtime(t)) + f".{int(ns % 1_000_000_000 / 1e6):03d} ({t:.9f})"
 
 
-WRITER_NOT_DISTRO = "rosbags"           # what rosbags' writer puts in metadata's ros_distro
+WRITER_NOT_DISTRO = "rosbags"  # what rosbags' writer puts in metadata's ros_distro
 
 
 def _distro(reader):
@@ -518,20 +585,22 @@ def _distro(reader):
 def bag_info(args):
     import pathlib
     from rosbags.rosbag2 import Reader
+
     path = pathlib.Path(args.bag_path)
     if not path.exists():
         raise CliError(f"[ERROR] [ros2bag]: bag {path}: no such file or folder")
     if path.is_dir() and not (path / "metadata.yaml").exists():
-        raise CliError(f"bag {path}: no metadata.yaml (not a bag, or a recording that was killed: "
-                       f"`ros2 run lbd_recorder recover` rebuilds it)")
+        raise CliError(
+            f"bag {path}: no metadata.yaml (not a bag, or a recording that was killed: "
+            f"`ros2 run lbd_recorder recover` rebuilds it)"
+        )
     try:
         reader = Reader(path)
         reader.open()
-    except Exception as exc:           # rosbags raises several types for damaged bags
+    except Exception as exc:  # rosbags raises several types for damaged bags
         raise CliError(f"bag {path} can't be read: {exc}") from None
     try:
-        files = sorted(p.name for p in (path.iterdir() if path.is_dir() else [path])
-                       if p.suffix in (".mcap", ".db3"))
+        files = sorted(p.name for p in (path.iterdir() if path.is_dir() else [path]) if p.suffix in (".mcap", ".db3"))
         size = sum((path / f).stat().st_size if path.is_dir() else path.stat().st_size for f in files)
         storage = "mcap" if any(f.endswith(".mcap") for f in files) else "sqlite3"
         conns = sorted(reader.connections, key=lambda c: c.topic)
@@ -549,8 +618,9 @@ def bag_info(args):
             f"End:               {_when(end)}",
             f"Messages:          {count}",
         ]
-        topic_lines = [f"Topic: {c.topic} | Type: {c.msgtype} | Count: {c.msgcount} | Serialization Format: cdr"
-                       for c in conns]
+        topic_lines = [
+            f"Topic: {c.topic} | Type: {c.msgtype} | Count: {c.msgcount} | Serialization Format: cdr" for c in conns
+        ]
         if topic_lines:
             lines.append(f"Topic information: {topic_lines[0]}")
             lines += [f"                   {t}" for t in topic_lines[1:]]
@@ -567,6 +637,7 @@ def bag_info(args):
 def _run_node(pkg, exe, params: dict, extra=()):
     """exec `ros2 run pkg exe --ros-args -p ...` (signals then reach the node directly)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
     try:
         prefix = get_package_prefix(pkg)
     except PackageNotFoundError:
@@ -593,8 +664,10 @@ def bag_record(args):
     else:
         params["output"] = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
     if args.all:
-        raise CliError("ros2 bag record: -a/--all is not supported by lbd_recorder's recorder; name the topics "
-                       "(its default set is the demonstration topics: run it without topics)")
+        raise CliError(
+            "ros2 bag record: -a/--all is not supported by lbd_recorder's recorder; name the topics "
+            "(its default set is the demonstration topics: run it without topics)"
+        )
     if args.topics:
         params["topics"] = _yaml_list(args.topics)
     if _run_node("lbd_recorder", "record", params) is None:
@@ -613,8 +686,10 @@ def bag_play(args):
     if args.start_offset:
         params["start_offset_s"] = float(args.start_offset)
     if _run_node("lbd_recorder", "replay", params) is None:
-        raise CliError("ros2 bag play: the replay node (lbd_recorder replay) has not landed yet; "
-                       "read bags with lbd_recorder.bag_reader or `ros2 bag info` meanwhile")
+        raise CliError(
+            "ros2 bag play: the replay node (lbd_recorder replay) has not landed yet; "
+            "read bags with lbd_recorder.bag_reader or `ros2 bag info` meanwhile"
+        )
     return 0
 
 
@@ -622,12 +697,14 @@ def bag_play(args):
 def launch(args):
     """`ros2 launch FILE.yaml [--only ...]` or `ros2 launch PKG FILE.yaml` (share/PKG/launch/FILE.yaml)."""
     from . import bringup
+
     rest = list(args.rest)
     target = args.package_or_file
     if target is None:
         raise CliError("usage: ros2 launch [PKG] FILE.yaml [--only LABEL,...] [--list]")
     if not os.path.exists(target) and rest and not rest[0].startswith("-"):
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
         try:
             share = get_package_share_directory(target)
         except PackageNotFoundError:
@@ -636,12 +713,13 @@ def launch(args):
         candidates = [os.path.join(share, "launch", name), os.path.join(share, name)]
         found = [c for c in candidates if os.path.isfile(c)]
         if not found:
-            raise CliError(f"file '{name}' was not found in the share directory of package '{target}' "
-                           f"[{share}]")
+            raise CliError(f"file '{name}' was not found in the share directory of package '{target}' [{share}]")
         target = found[0]
     if target.endswith((".py", ".xml")):
-        raise CliError(f"{target}: launch files in Python or XML need the launch package, which is not "
-                       f"installable here; this ros2 launch starts bring-up YAML files (khepera_ros2cli README)")
+        raise CliError(
+            f"{target}: launch files in Python or XML need the launch package, which is not "
+            f"installable here; this ros2 launch starts bring-up YAML files (khepera_ros2cli README)"
+        )
     return bringup.main([target, *rest])
 
 
@@ -660,33 +738,61 @@ def _strategy_args(parser):
     """ros2cli's discovery options (NodeStrategy): --spin-time waits exactly that long;
     there is no daemon here, so --no-daemon changes nothing, and the graph queries take no
     clock, so --use-sim-time changes nothing either."""
-    parser.add_argument("--spin-time", type=_positive_float, default=None,
-                        help="Spin time in seconds to wait for discovery (default: until the graph settles, 1-5 s)")
+    parser.add_argument(
+        "--spin-time",
+        type=_positive_float,
+        default=None,
+        help="Spin time in seconds to wait for discovery (default: until the graph settles, 1-5 s)",
+    )
     parser.add_argument("--no-daemon", action="store_true", help="Do not spawn nor use an already running daemon")
     parser.add_argument("-s", "--use-sim-time", action="store_true", help=argparse.SUPPRESS)
 
 
 def _timeout_arg(parser):
     from .graph import DISCOVERY_MAX_S
-    parser.add_argument("--timeout", metavar="N", type=_positive_float, default=DISCOVERY_MAX_S,
-                        help="Wait for N seconds until node becomes available (default %(default)s sec)")
+
+    parser.add_argument(
+        "--timeout",
+        metavar="N",
+        type=_positive_float,
+        default=DISCOVERY_MAX_S,
+        help="Wait for N seconds until node becomes available (default %(default)s sec)",
+    )
 
 
-QOS_PROFILES = ["unknown", "default", "system_default", "sensor_data", "services_default", "parameters",
-                "parameter_events", "action_status_default", "best_available"]
+QOS_PROFILES = [
+    "unknown",
+    "default",
+    "system_default",
+    "sensor_data",
+    "services_default",
+    "parameters",
+    "parameter_events",
+    "action_status_default",
+    "best_available",
+]
 
 
 def _qos_args(parser, verb, default_profile):
     """ros2cli's --qos-* options (rclpy's short keys)."""
-    parser.add_argument("--qos-profile", choices=QOS_PROFILES,
-                        help=f"Quality of service preset profile to {verb} with (default: {default_profile})")
-    parser.add_argument("--qos-depth", metavar="N", type=int,
-                        help=f"Queue size setting to {verb} with (overrides depth value of --qos-profile option)")
+    parser.add_argument(
+        "--qos-profile",
+        choices=QOS_PROFILES,
+        help=f"Quality of service preset profile to {verb} with (default: {default_profile})",
+    )
+    parser.add_argument(
+        "--qos-depth",
+        metavar="N",
+        type=int,
+        help=f"Queue size setting to {verb} with (overrides depth value of --qos-profile option)",
+    )
     parser.add_argument("--qos-history", choices=["system_default", "keep_last", "keep_all", "unknown"])
-    parser.add_argument("--qos-reliability", choices=["system_default", "reliable", "best_effort", "unknown",
-                                                      "best_available"])
-    parser.add_argument("--qos-durability", choices=["system_default", "transient_local", "volatile", "unknown",
-                                                     "best_available"])
+    parser.add_argument(
+        "--qos-reliability", choices=["system_default", "reliable", "best_effort", "unknown", "best_available"]
+    )
+    parser.add_argument(
+        "--qos-durability", choices=["system_default", "transient_local", "volatile", "unknown", "best_available"]
+    )
 
 
 def _topic_parser(verbs):
@@ -715,8 +821,13 @@ def _topic_parser(verbs):
     t.add_argument("topic_name")
     t.add_argument("message_type", nargs="?")
     t.add_argument("--once", action="store_true")
-    t.add_argument("--timeout", metavar="N", type=_positive_float, default=None,
-                   help="Set a timeout in seconds for waiting (then exit 0, with or without messages)")
+    t.add_argument(
+        "--timeout",
+        metavar="N",
+        type=_positive_float,
+        default=None,
+        help="Set a timeout in seconds for waiting (then exit 0, with or without messages)",
+    )
     t.add_argument("--field")
     t.add_argument("--full-length", "-f", action="store_true")
     t.add_argument("--truncate-length", "-l", type=int, default=128)
@@ -731,8 +842,13 @@ def _topic_parser(verbs):
     t.set_defaults(func=topic_hz)
     t = topic.add_parser("bw", help="Display bandwidth used by topic")
     t.add_argument("topic")
-    t.add_argument("--window", "-w", type=int, default=BW_WINDOW,
-                   help="maximum window size, in # of messages, for calculating rate (default: %(default)s)")
+    t.add_argument(
+        "--window",
+        "-w",
+        type=int,
+        default=BW_WINDOW,
+        help="maximum window size, in # of messages, for calculating rate (default: %(default)s)",
+    )
     t.set_defaults(func=topic_bw)
     t = topic.add_parser("pub", help="Publish a message to a topic")
     t.add_argument("topic_name")
@@ -872,9 +988,10 @@ def main(argv=None) -> int:
         return USAGE_EXIT
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from .messages import InterfaceError
+
     try:
         return args.func(args) or 0
-    except (UsageError, InterfaceError) as exc:     # the user's input: a bad value, type or file
+    except (UsageError, InterfaceError) as exc:  # the user's input: a bad value, type or file
         print(str(exc), file=sys.stderr, flush=True)
         return USAGE_EXIT
     except CliError as exc:
@@ -882,7 +999,7 @@ def main(argv=None) -> int:
         return 1
     except KeyboardInterrupt:
         return 0
-    except BrokenPipeError:              # `ros2 topic echo ... | head`
+    except BrokenPipeError:  # `ros2 topic echo ... | head`
         try:
             sys.stdout = open(os.devnull, "w")
         except OSError:
@@ -902,6 +1019,7 @@ def _ended_by_sigterm(exc) -> bool:
         return False
     from rclpy.executors import ExternalShutdownException
     from .graph import terminated
+
     return isinstance(exc, ExternalShutdownException) or (isinstance(exc, RuntimeError) and terminated())
 
 

@@ -1,5 +1,6 @@
 """A hidden rclpy node for the command line, and waiting on the ROS graph (there is no
 ros2 daemon here: each command discovers the graph itself)."""
+
 from __future__ import annotations
 
 import os
@@ -10,9 +11,9 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-DISCOVERY_MIN_S = 1.0      # what a fresh participant needs to hear its peers on loopback
-DISCOVERY_STABLE_S = 0.5   # ... and the graph no longer changing for this long
-DISCOVERY_MAX_S = 5.0      # discovery with these pip wheels sometimes stalls ~3 s
+DISCOVERY_MIN_S = 1.0  # what a fresh participant needs to hear its peers on loopback
+DISCOVERY_STABLE_S = 0.5  # ... and the graph no longer changing for this long
+DISCOVERY_MAX_S = 5.0  # discovery with these pip wheels sometimes stalls ~3 s
 
 # Set when SIGTERM arrived while a CliNode was open. rclpy's own handler shuts the context
 # down (whatever rclpy call runs next fails) and then calls this one.
@@ -33,7 +34,7 @@ class CliNode:
     inside it, so the node still closes after the interrupt is swallowed."""
 
     def __init__(self, name="ros2cli"):
-        signal.signal(signal.SIGTERM, lambda _sig, _frame: _SIGTERM.set())   # before rclpy chains to it
+        signal.signal(signal.SIGTERM, lambda _sig, _frame: _SIGTERM.set())  # before rclpy chains to it
         # SIGTERM waits until node and executor exist: half-built, they fail with tracebacks.
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
         try:
@@ -68,8 +69,9 @@ class CliNode:
             self.spin_once(0.05)
         return bool(predicate())
 
-    def settle(self, snapshot, minimum=DISCOVERY_MIN_S, stable=DISCOVERY_STABLE_S, maximum=DISCOVERY_MAX_S,
-               spin_time=None):
+    def settle(
+        self, snapshot, minimum=DISCOVERY_MIN_S, stable=DISCOVERY_STABLE_S, maximum=DISCOVERY_MAX_S, spin_time=None
+    ):
         """Spin until snapshot() stops changing (at least `minimum`, at most `maximum` s);
         `spin_time` (ros2cli's --spin-time) instead spins exactly that long."""
         if spin_time is not None:
@@ -82,8 +84,9 @@ class CliNode:
             now = snapshot()
             if now != last:
                 last, since = now, time.monotonic()
-            elif (time.monotonic() - start >= minimum and time.monotonic() - since >= stable
-                  and self.nodes()):       # an empty graph is more often a slow discovery than the truth
+            elif (
+                time.monotonic() - start >= minimum and time.monotonic() - since >= stable and self.nodes()
+            ):  # an empty graph is more often a slow discovery than the truth
                 break
         return last
 
@@ -113,14 +116,14 @@ class CliNode:
 
     def __exit__(self, exc_type, exc, tb):
         self.close()
-        return False                  # an exception of the block goes on to the caller
+        return False  # an exception of the block goes on to the caller
 
     def close(self):
         """Safe after SIGTERM too (the context is already shut down then)."""
         self.executor.remove_node(self.node)
         self.node.destroy_node()
         rclpy.try_shutdown()
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)     # with no context, SIGTERM ends the process
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # with no context, SIGTERM ends the process
 
 
 def _hidden(name: str) -> bool:

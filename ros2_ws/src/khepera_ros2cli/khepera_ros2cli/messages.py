@@ -1,5 +1,6 @@
 """Messages as YAML and back, the way ros2cli prints and reads them (rosidl_runtime_py's
 message_to_yaml / set_message_fields, which are not on the package index)."""
+
 from __future__ import annotations
 
 import array
@@ -56,14 +57,16 @@ def _plain(value, truncate_length, no_arr, no_str):
         if truncate_length is not None and len(value) > truncate_length:
             return [_plain(v, truncate_length, no_arr, no_str) for v in value[:truncate_length]] + ["..."]
         return [_plain(v, truncate_length, no_arr, no_str) for v in value]
-    if hasattr(value, "item"):              # numpy scalar
+    if hasattr(value, "item"):  # numpy scalar
         return value.item()
     return value
 
 
 def message_to_ordereddict(msg, truncate_length=None, no_arr=False, no_str=False) -> dict:
-    return {field: _plain(getattr(msg, field), truncate_length, no_arr, no_str)
-            for field in msg.get_fields_and_field_types()}
+    return {
+        field: _plain(getattr(msg, field), truncate_length, no_arr, no_str)
+        for field in msg.get_fields_and_field_types()
+    }
 
 
 class _Dumper(yaml.SafeDumper):
@@ -83,8 +86,9 @@ _Dumper.add_representer(float, _float)
 
 def message_to_yaml(msg, truncate_length=128, no_arr=False, no_str=False, flow_style=False) -> str:
     data = message_to_ordereddict(msg, truncate_length, no_arr, no_str)
-    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=flow_style, allow_unicode=True,
-                     width=10000)
+    return yaml.dump(
+        data, Dumper=_Dumper, sort_keys=False, default_flow_style=flow_style, allow_unicode=True, width=10000
+    )
 
 
 FLOAT_TYPES = ("float", "double")
@@ -93,7 +97,7 @@ FLOAT_TYPES = ("float", "double")
 def _element_type(ftype: str) -> str:
     """'sequence<double, 3>' / 'double[9]' / 'double' -> 'double'."""
     if ftype.startswith("sequence<"):
-        return ftype[len("sequence<"):].split(",")[0].rstrip(">").strip()
+        return ftype[len("sequence<") :].split(",")[0].rstrip(">").strip()
     return ftype.split("[")[0]
 
 
@@ -103,16 +107,20 @@ def _is_bool(value) -> bool:
 
 def _as_floats(value):
     """YAML integers for float fields become floats (ros2cli takes `{left: 3}`)."""
+
     def one(v):
         return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
     return [one(v) for v in value] if isinstance(value, (list, tuple)) else one(value)
 
 
 def _as_octets(value):
     """YAML integers 0..255 for octet fields become the one-byte bytes rosidl holds them as;
     anything else is left for the field's check to refuse."""
+
     def one(v):
         return bytes([v]) if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 255 else v
+
     return [one(v) for v in value] if isinstance(value, (list, tuple)) else one(value)
 
 
@@ -130,12 +138,12 @@ def _field_value(msg, key, ftype, value, path):
     if is_message(current):
         return set_message_fields(_checked(type(current)()), value, f"{path}.")
     inner = _element_type(ftype)
-    if "/" in inner:                                     # a sequence or array of messages
+    if "/" in inner:  # a sequence or array of messages
         if not isinstance(value, (list, tuple)):
             raise InterfaceError(f"Failed to populate field '{path}' ({ftype}): expected a list, got {value!r}")
         cls = get_interface(inner if "/msg/" in inner else inner.replace("/", "/msg/"))
         return [set_message_fields(_checked(cls()), v, f"{path}[{i}].") for i, v in enumerate(value)]
-    if inner != "boolean" and _is_bool(value):           # bool is an int to Python, not to ROS
+    if inner != "boolean" and _is_bool(value):  # bool is an int to Python, not to ROS
         raise InterfaceError(f"Failed to populate field '{path}' ({ftype}): got {value!r}, a boolean")
     if inner == "octet":
         return _as_octets(value)
@@ -154,21 +162,23 @@ def set_message_fields(msg, values: dict, where: str = ""):
     if values is None:
         return msg
     if not isinstance(values, dict):
-        raise InterfaceError(f"Failed to populate field '{where.rstrip('.') or type(msg).__name__}': "
-                             f"expected a mapping of fields, got {values!r}")
+        raise InterfaceError(
+            f"Failed to populate field '{where.rstrip('.') or type(msg).__name__}': "
+            f"expected a mapping of fields, got {values!r}"
+        )
     _checked(msg)
     fields = msg.get_fields_and_field_types()
     for key, value in values.items():
         if key not in fields:
-            raise InterfaceError(f"{type(msg).__name__} has no field '{where}{key}' "
-                                 f"(fields: {', '.join(fields)})")
+            raise InterfaceError(f"{type(msg).__name__} has no field '{where}{key}' (fields: {', '.join(fields)})")
         ftype = fields[key]
         value = _field_value(msg, key, ftype, value, f"{where}{key}")
         try:
             setattr(msg, key, value)
         except (AssertionError, TypeError, ValueError, OverflowError) as exc:
-            raise InterfaceError(f"Failed to populate field '{where}{key}' ({ftype}): can't take {value!r}: "
-                                 f"{exc}") from None
+            raise InterfaceError(
+                f"Failed to populate field '{where}{key}' ({ftype}): can't take {value!r}: {exc}"
+            ) from None
     return msg
 
 

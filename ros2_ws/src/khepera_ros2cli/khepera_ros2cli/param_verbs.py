@@ -1,19 +1,21 @@
 """`ros2 param list | get | set | describe | dump | load` (ros2cli's output) over the
 nodes' parameter services."""
+
 from __future__ import annotations
 
 import sys
 
 from .base import CliError, UsageError, _cli, _discover, _print
 
-INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
 
 def _param_call(cli, node, srv_name, srv_type, request, timeout=5.0):
     client = cli.node.create_client(srv_type, f"{node}/{srv_name}")
     if not cli.wait_until(client.service_is_ready, timeout):
-        raise CliError("Node not found" if not cli.wait_for_node(node, 0.1) else
-                       f"node '{node}' offers no {srv_name} service")
+        raise CliError(
+            "Node not found" if not cli.wait_for_node(node, 0.1) else f"node '{node}' offers no {srv_name} service"
+        )
     future = client.call_async(request)
     cli.wait_until(future.done, timeout)
     if not future.done():
@@ -23,28 +25,36 @@ def _param_call(cli, node, srv_name, srv_type, request, timeout=5.0):
 
 def _value_of(pv):
     from rcl_interfaces.msg import ParameterType as T
-    return {T.PARAMETER_BOOL: lambda: pv.bool_value, T.PARAMETER_INTEGER: lambda: pv.integer_value,
-            T.PARAMETER_DOUBLE: lambda: pv.double_value, T.PARAMETER_STRING: lambda: pv.string_value,
-            T.PARAMETER_BYTE_ARRAY: lambda: list(pv.byte_array_value),
-            T.PARAMETER_BOOL_ARRAY: lambda: list(pv.bool_array_value),
-            T.PARAMETER_INTEGER_ARRAY: lambda: list(pv.integer_array_value),
-            T.PARAMETER_DOUBLE_ARRAY: lambda: list(pv.double_array_value),
-            T.PARAMETER_STRING_ARRAY: lambda: list(pv.string_array_value)}.get(pv.type, lambda: None)()
+
+    return {
+        T.PARAMETER_BOOL: lambda: pv.bool_value,
+        T.PARAMETER_INTEGER: lambda: pv.integer_value,
+        T.PARAMETER_DOUBLE: lambda: pv.double_value,
+        T.PARAMETER_STRING: lambda: pv.string_value,
+        T.PARAMETER_BYTE_ARRAY: lambda: list(pv.byte_array_value),
+        T.PARAMETER_BOOL_ARRAY: lambda: list(pv.bool_array_value),
+        T.PARAMETER_INTEGER_ARRAY: lambda: list(pv.integer_array_value),
+        T.PARAMETER_DOUBLE_ARRAY: lambda: list(pv.double_array_value),
+        T.PARAMETER_STRING_ARRAY: lambda: list(pv.string_array_value),
+    }.get(pv.type, lambda: None)()
 
 
 def _get_values(cli, node, names):
     from rcl_interfaces.srv import GetParameters
+
     return _param_call(cli, node, "get_parameters", GetParameters, GetParameters.Request(names=names)).values
 
 
 def _list_names(cli, node):
     from rcl_interfaces.srv import ListParameters
+
     return sorted(_param_call(cli, node, "list_parameters", ListParameters, ListParameters.Request()).result.names)
 
 
 def _node_arg(cli, name, timeout=None):
     """The node's full name once it is discovered (within --timeout s), else 'Node not found'."""
     from .graph import DISCOVERY_MAX_S
+
     full = "/" + name.lstrip("/")
     if not cli.wait_for_node(full, DISCOVERY_MAX_S if timeout is None else timeout):
         raise CliError("Node not found")
@@ -73,9 +83,17 @@ def param_list(args):
     return 0
 
 
-PARAM_LABELS = {1: "Boolean value is:", 2: "Integer value is:", 3: "Double value is:", 4: "String value is:",
-                5: "Byte values are:", 6: "Boolean values are:", 7: "Integer values are:", 8: "Double values are:",
-                9: "String values are:"}
+PARAM_LABELS = {
+    1: "Boolean value is:",
+    2: "Integer value is:",
+    3: "Double value is:",
+    4: "String value is:",
+    5: "Byte values are:",
+    6: "Boolean values are:",
+    7: "Integer values are:",
+    8: "Double values are:",
+    9: "String values are:",
+}
 
 
 def param_get(args):
@@ -96,6 +114,7 @@ def param_get(args):
 def _parameter_value(text: str, current_type: int | None, name: str = ""):
     """YAML text -> ParameterValue (see _to_parameter_value)."""
     import yaml
+
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
@@ -113,8 +132,10 @@ def _check_int64(value, name):
     values = value if isinstance(value, list) else [value]
     for v in values:
         if _is_int(v) and not INT64_MIN <= v <= INT64_MAX:
-            raise UsageError(f"parameter '{name}': {v} is out of range for an integer parameter "
-                             f"(int64: [{INT64_MIN}, {INT64_MAX}])")
+            raise UsageError(
+                f"parameter '{name}': {v} is out of range for an integer parameter "
+                f"(int64: [{INT64_MIN}, {INT64_MAX}])"
+            )
 
 
 def _to_float(value, name):
@@ -128,11 +149,15 @@ def _to_parameter_value(value, current_type: int | None, text: str, name: str = 
     """A YAML value -> ParameterValue; an int given for a double parameter is taken as a
     double, a non-string for a string parameter as its text."""
     from rcl_interfaces.msg import ParameterType as T, ParameterValue
+
     pv = ParameterValue()
     if current_type == T.PARAMETER_DOUBLE and _is_int(value):
         value = _to_float(value, name)
-    if current_type == T.PARAMETER_DOUBLE_ARRAY and isinstance(value, list) and \
-            all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+    if (
+        current_type == T.PARAMETER_DOUBLE_ARRAY
+        and isinstance(value, list)
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
         value = _to_float(value, name)
     if current_type == T.PARAMETER_STRING and not isinstance(value, str):
         value = text
@@ -149,8 +174,11 @@ def _to_parameter_value(value, current_type: int | None, text: str, name: str = 
         pv.type, pv.bool_array_value = T.PARAMETER_BOOL_ARRAY, value
     elif isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
         pv.type, pv.integer_array_value = T.PARAMETER_INTEGER_ARRAY, value
-    elif isinstance(value, list) and value and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                   for v in value):
+    elif (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
         pv.type, pv.double_array_value = T.PARAMETER_DOUBLE_ARRAY, [float(v) for v in value]
     elif isinstance(value, list) and all(isinstance(v, str) for v in value):
         pv.type, pv.string_array_value = T.PARAMETER_STRING_ARRAY, value
@@ -162,14 +190,17 @@ def _to_parameter_value(value, current_type: int | None, text: str, name: str = 
 def param_set(args):
     from rcl_interfaces.msg import Parameter
     from rcl_interfaces.srv import SetParameters
+
     with _cli("param_set") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         current = _get_values(cli, node, [args.parameter_name])
         current_type = current[0].type if current else None
-        param = Parameter(name=args.parameter_name,
-                          value=_parameter_value(args.value, current_type, args.parameter_name))
-        result = _param_call(cli, node, "set_parameters", SetParameters,
-                             SetParameters.Request(parameters=[param])).results[0]
+        param = Parameter(
+            name=args.parameter_name, value=_parameter_value(args.value, current_type, args.parameter_name)
+        )
+        result = _param_call(
+            cli, node, "set_parameters", SetParameters, SetParameters.Request(parameters=[param])
+        ).results[0]
     if result.successful:
         msg = "Set parameter successful"
         if result.reason:
@@ -185,11 +216,12 @@ def param_set(args):
 
 def param_dump(args):
     import yaml
+
     with _cli("param_dump") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         names = _list_names(cli, node)
         values = _get_values(cli, node, names)
-        if len(values) != len(names):     # one is declared without a value: the reply is empty
+        if len(values) != len(names):  # one is declared without a value: the reply is empty
             pairs = [(n, _get_values(cli, node, [n])) for n in names]
             names, values = [n for n, v in pairs if v], [v[0] for n, v in pairs if v]
     data = {node: {"ros__parameters": {n: _value_of(v) for n, v in zip(names, values)}}}
@@ -197,8 +229,18 @@ def param_dump(args):
     return 0
 
 
-PARAM_TYPE_NAMES = {0: "not set", 1: "boolean", 2: "integer", 3: "double", 4: "string", 5: "byte array",
-                    6: "boolean array", 7: "integer array", 8: "double array", 9: "string array"}
+PARAM_TYPE_NAMES = {
+    0: "not set",
+    1: "boolean",
+    2: "integer",
+    3: "double",
+    4: "string",
+    5: "byte array",
+    6: "boolean array",
+    7: "integer array",
+    8: "double array",
+    9: "string array",
+}
 
 
 def _descriptor_lines(d):
@@ -223,12 +265,14 @@ def _descriptor_lines(d):
 
 def param_describe(args):
     from rcl_interfaces.srv import DescribeParameters
+
     with _cli("param_describe") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
-        reply = _param_call(cli, node, "describe_parameters", DescribeParameters,
-                            DescribeParameters.Request(names=args.parameter_names))
+        reply = _param_call(
+            cli, node, "describe_parameters", DescribeParameters, DescribeParameters.Request(names=args.parameter_names)
+        )
         missing = []
-        if len(reply.descriptors) != len(args.parameter_names):   # the node answers none if one is unknown
+        if len(reply.descriptors) != len(args.parameter_names):  # the node answers none if one is unknown
             known = set(_list_names(cli, node))
             missing = [n for n in args.parameter_names if n not in known]
     if missing:
@@ -265,6 +309,7 @@ def _params_file_for(path, node, use_wildcard):
     """The parameters a params file gives `node` (its full name, with or without the leading
     slash, or nested by namespace; '/**' too with --use-wildcard), each error one line."""
     import yaml
+
     try:
         with open(path, encoding="utf-8") as f:
             doc = yaml.safe_load(f)
@@ -284,13 +329,14 @@ def _params_file_for(path, node, use_wildcard):
     if nested is not None and not sections:
         sections.append((node, nested))
     if not sections:
-        raise CliError(f"Param file does not contain parameters for {node}, only for nodes: "
-                       f"{', '.join(map(str, doc))}")
+        raise CliError(f"Param file does not contain parameters for {node}, only for nodes: {', '.join(map(str, doc))}")
     params = {}
     for key, section in sections:
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise UsageError(f"params file {path}: '{key}' has no ros__parameters mapping "
-                             f"(expected the layout `ros2 param dump` writes)")
+            raise UsageError(
+                f"params file {path}: '{key}' has no ros__parameters mapping "
+                f"(expected the layout `ros2 param dump` writes)"
+            )
         params.update(_flatten(section["ros__parameters"]))
     return params
 
@@ -300,16 +346,19 @@ def param_load(args):
     `param load`): one line per parameter, exit 1 if any was refused."""
     from rcl_interfaces.msg import Parameter
     from rcl_interfaces.srv import SetParameters
+
     with _cli("param_load") as cli:
         node = _node_arg(cli, args.node_name, args.timeout)
         given = _params_file_for(args.parameter_file, node, args.use_wildcard)
         names = list(given)
         current = _get_values(cli, node, names)
         types = [v.type for v in current] if len(current) == len(names) else [None] * len(names)
-        params = [Parameter(name=n, value=_to_parameter_value(given[n], t, str(given[n]), n))
-                  for n, t in zip(names, types)]
-        results = _param_call(cli, node, "set_parameters", SetParameters,
-                              SetParameters.Request(parameters=params)).results
+        params = [
+            Parameter(name=n, value=_to_parameter_value(given[n], t, str(given[n]), n)) for n, t in zip(names, types)
+        ]
+        results = _param_call(
+            cli, node, "set_parameters", SetParameters, SetParameters.Request(parameters=params)
+        ).results
     failed = 0
     for name, result in zip(names, results):
         reason = f": {result.reason}" if result.reason else ""

@@ -7,6 +7,7 @@ tracks the encoder speed): wheel odometry can't see it, a compass or landmark ca
 
 State in, state out: pure functions of (disturbance, time, draws).
 """
+
 from __future__ import annotations
 
 import math
@@ -15,7 +16,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-KICK_DRAWS_PER_STEP = 3     # standard normals per robot per step: trigger, heading, slide
+KICK_DRAWS_PER_STEP = 3  # standard normals per robot per step: trigger, heading, slide
 
 
 @dataclass(frozen=True)

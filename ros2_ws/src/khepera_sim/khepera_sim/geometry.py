@@ -3,6 +3,7 @@
 Shared by the IR sensors, the camera, the collision test and the fast batch engine's
 reference tests, so that "what is hit" has one definition.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,6 @@
 """Top-down view of a world, its robots and their trajectories (what the thesis' RSK
 window showed), as an RGB array for the image topic or a PNG file. OpenCV drawing."""
+
 from __future__ import annotations
 
 import pathlib
@@ -32,8 +33,10 @@ class TopView:
         extent = max(x1 - x0, y1 - y0, 1e-9)
         self.scale = min(float(px_per_m), (max_side_px - 2 * MARGIN_PX) / extent)
         self.origin = np.array([x0, y1])
-        self.size = (int(np.ceil((x1 - x0) * self.scale)) + 2 * MARGIN_PX,
-                     int(np.ceil((y1 - y0) * self.scale)) + 2 * MARGIN_PX)
+        self.size = (
+            int(np.ceil((x1 - x0) * self.scale)) + 2 * MARGIN_PX,
+            int(np.ceil((y1 - y0) * self.scale)) + 2 * MARGIN_PX,
+        )
         self._static = None
 
     @property
@@ -63,8 +66,14 @@ class TopView:
         for k, traj in enumerate(trajectories):
             pts = np.asarray(list(traj), dtype=float)
             if len(pts) > 1:
-                cv2.polylines(img, [np.round(self.to_px(pts[:, :2])).astype(np.int32)], False,
-                              TRAIL_COLOURS[k % len(TRAIL_COLOURS)], 1, cv2.LINE_AA)
+                cv2.polylines(
+                    img,
+                    [np.round(self.to_px(pts[:, :2])).astype(np.int32)],
+                    False,
+                    TRAIL_COLOURS[k % len(TRAIL_COLOURS)],
+                    1,
+                    cv2.LINE_AA,
+                )
         for x, y, r, _h, rgb, kind in circles:
             if kind == "robot":
                 continue
@@ -73,7 +82,9 @@ class TopView:
         rad = max(3, int(round(radius_m * self.scale)))
         for pose in poses:
             c = np.round(self.to_px(pose[:2])[0]).astype(int)
-            tip = np.round(self.to_px(np.asarray(pose[:2]) + radius_m * np.array([np.cos(pose[2]), np.sin(pose[2])]))[0])
+            tip = np.round(
+                self.to_px(np.asarray(pose[:2]) + radius_m * np.array([np.cos(pose[2]), np.sin(pose[2])]))[0]
+            )
             cv2.circle(img, tuple(int(v) for v in c), rad, ROBOT, 2, cv2.LINE_AA)
             cv2.line(img, tuple(int(v) for v in c), tuple(int(v) for v in tip.astype(int)), ROBOT, 2, cv2.LINE_AA)
         return img
@@ -83,7 +94,7 @@ class TopView:
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
             written = cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-        except cv2.error as exc:          # e.g. a name without an image extension
+        except cv2.error as exc:  # e.g. a name without an image extension
             raise OSError(f"could not write PNG {path}: {exc.err}") from None
         if not written:
             raise OSError(f"could not write PNG {path}")

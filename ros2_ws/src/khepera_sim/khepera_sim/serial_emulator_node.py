@@ -10,6 +10,7 @@ and, if `path_file` is set, in that file. Every exchange goes to `~/exchange`
 `~/set_connected` (std_srvs/SetBool) pulls the cable (false) and plugs it back (true).
 Fault rates are parameters and can be changed while it runs.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,10 +34,18 @@ from khepera_common.node_params import ParameterError, ParamSpec, declare_all, f
 from .simulator import Simulator
 from .world import load_world
 
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+EVENT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 
 
 def _pose(v):
@@ -48,6 +57,7 @@ def _pose(v):
 def one_of(*options):
     def check(v):
         return None if v in options else f"must be one of {', '.join(repr(o) for o in options)}, got {v!r}"
+
     return check
 
 
@@ -59,7 +69,7 @@ def _non_empty(v):
     return None if v else "must not be empty"
 
 
-PTY_PREFIX = "/dev/pts/"     # what os.openpty()'s slave is called on Linux: the links this emulator makes
+PTY_PREFIX = "/dev/pts/"  # what os.openpty()'s slave is called on Linux: the links this emulator makes
 
 
 def link_path_problem(path: str) -> str | None:
@@ -93,31 +103,43 @@ FAULT_PARAMS = ("drop_rate", "corrupt_rate", "garbage_rate", "wrong_echo_rate", 
 PARAMS = ("drop_rate", "corrupt_rate", "garbage_rate", "wrong_echo_rate", "error_rate", "delay_rate", "delay_s")
 
 PARAMS = [
-    ParamSpec("world", "arena", "bundled world name or path to a world YAML", _non_empty,
-              read_only=True),
-    ParamSpec("seed", 0, "simulator seed (noise)", int_range(0, 2 ** 31 - 1), read_only=True),
-    ParamSpec("start_pose", [], "[] for the world's start, or [x m, y m, theta rad]",
-              _pose, read_only=True, empty_type=Parameter.Type.DOUBLE_ARRAY),
-    ParamSpec("noise", True, "sensor and wheel noise of the simulator (false: exact, for tests)",
-              read_only=True),
+    ParamSpec("world", "arena", "bundled world name or path to a world YAML", _non_empty, read_only=True),
+    ParamSpec("seed", 0, "simulator seed (noise)", int_range(0, 2**31 - 1), read_only=True),
+    ParamSpec(
+        "start_pose",
+        [],
+        "[] for the world's start, or [x m, y m, theta rad]",
+        _pose,
+        read_only=True,
+        empty_type=Parameter.Type.DOUBLE_ARRAY,
+    ),
+    ParamSpec("noise", True, "sensor and wheel noise of the simulator (false: exact, for tests)", read_only=True),
     ParamSpec("ir_floor", 100.0, "IR reading with nothing in range", finite_range(10.0, 200.0), read_only=True),
-    ParamSpec("control_period_s", 0.1, "the robot's simulated time step, stepped in real time, s",
-              finite_range(0.0, 10.0, lo_open=True), read_only=True),
-    ParamSpec("link_path", "", "device link to create ('' = <tmp>/khepera_emulator_<pid>/ttyKH0)", _any,
-              read_only=True),
-    ParamSpec("path_file", "", "file to write the device link path into once it exists ('' = none)", _any,
-              read_only=True),
-    ParamSpec("event_log", "", "append every exchange and event here as JSON lines ('' = none)", _any,
-              read_only=True),
-    ParamSpec("baud", 9600, "the robot's baud rate (pacing and line-settings check)", one_of(*BAUDS),
-              read_only=True),
+    ParamSpec(
+        "control_period_s",
+        0.1,
+        "the robot's simulated time step, stepped in real time, s",
+        finite_range(0.0, 10.0, lo_open=True),
+        read_only=True,
+    ),
+    ParamSpec(
+        "link_path", "", "device link to create ('' = <tmp>/khepera_emulator_<pid>/ttyKH0)", _any, read_only=True
+    ),
+    ParamSpec(
+        "path_file", "", "file to write the device link path into once it exists ('' = none)", _any, read_only=True
+    ),
+    ParamSpec("event_log", "", "append every exchange and event here as JSON lines ('' = none)", _any, read_only=True),
+    ParamSpec("baud", 9600, "the robot's baud rate (pacing and line-settings check)", one_of(*BAUDS), read_only=True),
     ParamSpec("data_bits", 8, "data bits", one_of(5, 6, 7, 8), read_only=True),
     ParamSpec("parity", "N", "parity N/E/O", one_of("N", "E", "O"), read_only=True),
     ParamSpec("stop_bits", 2, "stop bits", one_of(1, 2), read_only=True),
-    ParamSpec("pace", True, "hold to the byte rate of `baud` (false: as fast as the pty goes)",
-              read_only=True),
-    ParamSpec("check_line_settings", True, "answer garbage when the client's baud/bits/parity/stop bits differ",
-              read_only=True),
+    ParamSpec("pace", True, "hold to the byte rate of `baud` (false: as fast as the pty goes)", read_only=True),
+    ParamSpec(
+        "check_line_settings",
+        True,
+        "answer garbage when the client's baud/bits/parity/stop bits differ",
+        read_only=True,
+    ),
     ParamSpec("reply_latency_s", 0.0, "robot processing time before each reply, s", finite_range(0.0, 1.0)),
     ParamSpec("bios_version", "5.02", "B reply, first field", _non_empty, read_only=True),
     ParamSpec("protocol_version", "5.01", "B reply, second field", _non_empty, read_only=True),
@@ -128,11 +150,21 @@ PARAMS = [
     ParamSpec("error_rate", 0.0, "probability that an error line replaces a reply", RATE),
     ParamSpec("delay_rate", 0.0, "probability that a reply comes delay_s late", RATE),
     ParamSpec("delay_s", 0.5, "extra delay of a late reply, s", finite_range(0.0, 60.0)),
-    ParamSpec("fault_seed", 0, "seed of the fault draws", int_range(0, 2 ** 31 - 1), read_only=True),
-    ParamSpec("disconnect_every_s", 0.0, "pull the cable every this many seconds (0 = never)", finite_range(0.0, 3600.0),
-              read_only=True),
-    ParamSpec("disconnect_for_s", 1.0, "how long the cable stays out, s", finite_range(0.0, 3600.0, lo_open=True),
-              read_only=True),
+    ParamSpec("fault_seed", 0, "seed of the fault draws", int_range(0, 2**31 - 1), read_only=True),
+    ParamSpec(
+        "disconnect_every_s",
+        0.0,
+        "pull the cable every this many seconds (0 = never)",
+        finite_range(0.0, 3600.0),
+        read_only=True,
+    ),
+    ParamSpec(
+        "disconnect_for_s",
+        1.0,
+        "how long the cable stays out, s",
+        finite_range(0.0, 3600.0, lo_open=True),
+        read_only=True,
+    ),
 ]
 
 
@@ -142,12 +174,21 @@ class SerialEmulatorNode(Node):
         v = self.values = declare_all(self, PARAMS, self._apply)
         try:
             world = load_world(v["world"])
-            noise = NoiseModel(DEFAULT_NOISE.ir_sd if v["noise"] else 0.0,
-                               DEFAULT_NOISE.wheel_sd_units if v["noise"] else 0.0, v["ir_floor"])
-            sim = Simulator(world, poses=[v["start_pose"]] if v["start_pose"] else None, seed=v["seed"],
-                            noise=noise, speed_limit_units=127, control_period_s=v["control_period_s"])
+            noise = NoiseModel(
+                DEFAULT_NOISE.ir_sd if v["noise"] else 0.0,
+                DEFAULT_NOISE.wheel_sd_units if v["noise"] else 0.0,
+                v["ir_floor"],
+            )
+            sim = Simulator(
+                world,
+                poses=[v["start_pose"]] if v["start_pose"] else None,
+                seed=v["seed"],
+                noise=noise,
+                speed_limit_units=127,
+                control_period_s=v["control_period_s"],
+            )
             faults = FaultConfig(**{k: v[k] for k in FAULT_PARAMS})
-        except ValueError as e:                 # WorldError is a ValueError
+        except ValueError as e:  # WorldError is a ValueError
             raise ParameterError(str(e)) from None
         if v["link_path"]:
             problem = link_path_problem(v["link_path"])
@@ -156,13 +197,25 @@ class SerialEmulatorNode(Node):
         link = v["link_path"] or os.path.join(tempfile.gettempdir(), f"khepera_emulator_{os.getpid()}", "ttyKH0")
         self.pub_device = self.create_publisher(String, "~/device", LATCHED_QOS)
         self.pub_exchange = self.create_publisher(String, "~/exchange", EVENT_QOS)
-        robot = EmulatedKhepera(sim, seed=v["seed"], bios_version=v["bios_version"],
-                                protocol_version=v["protocol_version"])
-        self.emulator = SerialEmulator(robot, link, v["baud"], v["data_bits"], v["parity"], v["stop_bits"],
-                                       pace=v["pace"], check_line_settings=v["check_line_settings"], faults=faults,
-                                       fault_seed=v["fault_seed"], reply_latency_s=v["reply_latency_s"],
-                                       event_log=v["event_log"] or None, on_exchange=self._on_exchange,
-                                       on_event=self._on_event)
+        robot = EmulatedKhepera(
+            sim, seed=v["seed"], bios_version=v["bios_version"], protocol_version=v["protocol_version"]
+        )
+        self.emulator = SerialEmulator(
+            robot,
+            link,
+            v["baud"],
+            v["data_bits"],
+            v["parity"],
+            v["stop_bits"],
+            pace=v["pace"],
+            check_line_settings=v["check_line_settings"],
+            faults=faults,
+            fault_seed=v["fault_seed"],
+            reply_latency_s=v["reply_latency_s"],
+            event_log=v["event_log"] or None,
+            on_exchange=self._on_exchange,
+            on_event=self._on_event,
+        )
         if v["disconnect_every_s"] > 0:
             self.emulator.schedule = (v["disconnect_every_s"], v["disconnect_for_s"])
         self.create_service(SetBool, "~/set_connected", self._on_set_connected)
@@ -172,8 +225,10 @@ class SerialEmulatorNode(Node):
     def _announce(self):
         link, dev = self.emulator.link_path, self.emulator.device
         b, d, p, s = self.emulator.expected
-        self.get_logger().info(f"virtual Khepera II on {link} (-> {dev}), {b} {d}{p}{s}"
-                               f"{'' if self.values['pace'] else ', unpaced'}; world '{self.values['world']}'")
+        self.get_logger().info(
+            f"virtual Khepera II on {link} (-> {dev}), {b} {d}{p}{s}"
+            f"{'' if self.values['pace'] else ', unpaced'}; world '{self.values['world']}'"
+        )
         self.pub_device.publish(String(data=link))
         if self.values["path_file"]:
             tmp = self.values["path_file"] + ".tmp"
@@ -205,12 +260,17 @@ class SerialEmulatorNode(Node):
     def _on_event(self, entry):
         what = entry.get("event")
         if what == "line settings mismatch":
-            self.get_logger().warning(f"client set the line to {entry['client']}, the robot speaks {entry['robot']}: "
-                                      f"it will only hear garbage")
+            self.get_logger().warning(
+                f"client set the line to {entry['client']}, the robot speaks {entry['robot']}: "
+                f"it will only hear garbage"
+            )
         elif what == "disconnected":
             self.get_logger().warning(f"cable pulled: {entry['link']} removed")
-        elif what == "connected" and getattr(self, "emulator", None) is not None and self.emulator.counters[
-                "disconnects"]:
+        elif (
+            what == "connected"
+            and getattr(self, "emulator", None) is not None
+            and self.emulator.counters["disconnects"]
+        ):
             self.get_logger().info(f"cable plugged back: {entry['link']} -> {entry['device']}")
 
     def _on_set_connected(self, request, response):

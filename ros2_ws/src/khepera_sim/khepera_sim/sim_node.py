@@ -3,6 +3,7 @@
 The node only converts: messages in -> Simulator.set_command, Simulator.step() on a
 timer, state -> messages out. Topics, parameters and services: see the README.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,8 @@ from .simulator import Simulator
 from .world import load_world
 from .world_markers import world_markers
 
-AFAP_SLICE_S = 0.01          # as-fast-as-possible: step for this long, then serve callbacks
-MAX_CATCH_UP_STEPS = 50      # real-time mode never runs more steps than this in one go
+AFAP_SLICE_S = 0.01  # as-fast-as-possible: step for this long, then serve callbacks
+MAX_CATCH_UP_STEPS = 50  # real-time mode never runs more steps than this in one go
 
 
 class RobotIO:
@@ -53,12 +54,13 @@ class RobotIO:
         self.pub_ir_marker = None
         if node.p["publish_markers"]:
             from visualization_msgs.msg import Marker
+
             self.pub_ir_marker = node.create_publisher(Marker, f"{name}/ir_markers", rm.STATE_QOS)
             self.ir_marker = rm.IrMarker(self.frame, node.sim.model)
 
         node.create_subscription(WheelSpeeds, f"{name}/wheel_cmd", lambda m: on_wheels(index, m), rm.COMMAND_QOS)
         node.create_subscription(Twist, f"{name}/cmd_vel", lambda m: on_twist(index, m), rm.COMMAND_QOS)
-        if global_cmd_vel:        # stock teleop tools publish /cmd_vel; one robot can take it unremapped
+        if global_cmd_vel:  # stock teleop tools publish /cmd_vel; one robot can take it unremapped
             node.create_subscription(Twist, "/cmd_vel", lambda m: on_twist(index, m, "/cmd_vel"), rm.COMMAND_QOS)
         self.reset()
 
@@ -76,10 +78,17 @@ class SimNode(Node):
         self.world = load_world(self.p["world"])
         names = list(self.p["robot_names"])
         poses = self._start_poses(names)
-        self.sim = Simulator(self.world, poses=poses, seed=self.p["seed"], noise=self._noise(self.p),
-                             disturbance=self._disturbance(self.p), speed_limit_units=self.p["speed_limit"],
-                             control_period_s=self.p["control_period_s"], substeps=self.p["physics_substeps"],
-                             profile=self.profile)
+        self.sim = Simulator(
+            self.world,
+            poses=poses,
+            seed=self.p["seed"],
+            noise=self._noise(self.p),
+            disturbance=self._disturbance(self.p),
+            speed_limit_units=self.p["speed_limit"],
+            control_period_s=self.p["control_period_s"],
+            substeps=self.p["physics_substeps"],
+            profile=self.profile,
+        )
         self.camera = CameraModel(self.p["camera_width"], self.p["camera_height"], self.p["camera_hfov_deg"] * DEG)
         self.top_view = TopView(self.world, self.p["top_view_px_per_m"])
         self._throttle = LogThrottle(1.0)
@@ -91,11 +100,14 @@ class SimNode(Node):
         self.pub_tf = None
         if self.p["publish_tf"]:
             from tf2_msgs.msg import TFMessage
+
             self.pub_tf = self.create_publisher(TFMessage, "/tf", rm.TF_QOS)
-            self.tf = rm.TfChain([pair for r in self.robots for pair in (("world", r.odom_frame),
-                                                                           (r.odom_frame, r.frame))])
+            self.tf = rm.TfChain(
+                [pair for r in self.robots for pair in (("world", r.odom_frame), (r.odom_frame, r.frame))]
+            )
         if self.p["publish_markers"]:
             from visualization_msgs.msg import MarkerArray
+
             self.pub_world = self.create_publisher(MarkerArray, "sim/world_markers", rm.LATCHED_QOS)
             self.pub_world.publish(world_markers(self.world, names, self.sim.model))
         self.create_service(Trigger, "sim/reset", self._srv_reset)
@@ -115,7 +127,8 @@ class SimNode(Node):
         self._publish()
         self.get_logger().info(
             f"simulating {len(names)} robot(s) {names} in world '{self.world.name}' ({self.world.source}), "
-            f"step {self.sim.control_period_s} s, real-time factor {self.p['real_time_factor'] or 'max'}")
+            f"step {self.sim.control_period_s} s, real-time factor {self.p['real_time_factor'] or 'max'}"
+        )
 
     # --- parameters -------------------------------------------------------------
     def _resolves_elsewhere(self, name):
@@ -127,8 +140,9 @@ class SimNode(Node):
         if not flat:
             return [self.world.start] * len(names)
         if len(flat) != 3 * len(names):
-            raise ParameterError(f"parameter 'start_poses' has {len(flat)} numbers for {len(names)} robots "
-                                 f"(needs {3 * len(names)})")
+            raise ParameterError(
+                f"parameter 'start_poses' has {len(flat)} numbers for {len(names)} robots (needs {3 * len(names)})"
+            )
         return np.array(flat).reshape(-1, 3)
 
     @staticmethod
@@ -178,7 +192,9 @@ class SimNode(Node):
         if kept != (left, right):
             self.get_logger().warning(
                 f"{self.robots[index].name}/{source}: ({left:g}, {right:g}) clamped to +-{self.sim.speed_limit_units:g} "
-                f"units -> ({kept[0]:g}, {kept[1]:g})", throttle_duration_sec=2.0)
+                f"units -> ({kept[0]:g}, {kept[1]:g})",
+                throttle_duration_sec=2.0,
+            )
         self.robots[index].last_command_time = self.sim.time_s
 
     def _on_wheels(self, index, msg: WheelSpeeds):
@@ -194,7 +210,9 @@ class SimNode(Node):
         if factor < 1.0:
             self.get_logger().info(
                 f"{source} (linear.x={v:g}, angular.z={w:g}) exceeds +-{self.sim.speed_limit_units:g} units: both "
-                f"wheels scaled by {factor:.3g} -> ({left:g}, {right:g}), same curvature", throttle_duration_sec=2.0)
+                f"wheels scaled by {factor:.3g} -> ({left:g}, {right:g}), same curvature",
+                throttle_duration_sec=2.0,
+            )
         self._accept(index, left, right, source)
 
     def _watchdog(self):
@@ -226,22 +244,23 @@ class SimNode(Node):
             return
         due = self._steps0 + int((time.monotonic() - self._wall0) * rtf / self.sim.control_period_s)
         n = due - self.sim.step_count
-        if n > MAX_CATCH_UP_STEPS:          # fell behind (slow machine): don't burst, re-anchor
-            self.get_logger().warning(f"{n} steps behind real time x{rtf:g}: dropping the backlog",
-                                      throttle_duration_sec=10.0)
+        if n > MAX_CATCH_UP_STEPS:  # fell behind (slow machine): don't burst, re-anchor
+            self.get_logger().warning(
+                f"{n} steps behind real time x{rtf:g}: dropping the backlog", throttle_duration_sec=10.0
+            )
             self._rebase_clock()
             n = 1
         for _ in range(max(n, 0)):
             self._step_once()
 
     def _step_once(self):
-        if not self.context.ok():       # shutting down (SIGINT/SIGTERM) mid-callback
+        if not self.context.ok():  # shutting down (SIGINT/SIGTERM) mid-callback
             return
         self._watchdog()
         self.sim.step()
         try:
             self._publish()
-        except Exception:                 # a publisher torn down by a shutdown signal
+        except Exception:  # a publisher torn down by a shutdown signal
             if self.context.ok():
                 raise
 
@@ -293,8 +312,9 @@ class SimNode(Node):
             if views_due and r.pub_ir_marker is not None and r.pub_ir_marker.get_subscription_count() > 0:
                 r.pub_ir_marker.publish(r.ir_marker.update(t, ranges))
             if r.last_heading is not None:
-                r.pub_heading.publish(rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading,
-                                                            self.sim.control_period_s))
+                r.pub_heading.publish(
+                    rm.heading_change_msg(t, r.frame, s.pose[2] - r.last_heading, self.sim.control_period_s)
+                )
             r.last_heading = s.pose[2]
             contact = Contact(in_contact=bool(s.contact))
             contact.header.stamp, contact.header.frame_id = rm.stamp(t), r.frame
@@ -314,8 +334,12 @@ class SimNode(Node):
             self._top_timer = self.create_timer(1.0 / hz, self._publish_top_view, clock=self._wall_clock)
 
     def _top_view_image(self):
-        return self.top_view.draw([r.pose for r in self.sim.robots], self.sim.trajectories,
-                                  self.sim.scene_circles(), self.sim.model.body_radius_m)
+        return self.top_view.draw(
+            [r.pose for r in self.sim.robots],
+            self.sim.trajectories,
+            self.sim.scene_circles(),
+            self.sim.model.body_radius_m,
+        )
 
     def _publish_top_view(self):
         if self.pub_top.get_subscription_count() > 0:
@@ -356,7 +380,7 @@ class SimNode(Node):
         return resp
 
 
-TOPICS = [   # for --help; R = each name in robot_names
+TOPICS = [  # for --help; R = each name in robot_names
     "pub R/proximity          khepera_msgs/Proximity     8 raw IR readings 0..1023, calibrated range m",
     "pub R/odom               nav_msgs/Odometry          wheel odometry (m, rad, m/s), frame R/odom -> R/base_link",
     "pub R/ground_truth       nav_msgs/Odometry          true pose, frame world",

@@ -17,6 +17,7 @@ The same seed repeats every number bit for bit: each robot owns three generators
 spawned from the seed, for wheel noise, IR noise and kicks, each drawing a fixed block
 per step (so the batch engine can draw the same blocks).
 """
+
 from __future__ import annotations
 
 import math
@@ -39,10 +40,10 @@ CONTACT_TOLERANCE_M = 1e-9
 # Contacts are resolved to within this overlap (pymunk's default slop is 0.1 *units*,
 # far too much in metres).
 COLLISION_SLOP_M = 1e-4
-BALL_FLOOR_FRICTION = 0.5     # Coulomb friction coefficient of the ball on the floor
+BALL_FLOOR_FRICTION = 0.5  # Coulomb friction coefficient of the ball on the floor
 ROBOT_WALL_FRICTION = 0.2
 GRAVITY_M_S2 = 9.81
-TRAJECTORY_LENGTH = 100_000   # poses kept per robot for drawing (2.8 h at 10 Hz)
+TRAJECTORY_LENGTH = 100_000  # poses kept per robot for drawing (2.8 h at 10 Hz)
 
 
 def spawn_robot_rngs(seed: int, n_robots: int):
@@ -80,8 +81,8 @@ def commanded_path_clearances(clearance_at, pose, v, omega, dt, substeps, cleara
 
 @dataclass
 class RobotState:
-    pose: np.ndarray                                   # x m, y m, theta rad (unwrapped)
-    command_units: np.ndarray = field(default_factory=lambda: np.zeros(2))   # clamped, integer-valued
+    pose: np.ndarray  # x m, y m, theta rad (unwrapped)
+    command_units: np.ndarray = field(default_factory=lambda: np.zeros(2))  # clamped, integer-valued
     executed_units: np.ndarray = field(default_factory=lambda: np.zeros(2))  # rim speed of last step
     encoder_pulses: np.ndarray = field(default_factory=lambda: np.zeros(2))  # float accumulators
     contact: bool = False
@@ -97,11 +98,21 @@ class RobotState:
 class Simulator:
     """Several Khepera II in one world. Not thread-safe: one caller steps it."""
 
-    def __init__(self, world: World, poses=None, n_robots: int | None = None, seed: int = 0,
-                 model: KheperaModel | None = None, noise: NoiseModel | None = None,
-                 disturbance: Disturbance | None = None, speed_limit_units: float = 127,
-                 control_period_s: float | None = None, substeps: int | None = None,
-                 command_mode: str | None = None, profile: Profile | str | None = None):
+    def __init__(
+        self,
+        world: World,
+        poses=None,
+        n_robots: int | None = None,
+        seed: int = 0,
+        model: KheperaModel | None = None,
+        noise: NoiseModel | None = None,
+        disturbance: Disturbance | None = None,
+        speed_limit_units: float = 127,
+        control_period_s: float | None = None,
+        substeps: int | None = None,
+        command_mode: str | None = None,
+        profile: Profile | str | None = None,
+    ):
         """profile (khepera_common.profiles; default khepera_ii) supplies model, noise,
         control_period_s, substeps and command_mode; any of them given explicitly wins."""
         args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
@@ -138,8 +149,10 @@ class Simulator:
         clear = circle_clearance(poses[:, :2], r, self.world.segments, self.world.quads, centres, radii)
         for i, c in enumerate(clear):
             if c < 0:
-                raise ValueError(f"start pose of robot {i} ({poses[i, 0]:.3f}, {poses[i, 1]:.3f}) m overlaps "
-                                 f"an obstacle of world '{self.world.name}' by {-c * 1000:.1f} mm")
+                raise ValueError(
+                    f"start pose of robot {i} ({poses[i, 0]:.3f}, {poses[i, 1]:.3f}) m overlaps "
+                    f"an obstacle of world '{self.world.name}' by {-c * 1000:.1f} mm"
+                )
         for i in range(len(poses)):
             for j in range(i):
                 if np.hypot(*(poses[i, :2] - poses[j, :2])) < 2 * r:
@@ -163,7 +176,9 @@ class Simulator:
             space.add(shape)
         self._bodies = []
         for pose in self._start_poses:
-            body = pymunk.Body(self.model.mass_kg, pymunk.moment_for_circle(self.model.mass_kg, 0, self.model.body_radius_m))
+            body = pymunk.Body(
+                self.model.mass_kg, pymunk.moment_for_circle(self.model.mass_kg, 0, self.model.body_radius_m)
+            )
             body.position = (float(pose[0]), float(pose[1]))
             body.angle = float(pose[2])
             shape = pymunk.Circle(body, self.model.body_radius_m)
@@ -180,8 +195,10 @@ class Simulator:
             space.add(body, shape)
             # Top-down floor friction: joints to the static body whose force is capped
             # at mu m g (the usual Chipmunk idiom for objects sliding on a floor).
-            for joint in (pymunk.PivotJoint(space.static_body, body, (0, 0), (0, 0)),
-                          pymunk.GearJoint(space.static_body, body, 0.0, 1.0)):
+            for joint in (
+                pymunk.PivotJoint(space.static_body, body, (0, 0), (0, 0)),
+                pymunk.GearJoint(space.static_body, body, 0.0, 1.0),
+            ):
                 joint.max_bias = 0
                 joint.max_force = BALL_FLOOR_FRICTION * b.mass_kg * GRAVITY_M_S2
                 space.add(joint)
@@ -238,8 +255,11 @@ class Simulator:
         """Step 2: rim speeds (units) and encoder speeds (units) of robot i."""
         robot = self.robots[i]
         commanded = quantise(robot.command_units, self.command_mode)  # integers (or floats, §3.3.4)
-        noise = self.noise.wheel_sd_units * self._rngs[i][0].standard_normal(2) \
-            if self.noise.wheel_sd_units > 0 else np.zeros(2)
+        noise = (
+            self.noise.wheel_sd_units * self._rngs[i][0].standard_normal(2)
+            if self.noise.wheel_sd_units > 0
+            else np.zeros(2)
+        )
         off_l, off_r = wheel_offsets_units(self.disturbances[i], self.time_s)
         return commanded + noise + np.array([off_l, off_r]), commanded + noise
 
@@ -250,8 +270,11 @@ class Simulator:
         if others:
             centres = np.vstack([centres, np.array(others)])
             radii = np.concatenate([radii, np.full(len(others), self.model.body_radius_m)])
-        return float(circle_clearance(np.asarray(xy)[None], self.model.body_radius_m, self.world.segments,
-                                      self.world.quads, centres, radii)[0])
+        return float(
+            circle_clearance(
+                np.asarray(xy)[None], self.model.body_radius_m, self.world.segments, self.world.quads, centres, radii
+            )[0]
+        )
 
     def step(self):
         """Advance one control period for every robot (order in the module docstring)."""
@@ -265,9 +288,11 @@ class Simulator:
             twists.append((float(v), float(omega)))
         clear_now = [self._obstacle_clearance(i, r.pose[:2]) for i, r in enumerate(self.robots)]
         clear_intended = [
-            commanded_path_clearances(lambda xy, i=i: self._obstacle_clearance(i, xy), r.pose, *twists[i], dt,
-                                      self.substeps, clear_now[i])
-            for i, r in enumerate(self.robots)]
+            commanded_path_clearances(
+                lambda xy, i=i: self._obstacle_clearance(i, xy), r.pose, *twists[i], dt, self.substeps, clear_now[i]
+            )
+            for i, r in enumerate(self.robots)
+        ]
         for _ in range(self.substeps):
             for body, (v, omega) in zip(self._bodies, twists):
                 dx, dy, dth = arc_displacement(body.angle, v, omega, h)
@@ -292,11 +317,11 @@ class Simulator:
             a, b = arb.shapes
             other = b if a.body is body else a
             if other.body is not self._ball:
-                n = arb.normal if a.body is body else -arb.normal   # from the robot outwards
+                n = arb.normal if a.body is body else -arb.normal  # from the robot outwards
                 normals.append((n.x, n.y))
 
         body.each_arbiter(collect)
-        for _ in range(2):                      # twice: a corner has two normals
+        for _ in range(2):  # twice: a corner has two normals
             for nx, ny in normals:
                 into = vx * nx + vy * ny
                 if into > 0:
@@ -331,8 +356,9 @@ class Simulator:
             radii = np.concatenate([static_r, np.asarray(dyn_r, dtype=float)])
             robot.ir_distance_m = ir_distances(robot.pose, self.world.segments, centres, radii, self.model)
             draws = self._rngs[i][1].standard_normal(8) if self.noise.ir_sd > 0 else None
-            robot.proximity = reading_from_distance(robot.ir_distance_m, self.noise.ir_floor,
-                                                    self.noise.ir_sd, draws, self.model)
+            robot.proximity = reading_from_distance(
+                robot.ir_distance_m, self.noise.ir_floor, self.noise.ir_sd, draws, self.model
+            )
 
     # --- read-outs --------------------------------------------------------------
     def proximity_range_m(self, index: int) -> np.ndarray:
@@ -347,9 +373,19 @@ class Simulator:
     def scene_circles(self):
         """Every round thing for rendering: (x, y, radius, height, rgb, kind)."""
         items = [(lm.x, lm.y, lm.radius, lm.height, lm.color, "landmark") for lm in self.world.landmarks]
-        items += [(r.pose[0], r.pose[1], self.model.body_radius_m, self.model.height_m, (60, 60, 70), "robot")
-                  for r in self.robots]
+        items += [
+            (r.pose[0], r.pose[1], self.model.body_radius_m, self.model.height_m, (60, 60, 70), "robot")
+            for r in self.robots
+        ]
         if self._ball is not None:
-            items.append((self._ball.position.x, self._ball.position.y, self.world.ball.radius,
-                          2 * self.world.ball.radius, BALL_COLOR_RGB, "ball"))
+            items.append(
+                (
+                    self._ball.position.x,
+                    self._ball.position.y,
+                    self.world.ball.radius,
+                    2 * self.world.ball.radius,
+                    BALL_COLOR_RGB,
+                    "ball",
+                )
+            )
         return items

@@ -17,6 +17,7 @@ A comb file is an ordinary world file whose `description` holds the comb's param
 (`tolman_comb: {...}`); reading it rebuilds the comb and checks that the file's boxes are
 the comb's, so evaluations can be run on a given set of mazes.
 """
+
 from __future__ import annotations
 
 import json
@@ -44,14 +45,14 @@ class CombGeometry:
 
     corridor_width_m: float = 0.14
     branch_width_m: float = 0.14
-    branch_length_m: float = 0.65        # from the corridor's wall line to the branch's bottom
+    branch_length_m: float = 0.65  # from the corridor's wall line to the branch's bottom
     wall_m: float = 0.02
     d_range_m: tuple = (0.15, 0.30)
     dprime_range_m: tuple = (0.27, 0.33)
     n_branches: int = 4
-    target_branch: int = 3               # 1-based: the third branch
-    back_clearance_m: float = 0.025      # start pose -> closed back wall, behind the body
-    tail_m: float = 0.30                 # corridor past the last branch, then open
+    target_branch: int = 3  # 1-based: the third branch
+    back_clearance_m: float = 0.025  # start pose -> closed back wall, behind the body
+    tail_m: float = 0.30  # corridor past the last branch, then open
 
     def check(self, model: KheperaModel = DEFAULT_MODEL) -> "CombGeometry":
         """ValueError naming the violated constraint (thesis §5.2.2, PROTOCOLS §3.1)."""
@@ -72,21 +73,27 @@ class CombGeometry:
         # Aliasing: everything the robot senses is within `reach` of its centre; with the
         # centre in the corridor (>= r from the branch-side wall line) two openings
         # dprime apart can't both be within reach when dprime > 2 sqrt(reach^2 - r^2).
-        need = 2 * math.sqrt(reach ** 2 - r ** 2)
+        need = 2 * math.sqrt(reach**2 - r**2)
         if self.dprime_range_m[0] <= need:
-            raise ValueError(f"comb geometry: dprime must exceed {need:.4f} m so that one branch at a time is "
-                             f"sensed, got low {self.dprime_range_m[0]}")
+            raise ValueError(
+                f"comb geometry: dprime must exceed {need:.4f} m so that one branch at a time is "
+                f"sensed, got low {self.dprime_range_m[0]}"
+            )
         # "The end of the second branch is closer to the target than the entry of the
         # third": the branch spacing must be below the entry -> target distance.
         spacing = self.dprime_range_m[1] + self.branch_width_m
         if spacing >= self.branch_length_m - r:
-            raise ValueError(f"comb geometry: branch spacing {spacing:.3f} m must be below the entry-to-target "
-                             f"distance {self.branch_length_m - r:.3f} m (branch_length_m too short)")
+            raise ValueError(
+                f"comb geometry: branch spacing {spacing:.3f} m must be below the entry-to-target "
+                f"distance {self.branch_length_m - r:.3f} m (branch_length_m too short)"
+            )
         # Success (within half a branch length of x*) must need branch 3: the nearest a
         # robot centre in branch 2 gets to x* is dprime + branch_width / 2 + r.
         if 0.5 * self.branch_length_m >= self.dprime_range_m[0] + 0.5 * self.branch_width_m + r:
-            raise ValueError(f"comb geometry: half the branch length ({0.5 * self.branch_length_m:.3f} m) reaches "
-                             f"into branch 2: branch_length_m too long for dprime >= {self.dprime_range_m[0]}")
+            raise ValueError(
+                f"comb geometry: half the branch length ({0.5 * self.branch_length_m:.3f} m) reaches "
+                f"into branch 2: branch_length_m too long for dprime >= {self.dprime_range_m[0]}"
+            )
         if self.d_range_m[0] < reach:
             raise ValueError(f"comb geometry: d must be >= {reach} m (the first branch out of reach at the start)")
         return self
@@ -148,8 +155,11 @@ class Comb:
             if i in closed:
                 continue
             boxes.append([x, -w, s, 0.0, 0.0])
-            boxes += [[s - w, -L, s, 0.0, 0.0], [s + bw, -L, s + bw + w, 0.0, 0.0],
-                      [s - w, -L - w, s + bw + w, -L, 0.0]]
+            boxes += [
+                [s - w, -L, s, 0.0, 0.0],
+                [s + bw, -L, s + bw + w, 0.0, 0.0],
+                [s - w, -L - w, s + bw + w, -L, 0.0],
+            ]
             x = s + bw
         boxes.append([x, -w, end, 0.0, 0.0])
         return boxes
@@ -170,10 +180,13 @@ class Comb:
 
     def to_dict(self) -> dict:
         """The world-file mapping (world.py's YAML format, metres)."""
-        return {"name": f"tolman_comb_d{self.d_m:.4f}_dp{self.dprime_m:.4f}", "unit_m": 1.0,
-                "description": yaml.safe_dump({COMB_KEY: self.params()}, default_flow_style=True).strip(),
-                "boxes": [[float(v) for v in b] for b in self.boxes()],
-                "start": {"x": self.start[0], "y": self.start[1], "theta": self.start[2]}}
+        return {
+            "name": f"tolman_comb_d{self.d_m:.4f}_dp{self.dprime_m:.4f}",
+            "unit_m": 1.0,
+            "description": yaml.safe_dump({COMB_KEY: self.params()}, default_flow_style=True).strip(),
+            "boxes": [[float(v) for v in b] for b in self.boxes()],
+            "start": {"x": self.start[0], "y": self.start[1], "theta": self.start[2]},
+        }
 
 
 def _geometry_dict(g: CombGeometry) -> dict:
@@ -191,8 +204,12 @@ def draw_combs(n: int, seed=None, geometry: CombGeometry = DEFAULT_GEOMETRY, rng
 
 def comb_arrays(combs) -> tuple:
     """(worlds, targets (W, 2) x*, entries (W, 2) z*, success radii (W,)) of a list of combs."""
-    return ([c.world() for c in combs], np.array([c.target for c in combs]), np.array([c.entry for c in combs]),
-            np.array([c.success_radius_m for c in combs]))
+    return (
+        [c.world() for c in combs],
+        np.array([c.target for c in combs]),
+        np.array([c.entry for c in combs]),
+        np.array([c.success_radius_m for c in combs]),
+    )
 
 
 # --- files ---------------------------------------------------------------------------
@@ -216,12 +233,12 @@ def read_comb(path) -> Comb:
     text = read_text_file(path, "maze file", "a comb file is a YAML world file")
     try:
         data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:                        # its text spans lines: keep the error one line
+    except yaml.YAMLError as exc:  # its text spans lines: keep the error one line
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""
         why = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise WorldError(f"maze file {path}: not valid YAML{at}: {why}") from None
-    world = world_from_dict(data, source=str(path))          # the world format's own checks
+    world = world_from_dict(data, source=str(path))  # the world format's own checks
     desc = data.get("description")
     try:
         params = yaml.safe_load(desc)[COMB_KEY] if isinstance(desc, str) else None
@@ -264,9 +281,9 @@ def read_combs(paths) -> list:
 
 
 # --- comb settings: geometry and protocol, one named object ---------------------------
-CONTACT_RULES = ("hold", "end")        # hold: the robot is held and may turn away; end: the epoch ends
+CONTACT_RULES = ("hold", "end")  # hold: the robot is held and may turn away; end: the epoch ends
 SUCCESS_RULES = ("reach", "first_branch")
-THESIS_STEPS = 200                     # T, §5.3.2
+THESIS_STEPS = 200  # T, §5.3.2
 
 
 @dataclass(frozen=True)
@@ -304,8 +321,13 @@ class CombSetting:
         return self
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "geometry": _geometry_dict(self.geometry), "steps": self.steps,
-                "contact": self.contact, "success": self.success}
+        return {
+            "name": self.name,
+            "geometry": _geometry_dict(self.geometry),
+            "steps": self.steps,
+            "contact": self.contact,
+            "success": self.success,
+        }
 
 
 def comb_setting_from_dict(d: dict, source: str = "comb setting") -> CombSetting:
@@ -315,8 +337,9 @@ def comb_setting_from_dict(d: dict, source: str = "comb setting") -> CombSetting
         raise ValueError(f"{source}: must be a mapping, got {type(d).__name__}")
     known = {"name", "geometry", "steps", "contact", "success"}
     if set(d) - known:
-        raise ValueError(f"{source}: unknown key(s) {', '.join(sorted(set(d) - known))}; known: "
-                         f"{', '.join(sorted(known))}")
+        raise ValueError(
+            f"{source}: unknown key(s) {', '.join(sorted(set(d) - known))}; known: {', '.join(sorted(known))}"
+        )
     geo = d.get("geometry", {})
     if not isinstance(geo, dict):
         raise ValueError(f"{source}: 'geometry' must be a mapping")
@@ -338,7 +361,10 @@ THESIS_COMB = CombSetting()
 GATED_COMB = CombSetting(
     name="gated",
     geometry=replace(DEFAULT_GEOMETRY, d_range_m=(0.15, 1.95)),
-    steps=320, contact="end", success="first_branch")
+    steps=320,
+    contact="end",
+    success="first_branch",
+)
 # The second setting the gates chose: `gated` with d' spread over all the constraints allow
 # (spacing d' + width below L - r). On `gated` a feed-forward net counted with its body: it
 # weaves down the corridor with a period near the narrow d' range's spacing, each opening
@@ -347,8 +373,12 @@ GATED_COMB = CombSetting(
 # d is drawn up to 2.25 m so that the wider spacing does not widen the distance rule's and
 # the clock's window (their best stays near 30 %), and T is again half as much as the
 # counter's slowest success (252 steps) on top of it.
-GATED2_COMB = replace(GATED_COMB, name="gated2", steps=380,
-                      geometry=replace(GATED_COMB.geometry, d_range_m=(0.15, 2.25), dprime_range_m=(0.27, 0.47)))
+GATED2_COMB = replace(
+    GATED_COMB,
+    name="gated2",
+    steps=380,
+    geometry=replace(GATED_COMB.geometry, d_range_m=(0.15, 2.25), dprime_range_m=(0.27, 0.47)),
+)
 COMB_PRESETS = {"thesis": THESIS_COMB, "legacy": THESIS_COMB, "gated": GATED_COMB, "gated2": GATED2_COMB}
 
 

@@ -14,6 +14,7 @@ none). Boxes are [x1, y1, x2, y2, rotation_rad] exactly as in appendix A.1.1.
     ball:    {x: 5, y: 5, radius: 0.25}                 # optional, red, movable
     start:   {x: 10.5, y: 10.5, theta: 0}               # optional robot start pose
 """
+
 from __future__ import annotations
 
 import math
@@ -28,7 +29,7 @@ from .geometry import box_corners, polygons_to_segments
 # One world unit of the thesis' listings is 10 cm: the main maze is then a 2 m x 2 m
 # square with 2 cm walls and 20-30 cm corridors for the 7 cm robot (Fig. A.3).
 THESIS_UNIT_M = 0.1
-WALL_HEIGHT_M = 0.10          # for the camera; the thesis gives none
+WALL_HEIGHT_M = 0.10  # for the camera; the thesis gives none
 BALL_COLOR_RGB = (220, 20, 20)
 # Largest magnitude of any number in a world file (world units); far beyond any arena, small
 # enough that products with unit_m and corner sums stay finite.
@@ -67,10 +68,10 @@ class World:
     """A loaded world, all lengths in metres, REP-103 frame (x right, y up)."""
 
     name: str
-    quads: np.ndarray                      # (N, 4, 2) static rectangles
+    quads: np.ndarray  # (N, 4, 2) static rectangles
     landmarks: tuple = ()
     ball: Ball | None = None
-    start: tuple = (0.0, 0.0, 0.0)         # x, y, theta
+    start: tuple = (0.0, 0.0, 0.0)  # x, y, theta
     source: str = "<memory>"
     segments: np.ndarray = field(init=False)
 
@@ -82,8 +83,10 @@ class World:
     def bounds(self) -> tuple:
         """(xmin, ymin, xmax, ymax) of everything static, m."""
         pts = [self.quads.reshape(-1, 2)]
-        pts += [np.array([[lm.x - lm.radius, lm.y - lm.radius], [lm.x + lm.radius, lm.y + lm.radius]])
-                for lm in self.landmarks]
+        pts += [
+            np.array([[lm.x - lm.radius, lm.y - lm.radius], [lm.x + lm.radius, lm.y + lm.radius]])
+            for lm in self.landmarks
+        ]
         allp = np.concatenate(pts) if len(pts[0]) or len(pts) > 1 else np.zeros((1, 2))
         return tuple(allp.min(axis=0)) + tuple(allp.max(axis=0))
 
@@ -110,8 +113,9 @@ def resolve_world_path(name_or_path: str) -> pathlib.Path:
         return path
     bundled = BUNDLED_DIR / f"{name_or_path}.yaml"
     if not bundled.is_file():
-        raise WorldError(f"world '{name_or_path}': neither a file nor a bundled world "
-                         f"(bundled: {', '.join(bundled_worlds())})")
+        raise WorldError(
+            f"world '{name_or_path}': neither a file nor a bundled world (bundled: {', '.join(bundled_worlds())})"
+        )
     return bundled
 
 
@@ -123,8 +127,9 @@ def read_text_file(path: pathlib.Path, what: str, hint: str) -> str:
     except OSError as exc:
         raise WorldError(f"{what} {path}: can't be read ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
-        raise WorldError(f"{what} {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
-                         f"{exc.start}); {hint}") from None
+        raise WorldError(
+            f"{what} {path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); {hint}"
+        ) from None
 
 
 def load_world(name_or_path: str) -> World:
@@ -141,7 +146,7 @@ def _number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise WorldError(f"{where}: expected a finite number, got {value!r}")
     try:
-        number = float(value)                      # an int of 400 digits overflows here
+        number = float(value)  # an int of 400 digits overflows here
     except OverflowError:
         raise WorldError(f"{where}: number too large ({len(str(abs(value)))} digits)") from None
     if not math.isfinite(number) or abs(number) > MAX_COORD:
@@ -214,8 +219,10 @@ def world_from_dict(data, source: str = "<memory>") -> World:
         return -r if flip_y is not None else r
 
     quads = [box_corners(x1 * unit, fy(y1) * unit, x2 * unit, fy(y2) * unit, fr(r)) for x1, y1, x2, y2, r in rows]
-    quads += [_wall_quad(x1 * unit, fy(y1) * unit, x2 * unit, fy(y2) * unit, t * unit, f"world file {src}: walls[{i}]")
-              for i, (x1, y1, x2, y2, t) in enumerate(wall_rows)]
+    quads += [
+        _wall_quad(x1 * unit, fy(y1) * unit, x2 * unit, fy(y2) * unit, t * unit, f"world file {src}: walls[{i}]")
+        for i, (x1, y1, x2, y2, t) in enumerate(wall_rows)
+    ]
 
     landmarks = []
     for i, lm in enumerate(data.get("landmarks", []) or []):
@@ -229,8 +236,11 @@ def world_from_dict(data, source: str = "<memory>") -> World:
         height = _number(lm.get("height", 2 * WALL_HEIGHT_M / unit), f"{where}.height") * unit
         if radius <= 0 or height <= 0:
             raise WorldError(f"{where}: radius and height must be > 0")
-        landmarks.append(Landmark(_number(lm["x"], f"{where}.x") * unit, fy(_number(lm["y"], f"{where}.y")) * unit,
-                                  radius, height, color))
+        landmarks.append(
+            Landmark(
+                _number(lm["x"], f"{where}.x") * unit, fy(_number(lm["y"], f"{where}.y")) * unit, radius, height, color
+            )
+        )
 
     ball = None
     if data.get("ball") is not None:
@@ -251,5 +261,11 @@ def world_from_dict(data, source: str = "<memory>") -> World:
 
     if not np.all(np.isfinite(np.asarray(quads, dtype=float))):
         raise WorldError(f"world file {src}: box or wall coordinates overflow once scaled by unit_m={unit:g}")
-    return World(name=str(data.get("name", pathlib.Path(src).stem)), quads=np.array(quads),
-                 landmarks=tuple(landmarks), ball=ball, start=start, source=src)
+    return World(
+        name=str(data.get("name", pathlib.Path(src).stem)),
+        quads=np.array(quads),
+        landmarks=tuple(landmarks),
+        ball=ball,
+        start=start,
+        source=src,
+    )

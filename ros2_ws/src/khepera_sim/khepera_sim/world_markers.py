@@ -2,6 +2,7 @@
 visualization_msgs/MarkerArray, for Foxglove's or RViz's 3D view. Published latched once:
 the world is static and the bodies are frame-locked to <robot>/base_link, so they move
 with /tf."""
+
 from __future__ import annotations
 
 import math

@@ -12,6 +12,7 @@ Clients connect to a front (ws_relay) that accepts both names of the protocol,
 `foxglove.sdk.v1` and `foxglove.websocket.v1` (Lichtblick, older Foxglove), and relays to
 the SDK's server, which listens on a loopback port of its own.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -25,9 +26,20 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from khepera_common.node_main import run_node
 from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 
-DEFAULT_TOPICS = ["/tf", "/sim/world_markers", "/khepera/ir_markers", "/khepera/odom", "/khepera/ground_truth",
-                  "/khepera/proximity", "/khepera/wheel_speeds", "/khepera/wheel_cmd", "/khepera/contact",
-                  "/khepera/heading_change", "/sim/top_view", "/clock"]
+DEFAULT_TOPICS = [
+    "/tf",
+    "/sim/world_markers",
+    "/khepera/ir_markers",
+    "/khepera/odom",
+    "/khepera/ground_truth",
+    "/khepera/proximity",
+    "/khepera/wheel_speeds",
+    "/khepera/wheel_cmd",
+    "/khepera/contact",
+    "/khepera/heading_change",
+    "/sim/top_view",
+    "/clock",
+]
 
 
 def _topics_check(v):
@@ -37,14 +49,30 @@ def _topics_check(v):
 
 
 PARAMS = [
-    ParamSpec("host", "127.0.0.1", "address to listen on (0.0.0.0: every interface)",
-              lambda v: None if v else "must not be empty", read_only=True),
-    ParamSpec("port", 8765, "WebSocket port (Foxglove's default 8765; 0 = any free port, printed at start)",
-              int_range(0, 65535), read_only=True),
-    ParamSpec("topics", DEFAULT_TOPICS, "topics to serve (absolute names); [] = every topic", _topics_check,
-              read_only=True),
-    ParamSpec("scan_period_s", 0.5, "how often the ROS graph is scanned for the topics, s",
-              finite_range(0.05, 60.0), read_only=True),
+    ParamSpec(
+        "host",
+        "127.0.0.1",
+        "address to listen on (0.0.0.0: every interface)",
+        lambda v: None if v else "must not be empty",
+        read_only=True,
+    ),
+    ParamSpec(
+        "port",
+        8765,
+        "WebSocket port (Foxglove's default 8765; 0 = any free port, printed at start)",
+        int_range(0, 65535),
+        read_only=True,
+    ),
+    ParamSpec(
+        "topics", DEFAULT_TOPICS, "topics to serve (absolute names); [] = every topic", _topics_check, read_only=True
+    ),
+    ParamSpec(
+        "scan_period_s",
+        0.5,
+        "how often the ROS graph is scanned for the topics, s",
+        finite_range(0.05, 60.0),
+        read_only=True,
+    ),
 ]
 
 
@@ -57,6 +85,7 @@ def schema_store():
     """rosbags' Jazzy type store plus the workspace's own interfaces (khepera_msgs)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for pkg in ("khepera_msgs",):
@@ -82,10 +111,11 @@ class FoxgloveBridgeNode(Node):
         super().__init__("foxglove_bridge")
         self.p = declare_all(self, PARAMS)
         import foxglove
+
         self._fox = foxglove
         self._store = schema_store()
-        self._channels = {}      # topic -> foxglove.Channel (or None: type unknown)
-        self._latched = {}       # topic -> last message bytes, for clients that subscribe later
+        self._channels = {}  # topic -> foxglove.Channel (or None: type unknown)
+        self._latched = {}  # topic -> last message bytes, for clients that subscribe later
         self._resend = set()
         self._lock = threading.Lock()
         bridge = self
@@ -96,25 +126,31 @@ class FoxgloveBridgeNode(Node):
                     bridge._resend.add(channel.topic)
 
         from .ws_relay import FoxgloveFront
+
         self.server = foxglove.start_server(name="khepera", host="127.0.0.1", port=0, server_listener=Listener())
         try:
             self.front = FoxgloveFront(self.p["host"], self.p["port"], self.server.port)
-        except OSError as exc:          # a port in use, an address that is not this machine's
+        except OSError as exc:  # a port in use, an address that is not this machine's
             self.server.stop()
             raise ParameterError(f"can't serve on {self.p['host']}:{self.p['port']}: {exc.strerror or exc}") from None
         self._scan()
         self.create_timer(self.p["scan_period_s"], self._scan)
         self.create_timer(0.1, self._resend_latched)
-        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.p['host']}:{self.front.port} "
-                               f"serving {list(self.p['topics']) or 'every topic'}")
+        self.get_logger().info(
+            f"Foxglove WebSocket server on ws://{self.p['host']}:{self.front.port} "
+            f"serving {list(self.p['topics']) or 'every topic'}"
+        )
 
     def _qos(self, topic):
         infos = self.get_publishers_info_by_topic(topic)
         reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-        return latched, QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10 if not latched else 1,
-                                   reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                                   durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        return latched, QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=10 if not latched else 1,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
 
     def _scan(self):
         wanted = set(self.p["topics"])
@@ -122,21 +158,23 @@ class FoxgloveBridgeNode(Node):
             if topic in self._channels or (wanted and topic not in wanted) or not types:
                 continue
             if not self.get_publishers_info_by_topic(topic):
-                continue             # only subscribers so far: no QoS to match yet
+                continue  # only subscribers so far: no QoS to match yet
             msgtype = types[0]
             try:
                 schema = ros2msg_schema(self._store, msgtype)
                 cls = message_class(msgtype)
-            except Exception as exc:   # a type neither rosbags nor the workspace knows
+            except Exception as exc:  # a type neither rosbags nor the workspace knows
                 self.get_logger().warning(f"not serving {topic}: type {msgtype} unknown ({exc})")
                 self._channels[topic] = None
                 continue
-            channel = self._fox.Channel(topic, message_encoding="cdr",
-                                        schema=self._fox.Schema(name=msgtype, encoding="ros2msg", data=schema))
+            channel = self._fox.Channel(
+                topic, message_encoding="cdr", schema=self._fox.Schema(name=msgtype, encoding="ros2msg", data=schema)
+            )
             latched, qos = self._qos(topic)
             self._channels[topic] = channel
-            self.create_subscription(cls, topic, lambda data, t=topic, c=channel, k=latched: self._forward(t, c, k, data),
-                                     qos, raw=True)
+            self.create_subscription(
+                cls, topic, lambda data, t=topic, c=channel, k=latched: self._forward(t, c, k, data), qos, raw=True
+            )
             self.get_logger().info(f"serving {topic} ({msgtype}{', latched' if latched else ''})")
 
     def _forward(self, topic, channel, latched, data: bytes):

@@ -9,6 +9,7 @@ on a loopback port. A client offering neither gets HTTP 400, as from the SDK.
 
 Pure `websockets` (sync API, one thread per direction of each connection); no ROS.
 """
+
 from __future__ import annotations
 
 import http
@@ -54,9 +55,15 @@ class FoxgloveFront:
         self._upstream = f"ws://127.0.0.1:{sdk_port}"
         # Messages to the client may be camera frames: no size limit from the SDK side,
         # and no compression (images and CDR compress poorly and cost CPU).
-        self._server = serve(self._relay, host, port, subprotocols=list(SUBPROTOCOLS),
-                             select_subprotocol=lambda _conn, offered: choose_subprotocol(offered),
-                             process_request=self._refuse_unsupported, compression=None)
+        self._server = serve(
+            self._relay,
+            host,
+            port,
+            subprotocols=list(SUBPROTOCOLS),
+            select_subprotocol=lambda _conn, offered: choose_subprotocol(offered),
+            process_request=self._refuse_unsupported,
+            compression=None,
+        )
         self.port = self._server.socket.getsockname()[1]
         self._thread = threading.Thread(target=self._server.serve_forever, name="foxglove-front", daemon=True)
         self._thread.start()
@@ -64,20 +71,21 @@ class FoxgloveFront:
     @staticmethod
     def _refuse_unsupported(connection, request):
         if choose_subprotocol(_offered(request)) is None:
-            return connection.respond(http.HTTPStatus.BAD_REQUEST,
-                                      f"offer one of the subprotocols {', '.join(SUBPROTOCOLS)}\n")
+            return connection.respond(
+                http.HTTPStatus.BAD_REQUEST, f"offer one of the subprotocols {', '.join(SUBPROTOCOLS)}\n"
+            )
         return None
 
     def _relay(self, client):
         try:
-            with connect(self._upstream, subprotocols=[SDK_SUBPROTOCOL], max_size=None, compression=None,
-                         open_timeout=10) as upstream:
-                back = threading.Thread(target=_pipe, args=(upstream, client), name="foxglove-to-client",
-                                        daemon=True)
+            with connect(
+                self._upstream, subprotocols=[SDK_SUBPROTOCOL], max_size=None, compression=None, open_timeout=10
+            ) as upstream:
+                back = threading.Thread(target=_pipe, args=(upstream, client), name="foxglove-to-client", daemon=True)
                 back.start()
                 _pipe(client, upstream)
                 back.join(5)
-        except (OSError, InvalidHandshake, TimeoutError) as exc:     # the SDK server is gone or refused us
+        except (OSError, InvalidHandshake, TimeoutError) as exc:  # the SDK server is gone or refused us
             client.close(1011, f"the Foxglove server is not reachable: {exc}"[:120])
 
     def stop(self):

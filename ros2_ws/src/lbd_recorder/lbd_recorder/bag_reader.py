@@ -1,4 +1,5 @@
 """Reading the project's bags back (a second, independent reader: rosbags' AnyReader)."""
+
 from __future__ import annotations
 
 import pathlib
@@ -16,7 +17,7 @@ def open_reader(path) -> AnyReader:
     try:
         reader = AnyReader([path], default_typestore=project_typestore(khepera_msg_dirs()))
         reader.open()
-    except Exception as exc:            # rosbags raises several types for damaged bags
+    except Exception as exc:  # rosbags raises several types for damaged bags
         raise BagError(f"bag {path} can't be read: {exc}") from None
     return reader
 
@@ -46,6 +47,12 @@ def poses_from_odometry(messages) -> np.ndarray:
     rows = []
     for _, m in messages:
         q = m.pose.pose.orientation
-        rows.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.pose.pose.position.x,
-                     m.pose.pose.position.y, 2.0 * np.arctan2(q.z, q.w)))
+        rows.append(
+            (
+                m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                m.pose.pose.position.x,
+                m.pose.pose.position.y,
+                2.0 * np.arctan2(q.z, q.w),
+            )
+        )
     return np.array(rows).reshape(-1, 4)

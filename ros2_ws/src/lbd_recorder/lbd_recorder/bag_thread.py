@@ -14,6 +14,7 @@ The queue is bounded in bytes (`max_queue_bytes`): when the disk can't keep up, 
 that does not fit is dropped and counted per topic (`dropped`), instead of the memory
 growing until the process is killed and every message not yet written is lost with it.
 """
+
 from __future__ import annotations
 
 import queue
@@ -21,8 +22,8 @@ import threading
 
 from .bag_writer import BagError, BagWriter
 
-POLL_S = 0.05                 # chunk age check when no message comes
-DEFAULT_MAX_QUEUE_BYTES = 256 * 2 ** 20     # ~37 s of the 320x240 camera at 30 Hz
+POLL_S = 0.05  # chunk age check when no message comes
+DEFAULT_MAX_QUEUE_BYTES = 256 * 2**20  # ~37 s of the 320x240 camera at 30 Hz
 
 
 class ThreadedBagWriter:
@@ -34,7 +35,7 @@ class ThreadedBagWriter:
         self.max_queue_bytes = int(max_queue_bytes)
         self._queued_bytes = 0
         self._bytes_lock = threading.Lock()
-        self.dropped = {}                    # topic -> messages the full queue could not take
+        self.dropped = {}  # topic -> messages the full queue could not take
 
     # -- the caller's side
     @property
@@ -133,7 +134,7 @@ class ThreadedBagWriter:
                         if self._error is not None:
                             raise self._error
                         box["result"] = fn()
-                    except BaseException as exc:       # handed back to the caller
+                    except BaseException as exc:  # handed back to the caller
                         box["error"] = exc
                     finally:
                         done.set()

@@ -18,6 +18,7 @@ metadata.yaml and the RIHS01 type hashes are rosbags'; this module adds
   kernel drops it when the process dies, so a crashed recorder's bag is recoverable;
 - `custom_data` for metadata.yaml (the recorder's lost-message counts).
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -31,7 +32,7 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-DEFAULT_CHUNK_PERIOD_S = 0.5     # chunks bounded in time (<= 1 s): what a SIGKILL can lose
+DEFAULT_CHUNK_PERIOD_S = 0.5  # chunks bounded in time (<= 1 s): what a SIGKILL can lose
 
 
 class BagError(RuntimeError):
@@ -55,6 +56,7 @@ def project_typestore(msg_dirs=()):
 def khepera_msg_dirs():
     """share/<pkg>/msg folders of the project's interface packages, via the ament index."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
     dirs = []
     for pkg in ("khepera_msgs",):
         try:
@@ -83,7 +85,7 @@ def stamp_ros_distro(bag_dir) -> None:
     if new != text:
         tmp = meta.with_name(".metadata.yaml.tmp")
         tmp.write_text(new, encoding="utf-8")
-        os.replace(tmp, meta)                # never a half-written metadata.yaml
+        os.replace(tmp, meta)  # never a half-written metadata.yaml
 
 
 def lock_storage_file(file) -> int:
@@ -111,7 +113,7 @@ def storage_file_in_use(file) -> bool:
     except BlockingIOError:
         return True
     except OSError:
-        return False                 # a file system without flock: nothing to say
+        return False  # a file system without flock: nothing to say
     finally:
         os.close(fd)
 
@@ -131,8 +133,10 @@ def bag_files(path: pathlib.Path) -> list[pathlib.Path]:
     for rel in listed:
         f = path / rel
         if pathlib.PurePath(rel).name != rel or not f.is_file() or f.is_symlink():
-            raise BagError(f"{path}/metadata.yaml lists {rel!r}, which is not a storage file in the bag; "
-                           f"refusing to replace {path}")
+            raise BagError(
+                f"{path}/metadata.yaml lists {rel!r}, which is not a storage file in the bag; "
+                f"refusing to replace {path}"
+            )
         files.append(f)
     others = sorted(p.name for p in path.iterdir() if p not in files)
     if others:
@@ -215,12 +219,12 @@ class BagWriter:
         self._connections = {}
         self.counts = {}
         self.chunks_flushed = 0
-        self._chunk_opened_at = None        # clock() at the first message of the pending chunk
+        self._chunk_opened_at = None  # clock() at the first message of the pending chunk
         self._clock = clock
         self._store = project_typestore(options.msg_dirs)
         self._syncer = None
         self._lock_fd = None
-        self.custom_data = {}               # written into metadata.yaml's custom_data at finish
+        self.custom_data = {}  # written into metadata.yaml's custom_data at finish
 
     @property
     def typestore(self):
@@ -246,13 +250,13 @@ class BagWriter:
             writer.open()
         except OSError as exc:
             raise BagError(f"can't create bag {path}: {_os_reason(exc)}") from None
-        except Exception as exc:       # rosbags' WriterError for a folder that appeared meanwhile
+        except Exception as exc:  # rosbags' WriterError for a folder that appeared meanwhile
             raise BagError(f"can't create bag {path}: {exc}") from None
         self._writer = writer
         try:
             self._lock_fd = lock_storage_file(writer.storage.path)
         except OSError:
-            self._lock_fd = None             # no flock on this file system: recover can't tell
+            self._lock_fd = None  # no flock on this file system: recover can't tell
         if self.options.fsync:
             self._syncer = _Syncer(writer.storage.bio.fileno())
         return self
@@ -274,8 +278,14 @@ class BagWriter:
             return
         if msgtype not in self._store.fielddefs:
             raise BagError(f"topic {topic}: type {msgtype} is unknown to the bag's type store")
-        self._guard(lambda: self._connections.__setitem__(topic, self._writer.add_connection(
-            topic, msgtype, typestore=self._store, offered_qos_profiles=list(offered_qos_profiles))))
+        self._guard(
+            lambda: self._connections.__setitem__(
+                topic,
+                self._writer.add_connection(
+                    topic, msgtype, typestore=self._store, offered_qos_profiles=list(offered_qos_profiles)
+                ),
+            )
+        )
         self.counts[topic] = 0
 
     def write(self, topic: str, timestamp_ns: int, cdr: bytes):
@@ -308,7 +318,7 @@ class BagWriter:
                 storage.close_chunk()
             storage.bio.flush()
             if self._syncer is not None:
-                self._syncer.request()       # fsync in the background: the executor keeps receiving
+                self._syncer.request()  # fsync in the background: the executor keeps receiving
 
         self._guard(flush)
         self._chunk_opened_at = None
@@ -319,8 +329,10 @@ class BagWriter:
             fn()
         except OSError as exc:
             self.abort()
-            raise BagError(f"writing bag {self.path} failed: {_os_reason(exc)}; the chunks written so far "
-                           f"can be rebuilt with: ros2 run lbd_recorder recover {self.path}") from None
+            raise BagError(
+                f"writing bag {self.path} failed: {_os_reason(exc)}; the chunks written so far "
+                f"can be rebuilt with: ros2 run lbd_recorder recover {self.path}"
+            ) from None
 
     def _stop_syncer(self):
         syncer, self._syncer = self._syncer, None
@@ -355,10 +367,12 @@ class BagWriter:
             except OSError as exc:
                 self._writer = writer
                 self.abort()
-                raise BagError(f"finishing bag {self.path} failed: {_os_reason(exc)}; rebuild it with: "
-                               f"ros2 run lbd_recorder recover {self.path}") from None
+                raise BagError(
+                    f"finishing bag {self.path} failed: {_os_reason(exc)}; rebuild it with: "
+                    f"ros2 run lbd_recorder recover {self.path}"
+                ) from None
             self._writer = None
-            self._unlock()                  # only once metadata.yaml is in place
+            self._unlock()  # only once metadata.yaml is in place
 
     close = finish
 

@@ -5,6 +5,7 @@ std_msgs/String on EPISODE_TOPIC; the dataset reads them back with `episodes_fro
 Nothing is ever deleted from a bag: a discarded episode stays recorded and is skipped when
 a dataset is built.
 """
+
 from __future__ import annotations
 
 import json
@@ -74,6 +75,6 @@ def episodes_from_marks(marks, bag_end_ns=None):
     for n in sorted(starts):
         if n in discarded:
             continue
-        end = stops.get(n, bag_end_ns if bag_end_ns is not None else 2 ** 63 - 1)
+        end = stops.get(n, bag_end_ns if bag_end_ns is not None else 2**63 - 1)
         out.append((n, starts[n], end))
     return out

@@ -17,14 +17,15 @@ whose earlier messages were never ours to record), else counts the jump as a gap
 never counts a message that arrived, so the count is a lower bound, exact with one
 publisher.
 """
+
 from __future__ import annotations
 
 
 class SequenceGaps:
     def __init__(self):
-        self._streams = {}           # topic -> [[last sequence number, tick of its last use], ...]
+        self._streams = {}  # topic -> [[last sequence number, tick of its last use], ...]
         self._tick = 0
-        self.missing = {}            # topic -> messages never received
+        self.missing = {}  # topic -> messages never received
 
     def seen(self, topic: str, seq, publishers) -> int:
         """Account for a message with publication sequence number `seq` (None when the
@@ -43,7 +44,7 @@ class SequenceGaps:
         if best is None or len(streams) < n_pub:
             streams.append([seq, self._tick])
             streams.sort(key=lambda s: -s[1])
-            del streams[n_pub:]              # publishers gone: forget their least recent streams
+            del streams[n_pub:]  # publishers gone: forget their least recent streams
             return 0
         gap = seq - best[0] - 1
         best[0], best[1] = seq, self._tick
@@ -58,9 +59,15 @@ def loss_summary(queue_drops: dict, gaps: dict) -> str:
         return "nothing lost"
     parts = []
     if total_g:
-        parts.append(f"{total_g} never received (gaps in the publishers' sequence numbers: "
-                     + ", ".join(f"{t} {n}" for t, n in sorted(gaps.items()) if n) + ")")
+        parts.append(
+            f"{total_g} never received (gaps in the publishers' sequence numbers: "
+            + ", ".join(f"{t} {n}" for t, n in sorted(gaps.items()) if n)
+            + ")"
+        )
     if total_q:
-        parts.append(f"{total_q} dropped by the full writer queue ("
-                     + ", ".join(f"{t} {n}" for t, n in sorted(queue_drops.items()) if n) + ")")
+        parts.append(
+            f"{total_q} dropped by the full writer queue ("
+            + ", ".join(f"{t} {n}" for t, n in sorted(queue_drops.items()) if n)
+            + ")"
+        )
     return f"lost {total_q + total_g} messages: " + "; ".join(parts)

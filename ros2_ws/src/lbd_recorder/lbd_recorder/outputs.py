@@ -8,6 +8,7 @@ command's other outputs, and its folder must exist or be creatable (the nearest 
 folder above it writable, nothing on the way that is not a folder). Folders are created
 only when the result is written.
 """
+
 from __future__ import annotations
 
 import os

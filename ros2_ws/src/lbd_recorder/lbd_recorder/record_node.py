@@ -14,6 +14,7 @@ faster than writing (gaps in the publishers' sequence numbers, a full writer que
 losses.py) are warned about while it happens, and counted in the closing line and in
 metadata.yaml's custom_data.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -33,27 +34,49 @@ from .bag_writer import BagError, BagWriter, BagWriterOptions, khepera_msg_dirs
 from .episodes import EPISODE_QOS_DEPTH, EPISODE_TOPIC, EpisodeBook
 from .losses import SequenceGaps, loss_summary
 
-DEMONSTRATION_TOPICS = ["/khepera/proximity", "/khepera/camera/image_raw", "/khepera/odom",
-                        "/khepera/teacher_cmd", "/khepera/wheel_cmd", "/khepera/wheel_speeds",
-                        "/khepera/heading_change", "/khepera/ground_truth", "/khepera/contact", "/clock"]
-RECORD_DEPTH = 1000          # queue per subscription: a camera burst must not overflow it
-POLL_PERIOD_S = 0.05         # how often the chunk age is checked (adds to the chunk bound)
-LOSS_REPORT_S = 2.0          # a loss warning at most this often, with what was lost since the last one
-LOST_KEY = "lbd_recorder.lost_messages"          # metadata.yaml custom_data keys
+DEMONSTRATION_TOPICS = [
+    "/khepera/proximity",
+    "/khepera/camera/image_raw",
+    "/khepera/odom",
+    "/khepera/teacher_cmd",
+    "/khepera/wheel_cmd",
+    "/khepera/wheel_speeds",
+    "/khepera/heading_change",
+    "/khepera/ground_truth",
+    "/khepera/contact",
+    "/clock",
+]
+RECORD_DEPTH = 1000  # queue per subscription: a camera burst must not overflow it
+POLL_PERIOD_S = 0.05  # how often the chunk age is checked (adds to the chunk bound)
+LOSS_REPORT_S = 2.0  # a loss warning at most this often, with what was lost since the last one
+LOST_KEY = "lbd_recorder.lost_messages"  # metadata.yaml custom_data keys
 LOST_DETAIL_KEY = "lbd_recorder.lost_messages_by_cause"
 
 RECORD_PARAMS = [
     ParamSpec("output", "bag", "bag folder to create", lambda v: None if v else "must not be empty", read_only=True),
-    ParamSpec("topics", DEMONSTRATION_TOPICS, "topics to record (absolute names); /lbd/episode is always recorded",
-              lambda v: None if v and all(t.startswith("/") for t in v) else f"must be absolute topic names, got {v!r}",
-              read_only=True),
-    ParamSpec("overwrite", False, "replace an existing bag (only a finished bag folder, nothing else)",
-              read_only=True),
-    ParamSpec("chunk_period_s", 0.5, "a chunk is written to disk at the latest this long after its first message, s",
-              finite_range(0.01, 1.0), read_only=True),
+    ParamSpec(
+        "topics",
+        DEMONSTRATION_TOPICS,
+        "topics to record (absolute names); /lbd/episode is always recorded",
+        lambda v: None if v and all(t.startswith("/") for t in v) else f"must be absolute topic names, got {v!r}",
+        read_only=True,
+    ),
+    ParamSpec("overwrite", False, "replace an existing bag (only a finished bag folder, nothing else)", read_only=True),
+    ParamSpec(
+        "chunk_period_s",
+        0.5,
+        "a chunk is written to disk at the latest this long after its first message, s",
+        finite_range(0.01, 1.0),
+        read_only=True,
+    ),
     ParamSpec("fsync", True, "fsync each chunk (survives a power cut, not only a crash)", read_only=True),
-    ParamSpec("queue_limit_mb", 256, "messages waiting for the disk, MiB; beyond it they are dropped and counted",
-              lambda v: None if 1 <= v <= 65536 else f"must be 1 to 65536, got {v}", read_only=True),
+    ParamSpec(
+        "queue_limit_mb",
+        256,
+        "messages waiting for the disk, MiB; beyond it they are dropped and counted",
+        lambda v: None if 1 <= v <= 65536 else f"must be 1 to 65536, got {v}",
+        read_only=True,
+    ),
 ]
 
 
@@ -68,9 +91,12 @@ def matching_qos(infos) -> QoSProfile:
     writer); transient local only when every publisher is (latched topics)."""
     reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=RECORD_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def offered_qos(infos) -> list:
@@ -81,15 +107,26 @@ def offered_qos(infos) -> list:
     def t(d):
         sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
         return QosTime(sec, nsec)
+
     out = []
     for i in infos:
         q = i.qos_profile
         try:
-            out.append(Qos(QosHistory(int(q.history)), int(q.depth), QosReliability(int(q.reliability)),
-                           QosDurability(int(q.durability)), t(q.deadline), t(q.lifespan),
-                           QosLiveliness(int(q.liveliness)), t(q.liveliness_lease_duration), False))
+            out.append(
+                Qos(
+                    QosHistory(int(q.history)),
+                    int(q.depth),
+                    QosReliability(int(q.reliability)),
+                    QosDurability(int(q.durability)),
+                    t(q.deadline),
+                    t(q.lifespan),
+                    QosLiveliness(int(q.liveliness)),
+                    t(q.liveliness_lease_duration),
+                    False,
+                )
+            )
         except (ValueError, TypeError):
-            continue                        # an enum value rosbags does not know: leave it out
+            continue  # an enum value rosbags does not know: leave it out
     return out
 
 
@@ -99,26 +136,35 @@ class RecordNode(Node):
         self.p = declare_all(self, RECORD_PARAMS)
         self.topics = [t for t in self.p["topics"] if t != EPISODE_TOPIC]
         try:
-            self.bag = ThreadedBagWriter(BagWriter(BagWriterOptions(
-                self.p["output"], self.p["overwrite"], tuple(khepera_msg_dirs()),
-                chunk_period_s=self.p["chunk_period_s"], fsync=self.p["fsync"])),
-                max_queue_bytes=self.p["queue_limit_mb"] * 2 ** 20)
+            self.bag = ThreadedBagWriter(
+                BagWriter(
+                    BagWriterOptions(
+                        self.p["output"],
+                        self.p["overwrite"],
+                        tuple(khepera_msg_dirs()),
+                        chunk_period_s=self.p["chunk_period_s"],
+                        fsync=self.p["fsync"],
+                    )
+                ),
+                max_queue_bytes=self.p["queue_limit_mb"] * 2**20,
+            )
             self.bag.open()
             self.bag.add_topic(EPISODE_TOPIC, "std_msgs/msg/String")
         except BagError as exc:
             raise ParameterError(str(exc)) from None
         self.episodes = EpisodeBook()
         self.mark_pub = self.create_publisher(
-            String, EPISODE_TOPIC, QoSProfile(depth=EPISODE_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
+            String, EPISODE_TOPIC, QoSProfile(depth=EPISODE_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        )
         for event in ("start", "stop", "discard"):
             self.create_service(Trigger, f"~/{event}_episode", lambda req, res, e=event: self._mark(e, res))
         self._subs = {}
         self.gaps = SequenceGaps()
-        self._reported = 0                   # losses already warned about
+        self._reported = 0  # losses already warned about
         self._scan()
         self.create_timer(0.2, self._scan)
         self.create_timer(LOSS_REPORT_S, self._report_losses)
-        self.create_timer(POLL_PERIOD_S, self.bag.poll)      # raises a writer-thread error (disk full) here
+        self.create_timer(POLL_PERIOD_S, self.bag.poll)  # raises a writer-thread error (disk full) here
         self.get_logger().info(f"recording {self.topics} and {EPISODE_TOPIC} to {self.bag.path}")
 
     def _scan(self):
@@ -129,7 +175,7 @@ class RecordNode(Node):
             msgtype = types[topic][0]
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
-                continue          # only a subscriber so far: wait for a publisher to learn its QoS
+                continue  # only a subscriber so far: wait for a publisher to learn its QoS
             try:
                 cls = message_class(msgtype)
                 self.bag.add_topic(topic, msgtype, offered_qos(infos))
@@ -141,14 +187,16 @@ class RecordNode(Node):
                 continue
             qos = matching_qos(infos)
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, info, t=topic: self._write(t, data, info), qos, raw=True)
+                cls, topic, lambda data, info, t=topic: self._write(t, data, info), qos, raw=True
+            )
             self.get_logger().info(f"recording {topic} ({msgtype}, {qos.reliability.name.lower()})")
 
     def _write(self, topic, data: bytes, info=None):
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
         if info is not None:
-            self.gaps.seen(topic, info.get("publication_sequence_number"),
-                           lambda: self._subs[topic].get_publisher_count())
+            self.gaps.seen(
+                topic, info.get("publication_sequence_number"), lambda: self._subs[topic].get_publisher_count()
+            )
 
     def losses(self) -> tuple[dict, dict]:
         """(writer queue drops, sequence gaps), {topic: messages}."""
@@ -158,8 +206,10 @@ class RecordNode(Node):
         dropped, gaps = self.losses()
         total = sum(dropped.values()) + sum(gaps.values())
         if total > self._reported:
-            self.get_logger().warning(f"receiving faster than recording: {total - self._reported} messages lost "
-                                      f"in the last {LOSS_REPORT_S:g} s; so far {loss_summary(dropped, gaps)}")
+            self.get_logger().warning(
+                f"receiving faster than recording: {total - self._reported} messages lost "
+                f"in the last {LOSS_REPORT_S:g} s; so far {loss_summary(dropped, gaps)}"
+            )
             self._reported = total
 
     def _mark(self, event: str, response):
@@ -169,7 +219,7 @@ class RecordNode(Node):
         if ok:
             msg = String(data=json.dumps(mark, sort_keys=True))
             self.bag.write(EPISODE_TOPIC, now, serialize_message(msg), always=True)
-            self.bag.flush_chunk()          # a mark is on disk before the caller hears back
+            self.bag.flush_chunk()  # a mark is on disk before the caller hears back
             self.mark_pub.publish(msg)
             self.get_logger().info(text)
         else:
@@ -185,13 +235,14 @@ class RecordNode(Node):
             print(f"[INFO] [{self.get_name()}]: {text}", file=sys.stderr, flush=True)
 
     def close(self):
-        if not self.bag.is_open:          # a write error already ended it (and said so)
+        if not self.bag.is_open:  # a write error already ended it (and said so)
             self.bag.abort()
             return
         dropped, gaps = self.losses()
         self.bag.set_custom_data(LOST_KEY, str(sum(dropped.values()) + sum(gaps.values())))
-        self.bag.set_custom_data(LOST_DETAIL_KEY, json.dumps({"writer_queue_full": dropped,
-                                                              "publisher_sequence_gaps": gaps}, sort_keys=True))
+        self.bag.set_custom_data(
+            LOST_DETAIL_KEY, json.dumps({"writer_queue_full": dropped, "publisher_sequence_gaps": gaps}, sort_keys=True)
+        )
         try:
             self.bag.finish()
         except BagError as exc:

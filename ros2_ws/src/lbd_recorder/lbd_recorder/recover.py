@@ -22,6 +22,7 @@ complete; a failure removes that folder's files and nothing else. A bag its reco
 still writing (the recorder holds a lock on the .mcap file, released when it ends, even
 by SIGKILL) is refused.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,9 +46,9 @@ EXIT_OK, EXIT_NOTHING, EXIT_BAD_INPUT = 0, 1, 2
 
 @dataclass
 class Salvage:
-    schemas: dict = field(default_factory=dict)        # id -> Schema
-    channels: dict = field(default_factory=dict)       # id -> Channel
-    messages: list = field(default_factory=list)       # (channel_id, log_time, data)
+    schemas: dict = field(default_factory=dict)  # id -> Schema
+    channels: dict = field(default_factory=dict)  # id -> Channel
+    messages: list = field(default_factory=list)  # (channel_id, log_time, data)
     complete_bytes: int = 0
     file_bytes: int = 0
     stop_reason: str = ""
@@ -67,8 +68,8 @@ def salvage_mcap(file: pathlib.Path) -> Salvage:
                 elif isinstance(record, Message):
                     out.messages.append((record.channel_id, record.log_time, record.data))
                 out.complete_bytes = fh.tell()
-            out.complete_bytes = out.file_bytes          # read to its end: nothing torn
-        except (McapError, EOFError, ValueError, OSError, KeyError, struct.error) as exc:   # the torn tail
+            out.complete_bytes = out.file_bytes  # read to its end: nothing torn
+        except (McapError, EOFError, ValueError, OSError, KeyError, struct.error) as exc:  # the torn tail
             out.stop_reason = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     return out
 
@@ -79,6 +80,7 @@ def _qos_from_metadata(metadata: dict):
         return []
     try:
         from rosbags.rosbag2.metadata import parse_qos
+
         return parse_qos(text)
     except Exception:
         return []
@@ -89,8 +91,10 @@ def _typestore_for(salvage: Salvage, source: str):
     types = {}
     for schema in salvage.schemas.values():
         if schema.encoding != "ros2msg":
-            raise BagError(f"{source}: schema {schema.name} has encoding {schema.encoding!r}; "
-                           "only ros2msg definitions are supported")
+            raise BagError(
+                f"{source}: schema {schema.name} has encoding {schema.encoding!r}; "
+                "only ros2msg definitions are supported"
+            )
         try:
             types.update(get_types_from_msg(schema.data.decode(), schema.name))
         except Exception as exc:
@@ -105,6 +109,7 @@ def _finished_bag(path: pathlib.Path) -> bool:
         return False
     try:
         from rosbags.highlevel import AnyReader
+
         with AnyReader([path]):
             return True
     except Exception:
@@ -135,11 +140,12 @@ def _free_name(parent: pathlib.Path, name: str) -> pathlib.Path:
 @dataclass
 class Plan:
     """What recover reads and where its result goes."""
+
     mcap_file: pathlib.Path
-    target: pathlib.Path                  # the rebuilt bag folder
+    target: pathlib.Path  # the rebuilt bag folder
     replaces: pathlib.Path | None = None  # a bag folder moved to `kept` for the result to take its place
     kept: pathlib.Path | None = None
-    finished: bool = False                # a finished bag folder: nothing to do
+    finished: bool = False  # a finished bag folder: nothing to do
 
 
 def plan(bag, output=None) -> Plan:
@@ -153,8 +159,10 @@ def plan(bag, output=None) -> Plan:
         if not files:
             raise BagError(f"bag {bag}: no .mcap file in the folder")
         if len(files) > 1:
-            raise BagError(f"bag {bag}: {len(files)} .mcap files ({', '.join(f.name for f in files)}); "
-                           "recover one file at a time")
+            raise BagError(
+                f"bag {bag}: {len(files)} .mcap files ({', '.join(f.name for f in files)}); "
+                "recover one file at a time"
+            )
         mcap_file, folder = files[0], bag
     elif bag.is_file():
         mcap_file = bag
@@ -212,9 +220,13 @@ def _write_bag(target: pathlib.Path, salvage: Salvage, store) -> dict:
             schema = salvage.schemas.get(ch.schema_id)
             if schema is None:
                 continue
-            conns[cid] = writer.add_connection(ch.topic, schema.name, typestore=store,
-                                               serialization_format=ch.message_encoding,
-                                               offered_qos_profiles=_qos_from_metadata(ch.metadata))
+            conns[cid] = writer.add_connection(
+                ch.topic,
+                schema.name,
+                typestore=store,
+                serialization_format=ch.message_encoding,
+                offered_qos_profiles=_qos_from_metadata(ch.metadata),
+            )
             counts[ch.topic] = 0
         for cid, log_time, data in salvage.messages:
             if cid in conns:
@@ -224,6 +236,7 @@ def _write_bag(target: pathlib.Path, salvage: Salvage, store) -> dict:
         writer.close()
     stamp_ros_distro(target)
     from rosbags.highlevel import AnyReader
+
     with AnyReader([target], default_typestore=store) as reader:
         n = sum(1 for _ in reader.messages())
     if n != sum(counts.values()):
@@ -237,8 +250,10 @@ def _salvage(mcap_file: pathlib.Path) -> Salvage:
     except OSError as exc:
         raise BagError(f"bag {mcap_file}: {exc.strerror or exc}") from None
     if not salvage.channels and not salvage.messages:
-        raise BagError(f"bag {mcap_file}: no complete chunk to recover ({salvage.file_bytes} bytes, "
-                       f"{salvage.stop_reason or 'nothing readable'})")
+        raise BagError(
+            f"bag {mcap_file}: no complete chunk to recover ({salvage.file_bytes} bytes, "
+            f"{salvage.stop_reason or 'nothing readable'})"
+        )
     return salvage
 
 
@@ -250,7 +265,7 @@ def _move_into_place(p: Plan, built: pathlib.Path):
     try:
         built.rename(p.replaces)
     except OSError:
-        p.kept.rename(p.replaces)          # put the original back
+        p.kept.rename(p.replaces)  # put the original back
         raise
 
 
@@ -261,7 +276,7 @@ def recover(bag, output=None) -> dict:
     if p.finished:
         return {"bag": str(p.target), "status": "finished", "messages": None}
     build_root = p.target.parent / f".{p.target.name}.recovering-{os.getpid()}"
-    try:               # first, so that a place that can't be written costs no reading
+    try:  # first, so that a place that can't be written costs no reading
         build_root.mkdir(parents=True)
     except OSError as exc:
         raise BagError(f"can't create {p.target}: {exc.strerror or exc}") from None
@@ -273,10 +288,16 @@ def recover(bag, output=None) -> dict:
         raise BagError(f"can't write {p.target}: {exc.strerror or exc}") from None
     finally:
         _remove_build(build_root)
-    return {"bag": str(p.target), "status": "recovered", "messages": sum(counts.values()), "topics": counts,
-            "lost_bytes": salvage.file_bytes - salvage.complete_bytes,
-            "damaged_kept_at": str(p.kept) if p.kept else None, "source": str(p.mcap_file),
-            "stop_reason": salvage.stop_reason}
+    return {
+        "bag": str(p.target),
+        "status": "recovered",
+        "messages": sum(counts.values()),
+        "topics": counts,
+        "lost_bytes": salvage.file_bytes - salvage.complete_bytes,
+        "damaged_kept_at": str(p.kept) if p.kept else None,
+        "source": str(p.mcap_file),
+        "stop_reason": salvage.stop_reason,
+    }
 
 
 def main(argv=None) -> int:
@@ -293,8 +314,11 @@ def main(argv=None) -> int:
         print(f"recover: {s['bag']} is a finished bag; nothing to recover")
         return EXIT_OK
     topics = ", ".join(f"{t} {c}" for t, c in s["topics"].items())
-    kept = (f"; damaged original kept as {s['damaged_kept_at']}" if s["damaged_kept_at"]
-            else f"; {s['source']} left as it is")
+    kept = (
+        f"; damaged original kept as {s['damaged_kept_at']}"
+        if s["damaged_kept_at"]
+        else f"; {s['source']} left as it is"
+    )
     tail = f"dropped the unfinished tail of {s['lost_bytes']} bytes" if s["lost_bytes"] else "the file was complete"
     print(f"recover: rebuilt {s['bag']}: {s['messages']} messages ({topics}); {tail}{kept}")
     return EXIT_OK

@@ -6,6 +6,7 @@ time on /clock (the bag's own /clock messages are then not replayed), so nodes s
 with use_sim_time follow the demonstration's time line. The player runs in its own thread
 (a sleep until each message's due time), the node's executor serves parameters and /clock.
 """
+
 from __future__ import annotations
 
 import sys
@@ -24,9 +25,14 @@ from .bag_writer import BagError
 from .record_node import message_class
 
 # Reliable publishers reach reliable and best-effort subscribers alike.
-REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+REPLAY_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
 
 def _durability(qos) -> int:
     """A recorded profile's durability as a number: rosbags reads it back as its
@@ -42,8 +48,12 @@ def replay_qos(conn) -> QoSProfile:
     latched = bool(profiles) and all(_durability(q) == int(DurabilityPolicy.TRANSIENT_LOCAL) for q in profiles)
     if not latched:
         return REPLAY_QOS
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 REPLAY_PARAMS = [
@@ -51,13 +61,24 @@ REPLAY_PARAMS = [
     ParamSpec("rate", 1.0, "playback speed factor (2 = twice as fast)", finite_range(0.01, 100.0), read_only=True),
     ParamSpec("loop", False, "start again at the end", read_only=True),
     ParamSpec("start_offset_s", 0.0, "skip this much of the bag's beginning, s", finite_range(0.0), read_only=True),
-    ParamSpec("topics", [], "topics to play (absolute names); []: all", read_only=True,
-              empty_type=Parameter.Type.STRING_ARRAY),
+    ParamSpec(
+        "topics", [], "topics to play (absolute names); []: all", read_only=True, empty_type=Parameter.Type.STRING_ARRAY
+    ),
     ParamSpec("clock", False, "publish the bag time on /clock", read_only=True),
-    ParamSpec("clock_rate_hz", 40.0, "/clock publishing rate, Hz (rosbag2's default)", finite_range(1.0, 1000.0),
-              read_only=True),
-    ParamSpec("wait_for_subscribers", 0, "before playing, wait until every played topic has this many "
-              "subscribers", int_range(0, 100), read_only=True),
+    ParamSpec(
+        "clock_rate_hz",
+        40.0,
+        "/clock publishing rate, Hz (rosbag2's default)",
+        finite_range(1.0, 1000.0),
+        read_only=True,
+    ),
+    ParamSpec(
+        "wait_for_subscribers",
+        0,
+        "before playing, wait until every played topic has this many subscribers",
+        int_range(0, 100),
+        read_only=True,
+    ),
     ParamSpec("exit_when_done", True, "leave once the bag has been played (without loop)", read_only=True),
 ]
 
@@ -78,8 +99,9 @@ class ReplayNode(Node):
             reader.close()
         missing = wanted - {c.topic for c in conns}
         if missing:
-            raise ParameterError(f"bag {self.p['bag']} has no topic(s) {sorted(missing)} "
-                                 f"(has {sorted({c.topic for c in conns})})")
+            raise ParameterError(
+                f"bag {self.p['bag']} has no topic(s) {sorted(missing)} (has {sorted({c.topic for c in conns})})"
+            )
         self.pubs = {}
         for c in conns:
             if (wanted and c.topic not in wanted) or (self.p["clock"] and c.topic == "/clock") or c.topic in self.pubs:
@@ -128,14 +150,14 @@ class ReplayNode(Node):
         finally:
             self.finished.set()
             if self.p["exit_when_done"] and not self._stop.is_set():
-                time.sleep(0.2)            # reliable deliveries finish before the node goes
+                time.sleep(0.2)  # reliable deliveries finish before the node goes
                 self.context.try_shutdown()
 
     def _play_once(self, first_ns: int, rate: float):
         reader = open_reader(self.p["bag"])
         try:
             conns = [c for c in reader.connections if c.topic in self.pubs]
-            if not conns:                 # (an empty list would mean "all" to AnyReader)
+            if not conns:  # (an empty list would mean "all" to AnyReader)
                 return
             wall0 = time.monotonic()
             self.bag_now_ns = first_ns

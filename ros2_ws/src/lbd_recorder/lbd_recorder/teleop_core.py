@@ -15,28 +15,45 @@ a(-o - s)) as printed, with a = 8; read with the sign inverted so that a pushed 
 drives forward:
 left = a(s - o), right = a(s + o), o = axes[0] (ROS Joy: + = left).
 """
+
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-SPEED_LIMIT = 20                       # thesis §3.3.4: integer commands in [-20, 20]
-JOY_GAIN = 8.0                         # thesis §4.2.1: a = 8
+SPEED_LIMIT = 20  # thesis §3.3.4: integer commands in [-20, 20]
+JOY_GAIN = 8.0  # thesis §4.2.1: a = 8
 
 # Thesis §4.3.1 bindings, speed units (left, right).
 MOTION = {"up": (3, 3), "left": (1, 2), "right": (2, 1), "down": (-1, -1)}
 # Keys -> action. Arrow keys are the thesis' keyboard; i j l , are teleop_twist_keyboard's
 # places for the same four moves; space and k stop.
 KEYMAP = {
-    "up": "up", "down": "down", "left": "left", "right": "right",
-    "i": "up", ",": "down", "j": "left", "l": "right",
-    " ": "stop", "k": "stop",
-    "+": "faster", "=": "faster", "-": "slower", "_": "slower",
-    "s": "episode_start", "e": "episode_stop", "d": "episode_discard",
-    "h": "help", "?": "help",
-    "q": "quit", "ctrl-c": "quit", "ctrl-d": "quit", "esc": "quit",
+    "up": "up",
+    "down": "down",
+    "left": "left",
+    "right": "right",
+    "i": "up",
+    ",": "down",
+    "j": "left",
+    "l": "right",
+    " ": "stop",
+    "k": "stop",
+    "+": "faster",
+    "=": "faster",
+    "-": "slower",
+    "_": "slower",
+    "s": "episode_start",
+    "e": "episode_stop",
+    "d": "episode_discard",
+    "h": "help",
+    "?": "help",
+    "q": "quit",
+    "ctrl-c": "quit",
+    "ctrl-d": "quit",
+    "esc": "quit",
 }
-SCALES = (1, 2, 3, 4, 5, 6)            # speed multipliers; 6 x 3 = 18 stays within the limit
+SCALES = (1, 2, 3, 4, 5, 6)  # speed multipliers; 6 x 3 = 18 stays within the limit
 
 HELP = """\
 Khepera teleop (thesis 4.3.1): hold a key to drive, release to stop.
@@ -46,8 +63,16 @@ Khepera teleop (thesis 4.3.1): hold a key to drive, release to stop.
   s : start an episode   e : end (stop) the episode   d : discard the episode
   h / ? : this help      q / Ctrl-C / Esc : quit (the robot is stopped first)"""
 
-_ESCAPES = {b"[A": "up", b"[B": "down", b"[C": "right", b"[D": "left",
-            b"OA": "up", b"OB": "down", b"OC": "right", b"OD": "left"}
+_ESCAPES = {
+    b"[A": "up",
+    b"[B": "down",
+    b"[C": "right",
+    b"[D": "left",
+    b"OA": "up",
+    b"OB": "down",
+    b"OC": "right",
+    b"OD": "left",
+}
 
 
 class KeyDecoder:
@@ -63,14 +88,14 @@ class KeyDecoder:
         while i < len(buf):
             b = buf[i]
             if b == 0x1B:
-                seq = buf[i + 1:i + 3]
+                seq = buf[i + 1 : i + 3]
                 if len(seq) < 2 and not final and (not seq or seq in (b"[", b"O")):
-                    break                        # wait for the rest of the sequence
+                    break  # wait for the rest of the sequence
                 if seq in _ESCAPES:
                     keys.append(_ESCAPES[seq])
                     i += 3
                     continue
-                if seq[:1] == b"[":              # other CSI sequences (F-keys, ...): skip to its final byte
+                if seq[:1] == b"[":  # other CSI sequences (F-keys, ...): skip to its final byte
                     j = i + 2
                     while j < len(buf) and not (0x40 <= buf[j] <= 0x7E):
                         j += 1
@@ -100,14 +125,14 @@ class TeleopState:
     first_press: float | None = None
     repeat_interval: float | None = None
     presses: int = 0
-    events: list = field(default_factory=list)   # actions for the node: episode_*, help, quit
+    events: list = field(default_factory=list)  # actions for the node: episode_*, help, quit
 
 
 @dataclass(frozen=True)
 class TeleopTiming:
-    initial_timeout_s: float = 0.7      # longer than common auto-repeat delays (250-660 ms)
-    repeat_factor: float = 3.0          # after repeats: release after this many repeat intervals ...
-    min_timeout_s: float = 0.15         # ... but never faster than this
+    initial_timeout_s: float = 0.7  # longer than common auto-repeat delays (250-660 ms)
+    repeat_factor: float = 3.0  # after repeats: release after this many repeat intervals ...
+    min_timeout_s: float = 0.15  # ... but never faster than this
 
 
 def press(state: TeleopState, key: str, t: float) -> TeleopState:
@@ -145,8 +170,11 @@ def release_timeout(state: TeleopState, timing: TeleopTiming) -> float:
 
 def command(state: TeleopState, t: float, timing: TeleopTiming = TeleopTiming()) -> tuple[int, int]:
     """(left, right) speed units to send at time t; releases a key whose presses stopped."""
-    if state.motion is not None and state.last_press is not None \
-            and t - state.last_press > release_timeout(state, timing):
+    if (
+        state.motion is not None
+        and state.last_press is not None
+        and t - state.last_press > release_timeout(state, timing)
+    ):
         state.motion, state.last_press = None, None
     if state.motion is None:
         return (0, 0)

@@ -10,6 +10,7 @@ SIGTERM handlers shut the context down before the node could publish the final z
 this node installs its own handlers, and on every way out (q, Ctrl-C, SIGINT, SIGTERM,
 SIGHUP, an exception) it first publishes zero, then restores the terminal, then shuts down.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,9 +36,9 @@ from std_srvs.srv import Trigger
 from . import teleop_core as core
 
 OUTPUTS = ("wheel_cmd", "cmd_vel", "both")
-STOP_ACK_TIMEOUT_S = 1.0         # how long the final zero may wait for its acknowledgements
-STOP_REPEATS = 3                     # the final zero is sent this many times (a lost one must not leave it driving)
-MARK_WAIT_S = 10.0               # an episode key waits this long for the recorder's service (discovery)
+STOP_ACK_TIMEOUT_S = 1.0  # how long the final zero may wait for its acknowledgements
+STOP_REPEATS = 3  # the final zero is sent this many times (a lost one must not leave it driving)
+MARK_WAIT_S = 10.0  # an episode key waits this long for the recorder's service (discovery)
 
 
 def _name(v):
@@ -46,23 +47,54 @@ def _name(v):
 
 TELEOP_PARAMS = [
     ParamSpec("robot_name", "khepera", "namespace of the robot's topics", _name, read_only=True),
-    ParamSpec("output", "wheel_cmd", f"what drives the robot: {', '.join(OUTPUTS)}",
-              lambda v: None if v in OUTPUTS else f"must be one of {OUTPUTS}, got {v!r}", read_only=True),
+    ParamSpec(
+        "output",
+        "wheel_cmd",
+        f"what drives the robot: {', '.join(OUTPUTS)}",
+        lambda v: None if v in OUTPUTS else f"must be one of {OUTPUTS}, got {v!r}",
+        read_only=True,
+    ),
     ParamSpec("rate_hz", 10.0, "publishing rate while driving (the control rate), Hz", finite_range(1.0, 100.0)),
-    ParamSpec("initial_release_s", 0.7, "a key counts as released after this long without a press, before "
-              "its auto-repeat has been seen, s", finite_range(0.05, 5.0)),
-    ParamSpec("scale", 1, "initial speed multiplier (1..6)", lambda v: None if v in core.SCALES else
-              f"must be one of {core.SCALES}, got {v!r}"),
-    ParamSpec("publish_idle", True, "keep publishing zero at rate_hz while no key is held (false: publish only "
-              "while driving, then zero once on release; lets another controller drive meanwhile)"),
+    ParamSpec(
+        "initial_release_s",
+        0.7,
+        "a key counts as released after this long without a press, before its auto-repeat has been seen, s",
+        finite_range(0.05, 5.0),
+    ),
+    ParamSpec(
+        "scale",
+        1,
+        "initial speed multiplier (1..6)",
+        lambda v: None if v in core.SCALES else f"must be one of {core.SCALES}, got {v!r}",
+    ),
+    ParamSpec(
+        "publish_idle",
+        True,
+        "keep publishing zero at rate_hz while no key is held (false: publish only "
+        "while driving, then zero once on release; lets another controller drive meanwhile)",
+    ),
     ParamSpec("keyboard", True, "read keys from the terminal on stdin", read_only=True),
-    ParamSpec("joy_topic", "joy", "sensor_msgs/Joy input (relative to the node's namespace); empty: none",
-              lambda v: None, read_only=True),
+    ParamSpec(
+        "joy_topic",
+        "joy",
+        "sensor_msgs/Joy input (relative to the node's namespace); empty: none",
+        lambda v: None,
+        read_only=True,
+    ),
     ParamSpec("joy_gain", core.JOY_GAIN, "joystick gain a (thesis: 8), speed units", finite_range(0.0, 20.0)),
-    ParamSpec("joy_timeout_s", 0.5, "joystick command falls back to zero when no Joy message came for this long, s",
-              finite_range(0.05, 10.0)),
-    ParamSpec("recorder", "recorder", "node name of the recorder whose episode services the s/e/d keys call",
-              _name, read_only=True),
+    ParamSpec(
+        "joy_timeout_s",
+        0.5,
+        "joystick command falls back to zero when no Joy message came for this long, s",
+        finite_range(0.05, 10.0),
+    ),
+    ParamSpec(
+        "recorder",
+        "recorder",
+        "node name of the recorder whose episode services the s/e/d keys call",
+        _name,
+        read_only=True,
+    ),
 ]
 
 
@@ -83,9 +115,10 @@ class TeleopNode(Node):
         self.joy_cmd, self.joy_time = None, None
         if self.p["joy_topic"]:
             self.create_subscription(Joy, self.p["joy_topic"], self._on_joy, rm.SENSOR_QOS)
-        self.episode_clients = {e: self.create_client(Trigger, f"/{self.p['recorder']}/{e}_episode")
-                        for e in ("start", "stop", "discard")}
-        self.pending_marks = []                 # (kind, deadline): marks waiting for the recorder
+        self.episode_clients = {
+            e: self.create_client(Trigger, f"/{self.p['recorder']}/{e}_episode") for e in ("start", "stop", "discard")
+        }
+        self.pending_marks = []  # (kind, deadline): marks waiting for the recorder
         self.decoder = core.KeyDecoder()
         self.last_cmd = None
         self.quit = False
@@ -101,7 +134,7 @@ class TeleopNode(Node):
 
     # ---- output
     def say(self, text: str):
-        self.out.write(text.replace("\n", "\r\n") + "\r\n")     # raw mode: no output processing
+        self.out.write(text.replace("\n", "\r\n") + "\r\n")  # raw mode: no output processing
         self.out.flush()
 
     def publish(self, left: int, right: int):
@@ -146,7 +179,7 @@ class TeleopNode(Node):
                 self._event(ev)
             self.state.events.clear()
             if core.command(self.state, t, self.timing) != before:
-                self.tick()                  # react at once, not at the next timer tick
+                self.tick()  # react at once, not at the next timer tick
 
     def _on_joy(self, msg: Joy):
         try:
@@ -175,12 +208,14 @@ class TeleopNode(Node):
             client = self.episode_clients[kind]
             if not client.service_is_ready():
                 if now < deadline:
-                    return                      # tick() tries again
+                    return  # tick() tries again
                 self.say(f"episode {kind}: no recorder ({client.srv_name} is not available)")
             else:
                 client.call_async(Trigger.Request()).add_done_callback(
-                    lambda f, k=kind: self.say(f"episode {k}: {f.result().message}" if f.result() else
-                                               f"episode {k}: no reply"))
+                    lambda f, k=kind: self.say(
+                        f"episode {k}: {f.result().message}" if f.result() else f"episode {k}: no reply"
+                    )
+                )
             self.pending_marks.pop(0)
 
     def stop_robot(self):
@@ -192,7 +227,7 @@ class TeleopNode(Node):
             if pub is not None:
                 try:
                     pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT_S))
-                except Exception:         # a context already gone: nothing more to do
+                except Exception:  # a context already gone: nothing more to do
                     pass
 
 
@@ -223,7 +258,7 @@ def _loop(node: TeleopNode, executor, fd):
             ready, _, _ = select.select([fd], [], [], 0.005)
             if ready:
                 data = os.read(fd, 1024)
-                if not data:                      # the terminal went away
+                if not data:  # the terminal went away
                     node.quit = True
                     break
                 more, _, _ = select.select([fd], [], [], 0)
@@ -253,8 +288,11 @@ def main(args=None) -> int:
         if node.p["keyboard"]:
             fd = sys.stdin.fileno()
             if not os.isatty(fd):
-                print("teleop_keyboard: stdin is not a terminal (run it in a terminal, or set "
-                      "-p keyboard:=false for joystick only)", file=sys.stderr)
+                print(
+                    "teleop_keyboard: stdin is not a terminal (run it in a terminal, or set "
+                    "-p keyboard:=false for joystick only)",
+                    file=sys.stderr,
+                )
                 return EXIT_BAD_PARAMETER
             term = Terminal(fd).__enter__()
         node.say(core.HELP)
@@ -263,8 +301,8 @@ def main(args=None) -> int:
         try:
             _loop(node, executor, fd)
         finally:
-            node.timer.cancel()                   # no tick may send a held key's command after the zero
-            node.stop_robot()                     # zero first, on every way out (acknowledged)
+            node.timer.cancel()  # no tick may send a held key's command after the zero
+            node.stop_robot()  # zero first, on every way out (acknowledged)
         return 0
     finally:
         if term is not None:

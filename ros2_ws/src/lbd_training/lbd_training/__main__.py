@@ -1,5 +1,6 @@
 """`python -m lbd_training COMMAND ...`: the package's commands without `ros2 run`
 (train, evaluate)."""
+
 import importlib
 import sys
 

@@ -5,6 +5,7 @@ the scripted teacher stops by it (pure numpy, no ROS).
 *The thesis gives no tolerance. Reached = the robot's edge within REACH_GAP_M of the
 ball's and the ball within REACH_BEARING_RAD of the heading ("in front").
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,8 +13,8 @@ import numpy as np
 from khepera_common.ir_sensor import reflected_value
 from khepera_common.model import DEFAULT_MODEL, DEFAULT_NOISE
 
-REACH_GAP_M = 0.015          # edge to edge, m
-REACH_BEARING_RAD = 0.6      # 34 degrees either side of the heading
+REACH_GAP_M = 0.015  # edge to edge, m
+REACH_BEARING_RAD = 0.6  # 34 degrees either side of the heading
 
 
 def gap_and_bearing(pose, ball_xy, ball_radius_m: float, body_radius_m: float = DEFAULT_MODEL.body_radius_m):

@@ -15,6 +15,7 @@ episode. *Runs of zero commands at the start and the end of an episode (the teac
 yet / no longer driving) are dropped; zeros inside an episode are kept (the teacher
 stopping is part of the behaviour).
 """
+
 from __future__ import annotations
 
 import pathlib
@@ -27,8 +28,8 @@ from lbd_recorder.bag_writer import BagError
 from khepera_common.camera_features import N_IMAGE_INPUTS, CameraPipeline
 from lbd_recorder.episodes import EPISODE_TOPIC, episodes_from_marks
 
-IR_SCALE = 1.0 / 1023.0       # the batch engine's and the controller's input scaling
-OUT_SCALE = 20.0              # command = 20 * y (§3.3.4)
+IR_SCALE = 1.0 / 1023.0  # the batch engine's and the controller's input scaling
+OUT_SCALE = 20.0  # command = 20 * y (§3.3.4)
 INPUT_KINDS = {"ir": 8, "image": N_IMAGE_INPUTS, "ball_x": 1}
 
 
@@ -39,10 +40,10 @@ class DatasetError(ValueError):
 @dataclass
 class Episode:
     number: int
-    t_ns: np.ndarray          # (T,) bag time of each reading
-    X: np.ndarray             # (T, d) inputs
-    Y: np.ndarray             # (T, 2) targets (command / 20)
-    pose: np.ndarray | None = None   # (T, 3) ground-truth x, y, theta when recorded (for plots)
+    t_ns: np.ndarray  # (T,) bag time of each reading
+    X: np.ndarray  # (T, d) inputs
+    Y: np.ndarray  # (T, 2) targets (command / 20)
+    pose: np.ndarray | None = None  # (T, 3) ground-truth x, y, theta when recorded (for plots)
 
 
 @dataclass
@@ -74,7 +75,7 @@ def _read_all(bag, topics):
         conns = [c for c in reader.connections if c.topic in topics]
         try:
             # (an empty connection list would mean "all" to AnyReader)
-            for c, t, raw in (reader.messages(connections=conns) if conns else ()):
+            for c, t, raw in reader.messages(connections=conns) if conns else ():
                 out[c.topic].append((t, reader.deserialize(raw, c.msgtype)))
         except Exception as exc:
             raise DatasetError(f"bag {bag}: reading its messages failed ({exc})") from None
@@ -132,11 +133,13 @@ def load_demonstration(bag, inputs: str = "ir", robot: str = "khepera") -> Demon
         moving = np.nonzero(np.any(Y[idx] != 0.0, axis=1))[0]
         if len(moving) == 0:
             continue
-        idx = idx[moving[0]:moving[-1] + 1]
+        idx = idx[moving[0] : moving[-1] + 1]
         demo.episodes.append(Episode(number, t[idx], X[idx], Y[idx], None if pose is None else pose[idx]))
     if not demo.episodes:
-        raise DatasetError(f"bag {bag}: no samples ({len(t)} readings on {prox_t}, {len(ct)} commands on "
-                           f"{cmd_topic}, {len(spans)} kept episode(s), none with a non-zero command)")
+        raise DatasetError(
+            f"bag {bag}: no samples ({len(t)} readings on {prox_t}, {len(ct)} commands on "
+            f"{cmd_topic}, {len(spans)} kept episode(s), none with a non-zero command)"
+        )
     return demo
 
 
@@ -147,21 +150,32 @@ def _check_finite(bag, topic, t_ns, cmds):
     bad = np.nonzero(~np.isfinite(cmds).all(axis=1))[0]
     if len(bad):
         i = int(bad[0])
-        raise DatasetError(f"bag {bag}: {topic} message {i} of {len(cmds)} (bag time {t_ns[i] / 1e9:.3f} s) "
-                           f"carries a non-finite command (left {cmds[i, 0]}, right {cmds[i, 1]}); "
-                           f"{len(bad)} such message(s) in the bag")
+        raise DatasetError(
+            f"bag {bag}: {topic} message {i} of {len(cmds)} (bag time {t_ns[i] / 1e9:.3f} s) "
+            f"carries a non-finite command (left {cmds[i, 0]}, right {cmds[i, 1]}); "
+            f"{len(bad)} such message(s) in the bag"
+        )
 
 
 def _poses(truth, t):
     ts = np.array([s for s, _ in truth], dtype=np.int64)
-    P = np.array([(m.pose.pose.position.x, m.pose.pose.position.y,
-                   2 * np.arctan2(m.pose.pose.orientation.z, m.pose.pose.orientation.w)) for _, m in truth])
+    P = np.array(
+        [
+            (
+                m.pose.pose.position.x,
+                m.pose.pose.position.y,
+                2 * np.arctan2(m.pose.pose.orientation.z, m.pose.pose.orientation.w),
+            )
+            for _, m in truth
+        ]
+    )
     k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
     return P[k]
 
 
 def _camera_inputs(bag, frames, t, inputs):
     from khepera_common.ros_msgs import image_to_array
+
     pipe = CameraPipeline()
     ft = np.array([s for s, _ in frames], dtype=np.int64)
     feats = []

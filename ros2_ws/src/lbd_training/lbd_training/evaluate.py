@@ -22,6 +22,7 @@ architecture (*the same reservoir with a readout drawn U[-1, 1], or the net's in
 weights) as the baseline. Contacts do not end a run (*the robot slides along the wall, so
 coverage after a contact still counts).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,7 +42,7 @@ EXIT_BAD_INPUT = 2
 # noise per step for each of 8 robots stepped together (100 000 steps: 90 MB; 1e9 steps
 # would be a MemoryError after the model was loaded), and runs x steps is the CPU time
 # (100 000 steps x 11 runs: about a minute here).
-MAX_STEPS = 100_000           # 10 000 s of simulated time per run
+MAX_STEPS = 100_000  # 10 000 s of simulated time per run
 MAX_RUNS = 10_000
 
 
@@ -52,10 +53,12 @@ class EvaluationError(ValueError):
 def load_predictor(path, inputs: str):
     """(kind, predict(X) -> Y, meta) of a model file; ModelFileError naming the file."""
     from khepera_learning.model_io import ModelFileError, load_ffnn, load_model
+
     n_in = INPUT_KINDS[inputs]
     kind, _, meta = load_model(path, expect_kind=("esn", "ffnn", "mpl"), expect_inputs=n_in)
     if kind == "esn":
         from khepera_learning.esn import WARMUP_STEPS, ESNModel
+
         # as the controller node loads it (anticipation.models): a file without warmup_steps starts warm too
         model, meta = ESNModel.load(path, expect_inputs=n_in, missing_warmup=WARMUP_STEPS)
         if model.n_outputs != 2:
@@ -67,6 +70,7 @@ def load_predictor(path, inputs: str):
             raise ModelFileError(f"{path}: wrong output count: {net.n_outputs}, expected 2 (left, right)")
         return kind, (lambda X: net.forward(g, X)), meta, (net, g)
     from khepera_learning import mpl
+
     model = mpl.MPLModel.load(path)
     return kind, model.predict, meta, model
 
@@ -85,8 +89,11 @@ def batch_controller(kind, model, meta, path):
     """The batch engine's controller family and genome (1, n) for a loaded IR model."""
     from khepera_sim.batch import ESN, FFNN
     from khepera_sim.batch import Reservoir as BatchReservoir
-    if not np.isclose(float(np.mean(meta.get("in_scale", IR_SCALE))), IR_SCALE) \
-            or float(meta.get("out_scale", OUT_SCALE)) != OUT_SCALE:
+
+    if (
+        not np.isclose(float(np.mean(meta.get("in_scale", IR_SCALE))), IR_SCALE)
+        or float(meta.get("out_scale", OUT_SCALE)) != OUT_SCALE
+    ):
         raise EvaluationError(f"{path}: closed loop needs in_scale 1/1023 and out_scale 20 (the batch engine's)")
     if kind == "esn":
         if model.out_activation != "tanh" or model.readout_inputs:
@@ -104,6 +111,7 @@ def batch_controller(kind, model, meta, path):
 def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline=True) -> dict:
     from khepera_sim.batch import Coverage, run_episodes
     from khepera_sim.world import load_world
+
     kind, _, meta, model = load_predictor(path, "ir")
     fam, genome = batch_controller(kind, model, meta, path)
     genomes = [genome]
@@ -111,8 +119,16 @@ def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline
         rng = np.random.default_rng(seed)
         genomes.append(rng.uniform(-1.0, 1.0, genome.shape))
     w = load_world(world)
-    res = run_episodes(w, fam, np.concatenate(genomes), epochs=runs, steps=steps, fitness=Coverage((20, 20)),
-                       seed=seed, terminate_on_contact=False)
+    res = run_episodes(
+        w,
+        fam,
+        np.concatenate(genomes),
+        epochs=runs,
+        steps=steps,
+        fitness=Coverage((20, 20)),
+        seed=seed,
+        terminate_on_contact=False,
+    )
     st = res.stats
     dt = 0.1
     first = st.first_contact_step.reshape(len(genomes), runs)
@@ -120,16 +136,25 @@ def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline
     cover = st.n_explored.reshape(len(genomes), runs)
     contacts = st.n_contacts.reshape(len(genomes), runs)
     out = {"model": str(path), "kind": kind, "world": world, "runs": runs, "steps": steps, "seed": seed}
-    for name, i in (("trained", 0), ("untrained", 1))[:len(genomes)]:
-        out[name] = {"collision_free_s": free[i].tolist(), "coverage_cells": cover[i].tolist(),
-                     "contact_steps": contacts[i].tolist(), "contact_steps_mean": float(contacts[i].mean()),
-                     "collision_free_s_mean": float(free[i].mean()), "coverage_cells_mean": float(cover[i].mean())}
+    for name, i in (("trained", 0), ("untrained", 1))[: len(genomes)]:
+        out[name] = {
+            "collision_free_s": free[i].tolist(),
+            "coverage_cells": cover[i].tolist(),
+            "contact_steps": contacts[i].tolist(),
+            "contact_steps_mean": float(contacts[i].mean()),
+            "collision_free_s_mean": float(free[i].mean()),
+            "coverage_cells_mean": float(cover[i].mean()),
+        }
     return out
 
 
 def parse(argv):
-    ap = argparse.ArgumentParser(prog="evaluate", description="Evaluate a trained demonstration model.",
-                                 epilog=__doc__.split("\n\n")[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="evaluate",
+        description="Evaluate a trained demonstration model.",
+        epilog=__doc__.split("\n\n")[2],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--model", required=True, help="model file (.npz) written by train")
     ap.add_argument("--bags", nargs="*", default=[], help="held-out bags: offline MSE")
     ap.add_argument("--inputs", default="ir", choices=sorted(INPUT_KINDS))
@@ -139,13 +164,23 @@ def parse(argv):
     ap.add_argument("--runs", type=int, default=11, help=f"closed-loop runs (1 to {MAX_RUNS})")
     ap.add_argument("--steps", type=int, default=1000, help=f"control steps per run (0.1 s each; 1 to {MAX_STEPS})")
     ap.add_argument("--seed", type=int, default=0, help="noise seed of --closed-loop; the seed --starts draws from")
-    ap.add_argument("--starts", metavar="SET", help="find the ball from these starts (camera models): experiment1, "
-                                                    "table45 or a JSON file of starts")
-    ap.add_argument("--trials", type=int, help="--starts experiment1/table45: starts (per orientation) "
-                                               f"(default {START_SETS['experiment1'][0]} / {START_SETS['table45'][0]})")
+    ap.add_argument(
+        "--starts",
+        metavar="SET",
+        help="find the ball from these starts (camera models): experiment1, table45 or a JSON file of starts",
+    )
+    ap.add_argument(
+        "--trials",
+        type=int,
+        help="--starts experiment1/table45: starts (per orientation) "
+        f"(default {START_SETS['experiment1'][0]} / {START_SETS['table45'][0]})",
+    )
     limits = f"{START_SETS['experiment1'][1]:g} / {START_SETS['table45'][1]:g}"
-    ap.add_argument("--time-limit", type=float, help=f"--starts: s per start (default {limits}, "
-                                                     f"{START_SETS['experiment1'][1]:g} for a file)")
+    ap.add_argument(
+        "--time-limit",
+        type=float,
+        help=f"--starts: s per start (default {limits}, {START_SETS['experiment1'][1]:g} for a file)",
+    )
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--overwrite", action="store_true", help="replace the --json file if it exists")
     args = ap.parse_args(argv)
@@ -166,11 +201,12 @@ def check_before_running(args):
     """Every output and the world, before any work (EvaluationError / OutputError)."""
     if args.json:
         check_output(args.json, [args.model, *args.bags], args.overwrite, "--json")
-    if args.starts:                                              # a bad set, file or model, before any work
+    if args.starts:  # a bad set, file or model, before any work
         start_groups(args.starts, args.trials, args.seed)
         camera_inputs_of(args.model)
     if args.closed_loop:
         from khepera_sim.world import WorldError, load_world
+
         try:
             load_world(args.world)
         except WorldError as exc:
@@ -187,21 +223,26 @@ def evaluate(args) -> dict:
         r = closed_loop(args.model, args.world, args.runs, args.steps, args.seed)
         result["closed_loop"] = r
         for name in ("trained", "untrained"):
-            print(f"evaluate: {name}: collision-free {r[name]['collision_free_s_mean']:.1f} s, "
-                  f"coverage {r[name]['coverage_cells_mean']:.1f} cells of 400 "
-                  f"({args.runs} runs of {args.steps} steps in {args.world})")
+            print(
+                f"evaluate: {name}: collision-free {r[name]['collision_free_s_mean']:.1f} s, "
+                f"coverage {r[name]['coverage_cells_mean']:.1f} cells of 400 "
+                f"({args.runs} runs of {args.steps} steps in {args.world})"
+            )
     if args.starts:
         r = find_ball(args.model, args.starts, args.trials, args.seed, args.time_limit)
         result["find_ball"] = r
         for label, trials in r["groups"].items():
-            print(f"evaluate: {label}: {reach_summary(trials)} ({r['time_limit_s']:g} s limit, starts {args.starts}, "
-                  f"seed {args.seed})")
+            print(
+                f"evaluate: {label}: {reach_summary(trials)} ({r['time_limit_s']:g} s limit, starts {args.starts}, "
+                f"seed {args.seed})"
+            )
     return result
 
 
 def main(argv=None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     from khepera_learning.model_io import ModelFileError
+
     try:
         check_before_running(args)
         result = evaluate(args)
@@ -227,8 +268,10 @@ def model_stepper(kind, model):
     """state-in/state-out step (state, u) -> (state', y) for a loaded model; an ESN's
     first step starts its reservoir warm on the first input, as the controller node does."""
     if kind == "esn":
+
         def esn_step(state, u):
             return model.step(model.start_state(u) if state is None else state, u)
+
         return None, esn_step
     if kind == "ffnn":
         net, g = model
@@ -236,8 +279,17 @@ def model_stepper(kind, model):
     return None, (lambda s, u: (s, model.predict(np.asarray(u)[None])[0]))
 
 
-def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.0, seed: int = 0,
-                    camera=(80, 60), world: str = "arena", trace: bool = False) -> dict:
+def find_ball_trial(
+    path,
+    inputs: str,
+    start,
+    ball_xy,
+    time_limit_s: float = 60.0,
+    seed: int = 0,
+    camera=(80, 60),
+    world: str = "arena",
+    trace: bool = False,
+) -> dict:
     """One trial: the model drives from `start` with the ball at `ball_xy`; reached =
     ball_task.reached (gap and bearing) within the time limit. trace: also the poses
     (x, y, theta) and wheel commands of every step (for plots)."""
@@ -249,6 +301,7 @@ def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.
     from khepera_sim.world import load_world
 
     from khepera_common.camera_features import CameraPipeline
+
     kind, _, meta, model = load_predictor(path, inputs)
     w = load_world(world)
     w = dataclasses.replace(w, ball=dataclasses.replace(w.ball, x=float(ball_xy[0]), y=float(ball_xy[1])))
@@ -261,6 +314,7 @@ def find_ball_trial(path, inputs: str, start, ball_xy, time_limit_s: float = 60.
 
     def result(ok, t):
         return {"reached": ok, "time_s": t} | ({"poses": poses, "commands": cmds} if trace else {})
+
     for k in range(steps):
         r = sim.robots[0]
         if trace:
@@ -297,11 +351,11 @@ def ball_starts(ball_xy, n: int, seed: int, distance=(0.15, 0.20), bearing_deg: 
 # Start sets of §4.5.2, drawn as khepera_experiments' ch4_table44 draws them: the ball at
 # BALL_XY in the arena; experiment 1 from ball_starts(BALL_XY, n, seed); Table 4.5 per
 # orientation j from ball_starts(..., seed + 1000 + j) at T45_DISTANCE.
-BALL_XY = (0.52, 0.52)                   # m, the arena's centre
-T45_BEARINGS = (90.0, 180.0, 270.0)      # the ball on the robot's left, rear, right
-T45_DISTANCE = 0.20                      # m, "about 20 cm"
+BALL_XY = (0.52, 0.52)  # m, the arena's centre
+T45_BEARINGS = (90.0, 180.0, 270.0)  # the ball on the robot's left, rear, right
+T45_DISTANCE = 0.20  # m, "about 20 cm"
 T45_SEED_OFFSET = 1000
-START_SETS = {"experiment1": (11, 60.0), "table45": (3, 120.0)}    # default starts (per orientation), s per start
+START_SETS = {"experiment1": (11, 60.0), "table45": (3, 120.0)}  # default starts (per orientation), s per start
 
 
 def start_groups(name, n=None, seed=0):
@@ -312,9 +366,16 @@ def start_groups(name, n=None, seed=0):
         return BALL_XY, {"experiment 1": ball_starts(BALL_XY, n, seed)}, START_SETS[name][1]
     if name == "table45":
         n = n or START_SETS[name][0]
-        return BALL_XY, {f"ball {b:g} deg": ball_starts(BALL_XY, n, seed + T45_SEED_OFFSET + j,
-                                                        distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=b)
-                         for j, b in enumerate(T45_BEARINGS)}, START_SETS[name][1]
+        return (
+            BALL_XY,
+            {
+                f"ball {b:g} deg": ball_starts(
+                    BALL_XY, n, seed + T45_SEED_OFFSET + j, distance=(T45_DISTANCE, T45_DISTANCE), bearing_deg=b
+                )
+                for j, b in enumerate(T45_BEARINGS)
+            },
+            START_SETS[name][1],
+        )
     return read_start_file(name) + (START_SETS["experiment1"][1],)
 
 
@@ -328,18 +389,28 @@ def read_start_file(path):
         ball = np.asarray(doc["ball"], dtype=float)
         starts = np.asarray(doc["starts"], dtype=float)
     except (OSError, UnicodeDecodeError, ValueError, TypeError, KeyError) as exc:
-        raise EvaluationError(f"--starts {path}: not a start file ({{\"ball\": [x, y], \"starts\": [[x, y, "
-                              f"heading_rad], ...]}}): {type(exc).__name__} {exc}") from None
-    if ball.shape != (2,) or starts.ndim != 2 or starts.shape[1:] != (3,) or not len(starts) \
-            or not (np.isfinite(ball).all() and np.isfinite(starts).all()):
-        raise EvaluationError(f"--starts {path}: needs \"ball\" [x, y] and at least one start [x, y, heading_rad] "
-                              f"of finite numbers; got ball {ball.shape}, starts {starts.shape}")
+        raise EvaluationError(
+            f'--starts {path}: not a start file ({{"ball": [x, y], "starts": [[x, y, '
+            f"heading_rad], ...]}}): {type(exc).__name__} {exc}"
+        ) from None
+    if (
+        ball.shape != (2,)
+        or starts.ndim != 2
+        or starts.shape[1:] != (3,)
+        or not len(starts)
+        or not (np.isfinite(ball).all() and np.isfinite(starts).all())
+    ):
+        raise EvaluationError(
+            f'--starts {path}: needs "ball" [x, y] and at least one start [x, y, heading_rad] '
+            f"of finite numbers; got ball {ball.shape}, starts {starts.shape}"
+        )
     return tuple(ball.tolist()), {"file": [tuple(s) for s in starts.tolist()]}
 
 
 def camera_inputs_of(path) -> str:
     """The model file's inputs (meta "inputs"), which must be the camera's."""
     from khepera_learning.model_io import load_model
+
     _, _, meta = load_model(path, expect_kind=("esn", "ffnn", "mpl"))
     inputs = meta.get("inputs", "ir")
     if inputs not in ("image", "ball_x"):
@@ -355,10 +426,19 @@ def find_ball(path, starts: str, n=None, seed: int = 0, time_limit_s=None) -> di
     limit = float(time_limit_s or default_limit)
     out = {}
     for label, group in groups.items():
-        out[label] = [dict(find_ball_trial(path, inputs, s, ball, limit, seed=k), start=list(map(float, s)))
-                      for k, s in enumerate(group)]
-    return {"model": str(path), "inputs": inputs, "starts": starts, "seed": seed, "ball": list(ball),
-            "time_limit_s": limit, "groups": out}
+        out[label] = [
+            dict(find_ball_trial(path, inputs, s, ball, limit, seed=k), start=list(map(float, s)))
+            for k, s in enumerate(group)
+        ]
+    return {
+        "model": str(path),
+        "inputs": inputs,
+        "starts": starts,
+        "seed": seed,
+        "ball": list(ball),
+        "time_limit_s": limit,
+        "groups": out,
+    }
 
 
 def reach_summary(trials) -> str:

@@ -38,28 +38,47 @@ Error = mean over samples and both outputs of (h(x) - y*)^2 on the /20-scaled co
 Repetitions: 11 (§4.2.3), seed k of `seeds_from(seed, 11)` draws run k's reservoir or
 initial weights.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from khepera_learning.esn import (CV_FOLDS, WARMUP_STEPS, ESNModel, Reservoir, blocked_folds, select_key_ridge,
-                                  select_ridge)
+from khepera_learning.esn import (
+    CV_FOLDS,
+    WARMUP_STEPS,
+    ESNModel,
+    Reservoir,
+    blocked_folds,
+    select_key_ridge,
+    select_ridge,
+)
 from khepera_learning.ffnn import FFNN, train_backprop
 
 from .dataset import IR_SCALE, OUT_SCALE
 
 MODELS = ("esn", "resn", "nn", "mpl")
-READOUTS = ("regression", "key")        # the ESN readout: the thesis' regression, or a key choice
+READOUTS = ("regression", "key")  # the ESN readout: the thesis' regression, or a key choice
 # Table 4.1 (task 1, IR inputs) and Table 4.2 (task 2, camera inputs).
 DEFAULTS = {
-    "ir": {"esn": dict(n=20, density=0.1, damping=0.9), "resn": dict(n=20, density=0.0, damping=0.9),
-           "nn": dict(hidden=0, iterations=10_000, learning_rate=1e-2), "mpl": dict(s=4, tolerance="auto")},
-    "image": {"esn": dict(n=100, density=0.05, damping=0.8, input_scaling="auto"),
-              "resn": dict(n=100, density=0.0, damping=0.8, input_scaling="auto"),
-              "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=4, tolerance="auto")},
-    "ball_x": {"esn": dict(n=100, density=0.05, damping=0.8), "resn": dict(n=100, density=0.0, damping=0.8),
-               "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2), "mpl": dict(s=1, tolerance="auto")},
+    "ir": {
+        "esn": dict(n=20, density=0.1, damping=0.9),
+        "resn": dict(n=20, density=0.0, damping=0.9),
+        "nn": dict(hidden=0, iterations=10_000, learning_rate=1e-2),
+        "mpl": dict(s=4, tolerance="auto"),
+    },
+    "image": {
+        "esn": dict(n=100, density=0.05, damping=0.8, input_scaling="auto"),
+        "resn": dict(n=100, density=0.0, damping=0.8, input_scaling="auto"),
+        "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2),
+        "mpl": dict(s=4, tolerance="auto"),
+    },
+    "ball_x": {
+        "esn": dict(n=100, density=0.05, damping=0.8),
+        "resn": dict(n=100, density=0.0, damping=0.8),
+        "nn": dict(hidden=100, iterations=1000, learning_rate=1e-2),
+        "mpl": dict(s=1, tolerance="auto"),
+    },
 }
 # Input scaling candidates for the camera ESNs (W_in = scaling x U[-1, 1]; *Table 4.2's
 # U[-1, 1] is 1). 144 inputs near 0.33 each drive a unit with W_in u of sd 2.9 at scaling
@@ -90,12 +109,12 @@ def teacher_keys(Ys):
     key index. The teacher presses keys, so its commands are a few values, not a continuum."""
     C = [commands_of(y) for y in Ys]
     uniq, inv, counts = np.unique(np.concatenate(C), axis=0, return_inverse=True, return_counts=True)
-    order = np.lexsort((*uniq.T[::-1], -counts))           # most frequent first
+    order = np.lexsort((*uniq.T[::-1], -counts))  # most frequent first
     rank = np.empty(len(order), dtype=int)
     rank[order] = np.arange(len(order))
     labels, inv, a = [], rank[np.asarray(inv).reshape(-1)], 0
     for c in C:
-        labels.append(inv[a:a + len(c)].astype(np.int64))
+        labels.append(inv[a : a + len(c)].astype(np.int64))
         a += len(c)
     return uniq[order] / OUT_SCALE, labels
 
@@ -124,7 +143,7 @@ def mse_of(predict, Xs, Ys) -> float:
 class Fitted:
     kind: str
     seed: int
-    model: object            # ESNModel, (FFNN, genome) or an MPL model
+    model: object  # ESNModel, (FFNN, genome) or an MPL model
     settings: dict
 
     def predict(self, X):
@@ -137,13 +156,22 @@ class Fitted:
         return self.model.predict(X)
 
     def save(self, path, inputs: str, extra_meta: dict):
-        meta = dict(extra_meta, trained_kind=self.kind, inputs=inputs, train_seed=self.seed, **self.settings,
-                    in_scale=IR_SCALE if inputs == "ir" else 1.0, in_offset=0.0, out_scale=OUT_SCALE,
-                    integer_outputs=True)
+        meta = dict(
+            extra_meta,
+            trained_kind=self.kind,
+            inputs=inputs,
+            train_seed=self.seed,
+            **self.settings,
+            in_scale=IR_SCALE if inputs == "ir" else 1.0,
+            in_offset=0.0,
+            out_scale=OUT_SCALE,
+            integer_outputs=True,
+        )
         if self.kind in ("esn", "resn"):
             return self.model.save(path, **meta)
         if self.kind == "nn":
             from khepera_learning.model_io import save_ffnn
+
             net, g = self.model
             return save_ffnn(path, net, g, **meta)
         return self.model.save(path, **meta)
@@ -172,13 +200,24 @@ def fit(kind: str, Xs, Ys, seed: int, settings: dict) -> Fitted:
         if s == "auto":
             tols = MPL_TOLERANCE_GRID if tolerance == "auto" else (float(tolerance),)
             s, tolerance, curve = select_mpl_s(X, Y, seed, tol_grid=tols)
-            out.update(s=s, s_selection="blocked-cv-key-accuracy", s_grid=mpl_s_grid(X.shape[1]),
-                       s_tolerance_grid=list(tols), s_val_key_accuracy=curve, s_folds=CV_FOLDS,
-                       tolerance=tolerance)
+            out.update(
+                s=s,
+                s_selection="blocked-cv-key-accuracy",
+                s_grid=mpl_s_grid(X.shape[1]),
+                s_tolerance_grid=list(tols),
+                s_val_key_accuracy=curve,
+                s_folds=CV_FOLDS,
+                tolerance=tolerance,
+            )
         elif tolerance == "auto":
             tolerance, curve = select_mpl_tolerance(X, Y, s, seed)
-            out.update(tolerance=tolerance, tolerance_selection="blocked-cv", tolerance_grid=list(MPL_TOLERANCE_GRID),
-                       tolerance_val_mse=curve, tolerance_folds=CV_FOLDS)
+            out.update(
+                tolerance=tolerance,
+                tolerance_selection="blocked-cv",
+                tolerance_grid=list(MPL_TOLERANCE_GRID),
+                tolerance_val_mse=curve,
+                tolerance_folds=CV_FOLDS,
+            )
         model = mpl.fit_mpl(X, Y, s=s, seed=seed, tolerance=tolerance, vote=settings.get("vote", mpl.VOTE))
         return Fitted(kind, seed, model, out)
     raise ValueError(f"unknown model {kind!r} (one of {MODELS})")
@@ -207,16 +246,21 @@ def select_mpl_tolerance(X, Y, s: int, seed, grid=MPL_TOLERANCE_GRID, folds: int
     rule draw) predicts held-out time blocks of the training samples best (the smallest on
     a tie)."""
     from khepera_learning import mpl
-    curve = [blocked_cv_mse(lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb),
-                            X, Y, folds) for t in grid]
+
+    curve = [
+        blocked_cv_mse(lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb), X, Y, folds)
+        for t in grid
+    ]
     return float(grid[int(np.argmin(curve))]), curve
 
 
 def blocked_cv_key_accuracy(fit_predict, X, Y, folds: int = CV_FOLDS) -> float:
     """Share of samples, pooled over the held-out blocks (held_out_blocks), whose predicted
     command (rounded as the controller rounds it) is the teacher's on both wheels."""
-    hits = sum(int(np.sum(np.all(commands_of(P) == commands_of(T), axis=1)))
-               for P, T in held_out_blocks(fit_predict, X, Y, folds))
+    hits = sum(
+        int(np.sum(np.all(commands_of(P) == commands_of(T), axis=1)))
+        for P, T in held_out_blocks(fit_predict, X, Y, folds)
+    )
     return hits / len(X)
 
 
@@ -231,10 +275,18 @@ def select_mpl_s(X, Y, seed, s_grid=MPL_S_GRID, tol_grid=MPL_TOLERANCE_GRID, fol
     training samples (the smallest s, then the smallest tolerance, on a tie). Only s that
     fit the inputs are tried."""
     from khepera_learning import mpl
+
     grid = mpl_s_grid(X.shape[1], s_grid)
-    curve = [[blocked_cv_key_accuracy(lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb),
-                                      X, Y, folds) for t in tol_grid] for s in grid]
-    i, j = np.unravel_index(int(np.argmax(curve)), (len(grid), len(tol_grid)))      # argmax: the first maximum
+    curve = [
+        [
+            blocked_cv_key_accuracy(
+                lambda Xa, Ya, Xb: mpl.fit_mpl(Xa, Ya, s=s, seed=seed, tolerance=t).predict(Xb), X, Y, folds
+            )
+            for t in tol_grid
+        ]
+        for s in grid
+    ]
+    i, j = np.unravel_index(int(np.argmax(curve)), (len(grid), len(tol_grid)))  # argmax: the first maximum
     return int(grid[i]), float(tol_grid[j]), curve
 
 
@@ -248,8 +300,9 @@ def select_input_scaling(res, Xs, Ys, washout, warmup, grid=INPUT_SCALING_GRID):
     of this reservoir's W_in, select_ridge's blocked cross-validation on the training
     episodes; the scaling whose best ridge predicts the held-out blocks best wins (the
     first of the grid on a tie). Nothing but the demonstrations is looked at."""
-    sels = [select_ridge(scaled_reservoir(res, c), Xs, Ys, washout=washout, targets="atanh", warmup=warmup)
-            for c in grid]
+    sels = [
+        select_ridge(scaled_reservoir(res, c), Xs, Ys, washout=washout, targets="atanh", warmup=warmup) for c in grid
+    ]
     curve = [min(s.val_mse) for s in sels]
     best = int(np.argmin(curve))
     return float(grid[best]), sels[best], curve
@@ -259,8 +312,9 @@ def select_key_scaling(res, Xs, labels, n_keys, washout, warmup, grid=INPUT_SCAL
     """(scaling, its KeySelection, best held-out key accuracy per grid value): as
     select_input_scaling, the criterion the key accuracy (the highest wins, the first of
     the grid on a tie)."""
-    sels = [select_key_ridge(scaled_reservoir(res, c), Xs, labels, n_keys, washout=washout, warmup=warmup)
-            for c in grid]
+    sels = [
+        select_key_ridge(scaled_reservoir(res, c), Xs, labels, n_keys, washout=washout, warmup=warmup) for c in grid
+    ]
     curve = [max(s.val_accuracy) for s in sels]
     best = int(np.argmax(curve))
     return float(grid[best]), sels[best], curve
@@ -273,12 +327,19 @@ def fit_esn_keys(res, Xs, Ys, settings, out) -> ESNModel:
     washout, warmup = out.get("washout", 0), out["warmup"]
     keys, labels = teacher_keys(Ys)
     ridge, scaling = settings.get("ridge", "auto"), settings.get("input_scaling", 1.0)
-    out.update(readout="key", key_commands=commands_of(keys).tolist(),
-               key_counts=[int(sum(np.sum(lab == k) for lab in labels)) for k in range(len(keys))])
+    out.update(
+        readout="key",
+        key_commands=commands_of(keys).tolist(),
+        key_counts=[int(sum(np.sum(lab == k) for lab in labels)) for k in range(len(keys))],
+    )
     if scaling == "auto":
         scaling, sel, curve = select_key_scaling(res, Xs, labels, len(keys), washout, warmup)
-        out.update(input_scaling=scaling, input_scaling_selection="blocked-cv-key-accuracy",
-                   input_scaling_grid=list(INPUT_SCALING_GRID), input_scaling_val_key_accuracy=curve)
+        out.update(
+            input_scaling=scaling,
+            input_scaling_selection="blocked-cv-key-accuracy",
+            input_scaling_grid=list(INPUT_SCALING_GRID),
+            input_scaling_val_key_accuracy=curve,
+        )
         if ridge == "auto":
             out.update(sel.meta())
             ridge = sel.ridge
@@ -310,8 +371,12 @@ def fit_esn(kind, Xs, Ys, seed, settings) -> Fitted:
     ridge, scaling = settings.get("ridge", "auto"), settings.get("input_scaling", 1.0)
     if scaling == "auto":
         scaling, sel, curve = select_input_scaling(res, Xs, Ys, washout, warmup)
-        out.update(input_scaling=scaling, input_scaling_selection="blocked-cv",
-                   input_scaling_grid=list(INPUT_SCALING_GRID), input_scaling_val_mse=curve)
+        out.update(
+            input_scaling=scaling,
+            input_scaling_selection="blocked-cv",
+            input_scaling_grid=list(INPUT_SCALING_GRID),
+            input_scaling_val_mse=curve,
+        )
         if ridge == "auto":
             out.update(sel.meta())
             ridge = sel.ridge

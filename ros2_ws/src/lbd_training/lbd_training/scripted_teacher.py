@@ -13,6 +13,7 @@ Find and reach the red ball (task 2, §4.5): `ball_key` from the ball's x (the l
 camera pipeline) and the IR readings; `ball_rollout` / `teacher_trial` run it in closed
 loop, `ball_demonstration_bag` records it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from .ball_task import reached, stop_reading
 from lbd_recorder.teleop_core import MOTION, SCALES, clamp
 
 KEY_BYTES = {"up": b"\x1b[A", "down": b"\x1b[B", "right": b"\x1b[C", "left": b"\x1b[D", "stop": b" "}
-NEAR, VERY_NEAR = 300.0, 900.0      # raw IR levels (the floor is about 100, 1023 at 8 mm)
+NEAR, VERY_NEAR = 300.0, 900.0  # raw IR levels (the floor is about 100, 1023 at 8 mm)
 # The wanderer's levels, chosen on the teacher's own collisions (11 runs of 1000 steps in the
 # thesis maze at its x6 speed; doc: lbd_recorder README): it turns away from a wall from
 # 200 (~3.7 cm) and backs off when any forward-facing sensor, the diagonals included,
@@ -52,8 +53,16 @@ def key_command(key: str, scale_index: int) -> tuple[int, int]:
     return clamp(left * s), clamp(right * s)
 
 
-def demonstration_bag(path, steps: int, seed: int = 0, world: str = "thesis_maze", scale_index: int = 5,
-                      start=None, robot: str = "khepera", marks=True):
+def demonstration_bag(
+    path,
+    steps: int,
+    seed: int = 0,
+    world: str = "thesis_maze",
+    scale_index: int = 5,
+    start=None,
+    robot: str = "khepera",
+    marks=True,
+):
     """Roll the wandering teacher out in the simulator core and write what the recorder
     would have: R/proximity, R/teacher_cmd, R/wheel_speeds, R/ground_truth, episode marks.
     Bag time = simulated time (0.1 s a step). Returns the path."""
@@ -62,28 +71,45 @@ def demonstration_bag(path, steps: int, seed: int = 0, world: str = "thesis_maze
     from khepera_sim.world import load_world
 
     from .sim_bag import SimBag, step_ns
+
     w = load_world(world)
     sim = Simulator(w, poses=None if start is None else [start], seed=seed, speed_limit_units=20)
     dt = sim.control_period_s
-    with SimBag(path, [(f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                       (f"/{robot}/wheel_speeds", "khepera_msgs/msg/WheelSpeeds"),
-                       (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")], marks=True) as bag:
+    with SimBag(
+        path,
+        [
+            (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+            (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+            (f"/{robot}/wheel_speeds", "khepera_msgs/msg/WheelSpeeds"),
+            (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry"),
+        ],
+        marks=True,
+    ) as bag:
         if marks:
             bag.mark("start", 1, step_ns(0.0) - 1)
         for k in range(steps):
             t = k * dt
             ns = step_ns(t)
             r = sim.robots[0]
-            bag.write(f"/{robot}/proximity", ns, rm.proximity_msg(t, f"{robot}/base_link", r.proximity,
-                                                                  sim.proximity_range_m(0)))
-            bag.write(f"/{robot}/ground_truth", ns + 1, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0))
+            bag.write(
+                f"/{robot}/proximity",
+                ns,
+                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, sim.proximity_range_m(0)),
+            )
+            bag.write(
+                f"/{robot}/ground_truth", ns + 1, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)
+            )
             left, right = key_command(wander_key(r.proximity), scale_index)
-            bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", left, right))
+            bag.write(
+                f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", left, right)
+            )
             sim.set_command(0, left, right)
             sim.step()
-            bag.write(f"/{robot}/wheel_speeds", ns + 3_000_000,
-                      rm.wheel_speeds_msg(t, f"{robot}/base_link", *sim.robots[0].command_units))
+            bag.write(
+                f"/{robot}/wheel_speeds",
+                ns + 3_000_000,
+                rm.wheel_speeds_msg(t, f"{robot}/base_link", *sim.robots[0].command_units),
+            )
         if marks:
             bag.mark("stop", 1, step_ns(steps * dt))
     return path
@@ -96,6 +122,7 @@ class PtyTeacher:
 
     def __init__(self, fd: int, write=None):
         import os
+
         self.fd = fd
         self._write = write or (lambda data: os.write(fd, data))
         self.keys = []
@@ -118,9 +145,9 @@ class PtyTeacher:
 # spot, which the text rules out and no thesis key makes. It does not widen into a
 # spiral: a widening needs the time since the search began, which is in none of the
 # learner's inputs (lbd_recorder README, "Task 2").
-BALL_CENTRE_BAND = 0.25         # |ball x| within this: straight on, else turn towards it
-STOP_IR = stop_reading()        # front IR pair this high with the ball in sight: reached, stop
-TEACHER_SCALE_INDEX = 3         # the teleop's x4: left (4, 8), 3.5 degrees a step, its fastest turn
+BALL_CENTRE_BAND = 0.25  # |ball x| within this: straight on, else turn towards it
+STOP_IR = stop_reading()  # front IR pair this high with the ball in sight: reached, stop
+TEACHER_SCALE_INDEX = 3  # the teleop's x4: left (4, 8), 3.5 degrees a step, its fastest turn
 
 
 def ball_key(ball_x: float, raw) -> str:
@@ -147,6 +174,7 @@ def key_wheels(key: str, scale_index: int) -> tuple[int, int]:
 def place_ball(world, ball_xy):
     """The world with its ball moved to ball_xy (m)."""
     import dataclasses
+
     return dataclasses.replace(world, ball=dataclasses.replace(world.ball, x=float(ball_xy[0]), y=float(ball_xy[1])))
 
 
@@ -166,6 +194,7 @@ def random_ball_scene(rng, world):
 @dataclass
 class BallStep:
     """One control step of a find-and-reach rollout, before its command is applied."""
+
     k: int
     t: float
     sim: object
@@ -175,8 +204,9 @@ class BallStep:
     wheels: tuple
 
 
-def ball_rollout(world, start, steps: int, seed: int = 0, policy=ball_key,
-                 scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60)):
+def ball_rollout(
+    world, start, steps: int, seed: int = 0, policy=ball_key, scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60)
+):
     """The teacher in closed loop in the simulator core: per step render the camera, run
     the learner's camera pipeline, ask `policy(ball_x, raw)` for a key, yield a BallStep,
     then apply the key's wheels and step. The consumer may stop early (break)."""
@@ -184,6 +214,7 @@ def ball_rollout(world, start, steps: int, seed: int = 0, policy=ball_key,
     from khepera_common.model import CameraModel
     from khepera_sim.camera import render_camera
     from khepera_sim.simulator import Simulator
+
     sim = Simulator(world, poses=[start], seed=seed, speed_limit_units=20)
     cam = CameraModel(width=camera[0], height=camera[1])
     pipe = CameraPipeline()
@@ -198,12 +229,14 @@ def ball_rollout(world, start, steps: int, seed: int = 0, policy=ball_key,
         sim.step()
 
 
-def teacher_trial(world, start, time_limit_s: float = 60.0, seed: int = 0, policy=ball_key,
-                  scale_index: int = TEACHER_SCALE_INDEX) -> dict:
+def teacher_trial(
+    world, start, time_limit_s: float = 60.0, seed: int = 0, policy=ball_key, scale_index: int = TEACHER_SCALE_INDEX
+) -> dict:
     """The teacher alone from `start` in `world` (ball placed): reached as the closed-loop
     evaluation judges it (ball_task.reached, checked before each step's command), the
     time and steps it took, and the keys pressed."""
     from khepera_common.model import CONTROL_PERIOD_S
+
     steps = int(round(time_limit_s / CONTROL_PERIOD_S))
     keys = {}
     for st in ball_rollout(world, start, steps, seed, policy, scale_index):
@@ -214,9 +247,18 @@ def teacher_trial(world, start, time_limit_s: float = 60.0, seed: int = 0, polic
     return {"reached": False, "time_s": None, "steps": None, "keys": keys}
 
 
-def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena",
-                           scale_index: int = TEACHER_SCALE_INDEX, camera=(80, 60), robot: str = "khepera",
-                           start=None, ball_xy=None, end_at_stop: bool = False):
+def ball_demonstration_bag(
+    path,
+    steps: int,
+    seed: int = 0,
+    world: str = "arena",
+    scale_index: int = TEACHER_SCALE_INDEX,
+    camera=(80, 60),
+    robot: str = "khepera",
+    start=None,
+    ball_xy=None,
+    end_at_stop: bool = False,
+):
     """One find-and-reach demonstration in the simulator core, recorded as the recorder
     would: R/proximity, R/camera/image_raw (rgb8, `camera` pixels: 80 x 60 keeps the bags
     small; the pipeline's 20 x 15 is 4 x 4 blocks of it), R/teacher_cmd, R/ground_truth.
@@ -231,21 +273,32 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
     from khepera_sim.world import load_world
 
     from .sim_bag import SimBag, step_ns
+
     if start is None:
         w, start = random_ball_scene(np.random.default_rng(seed), load_world(world))
     else:
         w = place_ball(load_world(world), ball_xy)
-    with SimBag(path, [(f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                       (f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
-                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                       (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")]) as bag:
+    with SimBag(
+        path,
+        [
+            (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+            (f"/{robot}/camera/image_raw", "sensor_msgs/msg/Image"),
+            (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+            (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry"),
+        ],
+    ) as bag:
         for st in ball_rollout(w, start, steps, seed, ball_key, scale_index, camera):
             t, r = st.t, st.sim.robots[0]
             ns = step_ns(t)
             bag.write(f"/{robot}/camera/image_raw", ns, rm.image_msg(t, f"{robot}/camera", st.image))
-            bag.write(f"/{robot}/proximity", ns + 1, rm.proximity_msg(t, f"{robot}/base_link", r.proximity,
-                                                                      st.sim.proximity_range_m(0)))
-            bag.write(f"/{robot}/ground_truth", ns + 2, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0))
+            bag.write(
+                f"/{robot}/proximity",
+                ns + 1,
+                rm.proximity_msg(t, f"{robot}/base_link", r.proximity, st.sim.proximity_range_m(0)),
+            )
+            bag.write(
+                f"/{robot}/ground_truth", ns + 2, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)
+            )
             bag.write(f"/{robot}/teacher_cmd", ns + 2_000_000, rm.wheel_speeds_msg(t, f"{robot}/base_link", *st.wheels))
             if end_at_stop and st.key == "stop":
                 break
@@ -253,8 +306,16 @@ def ball_demonstration_bag(path, steps: int, seed: int = 0, world: str = "arena"
 
 
 # --- Interactive correction (thesis ch. 6 perspective, DAgger-style) ---------------------
-def correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "thesis_maze", scale_index: int = 5,
-                   robot: str = "khepera", start=None):
+def correction_bag(
+    model_path,
+    path,
+    steps: int,
+    seed: int = 0,
+    world: str = "thesis_maze",
+    scale_index: int = 5,
+    robot: str = "khepera",
+    start=None,
+):
     """The learned controller drives; the wandering teacher takes over while it would press
     a different key near a wall (a wall within NEAR), i.e. while a person would hold a key;
     each override is recorded between episode marks (start/stop), so the dataset keeps
@@ -266,6 +327,7 @@ def correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "th
 
     from .evaluate import load_predictor, model_stepper
     from .sim_bag import Overrides, SimBag, step_ns
+
     kind, _, meta, model = load_predictor(model_path, "ir")
     state, step = model_stepper(kind, model)
     w = load_world(world)
@@ -273,18 +335,28 @@ def correction_bag(model_path, path, steps: int, seed: int = 0, world: str = "th
     keys = {k: key_command(k, scale_index) for k in MOTION}
     dt = sim.control_period_s
     n_over, contacts = 0, 0
-    with SimBag(path, [(f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
-                       (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                       (f"/{robot}/wheel_cmd", "khepera_msgs/msg/WheelSpeeds"),
-                       (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry")], marks=True) as bag:
+    with SimBag(
+        path,
+        [
+            (f"/{robot}/proximity", "khepera_msgs/msg/Proximity"),
+            (f"/{robot}/teacher_cmd", "khepera_msgs/msg/WheelSpeeds"),
+            (f"/{robot}/wheel_cmd", "khepera_msgs/msg/WheelSpeeds"),
+            (f"/{robot}/ground_truth", "nav_msgs/msg/Odometry"),
+        ],
+        marks=True,
+    ) as bag:
         episodes = Overrides(bag)
         for k in range(steps):
             t = k * dt
             ns = step_ns(t)
             r = sim.robots[0]
             raw = r.proximity
-            bag.write(f"/{robot}/proximity", ns, rm.proximity_msg(t, f"{robot}/base_link", raw, sim.proximity_range_m(0)))
-            bag.write(f"/{robot}/ground_truth", ns + 1, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0))
+            bag.write(
+                f"/{robot}/proximity", ns, rm.proximity_msg(t, f"{robot}/base_link", raw, sim.proximity_range_m(0))
+            )
+            bag.write(
+                f"/{robot}/ground_truth", ns + 1, rm.odometry_msg(t, "world", f"{robot}/base_link", r.pose, 0.0, 0.0)
+            )
             state, y = step(state, np.asarray(raw, dtype=float) * meta.get("in_scale", 1 / 1023))
             mine = tuple(int(v) for v in np.clip(np.rint(20.0 * np.asarray(y)), -20, 20))
             want = wander_key(raw)

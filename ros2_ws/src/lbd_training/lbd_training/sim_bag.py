@@ -6,6 +6,7 @@ One writer for every simulated demonstration and correction (scripted_teacher's
 demonstration_bag, ball_demonstration_bag and correction_bag, khepera_experiments
 ch4_dagger's ball_correction_bag), so their bags have one layout.
 """
+
 from __future__ import annotations
 
 import json
@@ -38,6 +39,7 @@ class SimBag:
     def __enter__(self) -> "SimBag":
         from lbd_recorder.bag_writer import BagWriter, BagWriterOptions, khepera_msg_dirs
         from rclpy.serialization import serialize_message
+
         self._serialize = serialize_message
         self._bag = BagWriter(BagWriterOptions(self.path, msg_dirs=tuple(khepera_msg_dirs()))).__enter__()
         for topic, typ in self.topics:
@@ -52,6 +54,7 @@ class SimBag:
 
     def mark(self, event: str, episode: int, ns: int) -> None:
         from std_msgs.msg import String
+
         self.write(EPISODE_TOPIC, ns, String(data=json.dumps({"event": event, "episode": episode, "time_ns": ns})))
 
 

@@ -11,6 +11,7 @@ with the lowest test error (the lowest train error without a test set): the thes
 "best controller" of §4.5.2. Model files: khepera_learning.model_io (.npz, no pickle),
 loadable by `ros2 run anticipation controller -p model_path:=...` (ESN and NN; IR or camera inputs).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,43 +35,72 @@ def parse(argv):
     ap = argparse.ArgumentParser(prog="train", description=__doc__.split("\n\n")[0])
     ap.add_argument("--train", nargs="+", required=True, metavar="BAG", help="training bags")
     ap.add_argument("--test", nargs="*", default=[], metavar="BAG", help="test bags (held out)")
-    ap.add_argument("--cross", action="store_true", help="also train on the test bags and test on the training "
-                                                         "bags (Table 4.4's layout)")
+    ap.add_argument(
+        "--cross",
+        action="store_true",
+        help="also train on the test bags and test on the training bags (Table 4.4's layout)",
+    )
     ap.add_argument("--model", default="esn", help=f"comma-separated list of {', '.join(MODELS)} (default esn)")
-    ap.add_argument("--inputs", default="ir", choices=sorted(INPUT_KINDS), help="ir (task 1), image (144 HSB "
-                                                                                "inputs) or ball_x (task 2)")
+    ap.add_argument(
+        "--inputs",
+        default="ir",
+        choices=sorted(INPUT_KINDS),
+        help="ir (task 1), image (144 HSB inputs) or ball_x (task 2)",
+    )
     ap.add_argument("--robot", default="khepera", help="robot namespace in the bags (default khepera)")
     ap.add_argument("--out", help="model file (one model kind only)")
     ap.add_argument("--out-dir", help="folder for MODEL.npz, report.md and report.json")
-    ap.add_argument("--report", help="report file (markdown, and its .json beside it); default: printed, "
-                                     "and OUT_DIR/report.md")
-    ap.add_argument("--overwrite", action="store_true", help="replace output files that exist already "
-                                                             "(never an input bag)")
+    ap.add_argument(
+        "--report", help="report file (markdown, and its .json beside it); default: printed, and OUT_DIR/report.md"
+    )
+    ap.add_argument(
+        "--overwrite", action="store_true", help="replace output files that exist already (never an input bag)"
+    )
     ap.add_argument("--repetitions", type=int, default=11, help="runs per model (thesis: 11)")
     ap.add_argument("--seed", type=int, default=0, help="master seed of the repetitions")
     ap.add_argument("--n", type=int, help="ESN reservoir size (Table 4.1: 20, Table 4.2: 100)")
     ap.add_argument("--density", type=float, help="ESN density (0.1 / 0.05)")
     ap.add_argument("--damping", type=float, help="ESN spectral radius (0.9 / 0.8)")
     ap.add_argument("--washout", type=int, default=0, help="ESN steps dropped per episode before the fit")
-    ap.add_argument("--ridge", type=ridge_arg, default="auto",
-                    help="ESN ridge term: auto (default: chosen per reservoir by blocked cross-validation on the "
-                         "training bags) or a number >= 0 (0: plain regression)")
-    ap.add_argument("--warmup", type=int, default=WARMUP_STEPS,
-                    help=f"ESN steps each episode's reservoir holds its first input before the fit "
-                         f"(default {WARMUP_STEPS}, the controller's start; 0: from a zero state)")
-    ap.add_argument("--readout", default="regression", choices=READOUTS,
-                    help="ESN readout: regression (default, the thesis' §4.3-4.5) or key (one output per distinct "
-                         "teacher command of the training bags, the largest one driven; ridge and input scaling "
-                         "chosen by held-out key accuracy)")
+    ap.add_argument(
+        "--ridge",
+        type=ridge_arg,
+        default="auto",
+        help="ESN ridge term: auto (default: chosen per reservoir by blocked cross-validation on the "
+        "training bags) or a number >= 0 (0: plain regression)",
+    )
+    ap.add_argument(
+        "--warmup",
+        type=int,
+        default=WARMUP_STEPS,
+        help=f"ESN steps each episode's reservoir holds its first input before the fit "
+        f"(default {WARMUP_STEPS}, the controller's start; 0: from a zero state)",
+    )
+    ap.add_argument(
+        "--readout",
+        default="regression",
+        choices=READOUTS,
+        help="ESN readout: regression (default, the thesis' §4.3-4.5) or key (one output per distinct "
+        "teacher command of the training bags, the largest one driven; ridge and input scaling "
+        "chosen by held-out key accuracy)",
+    )
     ap.add_argument("--hidden", type=int, help="NN hidden units (0 / 100)")
     ap.add_argument("--iterations", type=int, help="NN back-propagation passes (Table 4.1: 10 000)")
     ap.add_argument("--learning-rate", type=float, help="NN learning rate (1e-2)")
-    ap.add_argument("--s", type=s_arg, help="MPL pixels per rule: a number >= 1 (default 4, the thesis') or auto "
-                                            "(chosen with the tolerance by blocked cross-validation on held-out key "
-                                            "accuracy)")
-    ap.add_argument("--tolerance", type=tolerance_arg, help="MPL quantisation bin width: auto (default: chosen by "
-                                                            "blocked cross-validation on the training bags) or a "
-                                                            "number > 0")
+    ap.add_argument(
+        "--s",
+        type=s_arg,
+        help="MPL pixels per rule: a number >= 1 (default 4, the thesis') or auto "
+        "(chosen with the tolerance by blocked cross-validation on held-out key "
+        "accuracy)",
+    )
+    ap.add_argument(
+        "--tolerance",
+        type=tolerance_arg,
+        help="MPL quantisation bin width: auto (default: chosen by "
+        "blocked cross-validation on the training bags) or a "
+        "number > 0",
+    )
     args = ap.parse_args(argv)
     kinds = [k.strip() for k in args.model.split(",") if k.strip()]
     bad = [k for k in kinds if k not in MODELS]
@@ -88,7 +118,7 @@ def parse(argv):
 
 
 def _auto_or_number(text, positive: bool):
-    """"auto", or a finite number > 0 (positive) or >= 0: --tolerance and --ridge."""
+    """ "auto", or a finite number > 0 (positive) or >= 0: --tolerance and --ridge."""
     if text == "auto":
         return text
     try:
@@ -125,15 +155,22 @@ def ridge_arg(text):
 
 def settings_for(kind, args):
     s = dict(DEFAULTS[args.inputs][kind])
-    for key, attr in (("n", "n"), ("density", "density"), ("damping", "damping"), ("hidden", "hidden"),
-                      ("iterations", "iterations"), ("learning_rate", "learning_rate"), ("s", "s"),
-                      ("tolerance", "tolerance")):
+    for key, attr in (
+        ("n", "n"),
+        ("density", "density"),
+        ("damping", "damping"),
+        ("hidden", "hidden"),
+        ("iterations", "iterations"),
+        ("learning_rate", "learning_rate"),
+        ("s", "s"),
+        ("tolerance", "tolerance"),
+    ):
         v = getattr(args, attr)
         if v is not None and key in s:
             s[key] = v
     if kind in ("esn", "resn"):
         s.update(washout=args.washout, ridge=args.ridge, warmup=args.warmup)
-        if args.readout != "regression":          # a regression file's meta stays as it was
+        if args.readout != "regression":  # a regression file's meta stays as it was
             s["readout"] = args.readout
     return s
 
@@ -141,8 +178,9 @@ def settings_for(kind, args):
 def output_paths(args, kinds) -> dict:
     """{label: path} of every file this run will write."""
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else None
-    paths = {f"{k} model": pathlib.Path(args.out) if args.out else (out_dir or pathlib.Path(".")) / f"{k}.npz"
-             for k in kinds}
+    paths = {
+        f"{k} model": pathlib.Path(args.out) if args.out else (out_dir or pathlib.Path(".")) / f"{k}.npz" for k in kinds
+    }
     if out_dir or args.report:
         rp = pathlib.Path(args.report) if args.report else out_dir / "report.md"
         paths["report"], paths["report data"] = rp, rp.with_suffix(".json")
@@ -164,18 +202,26 @@ def fit_all(args, kinds, splits, outputs, train_demos):
         settings = settings_for(kind, args)
         for name, tr, te in splits:
             train_seq, test_seq = sequences(tr), sequences(te) if te else None
-            print(f"train: {kind} on {sum(len(x) for x in train_seq[0])} samples "
-                  f"({len(train_seq[0])} episodes), {len(seeds)} repetitions", file=sys.stderr)
+            print(
+                f"train: {kind} on {sum(len(x) for x in train_seq[0])} samples "
+                f"({len(train_seq[0])} episodes), {len(seeds)} repetitions",
+                file=sys.stderr,
+            )
             try:
                 runs = repeat(kind, train_seq, test_seq, seeds, settings)
-            except ValueError as exc:                  # settings the model refuses
+            except ValueError as exc:  # settings the model refuses
                 raise ValueError(f"{kind}: {exc}") from None
             results[(kind, name)] = runs
             if name == "train":
                 k = int(np.nanargmin([r[2] if test_seq else r[1] for r in runs]))
-                meta = dict(train_bags=[str(b) for b in args.train], test_bags=[str(b) for b in args.test],
-                            robot=args.robot, topics=[f"/{args.robot}/proximity", train_demos[0].command_topic],
-                            train_mse=float(runs[k][1]), test_mse=float(runs[k][2]))
+                meta = dict(
+                    train_bags=[str(b) for b in args.train],
+                    test_bags=[str(b) for b in args.test],
+                    robot=args.robot,
+                    topics=[f"/{args.robot}/proximity", train_demos[0].command_topic],
+                    train_mse=float(runs[k][1]),
+                    test_mse=float(runs[k][2]),
+                )
                 saved[kind] = str(runs[k][0].save(outputs[f"{kind} model"], args.inputs, meta))
     return results, saved
 
@@ -184,13 +230,22 @@ def write_report(outputs, report, results, saved):
     rp, js = outputs["report"], outputs["report data"]
     rp.parent.mkdir(parents=True, exist_ok=True)
     rp.write_text(report + "\n")
-    js.write_text(json.dumps({f"{k}/{n}": [dict({"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]},
-                                                **ridge_record(r[0])) for r in runs]
-                              for (k, n), runs in results.items()}
-                             | {"models": saved}, indent=1, allow_nan=True))
+    js.write_text(
+        json.dumps(
+            {
+                f"{k}/{n}": [
+                    dict({"seed": r[0].seed, "train_mse": r[1], "test_mse": r[2]}, **ridge_record(r[0])) for r in runs
+                ]
+                for (k, n), runs in results.items()
+            }
+            | {"models": saved},
+            indent=1,
+            allow_nan=True,
+        )
+    )
 
 
-SELECTED = {"esn": "ridge", "resn": "ridge", "mpl": "tolerance"}     # the hyper-parameter chosen by validation
+SELECTED = {"esn": "ridge", "resn": "ridge", "mpl": "tolerance"}  # the hyper-parameter chosen by validation
 
 
 def ridge_record(fitted) -> dict:
@@ -200,7 +255,7 @@ def ridge_record(fitted) -> dict:
     if name is None:
         return {}
     keys = (name, f"{name}_selection", f"{name}_grid", f"{name}_val_mse", f"{name}_val_key_accuracy", f"{name}_folds")
-    if "s_selection" in fitted.settings:          # MPL s "auto": s and the tolerance chosen together
+    if "s_selection" in fitted.settings:  # MPL s "auto": s and the tolerance chosen together
         keys += ("s", "s_selection", "s_grid", "s_tolerance_grid", "s_val_key_accuracy", "s_folds")
     return {k: fitted.settings[k] for k in keys if k in fitted.settings}
 
@@ -215,22 +270,28 @@ def ridge_lines(results, kinds) -> list:
             continue
         st = runs[0][0].settings
         if "s_selection" in st:
-            lines.append(f"{k.upper()} ({name}) s and tolerance, chosen together per repetition by {st['s_folds']}-fold "
-                         f"blocked cross-validation on the training set (held-out key accuracy) from s "
-                         f"{', '.join(str(g) for g in st['s_grid'])} x tolerance "
-                         f"{', '.join(f'{g:g}' for g in st['s_tolerance_grid'])}: "
-                         + ", ".join(f"s {r[0].settings['s']} tolerance {r[0].settings['tolerance']:g}" for r in runs))
+            lines.append(
+                f"{k.upper()} ({name}) s and tolerance, chosen together per repetition by {st['s_folds']}-fold "
+                f"blocked cross-validation on the training set (held-out key accuracy) from s "
+                f"{', '.join(str(g) for g in st['s_grid'])} x tolerance "
+                f"{', '.join(f'{g:g}' for g in st['s_tolerance_grid'])}: "
+                + ", ".join(f"s {r[0].settings['s']} tolerance {r[0].settings['tolerance']:g}" for r in runs)
+            )
             continue
-        how = (f"chosen per repetition by {st[p + '_folds']}-fold blocked cross-validation on the training set "
-               + ("(held-out key accuracy) " if st.get("readout") == "key" else "")
-               + f"from {', '.join(f'{g:g}' for g in st[p + '_grid'])}" if p + "_grid" in st else "given")
+        how = (
+            f"chosen per repetition by {st[p + '_folds']}-fold blocked cross-validation on the training set "
+            + ("(held-out key accuracy) " if st.get("readout") == "key" else "")
+            + f"from {', '.join(f'{g:g}' for g in st[p + '_grid'])}"
+            if p + "_grid" in st
+            else "given"
+        )
         lines.append(f"{k.upper()} ({name}) {p}, {how}: {', '.join(f'{r[0].settings[p]:g}' for r in runs)}")
     return lines
 
 
 def main(argv=None) -> int:
     args, kinds = parse(sys.argv[1:] if argv is None else argv)
-    try:       # outputs first: a bad one must cost nothing, and never replace an input
+    try:  # outputs first: a bad one must cost nothing, and never replace an input
         outputs = output_paths(args, kinds)
         check_outputs(outputs, [*args.train, *args.test], args.overwrite)
         train_demos, test_demos = load_all(args)
@@ -257,21 +318,29 @@ def main(argv=None) -> int:
 def render(results, kinds, args, splits, train_demos, test_demos) -> str:
     n_tr = sum(d.n_samples for d in train_demos)
     n_te = sum(d.n_samples for d in test_demos)
-    lines = [f"Demonstrations: training {', '.join(args.train)} ({n_tr} examples)"
-             + (f"; test {', '.join(args.test)} ({n_te} examples)" if test_demos else ""),
-             f"Inputs: {args.inputs}; {args.repetitions} repetitions per model (seed {args.seed}); "
-             "error = mean squared error of the /20-scaled commands, mean ± variance over repetitions", ""]
+    lines = [
+        f"Demonstrations: training {', '.join(args.train)} ({n_tr} examples)"
+        + (f"; test {', '.join(args.test)} ({n_te} examples)" if test_demos else ""),
+        f"Inputs: {args.inputs}; {args.repetitions} repetitions per model (seed {args.seed}); "
+        "error = mean squared error of the /20-scaled commands, mean ± variance over repetitions",
+        "",
+    ]
     if len(splits) == 1:
         lines += ["| controller | training average error | test average error |", "|---|---|---|"]
         for k in kinds:
             runs = results[(k, "train")]
             lines.append(f"| {k.upper()} | {fmt([r[1] for r in runs])} | {fmt([r[2] for r in runs])} |")
     else:
-        lines += ["| input | model | set 1 learn | set 2 test | set 2 learn | set 1 test |", "|---|---|---|---|---|---|"]
+        lines += [
+            "| input | model | set 1 learn | set 2 test | set 2 learn | set 1 test |",
+            "|---|---|---|---|---|---|",
+        ]
         for k in kinds:
             a, b = results[(k, "train")], results[(k, "cross")]
-            lines.append(f"| {args.inputs} | {k.upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
-                         f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} |")
+            lines.append(
+                f"| {args.inputs} | {k.upper()} | {fmt([r[1] for r in a])} | {fmt([r[2] for r in a])} | "
+                f"{fmt([r[1] for r in b])} | {fmt([r[2] for r in b])} |"
+            )
     extra = ridge_lines(results, kinds)
     return "\n".join(lines + ([""] + extra if extra else []))
 

@@ -13,6 +13,7 @@ profile's command_mode (khepera_common.profiles) may round by truncation instead
 the floats (§3.3.4's floating-point runs): the kernel reads it from the model constants,
 the numpy policies take it as `command_mode`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -26,7 +27,7 @@ from khepera_learning.ffnn import FFNN as Net
 
 from .episodes import FAM_ESN, FAM_FFNN
 
-N_INPUTS = 8                  # the eight IR sensors
+N_INPUTS = 8  # the eight IR sensors
 IN_SCALE = 1.0 / 1023.0
 OUT_SCALE = 20.0
 
@@ -49,9 +50,16 @@ def _commands(y, out_scale, command_mode="rint"):
 
 def _no_esn(n_genomes):
     """Dummy ESN arrays for a family without a reservoir (the kernel never reads them)."""
-    return dict(res_of=np.zeros(n_genomes, dtype=np.int64),
-                ptr=np.zeros((1, 1), dtype=np.int64), idx=np.zeros(0, dtype=np.int64), val=np.zeros(0),
-                ro=np.zeros((1, 2, 1)), readout_inputs=False, n_res=0, leak=1.0)
+    return dict(
+        res_of=np.zeros(n_genomes, dtype=np.int64),
+        ptr=np.zeros((1, 1), dtype=np.int64),
+        idx=np.zeros(0, dtype=np.int64),
+        val=np.zeros(0),
+        ro=np.zeros((1, 2, 1)),
+        readout_inputs=False,
+        n_res=0,
+        leak=1.0,
+    )
 
 
 @dataclass(frozen=True)
@@ -94,8 +102,14 @@ class FFNN:
 
     def kernel_args(self, genomes, res_of=None) -> dict:
         g = check_genomes(genomes, self.n_weights)
-        return dict(fam=FAM_FFNN, ffw=g, hidden=int(self.hidden), in_scale=float(self.in_scale),
-                    out_scale=float(self.out_scale), **_no_esn(len(g)))
+        return dict(
+            fam=FAM_FFNN,
+            ffw=g,
+            hidden=int(self.hidden),
+            in_scale=float(self.in_scale),
+            out_scale=float(self.out_scale),
+            **_no_esn(len(g)),
+        )
 
 
 def _gen_of(gen_of, n_genomes):
@@ -153,8 +167,9 @@ class ESN:
         if not res or any(r.n != res[0].n for r in res):
             raise ValueError(f"ESN needs 1 or more reservoirs of one size, got sizes {[r.n for r in res]}")
         if any(r.n_inputs != N_INPUTS for r in res):
-            raise ValueError(f"the batch engine's ESN needs reservoirs with {N_INPUTS} inputs, "
-                             f"got {[r.n_inputs for r in res]}")
+            raise ValueError(
+                f"the batch engine's ESN needs reservoirs with {N_INPUTS} inputs, got {[r.n_inputs for r in res]}"
+            )
         object.__setattr__(self, "reservoirs", tuple(res))
         object.__setattr__(self, "_csr", esn_csr(res))
 
@@ -179,15 +194,31 @@ class ESN:
     def kernel_args(self, genomes, res_of=None) -> dict:
         g = check_genomes(genomes, self.n_weights)
         ptr, idx, val = self._csr
-        return dict(fam=FAM_ESN, ffw=np.zeros((1, 1)), hidden=0, res_of=self._res_of(res_of, len(g)),
-                    ptr=ptr, idx=idx, val=val, ro=np.ascontiguousarray(g.reshape(len(g), 2, -1)),
-                    readout_inputs=bool(self.readout_inputs), n_res=self.n, leak=float(self.leak),
-                    in_scale=float(self.in_scale), out_scale=float(self.out_scale))
+        return dict(
+            fam=FAM_ESN,
+            ffw=np.zeros((1, 1)),
+            hidden=0,
+            res_of=self._res_of(res_of, len(g)),
+            ptr=ptr,
+            idx=idx,
+            val=val,
+            ro=np.ascontiguousarray(g.reshape(len(g), 2, -1)),
+            readout_inputs=bool(self.readout_inputs),
+            n_res=self.n,
+            leak=float(self.leak),
+            in_scale=float(self.in_scale),
+            out_scale=float(self.out_scale),
+        )
 
     def policy(self, genomes, gen_of=None, res_of=None, command_mode: str = "rint") -> "ESNPolicy":
         g = check_genomes(genomes, self.n_weights)
-        return ESNPolicy(self, g.reshape(len(g), 2, -1), _gen_of(gen_of, len(g)), self._res_of(res_of, len(g)),
-                         command_mode=command_mode)
+        return ESNPolicy(
+            self,
+            g.reshape(len(g), 2, -1),
+            _gen_of(gen_of, len(g)),
+            self._res_of(res_of, len(g)),
+            command_mode=command_mode,
+        )
 
 
 def esn_csr(reservoirs):
@@ -199,11 +230,11 @@ def esn_csr(reservoirs):
     ptr = np.zeros((len(reservoirs), n + 1), dtype=np.int64)
     idx, val, base = [], [], 0
     for i, r in enumerate(reservoirs):
-        rows, cols = np.nonzero(r.w)                  # row-major: columns increasing in a row
+        rows, cols = np.nonzero(r.w)  # row-major: columns increasing in a row
         rows = np.concatenate([np.repeat(np.arange(n), n_in), rows])
         cols = np.concatenate([np.tile(np.arange(n_in), n), n_in + cols])
-        vals = np.concatenate([r.w_in.reshape(-1), r.w[rows[n * n_in:], cols[n * n_in:] - n_in]])
-        order = np.argsort(rows, kind="stable")       # inputs first within a row, then W
+        vals = np.concatenate([r.w_in.reshape(-1), r.w[rows[n * n_in :], cols[n * n_in :] - n_in]])
+        order = np.argsort(rows, kind="stable")  # inputs first within a row, then W
         ptr[i] = base + np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
         idx.append(cols[order])
         val.append(vals[order])
@@ -216,7 +247,7 @@ class ESNPolicy:
     """Numpy reference: robot b runs readout gen_of[b] on reservoir res_of[gen_of[b]]."""
 
     family: ESN
-    readouts: np.ndarray          # (G, 2, m)
+    readouts: np.ndarray  # (G, 2, m)
     gen_of: np.ndarray
     res_of: np.ndarray
     x: np.ndarray = None

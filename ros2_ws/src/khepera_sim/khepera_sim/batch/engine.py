@@ -10,6 +10,7 @@ Simulator (simulator.py), with these differences (doc/batch_engine.md):
 Up to a robot's first contact both give the same poses and proximity values from the same
 world, commands and seeds (tests/test_batch_agreement.py).
 """
+
 from __future__ import annotations
 
 from typing import Sequence
@@ -57,13 +58,15 @@ def start_poses(ws: WorldSet, world_of: np.ndarray, poses, n_robots: int) -> np.
 
 def check_start_clear(ws: WorldSet, world_of, poses, radius):
     clear = np.zeros(len(poses))
-    xy = np.array(poses[:, :2], dtype=float)             # a C-contiguous writeable copy: one kernel type
+    xy = np.array(poses[:, :2], dtype=float)  # a C-contiguous writeable copy: one kernel type
     E.clearance_all(np.array(world_of, dtype=np.int64), xy, ws.kernel_args(), radius, clear)
     bad = np.flatnonzero(clear < 0)
     if len(bad):
         b = bad[0]
-        raise ValueError(f"start pose of robot {b} ({poses[b, 0]:.3f}, {poses[b, 1]:.3f}) m overlaps an obstacle "
-                         f"of world '{ws.worlds[world_of[b]].name}' by {-clear[b] * 1000:.1f} mm")
+        raise ValueError(
+            f"start pose of robot {b} ({poses[b, 0]:.3f}, {poses[b, 1]:.3f}) m overlaps an obstacle "
+            f"of world '{ws.worlds[world_of[b]].name}' by {-clear[b] * 1000:.1f} mm"
+        )
 
 
 NOISE_SOURCES = ("exact", "fast", "parallel")
@@ -100,20 +103,37 @@ class BatchEngine:
     control_period_s, substeps and command_mode; any of them given explicitly wins.
     """
 
-    def __init__(self, worlds, n_robots: int | None = None, world_index=None, poses=None, seed: int = 0,
-                 seeds=None, model: KheperaModel | None = None, noise: NoiseModel | None = None,
-                 disturbance=None, speed_limit_units: float = 127, control_period_s: float | None = None,
-                 substeps: int | None = None, terminate_on_contact: bool = False,
-                 cell_m: float = DEFAULT_CELL_M, noise_source: str = "exact", command_mode: str | None = None,
-                 profile: Profile | str | None = None):
+    def __init__(
+        self,
+        worlds,
+        n_robots: int | None = None,
+        world_index=None,
+        poses=None,
+        seed: int = 0,
+        seeds=None,
+        model: KheperaModel | None = None,
+        noise: NoiseModel | None = None,
+        disturbance=None,
+        speed_limit_units: float = 127,
+        control_period_s: float | None = None,
+        substeps: int | None = None,
+        terminate_on_contact: bool = False,
+        cell_m: float = DEFAULT_CELL_M,
+        noise_source: str = "exact",
+        command_mode: str | None = None,
+        profile: Profile | str | None = None,
+    ):
         self.profile = get_profile(profile)
         args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
         model, noise = args["model"], args["noise"]
         control_period_s, substeps, self.command_mode = args["control_period_s"], args["substeps"], args["command_mode"]
         self.worlds = as_worldset(worlds, cell_m, model)
-        sized = dict(world_index=None if world_index is None or np.ndim(world_index) == 0 else world_index,
-                     poses=poses, seeds=seeds,
-                     disturbance=None if disturbance is None or not isinstance(disturbance, Sequence) else disturbance)
+        sized = dict(
+            world_index=None if world_index is None or np.ndim(world_index) == 0 else world_index,
+            poses=poses,
+            seeds=seeds,
+            disturbance=None if disturbance is None or not isinstance(disturbance, Sequence) else disturbance,
+        )
         self.n_robots = robot_count(n_robots, **sized)
         self.world_of = self.worlds.check_index(world_index, self.n_robots)
         self.model, self.noise = model, noise
@@ -150,8 +170,20 @@ class BatchEngine:
         self.ir_distance_m = np.zeros((B, 8))
         self.step_count = 0
         zi = np.ascontiguousarray(self._noise.next("ir")[:, None, :])
-        E.reset_all(self.world_of, self._start, zi, self.worlds.kernel_args(), self.mc, self.irg, self.pose,
-                    self.clearance_m, self.encoder_pulses, self.executed_units, self._prox, self.ir_distance_m)
+        E.reset_all(
+            self.world_of,
+            self._start,
+            zi,
+            self.worlds.kernel_args(),
+            self.mc,
+            self.irg,
+            self.pose,
+            self.clearance_m,
+            self.encoder_pulses,
+            self.executed_units,
+            self._prox,
+            self.ir_distance_m,
+        )
 
     @property
     def time_s(self) -> float:
@@ -174,15 +206,33 @@ class BatchEngine:
         the profile's command_mode)."""
         cmd = np.asarray(commands, dtype=float)
         if cmd.shape != (self.n_robots, 2):
-            raise ValueError(f"commands must have shape ({self.n_robots}, 2) for {self.n_robots} robots, "
-                             f"got {cmd.shape}")
+            raise ValueError(
+                f"commands must have shape ({self.n_robots}, 2) for {self.n_robots} robots, got {cmd.shape}"
+            )
         if not np.isfinite(cmd).all():
             raise ValueError("wheel commands must be finite numbers")
         zw, zk, zi = (self._noise.next(k) for k in ("wheel", "kick", "ir"))
         active = self.active.copy()
-        E.step_all(self.world_of, np.ascontiguousarray(cmd), self.time_s, zw, zk, zi, active,
-                   self.worlds.kernel_args(), self.mc, self.irg, self.dp, self.pose, self.clearance_m,
-                   self.encoder_pulses, self.executed_units, self.contact, self._prox, self.ir_distance_m)
+        E.step_all(
+            self.world_of,
+            np.ascontiguousarray(cmd),
+            self.time_s,
+            zw,
+            zk,
+            zi,
+            active,
+            self.worlds.kernel_args(),
+            self.mc,
+            self.irg,
+            self.dp,
+            self.pose,
+            self.clearance_m,
+            self.encoder_pulses,
+            self.executed_units,
+            self.contact,
+            self._prox,
+            self.ir_distance_m,
+        )
         self.step_count += 1
         new = self.contact & (self.first_contact_step < 0)
         self.first_contact_step[new] = self.step_count
@@ -196,16 +246,37 @@ class BatchEngine:
         then each robot's flag of the last step it ran."""
         cmd = np.asarray(commands, dtype=float)
         if cmd.ndim != 3 or cmd.shape[1:] != (self.n_robots, 2):
-            raise ValueError(f"commands must have shape (T, {self.n_robots}, 2) for {self.n_robots} robots, "
-                             f"got {cmd.shape}")
+            raise ValueError(
+                f"commands must have shape (T, {self.n_robots}, 2) for {self.n_robots} robots, got {cmd.shape}"
+            )
         if not np.isfinite(cmd).all():
             raise ValueError("wheel commands must be finite numbers")
         T = cmd.shape[0]
         zw, zk, zi = (self._noise.take(k, T) for k in ("wheel", "kick", "ir"))
         traj = np.zeros((self.n_robots, T, 3)) if record else np.zeros((1, 1, 3))
-        E.run_commands(self.world_of, np.ascontiguousarray(cmd), self.step_count, zw, zk, zi, self.active,
-                       self.terminate_on_contact, self.worlds.kernel_args(), self.mc, self.irg, self.dp, self.pose,
-                       self.clearance_m, self.encoder_pulses, self.executed_units, self.contact, self._prox,
-                       self.ir_distance_m, self.first_contact_step, traj, bool(record))
+        E.run_commands(
+            self.world_of,
+            np.ascontiguousarray(cmd),
+            self.step_count,
+            zw,
+            zk,
+            zi,
+            self.active,
+            self.terminate_on_contact,
+            self.worlds.kernel_args(),
+            self.mc,
+            self.irg,
+            self.dp,
+            self.pose,
+            self.clearance_m,
+            self.encoder_pulses,
+            self.executed_units,
+            self.contact,
+            self._prox,
+            self.ir_distance_m,
+            self.first_contact_step,
+            traj,
+            bool(record),
+        )
         self.step_count += T
         return traj if record else None

@@ -21,6 +21,7 @@ Note: numba's cache keys a function on its own file only: after editing kernels.
 lanes.py, delete batch/__pycache__ (or touch this file), or stale compiled callers stay
 in use.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,8 +55,7 @@ def reset_all(world_of, start, zi, geo, mc, irg, pose, clear, enc, exe, prox, di
 
 
 @njit(cache=True, parallel=True)
-def step_all(world_of, cmd, time_s, zw, zk, zi, active, geo, mc, irg, dp,
-             pose, clear, enc, exe, contact, prox, dist):
+def step_all(world_of, cmd, time_s, zw, zk, zi, active, geo, mc, irg, dp, pose, clear, enc, exe, contact, prox, dist):
     """One step of every active robot with commands cmd (B, 2) in speed units."""
     for b in prange(pose.shape[0]):
         if not active[b]:
@@ -67,8 +67,30 @@ def step_all(world_of, cmd, time_s, zw, zk, zi, active, geo, mc, irg, dp,
 
 
 @njit(cache=True, parallel=True)
-def run_commands(world_of, cmds, t0, zw, zk, zi, active, terminate, geo, mc, irg, dp,
-                 pose, clear, enc, exe, contact, prox, dist, first_contact, traj, record):
+def run_commands(
+    world_of,
+    cmds,
+    t0,
+    zw,
+    zk,
+    zi,
+    active,
+    terminate,
+    geo,
+    mc,
+    irg,
+    dp,
+    pose,
+    clear,
+    enc,
+    exe,
+    contact,
+    prox,
+    dist,
+    first_contact,
+    traj,
+    record,
+):
     """T = cmds.shape[0] steps of every active robot with commands cmds (T, B, 2), speed
     units, from step t0; noise rows zw/zk/zi[:, t] (IR: the sensing after step t). The
     same numbers as T calls of step_all; traj (B, T, 3) poses after each step if record."""
@@ -79,8 +101,22 @@ def run_commands(world_of, cmds, t0, zw, zk, zi, active, terminate, geo, mc, irg
             continue
         w = world_of[b]
         for t in range(cmds.shape[0]):
-            c = K.step(b, w, cmds[t, b, 0], cmds[t, b, 1], (t0 + t) * dt, zw[b, _row(zw, t)], zk[b, _row(zk, t)],
-                       geo, mc, dp[b], pose, clear, enc, exe)
+            c = K.step(
+                b,
+                w,
+                cmds[t, b, 0],
+                cmds[t, b, 1],
+                (t0 + t) * dt,
+                zw[b, _row(zw, t)],
+                zk[b, _row(zk, t)],
+                geo,
+                mc,
+                dp[b],
+                pose,
+                clear,
+                enc,
+                exe,
+            )
             K.sense(b, w, pose, geo, mc, irg, zi[b, _row(zi, t)], prox, dist)
             contact[b] = c
             if c and first_contact[b] < 0:
@@ -124,8 +160,7 @@ def cover_disc(x, y, r, bounds_w, ni, nj, explored, b):
 
 
 @njit(**K.HOT)
-def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts,
-               cover_r):
+def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts, cover_r):
     """Trajectory statistics of robot b after step t (1-based; t = 0 at reset: only the
     explored cell): explored cells (the centre's, or with cover_r > 0 every cell under the
     disc), min distance (m) to each target of world w (steps 1..T, thesis §5.3.2), first
@@ -151,13 +186,43 @@ def accumulate(b, w, t, x, y, contact, bounds, ni, nj, explored, targets, min_d,
 
 
 @njit(cache=True, parallel=True)
-def accumulate_all(t, world_of, active_before, pose, contact, bounds, ni, nj, explored, targets, min_d,
-                   first_contact, n_contacts, steps_run, cover_r):
+def accumulate_all(
+    t,
+    world_of,
+    active_before,
+    pose,
+    contact,
+    bounds,
+    ni,
+    nj,
+    explored,
+    targets,
+    min_d,
+    first_contact,
+    n_contacts,
+    steps_run,
+    cover_r,
+):
     """accumulate() for every robot that was active during step t."""
     for b in prange(pose.shape[0]):
         if active_before[b]:
-            accumulate(b, world_of[b], t, pose[b, 0], pose[b, 1], contact[b], bounds, ni, nj,
-                       explored, targets, min_d, first_contact, n_contacts, cover_r)
+            accumulate(
+                b,
+                world_of[b],
+                t,
+                pose[b, 0],
+                pose[b, 1],
+                contact[b],
+                bounds,
+                ni,
+                nj,
+                explored,
+                targets,
+                min_d,
+                first_contact,
+                n_contacts,
+                cover_r,
+            )
             if t > 0:
                 steps_run[b] = t
 
@@ -193,8 +258,8 @@ def ffnn_forward(w, hidden, u, hbuf):
 # Cody-Waite reduction y = k ln 2 + r; 2^k from a table. Pure arithmetic, so the lane
 # loops vectorise it (libm's tanh cost 18 ns a call, exp 5 ns, this 3 ns).
 _LN2_HI, _LN2_LO, _INV_LN2 = 6.93147180369123816490e-01, 1.90821492927058770002e-10, 1.4426950408889634
-_POW2 = np.array([2.0 ** k for k in range(64)])
-_TANH_ONE = 20.0            # tanh(x) rounds to 1.0 beyond this
+_POW2 = np.array([2.0**k for k in range(64)])
+_TANH_ONE = 20.0  # tanh(x) rounds to 1.0 beyond this
 
 
 @njit(**K.HOT)
@@ -207,9 +272,42 @@ def tanh(x):
     y = 2.0 * a
     k = math.floor(y * _INV_LN2 + 0.5)
     r = (y - k * _LN2_HI) - k * _LN2_LO
-    p = 1.0 + r * (1.0 + r * (1 / 2 + r * (1 / 6 + r * (1 / 24 + r * (1 / 120 + r * (1 / 720 + r * (
-        1 / 5040 + r * (1 / 40320 + r * (1 / 362880 + r * (1 / 3628800 + r * (1 / 39916800 + r * (
-            1 / 479001600 + r / 6227020800))))))))))))
+    p = 1.0 + r * (
+        1.0
+        + r
+        * (
+            1 / 2
+            + r
+            * (
+                1 / 6
+                + r
+                * (
+                    1 / 24
+                    + r
+                    * (
+                        1 / 120
+                        + r
+                        * (
+                            1 / 720
+                            + r
+                            * (
+                                1 / 5040
+                                + r
+                                * (
+                                    1 / 40320
+                                    + r
+                                    * (
+                                        1 / 362880
+                                        + r * (1 / 3628800 + r * (1 / 39916800 + r * (1 / 479001600 + r / 6227020800)))
+                                    )
+                                )
+                            )
+                        )
+                    )
+                )
+            )
+        )
+    )
     e = p * _POW2[int(k)]
     return math.copysign(1.0 - 2.0 / (e + 1.0), x)
 
@@ -220,9 +318,9 @@ def _row(z, t):
     return t if z.shape[1] > 1 else 0
 
 
-tanh_lanes = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE)   # tanh() on a lane vector
+tanh_lanes = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE)  # tanh() on a lane vector
 TANH_WIDE = 4 * LANES
-tanh_wide = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE, TANH_WIDE)   # 4 lane vectors at once
+tanh_wide = tanh_intrinsic(_LN2_HI, _LN2_LO, _INV_LN2, _TANH_ONE, TANH_WIDE)  # 4 lane vectors at once
 
 
 @njit(**K.HOT)
@@ -319,8 +417,9 @@ def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
 
 
 @njit(**K.HOT)
-def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs,
-                       n, leak, S, u, hbuf, P, R, Y):
+def controller_outputs(
+    fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n, leak, S, u, hbuf, P, R, Y
+):
     """Y[:, lane] = the two outputs of that lane's controller on its inputs S[k * LANES + lane]."""
     n_in = u.shape[0]
     if fam == FAM_FFNN:
@@ -351,10 +450,45 @@ def controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx
 
 
 @njit(cache=True, parallel=True)
-def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, dp,
-                 fam, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n_res, leak,
-                 in_scale, out_scale, bounds, ni, nj, targets,
-                 pose, explored, min_d, first_contact, n_contacts, steps_run, traj, record):
+def run_episodes(
+    world_of,
+    start,
+    n_steps,
+    zw,
+    zk,
+    zi,
+    terminate,
+    geo,
+    mc,
+    irg,
+    dp,
+    fam,
+    gen_of,
+    ffw,
+    hidden,
+    res_of,
+    ptr,
+    idx,
+    val,
+    ro,
+    readout_inputs,
+    n_res,
+    leak,
+    in_scale,
+    out_scale,
+    bounds,
+    ni,
+    nj,
+    targets,
+    pose,
+    explored,
+    min_d,
+    first_contact,
+    n_contacts,
+    steps_run,
+    traj,
+    record,
+):
     """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b]; a thread
     steps LANES robots together (one group), each robot exactly as alone.
 
@@ -377,7 +511,7 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
         dist = np.zeros((LANES, n_in))
         alive = np.zeros(LANES, dtype=np.bool_)
         done = np.zeros(LANES, dtype=np.int64)
-        S = np.zeros((n_in + n_res) * LANES)     # [u, x], lane-major (esn_lanes)
+        S = np.zeros((n_in + n_res) * LANES)  # [u, x], lane-major (esn_lanes)
         R = np.zeros(2 * LANES)
         Y = np.zeros((2, LANES))
         P = np.zeros(n_res * LANES)
@@ -389,8 +523,23 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
             lp[lane, :] = start[b, :]
             clear[lane] = K.clearance(lp[lane, 0], lp[lane, 1], w, geo, mc[K.MC_RADIUS])
             K.sense(lane, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
-            accumulate(b, w, 0, lp[lane, 0], lp[lane, 1], False, bounds, ni, nj, explored, targets, min_d,
-                       first_contact, n_contacts, cover_r)
+            accumulate(
+                b,
+                w,
+                0,
+                lp[lane, 0],
+                lp[lane, 1],
+                False,
+                bounds,
+                ni,
+                nj,
+                explored,
+                targets,
+                min_d,
+                first_contact,
+                n_contacts,
+                cover_r,
+            )
             if record:
                 traj[b, 0, :] = lp[lane, :]
             alive[lane] = True
@@ -400,19 +549,69 @@ def run_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, 
             for lane in range(nl):
                 for k in range(n_in):
                     S[k * LANES + lane] = prox[lane, k] * in_scale
-            controller_outputs(fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro,
-                               readout_inputs, n_res, leak, S, u, hbuf, P, R, Y)
+            controller_outputs(
+                fam,
+                b0,
+                nl,
+                alive,
+                gen_of,
+                ffw,
+                hidden,
+                res_of,
+                ptr,
+                idx,
+                val,
+                ro,
+                readout_inputs,
+                n_res,
+                leak,
+                S,
+                u,
+                hbuf,
+                P,
+                R,
+                Y,
+            )
             for lane in range(nl):
                 if not alive[lane]:
                     continue
                 b = b0 + lane
                 w = world_of[b]
                 cmd_l, cmd_r = K.quantise(out_scale * Y[0, lane], mode), K.quantise(out_scale * Y[1, lane], mode)
-                contact = K.step(lane, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)],
-                                 geo, mc, dp[b], lp, clear, enc, exe)
+                contact = K.step(
+                    lane,
+                    w,
+                    cmd_l,
+                    cmd_r,
+                    t * mc[K.MC_DT],
+                    zw[b, _row(zw, t)],
+                    zk[b, _row(zk, t)],
+                    geo,
+                    mc,
+                    dp[b],
+                    lp,
+                    clear,
+                    enc,
+                    exe,
+                )
                 K.sense(lane, w, lp, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
-                accumulate(b, w, t + 1, lp[lane, 0], lp[lane, 1], contact, bounds, ni, nj, explored, targets, min_d,
-                           first_contact, n_contacts, cover_r)
+                accumulate(
+                    b,
+                    w,
+                    t + 1,
+                    lp[lane, 0],
+                    lp[lane, 1],
+                    contact,
+                    bounds,
+                    ni,
+                    nj,
+                    explored,
+                    targets,
+                    min_d,
+                    first_contact,
+                    n_contacts,
+                    cover_r,
+                )
                 if record:
                     traj[b, t + 1, :] = lp[lane, :]
                 done[lane] = t + 1

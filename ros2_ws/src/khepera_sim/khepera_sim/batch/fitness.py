@@ -9,6 +9,7 @@ callable stats -> (E,) array; it may declare what the loop must gather:
   record_trajectory = True       keep every pose.
 All built-in fitnesses are to be minimised, as in the thesis.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,15 +21,15 @@ import numpy as np
 class EpisodeStats:
     """Per episode (E rows): what the loop accumulated. Distances in m, steps 1-based."""
 
-    grid_cells: tuple                 # (i, j), (0, 0) if not gathered
-    explored: np.ndarray              # (E, i * j) uint8, 1 where the robot has been
-    min_distance_m: np.ndarray        # (E, P), over steps 1..T (thesis §5.3.2)
-    first_contact_step: np.ndarray    # (E,) int, -1 if never
-    n_contacts: np.ndarray            # (E,) contact steps (1 at most when terminating)
-    steps_run: np.ndarray             # (E,) steps executed
-    final_pose: np.ndarray            # (E, 3) x m, y m, theta rad
-    world_index: np.ndarray           # (E,)
-    trajectory: np.ndarray | None = None   # (E, T + 1, 3) when recorded
+    grid_cells: tuple  # (i, j), (0, 0) if not gathered
+    explored: np.ndarray  # (E, i * j) uint8, 1 where the robot has been
+    min_distance_m: np.ndarray  # (E, P), over steps 1..T (thesis §5.3.2)
+    first_contact_step: np.ndarray  # (E,) int, -1 if never
+    n_contacts: np.ndarray  # (E,) contact steps (1 at most when terminating)
+    steps_run: np.ndarray  # (E,) steps executed
+    final_pose: np.ndarray  # (E, 3) x m, y m, theta rad
+    world_index: np.ndarray  # (E,)
+    trajectory: np.ndarray | None = None  # (E, T + 1, 3) when recorded
 
     @property
     def n_explored(self) -> np.ndarray:
@@ -111,7 +112,8 @@ def requirements(fitness, n_worlds: int):
         if t.ndim == 2:
             t = np.broadcast_to(t, (n_worlds,) + t.shape)
         if t.ndim != 3 or t.shape[0] != n_worlds or t.shape[2] != 2:
-            raise ValueError(f"targets must have shape (P, 2) or ({n_worlds}, P, 2) for {n_worlds} worlds, "
-                             f"got {t.shape}")
-        targets = np.array(t, dtype=float)           # a writeable copy: one kernel type
+            raise ValueError(
+                f"targets must have shape (P, 2) or ({n_worlds}, P, 2) for {n_worlds} worlds, got {t.shape}"
+            )
+        targets = np.array(t, dtype=float)  # a writeable copy: one kernel type
     return tuple(int(c) for c in cells), targets, bool(getattr(fitness, "record_trajectory", False))

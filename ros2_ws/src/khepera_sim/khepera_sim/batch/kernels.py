@@ -14,6 +14,7 @@ Array layouts (built by engine.py):
          the sensor angles and of sensor angle + ray offset, and the IR curve (m, value)
   dp   = per-robot disturbance, (B, DP_SIZE), indices below (DP_*)
 """
+
 from __future__ import annotations
 
 import math
@@ -25,7 +26,7 @@ from numba import njit
 MC_RADIUS, MC_WHEEL_BASE, MC_SPEED_UNIT, MC_DT, MC_SUBSTEPS = 0, 1, 2, 3, 4
 MC_PULSE_FACTOR, MC_IR_RANGE, MC_IR_FLOOR, MC_IR_SD, MC_WHEEL_SD = 5, 6, 7, 8, 9
 MC_SPEED_LIMIT, MC_IR_MAX, MC_TOL = 10, 11, 12
-MC_COMMAND_MODE, MC_COVER_R = 13, 14     # profiles.COMMAND_MODE_CODE; coverage disc radius (0: centre)
+MC_COMMAND_MODE, MC_COVER_R = 13, 14  # profiles.COMMAND_MODE_CODE; coverage disc radius (0: centre)
 MC_SIZE = 15
 # Per-robot disturbance (dp), disturbances.Disturbance in numbers.
 DP_OFF_L, DP_OFF_R, DP_WEAR_L, DP_WEAR_R, DP_TAU, DP_T_THR = 0, 1, 2, 3, 4, 5
@@ -43,7 +44,7 @@ HOT = dict(cache=True, _nrt=False, error_model="numpy")
 # Ray prefilter slack: a segment is skipped without division only when it is missed by
 # more than this relative margin; the rest are tested with the reference's divisions.
 _SLACK = 1e-9
-_FAN_MARGIN = 1e-6          # m, around a sensor's fan of rays (see sense())
+_FAN_MARGIN = 1e-6  # m, around a sensor's fan of rays (see sense())
 
 
 @njit(**HOT)
@@ -71,7 +72,7 @@ def cell_range(x, y, w, geo):
     origin, shape, base, ptr, cell_m = geo[5], geo[6], geo[7], geo[8], geo[10]
     fx = (x - origin[w, 0]) / cell_m
     fy = (y - origin[w, 1]) / cell_m
-    if not (fx >= 0.0 and fy >= 0.0):          # also false for NaN
+    if not (fx >= 0.0 and fy >= 0.0):  # also false for NaN
         return 0, 0
     ix, iy = int(fx), int(fy)
     nx, ny = shape[w, 0], shape[w, 1]
@@ -105,7 +106,7 @@ def clearance(x, y, w, geo, radius):
             d = math.sqrt(dx * dx + dy * dy)
             if d < best:
                 best = d
-            if (ex * apy - ey * apx) * geo[11][q, 4] < 0:     # times the corner orientation
+            if (ex * apy - ey * apx) * geo[11][q, 4] < 0:  # times the corner orientation
                 all_in = False
         inside = inside or all_in
     clear = np.inf
@@ -135,7 +136,7 @@ def fan_quad(ox, oy, c, s, rays, q, geo, t_max, best):
     line has the sensor on the box's side (tn * orientation > 0) is skipped for all rays:
     a facing ray has denom of sign -orientation, so its t = tn / denom would be < 0."""
     edge_a, edge_e, box = geo[0], geo[1], geo[11]
-    orient = box[q, 4]                        # +1 counter-clockwise corners, -1 clockwise
+    orient = box[q, 4]  # +1 counter-clockwise corners, -1 clockwise
     for j in range(4):
         ex, ey = edge_e[q, j, 0], edge_e[q, j, 1]
         aox, aoy = edge_a[q, j, 0] - ox, edge_a[q, j, 1] - oy
@@ -168,7 +169,7 @@ def ray_circle(ox, oy, dx, dy, cx, cy, radius, best):
     """min(best, distance along the ray to the circle) (geometry.ray_circles: 0 from inside)."""
     fx, fy = ox - cx, oy - cy
     b = fx * dx + fy * dy
-    cc = (fx * fx + fy * fy) - radius ** 2
+    cc = (fx * fx + fy * fy) - radius**2
     disc = b * b - cc
     t = 0.0 if cc <= 0 else -b - math.sqrt(max(disc, 0.0))
     if disc >= 0 and t >= 0 and t < best:
@@ -222,7 +223,7 @@ def sense(b, w, pose, geo, mc, irg, z, prox, dist):
         sc, ss = sensor_cs[i, 0], sensor_cs[i, 1]
         ox = x + r * (c * sc - s * ss)
         oy = y + r * (s * sc + c * ss)
-        fx0, fy0, fx1, fy1 = ox, oy, ox, oy           # bounding box of the fan of rays
+        fx0, fy0, fx1, fy1 = ox, oy, ox, oy  # bounding box of the fan of rays
         for j in range(n_rays):
             ex = ox + t_max * (c * ray_cs[i, j, 0] - s * ray_cs[i, j, 1])
             ey = oy + t_max * (s * ray_cs[i, j, 0] + c * ray_cs[i, j, 1])
@@ -263,7 +264,7 @@ def path_blocked(x0, y0, th0, v, omega, w, geo, mc, clear0, clear1, limit):
     k = 1 .. substeps - 1) overlaps an obstacle by more than -limit. Skipped, as it can't
     overlap, when clearance is 1-Lipschitz: clear0 + clear1 > arc length."""
     dt, n = mc[MC_DT], int(mc[MC_SUBSTEPS])
-    cap = mc[MC_IR_RANGE]        # clearances beyond the grid's reach are only bounds
+    cap = mc[MC_IR_RANGE]  # clearances beyond the grid's reach are only bounds
     if min(clear0, cap) + min(clear1, cap) > abs(v) * dt:
         return False
     h = dt / n
@@ -293,7 +294,7 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, d, pose, clear, enc, exe):
     A.1: "movements if possible").
     """
     lim, mode = mc[MC_SPEED_LIMIT], mc[MC_COMMAND_MODE]
-    ql = quantise(min(max(cmd_l, -lim), lim), mode)    # the robot runs integers (or floats)
+    ql = quantise(min(max(cmd_l, -lim), lim), mode)  # the robot runs integers (or floats)
     qr = quantise(min(max(cmd_r, -lim), lim), mode)
     sd = mc[MC_WHEEL_SD]
     nl = sd * zw[0] if sd > 0 else 0.0
@@ -301,7 +302,7 @@ def step(b, w, cmd_l, cmd_r, time_s, zw, zk, geo, mc, d, pose, clear, enc, exe):
     off_l, off_r = wheel_offsets(d, time_s)
     rim_l, rim_r = (ql + nl) + off_l, (qr + nr) + off_r
     exe[b, 0], exe[b, 1] = rim_l, rim_r
-    enc[b, 0] = enc[b, 0] + (ql + nl) * mc[MC_PULSE_FACTOR]   # encoders: no disturbance
+    enc[b, 0] = enc[b, 0] + (ql + nl) * mc[MC_PULSE_FACTOR]  # encoders: no disturbance
     enc[b, 1] = enc[b, 1] + (qr + nr) * mc[MC_PULSE_FACTOR]
     left, right = rim_l * mc[MC_SPEED_UNIT], rim_r * mc[MC_SPEED_UNIT]
     v, omega = 0.5 * (left + right), (right - left) / mc[MC_WHEEL_BASE]

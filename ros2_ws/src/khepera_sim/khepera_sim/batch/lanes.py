@@ -10,6 +10,7 @@ exactly as the scalar loop `s = 0.0; for p: s += w[p] * x[p]` sums it: the terms
 order, a multiply then an add (no fused multiply-add, as numba emits none without
 fastmath), so the numbers are those of one robot computed alone (doc/batch_engine.md).
 """
+
 from __future__ import annotations
 
 from llvmlite import ir
@@ -17,7 +18,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-LANES = 8      # robots stepped in lock-step by one thread
+LANES = 8  # robots stepped in lock-step by one thread
 
 
 def _vec_ptr(builder, data, offset, vty):
@@ -26,8 +27,9 @@ def _vec_ptr(builder, data, offset, vty):
 
 def _splat(builder, value, vty):
     v = builder.insert_element(ir.Constant(vty, ir.Undefined), value, ir.Constant(ir.IntType(32), 0))
-    return builder.shuffle_vector(v, ir.Constant(vty, ir.Undefined),
-                                  ir.Constant(ir.VectorType(ir.IntType(32), LANES), [0] * LANES))
+    return builder.shuffle_vector(
+        v, ir.Constant(vty, ir.Undefined), ir.Constant(ir.VectorType(ir.IntType(32), LANES), [0] * LANES)
+    )
 
 
 def _sum_loop(builder, start, stop, init, term):
@@ -65,8 +67,9 @@ def csr_rows(typingctx, out, oo, val, idx, lo, hi, S):
     sig = types.void(out, oo, val, idx, lo, hi, S)
 
     def codegen(context, builder, signature, args):
-        a_out, a_val, a_idx, a_s = (context.make_array(signature.args[k])(context, builder, args[k])
-                                    for k in (0, 2, 3, 6))
+        a_out, a_val, a_idx, a_s = (
+            context.make_array(signature.args[k])(context, builder, args[k]) for k in (0, 2, 3, 6)
+        )
         oo_v, lo_v, hi_v = _ints(context, builder, signature, args, (1, 4, 5))
         vty = ir.VectorType(ir.DoubleType(), LANES)
 

@@ -15,6 +15,7 @@ activation is neat-python's tanh, tanh(clamp(2.5 z, -60, 60)) (the only one comp
 Inputs are proximity * in_scale, commands quantise(out_scale * y) as for the other
 families (controllers.py).
 """
+
 from __future__ import annotations
 
 import math
@@ -34,7 +35,7 @@ from .params import disturbance_params, ir_geometry, model_constants
 from .runner import NOISE_BYTES_PER_CHUNK, EpisodeResult, _empty_stats, _episode_settings, _setup
 from .worldset import DEFAULT_CELL_M
 
-NEAT_TANH_GAIN = 2.5          # neat.activations.tanh_activation: tanh(2.5 z), z clamped to +-60/2.5
+NEAT_TANH_GAIN = 2.5  # neat.activations.tanh_activation: tanh(2.5 z), z clamped to +-60/2.5
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,8 @@ class NeatNets:
     [link_ptr[e], link_ptr[e+1]) of (absolute source slot, weight)."""
 
     slot_ptr: np.ndarray
-    in_slot: np.ndarray        # (G, 8) absolute
-    out_slot: np.ndarray       # (G, 2) absolute
+    in_slot: np.ndarray  # (G, 8) absolute
+    out_slot: np.ndarray  # (G, 2) absolute
     eval_ptr: np.ndarray
     eval_slot: np.ndarray
     eval_bias: np.ndarray
@@ -68,7 +69,7 @@ class NeatNets:
         """Evaluated nodes that are neither inputs nor outputs, per net."""
         out = np.zeros(len(self), dtype=np.int64)
         for g in range(len(self)):
-            ev = set(self.eval_slot[self.eval_ptr[g]:self.eval_ptr[g + 1]].tolist())
+            ev = set(self.eval_slot[self.eval_ptr[g] : self.eval_ptr[g + 1]].tolist())
             out[g] = len(ev - set(self.out_slot[g].tolist()))
         return out
 
@@ -81,8 +82,10 @@ def compile_nets(genomes, config, in_scale: float = IN_SCALE, out_scale: float =
 
     gc = config.genome_config
     if len(gc.input_keys) != N_INPUTS or len(gc.output_keys) != 2:
-        raise ValueError(f"NEAT nets need {N_INPUTS} inputs and 2 outputs, config has "
-                         f"{len(gc.input_keys)} and {len(gc.output_keys)}")
+        raise ValueError(
+            f"NEAT nets need {N_INPUTS} inputs and 2 outputs, config has "
+            f"{len(gc.input_keys)} and {len(gc.output_keys)}"
+        )
     slot_ptr, in_slot, out_slot = [0], [], []
     eval_ptr, eval_slot, eval_bias, eval_resp = [0], [], [], []
     link_ptr, link_src, link_w = [0], [], []
@@ -97,8 +100,10 @@ def compile_nets(genomes, config, in_scale: float = IN_SCALE, out_scale: float =
         out_slot.append([slots[k] for k in net.output_nodes])
         for node, act, agg, bias, resp, links in net.node_evals:
             if act is not tanh_activation or agg is not sum_aggregation:
-                raise ValueError(f"NEAT genome {genome.key}: node {node} uses an activation or aggregation the "
-                                 f"kernel does not compile (only tanh and sum)")
+                raise ValueError(
+                    f"NEAT genome {genome.key}: node {node} uses an activation or aggregation the "
+                    f"kernel does not compile (only tanh and sum)"
+                )
             eval_slot.append(slots[node])
             eval_bias.append(bias)
             eval_resp.append(resp)
@@ -108,16 +113,37 @@ def compile_nets(genomes, config, in_scale: float = IN_SCALE, out_scale: float =
             link_ptr.append(len(link_src))
         eval_ptr.append(len(eval_slot))
         slot_ptr.append(base + len(slots))
-    i64 = lambda a: np.ascontiguousarray(np.array(a, dtype=np.int64))      # noqa: E731
-    f64 = lambda a: np.ascontiguousarray(np.array(a, dtype=float))         # noqa: E731
-    return NeatNets(i64(slot_ptr), i64(in_slot).reshape(-1, N_INPUTS), i64(out_slot).reshape(-1, 2), i64(eval_ptr),
-                    i64(eval_slot), f64(eval_bias), f64(eval_resp), i64(link_ptr), i64(link_src), f64(link_w),
-                    float(in_scale), float(out_scale))
+    i64 = lambda a: np.ascontiguousarray(np.array(a, dtype=np.int64))  # noqa: E731
+    f64 = lambda a: np.ascontiguousarray(np.array(a, dtype=float))  # noqa: E731
+    return NeatNets(
+        i64(slot_ptr),
+        i64(in_slot).reshape(-1, N_INPUTS),
+        i64(out_slot).reshape(-1, 2),
+        i64(eval_ptr),
+        i64(eval_slot),
+        f64(eval_bias),
+        f64(eval_resp),
+        i64(link_ptr),
+        i64(link_src),
+        f64(link_w),
+        float(in_scale),
+        float(out_scale),
+    )
 
 
 def nets_args(n: NeatNets) -> tuple:
-    return (n.slot_ptr, n.in_slot, n.out_slot, n.eval_ptr, n.eval_slot, n.eval_bias, n.eval_resp, n.link_ptr,
-            n.link_src, n.link_w)
+    return (
+        n.slot_ptr,
+        n.in_slot,
+        n.out_slot,
+        n.eval_ptr,
+        n.eval_slot,
+        n.eval_bias,
+        n.eval_resp,
+        n.link_ptr,
+        n.link_src,
+        n.link_w,
+    )
 
 
 @njit(**K.HOT)
@@ -131,8 +157,9 @@ def neat_tanh(z):
 
 
 @njit(**K.HOT)
-def net_step(g, u, cur, nxt, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, eval_resp, link_ptr,
-             link_src, link_w):
+def net_step(
+    g, u, cur, nxt, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, eval_resp, link_ptr, link_src, link_w
+):
     """One RecurrentNetwork.activate of net g: cur holds the previous values (global slot
     numbering minus slot_ptr[g]), nxt receives the new ones; returns the 2 outputs."""
     base = slot_ptr[g]
@@ -148,8 +175,7 @@ def net_step(g, u, cur, nxt, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, e
 
 
 @njit(cache=True)
-def run_nets(g, U, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, eval_resp, link_ptr, link_src,
-             link_w):
+def run_nets(g, U, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, eval_resp, link_ptr, link_src, link_w):
     """(T, 2) outputs of net g on inputs U (T, 8) from a zero state (for the tests)."""
     n = slot_ptr[g + 1] - slot_ptr[g]
     a = np.zeros(n)
@@ -157,19 +183,82 @@ def run_nets(g, U, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, 
     Y = np.zeros((U.shape[0], 2))
     for t in range(U.shape[0]):
         if t % 2 == 0:
-            Y[t, 0], Y[t, 1] = net_step(g, U[t], a, b, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias,
-                                        eval_resp, link_ptr, link_src, link_w)
+            Y[t, 0], Y[t, 1] = net_step(
+                g,
+                U[t],
+                a,
+                b,
+                slot_ptr,
+                in_slot,
+                out_slot,
+                eval_ptr,
+                eval_slot,
+                eval_bias,
+                eval_resp,
+                link_ptr,
+                link_src,
+                link_w,
+            )
         else:
-            Y[t, 0], Y[t, 1] = net_step(g, U[t], b, a, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias,
-                                        eval_resp, link_ptr, link_src, link_w)
+            Y[t, 0], Y[t, 1] = net_step(
+                g,
+                U[t],
+                b,
+                a,
+                slot_ptr,
+                in_slot,
+                out_slot,
+                eval_ptr,
+                eval_slot,
+                eval_bias,
+                eval_resp,
+                link_ptr,
+                link_src,
+                link_w,
+            )
     return Y
 
 
 @njit(cache=True, parallel=True)
-def neat_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg, dp, gen_of, max_slots,
-                  slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, eval_resp, link_ptr, link_src, link_w,
-                  in_scale, out_scale, bounds, ni, nj, targets,
-                  pose, explored, min_d, first_contact, n_contacts, steps_run, traj, record):
+def neat_episodes(
+    world_of,
+    start,
+    n_steps,
+    zw,
+    zk,
+    zi,
+    terminate,
+    geo,
+    mc,
+    irg,
+    dp,
+    gen_of,
+    max_slots,
+    slot_ptr,
+    in_slot,
+    out_slot,
+    eval_ptr,
+    eval_slot,
+    eval_bias,
+    eval_resp,
+    link_ptr,
+    link_src,
+    link_w,
+    in_scale,
+    out_scale,
+    bounds,
+    ni,
+    nj,
+    targets,
+    pose,
+    explored,
+    min_d,
+    first_contact,
+    n_contacts,
+    steps_run,
+    traj,
+    record,
+):
     """episodes.run_episodes with robot b driven by NEAT net gen_of[b] (one robot per
     iteration: the nets differ in shape, nothing to vectorise across robots)."""
     n_in = irg[0].shape[0]
@@ -189,8 +278,23 @@ def neat_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg,
         lp[0, :] = start[b, :]
         clear[0] = K.clearance(lp[0, 0], lp[0, 1], w, geo, mc[K.MC_RADIUS])
         K.sense(0, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
-        E.accumulate(b, w, 0, lp[0, 0], lp[0, 1], False, bounds, ni, nj, explored, targets, min_d,
-                     first_contact, n_contacts, cover_r)
+        E.accumulate(
+            b,
+            w,
+            0,
+            lp[0, 0],
+            lp[0, 1],
+            False,
+            bounds,
+            ni,
+            nj,
+            explored,
+            targets,
+            min_d,
+            first_contact,
+            n_contacts,
+            cover_r,
+        )
         if record:
             traj[b, 0, :] = lp[0, :]
         done = 0
@@ -198,17 +302,74 @@ def neat_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg,
             for k in range(n_in):
                 u[k] = prox[0, k] * in_scale
             if t % 2 == 0:
-                y0, y1 = net_step(g, u, va, vb, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias,
-                                  eval_resp, link_ptr, link_src, link_w)
+                y0, y1 = net_step(
+                    g,
+                    u,
+                    va,
+                    vb,
+                    slot_ptr,
+                    in_slot,
+                    out_slot,
+                    eval_ptr,
+                    eval_slot,
+                    eval_bias,
+                    eval_resp,
+                    link_ptr,
+                    link_src,
+                    link_w,
+                )
             else:
-                y0, y1 = net_step(g, u, vb, va, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias,
-                                  eval_resp, link_ptr, link_src, link_w)
+                y0, y1 = net_step(
+                    g,
+                    u,
+                    vb,
+                    va,
+                    slot_ptr,
+                    in_slot,
+                    out_slot,
+                    eval_ptr,
+                    eval_slot,
+                    eval_bias,
+                    eval_resp,
+                    link_ptr,
+                    link_src,
+                    link_w,
+                )
             cmd_l, cmd_r = K.quantise(out_scale * y0, mode), K.quantise(out_scale * y1, mode)
-            contact = K.step(0, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, E._row(zw, t)], zk[b, E._row(zk, t)],
-                             geo, mc, dp[b], lp, clear, enc, exe)
+            contact = K.step(
+                0,
+                w,
+                cmd_l,
+                cmd_r,
+                t * mc[K.MC_DT],
+                zw[b, E._row(zw, t)],
+                zk[b, E._row(zk, t)],
+                geo,
+                mc,
+                dp[b],
+                lp,
+                clear,
+                enc,
+                exe,
+            )
             K.sense(0, w, lp, geo, mc, irg, zi[b, E._row(zi, t + 1)], prox, dist)
-            E.accumulate(b, w, t + 1, lp[0, 0], lp[0, 1], contact, bounds, ni, nj, explored, targets, min_d,
-                         first_contact, n_contacts, cover_r)
+            E.accumulate(
+                b,
+                w,
+                t + 1,
+                lp[0, 0],
+                lp[0, 1],
+                contact,
+                bounds,
+                ni,
+                nj,
+                explored,
+                targets,
+                min_d,
+                first_contact,
+                n_contacts,
+                cover_r,
+            )
             if record:
                 traj[b, t + 1, :] = lp[0, :]
             done = t + 1
@@ -218,17 +379,35 @@ def neat_episodes(world_of, start, n_steps, zw, zk, zi, terminate, geo, mc, irg,
         pose[b, :] = lp[0, :]
 
 
-def run_neat_episodes(worlds, nets: NeatNets, epochs: int = 1, steps: int = 1000, fitness=None, *,
-                      world_index=None, starts=None, seed: int = 0, seeds=None, terminate_on_contact: bool = True,
-                      model: KheperaModel | None = None, noise: NoiseModel | None = None, disturbance=None,
-                      speed_limit_units: float = 127, control_period_s: float | None = None,
-                      substeps: int | None = None, noise_source: str = "exact", cell_m: float = DEFAULT_CELL_M,
-                      command_mode: str | None = None, coverage: str | None = None,
-                      profile: Profile | str | None = None) -> EpisodeResult:
+def run_neat_episodes(
+    worlds,
+    nets: NeatNets,
+    epochs: int = 1,
+    steps: int = 1000,
+    fitness=None,
+    *,
+    world_index=None,
+    starts=None,
+    seed: int = 0,
+    seeds=None,
+    terminate_on_contact: bool = True,
+    model: KheperaModel | None = None,
+    noise: NoiseModel | None = None,
+    disturbance=None,
+    speed_limit_units: float = 127,
+    control_period_s: float | None = None,
+    substeps: int | None = None,
+    noise_source: str = "exact",
+    cell_m: float = DEFAULT_CELL_M,
+    command_mode: str | None = None,
+    coverage: str | None = None,
+    profile: Profile | str | None = None,
+) -> EpisodeResult:
     """runner.run_episodes for compiled NEAT nets: the same arguments, episode layout,
     seeds, noise and statistics (episode e = g * K + k)."""
     model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
-        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps)
+        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps
+    )
     n_gen = len(nets)
     ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
     n_ep = len(world_of)
@@ -238,8 +417,14 @@ def run_neat_episodes(worlds, nets: NeatNets, epochs: int = 1, steps: int = 1000
     stats = _empty_stats(n_ep, cells, targets.shape[1], steps if record else None, world_of)
     gen_of = np.repeat(np.arange(n_gen, dtype=np.int64), epochs)
     chunk = max(E.LANES, NOISE_BYTES_PER_CHUNK // (8 * 14 * (steps + 1)) // E.LANES * E.LANES)
-    parts = [stats.final_pose, stats.explored, stats.min_distance_m, stats.first_contact_step,
-             stats.n_contacts, stats.steps_run]
+    parts = [
+        stats.final_pose,
+        stats.explored,
+        stats.min_distance_m,
+        stats.first_contact_step,
+        stats.n_contacts,
+        stats.steps_run,
+    ]
     for c, lo in enumerate(range(0, n_ep, chunk)):
         sl = slice(lo, min(lo + chunk, n_ep))
         src_seed = np.random.SeedSequence([seed, c]).generate_state(1)[0]
@@ -247,10 +432,31 @@ def run_neat_episodes(worlds, nets: NeatNets, epochs: int = 1, steps: int = 1000
         zw, zk, zi = src.take_wheel(steps), src.take_kick(steps), src.take_ir(steps + 1)
         traj = np.ascontiguousarray(stats.trajectory[sl]) if record else np.zeros((1, 1, 3))
         views = [np.ascontiguousarray(p[sl]) for p in parts]
-        neat_episodes(world_of[sl], start[sl], steps, zw, zk, zi, bool(terminate_on_contact), ws.kernel_args(), mc,
-                      ir_geometry(model), np.ascontiguousarray(dp[sl]), gen_of[sl], max(nets.max_slots, 1),
-                      *nets_args(nets), nets.in_scale, nets.out_scale, ws.bounds, cells[0], cells[1], targets,
-                      *views, traj, record)
+        neat_episodes(
+            world_of[sl],
+            start[sl],
+            steps,
+            zw,
+            zk,
+            zi,
+            bool(terminate_on_contact),
+            ws.kernel_args(),
+            mc,
+            ir_geometry(model),
+            np.ascontiguousarray(dp[sl]),
+            gen_of[sl],
+            max(nets.max_slots, 1),
+            *nets_args(nets),
+            nets.in_scale,
+            nets.out_scale,
+            ws.bounds,
+            cells[0],
+            cells[1],
+            targets,
+            *views,
+            traj,
+            record,
+        )
         for p, v in zip(parts, views):
             p[sl] = v
         if record:

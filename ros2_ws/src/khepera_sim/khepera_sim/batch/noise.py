@@ -16,6 +16,7 @@ Two sources:
               per-robot generators and per-robot calls (doc/batch_engine.md).
 A block of noise that is off is a 1-row dummy of zeros (the kernels read row 0 of it).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -139,7 +140,7 @@ class BufferedNoise:
             if buf is None or pos >= buf.shape[1]:
                 buf, pos = getattr(self.source, f"take_{kind}")(max(self.chunk, need)), 0
             k = min(need, buf.shape[1] - pos)
-            parts.append(buf[:, pos:pos + k])
+            parts.append(buf[:, pos : pos + k])
             pos, need = pos + k, need - k
         self._buf[kind] = (buf, pos)
         if not parts:

@@ -25,6 +25,7 @@ This is a new noise stream: its numbers are neither the pymunk simulator's ('exa
 nor FastNoise's. Results made with 'exact' or 'fast' are unchanged; a run says which
 source it used (noise_source).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,17 +38,17 @@ from .kernels import HOT
 from .noise import IR_DRAWS, WHEEL_DRAWS, WIDTH, _dummy
 
 STREAMS = ("wheel", "ir", "kick")
-SFC_DISCARD = 12                       # outputs dropped after seeding (SFC64's own warm-up)
+SFC_DISCARD = 12  # outputs dropped after seeding (SFC64's own warm-up)
 ZIG_LAYERS = 256
-ZIG_R = 3.6541528853610088             # x of the base strip's right edge (Marsaglia & Tsang, 256 layers)
-ZIG_V = 4.92867323399e-3               # area of each layer
-_MAG_BITS = 53                         # |hz| < 2^53: the top 53 bits after the index and sign bits
+ZIG_R = 3.6541528853610088  # x of the base strip's right edge (Marsaglia & Tsang, 256 layers)
+ZIG_V = 4.92867323399e-3  # area of each layer
+_MAG_BITS = 53  # |hz| < 2^53: the top 53 bits after the index and sign bits
 
 
 def ziggurat_tables():
     """(k (256,) uint64 acceptance bounds, w (256,) magnitude scales, f (256,) densities)
     of the 256-layer ziggurat (Marsaglia & Tsang's construction, in float64)."""
-    n, m = ZIG_LAYERS, float(2 ** _MAG_BITS)
+    n, m = ZIG_LAYERS, float(2**_MAG_BITS)
     k, w, f = np.zeros(n), np.zeros(n), np.zeros(n)
     dn = tn = ZIG_R
     q = ZIG_V / math.exp(-0.5 * dn * dn)
@@ -121,7 +122,7 @@ def normal(s, b, zk, zw, zf):
     draw cost 27 ns instead of 3 (measured)."""
     u = sfc_next(s, b)
     i = int(u & uint64(0xFF))
-    j = u >> uint64(64 - _MAG_BITS)               # magnitude: bits 11..63, disjoint from i and the sign
+    j = u >> uint64(64 - _MAG_BITS)  # magnitude: bits 11..63, disjoint from i and the sign
     if j < zk[i]:
         x = j * zw[i]
         return -x if (u >> uint64(8)) & uint64(1) else x

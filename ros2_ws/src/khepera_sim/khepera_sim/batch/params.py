@@ -1,4 +1,5 @@
 """Model, noise, IR geometry and disturbances as the flat arrays the kernels take."""
+
 from __future__ import annotations
 
 import math
@@ -11,9 +12,15 @@ from ..simulator import CONTACT_TOLERANCE_M
 from . import kernels as K
 
 
-def model_constants(model: KheperaModel, noise: NoiseModel, speed_limit_units: float,
-                    control_period_s: float, substeps: int, command_mode: str = "rint",
-                    coverage_radius_m: float = 0.0) -> np.ndarray:
+def model_constants(
+    model: KheperaModel,
+    noise: NoiseModel,
+    speed_limit_units: float,
+    control_period_s: float,
+    substeps: int,
+    command_mode: str = "rint",
+    coverage_radius_m: float = 0.0,
+) -> np.ndarray:
     """mc (MC_SIZE,) float64, indices kernels.MC_*. command_mode: profiles.COMMAND_MODES;
     coverage_radius_m: 0 counts the cell of the robot centre, > 0 every cell the disc of
     that radius overlaps."""
@@ -31,7 +38,7 @@ def model_constants(model: KheperaModel, noise: NoiseModel, speed_limit_units: f
     mc[K.MC_SPEED_UNIT] = model.speed_unit_m_s
     mc[K.MC_DT] = control_period_s
     mc[K.MC_SUBSTEPS] = int(substeps)
-    mc[K.MC_PULSE_FACTOR] = control_period_s / model.pulse_period_s    # model.pulses_per_step
+    mc[K.MC_PULSE_FACTOR] = control_period_s / model.pulse_period_s  # model.pulses_per_step
     mc[K.MC_IR_RANGE] = model.ir_range_m
     mc[K.MC_IR_FLOOR] = noise.ir_floor
     mc[K.MC_IR_SD] = noise.ir_sd
@@ -67,7 +74,7 @@ def disturbance_params(disturbance, n_robots: int, control_period_s: float) -> n
         if len(ds) != n_robots:
             raise ValueError(f"{len(ds)} disturbances given for {n_robots} robots")
     dp = np.zeros((n_robots, K.DP_SIZE))
-    rows = {}                              # robots usually share a few Disturbance objects
+    rows = {}  # robots usually share a few Disturbance objects
     for b, d in enumerate(ds):
         if not isinstance(d, Disturbance):
             raise ValueError(f"disturbance of robot {b} must be a Disturbance, got {type(d).__name__}")

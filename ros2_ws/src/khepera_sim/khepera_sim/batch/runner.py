@@ -5,6 +5,7 @@ pose starts[g, k] (or [k], or the world's start), noise from seeds[g, k]: with t
 'exact' source its numbers are those of Simulator(world, seed=seeds[g, k]) (noise.py).
 The fitness of a genome is the mean of its K epochs (thesis §5.2.2).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,14 +20,14 @@ from .fitness import Coverage, EpisodeStats, requirements
 from .params import disturbance_params, ir_geometry, model_constants
 from .worldset import DEFAULT_CELL_M
 
-NOISE_BYTES_PER_CHUNK = 48 * 2 ** 20      # pre-drawn noise kept in memory at once
+NOISE_BYTES_PER_CHUNK = 48 * 2**20  # pre-drawn noise kept in memory at once
 
 
 @dataclass
 class EpisodeResult:
-    fitness: np.ndarray        # (G,) mean over the K epochs
-    per_epoch: np.ndarray      # (G, K)
-    stats: EpisodeStats        # E = G * K rows, row g * K + k
+    fitness: np.ndarray  # (G,) mean over the K epochs
+    per_epoch: np.ndarray  # (G, K)
+    stats: EpisodeStats  # E = G * K rows, row g * K + k
 
 
 def _per_episode(value, n_genomes, n_epochs, tail, name, dtype=float):
@@ -35,48 +36,82 @@ def _per_episode(value, n_genomes, n_epochs, tail, name, dtype=float):
     if a.shape == (n_epochs,) + tail:
         a = np.broadcast_to(a, (n_genomes,) + a.shape)
     if a.shape != (n_genomes, n_epochs) + tail:
-        raise ValueError(f"{name} must have shape {(n_epochs,) + tail} or {(n_genomes, n_epochs) + tail} "
-                         f"for {n_genomes} genomes x {n_epochs} epochs, got {np.shape(value)}")
-    return np.array(a.reshape((n_genomes * n_epochs,) + tail), dtype=dtype)   # writeable copy: one kernel type
+        raise ValueError(
+            f"{name} must have shape {(n_epochs,) + tail} or {(n_genomes, n_epochs) + tail} "
+            f"for {n_genomes} genomes x {n_epochs} epochs, got {np.shape(value)}"
+        )
+    return np.array(a.reshape((n_genomes * n_epochs,) + tail), dtype=dtype)  # writeable copy: one kernel type
 
 
 def _setup(worlds, genomes_n, epochs, world_index, starts, seed, seeds, model, cell_m):
     ws = as_worldset(worlds, cell_m, model)
     n_ep = genomes_n * epochs
-    wi = np.zeros(n_ep, dtype=np.int64) if world_index is None else \
-        _per_episode(world_index, genomes_n, epochs, (), "world_index", np.int64)
+    wi = (
+        np.zeros(n_ep, dtype=np.int64)
+        if world_index is None
+        else _per_episode(world_index, genomes_n, epochs, (), "world_index", np.int64)
+    )
     world_of = ws.check_index(wi, n_ep)
     start = ws.starts[world_of] if starts is None else _per_episode(starts, genomes_n, epochs, (3,), "starts")
     if not np.isfinite(start).all():
         raise ValueError("start poses must be finite")
     check_start_clear(ws, world_of, np.ascontiguousarray(start), model.body_radius_m)
     if seeds is None:
-        seeds = np.random.default_rng(seed).integers(0, 2 ** 63 - 1, size=(genomes_n, epochs))
+        seeds = np.random.default_rng(seed).integers(0, 2**63 - 1, size=(genomes_n, epochs))
     seeds = _per_episode(seeds, genomes_n, epochs, (), "seeds", np.int64)
     return ws, world_of, np.ascontiguousarray(start), seeds
 
 
-def _episode_settings(profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness,
-                      epochs, steps):
+def _episode_settings(
+    profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps
+):
     """The engine settings of an episode run (the profile, any explicit argument winning),
     the coverage radius and the fitness, with epochs and steps checked: one place for
     run_episodes and the NEAT runner (neat_net.run_neat_episodes)."""
     args = resolve_engine_args(profile, model, noise, control_period_s, substeps, command_mode)
     model = args["model"]
-    if not (isinstance(epochs, (int, np.integer)) and epochs >= 1 and isinstance(steps, (int, np.integer))
-            and steps >= 0):
+    if not (
+        isinstance(epochs, (int, np.integer)) and epochs >= 1 and isinstance(steps, (int, np.integer)) and steps >= 0
+    ):
         raise ValueError(f"epochs must be >= 1 and steps >= 0 integers, got {epochs!r}, {steps!r}")
-    return (model, args["noise"], args["control_period_s"], args["substeps"], args["command_mode"],
-            coverage_radius(profile, coverage, model), Coverage() if fitness is None else fitness)
+    return (
+        model,
+        args["noise"],
+        args["control_period_s"],
+        args["substeps"],
+        args["command_mode"],
+        coverage_radius(profile, coverage, model),
+        Coverage() if fitness is None else fitness,
+    )
 
 
-def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000, fitness=None, *,
-                 world_index=None, starts=None, seed: int = 0, seeds=None, terminate_on_contact: bool = True,
-                 model: KheperaModel | None = None, noise: NoiseModel | None = None, disturbance=None,
-                 speed_limit_units: float = 127, control_period_s: float | None = None,
-                 substeps: int | None = None, noise_source: str = "exact", res_of=None,
-                 cell_m: float = DEFAULT_CELL_M, chunk_robots: int | None = None, command_mode: str | None = None,
-                 coverage: str | None = None, profile: Profile | str | None = None) -> EpisodeResult:
+def run_episodes(
+    worlds,
+    controller,
+    genomes,
+    epochs: int = 1,
+    steps: int = 1000,
+    fitness=None,
+    *,
+    world_index=None,
+    starts=None,
+    seed: int = 0,
+    seeds=None,
+    terminate_on_contact: bool = True,
+    model: KheperaModel | None = None,
+    noise: NoiseModel | None = None,
+    disturbance=None,
+    speed_limit_units: float = 127,
+    control_period_s: float | None = None,
+    substeps: int | None = None,
+    noise_source: str = "exact",
+    res_of=None,
+    cell_m: float = DEFAULT_CELL_M,
+    chunk_robots: int | None = None,
+    command_mode: str | None = None,
+    coverage: str | None = None,
+    profile: Profile | str | None = None,
+) -> EpisodeResult:
     """Evaluate genomes (G, controller.n_weights) over `epochs` episodes of `steps` steps.
 
     controller: FFNN or ESN (controllers.py); fitness: a callable on EpisodeStats
@@ -90,7 +125,8 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
     explicitly wins.
     """
     model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
-        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps)
+        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps
+    )
     kargs = controller.kernel_args(genomes, res_of)
     n_gen = len(kargs["ffw"]) if kargs["fam"] == E.FAM_FFNN else len(kargs["ro"])
     ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
@@ -105,8 +141,24 @@ def run_episodes(worlds, controller, genomes, epochs: int = 1, steps: int = 1000
         sl = slice(lo, min(lo + chunk, n_ep))
         src_seed = np.random.SeedSequence([seed, c]).generate_state(1)[0]
         src = make_noise(noise_source, sl.stop - sl.start, src_seed, seeds[sl], noise, dp[sl])
-        _run_chunk(sl, src, steps, world_of, start, terminate_on_contact, ws, mc, model, dp, gen_of, kargs,
-                   cells, targets, stats, record)
+        _run_chunk(
+            sl,
+            src,
+            steps,
+            world_of,
+            start,
+            terminate_on_contact,
+            ws,
+            mc,
+            model,
+            dp,
+            gen_of,
+            kargs,
+            cells,
+            targets,
+            stats,
+            record,
+        )
     per = np.asarray(fitness(stats), dtype=float).reshape(n_gen, epochs)
     return EpisodeResult(per.mean(axis=1), per, stats)
 
@@ -122,34 +174,81 @@ def coverage_radius(profile, coverage, model) -> float:
 
 def _empty_stats(n_ep, cells, n_targets, record_steps, world_of):
     return EpisodeStats(
-        grid_cells=cells, explored=np.zeros((n_ep, cells[0] * cells[1]), dtype=np.uint8),
-        min_distance_m=np.full((n_ep, n_targets), np.inf), first_contact_step=np.full(n_ep, -1, dtype=np.int64),
-        n_contacts=np.zeros(n_ep, dtype=np.int64), steps_run=np.zeros(n_ep, dtype=np.int64),
-        final_pose=np.zeros((n_ep, 3)), world_index=world_of,
-        trajectory=None if record_steps is None else np.zeros((n_ep, record_steps + 1, 3)))
+        grid_cells=cells,
+        explored=np.zeros((n_ep, cells[0] * cells[1]), dtype=np.uint8),
+        min_distance_m=np.full((n_ep, n_targets), np.inf),
+        first_contact_step=np.full(n_ep, -1, dtype=np.int64),
+        n_contacts=np.zeros(n_ep, dtype=np.int64),
+        steps_run=np.zeros(n_ep, dtype=np.int64),
+        final_pose=np.zeros((n_ep, 3)),
+        world_index=world_of,
+        trajectory=None if record_steps is None else np.zeros((n_ep, record_steps + 1, 3)),
+    )
 
 
-def _run_chunk(sl, src, steps, world_of, start, terminate, ws, mc, model, dp, gen_of, kargs, cells, targets,
-               stats, record):
+def _run_chunk(
+    sl, src, steps, world_of, start, terminate, ws, mc, model, dp, gen_of, kargs, cells, targets, stats, record
+):
     """The fused loop over episodes sl (a slice of the E rows)."""
     zw, zk, zi = src.take_wheel(steps), src.take_kick(steps), src.take_ir(steps + 1)
     traj = stats.trajectory[sl] if record else np.zeros((1, 1, 3))
-    parts = [stats.final_pose, stats.explored, stats.min_distance_m, stats.first_contact_step,
-             stats.n_contacts, stats.steps_run]
+    parts = [
+        stats.final_pose,
+        stats.explored,
+        stats.min_distance_m,
+        stats.first_contact_step,
+        stats.n_contacts,
+        stats.steps_run,
+    ]
     views = [np.ascontiguousarray(p[sl]) for p in parts]
-    E.run_episodes(world_of[sl], start[sl], steps, zw, zk, zi, bool(terminate), ws.kernel_args(), mc,
-                   ir_geometry(model), np.ascontiguousarray(dp[sl]), kargs["fam"], gen_of[sl], kargs["ffw"],
-                   kargs["hidden"], kargs["res_of"], kargs["ptr"], kargs["idx"], kargs["val"],
-                   kargs["ro"], kargs["readout_inputs"], kargs["n_res"], kargs["leak"], kargs["in_scale"],
-                   kargs["out_scale"], ws.bounds, cells[0], cells[1], targets, *views, traj, record)
+    E.run_episodes(
+        world_of[sl],
+        start[sl],
+        steps,
+        zw,
+        zk,
+        zi,
+        bool(terminate),
+        ws.kernel_args(),
+        mc,
+        ir_geometry(model),
+        np.ascontiguousarray(dp[sl]),
+        kargs["fam"],
+        gen_of[sl],
+        kargs["ffw"],
+        kargs["hidden"],
+        kargs["res_of"],
+        kargs["ptr"],
+        kargs["idx"],
+        kargs["val"],
+        kargs["ro"],
+        kargs["readout_inputs"],
+        kargs["n_res"],
+        kargs["leak"],
+        kargs["in_scale"],
+        kargs["out_scale"],
+        ws.bounds,
+        cells[0],
+        cells[1],
+        targets,
+        *views,
+        traj,
+        record,
+    )
     for p, v in zip(parts, views):
         p[sl] = v
     if record:
         stats.trajectory[sl] = traj
 
 
-def rollout(engine: BatchEngine, policy, steps: int, fitness=None, coverage: str | None = None,
-            profile: Profile | str | None = None):
+def rollout(
+    engine: BatchEngine,
+    policy,
+    steps: int,
+    fitness=None,
+    coverage: str | None = None,
+    profile: Profile | str | None = None,
+):
     """Step `engine` (already reset) for `steps` steps with a Python policy (reset(),
     step(proximity (B, 8)) -> commands (B, 2)): the path for controllers that have no
     kernel (e.g. NEAT nets). Returns (fitness values (B,), EpisodeStats), the same
@@ -158,9 +257,18 @@ def rollout(engine: BatchEngine, policy, steps: int, fitness=None, coverage: str
     ws, B = engine.worlds, engine.n_robots
     cells, targets, record = requirements(fitness, len(ws))
     stats = _empty_stats(B, cells, targets.shape[1], steps if record else None, engine.world_of)
-    args = (ws.bounds, cells[0], cells[1], stats.explored, targets, stats.min_distance_m, stats.first_contact_step,
-            stats.n_contacts, stats.steps_run,
-            coverage_radius(engine.profile if profile is None else profile, coverage, engine.model))
+    args = (
+        ws.bounds,
+        cells[0],
+        cells[1],
+        stats.explored,
+        targets,
+        stats.min_distance_m,
+        stats.first_contact_step,
+        stats.n_contacts,
+        stats.steps_run,
+        coverage_radius(engine.profile if profile is None else profile, coverage, engine.model),
+    )
     policy.reset()
     E.accumulate_all(0, engine.world_of, engine.active.copy(), engine.pose, engine.contact, *args)
     if record:

@@ -9,6 +9,7 @@ hashmix, mix, mix_entropy, generate_state) runs vectorised over all robots, and 
 is seeded from its precomputed state words. The result is checked against numpy's own
 SeedSequence once per process; if numpy ever changes it, the slow path is used.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,7 +19,7 @@ from numpy.random.bit_generator import ISeedSequence
 INIT_A, MULT_A, INIT_B, MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
 MIX_MULT_L, MIX_MULT_R, XSHIFT = 0xCA01F9DD, 0x4973F715, 16
 POOL_SIZE = 4
-STREAMS = 3                       # wheel, ir, kick
+STREAMS = 3  # wheel, ir, kick
 _MASK = 0xFFFFFFFF
 
 
@@ -127,7 +128,11 @@ def robot_rngs(seeds, key0, used=(True, True, True)) -> list:
             raise OverflowError
         states = pcg64_states(_entropy(seeds, key0)).reshape(len(seeds), STREAMS, 4)
     except OverflowError:
-        return [tuple(np.random.default_rng(c) if u else None
-                      for c, u in zip(SeedSequence(int(s), spawn_key=(int(i),)).spawn(STREAMS), used))
-                for s, i in zip(seeds, key0)]
+        return [
+            tuple(
+                np.random.default_rng(c) if u else None
+                for c, u in zip(SeedSequence(int(s), spawn_key=(int(i),)).spawn(STREAMS), used)
+            )
+            for s, i in zip(seeds, key0)
+        ]
     return [tuple(Generator(PCG64(_Fixed(st[k]))) if used[k] else None for k in range(STREAMS)) for st in states]

@@ -12,6 +12,7 @@ of its centre, so testing the cell's boxes gives the same answers as testing all
 A centre outside the grid is farther than `reach` from every box: it sees none.
 Landmarks (static circles) are few and are all tested.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,8 @@ from numba import njit
 from khepera_common.model import DEFAULT_MODEL, KheperaModel
 from ..world import World
 
-DEFAULT_CELL_M = 0.05          # chosen by measurement, see doc/batch_engine.md
-REACH_MARGIN_M = 1e-6          # rounding slack on the grid's conservative test
+DEFAULT_CELL_M = 0.05  # chosen by measurement, see doc/batch_engine.md
+REACH_MARGIN_M = 1e-6  # rounding slack on the grid's conservative test
 
 
 @njit(cache=True)
@@ -80,8 +81,9 @@ class WorldSet:
     the cells of all grids in CSR form: cell_ptr, cell_quads (global box indices).
     """
 
-    def __init__(self, worlds: World | Sequence[World], cell_m: float = DEFAULT_CELL_M,
-                 model: KheperaModel = DEFAULT_MODEL):
+    def __init__(
+        self, worlds: World | Sequence[World], cell_m: float = DEFAULT_CELL_M, model: KheperaModel = DEFAULT_MODEL
+    ):
         worlds = [worlds] if isinstance(worlds, World) else list(worlds)
         if not worlds:
             raise ValueError("a WorldSet needs at least 1 world, got 0")
@@ -120,10 +122,15 @@ class WorldSet:
         self.edge_a = np.ascontiguousarray(self.quads)
         self.edge_e = np.ascontiguousarray(np.roll(self.quads, -1, axis=1) - self.quads)
         # Bounding box (xmin, ymin, xmax, ymax) and corner orientation (+1 counter-clockwise).
-        area2 = (self.quads[:, :, 0] * np.roll(self.quads[:, :, 1], -1, axis=1)
-                 - np.roll(self.quads[:, :, 0], -1, axis=1) * self.quads[:, :, 1]).sum(axis=1)
-        self.quad_box = np.ascontiguousarray(np.concatenate(
-            [self.quads.min(axis=1), self.quads.max(axis=1), np.where(area2 >= 0, 1.0, -1.0)[:, None]], axis=1))
+        area2 = (
+            self.quads[:, :, 0] * np.roll(self.quads[:, :, 1], -1, axis=1)
+            - np.roll(self.quads[:, :, 0], -1, axis=1) * self.quads[:, :, 1]
+        ).sum(axis=1)
+        self.quad_box = np.ascontiguousarray(
+            np.concatenate(
+                [self.quads.min(axis=1), self.quads.max(axis=1), np.where(area2 >= 0, 1.0, -1.0)[:, None]], axis=1
+            )
+        )
         self.circles = np.ascontiguousarray(np.concatenate(circles)).reshape(-1, 2)
         self.radii = np.ascontiguousarray(np.concatenate(radii), dtype=float)
         self.circ_range = np.array(circ_range, dtype=np.int64).reshape(-1, 2)
@@ -137,9 +144,20 @@ class WorldSet:
 
     def kernel_args(self) -> tuple:
         """The geometry tuple every kernel takes (order fixed in kernels.py)."""
-        return (self.edge_a, self.edge_e, self.circles, self.radii, self.circ_range,
-                self.grid_origin, self.grid_shape, self.cell_base, self.cell_ptr,
-                self.cell_quads, self.cell_m, self.quad_box)
+        return (
+            self.edge_a,
+            self.edge_e,
+            self.circles,
+            self.radii,
+            self.circ_range,
+            self.grid_origin,
+            self.grid_shape,
+            self.cell_base,
+            self.cell_ptr,
+            self.cell_quads,
+            self.cell_m,
+            self.quad_box,
+        )
 
     def check_index(self, world_index, n_robots: int) -> np.ndarray:
         """(B,) int64 world index per robot: None -> all 0; a scalar broadcasts."""
@@ -154,6 +172,8 @@ class WorldSet:
         if not np.issubdtype(idx.dtype, np.integer):
             raise ValueError(f"world_index must be integers, got dtype {idx.dtype}")
         if len(idx) and (idx.min() < 0 or idx.max() >= len(self.worlds)):
-            raise ValueError(f"world_index must be in [0, {len(self.worlds)}) for {len(self.worlds)} worlds, "
-                             f"got range [{idx.min()}, {idx.max()}]")
+            raise ValueError(
+                f"world_index must be in [0, {len(self.worlds)}) for {len(self.worlds)} worlds, "
+                f"got range [{idx.min()}, {idx.max()}]"
+            )
         return idx.astype(np.int64)

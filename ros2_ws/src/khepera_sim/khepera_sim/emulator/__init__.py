@@ -6,6 +6,7 @@ wire.py    byte-rate pacing at a given baud
 pty_port.py the pty pair under a stable device link, pulled and plugged back on demand
 server.py  SerialEmulator: ties them together with a serving and a clock thread
 """
+
 from .faults import FaultConfig, FaultInjector
 from .robot import EmulatedKhepera
 from .server import SerialEmulator

@@ -3,6 +3,7 @@
 The same core as `ros2 run khepera_sim serial_emulator` (fewer options): for machines
 without ROS, for benchmarks, and for trying thesis-era serial clients. Stops on SIGINT/SIGTERM.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,10 +33,16 @@ def main(argv=None) -> int:
     try:
         noise = DEFAULT_NOISE if not a.no_noise else NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
         sim = Simulator(load_world(a.world), seed=a.seed, noise=noise, speed_limit_units=127)
-        faults = FaultConfig(a.drop_rate, a.corrupt_rate, a.garbage_rate, a.wrong_echo_rate, a.error_rate,
-                             a.delay_rate)
-        emu = SerialEmulator(EmulatedKhepera(sim, seed=a.seed), a.link, baud=a.baud, stop_bits=a.stop_bits,
-                             pace=not a.no_pace, faults=faults, event_log=a.event_log)
+        faults = FaultConfig(a.drop_rate, a.corrupt_rate, a.garbage_rate, a.wrong_echo_rate, a.error_rate, a.delay_rate)
+        emu = SerialEmulator(
+            EmulatedKhepera(sim, seed=a.seed),
+            a.link,
+            baud=a.baud,
+            stop_bits=a.stop_bits,
+            pace=not a.no_pace,
+            faults=faults,
+            event_log=a.event_log,
+        )
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

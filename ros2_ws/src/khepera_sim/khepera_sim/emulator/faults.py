@@ -11,6 +11,7 @@ Rates are probabilities in [0, 1], applied in that order (the first that fires w
 except `late`, which combines with the others). Disconnects are the server's business
 (SerialEmulator.disconnect / connect and its schedule).
 """
+
 from __future__ import annotations
 
 import math

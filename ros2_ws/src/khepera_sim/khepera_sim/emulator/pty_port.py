@@ -9,14 +9,14 @@ end of file; open() plugs a new one in, under the same link_path.
 The slave's termios starts at the robot's line settings (raw, baud, 8N2); clients that
 configure the port (pyserial does) overwrite them, and line_settings() reads what they set.
 """
+
 from __future__ import annotations
 
 import os
 import termios
 import tty
 
-BAUD_CONSTANTS = {b: getattr(termios, f"B{b}") for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600,
-                                                          115200, 230400)}
+BAUD_CONSTANTS = {b: getattr(termios, f"B{b}") for b in (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400)}
 SPEED_NAMES = {v: k for k, v in BAUD_CONSTANTS.items()}
 SIZE_BITS = {termios.CS5: 5, termios.CS6: 6, termios.CS7: 7, termios.CS8: 8}
 
@@ -47,7 +47,7 @@ class PtyPort:
         if os.path.lexists(tmp):
             os.unlink(tmp)
         os.symlink(self.device, tmp)
-        os.replace(tmp, self.link_path)          # atomic: clients never see a half-made link
+        os.replace(tmp, self.link_path)  # atomic: clients never see a half-made link
         return self.device
 
     def _apply_settings(self, fd):
@@ -68,8 +68,12 @@ class PtyPort:
         attr = termios.tcgetattr(self._slave)
         cflag = attr[2]
         parity = "N" if not cflag & termios.PARENB else ("O" if cflag & termios.PARODD else "E")
-        return (SPEED_NAMES.get(attr[4], attr[4]), SIZE_BITS.get(cflag & termios.CSIZE, 0), parity,
-                2 if cflag & termios.CSTOPB else 1)
+        return (
+            SPEED_NAMES.get(attr[4], attr[4]),
+            SIZE_BITS.get(cflag & termios.CSIZE, 0),
+            parity,
+            2 if cflag & termios.CSTOPB else 1,
+        )
 
     def close(self):
         if self.master is None:

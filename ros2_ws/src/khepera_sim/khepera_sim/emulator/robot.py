@@ -13,30 +13,44 @@ What each command does here (the protocol itself is khepera_protocol.protocol):
   bus, A/F/J stored. T answers an error line (no turret fitted). An unknown letter
   answers `z,Command not found`, bad arguments `z,Protocol error`.
 """
+
 from __future__ import annotations
 
 import threading
 
 import numpy as np
 
-from khepera_protocol.protocol import (INT32_MIN, PROXIMITY_MAX, SPEED_MAX, GarbageReply,
-                                     encode_error, encode_reply, parse_command)
+from khepera_protocol.protocol import (
+    INT32_MIN,
+    PROXIMITY_MAX,
+    SPEED_MAX,
+    GarbageReply,
+    encode_error,
+    encode_reply,
+    parse_command,
+)
 
-AMBIENT_DARK = 500          # manual 3.1.7: reading with no light source
+AMBIENT_DARK = 500  # manual 3.1.7: reading with no light source
 AMBIENT_SD = 2.0
 ADC_VALUES = (512, 512, 512, 512, 512, 512)
-BIOS_VERSION, PROTOCOL_VERSION = "5.02", "5.01"     # the K-Team FAQ's example reply to B
+BIOS_VERSION, PROTOCOL_VERSION = "5.02", "5.01"  # the K-Team FAQ's example reply to B
 
 
 def wrap_int32(v: int) -> int:
-    return (int(v) - INT32_MIN) % 2 ** 32 + INT32_MIN
+    return (int(v) - INT32_MIN) % 2**32 + INT32_MIN
 
 
 class EmulatedKhepera:
     """Robot `index` of a khepera_sim Simulator behind the Khepera II protocol."""
 
-    def __init__(self, sim, index: int = 0, seed: int = 0, bios_version: str = BIOS_VERSION,
-                 protocol_version: str = PROTOCOL_VERSION):
+    def __init__(
+        self,
+        sim,
+        index: int = 0,
+        seed: int = 0,
+        bios_version: str = BIOS_VERSION,
+        protocol_version: str = PROTOCOL_VERSION,
+    ):
         if not 0 <= index < sim.n_robots:
             raise ValueError(f"robot index {index} out of range: the simulator has {sim.n_robots} robot(s)")
         self.sim, self.index = sim, index
@@ -48,7 +62,7 @@ class EmulatedKhepera:
         self.position_pid = (3000, 20, 4000)
         self.profile = (20, 64, 20, 64)
         self.bus = bytearray(256)
-        self.mode = "speed"                    # or "position"
+        self.mode = "speed"  # or "position"
         self.position_target = None
         self._last_counts = self.encoders()
         self.measured_speed = (0, 0)
@@ -71,9 +85,16 @@ class EmulatedKhepera:
     def snapshot(self) -> dict:
         with self.lock:
             r = self.robot
-            return dict(time_s=self.sim.time_s, step=self.sim.step_count, command=self.command(),
-                        encoders=self.encoders(), proximity=self.proximity(), pose=[float(p) for p in r.pose],
-                        leds=list(self.leds), mode=self.mode)
+            return dict(
+                time_s=self.sim.time_s,
+                step=self.sim.step_count,
+                command=self.command(),
+                encoders=self.encoders(),
+                proximity=self.proximity(),
+                pose=[float(p) for p in r.pose],
+                leds=list(self.leds),
+                mode=self.mode,
+            )
 
     # --- time ---------------------------------------------------------------------
     def step(self):
@@ -186,4 +207,3 @@ class EmulatedKhepera:
     def _cmd_W(self, data, address):
         self.bus[address] = data
         return encode_reply("w")
-

@@ -17,6 +17,7 @@ When the client's line settings (read back from the pty) differ from the robot's
 (check_line_settings), the robot sees garbage, as on a real line: nothing is executed
 and a line of random bytes is sent back.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,11 +35,25 @@ MAX_COMMAND_BYTES = 256
 
 
 class SerialEmulator:
-    def __init__(self, robot, link_path: str, baud: int = 9600, data_bits: int = 8, parity: str = "N",
-                 stop_bits: int = 2, pace: bool = True, check_line_settings: bool = True,
-                 faults: FaultConfig = FaultConfig(), fault_seed: int = 0, reply_latency_s: float = 0.0,
-                 real_time: bool = True, event_log: str | None = None, on_exchange=None, on_event=None,
-                 clock=time.monotonic):
+    def __init__(
+        self,
+        robot,
+        link_path: str,
+        baud: int = 9600,
+        data_bits: int = 8,
+        parity: str = "N",
+        stop_bits: int = 2,
+        pace: bool = True,
+        check_line_settings: bool = True,
+        faults: FaultConfig = FaultConfig(),
+        fault_seed: int = 0,
+        reply_latency_s: float = 0.0,
+        real_time: bool = True,
+        event_log: str | None = None,
+        on_exchange=None,
+        on_event=None,
+        clock=time.monotonic,
+    ):
         if reply_latency_s < 0:
             raise ValueError(f"reply_latency_s must be >= 0, got {reply_latency_s}")
         self.robot = robot
@@ -60,7 +75,7 @@ class SerialEmulator:
         self._threads = []
         self._mismatch_reported = None
         self.counters = dict(commands=0, replies=0, faults=0, disconnects=0, mismatched=0)
-        self.schedule = None        # (every_s, for_s): periodic cable pulls
+        self.schedule = None  # (every_s, for_s): periodic cable pulls
 
     # --- life cycle ---------------------------------------------------------------
     @property
@@ -159,7 +174,7 @@ class SerialEmulator:
             self.robot.step()
             next_t += period
             now = self.clock()
-            if next_t < now - period:           # fell behind (machine busy): don't catch up in a burst
+            if next_t < now - period:  # fell behind (machine busy): don't catch up in a burst
                 next_t = now + period
 
     def _run_schedule(self):
@@ -195,19 +210,19 @@ class SerialEmulator:
                     continue
                 data = os.read(fd, READ_SIZE)
             except (OSError, ValueError):
-                continue                          # closed under us by disconnect()
+                continue  # closed under us by disconnect()
             seen_at = self.clock()
             buf += data
             while True:
                 cut = min((i for i in (buf.find(b"\n"), buf.find(b"\r")) if i >= 0), default=-1)
                 if cut < 0:
-                    if len(buf) > MAX_COMMAND_BYTES:      # babble without a line end: drop it
+                    if len(buf) > MAX_COMMAND_BYTES:  # babble without a line end: drop it
                         self.wire.received(len(buf), seen_at)
                         self._record(dict(rx=buf[:64].decode("latin-1"), tx=None, fault="", note="overlong"))
                         buf.clear()
                     break
                 line = bytes(buf[:cut])
-                del buf[:cut + 1]
+                del buf[: cut + 1]
                 self._exchange(fd, line, self.wire.received(len(line) + 1, seen_at))
 
     def _settings_match(self) -> bool:
@@ -236,7 +251,7 @@ class SerialEmulator:
             entry["step"] = self.robot.sim.step_count
             pieces, delay, fault = [garbage_bytes(self.injector.rng, max(2, len(line) // 2))], 0.0, "line settings"
         else:
-            with self.robot.lock:                 # the step the reply was computed at
+            with self.robot.lock:  # the step the reply was computed at
                 entry["step"] = self.robot.sim.step_count
                 reply = self.robot.handle(line)
             if reply is None:
@@ -248,8 +263,7 @@ class SerialEmulator:
         ready = arrived_at + self.reply_latency_s + delay
         # Logged before the first byte goes out: whoever reads the reply finds it logged.
         self.counters["replies"] += bool(pieces)
-        entry.update(tx="".join(p.decode("latin-1") for p in pieces).rstrip("\r\n") if pieces else None,
-                     fault=fault)
+        entry.update(tx="".join(p.decode("latin-1") for p in pieces).rstrip("\r\n") if pieces else None, fault=fault)
         self._record(entry)
         for piece in pieces:
             done = self.wire.sent(len(piece), ready)

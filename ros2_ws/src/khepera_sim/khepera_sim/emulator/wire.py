@@ -5,6 +5,7 @@ emulator holds to that rate on both directions (full duplex, each its own clock)
 command takes effect when its last byte would have arrived, and a reply is handed to
 the pty when its last byte would have left. baud 0 means no pacing.
 """
+
 from __future__ import annotations
 
 import time
@@ -34,7 +35,7 @@ class WireClock:
         self.rx_until = self.tx_until = 0.0
 
 
-SPIN_S = 0.0003     # busy-wait the last fraction of a wait: sleep() overshoots ~0.1 ms
+SPIN_S = 0.0003  # busy-wait the last fraction of a wait: sleep() overshoots ~0.1 ms
 
 
 def sleep_until(t: float, clock=time.monotonic):
