@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Robot-steps per second of the batch engine, beside a naive per-robot loop over the
-pymunk simulator measured in the same run (design and figures: khepera_sim/doc/batch_engine.md).
+pymunk simulator measured in the same run (design and figures: khepera_batch/doc/batch_engine.md).
 
   physics  kinematics + 8 IR + collisions in the thesis maze, B robots driven by
            pre-drawn wandering commands, through BatchEngine.run (all steps in one call) and
@@ -31,11 +31,12 @@ import time
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / "khepera_sim"))
+for _pkg in ("khepera_sim", "khepera_batch", "khepera_common", "khepera_learning"):
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
-from khepera_sim.batch import ESN, FFNN, BatchEngine, Coverage, MinDistance, Reservoir, WorldSet, run_episodes  # noqa: E402
+from khepera_batch import ESN, FFNN, BatchEngine, Coverage, MinDistance, Reservoir, WorldSet, run_episodes  # noqa: E402
 from khepera_sim.simulator import Simulator  # noqa: E402
-from khepera_sim.world import load_world, world_from_dict  # noqa: E402
+from khepera_common.world import load_world, world_from_dict  # noqa: E402
 
 THESIS_STEPS_PER_S = 40e6 / (36 * 3600)  # 40 M robot-steps in 24-48 h: ~300 /s at the midpoint
 
@@ -140,7 +141,7 @@ def bench_esn(args, maze, rng):
 def open_comb(d_m, dp_m, corridor_m=0.2, branch_m=0.3, wall_m=0.02):
     """An open Tolman comb (thesis Fig. 5.4) for the budget: a corridor along +x, four
     branches down, d from the start to the first branch and d' between branches, open at
-    the far end. Sizes are this benchmark's (the experiments' comb is khepera_sim.tolman's)."""
+    the far end. Sizes are this benchmark's (the experiments' comb is khepera_common.tolman's)."""
     w, c = wall_m, corridor_m
     starts = [d_m + i * (dp_m + c) for i in range(4)]
     end = starts[-1] + c + 0.3
@@ -213,7 +214,7 @@ def bench_tolman(args, rng, naive_esn_rate):
 def bench_alternatives(args, maze, rng):
     """What decided the implementation (doc/batch_engine.md): each line is a median."""
     from khepera_sim.sensors import ir_distances
-    from khepera_sim.geometry import ray_segments
+    from khepera_common.geometry import ray_segments
     from khepera_sim.sensors import ir_rays
 
     B = 1000
@@ -295,7 +296,7 @@ def bench_tanh():
     """ns per tanh in a numba loop over (N, 8 lanes): libm, the exp form, the kernels'."""
     import math
     from numba import njit
-    from khepera_sim.batch.episodes import tanh as kernel_tanh
+    from khepera_batch.episodes import tanh as kernel_tanh
 
     @njit(error_model="numpy")
     def libm(x, o):

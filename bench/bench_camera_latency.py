@@ -34,7 +34,7 @@ from khepera_common import camera_features as cf
 from khepera_common.model import DEFAULT_MODEL, CameraModel
 from khepera_sim.camera import render_camera
 from khepera_sim.simulator import BALL_COLOR_RGB
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from lbd_recorder.teleop_core import MOTION, SCALES
 
 ROBOT_XY = (0.12, 0.12)  # m, one corner of the 1 m arena; the ball along the diagonal

@@ -22,7 +22,7 @@ import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-for _pkg in ("khepera_sim", "khepera_experiments", "khepera_common", "khepera_learning"):
+for _pkg in ("khepera_sim", "khepera_batch", "khepera_experiments", "khepera_common", "khepera_learning"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
 from khepera_learning.campaign import Campaign  # noqa: E402
@@ -30,7 +30,7 @@ from khepera_experiments.tolman_chapter import chapter_cells, expected_cost  # n
 from khepera_experiments.tolman_experiments import run_fn  # noqa: E402
 from khepera_learning.backends import LocalBackend  # noqa: E402
 from khepera_learning.campaign import run_campaigns  # noqa: E402
-from khepera_sim.tolman import load_comb_setting  # noqa: E402
+from khepera_common.tolman import load_comb_setting  # noqa: E402
 
 
 def campaigns(folder, cells, runs, seed):

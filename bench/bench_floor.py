@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The batch kernel against its floor (khepera_sim/doc/batch_engine.md, "Floor"): per robot-step, the work the
+"""The batch kernel against its floor (khepera_batch/doc/batch_engine.md, "Floor"): per robot-step, the work the
 kernel does (counted on the poses real runs visit), the machine's measured cost of each
 unit of that work, their product summed (the floor) and the kernel's measured time over it.
 
@@ -7,7 +7,7 @@ Cases: physics alone (FFNN-0, a controller that costs ~nothing), ESN-100 (densit
 spectral radius 0.9, as bench_batch.esn_family) and NEAT nets of the size chapter 5
 evolves (neat-python's initial nets of config/neat_tolman.cfg mutated once per generation
 of a K = 16 run, 25 times: ~2 evaluated nodes, ~10 links); in the thesis maze (B robots,
-T steps, hold on contact) and on the gated chapter-5 comb (khepera_sim.tolman GATED_COMB:
+T steps, hold on contact) and on the gated chapter-5 comb (khepera_common.tolman GATED_COMB:
 G genomes x K = 16 combs, T = 320, the epoch ends at the first contact); 1 and 2 threads.
 
 1. Counts: run_episodes records its trajectories; a counting replica of kernels.sense /
@@ -47,21 +47,21 @@ import time
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-for _pkg in ("khepera_sim", "khepera_experiments", "khepera_common", "khepera_learning"):
+for _pkg in ("khepera_sim", "khepera_batch", "khepera_experiments", "khepera_common", "khepera_learning"):
     if str(ROOT / "ros2_ws" / "src" / _pkg) not in sys.path:
         sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
 import numba  # noqa: E402
 from numba import njit  # noqa: E402
 
-from khepera_sim.batch import ESN, FFNN, Coverage, Reservoir, TolmanFd, WorldSet, run_episodes  # noqa: E402
-from khepera_sim.batch import episodes as E  # noqa: E402
-from khepera_sim.batch import kernels as K  # noqa: E402
-from khepera_sim.batch import neat_net  # noqa: E402
-from khepera_sim.batch.lanes import LANES, dense_row  # noqa: E402
-from khepera_sim.batch.noise import ExactNoise, FastNoise  # noqa: E402
-from khepera_sim.tolman import GATED_COMB, comb_arrays, draw_combs  # noqa: E402
-from khepera_sim.world import load_world  # noqa: E402
+from khepera_batch import ESN, FFNN, Coverage, Reservoir, TolmanFd, WorldSet, run_episodes  # noqa: E402
+from khepera_batch import episodes as E  # noqa: E402
+from khepera_batch import kernels as K  # noqa: E402
+from khepera_batch import neat_net  # noqa: E402
+from khepera_batch.lanes import LANES, dense_row  # noqa: E402
+from khepera_batch.noise import ExactNoise, FastNoise  # noqa: E402
+from khepera_common.tolman import GATED_COMB, comb_arrays, draw_combs  # noqa: E402
+from khepera_common.world import load_world  # noqa: E402
 
 HOT = dict(cache=True, error_model="numpy")
 

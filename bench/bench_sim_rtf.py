@@ -101,7 +101,7 @@ def node_rtf(
 def core_rtf(camera: bool, seconds: float, world: str) -> float:
     from khepera_sim.camera import render_camera
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     w = load_world(world)
     sim = Simulator(w)

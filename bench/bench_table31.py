@@ -25,7 +25,7 @@ import numpy as np
 
 from khepera_common.profiles import get_profile
 from khepera_experiments import ch3_evolution as E
-from khepera_sim.batch import runner as batch_runner
+from khepera_batch import runner as batch_runner
 
 STEPS = {"n": 0}
 

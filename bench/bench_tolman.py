@@ -23,7 +23,7 @@ import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-for pkg in ("khepera_sim", "khepera_common", "khepera_learning", "khepera_experiments"):
+for pkg in ("khepera_sim", "khepera_batch", "khepera_common", "khepera_learning", "khepera_experiments"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
 
 from khepera_experiments.tolman_task import (  # noqa: E402

@@ -80,7 +80,7 @@ ALLOWED: Dict[Tuple[str, str, str], str] = {
     # numba is khepera_learning's optional accelerator (its README: pure numpy models): the
     # ESN's engine "auto" takes it only when importable, ffnn falls back to numpy on an
     # ImportError of _backprop_numba, and backends touches numba only once it is loaded.
-    # (khepera_sim's batch engine needs numba and declares it.)
+    # (khepera_batch, the batch engine, needs numba and declares it.)
     (
         "khepera_learning",
         "khepera_learning/_esn_numba.py",

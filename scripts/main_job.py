@@ -34,7 +34,7 @@ from khepera_common.ros_msgs import COMMAND_QOS
 from khepera_msgs.msg import WheelSpeeds
 from std_srvs.srv import SetBool, Trigger
 
-from khepera_sim.world import WorldError, load_world
+from khepera_common.world import WorldError, load_world
 from lbd_recorder.bag_reader import poses_from_odometry, read_topic, topic_counts
 
 ROBOT = "khepera"

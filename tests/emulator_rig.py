@@ -10,7 +10,7 @@ import pytest
 from khepera_sim.emulator import EmulatedKhepera, SerialEmulator
 from khepera_common.model import NoiseModel
 from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 
 EXACT = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
 

@@ -82,8 +82,8 @@ def batch_fitness(rows, genomes, seeds, setting):
     each episode seeded by its own seeds[rows] row, so a row's fitness does not depend on the
     chunk it is evaluated in. rows: indices into genomes (map_chunks splits the indices; the
     genomes and seeds travel once, as args)."""
-    from khepera_sim.batch import FFNN, Coverage, run_episodes
-    from khepera_sim.world import load_world
+    from khepera_batch import FFNN, Coverage, run_episodes
+    from khepera_common.world import load_world
 
     rows = np.asarray(rows, dtype=np.int64)
     return run_episodes(

@@ -6,12 +6,12 @@ robot slides)."""
 import numpy as np
 import pytest
 
-from khepera_sim.batch import BatchEngine
-from khepera_sim.disturbances import Disturbance
-from khepera_sim.geometry import circle_clearance
+from khepera_batch import BatchEngine
+from khepera_common.disturbances import Disturbance
+from khepera_common.geometry import circle_clearance
 from khepera_common.model import DEFAULT_MODEL, NoiseModel
 from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world, world_from_dict
+from khepera_common.world import load_world, world_from_dict
 from test_batch_geometry import cluttered_world
 
 R = DEFAULT_MODEL.body_radius_m

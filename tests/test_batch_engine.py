@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from khepera_sim.batch import BatchEngine, WorldSet
-from khepera_sim.disturbances import Disturbance
+from khepera_batch import BatchEngine, WorldSet
+from khepera_common.disturbances import Disturbance
 from khepera_common.model import NoiseModel
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from test_batch_geometry import cluttered_world
 
 

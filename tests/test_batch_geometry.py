@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from khepera_sim.batch import BatchEngine, WorldSet
-from khepera_sim.batch import episodes as E
-from khepera_sim.geometry import circle_clearance, point_segment_distance
+from khepera_batch import BatchEngine, WorldSet
+from khepera_batch import episodes as E
+from khepera_common.geometry import circle_clearance, point_segment_distance
 from khepera_common.ir_sensor import reading_from_distance
 from khepera_common.model import DEFAULT_MODEL, NoiseModel
 from khepera_sim.sensors import ir_distances
 from khepera_sim.simulator import spawn_robot_rngs
-from khepera_sim.world import load_world, world_from_dict
+from khepera_common.world import load_world, world_from_dict
 
 R = DEFAULT_MODEL.body_radius_m
 
@@ -140,7 +140,7 @@ def test_fast_tanh_is_within_3e_16_of_numpy():
 def test_boxes_with_clockwise_corners_are_seen_the_same():
     """The IR kernel skips the edges a ray can only leave a box by; a box given with
     clockwise corners must be handled as well as a counter-clockwise one."""
-    from khepera_sim.world import World
+    from khepera_common.world import World
 
     ccw = cluttered_world()
     cw = World(name="cw", quads=ccw.quads[:, ::-1].copy(), landmarks=ccw.landmarks, start=ccw.start)
@@ -156,7 +156,7 @@ def test_boxes_with_clockwise_corners_are_seen_the_same():
 
 
 def test_a_start_inside_a_big_box_is_refused_whatever_its_corner_order():
-    from khepera_sim.world import World
+    from khepera_common.world import World
 
     big = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     for quad in (big, big[::-1]):

@@ -1,4 +1,4 @@
-"""The lane vectors of the fused ESN loop (batch/lanes.py) compute each robot exactly as
+"""The lane vectors of the fused ESN loop (khepera_batch/lanes.py) compute each robot exactly as
 the one-robot code does: the intrinsics against scalar loops, and whole episodes through
 the vector paths (one reservoir, one genome per group of lanes) against the per-lane
 paths, bit for bit."""
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numba import njit
 
-from khepera_sim.batch import ESN, Reservoir, TolmanFd, run_episodes
-from khepera_sim.batch import episodes as E
-from khepera_sim.batch.lanes import LANES, csr_rows, dense_row
-from khepera_sim.world import load_world
+from khepera_batch import ESN, Reservoir, TolmanFd, run_episodes
+from khepera_batch import episodes as E
+from khepera_batch.lanes import LANES, csr_rows, dense_row
+from khepera_common.world import load_world
 
 
 @njit(cache=True)

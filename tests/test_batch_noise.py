@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from khepera_sim.batch.noise import BufferedNoise, ExactNoise, FastNoise
+from khepera_batch.noise import BufferedNoise, ExactNoise, FastNoise
 from khepera_sim.simulator import spawn_robot_rngs
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from khepera_sim.batch import FFNN, run_episodes
-from khepera_sim.batch import parallel_noise as P
-from khepera_sim.batch.engine import BatchEngine, make_noise
-from khepera_sim.world import load_world
+from khepera_batch import FFNN, run_episodes
+from khepera_batch import parallel_noise as P
+from khepera_batch.engine import BatchEngine, make_noise
+from khepera_common.world import load_world
 from khepera_common.model import NoiseModel
 
 
@@ -123,8 +123,8 @@ def test_engine_steps_with_the_parallel_source_repeat_from_the_seed():
 
 _THREADS_SCRIPT = """
 import numpy as np
-from khepera_sim.batch import FFNN, run_episodes
-from khepera_sim.world import load_world
+from khepera_batch import FFNN, run_episodes
+from khepera_common.world import load_world
 ff = FFNN(2)
 g = np.random.default_rng(5).uniform(-1, 1, (40, ff.n_weights))
 r = run_episodes(load_world("thesis_maze"), ff, g, epochs=3, steps=150, seed=9, terminate_on_contact=False,

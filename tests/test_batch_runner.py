@@ -4,7 +4,7 @@ and the whole loop against a naive per-robot loop over the pymunk simulator."""
 import numpy as np
 import pytest
 
-from khepera_sim.batch import (
+from khepera_batch import (
     ESN,
     FFNN,
     BatchEngine,
@@ -18,7 +18,7 @@ from khepera_sim.batch import (
     run_episodes,
 )
 from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from test_batch_geometry import cluttered_world
 
 

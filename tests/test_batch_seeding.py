@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from khepera_sim.batch import seeding
+from khepera_batch import seeding
 from khepera_sim.simulator import spawn_robot_rngs
 
 SEEDS = [0, 1, 7, 2**32 - 1, 2**32, 2**63 - 1, 2**64 - 1, 2**64 + 3, 2**127 + 11]

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from khepera_sim.batch import kernels as K
+from khepera_batch import kernels as K
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))

@@ -102,7 +102,7 @@ def test_the_controller_node_drives_a_camera_model_as_offline(tmp_path):
     from khepera_common.ros_msgs import proximity_msg, image_msg
     from khepera_sim.camera import render_camera
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     model = camera_model(tmp_path / "cam.npz")
     ctl = NodeProcess(

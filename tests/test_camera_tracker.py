@@ -11,7 +11,7 @@ from khepera_driver.camera_source import FrameSource, classify, to_rgb
 from khepera_driver.landmark_tracker import LandmarkTracker, TrackerConfig, column_bearings, observe
 from khepera_sim.camera import render_camera
 from khepera_common.model import CameraModel
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 
 # Stated tolerance of one heading change measured by the tracker on rendered 320x240
 # frames with the landmark 65 cm away: 0.25 degrees (pixel quantisation of the blob edges;

@@ -20,9 +20,9 @@ from khepera_experiments.ch3_validation import (
     calibration_disturbance,
     correction_params,
 )
-from khepera_sim.batch import BatchEngine
-from khepera_sim.batch.runner import rollout
-from khepera_sim.world import load_world
+from khepera_batch import BatchEngine
+from khepera_batch.runner import rollout
+from khepera_common.world import load_world
 
 MODELS = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "anticipation" / "models"
 PROFILE = get_profile("thesis")

@@ -10,7 +10,7 @@ import pytest
 from khepera_experiments import ch5_gates
 from khepera_experiments.tolman_models import load_controller
 from khepera_experiments.tolman_rules import Rule
-from khepera_sim.tolman import GATED2_COMB, GATED_COMB, THESIS_COMB, draw_combs
+from khepera_common.tolman import GATED2_COMB, GATED_COMB, THESIS_COMB, draw_combs
 
 N_COMBS = 40
 

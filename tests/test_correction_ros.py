@@ -24,7 +24,7 @@ from std_srvs.srv import Trigger
 from anticipation.training import make_anticipation_model
 from khepera_common.model import DEFAULT_MODEL
 from khepera_common.profiles import get_profile
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from khepera_common.ros_msgs import STATE_QOS
 from ros_harness import NodeProcess, Probe
 

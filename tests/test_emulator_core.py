@@ -12,7 +12,7 @@ from khepera_sim.emulator import EmulatedKhepera, FaultConfig, FaultInjector, Se
 from khepera_sim.emulator.wire import WireClock
 from khepera_common.model import NoiseModel
 from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 
 EXACT = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
 

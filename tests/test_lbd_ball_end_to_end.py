@@ -22,7 +22,7 @@ from sensor_msgs.msg import Image
 from khepera_common.camera_features import CameraPipeline
 from khepera_common.ros_msgs import STATE_QOS, image_to_array, quaternion_yaw
 from khepera_msgs.msg import Proximity, WheelSpeeds
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from lbd_recorder.bag_reader import read_topic
 from lbd_training.ball_task import reached
 from lbd_training.evaluate import ball_starts

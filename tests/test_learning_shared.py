@@ -4,7 +4,7 @@ import numpy as np
 
 import khepera_learning.esn as esn
 from khepera_learning.ffnn import FFNN as Net
-from khepera_sim.batch import ESN, FFNN, Reservoir
+from khepera_batch import ESN, FFNN, Reservoir
 
 
 def test_batch_ffnn_is_the_learning_net():

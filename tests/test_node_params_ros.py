@@ -208,7 +208,7 @@ def test_a_bad_top_view_path_set_while_running_is_refused_and_save_answers_error
 
 def test_saving_under_a_name_opencv_cannot_encode_is_an_oserror(tmp_path):
     from khepera_sim.render import TopView
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     view = TopView(load_world("arena"))
     with pytest.raises(OSError, match="could not write PNG"):

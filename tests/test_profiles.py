@@ -8,11 +8,11 @@ import pytest
 
 from khepera_common.model import CONTROL_PERIOD_S, DEFAULT_MODEL, DEFAULT_NOISE, PHYSICS_SUBSTEPS
 from khepera_common.profiles import PROFILES, Profile, ProfileError, get_profile, quantise, resolve_engine_args
-from khepera_sim.batch import FFNN, BatchEngine, run_episodes
-from khepera_sim.batch.runner import rollout
+from khepera_batch import FFNN, BatchEngine, run_episodes
+from khepera_batch.runner import rollout
 from khepera_sim.sim_params import apply_profile
 from khepera_sim.simulator import Simulator
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from test_batch_agreement import run_pair, wander_commands
 
 # Every named profile, and each command mode on top of the thesis one.

@@ -56,7 +56,7 @@ def test_map_chunks_does_not_depend_on_the_chunking(ray_here):
 
 
 def test_population_chunks_on_the_batch_engine_equal_one_whole_evaluation(ray_here):
-    from khepera_sim.batch import FFNN
+    from khepera_batch import FFNN
 
     setting = {"world": "thesis_maze", "hidden": 2, "steps": 60}
     rng = np.random.default_rng(5)
@@ -160,7 +160,7 @@ spec.loader.exec_module(importlib.util.module_from_spec(spec))
 for m in ("khepera_learning", "khepera_learning.backends", "khepera_learning.campaign",
           "khepera_learning.backend_cli", "khepera_learning.ffnn", "khepera_learning.esn",
           "khepera_learning.cmaes", "khepera_learning.model_io", "khepera_sim.simulator",
-          "khepera_sim.batch", "anticipation.braitenberg"):
+          "khepera_batch", "anticipation.braitenberg"):
     importlib.import_module(m)
 import ray_fns
 from khepera_learning.campaign import Campaign

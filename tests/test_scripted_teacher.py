@@ -18,7 +18,7 @@ from khepera_common import camera_features as cf
 from khepera_common.model import DEFAULT_MODEL, CameraModel
 from khepera_sim.camera import render_camera
 from khepera_sim.simulator import BALL_COLOR_RGB
-from khepera_sim.world import load_world
+from khepera_common.world import load_world
 from lbd_training.ball_task import REACH_GAP_M, gap_and_bearing, reached
 from lbd_training.evaluate import BALL_XY, T45_DISTANCE, T45_SEED_OFFSET, ball_starts
 from lbd_training.scripted_teacher import (
@@ -219,7 +219,7 @@ def test_the_wandering_teacher_wanders_the_maze_without_touching_a_wall():
     the thesis maze at the demonstrations' speed, no contact step, and it travels (no
     dithering in place)."""
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_training.scripted_teacher import key_command, wander_key
 
     maze = load_world("thesis_maze")

@@ -5,15 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from khepera_sim.disturbances import Disturbance, kick_threshold, wear_fraction, wheel_offsets_units
-from khepera_sim.geometry import ray_segments
+from khepera_common.disturbances import Disturbance, kick_threshold, wear_fraction, wheel_offsets_units
+from khepera_common.geometry import ray_segments
 from khepera_common.ir_sensor import distance_from_reading, reading_from_distance, reflected_value
 from khepera_common.kinematics import integrate_pose
 from khepera_common.model import DEFAULT_MODEL, NoiseModel
 from khepera_common.odometry import OdometryState, counter_delta, odometry_step
 from khepera_sim.sensors import ir_distances
 from khepera_sim.simulator import COLLISION_SLOP_M, Simulator
-from khepera_sim.world import load_world, world_from_dict
+from khepera_common.world import load_world, world_from_dict
 
 QUIET = NoiseModel(ir_sd=0.0, wheel_sd_units=0.0)
 # The manual's curve (doc/khepera_ii.md), typed here independently of the model module.

@@ -193,7 +193,7 @@ def test_bad_arguments_are_usage_errors(tmp_path):
 def test_the_queue_order_puts_the_big_reservoirs_first():
     class A:
         budget, popsize, sigma0, neat_pop, in_scale = 1000, 0, 0.5, 500, None
-        from khepera_sim.tolman import GATED_COMB as comb_setting
+        from khepera_common.tolman import GATED_COMB as comb_setting
 
     cells = chapter_cells(A)
     costs = {name: expected_cost(s) for name, s in cells.items()}

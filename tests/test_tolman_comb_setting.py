@@ -1,4 +1,4 @@
-"""Comb settings (khepera_sim.tolman.CombSetting): a setting's geometry, T, contact and
+"""Comb settings (khepera_common.tolman.CombSetting): a setting's geometry, T, contact and
 success rules reach the episodes, run files carry them, a campaign folder refuses another
 comb, ch5_eval takes one, and a bad one is one line and exit 2."""
 
@@ -9,8 +9,8 @@ import pytest
 
 from khepera_experiments import tolman_eval, tolman_experiments as tx
 from khepera_experiments.tolman_task import TolmanTask, evaluate, outcomes, semantic
-from khepera_sim.batch import FFNN
-from khepera_sim.tolman import (
+from khepera_batch import FFNN
+from khepera_common.tolman import (
     GATED2_COMB,
     GATED_COMB,
     THESIS_COMB,
@@ -193,7 +193,7 @@ def test_ch5_eval_plots_the_paths_it_scored(tmp_path, capsys):
 def test_a_task_that_left_its_preset_is_no_longer_named_after_it():
     from dataclasses import replace
     from khepera_experiments.tolman_task import TolmanTask
-    from khepera_sim.tolman import GATED_COMB
+    from khepera_common.tolman import GATED_COMB
 
     assert TolmanTask().comb.name == "thesis"
     assert TolmanTask().with_comb(GATED_COMB).comb == GATED_COMB

@@ -15,7 +15,7 @@ from khepera_experiments.tolman_eval import main as eval_main
 from khepera_experiments.tolman_experiments import cell_setting, run_cell, save_champion
 from khepera_experiments.tolman_task import ESNSetting, NEATSetting, TolmanTask, evolve_esn, evolve_neat
 from khepera_learning.model_io import save_model
-from khepera_sim.tolman import Comb, write_comb, write_combs, draw_combs
+from khepera_common.tolman import Comb, write_comb, write_combs, draw_combs
 
 TINY_TASK = TolmanTask(epochs=2, steps=60)
 TINY_ESN = ESNSetting(n=20, popsize=6, budget_epochs=24, validation_mazes=4)
@@ -125,7 +125,7 @@ def test_an_esn_with_the_readings_in_its_readout_round_trips(tmp_path):
     says so and reloads to the same scores as the run's own test; the thesis' settings
     do not carry the key (their campaign folders are unchanged)."""
     from khepera_experiments.tolman_models import load_controller
-    from khepera_sim.tolman import draw_combs
+    from khepera_common.tolman import draw_combs
     from khepera_experiments.tolman_task import semantic
 
     task = TolmanTask(epochs=2, steps=40)

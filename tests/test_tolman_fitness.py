@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from khepera_experiments.tolman_task import TolmanTask, evaluate, semantic, trajectory_fitness
-from khepera_sim.batch import ESN, FFNN, Reservoir, TolmanFd, run_episodes
-from khepera_sim.tolman import Comb, draw_combs
+from khepera_batch import ESN, FFNN, Reservoir, TolmanFd, run_episodes
+from khepera_common.tolman import Comb, draw_combs
 
 COMB = Comb(0.2, 0.3)
 X, Z = COMB.target, COMB.entry

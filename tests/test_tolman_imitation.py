@@ -10,8 +10,8 @@ import pytest
 
 from khepera_experiments import tolman_imitation as ti
 from khepera_experiments.tolman_task import TolmanTask
-from khepera_sim.batch import ESN, Reservoir
-from khepera_sim.tolman import GATED2_COMB, draw_combs
+from khepera_batch import ESN, Reservoir
+from khepera_common.tolman import GATED2_COMB, draw_combs
 
 
 def test_the_teacher_runs_are_the_counters_and_stop_at_a_contact():

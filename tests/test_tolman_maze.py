@@ -1,4 +1,4 @@
-"""The open Tolman comb (thesis §5.2, khepera_sim.tolman): the geometric constraints, the
+"""The open Tolman comb (thesis §5.2, khepera_common.tolman): the geometric constraints, the
 aliasing (one branch sensed at a time) for drawn and extreme d, d', reachability of the
 target, seeds, and maze files (round trip, bad files -> errors naming the file)."""
 
@@ -9,9 +9,9 @@ import pytest
 import yaml
 
 from khepera_common.model import DEFAULT_MODEL, NoiseModel
-from khepera_sim.batch import BatchEngine
+from khepera_batch import BatchEngine
 from khepera_sim.sensors import ir_distances
-from khepera_sim.tolman import (
+from khepera_common.tolman import (
     DEFAULT_GEOMETRY,
     Comb,
     CombGeometry,
@@ -21,7 +21,7 @@ from khepera_sim.tolman import (
     write_comb,
     write_combs,
 )
-from khepera_sim.world import WorldError, load_world
+from khepera_common.world import WorldError, load_world
 
 G = DEFAULT_GEOMETRY
 R = DEFAULT_MODEL.body_radius_m
@@ -144,7 +144,7 @@ def test_same_seed_same_combs_and_draws_cover_the_ranges():
 
 
 def test_the_fast_world_has_the_world_formats_corners():
-    from khepera_sim.geometry import box_corners
+    from khepera_common.geometry import box_corners
 
     for c in extreme_combs():
         ref = np.array([box_corners(x1, y1, x2, y2, r) for x1, y1, x2, y2, r in c.boxes()])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from khepera_experiments.tolman_memory import Variant, corridor_runs, decode, main, opening_labels, reservoir_states
-from khepera_sim.tolman import GATED_COMB, draw_combs
+from khepera_common.tolman import GATED_COMB, draw_combs
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""NEAT nets in the batch engine (khepera_sim.batch.neat_net): the compiled kernel against
+"""NEAT nets in the batch engine (khepera_batch.neat_net): the compiled kernel against
 neat-python's own RecurrentNetwork on the same genomes (grown with hidden nodes and
 recurrent links), and the fused episode loop against a Python rollout of those nets."""
 
@@ -9,9 +9,9 @@ import neat
 import numpy as np
 import pytest
 
-from khepera_sim.batch import BatchEngine, TolmanFd, rollout
-from khepera_sim.batch.neat_net import compile_nets, nets_args, run_nets, run_neat_episodes
-from khepera_sim.tolman import Comb
+from khepera_batch import BatchEngine, TolmanFd, rollout
+from khepera_batch.neat_net import compile_nets, nets_args, run_nets, run_neat_episodes
+from khepera_common.tolman import Comb
 
 import khepera_experiments
 

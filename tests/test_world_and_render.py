@@ -10,7 +10,7 @@ from khepera_sim.camera import render_camera
 from khepera_common.model import CameraModel
 from khepera_sim.render import TopView
 from khepera_sim.simulator import Simulator
-from khepera_sim.world import THESIS_UNIT_M, WorldError, bundled_worlds, load_world
+from khepera_common.world import THESIS_UNIT_M, WorldError, bundled_worlds, load_world
 
 
 def write(tmp_path, text, name="w.yaml"):

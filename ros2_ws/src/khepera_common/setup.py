@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["worlds/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml", "README.md"]),
@@ -13,6 +14,6 @@ setup(
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="Khepera stack developers",
-    description="Khepera II robot model, odometry, message conversions and node helpers shared by sim, driver and learning nodes",
+    description="Khepera II robot model, worlds and the Tolman comb, odometry, message conversions and node helpers shared by sim, batch engine, driver and learning nodes",
     license="Apache-2.0",
 )

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
   <exec_depend>khepera_common</exec_depend>
   <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>khepera_batch</exec_depend>
   <exec_depend>khepera_learning</exec_depend>
   <exec_depend>anticipation</exec_depend>
   <exec_depend>lbd_recorder</exec_depend>

@@ -16,15 +16,12 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>khepera_protocol</exec_depend>
   <exec_depend>khepera_common</exec_depend>
-  <exec_depend>khepera_learning</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
-  <exec_depend>python3-numba-pip</exec_depend>
   <exec_depend>python3-pymunk-pip</exec_depend>
-  <exec_depend>python3-neat-python-pip</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

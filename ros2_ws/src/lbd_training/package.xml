@@ -11,6 +11,7 @@
   <exec_depend>khepera_common</exec_depend>
   <exec_depend>lbd_recorder</exec_depend>
   <exec_depend>khepera_sim</exec_depend>
+  <exec_depend>khepera_batch</exec_depend>
   <exec_depend>khepera_learning</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -40,7 +40,7 @@ N_IR = 8
 # What a model file's meta "inputs" says its inputs are (lbd_recorder's trainer writes it; a
 # file without it is an IR controller, as every chapter-3 file is), and how many there are.
 INPUT_SIZES = {"ir": N_IR, "image": 144, "ball_x": 1}  # 144 = camera_features.N_IMAGE_INPUTS
-DEFAULT_IN_SCALE = 1.0 / 1023.0  # khepera_sim.batch.controllers.IN_SCALE: inputs in [0, 1]
+DEFAULT_IN_SCALE = 1.0 / 1023.0  # khepera_batch.controllers.IN_SCALE: inputs in [0, 1]
 DEFAULT_OUT_SCALE = 20.0  # §3.3.4: commands in [-20, 20]
 CONTROLLER_KINDS = ("ffnn", "esn")
 

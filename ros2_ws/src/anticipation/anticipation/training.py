@@ -38,7 +38,7 @@ SCHEDULE = ((30, 0.05), (10, 0.01), (10, 0.002), (10, 0.0005))
 def heading_change_samples(n: int, seed: int = 0, profile=None, speed_limit: float = 20.0):
     """(commands (n, 2) speed units, heading changes (n,) rad per step) from the simulator."""
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import world_from_dict
+    from khepera_common.world import world_from_dict
 
     rng = np.random.default_rng(seed)
     lim = int(speed_limit)

@@ -115,6 +115,10 @@ class NoiseModel:
 # out); physics runs in substeps inside it. 100 ms matches the 10 Hz at which drivers
 # poll a real Khepera II over serial; 10 ms substeps match the robot's motor loop.
 CONTROL_PERIOD_S = 0.1
+# The contact definition both engines share (khepera_sim.simulator.contact_flag and the
+# batch kernels): a commanded move is a contact when it would end deeper in an obstacle than
+# the robot already is by more than this, in metres (floating-point slack, not physics).
+CONTACT_TOLERANCE_M = 1e-9
 PHYSICS_SUBSTEPS = 10
 
 DEFAULT_MODEL = KheperaModel()

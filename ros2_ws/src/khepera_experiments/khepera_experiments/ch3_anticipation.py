@@ -37,8 +37,8 @@ from khepera_common.profiles import Profile
 from khepera_learning.ffnn import FFNN, mse
 from anticipation.predictor import AnticipationModel, save_anticipation
 from anticipation.training import train_anticipation
-from khepera_sim.batch import BatchEngine
-from khepera_sim.world import load_world
+from khepera_batch import BatchEngine
+from khepera_common.world import load_world
 
 IN_SCALE = 1.0 / 20.0  # command (speed units) -> net input in [-1, 1]
 OUT_SCALE_RAD = 100.0  # net output 1 = 100 rad per step (see the docstring)

@@ -326,7 +326,7 @@ def _load_am(path: Path, prof: Profile):
 
 # --- Figs. 3.8-3.10 ---------------------------------------------------------------
 def goforward(argv=None):
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from .ch3_validation import EPSILON, calibration_disturbance, go_forward
 
     p = argparse.ArgumentParser(

@@ -23,8 +23,8 @@ import numpy as np
 
 from khepera_common.profiles import Profile
 from khepera_learning.cmaes import make_es
-from khepera_sim.batch import FFNN, Coverage, run_episodes
-from khepera_sim.world import load_world
+from khepera_batch import FFNN, Coverage, run_episodes
+from khepera_common.world import load_world
 
 # Thesis §3.3.4 / §3.4 (given) and our choices (silent), in one place.
 THESIS_EVOLUTION = dict(popsize=50, evals=20_000, steps=1000, cells=20, restarts=0)

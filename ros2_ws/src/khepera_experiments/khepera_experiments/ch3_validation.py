@@ -34,10 +34,10 @@ import numpy as np
 from anticipation.correction import CorrectionParams, correction_step_batch, unit_heading_rad
 from anticipation.robust_correction import RobustBatchState, RobustParams, robust_step_batch
 from khepera_common.profiles import Profile
-from khepera_sim.batch import FFNN, BatchEngine, Coverage
-from khepera_sim.batch.runner import rollout
-from khepera_sim.disturbances import Disturbance
-from khepera_sim.world import load_world
+from khepera_batch import FFNN, BatchEngine, Coverage
+from khepera_batch.runner import rollout
+from khepera_common.disturbances import Disturbance
+from khepera_common.world import load_world
 
 GO_FORWARD_UNITS = 10.0
 EPSILON = 1e-4

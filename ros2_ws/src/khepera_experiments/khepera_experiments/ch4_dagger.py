@@ -290,7 +290,7 @@ def _correction(job) -> tuple:
 
 def _teacher_trial(job) -> dict:
     """The find-and-reach teacher alone on one experiment-1 start (a pool task)."""
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_training.evaluate import BALL_XY
     from lbd_training.scripted_teacher import place_ball, teacher_trial
 
@@ -365,7 +365,7 @@ def ball_correction_bag(
     from khepera_common.model import CameraModel
     from khepera_sim.camera import render_camera
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_training.dataset import OUT_SCALE
     from lbd_training.evaluate import BALL_XY, load_predictor, model_stepper
     from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, ball_key, key_wheels, place_ball, random_ball_scene

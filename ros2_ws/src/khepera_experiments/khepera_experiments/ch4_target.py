@@ -460,7 +460,7 @@ def plots(out, sets, esn_path, esn_fit, starts, args):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_training.dataset import load_demonstrations
     from lbd_training.scripted_teacher import ball_rollout, place_ball
     from lbd_training.ball_task import reached

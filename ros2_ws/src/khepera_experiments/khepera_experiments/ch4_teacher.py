@@ -50,7 +50,7 @@ def parse(argv):
 
 def run_sets(args) -> dict:
     """{set name: [trial dict with its start]} for the three start sets."""
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_training.evaluate import start_groups
     from lbd_training.scripted_teacher import place_ball, random_ball_scene, teacher_trial
 

@@ -202,7 +202,7 @@ def wander_runs(model_path, runs: int, steps: int, seed: int, scale_index: int =
     wandering teacher (model_path None: its key at scale_index, the demonstrations') or by a model
     file: contact steps, collision-free time (s until the first contact) and distance."""
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_training.dataset import IR_SCALE, OUT_SCALE
     from lbd_training.evaluate import load_predictor, model_stepper
     from lbd_training.scripted_teacher import key_command, wander_key
@@ -253,7 +253,7 @@ def plots(out, bags, test, results):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
     from lbd_recorder.bag_reader import poses_from_odometry, read_topic
     from lbd_training.evaluate import batch_controller, load_predictor
 
@@ -297,7 +297,7 @@ def plots(out, bags, test, results):
 
 def _trajectory(world, fam, genome, steps):
     """(steps + 1, 2) x, y of one closed-loop run from the world's start (the batch engine's numpy policy)."""
-    from khepera_sim.batch import BatchEngine
+    from khepera_batch import BatchEngine
 
     eng = BatchEngine(world, n_robots=1, seed=0)
     pol = fam.policy(genome)

@@ -40,9 +40,9 @@ import time
 
 import numpy as np
 
-from khepera_sim.batch import BatchEngine, WorldSet
-from khepera_sim.batch.runner import rollout
-from khepera_sim.tolman import CombSetting, draw_combs, load_comb_setting
+from khepera_batch import BatchEngine, WorldSet
+from khepera_batch.runner import rollout
+from khepera_common.tolman import CombSetting, draw_combs, load_comb_setting
 from .outputs import check_out_folder, one_line_errors
 from .tolman_rules import Rule, RulePolicy
 from .tolman_task import BUDGET_EPOCHS, ESNSetting, TolmanTask, evolve_esn, held_after_end, outcomes
@@ -454,7 +454,7 @@ def _merged_ff(old, new):
 
 
 def load_comb_setting_dict(d: dict) -> CombSetting:
-    from khepera_sim.tolman import comb_setting_from_dict
+    from khepera_common.tolman import comb_setting_from_dict
 
     return comb_setting_from_dict(d)
 

@@ -9,9 +9,9 @@ Every maze is run once for T steps (default: the comb setting's, 200 for the the
 success = the robot gets within half a branch length of x* (the bottom of the third
 branch), and under the `first_branch` rule branch 3 was the first it entered; steps to
 target = the first step it is within (Table 5.6). --comb NAME|FILE.json picks the comb
-setting (khepera_sim.tolman.CombSetting: the geometry --seeds draws from, T, the contact
+setting (khepera_common.tolman.CombSetting: the geometry --seeds draws from, T, the contact
 and success rules; default thesis). --seeds A:B draws maze i from seed i
-(draw_combs(1, seed=i)); --mazes reads comb world files (khepera_sim.tolman). Prints the
+(draw_combs(1, seed=i)); --mazes reads comb world files (khepera_common.tolman). Prints the
 success count, the steps, and which branch the robot entered first in each maze (a wrong
 count shows as branch 2 or 4); --out DIR also writes result.json (DIR is checked before the
 evaluation runs: an existing folder is reused, a file or an unwritable place is refused, and
@@ -30,8 +30,8 @@ from dataclasses import replace
 import numpy as np
 
 from khepera_learning.model_io import ModelFileError
-from khepera_sim.tolman import THESIS_COMB, CombSetting, draw_combs, load_comb_setting, read_combs
-from khepera_sim.world import WorldError
+from khepera_common.tolman import THESIS_COMB, CombSetting, draw_combs, load_comb_setting, read_combs
+from khepera_common.world import WorldError
 from .outputs import OutputError, check_not_inputs, check_out_folder
 from .tolman_models import load_controller
 from .tolman_task import OUT_THE_END, STEPS, TolmanTask, semantic
@@ -189,7 +189,7 @@ def main(argv=None) -> int:
         default="thesis",
         metavar="NAME|FILE.json",
         help="comb setting (geometry of --seeds' mazes, T, contact and success rules): thesis = legacy, "
-        "gated, gated2, or a JSON file (khepera_sim README). Default thesis",
+        "gated, gated2, or a JSON file (khepera_common README). Default thesis",
     )
     ap.add_argument("--noise-seed", type=int, default=0)
     ap.add_argument("--profile", default="khepera_ii")

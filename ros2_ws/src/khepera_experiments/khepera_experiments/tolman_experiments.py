@@ -10,7 +10,7 @@ results folder with table.md (ours beside the thesis') and PNG plots.
 
 --runs, --budget (epochs per run) and --cells make partial campaigns; a partial table
 says so. Run again with the same arguments to resume. --comb NAME|FILE.json picks the comb
-setting (khepera_sim.tolman.CombSetting; default thesis); it is written into the run files
+setting (khepera_common.tolman.CombSetting; default thesis); it is written into the run files
 (not for the thesis comb, so that older folders resume) and a folder made on another comb
 refuses to resume.
 """
@@ -27,7 +27,7 @@ from dataclasses import asdict
 import numpy as np
 
 from khepera_learning.backend_cli import add_backend_argument, check_backend_args
-from khepera_sim.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
+from khepera_common.tolman import THESIS_COMB, CombSetting, comb_setting_from_dict, load_comb_setting
 from khepera_learning.campaign import Campaign
 from .outputs import check_out_file, check_out_folder, one_line_errors
 from .tolman_task import (
@@ -126,7 +126,7 @@ def cell_setting(
 
 def save_champion(path, setting: dict, result: dict, seed: int):
     """The run's champion as a controller file."""
-    from khepera_sim.batch.neat_net import NeatNets
+    from khepera_batch.neat_net import NeatNets
     from .tolman_models import save_esn, save_ffnn0, save_neat
 
     task = task_from(setting["task"])
@@ -223,7 +223,7 @@ def comb_line(comb: CombSetting) -> str:
     return (
         f"Comb setting `{comb.name}`: d ∈ U{list(g.d_range_m)} m, d′ ∈ U{list(g.dprime_range_m)} m, branch "
         f"width {g.branch_width_m} m, T = {comb.steps}, contact rule `{comb.contact}`, success rule "
-        f'`{comb.success}` (khepera_sim README, "Comb settings").'
+        f'`{comb.success}` (khepera_common README, "Comb settings").'
     )
 
 
@@ -378,7 +378,7 @@ def add_comb_argument(ap):
         default="thesis",
         metavar="NAME|FILE.json",
         help="comb setting: geometry, T, contact and success rules (presets thesis = legacy, gated, gated2; "
-        "or a JSON file, khepera_sim README). Default thesis",
+        "or a JSON file, khepera_common README). Default thesis",
     )
 
 

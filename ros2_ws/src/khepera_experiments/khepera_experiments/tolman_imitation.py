@@ -35,8 +35,8 @@ import numpy as np
 
 from khepera_common.model import CONTROL_PERIOD_S
 from khepera_learning.esn import readout_features
-from khepera_sim.batch import ESN, FFNN, BatchEngine, Reservoir, WorldSet
-from khepera_sim.tolman import draw_combs
+from khepera_batch import ESN, FFNN, BatchEngine, Reservoir, WorldSet
+from khepera_common.tolman import draw_combs
 from .outputs import check_out_folder, one_line_errors
 from .tolman_eval import branch_counts
 from .tolman_experiments import add_comb_argument, comb_arg, command_text

@@ -32,8 +32,8 @@ import numpy as np
 
 from khepera_common.model import CONTROL_PERIOD_S
 from khepera_learning.esn import Reservoir
-from khepera_sim.batch import BatchEngine, WorldSet
-from khepera_sim.tolman import draw_combs
+from khepera_batch import BatchEngine, WorldSet
+from khepera_common.tolman import draw_combs
 from .outputs import check_out_folder, one_line_errors
 from .tolman_experiments import add_comb_argument, comb_arg, command_text
 from .tolman_rules import RulePolicy, Rule

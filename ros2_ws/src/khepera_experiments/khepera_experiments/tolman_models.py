@@ -5,7 +5,7 @@
         spectral_radius, seed, in_scale, out_scale, task, leak (absent: 1)
   ffnn  genome (18,) (8 -> 2, per output its inputs then its bias: the batch FFNN(0)
         layout); meta n_inputs 8, hidden [], n_outputs 2, in_scale, out_scale
-  neat  one compiled net (khepera_sim.batch.neat_net.NeatNets with G = 1): slot_ptr,
+  neat  one compiled net (khepera_batch.neat_net.NeatNets with G = 1): slot_ptr,
         in_slot, out_slot, eval_ptr, eval_slot, eval_bias, eval_resp, link_ptr, link_src,
         link_w; meta n_inputs 8, n_outputs 2, in_scale, out_scale, n_hidden
 
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from khepera_learning.model_io import ModelFileError, load_model, save_model
-from khepera_sim.batch import ESN, FFNN, Reservoir
-from khepera_sim.batch.neat_net import NeatNets, run_neat_episodes
+from khepera_batch import ESN, FFNN, Reservoir
+from khepera_batch.neat_net import NeatNets, run_neat_episodes
 
 NEAT_ARRAYS = (
     "slot_ptr",

@@ -1,6 +1,6 @@
 """Hand-written controllers of the Tolman comb's validity gates (ch5_gates): each sees
 only the 8 IR readings and what it did itself (its own commands, its own step count),
-and steps the batch engine as a Python policy (khepera_sim.batch.rollout).
+and steps the batch engine as a Python policy (khepera_batch.rollout).
 
 All share one body: in the corridor they follow the continuous left wall (the wall
 opposite the branches) at the corridor's middle; once *armed* they wait for the right

@@ -1,12 +1,12 @@
 """The Tolman task of thesis ch. 5 on the batch engine: epochs, the two fitnesses, the
 semantic test, and the evolution of ESN readouts by sep-CMA-ES.
 
-One epoch = one comb with freshly drawn d, d' (khepera_sim.tolman), the robot at the
+One epoch = one comb with freshly drawn d, d' (khepera_common.tolman), the robot at the
 closed end heading into the corridor, T = 200 steps (§5.3.2). An evaluation = K epochs;
 the fitness is the mean over them of F_i = min_t ||x(t) - x*|| or
 F_d = (min_t ||x(t) - z*|| + 1) min_t ||x(t) - x*|| (m, t = 1..T, minimised).
 T, the comb's geometry, the contact rule and the success rule come from a comb setting
-(khepera_sim.tolman.CombSetting; `TolmanTask.with_comb`). Under the thesis setting a
+(khepera_common.tolman.CombSetting; `TolmanTask.with_comb`). Under the thesis setting a
 collision does not end an epoch: the robot is held where it is (it "moves only if
 possible", RSK, thesis A.1) and may turn away; its distances keep being taken. Under
 contact 'end' the epoch ends at the first contact.
@@ -24,8 +24,8 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from khepera_sim.batch import ESN, MinDistance, Reservoir, TolmanFd, WorldSet, run_episodes
-from khepera_sim.tolman import (
+from khepera_batch import ESN, MinDistance, Reservoir, TolmanFd, WorldSet, run_episodes
+from khepera_common.tolman import (
     COMB_PRESETS,
     CONTACT_RULES,
     DEFAULT_GEOMETRY,
@@ -171,7 +171,7 @@ def held_after_end(traj, steps_run) -> np.ndarray:
 
 def outcomes(traj, combs, success_rule: str) -> dict:
     """Scores of trajectories traj (G, M, T + 1, 3), genome g on comb m, under a success
-    rule (khepera_sim.tolman.SUCCESS_RULES): successes (G,), success (G, M), steps (G, M)
+    rule (khepera_common.tolman.SUCCESS_RULES): successes (G,), success (G, M), steps (G, M)
     (first step within the radius of x*, -1: none), fi, fd (G, M), ends_inside (G,),
     first_branch (G, M) (first_branch's codes)."""
     _, x, z, eps = comb_arrays_light(combs)
@@ -259,7 +259,7 @@ def make_sep_es(x0, sigma0, popsize, seed):
 
 def esn_controller(setting: ESNSetting, reservoir_seed: int, task: TolmanTask):
     if setting.feedforward:
-        from khepera_sim.batch import FFNN
+        from khepera_batch import FFNN
 
         return FFNN(hidden=0, in_scale=task.in_scale, out_scale=task.out_scale)
     res = Reservoir.random(
@@ -415,7 +415,7 @@ def neat_config(setting: NEATSetting):
 
 
 def _neat_runner(ws, nets, genomes, **kw):
-    from khepera_sim.batch.neat_net import run_neat_episodes
+    from khepera_batch.neat_net import run_neat_episodes
 
     return run_neat_episodes(ws, nets, **kw)
 
@@ -424,7 +424,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
     """One NEAT run on the same budget (epochs) as the ESNs: budget / (K * pop) generations;
     fitness C - F; new best-so-far individuals tested as in evolve_esn."""
     import neat
-    from khepera_sim.batch.neat_net import NeatNets, compile_nets
+    from khepera_batch.neat_net import NeatNets, compile_nets
 
     sd = run_seeds(seed)
     cfg = neat_config(setting)

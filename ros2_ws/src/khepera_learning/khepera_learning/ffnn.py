@@ -9,7 +9,7 @@ One flat genome holds every weight. Layout, layer after layer (input side first)
 after unit: that unit's input weights, then its bias. For one hidden layer this is: per
 hidden unit its inputs then its bias, then per output its hidden inputs then its bias;
 with no hidden layer, per output its inputs then its bias. The batch engine's kernel
-reads exactly this layout (khepera_sim.batch.controllers), so a genome evolved there and
+reads exactly this layout (khepera_batch.controllers), so a genome evolved there and
 a genome trained here are the same thing.
 
 Back-propagation (§2.3.3): online, one sample at a time, the weights changed after each

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import ray_segments
+from khepera_common.geometry import ray_segments
 from khepera_common.model import CameraModel, KheperaModel, DEFAULT_MODEL
-from .world import WALL_HEIGHT_M
+from khepera_common.world import WALL_HEIGHT_M
 
 SKY_RGB = np.array([30, 30, 40], dtype=np.uint8)
 FLOOR_RGB = np.array([90, 80, 70], dtype=np.uint8)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import ray_circles, ray_segments
+from khepera_common.geometry import ray_circles, ray_segments
 from khepera_common.model import DEFAULT_MODEL, KheperaModel
 
 

@@ -32,7 +32,7 @@ from khepera_common.model import DEFAULT_NOISE, NoiseModel
 from khepera_common.node_main import run_node
 from khepera_common.node_params import ParameterError, ParamSpec, declare_all, finite_range, int_range
 from .simulator import Simulator
-from .world import load_world
+from khepera_common.world import load_world
 
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

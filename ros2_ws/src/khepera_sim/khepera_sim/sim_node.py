@@ -22,7 +22,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from khepera_common import ros_msgs as rm
 from .camera import render_camera
-from .disturbances import Disturbance
+from khepera_common.disturbances import Disturbance
 from khepera_common.model import DEG, CameraModel, NoiseModel
 from khepera_common.kinematics import scale_to_limit
 from khepera_common.node_main import LogThrottle, run_node
@@ -31,7 +31,7 @@ from khepera_common.odometry import OdometryState, odometry_step
 from .render import TopView
 from .sim_params import DISTURBANCE_PARAMS, SIM_PARAMS, apply_profile
 from .simulator import Simulator
-from .world import load_world
+from khepera_common.world import load_world
 from .world_markers import world_markers
 
 AFAP_SLICE_S = 0.01  # as-fast-as-possible: step for this long, then serve callbacks

@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 from khepera_common.model import CONTROL_PERIOD_S, PHYSICS_SUBSTEPS
 from khepera_common.node_params import ParamSpec, finite_range, int_range
 from khepera_common.profiles import PROFILES, Profile, get_profile
-from .world import WorldError, load_world
+from khepera_common.world import WorldError, load_world
 
 DISTURBANCE_PARAMS = {  # node parameter -> Disturbance field
     "offset_left": "offset_left_units",

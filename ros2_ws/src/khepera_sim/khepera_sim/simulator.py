@@ -27,16 +27,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymunk
 
-from .disturbances import KICK_DRAWS_PER_STEP, Disturbance, kick_from_draws, wheel_offsets_units
-from .geometry import circle_clearance
+from khepera_common.disturbances import KICK_DRAWS_PER_STEP, Disturbance, kick_from_draws, wheel_offsets_units
+from khepera_common.geometry import circle_clearance
 from khepera_common.ir_sensor import distance_from_reading, reading_from_distance
 from khepera_common.kinematics import arc_displacement, wheel_twist
-from khepera_common.model import KheperaModel, NoiseModel
+from khepera_common.model import CONTACT_TOLERANCE_M, KheperaModel, NoiseModel
 from khepera_common.profiles import Profile, quantise, resolve_engine_args
 from .sensors import ir_distances
-from .world import BALL_COLOR_RGB, World
+from khepera_common.world import BALL_COLOR_RGB, World
 
-CONTACT_TOLERANCE_M = 1e-9
 # Contacts are resolved to within this overlap (pymunk's default slop is 0.1 *units*,
 # far too much in metres).
 COLLISION_SLOP_M = 1e-4

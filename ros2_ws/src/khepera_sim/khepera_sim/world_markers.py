@@ -12,7 +12,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from khepera_common import ros_msgs as rm
-from .world import WALL_HEIGHT_M
+from khepera_common.world import WALL_HEIGHT_M
 
 WALL_RGBA = (0.35, 0.35, 0.4, 1.0)
 ROBOT_RGBA = (0.16, 0.35, 0.8, 1.0)

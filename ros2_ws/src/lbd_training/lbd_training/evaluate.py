@@ -87,8 +87,8 @@ def offline(path, bags, inputs="ir", robot="khepera") -> dict:
 
 def batch_controller(kind, model, meta, path):
     """The batch engine's controller family and genome (1, n) for a loaded IR model."""
-    from khepera_sim.batch import ESN, FFNN
-    from khepera_sim.batch import Reservoir as BatchReservoir
+    from khepera_batch import ESN, FFNN
+    from khepera_batch import Reservoir as BatchReservoir
 
     if (
         not np.isclose(float(np.mean(meta.get("in_scale", IR_SCALE))), IR_SCALE)
@@ -109,8 +109,8 @@ def batch_controller(kind, model, meta, path):
 
 
 def closed_loop(path, world="thesis_maze", runs=11, steps=1000, seed=0, baseline=True) -> dict:
-    from khepera_sim.batch import Coverage, run_episodes
-    from khepera_sim.world import load_world
+    from khepera_batch import Coverage, run_episodes
+    from khepera_common.world import load_world
 
     kind, _, meta, model = load_predictor(path, "ir")
     fam, genome = batch_controller(kind, model, meta, path)
@@ -205,7 +205,7 @@ def check_before_running(args):
         start_groups(args.starts, args.trials, args.seed)
         camera_inputs_of(args.model)
     if args.closed_loop:
-        from khepera_sim.world import WorldError, load_world
+        from khepera_common.world import WorldError, load_world
 
         try:
             load_world(args.world)
@@ -298,7 +298,7 @@ def find_ball_trial(
     from khepera_common.model import CameraModel
     from khepera_sim.camera import render_camera
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     from khepera_common.camera_features import CameraPipeline
 

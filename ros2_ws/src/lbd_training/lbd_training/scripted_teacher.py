@@ -68,7 +68,7 @@ def demonstration_bag(
     Bag time = simulated time (0.1 s a step). Returns the path."""
     from khepera_common import ros_msgs as rm
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     from .sim_bag import SimBag, step_ns
 
@@ -270,7 +270,7 @@ def ball_demonstration_bag(
     noise at the stopping gap makes the teacher press (hundreds of zero commands in some
     scenes, none of which a closed-loop trial, ended when reached, ever gets to)."""
     from khepera_common import ros_msgs as rm
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     from .sim_bag import SimBag, step_ns
 
@@ -323,7 +323,7 @@ def correction_bag(
     contacts) with contacts = steps in contact during the run."""
     from khepera_common import ros_msgs as rm
     from khepera_sim.simulator import Simulator
-    from khepera_sim.world import load_world
+    from khepera_common.world import load_world
 
     from .evaluate import load_predictor, model_stepper
     from .sim_bag import Overrides, SimBag, step_ns

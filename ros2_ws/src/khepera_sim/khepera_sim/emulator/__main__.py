@@ -13,7 +13,7 @@ import threading
 
 from khepera_common.model import DEFAULT_NOISE, NoiseModel
 from ..simulator import Simulator
-from ..world import load_world
+from khepera_common.world import load_world
 from . import EmulatedKhepera, FaultConfig, SerialEmulator
 
 

@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit, prange, uint64
 
-from ..disturbances import KICK_DRAWS_PER_STEP
+from khepera_common.disturbances import KICK_DRAWS_PER_STEP
 from .kernels import HOT
 from .noise import IR_DRAWS, WHEEL_DRAWS, WIDTH, _dummy
 

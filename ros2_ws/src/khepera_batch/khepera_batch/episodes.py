@@ -18,7 +18,7 @@ In run_episodes a thread steps LANES robots in lock-step so that their reservoir
 and readouts vectorise across robots (lanes.py); each robot is computed exactly as it
 would be alone.
 Note: numba's cache keys a function on its own file only: after editing kernels.py or
-lanes.py, delete batch/__pycache__ (or touch this file), or stale compiled callers stay
+lanes.py, delete khepera_batch/__pycache__ (or touch this file), or stale compiled callers stay
 in use.
 """
 

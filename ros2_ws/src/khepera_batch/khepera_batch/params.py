@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from ..disturbances import Disturbance, kick_threshold
+from khepera_common.disturbances import Disturbance, kick_threshold
 from khepera_common.model import KheperaModel, NoiseModel
 from khepera_common.profiles import COMMAND_MODE_CODE, ProfileError
-from ..simulator import CONTACT_TOLERANCE_M
+from khepera_common.model import CONTACT_TOLERANCE_M
 from . import kernels as K
 
 

@@ -1,5 +1,5 @@
 # The environment used through chapters 3 and 4 of the thesis: listing of appendix A.1.1
-# (Fig. A.3), box for box. Units of 10 cm (khepera_sim.world.THESIS_UNIT_M): 2 m x 2 m.
+# (Fig. A.3), box for box. Units of 10 cm (khepera_common.world.THESIS_UNIT_M): 2 m x 2 m.
 # The listing adds Box(8,12,16.5,12.5,0) twice; it is kept once here.
 name: thesis_maze
 frame: screen            # the Java listing's y axis points down

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..disturbances import KICK_DRAWS_PER_STEP
+from khepera_common.disturbances import KICK_DRAWS_PER_STEP
 from .seeding import robot_rngs
 
 WHEEL_DRAWS, IR_DRAWS = 2, 8

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from khepera_common.model import DEFAULT_MODEL, KheperaModel
-from ..world import World
+from khepera_common.world import World
 
 DEFAULT_CELL_M = 0.05  # chosen by measurement, see doc/batch_engine.md
 REACH_MARGIN_M = 1e-6  # rounding slack on the grid's conservative test

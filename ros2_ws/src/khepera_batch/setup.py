@@ -1,0 +1,21 @@
+import glob
+
+from setuptools import find_packages, setup
+
+package_name = "khepera_batch"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml", "README.md"]),
+        (f"share/{package_name}/doc", sorted(glob.glob("doc/*.md"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="Khepera stack developers",
+    description="The batch simulation engine: thousands of Khepera II robots and their controllers in one numba loop",
+    license="Apache-2.0",
+)
