@@ -26,8 +26,8 @@ for _pkg in ("khepera_sim", "khepera_batch", "khepera_experiments", "khepera_com
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
 from khepera_learning.campaign import Campaign  # noqa: E402
-from khepera_experiments.tolman_chapter import chapter_cells, expected_cost  # noqa: E402
-from khepera_experiments.tolman_experiments import run_fn  # noqa: E402
+from khepera_experiments.ch5_chapter import chapter_cells, expected_cost  # noqa: E402
+from khepera_experiments.ch5_cli import run_fn  # noqa: E402
 from khepera_learning.backends import LocalBackend  # noqa: E402
 from khepera_learning.campaign import run_campaigns  # noqa: E402
 from khepera_common.tolman import load_comb_setting  # noqa: E402

@@ -6,7 +6,7 @@ ch4_models rebuilds the demonstrations the way ch4_table44 records them."""
 import numpy as np
 import pytest
 
-from khepera_experiments.ch4_target import DEMOS, demonstration, parse
+from khepera_experiments.ch4_table44 import DEMOS, demonstration, parse
 from khepera_learning.esn import WARMUP_STEPS, Reservoir, select_ridge
 from khepera_learning.model_io import read_npz
 from lbd_training.dataset import load_demonstrations, sequences

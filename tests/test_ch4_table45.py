@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from khepera_experiments.ch4_target import ROWS, T45_BEARINGS, T45_DISTANCE, span
+from khepera_experiments.ch4_table44 import ROWS, T45_BEARINGS, T45_DISTANCE, span
 from khepera_learning.model_io import load_model
 from lbd_training.evaluate import ball_starts
 

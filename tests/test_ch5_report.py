@@ -1,4 +1,4 @@
-"""Table 5.5's report (khepera_experiments.tolman_experiments.write_table55) from made-up
+"""Table 5.5's report (khepera_experiments.ch5_cli.write_table55) from made-up
 run results: the medians, bests and the time line are the runs' own, and a partial
 campaign says so."""
 
@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from khepera_experiments.tolman_experiments import summarise, write_table55
+from khepera_experiments.ch5_cli import summarise, write_table55
 
 
 def run(success, fitness, wall, steps):

@@ -186,7 +186,7 @@ def test_lbd_recorder_train_writes_a_key_model_from_teacher_bags(tmp_path):
 
 
 def test_ch4_table44_runs_named_rows_with_the_chosen_readout():
-    from khepera_experiments.ch4_target import ROWS, parse
+    from khepera_experiments.ch4_table44 import ROWS, parse
 
     args = parse(["--models", "image/esn", "--readout", "key"])
     assert args.rows == [("image", "esn")] and args.readout == "key"

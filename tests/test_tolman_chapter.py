@@ -1,5 +1,5 @@
 """ch5_chapter: every cell of chapter 5 once, in one queue, with the numbers the separate
-commands give (tolman_chapter.py)."""
+commands give (ch5_chapter.py)."""
 
 import json
 import subprocess
@@ -7,8 +7,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from khepera_experiments.tolman_chapter import chapter_cells, expected_cost, main as chapter_main
-from khepera_experiments.tolman_experiments import main_table55
+from khepera_experiments.ch5_chapter import chapter_cells, expected_cost, main as chapter_main
+from khepera_experiments.ch5_cli import main_table55
 
 RUNS, BUDGET = 1, 320  # one generation of 19 genomes x 16 epochs: a smoke-sized chapter
 

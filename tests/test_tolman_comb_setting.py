@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from khepera_experiments import tolman_eval, tolman_experiments as tx
+from khepera_experiments import ch5_eval, ch5_cli as tx
 from khepera_experiments.tolman_task import TolmanTask, evaluate, outcomes, semantic
 from khepera_batch import FFNN
 from khepera_common.tolman import (
@@ -138,9 +138,7 @@ def test_ch5_eval_and_ch5_evolve_take_a_setting(tmp_path, capsys):
     summary = json.loads(ctrl.with_suffix(".json").read_text())
     assert summary["setting"]["task"]["comb"]["name"] == "gated"
     assert (
-        tolman_eval.main(
-            ["--controller", str(ctrl), "--seeds", "0:5", "--comb", "gated", "--out", str(tmp_path / "ev")]
-        )
+        ch5_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "gated", "--out", str(tmp_path / "ev")])
         == 0
     )
     res = json.loads((tmp_path / "ev" / "result.json").read_text())
@@ -152,7 +150,7 @@ def test_ch5_eval_and_ch5_evolve_take_a_setting(tmp_path, capsys):
     )
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
-        tolman_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "nosuch"])
+        ch5_eval.main(["--controller", str(ctrl), "--seeds", "0:5", "--comb", "nosuch"])
     assert e.value.code == 2 and "nosuch" in capsys.readouterr().err
 
 
@@ -175,7 +173,7 @@ def test_ch5_eval_plots_the_paths_it_scored(tmp_path, capsys):
     for n in (1, 3):
         out = tmp_path / f"ev{n}"
         assert (
-            tolman_eval.main(
+            ch5_eval.main(
                 ["--controller", str(made), "--seeds", "0:4", "--comb", "gated2", "--out", str(out), "--plot", str(n)]
             )
             == 0
@@ -186,7 +184,7 @@ def test_ch5_eval_plots_the_paths_it_scored(tmp_path, capsys):
     assert sizes[1] > 2 * sizes[0]  # one panel per maze
     capsys.readouterr()
     with pytest.raises(SystemExit) as e:
-        tolman_eval.main(["--controller", str(made), "--seeds", "0:4", "--plot", "2"])
+        ch5_eval.main(["--controller", str(made), "--seeds", "0:4", "--plot", "2"])
     assert e.value.code == 2 and "--out" in capsys.readouterr().err
 
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from khepera_learning.campaign import CampaignError
-from khepera_experiments.tolman_eval import main as eval_main
-from khepera_experiments.tolman_experiments import cell_setting, run_cell, save_champion
+from khepera_experiments.ch5_eval import main as eval_main
+from khepera_experiments.ch5_cli import cell_setting, run_cell, save_champion
 from khepera_experiments.tolman_task import ESNSetting, NEATSetting, TolmanTask, evolve_esn, evolve_neat
 from khepera_learning.model_io import save_model
 from khepera_common.tolman import Comb, write_comb, write_combs, draw_combs
@@ -162,7 +162,7 @@ def test_an_esn_with_the_readings_in_its_readout_round_trips(tmp_path):
     ],
 )
 def test_evolve_refuses_esn_options_on_other_methods(tmp_path, capsys, bad, words):
-    from khepera_experiments.tolman_experiments import main_evolve
+    from khepera_experiments.ch5_cli import main_evolve
 
     with pytest.raises(SystemExit) as e:
         main_evolve(["--out", str(tmp_path / "c.npz"), *bad])

@@ -110,7 +110,7 @@ def test_semantic_success_is_getting_within_half_a_branch_length_and_counts_the_
 def test_first_branch_tells_a_wrong_count_from_no_turn_and_running_on():
     """The semantic test's failure breakdown (khepera_experiments.tolman_task.first_branch)
     on hand-made trajectories in two combs of different d, d'."""
-    from khepera_experiments.tolman_eval import branch_counts
+    from khepera_experiments.ch5_eval import branch_counts
     from khepera_experiments.tolman_task import OUT_THE_END, first_branch
 
     combs = [Comb(0.2, 0.3), Comb(0.28, 0.27)]

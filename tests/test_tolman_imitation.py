@@ -1,4 +1,4 @@
-"""ch5_imitate (khepera_experiments.tolman_imitation): the counter's own runs are what the
+"""ch5_imitate (khepera_experiments.ch5_imitate): the counter's own runs are what the
 readouts are fitted on, the features are the batch kernel's reservoir, the DAgger rounds
 label the learner's own states with the shadowing counter, and the command writes its
 table and refuses bad arguments in one line."""
@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from khepera_experiments import tolman_imitation as ti
+from khepera_experiments import ch5_imitate as ti
 from khepera_experiments.tolman_task import TolmanTask
 from khepera_batch import ESN, Reservoir
 from khepera_common.tolman import GATED2_COMB, draw_combs

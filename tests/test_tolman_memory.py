@@ -1,4 +1,4 @@
-"""ch5_memory (tolman_memory.py): the labels are where the openings are, the decoder
+"""ch5_memory (ch5_memory.py): the labels are where the openings are, the decoder
 finds a count that is in its features and not one that is absent."""
 
 import json
@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from khepera_experiments.tolman_memory import Variant, corridor_runs, decode, main, opening_labels, reservoir_states
+from khepera_experiments.ch5_memory import Variant, corridor_runs, decode, main, opening_labels, reservoir_states
 from khepera_common.tolman import GATED_COMB, draw_combs
 
 

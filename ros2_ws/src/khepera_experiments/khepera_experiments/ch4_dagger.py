@@ -204,7 +204,7 @@ def ball_round(out, args) -> dict:
     from lbd_training.scripted_teacher import ball_demonstration_bag
     from lbd_training.model_fitting import DEFAULTS, fit, seeds_from
 
-    from .ch4_target import pool_map, run_trials
+    from .ch4_table44 import pool_map, run_trials
 
     settings = dict(DEFAULTS["image"]["esn"], washout=0, ridge="auto")  # ch4_table44's ESN row
     demos = []

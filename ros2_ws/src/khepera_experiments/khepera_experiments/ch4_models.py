@@ -74,7 +74,7 @@ def experiment_args(experiment: str, command: str):
     words = shlex.split(command)
     words = words[words.index(experiment) + 1 :]
     if experiment == "ch4_table44":
-        from .ch4_target import parse
+        from .ch4_table44 import parse
 
         return parse(words)
     import argparse as ap_
@@ -125,7 +125,7 @@ def refit(name: str, meta: dict, work: Path):
     args = experiment_args(experiment, made["command"])
     settings = dict(DEFAULTS[inputs][kind])
     if experiment.startswith("ch4_table44"):
-        from .ch4_target import demonstration
+        from .ch4_table44 import demonstration
 
         bags = [demonstration(work / f"set1_demo{k + 1}", args, args.seed + k) for k in range(args.demos)]
         if kind == "nn":
@@ -137,7 +137,7 @@ def refit(name: str, meta: dict, work: Path):
     else:
         from lbd_training.scripted_teacher import demonstration_bag
 
-        from .ch4_wandering import DEMO_STEPS
+        from .ch4_table43 import DEMO_STEPS
 
         bags = [
             demonstration_bag(work / f"demo{k + 1}", s, seed=args.seed + k, scale_index=args.scale - 1)

@@ -34,7 +34,7 @@ LEFT = (4, 8)  # the teacher's search key (scripted_teacher.key_wheels("left", .
 
 
 def parse(argv):
-    from .ch4_target import DEMOS
+    from .ch4_table44 import DEMOS
 
     ap = argparse.ArgumentParser(prog="ch4_mpl", description="The thesis' MPL on the find-and-reach demonstrations.")
     ap.add_argument("--out", default="ch4_mpl")
@@ -54,7 +54,7 @@ def load_sets(out, args):
     from khepera_common.camera_features import UNSEEN_X
     from lbd_training.dataset import load_demonstrations, sequences
 
-    from .ch4_target import demonstration_sets
+    from .ch4_table44 import demonstration_sets
 
     sets = []
     for bags in demonstration_sets(out, args):

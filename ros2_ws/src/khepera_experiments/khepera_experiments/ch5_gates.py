@@ -131,7 +131,7 @@ def rule_gates(comb, test, fresh, seed, distance_step_m, clock_step, only=RULE_G
 
 
 def _branches(first) -> dict:
-    from .tolman_eval import branch_counts
+    from .ch5_eval import branch_counts
 
     return branch_counts(first)
 
@@ -141,7 +141,7 @@ def ff_gate(comb, test, fresh, seeds, budget, k, out_dir, gate="ff") -> dict:
     run per seed on the setting, its champion on the gate's test and fresh combs; champions
     saved as <gate>_seed<S>.npz for ch5_eval."""
     fitness = FF_GATES[gate]
-    from .tolman_experiments import cell_setting, save_champion
+    from .ch5_cli import cell_setting, save_champion
     from .tolman_task import esn_controller, semantic
 
     runs = []

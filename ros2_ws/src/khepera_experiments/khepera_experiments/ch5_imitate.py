@@ -38,9 +38,9 @@ from khepera_learning.esn import readout_features
 from khepera_batch import ESN, FFNN, BatchEngine, Reservoir, WorldSet
 from khepera_common.tolman import draw_combs
 from .outputs import check_out_folder, one_line_errors
-from .tolman_eval import branch_counts
-from .tolman_experiments import add_comb_argument, comb_arg, command_text
-from .tolman_memory import ridge_fit, state_step
+from .ch5_eval import branch_counts
+from .ch5_cli import add_comb_argument, comb_arg, command_text
+from .ch5_memory import ridge_fit, state_step
 from .tolman_rules import Rule, RulePolicy
 from .tolman_task import IN_SCALE, OUT_SCALE, TolmanTask, semantic
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from khepera_learning.campaign import Campaign
 from .outputs import one_line_errors
-from .tolman_experiments import (
+from .ch5_cli import (
     THESIS_K,
     THESIS_N,
     _checked,
@@ -191,7 +191,7 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
     (most successes on those 100 over its cells: the thesis' ESN, NEAT, the feed-forward
     control, the leaky ESN apart) on 1000 fresh combs: the chapter's semantic test with its
     memory-less baseline beside it."""
-    from .tolman_eval import evaluate_file, mazes_from_seeds
+    from .ch5_eval import evaluate_file, mazes_from_seeds
 
     comb = args.comb_setting
     fresh = mazes_from_seeds(FRESH_SEEDS, comb.geometry)

@@ -35,7 +35,7 @@ from khepera_learning.esn import Reservoir
 from khepera_batch import BatchEngine, WorldSet
 from khepera_common.tolman import draw_combs
 from .outputs import check_out_folder, one_line_errors
-from .tolman_experiments import add_comb_argument, comb_arg, command_text
+from .ch5_cli import add_comb_argument, comb_arg, command_text
 from .tolman_rules import RulePolicy, Rule
 
 IN_SCALE = 1.0 / 1023.0
