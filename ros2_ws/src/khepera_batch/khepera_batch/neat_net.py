@@ -29,10 +29,7 @@ from khepera_common.profiles import Profile
 from . import episodes as E
 from . import kernels as K
 from .controllers import IN_SCALE, N_INPUTS, OUT_SCALE
-from .engine import make_noise
-from .fitness import requirements
-from .params import disturbance_params, ir_geometry, model_constants
-from .runner import NOISE_BYTES_PER_CHUNK, EpisodeResult, _empty_stats, _episode_settings, _setup
+from .runner import ChunkArgs, EpisodeResult, run_family
 from .worldset import DEFAULT_CELL_M
 
 NEAT_TANH_GAIN = 2.5  # neat.activations.tanh_activation: tanh(2.5 z), z clamped to +-60/2.5
@@ -404,62 +401,16 @@ def run_neat_episodes(
     profile: Profile | str | None = None,
 ) -> EpisodeResult:
     """runner.run_episodes for compiled NEAT nets: the same arguments, episode layout,
-    seeds, noise and statistics (episode e = g * K + k)."""
-    model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
-        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps
-    )
-    n_gen = len(nets)
-    ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
-    n_ep = len(world_of)
-    cells, targets, record = requirements(fitness, len(ws))
-    mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps, command_mode, cover_r)
-    dp = disturbance_params(disturbance, n_ep, control_period_s)
-    stats = _empty_stats(n_ep, cells, targets.shape[1], steps if record else None, world_of)
-    gen_of = np.repeat(np.arange(n_gen, dtype=np.int64), epochs)
-    chunk = max(E.LANES, NOISE_BYTES_PER_CHUNK // (8 * 14 * (steps + 1)) // E.LANES * E.LANES)
-    parts = [
-        stats.final_pose,
-        stats.explored,
-        stats.min_distance_m,
-        stats.first_contact_step,
-        stats.n_contacts,
-        stats.steps_run,
-    ]
-    for c, lo in enumerate(range(0, n_ep, chunk)):
-        sl = slice(lo, min(lo + chunk, n_ep))
-        src_seed = np.random.SeedSequence([seed, c]).generate_state(1)[0]
-        src = make_noise(noise_source, sl.stop - sl.start, src_seed, seeds[sl], noise, dp[sl])
-        zw, zk, zi = src.take_wheel(steps), src.take_kick(steps), src.take_ir(steps + 1)
-        traj = np.ascontiguousarray(stats.trajectory[sl]) if record else np.zeros((1, 1, 3))
-        views = [np.ascontiguousarray(p[sl]) for p in parts]
-        neat_episodes(
-            world_of[sl],
-            start[sl],
-            steps,
-            zw,
-            zk,
-            zi,
-            bool(terminate_on_contact),
-            ws.kernel_args(),
-            mc,
-            ir_geometry(model),
-            np.ascontiguousarray(dp[sl]),
-            gen_of[sl],
-            max(nets.max_slots, 1),
-            *nets_args(nets),
-            nets.in_scale,
-            nets.out_scale,
-            ws.bounds,
-            cells[0],
-            cells[1],
-            targets,
-            *views,
-            traj,
-            record,
-        )
-        for p, v in zip(parts, views):
-            p[sl] = v
-        if record:
-            stats.trajectory[sl] = traj
-    per = np.asarray(fitness(stats), dtype=float).reshape(n_gen, epochs)
-    return EpisodeResult(per.mean(axis=1), per, stats)
+    seeds, noise and statistics (episode e = g * K + k), through runner.run_family."""
+    net_args = (max(nets.max_slots, 1), *nets_args(nets), nets.in_scale, nets.out_scale)
+
+    def call(a: ChunkArgs, tail):
+        neat_episodes(*a, *net_args, *tail)
+
+    return run_family(
+        call, len(nets), worlds, epochs, steps, fitness, world_index=world_index, starts=starts, seed=seed,
+        seeds=seeds, terminate_on_contact=terminate_on_contact, model=model, noise=noise, disturbance=disturbance,
+        speed_limit_units=speed_limit_units, control_period_s=control_period_s, substeps=substeps,
+        noise_source=noise_source, cell_m=cell_m, chunk_robots=None, command_mode=command_mode,
+        coverage=coverage, profile=profile,
+    )  # fmt: skip

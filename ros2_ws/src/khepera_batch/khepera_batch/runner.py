@@ -9,6 +9,7 @@ The fitness of a genome is the mean of its K epochs (thesis §5.2.2).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -85,6 +86,95 @@ def _episode_settings(
     )
 
 
+class ChunkArgs(NamedTuple):
+    """What every family's fused loop takes for one chunk of episodes (rows sl of E), in
+    the kernels' argument order around the family's own arrays."""
+
+    world_of: np.ndarray  # (n,) world of each episode
+    start: np.ndarray  # (n, 3) start poses
+    steps: int
+    zw: np.ndarray  # pre-drawn wheel, kick and IR normals (noise.py)
+    zk: np.ndarray
+    zi: np.ndarray
+    terminate: bool  # end an episode at its first contact
+    geo: tuple  # WorldSet.kernel_args()
+    mc: np.ndarray  # model constants (params.model_constants)
+    irg: tuple  # IR geometry (params.ir_geometry)
+    dp: np.ndarray  # disturbance parameters of these episodes
+    gen_of: np.ndarray  # (n,) genome of each episode
+
+
+def run_family(
+    kernel_call,
+    n_genomes: int,
+    worlds,
+    epochs: int,
+    steps: int,
+    fitness,
+    *,
+    world_index,
+    starts,
+    seed: int,
+    seeds,
+    terminate_on_contact: bool,
+    model,
+    noise,
+    disturbance,
+    speed_limit_units: float,
+    control_period_s,
+    substeps,
+    noise_source: str,
+    cell_m: float,
+    chunk_robots,
+    command_mode,
+    coverage,
+    profile,
+) -> EpisodeResult:
+    """The episode runner of every controller family: settings, episode layout, seeds,
+    chunks, noise and statistics are one code; `kernel_call(chunk: ChunkArgs, tail)` runs
+    the family's fused loop on one chunk, with `tail` = (bounds, ni, nj, targets,
+    final_pose, explored, min_distance_m, first_contact_step, n_contacts, steps_run,
+    trajectory, record), the accumulators it writes (views of the chunk's rows)."""
+    model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
+        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps
+    )
+    ws, world_of, start, seeds = _setup(worlds, n_genomes, epochs, world_index, starts, seed, seeds, model, cell_m)
+    n_ep = len(world_of)
+    cells, targets, record = requirements(fitness, len(ws))
+    mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps, command_mode, cover_r)
+    dp = disturbance_params(disturbance, n_ep, control_period_s)
+    stats = _empty_stats(n_ep, cells, targets.shape[1], steps if record else None, world_of)
+    gen_of = np.repeat(np.arange(n_genomes, dtype=np.int64), epochs)
+    chunk = chunk_robots or max(E.LANES, NOISE_BYTES_PER_CHUNK // (8 * 14 * (steps + 1)) // E.LANES * E.LANES)
+    parts = [
+        stats.final_pose,
+        stats.explored,
+        stats.min_distance_m,
+        stats.first_contact_step,
+        stats.n_contacts,
+        stats.steps_run,
+    ]
+    geo, irg = ws.kernel_args(), ir_geometry(model)
+    for c, lo in enumerate(range(0, n_ep, chunk)):
+        sl = slice(lo, min(lo + chunk, n_ep))
+        src_seed = np.random.SeedSequence([seed, c]).generate_state(1)[0]
+        src = make_noise(noise_source, sl.stop - sl.start, src_seed, seeds[sl], noise, dp[sl])
+        zw, zk, zi = src.take_wheel(steps), src.take_kick(steps), src.take_ir(steps + 1)
+        traj = np.ascontiguousarray(stats.trajectory[sl]) if record else np.zeros((1, 1, 3))
+        views = [np.ascontiguousarray(p[sl]) for p in parts]
+        args = ChunkArgs(
+            world_of[sl], start[sl], steps, zw, zk, zi, bool(terminate_on_contact), geo, mc, irg,
+            np.ascontiguousarray(dp[sl]), gen_of[sl],
+        )  # fmt: skip
+        kernel_call(args, (ws.bounds, cells[0], cells[1], targets, *views, traj, record))
+        for p, v in zip(parts, views):
+            p[sl] = v
+        if record:
+            stats.trajectory[sl] = traj
+    per = np.asarray(fitness(stats), dtype=float).reshape(n_genomes, epochs)
+    return EpisodeResult(per.mean(axis=1), per, stats)
+
+
 def run_episodes(
     worlds,
     controller,
@@ -124,43 +214,23 @@ def run_episodes(
     commands the robot runs) and coverage ("centre" | "footprint"); any of them given
     explicitly wins.
     """
-    model, noise, control_period_s, substeps, command_mode, cover_r, fitness = _episode_settings(
-        profile, model, noise, control_period_s, substeps, command_mode, coverage, fitness, epochs, steps
-    )
     kargs = controller.kernel_args(genomes, res_of)
     n_gen = len(kargs["ffw"]) if kargs["fam"] == E.FAM_FFNN else len(kargs["ro"])
-    ws, world_of, start, seeds = _setup(worlds, n_gen, epochs, world_index, starts, seed, seeds, model, cell_m)
-    n_ep = len(world_of)
-    cells, targets, record = requirements(fitness, len(ws))
-    mc = model_constants(model, noise, speed_limit_units, control_period_s, substeps, command_mode, cover_r)
-    dp = disturbance_params(disturbance, n_ep, control_period_s)
-    stats = _empty_stats(n_ep, cells, targets.shape[1], steps if record else None, world_of)
-    gen_of = np.repeat(np.arange(n_gen, dtype=np.int64), epochs)
-    chunk = chunk_robots or max(E.LANES, NOISE_BYTES_PER_CHUNK // (8 * 14 * (steps + 1)) // E.LANES * E.LANES)
-    for c, lo in enumerate(range(0, n_ep, chunk)):
-        sl = slice(lo, min(lo + chunk, n_ep))
-        src_seed = np.random.SeedSequence([seed, c]).generate_state(1)[0]
-        src = make_noise(noise_source, sl.stop - sl.start, src_seed, seeds[sl], noise, dp[sl])
-        _run_chunk(
-            sl,
-            src,
-            steps,
-            world_of,
-            start,
-            terminate_on_contact,
-            ws,
-            mc,
-            model,
-            dp,
-            gen_of,
-            kargs,
-            cells,
-            targets,
-            stats,
-            record,
-        )
-    per = np.asarray(fitness(stats), dtype=float).reshape(n_gen, epochs)
-    return EpisodeResult(per.mean(axis=1), per, stats)
+    family = tuple(
+        kargs[k] for k in ("ffw", "hidden", "res_of", "ptr", "idx", "val", "ro", "readout_inputs", "n_res", "leak",
+                           "in_scale", "out_scale")
+    )  # fmt: skip
+
+    def call(a: ChunkArgs, tail):
+        E.run_episodes(*a[:11], kargs["fam"], a.gen_of, *family, *tail)
+
+    return run_family(
+        call, n_gen, worlds, epochs, steps, fitness, world_index=world_index, starts=starts, seed=seed,
+        seeds=seeds, terminate_on_contact=terminate_on_contact, model=model, noise=noise, disturbance=disturbance,
+        speed_limit_units=speed_limit_units, control_period_s=control_period_s, substeps=substeps,
+        noise_source=noise_source, cell_m=cell_m, chunk_robots=chunk_robots, command_mode=command_mode,
+        coverage=coverage, profile=profile,
+    )  # fmt: skip
 
 
 def coverage_radius(profile, coverage, model) -> float:
@@ -184,61 +254,6 @@ def _empty_stats(n_ep, cells, n_targets, record_steps, world_of):
         world_index=world_of,
         trajectory=None if record_steps is None else np.zeros((n_ep, record_steps + 1, 3)),
     )
-
-
-def _run_chunk(
-    sl, src, steps, world_of, start, terminate, ws, mc, model, dp, gen_of, kargs, cells, targets, stats, record
-):
-    """The fused loop over episodes sl (a slice of the E rows)."""
-    zw, zk, zi = src.take_wheel(steps), src.take_kick(steps), src.take_ir(steps + 1)
-    traj = stats.trajectory[sl] if record else np.zeros((1, 1, 3))
-    parts = [
-        stats.final_pose,
-        stats.explored,
-        stats.min_distance_m,
-        stats.first_contact_step,
-        stats.n_contacts,
-        stats.steps_run,
-    ]
-    views = [np.ascontiguousarray(p[sl]) for p in parts]
-    E.run_episodes(
-        world_of[sl],
-        start[sl],
-        steps,
-        zw,
-        zk,
-        zi,
-        bool(terminate),
-        ws.kernel_args(),
-        mc,
-        ir_geometry(model),
-        np.ascontiguousarray(dp[sl]),
-        kargs["fam"],
-        gen_of[sl],
-        kargs["ffw"],
-        kargs["hidden"],
-        kargs["res_of"],
-        kargs["ptr"],
-        kargs["idx"],
-        kargs["val"],
-        kargs["ro"],
-        kargs["readout_inputs"],
-        kargs["n_res"],
-        kargs["leak"],
-        kargs["in_scale"],
-        kargs["out_scale"],
-        ws.bounds,
-        cells[0],
-        cells[1],
-        targets,
-        *views,
-        traj,
-        record,
-    )
-    for p, v in zip(parts, views):
-        p[sl] = v
-    if record:
-        stats.trajectory[sl] = traj
 
 
 def rollout(
