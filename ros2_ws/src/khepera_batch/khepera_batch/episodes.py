@@ -492,6 +492,20 @@ def run_episodes(
     """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b]; a thread
     steps LANES robots together (one group), each robot exactly as alone.
 
+    Inputs, in the order runner.ChunkArgs names them (B episodes of this chunk):
+    world_of (B,) world of each episode; start (B, 3) start poses; zw, zk, zi the
+    pre-drawn wheel (2 a step), kick (3) and IR (8, T + 1 steps) normals of each robot
+    (noise.py: `take_wheel`, `take_kick`, `take_ir`); terminate: end an episode at its first contact; geo: the worlds
+    (WorldSet.kernel_args: edges, circles, grid); mc: the model constants (indices
+    kernels.MC_*); irg: the IR geometry (params.ir_geometry: sensor directions and
+    offsets, ray fan); dp: the disturbance parameters per episode (params.DP_*).
+    Then the controller family: fam (FAM_FFNN | FAM_ESN) and gen_of (B,) the genome of
+    each episode; FFNN: ffw (G, n) weights, hidden; ESN: res_of (G,) reservoir of each
+    genome, ptr/idx/val the [W_in | W] CSR of all reservoirs (controllers.esn_csr), ro
+    (G, 2, N + 1 (+ 8)) readouts, readout_inputs, n_res = N, leak (1 = the thesis'
+    update); in_scale, out_scale. Then the accumulators: bounds (W, 4), ni, nj (the
+    coverage grid), targets (W, P, 2).
+
     Outputs (filled in place): pose (B, 3) final, explored (B, ni * nj), min_d (B, P),
     first_contact (B,) (step, -1 none), n_contacts, steps_run (steps executed; fewer than
     T when terminate ends the episode at the first contact, thesis §3.3.4), traj
