@@ -154,6 +154,27 @@ def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
     assert (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns == before
     assert champion.exists()
     assert json.loads((chapter / "schedule.json").read_text())["runs"] == []
+    # both invocations that ran the queue are on record, and the tables sum them
+    n_runs = len(list((chapter / "cells").iterdir())) * RUNS
+    inv = json.loads((chapter / "invocations.json").read_text())
+    assert [(i["runs_done"], i["completed"]) for i in inv] == [(n_runs, True), (0, True)]
+    assert "over the 2 invocation(s) that ran the queue" in (chapter / "table55" / "table.md").read_text()
+
+
+def test_a_stopped_invocation_is_on_record_too(tmp_path, monkeypatch):
+    """A queue stopped by a signal (here: KeyboardInterrupt from the runner) still records
+    its wall time, as not completed, so a chapter resumed over days reports its whole time."""
+    import khepera_learning.campaign as campaign
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign, "run_campaigns", stopped)
+    out = tmp_path / "ch5"
+    with pytest.raises(KeyboardInterrupt):
+        chapter_main(["--out", str(out), "--runs", "1", "--budget", str(BUDGET), "--comb", "gated"])
+    inv = json.loads((out / "invocations.json").read_text())
+    assert len(inv) == 1 and inv[0]["completed"] is False and inv[0]["runs_done"] == 0 and inv[0]["wall_s"] >= 0
 
 
 def test_another_comb_in_the_same_folder_is_refused(chapter):

@@ -23,6 +23,7 @@ OUT/schedule.json: each run's time and the workers' busy share over the invocati
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import pathlib
 import sys
@@ -161,24 +162,50 @@ def main(argv=None) -> int:
             only[i] = result
             save_champions(out / "cells" / names[c], cells[names[c]], only, args.seed)
 
-        sched = run_campaigns(
-            [camps[n] for n in names],
-            backend=args.backend,
-            cost=[expected_cost(cells[n]) for n in names],
-            part=[queue_part(n) for n in names],
-            on_run=saved,
-        )
+        before = finished_runs(camps.values())
+        started, completed = time.time(), False
+        try:
+            sched = run_campaigns(
+                [camps[n] for n in names],
+                backend=args.backend,
+                cost=[expected_cost(cells[n]) for n in names],
+                part=[queue_part(n) for n in names],
+                on_run=saved,
+            )
+            completed = True
+        finally:  # a stopped invocation's time counts too: the queue resumes in place
+            record_invocation(out, started, time.time() - started, finished_runs(camps.values()) - before, completed)
         results = dict(zip(names, sched.results))
         out.mkdir(parents=True, exist_ok=True)
         (out / "schedule.json").write_text(json.dumps(dict(sched.to_dict(), command_wall_s=time.time() - t0), indent=1))
     for name in names:  # and any a stopped invocation left unsaved
         save_champions(out / "cells" / name, cells[name], results[name], args.seed)
     results = {name: [r for r in res if r is not None] for name, res in results.items()}
-    write_tables(out, results, args, time.time() - t0)
+    write_tables(out, results, args, invocations(out))
     write_first_branch(out, results, args)
     print((out / "table55" / "table.md").read_text())
     print((out / "table55" / "first_branch.md").read_text())
     return 0
+
+
+def finished_runs(camps) -> int:
+    """Runs whose result file is written, over the campaigns."""
+    return sum(c.run_paths(i)[0].exists() for c in camps for i in range(c.n_runs))
+
+
+def invocations(out: pathlib.Path) -> list:
+    """OUT/invocations.json: one entry per invocation that ran the queue (started UTC, wall
+    seconds, runs it finished, whether it reached the end), so a chapter resumed over days
+    reports its whole wall time."""
+    path = out / "invocations.json"
+    return json.loads(path.read_text()) if path.exists() else []
+
+
+def record_invocation(out: pathlib.Path, started: float, wall_s: float, runs_done: int, completed: bool):
+    stamp = datetime.datetime.fromtimestamp(started, datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
+    entry = {"started_utc": stamp, "wall_s": round(wall_s, 1), "runs_done": runs_done, "completed": completed}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "invocations.json").write_text(json.dumps(invocations(out) + [entry], indent=1))
 
 
 FRESH_SEEDS = range(1000, 1100)  # combs no run trained, validated or tested on

@@ -297,6 +297,22 @@ def partial_note(runs, budget, full_runs=16, cells=None):
     return ("**Partial:** " + "; ".join(notes) + ".\n\n") if notes else ""
 
 
+def wall_text(elapsed) -> str:
+    """The wall time a table reports: a float is this invocation's seconds (a command that
+    ran from scratch in one go); a list is the invocations that ran a resumed queue
+    (ch5_chapter's invocations.json), summed and counted."""
+    if isinstance(elapsed, (int, float)):
+        return f"this invocation's wall time {elapsed:.0f} s (the campaign's only when it ran from scratch in one go)"
+    if not elapsed:
+        return "wall time not recorded"
+    total = sum(i["wall_s"] for i in elapsed)
+    runs = sum(i["runs_done"] for i in elapsed)
+    return (
+        f"wall time {total / 3600:.2f} h over the {len(elapsed)} invocation(s) that ran the queue "
+        f"({runs} runs; invocations.json)"
+    )
+
+
 def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
     lines = [
         "# Tables 5.5 and 5.6 — ESN (N = 100) vs NEAT on the open Tolman comb, K = 16",
@@ -339,8 +355,7 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
         "",
         "Time per run (s, mean over the cell's runs, each run on its own worker): "
         + ", ".join(f"{m.upper()}/F_{f[1]} {summarise(r)['wall_s_per_run']:.0f}" for (f, m), r in cells.items())
-        + f"; all runs together {total / 60:.1f} worker-minutes; this invocation's wall time {elapsed:.0f} s "
-        "(the campaign's only when it ran from scratch in one go).",
+        + f"; all runs together {total / 60:.1f} worker-minutes; {wall_text(elapsed)}.",
         "",
         "Command: `" + command_text(args) + "`",
         "",
@@ -493,7 +508,7 @@ def _study(argv, prog, values_name, values_default, make, title, thesis_note):
     return 0
 
 
-def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, elapsed: float):
+def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, elapsed):
     """table.md (and the plots) of a study: cells {label: results}; thesis_note(label) -> str."""
     lines = [
         f"# {title}",
@@ -515,7 +530,7 @@ def write_study(out: pathlib.Path, cells: dict, title: str, thesis_note, args, e
             f"| {s['median_champion_fitness']:.3g} → {s['median_fresh_fitness']:.3g} "
             f"| {s['wall_s_per_run']:.0f} | {thesis_note(label)} |"
         )
-    lines += ["", f"Wall time {elapsed:.0f} s. Command: `" + command_text(args) + "`", ""]
+    lines += ["", f"{wall_text(elapsed).capitalize()}. Command: `" + command_text(args) + "`", ""]
     out.mkdir(parents=True, exist_ok=True)  # the campaigns made it, unless no run was asked for
     (out / "table.md").write_text("\n".join(lines))
     if cells:
