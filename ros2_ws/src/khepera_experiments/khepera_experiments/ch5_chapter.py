@@ -17,7 +17,8 @@ reservoir), evolved by the same sep-CMA-ES with the same budget, in F_d and F_i 
 its F_d row is the baseline of the N and K studies too (it has no N, and one K keeps the
 chapter's cost down; say so in the tables).
 Outputs: OUT/table55/table.md, OUT/nstudy/table.md, OUT/kstudy/table.md (with plots), and
-OUT/schedule.json: each run's time and the workers' busy share over the invocation.
+OUT/schedule.json: each run's time and the workers' busy share over the invocation;
+OUT/invocations.json: every invocation that ran the queue (the tables sum their wall times).
 """
 
 from __future__ import annotations
