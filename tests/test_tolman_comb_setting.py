@@ -197,3 +197,26 @@ def test_a_task_that_left_its_preset_is_no_longer_named_after_it():
     assert TolmanTask().with_comb(GATED_COMB).comb == GATED_COMB
     assert TolmanTask(steps=300).comb.name == "custom"
     assert replace(TolmanTask().with_comb(GATED_COMB), contact="hold").comb.name == "custom"
+
+
+def test_ch5_eval_breaks_success_and_first_branch_down_by_d(capsys):
+    """--by-d BINS: the mazes in quantile bins of d, each maze in exactly one bin, with the
+    successes and first branches of its own mazes."""
+    combs = draw_combs(9, seed=3, geometry=GATED2_COMB.geometry)
+    order = np.argsort([c.d_m for c in combs])
+    first = np.zeros(9, dtype=int)
+    first[order[:3]], first[order[3:6]], first[order[6:]] = 3, 2, 1  # short d: branch 3; long d: branch 1
+    res = {"per_maze_success": list(first == 3), "per_maze_first_branch": list(first)}
+    rows = ch5_eval.by_distance(res, combs, 3)
+    assert [r["mazes"] for r in rows] == [3, 3, 3]
+    assert [r["successes"] for r in rows] == [3, 0, 0]
+    assert [(r["first_branch"]["1"], r["first_branch"]["2"], r["first_branch"]["3"]) for r in rows] == [
+        (0, 0, 3),
+        (0, 3, 0),
+        (3, 0, 0),
+    ]
+    assert rows[0]["d_m"][0] == pytest.approx(min(c.d_m for c in combs), abs=1e-3)
+    assert sum(r["mazes"] for r in ch5_eval.by_distance(res, combs, 4)) == 9
+    with pytest.raises(SystemExit) as e:
+        ch5_eval.main(["--controller", "x.npz", "--seeds", "0:3", "--by-d", "-1"])
+    assert e.value.code == 2 and "--by-d" in capsys.readouterr().err

@@ -99,8 +99,37 @@ def evaluate_file(
         "successes": int(r["successes"][0]),
         "steps_to_target": steps_summary(r["steps"][0]),
         "per_maze_steps": [int(v) for v in r["steps"][0]],
+        "per_maze_success": [bool(v) for v in r["success"][0]],
+        "per_maze_first_branch": [int(v) for v in r["first_branch"][0]],
         "first_branch": branch_counts(r["first_branch"][0]),
     }
+
+
+def by_distance(res: dict, combs, bins: int) -> list:
+    """Success and first branch in `bins` quantile bins of d (the distance to the first
+    opening): where a controller turns in moves with d if it keeps time, not if it counts
+    openings. Each bin: {"d_m": [lo, hi], "mazes", "successes", "first_branch"}."""
+    d = np.array([c.d_m for c in combs])
+    edges = np.quantile(d, np.linspace(0.0, 1.0, bins + 1))
+    which = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, bins - 1)  # each maze in one bin
+    succ, first = np.asarray(res["per_maze_success"]), np.asarray(res["per_maze_first_branch"])
+    return [
+        {
+            "d_m": [round(float(edges[i]), 3), round(float(edges[i + 1]), 3)],
+            "mazes": int((which == i).sum()),
+            "successes": int(succ[which == i].sum()),
+            "first_branch": branch_counts(first[which == i]),
+        }
+        for i in range(bins)
+    ]
+
+
+def _by_distance_lines(rows: list) -> str:
+    return "\n".join(
+        f"  d in [{r['d_m'][0]:.2f}, {r['d_m'][1]:.2f}] m: {r['mazes']} mazes, success {r['successes']}; "
+        + _branches_line(r["first_branch"])
+        for r in rows
+    )
 
 
 PLOT_STRETCH, PLOT_DEPTH_M = 3.0, 0.2  # y drawn 3x x; the branches' first 0.2 m shown
@@ -191,6 +220,14 @@ def main(argv=None) -> int:
         help="comb setting (geometry of --seeds' mazes, T, contact and success rules): thesis = legacy, "
         "gated, gated2, or a JSON file (khepera_common README). Default thesis",
     )
+    ap.add_argument(
+        "--by-d",
+        type=int,
+        default=0,
+        metavar="BINS",
+        help="also success and first branch in BINS quantile bins of d, the distance to the first opening "
+        "(a timer's choices move with d, a counter's do not)",
+    )
     ap.add_argument("--noise-seed", type=int, default=0)
     ap.add_argument("--profile", default="khepera_ii")
     ap.add_argument("--out", help="folder for result.json")
@@ -205,6 +242,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.plot < 0 or (args.plot and args.out is None):
         ap.error("--plot wants N >= 0 and --out")
+    if args.by_d < 0:
+        ap.error(f"--by-d wants BINS >= 0, got {args.by_d}")
     if args.steps is not None and args.steps < 1:
         ap.error(f"--steps must be >= 1, got {args.steps}")
     try:
@@ -233,6 +272,9 @@ def main(argv=None) -> int:
         return 2
     for res in results:
         print(_report(res))
+        if args.by_d:
+            res["by_d"] = by_distance(res, combs, args.by_d)
+            print(_by_distance_lines(res["by_d"]))
     doc = results[0]
     if len(results) > 1:
         total = {k: sum(r["first_branch"][k] for r in results) for k in results[0]["first_branch"]}
