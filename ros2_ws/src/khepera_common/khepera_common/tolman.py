@@ -24,6 +24,7 @@ import json
 import math
 import pathlib
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import yaml
@@ -347,7 +348,9 @@ def comb_setting_from_dict(d: dict, source: str = "comb setting") -> CombSetting
     if set(geo) - fields:
         raise ValueError(f"{source}: unknown geometry key(s) {', '.join(sorted(set(geo) - fields))}")
     try:
-        g = CombGeometry(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in geo.items()})
+        # JSON gives ranges as lists, the dataclass holds tuples; CombSetting.check() rejects bad values.
+        values: dict[str, Any] = {k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in geo.items()}
+        g = CombGeometry(**values)
         rest = {k: d[k] for k in ("name", "steps", "contact", "success") if k in d}
         return CombSetting(geometry=g, **rest).check()
     except (TypeError, ValueError) as exc:
