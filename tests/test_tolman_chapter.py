@@ -234,6 +234,13 @@ def test_the_first_branch_breakdown_covers_every_table55_cell(chapter):
     assert doc["best_ff_1000"]["mazes"] == doc["best_neat_1000"]["mazes"] == 1000
     assert "The best feed-forward champion (the memory-less control, ours)" in text and "The best NEAT champion" in text
     assert "on 1000 fresh combs" in text and str(chapter) not in text  # no absolute paths
+    import matplotlib.image
+
+    img = matplotlib.image.imread(chapter / "table55" / "first_branch.png")
+    # one bar per cell and per best champion; the target branch's red is drawn
+    assert img.shape[0] > 400 and img.shape[1] > 600
+    red = (img[..., 0] > 0.8) & (img[..., 1] < 0.25) & (img[..., 2] < 0.25)
+    assert red.sum() > 100
 
 
 def test_the_tables_print_the_command_as_a_ros2_run_line(chapter):

@@ -40,7 +40,9 @@ from .ch5_cli import (
     _checked,
     _common,
     cell_setting,
+    FIRST_BRANCH_KEYS,
     curves_png,
+    first_branch_png,
     run_fn,
     save_champions,
     success_png,
@@ -272,6 +274,22 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
         ]
     (out / "table55" / "first_branch.md").write_text("\n".join(lines) + "\n")
     (out / "table55" / "first_branch.json").write_text(json.dumps(doc, indent=1, default=str))
+    bars = {}
+    for _m, _f, name in table55_rows(args):
+        if name in doc:
+            fb = {k: sum(e["first_branch"][k] for e in doc[name]) for k in FIRST_BRANCH_KEYS}
+            eps = sum(sum(e["first_branch"].values()) for e in doc[name])
+            bars[f"{name}: {len(doc[name])} champions"] = (fb, sum(e["successes"] for e in doc[name]), eps)
+    for kind in best:
+        wide = doc[f"best_{kind}_1000"]
+        rel = pathlib.Path(wide["controller"]).relative_to(out / "cells")
+        bars[f"best {kind}: {rel.parts[0]} {rel.stem}"] = (wide["first_branch"], wide["successes"], len(BEST_SEEDS))
+    first_branch_png(
+        out / "table55" / "first_branch.png",
+        bars,
+        f"comb {comb.name}: each cell's champions on the same {len(FRESH_SEEDS)} fresh combs,\n"
+        f"the best champion of each method on {len(BEST_SEEDS)}",
+    )
 
 
 def write_tables(out: pathlib.Path, results: dict, args, elapsed: float):

@@ -282,6 +282,40 @@ def success_png(path, cells: dict, title: str):
     plt.close(fig)
 
 
+FIRST_BRANCH_KEYS = ("1", "2", "3", "4", "none", "out_the_end")
+
+
+def first_branch_png(path, bars: dict, title: str):
+    """Where controllers turned first: one stacked bar per label, the share of episodes whose
+    first branch was 1, 2, 3 (the target), 4, none within T, or out the open end, with the
+    successes written beside it. bars: label -> (first_branch counts by FIRST_BRANCH_KEYS,
+    successes, episodes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = ("#a6cee3", "#fdbf6f", "#d62728", "#b2df8a", "#bdbdbd", "#636363")
+    names = ("branch 1", "branch 2", "branch 3 (target)", "branch 4", "none", "out the end")
+    labels = list(bars)[::-1]  # first label on top
+    fig, ax = plt.subplots(figsize=(9.0, 0.45 * len(labels) + 1.9))
+    left = np.zeros(len(labels))
+    for key, colour, name in zip(FIRST_BRANCH_KEYS, colours, names):
+        share = np.array([bars[lab][0][key] / bars[lab][2] for lab in labels])
+        ax.barh(labels, share, left=left, color=colour, label=name)
+        left += share
+    for i, lab in enumerate(labels):
+        _, succ, n = bars[lab]
+        ax.text(1.01, i, f"{succ}/{n}", va="center", fontsize=8)
+    ax.set_xlim(0, 1.12)
+    ax.set_xlabel("share of episodes by the first branch entered; successes at the right")
+    ax.set_title(title, fontsize=9, pad=26)
+    ax.legend(fontsize=7, ncol=6, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def partial_note(runs, budget, full_runs=16, cells=None):
     notes = []
     if cells:
