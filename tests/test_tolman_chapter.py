@@ -132,6 +132,8 @@ def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
         )
         == 0
     )
+    # the tables name the command that computes their runs, not the rewrite
+    assert "--report-only" not in (chapter / "table55" / "table.md").read_text()
     assert (
         chapter_main(
             [

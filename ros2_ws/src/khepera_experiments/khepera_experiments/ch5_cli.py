@@ -399,13 +399,15 @@ def write_table55(out: pathlib.Path, cells: dict, args, elapsed):
 
 def command_text(args) -> str:
     """The invocation as a `ros2 run` line (args.prog: the entry point's name), not the
-    machine's install path of the script."""
+    machine's install path of the script; without --report-only, which rewrites the tables
+    but made none of their runs: the line is the one that computes (or resumes) them."""
     import shlex
 
     prog = getattr(args, "prog", None)
     if not prog:
         return " ".join(sys.argv)
-    return f"ros2 run khepera_experiments {prog} " + shlex.join(getattr(args, "argv", sys.argv[1:]))
+    argv = [a for a in getattr(args, "argv", sys.argv[1:]) if a != "--report-only"]
+    return f"ros2 run khepera_experiments {prog} " + shlex.join(argv)
 
 
 def _common(ap):
