@@ -179,40 +179,24 @@ def run_nets(g, U, slot_ptr, in_slot, out_slot, eval_ptr, eval_slot, eval_bias, 
     b = np.zeros(n)
     Y = np.zeros((U.shape[0], 2))
     for t in range(U.shape[0]):
-        if t % 2 == 0:
-            Y[t, 0], Y[t, 1] = net_step(
-                g,
-                U[t],
-                a,
-                b,
-                slot_ptr,
-                in_slot,
-                out_slot,
-                eval_ptr,
-                eval_slot,
-                eval_bias,
-                eval_resp,
-                link_ptr,
-                link_src,
-                link_w,
-            )
-        else:
-            Y[t, 0], Y[t, 1] = net_step(
-                g,
-                U[t],
-                b,
-                a,
-                slot_ptr,
-                in_slot,
-                out_slot,
-                eval_ptr,
-                eval_slot,
-                eval_bias,
-                eval_resp,
-                link_ptr,
-                link_src,
-                link_w,
-            )
+        # RecurrentNetwork's two value buffers, swapped each step: reads one, writes the other
+        Y[t, 0], Y[t, 1] = net_step(
+            g,
+            U[t],
+            a,
+            b,
+            slot_ptr,
+            in_slot,
+            out_slot,
+            eval_ptr,
+            eval_slot,
+            eval_bias,
+            eval_resp,
+            link_ptr,
+            link_src,
+            link_w,
+        )
+        a, b = b, a
     return Y
 
 
@@ -298,40 +282,24 @@ def neat_episodes(
         for t in range(n_steps):
             for k in range(n_in):
                 u[k] = prox[0, k] * in_scale
-            if t % 2 == 0:
-                y0, y1 = net_step(
-                    g,
-                    u,
-                    va,
-                    vb,
-                    slot_ptr,
-                    in_slot,
-                    out_slot,
-                    eval_ptr,
-                    eval_slot,
-                    eval_bias,
-                    eval_resp,
-                    link_ptr,
-                    link_src,
-                    link_w,
-                )
-            else:
-                y0, y1 = net_step(
-                    g,
-                    u,
-                    vb,
-                    va,
-                    slot_ptr,
-                    in_slot,
-                    out_slot,
-                    eval_ptr,
-                    eval_slot,
-                    eval_bias,
-                    eval_resp,
-                    link_ptr,
-                    link_src,
-                    link_w,
-                )
+            # RecurrentNetwork's two value buffers, swapped each step: reads one, writes the other
+            y0, y1 = net_step(
+                g,
+                u,
+                va,
+                vb,
+                slot_ptr,
+                in_slot,
+                out_slot,
+                eval_ptr,
+                eval_slot,
+                eval_bias,
+                eval_resp,
+                link_ptr,
+                link_src,
+                link_w,
+            )
+            va, vb = vb, va
             cmd_l, cmd_r = K.quantise(out_scale * y0, mode), K.quantise(out_scale * y1, mode)
             contact = K.step(
                 0,
