@@ -34,13 +34,13 @@ import numpy as np
 
 from khepera_learning.campaign import Campaign
 from .outputs import one_line_errors
+from .tolman_task import FIRST_BRANCH_KEYS
 from .ch5_cli import (
     THESIS_K,
     THESIS_N,
     _checked,
     _common,
     cell_setting,
-    FIRST_BRANCH_KEYS,
     curves_png,
     first_branch_png,
     run_fn,
@@ -226,17 +226,19 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
     comb = args.comb_setting
     fresh = mazes_from_seeds(FRESH_SEEDS, comb.geometry)
     rows, doc, best = [], {"comb": comb.name, "fresh_seeds": [FRESH_SEEDS.start, FRESH_SEEDS.stop]}, {}
+    bars = {}  # first_branch.png: label -> (first-branch counts, successes, episodes)
     for m, f, name in table55_rows(args):
         files = sorted((out / "cells" / name / "controllers").glob("run_*.npz"))
         if not files:
             continue
         evals = [evaluate_file(p, fresh, comb=comb) for p in files]
         doc[name] = evals
-        fb = {k: sum(e["first_branch"][k] for e in evals) for k in ("1", "2", "3", "4", "none", "out_the_end")}
+        fb = {k: sum(e["first_branch"][k] for e in evals) for k in FIRST_BRANCH_KEYS}
         succ = sorted((e["successes"] for e in evals), reverse=True)
+        bars[f"{name}: {len(evals)} champions"] = (fb, sum(succ), sum(e["mazes"] for e in evals))
         rows.append(
             f"| {m.upper()} / F_{f[1]} | {', '.join(map(str, succ))} | {float(np.median(succ)):g} | "
-            + " | ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))
+            + " | ".join(str(fb[k]) for k in FIRST_BRANCH_KEYS)
             + " |"
         )
         kind = m  # esn, neat, ff, and the leaky ESN (ours) apart
@@ -259,6 +261,7 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
         wide = evaluate_file(top["controller"], mazes_from_seeds(BEST_SEEDS, comb.geometry), comb=comb)
         doc[f"best_{kind}_1000"] = wide
         rel = pathlib.Path(wide["controller"]).relative_to(out)
+        bars[f"best {kind}: {rel.parts[1]} {rel.stem}"] = (wide["first_branch"], wide["successes"], wide["mazes"])
         what = {
             "esn": "The best ESN champion",
             "neat": "The best NEAT champion",
@@ -269,21 +272,11 @@ def write_first_branch(out: pathlib.Path, results: dict, args):
             f"{what} (`{rel}`, {top['successes']}/100 above) on {len(BEST_SEEDS)} fresh "
             f"combs (seeds {BEST_SEEDS.start}–{BEST_SEEDS.stop - 1}): **{wide['successes']}/"
             f"{len(BEST_SEEDS)}**; first branch "
-            + ", ".join(f"{k} {wide['first_branch'][k]}" for k in ("1", "2", "3", "4", "none", "out_the_end"))
+            + ", ".join(f"{k} {wide['first_branch'][k]}" for k in FIRST_BRANCH_KEYS)
             + ".",
         ]
     (out / "table55" / "first_branch.md").write_text("\n".join(lines) + "\n")
     (out / "table55" / "first_branch.json").write_text(json.dumps(doc, indent=1, default=str))
-    bars = {}
-    for _m, _f, name in table55_rows(args):
-        if name in doc:
-            fb = {k: sum(e["first_branch"][k] for e in doc[name]) for k in FIRST_BRANCH_KEYS}
-            eps = sum(sum(e["first_branch"].values()) for e in doc[name])
-            bars[f"{name}: {len(doc[name])} champions"] = (fb, sum(e["successes"] for e in doc[name]), eps)
-    for kind in best:
-        wide = doc[f"best_{kind}_1000"]
-        rel = pathlib.Path(wide["controller"]).relative_to(out / "cells")
-        bars[f"best {kind}: {rel.parts[0]} {rel.stem}"] = (wide["first_branch"], wide["successes"], len(BEST_SEEDS))
     first_branch_png(
         out / "table55" / "first_branch.png",
         bars,

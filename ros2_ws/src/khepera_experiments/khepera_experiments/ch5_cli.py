@@ -32,6 +32,7 @@ from khepera_learning.campaign import Campaign
 from .outputs import check_out_file, check_out_folder, one_line_errors
 from .tolman_task import (
     BUDGET_EPOCHS,
+    FIRST_BRANCH_KEYS,
     ESNSetting,
     NEATSetting,
     TolmanTask,
@@ -280,9 +281,6 @@ def success_png(path, cells: dict, title: str):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-FIRST_BRANCH_KEYS = ("1", "2", "3", "4", "none", "out_the_end")
 
 
 def first_branch_png(path, bars: dict, title: str):

@@ -34,7 +34,7 @@ from khepera_common.tolman import THESIS_COMB, CombSetting, draw_combs, load_com
 from khepera_common.world import WorldError
 from .outputs import OutputError, check_not_inputs, check_out_folder
 from .tolman_models import load_controller
-from .tolman_task import OUT_THE_END, STEPS, TolmanTask, semantic
+from .tolman_task import FIRST_BRANCH_KEYS, OUT_THE_END, STEPS, TolmanTask, semantic
 
 
 def seed_range(text: str) -> range:
@@ -173,7 +173,7 @@ def branch_counts(first) -> dict:
     """{"1".."4" (more if the comb has more), "none", "out_the_end": mazes} from
     first_branch codes."""
     names = {0: "none", OUT_THE_END: "out_the_end"}
-    counts = dict.fromkeys(["1", "2", "3", "4", "none", "out_the_end"], 0)
+    counts = dict.fromkeys(FIRST_BRANCH_KEYS, 0)
     for v in np.asarray(first).tolist():
         key = names.get(v, str(v))
         counts[key] = counts.get(key, 0) + 1

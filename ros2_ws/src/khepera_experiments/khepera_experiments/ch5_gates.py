@@ -45,7 +45,15 @@ from khepera_batch.runner import rollout
 from khepera_common.tolman import CombSetting, draw_combs, load_comb_setting
 from .outputs import check_out_folder, one_line_errors
 from .tolman_rules import Rule, RulePolicy
-from .tolman_task import BUDGET_EPOCHS, ESNSetting, TolmanTask, evolve_esn, held_after_end, outcomes
+from .tolman_task import (
+    BUDGET_EPOCHS,
+    FIRST_BRANCH_KEYS,
+    ESNSetting,
+    TolmanTask,
+    evolve_esn,
+    held_after_end,
+    outcomes,
+)
 
 BOUND_PERCENT = 40.0
 RULE_GATES = ("distance", "clock", "reactive", "count")
@@ -229,7 +237,7 @@ def table(comb, gates, v, args, command: list, wall_s: list) -> str:
         else:
             best = int(np.argmax(d["fresh"]))
             who, fb = d["rules"][best], d["first_branch_fresh"]
-        fbt = ", ".join(str(fb[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))
+        fbt = ", ".join(str(fb[k]) for k in FIRST_BRANCH_KEYS)
         lines.append(
             f"| {GATE_TITLES[gate]} | {max(d['test'])}/{args.test_combs} | {max(d['fresh'])}/"
             f"{args.fresh_combs} | {who} | {fbt} | {'yes' if ok else '**no**'} | {d['wall_s']:.0f} |"

@@ -42,7 +42,7 @@ from .ch5_eval import branch_counts
 from .ch5_cli import add_comb_argument, comb_arg, command_text
 from .ch5_memory import ridge_fit, state_step
 from .tolman_rules import Rule, RulePolicy
-from .tolman_task import IN_SCALE, OUT_SCALE, TolmanTask, semantic
+from .tolman_task import FIRST_BRANCH_KEYS, IN_SCALE, OUT_SCALE, TolmanTask, semantic
 
 RIDGES = (1e-4, 1e-2, 1.0, 1e2)
 TARGET_CLIP = 0.95  # |command| / out_scale fitted at most: atanh(1) is infinite
@@ -193,7 +193,7 @@ def measure(comb, n_train: int, n_test: int, seed: int, reservoirs: int, rounds:
 
 def table(res: dict, comb, args, wall_s: float) -> str:
     g = comb.geometry
-    fb = lambda b: ", ".join(str(b[k]) for k in ("1", "2", "3", "4", "none", "out_the_end"))  # noqa: E731
+    fb = lambda b: ", ".join(str(b[k]) for k in FIRST_BRANCH_KEYS)  # noqa: E731
     lines = [
         "# Can an ESN readout count? The counter imitated, then run in closed loop",
         "",

@@ -197,6 +197,8 @@ def outcomes(traj, combs, success_rule: str) -> dict:
 
 
 OUT_THE_END = -1  # first_branch's code for leaving by the corridor's open end
+# The keys of a first-branch breakdown (ch5_eval.branch_counts), in the tables' column order.
+FIRST_BRANCH_KEYS = ("1", "2", "3", "4", "none", "out_the_end")
 
 
 def first_branch(xy, combs) -> np.ndarray:
