@@ -13,28 +13,16 @@ from khepera_experiments.ch5_cli import main_table55
 RUNS, BUDGET = 1, 320  # one generation of 19 genomes x 16 epochs: a smoke-sized chapter
 
 
+def run_chapter(out, *extra):
+    """ch5_chapter on the smoke-sized gated chapter with the leaky cell, in this process."""
+    args = ["--out", str(out), "--runs", str(RUNS), "--budget", str(BUDGET), "--comb", "gated", "--leak", "0.2"]
+    return chapter_main([*args, *extra])
+
+
 @pytest.fixture(scope="module")
 def chapter(tmp_path_factory):
     out = tmp_path_factory.mktemp("chapter") / "ch5"
-    assert (
-        chapter_main(
-            [
-                "--out",
-                str(out),
-                "--runs",
-                str(RUNS),
-                "--budget",
-                str(BUDGET),
-                "--comb",
-                "gated",
-                "--backend",
-                "local:2",
-                "--leak",
-                "0.2",
-            ]
-        )
-        == 0
-    )
+    assert run_chapter(out, "--backend", "local:2") == 0
     return out
 
 
@@ -114,45 +102,10 @@ def test_report_only_rewrites_the_tables_and_resume_computes_nothing(chapter):
     before = (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns
     champion = chapter / "cells" / "neat-fi" / "controllers" / "run_000.npz"
     champion.unlink()  # as a queue stopped between a run's file and its champion leaves it
-    assert (
-        chapter_main(
-            [
-                "--out",
-                str(chapter),
-                "--runs",
-                str(RUNS),
-                "--budget",
-                str(BUDGET),
-                "--comb",
-                "gated",
-                "--report-only",
-                "--leak",
-                "0.2",
-            ]
-        )
-        == 0
-    )
+    assert run_chapter(chapter, "--report-only") == 0
     # the tables name the command that computes their runs, not the rewrite
     assert "--report-only" not in (chapter / "table55" / "table.md").read_text()
-    assert (
-        chapter_main(
-            [
-                "--out",
-                str(chapter),
-                "--runs",
-                str(RUNS),
-                "--budget",
-                str(BUDGET),
-                "--comb",
-                "gated",
-                "--backend",
-                "local:1",
-                "--leak",
-                "0.2",
-            ]
-        )
-        == 0
-    )
+    assert run_chapter(chapter, "--backend", "local:1") == 0
     assert (chapter / "cells" / "esn-fd" / "runs" / "run_000.json").stat().st_mtime_ns == before
     assert champion.exists()
     assert json.loads((chapter / "schedule.json").read_text())["runs"] == []
