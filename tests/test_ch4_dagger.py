@@ -12,23 +12,29 @@ from lbd_training.dataset import load_demonstrations
 from lbd_training.scripted_teacher import TEACHER_SCALE_INDEX, key_wheels
 
 
+# the tiny chapter-4 part both tests run before their ball rounds: 2 demonstrations, one run of each
+TINY_ROUND = [
+    "--demos",
+    "2",
+    "--demo-steps",
+    "20",
+    "--runs",
+    "1",
+    "--steps",
+    "20",
+    "--eval-runs",
+    "1",
+    "--repetitions",
+    "1",
+]
+
+
 def test_a_tiny_ball_round_reports_both_rounds_and_keeps_only_the_teachers_overrides(tmp_path):
     out = tmp_path / "dagger"
     args = [
         "--out",
         str(out),
-        "--demos",
-        "2",
-        "--demo-steps",
-        "20",
-        "--runs",
-        "1",
-        "--steps",
-        "20",
-        "--eval-runs",
-        "1",
-        "--repetitions",
-        "1",
+        *TINY_ROUND,
         "--ball-demos",
         "1",
         "--ball-reps",
@@ -127,18 +133,7 @@ def test_dagger_runs_where_the_teacher_never_differs_still_add_their_labels(tmp_
     args = [
         "--out",
         str(out),
-        "--demos",
-        "2",
-        "--demo-steps",
-        "20",
-        "--runs",
-        "1",
-        "--steps",
-        "20",
-        "--eval-runs",
-        "1",
-        "--repetitions",
-        "1",
+        *TINY_ROUND,
         "--ball-demos",
         "3",
         "--ball-reps",
