@@ -15,6 +15,7 @@ import threading
 from typing import Callable
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -221,6 +222,24 @@ def spin_until_stopped(node: Node, executor, stop: StopOnSignal):
         executor.remove_node(node)
 
 
+# At exit, how long each publisher may wait for its matched subscribers to acknowledge what
+# it sent: a node stopped by a signal right after publishing (a callback's answer, on_exit's
+# last message) otherwise destroys its writer before the message is delivered, and under
+# load the subscriber never gets it.
+EXIT_ACK_TIMEOUT_S = 0.5
+
+
+def wait_acked(publishers, timeout_s: float) -> None:
+    """Wait until every matched reliable subscriber of each publisher has acknowledged its
+    messages, at most timeout_s per publisher (best-effort ones return at once); a context
+    already shut down ends the wait."""
+    for pub in publishers:
+        try:
+            pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+        except Exception:  # rclpy's errors once the context is gone: nothing more to deliver
+            return
+
+
 def run_node(
     factory: Callable[[], Node],
     label: str,
@@ -232,7 +251,8 @@ def run_node(
 ) -> int:
     """Construct the node with factory(), spin it, and clean up; returns the exit code.
 
-    on_exit(node) runs before destroy_node (e.g. a recorder closing its bag). Exceptions
+    on_exit(node) runs before destroy_node (e.g. a recorder closing its bag); then each
+    publisher waits (EXIT_ACK_TIMEOUT_S) for its messages to be acknowledged. Exceptions
     of config_errors raised while constructing are reported as configuration errors.
     `--help` (before any --ros-args) prints the module docstring, the parameter table
     (default, description) and `topics` (lines) and exits 0 without starting the node.
@@ -284,6 +304,7 @@ def run_node(
         if node is not None:
             if on_exit is not None:
                 on_exit(node)
+            wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

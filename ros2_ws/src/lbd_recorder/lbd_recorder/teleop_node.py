@@ -22,10 +22,10 @@ import time
 import tty
 
 import rclpy
-from rclpy.duration import Duration
 from geometry_msgs.msg import Twist
 from khepera_common import ros_msgs as rm
 from khepera_common.model import DEFAULT_MODEL
+from khepera_common.node_main import wait_acked
 from khepera_common.node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range
 from khepera_msgs.msg import WheelSpeeds
 from rclpy.node import Node
@@ -223,12 +223,8 @@ class TeleopNode(Node):
             self.publish(0, 0)
         self.last_cmd = (0, 0)
         # reliable publishers: wait (briefly) until every matched subscriber has the zero
-        for pub in (self.pub_teacher, self.pub_wheels, self.pub_twist):
-            if pub is not None:
-                try:
-                    pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT_S))
-                except Exception:  # a context already gone: nothing more to do
-                    pass
+        pubs = [p for p in (self.pub_teacher, self.pub_wheels, self.pub_twist) if p is not None]
+        wait_acked(pubs, STOP_ACK_TIMEOUT_S)
 
 
 class Terminal:
