@@ -27,14 +27,10 @@ import math
 
 import cma
 import numpy as np
-from threadpoolctl import threadpool_limits
+
+from .blas import blas_limit
 
 TIES = ("numpy", "stable")
-# pycma's linear algebra (eigendecomposition, covariance update) runs on one BLAS thread:
-# OpenBLAS's result for the 90-weight nets of Table 3.1 changed with its thread count (a
-# champion rerun in-process, two threads, parted from the same run in a one-thread campaign
-# worker), so a run would depend on the backend that computes it.
-BLAS_THREADS = 1
 STAT_KEYS = ("generation", "evaluations", "best", "q1", "median", "q3", "worst", "mean", "sd", "best_so_far", "sigma")
 
 
@@ -92,7 +88,7 @@ class ES:
                 None if hi is None else (np.asarray(hi, dtype=float).tolist() if np.ndim(hi) else float(hi)),
             ]
         opts.update(options or {})
-        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        with blas_limit():
             self.es = cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
         self.diagonal = bool(diagonal)
         self.max_evals = max_evals
@@ -104,7 +100,7 @@ class ES:
 
     # ---- ask / tell ---------------------------------------------------------------------
     def ask(self) -> np.ndarray:
-        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        with blas_limit():
             self._asked = self.es.ask()
         return np.array(self._asked)
 
@@ -120,7 +116,7 @@ class ES:
             )
         if np.isnan(f).any():
             raise ValueError("fitness values must not be NaN")
-        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        with blas_limit():
             self._tell(X, f)
         self._asked = None
         q1, med, q3 = np.percentile(f, [25, 50, 75])

@@ -26,11 +26,12 @@ state it never saw in training (a zero state gave a one-step jolt such as (-16, 
 
 from __future__ import annotations
 
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+
+from .blas import blas_limit
 
 # atanh targets: |y| is clipped to this before atanh, so that targets of exactly +-1 (a
 # saturated command) give a finite regression target (atanh(0.999) = 3.8). Thesis silent.
@@ -38,12 +39,6 @@ ATANH_CLIP = 0.999
 # run_states steps W x as a sparse product when at most this share of W is non-zero.
 SPARSE_FRACTION = 0.3
 ENGINES = ("auto", "numpy", "numba", "scipy")
-# BLAS threads for the readout fit and the reservoir run (threadpoolctl, when installed; None
-# leaves BLAS as it is). One: on this 2-core machine shared with other work, OpenBLAS's two
-# threads made the fit's Z^T Z 12x slower at N = 100 and 1.6x at N = 1000 than one thread
-# (their spin-waits compete with every other process), and campaign workers running fits in
-# parallel would oversubscribe the cores anyway.
-BLAS_THREADS = 1
 # Ridge penalties: "free" leaves the bias out of the penalty (ReservoirPy's Ridge, which
 # centres the data; scikit-learn's Ridge too): shrinking the bias would pull every output
 # toward 0 instead of toward its mean. "penalised" adds ridge * I to every coefficient.
@@ -56,17 +51,6 @@ CV_FOLDS = 5  # contiguous time blocks of select_ridge's cross-validation
 # Steps a controller's reservoir holds its first input before the first command (0.8 ** 100
 # = 2e-10: at the thesis' damping the zero start is forgotten to rounding).
 WARMUP_STEPS = 100
-
-
-def blas_limit():
-    """A context manager holding BLAS to BLAS_THREADS threads (a no-op without threadpoolctl)."""
-    if BLAS_THREADS is None:
-        return nullcontext()
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return nullcontext()
-    return threadpool_limits(limits=BLAS_THREADS, user_api="blas")
 
 
 @dataclass(frozen=True, eq=False)
