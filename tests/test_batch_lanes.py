@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from numba import njit
 
-from khepera_batch import ESN, Reservoir, TolmanFd, run_episodes
+from khepera_batch import ESN, Reservoir, TolmanFd, WorldSet, run_episodes
 from khepera_batch import episodes as E
 from khepera_batch.lanes import LANES, csr_rows, dense_row
+from khepera_common.tolman import COMB_PRESETS, comb_arrays, draw_combs
 from khepera_common.world import load_world
 
 
@@ -94,6 +95,43 @@ def test_vector_and_per_lane_esn_paths_give_the_same_episodes(readout_inputs):
         np.testing.assert_array_equal(getattr(a.stats, f), getattr(b.stats, f), err_msg=f)
     np.testing.assert_array_equal(a.per_epoch.reshape(-1), b.per_epoch.reshape(-1))
     assert np.ptp(a.stats.final_pose[:, 0]) > 0.01  # the robots went different ways
+
+
+def test_refilled_lanes_give_each_episode_its_numbers_alone():
+    """Episodes that end at their first contact, at different steps: a lane whose episode
+    ends takes the slot's next one (its reservoir state cleared), so a group holds
+    several genomes at once. Every episode must come out as when it runs alone (one
+    episode a call, nothing to refill), whatever the thread count (which sizes the slots)."""
+    import numba
+
+    combs = COMB_PRESETS["gated2"]
+    worlds, x, z, _ = comb_arrays(draw_combs(5, seed=3, geometry=combs.geometry))
+    ws = WorldSet(worlds)
+    res = Reservoir.random(24, density=0.2, spectral_radius=0.9, seed=4)
+    G, K, T = 7, 5, 150  # 35 episodes: groups straddle genomes, slots have unequal work
+    esn = ESN(res, leak=0.5, out_scale=20.0)  # leaky: a state not cleared at a refill would carry over
+    genomes = np.random.default_rng(8).normal(0, 0.5, (G, esn.n_weights))
+    seeds = np.arange(G * K).reshape(G, K) + 11
+    kw = dict(steps=T, fitness=TolmanFd(z, x), terminate_on_contact=True)
+    threads = numba.get_num_threads()
+    try:
+        together = []
+        for n in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(n)
+            together.append(run_episodes(ws, esn, genomes, epochs=K, world_index=np.arange(K), seeds=seeds, **kw))
+    finally:
+        numba.set_num_threads(threads)
+    alone = [
+        run_episodes(ws, esn, genomes[g : g + 1], epochs=1, world_index=[k], seeds=seeds[g : g + 1, k : k + 1], **kw)
+        for g in range(G)
+        for k in range(K)
+    ]
+    steps = together[0].stats.steps_run
+    assert len(set(steps.tolist())) > 5 and steps.min() < T  # episodes do end apart
+    for res_ in together:
+        for f in ("final_pose", "min_distance_m", "first_contact_step", "n_contacts", "steps_run"):
+            want = np.concatenate([getattr(a.stats, f) for a in alone])
+            np.testing.assert_array_equal(getattr(res_.stats, f), want, err_msg=f)
 
 
 @njit(cache=True)

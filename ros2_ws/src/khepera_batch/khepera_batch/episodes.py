@@ -418,35 +418,93 @@ def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
 
 @njit(**K.HOT)
 def controller_outputs(
-    fam, b0, nl, alive, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n, leak, S, u, hbuf, P, R, Y
+    fam, ep, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n, leak, S, u, hbuf, P, R, Y
 ):
-    """Y[:, lane] = the two outputs of that lane's controller on its inputs S[k * LANES + lane]."""
+    """Y[:, lane] = the two outputs of the controller of the episode in that lane (ep[lane];
+    -1: an idle lane, left out) on its inputs S[k * LANES + lane]."""
     n_in = u.shape[0]
     if fam == FAM_FFNN:
-        for lane in range(nl):
-            if alive[lane]:
+        for lane in range(LANES):
+            if ep[lane] >= 0:
                 for k in range(n_in):
                     u[k] = S[k * LANES + lane]
-                Y[0, lane], Y[1, lane] = ffnn_forward(ffw[gen_of[b0 + lane]], hidden, u, hbuf)
+                Y[0, lane], Y[1, lane] = ffnn_forward(ffw[gen_of[ep[lane]]], hidden, u, hbuf)
         return
-    g0 = gen_of[b0]
-    r0 = res_of[g0]
-    one_res, one_genome = True, True
-    for lane in range(nl):
-        one_res = one_res and res_of[gen_of[b0 + lane]] == r0
-        one_genome = one_genome and gen_of[b0 + lane] == g0
+    r0, one_res = -1, True
+    for lane in range(LANES):
+        if ep[lane] >= 0:
+            r = res_of[gen_of[ep[lane]]]
+            r0 = r if r0 < 0 else r0
+            one_res = one_res and r == r0
     if one_res:
-        esn_lanes(r0, n, ptr, idx, val, S, P, leak)
+        esn_lanes(r0, n, ptr, idx, val, S, P, leak)  # idle lanes too: their numbers are unused
     else:
-        for lane in range(nl):
-            esn_lane(res_of[gen_of[b0 + lane]], lane, n, ptr, idx, val, S, P, leak)
-    if one_genome:
-        esn_readout_lanes(ro, g0, readout_inputs, n_in, n, S, R)
-        for lane in range(nl):
-            Y[0, lane], Y[1, lane] = R[lane], R[LANES + lane]
-    else:
-        for lane in range(nl):
-            Y[0, lane], Y[1, lane] = esn_readout(ro, gen_of[b0 + lane], readout_inputs, n_in, n, S, lane)
+        for lane in range(LANES):
+            if ep[lane] >= 0:
+                esn_lane(res_of[gen_of[ep[lane]]], lane, n, ptr, idx, val, S, P, leak)
+    # One vector readout per genome among the lanes (a refilled group holds the last
+    # episodes of one genome beside the first of the next), each lane taking its own.
+    for lane in range(LANES):
+        if ep[lane] < 0:
+            continue
+        g = gen_of[ep[lane]]
+        seen = False
+        for l2 in range(lane):
+            seen = seen or (ep[l2] >= 0 and gen_of[ep[l2]] == g)
+        if seen:
+            continue
+        esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R)
+        for l2 in range(lane, LANES):
+            if ep[l2] >= 0 and gen_of[ep[l2]] == g:
+                Y[0, l2], Y[1, l2] = R[l2], R[LANES + l2]
+
+
+# Slots per thread: a group refills its lanes from its slot's episodes (run_episodes).
+# Few large slots leave lanes idle less often (only at a slot's end); more share unequal
+# episodes better between threads (numba's prange hands each thread an equal run of
+# slots). Which slot an episode is in changes none of its numbers.
+SLOTS_PER_THREAD = 4
+
+
+@njit(**K.HOT)
+def start_lane(
+    lane, e, e_end, n_steps, world_of, start, zi, geo, mc, irg, lp, clear, enc, exe, prox, dist, S, n_res,
+    ep, tl, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts, cover_r, steps_run, pose,
+    traj, record,
+):  # fmt: skip
+    """Put episode e (the slot's next, e < e_end) in `lane`: the robot at its start pose,
+    sensed once (row zi[e, 0]), its counters and reservoir state at zero; an episode of
+    T = 0 steps ends there and the next is taken. ep[lane] = -1 when the slot has no more.
+    Returns the slot's next episode."""
+    n_in = prox.shape[1]
+    while e < e_end:
+        b = e
+        e += 1
+        w = world_of[b]
+        for j in range(3):  # element loops: a slice copy would need numba's runtime (HOT has none)
+            lp[lane, j] = start[b, j]
+        for j in range(2):
+            enc[lane, j] = 0.0
+            exe[lane, j] = 0.0
+        clear[lane] = K.clearance(lp[lane, 0], lp[lane, 1], w, geo, mc[K.MC_RADIUS])
+        K.sense(lane, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
+        accumulate(
+            b, w, 0, lp[lane, 0], lp[lane, 1], False, bounds, ni, nj, explored, targets, min_d, first_contact,
+            n_contacts, cover_r,
+        )  # fmt: skip
+        if record:
+            for j in range(3):
+                traj[b, 0, j] = lp[lane, j]
+        for i in range(n_res):
+            S[(n_in + i) * LANES + lane] = 0.0
+        if n_steps > 0:
+            ep[lane], tl[lane] = b, 0
+            return e
+        steps_run[b] = 0
+        for j in range(3):
+            pose[b, j] = lp[lane, j]
+    ep[lane] = -1
+    return e
 
 
 @njit(cache=True, parallel=True)
@@ -488,9 +546,13 @@ def run_episodes(
     steps_run,
     traj,
     record,
+    n_threads,
 ):
     """Whole episodes of T = n_steps steps, robot b driven by genome gen_of[b]; a thread
-    steps LANES robots together (one group), each robot exactly as alone.
+    steps LANES robots together (one group), each robot exactly as alone. A group takes
+    its episodes from a slot of consecutive ones (SLOTS_PER_THREAD) and refills a lane
+    with the slot's next episode as soon as the lane's episode ends, so the lanes stay
+    busy when episodes end at different steps (their first contact).
 
     Inputs, in the order runner.ChunkArgs names them (B episodes of this chunk):
     world_of (B,) world of each episode; start (B, 3) start poses; zw, zk, zi the
@@ -510,127 +572,73 @@ def run_episodes(
     first_contact (B,) (step, -1 none), n_contacts, steps_run (steps executed; fewer than
     T when terminate ends the episode at the first contact, thesis §3.3.4), traj
     (B, T + 1, 3) poses when record.
+    n_threads: the threads the call runs on (numba.get_num_threads()); it sizes the slots
+    (SLOTS_PER_THREAD) and changes no number.
     """
     n_in = irg[0].shape[0]
     mode, cover_r = mc[K.MC_COMMAND_MODE], mc[K.MC_COVER_R]
     n_groups = (pose.shape[0] + LANES - 1) // LANES
-    for grp in prange(n_groups):
-        b0 = grp * LANES
-        nl = min(LANES, pose.shape[0] - b0)
+    per_slot = LANES * max(1, -(-n_groups // (SLOTS_PER_THREAD * n_threads)))
+    n_slots = (pose.shape[0] + per_slot - 1) // per_slot
+    for slot in prange(n_slots):
+        e_next = slot * per_slot
+        e_end = min(e_next + per_slot, pose.shape[0])
         lp = np.zeros((LANES, 3))
         clear = np.zeros(LANES)
         enc = np.zeros((LANES, 2))
         exe = np.zeros((LANES, 2))
         prox = np.zeros((LANES, n_in))
         dist = np.zeros((LANES, n_in))
-        alive = np.zeros(LANES, dtype=np.bool_)
-        done = np.zeros(LANES, dtype=np.int64)
+        ep = np.full(LANES, -1, dtype=np.int64)  # episode in each lane (-1: idle)
+        tl = np.zeros(LANES, dtype=np.int64)  # steps that episode has run
         S = np.zeros((n_in + n_res) * LANES)  # [u, x], lane-major (esn_lanes)
         R = np.zeros(2 * LANES)
         Y = np.zeros((2, LANES))
         P = np.zeros(n_res * LANES)
         u = np.zeros(n_in)
         hbuf = np.zeros(max(hidden, 1))
-        for lane in range(nl):
-            b = b0 + lane
-            w = world_of[b]
-            lp[lane, :] = start[b, :]
-            clear[lane] = K.clearance(lp[lane, 0], lp[lane, 1], w, geo, mc[K.MC_RADIUS])
-            K.sense(lane, w, lp, geo, mc, irg, zi[b, 0], prox, dist)
-            accumulate(
-                b,
-                w,
-                0,
-                lp[lane, 0],
-                lp[lane, 1],
-                False,
-                bounds,
-                ni,
-                nj,
-                explored,
-                targets,
-                min_d,
-                first_contact,
-                n_contacts,
-                cover_r,
-            )
-            if record:
-                traj[b, 0, :] = lp[lane, :]
-            alive[lane] = True
-        for t in range(n_steps):
-            if not alive[:nl].any():
-                break
-            for lane in range(nl):
+        for lane in range(LANES):
+            e_next = start_lane(
+                lane, e_next, e_end, n_steps, world_of, start, zi, geo, mc, irg, lp, clear, enc, exe, prox, dist,
+                S, n_res, ep, tl, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts, cover_r,
+                steps_run, pose, traj, record,
+            )  # fmt: skip
+        live = 0
+        for lane in range(LANES):
+            live += ep[lane] >= 0
+        while live > 0:
+            for lane in range(LANES):
                 for k in range(n_in):
                     S[k * LANES + lane] = prox[lane, k] * in_scale
             controller_outputs(
-                fam,
-                b0,
-                nl,
-                alive,
-                gen_of,
-                ffw,
-                hidden,
-                res_of,
-                ptr,
-                idx,
-                val,
-                ro,
-                readout_inputs,
-                n_res,
-                leak,
-                S,
-                u,
-                hbuf,
-                P,
-                R,
-                Y,
-            )
-            for lane in range(nl):
-                if not alive[lane]:
+                fam, ep, gen_of, ffw, hidden, res_of, ptr, idx, val, ro, readout_inputs, n_res, leak, S, u, hbuf,
+                P, R, Y,
+            )  # fmt: skip
+            for lane in range(LANES):
+                b = ep[lane]
+                if b < 0:
                     continue
-                b = b0 + lane
                 w = world_of[b]
+                t = tl[lane]
                 cmd_l, cmd_r = K.quantise(out_scale * Y[0, lane], mode), K.quantise(out_scale * Y[1, lane], mode)
                 contact = K.step(
-                    lane,
-                    w,
-                    cmd_l,
-                    cmd_r,
-                    t * mc[K.MC_DT],
-                    zw[b, _row(zw, t)],
-                    zk[b, _row(zk, t)],
-                    geo,
-                    mc,
-                    dp[b],
-                    lp,
-                    clear,
-                    enc,
-                    exe,
-                )
+                    lane, w, cmd_l, cmd_r, t * mc[K.MC_DT], zw[b, _row(zw, t)], zk[b, _row(zk, t)], geo, mc, dp[b],
+                    lp, clear, enc, exe,
+                )  # fmt: skip
                 K.sense(lane, w, lp, geo, mc, irg, zi[b, _row(zi, t + 1)], prox, dist)
                 accumulate(
-                    b,
-                    w,
-                    t + 1,
-                    lp[lane, 0],
-                    lp[lane, 1],
-                    contact,
-                    bounds,
-                    ni,
-                    nj,
-                    explored,
-                    targets,
-                    min_d,
-                    first_contact,
-                    n_contacts,
-                    cover_r,
-                )
+                    b, w, t + 1, lp[lane, 0], lp[lane, 1], contact, bounds, ni, nj, explored, targets, min_d,
+                    first_contact, n_contacts, cover_r,
+                )  # fmt: skip
                 if record:
                     traj[b, t + 1, :] = lp[lane, :]
-                done[lane] = t + 1
-                if contact and terminate:
-                    alive[lane] = False
-        for lane in range(nl):
-            steps_run[b0 + lane] = done[lane]
-            pose[b0 + lane, :] = lp[lane, :]
+                tl[lane] = t + 1
+                if (contact and terminate) or t + 1 == n_steps:
+                    steps_run[b] = t + 1
+                    pose[b, :] = lp[lane, :]
+                    e_next = start_lane(
+                        lane, e_next, e_end, n_steps, world_of, start, zi, geo, mc, irg, lp, clear, enc, exe, prox,
+                        dist, S, n_res, ep, tl, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts,
+                        cover_r, steps_run, pose, traj, record,
+                    )  # fmt: skip
+                    live -= ep[lane] < 0

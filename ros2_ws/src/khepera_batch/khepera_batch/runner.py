@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from khepera_common.model import KheperaModel, NoiseModel
@@ -222,7 +223,7 @@ def run_episodes(
     )  # fmt: skip
 
     def call(a: ChunkArgs, tail):
-        E.run_episodes(*a[:11], kargs["fam"], a.gen_of, *family, *tail)
+        E.run_episodes(*a[:11], kargs["fam"], a.gen_of, *family, *tail, numba.get_num_threads())
 
     return run_family(
         call, n_gen, worlds, epochs, steps, fitness, world_index=world_index, starts=starts, seed=seed,
