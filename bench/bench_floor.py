@@ -9,6 +9,10 @@ evolves (neat-python's initial nets of config/neat_tolman.cfg mutated once per g
 of a K = 16 run, 25 times: ~2 evaluated nodes, ~10 links); in the thesis maze (B robots,
 T steps, hold on contact) and on the gated chapter-5 comb (khepera_common.tolman GATED_COMB:
 G genomes x K = 16 combs, T = 320, the epoch ends at the first contact); 1 and 2 threads.
+'late' cases: evolved populations on the chapter's gated2 comb (T = 380), the shipped
+champion of run 0 of the chapter's ESN and feed-forward F_d cells and G - 1 neighbours
+(LATE_SD): robots that live long and drive along the walls, where a chapter run spends
+most of its robot-steps.
 
 1. Counts: run_episodes records its trajectories; a counting replica of kernels.sense /
    clearance / path_blocked (the same loop bounds and tests, counting instead of only
@@ -60,10 +64,18 @@ from khepera_batch import kernels as K  # noqa: E402
 from khepera_batch import neat_net  # noqa: E402
 from khepera_batch.lanes import LANES, dense_row  # noqa: E402
 from khepera_batch.noise import ExactNoise, FastNoise  # noqa: E402
-from khepera_common.tolman import GATED_COMB, comb_arrays, draw_combs  # noqa: E402
+from khepera_common.tolman import COMB_PRESETS, GATED_COMB, comb_arrays, draw_combs  # noqa: E402
+from khepera_experiments.tolman_models import load_controller  # noqa: E402
 from khepera_common.world import load_world  # noqa: E402
 
 HOT = dict(cache=True, error_model="numpy")
+# 'late' cases: evolved populations, whose robots live long and drive along the walls (a
+# chapter-5 run spends most of its robot-steps there): the shipped champion of run 0 of a
+# chapter cell on the chapter's comb, and G - 1 neighbours drawn around it with this
+# standard deviation (ours: of the order of sep-CMA-ES's late step sizes).
+CHAPTER_CELLS = ROOT / "results" / "ch5" / "chapter_gated2" / "cells"
+LATE_CELL = {"ffnn0": "ff-fd", "esn": "esn-fd"}
+LATE_SD = 0.05
 
 # --- 1. the counting replica ------------------------------------------------------------
 # Counter slots (per run, summed over poses).
@@ -546,20 +558,21 @@ def make_case(world, kind, args, rng):
         ws, kw = WorldSet(maze), dict(epochs=1, steps=T, terminate_on_contact=False)
         fit = Coverage()
     else:
-        combs = draw_combs(16, rng=rng, geometry=GATED_COMB.geometry)
+        comb = COMB_PRESETS["gated2"] if world == "late" else GATED_COMB
+        combs = draw_combs(16, rng=rng, geometry=comb.geometry)
         worlds, x, z, _ = comb_arrays(combs)
         ws = WorldSet(worlds)
-        G, K_ep, T = args.comb_genomes, 16, GATED_COMB.steps
-        kw = dict(epochs=16, steps=T, world_index=np.arange(16), terminate_on_contact=GATED_COMB.contact == "end")
+        G, K_ep, T = args.comb_genomes, 16, comb.steps
+        kw = dict(epochs=16, steps=T, world_index=np.arange(16), terminate_on_contact=comb.contact == "end")
         fit = TolmanFd(z, x)
     kw.update(noise_source="fast", seed=int(rng.integers(1 << 30)))
     info = {"robots": G * K_ep}
-    if kind == "ffnn0":
+    if kind == "ffnn0" and world != "late":
         ctrl = FFNN(0)
         genomes = rng.uniform(-1, 1, (G, ctrl.n_weights))
         run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
         info["kernel"] = "episodes.run_episodes"
-    elif kind == "esn":
+    elif kind == "esn" and world != "late":
         ctrl = ESN(Reservoir.random(100, density=0.1, spectral_radius=0.9, seed=0))
         genomes = (
             rng.uniform(-1, 1, (G, ctrl.n_weights)) if world == "maze" else rng.normal(0, 0.5, (G, ctrl.n_weights))
@@ -568,7 +581,16 @@ def make_case(world, kind, args, rng):
         info.update(n=ctrl.n, nnz=int(ptr[0, -1] - ptr[0, 0]))
         run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
         info["kernel"] = "episodes.run_episodes"
-    else:
+    if world == "late":
+        champ = load_controller(CHAPTER_CELLS / LATE_CELL[kind] / "controllers" / "run_000.npz")
+        ctrl, x0 = champ.family, champ.genome
+        genomes = np.vstack([x0, x0 + rng.normal(0, LATE_SD, (G - 1, x0.shape[1]))])
+        if kind == "esn":
+            ptr = ctrl.kernel_args(genomes[:1])["ptr"]
+            info.update(n=ctrl.n, nnz=int(ptr[0, -1] - ptr[0, 0]))
+        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
+        info["kernel"] = "episodes.run_episodes"
+    elif kind == "neat":
         nets = neat_nets(G)
         per_g = np.diff(nets.eval_ptr)
         links = np.array(
@@ -720,7 +742,7 @@ def main():
     for k, v in u.items():
         print(f"  {k:12s} {v:7.3f}  {UNIT_TEXT[k]}")
     rng = np.random.default_rng(2010)
-    cases = [(w, k) for w in ("maze", "comb") for k in ("ffnn0", "esn", "neat")]
+    cases = [(w, k) for w in ("maze", "comb") for k in ("ffnn0", "esn", "neat")] + [("late", "ffnn0"), ("late", "esn")]
     if args.only:
         cases = [c for c in cases if f"{c[0]}:{c[1]}" in args.only]
     ser = serial_parts(args, rng, max(3, args.repeats))
@@ -815,17 +837,17 @@ def main():
             f"2 threads {meas[2]:.1f} (x{meas[2] / (floor / 2):.2f} the floor / 2; speed-up {meas[1] / meas[2]:.2f})"
         )
         serial1 = whole_cpu1 - cpu1  # CPU times: steadier than wall on a shared machine
-        gen = ser["worldset_gen_s"] * 1e9 / steps if world == "comb" else 0.0
+        gen = ser["worldset_gen_s"] * 1e9 / steps if world != "maze" else 0.0
         s = serial1 + gen
         amdahl = (s + cpu1) / (s + cpu1 / 2)
         print(f"  serial noise floor: {normals:.1f} normals x {u['normal']:.1f} ns = {normals * u['normal']:.1f} ns")
         print(
             f"  whole run_episodes ns/robot-step: 1 thread {whole[1]:.1f}, 2 threads {whole[2]:.1f} "
             f"(speed-up {whole[1] / whole[2]:.2f}); serial Python-side {serial1:.1f} (CPU)"
-            + (f" + the generation's WorldSet {gen:.1f}" if world == "comb" else "")
+            + (f" + the generation's WorldSet {gen:.1f}" if world != "maze" else "")
             + f" -> Amdahl bound on 2 threads {amdahl:.2f}"
         )
-        if world == "comb":
+        if world != "maze":
             n_gen = steps / 1e6
             print(
                 f"  per generation ({info['robots']} episodes): kernel {cpu1 * n_gen:.1f} ms CPU (1 thread), "

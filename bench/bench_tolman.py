@@ -7,10 +7,11 @@ for the ESN (N = 100, sep-CMA-ES, lambda 19, K = 16: 657 generations) and for NE
 
 Each run is what ch5_table55 runs: fresh combs every generation, the batch kernel, the
 optimiser, and the semantic test of every new best-so-far individual on 100 mazes. Targets:
-ESN run <= 60 s; NEAT <= 3x the ESN's; Table 5.5 <= 2 h. Prints medians of
---repeats runs (the first run of each kind also loads numba's cache); asserts nothing.
+ESN run <= 20 s; NEAT <= the ESN's. Prints medians of --repeats runs (numba's cache is
+loaded before the timings) and the robot-steps each run simulated (fewer than budget x T
+on a comb whose epochs end at the first contact, --comb gated2); asserts nothing.
 
-    source activate.sh && python bench/bench_tolman.py [--fraction 0.1] [--repeats 3] [--only esn|neat]
+    source activate.sh && python bench/bench_tolman.py [--fraction 0.1] [--repeats 3] [--only esn|neat] [--comb gated2]
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 for pkg in ("khepera_sim", "khepera_batch", "khepera_common", "khepera_learning", "khepera_experiments"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
 
+from khepera_common.tolman import COMB_PRESETS, THESIS_COMB  # noqa: E402
 from khepera_experiments.tolman_task import (  # noqa: E402
     BUDGET_EPOCHS,
     ESNSetting,
@@ -51,34 +53,44 @@ def main():
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--only", choices=("esn", "neat"))
     ap.add_argument("--noise", choices=("fast", "exact"), default="fast")
+    ap.add_argument(
+        "--comb", choices=sorted(COMB_PRESETS), default=THESIS_COMB.name,
+        help="comb setting (khepera_common.tolman; gated2: the chapter's, T = 380, ending at the first contact)",
+    )  # fmt: skip
     args = ap.parse_args()
+    comb = COMB_PRESETS[args.comb]
     budget = int(BUDGET_EPOCHS * args.fraction)
     scale = BUDGET_EPOCHS / budget
     print(
         f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start; "
-        f"budget {budget} epochs x 200 steps ({budget * 200 / 1e6:.1f} M robot-steps), times x{scale:.2f} "
-        f"for the full budget"
+        f"comb {comb.name}: budget {budget} epochs x at most {comb.steps} steps "
+        f"({budget * comb.steps / 1e6:.1f} M robot-steps at most), times x{scale:.2f} for the full budget"
     )
-    task = TolmanTask(epochs=16, noise_source=args.noise)
+    task = TolmanTask(epochs=16, noise_source=args.noise).with_comb(comb)
     # compile / load the numba caches outside the timings
     evolve_esn(ESNSetting(n=100, budget_epochs=16 * 19, validation_mazes=5), TolmanTask(epochs=16, steps=5), 0)
     evolve_neat(NEATSetting(pop_size=20, budget_epochs=32, validation_mazes=5), TolmanTask(epochs=1, steps=5), 0)
     per_run = {}
+
+    def work(r, med):
+        steps = r["robot_steps"]
+        return f"{steps / 1e6:.1f} M robot-steps simulated ({1e9 * med / steps:.0f} ns wall a robot-step)"
+
     if args.only in (None, "esn"):
         med, times, r = timed(lambda: evolve_esn(ESNSetting(n=100, budget_epochs=budget), task, 1), args.repeats)
         per_run["esn"] = med * scale
         print(
-            f"ESN-100  {r['generations']} generations x {r['popsize']} x K=16 x 200 steps: median {med:.1f} s "
-            f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s; goal <= 60 s; "
-            f"{len(r['tested'])} best-so-far tests"
+            f"ESN-100  {r['generations']} generations x {r['popsize']} x K=16: median {med:.1f} s "
+            f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s; goal <= 20 s; "
+            f"{len(r['tested'])} best-so-far tests; {work(r, med)}"
         )
     if args.only in (None, "neat"):
         med, times, r = timed(lambda: evolve_neat(NEATSetting(budget_epochs=budget), task, 1), args.repeats)
         per_run["neat"] = med * scale
-        ratio = f"; {per_run['neat'] / per_run['esn']:.2f}x the ESN's (goal <= 3x)" if "esn" in per_run else ""
+        ratio = f"; {per_run['neat'] / per_run['esn']:.2f}x the ESN's (goal <= 1x)" if "esn" in per_run else ""
         print(
-            f"NEAT-500 {r['generations']} generations x 500 x K=16 x 200 steps: median {med:.1f} s "
-            f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s{ratio}"
+            f"NEAT-500 {r['generations']} generations x 500 x K=16: median {med:.1f} s "
+            f"(runs {', '.join(f'{t:.1f}' for t in times)}) -> full budget {med * scale:.1f} s{ratio}; {work(r, med)}"
         )
     if len(per_run) == 2:
         total = 32 * per_run["esn"] + 32 * per_run["neat"]

@@ -131,6 +131,20 @@ def evaluate(controller, genomes, combs, seed: int, task: TolmanTask, record: bo
     )
 
 
+class StepCounter:
+    """A runner with run_episodes' signature that counts the robot-steps it simulates: a
+    run's work, so its time per robot-step can be set beside the kernel's floor
+    (bench/bench_floor.py)."""
+
+    def __init__(self, runner=None):
+        self.runner, self.steps = runner or run_episodes, 0
+
+    def __call__(self, *args, **kwargs):
+        res = self.runner(*args, **kwargs)
+        self.steps += int(res.stats.steps_run.sum())
+        return res
+
+
 @dataclass(frozen=True)
 class _Recording:
     inner: object
@@ -288,6 +302,7 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
     with the most validation successes (ties: the later one), and is scored once more on
     a separate test set it was not chosen on. Returns JSON-able values and arrays."""
     sd = run_seeds(seed)
+    runner = StepCounter(runner)
     ctrl = esn_controller(setting, sd["reservoir"], task)
     es = make_sep_es(np.zeros(ctrl.n_weights), setting.sigma0, setting.popsize, sd["es"])
     lam = es.popsize
@@ -345,6 +360,7 @@ def evolve_esn(setting: ESNSetting, task: TolmanTask, seed: int, progress=None, 
         "popsize": lam,
         "n_weights": ctrl.n_weights,
         "reservoir_seed": sd["reservoir"],
+        "robot_steps": runner.steps,  # training and tests
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -429,6 +445,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
     from khepera_batch.neat_net import NeatNets, compile_nets
 
     sd = run_seeds(seed)
+    runner = StepCounter(_neat_runner)
     cfg = neat_config(setting)
     pop = neat.Population(cfg, seed=sd["es"])
     gens = max(1, setting.budget_epochs // (task.epochs * setting.pop_size))
@@ -442,7 +459,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         genomes = [g for _, g in items]
         nets = compile_nets(genomes, config, in_scale=task.in_scale, out_scale=task.out_scale)
         combs = draw_combs(task.epochs, rng=maze_rng, geometry=task.geometry)
-        f = evaluate(nets, None, combs, int(noise_rng.integers(2**62)), task, runner=_neat_runner).fitness
+        f = evaluate(nets, None, combs, int(noise_rng.integers(2**62)), task, runner=runner).fitness
         for g, v in zip(genomes, f):
             g.fitness = NEAT_C - float(v)
         i = int(np.argmin(f))
@@ -450,7 +467,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         if f[i] < state["best_f"]:
             state["best_f"] = float(f[i])
             one = compile_nets([genomes[i]], config, in_scale=task.in_scale, out_scale=task.out_scale)
-            s = semantic(one, None, val, int(noise_rng.integers(2**62)), task, runner=_neat_runner)
+            s = semantic(one, None, val, int(noise_rng.integers(2**62)), task, runner=runner)
             state["tested"].append(
                 (
                     g_no,
@@ -471,7 +488,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
     k = max(range(len(tested)), key=lambda j: (tested[j][3], j))
     champ = tested[k]
     test = draw_combs(SEMANTIC_MAZES, seed=sd["test"], geometry=task.geometry)
-    st = semantic(champ[4], None, test, int(noise_rng.integers(2**62)), task, runner=_neat_runner)
+    st = semantic(champ[4], None, test, int(noise_rng.integers(2**62)), task, runner=runner)
     net: NeatNets = champ[4]
     out = {
         "best_fitness": state["best_f"],
@@ -488,6 +505,7 @@ def evolve_neat(setting: NEATSetting, task: TolmanTask, seed: int, progress=None
         "tested": np.array([(t[0], t[1], t[2], t[3]) for t in tested], dtype=float),
         "generations": gens,
         "popsize": setting.pop_size,
+        "robot_steps": runner.steps,  # training and tests
         "wall_s": time.perf_counter() - t0,
     }
     for name in (
