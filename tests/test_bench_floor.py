@@ -30,7 +30,7 @@ def _poses(world, kind, seed, n=300):
     return [(traj[rows[i][0], rows[i][1]], world_of[rows[i][0]]) for i in pick], geo, mc, irg, case
 
 
-@pytest.mark.parametrize("world,kind", [("maze", "ffnn0"), ("comb", "esn")])
+@pytest.mark.parametrize("world,kind", [("maze", "ffnn0"), ("comb", "esn"), ("late", "esn")])
 def test_replica_distances_equal_the_kernels(world, kind):
     poses, geo, mc, irg, _ = _poses(world, kind, seed=5)
     assert len(poses) >= 100
