@@ -96,7 +96,7 @@ def main():
         total = 32 * per_run["esn"] + 32 * per_run["neat"]
         print(
             f"Table 5.5 (64 runs: 16 x ESN and NEAT x F_d and F_i, F_i costs as F_d): "
-            f"{total / 3600:.2f} h at these rates (goal <= 2 h); ESN part {32 * per_run['esn'] / 60:.0f} min, "
+            f"{total / 3600:.2f} h at these rates, one run at a time; ESN part {32 * per_run['esn'] / 60:.0f} min, "
             f"NEAT part {32 * per_run['neat'] / 60:.0f} min"
         )
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
