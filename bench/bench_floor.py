@@ -625,6 +625,9 @@ def capture_kernel(case):
 def time_kernel(real, calls, repeats):
     """(median wall s, median process CPU s) of the kernel calls, first call not timed."""
 
+    if real is E.run_episodes:  # its last argument sizes the slots by the threads it runs on
+        calls = [a[:-1] + (numba.get_num_threads(),) for a in calls]
+
     def once():
         t0, c0 = time.perf_counter(), time.process_time()
         for a in calls:
