@@ -123,7 +123,7 @@ def clearance(x, y, w, geo, radius):
 
 
 @njit(**HOT)
-def fan_quad(ox, oy, c, s, rays, q, geo, t_max, best):
+def fan_quad(ox, oy, c, s, rays, q, edge_a, edge_e, box, t_max, best):
     """min(best, distance to box q along the nearest of a sensor's unit rays from (ox, oy)):
     rays (n, 2) are the cos/sin of sensor angle + ray offset, turned by the heading
     (c, s) = cos/sin(theta). Each ray's hit with the arithmetic of geometry.ray_segments;
@@ -134,8 +134,10 @@ def fan_quad(ox, oy, c, s, rays, q, geo, t_max, best):
     skipped. A sensor never starts inside a box (the robot never overlaps one). Edge by
     edge, what does not depend on the ray (a - o, tn) is computed once, and an edge whose
     line has the sensor on the box's side (tn * orientation > 0) is skipped for all rays:
-    a facing ray has denom of sign -orientation, so its t = tn / denom would be < 0."""
-    edge_a, edge_e, box = geo[0], geo[1], geo[11]
+    a facing ray has denom of sign -orientation, so its t = tn / denom would be < 0.
+    It takes the three arrays it reads (geo[0], geo[1], geo[11]), not the whole geo tuple:
+    passing the 12 arrays' structures on each of a sensing's ~5 calls cost a fifth of the
+    sensing (doc/batch_engine.md, measurements)."""
     orient = box[q, 4]  # +1 counter-clockwise corners, -1 clockwise
     for j in range(4):
         ex, ey = edge_e[q, j, 0], edge_e[q, j, 1]
@@ -178,10 +180,10 @@ def ray_circle(ox, oy, dx, dy, cx, cy, radius, best):
 
 
 @njit(**HOT)
-def reading(d, irg, mc, z):
+def reading(d, xp, fp, mc, z):
     """Raw IR value (float, integer-valued) for distance d (m) and standard normal z
-    (ir_sensor.reading_from_distance with reflectivity 1; np.interp's arithmetic)."""
-    xp, fp = irg[2], irg[3]
+    (ir_sensor.reading_from_distance with reflectivity 1; np.interp's arithmetic) on the IR
+    curve xp (m), fp (irg[2], irg[3]; passed alone, not in irg: see fan_quad)."""
     n = xp.shape[0]
     if d < xp[0]:
         refl = mc[MC_IR_MAX]
@@ -215,8 +217,9 @@ def sense(b, w, pose, geo, mc, irg, z, prox, dist):
     x, y, th = pose[b, 0], pose[b, 1], pose[b, 2]
     r, t_max = mc[MC_RADIUS], mc[MC_IR_RANGE]
     c, s = math.cos(th), math.sin(th)
-    sensor_cs, ray_cs = irg[0], irg[1]
-    box, circles, radii, circ_range, cell_quads = geo[11], geo[2], geo[3], geo[4], geo[9]
+    sensor_cs, ray_cs, curve_x, curve_y = irg[0], irg[1], irg[2], irg[3]
+    edge_a, edge_e, circles, radii, circ_range = geo[0], geo[1], geo[2], geo[3], geo[4]
+    cell_quads, box = geo[9], geo[11]
     n_rays = ray_cs.shape[1]
     lo, hi = cell_range(x, y, w, geo)
     for i in range(sensor_cs.shape[0]):
@@ -236,13 +239,13 @@ def sense(b, w, pose, geo, mc, irg, z, prox, dist):
         for k in range(lo, hi):
             q = cell_quads[k]
             if box[q, 0] <= fx1 and box[q, 2] >= fx0 and box[q, 1] <= fy1 and box[q, 3] >= fy0:
-                d = fan_quad(ox, oy, c, s, ray_cs[i], q, geo, t_max, d)
+                d = fan_quad(ox, oy, c, s, ray_cs[i], q, edge_a, edge_e, box, t_max, d)
         for k in range(circ_range[w, 0], circ_range[w, 1]):
             for j in range(n_rays):
                 rc, rs = ray_cs[i, j, 0], ray_cs[i, j, 1]
                 d = ray_circle(ox, oy, c * rc - s * rs, s * rc + c * rs, circles[k, 0], circles[k, 1], radii[k], d)
         dist[b, i] = d if d <= t_max else np.inf
-        prox[b, i] = reading(d, irg, mc, z[i])
+        prox[b, i] = reading(d, curve_x, curve_y, mc, z[i])
 
 
 @njit(**HOT)
