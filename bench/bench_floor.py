@@ -410,7 +410,7 @@ UNIT_TEXT = {
     "div": "division, scalar, 2 independent chains",
     "sqrt": "sqrt, scalar, 2 independent chains",
     "sincos": "math.sin or math.cos (libm call)",
-    "tanh": "episodes.tanh, scalar (FFNN, readout of mixed groups)",
+    "tanh": "episodes.tanh, scalar (FFNN)",
     "tanh_lane": "episodes.tanh_all, per value (8-lane vectors; ESN units)",
     "neat_tanh": "neat_net.neat_tanh (libm tanh, clamped)",
     "load_branch": "indexed L1 load + predictable compare-branch",

@@ -69,8 +69,9 @@ def test_lane_intrinsics_sum_as_the_scalar_loops():
 @pytest.mark.parametrize("readout_inputs", [False, True])
 def test_vector_and_per_lane_esn_paths_give_the_same_episodes(readout_inputs):
     """Groups of 8 robots on one reservoir and one genome take the vector paths; the
-    same episodes with the reservoir given twice (lanes alternating between the copies)
-    and every episode its own copy of the genome take the per-lane paths."""
+    same episodes with the reservoir given twice (lanes alternating between the copies:
+    the per-lane reservoir path) and every episode its own copy of the genome (a vector
+    readout per genome, each lane keeping its own) give the same numbers."""
     maze = load_world("thesis_maze")
     res = Reservoir.random(24, density=0.2, spectral_radius=0.9, seed=4)
     G, K, T = 2, 8, 150

@@ -384,27 +384,11 @@ def esn_lane(r, lane, n, ptr, idx, val, S, P, leak):
 
 
 @njit(**K.HOT)
-def esn_readout(ro, g, readout_inputs, n_in, n, S, lane):
-    """The two tanh outputs of one lane: readout ro[g] (2, N [+ K] + 1) on [x, (u), 1]."""
-    y0 = 0.0
-    y1 = 0.0
-    for i in range(n):
-        y0 += ro[g, 0, i] * S[(n_in + i) * LANES + lane]
-        y1 += ro[g, 1, i] * S[(n_in + i) * LANES + lane]
-    m = n
-    if readout_inputs:
-        for k in range(n_in):
-            y0 += ro[g, 0, n + k] * S[k * LANES + lane]
-            y1 += ro[g, 1, n + k] * S[k * LANES + lane]
-        m = n + n_in
-    return tanh(y0 + ro[g, 0, m]), tanh(y1 + ro[g, 1, m])
-
-
-@njit(**K.HOT)
 def esn_readout_lanes(ro, g, readout_inputs, n_in, n, S, R):
-    """esn_readout of every lane on the one readout ro[g] (a group that runs one genome:
-    the usual case, K epochs of a genome being consecutive robots), vectorised across the
-    lanes with the same sums: R[o * LANES + lane] = output o of that lane."""
+    """The two tanh outputs of every lane on the readout ro[g] (2, N [+ K] + 1) on
+    [x, (u), 1], vectorised across the lanes, each lane summed as a one-robot loop sums
+    (the terms in order, then the bias): R[o * LANES + lane] = output o of that lane. A
+    group holding several genomes calls it once per genome (controller_outputs)."""
     m = ro.shape[2]
     for o in range(2):
         dense_row(R, o * LANES, ro, (g * 2 + o) * m, n, S, n_in * LANES, False)
