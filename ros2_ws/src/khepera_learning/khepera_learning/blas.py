@@ -23,9 +23,10 @@ def blas_limit():
     """A context manager holding BLAS to BLAS_THREADS threads (a no-op without threadpoolctl).
 
     threadpoolctl's threadpool_limits() looks up the loaded libraries on every call (it reads
-    /proc/self/maps: 2.7 ms, 4.5 % of a chapter-5 ESN run, which enters it twice a
-    generation); the controller holding what it found is built once, at the first call, when
-    numpy (and its OpenBLAS) is loaded, as every caller here has imported numpy."""
+    /proc/self/maps), and a chapter-5 ESN run enters it twice a generation (pycma's ask and
+    tell): ~1.5 % of the run's time. The controller holding what it found is built once,
+    at the first call, when numpy (and its OpenBLAS) is loaded, as every caller here has
+    imported numpy."""
     global _controller
     if BLAS_THREADS is None:
         return nullcontext()
