@@ -38,6 +38,20 @@ def test_same_seed_same_neat_run():
     assert a["generations"] == 2
 
 
+def test_a_run_counts_the_robot_steps_it_simulates():
+    """TINY_TASK holds the robot at a contact (the thesis' comb), so every episode runs all
+    T steps: training (generations x lambda x K), each best-so-far test on the validation
+    mazes and the champion's test on 100 mazes, T steps each, for ESN and NEAT alike."""
+    T = TINY_TASK.steps
+    r = evolve_esn(TINY_ESN, TINY_TASK, 7)
+    trained = r["generations"] * r["popsize"] * TINY_TASK.epochs
+    assert r["robot_steps"] == T * (trained + len(r["tested"]) * TINY_ESN.validation_mazes + 100)
+    s = NEATSetting(pop_size=12, budget_epochs=48, validation_mazes=4)
+    n = evolve_neat(s, TINY_TASK, 3)
+    trained = n["generations"] * s.pop_size * TINY_TASK.epochs
+    assert n["robot_steps"] == T * (trained + len(n["tested"]) * s.validation_mazes + 100)
+
+
 def test_a_feed_forward_controller_evolved_the_same_way_fails_on_the_open_comb():
     """The thesis' opportunism point: with no memory the controller can't tell the third
     branch from the others (d, d' drawn per epoch, the comb open at its end, and T too short
