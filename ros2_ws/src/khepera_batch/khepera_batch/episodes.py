@@ -448,6 +448,7 @@ def controller_outputs(
 # episodes better between threads (numba's prange hands each thread an equal run of
 # slots). Which slot an episode is in changes none of its numbers.
 SLOTS_PER_THREAD = 4
+WANTS = -2  # a lane whose episode ended (or has not begun): start_lane gives it the slot's next
 
 
 @njit(**K.HOT)
@@ -573,7 +574,7 @@ def run_episodes(
         exe = np.zeros((LANES, 2))
         prox = np.zeros((LANES, n_in))
         dist = np.zeros((LANES, n_in))
-        ep = np.full(LANES, -1, dtype=np.int64)  # episode in each lane (-1: idle)
+        ep = np.full(LANES, WANTS, dtype=np.int64)  # episode in each lane (-1: idle, the slot is done)
         tl = np.zeros(LANES, dtype=np.int64)  # steps that episode has run
         S = np.zeros((n_in + n_res) * LANES)  # [u, x], lane-major (esn_lanes)
         R = np.zeros(2 * LANES)
@@ -581,16 +582,18 @@ def run_episodes(
         P = np.zeros(n_res * LANES)
         u = np.zeros(n_in)
         hbuf = np.zeros(max(hidden, 1))
-        for lane in range(LANES):
-            e_next = start_lane(
-                lane, e_next, e_end, n_steps, world_of, start, zi, geo, mc, irg, lp, clear, enc, exe, prox, dist,
-                S, n_res, ep, tl, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts, cover_r,
-                steps_run, pose, traj, record,
-            )  # fmt: skip
-        live = 0
-        for lane in range(LANES):
-            live += ep[lane] >= 0
-        while live > 0:
+        while True:
+            live = 0
+            for lane in range(LANES):
+                if ep[lane] == WANTS:
+                    e_next = start_lane(
+                        lane, e_next, e_end, n_steps, world_of, start, zi, geo, mc, irg, lp, clear, enc, exe, prox,
+                        dist, S, n_res, ep, tl, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts,
+                        cover_r, steps_run, pose, traj, record,
+                    )  # fmt: skip
+                live += ep[lane] >= 0
+            if live == 0:
+                break
             for lane in range(LANES):
                 for k in range(n_in):
                     S[k * LANES + lane] = prox[lane, k] * in_scale
@@ -620,9 +623,4 @@ def run_episodes(
                 if (contact and terminate) or t + 1 == n_steps:
                     steps_run[b] = t + 1
                     pose[b, :] = lp[lane, :]
-                    e_next = start_lane(
-                        lane, e_next, e_end, n_steps, world_of, start, zi, geo, mc, irg, lp, clear, enc, exe, prox,
-                        dist, S, n_res, ep, tl, bounds, ni, nj, explored, targets, min_d, first_contact, n_contacts,
-                        cover_r, steps_run, pose, traj, record,
-                    )  # fmt: skip
-                    live -= ep[lane] < 0
+                    ep[lane] = WANTS  # refilled before the next step
