@@ -567,30 +567,7 @@ def make_case(world, kind, args, rng):
         fit = TolmanFd(z, x)
     kw.update(noise_source="fast", seed=int(rng.integers(1 << 30)))
     info = {"robots": G * K_ep}
-    if kind == "ffnn0" and world != "late":
-        ctrl = FFNN(0)
-        genomes = rng.uniform(-1, 1, (G, ctrl.n_weights))
-        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
-        info["kernel"] = "episodes.run_episodes"
-    elif kind == "esn" and world != "late":
-        ctrl = ESN(Reservoir.random(100, density=0.1, spectral_radius=0.9, seed=0))
-        genomes = (
-            rng.uniform(-1, 1, (G, ctrl.n_weights)) if world == "maze" else rng.normal(0, 0.5, (G, ctrl.n_weights))
-        )
-        ptr = ctrl.kernel_args(genomes[:1])["ptr"]
-        info.update(n=ctrl.n, nnz=int(ptr[0, -1] - ptr[0, 0]))
-        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
-        info["kernel"] = "episodes.run_episodes"
-    if world == "late":
-        champ = load_controller(CHAPTER_CELLS / LATE_CELL[kind] / "controllers" / "run_000.npz")
-        ctrl, x0 = champ.family, champ.genome
-        genomes = np.vstack([x0, x0 + rng.normal(0, LATE_SD, (G - 1, x0.shape[1]))])
-        if kind == "esn":
-            ptr = ctrl.kernel_args(genomes[:1])["ptr"]
-            info.update(n=ctrl.n, nnz=int(ptr[0, -1] - ptr[0, 0]))
-        run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
-        info["kernel"] = "episodes.run_episodes"
-    elif kind == "neat":
+    if kind == "neat":
         nets = neat_nets(G)
         per_g = np.diff(nets.eval_ptr)
         links = np.array(
@@ -599,6 +576,24 @@ def make_case(world, kind, args, rng):
         info.update(nodes=float(per_g.mean()), links=float(links.mean()), hidden=float(nets.n_hidden().mean()))
         run = lambda f: neat_net.run_neat_episodes(ws, nets, fitness=f, **kw)  # noqa: E731
         info["kernel"] = "neat_net.neat_episodes"
+        return dict(run=run, fit=fit, ws=ws, info=info)
+    if world == "late":
+        champ = load_controller(CHAPTER_CELLS / LATE_CELL[kind] / "controllers" / "run_000.npz")
+        ctrl, x0 = champ.family, champ.genome
+        genomes = np.vstack([x0, x0 + rng.normal(0, LATE_SD, (G - 1, x0.shape[1]))])
+    elif kind == "ffnn0":
+        ctrl = FFNN(0)
+        genomes = rng.uniform(-1, 1, (G, ctrl.n_weights))
+    else:
+        ctrl = ESN(Reservoir.random(100, density=0.1, spectral_radius=0.9, seed=0))
+        genomes = (
+            rng.uniform(-1, 1, (G, ctrl.n_weights)) if world == "maze" else rng.normal(0, 0.5, (G, ctrl.n_weights))
+        )
+    if kind == "esn":
+        ptr = ctrl.kernel_args(genomes[:1])["ptr"]
+        info.update(n=ctrl.n, nnz=int(ptr[0, -1] - ptr[0, 0]))
+    run = lambda f: run_episodes(ws, ctrl, genomes, fitness=f, **kw)  # noqa: E731
+    info["kernel"] = "episodes.run_episodes"
     return dict(run=run, fit=fit, ws=ws, info=info)
 
 
