@@ -1,6 +1,7 @@
 """The 'parallel' noise source (batch/parallel_noise.py): numpy's SFC64 generator per robot,
 ziggurat normals, and numbers that depend on a robot's seed alone."""
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -58,6 +59,21 @@ def test_the_normals_are_standard_normal():
     tail = np.mean(np.abs(z) > P.ZIG_R)
     assert tail == pytest.approx(2 * stats.norm.sf(P.ZIG_R), rel=0.2)
     assert abs(np.mean(z > 0) - 0.5) < 2e-3
+
+
+# sha256 of the wheel, IR and kick blocks below, as the stream was first shipped: a change
+# of the generator, the seeding, the ziggurat or its sign handling changes it.
+_PINNED_STREAM = "65a5ecaf3e44f6f45f09556e8554b67674ee45b3bc2327b7a80087ade6691412"
+
+
+def test_the_stream_keeps_its_numbers():
+    """The parallel source is a versioned noise stream: results made with it rerun only if
+    its numbers never change (1.15 M normals of 64 robots, a third of them with kicks)."""
+    src = P.ParallelNoise(np.arange(64), True, True, np.arange(64) % 3 == 0)
+    h = hashlib.sha256()
+    for z in (src.take_wheel(3000), src.take_ir(3000), src.take_kick(3000)):
+        h.update(z.tobytes())
+    assert h.hexdigest() == _PINNED_STREAM
 
 
 def test_a_robots_numbers_depend_on_its_seed_alone():
