@@ -6,6 +6,7 @@ failed (or the KeyboardInterrupt cut it short), and now and then a node fed at 1
 with SIGSEGV or a RuntimeError from take_message. Real processes, real DDS."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -70,3 +71,47 @@ def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp
             proc.wait(5)
     assert proc.returncode == 0, out
     assert "answered q1" in out and "on_exit ran" in out and "Traceback" not in out, out
+
+
+# A node whose teardown stalls (its destroy_node takes longer than TEARDOWN_REPORT_S).
+STALLED = textwrap.dedent("""
+    import sys, time
+    from rclpy.node import Node
+    from khepera_common.node_main import TEARDOWN_REPORT_S, run_node
+
+    class Stalls(Node):
+        def __init__(self):
+            super().__init__("stalls_at_exit")
+            self.create_timer(0.05, lambda: print("spinning", flush=True))
+
+        def destroy_node(self):
+            time.sleep(TEARDOWN_REPORT_S + 1.5)
+            super().destroy_node()
+
+    sys.exit(run_node(Stalls, "stalls_at_exit"))
+""")
+
+
+def test_a_teardown_that_stalls_prints_where_before_the_launcher_gives_up(tmp_path):
+    """The rare node that does not end after its SIGINT (a bring-up test saw one) says where
+    it is: every thread's stack on stderr after TEARDOWN_REPORT_S, then it still ends cleanly."""
+    script = tmp_path / "stalls.py"
+    script.write_text(STALLED)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        assert proc.stdout.readline().strip() == "spinning"
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+    assert proc.returncode == 0, out
+    assert re.search(r"Timeout \(0:00:0\d\)!", out), out
+    assert "most recent call first" in out and "in destroy_node" in out, out

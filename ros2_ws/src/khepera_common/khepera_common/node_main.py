@@ -7,6 +7,7 @@ a node a launcher started ($KHEPERA_LAUNCHER_PID) gets SIGTERM when its parent d
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import re
 import signal
@@ -229,6 +230,14 @@ def spin_until_stopped(node: Node, executor, stop: StopOnSignal):
 EXIT_ACK_TIMEOUT_S = 0.5
 
 
+# A node's teardown (destroying its DDS entities, shutting rclpy down, leaving the
+# interpreter) takes well under a second. One stalled, rarely, in the bring-up tests (a node
+# still running 10 s after its SIGINT, then killed by the launcher's SIGTERM) and left no
+# trace of where: after this long every thread's stack goes to stderr, which a launcher
+# relays, before the bring-up's SIGTERM (STOP_GRACE_S, 10 s). Armed until the interpreter ends.
+TEARDOWN_REPORT_S = 5.0
+
+
 def wait_acked(publishers, timeout_s: float) -> None:
     """Wait until every matched reliable subscriber of each publisher has acknowledged its
     messages, at most timeout_s per publisher (best-effort ones return at once); a context
@@ -301,9 +310,10 @@ def run_node(
             stop.close()
         if spinner is not None:
             spinner.shutdown()
+        if node is not None and on_exit is not None:
+            on_exit(node)  # the node's own work (a bag to close): not timed
+        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)
         if node is not None:
-            if on_exit is not None:
-                on_exit(node)
             wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)
             node.destroy_node()
         rclpy.try_shutdown()
