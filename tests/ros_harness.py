@@ -13,7 +13,9 @@ console scripts and `--ros-args` handling are exercised too.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import os
+import queue
 import signal
 import subprocess
 import threading
@@ -108,7 +110,12 @@ class NodeProcess:
 
 
 class Probe:
-    """An rclpy node in the test process, spun by a background executor thread."""
+    """An rclpy node in the test process, spun by a background executor thread.
+
+    Its entities are created and destroyed on that thread, between two waits: rclpy can't
+    add or remove a node's subscriptions, publishers, clients or timers while another
+    thread waits on them (a segfault, now and then: ros2/rclpy#255, #663), and a pytest
+    worker once died that way in native code with no Python frame."""
 
     _count = 0
 
@@ -122,12 +129,29 @@ class Probe:
         self._lock = threading.Lock()
         self._inbox = {}
         self._stop = False
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake = self.node.create_guard_condition(lambda: None)  # cuts a wait short
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self):
         while not self._stop:
             self.executor.spin_once(timeout_sec=0.05)
+            while not self._calls.empty():
+                fn, done = self._calls.get()
+                try:
+                    done.set_result(fn())
+                except BaseException as exc:  # handed to the caller, who raises it
+                    done.set_exception(exc)
+
+    def on_spinner(self, fn, timeout=DEFAULT_TIMEOUT):
+        """fn() run on the spinning thread between two waits; its result (or exception)."""
+        if threading.current_thread() is self._thread:  # from a callback: already there
+            return fn()
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        self._calls.put((fn, done))
+        self._wake.trigger()
+        return done.result(timeout)
 
     def subscribe(self, msg_type, topic, qos=SENSOR_QOS, keep=10000):
         box = collections.deque(maxlen=keep)
@@ -136,7 +160,7 @@ class Probe:
             with self._lock:
                 box.append(msg)
 
-        sub = self.node.create_subscription(msg_type, topic, cb, qos)
+        sub = self.on_spinner(lambda: self.node.create_subscription(msg_type, topic, cb, qos))
         self._inbox[sub] = box
         return sub
 
@@ -149,7 +173,13 @@ class Probe:
             self._inbox[sub].clear()
 
     def publisher(self, msg_type, topic, qos=COMMAND_QOS):
-        return self.node.create_publisher(msg_type, topic, qos)
+        return self.on_spinner(lambda: self.node.create_publisher(msg_type, topic, qos))
+
+    def create_timer(self, period_s, callback):
+        return self.on_spinner(lambda: self.node.create_timer(period_s, callback))
+
+    def destroy_timer(self, timer):
+        return self.on_spinner(lambda: self.node.destroy_timer(timer))
 
     def wait_until(self, predicate, timeout=DEFAULT_TIMEOUT, what="condition"):
         deadline = time.monotonic() + timeout
@@ -180,17 +210,22 @@ class Probe:
         return found[0]
 
     def call(self, srv_type, name, request=None, timeout=DEFAULT_TIMEOUT):
-        client = self.node.create_client(srv_type, name)
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise AssertionError(f"service {name} never appeared")
-        future = client.call_async(request if request is not None else srv_type.Request())
-        self.wait_until(future.done, timeout, f"the reply of {name}")
-        self.node.destroy_client(client)
-        return future.result()
+        client = self.on_spinner(lambda: self.node.create_client(srv_type, name))
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise AssertionError(f"service {name} never appeared")
+            future = client.call_async(request if request is not None else srv_type.Request())
+            self.wait_until(future.done, timeout, f"the reply of {name}")
+            return future.result()
+        finally:
+            self.on_spinner(lambda: self.node.destroy_client(client))
 
     def close(self):
         self._stop = True
-        self._thread.join(2)
+        self._wake.trigger()
+        self._thread.join(30)
+        if self._thread.is_alive():  # destroying the node under a running wait would crash
+            raise RuntimeError("the probe's spin thread did not stop within 30 s")
         self.executor.remove_node(self.node)
         self.node.destroy_node()
 

@@ -78,7 +78,7 @@ class Commander:
     def __init__(self, probe, topic="/khepera/wheel_cmd"):
         self.pub = probe.publisher(WheelSpeeds, topic, COMMAND_QOS)
         self.command = None
-        self.timer = probe.node.create_timer(0.1, self._tick)
+        self.timer = probe.create_timer(0.1, self._tick)
         self.probe = probe
 
     def _tick(self):
@@ -89,7 +89,7 @@ class Commander:
         self.command = command
 
     def close(self):
-        self.probe.node.destroy_timer(self.timer)
+        self.probe.destroy_timer(self.timer)
 
 
 def set_remote_params(probe, node_name, **values):
