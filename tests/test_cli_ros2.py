@@ -10,8 +10,25 @@ import yaml
 from ros_harness import NodeProcess
 
 
+# The verbs run with faulthandler on: one that hangs past its timeout gets SIGABRT, which
+# prints where each of its threads is (a `ros2 param list` once hung 90 s in the full suite).
+ENV = dict(os.environ, PYTHONFAULTHANDLER="1")
+
+
+def _finish(cmd, p, timeout):
+    """(stdout, stderr) of p; on a timeout, AssertionError with the stacks it was stuck in."""
+    try:
+        return p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGABRT)
+        out, err = p.communicate(timeout=30)
+        raise AssertionError(f"ros2 {' '.join(cmd)} still running after {timeout} s; its stacks:\n{err}") from None
+
+
 def ros2(*args, timeout=60, check=True):
-    r = subprocess.run(["ros2", *args], capture_output=True, text=True, timeout=timeout)
+    p = subprocess.Popen(["ros2", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    out, err = _finish(args, p, timeout)
+    r = subprocess.CompletedProcess(p.args, p.returncode, out, err)
     if check:
         assert r.returncode == 0, f"ros2 {' '.join(args)} -> {r.returncode}\n{r.stdout}\n{r.stderr}"
     return r
@@ -20,11 +37,12 @@ def ros2(*args, timeout=60, check=True):
 def ros2_many(*commands, timeout=90):
     """Several independent `ros2` commands at once (each spends most of its time discovering)."""
     procs = [
-        subprocess.Popen(["ros2", *c], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for c in commands
+        subprocess.Popen(["ros2", *c], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+        for c in commands
     ]
     results = []
     for c, p in zip(commands, procs):
-        out, err = p.communicate(timeout=timeout)
+        out, err = _finish(c, p, timeout)
         assert p.returncode == 0, f"ros2 {' '.join(c)} -> {p.returncode}\n{out}\n{err}"
         results.append(out)
     return results
