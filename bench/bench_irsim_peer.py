@@ -18,6 +18,11 @@ The peer is not a dependency of this project: it runs in its own environment (nu
 irsim-x only), made once by `bash scripts/peer_irsim.sh` (.peer/irsim), through
 bench/peer/irsim_batch.py. Prints medians of --repeats and the ratios; asserts nothing.
 
+Also prints the floor of this very run (bench_floor's method): ours' trajectories of one
+run recorded, its IR, clearance and substep work counted on them, times bench_floor's unit
+costs, plus 10 normals a step at numpy's cost; at two threads half of it. The ratio
+measured / floor is the issue's "within 2x of the printed floor" for physics.
+
     source activate.sh && python bench/bench_irsim_peer.py [--robots 1000] [--steps 1000] [--repeats 5]
 """
 
@@ -47,6 +52,7 @@ from khepera_batch import kernels as K  # noqa: E402
 from khepera_common.world import load_world  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "bench"))
+import bench_floor as F  # noqa: E402
 from bench_batch import wander_commands  # noqa: E402
 
 PEER_PYTHON = ROOT / ".peer" / "irsim" / "bin" / "python"
@@ -94,6 +100,24 @@ def ours(eng: BatchEngine, cmds, repeats: int) -> list:
     return times
 
 
+NORMALS_A_STEP = 10  # 2 wheel + 8 IR
+
+
+def floor_ns(eng: BatchEngine, cmds, u: dict) -> tuple:
+    """(floor ns a robot-step on one core, physics part, noise part) of eng's run of cmds:
+    bench_floor's counts on one recorded run (seed 1) times its unit costs."""
+    eng.reset(seed=1)
+    start = eng.pose.copy()
+    traj = eng.run(cmds, record=True)
+    full = np.ascontiguousarray(np.concatenate([start[:, None], traj], axis=1))
+    B, T = traj.shape[:2]
+    steps = np.full(B, T, dtype=np.int64)
+    cnt = F.count_all(full, steps, eng.world_of.astype(np.int64), eng.worlds.kernel_args(), eng.mc, eng.irg)
+    phys, _parts = F.physics_floor_ns(F.physics_work(cnt, B * T), u)
+    noise = NORMALS_A_STEP * u["normal"]
+    return phys + noise, phys, noise
+
+
 def peer(inputs: dict, threads: int, repeats: int, python: pathlib.Path) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         src, out = pathlib.Path(tmp) / "in.npz", pathlib.Path(tmp) / "out.json"
@@ -120,6 +144,12 @@ def main():
     inputs = peer_inputs(engines["exact"], world, cmds)
     print(f"# bench_irsim_peer  {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  load {os.getloadavg()}")
     print(f"B = {B} robots x T = {T} steps, thesis maze, medians of {args.repeats}; M robot-steps/s")
+    numba.set_num_threads(1)
+    floor, phys, noise = floor_ns(engines["exact"], cmds, F.unit_costs(repeats=max(3, args.repeats)))
+    print(
+        f"floor of these trajectories (bench_floor's counts x unit costs, one core): physics {phys:.0f} + "
+        f"noise {noise:.0f} = {floor:.0f} ns a robot-step ({1e3 / floor:.2f} M/s; {2e3 / floor:.2f} on two cores)"
+    )
     for th in args.threads:
         numba.set_num_threads(min(th, numba.config.NUMBA_NUM_THREADS))
         theirs = peer(inputs, th, args.repeats, args.peer_python)
@@ -131,9 +161,11 @@ def main():
         for src, eng in engines.items():
             times = ours(eng, cmds, args.repeats)
             mine = statistics.median(times)
+            ratio = mine / (B * T) * 1e9 / (floor / th)
             print(
                 f"  ours, {NOISE[src]}: {B * T / mine / 1e6:.2f} (runs {', '.join(f'{t:.3f}' for t in times)} s); "
-                f"ours / irsim-x {r8 / mine:.2f}x (8 beams), {r24 / mine:.2f}x (24 beams, like for like)"
+                f"ours / irsim-x {r8 / mine:.2f}x (8 beams), {r24 / mine:.2f}x (24 beams, like for like); "
+                f"{ratio:.2f}x the floor"
             )
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 

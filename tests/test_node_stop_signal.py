@@ -15,6 +15,7 @@ import textwrap
 import pytest
 from std_msgs.msg import String
 
+from khepera_common.node_main import EXIT_TEARDOWN_STALLED
 from ros_harness import COMMAND_QOS, Probe
 
 # A node of the project's shape: run_node, one subscription whose callback takes a while
@@ -73,11 +74,11 @@ def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp
     assert "answered q1" in out and "on_exit ran" in out and "Traceback" not in out, out
 
 
-# A node whose teardown stalls (its destroy_node takes longer than TEARDOWN_REPORT_S).
+# A node whose teardown stalls (its destroy_node blocks far longer than TEARDOWN_LIMIT_S).
 STALLED = textwrap.dedent("""
     import sys, time
     from rclpy.node import Node
-    from khepera_common.node_main import TEARDOWN_REPORT_S, run_node
+    from khepera_common.node_main import run_node
 
     class Stalls(Node):
         def __init__(self):
@@ -85,16 +86,17 @@ STALLED = textwrap.dedent("""
             self.create_timer(0.05, lambda: print("spinning", flush=True))
 
         def destroy_node(self):
-            time.sleep(TEARDOWN_REPORT_S + 1.5)
+            time.sleep(60)
             super().destroy_node()
 
     sys.exit(run_node(Stalls, "stalls_at_exit"))
 """)
 
 
-def test_a_teardown_that_stalls_prints_where_before_the_launcher_gives_up(tmp_path):
-    """The rare node that does not end after its SIGINT (a bring-up test saw one) says where
-    it is: every thread's stack on stderr after TEARDOWN_REPORT_S, then it still ends cleanly."""
+def test_a_teardown_that_stalls_ends_the_node_and_says_where(tmp_path):
+    """A node whose DDS teardown deadlocks (the full suite saw one blocked in destroy_node)
+    still ends after a Ctrl-C: after TEARDOWN_LIMIT_S its threads' stacks go to stderr and
+    it exits with EXIT_TEARDOWN_STALLED, long before the stall would have ended."""
     script = tmp_path / "stalls.py"
     script.write_text(STALLED)
     proc = subprocess.Popen(
@@ -107,11 +109,11 @@ def test_a_teardown_that_stalls_prints_where_before_the_launcher_gives_up(tmp_pa
     try:
         assert proc.stdout.readline().strip() == "spinning"
         os.killpg(proc.pid, signal.SIGINT)
-        out, _ = proc.communicate(timeout=60)
+        out, _ = proc.communicate(timeout=40)  # the stall alone is 60 s
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(5)
-    assert proc.returncode == 0, out
+    assert proc.returncode == EXIT_TEARDOWN_STALLED, out
     assert re.search(r"Timeout \(0:00:0\d\)!", out), out
     assert "most recent call first" in out and "in destroy_node" in out, out

@@ -230,12 +230,16 @@ def spin_until_stopped(node: Node, executor, stop: StopOnSignal):
 EXIT_ACK_TIMEOUT_S = 0.5
 
 
-# A node's teardown (destroying its DDS entities, shutting rclpy down, leaving the
-# interpreter) takes well under a second. One stalled, rarely, in the bring-up tests (a node
-# still running 10 s after its SIGINT, then killed by the launcher's SIGTERM) and left no
-# trace of where: after this long every thread's stack goes to stderr, which a launcher
-# relays, before the bring-up's SIGTERM (STOP_GRACE_S, 10 s). Armed until the interpreter ends.
-TEARDOWN_REPORT_S = 5.0
+# A node's teardown after its last messages are acknowledged (destroying its DDS entities,
+# shutting rclpy down, leaving the interpreter) takes well under a second. Now and then it
+# deadlocks inside Fast DDS (seen in the full suite: the controller blocked in
+# destroy_node, deleting a service's reader and writer while its peers stopped too; the
+# class of Fast-DDS#4026 and #6193), and a node would then never end after a Ctrl-C. After
+# this long every thread's stack goes to stderr (a launcher relays it) and the process
+# ends with exit code 1, from faulthandler's own thread, which needs no GIL: before a
+# bring-up's SIGTERM (STOP_GRACE_S, 10 s).
+TEARDOWN_LIMIT_S = 5.0
+EXIT_TEARDOWN_STALLED = 1  # faulthandler's exit code
 
 
 def wait_acked(publishers, timeout_s: float) -> None:
@@ -310,11 +314,12 @@ def run_node(
             stop.close()
         if spinner is not None:
             spinner.shutdown()
-        if node is not None and on_exit is not None:
-            on_exit(node)  # the node's own work (a bag to close): not timed
-        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)
         if node is not None:
-            wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)
+            if on_exit is not None:
+                on_exit(node)  # the node's own work (a bag to close): not bounded
+            wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)  # bounded by its own timeouts
+        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)  # armed till the interpreter ends
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
