@@ -4,6 +4,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 
 import pytest
 import yaml
@@ -171,3 +172,24 @@ def test_bag_record_then_info(sim, tmp_path):
     )
     missing = ros2("bag", "info", str(tmp_path / "nothing"), check=False)
     assert missing.returncode == 1 and "no such file or folder" in missing.stderr
+
+
+# A ros2 verb whose DDS teardown stalls (its node's destroy_node blocks 60 s).
+_STALLED_VERB = """
+import time
+from khepera_ros2cli.graph import CliNode
+with CliNode("stall_test") as cli:
+    print("listed", flush=True)
+    cli.node.destroy_node = lambda: time.sleep(60)
+"""
+
+
+def test_a_verb_whose_teardown_stalls_ends_within_the_bound_with_its_output():
+    """Fast DDS once spun a `ros2 param list` for 58 min in its participant's deletion; a
+    verb now ends TEARDOWN_LIMIT_S after its teardown starts, output kept, stacks on stderr."""
+    from khepera_common.node_main import EXIT_TEARDOWN_STALLED, TEARDOWN_LIMIT_S
+
+    r = subprocess.run([sys.executable, "-c", _STALLED_VERB], capture_output=True, text=True, timeout=40)
+    assert r.returncode == EXIT_TEARDOWN_STALLED, (r.stdout, r.stderr)
+    assert r.stdout == "listed\n"
+    assert f"Timeout (0:00:0{int(TEARDOWN_LIMIT_S)})!" in r.stderr and "in close" in r.stderr, r.stderr

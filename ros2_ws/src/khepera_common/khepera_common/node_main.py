@@ -242,6 +242,21 @@ TEARDOWN_LIMIT_S = 5.0
 EXIT_TEARDOWN_STALLED = 1  # faulthandler's exit code
 
 
+def bound_teardown(limit_s: float = TEARDOWN_LIMIT_S) -> None:
+    """From now on the process ends within limit_s: after that, every thread's stack to
+    stderr and exit code EXIT_TEARDOWN_STALLED. Called where only the DDS teardown is left
+    (run_node, the ros2 verbs' CliNode.close); what was printed is flushed first, as the
+    exit skips Python's buffers. The one seen stalled (a `ros2 param list`, 58 min at 70 %
+    of a core): rmw's destroy_participant spinning in Fast DDS's set_listener(nullptr)
+    while a discovery callback (onWriterDiscovery) waited on a lock (Fast-DDS#6513)."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say there
+            pass
+    faulthandler.dump_traceback_later(limit_s, exit=True)
+
+
 def wait_acked(publishers, timeout_s: float) -> None:
     """Wait until every matched reliable subscriber of each publisher has acknowledged its
     messages, at most timeout_s per publisher (best-effort ones return at once); a context
@@ -318,7 +333,7 @@ def run_node(
             if on_exit is not None:
                 on_exit(node)  # the node's own work (a bag to close): not bounded
             wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)  # bounded by its own timeouts
-        faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)  # armed till the interpreter ends
+        bound_teardown()  # armed till the interpreter ends
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -3,6 +3,7 @@ ros2 daemon here: each command discovers the graph itself)."""
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import threading
@@ -10,6 +11,8 @@ import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from khepera_common.node_main import bound_teardown
 
 DISCOVERY_MIN_S = 1.0  # what a fresh participant needs to hear its peers on loopback
 DISCOVERY_STABLE_S = 0.5  # ... and the graph no longer changing for this long
@@ -119,10 +122,16 @@ class CliNode:
         return False  # an exception of the block goes on to the caller
 
     def close(self):
-        """Safe after SIGTERM too (the context is already shut down then)."""
-        self.executor.remove_node(self.node)
-        self.node.destroy_node()
-        rclpy.try_shutdown()
+        """Safe after SIGTERM too (the context is already shut down then). Bounded: a DDS
+        teardown that deadlocks ends the command after node_main.TEARDOWN_LIMIT_S with its
+        threads' stacks and exit code 1, instead of spinning on (node_main.bound_teardown)."""
+        bound_teardown()
+        try:
+            self.executor.remove_node(self.node)
+            self.node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()  # the verb may go on (printing, a second node)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # with no context, SIGTERM ends the process
 
 
