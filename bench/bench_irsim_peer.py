@@ -20,7 +20,8 @@ bench/peer/irsim_batch.py. Prints medians of --repeats and the ratios; asserts n
 
 Also prints the floor of this very run (bench_floor's method): ours' trajectories of one
 run recorded, its IR, clearance and substep work counted on them, times bench_floor's unit
-costs, plus 10 normals a step at numpy's cost; at two threads half of it. The ratio
+costs, plus 10 normals a step at the cheaper of numpy's and the parallel source's draw
+(each timed here in its own loop); at two threads half of it. The ratio
 measured / floor is the issue's "within 2x of the printed floor" for physics.
 
     source activate.sh && python bench/bench_irsim_peer.py [--robots 1000] [--steps 1000] [--repeats 5]
@@ -49,6 +50,7 @@ import numba  # noqa: E402
 
 from khepera_batch import BatchEngine  # noqa: E402
 from khepera_batch import kernels as K  # noqa: E402
+from khepera_batch.parallel_noise import ParallelNoise  # noqa: E402
 from khepera_common.world import load_world  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "bench"))
@@ -103,9 +105,23 @@ def ours(eng: BatchEngine, cmds, repeats: int) -> list:
 NORMALS_A_STEP = 10  # 2 wheel + 8 IR
 
 
+def sfc_normal_ns(repeats: int) -> float:
+    """ns a normal of the parallel source's ziggurat in its fill loop (1 thread, 8 M normals):
+    the cheapest draw we have, so the noise part of the floor."""
+    src = ParallelNoise(np.arange(1000), True, True, np.zeros(1000, bool))
+    src.take_ir(2)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        z = src.take_ir(1000)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) / z.size * 1e9
+
+
 def floor_ns(eng: BatchEngine, cmds, u: dict) -> tuple:
     """(floor ns a robot-step on one core, physics part, noise part) of eng's run of cmds:
-    bench_floor's counts on one recorded run (seed 1) times its unit costs."""
+    bench_floor's counts on one recorded run (seed 1) times its unit costs; the normals at
+    the cheaper of numpy's and the parallel source's draw."""
     eng.reset(seed=1)
     start = eng.pose.copy()
     traj = eng.run(cmds, record=True)
@@ -114,7 +130,7 @@ def floor_ns(eng: BatchEngine, cmds, u: dict) -> tuple:
     steps = np.full(B, T, dtype=np.int64)
     cnt = F.count_all(full, steps, eng.world_of.astype(np.int64), eng.worlds.kernel_args(), eng.mc, eng.irg)
     phys, _parts = F.physics_floor_ns(F.physics_work(cnt, B * T), u)
-    noise = NORMALS_A_STEP * u["normal"]
+    noise = NORMALS_A_STEP * min(u["normal"], u["sfc_normal"])
     return phys + noise, phys, noise
 
 
@@ -145,10 +161,14 @@ def main():
     print(f"# bench_irsim_peer  {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}  load {os.getloadavg()}")
     print(f"B = {B} robots x T = {T} steps, thesis maze, medians of {args.repeats}; M robot-steps/s")
     numba.set_num_threads(1)
-    floor, phys, noise = floor_ns(engines["exact"], cmds, F.unit_costs(repeats=max(3, args.repeats)))
+    u = F.unit_costs(repeats=max(3, args.repeats))
+    u["sfc_normal"] = sfc_normal_ns(max(3, args.repeats))
+    floor, phys, noise = floor_ns(engines["exact"], cmds, u)
     print(
         f"floor of these trajectories (bench_floor's counts x unit costs, one core): physics {phys:.0f} + "
-        f"noise {noise:.0f} = {floor:.0f} ns a robot-step ({1e3 / floor:.2f} M/s; {2e3 / floor:.2f} on two cores)"
+        f"noise {noise:.0f} ({NORMALS_A_STEP} normals at {min(u['normal'], u['sfc_normal']):.1f} ns: numpy "
+        f"{u['normal']:.1f}, the parallel source {u['sfc_normal']:.1f}) = {floor:.0f} ns a robot-step "
+        f"({1e3 / floor:.2f} M/s; {2e3 / floor:.2f} on two cores)"
     )
     for th in args.threads:
         numba.set_num_threads(min(th, numba.config.NUMBA_NUM_THREADS))
