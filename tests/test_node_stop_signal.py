@@ -5,6 +5,7 @@ context was shut down from the signal in the middle of the callback: its publish
 failed (or the KeyboardInterrupt cut it short), and now and then a node fed at 100 Hz died
 with SIGSEGV or a RuntimeError from take_message. Real processes, real DDS."""
 
+import contextlib
 import os
 import re
 import signal
@@ -43,10 +44,12 @@ NODE = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp_path, sig):
-    script = tmp_path / "slow_node.py"
-    script.write_text(NODE)
+@contextlib.contextmanager
+def node_script(tmp_path, name, text):
+    """The script `text` started as its own process group (stdout and stderr together);
+    SIGKILLed on the way out if it is still running."""
+    script = tmp_path / name
+    script.write_text(text)
     proc = subprocess.Popen(
         [sys.executable, str(script)],
         stdout=subprocess.PIPE,
@@ -54,22 +57,30 @@ def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp
         text=True,
         start_new_session=True,
     )
-    probe = Probe("stop_probe")
     try:
-        answers = probe.subscribe(String, "/stop_test/answer", qos=COMMAND_QOS)
-        ask = probe.publisher(String, "/stop_test/ask", qos=COMMAND_QOS)
-        probe.wait_for_publishers(answers, timeout=60)
-        probe.wait_for_subscribers(ask, timeout=60)
-        ask.publish(String(data="q1"))
-        assert proc.stdout.readline().strip() == "busy with q1"
-        os.killpg(proc.pid, sig)  # in the middle of the callback
-        out, _ = proc.communicate(timeout=30)
-        probe.wait_for(answers, lambda m: m.data == "answer to q1", timeout=10)
+        yield proc
     finally:
-        probe.close()
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(5)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_a_callback_lets_it_finish_and_the_node_exit_cleanly(tmp_path, sig):
+    with node_script(tmp_path, "slow_node.py", NODE) as proc:
+        probe = Probe("stop_probe")
+        try:
+            answers = probe.subscribe(String, "/stop_test/answer", qos=COMMAND_QOS)
+            ask = probe.publisher(String, "/stop_test/ask", qos=COMMAND_QOS)
+            probe.wait_for_publishers(answers, timeout=60)
+            probe.wait_for_subscribers(ask, timeout=60)
+            ask.publish(String(data="q1"))
+            assert proc.stdout.readline().strip() == "busy with q1"
+            os.killpg(proc.pid, sig)  # in the middle of the callback
+            out, _ = proc.communicate(timeout=30)
+            probe.wait_for(answers, lambda m: m.data == "answer to q1", timeout=10)
+        finally:
+            probe.close()
     assert proc.returncode == 0, out
     assert "answered q1" in out and "on_exit ran" in out and "Traceback" not in out, out
 
@@ -97,23 +108,10 @@ def test_a_teardown_that_stalls_ends_the_node_and_says_where(tmp_path):
     """A node whose DDS teardown deadlocks (the full suite saw one blocked in destroy_node)
     still ends after a Ctrl-C: after TEARDOWN_LIMIT_S its threads' stacks go to stderr and
     it exits with EXIT_TEARDOWN_STALLED, long before the stall would have ended."""
-    script = tmp_path / "stalls.py"
-    script.write_text(STALLED)
-    proc = subprocess.Popen(
-        [sys.executable, str(script)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    try:
+    with node_script(tmp_path, "stalls.py", STALLED) as proc:
         assert proc.stdout.readline().strip() == "spinning"
         os.killpg(proc.pid, signal.SIGINT)
         out, _ = proc.communicate(timeout=40)  # the stall alone is 60 s
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
     assert proc.returncode == EXIT_TEARDOWN_STALLED, out
     assert re.search(r"Timeout \(0:00:0\d\)!", out), out
     assert "most recent call first" in out and "in destroy_node" in out, out
