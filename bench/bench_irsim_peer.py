@@ -50,6 +50,7 @@ import numba  # noqa: E402
 
 from khepera_batch import BatchEngine  # noqa: E402
 from khepera_batch import kernels as K  # noqa: E402
+from khepera_batch.noise import IR_DRAWS, WHEEL_DRAWS  # noqa: E402
 from khepera_batch.parallel_noise import ParallelNoise  # noqa: E402
 from khepera_common.world import load_world  # noqa: E402
 
@@ -102,7 +103,7 @@ def ours(eng: BatchEngine, cmds, repeats: int) -> list:
     return times
 
 
-NORMALS_A_STEP = 10  # 2 wheel + 8 IR
+NORMALS_A_STEP = WHEEL_DRAWS + IR_DRAWS  # a noisy robot-step's normals
 
 
 def sfc_normal_ns(repeats: int) -> float:

@@ -125,7 +125,7 @@ def normal(s, b, zk, zw, zf):
     j = u >> uint64(64 - _MAG_BITS)  # magnitude: bits 11..63, disjoint from i and the sign
     if j < zk[i]:
         # +-x by a multiply, exact: as a branch on the sign bit (random) it mispredicted
-        # half the time, 6.5 ns a draw against 4 (measured)
+        # half the time; fill_normals 7.4 -> 4.2 ns a draw (doc/batch_engine.md)
         return j * zw[i] * (1.0 - 2.0 * float((u >> uint64(8)) & uint64(1)))
     return _normal_slow(s, b, u, zk, zw, zf)
 

@@ -232,9 +232,9 @@ EXIT_ACK_TIMEOUT_S = 0.5
 
 # A node's teardown after its last messages are acknowledged (destroying its DDS entities,
 # shutting rclpy down, leaving the interpreter) takes well under a second. Now and then it
-# deadlocks inside Fast DDS (seen in the full suite: the controller blocked in
-# destroy_node, deleting a service's reader and writer while its peers stopped too; the
-# class of Fast-DDS#4026 and #6193), and a node would then never end after a Ctrl-C. After
+# stalls inside Fast DDS (seen in the full suite: the controller blocked in destroy_node
+# while its peers stopped too; bound_teardown says what gdb showed of another), and a node
+# would then never end after a Ctrl-C. After
 # this long every thread's stack goes to stderr (a launcher relays it) and the process
 # ends with exit code 1, from faulthandler's own thread, which needs no GIL: before a
 # bring-up's SIGTERM (STOP_GRACE_S, 10 s).
