@@ -79,3 +79,26 @@ def test_fast_noise_repeats_from_its_seed_and_differs_between_seeds():
 def test_kick_flags_must_match_the_robots():
     with pytest.raises(ValueError, match="3 entries for 2 robots"):
         ExactNoise(spawn_robot_rngs(0, 2), True, True, [True, False, True])
+
+
+def test_exact_noise_is_the_same_on_any_number_of_threads():
+    """The robots are filled in groups by several threads (ExactNoise._take); robot b's
+    rows are still those of its own generators, whatever the thread count, block after block."""
+    n = 70  # groups of at least 16 robots: 1, 2 and 4 groups below
+    kicks = np.arange(n) % 3 == 0
+    blocks = {}
+    for threads in (1, 2, 5):
+        src = ExactNoise.from_seed(8, n, **_on(n, kicks))
+        src.threads = threads
+        blocks[threads] = [src.take_ir(6), src.take_wheel(5), src.take_kick(4), src.take_ir(3)]
+    for threads in (2, 5):
+        for a, b in zip(blocks[1], blocks[threads]):
+            np.testing.assert_array_equal(a, b)
+    rngs = spawn_robot_rngs(8, n)
+    for b in (0, 17, 35, 69):
+        w_rng, i_rng, k_rng = rngs[b]
+        np.testing.assert_array_equal(blocks[5][0][b], i_rng.standard_normal((6, 8)))
+        np.testing.assert_array_equal(blocks[5][3][b], i_rng.standard_normal((3, 8)))
+        np.testing.assert_array_equal(blocks[5][1][b], w_rng.standard_normal((5, 2)))
+        expect = k_rng.standard_normal((4, 3)) if kicks[b] else np.zeros((4, 3))
+        np.testing.assert_array_equal(blocks[5][2][b], expect)

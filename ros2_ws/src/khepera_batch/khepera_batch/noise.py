@@ -19,6 +19,9 @@ A block of noise that is off is a 1-row dummy of zeros (the kernels read row 0 o
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
 import numpy as np
 
 from khepera_common.disturbances import KICK_DRAWS_PER_STEP
@@ -33,6 +36,17 @@ def _used(wheel_on, ir_on, kick_on):
     return bool(wheel_on), bool(ir_on), bool(np.any(kick_on))
 
 
+def _groups(n: int, threads: int) -> list[tuple[int, int]]:
+    """[lo, hi) bounds of at most `threads` contiguous groups of n robots (at least one);
+    none smaller than _MIN_GROUP robots, which is not worth a thread."""
+    k = max(1, min(int(threads), n // _MIN_GROUP))
+    cuts = [n * i // k for i in range(k + 1)]
+    return list(zip(cuts[:-1], cuts[1:]))
+
+
+_MIN_GROUP = 16
+
+
 def _dummy(n_robots, width):
     return np.zeros((n_robots, 1, width))
 
@@ -40,8 +54,9 @@ def _dummy(n_robots, width):
 class ExactNoise:
     """Per-robot streams; `take_*` return (B, n, width) blocks and advance the streams."""
 
-    def __init__(self, rngs, wheel_on: bool, ir_on: bool, kick_on):
+    def __init__(self, rngs, wheel_on: bool, ir_on: bool, kick_on, threads: int | None = None):
         self.rngs = list(rngs)
+        self.threads = threads  # None: numba.get_num_threads() at each draw
         self.wheel_on, self.ir_on = bool(wheel_on), bool(ir_on)
         self.kick_on = np.asarray(kick_on, dtype=bool).reshape(-1)
         if len(self.kick_on) != len(self.rngs):
@@ -66,10 +81,25 @@ class ExactNoise:
         return cls(robot_rngs(seeds, [0] * len(seeds), _used(**on)), **on)
 
     def _take(self, which, width, n, on):
+        """Robot b's next n rows from its own generator. The robots are split in contiguous
+        groups filled by as many threads as numba's kernels use: numpy's fill releases the
+        GIL, each robot's numbers come from its generator alone, so they are the same for
+        any thread count (tests/test_batch_noise.py). Drawn on one thread, the simulator's
+        noise was a sixth of a physics robot-step at two threads (doc/batch_engine.md)."""
         out = np.zeros((len(self.rngs), n, width))
-        for b, rng in enumerate(self.rngs):
-            if on[b]:
-                rng[which].standard_normal(out=out[b])
+
+        def fill(lo, hi):
+            for b in range(lo, hi):
+                if on[b]:
+                    self.rngs[b][which].standard_normal(out=out[b])
+
+        groups = _groups(len(self.rngs), self.threads or numba.get_num_threads())
+        if len(groups) == 1:
+            fill(*groups[0])
+        else:
+            with ThreadPoolExecutor(len(groups)) as pool:
+                for done in [pool.submit(fill, lo, hi) for lo, hi in groups]:
+                    done.result()
         return out
 
     def take_wheel(self, n: int) -> np.ndarray:
