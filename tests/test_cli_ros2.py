@@ -193,3 +193,26 @@ def test_a_verb_whose_teardown_stalls_ends_within_the_bound_with_its_output():
     assert r.returncode == EXIT_TEARDOWN_STALLED, (r.stdout, r.stderr)
     assert r.stdout == "listed\n"
     assert f"Timeout (0:00:0{int(TEARDOWN_LIMIT_S)})!" in r.stderr and "in close" in r.stderr, r.stderr
+
+
+_TURN_VERB = """
+from khepera_ros2cli.graph import CliNode
+with CliNode("turn_test") as cli:
+    print("listed", flush=True)
+    cli.node.destroy_node = lambda f=cli.node.destroy_node: (print("destroying", flush=True), f())
+"""
+
+
+def test_a_verb_takes_its_teardown_turn():
+    """A verb's teardown waits while another process of this host and domain holds the turn
+    (node_main.teardown_turn; why: its comment), and goes ahead once it is free."""
+    from khepera_common.node_main import teardown_turn
+
+    with teardown_turn() as had:
+        assert had
+        verb = subprocess.Popen([sys.executable, "-c", _TURN_VERB], stdout=subprocess.PIPE, text=True)
+        assert verb.stdout.readline() == "listed\n"
+        with pytest.raises(subprocess.TimeoutExpired):
+            verb.wait(1.0)  # well inside TEARDOWN_TURN_WAIT_S; the verb goes ahead after it anyway
+    out, _ = verb.communicate(timeout=30)
+    assert verb.returncode == 0 and out == "destroying\n", out

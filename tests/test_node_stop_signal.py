@@ -8,15 +8,17 @@ with SIGSEGV or a RuntimeError from take_message. Real processes, real DDS."""
 import contextlib
 import os
 import re
+import select
 import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 from std_msgs.msg import String
 
-from khepera_common.node_main import EXIT_TEARDOWN_STALLED
+from khepera_common.node_main import EXIT_TEARDOWN_STALLED, teardown_turn, teardown_turn_path
 from ros_harness import COMMAND_QOS, Probe
 
 # A node of the project's shape: run_node, one subscription whose callback takes a while
@@ -115,3 +117,75 @@ def test_a_teardown_that_stalls_ends_the_node_and_says_where(tmp_path):
     assert proc.returncode == EXIT_TEARDOWN_STALLED, out
     assert re.search(r"Timeout \(0:00:0\d\)!", out), out
     assert "most recent call first" in out and "in destroy_node" in out, out
+
+
+# A node that says when its teardown starts (destroy_node) and when on_exit ran, before it.
+SAYS_TEARDOWN = textwrap.dedent("""
+    import sys
+    from rclpy.node import Node
+    from khepera_common.node_main import run_node
+
+    class Says(Node):
+        def __init__(self):
+            super().__init__("says_teardown")
+            self.create_timer(0.05, lambda: print("spinning", flush=True))
+
+        def destroy_node(self):
+            print("destroying", flush=True)
+            super().destroy_node()
+
+    sys.exit(run_node(Says, "says_teardown", on_exit=lambda node: print("on_exit ran", flush=True)))
+""")
+
+
+def _lines_for(proc, seconds):
+    """The lines proc prints within `seconds` (fewer if it ends first)."""
+    lines, end = [], time.monotonic() + seconds
+    while (left := end - time.monotonic()) > 0:
+        ready, _, _ = select.select([proc.stdout], [], [], left)
+        if not ready:
+            break
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line.strip())
+    return lines
+
+
+def test_a_node_waits_for_its_teardown_turn(tmp_path):
+    """The DDS teardown is taken in turns by the processes of one host and domain
+    (node_main.teardown_turn): while another process holds the turn, a stopped node runs
+    on_exit and then waits; it destroys its node once the turn is free, and exits 0."""
+    with node_script(tmp_path, "says.py", SAYS_TEARDOWN) as proc:
+        assert proc.stdout.readline().strip() == "spinning"
+        with teardown_turn() as had:
+            assert had
+            os.killpg(proc.pid, signal.SIGINT)
+            while (line := proc.stdout.readline().strip()) == "spinning":
+                pass
+            assert line == "on_exit ran"
+            held = _lines_for(proc, 1.0)  # well inside TEARDOWN_TURN_WAIT_S
+            assert "destroying" not in held and proc.poll() is None, held
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    assert out.splitlines()[0] == "destroying", out
+
+
+WANTS_TURN = "from khepera_common.node_main import teardown_turn\nwith teardown_turn(wait_s=0.3) as had: print(had)"
+
+
+def _wants_turn(env=None):
+    done = subprocess.run([sys.executable, "-c", WANTS_TURN], capture_output=True, text=True, timeout=60, env=env)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+def test_the_turn_is_given_up_after_its_wait_and_the_teardown_goes_ahead(tmp_path):
+    """A process that holds the turn and never lets go (one stalled in its own teardown)
+    delays the others by the wait only; a lock file that can't be opened costs nothing."""
+    with teardown_turn():
+        assert _wants_turn() == "False"
+    assert _wants_turn() == "True"
+    env = dict(os.environ, TMPDIR=str(tmp_path))
+    (tmp_path / os.path.basename(teardown_turn_path())).mkdir()  # where the lock file should be
+    assert _wants_turn(env) == "False"

@@ -7,12 +7,16 @@ a node a launcher started ($KHEPERA_LAUNCHER_PID) gets SIGTERM when its parent d
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
+import fcntl
 import os
 import re
 import signal
 import sys
+import tempfile
 import threading
+import time
 from typing import Callable
 
 import rclpy
@@ -232,12 +236,11 @@ EXIT_ACK_TIMEOUT_S = 0.5
 
 # A node's teardown after its last messages are acknowledged (destroying its DDS entities,
 # shutting rclpy down, leaving the interpreter) takes well under a second. Now and then it
-# stalls inside Fast DDS (seen in the full suite: the controller blocked in destroy_node
-# while its peers stopped too; bound_teardown says what gdb showed of another), and a node
-# would then never end after a Ctrl-C. After
-# this long every thread's stack goes to stderr (a launcher relays it) and the process
-# ends with exit code 1, from faulthandler's own thread, which needs no GIL: before a
-# bring-up's SIGTERM (STOP_GRACE_S, 10 s).
+# stalls inside Fast DDS for good (why, and the turns that make it rare: teardown_turn),
+# and a node would then never end after a Ctrl-C. After this long every thread's stack
+# goes to stderr (a launcher relays it) and the process ends with exit code 1, from
+# faulthandler's own thread, which needs no GIL: before a bring-up's SIGTERM (STOP_GRACE_S,
+# 10 s; the turn's wait, TEARDOWN_TURN_WAIT_S, comes before it).
 TEARDOWN_LIMIT_S = 5.0
 EXIT_TEARDOWN_STALLED = 1  # faulthandler's exit code
 
@@ -255,6 +258,52 @@ def bound_teardown(limit_s: float = TEARDOWN_LIMIT_S) -> None:
         except (OSError, ValueError):  # a closed pipe: nothing more to say there
             pass
     faulthandler.dump_traceback_later(limit_s, exit=True)
+
+
+# Why the teardown stalls, from gdb on one stalled process and Fast DDS 2.14.5's code:
+# destroying a context's last node deletes its DDS participant, which first calls
+# set_listener(nullptr) with no timeout. That waits, holding the participant's listener
+# lock, for the discovery callbacks in flight to end, and each of them needs that lock to
+# end: a callback running at that instant (a peer's endpoint discovered or removed) makes
+# it spin for good (Fast-DDS#6513). The callbacks come from peers that create or destroy
+# entities, above all from the peers stopping at the same moment (a bring-up's Ctrl-C
+# stops all its nodes at once, each removing some 30 endpoints). So the processes of one
+# host and domain take turns for the teardown: one at a time deletes its entities and its
+# participant while the others wait, before theirs, with no discovery to send.
+TEARDOWN_TURN_WAIT_S = 3.0  # at most this long for the turn; then the teardown goes ahead
+_TURN_POLL_S = 0.005
+
+
+def teardown_turn_path() -> str:
+    """The lock file the processes of this host and ROS domain take turns on."""
+    return os.path.join(tempfile.gettempdir(), f"khepera_dds_teardown_{os.environ.get('ROS_DOMAIN_ID', '0')}.lock")
+
+
+@contextlib.contextmanager
+def teardown_turn(wait_s: float = TEARDOWN_TURN_WAIT_S):
+    """Hold this host's and domain's teardown turn (an flock) for the body; yields True if
+    the turn was had, False if it was not within wait_s (held by a process that stalls
+    itself) or the lock file can't be opened: the body then runs all the same."""
+    try:
+        fd = os.open(teardown_turn_path(), os.O_RDONLY | os.O_CREAT, 0o644)
+    except OSError:  # e.g. another user's file, not readable: go ahead without a turn
+        yield False
+        return
+    try:
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                had = True
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    had = False
+                    break
+                time.sleep(_TURN_POLL_S)
+        yield had
+    finally:
+        os.close(fd)  # releases the lock; so does the process's end, however it ends
 
 
 def wait_acked(publishers, timeout_s: float) -> None:
@@ -333,10 +382,11 @@ def run_node(
             if on_exit is not None:
                 on_exit(node)  # the node's own work (a bag to close): not bounded
             wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)  # bounded by its own timeouts
-        bound_teardown()  # armed till the interpreter ends
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        with teardown_turn():
+            bound_teardown()  # armed till the interpreter ends, once the turn is had
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 
