@@ -262,14 +262,16 @@ def bound_teardown(limit_s: float = TEARDOWN_LIMIT_S) -> None:
 
 # Why the teardown stalls, from gdb on one stalled process and Fast DDS 2.14.5's code:
 # destroying a context's last node deletes its DDS participant, which first calls
-# set_listener(nullptr) with no timeout. That waits, holding the participant's listener
-# lock, for the discovery callbacks in flight to end, and each of them needs that lock to
-# end: a callback running at that instant (a peer's endpoint discovered or removed) makes
-# it spin for good (Fast-DDS#6513). The callbacks come from peers that create or destroy
-# entities, above all from the peers stopping at the same moment (a bring-up's Ctrl-C
-# stops all its nodes at once, each removing some 30 endpoints). So the processes of one
-# host and domain take turns for the teardown: one at a time deletes its entities and its
-# participant while the others wait, before theirs, with no discovery to send.
+# set_listener(nullptr) with no timeout. That spins (Fast-DDS#6513) until the discovery
+# callbacks in flight have ended, and the stacks read as if it kept the lock each of them
+# needs to end: a callback running at that instant (a peer's endpoint discovered or
+# removed) makes the deletion spin for good (58 min, once). The callbacks come from peers
+# that create or destroy entities, above all from the peers stopping at the same moment
+# (a bring-up's Ctrl-C stops all its nodes at once, each removing some 30 endpoints). So
+# the processes of one host and domain take turns for the teardown: one at a time deletes
+# its entities and its participant while the others wait, before theirs, with no
+# discovery to send. Eight nodes stopped together, over and over: 0.26 % of teardowns
+# stalled without turns, 0.02 % with (bench/bench_teardown_turns.py).
 TEARDOWN_TURN_WAIT_S = 3.0  # at most this long for the turn; then the teardown goes ahead
 _TURN_POLL_S = 0.005
 
