@@ -17,6 +17,7 @@ Usage: source activate.sh && python bench/bench_teardown_turns.py [--workers 8] 
 import argparse
 import faulthandler
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -64,6 +65,13 @@ def worker(wid: int, period: float, until: float, turns: bool, stall_s: float):
         k += 1
 
 
+def _innermost_frame(stderr: str) -> str:
+    """faulthandler's innermost frame of a stalled worker, its path from site-packages on
+    (the printouts are kept in results/, which holds no absolute path)."""
+    line = next((ln.strip() for ln in stderr.splitlines() if ln.strip().startswith("File ")), stderr[-200:])
+    return re.sub(r'"[^"]*/(site-packages|bench)/', '"', line)
+
+
 def run_mode(mode, args, domain, results):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RCUTILS_LOGGING_SEVERITY_THRESHOLD="FATAL")
     until = time.time() + args.seconds
@@ -76,7 +84,7 @@ def run_mode(mode, args, domain, results):
             with lock:
                 times.extend(float(line.split()[1]) for line in p.stdout.splitlines() if line.startswith("T "))
                 if p.returncode != 0:
-                    stalls.append(next((ln for ln in p.stderr.splitlines() if "File" in ln), p.stderr[-200:]))
+                    stalls.append(_innermost_frame(p.stderr))
 
     threads = [threading.Thread(target=one, args=(w,)) for w in range(args.workers)]
     for t in threads:
