@@ -30,7 +30,7 @@ import rclpy
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from anticipation.robust_correction import ROBUST_SPEED_LIMIT_UNITS
-from khepera_common.node_main import teardown_turn
+from khepera_common.node_main import shutdown_in_turn
 from khepera_common.ros_msgs import COMMAND_QOS
 from khepera_msgs.msg import WheelSpeeds
 from std_srvs.srv import SetBool, Trigger
@@ -344,9 +344,7 @@ def run_once(out: pathlib.Path, args, world_name: str, controller: str, am: str 
         pause_and_drain(node)
         check_children(named)
     finally:
-        with teardown_turn():  # why: node_main.teardown_turn
-            node.destroy_node()
-            rclpy.try_shutdown()
+        shutdown_in_turn(node, bounded=False)
         codes = stop(list(named.values()))
     return bag, reached, dict(zip(named, codes))
 

@@ -308,6 +308,18 @@ def teardown_turn(wait_s: float = TEARDOWN_TURN_WAIT_S):
         os.close(fd)  # releases the lock; so does the process's end, however it ends
 
 
+def shutdown_in_turn(node: Node | None, bounded: bool = True) -> None:
+    """Destroy node (if any) and shut rclpy down in this host's and domain's teardown turn
+    (teardown_turn). bounded: from the turn on, the process ends within TEARDOWN_LIMIT_S
+    (bound_teardown), armed till the interpreter ends unless the caller cancels it."""
+    with teardown_turn():
+        if bounded:
+            bound_teardown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def wait_acked(publishers, timeout_s: float) -> None:
     """Wait until every matched reliable subscriber of each publisher has acknowledged its
     messages, at most timeout_s per publisher (best-effort ones return at once); a context
@@ -384,11 +396,7 @@ def run_node(
             if on_exit is not None:
                 on_exit(node)  # the node's own work (a bag to close): not bounded
             wait_acked(list(node.publishers), EXIT_ACK_TIMEOUT_S)  # bounded by its own timeouts
-        with teardown_turn():
-            bound_teardown()  # armed till the interpreter ends, once the turn is had
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+        shutdown_in_turn(node)  # bounded from the turn on, till the interpreter ends
     return 0
 
 

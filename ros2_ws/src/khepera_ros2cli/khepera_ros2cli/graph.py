@@ -12,7 +12,7 @@ import time
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-from khepera_common.node_main import bound_teardown, teardown_turn
+from khepera_common.node_main import shutdown_in_turn
 
 DISCOVERY_MIN_S = 1.0  # what a fresh participant needs to hear its peers on loopback
 DISCOVERY_STABLE_S = 0.5  # ... and the graph no longer changing for this long
@@ -126,14 +126,11 @@ class CliNode:
         teardown that deadlocks ends the command after node_main.TEARDOWN_LIMIT_S with its
         threads' stacks and exit code 1, instead of spinning on (node_main.bound_teardown);
         taken in turn with the other processes of this host and domain (node_main.teardown_turn)."""
-        with teardown_turn():
-            bound_teardown()
-            try:
-                self.executor.remove_node(self.node)
-                self.node.destroy_node()
-                rclpy.try_shutdown()
-            finally:
-                faulthandler.cancel_dump_traceback_later()  # the verb may go on (printing, a second node)
+        self.executor.remove_node(self.node)
+        try:
+            shutdown_in_turn(self.node)
+        finally:
+            faulthandler.cancel_dump_traceback_later()  # the verb may go on (printing, a second node)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # with no context, SIGTERM ends the process
 
 

@@ -25,7 +25,7 @@ import rclpy
 from geometry_msgs.msg import Twist
 from khepera_common import ros_msgs as rm
 from khepera_common.model import DEFAULT_MODEL
-from khepera_common.node_main import teardown_turn, wait_acked
+from khepera_common.node_main import shutdown_in_turn, wait_acked
 from khepera_common.node_params import EXIT_BAD_PARAMETER, ParameterError, ParamSpec, declare_all, finite_range
 from khepera_msgs.msg import WheelSpeeds
 from rclpy.node import Node
@@ -303,10 +303,7 @@ def main(args=None) -> int:
     finally:
         if term is not None:
             term.restore()
-        with teardown_turn():  # why: khepera_common.node_main.teardown_turn
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
+        shutdown_in_turn(node, bounded=False)
 
 
 if __name__ == "__main__":
